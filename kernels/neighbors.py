@@ -1,0 +1,170 @@
+"""Neighbour-list kernels: grid coordinates, one-pass padded fill, CSR compaction, skin checks.
+
+Every kernel that loops over particles takes ``start`` first and works on ``i = wp.tid() + start``
+so the host can split a launch into ranges (the CPU backend runs one launch on one thread).
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .common import min_image, overload_float, wrap_periodic
+from .flags import FLAG_NEIGHBOR_OVERFLOW
+
+
+@wp.kernel
+def grid_coordinates(
+    start: int,
+    x: wp.array(dtype=Any),
+    lo: Any,
+    period: Any,
+    scale: Any,
+    q: wp.array(dtype=Any),
+):
+    """Hash-grid coordinates ``q = scale * (wrap(x) - lo)``.
+
+    On a periodic axis ``scale`` maps the period onto a whole number of grid cells, so the
+    grid's modulo wrap-around is exactly the periodic image (see ``NeighborList``).
+    """
+    i = wp.tid() + start
+    d = wrap_periodic(x[i], lo, period) - lo
+    q[i] = wp.cw_mul(d, scale)
+
+
+overload_float(
+    grid_coordinates,
+    lambda s, v: [int, wp.array(dtype=v), v, v, v, wp.array(dtype=v)],
+)
+
+
+@wp.kernel
+def query_fill(
+    start: int,
+    grid: wp.uint64,
+    grid_order: int,
+    exclude_self: int,
+    xq: wp.array(dtype=Any),
+    qq: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+    radius_sq: Any,
+    query_radius: Any,
+    period: Any,
+    csr_mode: int,
+    cap: int,
+    offsets: wp.array(dtype=int),
+    counts: wp.array(dtype=int),
+    out: wp.array(dtype=int),
+    flags: wp.array(dtype=int),
+):
+    """Find the points ``j`` with ``|x_j - xq_i| <= r`` (minimum image on periodic axes).
+
+    Padded mode (``csr_mode == 0``) writes row ``i`` at ``out[i * cap ...]`` and counts past
+    ``cap`` so the host can retry with the true maximum; ``cap = 0`` only counts. CSR mode writes
+    at ``out[offsets[i] ...]`` with the row length ``offsets[i+1] - offsets[i]``.
+    ``grid_order`` visits queries in hash-cell order (queries are the grid's own points).
+    """
+    t = wp.tid() + start
+    i = t
+    if grid_order != 0:
+        i = wp.hash_grid_point_id(grid, t)
+    xi = xq[i]
+    base = i * cap
+    limit = cap
+    if csr_mode != 0:
+        base = offsets[i]
+        limit = offsets[i + 1] - base
+    n = int(0)
+    for j in wp.hash_grid_query(grid, qq[i], query_radius):
+        if exclude_self == 0 or j != i:
+            d = min_image(x[j] - xi, period)
+            if wp.dot(d, d) <= radius_sq:
+                if n < limit:
+                    out[base + n] = j
+                n += 1
+    counts[i] = n
+    if n > limit:
+        wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)
+
+
+overload_float(
+    query_fill,
+    lambda s, v: [
+        int, wp.uint64, int, int,
+        wp.array(dtype=v), wp.array(dtype=v), wp.array(dtype=v),
+        s, s, v, int, int,
+        wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int),
+    ],
+)
+
+
+@wp.kernel
+def compact_rows(
+    start: int,
+    cap: int,
+    padded: wp.array(dtype=int),
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+):
+    """Copy padded rows into the CSR ``indices`` array."""
+    i = wp.tid() + start
+    src = i * cap
+    dst = offsets[i]
+    for k in range(offsets[i + 1] - dst):
+        indices[dst + k] = padded[src + k]
+
+
+@wp.kernel
+def max_displacement_sq(
+    start: int,
+    x: wp.array(dtype=Any),
+    x0: wp.array(dtype=Any),
+    period: Any,
+    out: wp.array(dtype=Any),
+):
+    """``out[0] = max_i |x_i - x0_i|^2`` (minimum image), for the Verlet-skin test."""
+    i = wp.tid() + start
+    d = min_image(x[i] - x0[i], period)
+    wp.atomic_max(out, 0, wp.dot(d, d))
+
+
+overload_float(
+    max_displacement_sq,
+    lambda s, v: [int, wp.array(dtype=v), wp.array(dtype=v), v, wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def count_within(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    xq: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+    radius_sq: Any,
+    period: Any,
+    counts: wp.array(dtype=int),
+):
+    """Row lengths restricted to ``|x_ij| <= r`` (lists built with a skin hold more)."""
+    i = wp.tid() + start
+    n = int(0)
+    for k in range(offsets[i], offsets[i + 1]):
+        d = min_image(x[indices[k]] - xq[i], period)
+        if wp.dot(d, d) <= radius_sq:
+            n += 1
+    counts[i] = n
+
+
+overload_float(
+    count_within,
+    lambda s, v: [
+        int, wp.array(dtype=int), wp.array(dtype=int),
+        wp.array(dtype=v), wp.array(dtype=v), s, v, wp.array(dtype=int),
+    ],
+)
+
+
+@wp.kernel
+def cell_order(start: int, grid: wp.uint64, perm: wp.array(dtype=int)):
+    """``perm[k]`` = index of the k-th point in hash-cell order."""
+    k = wp.tid() + start
+    perm[k] = wp.hash_grid_point_id(grid, k)

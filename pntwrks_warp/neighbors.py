@@ -1,0 +1,382 @@
+"""Fixed-radius neighbour lists in CSR layout, built from ``wp.HashGrid``.
+
+Build: hash-grid build -> one query pass writing each row into a padded buffer (counting past
+its capacity, so an overflow is retried once with the true maximum) -> ``warp.utils.array_scan``
+of the row lengths -> compaction into CSR. One query pass instead of the usual count pass plus
+fill pass halves the dominant cost.
+
+Periodic axes reuse the grid's own modulo wrap-around: grid coordinates are scaled on each
+periodic axis so that its period spans a whole number of cells, making a wrapped cell exactly the
+periodic image; distances are then taken with the minimum-image convention.
+
+Moving points: lists hold every pair within ``radius + skin`` and are rebuilt by :meth:`update`
+only once some point moved more than ``skin / 2`` since the last build (Verlet skin), so
+consumers filter pairs by the true radius.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import warp as wp
+
+from .errors import InvalidInputError, NeighborError, NeighborOverflowError, TooFewNeighborsError
+from .kernels import neighbors as K
+from .particles import ParticleSet
+from .runtime import launch, scalar
+
+__all__ = ["NeighborList"]
+
+_EPS = 1e-6  # relative margin of the grid query over the list radius (rounding at cell faces)
+_MAX_CELLS = 1 << 26
+_INT32_MAX = (1 << 31) - 1
+
+
+def _padded_budget() -> int:
+    """Largest padded buffer (entries) before falling back to two passes (count, then fill)."""
+    return int(os.environ.get("PNTWRKS_PADDED_ENTRIES", 1 << 30))
+
+
+class NeighborList:
+    """CSR neighbour lists of a :class:`ParticleSet` within a support radius.
+
+    Row ``i`` (internal order) lists ``indices[offsets[i]:offsets[i+1]]``: every ``j != i``
+    (``j == i`` too with ``include_self``) with ``|x_j - x_i| <= radius + skin`` at the last
+    build, minimum image on periodic axes. Row order within a row is the hash-cell order.
+
+    Args:
+        particles: the set; with ``reorder=True`` each build permutes it into hash-cell order
+            (``particles.perm`` keeps the original indices).
+        radius: support radius r [m].
+        skin: Verlet skin [m]; lists hold pairs within ``radius + skin``.
+        min_neighbors: require at least this many neighbours within ``radius`` for every
+            particle, else :class:`TooFewNeighborsError` (0 disables the check).
+        include_self: list ``i`` in its own row.
+        reorder: sort particles by hash cell at each build (memory coherence).
+
+    Attributes:
+        offsets: ``wp.array(int32, N + 1)``; indices: ``wp.array(int32, nnz)``;
+        counts: ``wp.array(int32, N)`` row lengths; n_builds: number of builds so far.
+    """
+
+    def __init__(
+        self,
+        particles: ParticleSet,
+        radius: float,
+        *,
+        skin: float = 0.0,
+        min_neighbors: int = 0,
+        include_self: bool = False,
+        reorder: bool = True,
+        build: bool = True,
+    ):
+        if not (isinstance(particles, ParticleSet)):
+            raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
+        radius, skin = float(radius), float(skin)
+        if not (math.isfinite(radius) and radius > 0):
+            raise InvalidInputError(f"radius must be a finite number > 0, got {radius}")
+        if not (math.isfinite(skin) and skin >= 0):
+            raise InvalidInputError(f"skin must be a finite number >= 0, got {skin}")
+        if int(min_neighbors) < 0:
+            raise InvalidInputError(f"min_neighbors must be >= 0, got {min_neighbors}")
+        self.particles = particles
+        self.radius = radius
+        self.skin = skin
+        self.min_neighbors = int(min_neighbors)
+        self.include_self = bool(include_self)
+        self.reorder = bool(reorder)
+        self.device = particles.device
+        self.dtype = particles.dtype
+        self.n_builds = 0
+        self._cap = 0
+        self._padded = None
+        self._grid = None
+        self._grid_dims = None
+        self._x_build = None
+        self._nnz = 0
+        self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self._setup_geometry()
+        if build:
+            self.build()
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def list_radius(self) -> float:
+        return self.radius + self.skin
+
+    def _setup_geometry(self):
+        """Cell width, per-axis scale (periodic axes) and grid dimensions."""
+        dom = self.particles.domain
+        # Cell width = list radius measured fastest (27 cells visited; r/2 and r/3 were 1.4x, 2x slower).
+        w = self.list_radius * (1.0 + _EPS)
+        period = dom.period3()
+        extent = dom.extent3()
+        scale = np.ones(3)
+        dims = np.ones(3, dtype=np.int64)
+        for a in range(self.particles.dim):
+            if period[a] > 0:
+                ncell = int(math.floor(period[a] / w))
+                if period[a] < 3.0 * self.list_radius:
+                    raise InvalidInputError(
+                        f"periodic axis {'xyz'[a]} has length {period[a]:g}, shorter than 3 x the list radius "
+                        f"{self.list_radius:g} (radius + skin): use a smaller radius/skin or a longer period"
+                    )
+                scale[a] = ncell * w / period[a]
+                dims[a] = ncell
+            else:
+                dims[a] = max(1, int(math.ceil(extent[a] / w)) + 1)
+        # Cap the cell count for sparse sets in huge boxes; the hash wrap-around keeps it correct.
+        free = [a for a in range(3) if period[a] == 0 and dims[a] > 1]
+        while np.prod(dims) > max(_MAX_CELLS, 1) and free:
+            a = max(free, key=lambda k: dims[k])
+            dims[a] = max(3, dims[a] // 2)
+            if dims[a] == 3:
+                free.remove(a)
+        self._w = w
+        self._scale = scale
+        self._period = period
+        v3 = wp.vec3d if self.dtype == wp.float64 else wp.vec3f
+        self._v3 = v3
+        self._lo_wp = v3(*dom.lo3())
+        self._period_wp = v3(*period)
+        self._scale_wp = v3(*scale)
+        dims = tuple(int(d) for d in dims)
+        if self._grid is None or self._grid_dims != dims:
+            self._grid = wp.HashGrid(*dims, device=self.device, dtype=self.dtype)
+            self._grid_dims = dims
+
+    def _build_grid(self):
+        self._q = self._grid_coords(self.particles.x)
+        self._grid.build(self._q, self._w)
+
+    def _grid_coords(self, x: wp.array) -> wp.array:
+        q = wp.empty_like(x)
+        launch(K.grid_coordinates, x.shape[0], [x, self._lo_wp, self._period_wp, self._scale_wp, q], self.device)
+        return q
+
+    # ------------------------------------------------------------------ build
+    def build(self) -> None:
+        """Rebuild the lists (and reorder the particles, if asked) from the current positions."""
+        p = self.particles
+        n = p.n
+        self._build_grid()
+        if self.reorder and n > 1:
+            order = wp.empty(n, dtype=wp.int32, device=self.device)
+            launch(K.cell_order, n, [self._grid.id, order], self.device)
+            p.reorder(order)
+            self._build_grid()
+        self.offsets, self.indices, self.counts = self._query(p.x, self._q, self.list_radius, self_query=True)
+        self._x_build = wp.clone(p.x)
+        self.n_builds += 1
+        if self.min_neighbors > 0:
+            self._check_min_neighbors()
+
+    def _query(self, xq: wp.array, qq: wp.array, r: float, self_query: bool, window: float | None = None):
+        """CSR lists of the particles within ``r`` of query points ``xq`` (grid coordinates ``qq``);
+        ``window`` is the grid search radius (default ``r``, plus the rounding margin)."""
+        m = xq.shape[0]
+        dev = self.device
+        counts = wp.empty(m, dtype=wp.int32, device=dev)
+        offsets = wp.zeros(m + 1, dtype=wp.int32, device=dev)
+        r2 = scalar(self.dtype, r * r)
+        rq = scalar(self.dtype, (r if window is None else window) * (1.0 + _EPS))
+        common = [wp.uint64(self._grid.id), int(self_query), int(self_query and not self.include_self), xq, qq,
+                  self.particles.x, r2, rq, self._period_wp]
+        if m == 0:
+            return offsets, wp.empty(0, dtype=wp.int32, device=dev), counts
+        self.flags.zero_()
+        cap = self._cap or self._estimate_cap()
+        if m * cap <= min(_padded_budget(), _INT32_MAX):
+            for attempt in range(2):
+                if self._padded is None or self._padded.shape[0] < m * cap:
+                    self._padded = wp.empty(m * cap, dtype=wp.int32, device=dev)
+                launch(K.query_fill, m, [*common, 0, cap, offsets, counts, self._padded, self.flags], dev)
+                if not self.flags.numpy()[0]:
+                    break
+                # Overflow: the kernel counted every neighbour, so the retry cannot overflow.
+                cap = int(counts.numpy().max())
+                cap = cap + cap // 8 + 4
+                self.flags.zero_()
+                if m * cap > min(_padded_budget(), _INT32_MAX):
+                    return self._query_two_pass(common, m, counts, offsets)
+            if self_query:
+                self._cap = cap
+            wp.utils.array_scan(counts, offsets[1:], inclusive=True)
+            nnz = self._total(offsets, m)
+            indices = wp.empty(nnz, dtype=wp.int32, device=dev)
+            launch(K.compact_rows, m, [cap, self._padded, offsets, indices], dev)
+            return offsets, indices, counts
+        return self._query_two_pass(common, m, counts, offsets)
+
+    def _query_two_pass(self, common, m, counts, offsets):
+        """Count pass, scan, fill pass: for buffers too large to pad."""
+        dev = self.device
+        dummy = wp.empty(1, dtype=wp.int32, device=dev)
+        launch(K.query_fill, m, [*common, 0, 0, offsets, counts, dummy, self.flags], dev)
+        wp.utils.array_scan(counts, offsets[1:], inclusive=True)
+        nnz = self._total(offsets, m)
+        indices = wp.empty(nnz, dtype=wp.int32, device=dev)
+        self.flags.zero_()
+        launch(K.query_fill, m, [*common, 1, 0, offsets, counts, indices, self.flags], dev)
+        if self.flags.numpy()[0]:
+            raise NeighborOverflowError("neighbour rows changed between the count and fill passes")
+        return offsets, indices, counts
+
+    def _total(self, offsets: wp.array, m: int) -> int:
+        nnz = int(offsets[m : m + 1].numpy()[0])
+        if nnz < 0:
+            raise NeighborOverflowError(
+                f"more than {_INT32_MAX} neighbour pairs: int32 offsets overflow; use a smaller radius or fewer points"
+            )
+        return nnz
+
+    def _estimate_cap(self) -> int:
+        """Padded row capacity from the mean density in the domain box (one retry fixes a miss)."""
+        p = self.particles
+        ext = p.domain.extent3()[: p.dim]
+        ext = np.maximum(ext, self.list_radius)
+        ball = math.pi * self.list_radius**2 if p.dim == 2 else 4.0 / 3.0 * math.pi * self.list_radius**3
+        mean = p.n * ball / float(np.prod(ext))
+        return int(min(p.n, 1.5 * mean + 16))
+
+    # ------------------------------------------------------------------ moving points
+    def max_displacement(self) -> float:
+        """Largest displacement [m] of any particle since the last build (minimum image)."""
+        p = self.particles
+        out = wp.zeros(1, dtype=self.dtype, device=self.device)
+        launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, out], self.device)
+        return math.sqrt(float(out.numpy()[0]))
+
+    def update(self) -> bool:
+        """Rebuild if some particle moved more than half the skin since the last build.
+
+        Returns:
+            True if the lists were rebuilt.
+        """
+        if self._x_build is None or self._x_build.shape[0] != self.particles.n:
+            self.build()
+            return True
+        if self.skin > 0 and self.max_displacement() <= 0.5 * self.skin:
+            return False
+        self.build()
+        return True
+
+    # ------------------------------------------------------------------ queries and checks
+    def query(self, points) -> tuple[wp.array, wp.array]:
+        """CSR lists (offsets, indices) of the particles within ``radius`` of arbitrary points.
+
+        Args:
+            points: ``(M, dim)`` NumPy array or ``wp.array(vec3, M)`` of query points.
+        Returns:
+            ``offsets (M + 1,)`` and ``indices`` into the particles' internal order.
+        """
+        if self._x_build is None:
+            raise NeighborError("the neighbour list has not been built yet")
+        xq = self._as_vec3(points)
+        # The grid holds positions of the last build; particles moved at most skin/2 since.
+        offsets, indices, _ = self._query(
+            xq, self._grid_coords(xq), self.radius, self_query=False, window=self.radius + 0.5 * self.skin
+        )
+        return offsets, indices
+
+    def _as_vec3(self, points) -> wp.array:
+        if isinstance(points, wp.array):
+            if points.dtype != self._v3 or points.device != self.device:
+                raise InvalidInputError(f"query points must be wp.array({self._v3.__name__}) on {self.device}")
+            return points
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != self.particles.dim:
+            raise InvalidInputError(f"query points must have shape (M, {self.particles.dim}), got {pts.shape}")
+        pad = np.zeros((pts.shape[0], 3))
+        pad[:, : pts.shape[1]] = pts
+        return wp.array(pad, dtype=self._v3, device=self.device)
+
+    def counts_within(self, radius: float | None = None) -> wp.array:
+        """Row lengths counting only pairs within ``radius`` (default: the support radius)."""
+        r = self.radius if radius is None else float(radius)
+        out = wp.empty(self.particles.n, dtype=wp.int32, device=self.device)
+        launch(
+            K.count_within,
+            self.particles.n,
+            [self.offsets, self.indices, self.particles.x, self.particles.x, scalar(self.dtype, r * r),
+             self._period_wp, out],
+            self.device,
+        )
+        return out
+
+    def _check_min_neighbors(self):
+        k = self.min_neighbors
+        counts = (self.counts_within() if self.skin > 0 else self.counts).numpy()
+        bad = np.flatnonzero(counts < k)
+        if bad.size == 0:
+            return
+        p = self.particles
+        orig = np.sort(p.perm[bad])
+        need = self._radius_for(bad, k)
+        listed = ", ".join(str(i) for i in orig[:20]) + (" ..." if bad.size > 20 else "")
+        fix = (f"a support radius of at least {need:.6g} (now {self.radius:.6g}) gives every particle {k}"
+               if need is not None else f"no radius gives {k} neighbours (the set has {p.n} particles)")
+        raise TooFewNeighborsError(
+            f"{bad.size} of {p.n} particles have fewer than {k} neighbours within radius {self.radius:.6g} "
+            f"(fewest: {int(counts[bad].min())}); original indices: {listed}; {fix}",
+            particles=orig,
+            required=k,
+            suggested_radius=need or float("nan"),
+        )
+
+    def _radius_for(self, rows: np.ndarray, k: int) -> float | None:
+        """Smallest radius giving each of ``rows`` at least ``k`` neighbours (exact k-th distance),
+        from lists of a doubling radius; None if no radius below the period limit does."""
+        p = self.particles
+        if p.n - (0 if self.include_self else 1) < k:
+            return None
+        kk = k if self.include_self else k + 1  # probe rows of these points hold the point itself
+        rows_wp = wp.array(rows.astype(np.int32), dtype=wp.int32, device=self.device)
+        xq = wp.empty(rows.size, dtype=self._v3, device=self.device)
+        wp.copy(xq, p.x[rows_wp])
+        x = p.x.numpy().astype(np.float64)
+        r = 2.0 * self.radius
+        diag = float(np.linalg.norm(p.domain.extent3())) + self.radius
+        while True:
+            try:
+                probe = NeighborList(p, r, include_self=self.include_self, reorder=False, build=False)
+            except InvalidInputError:  # radius past a third of a period
+                return None
+            probe._build_grid()
+            off, idx, _ = probe._query(xq, probe._grid_coords(xq), r, self_query=False)
+            off, idx = off.numpy(), idx.numpy()
+            if np.all(np.diff(off) >= kk) or r > diag:
+                break
+            r *= 2.0
+        if not np.all(np.diff(off) >= kk):
+            return None
+        d = x[idx] - np.repeat(x[rows], np.diff(off), axis=0)
+        for a in range(3):
+            if self._period[a] > 0:
+                d[:, a] -= self._period[a] * np.round(d[:, a] / self._period[a])
+        dist = np.sqrt((d * d).sum(axis=1))
+        kth = max(float(np.partition(dist[off[i] : off[i + 1]], kk - 1)[kk - 1]) for i in range(rows.size))
+        return kth * (1.0 + 1e-6)
+
+    # ------------------------------------------------------------------ export
+    def to_numpy(self, original: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(offsets, indices)``; with ``original`` rows and indices use the caller's order."""
+        off = self.offsets.numpy().astype(np.int64)
+        idx = self.indices.numpy().astype(np.int64)
+        if not original:
+            return off, idx
+        perm = self.particles.perm
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(perm.size)
+        counts = np.diff(off)[inv]  # row of original particle a is internal row inv[a]
+        new_off = np.zeros_like(off)
+        np.cumsum(counts, out=new_off[1:])
+        starts = off[inv]
+        take = np.repeat(starts - new_off[:-1], counts) + np.arange(new_off[-1])
+        return new_off, perm[idx[take]]
+
+    @property
+    def nnz(self) -> int:
+        return self.indices.shape[0]

@@ -1,0 +1,299 @@
+"""Particle sets: positions and per-particle attributes on one device, 2D and 3D alike.
+
+Positions are stored as ``vec3`` (2D points carry z = 0), because ``wp.HashGrid`` is 3D and one
+kernel then serves both dimensions. Arrays are kept in an internal order that
+:class:`~pntwrks_warp.neighbors.NeighborList` may change (cell order, for memory coherence);
+``perm`` maps internal to original indices so callers and writers see the original order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .errors import InvalidInputError
+from .runtime import resolve_device, resolve_dtype, vec3_type
+
+__all__ = ["Domain", "ParticleSet"]
+
+
+@dataclass(frozen=True)
+class Domain:
+    """Axis-aligned box that holds the particles.
+
+    Attributes:
+        lo, hi: corners, length ``dim`` [m].
+        periodic: per axis, whether the box wraps around (length ``dim``).
+    """
+
+    lo: tuple
+    hi: tuple
+    periodic: tuple
+
+    def __post_init__(self):
+        lo = tuple(float(v) for v in self.lo)
+        hi = tuple(float(v) for v in self.hi)
+        per = tuple(bool(v) for v in self.periodic) if self.periodic else (False,) * len(lo)
+        if len(lo) not in (2, 3) or len(hi) != len(lo) or len(per) != len(lo):
+            raise InvalidInputError(
+                f"domain lo, hi and periodic need 2 or 3 entries each, got {len(lo)}, {len(hi)}, {len(per)}"
+            )
+        for a, (l, h) in enumerate(zip(lo, hi)):
+            if not np.isfinite(l) or not np.isfinite(h) or not h >= l:
+                raise InvalidInputError(f"domain axis {a}: need finite lo <= hi, got lo={l}, hi={h}")
+            if per[a] and not h > l:
+                raise InvalidInputError(f"domain axis {a} is periodic but has zero length")
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+        object.__setattr__(self, "periodic", per)
+
+    @property
+    def dim(self) -> int:
+        return len(self.lo)
+
+    def lo3(self) -> np.ndarray:
+        return np.array(list(self.lo) + [0.0] * (3 - self.dim))
+
+    def extent3(self) -> np.ndarray:
+        return np.array([h - l for l, h in zip(self.lo, self.hi)] + [0.0] * (3 - self.dim))
+
+    def period3(self) -> np.ndarray:
+        """Period per axis, 0 on non-periodic axes (the kernels' convention)."""
+        return np.where(np.array(list(self.periodic) + [False] * (3 - self.dim)), self.extent3(), 0.0)
+
+    @staticmethod
+    def bounding(points: np.ndarray, periodic=None) -> "Domain":
+        dim = points.shape[1]
+        if len(points) == 0:
+            return Domain((0.0,) * dim, (0.0,) * dim, (False,) * dim)
+        return Domain(tuple(points.min(axis=0)), tuple(points.max(axis=0)), periodic or (False,) * dim)
+
+
+def _pad3(a: np.ndarray) -> np.ndarray:
+    out = np.zeros((a.shape[0], 3), dtype=np.float64)
+    out[:, : a.shape[1]] = a
+    return out
+
+
+class ParticleSet:
+    """Points or particles with their attributes, on one device, in one precision.
+
+    Attributes:
+        dim: 2 or 3.
+        dtype: Warp scalar type of positions and real-valued fields (float32 or float64).
+        device: Warp device holding every array.
+        x: positions, ``wp.array(vec3, N)`` [m]; z = 0 in 2D.
+        normals: unit outward normals on boundary points, zero inside, ``wp.array(vec3, N)``, or None.
+        tags: ``wp.array(int32, N)``, codes named by ``tag_names`` (0 = "interior").
+        phase: ``wp.array(int32, N)`` phase id.
+        volume: ``wp.array(dtype, N)`` [m^dim]; mass: ``wp.array(dtype, N)`` [kg].
+        fields: further per-particle arrays (model state) that move with the particles on reorder.
+        perm_wp: ``wp.array(int32, N)``: internal index -> original index (``perm`` in NumPy).
+        domain: the :class:`Domain` box.
+    """
+
+    _core = ("x", "normals", "tags", "phase", "volume", "mass")
+
+    def __init__(self, dim, x, normals, tags, tag_names, phase, volume, mass, domain, spacing):
+        self.dim = dim
+        self.x, self.normals, self.tags, self.phase, self.volume, self.mass = x, normals, tags, phase, volume, mass
+        self.tag_names = dict(tag_names)
+        self.domain = domain
+        self.spacing = spacing
+        self.device = x.device
+        self.dtype = x.dtype._wp_scalar_type_
+        self.fields: dict[str, wp.array] = {}
+        self.perm_wp = wp.array(np.arange(x.shape[0], dtype=np.int32), dtype=wp.int32, device=self.device)
+        self._perm_np = None
+        self.n_reorders = 0
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_numpy(
+        cls,
+        points,
+        *,
+        normals=None,
+        tags=None,
+        tag_names=None,
+        phase=None,
+        volume=None,
+        mass=None,
+        density: float = 1.0,
+        spacing: float | None = None,
+        domain: Domain | None = None,
+        device=None,
+        dtype="float32",
+    ) -> "ParticleSet":
+        """Build a set from NumPy arrays in the caller's order.
+
+        Args:
+            points: ``(N, dim)`` positions, dim 2 or 3.
+            normals: ``(N, dim)`` unit outward normals (zero rows inside) or None.
+            tags: ``(N,)`` integer codes, named by ``tag_names`` (default all "interior").
+            phase: ``(N,)`` phase ids (default 0).
+            volume: ``(N,)`` or scalar particle volumes; default ``spacing**dim``.
+            mass: ``(N,)`` masses; default ``density * volume``.
+            spacing: mean particle spacing h [m]; default estimated from the bounding box.
+            domain: bounding box and periodic axes; default the points' bounding box.
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+            raise InvalidInputError(f"points must have shape (N, 2) or (N, 3), got {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
+            raise InvalidInputError(f"points contain NaN or infinity at rows {bad[:10].tolist()}")
+        n, dim = pts.shape
+        device = resolve_device(device)
+        dtype = resolve_dtype(dtype)
+        npf = np.float64 if dtype == wp.float64 else np.float32
+        v3 = vec3_type(dtype)
+
+        def per_particle(name, a, dt, shape=(n,)):
+            a = np.asarray(a, dtype=dt)
+            if a.ndim == 0:
+                a = np.full(shape, a, dtype=dt)
+            if a.shape != shape:
+                raise InvalidInputError(f"{name} must have shape {shape}, got {a.shape}")
+            return a
+
+        domain = domain or Domain.bounding(pts)
+        if domain.dim != dim:
+            raise InvalidInputError(f"domain is {domain.dim}D but points are {dim}D")
+        if spacing is None:
+            ext = np.maximum(domain.extent3()[:dim], 0.0)
+            meas = float(np.prod(ext[ext > 0])) if np.any(ext > 0) else 0.0
+            k = int(np.count_nonzero(ext > 0))
+            spacing = (meas / max(n, 1)) ** (1.0 / k) if (n and k) else 1.0
+        spacing = float(spacing)
+        if not spacing > 0:
+            raise InvalidInputError(f"spacing must be > 0, got {spacing}")
+        if normals is not None:
+            normals = per_particle("normals", normals, np.float64, (n, dim))
+        tags = per_particle("tags", 0 if tags is None else tags, np.int32)
+        tag_names = dict(tag_names or {"interior": 0})
+        tag_names.setdefault("interior", 0)
+        unknown = set(np.unique(tags).tolist()) - set(tag_names.values())
+        if unknown:
+            raise InvalidInputError(f"tags {sorted(unknown)} have no name in tag_names {tag_names}")
+        phase = per_particle("phase", 0 if phase is None else phase, np.int32)
+        volume = per_particle("volume", spacing**dim if volume is None else volume, np.float64)
+        mass = per_particle("mass", density * volume if mass is None else mass, np.float64)
+
+        def arr(a, dt):
+            return wp.array(a, dtype=dt, device=device)
+
+        return cls(
+            dim,
+            arr(_pad3(pts).astype(npf), v3),
+            None if normals is None else arr(_pad3(normals).astype(npf), v3),
+            arr(tags, wp.int32),
+            tag_names,
+            arr(phase, wp.int32),
+            arr(volume.astype(npf), dtype),
+            arr(mass.astype(npf), dtype),
+            domain,
+            spacing,
+        )
+
+    @classmethod
+    def from_cloud(cls, cloud, *, phase=None, density=1.0, periodic=None, device=None, dtype="float32"):
+        """Build a set from a :class:`~pntwrks_warp.geometry.PointCloud`."""
+        per = periodic or (False,) * cloud.dim
+        normals = cloud.normals if np.any(cloud.tags != 0) else None
+        return cls.from_numpy(
+            cloud.points,
+            normals=normals,
+            tags=cloud.tags,
+            tag_names=cloud.tag_names,
+            phase=phase,
+            density=density,
+            spacing=cloud.spacing,
+            domain=Domain(tuple(cloud.lo), tuple(cloud.hi), per),
+            device=device,
+            dtype=dtype,
+        )
+
+    # ------------------------------------------------------------------ access
+    def __len__(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+    def add_field(self, name: str, values, dtype=None) -> wp.array:
+        """Attach a per-particle array (NumPy in original order, or a Warp array in internal
+        order) that is permuted with the particles; returns the Warp array."""
+        if name in self._core:
+            raise InvalidInputError(f"field name {name!r} is reserved")
+        if isinstance(values, wp.array):
+            a = values
+        else:
+            v = np.asarray(values)
+            if v.shape[0] != self.n:
+                raise InvalidInputError(f"field {name!r} has {v.shape[0]} rows, the set has {self.n} particles")
+            v = v[self.perm]
+            a = wp.array(v, dtype=dtype or self.dtype, device=self.device)
+        if a.shape[0] != self.n or a.device != self.device:
+            raise InvalidInputError(f"field {name!r} must have {self.n} rows on {self.device}")
+        self.fields[name] = a
+        return a
+
+    def to_original(self, values) -> np.ndarray:
+        """Return a per-particle array (Warp or NumPy, internal order) in the original order."""
+        v = values.numpy() if isinstance(values, wp.array) else np.asarray(values)
+        out = np.empty_like(v)
+        out[self.perm] = v
+        return out
+
+    def positions(self) -> np.ndarray:
+        """Positions ``(N, dim)`` float64 in the original order."""
+        return self.to_original(self.x)[:, : self.dim].astype(np.float64)
+
+    def get(self, name: str) -> np.ndarray:
+        """A core attribute or field by name, as NumPy in the original order ("x" gives (N, dim))."""
+        if name == "x":
+            return self.positions()
+        a = getattr(self, name) if name in self._core else self.fields.get(name)
+        if a is None:
+            raise InvalidInputError(f"particle set has no attribute or field {name!r}; fields: {sorted(self.fields)}")
+        out = self.to_original(a)
+        return out[:, : self.dim] if name == "normals" else out
+
+    def select(self, name: str) -> np.ndarray:
+        """Original indices of particles with tag ``name`` ("boundary" = every non-interior tag)."""
+        tags = self.to_original(self.tags)
+        if name == "boundary":
+            return np.flatnonzero(tags != self.tag_names.get("interior", 0))
+        if name not in self.tag_names:
+            raise InvalidInputError(f"unknown tag {name!r}; tags: {sorted(self.tag_names)} and 'boundary'")
+        return np.flatnonzero(tags == self.tag_names[name])
+
+    # ------------------------------------------------------------------ reordering
+    def reorder(self, order: wp.array) -> None:
+        """Permute every per-particle array so that new index k holds old index ``order[k]``."""
+        for name in self._core:
+            a = getattr(self, name)
+            if a is not None:
+                setattr(self, name, _gather(a, order))
+        for name, a in self.fields.items():
+            self.fields[name] = _gather(a, order)
+        self.perm_wp = _gather(self.perm_wp, order)
+        self._perm_np = None
+        self.n_reorders += 1
+
+    @property
+    def perm(self) -> np.ndarray:
+        """Internal index -> original index (NumPy copy of ``perm_wp``, cached until a reorder)."""
+        if self._perm_np is None:
+            self._perm_np = self.perm_wp.numpy().astype(np.int64)
+        return self._perm_np
+
+
+def _gather(a: wp.array, order: wp.array) -> wp.array:
+    out = wp.empty_like(a)
+    wp.copy(out, a[order])
+    return out

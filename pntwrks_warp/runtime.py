@@ -1,0 +1,135 @@
+"""Warp start-up, device and dtype resolution, and launches split over CPU threads.
+
+Warp's CPU backend runs one launch on one thread, and a launch releases the GIL. Kernels that
+loop over particles take ``start`` as their first argument, so :func:`launch` can run a
+launch as a few contiguous ranges from a thread pool on the CPU (one launch on CUDA).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import warp as wp
+
+from .errors import DeviceError, InvalidInputError
+
+__all__ = [
+    "init",
+    "resolve_device",
+    "resolve_dtype",
+    "vec3_type",
+    "cpu_threads",
+    "launch",
+    "scalar",
+]
+
+_init_lock = threading.Lock()
+_initialised = False
+
+
+def init() -> None:
+    """Initialise Warp once: no backward pass (halves compile time), quiet banner."""
+    global _initialised
+    with _init_lock:
+        if _initialised:
+            return
+        wp.config.enable_backward = False
+        wp.config.log_level = wp.LOG_INFO if os.environ.get("PNTWRKS_VERBOSE") else wp.LOG_WARNING
+        wp.init()
+        _initialised = True
+
+
+def resolve_device(device=None) -> wp.Device:
+    """Return a Warp device; ``None`` means CUDA when present, else the CPU."""
+    init()
+    if isinstance(device, wp.Device):
+        return device
+    names = [str(d) for d in wp.get_devices()]
+    if device is None:
+        return wp.get_device("cuda:0" if "cuda:0" in names else "cpu")
+    name = str(device)
+    if name == "cuda":
+        name = "cuda:0"
+    if name not in names:
+        raise DeviceError(f"device {device!r} is not available; available devices: {', '.join(names)}")
+    return wp.get_device(name)
+
+
+_DTYPES = {"float32": wp.float32, "float64": wp.float64}
+
+
+def resolve_dtype(dtype="float32"):
+    """Map ``'float32' | 'float64'`` (or the Warp/NumPy type) to the Warp scalar type."""
+    if dtype in (wp.float32, wp.float64):
+        return dtype
+    key = np.dtype(dtype).name if not isinstance(dtype, str) else dtype
+    if key not in _DTYPES:
+        raise InvalidInputError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+    return _DTYPES[key]
+
+
+def vec3_type(dtype):
+    return wp.vec3d if resolve_dtype(dtype) == wp.float64 else wp.vec3f
+
+
+def scalar(dtype, value):
+    """Wrap a Python number in the Warp scalar type (an unwrapped float would bind as float32)."""
+    return resolve_dtype(dtype)(value)
+
+
+def cpu_threads() -> int:
+    """Threads used for CPU launches: ``PNTWRKS_CPU_THREADS`` or the cores this process may use."""
+    env = os.environ.get("PNTWRKS_CPU_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+_loaded: set = set()
+_MIN_SPLIT = 2048  # below this a launch is cheaper than a thread hand-off
+
+
+def _get_pool(n: int) -> ThreadPoolExecutor:
+    global _pool, _pool_size
+    if _pool is None or _pool_size != n:
+        _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="pntwrks-cpu")
+        _pool_size = n
+    return _pool
+
+
+def launch(kernel, n: int, inputs: list, device, threads: int | None = None) -> None:
+    """Launch ``kernel(start, *inputs)`` over ``n`` items.
+
+    On the CPU the range is cut into one contiguous chunk per thread, launched concurrently;
+    on CUDA it is one launch (and can be captured in a graph). Kernels must write disjoint
+    items per ``i`` or use atomics.
+    """
+    device = resolve_device(device)
+    if n <= 0:
+        return
+    nthreads = cpu_threads() if threads is None else threads
+    if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT:
+        wp.launch(kernel, dim=n, inputs=[0, *inputs], device=device)
+        return
+    key = (id(kernel), str(device))
+    if key not in _loaded:
+        # Compile/load on this thread first: concurrent first launches would race on the module.
+        kernel.module.load(device)
+        _loaded.add(key)
+    bounds = np.linspace(0, n, nthreads + 1).astype(np.int64)
+    pool = _get_pool(nthreads)
+    futures = [
+        pool.submit(wp.launch, kernel, dim=int(b - a), inputs=[int(a), *inputs], device=device)
+        for a, b in zip(bounds[:-1], bounds[1:])
+        if b > a
+    ]
+    for f in futures:
+        f.result()
