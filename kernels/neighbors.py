@@ -121,10 +121,14 @@ def max_displacement_sq(
     period: Any,
     out: wp.array(dtype=Any),
 ):
-    """``out[0] = max_i |x_i - x0_i|^2`` (minimum image), for the Verlet-skin test."""
+    """``out[0] = max_i |x_i - x0_i|^2`` (minimum image), for the Verlet-skin test; a NaN
+    position gives infinity (max() would skip it) so the host can name it."""
     i = wp.tid() + start
     d = min_image(x[i] - x0[i], period)
-    wp.atomic_max(out, 0, wp.dot(d, d))
+    dd = wp.dot(d, d)
+    if not wp.isfinite(dd):
+        dd = type(dd)(wp.inf)
+    wp.atomic_max(out, 0, dd)
 
 
 overload_float(

@@ -22,7 +22,13 @@ import os
 import numpy as np
 import warp as wp
 
-from .errors import InvalidInputError, NeighborError, NeighborOverflowError, TooFewNeighborsError
+from .errors import (
+    InvalidInputError,
+    NeighborError,
+    NeighborOverflowError,
+    NonFiniteError,
+    TooFewNeighborsError,
+)
 from .kernels import neighbors as K
 from .particles import ParticleSet
 from .runtime import launch, scalar
@@ -258,8 +264,15 @@ class NeighborList:
         if self._x_build is None or self._x_build.shape[0] != self.particles.n:
             self.build()
             return True
-        if self.skin > 0 and self.max_displacement() <= 0.5 * self.skin:
-            return False
+        if self.skin > 0:
+            moved = self.max_displacement()
+            if not math.isfinite(moved):
+                raise NonFiniteError(
+                    "particle positions became NaN or infinite since the last neighbour build "
+                    "(likely cause: a time step beyond the stability limit, or a NaN velocity)"
+                )
+            if moved <= 0.5 * self.skin:
+                return False
         self.build()
         return True
 

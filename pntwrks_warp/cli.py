@@ -1,0 +1,107 @@
+"""The ``pntwrks`` command line.
+
+    pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64]
+    pntwrks run --restart OUT/run.h5
+    pntwrks validate SCENE
+    pntwrks scenes
+    pntwrks info
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from . import __version__
+from .errors import PntwrksError
+
+__all__ = ["main"]
+
+
+def _cmd_run(args) -> int:
+    from .scene import load_scene
+    from .simulation import Simulation
+
+    if args.restart:
+        sim = Simulation.restart(args.restart, device=args.device, progress=not args.quiet)
+        run = sim.resume
+    else:
+        scene = load_scene(args.scene)
+        if args.max_steps is not None:
+            scene.time.max_steps = args.max_steps
+        sim = Simulation(scene, device=args.device, dtype=args.dtype, out=args.out, progress=not args.quiet)
+        run = sim.run
+    p = sim.particles
+    print(f"pntwrks {__version__}: scene {sim.scene.scene.name!r}, {p.n} particles ({p.dim}D, "
+          f"{sim.scene.scene.dtype}) on {sim.device}, dt = {sim.dt:.4g} s, output in {sim.out_dir}", file=sys.stderr)
+    summary = run()
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    print(f"{args.scene}: valid ({scene.scene.model}, {scene.scene.dim}D, {scene.scene.dtype})")
+    return 0
+
+
+def _cmd_scenes(args) -> int:
+    from .scene import DEFAULT_SCENE, builtin_scenes
+
+    for name, path in sorted(builtin_scenes().items()):
+        print(f"{name}{' (default)' if name == DEFAULT_SCENE else ''}: {path}")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .runtime import cpu_threads, init
+
+    init()
+    import warp as wp
+
+    print(f"pntwrks_warp {__version__}")
+    print(f"warp {wp.__version__}")
+    for d in wp.get_devices():
+        extra = ""
+        if d.is_cuda:
+            extra = f", {d.total_memory / 2**30:.1f} GiB, sm_{d.arch}"
+        print(f"device {d}: {d.name}{extra}")
+    print(f"cpu threads used for CPU launches: {cpu_threads()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pntwrks", description="Meshfree PDE solvers on points and particles (NVIDIA Warp)")
+    ap.add_argument("--version", action="version", version=f"pntwrks_warp {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a scene (default: the built-in default scene)")
+    run.add_argument("scene", nargs="?", default=None, help="scene TOML file or built-in scene name")
+    run.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the scene's, else CUDA if present)")
+    run.add_argument("--out", default=None, help="output folder (default: the scene's output.dir)")
+    run.add_argument("--dtype", default=None, choices=("float32", "float64"), help="override the scene's precision")
+    run.add_argument("--restart", default=None, metavar="RUN_H5", help="continue a run from the last frame of its HDF5 file")
+    run.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
+    val = sub.add_parser("validate", help="check a scene file without running it")
+    val.add_argument("scene")
+    val.set_defaults(func=_cmd_validate)
+    sub.add_parser("scenes", help="list the built-in scenes").set_defaults(func=_cmd_scenes)
+    sub.add_parser("info", help="Warp version and devices").set_defaults(func=_cmd_info)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PntwrksError as e:
+        print(f"pntwrks: error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""Passive two-phase tracer particles carried by a prescribed velocity field.
+
+The particles carry a phase id; the optional ``color`` output is the normalised (Shepard)
+cubic-spline average of the phase over the neighbours, an interface indicator in [0, 1] that
+is the only part of the model needing neighbour lists, so they exist only when it is asked for
+and are updated only when a frame is written.
+For the time-reversed fields (single vortex, 3D deformation) every particle returns to its start
+at t = T; :meth:`ModelTracers.summary` reports how far they land from it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..errors import InvalidSceneError
+from ..kernels import advect as KA
+from ..kernels import smoothing as KS
+from ..motion import Advection
+from ..neighbors import NeighborList
+from ..particles import ParticleSet
+from ..runtime import launch, scalar
+
+__all__ = ["ModelTracers"]
+
+_X0 = "_x0"
+
+
+class ModelTracers:
+    """Tracers moved by ``scene.motion``; outputs ``phase``, ``color``, ``velocity``, ``speed``,
+    ``displacement`` (distance from the start position), ``tags``."""
+
+    output_fields = ("phase", "color", "velocity", "speed", "displacement", "tags")
+    state_fields = ("phase", "_velocity_prev", _X0)
+
+    def __init__(self, scene, particles: ParticleSet):
+        self.scene = scene
+        self.particles = particles
+        for name in scene.output.fields:
+            if name not in self.output_fields:
+                raise InvalidSceneError(
+                    f"output.fields: the tracers model has no field {name!r}; it has {', '.join(self.output_fields)}"
+                )
+        m = scene.motion
+        if m.velocity == "single_vortex":
+            velocity = KA.single_vortex(m.period)
+        elif m.velocity == "deformation_3d":
+            velocity = KA.deformation_3d(m.period)
+        else:
+            c = m.center or [0.5 * (l + h) for l, h in zip(scene.domain.lo, scene.domain.hi)]
+            velocity = KA.rigid_rotation(m.omega, c[0], c[1])
+        h = particles.spacing
+        self.neighbors = None
+        if "color" in scene.output.fields:
+            nb = scene.neighbors
+            self.neighbors = NeighborList(
+                particles, nb.support * h, skin=nb.skin * h, min_neighbors=nb.min_neighbors, reorder=nb.reorder
+            )
+        if _X0 not in particles.fields:
+            particles.add_field(_X0, wp.clone(particles.x))
+        # The lists serve only the colour output, so they are brought up to date (skin check,
+        # rebuild if needed) when a frame asks for it, not after every step.
+        self.advection = Advection(particles, velocity, scheme=m.scheme)
+
+    @property
+    def t(self) -> float:
+        return self.advection.t
+
+    def max_speed(self) -> float:
+        """Largest particle speed now [m/s] (for the CFL time step)."""
+        v = self.advection.velocity().numpy()
+        return float(np.sqrt((v * v).sum(axis=1)).max()) if len(v) else 0.0
+
+    def step(self, dt: float) -> None:
+        self.advection.step(dt)
+
+    def output(self, names) -> dict:
+        """Requested fields as NumPy arrays in the original particle order."""
+        p = self.particles
+        out = {}
+        v = None
+        for name in names:
+            if name == "phase":
+                out[name] = p.get("phase")
+            elif name == "tags":
+                out[name] = p.get("tags")
+            elif name == "color":
+                out[name] = p.to_original(self._color())
+            elif name in ("velocity", "speed"):
+                if v is None:
+                    v = p.to_original(self.advection.velocity())[:, : p.dim]
+                out[name] = v if name == "velocity" else np.linalg.norm(v, axis=1)
+            elif name == "displacement":
+                out[name] = np.linalg.norm(self._displacement(), axis=1)
+            elif name in p.fields:  # restart state
+                out[name] = p.to_original(p.fields[name])
+        return out
+
+    def _displacement(self) -> np.ndarray:
+        p = self.particles
+        return p.positions() - p.get(_X0)[:, : p.dim]
+
+    def _color(self) -> wp.array:
+        p, nl = self.particles, self.neighbors
+        nl.update()
+        phase = wp.array(p.phase.numpy().astype(np.float64 if p.dtype == wp.float64 else np.float32),
+                         dtype=p.dtype, device=p.device)
+        out = wp.empty_like(phase)
+        launch(KS.shepard_average, p.n,
+               [nl.offsets, nl.indices, p.x, nl._period_wp, scalar(p.dtype, nl.radius), p.dim, phase, out],
+               p.device)
+        return out
+
+    def load_state(self, fields: dict, t: float, dt: float, steps: int) -> None:
+        """Restore restart state (original order) written by :meth:`output` of ``state_fields``."""
+        p = self.particles
+        for name in self.state_fields:
+            if name not in fields:
+                continue
+            values = np.asarray(fields[name])
+            if name == "phase":
+                p.phase.assign(values[p.perm].astype(np.int32))
+                continue
+            pad = np.zeros((len(values), 3))
+            pad[:, : values.shape[1]] = values
+            p.fields[name].assign(pad[p.perm].astype(np.float64 if p.dtype == wp.float64 else np.float32))
+        exact = "_velocity_prev" in fields
+        self.advection.resume(t, dt if exact else None, steps)
+
+    def summary(self) -> dict:
+        """Return-to-start error: at t = T of a time-reversed flow every particle is home."""
+        d = np.linalg.norm(self._displacement(), axis=1)
+        phase = self.particles.get("phase")
+        out = {
+            "return_error_max": float(d.max()) if d.size else 0.0,
+            "return_error_mean": float(d.mean()) if d.size else 0.0,
+            "return_error_rms": float(np.sqrt((d * d).mean())) if d.size else 0.0,
+            "return_error_max_over_spacing": float(d.max() / self.particles.spacing) if d.size else 0.0,
+            "particles": int(d.size),
+            "phase_counts": {int(k): int(v) for k, v in zip(*np.unique(phase, return_counts=True))},
+        }
+        if self.neighbors is not None:
+            out["neighbor_builds"] = self.neighbors.n_builds
+        return out

@@ -1,0 +1,227 @@
+"""Scenes: TOML files validated into dataclasses.
+
+A scene file has one table per section below; every key is optional except where marked, and
+an unknown key, a wrong type or an out-of-range value raises :class:`InvalidSceneError` naming
+the key (``particles.spacing``) and, for a misspelt key, the nearest valid one. Lengths are in
+metres, times in seconds; ``support`` and ``skin`` are multiples of the particle spacing.
+
+Example (the built-in default, ``pntwrks_warp/scenes/vortex2d.toml``)::
+
+    [scene]
+    name = "two-phase single vortex"
+    model = "tracers"
+    dim = 2
+    [domain]
+    lo = [0.0, 0.0]
+    hi = [1.0, 1.0]
+    [particles]
+    method = "jittered"
+    spacing = 0.0025
+    ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Optional
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from .config import from_dict, spec
+from .errors import InvalidSceneError
+
+__all__ = [
+    "Scene",
+    "SceneInfo",
+    "DomainSpec",
+    "ParticlesSpec",
+    "PhaseRegion",
+    "NeighborsSpec",
+    "MotionSpec",
+    "TimeSpec",
+    "OutputSpec",
+    "load_scene",
+    "parse_scene",
+    "builtin_scenes",
+    "DEFAULT_SCENE",
+]
+
+DEFAULT_SCENE = "vortex2d"
+MODELS = ("tracers",)
+VELOCITY_FIELDS = ("single_vortex", "deformation_3d", "rigid_rotation")
+
+
+@dataclass
+class SceneInfo:
+    name: str = spec("unnamed", doc="human-readable name, stored in the outputs")
+    model: str = spec("tracers", choices=MODELS, doc="the model (PDE) the scene runs")
+    dim: int = spec(2, choices=(2, 3), doc="spatial dimension")
+    dtype: str = spec("float32", choices=("float32", "float64"), doc="precision of positions and fields")
+    device: str = spec("auto", doc="'auto' (CUDA when present), 'cpu' or 'cuda:N'")
+    seed: int = spec(0, min=0, doc="seed of every random draw (jitter, scattered points)")
+
+
+@dataclass
+class DomainSpec:
+    lo: list[float] = spec(factory=lambda: [0.0, 0.0, 0.0], length=(2, 3), doc="lower corner [m]")
+    hi: list[float] = spec(factory=lambda: [1.0, 1.0, 1.0], length=(2, 3), doc="upper corner [m]")
+    periodic: Optional[list[bool]] = spec(None, length=(2, 3), doc="per axis: wraps around")
+
+
+@dataclass
+class ParticlesSpec:
+    shape: str = spec("box", choices=("box", "ball"), doc="filled region: the domain box or a ball")
+    center: Optional[list[float]] = spec(None, length=(2, 3), doc="ball centre [m]")
+    radius: Optional[float] = spec(None, gt=0.0, doc="ball radius [m]")
+    method: str = spec("jittered", choices=("lattice", "jittered", "scattered"), doc="point generator")
+    spacing: float = spec(0.01, gt=0.0, doc="mean particle spacing h [m]")
+    jitter: float = spec(0.25, min=0.0, max=0.5, doc="jitter amplitude, in units of h")
+    boundary: bool = spec(False, doc="add boundary points with outward normals")
+    density: float = spec(1.0, gt=0.0, doc="mass density [kg/m^dim]: mass = density * volume")
+
+
+@dataclass
+class PhaseRegion:
+    phase: int = spec(1, min=0, doc="phase id given to particles inside the region")
+    shape: str = spec("ball", choices=("ball", "box"), doc="region shape")
+    center: Optional[list[float]] = spec(None, length=(2, 3), doc="ball centre [m]")
+    radius: Optional[float] = spec(None, gt=0.0, doc="ball radius [m]")
+    lo: Optional[list[float]] = spec(None, length=(2, 3), doc="box lower corner [m]")
+    hi: Optional[list[float]] = spec(None, length=(2, 3), doc="box upper corner [m]")
+
+    def validate(self, where):
+        need = ("center", "radius") if self.shape == "ball" else ("lo", "hi")
+        for k in need:
+            if getattr(self, k) is None:
+                raise InvalidSceneError(f"{where}: a {self.shape} region needs '{k}'")
+
+
+@dataclass
+class NeighborsSpec:
+    support: float = spec(2.0, gt=0.0, doc="support radius, in units of the spacing h")
+    skin: float = spec(0.5, min=0.0, doc="Verlet skin, in units of h: lists rebuilt after skin/2 moves")
+    reorder: bool = spec(True, doc="sort particles by hash-grid cell at each rebuild")
+    min_neighbors: int = spec(0, min=0, doc="error if a particle has fewer neighbours")
+
+
+@dataclass
+class MotionSpec:
+    velocity: str = spec("single_vortex", choices=VELOCITY_FIELDS, doc="built-in velocity field")
+    period: float = spec(8.0, gt=0.0, doc="reversal period T of the vortex/deformation fields [s]")
+    omega: float = spec(1.0, doc="angular velocity of rigid_rotation [rad/s]")
+    center: Optional[list[float]] = spec(None, length=(2, 3), doc="rotation centre of rigid_rotation [m]")
+    scheme: str = spec("ab2", choices=("euler", "ab2"), doc="time integrator of the positions")
+
+
+@dataclass
+class TimeSpec:
+    t_end: float = spec(1.0, gt=0.0, doc="end time [s]")
+    dt: Optional[float] = spec(None, gt=0.0, doc="time step [s]; default from the CFL number")
+    cfl: float = spec(0.25, gt=0.0, max=1.0, doc="CFL number: dt <= cfl * h / max|v|")
+    max_steps: Optional[int] = spec(None, min=1, doc="stop after this many steps (smoke tests)")
+
+
+@dataclass
+class OutputSpec:
+    dir: str = spec("out", doc="output folder (the CLI's --out overrides it)")
+    hdf5: bool = spec(True, doc="write run.h5 (+ run.xdmf for ParaView)")
+    usd: bool = spec(True, doc="write run.usd (UsdGeom.Points, time-sampled)")
+    frames: int = spec(50, min=1, doc="frames written after the initial one, evenly spaced in time")
+    fields: list[str] = spec(factory=lambda: ["phase"], doc="per-particle fields to write")
+    color_by: Optional[str] = spec(None, doc="field coloured into USD displayColor")
+    colormap: str = spec("viridis", choices=("viridis", "coolwarm", "gray"), doc="colormap of color_by")
+    width: Optional[float] = spec(None, gt=0.0, doc="USD point width [m]; default the spacing")
+    restart_data: bool = spec(True, doc="also store in the HDF5 frames the state an exact restart needs")
+    usd_save_every: int = spec(
+        20, min=1, doc="save the USD layer every this many frames: each save rewrites the whole file, so "
+        "saving every frame costs time quadratic in the frame count; HDF5 keeps every frame and a restart "
+        "rebuilds the USD from it")
+
+
+@dataclass
+class Scene:
+    """A whole scene; sections as in the module docstring. ``source`` is the TOML text."""
+
+    scene: SceneInfo = spec(factory=SceneInfo)
+    domain: DomainSpec = spec(factory=DomainSpec)
+    particles: ParticlesSpec = spec(factory=ParticlesSpec)
+    phases: list[PhaseRegion] = spec(factory=list)
+    neighbors: NeighborsSpec = spec(factory=NeighborsSpec)
+    motion: MotionSpec = spec(factory=MotionSpec)
+    time: TimeSpec = spec(factory=TimeSpec)
+    output: OutputSpec = spec(factory=OutputSpec)
+    source: str = dataclasses.field(default="", init=False, repr=False, metadata={"doc": "scene text"})
+
+    def validate(self, where=""):
+        d = self.scene.dim
+        checks = [("domain.lo", self.domain.lo), ("domain.hi", self.domain.hi), ("domain.periodic", self.domain.periodic),
+                  ("particles.center", self.particles.center), ("motion.center", self.motion.center)]
+        for k, r in enumerate(self.phases):
+            checks += [(f"phases[{k}].center", r.center), (f"phases[{k}].lo", r.lo), (f"phases[{k}].hi", r.hi)]
+        for key, v in checks:
+            if v is not None and len(v) != d:
+                raise InvalidSceneError(f"{key}: expected {d} entries for a {d}D scene, got {len(v)}")
+        if self.domain.periodic is None:
+            self.domain.periodic = [False] * d
+        for a, (l, h) in enumerate(zip(self.domain.lo, self.domain.hi)):
+            if not h > l:
+                raise InvalidSceneError(f"domain.hi[{a}] = {h} must be greater than domain.lo[{a}] = {l}")
+        p = self.particles
+        if p.shape == "ball" and (p.center is None or p.radius is None):
+            raise InvalidSceneError("particles: shape = 'ball' needs 'center' and 'radius'")
+        ext = min(h - l for l, h in zip(self.domain.lo, self.domain.hi))
+        if p.spacing > ext / 2:
+            raise InvalidSceneError(f"particles.spacing = {p.spacing} is larger than half the domain's smallest side {ext}")
+        n_est = 1.0
+        for l, h in zip(self.domain.lo, self.domain.hi):
+            n_est *= (h - l) / p.spacing
+        if n_est > 2e8:
+            raise InvalidSceneError(f"particles.spacing = {p.spacing} would make about {n_est:.3g} particles (limit 2e8)")
+        if self.motion.velocity == "deformation_3d" and d != 3:
+            raise InvalidSceneError("motion.velocity = 'deformation_3d' needs scene.dim = 3")
+        if self.motion.velocity == "single_vortex" and d != 2:
+            raise InvalidSceneError("motion.velocity = 'single_vortex' needs scene.dim = 2 (use 'deformation_3d' in 3D)")
+        if self.scene.device != "auto" and not (self.scene.device == "cpu" or self.scene.device.startswith("cuda")):
+            raise InvalidSceneError(f"scene.device: {self.scene.device!r} is not 'auto', 'cpu' or 'cuda:N'")
+        if self.output.color_by is not None and self.output.color_by not in self.output.fields:
+            raise InvalidSceneError(
+                f"output.color_by = {self.output.color_by!r} must be one of output.fields {self.output.fields}"
+            )
+
+
+def parse_scene(text: str, name: str = "<scene>") -> Scene:
+    """Parse and validate TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InvalidSceneError(f"{name}: not valid TOML: {e}") from e
+    scene = from_dict(Scene, data)
+    scene.source = text
+    return scene
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """Scenes shipped with the package, by name."""
+    root = resources.files("pntwrks_warp.scenes")
+    return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def load_scene(path_or_name: str | Path | None = None) -> Scene:
+    """Load a scene file, or a built-in scene by name (default: :data:`DEFAULT_SCENE`)."""
+    key = DEFAULT_SCENE if path_or_name is None else str(path_or_name)
+    path = Path(key)
+    if not path.exists():
+        builtins = builtin_scenes()
+        if key in builtins:
+            path = builtins[key]
+        else:
+            raise InvalidSceneError(
+                f"scene {key!r} is neither a file nor a built-in scene (built-ins: {', '.join(sorted(builtins))})"
+            )
+    return parse_scene(path.read_text(), str(path))

@@ -1,0 +1,252 @@
+"""Run a scene: build the particles and the model, step in time, write HDF5/USD frames.
+
+Time stepping: ``output.frames`` frames are evenly spaced over ``[0, t_end]``; each frame
+interval holds a whole number of equal steps (so AB2 never changes its step), the step being
+the largest that keeps ``dt <= cfl * h / max|v|`` (or the scene's ``time.dt``, refused if it
+breaks that limit).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import InvalidSceneError, NonFiniteError, StabilityError
+from .geometry import Ball, Box, generate
+from .models import MODELS
+from .particles import Domain, ParticleSet
+from .progress import Progress
+from .runtime import resolve_device
+from .scene import Scene, load_scene, parse_scene
+from .writers import WriterHDF5, WriterUSD, read_frame
+
+__all__ = ["Simulation", "build_particles"]
+
+
+def _phase_of(points: np.ndarray, scene: Scene) -> np.ndarray:
+    phase = np.zeros(len(points), dtype=np.int32)
+    for r in scene.phases:  # later regions win
+        if r.shape == "ball":
+            inside = np.linalg.norm(points - np.asarray(r.center), axis=1) <= r.radius
+        else:
+            inside = np.all((points >= np.asarray(r.lo)) & (points <= np.asarray(r.hi)), axis=1)
+        phase[inside] = r.phase
+    return phase
+
+
+def build_particles(scene: Scene, device, dtype) -> ParticleSet:
+    """Generate the scene's particles (positions, normals, tags, phase) on ``device``."""
+    p, d = scene.particles, scene.domain
+    shape = Box(d.lo, d.hi) if p.shape == "box" else Ball(p.center, p.radius)
+    cloud = generate(shape, p.spacing, method=p.method, boundary=p.boundary, jitter=p.jitter, seed=scene.scene.seed)
+    return ParticleSet.from_numpy(
+        cloud.points,
+        normals=cloud.normals if p.boundary else None,
+        tags=cloud.tags,
+        tag_names=cloud.tag_names,
+        phase=_phase_of(cloud.points, scene),
+        density=p.density,
+        spacing=p.spacing,
+        domain=Domain(tuple(d.lo), tuple(d.hi), tuple(d.periodic)),
+        device=device,
+        dtype=dtype,
+    )
+
+
+class Simulation:
+    """A scene ready to run.
+
+    Args:
+        scene: a :class:`Scene`, a path to a TOML file or a built-in scene name.
+        device: overrides ``scene.device`` ('cpu', 'cuda:0').
+        dtype: overrides ``scene.dtype``.
+        out: overrides ``output.dir``.
+        progress: draw the progress bar on stderr.
+    """
+
+    def __init__(self, scene, *, device=None, dtype=None, out=None, progress: bool = True, _particles=None):
+        if not isinstance(scene, Scene):
+            scene = load_scene(scene)
+        self.scene = scene
+        if dtype is not None:
+            scene.scene.dtype = str(dtype)
+        if scene.scene.dtype not in ("float32", "float64"):
+            raise InvalidSceneError(f"scene.dtype: {scene.scene.dtype!r} is not 'float32' or 'float64'")
+        dev = device if device is not None else (None if scene.scene.device == "auto" else scene.scene.device)
+        self.device = resolve_device(dev)
+        self.out_dir = Path(out if out is not None else scene.output.dir)
+        self.progress_enabled = progress
+        self.particles = _particles or build_particles(scene, self.device, scene.scene.dtype)
+        self.model = MODELS[scene.scene.model](scene, self.particles)
+        self.step_index = 0
+        self.frame_index = 0
+        self._writers = []
+        self._dt = self._choose_dt()
+
+    # ------------------------------------------------------------------ time step
+    def _choose_dt(self) -> float:
+        ts = self.scene.time
+        frame_dt = ts.t_end / self.scene.output.frames
+        vmax = self.model.max_speed()
+        limit = ts.cfl * self.particles.spacing / vmax if vmax > 0 else math.inf
+        if ts.dt is not None and ts.dt > limit * (1 + 1e-12):
+            raise StabilityError(
+                f"time.dt = {ts.dt:g} s breaks the CFL limit: max|v| = {vmax:g} m/s, spacing h = "
+                f"{self.particles.spacing:g} m, cfl = {ts.cfl:g} allow dt <= {limit:g} s"
+            )
+        target = min(ts.dt if ts.dt is not None else limit, frame_dt)
+        self.steps_per_frame = max(1, math.ceil(frame_dt / target - 1e-9))
+        return frame_dt / self.steps_per_frame
+
+    @property
+    def dt(self) -> float:
+        return self._dt
+
+    # ------------------------------------------------------------------ output
+    def _metadata(self) -> dict:
+        return {
+            "scene": self.scene.scene.name,
+            "scene_toml": self.scene.source,
+            "model": self.scene.scene.model,
+            "version": __version__,
+            "device": str(self.device),
+            "dtype": self.scene.scene.dtype,
+            "dt": self._dt,
+            "spacing": self.particles.spacing,
+        }
+
+    def _hdf5_fields(self) -> list:
+        names = list(self.scene.output.fields)
+        if self.scene.output.restart_data:
+            names += [n for n in self.model.state_fields if n not in names]
+        return names
+
+    def _open_writers(self, restart_writer=None, replay=None):
+        o = self.scene.output
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if o.hdf5:
+            self._writers.append(("hdf5", restart_writer or WriterHDF5(
+                self.out_dir / "run.h5", dim=self.particles.dim, fields=self._hdf5_fields(),
+                metadata=self._metadata())))
+        if o.usd:
+            frame_dt = self.scene.time.t_end / o.frames
+            usd_path = self.out_dir / "run.usd"
+            self._writers.append(("usd", WriterUSD(
+                usd_path, dim=self.particles.dim, fields=list(o.fields), color_by=o.color_by,
+                colormap=o.colormap, width=o.width or self.particles.spacing,
+                time_codes_per_second=1.0 / frame_dt, metadata={"scene": self.scene.scene.name},
+                save_every=o.usd_save_every)))
+            if replay is not None:  # a restart: rebuild the USD animation from the kept HDF5 frames
+                path, last = replay
+                usd = self._writers[-1][1]
+                for k in range(last + 1):
+                    f = read_frame(path, k)
+                    usd.write_frame(f.step, f.time, f.positions, {n: f.fields[n] for n in o.fields})
+
+    def _write_frame(self):
+        x = self.particles.positions()
+        if not np.all(np.isfinite(x)):
+            bad = int((~np.all(np.isfinite(x), axis=1)).sum())
+            raise NonFiniteError(
+                f"positions of {bad} particles are NaN or infinite at step {self.step_index} "
+                f"(t = {self.model.t:g} s); likely cause: a time step beyond the stability limit"
+            )
+        names = set(self.scene.output.fields)
+        for kind, _ in self._writers:
+            if kind == "hdf5":
+                names |= set(self._hdf5_fields())
+        fields = self.model.output(sorted(names))
+        for name, v in fields.items():
+            if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+                raise NonFiniteError(f"field {name!r} has NaN or infinite values at step {self.step_index}")
+        for kind, w in self._writers:
+            if kind == "hdf5":
+                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self._hdf5_fields()})
+            else:
+                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self.scene.output.fields})
+        self.frame_index += 1
+
+    def _close_writers(self):
+        for _, w in self._writers:
+            w.close()
+        self._writers = []
+
+    # ------------------------------------------------------------------ run
+    def run(self, _restart_writer=None, _replay=None) -> dict:
+        """Run to ``t_end`` (or ``max_steps``); returns the summary also written to summary.json."""
+        s = self.scene
+        total = s.output.frames * self.steps_per_frame
+        if s.time.max_steps is not None:
+            total = min(total, s.time.max_steps)
+        start_wall = time.perf_counter()
+        self._open_writers(_restart_writer, _replay)
+        bar = Progress(total, s.time.t_end, enabled=self.progress_enabled)
+        try:
+            if _restart_writer is None:
+                self._write_frame()
+            while self.step_index < total:
+                self.model.step(self._dt)
+                self.step_index += 1
+                if self.step_index % self.steps_per_frame == 0 or self.step_index == total:
+                    self._write_frame()
+                bar.update(self.step_index, self.model.t)
+            bar.close(self.model.t)
+        finally:
+            self._close_writers()
+        summary = {
+            "scene": s.scene.name,
+            "device": str(self.device),
+            "dtype": s.scene.dtype,
+            "dim": self.particles.dim,
+            "steps": self.step_index,
+            "dt": self._dt,
+            "t": self.model.t,
+            "frames_written": self.frame_index,
+            "wall_seconds": time.perf_counter() - start_wall,
+            **self.model.summary(),
+        }
+        tmp = self.out_dir / "summary.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=2))
+        os.replace(tmp, self.out_dir / "summary.json")
+        return summary
+
+    # ------------------------------------------------------------------ restart
+    @classmethod
+    def restart(cls, path, *, frame: int = -1, device=None, progress: bool = True) -> "Simulation":
+        """Continue the run stored in HDF5 file ``path`` from ``frame`` (default the last), in the
+        same folder; later frames are dropped and the USD file is rebuilt from the HDF5 frames
+        kept. With ``output.restart_data`` the continuation is exact (AB2 history restored).
+        Call :meth:`resume` to run it."""
+        path = Path(path)
+        first = read_frame(path, frame)
+        if "scene_toml" not in first.metadata or "spacing" not in first.metadata:
+            raise InvalidSceneError(f"{path} holds no pntwrks scene metadata: it cannot be restarted")
+        scene = parse_scene(str(first.metadata["scene_toml"]), str(path))
+        dev = device if device is not None else (None if scene.scene.device == "auto" else scene.scene.device)
+        dev = resolve_device(dev)
+        p = ParticleSet.from_numpy(
+            first.positions, phase=first.fields.get("phase"), spacing=float(first.metadata["spacing"]),
+            domain=Domain(tuple(scene.domain.lo), tuple(scene.domain.hi), tuple(scene.domain.periodic)),
+            device=dev, dtype=scene.scene.dtype,
+        )
+        sim = cls(scene, device=dev, out=path.parent, progress=progress, _particles=p)
+        writer, fr = WriterHDF5.open_for_restart(path, frame=frame)
+        sim.model.load_state(fr.fields, fr.time, sim._dt, fr.step)
+        sim.step_index = fr.step
+        sim.frame_index = fr.index + 1
+        sim._restart = (writer, path, fr.index)
+        return sim
+
+    def resume(self) -> dict:
+        """Run a simulation made by :meth:`restart` to its end."""
+        restart = getattr(self, "_restart", None)
+        if restart is None:
+            return self.run()
+        writer, path, last = restart
+        return self.run(_restart_writer=writer, _replay=(path, last))

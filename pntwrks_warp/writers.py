@@ -1,0 +1,763 @@
+"""Output writers: HDF5 (+ XDMF sidecar for ParaView) and USD (time-sampled ``UsdGeom.Points``).
+
+Writers take plain NumPy arrays (call ``.numpy()`` on Warp arrays first) and write only the
+fields they were asked for, so a scene that doesn't need a field doesn't pay for it on disk.
+
+HDF5 layout (``pntwrks_format = 1``)::
+
+    /                     attrs: pntwrks_format, dim, fields, run metadata (scene, version, ...)
+    /frames/000000        attrs: index, step, time
+    /frames/000000/positions   (N, dim)
+    /frames/000000/<field>     (N,) or (N, k)
+
+Every frame is flushed as soon as it is written and the XDMF sidecar is replaced atomically, so
+an interrupted run keeps every finished frame and ParaView can open the series at any moment.
+Files are opened without HDF5 file locking so a viewer or :func:`read_frame` can read them
+while a run is still writing.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+from xml.sax.saxutils import escape, quoteattr
+
+import h5py
+import numpy as np
+
+from .colormaps import COLORMAPS
+from .colormaps import colormap as apply_colormap
+from .errors import InvalidInputError, OutputError
+
+__all__ = ["FORMAT_VERSION", "Frame", "WriterHDF5", "WriterUSD", "list_frames", "read_frame"]
+
+#: Version of the HDF5 layout, stored as the root attribute ``pntwrks_format``.
+FORMAT_VERSION = 1
+
+_FRAMES = "frames"
+_FRAME_ATTRS = ("index", "step", "time")  # written last: their presence marks a complete frame
+_OWNED_ATTRS = ("pntwrks_format", "fields")  # root attributes the writer owns (plus "dim")
+
+
+# ----------------------------------------------------------------------------------- validation
+
+
+def _check_dim(dim) -> int:
+    if isinstance(dim, bool) or dim not in (2, 3):
+        raise InvalidInputError(f"dim must be 2 or 3, got {dim!r}")
+    return int(dim)
+
+
+def _check_names(fields, writer: str) -> tuple[str, ...]:
+    if isinstance(fields, str):
+        raise InvalidInputError(f"{writer}: fields must be a sequence of names, got the string {fields!r}")
+    names = tuple(fields)
+    for name in names:
+        if not isinstance(name, str) or not name or "/" in name or name == "positions":
+            raise InvalidInputError(
+                f"{writer}: invalid field name {name!r} (non-empty, no '/', not 'positions')")
+    if len(set(names)) != len(names):
+        raise InvalidInputError(f"{writer}: duplicate field names in {list(names)}")
+    return names
+
+
+def _check_step_time(step, time) -> tuple[int, float]:
+    try:
+        step = operator.index(step)
+    except TypeError:
+        raise InvalidInputError(f"step must be an integer, got {step!r}") from None
+    try:
+        time = float(time)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"time must be a real number, got {time!r}") from None
+    if not math.isfinite(time):
+        raise InvalidInputError(f"time must be finite, got {time}")
+    return step, time
+
+
+def _check_positions(positions, dim: int) -> np.ndarray:
+    pos = np.asarray(positions)
+    if pos.ndim != 2 or pos.shape[1] != dim or pos.dtype.kind not in "biuf":
+        raise InvalidInputError(
+            f"positions must be a real array of shape (N, {dim}), got shape {pos.shape} dtype {pos.dtype}")
+    return pos if pos.dtype.kind == "f" else pos.astype(np.float64)
+
+
+def _check_fields(fields: Mapping[str, Any] | None, names: Sequence[str], n: int) -> dict[str, np.ndarray]:
+    """Requested fields as arrays with first axis ``n``; extra entries are ignored on purpose."""
+    fields = {} if fields is None else fields
+    if not isinstance(fields, Mapping):
+        raise InvalidInputError(f"fields must be a dict name -> array, got {type(fields).__name__}")
+    missing = [name for name in names if name not in fields]
+    if missing:
+        raise InvalidInputError(f"missing requested field(s) {missing}; given {sorted(fields)}")
+    out = {}
+    for name in names:
+        a = np.asarray(fields[name])
+        if a.ndim not in (1, 2) or a.shape[0] != n or a.dtype.kind not in "biuf":
+            raise InvalidInputError(
+                f"field {name!r} must be a real array of shape ({n},) or ({n}, k), "
+                f"got shape {a.shape} dtype {a.dtype}"
+            )
+        out[name] = a
+    return out
+
+
+# ------------------------------------------------------------------------------------------ HDF5
+
+
+@dataclass
+class Frame:
+    """One frame read back from an HDF5 output file.
+
+    Attributes:
+        index: frame number in the file (0, 1, ...).
+        step: solver step at which the frame was written.
+        time: simulated time [s or declared dimensionless unit].
+        positions: particle positions, shape (N, dim), dtype as written.
+        fields: requested fields by name, shape (N,) or (N, k).
+        metadata: root attributes of the file (run metadata plus ``pntwrks_format``, ``dim``,
+            ``fields``).
+    """
+
+    index: int
+    step: int
+    time: float
+    positions: np.ndarray
+    fields: dict[str, np.ndarray]
+    metadata: dict[str, Any]
+
+
+def _attr_value(key: str, value):
+    """Metadata value as something h5py stores as an attribute; strings become variable-length
+    UTF-8 (stored in the global heap, so long texts such as a scene TOML fit)."""
+    if isinstance(value, (str, bool, int, float, np.generic)):
+        return value
+    if isinstance(value, (list, tuple, np.ndarray)):
+        arr = np.asarray(value)
+        if arr.dtype.kind in "biuf":
+            return arr
+        if arr.ndim == 1 and all(isinstance(v, str) for v in arr.tolist()):
+            return np.array(arr.tolist(), dtype=h5py.string_dtype())
+    raise InvalidInputError(
+        f"metadata[{key!r}] has unsupported type {type(value).__name__}; "
+        "use str, bool, int, float or a list of them"
+    )
+
+
+def _from_attr(value):
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray) and value.dtype.kind in "OSU":
+        return [v.decode() if isinstance(v, bytes) else str(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _open_read(path) -> tuple[Path, h5py.File]:
+    path = Path(path)
+    if not path.is_file():
+        raise OutputError(f"no such output file: {path}")
+    try:
+        f = h5py.File(path, "r", locking=False)
+    except OSError as e:
+        raise OutputError(f"cannot read {path} as HDF5: {e}") from e
+    version = f.attrs.get("pntwrks_format")
+    if version != FORMAT_VERSION:
+        f.close()
+        raise OutputError(
+            f"{path} is not a pntwrks_warp HDF5 file (pntwrks_format={version!r}, expected {FORMAT_VERSION})")
+    return path, f
+
+
+def _complete_frames(f: h5py.File) -> list[int]:
+    """Sorted indices of frames whose attributes were written, i.e. that were finished."""
+    frames = f.get(_FRAMES)
+    if frames is None:
+        return []
+    return sorted(int(name) for name, g in frames.items() if all(a in g.attrs for a in _FRAME_ATTRS))
+
+
+def _resolve_frame(path: Path, indices: list[int], frame) -> int:
+    try:
+        frame = operator.index(frame)
+    except TypeError:
+        raise InvalidInputError(f"frame must be an integer, got {frame!r}") from None
+    if not indices:
+        raise OutputError(f"{path} holds no frames")
+    if frame < 0 and -frame <= len(indices):
+        return indices[frame]
+    if frame >= 0 and frame in indices:
+        return frame
+    n = len(indices)
+    raise OutputError(
+        f"frame {frame} not in {path}: available frames {indices[0]}..{indices[-1]} (or -{n}..-1)")
+
+
+def list_frames(path) -> list[tuple[int, int, float]]:
+    """List the finished frames of an HDF5 output file.
+
+    Args:
+        path: file written by :class:`WriterHDF5`.
+
+    Returns:
+        ``(index, step, time)`` for every frame, in index order.
+
+    Raises:
+        OutputError: the file is missing or is not a pntwrks_warp HDF5 file.
+    """
+    _, f = _open_read(path)
+    with f:
+        out = []
+        for i in _complete_frames(f):
+            a = f[_FRAMES][f"{i:06d}"].attrs
+            out.append((int(a["index"]), int(a["step"]), float(a["time"])))
+        return out
+
+
+def read_frame(path, frame: int = -1) -> Frame:
+    """Read one frame of an HDF5 output file.
+
+    Args:
+        path: file written by :class:`WriterHDF5`.
+        frame: frame index; negative values count from the end (``-1`` is the last frame).
+
+    Returns:
+        The :class:`Frame`, with the fields listed in the file's ``fields`` attribute.
+
+    Raises:
+        OutputError: missing file, missing frame (the message gives the available range), or a
+            frame lacking a listed field.
+        InvalidInputError: ``frame`` is not an integer.
+    """
+    path, f = _open_read(path)
+    with f:
+        index = _resolve_frame(path, _complete_frames(f), frame)
+        g = f[_FRAMES][f"{index:06d}"]
+        metadata = {k: _from_attr(v) for k, v in f.attrs.items()}
+        names = metadata.get("fields", [])
+        lost = [name for name in ["positions", *names] if name not in g]
+        if lost:
+            raise OutputError(f"frame {index} of {path} lacks dataset(s) {lost}")
+        return Frame(
+            index=index,
+            step=int(g.attrs["step"]),
+            time=float(g.attrs["time"]),
+            positions=g["positions"][()],
+            fields={name: g[name][()] for name in names},
+            metadata=metadata,
+        )
+
+
+def _xdmf_item(h5name: str, dataset: str, shape: tuple[int, ...], dtype: np.dtype) -> str:
+    kind, size = dtype.kind, dtype.itemsize
+    number = {"f": "Float", "i": "Int", "u": "UInt"}[kind]
+    if size == 1:
+        number = "Char" if kind == "i" else "UChar"  # XDMF spells 8-bit integers this way
+    dims = " ".join(str(s) for s in shape)
+    return (
+        f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="{size}" Format="HDF">'
+        f"{escape(h5name)}:{escape(dataset)}</DataItem>"
+    )
+
+
+def _xdmf_grid(h5name: str, index: int, time: float, datasets: Mapping[str, Any], dim: int) -> str:
+    """XML of one frame; cached per frame so rewriting the sidecar is a string join."""
+    group = f"/{_FRAMES}/{index:06d}"
+    pos = datasets["positions"]
+    n = pos.shape[0]
+    lines = [
+        f'      <Grid Name="frame_{index:06d}" GridType="Uniform">',
+        f'        <Time Value="{time!r}"/>',
+        f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>',
+        f'        <Geometry GeometryType="{"XY" if dim == 2 else "XYZ"}">',
+        f"          {_xdmf_item(h5name, group + '/positions', pos.shape, pos.dtype)}",
+        "        </Geometry>",
+    ]
+    for name, a in datasets.items():
+        if name == "positions":
+            continue
+        kind = "Scalar" if len(a.shape) == 1 else "Vector" if a.shape[1] == 3 else "Matrix"
+        lines += [
+            f'        <Attribute Name={quoteattr(name)} AttributeType="{kind}" Center="Node">',
+            f"          {_xdmf_item(h5name, group + '/' + name, a.shape, a.dtype)}",
+            "        </Attribute>",
+        ]
+    lines.append("      </Grid>")
+    return "\n".join(lines) + "\n"
+
+
+class WriterHDF5:
+    """Write a run as one HDF5 file, one group per frame, plus an XDMF sidecar for ParaView.
+
+    Args:
+        path: output file (``.h5``); parent directories are created. The sidecar is
+            ``path.with_suffix(".xdmf")`` and refers to the HDF5 file by name, so keep them together.
+        dim: spatial dimension, 2 or 3; positions are (N, dim).
+        fields: names of the fields to write; only these are written.
+        metadata: run metadata stored as root attributes (str, bool, int, float or lists of them),
+            e.g. scene name, scene TOML text, version, device, dtype.
+        compression: ``"lzf"`` (fast, default), ``"gzip"`` (smaller, slower) or ``None``;
+            compressed datasets are chunked with the byte-shuffle filter.
+        mode: ``"w"`` truncate, ``"x"`` fail if the file exists, ``"a"`` continue an existing file
+            with the same ``dim`` and ``fields`` (created if missing).
+
+    Raises:
+        InvalidInputError: bad ``dim``, field names, metadata, compression or mode.
+        OutputError: the file cannot be created or opened, or (mode ``"a"``) has another layout.
+
+    Example:
+        >>> import numpy as np, tempfile, os
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> with WriterHDF5(path, dim=2, fields=["rho"]) as w:
+        ...     w.write_frame(0, 0.0, np.zeros((4, 2)), {"rho": np.ones(4)})
+        0
+        >>> read_frame(path).fields["rho"].tolist()
+        [1.0, 1.0, 1.0, 1.0]
+    """
+
+    def __init__(self, path, *, dim: int, fields: Sequence[str], metadata: Mapping[str, Any] | None = None,
+                 compression: str | None = "lzf", mode: str = "w"):
+        self.path = Path(path)
+        self.xdmf_path = self.path.with_suffix(".xdmf")
+        self.dim = _check_dim(dim)
+        self.fields = _check_names(fields, "WriterHDF5")
+        if compression not in ("lzf", "gzip", None):
+            raise InvalidInputError(f"compression must be 'lzf', 'gzip' or None, got {compression!r}")
+        if mode not in ("w", "x", "a"):
+            raise InvalidInputError(f"mode must be 'w', 'x' or 'a', got {mode!r}")
+        self.compression = compression
+        attrs = self._metadata_attrs(metadata or {})
+        self._grids: list[str] = []
+        self._next_index = 0
+        append = mode == "a" and self.path.exists()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            # No file locking: a viewer or read_frame may open the file while the run writes.
+            h5mode = "r+" if append else ("w" if mode == "a" else mode)
+            self._file = h5py.File(self.path, h5mode, locking=False)
+        except OSError as e:
+            raise OutputError(f"cannot open {self.path} for writing (mode {mode!r}): {e}") from e
+        if append:
+            self._check_layout()
+        else:
+            self._file.attrs["pntwrks_format"] = FORMAT_VERSION
+            self._file.attrs["dim"] = self.dim
+            self._file.attrs["fields"] = np.array(self.fields, dtype=h5py.string_dtype())
+            self._file.create_group(_FRAMES)
+        for key, value in attrs.items():
+            self._file.attrs[key] = value
+        self._load_grids()
+        self._file.flush()
+        self._write_xdmf()
+
+    def _metadata_attrs(self, metadata: Mapping[str, Any]) -> dict[str, Any]:
+        out = {}
+        for key, value in metadata.items():
+            if not isinstance(key, str) or not key:
+                raise InvalidInputError(f"metadata keys must be non-empty strings, got {key!r}")
+            if key in _OWNED_ATTRS:
+                raise InvalidInputError(f"metadata key {key!r} is reserved by the writer")
+            if key == "dim":
+                if value != self.dim:
+                    raise InvalidInputError(f"metadata['dim'] = {value!r} disagrees with dim = {self.dim}")
+                continue
+            out[key] = _attr_value(key, value)
+        return out
+
+    def _check_layout(self) -> None:
+        a = self._file.attrs
+        found = (a.get("pntwrks_format"), _from_attr(a.get("dim")), _from_attr(a.get("fields", np.array([]))))
+        expected = (FORMAT_VERSION, self.dim, list(self.fields))
+        if (found[0], found[1], list(found[2])) != expected or _FRAMES not in self._file:
+            self._file.close()
+            raise OutputError(
+                f"cannot append to {self.path}: it has pntwrks_format={found[0]!r}, dim={found[1]!r}, "
+                f"fields={found[2]!r}; the writer has format {FORMAT_VERSION}, dim={self.dim}, "
+                f"fields={list(self.fields)}"
+            )
+
+    def _load_grids(self) -> None:
+        frames = self._file[_FRAMES]
+        indices = _complete_frames(self._file)
+        self._grids = []
+        for i in indices:
+            g = frames[f"{i:06d}"]
+            datasets = {"positions": g["positions"], **{name: g[name] for name in self.fields}}
+            self._grids.append(_xdmf_grid(self.path.name, i, float(g.attrs["time"]), datasets, self.dim))
+        self._next_index = indices[-1] + 1 if indices else 0
+
+    def _truncate_after(self, index: int) -> None:
+        """Delete frames after ``index`` and unfinished ones, so a restart overwrites the tail.
+
+        HDF5 does not shrink the file; the freed space is reused by later frames only in part.
+        """
+        frames = self._file[_FRAMES]
+        complete = set(_complete_frames(self._file))
+        for name in list(frames):
+            if int(name) > index or int(name) not in complete:
+                del frames[name]
+        self._load_grids()
+        self._file.flush()
+        self._write_xdmf()
+
+    @classmethod
+    def open_for_restart(cls, path, frame: int = -1) -> tuple[WriterHDF5, Frame]:
+        """Reopen a run's file to continue it from one of its frames.
+
+        Frames after the chosen one are deleted, so the restarted run overwrites the tail; the
+        writer's next frame index follows the chosen frame. ``dim``, ``fields`` and the
+        compression are taken from the file.
+
+        Args:
+            path: file written by :class:`WriterHDF5`.
+            frame: frame to restart from; negative values count from the end.
+
+        Returns:
+            ``(writer, frame)``: an open writer and the :class:`Frame` to restart from.
+
+        Raises:
+            OutputError: missing file or frame.
+        """
+        start = read_frame(path, frame)
+        _, f = _open_read(path)
+        with f:
+            compression = f[_FRAMES][f"{start.index:06d}"]["positions"].compression
+        writer = cls(path, dim=start.metadata["dim"], fields=start.metadata.get("fields", []),
+                     compression=compression, mode="a")
+        writer._truncate_after(start.index)
+        return writer, start
+
+    @property
+    def next_index(self) -> int:
+        """Index the next written frame will get."""
+        return self._next_index
+
+    @property
+    def closed(self) -> bool:
+        return self._file is None
+
+    def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None) -> int:
+        """Write one frame and flush it to disk.
+
+        Args:
+            step: solver step number.
+            time: simulated time.
+            positions: array of shape (N, dim); N may change between frames.
+            fields: dict name -> array of shape (N,) or (N, k); every requested field must be
+                present, other entries are ignored.
+
+        Returns:
+            The index of the frame written.
+
+        Raises:
+            InvalidInputError: wrong shapes or a requested field missing (named in the message).
+            OutputError: the writer is closed.
+        """
+        if self._file is None:
+            raise OutputError(f"WriterHDF5 for {self.path} is closed")
+        step, time = _check_step_time(step, time)
+        pos = _check_positions(positions, self.dim)
+        data = {"positions": pos, **_check_fields(fields, self.fields, pos.shape[0])}
+        index = self._next_index
+        frames = self._file[_FRAMES]
+        name = f"{index:06d}"
+        if name in frames:  # an unfinished frame left by an interrupted run
+            del frames[name]
+        g = frames.create_group(name)
+        filters = {}
+        if self.compression is not None:
+            filters = {"chunks": True, "compression": self.compression, "shuffle": True}
+        for key, a in data.items():
+            # XDMF has no bool or half type: store them as uint8 / float32.
+            if a.dtype.kind == "b" or a.dtype == np.float16:
+                a = a.astype(np.uint8 if a.dtype.kind == "b" else np.float32)
+            g.create_dataset(key, data=a, **filters)
+        # Attributes last: read_frame and list_frames take their presence to mean "frame finished".
+        g.attrs["step"] = step
+        g.attrs["time"] = time
+        g.attrs["index"] = index
+        self._file.flush()
+        self._grids.append(_xdmf_grid(self.path.name, index, time, {k: g[k] for k in data}, self.dim))
+        self._next_index = index + 1
+        self._write_xdmf()
+        return index
+
+    def _write_xdmf(self) -> None:
+        text = (
+            '<?xml version="1.0" ?>\n<Xdmf Version="3.0">\n  <Domain>\n'
+            '    <Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n'
+            + "".join(self._grids)
+            + "    </Grid>\n  </Domain>\n</Xdmf>\n"
+        )
+        # Temp file then rename: a reader never sees a half-written sidecar.
+        tmp = self.xdmf_path.with_name(f"{self.xdmf_path.name}.tmp{os.getpid()}")
+        try:
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, self.xdmf_path)
+        except OSError as e:
+            raise OutputError(f"cannot write XDMF sidecar {self.xdmf_path}: {e}") from e
+
+    def close(self) -> None:
+        """Flush and close the file (idempotent)."""
+        if self._file is not None:
+            self._file.flush()
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> WriterHDF5:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ------------------------------------------------------------------------------------------- USD
+
+
+class WriterUSD:
+    """Write a run as one USD stage holding time-sampled ``UsdGeom.Points``.
+
+    Each frame sets, at time code ``time * time_codes_per_second``: ``points`` (2D positions get
+    z = 0), ``widths`` (one per particle), ``extent``, the custom ``pntwrks:step``, a primvar per
+    requested field (vertex interpolation; (N,) float -> ``float[]``, (N,) int/bool -> ``int[]``,
+    (N, 3) -> ``float3[]``, other (N, k) -> ``float[]`` with element size k; values are stored as
+    float32/int32) and, with ``color_by``, ``displayColor``.
+
+    The whole stage lives in memory until closed and every save rewrites it, so for long runs
+    raise ``save_every``.
+
+    Args:
+        path: ``.usd`` / ``.usdc`` (binary crate, recommended) or ``.usda`` (text, large and slow).
+            An existing file, or a layer with this path already open in the process, is replaced.
+        dim: spatial dimension, 2 or 3.
+        fields: names of the fields to write as primvars (valid USD identifiers).
+        color_by: field that colours the points; one of the requested fields or any other field
+            passed to every :meth:`write_frame` (e.g. ``"phase"``); (N, k) fields are coloured by
+            their Euclidean norm. None writes no ``displayColor``.
+        colormap: one of :data:`pntwrks_warp.colormaps.COLORMAPS`.
+        color_range: ``(vmin, vmax)``; None takes the finite range of the first frame, so colours
+            mean the same at every frame.
+        width: particle width used when :meth:`write_frame` gets no ``widths`` [length unit].
+        time_codes_per_second: time codes per unit of simulated time; also set as the stage's
+            timeCodesPerSecond and framesPerSecond.
+        prim_path: absolute path of the Points prim; its ancestors become Xforms and the top one
+            the default prim.
+        save_every: save the layer every this many frames (and at close), so an interrupted run
+            keeps what was saved.
+        metadata: run metadata (str, bool, int, float values) stored as the layer's customLayerData.
+
+    Raises:
+        InvalidInputError: a bad argument (named in the message).
+        OutputError: the layer cannot be created.
+    """
+
+    def __init__(self, path, *, dim: int, fields: Sequence[str], color_by: str | None = None,
+                 colormap: str = "viridis", color_range: tuple[float, float] | None = None,
+                 width: float = 0.01, time_codes_per_second: float = 24.0,
+                 prim_path: str = "/World/particles", save_every: int = 1,
+                 metadata: Mapping[str, Any] | None = None):
+        from pxr import Sdf, Tf, Usd, UsdGeom  # imported here so HDF5-only runs don't load USD
+
+        self.path = Path(path)
+        if self.path.suffix not in (".usd", ".usdc", ".usda"):
+            raise InvalidInputError(f"WriterUSD path must end in .usd, .usdc or .usda, got {str(path)!r}")
+        self.dim = _check_dim(dim)
+        self.fields = _check_names(fields, "WriterUSD")
+        bad = [name for name in self.fields if not Tf.IsValidIdentifier(name)]
+        if bad:
+            raise InvalidInputError(f"WriterUSD: field names {bad} are not valid USD identifiers")
+        if colormap not in COLORMAPS:
+            raise InvalidInputError(f"unknown colormap {colormap!r}; valid names: {', '.join(COLORMAPS)}")
+        if color_by is not None and (not isinstance(color_by, str) or not color_by):
+            raise InvalidInputError(f"color_by must be a field name or None, got {color_by!r}")
+        if color_range is not None:
+            try:
+                lo, hi = (float(v) for v in color_range)
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"color_range must be (vmin, vmax), got {color_range!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise InvalidInputError(f"color_range must be finite with vmin <= vmax, got {color_range!r}")
+            color_range = (lo, hi)
+        if not (isinstance(width, (int, float)) and math.isfinite(width) and width >= 0):
+            raise InvalidInputError(f"width must be a finite number >= 0, got {width!r}")
+        if not (isinstance(time_codes_per_second, (int, float)) and math.isfinite(time_codes_per_second)
+                and time_codes_per_second > 0):
+            raise InvalidInputError(f"time_codes_per_second must be > 0, got {time_codes_per_second!r}")
+        if isinstance(save_every, bool) or not isinstance(save_every, int) or save_every < 1:
+            raise InvalidInputError(f"save_every must be an integer >= 1, got {save_every!r}")
+        if not (isinstance(prim_path, str) and Sdf.Path.IsValidPathString(prim_path)
+                and Sdf.Path(prim_path).IsAbsolutePath() and Sdf.Path(prim_path).IsPrimPath()):
+            raise InvalidInputError(
+                f"prim_path must be an absolute prim path such as '/World/particles', got {prim_path!r}")
+        custom = {}
+        for key, value in (metadata or {}).items():
+            if not isinstance(key, str) or not isinstance(value, (str, bool, int, float)):
+                raise InvalidInputError(
+                    f"USD metadata[{key!r}] must be str, bool, int or float, got {type(value).__name__}")
+            custom[key] = value
+
+        self.color_by, self.colormap, self.color_range = color_by, colormap, color_range
+        self.width = float(width)
+        self.time_codes_per_second = float(time_codes_per_second)
+        self.save_every = save_every
+        self.frames_written = 0
+        self._last_code: float | None = None
+        self._primvars: dict[str, tuple[Any, tuple]] = {}
+
+        identifier = os.path.abspath(self.path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            # CreateNew refuses an identifier already open in this process; reuse and clear that layer.
+            layer = Sdf.Layer.Find(identifier)
+            if layer is not None:
+                layer.Clear()
+            else:
+                layer = Sdf.Layer.CreateNew(identifier)
+        except (OSError, Tf.ErrorException) as e:
+            raise OutputError(f"cannot create USD layer {self.path}: {e}") from e
+        if custom:
+            layer.customLayerData = custom
+        stage = Usd.Stage.Open(layer)
+        stage.SetTimeCodesPerSecond(self.time_codes_per_second)
+        stage.SetFramesPerSecond(self.time_codes_per_second)
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+        UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+        prefixes = Sdf.Path(prim_path).GetPrefixes()
+        for p in prefixes[:-1]:
+            UsdGeom.Xform.Define(stage, p)
+        self._points = UsdGeom.Points.Define(stage, prim_path)
+        stage.SetDefaultPrim(stage.GetPrimAtPath(prefixes[0]))
+        self._step_attr = self._points.GetPrim().CreateAttribute(
+            "pntwrks:step", Sdf.ValueTypeNames.Int64, custom=True)
+        self._color = self._points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex) if color_by else None
+        self._layer, self._stage = layer, stage
+        self._save()
+
+    @property
+    def stage(self):
+        """The ``Usd.Stage`` being written (None after close)."""
+        return self._stage
+
+    def _primvar(self, name: str, a: np.ndarray):
+        """Primvar for a field, created on first use; its type is fixed by the first frame."""
+        from pxr import Sdf, UsdGeom
+
+        sig = (a.ndim, a.shape[1] if a.ndim == 2 else 0, a.dtype.kind in "biu" and a.ndim == 1)
+        if name in self._primvars:
+            pv, first = self._primvars[name]
+            if first[:2] != sig[:2]:
+                raise InvalidInputError(
+                    f"field {name!r} changed shape from (N, {first[1]}) to {a.shape} between frames")
+            return pv, first
+        api, t, vertex = UsdGeom.PrimvarsAPI(self._points), Sdf.ValueTypeNames, UsdGeom.Tokens.vertex
+        if a.ndim == 1:
+            pv = api.CreatePrimvar(name, t.IntArray if sig[2] else t.FloatArray, vertex)
+        elif a.shape[1] == 3:
+            pv = api.CreatePrimvar(name, t.Float3Array, vertex)
+        else:
+            pv = api.CreatePrimvar(name, t.FloatArray, vertex, a.shape[1])  # element size k
+        self._primvars[name] = (pv, sig)
+        return pv, sig
+
+    def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None,
+                    widths=None) -> None:
+        """Add one frame as time samples at ``time * time_codes_per_second``.
+
+        Args:
+            step: solver step number (stored as ``pntwrks:step``).
+            time: simulated time; must increase from frame to frame.
+            positions: array of shape (N, dim).
+            fields: dict name -> array of shape (N,) or (N, k); every requested field (and
+                ``color_by``) must be present, other entries are ignored.
+            widths: None (use ``width``), a scalar, or an array of shape (N,).
+
+        Raises:
+            InvalidInputError: wrong shapes, a missing field, non-increasing time.
+            OutputError: the writer is closed or saving failed.
+        """
+        from pxr import Gf, Vt
+
+        if self._stage is None:
+            raise OutputError(f"WriterUSD for {self.path} is closed")
+        step, time = _check_step_time(step, time)
+        code = time * self.time_codes_per_second
+        if self._last_code is not None and code <= self._last_code:
+            last = self._last_code / self.time_codes_per_second
+            raise InvalidInputError(f"time must increase between frames: got {time} after {last}")
+        pos = _check_positions(positions, self.dim)
+        n = pos.shape[0]
+        data = _check_fields(fields, self.fields, n)
+        w = np.asarray(self.width if widths is None else widths, dtype=np.float64)
+        if w.ndim == 0:
+            w = np.full(n, float(w))
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise InvalidInputError(
+                f"widths must be a scalar or shape ({n},), finite and >= 0, got shape {w.shape}")
+        if self.color_by is not None:
+            if self.color_by not in (fields or {}):
+                raise InvalidInputError(
+                    f"color_by field {self.color_by!r} not among the given fields {sorted(fields or {})}")
+            c = np.asarray(fields[self.color_by])
+            if c.ndim not in (1, 2) or c.shape[0] != n or c.dtype.kind not in "biuf":
+                raise InvalidInputError(
+                    f"color_by field {self.color_by!r} must have shape ({n},) or ({n}, k), got {c.shape}")
+            c = np.linalg.norm(c.astype(np.float64), axis=1) if c.ndim == 2 else c.astype(np.float64)
+        for name, a in data.items():
+            if a.dtype.kind in "biu" and a.ndim == 1 and a.size and (a.min() < -2**31 or a.max() >= 2**31):
+                raise InvalidInputError(f"field {name!r} has integers outside the int32 range USD stores")
+
+        p3 = np.zeros((n, 3), dtype=np.float32)
+        p3[:, : self.dim] = pos
+        self._points.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(p3), code)
+        self._points.GetWidthsAttr().Set(Vt.FloatArray.FromNumpy(w.astype(np.float32)), code)
+        half = float(w.max()) / 2 if n else 0.0
+        lo, hi = (p3.min(axis=0) - half, p3.max(axis=0) + half) if n else (np.zeros(3), np.zeros(3))
+        extent = Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
+        self._points.GetExtentAttr().Set(extent, code)
+        self._step_attr.Set(step, code)
+        for name, a in data.items():
+            pv, sig = self._primvar(name, a)
+            if sig[2]:
+                pv.Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32)), code)
+            elif a.ndim == 2 and a.shape[1] == 3:
+                pv.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32)), code)
+            else:
+                pv.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).ravel()), code)
+        if self._color is not None:
+            if self.color_range is None:
+                finite = c[np.isfinite(c)]
+                self.color_range = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            rgb = apply_colormap(self.colormap, c, *self.color_range)
+            self._color.Set(Vt.Vec3fArray.FromNumpy(rgb), code)
+
+        if self._last_code is None:
+            self._stage.SetStartTimeCode(code)
+        self._stage.SetEndTimeCode(code)
+        self._last_code = code
+        self.frames_written += 1
+        if self.frames_written % self.save_every == 0:
+            self._save()
+
+    def _save(self) -> None:
+        # Sdf writes to a temporary file and renames it, so a kill during a save keeps the last one.
+        if not self._layer.Save():
+            raise OutputError(f"saving USD layer {self.path} failed")
+
+    def close(self) -> None:
+        """Save the layer and release the stage (idempotent)."""
+        if self._stage is not None:
+            self._save()
+            self._stage = self._layer = self._points = self._color = self._step_attr = None
+            self._primvars = {}
+
+    def __enter__(self) -> WriterUSD:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

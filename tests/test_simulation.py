@@ -1,0 +1,112 @@
+"""Scenes end to end: example scenes run a few steps and write readable outputs; a restarted run
+continues exactly; a time step beyond the CFL limit is refused with the numbers."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pntwrks_warp.errors import StabilityError
+from pntwrks_warp.scene import load_scene, parse_scene
+from pntwrks_warp.simulation import Simulation
+from pntwrks_warp.writers import list_frames, read_frame
+
+EXAMPLES = sorted(Path(__file__).resolve().parents[1].joinpath("examples").glob("*.toml"))
+
+SMALL = """
+[scene]
+name = "small vortex"
+dim = 2
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0]
+hi = [1.0, 1.0]
+[particles]
+spacing = 0.025
+[[phases]]
+center = [0.5, 0.75]
+radius = 0.15
+[motion]
+velocity = "single_vortex"
+period = 2.0
+[time]
+t_end = 2.0
+cfl = 0.5
+[output]
+frames = 8
+fields = ["phase", "color", "displacement"]
+color_by = "color"
+"""
+
+
+@pytest.mark.parametrize("scene", ["vortex2d", *EXAMPLES], ids=lambda s: Path(str(s)).stem)
+def test_example_scenes_run_a_few_steps(scene, tmp_path, device):
+    s = load_scene(scene)
+    s.particles.spacing = max(s.particles.spacing, 0.05 if s.scene.dim == 3 else 0.02)
+    s.time.max_steps = 3
+    sim = Simulation(s, device=device, out=tmp_path, progress=False)
+    summary = sim.run()
+    assert summary["steps"] == 3 and summary["frames_written"] == 2
+    frames = list_frames(tmp_path / "run.h5")
+    assert [f[1] for f in frames] == [0, 3]
+    last = read_frame(tmp_path / "run.h5")
+    assert set(s.output.fields) <= set(last.fields)
+    assert last.positions.shape == (sim.particles.n, s.scene.dim)
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(tmp_path / "run.usd"))
+    pts = UsdGeom.Points(stage.GetPrimAtPath("/World/particles"))
+    assert len(pts.GetPointsAttr().GetTimeSamples()) == 2
+    assert (tmp_path / "run.xdmf").exists() and (tmp_path / "summary.json").exists()
+
+
+def test_vortex_returns_particles_home(tmp_path, device):
+    # Reference: Rider & Kothe's field is time-reversed, so x(T) = x(0) exactly.
+    sim = Simulation(parse_scene(SMALL), device=device, out=tmp_path, progress=False)
+    s = sim.run()
+    assert s["t"] == pytest.approx(2.0)
+    assert s["return_error_max"] < 0.05 * sim.particles.spacing, s
+    mid = read_frame(tmp_path / "run.h5", 4)  # t = T/2: the disc is stretched far from home
+    assert mid.fields["displacement"].max() > 5 * sim.particles.spacing
+    # the colour field is a Shepard average of the phase: in [0, 1], 1 deep inside the disc
+    c = read_frame(tmp_path / "run.h5", 0).fields["color"]
+    x = read_frame(tmp_path / "run.h5", 0).positions
+    assert c.min() >= -1e-12 and c.max() <= 1 + 1e-12
+    deep = np.linalg.norm(x - [0.5, 0.75], axis=1) < 0.1
+    assert np.allclose(c[deep], 1.0)
+
+
+def test_restart_continues_exactly(tmp_path, device):
+    full = tmp_path / "full"
+    Simulation(parse_scene(SMALL), device=device, out=full, progress=False).run()
+    # an "interrupted" run: stop after 3 frames, then restart from its file
+    part = tmp_path / "part"
+    scene = parse_scene(SMALL)
+    sim = Simulation(scene, device=device, out=part, progress=False)
+    scene.time.max_steps = 3 * sim.steps_per_frame
+    sim.run()
+    assert len(list_frames(part / "run.h5")) == 4
+    resumed = Simulation.restart(part / "run.h5", device=device, progress=False)
+    resumed.resume()
+    a, b = read_frame(full / "run.h5"), read_frame(part / "run.h5")
+    assert a.step == b.step and a.time == pytest.approx(b.time)
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-13)
+    assert [f[1] for f in list_frames(part / "run.h5")] == [f[1] for f in list_frames(full / "run.h5")]
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(part / "run.usd"))
+    assert len(UsdGeom.Points(stage.GetPrimAtPath("/World/particles")).GetPointsAttr().GetTimeSamples()) == 9
+
+
+def test_dt_beyond_cfl_is_refused(tmp_path):
+    scene = parse_scene(SMALL)
+    scene.time.dt = 1.0
+    with pytest.raises(StabilityError, match=r"breaks the CFL limit.*allow dt <= 0.0125"):
+        Simulation(scene, device="cpu", out=tmp_path, progress=False)
+
+
+def test_given_dt_within_limit_divides_frames(tmp_path):
+    scene = parse_scene(SMALL)
+    scene.time.dt = 0.01
+    sim = Simulation(scene, device="cpu", out=tmp_path, progress=False)
+    assert sim.steps_per_frame == 25 and sim.dt == pytest.approx(0.01)
