@@ -9,6 +9,7 @@ from typing import Any
 import warp as wp
 
 from .common import overload_float, wrap_periodic
+from .flags import FLAG_NONFINITE
 
 SCHEME_EULER = 0
 SCHEME_AB2 = 1
@@ -22,6 +23,14 @@ def ab_step(v: Any, v_prev: Any, scheme: int, first: int):
     return v
 
 
+@wp.func
+def store_position(x: wp.array(dtype=Any), i: int, xn: Any, flags: wp.array(dtype=int)):
+    """Write the new position; a NaN or infinity raises the flag the host turns into an error."""
+    x[i] = xn
+    if not (wp.isfinite(xn[0]) and wp.isfinite(xn[1]) and wp.isfinite(xn[2])):
+        wp.atomic_or(flags, 0, FLAG_NONFINITE)
+
+
 @wp.kernel
 def advect_by_field(
     start: int,
@@ -33,17 +42,19 @@ def advect_by_field(
     first: int,
     lo: Any,
     period: Any,
+    flags: wp.array(dtype=int),
 ):
     """x += dt * step(v) with a per-particle velocity; stores v as the next step's history."""
     i = wp.tid() + start
     vi = v[i]
-    x[i] = wrap_periodic(x[i] + dt * ab_step(vi, v_prev[i], scheme, first), lo, period)
+    store_position(x, i, wrap_periodic(x[i] + dt * ab_step(vi, v_prev[i], scheme, first), lo, period), flags)
     v_prev[i] = vi
 
 
 overload_float(
     advect_by_field,
-    lambda s, v: [int, wp.array(dtype=v), wp.array(dtype=v), wp.array(dtype=v), s, int, int, v, v],
+    lambda s, v: [int, wp.array(dtype=v), wp.array(dtype=v), wp.array(dtype=v), s, int, int, v, v,
+                  wp.array(dtype=int)],
 )
 
 
@@ -62,10 +73,11 @@ def make_advect_by_function(velocity, dtype):
         first: int,
         lo: vec,
         period: vec,
+        flags: wp.array(dtype=int),
     ):
         i = wp.tid() + start
         vi = velocity(x[i], t)
-        x[i] = wrap_periodic(x[i] + dt * ab_step(vi, v_prev[i], scheme, first), lo, period)
+        store_position(x, i, wrap_periodic(x[i] + dt * ab_step(vi, v_prev[i], scheme, first), lo, period), flags)
         v_prev[i] = vi
 
     return advect_by_function

@@ -639,10 +639,11 @@ def _surface_points(shape: Shape, h: float, rng: np.random.Generator) -> np.ndar
 
     Candidates: a few random points in each lattice cell near the surface, projected onto it by
     Newton steps. Thinning: a maximal independent set of the graph "closer than r" with random
-    priorities (Luby's parallel algorithm; with fixed priorities it equals greedy dart throwing),
-    ``r`` set so that the jammed density of random sequential packing on a curve (0.748/r) or a
-    surface (0.70/r^2) is about one point per h or h^2. Then a few relaxation steps along the
-    surface even out the gaps.
+    priorities (Luby's parallel algorithm; with fixed priorities it equals greedy dart throwing).
+    Random sequential packing jams at 0.748/r on a curve and 0.70/r^2 on a surface, but a finite
+    candidate set stops short of jamming, so ``r`` (0.68 h, 0.76 h) was tuned until the count
+    is within a few per cent of length/h or area/h^2. Then relaxation steps along the surface
+    (each followed by Newton steps back onto it) even out the gaps.
     """
     dim = shape.dim
     scale = float(np.max(shape._hi - shape._lo))

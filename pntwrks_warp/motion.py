@@ -16,7 +16,7 @@ from .errors import InvalidInputError
 from .kernels import advect as KA
 from .neighbors import NeighborList
 from .particles import ParticleSet
-from .runtime import launch, scalar
+from .runtime import check_flags, launch, scalar
 
 __all__ = ["Advection", "SCHEMES"]
 
@@ -82,6 +82,8 @@ class Advection:
             )
         if _HISTORY not in particles.fields:
             particles.add_field(_HISTORY, wp.zeros(particles.n, dtype=particles.x.dtype, device=particles.device))
+        # Set on the device when a position turns NaN/inf; read at :meth:`check` and each rebuild test.
+        self.flags = wp.zeros(1, dtype=wp.int32, device=particles.device)
         dom = particles.domain
         v3 = particles.x.dtype
         self._lo = v3(*dom.lo3())
@@ -103,6 +105,10 @@ class Advection:
         self._last_dt = dt
         self.steps = int(steps)
 
+    def check(self) -> None:
+        """Raise :class:`NonFiniteError` if a position turned NaN/inf (one host sync)."""
+        check_flags(self.flags, f"advection up to step {self.steps} (t = {self.t:g} s)")
+
     def step(self, dt: float) -> bool:
         """Advance by ``dt`` [s]; returns True if the neighbour list was rebuilt."""
         dt = float(dt)
@@ -115,16 +121,17 @@ class Advection:
         if self._kernel is None:
             launch(KA.advect_by_field, p.n,
                    [p.x, p.fields[self._field], hist, scalar(s, dt), SCHEMES[self.scheme], first,
-                    self._lo, self._period], p.device)
+                    self._lo, self._period, self.flags], p.device)
         else:
             launch(self._kernel, p.n,
                    [p.x, hist, scalar(s, self.t), scalar(s, dt), SCHEMES[self.scheme], first,
-                    self._lo, self._period], p.device)
+                    self._lo, self._period, self.flags], p.device)
         self._last_dt = dt
         self.t += dt
         self.steps += 1
         if self.neighbors is None:
             return False
+        self.check()
         rebuilt = self.neighbors.update()
         self.rebuilds += int(rebuilt)
         return rebuilt

@@ -24,6 +24,7 @@ __all__ = [
     "cpu_threads",
     "launch",
     "scalar",
+    "check_flags",
 ]
 
 _init_lock = threading.Lock()
@@ -133,3 +134,26 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None) -> 
     ]
     for f in futures:
         f.result()
+
+
+def check_flags(flags: wp.array, context: str) -> None:
+    """Read the device flags word (one host sync) and raise the error its first bit names.
+
+    Args:
+        flags: ``wp.array(int32, 1)`` set by kernels with ``atomic_or``.
+        context: what was running, for the message (e.g. "advection step 120, t = 0.3 s").
+    """
+    from .errors import NeighborOverflowError, NonFiniteError, TooFewNeighborsError
+    from .kernels import flags as F
+
+    word = int(flags.numpy()[0])
+    if word == 0:
+        return
+    if word & F.FLAG_NONFINITE:
+        raise NonFiniteError(f"NaN or infinity produced during {context} (likely cause: a time step beyond the "
+                             "stability limit, or a NaN in an input field)")
+    if word & F.FLAG_NEIGHBOR_OVERFLOW:
+        raise NeighborOverflowError(f"a neighbour buffer overflowed during {context}")
+    if word & F.FLAG_TOO_FEW_NEIGHBORS:
+        raise TooFewNeighborsError(f"a stencil had too few neighbours during {context}")
+    raise RuntimeError(f"device flags {word:#x} set during {context}")

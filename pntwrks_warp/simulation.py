@@ -150,6 +150,9 @@ class Simulation:
                     usd.write_frame(f.step, f.time, f.positions, {n: f.fields[n] for n in o.fields})
 
     def _write_frame(self):
+        check = getattr(self.model, "check", None)
+        if check is not None:
+            check()
         x = self.particles.positions()
         if not np.all(np.isfinite(x)):
             bad = int((~np.all(np.isfinite(x), axis=1)).sum())

@@ -185,7 +185,8 @@ def test_no_duplicates_and_min_spacing(name, method):
 def test_jittered_interior_spacing_follows_jitter(name):
     shape, h = shape_of(name), CASES[name][1]
     cloud = generate(shape, h, "jittered", boundary=False, jitter=0.1, seed=3)
-    step = min((hi - lo) / max(1, round((hi - lo) / h)) for lo, hi in zip(*shape.bounds))
+    # the lattice step is h, except on a box, whose lattice is fitted to the faces
+    step = min((hi - lo) / max(1, round((hi - lo) / h)) for lo, hi in zip(*shape.bounds)) if isinstance(shape, Box) else h
     d, _ = cKDTree(cloud.points).query(cloud.points, 2)
     assert d[:, 1].min() >= step - 0.2 * h - 1e-12
 

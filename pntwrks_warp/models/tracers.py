@@ -74,6 +74,10 @@ class ModelTracers:
     def step(self, dt: float) -> None:
         self.advection.step(dt)
 
+    def check(self) -> None:
+        """Device-side checks (NaN positions), read at each frame."""
+        self.advection.check()
+
     def output(self, names) -> dict:
         """Requested fields as NumPy arrays in the original particle order."""
         p = self.particles

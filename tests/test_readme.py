@@ -1,0 +1,22 @@
+"""The README stays true: its scene table names every scene key, and CI runs its test command."""
+
+import dataclasses
+from pathlib import Path
+
+from pntwrks_warp import scene as S
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_scene_key_documented():
+    text = (ROOT / "README.md").read_text()
+    for cls in (S.SceneInfo, S.DomainSpec, S.ParticlesSpec, S.PhaseRegion, S.NeighborsSpec, S.MotionSpec,
+                S.TimeSpec, S.OutputSpec):
+        for f in dataclasses.fields(cls):
+            assert f"`{f.name}`" in text, f"README does not document {cls.__name__}.{f.name}"
+
+
+def test_ci_runs_the_readme_test_command():
+    cmd = 'python3 -m pip install -q -e ".[test]" && python3 -m pytest -q'
+    assert cmd in (ROOT / "README.md").read_text()
+    assert cmd in (ROOT / ".ci" / "run").read_text()
