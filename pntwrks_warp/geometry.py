@@ -522,53 +522,19 @@ def _lattice(shape: Shape, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _pairs_within(x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Every unordered pair (i, j) with ``|x_i - x_j| < radius``, by a cell grid.
+    """Every unordered pair (i, j), i < j, with ``|x_i - x_j| <= radius``: the library's own
+    hash-grid neighbour lists on the CPU backend, in float64."""
+    from .neighbors import NeighborList  # deferred: geometry stays importable without Warp set up
+    from .particles import Domain, ParticleSet
 
-    Cells have size radius/2, so the 5^d block checked around a point holds fewer candidates
-    than the usual 3^d block of size-radius cells (15.6 r^3 against 27 r^3 in 3D). Points are
-    sorted by cell in C order, so the cells of one row along the last axis are contiguous:
-    each point scans its own row from itself on and the rows of half of the neighbouring
-    row offsets, and every pair comes once. Vectorised with ``np.repeat`` per row offset.
-    """
-    n, dim = x.shape
-    empty = np.empty(0, np.int64), np.empty(0, np.int64)
+    n = len(x)
     if n < 2:
-        return empty
-    m = 2  # cells per radius
-    cell = np.floor((x - x.min(axis=0)) * (m / radius)).astype(np.int64) + m  # m cells of padding
-    shape = cell.max(axis=0) + m + 1
-    strides = np.r_[1, np.cumprod(shape[1:][::-1])][::-1]  # C order
-    key = cell @ strides
-    order = np.argsort(key, kind="stable")
-    key = key[order]
-    xs = [np.ascontiguousarray(x[order, k]) for k in range(dim)]
-    end = np.cumsum(np.bincount(key, minlength=int(np.prod(shape))))  # end[c]: one past cell c
-    start = np.r_[0, end[:-1]]
-    rows = np.stack(np.meshgrid(*[np.arange(-m, m + 1)] * (dim - 1), indexing="ij"), -1).reshape(-1, dim - 1)
-    first = np.array([row[np.flatnonzero(row)[0]] if row.any() else 0 for row in rows])
-    idx = np.arange(n)
-    ranges = [(idx + 1, end[key + m])]  # own row: partners after me in sorted order
-    for row in rows[first > 0]:  # one of each +-row pair
-        shift = int(row @ strides[:-1])
-        ranges.append((start[key + shift - m], end[key + shift + m]))
-    r2 = radius * radius
-    out_i, out_j = [], []
-    for lo, hi in ranges:
-        c = np.maximum(hi - lo, 0)
-        total = int(c.sum())
-        if total == 0:
-            continue
-        i = np.repeat(idx, c)
-        j = np.arange(total) + (lo - (np.cumsum(c) - c))[i]
-        d2 = (xs[0][i] - xs[0][j]) ** 2
-        for k in range(1, dim):
-            d2 += (xs[k][i] - xs[k][j]) ** 2
-        keep = d2 < r2
-        out_i.append(i[keep])
-        out_j.append(j[keep])
-    if not out_i:
-        return empty
-    return order[np.concatenate(out_i)], order[np.concatenate(out_j)]
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    ps = ParticleSet.from_numpy(x, domain=Domain.bounding(x), spacing=radius, device="cpu", dtype="float64")
+    off, idx = NeighborList(ps, radius, reorder=False).to_numpy(original=False)
+    i = np.repeat(np.arange(n), np.diff(off))
+    keep = i < idx
+    return i[keep], idx[keep]
 
 
 def _relax(x: np.ndarray, fixed: np.ndarray, h: float, confine, n_iter: int) -> np.ndarray:

@@ -1,0 +1,66 @@
+"""Print the README's benchmark tables (Markdown) from the JSON records in benchmarks/results/.
+
+    python benchmarks/summarize.py [--write]     # --write replaces the table in README.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+
+
+def neighbors_table(rec: dict) -> str:
+    m = rec["machine"]
+    dev = m.get("device_name") or m.get("device")
+    where = f"{m.get('cpu')}, {rec.get('cpu_threads')} threads" if m.get("device") == "cpu" else dev
+    lines = [
+        f"Neighbour lists ({where}; Warp {m['warp']}, {rec['dtype']}, uniform random points, "
+        f"r = {rec['radius_factor']} h; medians; `benchmarks/results/neighbors_{m.get('device', 'cpu').replace(':', '')}.json`):",
+        "",
+        "| dim | N | neighbours | CSR build | pairs/s | kernel sum | cKDTree lists→CSR | ×build | cKDTree count only | ×count | ×sum |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rec["rows"]:
+        o = r["ours"]
+        c = r.get("ckdtree")
+        cells = [str(r["dim"]), f"{r['n']:.0e}".replace("e+0", "e"), f"{o['mean_neighbors']:.1f}",
+                 f"{o['build']['median_s'] * 1e3:.1f} ms", f"{o['pairs_per_s']:.2e}",
+                 f"{o['kernel_sum']['median_s'] * 1e3:.2f} ms"]
+        if c:
+            cells += [f"{c['build_csr']['median_s'] * 1e3:.0f} ms", f"{r['build_speedup']:.1f}",
+                      f"{c['count_only']['median_s'] * 1e3:.0f} ms", f"{r['count_only_ratio']:.1f}",
+                      f"{r['kernel_sum_speedup']:.1f}"]
+        else:
+            cells += ["—"] * 5
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def render() -> str:
+    parts = []
+    for path in sorted((HERE / "results").glob("neighbors_*.json")):
+        parts.append(neighbors_table(json.loads(path.read_text())))
+    return "\n\n".join(parts)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--write", action="store_true", help="replace the table between the markers in README.md")
+    args = ap.parse_args()
+    text = render()
+    if args.write:
+        readme = HERE.parent / "README.md"
+        src = readme.read_text()
+        block = f"{START}\n{text}\n{END}"
+        src = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, src, flags=re.S)
+        readme.write_text(src)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
