@@ -1,0 +1,28 @@
+"""Packaging: kernels/ ships as pntwrks_warp.kernels, never as a top-level ``kernels`` module."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_kernels_subpackage_resolves_to_repo_kernels():
+    import pntwrks_warp.kernels as k
+
+    assert Path(k.__file__).resolve().parent == ROOT / "kernels"
+
+
+@pytest.mark.slow
+def test_regular_install_ships_kernels(tmp_path):
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(ROOT)], check=True)
+    code = ("import pntwrks_warp.kernels.neighbors as k, importlib.util as u; print(k.__file__); "
+            "print(u.find_spec('kernels') is None); from pntwrks_warp.scene import load_scene; load_scene()")
+    out = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    path, no_top_level = out.split()
+    assert "site-packages" in path and no_top_level == "True"
