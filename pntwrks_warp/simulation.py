@@ -40,9 +40,38 @@ def _phase_of(points: np.ndarray, scene: Scene) -> np.ndarray:
     return phase
 
 
+def _periodic_lattice(scene: Scene) -> np.ndarray:
+    """Cell-centred (optionally jittered) lattice filling the domain box: the usual lattice keeps
+    a margin from the faces, which on a periodic axis would leave a gap of two spacings at the
+    seam."""
+    p, d = scene.particles, scene.domain
+    lo, hi = np.asarray(d.lo), np.asarray(d.hi)
+    n = np.maximum(1, np.rint((hi - lo) / p.spacing)).astype(int)
+    step = (hi - lo) / n
+    axes = [lo[a] + (np.arange(n[a]) + 0.5) * step[a] for a in range(len(n))]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(n))
+    if p.method == "jittered":
+        rng = np.random.default_rng(scene.scene.seed)
+        x = x + rng.uniform(-p.jitter, p.jitter, x.shape) * step
+        per = np.asarray(d.periodic)
+        x[:, per] = lo[per] + np.mod(x[:, per] - lo[per], (hi - lo)[per])
+    return x
+
+
 def build_particles(scene: Scene, device, dtype) -> ParticleSet:
     """Generate the scene's particles (positions, normals, tags, phase) on ``device``."""
     p, d = scene.particles, scene.domain
+    if any(d.periodic):
+        if p.shape != "box" or p.boundary or p.method == "scattered":
+            raise InvalidSceneError(
+                "a periodic domain is filled with a (jittered) cell-centred lattice of the whole box: it needs "
+                "particles.shape = 'box', boundary = false and method 'lattice' or 'jittered'"
+            )
+        points = _periodic_lattice(scene)
+        return ParticleSet.from_numpy(
+            points, phase=_phase_of(points, scene), density=p.density, spacing=p.spacing,
+            domain=Domain(tuple(d.lo), tuple(d.hi), tuple(d.periodic)), device=device, dtype=dtype,
+        )
     shape = Box(d.lo, d.hi) if p.shape == "box" else Ball(p.center, p.radius)
     cloud = generate(shape, p.spacing, method=p.method, boundary=p.boundary, jitter=p.jitter, seed=scene.scene.seed)
     return ParticleSet.from_numpy(

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pntwrks_warp.errors import StabilityError
+from pntwrks_warp.errors import InvalidSceneError, StabilityError
 from pntwrks_warp.scene import load_scene, parse_scene
 from pntwrks_warp.simulation import Simulation
 from pntwrks_warp.writers import list_frames, read_frame
@@ -110,3 +110,31 @@ def test_given_dt_within_limit_divides_frames(tmp_path):
     scene.time.dt = 0.01
     sim = Simulation(scene, device="cpu", out=tmp_path, progress=False)
     assert sim.steps_per_frame == 25 and sim.dt == pytest.approx(0.01)
+
+
+PERIODIC = """
+[scene]
+dim = 2
+[domain]
+lo = [0.0, 0.0]
+hi = [1.0, 0.5]
+periodic = [true, true]
+[particles]
+method = "lattice"
+spacing = 0.05
+[motion]
+velocity = "rigid_rotation"
+omega = 0.0
+[output]
+frames = 1
+fields = ["phase", "color"]
+"""
+
+
+def test_periodic_box_is_filled_without_seam_gap(tmp_path):
+    # Every particle of a lattice in a fully periodic box sees the same neighbourhood.
+    sim = Simulation(parse_scene(PERIODIC), device="cpu", out=tmp_path, progress=False)
+    counts = sim.model.neighbors.counts.numpy()
+    assert sim.particles.n == 20 * 10 and counts.min() == counts.max() > 0
+    with pytest.raises(InvalidSceneError, match="periodic domain"):
+        Simulation(parse_scene(PERIODIC.replace('"lattice"', '"scattered"')), device="cpu", out=tmp_path)
