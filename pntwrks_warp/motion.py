@@ -64,6 +64,7 @@ class Advection:
         self.steps = 0
         self.rebuilds = 0
         self._last_dt = None
+        self._t0, self._n = self.t, None
         if isinstance(velocity, str):
             field = particles.fields.get(velocity)
             if field is None or field.dtype != particles.x.dtype:
@@ -103,6 +104,7 @@ class Advection:
         AB2 carries on exactly as if never stopped (no Euler restart)."""
         self.t = float(t)
         self._last_dt = dt
+        self._t0, self._n = self.t, 0
         self.steps = int(steps)
 
     def check(self) -> None:
@@ -126,8 +128,11 @@ class Advection:
             launch(self._kernel, p.n,
                    [p.x, hist, scalar(s, self.t), scalar(s, dt), SCHEMES[self.scheme], first,
                     self._lo, self._period, self.flags], p.device)
+        if self._n is None or dt != self._last_dt:
+            self._t0, self._n = self.t, 0
         self._last_dt = dt
-        self.t += dt
+        self._n += 1
+        self.t = self._t0 + self._n * dt  # no drift from summing dt thousands of times
         self.steps += 1
         if self.neighbors is None:
             return False
