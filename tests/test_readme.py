@@ -20,3 +20,11 @@ def test_ci_runs_the_readme_test_command():
     cmd = 'python3 -m pip install -q -e ".[test]" && python3 -m pytest -q'
     assert cmd in (ROOT / "README.md").read_text()
     assert cmd in (ROOT / ".ci" / "run").read_text()
+
+
+def test_readme_python_example_runs():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Using it from Python", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    namespace = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    assert namespace["offsets"][-1] == namespace["indices"].size > 0
