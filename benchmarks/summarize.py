@@ -41,10 +41,28 @@ def neighbors_table(rec: dict) -> str:
     return "\n".join(lines)
 
 
+def advection_table(rec: dict) -> str:
+    m = rec["machine"]
+    lines = [
+        f"Moving particles, run time against error ({m.get('device_name') or m.get('device')}; N = {rec['n']}, "
+        f"single vortex with T = {rec['period']} s, one neighbour update per 1/20 of the run; reference: "
+        f"{rec['reference']}; `benchmarks/results/advection_{m.get('device', 'cpu').replace(':', '')}.json`):",
+        "",
+        "| scheme | dtype | steps | run time | max return error |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rec["rows"]:
+        if r["steps"] in (100, 400, 1600):
+            lines.append(f"| {r['scheme']} | {r['dtype']} | {r['steps']} | {r['wall_s']:.2f} s | {r['error_max']:.2e} |")
+    return "\n".join(lines)
+
+
 def render() -> str:
     parts = []
     for path in sorted((HERE / "results").glob("neighbors_*.json")):
         parts.append(neighbors_table(json.loads(path.read_text())))
+    for path in sorted((HERE / "results").glob("advection_*.json")):
+        parts.append(advection_table(json.loads(path.read_text())))
     return "\n\n".join(parts)
 
 

@@ -1,0 +1,29 @@
+"""Every kernel module compiles for CUDA (sm_90 PTX through NVRTC), even on a machine without a
+GPU, so a CUDA-only code-generation error cannot hide behind CPU-only test runs."""
+
+import tempfile
+
+import pytest
+import warp as wp
+
+import pntwrks_warp.kernels.advect as A
+import pntwrks_warp.kernels.bench as B
+import pntwrks_warp.kernels.neighbors as N
+import pntwrks_warp.kernels.smoothing as S
+
+
+def _compile(module):
+    with tempfile.TemporaryDirectory() as d:
+        return wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
+
+
+@pytest.mark.parametrize("module", [N, A, S, B], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
+def test_module_compiles_for_cuda(module):
+    assert _compile(module)
+
+
+@pytest.mark.parametrize("dtype", [wp.float32, wp.float64])
+def test_velocity_kernels_compile_for_cuda(dtype):
+    for field in (A.single_vortex(2.0), A.deformation_3d(2.0), A.rigid_rotation(1.0, 0.5, 0.5)):
+        assert _compile(A.make_advect_by_function(field, dtype).module)
+        assert _compile(A.make_velocity_eval(field, dtype).module)
