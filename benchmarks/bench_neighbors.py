@@ -2,10 +2,12 @@
 
 Same points (uniform random in the unit box), same radius r = 2.4 h with h = N^(-1/dim).
 pntwrks: ``NeighborList.build()`` (hash-grid build, reorder by cell, one padded query pass,
-scan, compaction into CSR), then one pass over the CSR lists summing a cubic spline.
+scan, compaction into CSR), then one pass over the CSR lists: the Shepard (normalised
+cubic-spline) average of f = x, the library's ``shepard_average`` kernel.
 cKDTree: tree build + ``query_ball_point(workers=-1)`` + conversion of its lists to CSR arrays
-(what a CSR consumer needs), then the same kernel sum in vectorised NumPy over the CSR arrays.
-cKDTree's lists include the point itself (one extra entry per row); ours exclude it.
+(what a CSR consumer needs), then the same average in vectorised NumPy over the CSR arrays.
+cKDTree's lists include the point itself (one extra entry per row, which the average needs);
+ours exclude it (the kernel adds the self term).
 
     python benchmarks/bench_neighbors.py [--device cpu|cuda:0] [--sizes 1e4 1e5 1e6] [--dims 2 3]
 
@@ -26,7 +28,7 @@ from common import RESULTS, machine, timed, write_json  # noqa: E402
 
 import warp as wp  # noqa: E402
 
-from pntwrks_warp.kernels.bench import kernel_sum_csr  # noqa: E402
+from pntwrks_warp.kernels.smoothing import shepard_average  # noqa: E402
 from pntwrks_warp.neighbors import NeighborList  # noqa: E402
 from pntwrks_warp.particles import Domain, ParticleSet  # noqa: E402
 from pntwrks_warp.runtime import cpu_threads, init, launch, scalar  # noqa: E402
@@ -50,8 +52,9 @@ def bench_ours(pts, r, device, dtype, repeat):
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
     build = timed(nl.build, repeat=repeat, sync=sync)
     out = wp.empty(ps.n, dtype=ps.dtype, device=device)
-    args = [nl.offsets, nl.indices, ps.x, nl._period_wp, scalar(ps.dtype, r), dim, out]
-    query = timed(lambda: launch(kernel_sum_csr, ps.n, args, device), repeat=repeat, sync=sync)
+    f = wp.array(ps.x.numpy()[:, 0], dtype=ps.dtype, device=device)
+    args = [nl.offsets, nl.indices, ps.x, nl._period_wp, scalar(ps.dtype, r), dim, f, out]
+    query = timed(lambda: launch(shepard_average, ps.n, args, device), repeat=repeat, sync=sync)
     s = ps.to_original(out)
     return {"build": build, "kernel_sum": query, "nnz": int(nl.nnz), "mean_neighbors": nl.nnz / ps.n,
             "pairs_per_s": nl.nnz / build["median_s"]}, s
@@ -79,8 +82,7 @@ def bench_ckdtree(pts, r, repeat):
         off, idx, counts = state["offsets"], state["indices"], state["counts"]
         d = np.linalg.norm(pts[idx] - np.repeat(pts, counts, axis=0), axis=1)
         w = cubic_numpy(d, r, dim)
-        w[d == 0] = 0.0  # drop the self entries cKDTree returns (no duplicates in these points)
-        state["sum"] = np.add.reduceat(w, off[:-1]) if n else w
+        state["sum"] = np.add.reduceat(w * pts[idx, 0], off[:-1]) / np.add.reduceat(w, off[:-1])
 
     t_build = timed(build, repeat=repeat, warmup=0)
     t_count = timed(count_only, repeat=repeat, warmup=0)

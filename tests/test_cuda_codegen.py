@@ -7,7 +7,6 @@ import pytest
 import warp as wp
 
 import pntwrks_warp.kernels.advect as A
-import pntwrks_warp.kernels.bench as B
 import pntwrks_warp.kernels.neighbors as N
 import pntwrks_warp.kernels.smoothing as S
 
@@ -17,7 +16,7 @@ def _compile(module):
         return wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
 
 
-@pytest.mark.parametrize("module", [N, A, S, B], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
+@pytest.mark.parametrize("module", [N, A, S], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
 def test_module_compiles_for_cuda(module):
     assert _compile(module)
 
