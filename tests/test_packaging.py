@@ -9,6 +9,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def test_every_package_is_listed_in_pyproject():
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "pntwrks_warp").rglob("__init__.py")}
+    assert found | {"pntwrks_warp.kernels"} == listed
+
+
 def test_kernels_subpackage_resolves_to_repo_kernels():
     import pntwrks_warp.kernels as k
 
@@ -22,7 +33,8 @@ def test_regular_install_ships_kernels(tmp_path):
     py = venv / "bin" / "python"
     subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(ROOT)], check=True)
     code = ("import pntwrks_warp.kernels.neighbors as k, importlib.util as u; print(k.__file__); "
-            "print(u.find_spec('kernels') is None); from pntwrks_warp.scene import load_scene; load_scene()")
+            "print(u.find_spec('kernels') is None); import pntwrks_warp.simulation, pntwrks_warp.operators, "
+            "pntwrks_warp.cli; from pntwrks_warp.scene import load_scene; load_scene()")
     out = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
     path, no_top_level = out.split()
     assert "site-packages" in path and no_top_level == "True"
