@@ -1,0 +1,162 @@
+"""Applying stored stencil weights: D f_i = w_ii f_i + sum_j w_ij f_j over CSR rows.
+
+Weights of one operator live in ``W: array2d(nnz, ncomp)`` (row k = neighbour k of the CSR
+lists, one column per requested derivative component) and ``Ws: array2d(N, ncomp)`` (the
+self weight). Columns are assigned by the host only for the components asked for.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .common import overload_float
+
+# Derivative components; a stencil stores only the requested ones, each in its own column.
+VALUE = 0
+GRAD_X = 1
+GRAD_Y = 2
+GRAD_Z = 3
+LAPLACIAN = 4
+D_XX = 5
+D_YY = 6
+D_ZZ = 7
+D_XY = 8
+D_XZ = 9
+D_YZ = 10
+N_COMPONENTS = 11
+
+
+@wp.kernel
+def apply_scalar(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    Ws: wp.array2d(dtype=Any),
+    col: int,
+    f: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+):
+    """``out_i = Ws[i, col] f_i + sum_k W[k, col] f_{j_k}`` (a value, Laplacian or one derivative)."""
+    i = wp.tid() + start
+    s = Ws[i, col] * f[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        s += W[k, col] * f[indices[k]]
+    out[i] = s
+
+
+overload_float(
+    apply_scalar,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
+                  wp.array(dtype=s), wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def apply_gradient(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    Ws: wp.array2d(dtype=Any),
+    col: int,
+    dim: int,
+    f: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+):
+    """Gradient of a scalar: columns ``col .. col + dim - 1`` hold d/dx, d/dy (, d/dz)."""
+    i = wp.tid() + start
+    fi = f[i]
+    g = type(out[i])()
+    for a in range(dim):
+        g[a] = Ws[i, col + a] * fi
+    for k in range(offsets[i], offsets[i + 1]):
+        fj = f[indices[k]]
+        for a in range(dim):
+            g[a] = g[a] + W[k, col + a] * fj
+    out[i] = g
+
+
+overload_float(
+    apply_gradient,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
+                  int, wp.array(dtype=s), wp.array(dtype=v)],
+)
+
+
+@wp.kernel
+def apply_jacobian(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    Ws: wp.array2d(dtype=Any),
+    col: int,
+    dim: int,
+    v: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+):
+    """Velocity-gradient tensor ``out_i[a, b] = d v_a / d x_b`` of a vec3 field (divergence and
+    curl are read from it on the host side of the call)."""
+    i = wp.tid() + start
+    J = type(out[i])()
+    vi = v[i]
+    for b in range(dim):
+        w = Ws[i, col + b]
+        for a in range(3):
+            J[a, b] = J[a, b] + w * vi[a]
+    for k in range(offsets[i], offsets[i + 1]):
+        vj = v[indices[k]]
+        for b in range(dim):
+            w = W[k, col + b]
+            for a in range(3):
+                J[a, b] = J[a, b] + w * vj[a]
+    out[i] = J
+
+
+overload_float(
+    apply_jacobian,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
+                  int, wp.array(dtype=v), wp.array(dtype=wp.types.matrix(shape=(3, 3), dtype=s))],
+)
+
+
+@wp.kernel
+def jacobian_divergence(start: int, J: wp.array(dtype=Any), dim: int, out: wp.array(dtype=Any)):
+    """``div v = trace(J)`` over the first ``dim`` axes."""
+    i = wp.tid() + start
+    Ji = J[i]
+    s = Ji[0, 0]
+    for a in range(1, dim):
+        s += Ji[a, a]
+    out[i] = s
+
+
+@wp.kernel
+def jacobian_curl(start: int, J: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """``curl v = (dvz/dy - dvy/dz, dvx/dz - dvz/dx, dvy/dx - dvx/dy)``."""
+    i = wp.tid() + start
+    Ji = J[i]
+    out[i] = type(out[i])(Ji[2, 1] - Ji[1, 2], Ji[0, 2] - Ji[2, 0], Ji[1, 0] - Ji[0, 1])
+
+
+for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
+    _m = wp.types.matrix(shape=(3, 3), dtype=_s)
+    wp.overload(jacobian_divergence, [int, wp.array(dtype=_m), int, wp.array(dtype=_s)])
+    wp.overload(jacobian_curl, [int, wp.array(dtype=_m), wp.array(dtype=_v)])
+
+
+@wp.kernel
+def widen_vec3(start: int, src: wp.array(dtype=wp.vec3f), dst: wp.array(dtype=wp.vec3d)):
+    """float32 positions -> float64, for building weights in float64."""
+    i = wp.tid() + start
+    s = src[i]
+    dst[i] = wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
+
+
+@wp.kernel
+def narrow_rows(start: int, src: wp.array2d(dtype=wp.float64), dst: wp.array2d(dtype=wp.float32)):
+    """float64 weights -> the float32 storage of a float32 scene."""
+    i = wp.tid() + start
+    for c in range(src.shape[1]):
+        dst[i, c] = wp.float32(src[i, c])

@@ -1,0 +1,206 @@
+"""The operator contract every meshfree method follows: build weights once, apply them often.
+
+``build()`` computes stencil weights for just the requested kinds (``needs``) in the CSR layout
+of the neighbour lists: ``W[k, c]`` for neighbour k and component c, ``Ws[i, c]`` for the
+particle itself, so ``D_c f_i = Ws[i, c] f_i + sum_k W[k, c] f_{j_k}``. Weights are computed in
+float64 (least-squares second derivatives lose about 1e-2 in float32, see WARP_NOTES) and
+stored in the particle set's precision. ``update()`` rebuilds them only if the neighbour lists
+were rebuilt or the particles moved since the last build.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..errors import InvalidInputError
+from ..kernels import neighbors as KN
+from ..kernels import stencil as KS
+from ..neighbors import NeighborList
+from ..runtime import launch
+
+__all__ = ["Operator", "KINDS", "components_for"]
+
+# kind -> components, by dimension
+KINDS = {
+    "value": {2: (KS.VALUE,), 3: (KS.VALUE,)},
+    "gradient": {2: (KS.GRAD_X, KS.GRAD_Y), 3: (KS.GRAD_X, KS.GRAD_Y, KS.GRAD_Z)},
+    "laplacian": {2: (KS.LAPLACIAN,), 3: (KS.LAPLACIAN,)},
+    "hessian": {2: (KS.D_XX, KS.D_YY, KS.D_XY), 3: (KS.D_XX, KS.D_YY, KS.D_ZZ, KS.D_XY, KS.D_XZ, KS.D_YZ)},
+}
+COMPONENT_NAMES = {KS.VALUE: "value", KS.GRAD_X: "x", KS.GRAD_Y: "y", KS.GRAD_Z: "z", KS.LAPLACIAN: "laplacian",
+                   KS.D_XX: "xx", KS.D_YY: "yy", KS.D_ZZ: "zz", KS.D_XY: "xy", KS.D_XZ: "xz", KS.D_YZ: "yz"}
+
+
+def components_for(needs, dim: int) -> list[int]:
+    """Component ids for the requested kinds (``value``, ``gradient``, ``laplacian``, ``hessian``)."""
+    if isinstance(needs, str):
+        needs = (needs,)
+    comps = []
+    for kind in needs:
+        if kind not in KINDS:
+            raise InvalidInputError(f"unknown operator kind {kind!r}; kinds: {', '.join(KINDS)}")
+        comps += [c for c in KINDS[kind][dim] if c not in comps]
+    if not comps:
+        raise InvalidInputError("an operator needs at least one kind (value, gradient, laplacian, hessian)")
+    return comps
+
+
+class Operator:
+    """Base class: stencil storage, ``build`` / ``update`` / ``apply`` (subclasses provide
+    :meth:`_build_weights` and the kinds they support).
+
+    Args:
+        neighbors: :class:`NeighborList` of the particle set (its support radius is the stencil's).
+        needs: kinds to build: any of ``"value"``, ``"gradient"``, ``"laplacian"``, ``"hessian"``.
+
+    Attributes:
+        columns: component id -> column of ``W`` / ``Ws``.
+        W: ``wp.array2d(dtype, (nnz, ncomp))``; Ws: ``wp.array2d(dtype, (N, ncomp))``.
+    """
+
+    method = "base"
+    supported = ("value", "gradient", "laplacian", "hessian")
+
+    def __init__(self, neighbors: NeighborList, needs=("gradient",), *, build: bool = True):
+        if not isinstance(neighbors, NeighborList):
+            raise InvalidInputError(f"neighbors must be a NeighborList, got {type(neighbors).__name__}")
+        self.neighbors = neighbors
+        self.particles = neighbors.particles
+        self.dim = self.particles.dim
+        needs = (needs,) if isinstance(needs, str) else tuple(needs)
+        for kind in needs:
+            if kind in KINDS and kind not in self.supported:
+                raise InvalidInputError(f"{self.method} does not provide {kind!r}; it provides {', '.join(self.supported)}")
+        self.needs = needs
+        self.components = components_for(needs, self.dim)
+        self.columns = {c: k for k, c in enumerate(self.components)}
+        self.W = self.Ws = None
+        self._built_for = None
+        self.n_builds = 0
+        if build:
+            self.build()
+
+    @property
+    def radius(self) -> float:
+        return self.neighbors.radius
+
+    def _column_map(self) -> wp.array:
+        cols = np.full(KS.N_COMPONENTS, -1, dtype=np.int32)
+        for c, k in self.columns.items():
+            cols[c] = k
+        return wp.array(cols, dtype=wp.int32, device=self.particles.device)
+
+    # ------------------------------------------------------------------ build
+    def build(self) -> None:
+        """Compute the weights of every stencil from the current positions and lists."""
+        p, nl = self.particles, self.neighbors
+        ncomp = len(self.components)
+        dev = p.device
+        W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
+        Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
+        x64 = p.x if p.dtype == wp.float64 else _to_float64(p.x)
+        self._build_weights(x64, W64, Ws64, self._column_map())
+        if p.dtype == wp.float64:
+            self.W, self.Ws = W64, Ws64
+        else:
+            self.W, self.Ws = _to_float32(W64), _to_float32(Ws64)
+        self._built_for = (nl.n_builds, p.n_reorders)
+        self._x_built = wp.clone(p.x)
+        self.n_builds += 1
+
+    def _build_weights(self, x64, W, Ws, cols) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def update(self) -> bool:
+        """Rebuild after the lists were rebuilt or the particles moved; returns True if rebuilt."""
+        nl, p = self.neighbors, self.particles
+        if self._built_for == (nl.n_builds, p.n_reorders):
+            moved = wp.zeros(1, dtype=p.dtype, device=p.device)
+            launch(KN.max_displacement_sq, p.n, [p.x, self._x_built, p.x.dtype(), moved], p.device)
+            if float(moved.numpy()[0]) == 0.0:
+                return False
+        self.build()
+        return True
+
+    # ------------------------------------------------------------------ apply
+    def _col(self, comp: int, kind: str) -> int:
+        if comp not in self.columns:
+            raise InvalidInputError(
+                f"this {self.method} operator was built for {', '.join(self.needs)}; build it with needs "
+                f"including {kind!r}"
+            )
+        return self.columns[comp]
+
+    def _scalar_field(self, f) -> wp.array:
+        p = self.particles
+        if isinstance(f, wp.array):
+            if f.shape != (p.n,) or f.dtype != p.dtype or f.device != p.device:
+                raise InvalidInputError(f"field must be wp.array({p.dtype.__name__}, {p.n}) on {p.device}")
+            return f
+        raise InvalidInputError("fields are wp.arrays in the particle set's internal order")
+
+    def apply(self, f: wp.array, comp: int) -> wp.array:
+        """One component (``kernels.stencil.VALUE``, ``GRAD_X``, ``LAPLACIAN``, ``D_XY`` ...) of D f."""
+        f = self._scalar_field(f)
+        p, nl = self.particles, self.neighbors
+        out = wp.empty(p.n, dtype=p.dtype, device=p.device)
+        launch(KS.apply_scalar, p.n,
+               [nl.offsets, nl.indices, self.W, self.Ws, self._col(comp, COMPONENT_NAMES[comp]), f, out], p.device)
+        return out
+
+    def value(self, f):
+        return self.apply(f, KS.VALUE)
+
+    def laplacian(self, f):
+        return self.apply(f, KS.LAPLACIAN)
+
+    def gradient(self, f: wp.array) -> wp.array:
+        """Gradient of a scalar field, ``wp.array(vec3, N)`` (z = 0 in 2D)."""
+        f = self._scalar_field(f)
+        p, nl = self.particles, self.neighbors
+        col = self._col(KS.GRAD_X, "gradient")
+        out = wp.zeros(p.n, dtype=p.x.dtype, device=p.device)
+        launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, self.Ws, col, self.dim, f, out], p.device)
+        return out
+
+    def hessian(self, f: wp.array) -> dict:
+        """Second derivatives ``{"xx": ..., "yy": ..., "xy": ...}`` (and z terms in 3D)."""
+        return {COMPONENT_NAMES[c]: self.apply(f, c) for c in KINDS["hessian"][self.dim]}
+
+    def jacobian(self, v: wp.array) -> wp.array:
+        """``J[i][a, b] = d v_a / d x_b`` of a ``vec3`` field, ``wp.array(mat33, N)``."""
+        p, nl = self.particles, self.neighbors
+        if v.shape != (p.n,) or v.dtype != p.x.dtype:
+            raise InvalidInputError(f"vector field must be wp.array({p.x.dtype.__name__}, {p.n})")
+        col = self._col(KS.GRAD_X, "gradient")
+        m33 = wp.types.matrix(shape=(3, 3), dtype=p.dtype)
+        out = wp.zeros(p.n, dtype=m33, device=p.device)
+        launch(KS.apply_jacobian, p.n, [nl.offsets, nl.indices, self.W, self.Ws, col, self.dim, v, out], p.device)
+        return out
+
+    def divergence(self, v: wp.array) -> wp.array:
+        """Divergence of a ``vec3`` field, ``wp.array(dtype, N)``."""
+        p = self.particles
+        out = wp.empty(p.n, dtype=p.dtype, device=p.device)
+        launch(KS.jacobian_divergence, p.n, [self.jacobian(v), self.dim, out], p.device)
+        return out
+
+    def curl(self, v: wp.array) -> wp.array:
+        """Curl of a ``vec3`` field, ``wp.array(vec3, N)`` (in 2D only z is non-zero)."""
+        p = self.particles
+        out = wp.empty(p.n, dtype=p.x.dtype, device=p.device)
+        launch(KS.jacobian_curl, p.n, [self.jacobian(v), out], p.device)
+        return out
+
+
+def _to_float64(x: wp.array) -> wp.array:
+    out = wp.empty(x.shape[0], dtype=wp.vec3d, device=x.device)
+    launch(KS.widen_vec3, x.shape[0], [x, out], x.device)
+    return out
+
+
+def _to_float32(a: wp.array) -> wp.array:
+    out = wp.empty(a.shape, dtype=wp.float32, device=a.device)
+    launch(KS.narrow_rows, a.shape[0], [a, out], a.device)
+    return out
