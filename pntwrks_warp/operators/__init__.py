@@ -1,5 +1,6 @@
 """Meshfree operators: stencil weights built once per point layout and applied to fields."""
 
 from .base import KINDS, Operator, components_for
+from .sph import OperatorSPH
 
-__all__ = ["Operator", "KINDS", "components_for"]
+__all__ = ["Operator", "OperatorSPH", "KINDS", "components_for"]
