@@ -47,8 +47,9 @@ KINDS = {
 }
 
 # Normalisation factors as module constants: inside a kernel an expression of Python float
-# literals such as ``type(r)(2.0 / 3.0)`` is evaluated in float32 (measured: the 1D cubic
-# spline integrated to 1 + 3e-8 in float64), whereas a ``wp.constant`` keeps full precision.
+# literals such as ``type(r)(2.0 / 3.0)`` is evaluated in float32 (measured: off by 2e-8, and the
+# 1D cubic spline integrated to 1 + 3e-8 in float64); a ``wp.constant`` (and ``wp.pi``) keeps
+# full precision.
 CUBIC_SIGMA_1D = wp.constant(2.0 / 3.0)  # times h^-d
 CUBIC_SIGMA_2D = wp.constant(10.0 / (7.0 * math.pi))
 CUBIC_SIGMA_3D = wp.constant(1.0 / math.pi)
@@ -58,7 +59,7 @@ WENDLAND_SIGMA_3D = wp.constant(21.0 / (2.0 * math.pi))
 
 # Gaussian truncated at q = r/h = 3. Closed-form integrals of exp(-q^2) over the ball |q| < 3
 # (h = 1); their inverses are the normalisation factors, so the truncated kernel integrates to 1
-# to round-off instead of the 1 - 1e-4 (3D) of the untruncated factor pi^(-d/2).
+# to round-off; the untruncated factor pi^(-d/2) would lose 2.2e-5, 1.2e-4, 4.4e-4 in 1D/2D/3D.
 _Q = 3.0
 GAUSS_SIGMA_1D = wp.constant(1.0 / (math.sqrt(math.pi) * math.erf(_Q)))
 GAUSS_SIGMA_2D = wp.constant(1.0 / (math.pi * (1.0 - math.exp(-_Q * _Q))))
