@@ -28,3 +28,10 @@ def test_velocity_kernels_compile_for_cuda(dtype):
     for field in (A.single_vortex(2.0), A.deformation_3d(2.0), A.rigid_rotation(1.0, 0.5, 0.5)):
         assert _compile(A.make_advect_by_function(field, dtype).module)
         assert _compile(A.make_velocity_eval(field, dtype).module)
+
+
+@pytest.mark.parametrize("dim,order", [(2, 1), (3, 1), (2, 2), (3, 2)])
+def test_gfdm_kernels_compile_for_cuda(dim, order):
+    from pntwrks_warp.kernels.gfdm import make_gfdm_kernel
+
+    assert _compile(make_gfdm_kernel(dim, order).module)

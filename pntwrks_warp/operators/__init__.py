@@ -1,6 +1,7 @@
 """Meshfree operators: stencil weights built once per point layout and applied to fields."""
 
 from .base import KINDS, Operator, components_for
+from .gfdm import OperatorGFDM
 from .sph import OperatorSPH
 
-__all__ = ["Operator", "OperatorSPH", "KINDS", "components_for"]
+__all__ = ["Operator", "OperatorGFDM", "OperatorSPH", "KINDS", "components_for"]
