@@ -106,8 +106,8 @@ def _get_pool(n: int) -> ThreadPoolExecutor:
     return _pool
 
 
-def launch(kernel, n: int, inputs: list, device, threads: int | None = None) -> None:
-    """Launch ``kernel(start, *inputs)`` over ``n`` items.
+def launch(kernel, n: int, inputs: list, device, threads: int | None = None, base: int = 0) -> None:
+    """Launch ``kernel(start, *inputs)`` over items ``base .. base + n - 1``.
 
     On the CPU the range is cut into one contiguous chunk per thread, launched concurrently;
     on CUDA it is one launch (and can be captured in a graph). Kernels must write disjoint
@@ -118,7 +118,7 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None) -> 
         return
     nthreads = cpu_threads() if threads is None else threads
     if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT:
-        wp.launch(kernel, dim=n, inputs=[0, *inputs], device=device)
+        wp.launch(kernel, dim=n, inputs=[base, *inputs], device=device)
         return
     key = (id(kernel), str(device))
     if key not in _loaded:
@@ -128,7 +128,7 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None) -> 
     bounds = np.linspace(0, n, nthreads + 1).astype(np.int64)
     pool = _get_pool(nthreads)
     futures = [
-        pool.submit(wp.launch, kernel, dim=int(b - a), inputs=[int(a), *inputs], device=device)
+        pool.submit(wp.launch, kernel, dim=int(b - a), inputs=[base + int(a), *inputs], device=device)
         for a, b in zip(bounds[:-1], bounds[1:])
         if b > a
     ]
