@@ -36,3 +36,11 @@ def test_gfdm_kernels_compile_for_cuda(dim, order):
     from pntwrks_warp.kernels.gfdm import make_gfdm_kernel
 
     assert _compile(make_gfdm_kernel(dim, order).module)
+
+
+@pytest.mark.parametrize("dim,order", [(2, 0), (2, 2), (3, 1), (3, 2)])
+def test_interpolation_kernels_compile_for_cuda(dim, order):
+    import pntwrks_warp.kernels.interp as I
+
+    assert _compile(I.make_interp_kernel(dim, order).module)
+    assert _compile(I)
