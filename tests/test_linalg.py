@@ -78,8 +78,8 @@ def basis(d, n):
     lin = [d[:, a] for a in range(dim)]
     quad = [d[:, a] * d[:, b] for a in range(dim) for b in range(a, dim)]
     one = [np.ones(len(d))]
-    cols = {(2, 2): lin, (2, 3): one + lin, (3, 3): lin, (3, 4): one + lin,
-            (2, 5): lin + quad, (2, 6): one + lin + quad, (3, 9): lin + quad, (3, 10): one + lin + quad}[dim, n]
+    cols = {(2, 2): lin, (2, 3): one + lin, (3, 3): lin, (3, 4): one + lin, (2, 5): lin + quad,
+            (2, 6): one + lin + quad, (3, 9): lin + quad, (3, 10): one + lin + quad}[dim, n]
     return np.stack(cols, axis=1)
 
 
@@ -126,7 +126,7 @@ def test_spd_moment_matrices(n, dtype, device, rng):
     count, dim = 2000, DIM_OF[n]
     A = np.stack([moment_matrix(ball(rng, 3 * n, dim), n) for _ in range(count)])
     B = rng.standard_normal((count, 3, n))
-    x, ok, flags, pivot_cond, cond_est = run_spd(A, B, dtype, device)
+    x, ok, flags, _, cond_est = run_spd(A, B, dtype, device)
     ref = np.linalg.solve(A[:, None], B[..., None])[..., 0]
     kappa = np.linalg.cond(A)
     assert ok.all() and flags == 0
@@ -213,7 +213,7 @@ def test_spd_custom_tol_coexists(device, rng):
     oks = []
     for tol in (1e-6, None):
         x = wp.zeros_like(b)
-        pc, ce = wp.zeros(count, dtype=wp.float64, device=device), wp.zeros(count, dtype=wp.float64, device=device)
+        pc, ce = (wp.zeros(count, dtype=wp.float64, device=device) for _ in range(2))
         ok = wp.zeros(count, dtype=wp.int32, device=device)
         flags = wp.zeros(1, dtype=wp.int32, device=device)
         launch(LA.make_solve_spd_batch(n, wp.float64, tol), count, [a, b, x, pc, ce, ok, flags], device)
@@ -284,7 +284,8 @@ def test_lu_pivoting_cases(dtype, device, rng):
     assert ok.all() and flags == 0
     for m, b, x in zip(mats, rhs, xs):
         ref = np.linalg.solve(m, b)
-        assert np.linalg.norm(x - ref) <= 100 * np.finfo(NP[dtype]).eps * np.linalg.cond(m) * np.linalg.norm(ref)
+        eps = np.finfo(NP[dtype]).eps
+        assert np.linalg.norm(x - ref) <= 100 * eps * np.linalg.cond(m) * np.linalg.norm(ref)
 
 
 def test_lu_singular_flagged(dtype, device, rng):
