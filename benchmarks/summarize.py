@@ -57,12 +57,38 @@ def advection_table(rec: dict) -> str:
     return "\n".join(lines)
 
 
+def operators_table(rec: dict) -> str:
+    m = rec["machine"]
+    rows = rec["rows"]
+    lines = [
+        f"Operators, run time against error ({m.get('device_name') or m.get('device')}; {rec['dtype']} storage, "
+        f"weights built in float64; {rec['points']}; u = {rec['function']}; interior max error; "
+        f"`benchmarks/results/operators_{m.get('device', 'cpu').replace(':', '')}.json`). At the finest "
+        "resolution per case:",
+        "",
+        "| dim | N | kind | method | neighbours | build | apply | max error |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for dim in (2, 3):
+        for kind in ("gradient", "laplacian"):
+            sel = [r for r in rows if r["dim"] == dim and r["kind"] == kind]
+            if not sel:
+                continue
+            n = max(r["n"] for r in sel)
+            for r in sorted((r for r in sel if r["n"] == n), key=lambda r: r["error_max"]):
+                lines.append(f"| {dim} | {n} | {kind} | {r['method']} | {r['mean_neighbors']:.0f} | "
+                             f"{r['build_s'] * 1e3:.1f} ms | {r['apply_s'] * 1e3:.2f} ms | {r['error_max']:.2e} |")
+    return "\n".join(lines)
+
+
 def render() -> str:
     parts = []
     for path in sorted((HERE / "results").glob("neighbors_*.json")):
         parts.append(neighbors_table(json.loads(path.read_text())))
     for path in sorted((HERE / "results").glob("advection_*.json")):
         parts.append(advection_table(json.loads(path.read_text())))
+    for path in sorted((HERE / "results").glob("operators_*.json")):
+        parts.append(operators_table(json.loads(path.read_text())))
     return "\n\n".join(parts)
 
 

@@ -17,7 +17,7 @@ import warp as wp
 from .flags import FLAG_SINGULAR
 from .linalg import make_spd_solver
 from .smoothing import weight
-from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, VALUE
+from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, VALUE, clear_row
 
 UNKNOWNS = {(2, 1): 2, (3, 1): 3, (2, 2): 5, (3, 2): 9}
 
@@ -60,6 +60,7 @@ def make_gfdm_kernel(dim: int, order: int):
     @wp.kernel(module="unique")
     def gfdm_weights(
         start: int,
+        rows: wp.array(dtype=int),
         offsets: wp.array(dtype=int),
         indices: wp.array(dtype=int),
         x: wp.array(dtype=wp.vec3d),
@@ -72,7 +73,8 @@ def make_gfdm_kernel(dim: int, order: int):
         status: wp.array(dtype=int),
         flags: wp.array(dtype=int),
     ):
-        i = wp.tid() + start
+        i = rows[wp.tid() + start]
+        clear_row(i, offsets, W, Ws)
         xi = x[i]
         inv_r = wp.float64(1.0) / support
         inv_r2 = inv_r * inv_r

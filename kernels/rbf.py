@@ -14,7 +14,7 @@ import warp as wp
 
 from .flags import FLAG_SINGULAR
 from .linalg import lu_solve_inplace
-from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, VALUE
+from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, VALUE, clear_row
 
 RBF_PHS3 = 0  # r^3
 RBF_PHS5 = 1  # r^5
@@ -205,6 +205,7 @@ def stencil_node(i: int, s: int, offsets: wp.array(dtype=int), indices: wp.array
 @wp.kernel
 def rbf_weights(
     start: int,
+    rows: wp.array(dtype=int),
     chunk_start: int,
     offsets: wp.array(dtype=int),
     indices: wp.array(dtype=int),
@@ -225,10 +226,12 @@ def rbf_weights(
     status: wp.array(dtype=int),
     flags: wp.array(dtype=int),
 ):
-    """One thread per point; point i of the chunk starting at ``chunk_start`` owns workspace
-    slot ``i - chunk_start``."""
-    i = wp.tid() + start
-    t = i - chunk_start
+    """One thread per row; row ``rows[r]`` of the chunk starting at ``chunk_start`` owns
+    workspace slot ``r - chunk_start``."""
+    r_ = wp.tid() + start
+    i = rows[r_]
+    t = r_ - chunk_start
+    clear_row(i, offsets, W, Ws)
     xi = x[i]
     inv_r = wp.float64(1.0) / support
     q = n_monomials(dim, degree)

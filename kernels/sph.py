@@ -16,7 +16,7 @@ import warp as wp
 
 from .flags import FLAG_SINGULAR
 from .smoothing import grad_w, weight, weight_dr
-from .stencil import GRAD_X, LAPLACIAN, VALUE
+from .stencil import GRAD_X, LAPLACIAN, VALUE, clear_row
 
 GRAD_RENORMALIZED = 0
 GRAD_DIFFERENCE = 1
@@ -28,6 +28,7 @@ LAP_ZERO_ORDER = 1
 @wp.kernel
 def sph_weights(
     start: int,
+    rows: wp.array(dtype=int),
     offsets: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     x: wp.array(dtype=wp.vec3d),
@@ -42,7 +43,8 @@ def sph_weights(
     Ws: wp.array2d(dtype=wp.float64),
     flags: wp.array(dtype=int),
 ):
-    i = wp.tid() + start
+    i = rows[wp.tid() + start]
+    clear_row(i, offsets, W, Ws)
     xi = x[i]
     zero = wp.float64(0.0)
     fd = wp.float64(dim)

@@ -26,6 +26,44 @@ D_YZ = 10
 N_COMPONENTS = 11
 
 
+@wp.func
+def clear_row(i: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=wp.float64), Ws: wp.array2d(dtype=wp.float64)):
+    """Zero row i's weights before a (re)build writes it: entries that left the support since the
+    last build must not keep their old weights."""
+    for k in range(offsets[i], offsets[i + 1]):
+        for c in range(W.shape[1]):
+            W[k, c] = wp.float64(0.0)
+    for c in range(Ws.shape[1]):
+        Ws[i, c] = wp.float64(0.0)
+
+
+@wp.kernel
+def mark_moved(start: int, x: wp.array(dtype=Any), x0: wp.array(dtype=Any), moved: wp.array(dtype=int)):
+    """moved_i = 1 where the position differs from the one the weights were built with."""
+    i = wp.tid() + start
+    m = int(0)
+    d = x[i] - x0[i]
+    if d[0] != type(d[0])(0.0) or d[1] != type(d[0])(0.0) or d[2] != type(d[0])(0.0):
+        m = 1
+    moved[i] = m
+
+
+for _v in (wp.vec3f, wp.vec3d):
+    wp.overload(mark_moved, [int, wp.array(dtype=_v), wp.array(dtype=_v), wp.array(dtype=int)])
+
+
+@wp.kernel
+def mark_dirty(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+               moved: wp.array(dtype=int), dirty: wp.array(dtype=int)):
+    """A stencil needs rebuilding when its point or any of its neighbours moved."""
+    i = wp.tid() + start
+    d = moved[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        if moved[indices[k]] != 0:
+            d = 1
+    dirty[i] = d
+
+
 @wp.kernel
 def apply_scalar(
     start: int,

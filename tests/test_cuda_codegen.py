@@ -45,3 +45,10 @@ def test_interpolation_kernels_compile_for_cuda(dim, order):
 
     assert _compile(I.make_interp_kernel(dim, order).module)
     assert _compile(I)
+
+
+@pytest.mark.parametrize("dim,order,moving", [(d, o, m) for d in (2, 3) for o in (1, 2) for m in (False, True)])
+def test_mls_kernels_compile_for_cuda(dim, order, moving):
+    from pntwrks_warp.kernels.mls import make_mls_kernel
+
+    assert _compile(make_mls_kernel(dim, order, moving).module)

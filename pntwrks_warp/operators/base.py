@@ -14,7 +14,6 @@ import numpy as np
 import warp as wp
 
 from ..errors import InvalidInputError
-from ..kernels import neighbors as KN
 from ..kernels import stencil as KS
 from ..neighbors import NeighborList
 from ..runtime import launch
@@ -76,6 +75,7 @@ class Operator:
         self.components = components_for(needs, self.dim)
         self.columns = {c: k for k, c in enumerate(self.components)}
         self.W = self.Ws = None
+        self._W64 = self._Ws64 = None
         self._built_for = None
         self.n_builds = 0
         if build:
@@ -92,35 +92,55 @@ class Operator:
         return wp.array(cols, dtype=wp.int32, device=self.particles.device)
 
     # ------------------------------------------------------------------ build
-    def build(self) -> None:
-        """Compute the weights of every stencil from the current positions and lists."""
+    partial_rebuild = False  # subclasses whose kernels take a row list rebuild moved stencils only
+
+    def build(self, rows: np.ndarray | None = None) -> None:
+        """Compute the weights of every stencil (or of the internal ``rows`` only, keeping the
+        others) from the current positions and lists."""
         p, nl = self.particles, self.neighbors
-        ncomp = len(self.components)
         dev = p.device
-        W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
-        Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
+        full = rows is None or self._W64 is None or not self.partial_rebuild
+        if full:
+            ncomp = len(self.components)
+            self._W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
+            self._Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
+            rows = np.arange(p.n)
         x64 = p.x if p.dtype == wp.float64 else _to_float64(p.x)
-        self._build_weights(x64, W64, Ws64, self._column_map())
-        if p.dtype == wp.float64:
-            self.W, self.Ws = W64, Ws64
+        if self.partial_rebuild:
+            rows_wp = wp.array(np.asarray(rows, dtype=np.int32), dtype=wp.int32, device=dev)
+            self._build_weights(x64, self._W64, self._Ws64, self._column_map(), rows_wp)
         else:
-            self.W, self.Ws = _to_float32(W64), _to_float32(Ws64)
+            self._build_weights(x64, self._W64, self._Ws64, self._column_map())
+        if p.dtype == wp.float64:
+            self.W, self.Ws = self._W64, self._Ws64
+        else:
+            self.W, self.Ws = _to_float32(self._W64), _to_float32(self._Ws64)
         self._built_for = (nl.n_builds, p.n_reorders)
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
+        self.rows_rebuilt = len(rows)
 
-    def _build_weights(self, x64, W, Ws, cols) -> None:  # pragma: no cover - abstract
+    def _build_weights(self, x64, W, Ws, cols, rows=None) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def update(self) -> bool:
-        """Rebuild after the lists were rebuilt or the particles moved; returns True if rebuilt."""
+        """Bring the weights up to date; returns True if any were rebuilt.
+
+        After a neighbour-list rebuild (or a reorder) every stencil is rebuilt; otherwise only the
+        stencils whose point or a neighbour moved (``rows_rebuilt`` says how many).
+        """
         nl, p = self.neighbors, self.particles
-        if self._built_for == (nl.n_builds, p.n_reorders):
-            moved = wp.zeros(1, dtype=p.dtype, device=p.device)
-            launch(KN.max_displacement_sq, p.n, [p.x, self._x_built, p.x.dtype(), moved], p.device)
-            if float(moved.numpy()[0]) == 0.0:
-                return False
-        self.build()
+        if self._built_for != (nl.n_builds, p.n_reorders):
+            self.build()
+            return True
+        moved = wp.empty(p.n, dtype=wp.int32, device=p.device)
+        launch(KS.mark_moved, p.n, [p.x, self._x_built, moved], p.device)
+        dirty = wp.empty(p.n, dtype=wp.int32, device=p.device)
+        launch(KS.mark_dirty, p.n, [nl.offsets, nl.indices, moved, dirty], p.device)
+        rows = np.flatnonzero(dirty.numpy())
+        if rows.size == 0:
+            return False
+        self.build(rows)
         return True
 
     # ------------------------------------------------------------------ apply

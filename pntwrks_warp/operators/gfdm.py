@@ -51,12 +51,14 @@ class OperatorGFDM(Operator):
     def unknowns(self) -> int:
         return KG.UNKNOWNS[(self.dim, self.order)]
 
-    def _build_weights(self, x64, W, Ws, cols):
+    partial_rebuild = True
+
+    def _build_weights(self, x64, W, Ws, cols, rows):
         p, nl = self.particles, self.neighbors
         status = wp.zeros(p.n, dtype=wp.int32, device=p.device)
         self.flags.zero_()
-        launch(KG.make_gfdm_kernel(self.dim, self.order), p.n,
-               [nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), GFDM_WEIGHTS[self.weight],
+        launch(KG.make_gfdm_kernel(self.dim, self.order), rows.shape[0],
+               [rows, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), GFDM_WEIGHTS[self.weight],
                 scalar(wp.float64, self.alpha), cols, W, Ws, status, self.flags], p.device)
         if self.flags.numpy()[0]:
             bad = np.flatnonzero(status.numpy())

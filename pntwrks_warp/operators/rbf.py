@@ -60,14 +60,17 @@ class OperatorRBF(Operator):
         d = self.dim
         return 1 + (d if self.degree >= 1 else 0) + (d * (d + 1) // 2 if self.degree >= 2 else 0)
 
-    def _build_weights(self, x64, W, Ws, cols):
+    partial_rebuild = True
+
+    def _build_weights(self, x64, W, Ws, cols, rows):
         p, nl = self.particles, self.neighbors
         dev = p.device
         q = self.monomials
         nmax = int(nl.counts_within().numpy().max(initial=0)) + 1 + q
         comps = wp.array(np.array(self.components, dtype=np.int32), dtype=wp.int32, device=dev)
         nrhs = len(self.components)
-        chunk = max(1, min(p.n, _WORKSPACE_BYTES // (8 * nmax * (nmax + nrhs + 1))))
+        m = rows.shape[0]
+        chunk = max(1, min(m, _WORKSPACE_BYTES // (8 * nmax * (nmax + nrhs + 1))))
         work = wp.empty(chunk * nmax * nmax, dtype=wp.float64, device=dev)
         rhs = wp.empty(chunk * nmax * nrhs, dtype=wp.float64, device=dev)
         sel = wp.empty(chunk * nmax, dtype=wp.int32, device=dev)
@@ -76,9 +79,9 @@ class OperatorRBF(Operator):
         common = [nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.dim, RBF_KINDS[self.rbf],
                   scalar(wp.float64, self.epsilon), self.degree, comps, cols, nmax, sel, work, rhs, W, Ws,
                   status, self.flags]
-        for c0 in range(0, p.n, chunk):
-            c1 = min(p.n, c0 + chunk)
-            launch(KR.rbf_weights, c1 - c0, [c0, *common], dev, base=c0)
+        for c0 in range(0, m, chunk):
+            c1 = min(m, c0 + chunk)
+            launch(KR.rbf_weights, c1 - c0, [rows, c0, *common], dev, base=c0)
         if self.flags.numpy()[0]:
             bad = np.flatnonzero(status.numpy())
             need = nl._radius_for(bad, 2 * q)

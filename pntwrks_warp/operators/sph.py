@@ -46,12 +46,14 @@ class OperatorSPH(Operator):
         self.flags = wp.zeros(1, dtype=wp.int32, device=neighbors.device)
         super().__init__(neighbors, needs, build=build)
 
-    def _build_weights(self, x64, W, Ws, cols):
+    partial_rebuild = True
+
+    def _build_weights(self, x64, W, Ws, cols, rows):
         p, nl = self.particles, self.neighbors
         vol = wp.array(p.volume.numpy().astype(np.float64), dtype=wp.float64, device=p.device)
         self.flags.zero_()
-        launch(KSPH.sph_weights, p.n,
-               [nl.offsets, nl.indices, x64, vol, scalar(wp.float64, nl.radius), self.dim, SPH_KERNELS[self.kernel],
+        launch(KSPH.sph_weights, rows.shape[0],
+               [rows, nl.offsets, nl.indices, x64, vol, scalar(wp.float64, nl.radius), self.dim, SPH_KERNELS[self.kernel],
                 _GRAD[self.gradient_form], _LAP[self.laplacian_form], cols, W, Ws, self.flags], p.device)
         if self.flags.numpy()[0]:
             counts = nl.counts_within().numpy()
