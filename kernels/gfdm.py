@@ -14,6 +14,7 @@ import functools
 
 import warp as wp
 
+from .common import min_image
 from .flags import FLAG_SINGULAR
 from .linalg import make_spd_solver
 from .smoothing import weight
@@ -65,6 +66,7 @@ def make_gfdm_kernel(dim: int, order: int):
         indices: wp.array(dtype=int),
         x: wp.array(dtype=wp.vec3d),
         support: wp.float64,
+        period: wp.vec3d,
         wkind: int,
         wparam: wp.float64,
         cols: wp.array(dtype=int),
@@ -81,7 +83,7 @@ def make_gfdm_kernel(dim: int, order: int):
         A = mat()
         count = int(0)
         for k in range(offsets[i], offsets[i + 1]):
-            d = x[indices[k]] - xi
+            d = min_image(x[indices[k]] - xi, period)
             r = wp.length(d)
             if r < support and r > wp.float64(0.0):
                 p = monomials(d, inv_r)
@@ -103,7 +105,7 @@ def make_gfdm_kernel(dim: int, order: int):
         sxz = wp.float64(0.0)
         syz = wp.float64(0.0)
         for k in range(offsets[i], offsets[i + 1]):
-            d = x[indices[k]] - xi
+            d = min_image(x[indices[k]] - xi, period)
             r = wp.length(d)
             if r < support and r > wp.float64(0.0):
                 c = solve(L, weight(wkind, r, support, dim, wparam) * monomials(d, inv_r))

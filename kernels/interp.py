@@ -12,6 +12,7 @@ from typing import Any
 
 import warp as wp
 
+from .common import min_image
 from .flags import FLAG_SINGULAR
 from .linalg import make_spd_solver
 from .smoothing import weight
@@ -48,6 +49,7 @@ def make_interp_kernel(dim: int, order: int):
         q: wp.array(dtype=wp.vec3d),
         x: wp.array(dtype=wp.vec3d),
         support: wp.float64,
+        period: wp.vec3d,
         wkind: int,
         wparam: wp.float64,
         out: wp.array(dtype=wp.float64),
@@ -59,7 +61,7 @@ def make_interp_kernel(dim: int, order: int):
         inv_r = wp.float64(1.0) / support
         A = mat()
         for k in range(offsets[i], offsets[i + 1]):
-            d = x[indices[k]] - qi
+            d = min_image(x[indices[k]] - qi, period)
             r = wp.length(d)
             if r < support:
                 p = basis(d, inv_r)
@@ -70,7 +72,7 @@ def make_interp_kernel(dim: int, order: int):
             status[i] = 1
             wp.atomic_or(flags, 0, FLAG_SINGULAR)
         for k in range(offsets[i], offsets[i + 1]):
-            d = x[indices[k]] - qi
+            d = min_image(x[indices[k]] - qi, period)
             r = wp.length(d)
             c = wp.float64(0.0)
             if r < support and ok:

@@ -33,10 +33,11 @@ import functools
 
 import warp as wp
 
+from .common import min_image
 from .flags import FLAG_SINGULAR
 from .linalg import make_spd_solver
 from .smoothing import WEIGHT_MLS_GAUSSIAN, WEIGHT_QUARTIC, weight, weight_dr
-from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, N_COMPONENTS, VALUE
+from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, N_COMPONENTS, VALUE, clear_row
 
 WEIGHT_UNIT = wp.constant(-1)  # w = 1 inside R: plain least squares ("ls")
 
@@ -112,7 +113,7 @@ def store(W: wp.array2d(dtype=wp.float64), k: int, cols: wp.array(dtype=int), c:
 
 @wp.func
 def member(i: int, k: int, first: int, indices: wp.array(dtype=int), x: wp.array(dtype=wp.vec3d), xi: wp.vec3d,
-           support: wp.float64):
+           support: wp.float64, period: wp.vec3d):
     """Stencil member k of row i: k = first is the point itself (offset 0), then the neighbours;
     returns (x_j - x_i, |x_j - x_i|, whether it is used): within R, and not i listed again (lists
     built with include_self)."""
@@ -120,7 +121,7 @@ def member(i: int, k: int, first: int, indices: wp.array(dtype=int), x: wp.array
     j = i
     if k > first:
         j = indices[k]
-        d = x[j] - xi
+        d = min_image(x[j] - xi, period)
     r = wp.length(d)
     return d, r, r < support and (k == first or j != i)
 
@@ -182,10 +183,12 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
     @wp.kernel(module="unique")
     def mls_weights(
         start: int,
+        rows: wp.array(dtype=int),
         offsets: wp.array(dtype=int),
         indices: wp.array(dtype=int),
         x: wp.array(dtype=wp.vec3d),
         support: wp.float64,
+        period: wp.vec3d,
         wkind: int,
         wparam: wp.float64,
         cols: wp.array(dtype=int),
@@ -194,7 +197,8 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
         status: wp.array(dtype=int),
         flags: wp.array(dtype=int),
     ):
-        i = wp.tid() + start
+        i = rows[wp.tid() + start]
+        clear_row(i, offsets, W, Ws)
         xi = x[i]
         inv_r = wp.float64(1.0) / support
         first = offsets[i] - 1  # k = first is the point itself, then its neighbours
@@ -202,7 +206,7 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
         A = mat()
         count = int(0)
         for k in range(first, last):
-            d, r, inside = member(i, k, first, indices, x, xi, support)
+            d, r, inside = member(i, k, first, indices, x, xi, support, period)
             if inside:
                 p = basis(d, inv_r)
                 A += stencil_weight(wkind, r, support, wparam) * wp.outer(p, p)
@@ -226,7 +230,7 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
                 V1 = m1()
                 V2 = m2()
                 for k in range(first, last):
-                    d, r, inside = member(i, k, first, indices, x, xi, support)
+                    d, r, inside = member(i, k, first, indices, x, xi, support, period)
                     if inside:
                         p = basis(d, inv_r)
                         w, g, H = moving_weight(wkind, -d, r, support, wparam)  # x - x_j = -d
@@ -241,7 +245,7 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
                         # A_a gamma_b + A_b gamma_a
                         V3 = m2()
                         for k in range(first, last):
-                            d, r, inside = member(i, k, first, indices, x, xi, support)
+                            d, r, inside = member(i, k, first, indices, x, xi, support, period)
                             if inside:
                                 p = basis(d, inv_r)
                                 w, g, H = moving_weight(wkind, -d, r, support, wparam)
@@ -258,7 +262,7 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
         # would otherwise grow like kappa(A) eps / R^2 in second derivatives.
         total = comp_vec()
         for k in range(offsets[i], last):
-            d, r, inside = member(i, k, first, indices, x, xi, support)
+            d, r, inside = member(i, k, first, indices, x, xi, support, period)
             if inside:
                 c = comp_vec()
                 if wp.static(moving):

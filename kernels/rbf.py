@@ -12,6 +12,7 @@ grad phi = phi'(r) d / r; d2 phi / dx_a dx_b = (phi'' - phi'/r) d_a d_b / r^2 + 
 
 import warp as wp
 
+from .common import min_image
 from .flags import FLAG_SINGULAR
 from .linalg import lu_solve_inplace
 from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, VALUE, clear_row
@@ -211,6 +212,7 @@ def rbf_weights(
     indices: wp.array(dtype=int),
     x: wp.array(dtype=wp.vec3d),
     support: wp.float64,
+    period: wp.vec3d,
     dim: int,
     kind: int,
     eps: wp.float64,
@@ -239,7 +241,7 @@ def rbf_weights(
     # stencil: i, then the CSR entries within R (their positions k are kept in sel)
     m = int(1)
     for k in range(offsets[i], offsets[i + 1]):
-        if wp.length(x[indices[k]] - xi) < support and m + q < nmax:
+        if wp.length(min_image(x[indices[k]] - xi, period)) < support and m + q < nmax:
             sel[base + m - 1] = k
             m += 1
     n = m + q
@@ -247,9 +249,9 @@ def rbf_weights(
     wo = t * nmax * nmax
     ro = t * nmax * nrhs
     for a in range(m):
-        sa = (x[stencil_node(i, a, offsets, indices, sel, base)] - xi) * inv_r
+        sa = min_image(x[stencil_node(i, a, offsets, indices, sel, base)] - xi, period) * inv_r
         for b in range(m):
-            sb = (x[stencil_node(i, b, offsets, indices, sel, base)] - xi) * inv_r
+            sb = min_image(x[stencil_node(i, b, offsets, indices, sel, base)] - xi, period) * inv_r
             work[wo + a * n + b] = rbf_phi(kind, wp.length(sa - sb), eps)
         for l in range(q):
             pv = monomial(l, sa, dim)

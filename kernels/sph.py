@@ -14,6 +14,7 @@ sum_j N_ij x_a x_b / |x|^2 -> delta_ab / d.
 
 import warp as wp
 
+from .common import min_image
 from .flags import FLAG_SINGULAR
 from .smoothing import grad_w, weight, weight_dr
 from .stencil import GRAD_X, LAPLACIAN, VALUE, clear_row
@@ -34,6 +35,7 @@ def sph_weights(
     x: wp.array(dtype=wp.vec3d),
     vol: wp.array(dtype=wp.float64),
     support: wp.float64,
+    period: wp.vec3d,
     dim: int,
     kernel: int,
     grad_form: int,
@@ -53,7 +55,7 @@ def sph_weights(
     M = wp.mat33d()
     for k in range(offsets[i], offsets[i + 1]):
         j = indices[k]
-        xji = x[j] - xi
+        xji = min_image(x[j] - xi, period)
         r = wp.length(xji)
         if r < support:
             shep += vol[j] * weight(kernel, r, support, dim, zero)
@@ -78,7 +80,7 @@ def sph_weights(
     lself = zero
     for k in range(offsets[i], offsets[i + 1]):
         j = indices[k]
-        xji = x[j] - xi
+        xji = min_image(x[j] - xi, period)
         r = wp.length(xji)
         if r < support:
             w = weight(kernel, r, support, dim, zero)

@@ -85,6 +85,11 @@ class Operator:
     def radius(self) -> float:
         return self.neighbors.radius
 
+    @property
+    def period64(self):
+        """Periods of the periodic axes (0 elsewhere) as ``vec3d``, for the minimum image."""
+        return wp.vec3d(*self.particles.domain.period3())
+
     def _column_map(self) -> wp.array:
         cols = np.full(KS.N_COMPONENTS, -1, dtype=np.int32)
         for c, k in self.columns.items():

@@ -58,7 +58,7 @@ class OperatorGFDM(Operator):
         status = wp.zeros(p.n, dtype=wp.int32, device=p.device)
         self.flags.zero_()
         launch(KG.make_gfdm_kernel(self.dim, self.order), rows.shape[0],
-               [rows, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), GFDM_WEIGHTS[self.weight],
+               [rows, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.period64, GFDM_WEIGHTS[self.weight],
                 scalar(wp.float64, self.alpha), cols, W, Ws, status, self.flags], p.device)
         if self.flags.numpy()[0]:
             bad = np.flatnonzero(status.numpy())

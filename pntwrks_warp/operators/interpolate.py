@@ -47,7 +47,7 @@ class Interpolator:
         status = wp.zeros(m, dtype=wp.int32, device=dev)
         flags = wp.zeros(1, dtype=wp.int32, device=dev)
         launch(KI.make_interp_kernel(p.dim, order), m,
-               [self.offsets, self.indices, q64, x64, scalar(wp.float64, neighbors.radius), kinds[weight],
+               [self.offsets, self.indices, q64, x64, scalar(wp.float64, neighbors.radius), wp.vec3d(*p.domain.period3()), kinds[weight],
                 scalar(wp.float64, alpha), self.w, status, flags], dev)
         if flags.numpy()[0]:
             bad = np.flatnonzero(status.numpy())

@@ -82,13 +82,15 @@ class OperatorMLS(Operator):
     def unknowns(self) -> int:
         return KM.TERMS[(self.dim, self.order)]
 
-    def _build_weights(self, x64, W, Ws, cols):
+    partial_rebuild = True
+
+    def _build_weights(self, x64, W, Ws, cols, rows):
         p, nl = self.particles, self.neighbors
         status = wp.zeros(p.n, dtype=wp.int32, device=p.device)
         self.flags.zero_()
         wkind = KM.WEIGHT_UNIT if self.method == "ls" else MLS_WEIGHTS[self.weight]
-        launch(KM.make_mls_kernel(self.dim, self.order, self.method == "mls"), p.n,
-               [nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), wkind, scalar(wp.float64, self.alpha),
+        launch(KM.make_mls_kernel(self.dim, self.order, self.method == "mls"), rows.shape[0],
+               [rows, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.period64, wkind, scalar(wp.float64, self.alpha),
                 cols, W, Ws, status, self.flags], p.device)
         if self.flags.numpy()[0]:
             bad = np.flatnonzero(status.numpy())

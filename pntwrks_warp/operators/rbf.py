@@ -76,7 +76,7 @@ class OperatorRBF(Operator):
         sel = wp.empty(chunk * nmax, dtype=wp.int32, device=dev)
         status = wp.zeros(p.n, dtype=wp.int32, device=dev)
         self.flags.zero_()
-        common = [nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.dim, RBF_KINDS[self.rbf],
+        common = [nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.period64, self.dim, RBF_KINDS[self.rbf],
                   scalar(wp.float64, self.epsilon), self.degree, comps, cols, nmax, sel, work, rhs, W, Ws,
                   status, self.flags]
         for c0 in range(0, m, chunk):

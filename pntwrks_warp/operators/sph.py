@@ -53,7 +53,8 @@ class OperatorSPH(Operator):
         vol = wp.array(p.volume.numpy().astype(np.float64), dtype=wp.float64, device=p.device)
         self.flags.zero_()
         launch(KSPH.sph_weights, rows.shape[0],
-               [rows, nl.offsets, nl.indices, x64, vol, scalar(wp.float64, nl.radius), self.dim, SPH_KERNELS[self.kernel],
+               [rows, nl.offsets, nl.indices, x64, vol, scalar(wp.float64, nl.radius), self.period64,
+                self.dim, SPH_KERNELS[self.kernel],
                 _GRAD[self.gradient_form], _LAP[self.laplacian_form], cols, W, Ws, self.flags], p.device)
         if self.flags.numpy()[0]:
             counts = nl.counts_within().numpy()
