@@ -1,5 +1,10 @@
 """Applying stored stencil weights: D f_i = w_ii f_i + sum_j w_ij f_j over CSR rows.
 
+Derivative weights sum to zero (w_ii = -sum_j w_ij: every method reproduces constants), so they
+are applied in the difference form D f_i = sum_j w_ij (f_j - f_i): with weights of size 1/h^2
+the plain sum cancels catastrophically in float32 (Laplacian errors ~0.1 at h = 1/512), while
+f_j - f_i is exact for neighbouring values (Sterbenz) and the sum stays well conditioned.
+
 Weights of one operator live in ``W: array2d(nnz, ncomp)`` (row k = neighbour k of the CSR
 lists, one column per requested derivative component) and ``Ws: array2d(N, ncomp)`` (the
 self weight). Columns are assigned by the host only for the components asked for.
@@ -72,21 +77,29 @@ def apply_scalar(
     W: wp.array2d(dtype=Any),
     Ws: wp.array2d(dtype=Any),
     col: int,
+    difference: int,
     f: wp.array(dtype=Any),
     out: wp.array(dtype=Any),
 ):
-    """``out_i = Ws[i, col] f_i + sum_k W[k, col] f_{j_k}`` (a value, Laplacian or one derivative)."""
+    """``out_i = Ws[i, col] f_i + sum_k W[k, col] f_{j_k}`` (values), or with ``difference``
+    ``sum_k W[k, col] (f_{j_k} - f_i)`` (derivatives)."""
     i = wp.tid() + start
-    s = Ws[i, col] * f[i]
-    for k in range(offsets[i], offsets[i + 1]):
-        s += W[k, col] * f[indices[k]]
+    fi = f[i]
+    s = fi * type(fi)(0.0)
+    if difference != 0:
+        for k in range(offsets[i], offsets[i + 1]):
+            s += W[k, col] * (f[indices[k]] - fi)
+    else:
+        s = Ws[i, col] * fi
+        for k in range(offsets[i], offsets[i + 1]):
+            s += W[k, col] * f[indices[k]]
     out[i] = s
 
 
 overload_float(
     apply_scalar,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
-                  wp.array(dtype=s), wp.array(dtype=s)],
+                  int, wp.array(dtype=s), wp.array(dtype=s)],
 )
 
 
@@ -102,16 +115,14 @@ def apply_gradient(
     f: wp.array(dtype=Any),
     out: wp.array(dtype=Any),
 ):
-    """Gradient of a scalar: columns ``col .. col + dim - 1`` hold d/dx, d/dy (, d/dz)."""
+    """Gradient of a scalar: columns ``col .. col + dim - 1`` hold d/dx, d/dy (, d/dz); difference form."""
     i = wp.tid() + start
     fi = f[i]
     g = type(out[i])()
-    for a in range(dim):
-        g[a] = Ws[i, col + a] * fi
     for k in range(offsets[i], offsets[i + 1]):
-        fj = f[indices[k]]
+        df = f[indices[k]] - fi
         for a in range(dim):
-            g[a] = g[a] + W[k, col + a] * fj
+            g[a] = g[a] + W[k, col + a] * df
     out[i] = g
 
 
@@ -139,12 +150,8 @@ def apply_jacobian(
     i = wp.tid() + start
     J = type(out[i])()
     vi = v[i]
-    for b in range(dim):
-        w = Ws[i, col + b]
-        for a in range(3):
-            J[a, b] = J[a, b] + w * vi[a]
     for k in range(offsets[i], offsets[i + 1]):
-        vj = v[indices[k]]
+        vj = v[indices[k]] - vi
         for b in range(dim):
             w = W[k, col + b]
             for a in range(3):

@@ -171,7 +171,8 @@ class Operator:
         p, nl = self.particles, self.neighbors
         out = wp.empty(p.n, dtype=p.dtype, device=p.device)
         launch(KS.apply_scalar, p.n,
-               [nl.offsets, nl.indices, self.W, self.Ws, self._col(comp, COMPONENT_NAMES[comp]), f, out], p.device)
+               [nl.offsets, nl.indices, self.W, self.Ws, self._col(comp, COMPONENT_NAMES[comp]), int(comp != KS.VALUE),
+                f, out], p.device)
         return out
 
     def value(self, f):
