@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..errors import InvalidInputError
+from ..errors import InvalidInputError, TooFewNeighborsError
 from ..kernels import stencil as KS
 from ..neighbors import NeighborList
 from ..runtime import launch
@@ -127,6 +127,24 @@ class Operator:
 
     def _build_weights(self, x64, W, Ws, cols, rows=None) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def _raise_failed(self, status: wp.array, what: str, unknowns: int) -> None:
+        """Turn a per-particle status array (1 = the stencil could not be solved) into
+        :class:`TooFewNeighborsError` naming the particles and a radius giving each of them
+        twice ``unknowns`` neighbours."""
+        p, nl = self.particles, self.neighbors
+        bad = np.flatnonzero(status.numpy())
+        counts = nl.counts_within().numpy()[bad]
+        need = nl._radius_for(bad, 2 * unknowns)
+        orig = np.sort(p.perm[bad])
+        fix = (f"a support radius of at least {need:.6g} (now {nl.radius:.6g}) gives each of them "
+               f"{2 * unknowns} neighbours" if need else "no radius gives them enough neighbours")
+        raise TooFewNeighborsError(
+            f"{what} of {bad.size} of {p.n} particles cannot be solved ({unknowns} unknowns; fewest neighbours "
+            f"within the support: {int(counts.min())}): too few or degenerate (collinear, coplanar, duplicate) "
+            f"neighbours; original indices: {', '.join(map(str, orig[:20]))}{' ...' if bad.size > 20 else ''}; {fix}",
+            particles=orig, required=unknowns, suggested_radius=need or float("nan"),
+        )
 
     def update(self) -> bool:
         """Bring the weights up to date; returns True if any were rebuilt.

@@ -3,10 +3,9 @@
 
 from __future__ import annotations
 
-import numpy as np
 import warp as wp
 
-from ..errors import InvalidInputError, TooFewNeighborsError
+from ..errors import InvalidInputError
 from ..kernels import gfdm as KG
 from ..kernels import smoothing as KW
 from ..runtime import launch, scalar
@@ -61,15 +60,4 @@ class OperatorGFDM(Operator):
                [rows, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.period64, GFDM_WEIGHTS[self.weight],
                 scalar(wp.float64, self.alpha), cols, W, Ws, status, self.flags], p.device)
         if self.flags.numpy()[0]:
-            bad = np.flatnonzero(status.numpy())
-            counts = nl.counts_within().numpy()[bad]
-            need = nl._radius_for(bad, 2 * self.unknowns)
-            orig = np.sort(p.perm[bad])
-            fix = (f"a support radius of at least {need:.6g} (now {nl.radius:.6g}) gives each of them "
-                   f"{2 * self.unknowns} neighbours" if need else "no radius gives them enough neighbours")
-            raise TooFewNeighborsError(
-                f"GFDM (order {self.order}, {self.unknowns} unknowns): the moment matrix of {bad.size} of {p.n} "
-                f"particles is singular or has fewer than {self.unknowns} neighbours (fewest: {int(counts.min())}); "
-                f"original indices: {', '.join(map(str, orig[:20]))}{' ...' if bad.size > 20 else ''}; {fix}",
-                particles=orig, required=self.unknowns, suggested_radius=need or float("nan"),
-            )
+            self._raise_failed(status, f"GFDM (order {self.order}): the moment matrix", self.unknowns)

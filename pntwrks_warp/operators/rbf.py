@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..errors import InvalidInputError, TooFewNeighborsError
+from ..errors import InvalidInputError
 from ..kernels import rbf as KR
 from ..runtime import launch, scalar
 from .base import Operator
@@ -83,14 +83,4 @@ class OperatorRBF(Operator):
             c1 = min(m, c0 + chunk)
             launch(KR.rbf_weights, c1 - c0, [rows, c0, *common], dev, base=c0)
         if self.flags.numpy()[0]:
-            bad = np.flatnonzero(status.numpy())
-            need = nl._radius_for(bad, 2 * q)
-            orig = np.sort(p.perm[bad])
-            fix = (f"a support radius of at least {need:.6g} (now {nl.radius:.6g}) gives each of them {2 * q} "
-                   "neighbours" if need else "no radius gives them enough neighbours")
-            raise TooFewNeighborsError(
-                f"RBF-FD ({self.rbf}, degree {self.degree}): the saddle-point system of {bad.size} of {p.n} particles "
-                f"is singular (too few or degenerate neighbours for {q} monomials, or duplicate points); original "
-                f"indices: {', '.join(map(str, orig[:20]))}{' ...' if bad.size > 20 else ''}; {fix}",
-                particles=orig, required=q, suggested_radius=need or float("nan"),
-            )
+            self._raise_failed(status, f"RBF-FD ({self.rbf}, degree {self.degree}): the saddle-point system", q)
