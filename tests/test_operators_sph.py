@@ -130,3 +130,18 @@ def test_update_rebuilds_only_after_a_move(device):
     assert not op.update() and op.n_builds == 1
     ps.x.assign(ps.x.numpy() * 1.001)
     assert op.update() and op.n_builds == 2
+
+
+@pytest.mark.parametrize("method", ["jittered", "scattered"])
+def test_renormalized_gradient_first_order_on_irregular_points(method):
+    # Expected order 1: exact for linear fields, so the error is the uncancelled quadratic term,
+    # O(h) on irregular points (measured 0.90 jittered, 0.72 scattered over h = 0.04..0.01,
+    # still approaching 1); on lattices symmetry cancels it (second order, tested above).
+    hs = np.array([0.04, 0.02, 0.01])
+    errs = []
+    for h in hs:
+        ps, op, x = setup(2, h, method)
+        g = op.gradient(field(ps, np.sin(2 * x[:, 0]) * np.cos(x[:, 1]))).numpy()[:, 0]
+        inner = np.all((x[:, :2] > 0.2) & (x[:, :2] < 0.8), axis=1)
+        errs.append(np.abs(g - 2 * np.cos(2 * x[:, 0]) * np.cos(x[:, 1]))[inner].max())
+    assert slopes(np.array(errs), hs).min() > 0.5 and np.polyfit(np.log(hs), np.log(errs), 1)[0] > 0.6, errs
