@@ -64,7 +64,7 @@ def test_gradient_converges_at_second_order(method):
         g = op.gradient(field(ps, np.sin(2 * x[:, 0]) * np.cos(x[:, 1]))).numpy()[:, 0]
         inner = np.all((x[:, :2] > 0.2) & (x[:, :2] < 0.8), axis=1)
         errs.append(np.abs(g - 2 * np.cos(2 * x[:, 0]) * np.cos(x[:, 1]))[inner].max())
-    assert np.polyfit(np.log(hs), np.log(errs), 1)[0] > 1.6, errs
+    assert np.polyfit(np.log(hs), np.log(errs), 1)[0] > (1.8 if method == "scattered" else 1.6), errs
 
 
 def test_float32_scene(device):
