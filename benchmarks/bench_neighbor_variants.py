@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, machine, timed, write_json  # noqa: E402
+from common import machine, timed, write_json  # noqa: E402
 
 import warp as wp  # noqa: E402
 

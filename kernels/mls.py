@@ -37,7 +37,7 @@ from .common import min_image
 from .flags import FLAG_SINGULAR
 from .linalg import make_spd_solver
 from .smoothing import WEIGHT_MLS_GAUSSIAN, WEIGHT_QUARTIC, weight, weight_dr
-from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, GRAD_Y, GRAD_Z, LAPLACIAN, N_COMPONENTS, VALUE, clear_row
+from .stencil import D_XX, D_XY, D_XZ, D_YY, D_YZ, D_ZZ, GRAD_X, LAPLACIAN, N_COMPONENTS, VALUE, clear_row
 
 WEIGHT_UNIT = wp.constant(-1)  # w = 1 inside R: plain least squares ("ls")
 

@@ -109,13 +109,13 @@ def apply_gradient(
     offsets: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
-    Ws: wp.array2d(dtype=Any),
     col: int,
     dim: int,
     f: wp.array(dtype=Any),
     out: wp.array(dtype=Any),
 ):
-    """Gradient of a scalar: columns ``col .. col + dim - 1`` hold d/dx, d/dy (, d/dz); difference form."""
+    """Gradient of a scalar: columns ``col .. col + dim - 1`` hold d/dx, d/dy (, d/dz); difference
+    form, so the self weights are not read."""
     i = wp.tid() + start
     fi = f[i]
     g = type(out[i])()
@@ -128,7 +128,7 @@ def apply_gradient(
 
 overload_float(
     apply_gradient,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int,
                   int, wp.array(dtype=s), wp.array(dtype=v)],
 )
 
@@ -139,14 +139,13 @@ def apply_jacobian(
     offsets: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
-    Ws: wp.array2d(dtype=Any),
     col: int,
     dim: int,
     v: wp.array(dtype=Any),
     out: wp.array(dtype=Any),
 ):
-    """Velocity-gradient tensor ``out_i[a, b] = d v_a / d x_b`` of a vec3 field (divergence and
-    curl are read from it on the host side of the call)."""
+    """Velocity-gradient tensor ``out_i[a, b] = d v_a / d x_b`` of a vec3 field, difference form
+    (``jacobian_divergence`` and ``jacobian_curl`` read divergence and curl from it)."""
     i = wp.tid() + start
     J = type(out[i])()
     vi = v[i]
@@ -161,7 +160,7 @@ def apply_jacobian(
 
 overload_float(
     apply_jacobian,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int,
                   int, wp.array(dtype=v), wp.array(dtype=wp.types.matrix(shape=(3, 3), dtype=s))],
 )
 

@@ -11,6 +11,7 @@ from pntwrks_warp.geometry import Box, generate
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.operators.gfdm import OperatorGFDM
 from pntwrks_warp.particles import ParticleSet
+from reference_fields import quadratic
 
 FACTOR = {2: 2.5, 3: 2.2}  # support radius / spacing: ~17 and ~40 neighbours
 
@@ -27,20 +28,6 @@ def setup(dim, h, method="scattered", dtype="float64", device="cpu", order=2, sh
 
 def field(ps, v):
     return wp.array(v, dtype=ps.dtype, device=ps.device)
-
-
-def quadratic(x, dim):
-    """u = 1 + x - 2y + 3x^2 + xy - y^2/2 (+ z - z^2 + 2yz) and its derivatives."""
-    X, Y, Z = x[:, 0], x[:, 1], x[:, 2]
-    u = 1 + X - 2 * Y + 3 * X**2 + X * Y - 0.5 * Y**2
-    grad = np.stack([1 + 6 * X + Y, -2 + X - Y, np.zeros_like(X)], 1)
-    hess = {"xx": 6.0, "yy": -1.0, "xy": 1.0}
-    if dim == 3:
-        u = u + Z - Z**2 + 2 * Y * Z
-        grad[:, 1] += 2 * Z
-        grad[:, 2] = 1 - 2 * Z + 2 * Y
-        hess.update(zz=-2.0, xz=0.0, yz=2.0)
-    return u, grad, hess
 
 
 @pytest.mark.parametrize("method", ["jittered", "scattered"])

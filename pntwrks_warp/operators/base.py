@@ -205,7 +205,7 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(KS.GRAD_X, "gradient")
         out = wp.zeros(p.n, dtype=p.x.dtype, device=p.device)
-        launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, self.Ws, col, self.dim, f, out], p.device)
+        launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, f, out], p.device)
         return out
 
     def hessian(self, f: wp.array) -> dict:
@@ -220,7 +220,7 @@ class Operator:
         col = self._col(KS.GRAD_X, "gradient")
         m33 = wp.types.matrix(shape=(3, 3), dtype=p.dtype)
         out = wp.zeros(p.n, dtype=m33, device=p.device)
-        launch(KS.apply_jacobian, p.n, [nl.offsets, nl.indices, self.W, self.Ws, col, self.dim, v, out], p.device)
+        launch(KS.apply_jacobian, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, v, out], p.device)
         return out
 
     def divergence(self, v: wp.array) -> wp.array:

@@ -3,7 +3,7 @@ and moving (``mls``) least squares; formulas in :mod:`pntwrks_warp.kernels.mls`.
 
 from __future__ import annotations
 
-import numpy as np
+import numpy as np  # noqa: F401  (used by the docstring example)
 import warp as wp
 
 from ..errors import InvalidInputError
