@@ -137,6 +137,17 @@ def rigid_rotation(omega: float, cx: float, cy: float):
     return velocity
 
 
+def uniform(vx: float, vy: float, vz: float = 0.0):
+    """Uniform translation v = (vx, vy, vz)."""
+    a, b, c = float(vx), float(vy), float(vz)
+
+    @wp.func
+    def velocity(x: Any, t: Any):
+        return type(x)(type(t)(a), type(t)(b), type(t)(c))
+
+    return velocity
+
+
 def make_velocity_eval(velocity, dtype):
     """Kernel writing ``v[i] = velocity(x[i], t)`` (outputs and the CFL estimate)."""
     vec = wp.vec3d if dtype == wp.float64 else wp.vec3f

@@ -35,16 +35,18 @@ class IntegratorAB:
         y0: initial state, a ``wp.array`` (copied).
         order: 1, 2, 3 or 4.
         t0: initial time.
+        constrain: optional ``constrain(t, y)`` applied in place to every new state (each step
+            and each RK4 stage): boundary values set by conditions rather than integrated.
     Attributes:
         y: current state; t: current time; steps: steps taken; rhs_evaluations: calls of ``rhs``.
     """
 
-    def __init__(self, rhs, y0: wp.array, *, order: int = 2, t0: float = 0.0):
+    def __init__(self, rhs, y0: wp.array, *, order: int = 2, t0: float = 0.0, constrain=None):
         if order not in AB_COEFFICIENTS:
             raise InvalidInputError(f"Adams-Bashforth order must be 1, 2, 3 or 4, got {order!r}")
         if not isinstance(y0, wp.array) or y0.ndim != 1:
             raise InvalidInputError("y0 must be a one-dimensional wp.array")
-        self.rhs, self.order = rhs, order
+        self.rhs, self.order, self.constrain = rhs, order, constrain
         self.y = wp.clone(y0)
         self.t = float(t0)
         self.steps = 0
@@ -57,6 +59,17 @@ class IntegratorAB:
         out = wp.empty_like(y)
         self.rhs(t, y, out)
         self.rhs_evaluations += 1
+        return out
+
+    def reset_history(self) -> None:
+        """Forget the stored right-hand sides (after the state was changed from outside): the
+        next steps start up with RK4 again."""
+        self._history = []
+
+    def _stage(self, t, y, fs, cs, dt) -> wp.array:
+        out = self._combine(y, fs, cs, dt)
+        if self.constrain is not None:
+            self.constrain(t, out)
         return out
 
     def _combine(self, y, fs, cs, dt) -> wp.array:
@@ -80,14 +93,14 @@ class IntegratorAB:
         if len(self._history) < self.order:
             self.y = self._rk4(dt)  # start-up: not enough history for order k yet
         else:
-            self.y = self._combine(self.y, self._history, AB_COEFFICIENTS[self.order], dt)
+            self.y = self._stage(self.t + dt, self.y, self._history, AB_COEFFICIENTS[self.order], dt)
         self.steps += 1
         self.t += dt
         self._history = [self._eval(self.t, self.y)] + self._history[: self.order - 1]
 
     def _rk4(self, dt) -> wp.array:
         t, y, k1 = self.t, self.y, self._history[0]
-        k2 = self._eval(t + 0.5 * dt, self._combine(y, [k1], [0.5], dt))
-        k3 = self._eval(t + 0.5 * dt, self._combine(y, [k2], [0.5], dt))
-        k4 = self._eval(t + dt, self._combine(y, [k3], [1.0], dt))
-        return self._combine(y, [k1, k2, k3, k4], [1 / 6, 1 / 3, 1 / 3, 1 / 6], dt)
+        k2 = self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k1], [0.5], dt))
+        k3 = self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k2], [0.5], dt))
+        k4 = self._eval(t + dt, self._stage(t + dt, y, [k3], [1.0], dt))
+        return self._stage(t + dt, y, [k1, k2, k3, k4], [1 / 6, 1 / 3, 1 / 3, 1 / 6], dt)

@@ -18,10 +18,23 @@ from .neighbors import NeighborList
 from .particles import ParticleSet
 from .runtime import check_flags, launch, scalar
 
-__all__ = ["Advection", "SCHEMES"]
+__all__ = ["Advection", "SCHEMES", "velocity_function"]
 
 SCHEMES = {"euler": KA.SCHEME_EULER, "ab2": KA.SCHEME_AB2}
 _HISTORY = "_velocity_prev"
+
+
+def velocity_function(motion, domain):
+    """The ``@wp.func`` velocity field a scene's ``[motion]`` table names."""
+    m = motion
+    if m.velocity == "single_vortex":
+        return KA.single_vortex(m.period)
+    if m.velocity == "deformation_3d":
+        return KA.deformation_3d(m.period)
+    if m.velocity == "uniform":
+        return KA.uniform(*m.value)
+    c = m.center or [0.5 * (lo + hi) for lo, hi in zip(domain.lo, domain.hi)]
+    return KA.rigid_rotation(m.omega, c[0], c[1])
 
 
 @functools.lru_cache(maxsize=None)

@@ -26,7 +26,7 @@ import dataclasses
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional, Union
 
 try:
     import tomllib
@@ -35,6 +35,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 
 from .config import from_dict, spec
 from .errors import InvalidSceneError
+from .models.registry import MODEL_NAMES
 
 __all__ = [
     "Scene",
@@ -53,8 +54,9 @@ __all__ = [
 ]
 
 DEFAULT_SCENE = "vortex2d"
-MODELS = ("tracers",)
-VELOCITY_FIELDS = ("single_vortex", "deformation_3d", "rigid_rotation")
+MODELS = MODEL_NAMES
+VELOCITY_FIELDS = ("single_vortex", "deformation_3d", "rigid_rotation", "uniform")
+OPERATOR_METHODS = ("gfdm", "mls", "wls", "ls", "rbf", "sph")
 
 
 @dataclass
@@ -116,6 +118,7 @@ class MotionSpec:
     period: float = spec(8.0, gt=0.0, doc="reversal period T of the vortex/deformation fields [s]")
     omega: float = spec(1.0, doc="angular velocity of rigid_rotation [rad/s]")
     center: Optional[list[float]] = spec(None, length=(2, 3), doc="rotation centre of rigid_rotation [m]")
+    value: Optional[list[float]] = spec(None, length=(2, 3), doc="velocity of the uniform field [m/s]")
     scheme: str = spec("ab2", choices=("euler", "ab2"), doc="time integrator of the positions")
 
 
@@ -125,6 +128,31 @@ class TimeSpec:
     dt: Optional[float] = spec(None, gt=0.0, doc="time step [s]; default from the CFL number")
     cfl: float = spec(0.25, gt=0.0, max=1.0, doc="CFL number: dt <= cfl * h / max|v|")
     max_steps: Optional[int] = spec(None, min=1, doc="stop after this many steps (smoke tests)")
+    order: int = spec(2, choices=(1, 2, 3, 4), doc="field models: Adams-Bashforth order (1 = forward Euler)")
+    safety: float = spec(0.9, gt=0.0, max=1.0, doc="field models: dt = safety x the stability limit")
+    force_dt: bool = spec(False, doc="accept a time.dt beyond the stability limit (the blow-up watch stays on)")
+    blowup: float = spec(1e3, gt=1.0, doc="stop when |field| exceeds this x max(1, initial max |field|)")
+
+
+@dataclass
+class OperatorSpec:
+    method: str = spec("gfdm", choices=OPERATOR_METHODS, doc="meshfree operator of the field models")
+    order: int = spec(2, choices=(1, 2), doc="polynomial order of gfdm / mls / wls / ls")
+    weight: Optional[str] = spec(None, doc="weight (gfdm: quartic, mls_gaussian; mls: mls_gaussian, ...; sph: "
+                                 "wendland, cubic, gaussian); default per method")
+    rbf: str = spec("phs3", doc="rbf kind: phs3, phs5, tps4, gaussian, mq, imq")
+    epsilon: float = spec(1.0, gt=0.0, doc="rbf shape parameter")
+    degree: int = spec(2, choices=(0, 1, 2), doc="rbf polynomial degree")
+
+
+@dataclass
+class BoundarySpec:
+    tags: list[str] = spec(factory=lambda: ["boundary"], doc="boundary tags (xmin, xmax, ..., or 'boundary' = all)")
+    type: str = spec("dirichlet", choices=("dirichlet", "neumann", "robin"), doc="a u + b du/dn = value")
+    value: Union[float, str] = spec(0.0, doc="number or expression of x, y, z, r, t")
+    field: Optional[str] = spec(None, doc="state field the condition applies to (default the model's first)")
+    a: float = spec(1.0, doc="robin: coefficient of u")
+    b: float = spec(0.0, doc="robin: coefficient of du/dn (outward normal)")
 
 
 @dataclass
@@ -154,6 +182,10 @@ class Scene:
     phases: list[PhaseRegion] = spec(factory=list)
     neighbors: NeighborsSpec = spec(factory=NeighborsSpec)
     motion: MotionSpec = spec(factory=MotionSpec)
+    operator: OperatorSpec = spec(factory=OperatorSpec)
+    physics: Any = spec(None, doc="the model's parameters (a table; keys per model)")
+    initial: Any = spec(None, doc="initial value per state field: number or expression")
+    boundary: list[BoundarySpec] = spec(factory=list)
     time: TimeSpec = spec(factory=TimeSpec)
     output: OutputSpec = spec(factory=OutputSpec)
     source: str = dataclasses.field(default="", init=False, repr=False, metadata={"doc": "scene text"})
@@ -161,7 +193,8 @@ class Scene:
     def validate(self, where=""):
         d = self.scene.dim
         checks = [("domain.lo", self.domain.lo), ("domain.hi", self.domain.hi), ("domain.periodic", self.domain.periodic),
-                  ("particles.center", self.particles.center), ("motion.center", self.motion.center)]
+                  ("particles.center", self.particles.center), ("motion.center", self.motion.center),
+                  ("motion.value", self.motion.value)]
         for k, r in enumerate(self.phases):
             checks += [(f"phases[{k}].center", r.center), (f"phases[{k}].lo", r.lo), (f"phases[{k}].hi", r.hi)]
         for key, v in checks:
@@ -187,6 +220,11 @@ class Scene:
             raise InvalidSceneError("motion.velocity = 'deformation_3d' needs scene.dim = 3")
         if self.motion.velocity == "single_vortex" and d != 2:
             raise InvalidSceneError("motion.velocity = 'single_vortex' needs scene.dim = 2 (use 'deformation_3d' in 3D)")
+        for key in ("physics", "initial"):
+            if getattr(self, key) is not None and not isinstance(getattr(self, key), dict):
+                raise InvalidSceneError(f"{key}: expected a table")
+        if self.motion.velocity == "uniform" and self.motion.value is None:
+            raise InvalidSceneError("motion.velocity = 'uniform' needs motion.value")
         if self.scene.device != "auto" and not (self.scene.device == "cpu" or self.scene.device.startswith("cuda")):
             raise InvalidSceneError(f"scene.device: {self.scene.device!r} is not 'auto', 'cpu' or 'cuda:N'")
         if self.output.color_by is not None and self.output.color_by not in self.output.fields:

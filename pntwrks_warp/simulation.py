@@ -122,14 +122,15 @@ class Simulation:
     def _choose_dt(self) -> float:
         ts = self.scene.time
         frame_dt = ts.t_end / self.scene.output.frames
-        vmax = self.model.max_speed()
-        limit = ts.cfl * self.particles.spacing / vmax if vmax > 0 else math.inf
-        if ts.dt is not None and ts.dt > limit * (1 + 1e-12):
+        limit, what = self.model.dt_limit()
+        self.dt_limit, self.dt_limit_reason = limit, what
+        if ts.dt is not None and ts.dt > limit * (1 + 1e-12) and not ts.force_dt:
             raise StabilityError(
-                f"time.dt = {ts.dt:g} s breaks the CFL limit: max|v| = {vmax:g} m/s, spacing h = "
-                f"{self.particles.spacing:g} m, cfl = {ts.cfl:g} allow dt <= {limit:g} s"
+                f"time.dt = {ts.dt:g} s exceeds the stability limit {limit:g} s ({what}); use time.dt <= {limit:g} "
+                "or set time.force_dt = true to run it anyway"
             )
-        target = min(ts.dt if ts.dt is not None else limit, frame_dt)
+        safety = ts.safety if getattr(self.model, "fixed_points", False) else 1.0
+        target = min(ts.dt if ts.dt is not None else safety * limit, frame_dt)
         self.steps_per_frame = max(1, math.ceil(frame_dt / target - 1e-9))
         return frame_dt / self.steps_per_frame
 
@@ -197,6 +198,10 @@ class Simulation:
         for name, v in fields.items():
             if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
                 raise NonFiniteError(f"field {name!r} has NaN or infinite values at step {self.step_index}")
+        diag = getattr(self.model, "diagnostics", None)
+        if diag is not None and self._writers:
+            with open(self.out_dir / "diagnostics.jsonl", "a") as fh:  # one line per frame, flushed at once
+                fh.write(json.dumps(diag()) + "\n")
         for kind, w in self._writers:
             if kind == "hdf5":
                 w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self._hdf5_fields()})
@@ -218,6 +223,8 @@ class Simulation:
             total = min(total, s.time.max_steps)
         start_wall = time.perf_counter()
         self._open_writers(_restart_writer, _replay)
+        if _restart_writer is None and self._writers and (self.out_dir / "diagnostics.jsonl").exists():
+            (self.out_dir / "diagnostics.jsonl").unlink()
         bar = Progress(total, s.time.t_end, enabled=self.progress_enabled)
         try:
             if _restart_writer is None:
@@ -238,6 +245,7 @@ class Simulation:
             "dim": self.particles.dim,
             "steps": self.step_index,
             "dt": self._dt,
+            "dt_limit": self.dt_limit,
             "t": self.model.t,
             "frames_written": self.frame_index,
             "wall_seconds": time.perf_counter() - start_wall,
@@ -262,11 +270,14 @@ class Simulation:
         scene = parse_scene(str(first.metadata["scene_toml"]), str(path))
         dev = device if device is not None else (None if scene.scene.device == "auto" else scene.scene.device)
         dev = resolve_device(dev)
-        p = ParticleSet.from_numpy(
-            first.positions, phase=first.fields.get("phase"), spacing=float(first.metadata["spacing"]),
-            domain=Domain(tuple(scene.domain.lo), tuple(scene.domain.hi), tuple(scene.domain.periodic)),
-            device=dev, dtype=scene.scene.dtype,
-        )
+        if getattr(MODELS[scene.scene.model], "fixed_points", False):
+            p = build_particles(scene, dev, scene.scene.dtype)  # same seed: the same points, tags and normals
+        else:
+            p = ParticleSet.from_numpy(
+                first.positions, phase=first.fields.get("phase"), spacing=float(first.metadata["spacing"]),
+                domain=Domain(tuple(scene.domain.lo), tuple(scene.domain.hi), tuple(scene.domain.periodic)),
+                device=dev, dtype=scene.scene.dtype,
+            )
         sim = cls(scene, device=dev, out=path.parent, progress=progress, _particles=p)
         writer, fr = WriterHDF5.open_for_restart(path, frame=frame)
         sim.model.load_state(fr.fields, fr.time, sim._dt, fr.step)

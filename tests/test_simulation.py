@@ -101,7 +101,7 @@ def test_restart_continues_exactly(tmp_path, device):
 def test_dt_beyond_cfl_is_refused(tmp_path):
     scene = parse_scene(SMALL)
     scene.time.dt = 1.0
-    with pytest.raises(StabilityError, match=r"breaks the CFL limit.*allow dt <= 0.0125"):
+    with pytest.raises(StabilityError, match=r"exceeds the stability limit 0.0125\d* s \(CFL: max\|v\|"):
         Simulation(scene, device="cpu", out=tmp_path, progress=False)
 
 

@@ -16,7 +16,7 @@ import warp as wp
 from ..errors import InvalidSceneError
 from ..kernels import advect as KA
 from ..kernels import smoothing as KS
-from ..motion import Advection
+from ..motion import Advection, velocity_function
 from ..neighbors import NeighborList
 from ..particles import ParticleSet
 from ..runtime import launch, scalar
@@ -42,13 +42,7 @@ class ModelTracers:
                     f"output.fields: the tracers model has no field {name!r}; it has {', '.join(self.output_fields)}"
                 )
         m = scene.motion
-        if m.velocity == "single_vortex":
-            velocity = KA.single_vortex(m.period)
-        elif m.velocity == "deformation_3d":
-            velocity = KA.deformation_3d(m.period)
-        else:
-            c = m.center or [0.5 * (l + h) for l, h in zip(scene.domain.lo, scene.domain.hi)]
-            velocity = KA.rigid_rotation(m.omega, c[0], c[1])
+        velocity = velocity_function(m, scene.domain)
         h = particles.spacing
         self.neighbors = None
         if "color" in scene.output.fields:
@@ -70,6 +64,13 @@ class ModelTracers:
         """Largest particle speed now [m/s] (for the CFL time step)."""
         v = self.advection.velocity().numpy()
         return float(np.sqrt((v * v).sum(axis=1)).max()) if len(v) else 0.0
+
+    def dt_limit(self) -> tuple:
+        """CFL limit cfl * h / max|v| [s] and what sets it."""
+        v, cfl, h = self.max_speed(), self.scene.time.cfl, self.particles.spacing
+        if v <= 0:
+            return float("inf"), "no motion"
+        return cfl * h / v, f"CFL: max|v| = {v:g} m/s, spacing h = {h:g} m, cfl = {cfl:g}"
 
     def step(self, dt: float) -> None:
         self.advection.step(dt)

@@ -1,0 +1,135 @@
+"""Kernels shared by the field models on points: boundary rows, finite-value watch, reductions.
+
+Boundary conditions are imposed on the boundary points' values: the Robin row
+``a u_i + b du/dn_i = g_i`` with ``du/dn_i = sum_k wn_k (u_k - u_i)`` (``wn_k = n_i . grad
+weights``, difference form) solved for u_i gives ``u_i = (g_i - b sum_k wn_k u_k) / (a - b
+sum_k wn_k)``; Dirichlet is a = 1, b = 0; Neumann a = 0, b = 1.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .common import overload_float
+
+
+@wp.func
+def _normal_weight(W: wp.array2d(dtype=Any), k: int, cx: int, cy: int, cz: int, dim: int, n: Any):
+    w = n[0] * W[k, cx] + n[1] * W[k, cy]
+    if dim == 3:
+        w += n[2] * W[k, cz]
+    return w
+
+
+@wp.kernel
+def robin_values(
+    start: int,
+    rows: wp.array(dtype=int),
+    a: wp.array(dtype=Any),
+    b: wp.array(dtype=Any),
+    g: wp.array(dtype=Any),
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cx: int,
+    cy: int,
+    cz: int,
+    dim: int,
+    normals: wp.array(dtype=Any),
+    u: wp.array(dtype=Any),
+    u_new: wp.array(dtype=Any),
+):
+    """u_new[r] = the value at boundary row r = rows[r] satisfying its Robin condition, from the
+    current neighbour values (Jacobi: ``u`` is only read)."""
+    r = wp.tid() + start
+    i = rows[r]
+    acc = a[r] - a[r]
+    s = acc
+    if b[r] != acc:
+        n = normals[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            wn = _normal_weight(W, k, cx, cy, cz, dim, n)
+            acc += wn * u[indices[k]]
+            s += wn
+    u_new[r] = (g[r] - b[r] * acc) / (a[r] - b[r] * s)
+
+
+@wp.kernel
+def normal_weight_sums(
+    start: int,
+    rows: wp.array(dtype=int),
+    offsets: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cx: int,
+    cy: int,
+    cz: int,
+    dim: int,
+    normals: wp.array(dtype=Any),
+    s: wp.array(dtype=Any),
+):
+    """s[r] = sum_k wn_k of boundary row r (the Robin denominator is a - b s)."""
+    r = wp.tid() + start
+    i = rows[r]
+    n = normals[i]
+    acc = W[0, 0] - W[0, 0]
+    for k in range(offsets[i], offsets[i + 1]):
+        acc += _normal_weight(W, k, cx, cy, cz, dim, n)
+    s[r] = acc
+
+
+@wp.kernel
+def scatter_rows(start: int, rows: wp.array(dtype=int), values: wp.array(dtype=Any), u: wp.array(dtype=Any)):
+    r = wp.tid() + start
+    u[rows[r]] = values[r]
+
+
+@wp.kernel
+def zero_rows(start: int, rows: wp.array(dtype=int), u: wp.array(dtype=Any)):
+    r = wp.tid() + start
+    u[rows[r]] = u[rows[r]] - u[rows[r]]
+
+
+@wp.kernel
+def watch_finite(start: int, y: wp.array(dtype=Any), limit: Any, step: int, first_bad: wp.array(dtype=int)):
+    """first_bad[0] = the first step at which some value was NaN, infinite or beyond ``limit``
+    (atomic min, no host sync: read when a frame is written)."""
+    i = wp.tid() + start
+    v = y[i]
+    if not wp.isfinite(v) or wp.abs(v) > limit:
+        wp.atomic_min(first_bad, 0, step)
+
+
+@wp.kernel
+def weighted_sum(start: int, u: wp.array(dtype=Any), w: wp.array(dtype=Any), out: wp.array(dtype=wp.float64)):
+    """out[0] += sum_i w_i u_i (float64 accumulation: the mass of a field)."""
+    i = wp.tid() + start
+    wp.atomic_add(out, 0, wp.float64(w[i] * u[i]))
+
+
+for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
+    _a, _w = wp.array(dtype=_s), wp.array2d(dtype=_s)
+    _i = wp.array(dtype=int)
+    wp.overload(robin_values, [int, _i, _a, _a, _a, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a, _a])
+    wp.overload(normal_weight_sums, [int, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a])
+    wp.overload(watch_finite, [int, _a, _s, int, _i])
+    wp.overload(weighted_sum, [int, _a, _a, wp.array(dtype=wp.float64)])
+overload_float(scatter_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)])
+overload_float(zero_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s)])
+
+
+@wp.kernel
+def axpy(start: int, a: Any, x: wp.array(dtype=Any), y: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """out = a x + y."""
+    i = wp.tid() + start
+    out[i] = a * x[i] + y[i]
+
+
+@wp.kernel
+def scale(start: int, a: Any, x: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """out = a x."""
+    i = wp.tid() + start
+    out[i] = a * x[i]
+
+
+overload_float(axpy, lambda s, v: [int, s, wp.array(dtype=s), wp.array(dtype=s), wp.array(dtype=s)])
+overload_float(scale, lambda s, v: [int, s, wp.array(dtype=s), wp.array(dtype=s)])

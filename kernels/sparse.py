@@ -1,0 +1,172 @@
+"""Sparse matrices from operator stencils: CSR assembly, a threaded CSR product, relaxation sweeps.
+
+Row ``i`` of an assembled matrix is stored at ``out_offsets[i] = offsets[i] + i`` (the
+neighbour CSR of :class:`~pntwrks_warp.neighbors.NeighborList` plus one diagonal slot per row):
+the diagonal first, then the neighbours in list order. Rows are sorted afterwards by
+``warp.sparse.bsr_compress`` (Warp's native in-place row sort).
+
+Every kernel takes ``start`` first (rows ``start + tid``) so that
+:func:`pntwrks_warp.runtime.launch` can split a CPU launch over threads.
+"""
+
+import warp as wp
+
+
+@wp.kernel
+def offsets_with_diagonal(start: int, offsets: wp.array(dtype=int), out_offsets: wp.array(dtype=int)):
+    """``out_offsets[i] = offsets[i] + i`` for ``i = 0 .. N`` (one extra slot per row)."""
+    i = wp.tid() + start
+    out_offsets[i] = offsets[i] + i
+
+
+@wp.kernel
+def scatter_bc(
+    start: int,
+    rows: wp.array(dtype=int),
+    a: wp.array(dtype=wp.float64),
+    b: wp.array(dtype=wp.float64),
+    is_bc: wp.array(dtype=int),
+    row_a: wp.array(dtype=wp.float64),
+    row_b: wp.array(dtype=wp.float64),
+):
+    """Mark boundary rows and store their Robin coefficients per row."""
+    t = wp.tid() + start
+    i = rows[t]
+    is_bc[i] = 1
+    row_a[i] = a[t]
+    row_b[i] = b[t]
+
+
+@wp.kernel
+def assemble_rows(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=wp.float64),
+    Ws: wp.array2d(dtype=wp.float64),
+    col_lap: int,
+    col_gx: int,
+    col_gy: int,
+    col_gz: int,
+    dim: int,
+    laplacian: wp.float64,
+    diagonal: wp.float64,
+    diagonal_rows: wp.array(dtype=wp.float64),
+    is_bc: wp.array(dtype=int),
+    row_a: wp.array(dtype=wp.float64),
+    row_b: wp.array(dtype=wp.float64),
+    normals: wp.array(dtype=wp.vec3d),
+    out_columns: wp.array(dtype=int),
+    out_values: wp.array(dtype=wp.float64),
+):
+    """Row i: ``laplacian * L_i + (diagonal + diagonal_rows[i]) e_i`` inside, or the Robin row
+    ``a_i e_i + b_i (n_i . grad)_i`` on a boundary row (``is_bc[i] != 0``)."""
+    i = wp.tid() + start
+    k0 = offsets[i]
+    k1 = offsets[i + 1]
+    base = k0 + i
+    zero = wp.float64(0.0)
+    out_columns[base] = i
+    if is_bc[i] == 0:
+        d = laplacian * Ws[i, col_lap] + diagonal
+        if diagonal_rows:
+            d += diagonal_rows[i]
+        out_values[base] = d
+        for k in range(k0, k1):
+            o = base + 1 + (k - k0)
+            out_columns[o] = indices[k]
+            out_values[o] = laplacian * W[k, col_lap]
+    else:
+        a = row_a[i]
+        b = row_b[i]
+        nx = zero
+        ny = zero
+        nz = zero
+        if b != zero:
+            n = normals[i]
+            nx = b * n[0]
+            ny = b * n[1]
+            if dim == 3:
+                nz = b * n[2]
+        d = a
+        if b != zero:
+            d += nx * Ws[i, col_gx] + ny * Ws[i, col_gy]
+            if dim == 3:
+                d += nz * Ws[i, col_gz]
+        out_values[base] = d
+        for k in range(k0, k1):
+            o = base + 1 + (k - k0)
+            out_columns[o] = indices[k]
+            v = zero
+            if b != zero:
+                v = nx * W[k, col_gx] + ny * W[k, col_gy]
+                if dim == 3:
+                    v += nz * W[k, col_gz]
+            out_values[o] = v
+
+
+@wp.kernel
+def csr_mv(
+    start: int,
+    offsets: wp.array(dtype=int),
+    columns: wp.array(dtype=int),
+    values: wp.array(dtype=wp.float64),
+    x: wp.array(dtype=wp.float64),
+    alpha: wp.float64,
+    beta: wp.float64,
+    y: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=wp.float64),
+):
+    """``z = alpha A x + beta y`` for a compact CSR matrix (``y`` may be ``z``, not ``x``)."""
+    i = wp.tid() + start
+    s = wp.float64(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        s += values[k] * x[columns[k]]
+    v = alpha * s
+    if beta != wp.float64(0.0):
+        v += beta * y[i]
+    z[i] = v
+
+
+@wp.kernel
+def row_abs_sum_max(
+    start: int,
+    offsets: wp.array(dtype=int),
+    values: wp.array(dtype=wp.float64),
+    is_bc: wp.array(dtype=int),
+    out: wp.array(dtype=wp.float64),
+):
+    """``out[0] = max over interior rows of sum_k |A_ik|`` (Gershgorin radius plus |diagonal|)."""
+    i = wp.tid() + start
+    if is_bc[i] == 0:
+        s = wp.float64(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            s += wp.abs(values[k])
+        wp.atomic_max(out, 0, s)
+
+
+@wp.kernel
+def relax_sweep(
+    start: int,
+    offsets: wp.array(dtype=int),
+    columns: wp.array(dtype=int),
+    values: wp.array(dtype=wp.float64),
+    diag: wp.array(dtype=wp.float64),
+    is_bc: wp.array(dtype=int),
+    b: wp.array(dtype=wp.float64),
+    step: wp.float64,
+    x: wp.array(dtype=wp.float64),
+    x_new: wp.array(dtype=wp.float64),
+):
+    """One explicit pseudo-time sweep: interior ``x_i += step ((A x)_i - b_i)``; a boundary row
+    is re-imposed by solving it for ``x_i`` with the neighbours' current values."""
+    i = wp.tid() + start
+    s = wp.float64(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        s += values[k] * x[columns[k]]
+    xi = x[i]
+    if is_bc[i] == 0:
+        x_new[i] = xi + step * (s - b[i])
+    else:
+        d = diag[i]
+        x_new[i] = (b[i] - (s - d * xi)) / d

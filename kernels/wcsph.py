@@ -1,0 +1,239 @@
+"""Weakly-compressible SPH (WCSPH) fluid-fluid interaction, one thread per particle.
+
+With x_ij = x_i - x_j, v_ij = v_i - v_j, r = |x_ij| < R and grad_i W_ij = W'(r) x_ij / r:
+
+  Tait equation of state     p_i = B ((rho_i / rho0)^7 - 1),  B = c0^2 rho0 / 7   (Monaghan 1994)
+  continuity                 d rho_i/dt = sum_j m_j v_ij . grad_i W_ij
+  momentum                   d v_i/dt = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij + g
+  artificial viscosity       Pi_ij = -alpha c0 h min(v_ij . x_ij, 0) / ((r^2 + 0.01 h^2) rho_bar_ij),
+                             rho_bar_ij = (rho_i + rho_j) / 2                      (Monaghan 1992, beta = 0)
+
+The pressure term is pairwise antisymmetric, so sum_i m_i dv_i/dt = g sum_i m_i to round-off.
+
+:func:`make_wcsph_kernels` builds, for one (dim, dtype, smoothing kernel, EOS mode), the variants:
+
+- ``csr_*``: loop over stored CSR rows (``NeighborList.offsets/indices``; rows built with a skin
+  are filtered by R here), thread i = particle i (particles are kept in cell order);
+- ``grid_*``: on-the-fly ``wp.hash_grid_query`` on a grid of cell width R, threads in cell order
+  through ``hash_grid_point_id``; candidates are filtered by R;
+- ``*_fused`` computes continuity and momentum in one neighbour pass; ``*_continuity`` and
+  ``*_momentum`` are the two separate passes.
+
+EOS mode "stored": an ``eos`` launch writes p and the interaction gathers p_j; "inline": the
+interaction evaluates p_j from rho_j (a few multiplies instead of a load, and one launch less).
+Every kernel takes ``start`` first (see :func:`pntwrks_warp.runtime.launch`).
+"""
+
+import functools
+
+import warp as wp
+
+from .common import VEC3, min_image
+from .smoothing import cubic_spline_dr, wendland_c2_dr
+
+#: Smoothing-kernel name -> dW/dr (both written with the support radius R).
+KERNEL_DR = {"cubic_spline": cubic_spline_dr, "wendland_c2": wendland_c2_dr}
+EOS_MODES = ("stored", "inline")
+
+
+@functools.lru_cache(maxsize=None)
+def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str = "stored"):
+    """Kernels of one configuration, all in one Warp module (one compilation).
+
+    Returns an object with attributes ``eos``, ``csr_fused``, ``csr_continuity``,
+    ``csr_momentum``, ``grid_fused``, ``grid_continuity``, ``grid_momentum`` and ``module``.
+    Shared arguments, in order, after the neighbour source (``offsets, indices`` or ``grid``):
+    ``x, v, rho, p, mass, period, support, c_visc = alpha c0 h, eps_h2 = 0.01 h^2, rho0, B``;
+    then ``gravity`` and the outputs. ``p`` is not read with ``eos="inline"``.
+    """
+    if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR or eos not in EOS_MODES:
+        raise ValueError(f"unsupported WCSPH configuration {(dim, dtype, kernel, eos)}")
+    s = dtype
+    vec = VEC3[dtype]
+    dwdr = KERNEL_DR[kernel]
+    inline = eos == "inline"
+    module = f"pntwrks_wcsph_{dim}d_{dtype.__name__}_{kernel}_{eos}"
+
+    @wp.func
+    def tait(rho: s, rho0: s, B: s):
+        q = rho / rho0
+        q3 = q * q * q
+        return B * (q3 * q3 * q - s(1.0))  # q^7 by multiplies: cheaper than pow, same to round-off
+
+    @wp.func
+    def pressure(p: wp.array(dtype=s), rho: wp.array(dtype=s), j: int, rho0: s, B: s):
+        if wp.static(inline):
+            return tait(rho[j], rho0, B)
+        return p[j]
+
+    @wp.func
+    def grad_kernel(x_ij: vec, r2: s, support: s):
+        r = wp.sqrt(r2)
+        return x_ij * (dwdr(r, support, dim) / r)
+
+    @wp.func
+    def momentum_coeff(a_i: s, rho_i: s, p_j: s, rho_j: s, v_ij: vec, x_ij: vec, r2: s, c_visc: s, eps_h2: s):
+        """m_j-less factor of grad_i W_ij: p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij."""
+        vx = wp.min(wp.dot(v_ij, x_ij), s(0.0))
+        visc = -c_visc * vx / ((r2 + eps_h2) * s(0.5) * (rho_i + rho_j))
+        return a_i + p_j / (rho_j * rho_j) + visc
+
+    @wp.kernel(module=module)
+    def eos_kernel(start: int, rho: wp.array(dtype=s), rho0: s, B: s, p: wp.array(dtype=s)):
+        i = wp.tid() + start
+        p[i] = tait(rho[i], rho0, B)
+
+    # ---------------------------------------------------------------- stored CSR lists
+    @wp.kernel(module=module)
+    def csr_fused(
+        start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+        x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
+        mass: wp.array(dtype=s), period: vec, support: s, c_visc: s, eps_h2: s, rho0: s, B: s,
+        gravity: vec, drho: wp.array(dtype=s), dv: wp.array(dtype=vec),
+    ):
+        i = wp.tid() + start
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        r_max2 = support * support
+        d = s(0.0)
+        acc = vec()
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                gw = grad_kernel(x_ij, r2, support)
+                v_ij = vi - v[j]
+                m_j = mass[j]
+                d += m_j * wp.dot(v_ij, gw)
+                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], v_ij, x_ij, r2, c_visc, eps_h2)
+                acc -= (m_j * c) * gw
+        drho[i] = d
+        dv[i] = acc + gravity
+
+    @wp.kernel(module=module)
+    def csr_continuity(
+        start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+        x: wp.array(dtype=vec), v: wp.array(dtype=vec), mass: wp.array(dtype=s), period: vec, support: s,
+        drho: wp.array(dtype=s),
+    ):
+        i = wp.tid() + start
+        xi = x[i]
+        vi = v[i]
+        r_max2 = support * support
+        d = s(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                d += mass[j] * wp.dot(vi - v[j], grad_kernel(x_ij, r2, support))
+        drho[i] = d
+
+    @wp.kernel(module=module)
+    def csr_momentum(
+        start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+        x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
+        mass: wp.array(dtype=s), period: vec, support: s, c_visc: s, eps_h2: s, rho0: s, B: s,
+        gravity: vec, dv: wp.array(dtype=vec),
+    ):
+        i = wp.tid() + start
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        r_max2 = support * support
+        acc = vec()
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], vi - v[j], x_ij, r2,
+                                   c_visc, eps_h2)
+                acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
+        dv[i] = acc + gravity
+
+    # ---------------------------------------------------------------- on-the-fly hash-grid queries
+    @wp.kernel(module=module)
+    def grid_fused(
+        start: int, grid: wp.uint64,
+        x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
+        mass: wp.array(dtype=s), period: vec, support: s, c_visc: s, eps_h2: s, rho0: s, B: s,
+        gravity: vec, drho: wp.array(dtype=s), dv: wp.array(dtype=vec),
+    ):
+        i = wp.hash_grid_point_id(grid, wp.tid() + start)
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        r_max2 = support * support
+        d = s(0.0)
+        acc = vec()
+        for j in wp.hash_grid_query(grid, xi, support):
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                gw = grad_kernel(x_ij, r2, support)
+                v_ij = vi - v[j]
+                m_j = mass[j]
+                d += m_j * wp.dot(v_ij, gw)
+                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], v_ij, x_ij, r2, c_visc, eps_h2)
+                acc -= (m_j * c) * gw
+        drho[i] = d
+        dv[i] = acc + gravity
+
+    @wp.kernel(module=module)
+    def grid_continuity(
+        start: int, grid: wp.uint64,
+        x: wp.array(dtype=vec), v: wp.array(dtype=vec), mass: wp.array(dtype=s), period: vec, support: s,
+        drho: wp.array(dtype=s),
+    ):
+        i = wp.hash_grid_point_id(grid, wp.tid() + start)
+        xi = x[i]
+        vi = v[i]
+        r_max2 = support * support
+        d = s(0.0)
+        for j in wp.hash_grid_query(grid, xi, support):
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                d += mass[j] * wp.dot(vi - v[j], grad_kernel(x_ij, r2, support))
+        drho[i] = d
+
+    @wp.kernel(module=module)
+    def grid_momentum(
+        start: int, grid: wp.uint64,
+        x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
+        mass: wp.array(dtype=s), period: vec, support: s, c_visc: s, eps_h2: s, rho0: s, B: s,
+        gravity: vec, dv: wp.array(dtype=vec),
+    ):
+        i = wp.hash_grid_point_id(grid, wp.tid() + start)
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        r_max2 = support * support
+        acc = vec()
+        for j in wp.hash_grid_query(grid, xi, support):
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], vi - v[j], x_ij, r2,
+                                   c_visc, eps_h2)
+                acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
+        dv[i] = acc + gravity
+
+    return _Kernels(wp.get_module(module), eos_kernel, csr_fused, csr_continuity, csr_momentum,
+                    grid_fused, grid_continuity, grid_momentum)
+
+
+class _Kernels:
+    def __init__(self, module, eos, csr_fused, csr_continuity, csr_momentum, grid_fused, grid_continuity,
+                 grid_momentum):
+        self.module = module
+        self.eos = eos
+        self.csr_fused, self.csr_continuity, self.csr_momentum = csr_fused, csr_continuity, csr_momentum
+        self.grid_fused, self.grid_continuity, self.grid_momentum = grid_fused, grid_continuity, grid_momentum

@@ -1,0 +1,360 @@
+"""Field models on fixed points: the base class every PDE of the catalogue builds on.
+
+A model names its state fields (``fields``), the operator kinds its right-hand side uses
+(``needs``) and its physics parameters (``Params``, a dataclass filled from the scene's
+``[physics]`` table), and implements :meth:`FieldModel.rhs` (time derivatives of the fields,
+launched as kernels, no host synchronisation) and :meth:`FieldModel.rates` (what limits the
+explicit step). The base class provides the rest:
+
+- neighbour lists and one operator (``[operator]`` picks the method), weights built once;
+- the state: all fields packed in one array, integrated by :class:`IntegratorAB` (Euler, AB2-4);
+- boundary conditions (``[[boundary]]``) imposed after every step and start-up stage;
+- the stable time step from the operator's measured spectral radius (power iteration on the
+  Laplacian stencils) and the model's rates, a user's dt beyond it refused with the numbers;
+- diagnostics (mass = sum V u, min/max, max |du| of the last step, energy where defined) and a
+  device-side watch that records the first step at which a value became NaN, infinite or beyond
+  the blow-up limit, read (one host sync) when a frame is written.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from ..boundary import BoundaryCondition, BoundarySet
+from ..config import from_dict
+from ..errors import InvalidSceneError, NonFiniteError
+from ..expressions import Expression
+from ..integrators import IntegratorAB
+from ..kernels import fields as KF
+from ..kernels import stencil as KS
+from ..neighbors import NeighborList
+from ..operators import OperatorGFDM, OperatorMLS, OperatorRBF, OperatorSPH
+from ..runtime import launch, scalar
+from ..stability import REAL_AXIS_INTERVAL
+
+__all__ = ["FieldModel", "make_operator", "spectral_radius"]
+
+_NO_BAD_STEP = 2**31 - 1
+
+
+def make_operator(spec, neighbors, needs):
+    """The scene's ``[operator]`` method built on ``neighbors`` for the kinds ``needs``."""
+    m = spec.method
+    needs = tuple(needs)
+    if m == "gfdm":
+        return OperatorGFDM(neighbors, needs, order=spec.order, weight=spec.weight or "quartic")
+    if m in ("mls", "wls", "ls"):
+        return OperatorMLS(neighbors, needs, method=m, order=spec.order, weight=spec.weight or "mls_gaussian")
+    if m == "rbf":
+        return OperatorRBF(neighbors, needs, rbf=spec.rbf, epsilon=spec.epsilon, degree=spec.degree)
+    if m == "sph":
+        return OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland")
+    raise InvalidSceneError(f"operator.method: unknown method {m!r}")  # pragma: no cover - schema checks it
+
+
+def spectral_radius(apply, n: int, device, dtype, *, mask_rows=None, iterations: int = 80, seed: int = 0) -> float:
+    """Largest |eigenvalue| of the linear map ``apply(x) -> y`` on ``n`` values, by power
+    iteration (rows in ``mask_rows`` held at zero: values set by boundary conditions). The
+    estimate approaches from below; callers keep a safety factor."""
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal(n)
+    if mask_rows is not None:
+        x[mask_rows] = 0.0
+    rho = 0.0
+    for _ in range(iterations):
+        x /= np.linalg.norm(x)
+        y = apply(wp.array(x, dtype=dtype, device=device)).numpy().astype(np.float64)
+        if mask_rows is not None:
+            y[mask_rows] = 0.0
+        rho = float(np.linalg.norm(y))
+        if not math.isfinite(rho) or rho == 0.0:
+            return rho
+        x = y
+    return rho
+
+
+class FieldModel:
+    """Base class of PDE models on fixed points (see the module docstring).
+
+    Subclasses set ``name``, ``fields``, ``needs``, ``Params`` and implement ``rhs`` and
+    ``rates``; optional: ``defaults`` (initial values per field), ``derived`` outputs via
+    :meth:`derived_field`, :meth:`energy`, :meth:`after_step`.
+    """
+
+    name = "field"
+    fields: tuple = ("u",)
+    needs: tuple = ("laplacian",)
+    Params = None
+    defaults: dict = {}
+    derived: tuple = ()
+    fixed_points = True
+
+    def __init__(self, scene, particles):
+        self.scene, self.particles = scene, particles
+        p = particles
+        self.params = from_dict(self.Params, scene.physics or {}, "physics") if self.Params else None
+        self.check_params()
+        nb = scene.neighbors
+        h = p.spacing
+        self.neighbors = NeighborList(p, nb.support * h, skin=0.0, min_neighbors=nb.min_neighbors, reorder=nb.reorder)
+        conditions = [BoundaryCondition(b.type, tuple(b.tags), b.value, b.field, b.a, b.b) for b in scene.boundary]
+        needs = set(self.needs)
+        if any(c.coefficients()[1] != 0 for c in conditions):
+            needs.add("gradient")
+        self.op = make_operator(scene.operator, self.neighbors, sorted(needs))
+        self.n = p.n
+        self.bcs = BoundarySet(conditions, self.op, self.fields, seed=scene.scene.seed)
+        y0 = self._initial_state()
+        self.order = scene.time.order
+        self.integrator = IntegratorAB(self._rhs, y0, order=self.order, constrain=self._constrain)
+        self._constrain(0.0, self.integrator.y)
+        self._y_prev = wp.clone(self.integrator.y)
+        init_max = float(np.abs(self.integrator.y.numpy()).max()) if self.n else 0.0
+        self.blowup_limit = scene.time.blowup * max(1.0, init_max)
+        self._first_bad = wp.array([_NO_BAD_STEP], dtype=wp.int32, device=p.device)
+        self.steps = 0
+        self._rho_lap = None
+        self.dt_used = None
+        self.initial = self.diagnostics()
+
+    # ------------------------------------------------------------------ subclass hooks
+    def check_params(self) -> None:
+        """Raise :class:`InvalidSceneError` for parameter combinations the dataclass cannot check."""
+
+    def rhs(self, t: float, u: dict, du: dict) -> None:  # pragma: no cover - abstract
+        """Write the time derivative of every state field ``du[name]`` from the fields ``u``."""
+        raise NotImplementedError
+
+    def rates(self) -> dict:  # pragma: no cover - abstract
+        """What limits the explicit step: ``{"real": (rate, what), "speed": (V, what)}`` with
+        ``rate`` the largest |eigenvalue| [1/s] of the model's dissipative (real-axis) terms and
+        ``V`` the largest transport speed [m/s]; either may be absent."""
+        raise NotImplementedError
+
+    def energy(self):
+        """The model's free energy now, or None when it has none."""
+        return None
+
+    def derived_field(self, name: str) -> np.ndarray:  # pragma: no cover - models with derived outputs override
+        raise KeyError(name)
+
+    # ------------------------------------------------------------------ state
+    def _initial_state(self) -> wp.array:
+        p, sc = self.particles, self.scene
+        x = p.x.numpy().astype(np.float64)
+        rng = np.random.default_rng(sc.scene.seed)
+        d = sc.domain
+        center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+        initial = sc.initial or {}
+        if not isinstance(initial, dict):
+            raise InvalidSceneError("initial: expected a table of field = number or expression")
+        for key in initial:
+            if key not in self.fields:
+                raise InvalidSceneError(f"initial.{key}: not a field of the {self.name} model ({', '.join(self.fields)})")
+        y0 = np.zeros(len(self.fields) * self.n)
+        for k, f in enumerate(self.fields):
+            expr = Expression(initial.get(f, self.defaults.get(f, 0.0)), f"initial.{f}")
+            y0[k * self.n:(k + 1) * self.n] = expr(x, 0.0, center=center, rng=rng)
+        return wp.array(y0, dtype=p.dtype, device=p.device)
+
+    def views(self, y: wp.array) -> dict:
+        """Field name -> view of the packed state (or time-derivative) array ``y``."""
+        n = self.n
+        return {f: y[k * n:(k + 1) * n] for k, f in enumerate(self.fields)}
+
+    @property
+    def state(self) -> dict:
+        return self.views(self.integrator.y)
+
+    @property
+    def t(self) -> float:
+        return self.integrator.t
+
+    def _rhs(self, t, y, out):
+        du = self.views(out)
+        self.rhs(t, self.views(y), du)
+        self.bcs.zero_rows(du)
+
+    def _constrain(self, t, y):
+        self.bcs.apply(t, self.views(y))
+
+    def set_field(self, name: str, values) -> None:
+        """Overwrite state field ``name`` (internal order) and restart the integrator history."""
+        self.state[name].assign(np.asarray(values))
+        self.integrator.reset_history()
+
+    # ------------------------------------------------------------------ operator helpers
+    def _scalar(self, v):
+        return scalar(self.particles.dtype, v)
+
+    def apply(self, f: wp.array, comp: int, out: wp.array) -> wp.array:
+        """``out = D_comp f`` with the model's operator (difference form for derivatives)."""
+        nl, op = self.neighbors, self.op
+        launch(KS.apply_scalar, self.n, [nl.offsets, nl.indices, op.W, op.Ws, op.columns[comp], int(comp != KS.VALUE),
+                                          f, out], self.particles.device)
+        return out
+
+    def laplacian(self, f, out):
+        return self.apply(f, KS.LAPLACIAN, out)
+
+    def gradient(self, f, out):
+        """``out`` (vec3 array) = grad f."""
+        nl, op, p = self.neighbors, self.op, self.particles
+        launch(KS.apply_gradient, self.n, [nl.offsets, nl.indices, op.W, op.columns[KS.GRAD_X], p.dim, f, out], p.device)
+        return out
+
+    def expression_field(self, source, where: str, t: float = 0.0):
+        """A number or expression of (x, y, z, r, t) as a field array (internal order); constant
+        and time-independent ones are evaluated once and cached, time-dependent ones on the host
+        at each call (cheap for sources on the CPU; on a GPU a host-to-device copy per call)."""
+        cache = self.__dict__.setdefault("_expr_cache", {})
+        key = (where, repr(source))
+        if key not in cache:
+            cache[key] = (Expression(source, where), None)
+        expr, arr = cache[key]
+        if arr is not None and not expr.uses_time:
+            return arr
+        p = self.particles
+        if self.__dict__.get("_x64") is None:
+            self._x64 = p.x.numpy().astype(np.float64)
+        d = self.scene.domain
+        center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+        values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))
+        if arr is None:
+            arr = wp.array(values, dtype=p.dtype, device=p.device)
+        else:
+            arr.assign(values)
+        cache[key] = (expr, arr)
+        return arr
+
+    def laplacian_radius(self) -> float:
+        """Largest |eigenvalue| of the discrete Laplacian on the points whose values are
+        integrated (boundary-condition rows held fixed), measured once by power iteration."""
+        if self._rho_lap is None:
+            p = self.particles
+            mask = np.unique(np.concatenate([self.bcs.rows(f) for f in self.fields]))
+            self._rho_lap = spectral_radius(lambda x: self.laplacian(x, wp.empty_like(x)), self.n, p.device, p.dtype,
+                                            mask_rows=mask if mask.size else None, seed=self.scene.scene.seed)
+        return self._rho_lap
+
+    # ------------------------------------------------------------------ time step
+    def dt_limit(self) -> tuple[float, str]:
+        """Largest stable dt [s] (no safety factor) and what sets it."""
+        r = self.rates()
+        interval = REAL_AXIS_INTERVAL[self.order]
+        best, what = math.inf, "no limit"
+        if r.get("real") and r["real"][0] > 0:
+            rate, desc = r["real"]
+            best, what = interval / rate, (f"{desc}: |lambda|max = {rate:.4g} 1/s and AB{self.order} is stable for "
+                                            f"|lambda dt| <= {interval:.4g}")
+        if r.get("speed") and r["speed"][0] > 0:
+            v, desc = r["speed"]
+            cfl = self.scene.time.cfl
+            lim = cfl * self.particles.spacing / v
+            if lim < best:
+                best, what = lim, f"CFL {cfl:g}: {desc} V = {v:.4g} m/s, spacing h = {self.particles.spacing:.4g} m"
+        return best, what
+
+    def step(self, dt: float) -> None:
+        self._y_prev = self.integrator.y
+        self.integrator.step(dt)
+        self.steps += 1
+        self.dt_used = dt
+        self.after_step()
+        y = self.integrator.y
+        launch(KF.watch_finite, y.shape[0], [y, self._scalar(self.blowup_limit), self.steps, self._first_bad],
+               self.particles.device)
+
+    def after_step(self) -> None:
+        """Hook run after each step (e.g. reinitialisation)."""
+
+    def check(self) -> None:
+        """Raise :class:`NonFiniteError` naming the step, field and likely cause if a value became
+        NaN, infinite or beyond the blow-up limit since the start (one host sync)."""
+        bad = int(self._first_bad.numpy()[0])
+        if bad == _NO_BAD_STEP:
+            return
+        y = self.integrator.y.numpy().reshape(len(self.fields), self.n)
+        worst = [f for k, f in enumerate(self.fields)
+                 if not np.all(np.isfinite(y[k])) or np.abs(y[k]).max() > self.blowup_limit]
+        limit, what = self.dt_limit()
+        dt = self.dt_used or 0.0
+        if dt > limit * (1 + 1e-9):
+            cause = f"dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what})"
+        else:
+            cause = (f"dt = {dt:.4g} s is within the linear stability limit {limit:.4g} s, so a nonlinear term or "
+                     "an initial/boundary value outside the model's range grew; try time.safety < 1 or check them")
+        raise NonFiniteError(
+            f"{self.name}: field {', '.join(map(repr, worst or self.fields))} became NaN, infinite or larger than "
+            f"the blow-up limit {self.blowup_limit:.3g} at step {bad} (t = {bad * dt:.6g} s); likely cause: {cause}")
+
+    # ------------------------------------------------------------------ output
+    def diagnostics(self) -> dict:
+        """Per-field mass (sum V u), min, max and max |du| over the last step; energy; dt."""
+        p = self.particles
+        vol = p.volume.numpy().astype(np.float64)
+        y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)
+        y0 = self._y_prev.numpy().astype(np.float64).reshape(len(self.fields), self.n) if hasattr(self, "_y_prev") else y
+        out = {"t": self.t, "step": getattr(self, "steps", 0), "dt": self.dt_used}
+        for k, f in enumerate(self.fields):
+            out[f"mass_{f}"] = float((vol * y[k]).sum())
+            out[f"min_{f}"] = float(y[k].min()) if self.n else 0.0
+            out[f"max_{f}"] = float(y[k].max()) if self.n else 0.0
+            out[f"max_change_{f}"] = float(np.abs(y[k] - y0[k]).max()) if self.n else 0.0
+        e = self.energy()
+        if e is not None:
+            out["energy"] = float(e)
+        return out
+
+    @property
+    def output_fields(self) -> tuple:
+        return (*self.fields, *self.derived, "tags")
+
+    @property
+    def state_fields(self) -> tuple:
+        return self.fields
+
+    def output(self, names) -> dict:
+        p = self.particles
+        out = {}
+        st = self.state
+        for name in names:
+            if name in st:
+                out[name] = p.to_original(st[name])
+            elif name == "tags":
+                out[name] = p.get("tags")
+            elif name in self.derived:
+                out[name] = p.to_original(self.derived_field(name))
+            else:
+                raise InvalidSceneError(f"output.fields: the {self.name} model has no field {name!r}; it has "
+                                        f"{', '.join(self.output_fields)}")
+        return out
+
+    def max_speed(self) -> float:
+        r = self.rates().get("speed")
+        return r[0] if r else 0.0
+
+    def load_state(self, fields: dict, t: float, dt: float, steps: int) -> None:
+        """Restore the fields (original order) of a restart; the Adams-Bashforth history restarts
+        with the RK4 start-up, so a restart agrees with an uninterrupted run to the scheme's
+        truncation error, not bit for bit."""
+        p = self.particles
+        y = np.concatenate([np.asarray(fields[f], dtype=np.float64)[p.perm] for f in self.fields])
+        self.integrator.y.assign(y)
+        self.integrator.t = t
+        self.integrator.reset_history()
+        self.steps = steps
+        self._y_prev = wp.clone(self.integrator.y)
+
+    def summary(self) -> dict:
+        d = self.diagnostics()
+        out = {"final": d, "initial": self.initial, "points": self.n,
+               "stable_dt": self.dt_limit()[0], "stability": self.dt_limit()[1]}
+        for f in self.fields:
+            m0 = self.initial[f"mass_{f}"]
+            out[f"mass_change_{f}"] = d[f"mass_{f}"] - m0
+        return out
+
