@@ -52,8 +52,9 @@ class BoundarySet:
         sweeps: Jacobi sweeps per application.
     """
 
-    def __init__(self, conditions, operator, fields, *, sweeps: int = 3, seed: int = 0):
+    def __init__(self, conditions, operator, fields, *, sweeps: int = 20, seed: int = 0, center=None):
         self.op = operator
+        self.domain_center = center
         self.particles = p = operator.particles
         self.fields = tuple(fields)
         self.sweeps = int(sweeps)
@@ -74,7 +75,7 @@ class BoundarySet:
             a, b = bc.coefficients()
             if a == 0 and b == 0:
                 raise InvalidSceneError(f"{where}: a = b = 0 is no condition")
-            expr = Expression(bc.value, f"{where}.value")
+            expr = Expression(bc.value, f"{where}.value", normals=True)
             self.groups.append(self._group(field, rows, a, b, expr, where, rng))
 
     def _rows(self, tags, tags_int, where) -> np.ndarray:
@@ -102,7 +103,10 @@ class BoundarySet:
                  a=wp.full(len(rows), s(a), dtype=s, device=dev), b=wp.full(len(rows), s(b), dtype=s, device=dev),
                  neumann=b != 0, rng=rng)
         g["points"] = p.x.numpy()[rows].astype(np.float64)
-        g["g"] = wp.array(expr(g["points"], 0.0, rng=rng).astype(np.float64), dtype=s, device=dev)
+        g["normals"] = p.normals.numpy()[rows].astype(np.float64) if p.normals is not None else np.zeros((len(rows), 3))
+        d = self.domain_center
+        g["eval"] = lambda t: expr(g["points"], t, rng=rng, normals=g["normals"], center=d)
+        g["g"] = wp.array(g["eval"](0.0), dtype=s, device=dev)
         g["new"] = wp.empty(len(rows), dtype=s, device=dev)
         if b != 0:
             if p.normals is None:
@@ -132,7 +136,7 @@ class BoundarySet:
         p, op = self.particles, self.op
         for g in self.groups:
             if g["expr"].uses_time:
-                g["g"].assign(g["expr"](g["points"], t, rng=g["rng"]).astype(np.float64))
+                g["g"].assign(g["eval"](t))
         for sweep in range(self.sweeps if any(g["neumann"] for g in self.groups) else 1):
             for g in self.groups:
                 u = views[g["field"]]

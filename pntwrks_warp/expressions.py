@@ -2,7 +2,8 @@
 sources): ``"sin(pi*x) * exp(-t)"``, ``"tanh((0.25 - r) / (sqrt(2) * 0.01))"``.
 
 Names: ``x, y, z`` (coordinates), ``r`` (distance from ``center``, the domain centre unless
-given), ``t`` (time), ``pi, e``; functions: the NumPy ufuncs listed in :data:`FUNCTIONS` plus
+given), ``t`` (time), ``pi, e``, and in boundary values ``nx, ny, nz`` (the point's unit
+outward normal, so a flux condition reads ``"nx * 2 * x + ny * 4 * y"``); functions: the NumPy ufuncs listed in :data:`FUNCTIONS` plus
 ``rand()`` (uniform in [0, 1)) and ``randn()`` (standard normal), one draw per point from the
 scene's seeded generator. Anything else (attributes, subscripts, unknown names, keywords other
 than in :data:`FUNCTIONS`' calls) is refused before evaluation.
@@ -26,6 +27,7 @@ FUNCTIONS = {
     "floor": np.floor, "heaviside": lambda a: np.heaviside(a, 0.5), "erf": np.vectorize(math.erf),
 }
 _NAMES = ("x", "y", "z", "r", "t", "pi", "e")
+_NORMALS = ("nx", "ny", "nz")
 _RANDOM = ("rand", "randn")
 _NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.BoolOp, ast.IfExp, ast.Call, ast.Name,
           ast.Load, ast.Constant, ast.operator, ast.unaryop, ast.cmpop, ast.boolop)
@@ -39,8 +41,9 @@ class Expression:
         where: the scene key, named in errors.
     """
 
-    def __init__(self, source, where: str = "expression"):
+    def __init__(self, source, where: str = "expression", *, normals: bool = False):
         self.where = where
+        names_ok = _NAMES + (_NORMALS if normals else ())
         self.source = source
         if isinstance(source, bool) or not isinstance(source, (int, float, str)):
             raise InvalidSceneError(f"{where}: expected a number or an expression string, got {source!r}")
@@ -61,8 +64,8 @@ class Expression:
                     raise InvalidSceneError(f"{where}: only calls of {', '.join((*FUNCTIONS, *_RANDOM))} are allowed "
                                             f"in {source!r}")
             elif isinstance(node, ast.Name) and node.id not in (*FUNCTIONS, *_RANDOM):
-                if node.id not in _NAMES:
-                    raise InvalidSceneError(f"{where}: unknown name {node.id!r} in {source!r}; names: {', '.join(_NAMES)}")
+                if node.id not in names_ok:
+                    raise InvalidSceneError(f"{where}: unknown name {node.id!r} in {source!r}; names: {', '.join(names_ok)}")
                 names.add(node.id)
         self.uses_time = "t" in names
         self.uses_random = any(isinstance(n, ast.Name) and n.id in _RANDOM for n in ast.walk(tree))
@@ -73,8 +76,9 @@ class Expression:
         """True when the value depends on neither position, time nor random draws."""
         return self._code is None
 
-    def __call__(self, points: np.ndarray, t: float = 0.0, *, center=None, rng=None) -> np.ndarray:
-        """Values at ``points`` ``(N, 3)`` (z = 0 in 2D) at time ``t``, float64 ``(N,)``."""
+    def __call__(self, points: np.ndarray, t: float = 0.0, *, center=None, rng=None, normals=None) -> np.ndarray:
+        """Values at ``points`` ``(N, 3)`` (z = 0 in 2D) at time ``t``, float64 ``(N,)``
+        (``normals`` ``(N, 3)`` for the names nx, ny, nz)."""
         n = len(points)
         if self._code is None:
             return np.full(n, float(self.source))
@@ -84,6 +88,9 @@ class Expression:
         env = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "r": np.linalg.norm(pts - c, axis=1),
                "t": float(t), "pi": math.pi, "e": math.e, **FUNCTIONS,
                "rand": lambda: rng.random(n), "randn": lambda: rng.standard_normal(n)}
+        if normals is not None:
+            nrm = np.asarray(normals, dtype=np.float64)
+            env.update(nx=nrm[:, 0], ny=nrm[:, 1], nz=nrm[:, 2])
         try:
             with np.errstate(all="ignore"):
                 v = eval(self._code, {"__builtins__": {}}, env)  # noqa: S307 - AST checked above

@@ -165,6 +165,9 @@ class OutputSpec:
     color_by: Optional[str] = spec(None, doc="field coloured into USD displayColor")
     colormap: str = spec("viridis", choices=("viridis", "coolwarm", "gray"), doc="colormap of color_by")
     width: Optional[float] = spec(None, gt=0.0, doc="USD point width [m]; default the spacing")
+    png: bool = spec(False, doc="also write png/frame_XXXX.png of color_by (2D, or the mid z plane in 3D)")
+    png_pixels: int = spec(512, min=16, max=8192, doc="PNG pixels along the longer side")
+    png_range: Optional[list[float]] = spec(None, length=2, doc="fixed colour range [vmin, vmax]; default per frame")
     restart_data: bool = spec(True, doc="also store in the HDF5 frames the state an exact restart needs")
     usd_save_every: int = spec(
         20, min=1, doc="save the USD layer every this many frames: each save rewrites the whole file, so "
@@ -227,6 +230,8 @@ class Scene:
             raise InvalidSceneError("motion.velocity = 'uniform' needs motion.value")
         if self.scene.device != "auto" and not (self.scene.device == "cpu" or self.scene.device.startswith("cuda")):
             raise InvalidSceneError(f"scene.device: {self.scene.device!r} is not 'auto', 'cpu' or 'cuda:N'")
+        if self.output.png and self.output.color_by is None:
+            raise InvalidSceneError("output.png = true needs output.color_by (the field the snapshots show)")
         if self.output.color_by is not None and self.output.color_by not in self.output.fields:
             raise InvalidSceneError(
                 f"output.color_by = {self.output.color_by!r} must be one of output.fields {self.output.fields}"

@@ -20,7 +20,9 @@ from . import __version__
 from .errors import InvalidSceneError, NonFiniteError, StabilityError
 from .geometry import Ball, Box, generate
 from .models import MODELS
+from .neighbors import NeighborList
 from .particles import Domain, ParticleSet
+from .png import SnapshotPNG
 from .progress import Progress
 from .runtime import resolve_device
 from .scene import Scene, load_scene, parse_scene
@@ -179,6 +181,21 @@ class Simulation:
                     f = read_frame(path, k)
                     usd.write_frame(f.step, f.time, f.positions, {n: f.fields[n] for n in o.fields})
 
+    def _open_png(self):
+        o, d = self.scene.output, self.scene.domain
+        nl = getattr(self.model, "neighbors", None)
+        own = nl is None
+        if own:  # a list only for the pictures: no reordering, so the model's arrays stay put
+            nl = NeighborList(self.particles, 1.5 * self.particles.spacing, skin=self.particles.spacing, reorder=False)
+        self._png = (SnapshotPNG(self.out_dir / "png", d.lo, d.hi, pixels=o.png_pixels, colormap_name=o.colormap,
+                                 value_range=o.png_range), nl, own)
+
+    def _write_png(self, values_original):
+        png, nl, own = self._png
+        if own:
+            nl.update()
+        png.write(self.frame_index, np.asarray(values_original)[self.particles.perm], nl)
+
     def _write_frame(self):
         check = getattr(self.model, "check", None)
         if check is not None:
@@ -198,6 +215,10 @@ class Simulation:
         for name, v in fields.items():
             if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
                 raise NonFiniteError(f"field {name!r} has NaN or infinite values at step {self.step_index}")
+        if self.scene.output.png:
+            if getattr(self, "_png", None) is None:
+                self._open_png()
+            self._write_png(fields[self.scene.output.color_by])
         diag = getattr(self.model, "diagnostics", None)
         if diag is not None and self._writers:
             with open(self.out_dir / "diagnostics.jsonl", "a") as fh:  # one line per frame, flushed at once

@@ -3,17 +3,22 @@
 import dataclasses
 from pathlib import Path
 
-from pntwrks_warp import scene as S
+from pntwrks_warp import docs as D
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_every_scene_key_documented():
     text = (ROOT / "README.md").read_text()
-    for cls in (S.SceneInfo, S.DomainSpec, S.ParticlesSpec, S.PhaseRegion, S.NeighborsSpec, S.MotionSpec,
-                S.TimeSpec, S.OutputSpec):
+    for _, cls in D.SECTIONS:
         for f in dataclasses.fields(cls):
-            assert f"`{f.name}`" in text, f"README does not document {cls.__name__}.{f.name}"
+            if f.init:
+                assert f"`{f.name}`" in text, f"README does not document {cls.__name__}.{f.name}"
+
+
+def test_readme_key_tables_are_current():
+    text = (ROOT / "README.md").read_text()
+    assert D.update_readme(text) == text, "run: python3 -m pntwrks_warp.docs --write README.md"
 
 
 def test_ci_runs_the_readme_test_command():

@@ -4,7 +4,8 @@ other, and the conservation and rest-state properties of the pairwise form.
 Reference (kernels/wcsph.py): p = B((rho/rho0)^7 - 1), d rho_i/dt = sum_j m_j v_ij . grad_i W_ij,
 dv_i/dt = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij + g, Monaghan's Pi_ij.
 Tolerances are relative to the sum of absolute pair contributions of each particle (the scale
-the rounding error grows with): float64 1e-12, float32 2e-6 (about 16 ulp).
+the rounding error grows with; for the pressure, B (rho/rho0)^7 before the -B cancels):
+float64 1e-12, float32 2e-6 (about 16 ulp).
 """
 
 import tempfile
@@ -58,7 +59,9 @@ def reference(x, v, rho, m, R, dim, kernel, g):
     drho = np.bincount(i, cont, minlength=n)
     drho_scale = np.bincount(i, np.abs(cont), minlength=n)
     dv = np.stack([-np.bincount(i, coef * gw[:, a], minlength=n) for a in range(3)], axis=1) + g
-    dv_scale = np.bincount(i, np.abs(coef) * np.linalg.norm(gw, axis=1), minlength=n) + np.linalg.norm(g)
+    # p = B q^7 - B cancels: its rounding scales with B q^7, not with p
+    big = m[j] * (B * (rho[i] / RHO0) ** 7 / rho[i] ** 2 + B * (rho[j] / RHO0) ** 7 / rho[j] ** 2 + np.abs(visc))
+    dv_scale = np.bincount(i, big * np.linalg.norm(gw, axis=1), minlength=n) + np.linalg.norm(g)
     return drho, dv, drho_scale, dv_scale
 
 
@@ -147,7 +150,7 @@ def test_rest_state(dim, dtype, device):
 def test_skin_rows_filtered(device):
     """Lists built with a skin hold pairs beyond R; the kernel must ignore them."""
     ps, nl, R, g, arrays, (x, v, rho, m) = setup(3, "float64", device, seed=3)
-    wide = NeighborList(ps, R, skin=0.3 * R)
+    wide = NeighborList(ps, R, skin=0.3 * R, reorder=False)
     assert wide.nnz > 1.5 * nl.nnz
     a = run(ps, nl, R, g, arrays, "csr_fused")[:2]
     b = run(ps, wide, R, g, arrays, "csr_fused")[:2]

@@ -106,7 +106,8 @@ class FieldModel:
             needs.add("gradient")
         self.op = make_operator(scene.operator, self.neighbors, sorted(needs))
         self.n = p.n
-        self.bcs = BoundarySet(conditions, self.op, self.fields, seed=scene.scene.seed)
+        center = [0.5 * (lo + hi) for lo, hi in zip(scene.domain.lo, scene.domain.hi)]
+        self.bcs = BoundarySet(conditions, self.op, self.fields, seed=scene.scene.seed, center=center)
         y0 = self._initial_state()
         self.order = scene.time.order
         self.integrator = IntegratorAB(self._rhs, y0, order=self.order, constrain=self._constrain)

@@ -4,5 +4,13 @@ scene schema can list them without importing Warp code)."""
 MODEL_PATHS = {
     "tracers": "pntwrks_warp.models.tracers:ModelTracers",
     "heat": "pntwrks_warp.models.diffusion:ModelHeat",
+    "poisson": "pntwrks_warp.models.poisson:ModelPoisson",
+    "advection_diffusion": "pntwrks_warp.models.transport:ModelAdvectionDiffusion",
+    "reaction_diffusion": "pntwrks_warp.models.transport:ModelReactionDiffusion",
+    "burgers": "pntwrks_warp.models.transport:ModelBurgers",
+    "level_set": "pntwrks_warp.models.levelset:ModelLevelSet",
+    "cahn_hilliard": "pntwrks_warp.models.phasefield:ModelCahnHilliard",
+    "allen_cahn": "pntwrks_warp.models.phasefield:ModelAllenCahn",
+    "dendrite": "pntwrks_warp.models.phasefield:ModelDendrite",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)

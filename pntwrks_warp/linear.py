@@ -1,0 +1,641 @@
+"""Sparse linear solves on operator stencils: Poisson, Laplace, Helmholtz-type and pressure systems.
+
+:func:`assemble` turns an operator's Laplacian stencil (plus boundary rows) into a
+``warp.sparse.BsrMatrix``; :func:`solve` runs a ``warp.optim.linear`` Krylov solver on it and
+checks the *true* residual; :func:`relax` is the explicit pseudo-time iteration of the original
+Fortran solver, kept for comparison. Everything runs on the CPU and on CUDA with the same code.
+
+Typical use (Dirichlet data ``g`` on boundary rows, source ``f`` inside)::
+
+    op = OperatorGFDM(NeighborList(ps, 2.5 * h), ("gradient", "laplacian"))
+    bc = np.flatnonzero(ps.tags.numpy() != 0)           # internal indices
+    A = assemble(op, bc_rows=bc)                          # Dirichlet: a = 1, b = 0
+    x, info = solve(A, rhs(f, bc, g))                     # f, g in internal order
+
+Choice of method (measured, ``benchmarks/bench_poisson.py``): GFDM / least-squares Laplacians
+on scattered points are **not symmetric**, and boundary rows break symmetry further, so CG and
+CR have no convergence guarantee (on 2D GFDM Dirichlet problems CG sometimes converges,
+sometimes stalls). The default is **BiCGSTAB with a Jacobi preconditioner**: it converged on
+every GFDM case measured, in about half the iterations of unpreconditioned GMRES(50)
+per matrix product. Use ``method="gmres"`` (larger ``restart`` for harder problems) when
+BiCGSTAB breaks down; CG/CR are right for symmetric positive (or negated) matrices, e.g. a
+lattice 5-point Laplacian.
+
+**The CPU fix.** As shipped, Warp 1.19's solvers compute every dot product with
+``warp._src.optim.linear.TiledDot``, whose unbatched path launches ``num_blocks x 512``
+CPU "threads" that each load and reduce a whole 512-element tile (CPU blocks run one thread
+per tile), i.e. 512x redundant work: ~150 ms per 1e5-element dot. The batched path of the same
+class (used when ``batch_offsets`` is given) reduces directly with ``batch_dot_kernel`` and
+sets ``tile_size = 1`` on the CPU. Importing this module wraps ``TiledDot.__init__`` so that,
+**on CPU devices only and only when no batch layout was given**, it passes
+``batch_offsets = [0, max_length]``: one batch covering the whole array, which is the same
+reduction mathematically (one subproblem, ``col()`` still returns one value per column) and
+takes Warp's own direct path. CUDA, batched solves and every solver routine are untouched.
+The wrapper is guarded: if ``TiledDot``'s signature or the batched kernel are missing, or a
+first self-check against NumPy fails, the stock behaviour is kept and one warning is issued.
+:func:`cpu_dot_hook` turns it off for a block (``with cpu_dot_hook(False): ...``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import inspect
+import math
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+import warp.sparse as wsp
+from warp.optim import linear as wl
+
+from .errors import InvalidInputError, NonFiniteError, PntwrksError
+from .kernels import sparse as KSP
+from .kernels import stencil as KS
+from .runtime import cpu_threads, init, launch, resolve_device
+
+__all__ = [
+    "assemble",
+    "solve",
+    "relax",
+    "rhs",
+    "to_scipy",
+    "SolveInfo",
+    "ConvergenceError",
+    "cpu_dot_hook",
+    "cpu_dot_hook_status",
+    "METHODS",
+]
+
+METHODS = ("bicgstab", "gmres", "cg", "cr")
+
+
+class ConvergenceError(RuntimeError, PntwrksError):
+    """An iterative solve ended with a true relative residual far above the tolerance.
+
+    Attributes:
+        info: the :class:`SolveInfo` of the failed solve (iterations, residuals, method).
+    """
+
+    def __init__(self, message: str, info: "SolveInfo | None" = None):
+        super().__init__(message)
+        self.info = info
+
+
+@dataclass
+class SolveInfo:
+    """What a solve did.
+
+    Attributes:
+        method, preconditioner: as used.
+        iterations: iterations performed (GMRES: inner iterations, a multiple of ``restart``).
+        maxiter: the iteration limit.
+        solver_residual: the residual norm ``||r||`` the Warp solver reported (its recursively
+            updated residual; absolute).
+        residual: the **true** relative residual ``||b - A x|| / ||b||``, recomputed with
+            ``warp.sparse.bsr_mv`` after the solve (``||b - A x||`` itself when ``b = 0``).
+        residual_norm: ``||b - A x||``; b_norm: ``||b||``.
+        tol: requested relative tolerance; converged: ``residual <= slack * tol``.
+        time_s: wall time of the solve (solver set-up included, residual check excluded).
+    """
+
+    method: str
+    preconditioner: str | None
+    iterations: int
+    maxiter: int
+    solver_residual: float
+    residual: float
+    residual_norm: float
+    b_norm: float
+    tol: float
+    converged: bool
+    time_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------
+# the CPU dot-product hook
+
+
+_hook_lock = threading.Lock()
+_hook = {"installed": False, "enabled": True, "checked": False, "reason": None, "warned": False}
+_HOOK_PARAMS = ("max_length", "scalar_type", "device", "batch_offsets", "max_batch_length")
+
+
+def _warn_once(msg: str) -> None:
+    if not _hook["warned"]:
+        _hook["warned"] = True
+        warnings.warn(f"pntwrks_warp.linear: {msg}; Warp's stock CPU dot products are used (slow)",
+                      RuntimeWarning, stacklevel=3)
+
+
+def _install_cpu_dot_hook() -> None:
+    """Wrap ``TiledDot.__init__`` / ``compute`` (see the module docstring); idempotent."""
+    from warp._src.optim import linear as src  # noqa: PLC0415 - Warp internals, guarded below
+
+    with _hook_lock:
+        if _hook["installed"]:
+            return
+        cls = getattr(src, "TiledDot", None)
+        try:
+            params = inspect.signature(cls.__init__).parameters
+            missing = [p for p in _HOOK_PARAMS if p not in params]
+            if missing:
+                raise AttributeError(f"TiledDot.__init__ has no parameter(s) {', '.join(missing)}")
+            if not hasattr(src, "batch_dot_kernel") or not callable(getattr(cls, "compute", None)):
+                raise AttributeError("warp._src.optim.linear has no batch_dot_kernel / TiledDot.compute")
+            dofs = getattr(src, "_dofs_per_entry", None) or (lambda t: wp.types.type_length(t))
+        except (AttributeError, TypeError, ValueError) as exc:
+            _hook["reason"] = f"Warp's solver internals changed ({exc})"
+            _warn_once(_hook["reason"])
+            return
+        sig = inspect.signature(cls.__init__)
+        orig_init, orig_compute = cls.__init__, cls.compute
+
+        @functools.wraps(orig_init)
+        def __init__(self, *args, **kwargs):
+            bound = sig.bind(self, *args, **kwargs)
+            bound.apply_defaults()
+            a = bound.arguments
+            dev = a["device"]
+            if (_hook["enabled"] and _hook["reason"] is None and a["batch_offsets"] is None
+                    and isinstance(dev, wp.Device) and dev.is_cpu and int(a["max_length"]) > 0):
+                n = int(a["max_length"])
+                if not _hook["checked"] and not _self_check(orig_init, a["scalar_type"], dev):
+                    orig_init(*bound.args, **bound.kwargs)
+                    return
+                a["batch_offsets"] = wp.array([0, n], dtype=wp.int32, device=dev)
+                a["max_batch_length"] = n
+                orig_init(*bound.args, **bound.kwargs)
+                self._pntwrks_offsets, self._pntwrks_length = a["batch_offsets"], n
+                return
+            orig_init(*bound.args, **bound.kwargs)
+
+        @functools.wraps(orig_compute)
+        def compute(self, a, b, col_offset=0):
+            n = getattr(self, "_pntwrks_length", None)
+            if n is not None:
+                m = int(a.shape[-1]) * int(dofs(a.dtype))
+                if m != n:  # shorter/longer operands than allocated for: move the batch end
+                    self._pntwrks_offsets[1:2].fill_(m)
+                    self._pntwrks_length = m
+            return orig_compute(self, a, b, col_offset)
+
+        __init__._pntwrks_hook = True
+        cls.__init__, cls.compute = __init__, compute
+        _hook["installed"] = True
+
+
+def _self_check(orig_init, scalar_type, dev) -> bool:
+    """Compare one hooked dot product with NumPy once (called under construction)."""
+    _hook["checked"] = True
+    try:
+        from warp._src.optim import linear as src  # noqa: PLC0415
+
+        v = np.linspace(-1.0, 2.0, 1031)
+        a = wp.array(v, dtype=scalar_type, device=dev)
+        td = object.__new__(src.TiledDot)
+        orig_init(td, 1031, scalar_type, device=dev, max_column_count=1,
+                  batch_offsets=wp.array([0, 1031], dtype=wp.int32, device=dev), max_batch_length=1031)
+        td.compute(a, a)
+        got = float(td.col(0).numpy()[0])
+        want = float(v.astype(np.float32 if scalar_type == wp.float32 else np.float64) @ v)
+        if not abs(got - want) <= 1e-4 * abs(want):
+            raise ValueError(f"direct-path dot {got!r} != {want!r}")
+        return True
+    except Exception as exc:  # noqa: BLE001 - any failure means: keep Warp's stock path
+        _hook["reason"] = f"the direct-reduction self-check failed ({exc})"
+        _warn_once(_hook["reason"])
+        return False
+
+
+@contextlib.contextmanager
+def cpu_dot_hook(enabled: bool = True):
+    """Turn the CPU dot-product hook on or off inside a ``with`` block (process-wide flag,
+    read when a solver allocates its state)."""
+    with _hook_lock:
+        old = _hook["enabled"]
+        _hook["enabled"] = bool(enabled)
+    try:
+        yield
+    finally:
+        with _hook_lock:
+            _hook["enabled"] = old
+
+
+def cpu_dot_hook_status() -> dict:
+    """``{"installed", "enabled", "reason"}``: whether the hook is active and, if not, why."""
+    return {k: _hook[k] for k in ("installed", "enabled", "reason")}
+
+
+init()
+_install_cpu_dot_hook()
+
+
+# ---------------------------------------------------------------------------------------------
+# assembly
+
+
+def _per_row(name: str, value, m: int) -> np.ndarray:
+    v = np.asarray(value, dtype=np.float64)
+    if v.ndim == 0:
+        v = np.full(m, float(v))
+    if v.shape != (m,):
+        raise InvalidInputError(f"{name} must be a number or an array of one value per boundary row ({m}), "
+                                f"got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise InvalidInputError(f"{name} contains NaN or infinity")
+    return v
+
+
+def _rows_array(rows, n: int) -> np.ndarray:
+    r = rows.numpy() if isinstance(rows, wp.array) else np.asarray(rows)
+    if r.dtype == bool:
+        if r.shape != (n,):
+            raise InvalidInputError(f"a boolean bc_rows mask must have shape ({n},), got {r.shape}")
+        r = np.flatnonzero(r)
+    r = np.asarray(r).reshape(-1)
+    if r.size and not np.issubdtype(r.dtype, np.integer):
+        raise InvalidInputError(f"bc_rows must be integer (internal) indices, got dtype {r.dtype}")
+    r = r.astype(np.int64)
+    if r.size and (r.min() < 0 or r.max() >= n):
+        raise InvalidInputError(f"bc_rows must lie in [0, {n}), got values in [{r.min()}, {r.max()}]")
+    if np.unique(r).size != r.size:
+        raise InvalidInputError("bc_rows contains duplicate rows")
+    return r.astype(np.int32)
+
+
+def _normals64(normals, p, device) -> wp.array:
+    if normals is None:
+        normals = p.normals
+        if normals is None:
+            raise InvalidInputError("Neumann/Robin rows (bc_b != 0) need normals: the particle set has none; pass "
+                                    "normals=(N, dim) unit vectors in internal order")
+    if isinstance(normals, wp.array):
+        if normals.shape != (p.n,) or normals.dtype not in (wp.vec3f, wp.vec3d):
+            raise InvalidInputError(f"normals must be wp.array(vec3, {p.n}) in internal order")
+        if normals.dtype == wp.vec3d:
+            return normals
+        out = wp.empty(p.n, dtype=wp.vec3d, device=device)
+        launch(KS.widen_vec3, p.n, [normals, out], device)
+        return out
+    nrm = np.asarray(normals, dtype=np.float64)
+    if nrm.ndim != 2 or nrm.shape[0] != p.n or nrm.shape[1] not in (p.dim, 3):
+        raise InvalidInputError(f"normals must have shape ({p.n}, {p.dim}) (internal order), got {nrm.shape}")
+    pad = np.zeros((p.n, 3))
+    pad[:, : nrm.shape[1]] = nrm
+    return wp.array(pad, dtype=wp.vec3d, device=device)
+
+
+def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=None, bc_b=None,
+             normals=None) -> wsp.BsrMatrix:
+    """The sparse matrix of ``laplacian * L + diagonal * I`` with boundary rows replaced.
+
+    Interior row ``i``: ``laplacian * (Ws[i] e_i + sum_k W[k] e_{j_k}) + diagonal_i e_i`` with the
+    float64 Laplacian weights of ``op`` (``op._W64``, ``op._Ws64``). Boundary row ``i``
+    (``bc_rows``): the Robin row ``a_i u_i + b_i (n_i . grad u)_i`` with the operator's gradient
+    weights; Dirichlet is ``a = 1, b = 0`` (the default), Neumann ``a = 0, b = 1``.
+
+    Args:
+        op: a built :class:`~pntwrks_warp.operators.base.Operator` with ``"laplacian"`` (and
+            ``"gradient"`` where some ``bc_b != 0``).
+        laplacian: factor of L (a number).
+        diagonal: a number, or an array of N values (internal order), added on interior rows.
+        bc_rows: internal indices of the boundary rows (integer array, or a boolean mask of N).
+        bc_a, bc_b: numbers or arrays of one value per entry of ``bc_rows`` (default 1 and 0).
+        normals: unit normals used by rows with ``b != 0``: per particle, internal order, as
+            ``wp.array(vec3, N)`` or ``(N, dim)`` NumPy; default ``op.particles.normals``.
+
+    Returns:
+        ``warp.sparse.BsrMatrix`` of float64 1x1 blocks, N x N, compact, columns sorted in each
+        row, explicit zeros pruned (so a Dirichlet row holds its diagonal only).
+
+    Built directly in CSR from the neighbour lists (``offsets[i] + i`` gives the row starts;
+    a kernel writes each row, ``warp.sparse.bsr_compress`` sorts the rows natively): measured
+    faster than writing triplets for ``bsr_from_triplets`` (see ``benchmarks/bench_poisson.py``).
+    """
+    from .operators.base import Operator  # noqa: PLC0415
+
+    if not isinstance(op, Operator):
+        raise InvalidInputError(f"op must be an operator (OperatorGFDM, OperatorMLS, ...), got {type(op).__name__}")
+    if op._W64 is None:
+        raise InvalidInputError("the operator has no weights yet: call op.build()")
+    if KS.LAPLACIAN not in op.columns:
+        raise InvalidInputError(f"the operator was built for {', '.join(op.needs)}; assemble needs 'laplacian'")
+    p, nl = op.particles, op.neighbors
+    if op._built_for != (nl.n_builds, p.n_reorders):
+        raise InvalidInputError("the operator's weights are older than its neighbour lists: call op.update()")
+    dev, n, dim = p.device, p.n, p.dim
+    lap = float(laplacian)
+    if not math.isfinite(lap):
+        raise InvalidInputError(f"laplacian must be a finite number, got {laplacian!r}")
+
+    diag_rows = None
+    if isinstance(diagonal, wp.array) or np.ndim(diagonal) > 0:
+        d = diagonal.numpy() if isinstance(diagonal, wp.array) else np.asarray(diagonal, dtype=np.float64)
+        if d.shape != (n,) or not np.all(np.isfinite(d)):
+            raise InvalidInputError(f"diagonal must be a finite number or N = {n} finite values, got shape {d.shape}")
+        diag_rows, diag_const = wp.array(d.astype(np.float64), dtype=wp.float64, device=dev), 0.0
+    else:
+        diag_const = float(diagonal)
+        if not math.isfinite(diag_const):
+            raise InvalidInputError(f"diagonal must be finite, got {diagonal!r}")
+
+    rows = _rows_array(np.empty(0, np.int32) if bc_rows is None else bc_rows, n)
+    m = rows.size
+    a = _per_row("bc_a", 1.0 if bc_a is None else bc_a, m)
+    b = _per_row("bc_b", 0.0 if bc_b is None else bc_b, m)
+    is_bc = wp.zeros(n, dtype=wp.int32, device=dev)
+    row_a = wp.zeros(n, dtype=wp.float64, device=dev)
+    row_b = wp.zeros(n, dtype=wp.float64, device=dev)
+    nrm = None
+    cg = [0, 0, 0]
+    if m:
+        launch(KSP.scatter_bc, m, [wp.array(rows, dtype=wp.int32, device=dev), wp.array(a, dtype=wp.float64, device=dev),
+                                   wp.array(b, dtype=wp.float64, device=dev), is_bc, row_a, row_b], dev)
+        if np.any(b != 0.0):
+            if KS.GRAD_X not in op.columns:
+                raise InvalidInputError("Neumann/Robin rows (bc_b != 0) need the gradient: build the operator with "
+                                        "needs including 'gradient'")
+            nrm = _normals64(normals, p, dev)
+            comps = (KS.GRAD_X, KS.GRAD_Y, KS.GRAD_Z)[:dim]
+            cg = [op.columns[c] for c in comps] + [op.columns[comps[0]]] * (3 - dim)
+
+    nnz = nl.nnz + n
+    offsets = wp.empty(n + 1, dtype=wp.int32, device=dev)
+    launch(KSP.offsets_with_diagonal, n + 1, [nl.offsets, offsets], dev)
+    columns = wp.empty(nnz, dtype=wp.int32, device=dev)
+    values = wp.empty(nnz, dtype=wp.float64, device=dev)
+    launch(KSP.assemble_rows, n,
+           [nl.offsets, nl.indices, op._W64, op._Ws64, op.columns[KS.LAPLACIAN], cg[0], cg[1], cg[2], dim,
+            wp.float64(lap), wp.float64(diag_const), diag_rows, is_bc, row_a, row_b, nrm, columns, values], dev)
+    A = wsp.bsr_zeros(n, n, wp.float64, device=dev)
+    A.offsets, A.columns, A.values, A.nnz = offsets, columns, values, nnz
+    wsp.bsr_compress(A, prune_numerical_zeros=True, inplace=True)
+    A.nnz_sync()
+    return A
+
+
+def _assemble_triplets(op, *, laplacian=1.0, diagonal=0.0, bc_rows=None, bc_a=None, bc_b=None,
+                       normals=None) -> wsp.BsrMatrix:
+    """Same matrix through ``bsr_from_triplets`` (rows expanded from the CSR offsets): kept to
+    measure against :func:`assemble` in the benchmark and the tests."""
+    A = assemble(op, laplacian=laplacian, diagonal=diagonal, bc_rows=bc_rows, bc_a=bc_a, bc_b=bc_b, normals=normals)
+    rows = A.uncompress_rows()[: A.nnz]
+    return wsp.bsr_from_triplets(A.nrow, A.ncol, rows, A.columns[: A.nnz], A.values[: A.nnz])
+
+
+def rhs(f, bc_rows=None, g=0.0, device=None) -> wp.array:
+    """Right-hand side: ``f`` (N values, internal order) with ``g`` written on ``bc_rows``.
+
+    ``g`` is a number or one value per boundary row. Returns ``wp.array(float64, N)``.
+    """
+    if isinstance(f, wp.array):
+        device = device or f.device
+        f = f.numpy()
+    v = np.array(f, dtype=np.float64).reshape(-1)
+    if bc_rows is not None:
+        rows = _rows_array(bc_rows, v.size)
+        v[rows] = _per_row("g", g, rows.size)
+    return wp.array(v, dtype=wp.float64, device=resolve_device(device))
+
+
+def to_scipy(A: wsp.BsrMatrix):
+    """The matrix as ``scipy.sparse.csr_matrix`` (float64); needs SciPy."""
+    import scipy.sparse as sp  # noqa: PLC0415
+
+    if A.block_shape != (1, 1):
+        raise InvalidInputError(f"to_scipy handles 1x1 blocks, got {A.block_shape}")
+    nnz = A.nnz_sync()
+    off = A.offsets.numpy()[: A.nrow + 1].astype(np.int64)
+    if A.row_counts is not None:
+        raise InvalidInputError("to_scipy needs a compact matrix (bsr_compress it first)")
+    cols = A.columns.numpy()[:nnz]
+    vals = A.values.numpy()[:nnz].reshape(-1).astype(np.float64)
+    return sp.csr_matrix((vals, cols, off), shape=A.shape)
+
+
+# ---------------------------------------------------------------------------------------------
+# solve
+
+
+def _as_vector(v, n: int, device, name: str) -> wp.array:
+    if isinstance(v, wp.array):
+        if v.shape != (n,) or v.dtype != wp.float64:
+            raise InvalidInputError(f"{name} must be wp.array(float64, {n}), got {v.dtype.__name__} {v.shape}")
+        if v.device != device:
+            raise InvalidInputError(f"{name} is on {v.device}, the matrix on {device}")
+        return v
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,):
+        raise InvalidInputError(f"{name} must have {n} values, got {a.size}")
+    return wp.array(a, dtype=wp.float64, device=device)
+
+
+def _norm(v: wp.array) -> float:
+    return math.sqrt(max(float(wp.utils.array_inner(v, v)), 0.0))
+
+
+def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array) -> tuple[float, float]:
+    """``(||b - A x||, ||b||)`` with ``warp.sparse.bsr_mv``."""
+    r = wp.clone(b)
+    wsp.bsr_mv(A, x, r, alpha=-1.0, beta=1.0)
+    return _norm(r), _norm(b)
+
+
+def _threaded_operator(A: wsp.BsrMatrix, threads: int) -> wl.LinearOperator:
+    """``A`` as a LinearOperator whose product is split over ``threads`` CPU threads."""
+    off, cols, vals = A.offsets, A.columns, A.values
+    n = A.nrow
+
+    def matvec(x, y, z, alpha, beta):
+        if x.ptr == z.ptr:  # aliasing: Warp's product handles it with a work buffer
+            if y.ptr != z.ptr and beta != 0.0:
+                wp.copy(src=y, dest=z)
+            wsp.bsr_mv(A, x, z, alpha, beta)
+            return
+        launch(KSP.csr_mv, n, [off, cols, vals, x, wp.float64(alpha), wp.float64(beta), y, z], A.device,
+               threads=threads)
+
+    return wl.LinearOperator(A.shape, A.dtype, A.device, matvec)
+
+
+def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditioner: str | None = "diag",
+          tol: float = 1e-10, maxiter: int | None = None, restart: int = 50, check_every: int = 10,
+          slack: float = 10.0, check: bool = True, threads: int | None = None):
+    """Solve ``A x = b`` with a ``warp.optim.linear`` Krylov method, in float64.
+
+    Args:
+        A: square float64 ``BsrMatrix`` (e.g. from :func:`assemble`).
+        b: right-hand side, ``wp.array(float64, N)`` or NumPy.
+        x0: initial guess (copied; default zero).
+        method: ``"bicgstab"`` (default: non-symmetric meshfree Laplacians), ``"gmres"``
+            (restarted, ``restart`` inner iterations), ``"cg"`` / ``"cr"`` (symmetric matrices).
+        preconditioner: ``"diag"`` (Jacobi, default), any other name ``warp.optim.linear.preconditioner``
+            accepts, or None.
+        tol: relative tolerance on ``||b - A x|| / ||b||`` (Warp's ``atol`` is set to 0, so a small
+            ``||b||`` does not loosen it).
+        maxiter: iteration limit (default: Warp's, the system size).
+        check_every: iterations between the solver's host-side convergence checks.
+        slack: the solve counts as converged when the true relative residual is at most
+            ``slack * tol`` (the recursive residual the solver stops on drifts a little from it).
+        check: raise on failure (else return with ``info.converged = False``).
+        threads: CPU threads for the matrix product (default :func:`runtime.cpu_threads`; 1
+            uses ``warp.sparse.bsr_mv``; CUDA always uses ``bsr_mv``).
+
+    Returns:
+        ``(x, info)``: ``wp.array(float64, N)`` and a :class:`SolveInfo` with the true residual.
+
+    Raises:
+        NonFiniteError: the solution or its residual is NaN/infinite.
+        ConvergenceError: the true relative residual exceeds ``slack * tol``; the message names
+            the method, iterations, both residuals and a likely cause.
+        InvalidInputError: bad shapes, dtypes or options.
+    """
+    if not isinstance(A, wsp.BsrMatrix):
+        raise InvalidInputError(f"A must be a warp.sparse.BsrMatrix, got {type(A).__name__}")
+    if A.scalar_type != wp.float64 or A.block_shape != (1, 1) or A.nrow != A.ncol:
+        raise InvalidInputError(f"A must be square with float64 1x1 blocks, got {A.shape} {A.block_shape} "
+                                f"{A.scalar_type.__name__}")
+    if method not in METHODS:
+        raise InvalidInputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if not (tol > 0 and math.isfinite(tol)):
+        raise InvalidInputError(f"tol must be a finite number > 0, got {tol!r}")
+    if maxiter is not None and int(maxiter) < 1:
+        raise InvalidInputError(f"maxiter must be >= 1, got {maxiter!r}")
+    n, dev = A.nrow, A.device
+    b = _as_vector(b, n, dev, "b")
+    x = wp.zeros(n, dtype=wp.float64, device=dev) if x0 is None else wp.clone(_as_vector(x0, n, dev, "x0"))
+    nthreads = cpu_threads() if threads is None else max(1, int(threads))
+    t0 = time.perf_counter()
+    try:
+        M = None if preconditioner in (None, "id") else wl.preconditioner(A, preconditioner)
+    except ValueError as exc:
+        raise InvalidInputError(f"unknown preconditioner {preconditioner!r}: {exc}") from exc
+    op = _threaded_operator(A, nthreads) if (dev.is_cpu and nthreads > 1) else A
+    lim = int(maxiter) if maxiter is not None else n
+    kw = dict(tol=float(tol), atol=0.0, maxiter=lim, M=M, check_every=int(check_every))
+    if method == "cg":
+        it, res, _ = wl.cg(op, b, x, **kw)
+    elif method == "cr":
+        it, res, _ = wl.cr(op, b, x, **kw)
+    elif method == "bicgstab":
+        it, res, _ = wl.bicgstab(op, b, x, **kw)
+    else:
+        it, res, _ = wl.gmres(op, b, x, restart=min(int(restart), lim), **kw)
+    wp.synchronize_device(dev)
+    elapsed = time.perf_counter() - t0
+    rn, bn = true_residual(A, x, b)
+    rel = rn / bn if bn > 0 else rn
+    info = SolveInfo(method, preconditioner, int(it), lim, float(res), rel, rn, bn, float(tol),
+                     bool(rel <= slack * tol), elapsed)
+    if not math.isfinite(rn):
+        raise NonFiniteError(
+            f"{method} produced NaN or infinity after {it} iterations (likely cause: a singular matrix, a zero "
+            "or NaN diagonal with the Jacobi preconditioner, a breakdown of the method, or a NaN in b)")
+    if check and not info.converged:
+        raise ConvergenceError(_failure_message(info), info)
+    return x, info
+
+
+def _failure_message(info: SolveInfo) -> str:
+    msg = (f"{info.method} (preconditioner {info.preconditioner}) did not converge: true relative residual "
+           f"||b - A x|| / ||b|| = {info.residual:.3e} after {info.iterations} iterations, tolerance {info.tol:.1e}")
+    causes = []
+    if info.iterations >= info.maxiter:
+        causes.append(f"the iteration limit maxiter = {info.maxiter} was reached: raise maxiter")
+    if info.solver_residual <= info.tol * max(info.b_norm, 1e-300) * 1.0001:
+        causes.append(f"the solver's own residual ({info.solver_residual:.3e}) met the tolerance, the true one did "
+                      "not: its recursive residual drifted (ill-conditioned matrix)")
+    if info.method in ("cg", "cr"):
+        causes.append("CG and CR need a symmetric matrix; meshfree Laplacians are not symmetric: use "
+                      "method='bicgstab' or 'gmres'")
+    elif info.method == "gmres":
+        causes.append("a larger restart (Krylov subspace) may help")
+    else:
+        causes.append("BiCGSTAB may break down or stagnate: try method='gmres' with a large restart")
+    causes.append("a matrix without Dirichlet rows (pure Neumann) is singular")
+    return msg + "; " + "; ".join(causes)
+
+
+# ---------------------------------------------------------------------------------------------
+# explicit pseudo-time relaxation
+
+
+def relax(op, b, x0=None, *, bc_rows=None, bc_a=None, bc_b=None, normals=None, laplacian: float = 1.0,
+          diagonal=0.0, dt_factor: float = 0.9, tol: float = 1e-8, maxiter: int = 200_000,
+          check_every: int = 50, check: bool = True, A: wsp.BsrMatrix | None = None):
+    """Explicit pseudo-time relaxation, as in the original Fortran solver.
+
+    Interior rows: ``x_i <- x_i + tau ((A x)_i - b_i)`` with ``A = laplacian L + diagonal I`` (for
+    Poisson, ``x <- x + tau (L x - f)``); boundary rows are re-imposed every sweep by solving the
+    row for ``x_i`` with its neighbours' current values (Dirichlet: ``x_i = g_i``). The step is
+    ``tau = dt_factor / max_i (|A_ii| + sum_k |A_ik|)`` over interior rows (Gershgorin; for
+    ``A = L``, ``max |Ws_i| + sum_k |W_k|``), with the sign that makes the iteration decay for
+    ``laplacian > 0``. Jacobi-style (double buffered), so the result does not depend on threads.
+
+    Args:
+        op, bc_rows, bc_a, bc_b, normals, laplacian, diagonal: as for :func:`assemble` (or pass
+            the assembled matrix as ``A``, with the same ``bc_rows``).
+        b, x0: right-hand side (boundary values on boundary rows) and start (default 0).
+        dt_factor: safety factor of the step (stable below about 1; 0.9 by default).
+        tol: stop when ``||b - A x|| / ||b|| <= tol`` (checked every ``check_every`` sweeps).
+        maxiter: sweep limit.
+
+    Returns:
+        ``(x, info)``: the iterate and a :class:`SolveInfo` (``info.iterations`` = sweeps,
+        ``info.extra["tau"]``). Raises :class:`ConvergenceError` at ``maxiter`` (with
+        ``check``) and :class:`NonFiniteError` if the iteration blows up.
+
+    It needs ``O(N^(2/dim))`` sweeps -- the point is comparison, not speed.
+    """
+    if A is None:
+        A = assemble(op, laplacian=laplacian, diagonal=diagonal, bc_rows=bc_rows, bc_a=bc_a, bc_b=bc_b,
+                     normals=normals)
+    elif not isinstance(A, wsp.BsrMatrix):
+        raise InvalidInputError(f"A must be a warp.sparse.BsrMatrix, got {type(A).__name__}")
+    rows = _rows_array(np.empty(0, np.int32) if bc_rows is None else bc_rows, A.nrow)
+    flag = np.zeros(A.nrow, np.int32)
+    flag[rows] = 1
+    is_bc = wp.array(flag, dtype=wp.int32, device=A.device)
+    if not (dt_factor > 0 and math.isfinite(dt_factor)):
+        raise InvalidInputError(f"dt_factor must be a finite number > 0, got {dt_factor!r}")
+    n, dev = A.nrow, A.device
+    b = _as_vector(b, n, dev, "b")
+    x = wp.zeros(n, dtype=wp.float64, device=dev) if x0 is None else wp.clone(_as_vector(x0, n, dev, "x0"))
+    x_new = wp.clone(x)
+    diag = wsp.bsr_get_diag(A)
+    gmax = wp.zeros(1, dtype=wp.float64, device=dev)
+    launch(KSP.row_abs_sum_max, n, [A.offsets, A.values, is_bc, gmax], dev)
+    g = float(gmax.numpy()[0])
+    if not g > 0:
+        raise InvalidInputError("relax: the interior rows are all zero (nothing to relax)")
+    tau = dt_factor / g
+    sign = 1.0 if float(laplacian) > 0 else -1.0
+    step = wp.float64(sign * tau)
+    t0 = time.perf_counter()
+    bn = _norm(b)
+    it, rel, rn = 0, float("inf"), float("inf")
+    while it < maxiter:
+        sweeps = min(check_every, maxiter - it)
+        for _ in range(sweeps):
+            launch(KSP.relax_sweep, n, [A.offsets, A.columns, A.values, diag, is_bc, b, step, x, x_new], dev)
+            x, x_new = x_new, x
+        it += sweeps
+        rn, _ = true_residual(A, x, b)
+        rel = rn / bn if bn > 0 else rn
+        if not math.isfinite(rel):
+            raise NonFiniteError(f"relax blew up after {it} sweeps (tau = {tau:.3e}): lower dt_factor "
+                                 f"({dt_factor}), or the interior operator is not dissipative")
+        if rel <= tol:
+            break
+    info = SolveInfo("relax", None, it, int(maxiter), rn, rel, rn, bn, float(tol), bool(rel <= tol),
+                     time.perf_counter() - t0, {"tau": tau, "dt_factor": dt_factor})
+    if check and not info.converged:
+        raise ConvergenceError(f"relax did not converge: relative residual {rel:.3e} after {it} sweeps (tolerance "
+                               f"{tol:.1e}, tau = {tau:.3e}): raise maxiter -- the pseudo-time iteration needs "
+                               "O(N^(2/dim)) sweeps; a Krylov solve() is the fast path", info)
+    return x, info
