@@ -108,7 +108,7 @@ def check(ours, ref, dtype):
 def test_against_numpy_reference(dim, dtype, device, kernel):
     ps, nl, R, g, arrays, (x, v, rho, m) = setup(dim, dtype, device)
     ref = reference(x, v, rho, m, R, dim, kernel, g)
-    assert nl.nnz / ps.n > (15 if dim == 2 else 50)  # the benchmark's ~18 / ~58 neighbours
+    assert nl.nnz / ps.n > (15 if dim == 2 else 40)  # ~18 / ~58 in the bulk, fewer at the walls
     drho, dv, _ = run(ps, nl, R, g, arrays, "csr_fused", kernel=kernel)
     check((drho, dv), ref, dtype)
     assert np.abs(ref[0]).max() > 0 and np.abs(ref[1] - g).max() > 0  # not a trivial case
@@ -143,7 +143,7 @@ def test_rest_state(dim, dtype, device):
         drho, dv, sph = run(ps, nl, R, g, arrays, variant)
         assert np.all(drho == 0.0)  # v_ij = 0 exactly
         # rho = rho0: p = 0, Pi = 0, so only gravity remains
-        np.testing.assert_array_equal(dv, np.broadcast_to(g, dv.shape))
+        np.testing.assert_array_equal(dv, np.broadcast_to(g.astype(dtype), dv.shape))
     np.testing.assert_array_equal(sph.p.numpy(), 0.0)
 
 

@@ -14,7 +14,6 @@ import numpy as np
 import warp as wp
 
 from ..errors import InvalidSceneError
-from ..kernels import advect as KA
 from ..kernels import smoothing as KS
 from ..motion import Advection, velocity_function
 from ..neighbors import NeighborList
