@@ -1,0 +1,115 @@
+"""Poisson and Laplace problems on points: lap u - shift u = f with Dirichlet / Neumann / Robin
+rows, solved once (a steady model: the first step solves, later steps keep the answer).
+
+The operator's float64 Laplacian weights and the boundary rows are assembled into a
+``warp.sparse`` matrix (:func:`pntwrks_warp.linear.assemble`) and solved with a
+``warp.optim.linear`` Krylov method (BiCGSTAB + Jacobi by default: meshfree Laplacians are not
+symmetric) with the true residual checked, or with the seed's explicit pseudo-time relaxation
+(``solver = "relaxation"``) for comparison. A problem with no Dirichlet or Robin row (pure
+Neumann) determines u only up to a constant and is refused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Union
+
+import numpy as np
+import warp as wp
+
+from .. import linear
+from ..config import spec
+from ..errors import InvalidSceneError
+from ..expressions import Expression
+from .field import FieldModel
+
+__all__ = ["ModelPoisson"]
+
+
+@dataclass
+class PoissonParams:
+    source: Union[float, str] = spec(0.0, doc="f of lap u - shift u = f: number or expression (0: Laplace)")
+    shift: float = spec(0.0, min=0.0, doc="c >= 0 of the Helmholtz-type term - c u")
+    solver: str = spec("bicgstab", choices=("bicgstab", "gmres", "cg", "cr", "relaxation"), doc="linear solver")
+    preconditioner: str = spec("diag", choices=("diag", "none"), doc="Krylov preconditioner (Jacobi or none)")
+    tol: float = spec(1e-10, gt=0.0, doc="relative tolerance on the true residual ||b - Au|| / ||b||")
+    maxiter: Optional[int] = spec(None, min=1, doc="iteration limit (default: the system size; relaxation 200000)")
+    exact: Optional[str] = spec(None, doc="exact solution (expression), if known: the summary reports the error")
+
+
+class ModelPoisson(FieldModel):
+    """``lap u - shift u = f`` on the points, boundary rows from ``[[boundary]]``."""
+
+    name = "poisson"
+    fields = ("u",)
+    needs = ("laplacian",)
+    Params = PoissonParams
+    derived = ("error",)
+
+    def check_params(self):
+        if self.params.exact is not None:
+            Expression(self.params.exact, "physics.exact")
+
+    def __init__(self, scene, particles):
+        super().__init__(scene, particles)
+        if not any(g["a"].numpy().any() for g in self.bcs.groups) and self.params.shift == 0:
+            raise InvalidSceneError("poisson: no Dirichlet or Robin condition (a != 0) and shift = 0: u is fixed only "
+                                    "up to a constant; add a Dirichlet condition on some boundary points")
+        self.info = None
+
+    def rhs(self, t, u, du):  # steady: nothing is integrated
+        du["u"].zero_()
+
+    def rates(self):
+        return {}
+
+    def _system(self):
+        rows = [g["rows"].numpy() for g in self.bcs.groups]
+        bc_rows = np.concatenate(rows) if rows else np.zeros(0, np.int32)
+        cat = (lambda key: np.concatenate([g[key].numpy().astype(np.float64) for g in self.bcs.groups])
+               if rows else np.zeros(0))
+        f = self.expression_field(self.params.source, "physics.source")
+        b = linear.rhs(f, bc_rows, cat("g"), device=self.particles.device)
+        kw = dict(bc_rows=bc_rows, bc_a=cat("a"), bc_b=cat("b"), laplacian=1.0, diagonal=-self.params.shift)
+        return kw, b
+
+    def solve(self):
+        """Assemble and solve; returns the :class:`~pntwrks_warp.linear.SolveInfo`."""
+        kw, b = self._system()
+        p = self.params
+        x0 = self.state["u"].numpy().astype(np.float64)
+        if p.solver == "relaxation":
+            x, info = linear.relax(self.op, b, x0, maxiter=p.maxiter or 200_000, tol=p.tol, **kw)
+        else:
+            A = linear.assemble(self.op, **kw)
+            pre = None if p.preconditioner == "none" else p.preconditioner
+            x, info = linear.solve(A, b, x0, method=p.solver, preconditioner=pre, tol=p.tol, maxiter=p.maxiter)
+        self.state["u"].assign(x.numpy().astype(np.float64))
+        self.info = info
+        return info
+
+    def step(self, dt):
+        if self.info is None:
+            self.solve()
+        self.integrator.t += dt
+        self.steps += 1
+        self.dt_used = dt
+
+    def derived_field(self, name):
+        if self.params.exact is None:
+            return np.zeros(self.n)
+        x = self.particles.x.numpy().astype(np.float64)
+        exact = Expression(self.params.exact, "physics.exact")(x, self.t)
+        return self.state["u"].numpy().astype(np.float64) - exact
+
+    def summary(self):
+        out = super().summary()
+        if self.info is not None:
+            i = self.info
+            out["solve"] = {"method": i.method, "iterations": i.iterations, "residual": i.residual,
+                            "time_s": i.time_s}
+        if self.params.exact is not None:
+            e = self.derived_field("error")
+            out["error_max"] = float(np.abs(e).max())
+            out["error_rms"] = float(np.sqrt(np.mean(e * e)))
+        return out
