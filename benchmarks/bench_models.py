@@ -72,10 +72,47 @@ def heat_error(sim):
     return float(np.abs(u - exact).max())
 
 
+POISSON = """
+[scene]
+model = "poisson"
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0]
+hi = [1.0, 1.0]
+[particles]
+method = "scattered"
+spacing = {h}
+boundary = true
+[neighbors]
+support = {support}
+[operator]
+{operator}
+[physics]
+source = "-5*pi**2*sin(pi*x)*sin(2*pi*y) + 2"
+exact = "sin(pi*x)*sin(2*pi*y) + x**2"
+[[boundary]]
+tags = ["boundary"]
+value = "sin(pi*x)*sin(2*pi*y) + x**2"
+[time]
+t_end = 1.0
+[output]
+frames = 1
+fields = ["u"]
+hdf5 = false
+usd = false
+"""
+
+
+def poisson_error(sim):
+    return float(np.abs(sim.model.derived_field("error")).max())
+
+
 # name -> (scene template, error function, resolutions, quick resolutions, reference)
 CASES = {
     "heat": (HEAT, heat_error, [1 / 16, 1 / 32, 1 / 64, 1 / 128], [1 / 16, 1 / 32],
              "eigenmode decay exp(-2 pi^2 beta t) sin(pi x) sin(pi y), Dirichlet u = 0, t = 0.1"),
+    "poisson": (POISSON, poisson_error, [1 / 16, 1 / 32, 1 / 64, 1 / 128], [1 / 16, 1 / 32],
+                "manufactured u = sin(pi x) sin(2 pi y) + x^2, Dirichlet, scattered points, BiCGSTAB + Jacobi"),
 }
 
 

@@ -64,15 +64,15 @@ value = 0.0
 """
 
 
-def run(sc, tmp_path):
-    sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
+def run(sc, tmp_path, device="cpu"):
+    sim = Simulation(sc, device=device, out=tmp_path, progress=False)
     sim.run()
     x = sim.particles.positions()
     return sim, x, sim.model.output(["u"])["u"]
 
 
-def test_eigenmode_decays_at_the_analytic_rate(tmp_path):
-    sim, x, u = run(scene(DIRICHLET0), tmp_path)
+def test_eigenmode_decays_at_the_analytic_rate(tmp_path, device):
+    sim, x, u = run(scene(DIRICHLET0), tmp_path, device)
     exact = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1]) * math.exp(-2 * np.pi**2 * 0.1 * 0.2)
     err = np.abs(u - exact).max() / exact.max()
     assert err < 5e-3, err  # measured 3.3e-3 (h = 1/24, jittered, GFDM, AB2)

@@ -46,9 +46,9 @@ def test_pure_neumann_is_refused(tmp_path):
         Simulation(sc, device="cpu", out=tmp_path, progress=False)
 
 
-def test_laplace_scene_reproduces_the_separable_solution(tmp_path):
+def test_laplace_scene_reproduces_the_separable_solution(tmp_path, device):
     sc = load_scene("laplace")
     sc.particles.spacing = 1 / 32
     sc.output.hdf5 = sc.output.usd = sc.output.png = False
-    s = Simulation(sc, device="cpu", out=tmp_path, progress=False).run()
+    s = Simulation(sc, device=device, out=tmp_path, progress=False).run()
     assert s["error_max"] < 1e-3 and s["solve"]["residual"] < 1e-9  # measured 2.8e-4, residual 7e-11
