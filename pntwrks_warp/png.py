@@ -15,8 +15,11 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+import warp as wp
 
 from .colormaps import colormap
+from .kernels import implicit as KI
+from .runtime import launch
 
 __all__ = ["encode_png", "write_png", "SnapshotPNG"]
 
@@ -79,18 +82,13 @@ class SnapshotPNG:
         if self._nearest is not None and key == self._key and getattr(neighbors, "skin", 0) == 0:
             return self._nearest
         offsets, indices = neighbors.query(self.pixels_xy)
-        off, idx = offsets.numpy(), indices.numpy()
-        x = p.x.numpy().astype(np.float64)
-        counts = np.diff(off)
-        owner = np.repeat(np.arange(len(counts)), counts)
         q = np.zeros((len(self.pixels_xy), 3))
         q[:, : self.pixels_xy.shape[1]] = self.pixels_xy
-        d2 = ((x[idx] - q[owner]) ** 2).sum(1)
-        nearest = np.full(len(counts), -1, dtype=np.int64)
-        if idx.size:
-            order = np.lexsort((d2, owner))  # by pixel, then distance: the first of each pixel is nearest
-            first = np.r_[True, owner[order][1:] != owner[order][:-1]]
-            nearest[owner[order][first]] = idx[order][first]
+        dev = p.device
+        out = wp.empty(len(q), dtype=int, device=dev)
+        x64 = wp.array(p.x.numpy().astype(np.float64), dtype=wp.vec3d, device=dev)
+        launch(KI.nearest_in_rows, len(q), [offsets, indices, wp.array(q, dtype=wp.vec3d, device=dev), x64, out], dev)
+        nearest = out.numpy().astype(np.int64)
         self._nearest, self._key = nearest, key
         return nearest
 

@@ -114,7 +114,8 @@ class NeighborsSpec:
 
 @dataclass
 class MotionSpec:
-    velocity: str = spec("single_vortex", choices=VELOCITY_FIELDS, doc="built-in velocity field")
+    velocity: Optional[str] = spec(None, choices=VELOCITY_FIELDS,
+                                   doc="built-in velocity field; default single_vortex in 2D, deformation_3d in 3D")
     period: float = spec(8.0, gt=0.0, doc="reversal period T of the vortex/deformation fields [s]")
     omega: float = spec(1.0, doc="angular velocity of rigid_rotation [rad/s]")
     center: Optional[list[float]] = spec(None, length=(2, 3), doc="rotation centre of rigid_rotation [m]")
@@ -219,6 +220,8 @@ class Scene:
             n_est *= (h - l) / p.spacing
         if n_est > 2e8:
             raise InvalidSceneError(f"particles.spacing = {p.spacing} would make about {n_est:.3g} particles (limit 2e8)")
+        if self.motion.velocity is None:  # only models that move things read it
+            self.motion.velocity = "single_vortex" if d == 2 else "deformation_3d"
         if self.motion.velocity == "deformation_3d" and d != 3:
             raise InvalidSceneError("motion.velocity = 'deformation_3d' needs scene.dim = 3")
         if self.motion.velocity == "single_vortex" and d != 2:

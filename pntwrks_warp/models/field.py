@@ -211,16 +211,32 @@ class FieldModel:
         """A number or expression of (x, y, z, r, t) as a field array (internal order); constant
         and time-independent ones are evaluated once and cached, time-dependent ones on the host
         at each call (cheap for sources on the CPU; on a GPU a host-to-device copy per call)."""
-        cache = self.__dict__.setdefault("_expr_cache", {})
+        p = self.particles
+        if self.__dict__.get("_x64_for") != p.n_reorders:  # cached arrays follow the current internal order
+            self._x64, self._x64_for = p.x.numpy().astype(np.float64), p.n_reorders
+            self._expr_cache = {}
+        cache = self._expr_cache
         key = (where, repr(source))
         if key not in cache:
             cache[key] = (Expression(source, where), None)
         expr, arr = cache[key]
         if arr is not None and not expr.uses_time:
             return arr
+        d = self.scene.domain
+        center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+        values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))
+        if arr is None:
+            arr = wp.array(values, dtype=p.dtype, device=p.device)
+        else:
+            arr.assign(values)
+        cache[key] = (expr, arr)
+        return arr
         p = self.particles
-        if self.__dict__.get("_x64") is None:
-            self._x64 = p.x.numpy().astype(np.float64)
+        if self.__dict__.get("_x64_for") != p.n_reorders:  # positions in the current internal order
+            self._x64, self._x64_for = p.x.numpy().astype(np.float64), p.n_reorders
+            cache.clear()
+            cache[key] = (expr, None)
+            arr = None
         d = self.scene.domain
         center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
         values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))
