@@ -20,20 +20,20 @@ Defaults: CUDA 3D 1e6 and 2D 4e6; CPU 3D 1e5 and 2D 4e5. Writes benchmarks/resul
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, machine, timed, write_json  # noqa: E402
+import warp as wp
+from common import RESULTS, machine, timed, write_json
 
-import warp as wp  # noqa: E402
-
-from pntwrks_warp.neighbors import NeighborList  # noqa: E402
-from pntwrks_warp.particles import Domain, ParticleSet  # noqa: E402
-from pntwrks_warp.runtime import cpu_threads, init  # noqa: E402
-from pntwrks_warp.wcsph import VARIANTS, WCSPHInteraction  # noqa: E402
+from pntwrks_warp.neighbors import NeighborList
+from pntwrks_warp.particles import Domain, ParticleSet
+from pntwrks_warp.runtime import cpu_threads, init
+from pntwrks_warp.wcsph import VARIANTS, WCSPHInteraction
 
 FACTOR = 2.4
 RHO0, C0, ALPHA = 1000.0, 10.0, 0.1
@@ -45,7 +45,7 @@ def make_case(dim, n, dtype, device, seed=0):
     R = FACTOR * n ** (-1.0 / dim)
     ps = ParticleSet.from_numpy(pts, domain=Domain((0.0,) * dim, (1.0,) * dim, (False,) * dim), mass=RHO0 / n,
                                 device=device, dtype=dtype)
-    sync = lambda: wp.synchronize_device(device)  # noqa: E731
+    sync = lambda: wp.synchronize_device(device)
     nl = NeighborList(ps, R, build=False)
     build = timed(nl.build, repeat=3, sync=sync)  # the first build (warm-up) compiles and sizes the buffer
     npf = np.float64 if dtype == "float64" else np.float32
@@ -58,9 +58,10 @@ def make_case(dim, n, dtype, device, seed=0):
     return ps, nl, R, g, state, build
 
 
-def bench_variant(ps, nl, R, g, state, variant, eos, device, repeat, inner):
-    sph = WCSPHInteraction(ps, R, neighbors=nl, variant=variant, eos=eos, rho0=RHO0, c0=C0, alpha=ALPHA, gravity=g)
-    sync = lambda: wp.synchronize_device(device)  # noqa: E731
+def bench_variant(ps, nl, R, g, state, variant, eos, device, repeat, inner, fast_math=False):
+    sph = WCSPHInteraction(ps, R, neighbors=nl, variant=variant, eos=eos, rho0=RHO0, c0=C0, alpha=ALPHA, gravity=g,
+                           fast_math=fast_math)
+    sync = lambda: wp.synchronize_device(device)
 
     def run(rebuild):
         for _ in range(inner):
@@ -116,6 +117,46 @@ def rel_diff(a, b):
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
 
+def run_case(dim, n, dtype, args, repeat, inner, cuda):
+    ps, nl, R, g, state, build = make_case(dim, n, dtype, args.device)
+    nnz = nl.nnz
+    case = {"dim": dim, "n": n, "dtype": dtype, "radius": R, "nnz": nnz, "mean_neighbors": nnz / n,
+            "neighbor_build": build, "variants": []}
+    print(f"{dim}D N={n} {dtype}: {nnz / n:.1f} neighbours, list build "
+          f"{build['median_s'] * 1e3:.2f} ms", flush=True)
+    base = None
+    runs = [(variant, eos, False) for variant in args.variants for eos in ("stored", "inline")]
+    if cuda and dtype == "float32":  # fast math changes CUDA float32 code only
+        runs += [(variant, "inline", True) for variant in ("csr_fused", "csr_packed") if variant in args.variants]
+    for variant, eos, fm in runs:
+        sph, timings, out = bench_variant(ps, nl, R, g, state, variant, eos, args.device, repeat, inner, fm)
+        base = base or out
+        for mode, t in timings:
+            s = t["median_s"] / inner
+            name = f"{variant}/{eos}" + (" fast-math" if fm else "") + (f" ({mode})" if mode else "")
+            case["variants"].append({
+                "name": name, "variant": variant, "eos": eos, "fast_math": fm, "mode": mode or "step",
+                "launches": sph.launches, "ms": s * 1e3, "pairs_per_s": nnz / s,
+                "particles_per_s": n / s, "timing": t, "inner": inner,
+                "max_rel_diff_drho": rel_diff(out[0], base[0]),
+                "max_rel_diff_dv": rel_diff(out[1], base[1])})
+            print(f"  {name:34s} {s * 1e3:9.3f} ms  {nnz / s:9.3g} pairs/s  "
+                  f"({sph.launches} launches)", flush=True)
+    if not cuda and not args.no_numpy:
+        t = timed(lambda: numpy_csr(ps, nl, R, g, state), repeat=1, warmup=0)
+        ref = numpy_csr(ps, nl, R, g, state)
+        case["numpy_csr"] = {"ms": t["median_s"] * 1e3, "pairs_per_s": nnz / t["median_s"], "timing": t,
+                             "max_rel_diff_drho": rel_diff(base[0], ref[0]),
+                             "max_rel_diff_dv": rel_diff(base[1], ref[1])}
+        print(f"  {'NumPy over CSR (float64)':34s} {t['median_s'] * 1e3:9.1f} ms  "
+              f"{nnz / t['median_s']:9.3g} pairs/s; max rel diff drho "
+              f"{case['numpy_csr']['max_rel_diff_drho']:.1e}, dv {case['numpy_csr']['max_rel_diff_dv']:.1e}",
+              flush=True)
+    best = min(case["variants"], key=lambda r: r["ms"])
+    case["best"] = {"name": best["name"], "ms": best["ms"], "pairs_per_s": best["pairs_per_s"]}
+    return case
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", default="cpu")
@@ -129,6 +170,7 @@ def main():
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     init()
+    load0 = os.getloadavg()
     cuda = wp.get_device(args.device).is_cuda
     sizes3 = args.sizes if args.sizes is not None else ([1e6] if cuda else [1e5])
     sizes2 = args.sizes_2d if args.sizes_2d is not None else ([4e6] if cuda else [4e5])
@@ -138,46 +180,11 @@ def main():
     for dim, sizes in ((3, sizes3), (2, sizes2)):
         for n in (int(s) for s in sizes):
             for dtype in args.dtypes:
-                ps, nl, R, g, state, build = make_case(dim, n, dtype, args.device)
-                nnz = nl.nnz
-                case = {"dim": dim, "n": n, "dtype": dtype, "radius": R, "nnz": nnz, "mean_neighbors": nnz / n,
-                        "neighbor_build": build, "variants": []}
-                print(f"{dim}D N={n} {dtype}: {nnz / n:.1f} neighbours, list build "
-                      f"{build['median_s'] * 1e3:.2f} ms", flush=True)
-                base = None
-                for variant in args.variants:
-                    for eos in ("stored", "inline"):
-                        sph, timings, out = bench_variant(ps, nl, R, g, state, variant, eos, args.device, repeat,
-                                                          inner)
-                        base = base or out
-                        for mode, t in timings:
-                            s = t["median_s"] / inner
-                            name = f"{variant}/{eos}" + (f" ({mode})" if mode else "")
-                            case["variants"].append({
-                                "name": name, "variant": variant, "eos": eos, "mode": mode or "step",
-                                "launches": sph.launches, "ms": s * 1e3, "pairs_per_s": nnz / s,
-                                "particles_per_s": n / s, "timing": t, "inner": inner,
-                                "max_rel_diff_drho": rel_diff(out[0], base[0]),
-                                "max_rel_diff_dv": rel_diff(out[1], base[1])})
-                            print(f"  {name:34s} {s * 1e3:9.3f} ms  {nnz / s:9.3g} pairs/s  "
-                                  f"({sph.launches} launches)", flush=True)
-                if not cuda and not args.no_numpy:
-                    t = timed(lambda: numpy_csr(ps, nl, R, g, state), repeat=1, warmup=0)
-                    ref = numpy_csr(ps, nl, R, g, state)
-                    case["numpy_csr"] = {"ms": t["median_s"] * 1e3, "pairs_per_s": nnz / t["median_s"], "timing": t,
-                                         "max_rel_diff_drho": rel_diff(base[0], ref[0]),
-                                         "max_rel_diff_dv": rel_diff(base[1], ref[1])}
-                    print(f"  {'NumPy over CSR (float64)':34s} {t['median_s'] * 1e3:9.1f} ms  "
-                          f"{nnz / t['median_s']:9.3g} pairs/s; max rel diff drho "
-                          f"{case['numpy_csr']['max_rel_diff_drho']:.1e}, dv {case['numpy_csr']['max_rel_diff_dv']:.1e}",
-                          flush=True)
-                best = min(case["variants"], key=lambda r: r["ms"])
-                case["best"] = {"name": best["name"], "ms": best["ms"], "pairs_per_s": best["pairs_per_s"]}
-                rows.append(case)
-                del ps, nl, state
+                rows.append(run_case(dim, n, dtype, args, repeat, inner, cuda))
     dev = args.device.replace(":", "")
     record = {"benchmark": "sph_step", "machine": machine(args.device), "cpu_threads": cpu_threads(),
-              "radius_factor": FACTOR, "kernel": "cubic_spline", "rho0": RHO0, "c0": C0, "alpha": ALPHA,
+              "loadavg_start_end": [load0, os.getloadavg()], "radius_factor": FACTOR,
+              "kernel": "cubic_spline", "rho0": RHO0, "c0": C0, "alpha": ALPHA,
               "targets": {"3D 1e6 float32 H100 ms": 2.0, "published best 3D 1e6 H100 ms (fp32/fp64)": [2.906, 5.087],
                           "published 2D 4e6 H100 ms": 1.652},
               "rows": rows}
@@ -192,6 +199,7 @@ def plot(record, path):
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        import matplotlib.ticker
     except ImportError:
         return
     cases = record["rows"]
@@ -208,6 +216,7 @@ def plot(record, path):
         ax.set_yticks(range(len(names)))
         ax.set_yticklabels(names, fontsize=7)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.invert_yaxis()
         ax.set_xlabel("ms per interaction (median)")
         ax.set_title(f"{c['dim']}D N={c['n']:.0e} {c['dtype']}\n{c['mean_neighbors']:.0f} nbrs, "

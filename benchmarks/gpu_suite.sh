@@ -1,13 +1,102 @@
 #!/usr/bin/env bash
-# One GPU visit: the whole test suite (CPU and CUDA parameters) and the GPU benchmarks, with
-# logs and JSON under $OUT. Expects warp-lang (and usd-core) on PYTHONPATH, e.g. /tmp/site.
+# One GPU visit: the tests, then the GPU benchmarks, with logs, JSON and PNGs under $OUT and a
+# compact summary printed at the end (also $OUT/summary.txt). Expects warp-lang (and usd-core) on
+# PYTHONPATH, e.g. /tmp/site.
+#
+# Tests: by default the CUDA-parametrised tests and the CUDA code-generation checks
+# (PYTEST_SELECT="-k cuda"): the whole suite on a fresh machine (empty kernel cache) took 3.5 min
+# of CPU time for its CPU half alone here, which with the benchmarks would not fit the budget.
+# PYTEST_SELECT="" runs everything; PYTEST_ARGS adds further pytest arguments.
+#
+# Every step gets min(its own timeout, what is left of SUITE_BUDGET seconds), so the whole visit
+# ends within SUITE_BUDGET (default 470 s) even when a step hangs; a step cut short leaves its
+# partial log (rc 124 in the summary). Order: tests, then the benchmarks by priority.
 set -uo pipefail
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-}:$PWD
+BUDGET=${SUITE_BUDGET:-470}
+T0=$SECONDS
+: > "$OUT/steps.txt"
+
+left() {  # seconds for the next step: min(its own timeout, the budget left), at least 5
+    local l=$(( BUDGET - (SECONDS - T0) ))
+    (( l > $1 )) && l=$1
+    (( l < 5 )) && l=5
+    echo "$l"
+}
+
+step() {  # step NAME TIMEOUT CMD...: full output in $OUT/NAME.log
+    local name=$1 t s rc
+    t=$(left "$2")
+    shift 2
+    s=$SECONDS
+    timeout "$t" "$@" > "$OUT/$name.log" 2>&1
+    rc=$?
+    printf '%-16s rc=%-3s %4ss (limit %ss)\n' "$name" "$rc" "$(( SECONDS - s ))" "$t" | tee -a "$OUT/steps.txt"
+}
+
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
-python3 -c "import warp as wp; wp.init(); print([str(d) for d in wp.get_devices()])" >> "$OUT/gpu.txt" 2>&1
-timeout ${TEST_TIMEOUT:-300} python3 -m pytest -q -x -p no:cacheprovider ${PYTEST_ARGS:-} 2>&1 | tail -40 > "$OUT/pytest.log"
-timeout ${BENCH_TIMEOUT:-240} python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
-    --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT" 2>&1 | tail -20 > "$OUT/bench_neighbors.log"
-cat "$OUT/gpu.txt" "$OUT/pytest.log" "$OUT/bench_neighbors.log"
+python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in wp.get_devices()])" >> "$OUT/gpu.txt" 2>&1
+
+# No -x: one failing test must not hide the results behind it.
+step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}
+step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
+step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
+    --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
+step bench_stencil 60 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
+step bench_step 60 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
+step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$OUT"
+
+{
+    echo "== GPU"; cat "$OUT/gpu.txt"
+    echo "== steps (total $(( SECONDS - T0 )) s of budget $BUDGET s)"; cat "$OUT/steps.txt"
+    echo "== pytest"; tail -n 15 "$OUT/pytest.log"
+    python3 - "$OUT" <<'PY'
+import json, sys
+from pathlib import Path
+
+out = Path(sys.argv[1])
+
+
+def load(name):
+    p = out / f"{name}_cuda0.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+if (r := load("sph_step")):
+    print("== SPH interaction (ms, pairs/s; target 3D 1e6 float32 <= 2.0 ms on H100)")
+    for c in r["rows"]:
+        v = {x["name"]: x for x in c["variants"]}
+        pick = [k for k in ("csr_fused/inline", "csr_fused/inline (graph)", "csr_fused/stored", "csr_split/stored",
+                            "grid_fused/inline", "grid_fused/inline (query only)") if k in v]
+        print(f"{c['dim']}D N={c['n']:.0e} {c['dtype']} ({c['mean_neighbors']:.1f} nbrs): " +
+              ", ".join(f"{k} {v[k]['ms']:.3f}" for k in pick) + f" | best {c['best']['name']} {c['best']['ms']:.3f} ms "
+              f"{c['best']['pairs_per_s']:.2e} pairs/s")
+if (r := load("neighbors")):
+    print("== neighbour build (hash grid + reorder + query + scan + CSR; target >= 1e10 pairs/s in 3D)")
+    for row in r["rows"]:
+        o = row["ours"]
+        print(f"{row['dim']}D N={row['n']:.1e}: build {o['build']['median_s'] * 1e3:.3f} ms, {o['pairs_per_s']:.2e} pairs/s")
+if (r := load("stencil")):
+    print(f"== stencil apply (copy {r['copy']['GB_per_s']:.0f} GB/s; target >= 70 % of copy)")
+    for row in r["rows"]:
+        print(f"{row['dim']}D N={row['n']:.1e} {row['dtype']}: {row['apply_s'] * 1e3:.3f} ms, ideal "
+              f"{row['GB_per_s']['ideal']:.0f} GB/s ({row['fraction_of_copy']['ideal'] * 100:.0f} %), per-access "
+              f"{row['GB_per_s']['per_access']:.0f} GB/s ({row['fraction_of_copy']['per_access'] * 100:.0f} %)")
+if (r := load("step")):
+    print("== whole steps (ms/step)")
+    for h in r["heat"]:
+        print(f"heat {h['dim']}D N={h['n']:.1e}: euler {h['euler_ms_per_step']:.3f} (apply {h['apply_ms_per_step']:.3f}, "
+              f"update {h['update_ms_per_step']:.3f}), graph {h.get('graph_ms_per_step', float('nan')):.3f}, "
+              f"IntegratorAB2 {h['integrator_ms_per_step']:.3f}")
+    for m in r["moving"]:
+        nr, rb = m["counts_no_rebuild_step"] or {}, m["counts_rebuild_step"] or {}
+        print(f"moving {m['dim']}D N={m['n']:.1e}: {m['step_ms_mean']:.3f} mean ({m['rebuilds']} rebuilds/{m['steps']}); "
+              f"advection {m['advection_ms']:.3f}, skin check {m['skin_check_ms']:.3f}, rebuild {m['rebuild_ms']:.3f}; "
+              f"host reads/step {nr.get('host_reads')} (rebuild step {rb.get('host_reads')})")
+if (r := load("scaling")):
+    print("== scaling slopes (all N / N >= 1e5): " + ", ".join(
+        f"{k} {v['all']:.2f}/{v['n_ge_1e5'] or float('nan'):.2f}" for k, v in r["slopes"].items()))
+PY
+} 2>&1 | tee "$OUT/summary.txt"

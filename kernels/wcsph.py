@@ -10,14 +10,17 @@ With x_ij = x_i - x_j, v_ij = v_i - v_j, r = |x_ij| < R and grad_i W_ij = W'(r) 
 
 The pressure term is pairwise antisymmetric, so sum_i m_i dv_i/dt = g sum_i m_i to round-off.
 
-:func:`make_wcsph_kernels` builds, for one (dim, dtype, smoothing kernel, EOS mode), the variants:
+:func:`make_wcsph_kernels` builds, for one (dim, dtype, smoothing kernel, EOS mode, fast math),
+the variants:
 
 - ``csr_*``: loop over stored CSR rows (``NeighborList.offsets/indices``; rows built with a skin
   are filtered by R here), thread i = particle i (particles are kept in cell order);
 - ``grid_*``: on-the-fly ``wp.hash_grid_query`` on a grid of cell width R, threads in cell order
   through ``hash_grid_point_id``; candidates are filtered by R;
 - ``*_fused`` computes continuity and momentum in one neighbour pass; ``*_continuity`` and
-  ``*_momentum`` are the two separate passes.
+  ``*_momentum`` are the two separate passes;
+- ``csr_packed``: ``csr_fused`` over per-particle records packed by ``pack`` into two vec4
+  arrays, (x, m) and (v, rho): a neighbour's data then sits in 2 cache sectors, not 5.
 
 EOS mode "stored": an ``eos`` launch writes p and the interaction gathers p_j; "inline": the
 interaction evaluates p_j from rho_j (a few multiplies instead of a load, and one launch less).
@@ -25,6 +28,7 @@ Every kernel takes ``start`` first (see :func:`pntwrks_warp.runtime.launch`).
 """
 
 import functools
+import types
 
 import warp as wp
 
@@ -36,23 +40,27 @@ KERNEL_DR = {"cubic_spline": cubic_spline_dr, "wendland_c2": wendland_c2_dr}
 EOS_MODES = ("stored", "inline")
 
 
-@functools.lru_cache(maxsize=None)
-def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str = "stored"):
+@functools.cache
+def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str = "stored", fast_math: bool = False):
     """Kernels of one configuration, all in one Warp module (one compilation).
 
-    Returns an object with attributes ``eos``, ``csr_fused``, ``csr_continuity``,
-    ``csr_momentum``, ``grid_fused``, ``grid_continuity``, ``grid_momentum`` and ``module``.
-    Shared arguments, in order, after the neighbour source (``offsets, indices`` or ``grid``):
-    ``x, v, rho, p, mass, period, support, c_visc = alpha c0 h, eps_h2 = 0.01 h^2, rho0, B``;
-    then ``gravity`` and the outputs. ``p`` is not read with ``eos="inline"``.
+    Returns an object with attributes ``eos``, ``pack``, ``csr_fused``, ``csr_packed``,
+    ``csr_continuity``, ``csr_momentum``, ``grid_fused``, ``grid_continuity``, ``grid_momentum``,
+    ``vec4`` and ``module``. Shared arguments, in order, after the neighbour source
+    (``offsets, indices`` or ``grid``): ``x, v, rho, p, mass`` (``csr_packed``: ``xm, vr, p``),
+    ``period, support, c_visc = alpha c0 h, eps_h2 = 0.01 h^2, rho0, B``; then ``gravity`` and
+    the outputs. ``p`` is not read with ``eos="inline"``. ``fast_math`` compiles the module
+    with CUDA fast math (approximate division and square root; no effect on the CPU).
     """
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR or eos not in EOS_MODES:
         raise ValueError(f"unsupported WCSPH configuration {(dim, dtype, kernel, eos)}")
     s = dtype
     vec = VEC3[dtype]
+    vec4 = wp.types.vector(length=4, dtype=dtype)
     dwdr = KERNEL_DR[kernel]
     inline = eos == "inline"
-    module = f"pntwrks_wcsph_{dim}d_{dtype.__name__}_{kernel}_{eos}"
+    module = f"pntwrks_wcsph_{dim}d_{dtype.__name__}_{kernel}_{eos}" + ("_fastmath" if fast_math else "")
+    wp.get_module(module).options["fast_math"] = bool(fast_math)
 
     @wp.func
     def tait(rho: s, rho0: s, B: s):
@@ -61,9 +69,10 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         return B * (q3 * q3 * q - s(1.0))  # q^7 by multiplies: cheaper than pow, same to round-off
 
     @wp.func
-    def pressure(p: wp.array(dtype=s), rho: wp.array(dtype=s), j: int, rho0: s, B: s):
+    def pressure(p: wp.array(dtype=s), j: int, rho_j: s, rho0: s, B: s):
+        """p_j: evaluated from rho_j ("inline") or gathered ("stored")."""
         if wp.static(inline):
-            return tait(rho[j], rho0, B)
+            return tait(rho_j, rho0, B)
         return p[j]
 
     @wp.func
@@ -95,7 +104,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
-        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
         r_max2 = support * support
         d = s(0.0)
         acc = vec()
@@ -108,8 +117,51 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
                 v_ij = vi - v[j]
                 m_j = mass[j]
                 d += m_j * wp.dot(v_ij, gw)
-                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], v_ij, x_ij, r2, c_visc, eps_h2)
+                rho_j = rho[j]
+                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
                 acc -= (m_j * c) * gw
+        drho[i] = d
+        dv[i] = acc + gravity
+
+    @wp.kernel(module=module)
+    def pack(start: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s),
+             mass: wp.array(dtype=s), xm: wp.array(dtype=vec4), vr: wp.array(dtype=vec4)):
+        i = wp.tid() + start
+        xi = x[i]
+        vi = v[i]
+        xm[i] = vec4(xi[0], xi[1], xi[2], mass[i])
+        vr[i] = vec4(vi[0], vi[1], vi[2], rho[i])
+
+    @wp.kernel(module=module)
+    def csr_packed(
+        start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+        xm: wp.array(dtype=vec4), vr: wp.array(dtype=vec4), p: wp.array(dtype=s),
+        period: vec, support: s, c_visc: s, eps_h2: s, rho0: s, B: s,
+        gravity: vec, drho: wp.array(dtype=s), dv: wp.array(dtype=vec),
+    ):
+        i = wp.tid() + start
+        a = xm[i]
+        b = vr[i]
+        xi = vec(a[0], a[1], a[2])
+        vi = vec(b[0], b[1], b[2])
+        rho_i = b[3]
+        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
+        r_max2 = support * support
+        d = s(0.0)
+        acc = vec()
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            aj = xm[j]
+            x_ij = min_image(xi - vec(aj[0], aj[1], aj[2]), period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                bj = vr[j]
+                rho_j = bj[3]
+                gw = grad_kernel(x_ij, r2, support)
+                v_ij = vi - vec(bj[0], bj[1], bj[2])
+                d += aj[3] * wp.dot(v_ij, gw)
+                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
+                acc -= (aj[3] * c) * gw
         drho[i] = d
         dv[i] = acc + gravity
 
@@ -143,7 +195,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
-        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
         r_max2 = support * support
         acc = vec()
         for k in range(offsets[i], offsets[i + 1]):
@@ -151,7 +203,8 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
             x_ij = min_image(xi - x[j], period)
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
-                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], vi - v[j], x_ij, r2,
+                rho_j = rho[j]
+                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, vi - v[j], x_ij, r2,
                                    c_visc, eps_h2)
                 acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
         dv[i] = acc + gravity
@@ -168,7 +221,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
-        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
         r_max2 = support * support
         d = s(0.0)
         acc = vec()
@@ -180,7 +233,8 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
                 v_ij = vi - v[j]
                 m_j = mass[j]
                 d += m_j * wp.dot(v_ij, gw)
-                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], v_ij, x_ij, r2, c_visc, eps_h2)
+                rho_j = rho[j]
+                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
                 acc -= (m_j * c) * gw
         drho[i] = d
         dv[i] = acc + gravity
@@ -214,26 +268,20 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
-        a_i = pressure(p, rho, i, rho0, B) / (rho_i * rho_i)
+        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
         r_max2 = support * support
         acc = vec()
         for j in wp.hash_grid_query(grid, xi, support):
             x_ij = min_image(xi - x[j], period)
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
-                c = momentum_coeff(a_i, rho_i, pressure(p, rho, j, rho0, B), rho[j], vi - v[j], x_ij, r2,
+                rho_j = rho[j]
+                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, vi - v[j], x_ij, r2,
                                    c_visc, eps_h2)
                 acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
         dv[i] = acc + gravity
 
-    return _Kernels(wp.get_module(module), eos_kernel, csr_fused, csr_continuity, csr_momentum,
-                    grid_fused, grid_continuity, grid_momentum)
-
-
-class _Kernels:
-    def __init__(self, module, eos, csr_fused, csr_continuity, csr_momentum, grid_fused, grid_continuity,
-                 grid_momentum):
-        self.module = module
-        self.eos = eos
-        self.csr_fused, self.csr_continuity, self.csr_momentum = csr_fused, csr_continuity, csr_momentum
-        self.grid_fused, self.grid_continuity, self.grid_momentum = grid_fused, grid_continuity, grid_momentum
+    return types.SimpleNamespace(
+        module=wp.get_module(module), vec4=vec4, eos=eos_kernel, pack=pack, csr_fused=csr_fused,
+        csr_packed=csr_packed, csr_continuity=csr_continuity, csr_momentum=csr_momentum, grid_fused=grid_fused,
+        grid_continuity=grid_continuity, grid_momentum=grid_momentum)

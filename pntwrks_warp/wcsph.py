@@ -19,9 +19,9 @@ from .neighbors import NeighborList
 from .particles import ParticleSet
 from .runtime import launch, scalar
 
-__all__ = ["WCSPHInteraction", "VARIANTS"]
+__all__ = ["VARIANTS", "WCSPHInteraction"]
 
-VARIANTS = ("csr_fused", "csr_split", "grid_fused", "grid_split")
+VARIANTS = ("csr_fused", "csr_split", "csr_packed", "grid_fused", "grid_split")
 _MAX_CELLS = 1 << 26
 
 
@@ -34,13 +34,15 @@ class WCSPHInteraction:
         neighbors: a :class:`NeighborList` of the same set with radius >= R (the ``csr_*``
             variants read its lists; rows from a skin are filtered by R in the kernel).
         variant: ``"csr_fused"``, ``"csr_split"`` (continuity and momentum in two passes),
-            ``"grid_fused"``, ``"grid_split"`` (on-the-fly hash-grid queries, no stored lists;
-            non-periodic domains only).
+            ``"csr_packed"`` (fused, over (x, m) and (v, rho) packed into vec4 records by one
+            extra launch), ``"grid_fused"``, ``"grid_split"`` (on-the-fly hash-grid queries, no
+            stored lists; non-periodic domains only).
         eos: ``"stored"`` (a pressure launch, p_j gathered) or ``"inline"`` (p_j from rho_j).
         kernel: ``"cubic_spline"`` or ``"wendland_c2"``.
         rho0: reference density [kg/m^3]; c0: numerical sound speed [m/s] (B = c0^2 rho0 / 7).
         alpha: artificial-viscosity coefficient [-]; h: its length scale [m] (default R/2).
         gravity: body acceleration [m/s^2], ``dim`` components.
+        fast_math: compile with CUDA fast math (approximate division and sqrt; CPU unaffected).
 
     Attributes:
         drho: ``wp.array(dtype, N)`` [kg/(m^3 s)]; dv: ``wp.array(vec3, N)`` [m/s^2];
@@ -52,7 +54,7 @@ class WCSPHInteraction:
     def __init__(self, particles: ParticleSet, radius: float, *, neighbors: NeighborList | None = None,
                  variant: str = "csr_fused", eos: str = "stored", kernel: str = "cubic_spline",
                  rho0: float = 1000.0, c0: float = 10.0, alpha: float = 0.01, h: float | None = None,
-                 gravity=None):
+                 gravity=None, fast_math: bool = False):
         if not isinstance(particles, ParticleSet):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
         if variant not in VARIANTS:
@@ -86,21 +88,24 @@ class WCSPHInteraction:
         self.variant, self.eos, self.kernel = variant, eos, kernel
         self.rho0, self.c0, self.alpha, self.h = float(rho0), float(c0), float(alpha), h
         self.B = self.c0**2 * self.rho0 / 7.0
-        self.K = K.make_wcsph_kernels(particles.dim, particles.dtype, kernel, eos)
+        self.fast_math = bool(fast_math)
+        self.K = K.make_wcsph_kernels(particles.dim, particles.dtype, kernel, eos, self.fast_math)
         s, v3 = particles.dtype, particles.x.dtype
         self._params = [v3(*particles.domain.period3()), scalar(s, radius), scalar(s, self.alpha * self.c0 * h),
                         scalar(s, 0.01 * h * h), scalar(s, self.rho0), scalar(s, self.B)]
         self._gravity = v3(*g)
         self._grid = None
         self._alloc(particles.n)
-        split = variant.endswith("split")
-        self.launches = 1 + int(split) + int(eos == "stored")
+        self.launches = 1 + int(variant in ("csr_split", "grid_split", "csr_packed")) + int(eos == "stored")
 
     def _alloc(self, n):
         p = self.particles
         self.drho = wp.zeros(n, dtype=p.dtype, device=p.device)
         self.dv = wp.zeros(n, dtype=p.x.dtype, device=p.device)
         self.p = wp.zeros(n, dtype=p.dtype, device=p.device)
+        if self.variant == "csr_packed":  # (x, m) and (v, rho) records
+            self._xm = wp.zeros(n, dtype=self.K.vec4, device=p.device)
+            self._vr = wp.zeros(n, dtype=self.K.vec4, device=p.device)
 
     # ------------------------------------------------------------------ grid variants
     def build_grid(self) -> None:
@@ -108,7 +113,7 @@ class WCSPHInteraction:
         p = self.particles
         if self._grid is None:
             ext = p.domain.extent3()
-            dims = [max(1, int(math.ceil(ext[a] / self.radius)) + 1) if a < p.dim else 1 for a in range(3)]
+            dims = [max(1, math.ceil(ext[a] / self.radius) + 1) if a < p.dim else 1 for a in range(3)]
             while np.prod(dims) > _MAX_CELLS:  # the grid hashes modulo dims: coarser is slower, not wrong
                 a = int(np.argmax(dims))
                 dims[a] = max(3, dims[a] // 2)
@@ -147,7 +152,11 @@ class WCSPHInteraction:
             src = [wp.uint64(self._grid.id)]
             fused, cont, mom = self.K.grid_fused, self.K.grid_continuity, self.K.grid_momentum
         state = [p.x, v, rho, self.p, p.mass, *self._params, self._gravity]
-        if self.variant.endswith("fused"):
+        if self.variant == "csr_packed":
+            launch(self.K.pack, n, [p.x, v, rho, p.mass, self._xm, self._vr], p.device)
+            launch(self.K.csr_packed, n, [*src, self._xm, self._vr, self.p, *self._params, self._gravity, self.drho,
+                                          self.dv], p.device)
+        elif self.variant.endswith("fused"):
             launch(fused, n, [*src, *state, self.drho, self.dv], p.device)
         else:
             launch(cont, n, [*src, p.x, v, p.mass, per, sup, self.drho], p.device)

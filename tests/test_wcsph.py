@@ -5,7 +5,7 @@ Reference (kernels/wcsph.py): p = B((rho/rho0)^7 - 1), d rho_i/dt = sum_j m_j v_
 dv_i/dt = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij + g, Monaghan's Pi_ij.
 Tolerances are relative to the sum of absolute pair contributions of each particle (the scale
 the rounding error grows with; for the pressure, B (rho/rho0)^7 before the -B cancels):
-float64 1e-12, float32 2e-6 (about 16 ulp).
+float64 1e-14, float32 2e-6 (about 16 ulp; measured on the CPU: 9e-16 and 4e-7).
 """
 
 import tempfile
@@ -13,17 +13,17 @@ import tempfile
 import numpy as np
 import pytest
 import warp as wp
+from pntwrks_warp.kernels.wcsph import make_wcsph_kernels
 from scipy.spatial import cKDTree
 
 from pntwrks_warp.errors import InvalidInputError
-from pntwrks_warp.kernels.wcsph import make_wcsph_kernels
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.particles import Domain, ParticleSet
 from pntwrks_warp.wcsph import VARIANTS, WCSPHInteraction
 
 N = 2000
 RHO0, C0, ALPHA = 1000.0, 10.0, 0.1
-TOL = {"float32": 2e-6, "float64": 1e-12}
+TOL = {"float32": 2e-6, "float64": 1e-14}
 
 
 def dwdr_numpy(r, R, dim, kernel):
@@ -89,9 +89,9 @@ def setup(dim, dtype, device, seed=0, still=False):
     return ps, nl, R, g, arrays, host
 
 
-def run(ps, nl, R, g, arrays, variant, eos="stored", kernel="cubic_spline"):
+def run(ps, nl, R, g, arrays, variant, eos="stored", kernel="cubic_spline", fast_math=False):
     sph = WCSPHInteraction(ps, R, neighbors=nl, variant=variant, eos=eos, kernel=kernel, rho0=RHO0, c0=C0,
-                           alpha=ALPHA, gravity=g[: ps.dim])
+                           alpha=ALPHA, gravity=g[: ps.dim], fast_math=fast_math)
     drho, dv = sph.compute(*arrays)
     return drho.numpy().astype(np.float64), dv.numpy().astype(np.float64), sph
 
@@ -104,14 +104,22 @@ def check(ours, ref, dtype):
     assert np.all(np.linalg.norm(dv - rv, axis=1) <= tol * sv), np.max(np.linalg.norm(dv - rv, axis=1) / sv)
 
 
-@pytest.mark.parametrize("kernel", ["cubic_spline", "wendland_c2"])
-def test_against_numpy_reference(dim, dtype, device, kernel):
+def reference_check(dim, dtype, device, kernel):
     ps, nl, R, g, arrays, (x, v, rho, m) = setup(dim, dtype, device)
     ref = reference(x, v, rho, m, R, dim, kernel, g)
     assert nl.nnz / ps.n > (15 if dim == 2 else 40)  # ~18 / ~58 in the bulk, fewer at the walls
     drho, dv, _ = run(ps, nl, R, g, arrays, "csr_fused", kernel=kernel)
     check((drho, dv), ref, dtype)
     assert np.abs(ref[0]).max() > 0 and np.abs(ref[1] - g).max() > 0  # not a trivial case
+
+
+def test_against_numpy_reference(dim, dtype, device):
+    reference_check(dim, dtype, device, "cubic_spline")
+
+
+@pytest.mark.parametrize("dim,dtype", [(2, "float64"), (3, "float32")])  # one module each: compile time
+def test_wendland_against_numpy_reference(dim, dtype, device):
+    reference_check(dim, dtype, device, "wendland_c2")
 
 
 def test_variants_agree(dim, dtype, device):
@@ -126,20 +134,29 @@ def test_variants_agree(dim, dtype, device):
             check(ours, (*base, *ref[2:]), dtype)
 
 
+def test_fast_math_within_float32_tolerance(device):
+    if device == "cpu":
+        pytest.skip("fast math changes CUDA code only")
+    ps, nl, R, g, arrays, (x, v, rho, m) = setup(3, "float32", device, seed=4)
+    ref = reference(x, v, rho, m, R, 3, "cubic_spline", g)
+    for variant in ("csr_fused", "csr_packed"):
+        check(run(ps, nl, R, g, arrays, variant, "inline", fast_math=True)[:2], ref, "float32")
+
+
 def test_momentum_conservation(dim, dtype, device):
     ps, nl, R, g, arrays, (x, v, rho, m) = setup(dim, dtype, device, seed=2)
-    _, _, sd, sv = reference(x, v, rho, m, R, dim, "cubic_spline", g)
-    for variant in ("csr_fused", "grid_split"):
+    _, _, _, sv = reference(x, v, rho, m, R, dim, "cubic_spline", g)
+    for variant in ("csr_fused", "csr_packed", "grid_split"):
         _, dv, _ = run(ps, nl, R, g, arrays, variant)
         total = (m[:, None] * dv).sum(axis=0)
         expect = m.sum() * g
-        # pair terms cancel: the residue is rounding, at most ~tol times the summed magnitudes
-        assert np.all(np.abs(total - expect) <= 20 * TOL[dtype] * (m * sv).sum()), (total, expect)
+        # pair terms cancel: the residue is rounding (measured 1e-9 / 2e-17 of the summed magnitudes)
+        assert np.all(np.abs(total - expect) <= 1e-2 * TOL[dtype] * (m * sv).sum()), (total, expect)
 
 
 def test_rest_state(dim, dtype, device):
     ps, nl, R, g, arrays, _ = setup(dim, dtype, device, still=True)
-    for variant in ("csr_fused", "csr_split", "grid_fused"):
+    for variant in ("csr_fused", "csr_split", "csr_packed", "grid_fused"):
         drho, dv, sph = run(ps, nl, R, g, arrays, variant)
         assert np.all(drho == 0.0)  # v_ij = 0 exactly
         # rho = rho0: p = 0, Pi = 0, so only gravity remains
@@ -158,7 +175,7 @@ def test_skin_rows_filtered(device):
 
 
 def test_invalid_arguments():
-    ps, nl, R, g, arrays, _ = setup(2, "float32", "cpu")
+    ps, nl, R, _, arrays, _ = setup(2, "float32", "cpu")
     with pytest.raises(InvalidInputError, match="variant"):
         WCSPHInteraction(ps, R, neighbors=nl, variant="fast")
     with pytest.raises(InvalidInputError, match="NeighborList"):
@@ -176,10 +193,11 @@ def test_invalid_arguments():
         sph.compute(arrays[0], wp.zeros(ps.n, dtype=wp.float64))
 
 
-@pytest.mark.parametrize("dim,dtype,kernel,eos", [(3, wp.float32, "cubic_spline", "stored"),
-                                                  (2, wp.float64, "wendland_c2", "inline")])
-def test_kernels_compile_for_cuda(dim, dtype, kernel, eos):
+@pytest.mark.parametrize("dim,dtype,kernel,eos,fast_math", [(3, wp.float32, "cubic_spline", "stored", False),
+                                                            (2, wp.float64, "wendland_c2", "inline", False),
+                                                            (3, wp.float32, "cubic_spline", "inline", True)])
+def test_kernels_compile_for_cuda(dim, dtype, kernel, eos, fast_math):
     """CUDA code generation (sm_90 PTX through NVRTC) without a GPU, as tests/test_cuda_codegen.py."""
+    module = make_wcsph_kernels(dim, dtype, kernel, eos, fast_math).module
     with tempfile.TemporaryDirectory() as d:
-        assert wp.compile_aot_module(make_wcsph_kernels(dim, dtype, kernel, eos).module, arch=90, use_ptx=True,
-                                     module_dir=d)
+        assert wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)

@@ -1,0 +1,271 @@
+"""Whole explicit steps: (1) heat equation on fixed points, (2) advection of moving particles.
+
+(1) u_t = beta Lap u on N fixed points (jittered lattice in the unit box, GFDM Laplacian weights
+built once in float64, stored in the run's dtype, radius 2.5 h / 2.2 h), three ways:
+    integrator  IntegratorAB (order 2) with rhs = the stored-weight Laplacian (allocates its
+                stages each step; beta folded into dt);
+    euler       preallocated: apply_scalar (u -> L u), then combine (u += dt beta L u in place);
+    graph       (CUDA) the euler step captured once with wp.ScopedCapture and replayed.
+  Split: the apply and the update kernel timed alone.
+(2) N moving particles (uniform random in the unit box, LeVeque's 3D deformation field or Rider &
+Kothe's 2D vortex, AB2) with a NeighborList of radius 2.4 x spacing and skin 0.3 R:
+    Advection.step with the list attached (advection, NaN check, skin test, rebuild when due);
+    dt is chosen so a rebuild falls due about every ``--rebuild-every`` steps.
+  Split: advection kernel alone, skin test (``max_displacement``) alone, full rebuild alone.
+  Host synchronisations per step are counted by wrapping ``wp.array.numpy`` (every host read of
+  device data in these code paths goes through it) and ``wp.synchronize*``; kernel launches by
+  wrapping ``wp.launch`` (a launch split over CPU threads counted once). Native operations
+  (HashGrid build, radix sort, scan, copies) are not launches of ours and are not counted.
+
+    python benchmarks/bench_step.py [--device cpu|cuda:0] [--n 1e6] [--dims 2 3] [--dtype float32]
+
+Writes benchmarks/results/step_<device>.json and .png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import warp as wp
+from common import RESULTS, machine, timed, write_json
+from pntwrks_warp.kernels import advect as KA
+from pntwrks_warp.kernels import integrate as KI
+from pntwrks_warp.kernels import stencil as KS
+
+from pntwrks_warp.geometry import Box, generate
+from pntwrks_warp.integrators import IntegratorAB
+from pntwrks_warp.motion import Advection
+from pntwrks_warp.neighbors import NeighborList
+from pntwrks_warp.operators.gfdm import OperatorGFDM
+from pntwrks_warp.particles import Domain, ParticleSet
+from pntwrks_warp.runtime import cpu_threads, init, launch
+
+GFDM_FACTORS = {2: 2.5, 3: 2.2}
+
+
+@contextlib.contextmanager
+def counting():
+    """Count host reads (``wp.array.numpy``), explicit synchronisations and kernel launches."""
+    counts = {"host_reads": 0, "synchronize": 0, "launches": 0}
+    arr = wp.array
+    orig_numpy, orig_launch = arr.numpy, wp.launch
+    orig_sync = {k: getattr(wp, k) for k in ("synchronize", "synchronize_device", "synchronize_stream")}
+
+    def numpy(self, *a, **kw):
+        counts["host_reads"] += 1
+        return orig_numpy(self, *a, **kw)
+
+    def launch_(kernel, dim=None, inputs=(), *a, **kw):
+        if not inputs or inputs[0] == 0:  # split CPU launches: only the first chunk starts at 0
+            counts["launches"] += 1
+        return orig_launch(kernel, dim, inputs, *a, **kw)
+
+    def wrap(f):
+        def g(*a, **kw):
+            counts["synchronize"] += 1
+            return f(*a, **kw)
+        return g
+
+    arr.numpy, wp.launch = numpy, launch_
+    for k, f in orig_sync.items():
+        setattr(wp, k, wrap(f))
+    try:
+        yield counts
+    finally:
+        arr.numpy, wp.launch = orig_numpy, orig_launch
+        for k, f in orig_sync.items():
+            setattr(wp, k, f)
+
+
+# ---------------------------------------------------------------------------- (1) heat equation
+def heat(dim, n_target, dtype, device, repeat, steps):
+    sync = lambda: wp.synchronize_device(device)
+    h = n_target ** (-1.0 / dim)
+    cloud = generate(Box([0.0] * dim, [1.0] * dim), h, method="jittered", boundary=True, seed=0)
+    ps = ParticleSet.from_cloud(cloud, dtype=dtype, device=device)
+    nl = NeighborList(ps, GFDM_FACTORS[dim] * h)
+    op = OperatorGFDM(nl, needs=("laplacian",))
+    n, s = ps.n, ps.dtype
+    beta = 1.0
+    dt = 0.2 / (beta * float(np.abs(op.Ws.numpy()).max()))  # explicit Euler stability: dt |lambda| < 2
+    x = ps.x.numpy().astype(np.float64)
+    u0 = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
+    u = wp.array(u0, dtype=s, device=device)
+    lu = wp.empty_like(u)
+    apply_args = [nl.offsets, nl.indices, op.W, op.Ws, op.columns[KS.LAPLACIAN], 1]
+
+    def apply(y, out):
+        launch(KS.apply_scalar, n, [*apply_args, y, out], device)
+
+    def update():  # u += dt beta L u (combine's unused terms get c = 0)
+        launch(KI.combine, n, [u, lu, lu, lu, lu, s(beta), s(0.0), s(0.0), s(0.0), s(dt), u], device)
+
+    def euler():
+        apply(u, lu)
+        update()
+
+    res = {"dim": dim, "n": n, "dtype": dtype, "nnz": nl.nnz, "mean_neighbors": nl.nnz / n, "dt": dt,
+           "beta": beta, "steps_per_timing": steps}
+    res["apply"] = timed(lambda: [apply(u, lu) for _ in range(steps)], repeat=repeat, sync=sync)
+    res["update"] = timed(lambda: [update() for _ in range(steps)], repeat=repeat, sync=sync)
+    res["euler"] = timed(lambda: [euler() for _ in range(steps)], repeat=repeat, sync=sync)
+    with counting() as c:
+        euler()
+    res["euler_counts"] = c
+    integ = IntegratorAB(lambda t, y, out: apply(y, out), u, order=2)
+    res["integrator"] = timed(lambda: [integ.step(beta * dt) for _ in range(steps)], repeat=repeat, sync=sync)
+    with counting() as c:
+        integ.step(beta * dt)
+    res["integrator_counts"] = c
+    if wp.get_device(device).is_cuda:
+        with wp.ScopedCapture(device=device) as cap:
+            euler()
+        res["graph"] = timed(lambda: [wp.capture_launch(cap.graph) for _ in range(steps)], repeat=repeat, sync=sync)
+    sync()
+    res["u_max_end"] = float(np.abs(u.numpy()).max())
+    res["integrator_u_max_end"] = float(np.abs(integ.y.numpy()).max())
+    for k in ("apply", "update", "euler", "integrator", "graph"):
+        if k in res:
+            res[k + "_ms_per_step"] = res[k]["median_s"] / steps * 1e3
+    msg = (f"heat {dim}D N={n} {dtype}: euler {res['euler_ms_per_step']:.3f} ms/step (apply "
+           f"{res['apply_ms_per_step']:.3f} + update {res['update_ms_per_step']:.3f}), integrator AB2 "
+           f"{res['integrator_ms_per_step']:.3f}")
+    if "graph" in res:
+        msg += f", graph {res['graph_ms_per_step']:.3f}"
+    print(msg + f"; launches/step {c['launches']} (AB2), host reads {c['host_reads']}", flush=True)
+    return res
+
+
+# ---------------------------------------------------------------------------- (2) moving particles
+def moving(dim, n, dtype, device, repeat, rebuild_every, steps):
+    sync = lambda: wp.synchronize_device(device)
+    rng = np.random.default_rng(0)
+    pts = rng.random((n, dim))
+    R = 2.4 * n ** (-1.0 / dim)
+    skin = 0.3 * R
+    ps = ParticleSet.from_numpy(pts, domain=Domain((0.0,) * dim, (1.0,) * dim, (False,) * dim), device=device,
+                                dtype=dtype)
+    field = KA.deformation_3d(2.0) if dim == 3 else KA.single_vortex(2.0)
+    nl = NeighborList(ps, R, skin=skin)
+    adv = Advection(ps, field, scheme="ab2", neighbors=nl)
+    free = Advection(ps, field, scheme="ab2")  # same field, no list: the advection kernel alone
+    vmax = float(np.linalg.norm(adv.velocity().numpy(), axis=1).max())
+    dt = 0.5 * skin / (rebuild_every * vmax)
+    res = {"dim": dim, "n": n, "dtype": dtype, "radius": R, "skin": skin, "dt": dt, "v_max": vmax,
+           "nnz": nl.nnz, "mean_list_entries": nl.nnz / n, "rebuild_every_target": rebuild_every}
+    free.step(dt)  # warm-up (compilation) of every piece
+    nl.max_displacement()
+    adv.step(dt)
+    sync()
+    res["advection"] = timed(lambda: free.step(dt), repeat=repeat, sync=sync)
+    res["skin_check"] = timed(nl.max_displacement, repeat=repeat, sync=sync)
+    res["rebuild"] = timed(nl.build, repeat=repeat, sync=sync)
+    # the real loop: per-step times, rebuild flags and sync counts
+    per_step, flags, counts = [], [], []
+    for _ in range(steps):
+        sync()
+        with counting() as c:
+            t0 = time.perf_counter()
+            rebuilt = adv.step(dt)
+        sync()
+        per_step.append(time.perf_counter() - t0)
+        flags.append(bool(rebuilt))
+        counts.append(c)
+    per_step = np.array(per_step)
+    flags = np.array(flags)
+    res["steps"] = steps
+    res["rebuilds"] = int(flags.sum())
+    res["step_ms_mean"] = float(per_step.mean() * 1e3)
+    res["step_ms_median_no_rebuild"] = float(np.median(per_step[~flags]) * 1e3) if (~flags).any() else None
+    res["step_ms_median_rebuild"] = float(np.median(per_step[flags]) * 1e3) if flags.any() else None
+    pick = lambda want: next((c for c, f in zip(counts, flags) if f == want), None)
+    res["counts_no_rebuild_step"] = pick(False)
+    res["counts_rebuild_step"] = pick(True)
+    for k in ("advection", "skin_check", "rebuild"):
+        res[k + "_ms"] = res[k]["median_s"] * 1e3
+    nr, rb = res["counts_no_rebuild_step"], res["counts_rebuild_step"]
+    print(f"moving {dim}D N={n} {dtype}: {res['step_ms_mean']:.3f} ms/step mean over {steps} steps "
+          f"({res['rebuilds']} rebuilds); advection {res['advection_ms']:.3f}, skin check {res['skin_check_ms']:.3f}, "
+          f"rebuild {res['rebuild_ms']:.3f} ms; host reads per step {nr and nr['host_reads']} "
+          f"(rebuild step {rb and rb['host_reads']})", flush=True)
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--n", type=float, default=1e6)
+    ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
+    ap.add_argument("--dtype", default="float32")
+    ap.add_argument("--repeat", type=int, default=None)
+    ap.add_argument("--steps", type=int, default=None, help="heat steps per timing (default 20 CUDA, 2 CPU)")
+    ap.add_argument("--move-steps", type=int, default=None, help="moving-particle steps (default 40 CUDA, 12 CPU)")
+    ap.add_argument("--rebuild-every", type=int, default=10)
+    ap.add_argument("--skip-heat", action="store_true")
+    ap.add_argument("--skip-moving", action="store_true")
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args()
+    init()
+    load0 = os.getloadavg()
+    cuda = wp.get_device(args.device).is_cuda
+    repeat = args.repeat or (10 if cuda else 3)
+    steps = args.steps or (20 if cuda else 2)
+    move_steps = args.move_steps or (40 if cuda else 12)
+    rebuild_every = args.rebuild_every if cuda or args.move_steps else min(args.rebuild_every, 5)
+    n = int(args.n)
+    heat_rows = [] if args.skip_heat else [heat(d, n, args.dtype, args.device, repeat, steps) for d in args.dims]
+    move_rows = [] if args.skip_moving else [moving(d, n, args.dtype, args.device, repeat, rebuild_every, move_steps)
+                                             for d in args.dims]
+    dev = args.device.replace(":", "")
+    record = {"benchmark": "step", "machine": machine(args.device), "cpu_threads": cpu_threads(),
+              "loadavg_start_end": [load0, os.getloadavg()], "dtype": args.dtype,
+              "heat": heat_rows, "moving": move_rows}
+    path = write_json(f"step_{dev}", record, args.out)
+    plot(record, Path(args.out) / f"step_{dev}.png")
+    print(f"wrote {path}")
+
+
+def plot(record, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axes[0]
+    for k, r in enumerate(record["heat"]):
+        keys = [x for x in ("apply", "update", "euler", "integrator", "graph") if x + "_ms_per_step" in r]
+        ax.bar(np.arange(len(keys)) + 0.4 * k, [r[x + "_ms_per_step"] for x in keys], 0.4,
+               label=f"{r['dim']}D N={r['n']:.1e}")
+        ax.set_xticks(np.arange(len(keys)) + 0.2)
+        ax.set_xticklabels(keys, fontsize=8)
+    ax.set_ylabel("ms per step (median)")
+    ax.set_title("heat step (GFDM Laplacian)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    keys = ["advection_ms", "skin_check_ms", "rebuild_ms", "step_ms_mean"]
+    for k, r in enumerate(record["moving"]):
+        ax.bar(np.arange(len(keys)) + 0.4 * k, [r[x] for x in keys], 0.4,
+               label=f"{r['dim']}D N={r['n']:.1e}, {r['rebuilds']} rebuilds / {r['steps']} steps")
+    ax.set_xticks(np.arange(len(keys)) + 0.2)
+    ax.set_xticklabels(["advection", "skin check", "rebuild", "step (mean)"], fontsize=8)
+    ax.set_yscale("log")
+    ax.set_title("moving particles (AB2 + NeighborList.update)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{record['machine'].get('device_name', '')}, {record['dtype']}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
