@@ -107,10 +107,48 @@ def poisson_error(sim):
     return float(np.abs(sim.model.derived_field("error")).max())
 
 
+BURGERS_U = "0.75 - 1 / (4 * (1 + exp((-4 * x + 4 * y - t) * 100 / 32)))"
+
+
+def _builtin(name, t_end=None):
+    """A built-in scene as a template: spacing, support and operator filled in per run."""
+    from pntwrks_warp.scene import builtin_scenes
+
+    text = builtin_scenes()[name].read_text()
+    lines = []
+    section = None
+    for line in text.splitlines():
+        st = line.strip()
+        if st.startswith("["):
+            section = st
+        if section == "[particles]" and st.startswith("spacing"):
+            line = "spacing = {h}"
+        elif section == "[neighbors]" and st.startswith("support"):
+            line = "support = {support}"
+        elif section == "[time]" and st.startswith("t_end") and t_end is not None:
+            line = f"t_end = {t_end}"
+        elif section == "[output]" and st.startswith(("png", "usd", "hdf5", "frames")):
+            continue
+        lines.append(line.replace("{", "{{").replace("}", "}}") if "{h}" not in line and "{support}" not in line
+                     else line)
+    return "\n".join(lines) + "\n[operator]\n{operator}\n", section
+
+
+def burgers_error(sim):
+    from pntwrks_warp.expressions import Expression
+
+    x = np.zeros((sim.particles.n, 3))
+    x[:, :2] = sim.particles.positions()
+    u = sim.model.output(["u"])["u"]
+    return float(np.abs(u - Expression(BURGERS_U)(x, sim.model.t)).max())
+
+
 # name -> (scene template, error function, resolutions, quick resolutions, reference)
 CASES = {
     "heat": (HEAT, heat_error, [1 / 16, 1 / 32, 1 / 64, 1 / 128], [1 / 16, 1 / 32],
              "eigenmode decay exp(-2 pi^2 beta t) sin(pi x) sin(pi y), Dirichlet u = 0, t = 0.1"),
+    "burgers": (None, burgers_error, [1 / 16, 1 / 32, 1 / 64], [1 / 16, 1 / 32],
+                "2D Burgers against the Cole-Hopf solution (Fletcher 1983), Re = 100, t = 0.5"),
     "poisson": (POISSON, poisson_error, [1 / 16, 1 / 32, 1 / 64, 1 / 128], [1 / 16, 1 / 32],
                 "manufactured u = sin(pi x) sin(2 pi y) + x^2, Dirichlet, scattered points, BiCGSTAB + Jacobi"),
 }
@@ -119,6 +157,8 @@ CASES = {
 def run_case(name, template, error, h, method, device):
     op, support = METHODS[method]
     scene = parse_scene(template.format(h=h, support=support, operator=op))
+    scene.output.png = scene.output.usd = scene.output.hdf5 = False
+    scene.output.frames = 1
     t0 = time.perf_counter()
     sim = Simulation(scene, device=device, out="/tmp/bench_models", progress=False)
     setup = time.perf_counter() - t0
@@ -161,6 +201,8 @@ def main():
     records = []
     for name in args.cases:
         template, error, hs, quick, ref = CASES[name]
+        if template is None:
+            template = _builtin(name)[0]
         for method in args.methods:
             try:  # warm-up: compile this method's kernels outside the timed runs
                 run_case(name, template, error, max(hs), method, args.device)

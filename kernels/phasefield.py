@@ -135,17 +135,52 @@ def ac_rhs(start: int, psi: wp.array(dtype=Any), lap: wp.array(dtype=Any), m: An
     du[i] = m * (lap[i] - well_derivative(psi[i], 0) * inv_eps2)
 
 
+@wp.func
+def kobayashi_eps(gi: Any, eps_bar: Any, delta: Any, j: Any, theta0: Any):
+    """(eps, eps') at theta = atan2(phi_y, phi_x): eps = eps_bar (1 + delta cos(j (theta - theta0)))."""
+    arg = j * (wp.atan2(gi[1], gi[0]) - theta0)
+    return eps_bar * (type(j)(1.0) + delta * wp.cos(arg)), -eps_bar * delta * j * wp.sin(arg)
+
+
 @wp.kernel
-def dendrite_flux(start: int, g: wp.array(dtype=Any), eps_bar: Any, delta: Any, j: Any, theta0: Any,
+def dendrite_flux(start: int, g: wp.array(dtype=Any), eps_bar: Any, delta: Any, j: Any, theta0: Any, split: int,
                   Q: wp.array(dtype=Any)):
-    """Q = (eps^2 phi_x - eps eps' phi_y, eps^2 phi_y + eps eps' phi_x), eps = eps_bar (1 + delta
-    cos(j (theta - theta0))), theta = atan2(phi_y, phi_x) (Kobayashi 1993, eq. 3)."""
+    """From g = grad phi: Q = (eps^2 phi_x - eps eps' phi_y, eps^2 phi_y + eps eps' phi_x, 0) (Kobayashi
+    1993, eq. 3), or with ``split`` only its rotational part (-eps eps' phi_y, eps eps' phi_x) and
+    eps^2 in the z slot."""
     i = wp.tid() + start
     gi = g[i]
-    arg = j * (wp.atan2(gi[1], gi[0]) - theta0)
-    e = eps_bar * (type(j)(1.0) + delta * wp.cos(arg))
-    ep = -eps_bar * delta * j * wp.sin(arg)
-    Q[i] = type(gi)(e * e * gi[0] - e * ep * gi[1], e * e * gi[1] + e * ep * gi[0], gi[2] - gi[2])
+    e, ep = kobayashi_eps(gi, eps_bar, delta, j, theta0)
+    a = e * ep
+    if split != 0:
+        Q[i] = type(gi)(-a * gi[1], a * gi[0], e * e)
+    else:
+        Q[i] = type(gi)(e * e * gi[0] - a * gi[1], e * e * gi[1] + a * gi[0], gi[2] - gi[2])
+
+
+@wp.kernel
+def dendrite_split_divergence(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+                              W: wp.array2d(dtype=Any), gcol: int, lcol: int, phi: wp.array(dtype=Any),
+                              g: wp.array(dtype=Any), Q: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """div Q of the split form: eps^2 lap phi + grad(eps^2) . grad phi + div(eps eps' (-phi_y, phi_x)),
+    the Laplacian from its own (compact) weights, the rest from the gradient weights; Q as written
+    by ``dendrite_flux`` with ``split`` (eps^2 in Q.z)."""
+    i = wp.tid() + start
+    Qi = Q[i]
+    gi = g[i]
+    pi = phi[i]
+    lap = pi - pi
+    div = lap
+    ge = gi - gi
+    for k in range(offsets[i], offsets[i + 1]):
+        jj = indices[k]
+        d = Q[jj] - Qi
+        wx = W[k, gcol]
+        wy = W[k, gcol + 1]
+        lap += W[k, lcol] * (phi[jj] - pi)
+        div += wx * d[0] + wy * d[1]
+        ge = ge + type(gi)(wx * d[2], wy * d[2], pi - pi)
+    out[i] = Qi[2] * lap + wp.dot(ge, gi) + div
 
 
 @wp.kernel
@@ -188,5 +223,6 @@ for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
     wp.overload(scale_vectors, [int, _a, _va, _va])
     wp.overload(divergence, [int, _i, _i, wp.array2d(dtype=_s), int, int, _va, _a])
     wp.overload(ac_rhs, [int, _a, _a, _s, _s, _a])
-    wp.overload(dendrite_flux, [int, _va, _s, _s, _s, _s, _va])
+    wp.overload(dendrite_flux, [int, _va, _s, _s, _s, _s, int, _va])
+    wp.overload(dendrite_split_divergence, [int, _i, _i, wp.array2d(dtype=_s), int, int, _a, _va, _va, _a])
     wp.overload(dendrite_rhs, [int, _a, _a, _s, _s, _s, _s, _s, _a, _a])

@@ -106,17 +106,32 @@ def _get_pool(n: int) -> ThreadPoolExecutor:
     return _pool
 
 
+_serial: dict = {}
+
+
+def _uses_atomics(kernel) -> bool:
+    """True for kernels whose source calls ``wp.atomic_*``: Warp's CPU atomics are plain
+    read-modify-writes (one launch runs on one thread), so two concurrent launches over halves of
+    the range would lose updates (a sum or a max from one half)."""
+    key = id(kernel)
+    if key not in _serial:
+        _serial[key] = "atomic_" in getattr(getattr(kernel, "adj", None), "source", "atomic_")
+    return _serial[key]
+
+
 def launch(kernel, n: int, inputs: list, device, threads: int | None = None, base: int = 0) -> None:
     """Launch ``kernel(start, *inputs)`` over items ``base .. base + n - 1``.
 
     On the CPU the range is cut into one contiguous chunk per thread, launched concurrently;
     on CUDA it is one launch (and can be captured in a graph). Kernels must write disjoint
-    items per ``i`` or use atomics.
+    items per ``i``; kernels using atomics run as one CPU launch (see :func:`_uses_atomics`).
     """
     device = resolve_device(device)
     if n <= 0:
         return
     nthreads = cpu_threads() if threads is None else threads
+    if device.is_cpu and nthreads > 1 and _uses_atomics(kernel):
+        nthreads = 1
     if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT:
         wp.launch(kernel, dim=n, inputs=[base, *inputs], device=device)
         return
