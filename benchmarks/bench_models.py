@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS, machine, write_json  # noqa: E402
 
-from pntwrks_warp.scene import parse_scene  # noqa: E402
+from pntwrks_warp.scene import load_scene, parse_scene  # noqa: E402
 from pntwrks_warp.simulation import Simulation  # noqa: E402
 
 METHODS = {  # operator table and support radius / h for each method
@@ -110,30 +110,6 @@ def poisson_error(sim):
 BURGERS_U = "0.75 - 1 / (4 * (1 + exp((-4 * x + 4 * y - t) * 100 / 32)))"
 
 
-def _builtin(name, t_end=None):
-    """A built-in scene as a template: spacing, support and operator filled in per run."""
-    from pntwrks_warp.scene import builtin_scenes
-
-    text = builtin_scenes()[name].read_text()
-    lines = []
-    section = None
-    for line in text.splitlines():
-        st = line.strip()
-        if st.startswith("["):
-            section = st
-        if section == "[particles]" and st.startswith("spacing"):
-            line = "spacing = {h}"
-        elif section == "[neighbors]" and st.startswith("support"):
-            line = "support = {support}"
-        elif section == "[time]" and st.startswith("t_end") and t_end is not None:
-            line = f"t_end = {t_end}"
-        elif section == "[output]" and st.startswith(("png", "usd", "hdf5", "frames")):
-            continue
-        lines.append(line.replace("{", "{{").replace("}", "}}") if "{h}" not in line and "{support}" not in line
-                     else line)
-    return "\n".join(lines) + "\n[operator]\n{operator}\n", section
-
-
 def burgers_error(sim):
     from pntwrks_warp.expressions import Expression
 
@@ -143,12 +119,22 @@ def burgers_error(sim):
     return float(np.abs(u - Expression(BURGERS_U)(x, sim.model.t)).max())
 
 
+def allen_cahn_error(sim):
+    """|R^2(t) - (R0^2 - 2 M t)| / R0^2 for the scene's circle (R0 = 0.35, M = 1): the area of
+    {psi > 0} gives R^2 (sharp-interface limit, Allen & Cahn 1979)."""
+    m = sim.model
+    area = (m.particles.volume.numpy() * (m.state["psi"].numpy() > 0)).sum()
+    return float(abs(area / np.pi - (0.35**2 - 2 * 1.0 * m.t)) / 0.35**2)
+
+
 # name -> (scene template, error function, resolutions, quick resolutions, reference)
 CASES = {
     "heat": (HEAT, heat_error, [1 / 16, 1 / 32, 1 / 64, 1 / 128], [1 / 16, 1 / 32],
              "eigenmode decay exp(-2 pi^2 beta t) sin(pi x) sin(pi y), Dirichlet u = 0, t = 0.1"),
     "burgers": (None, burgers_error, [1 / 16, 1 / 32, 1 / 64], [1 / 16, 1 / 32],
                 "2D Burgers against the Cole-Hopf solution (Fletcher 1983), Re = 100, t = 0.5"),
+    "allen_cahn_circle": (None, allen_cahn_error, [1 / 64, 1 / 96, 1 / 128], [1 / 64, 1 / 96],
+                          "Allen-Cahn shrinking circle R^2 = R0^2 - 2 M t (eps = 0.02), relative error of R^2"),
     "poisson": (POISSON, poisson_error, [1 / 16, 1 / 32, 1 / 64, 1 / 128], [1 / 16, 1 / 32],
                 "manufactured u = sin(pi x) sin(2 pi y) + x^2, Dirichlet, scattered points, BiCGSTAB + Jacobi"),
 }
@@ -156,7 +142,11 @@ CASES = {
 
 def run_case(name, template, error, h, method, device):
     op, support = METHODS[method]
-    scene = parse_scene(template.format(h=h, support=support, operator=op))
+    if template is None:  # a built-in scene of that name, with this spacing, support and method
+        scene = load_scene(name)
+        scene.particles.spacing, scene.neighbors.support, scene.operator.method = h, support, method
+    else:
+        scene = parse_scene(template.format(h=h, support=support, operator=op))
     scene.output.png = scene.output.usd = scene.output.hdf5 = False
     scene.output.frames = 1
     t0 = time.perf_counter()
@@ -201,8 +191,6 @@ def main():
     records = []
     for name in args.cases:
         template, error, hs, quick, ref = CASES[name]
-        if template is None:
-            template = _builtin(name)[0]
         for method in args.methods:
             try:  # warm-up: compile this method's kernels outside the timed runs
                 run_case(name, template, error, max(hs), method, args.device)
