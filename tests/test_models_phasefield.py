@@ -345,3 +345,26 @@ def test_kernels_compile_for_cuda(dtype):
     for module in (KP, KP.make_advection_term(KA.uniform(1.0, 0.5), s).module):
         with tempfile.TemporaryDirectory() as d:
             assert wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
+
+
+def test_dendrite_stability_limit_is_a_safe_bound(tmp_path):
+    # The dendrite's limit bounds the coupled phi-T Jacobian with the pointwise coupling K m'(T)
+    # counted as if it were as stiff as the Laplacians, so it is conservative. Measured (300 AB2
+    # steps, h = 0.03, 1.2 x 1.2 periodic box): 0.9x, 1.1x, 1.5x and 2.0x stay bounded; 3.0x blows
+    # up in T at step 40. So: 0.9x runs, 1.5x is refused, and a forced 3x is caught and named.
+    init = 'phi = "where(r < 0.1, 1.0, 0.0)"'
+    base = dict(h=0.03, L=1.2, frames=1, fields='["phi", "T"]')
+    limit = Simulation(scene("dendrite", "", init, **base), device="cpu", progress=False).dt_limit
+
+    def make(factor, force=False):
+        dt = factor * limit
+        return scene("dendrite", "", init, t_end=300 * dt, time=f"dt = {dt!r}\nforce_dt = {str(force).lower()}",
+                     **base)
+
+    sim = Simulation(make(0.9), device="cpu", out=tmp_path, progress=False)
+    sim.run()
+    assert sim.model.steps == 300 and np.abs(sim.model.state["T"].numpy()).max() < 1.5
+    with pytest.raises(StabilityError, match="exceeds the stability limit"):
+        Simulation(make(1.5), device="cpu", out=tmp_path, progress=False)
+    with pytest.raises(NonFiniteError, match=r"dendrite: field .*'T'.* 3x the stability limit"):
+        Simulation(make(3.0, force=True), device="cpu", out=tmp_path, progress=False).run()
