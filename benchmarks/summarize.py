@@ -81,6 +81,282 @@ def operators_table(rec: dict) -> str:
     return "\n".join(lines)
 
 
+# ----------------------------------------------------------------------------------- helpers of the
+# tables below: every key read with .get, so a record missing a field renders "—" instead of failing
+DASH = "—"
+
+
+def _get(d, *keys):
+    """d[k0][k1]... or None where any level is missing."""
+    for k in keys:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(k)
+    return d
+
+
+def _where(rec: dict) -> str:
+    """The machine a record ran on: the CPU model and threads, or the GPU's card name."""
+    m = rec.get("machine") or {}
+    dev = str(m.get("device") or "cpu")
+    if dev == "cpu":
+        threads = rec.get("cpu_threads")
+        where = m.get("cpu") or "CPU"
+        where = f"{where}, {threads} threads" if threads else where
+    else:
+        name = m.get("device_name")
+        where = f"{name} ({dev})" if name else dev
+    return where + (f"; Warp {m['warp']}" if m.get("warp") else "")
+
+
+def _rel(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(HERE.parent))
+    except ValueError:
+        return str(path)
+
+
+def _ms(x, unit: str = " ms") -> str:
+    """A time in ms with about 3 significant digits (ms on a GPU, seconds' worth on a CPU)."""
+    if not isinstance(x, (int, float)):
+        return DASH
+    if x >= 1e4 and unit == " ms":
+        return f"{x / 1e3:.1f} s"
+    d = 0 if x >= 100 else 1 if x >= 10 else 2 if x >= 1 else 3
+    return f"{x:.{d}f}{unit}"
+
+
+def _s(x) -> str:
+    """A time given in seconds, shown in ms."""
+    return _ms(x * 1e3) if isinstance(x, (int, float)) else DASH
+
+
+def _f(x, fmt: str) -> str:
+    return format(x, fmt) if isinstance(x, (int, float)) and not isinstance(x, bool) else DASH
+
+
+def _n(n) -> str:
+    """N as 1e5 where it is round, else in full."""
+    if not isinstance(n, (int, float)):
+        return DASH
+    short = f"{n:.0e}".replace("e+0", "e").replace("e+", "e")
+    return short if float(short) == n else str(int(n))
+
+
+def _row(cells) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _targets(t) -> str:
+    if not isinstance(t, dict) or not t:
+        return ""
+    fmt = lambda v: "/".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
+    return "; targets: " + ", ".join(f"{k} = {fmt(v)}" for k, v in t.items())
+
+
+SPH_KEY = ("csr_fused/stored", "csr_fused/inline", "csr_fused/inline fast-math", "csr_fused/inline (graph)",
+           "csr_packed/inline", "csr_split/stored", "grid_fused/inline", "grid_fused/inline (query only)")
+
+
+def sph_step_table(rec: dict, path: Path) -> str:
+    if not rec.get("rows"):
+        return ""
+    lines = [
+        f"WCSPH fluid–fluid interaction, continuity + momentum ({_where(rec)}; {rec.get('kernel', '')} kernel, "
+        f"r = {rec.get('radius_factor')} × spacing, uniform random points; medians{_targets(rec.get('targets'))}; "
+        f"`{_rel(path)}`):",
+        "",
+        "| dim | N | dtype | neighbours | best variant | best | pairs/s | other variants (ms) | NumPy over CSR |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rec.get("rows") or []:
+        best = r.get("best") or {}
+        variants = {v.get("name"): v for v in r.get("variants") or []}
+        others = [f"{k} {_ms(variants[k].get('ms'), '')}" for k in SPH_KEY
+                  if k in variants and k != best.get("name")]
+        lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), str(r.get("dtype", DASH)),
+                           _f(r.get("mean_neighbors"), ".1f"), str(best.get("name", DASH)), _ms(best.get("ms")),
+                           _f(best.get("pairs_per_s"), ".2e"), ", ".join(others) or DASH,
+                           _ms(_get(r, "numpy_csr", "ms"))]))
+    return "\n".join(lines)
+
+
+def stencil_table(rec: dict, path: Path) -> str:
+    if not rec.get("rows"):
+        return ""
+    copy = _get(rec, "copy", "GB_per_s")
+    target = rec.get("target_fraction_of_copy")
+    lines = [
+        f"Stencil apply, {rec.get('operator', 'GFDM Laplacian')}, stored weights ({_where(rec)}; copy "
+        f"{_f(copy, '.1f')} GB/s" + (f", target ≥ {target:.0%} of copy" if isinstance(target, float) else "") +
+        f"; ×scipy = scipy CSR matvec time / ours; `{_rel(path)}`):",
+        "",
+        "| dim | N | dtype | neighbours | apply | GB/s ideal | GB/s per-access | of copy ideal | of copy per-access "
+        "| scipy CSR | ×scipy |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rec.get("rows") or []:
+        ours, sc = r.get("apply_s"), _get(r, "scipy", "s")
+        ratio = sc / ours if isinstance(sc, (int, float)) and isinstance(ours, (int, float)) and ours else None
+        lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), str(r.get("dtype", DASH)),
+                           _f(r.get("mean_neighbors"), ".1f"), _s(ours), _f(_get(r, "GB_per_s", "ideal"), ".1f"),
+                           _f(_get(r, "GB_per_s", "per_access"), ".1f"), _f(_get(r, "fraction_of_copy", "ideal"), ".0%"),
+                           _f(_get(r, "fraction_of_copy", "per_access"), ".0%"), _s(sc), _f(ratio, ".2f")]))
+    return "\n".join(lines)
+
+
+def _counts(c) -> str:
+    return f"{c.get('host_reads', DASH)} / {c.get('launches', DASH)}" if isinstance(c, dict) else DASH
+
+
+def step_tables(rec: dict, path: Path) -> str:
+    parts = []
+    heat = rec.get("heat") or []
+    if heat:
+        lines = [
+            f"Whole explicit steps, heat equation on GFDM stencils ({_where(rec)}; {rec.get('dtype', '')}; ms per "
+            f"step; host reads / launches of one AB2 step; `{_rel(path)}`):",
+            "",
+            "| dim | N | Euler step | apply | update | IntegratorAB2 | CUDA graph | host reads / launches |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in heat:
+            lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("euler_ms_per_step")),
+                               _ms(r.get("apply_ms_per_step")), _ms(r.get("update_ms_per_step")),
+                               _ms(r.get("integrator_ms_per_step")), _ms(r.get("graph_ms_per_step")),
+                               _counts(r.get("integrator_counts"))]))
+        parts.append("\n".join(lines))
+    moving = rec.get("moving") or []
+    if moving:
+        lines = [
+            f"Whole explicit steps, moving particles with skin-checked neighbour lists ({_where(rec)}; "
+            f"{rec.get('dtype', '')}; host reads / launches per step; `{_rel(path)}`):",
+            "",
+            "| dim | N | step (mean) | advection | skin check | rebuild | rebuilds / steps | plain step | "
+            "rebuild step |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in moving:
+            lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("step_ms_mean")),
+                               _ms(r.get("advection_ms")), _ms(r.get("skin_check_ms")), _ms(r.get("rebuild_ms")),
+                               f"{r.get('rebuilds', DASH)} / {r.get('steps', DASH)}",
+                               _counts(r.get("counts_no_rebuild_step")), _counts(r.get("counts_rebuild_step"))]))
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
+SCALING_NAMES = {"neighbor_build": "neighbour build", "stencil_apply": "stencil apply",
+                 "sph_interaction": "SPH interaction"}
+
+
+def scaling_table(rec: dict, path: Path) -> str:
+    rows = [r for r in rec.get("rows") or [] if isinstance(r, dict) and isinstance(r.get("n"), (int, float))]
+    if not rows and not rec.get("slopes"):
+        return ""
+    lo = min(rows, key=lambda r: r["n"]) if rows else {}
+    hi = max(rows, key=lambda r: r["n"]) if rows else {}
+    lines = [
+        f"Scaling with N ({_where(rec)}; {rec.get('dim', '')}D, {rec.get('dtype', '')}, r = "
+        f"{rec.get('radius_factor')} × spacing, N = {_n(lo.get('n'))} … {_n(hi.get('n'))}; slope of log time "
+        f"against log N; `{_rel(path)}`):",
+        "",
+        f"| component | slope, all N | slope, N ≥ 1e5 | time at N = {_n(lo.get('n'))} | time at N = {_n(hi.get('n'))} |",
+        "|---|---|---|---|---|",
+    ]
+    for k, v in (rec.get("slopes") or {}).items():
+        v = v if isinstance(v, dict) else {}
+        lines.append(_row([SCALING_NAMES.get(k, k), _f(v.get("all"), ".2f"), _f(v.get("n_ge_1e5"), ".2f"),
+                           _s(_get(lo, k, "median_s")), _s(_get(hi, k, "median_s"))]))
+    return "\n".join(lines)
+
+
+def _h(h) -> str:
+    """A spacing as 1/32 where 1/h is a whole number."""
+    if not isinstance(h, (int, float)) or h <= 0:
+        return DASH
+    inv = 1 / h
+    return f"1/{round(inv)}" if abs(inv - round(inv)) < 1e-6 * inv else f"{h:.4g}"
+
+
+def models_tables(rec: dict, path: Path) -> str:
+    records = [r for r in rec.get("records") or [] if isinstance(r, dict)]
+    cases = dict(rec.get("cases") or {})
+    for r in records:
+        cases.setdefault(r.get("case"), None)
+    parts = []
+    for case, ref in cases.items():
+        sel = [r for r in records if r.get("case") == case]
+        if not sel:
+            continue
+        lines = [
+            f"Model `{case}`" + (f" against {ref}" if ref else "") + f" ({_where(rec)}; finest resolution per method; "
+            f"`{_rel(path)}`):",
+            "",
+            "| method | h | points | steps | set-up | run | max error |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        out = []
+        for method in dict.fromkeys(r.get("method") for r in sel):
+            mine = sorted((r for r in sel if r.get("method") == method), key=lambda r: r.get("h") or 0)
+            finest = mine[0]
+            shown = [finest]
+            if "failed" in finest:  # also the finest run that worked, if any
+                ok = next((r for r in mine if "failed" not in r), None)
+                shown += [ok] if ok else []
+            out += shown
+        ok = sorted((r for r in out if "failed" not in r), key=lambda r: r.get("error_max", float("inf")))
+        for r in ok + [r for r in out if "failed" in r]:
+            h = _h(r.get("h"))
+            if "failed" in r:
+                lines.append(_row([str(r.get("method")), h, f"failed: {str(r['failed'])[:60]}", "", "", "", ""]))
+            else:
+                lines.append(_row([str(r.get("method")), h, str(r.get("points", DASH)), str(r.get("steps", DASH)),
+                                   _s(r.get("setup_s")), _s(r.get("run_s")), _f(r.get("error_max"), ".2e")]))
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
+def poisson_table(rec: dict, path: Path) -> str:
+    if not rec.get("rows"):
+        return ""
+    tol = rec.get("tol")
+    notes = [_where(rec)]
+    if rec.get("openblas_threads"):
+        notes.append(f"scipy with OpenBLAS on {rec['openblas_threads']} thread(s)")
+    if rec.get("problem"):
+        notes.append(str(rec["problem"]))
+    notes += ["Warp/scipy = time ratio, target ≤ 1.5",
+              "ms/it of Warp's BiCGSTAB with stock / hooked CPU dot products", f"`{_rel(path)}`"]
+    lines = [
+        "Poisson solve, BiCGSTAB + Jacobi" + (f" to {tol:g}" if isinstance(tol, (int, float)) else "") +
+        f", Warp against scipy ({'; '.join(notes)}):",
+        "",
+        "| N | nnz/row | Warp | scipy | Warp/scipy | iterations Warp / scipy | ms/it Warp / scipy | true residual | "
+        "max error | ms/it stock bsr_mv | hooked bsr_mv | hooked CSR |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rec.get("rows") or []:
+        w, sc, mpi = r.get("warp") or {}, r.get("scipy_bicgstab") or {}, r.get("warp_ms_per_iteration") or {}
+        ratio = r.get("time_ratio_warp_over_scipy")
+        if ratio is None and isinstance(w.get("time_s"), (int, float)) and sc.get("time_s"):
+            ratio = w["time_s"] / sc["time_s"]
+        wt = _s(w.get("time_s")) + ("" if w.get("converged", True) else " (not converged)")
+        st = _s(sc.get("time_s")) + (" (time limit)" if sc.get("hit_time_limit") else "") + \
+            ("" if sc.get("converged", True) else " (not converged)")
+        lines.append(_row([_n(r.get("n")), _f(r.get("nnz_per_row"), ".1f"), wt, st, _f(ratio, ".2f"),
+                           f"{w.get('iterations', DASH)} / {sc.get('iterations', DASH)}",
+                           f"{_ms(w.get('ms_per_iteration'), '')} / {_ms(sc.get('ms_per_iteration'), '')}",
+                           _f(w.get("residual"), ".1e"), _f(w.get("error_max"), ".2e"),
+                           _ms(mpi.get("stock_bsr_mv")), _ms(mpi.get("hooked_bsr_mv")),
+                           _ms(mpi.get("hooked_csr_threaded"))]))
+    return "\n".join(lines)
+
+
+# file pattern -> table; every device's file (*_cpu.json, *_cuda0.json, *_gpu.json) in name order
+NEW_TABLES = (("sph_step_*.json", sph_step_table), ("stencil_*.json", stencil_table), ("step_*.json", step_tables),
+              ("scaling_*.json", scaling_table), ("models_*.json", models_tables), ("poisson_*.json", poisson_table))
+
+
 def render() -> str:
     parts = []
     for path in sorted((HERE / "results").glob("neighbors_*.json")):
@@ -89,6 +365,14 @@ def render() -> str:
         parts.append(advection_table(json.loads(path.read_text())))
     for path in sorted((HERE / "results").glob("operators_*.json")):
         parts.append(operators_table(json.loads(path.read_text())))
+    for pattern, table in NEW_TABLES:
+        for path in sorted((HERE / "results").glob(pattern)):
+            try:
+                text = table(json.loads(path.read_text()), path)
+            except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:  # a malformed record: say so
+                text = f"(`{_rel(path)}` not rendered: {type(e).__name__}: {e})"
+            if text:
+                parts.append(text)
     return "\n\n".join(parts)
 
 
