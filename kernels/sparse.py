@@ -117,12 +117,29 @@ def csr_mv(
     y: wp.array(dtype=wp.float64),
     z: wp.array(dtype=wp.float64),
 ):
-    """``z = alpha A x + beta y`` for a compact CSR matrix (``y`` may be ``z``, not ``x``)."""
+    """``z = alpha A x + beta y`` for a compact CSR matrix (``y`` may be ``z``, ``x`` may not).
+
+    Four partial sums per row and ``while`` loops: on the CPU backend the single running sum of
+    ``warp.sparse.bsr_mv`` is latency-bound; measured on a 2D GFDM matrix (2e6 non-zeros, one
+    thread) 3.05 ms against 5.4 ms for the one-sum ``for`` loop (scipy's CSR product: 2.7 ms).
+    The summation order differs from ``bsr_mv`` by rounding only."""
     i = wp.tid() + start
-    s = wp.float64(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
-        s += values[k] * x[columns[k]]
-    v = alpha * s
+    s0 = wp.float64(0.0)
+    s1 = wp.float64(0.0)
+    s2 = wp.float64(0.0)
+    s3 = wp.float64(0.0)
+    k = offsets[i]
+    k1 = offsets[i + 1]
+    while k + 3 < k1:
+        s0 += values[k] * x[columns[k]]
+        s1 += values[k + 1] * x[columns[k + 1]]
+        s2 += values[k + 2] * x[columns[k + 2]]
+        s3 += values[k + 3] * x[columns[k + 3]]
+        k += 4
+    while k < k1:
+        s0 += values[k] * x[columns[k]]
+        k += 1
+    v = alpha * ((s0 + s1) + (s2 + s3))
     if beta != wp.float64(0.0):
         v += beta * y[i]
     z[i] = v
@@ -170,3 +187,11 @@ def relax_sweep(
     else:
         d = diag[i]
         x_new[i] = (b[i] - (s - d * xi)) / d
+
+
+@wp.kernel
+def row_of_slot(start: int, offsets: wp.array(dtype=int), rows: wp.array(dtype=int)):
+    """``rows[k] = i`` for every slot k of row i (COO row indices of a CSR layout)."""
+    i = wp.tid() + start
+    for k in range(offsets[i], offsets[i + 1]):
+        rows[k] = i

@@ -12,14 +12,16 @@ Typical use (Dirichlet data ``g`` on boundary rows, source ``f`` inside)::
     A = assemble(op, bc_rows=bc)                          # Dirichlet: a = 1, b = 0
     x, info = solve(A, rhs(f, bc, g))                     # f, g in internal order
 
-Choice of method (measured, ``benchmarks/bench_poisson.py``): GFDM / least-squares Laplacians
-on scattered points are **not symmetric**, and boundary rows break symmetry further, so CG and
-CR have no convergence guarantee (on 2D GFDM Dirichlet problems CG sometimes converges,
-sometimes stalls). The default is **BiCGSTAB with a Jacobi preconditioner**: it converged on
-every GFDM case measured, in about half the iterations of unpreconditioned GMRES(50)
-per matrix product. Use ``method="gmres"`` (larger ``restart`` for harder problems) when
-BiCGSTAB breaks down; CG/CR are right for symmetric positive (or negated) matrices, e.g. a
-lattice 5-point Laplacian.
+Choice of method (measured on 2D GFDM Poisson matrices, jittered and scattered points, h = 0.02
+and 0.01, Dirichlet or Dirichlet + one Neumann face, rtol 1e-10): GFDM / least-squares
+Laplacians on irregular points are **not symmetric** (boundary rows break symmetry further),
+and CG broke down (NaN) or diverged on all eight cases, CR made no progress. The default is
+**BiCGSTAB with a Jacobi preconditioner**: it converged in all eight (90-270 iterations,
+2 products each) and was the fastest, 2-4x ahead of GMRES. GMRES converged in all eight only
+**left**-preconditioned (the default here): boundary rows (~1) and interior rows (~1/h^2)
+differ in scale by 1e4, and right-preconditioned GMRES(50) stalled at a residual of 0.77 on
+both h = 0.01 Neumann cases (GMRES(20) on every case). Use CG/CR for symmetric matrices,
+e.g. a lattice 5-point Laplacian with the boundary eliminated.
 
 **The CPU fix.** As shipped, Warp 1.19's solvers compute every dot product with
 ``warp._src.optim.linear.TiledDot``, whose unbatched path launches ``num_blocks x 512``
@@ -30,7 +32,9 @@ sets ``tile_size = 1`` on the CPU. Importing this module wraps ``TiledDot.__init
 **on CPU devices only and only when no batch layout was given**, it passes
 ``batch_offsets = [0, max_length]``: one batch covering the whole array, which is the same
 reduction mathematically (one subproblem, ``col()`` still returns one value per column) and
-takes Warp's own direct path. CUDA, batched solves and every solver routine are untouched.
+takes Warp's own direct path (``TiledDot.compute`` is wrapped too, only to move the batch end
+if it is ever called with operands of another length, which the stock path allows). CUDA,
+batched solves and every solver routine are untouched.
 The wrapper is guarded: if ``TiledDot``'s signature or the batched kernel are missing, or a
 first self-check against NumPy fails, the stock behaviour is kept and one warning is issued.
 :func:`cpu_dot_hook` turns it off for a block (``with cpu_dot_hook(False): ...``).
@@ -41,6 +45,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import inspect
+import itertools
 import math
 import threading
 import time
@@ -55,19 +60,19 @@ from warp.optim import linear as wl
 from .errors import InvalidInputError, NonFiniteError, PntwrksError
 from .kernels import sparse as KSP
 from .kernels import stencil as KS
-from .runtime import cpu_threads, init, launch, resolve_device
+from .runtime import _get_pool, cpu_threads, init, launch, resolve_device
 
 __all__ = [
-    "assemble",
-    "solve",
-    "relax",
-    "rhs",
-    "to_scipy",
-    "SolveInfo",
+    "METHODS",
     "ConvergenceError",
+    "SolveInfo",
+    "assemble",
     "cpu_dot_hook",
     "cpu_dot_hook_status",
-    "METHODS",
+    "relax",
+    "rhs",
+    "solve",
+    "to_scipy",
 ]
 
 METHODS = ("bicgstab", "gmres", "cg", "cr")
@@ -80,7 +85,7 @@ class ConvergenceError(RuntimeError, PntwrksError):
         info: the :class:`SolveInfo` of the failed solve (iterations, residuals, method).
     """
 
-    def __init__(self, message: str, info: "SolveInfo | None" = None):
+    def __init__(self, message: str, info: SolveInfo | None = None):
         super().__init__(message)
         self.info = info
 
@@ -134,7 +139,7 @@ def _warn_once(msg: str) -> None:
 
 def _install_cpu_dot_hook() -> None:
     """Wrap ``TiledDot.__init__`` / ``compute`` (see the module docstring); idempotent."""
-    from warp._src.optim import linear as src  # noqa: PLC0415 - Warp internals, guarded below
+    from warp._src.optim import linear as src
 
     with _hook_lock:
         if _hook["installed"]:
@@ -193,7 +198,7 @@ def _self_check(orig_init, scalar_type, dev) -> bool:
     """Compare one hooked dot product with NumPy once (called under construction)."""
     _hook["checked"] = True
     try:
-        from warp._src.optim import linear as src  # noqa: PLC0415
+        from warp._src.optim import linear as src
 
         v = np.linspace(-1.0, 2.0, 1031)
         a = wp.array(v, dtype=scalar_type, device=dev)
@@ -291,7 +296,7 @@ def _normals64(normals, p, device) -> wp.array:
 
 
 def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=None, bc_b=None,
-             normals=None) -> wsp.BsrMatrix:
+             normals=None, _via: str = "csr") -> wsp.BsrMatrix:
     """The sparse matrix of ``laplacian * L + diagonal * I`` with boundary rows replaced.
 
     Interior row ``i``: ``laplacian * (Ws[i] e_i + sum_k W[k] e_{j_k}) + diagonal_i e_i`` with the
@@ -317,7 +322,7 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
     a kernel writes each row, ``warp.sparse.bsr_compress`` sorts the rows natively): measured
     faster than writing triplets for ``bsr_from_triplets`` (see ``benchmarks/bench_poisson.py``).
     """
-    from .operators.base import Operator  # noqa: PLC0415
+    from .operators.base import Operator
 
     if not isinstance(op, Operator):
         raise InvalidInputError(f"op must be an operator (OperatorGFDM, OperatorMLS, ...), got {type(op).__name__}")
@@ -372,20 +377,15 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
     launch(KSP.assemble_rows, n,
            [nl.offsets, nl.indices, op._W64, op._Ws64, op.columns[KS.LAPLACIAN], cg[0], cg[1], cg[2], dim,
             wp.float64(lap), wp.float64(diag_const), diag_rows, is_bc, row_a, row_b, nrm, columns, values], dev)
+    if _via == "triplets":
+        rows_of = wp.empty(nnz, dtype=wp.int32, device=dev)
+        launch(KSP.row_of_slot, n, [offsets, rows_of], dev)
+        return wsp.bsr_from_triplets(n, n, rows_of, columns, values, prune_numerical_zeros=True)
     A = wsp.bsr_zeros(n, n, wp.float64, device=dev)
     A.offsets, A.columns, A.values, A.nnz = offsets, columns, values, nnz
     wsp.bsr_compress(A, prune_numerical_zeros=True, inplace=True)
     A.nnz_sync()
     return A
-
-
-def _assemble_triplets(op, *, laplacian=1.0, diagonal=0.0, bc_rows=None, bc_a=None, bc_b=None,
-                       normals=None) -> wsp.BsrMatrix:
-    """Same matrix through ``bsr_from_triplets`` (rows expanded from the CSR offsets): kept to
-    measure against :func:`assemble` in the benchmark and the tests."""
-    A = assemble(op, laplacian=laplacian, diagonal=diagonal, bc_rows=bc_rows, bc_a=bc_a, bc_b=bc_b, normals=normals)
-    rows = A.uncompress_rows()[: A.nnz]
-    return wsp.bsr_from_triplets(A.nrow, A.ncol, rows, A.columns[: A.nnz], A.values[: A.nnz])
 
 
 def rhs(f, bc_rows=None, g=0.0, device=None) -> wp.array:
@@ -405,7 +405,7 @@ def rhs(f, bc_rows=None, g=0.0, device=None) -> wp.array:
 
 def to_scipy(A: wsp.BsrMatrix):
     """The matrix as ``scipy.sparse.csr_matrix`` (float64); needs SciPy."""
-    import scipy.sparse as sp  # noqa: PLC0415
+    import scipy.sparse as sp
 
     if A.block_shape != (1, 1):
         raise InvalidInputError(f"to_scipy handles 1x1 blocks, got {A.block_shape}")
@@ -446,26 +446,76 @@ def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array) -> tuple[float, fl
     return _norm(r), _norm(b)
 
 
-def _threaded_operator(A: wsp.BsrMatrix, threads: int) -> wl.LinearOperator:
-    """``A`` as a LinearOperator whose product is split over ``threads`` CPU threads."""
-    off, cols, vals = A.offsets, A.columns, A.values
-    n = A.nrow
+_THREAD_MIN_NNZ = 500_000  # below this the CPU product runs on one thread (measured hand-off cost)
 
-    def matvec(x, y, z, alpha, beta):
+
+class _CsrProduct:
+    """``z = alpha A x + beta y`` on the CPU, rows split over threads, from recorded launches.
+
+    One recorded launch of :func:`kernels.sparse.csr_mv` per thread and per distinct
+    ``(x, y, z, alpha, beta)`` (a solver cycles through a handful of buffer combinations), so a
+    product costs a dict look-up and a replay instead of Warp's argument packing (~50-100 us a
+    launch, paid once per chunk and per product before; it dominated at N = 1e4). The arrays
+    of a cached entry are kept alive by the entry; at most ``_MAX`` entries, then plain packing.
+    """
+
+    _MAX = 32
+
+    def __init__(self, A: wsp.BsrMatrix, threads: int):
+        self.A, self.n, self.dev = A, A.nrow, A.device
+        edges = np.linspace(0, self.n, max(1, threads) + 1).astype(np.int64)
+        self.bounds = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
+        self.pool = _get_pool(len(self.bounds)) if len(self.bounds) > 1 else None
+        self.cache: dict = {}
+
+    def _record(self, x, y, z, alpha, beta):
+        A = self.A
+        return [wp.launch(KSP.csr_mv, dim=b - a, inputs=[a, A.offsets, A.columns, A.values, x, wp.float64(alpha),
+                                                          wp.float64(beta), y, z], device=self.dev, record_cmd=True)
+                for a, b in self.bounds]
+
+    def __call__(self, x, y, z, alpha, beta):
         if x.ptr == z.ptr:  # aliasing: Warp's product handles it with a work buffer
             if y.ptr != z.ptr and beta != 0.0:
                 wp.copy(src=y, dest=z)
-            wsp.bsr_mv(A, x, z, alpha, beta)
+            wsp.bsr_mv(self.A, x, z, alpha, beta)
             return
-        launch(KSP.csr_mv, n, [off, cols, vals, x, wp.float64(alpha), wp.float64(beta), y, z], A.device,
-               threads=threads)
+        key = (x.ptr, y.ptr, z.ptr, float(alpha), float(beta))
+        entry = self.cache.get(key)
+        if entry is None:
+            entry = (self._record(x, y, z, alpha, beta), (x, y, z))
+            if len(self.cache) < self._MAX:
+                self.cache[key] = entry
+        launches = entry[0]
+        if self.pool is None:
+            launches[0].launch()
+            return
+        futures = [self.pool.submit(cmd.launch) for cmd in launches[1:]]
+        launches[0].launch()
+        for f in futures:
+            f.result()
 
-    return wl.LinearOperator(A.shape, A.dtype, A.device, matvec)
+
+def _threaded_operator(A: wsp.BsrMatrix, threads: int) -> wl.LinearOperator:
+    """``A`` as a LinearOperator whose product runs on ``threads`` CPU threads."""
+    return wl.LinearOperator(A.shape, A.dtype, A.device, _CsrProduct(A, threads))
+
+
+class _NaNResidual(Exception):
+    pass
+
+
+def _stop_on_nan(iteration, residual, atol):
+    """Solver callback (host side, at each convergence check): a NaN residual never meets the
+    tolerance, so without this the solver would run to ``maxiter``."""
+    if not math.isfinite(residual):
+        raise _NaNResidual(iteration)
 
 
 def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditioner: str | None = "diag",
           tol: float = 1e-10, maxiter: int | None = None, restart: int = 50, check_every: int = 10,
-          slack: float = 10.0, check: bool = True, threads: int | None = None):
+          slack: float = 10.0, check: bool = True, threads: int | None = None, product: str = "csr",
+          left_preconditioner: bool | None = None):
     """Solve ``A x = b`` with a ``warp.optim.linear`` Krylov method, in float64.
 
     Args:
@@ -483,8 +533,15 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
         slack: the solve counts as converged when the true relative residual is at most
             ``slack * tol`` (the recursive residual the solver stops on drifts a little from it).
         check: raise on failure (else return with ``info.converged = False``).
-        threads: CPU threads for the matrix product (default :func:`runtime.cpu_threads`; 1
-            uses ``warp.sparse.bsr_mv``; CUDA always uses ``bsr_mv``).
+        threads: CPU threads for the matrix product (default: :func:`runtime.cpu_threads` from
+            5e5 non-zeros up, one thread below).
+        product: CPU matrix product: ``"csr"`` (default: :func:`kernels.sparse.csr_mv`, four
+            partial sums a row, rows split over ``threads``, replayed launches) or ``"bsr_mv"``
+            (``warp.sparse.bsr_mv``, one thread). CUDA always uses ``bsr_mv``.
+        left_preconditioner: apply M on the left (GMRES default: True) or right (BiCGSTAB
+            default). Boundary rows (~1) and interior rows (~1/h^2) differ in scale by 1e4 or
+            more: right-preconditioned GMRES(20) stagnated at a residual of 0.8 on a 2D GFDM
+            matrix where left-preconditioned GMRES(20) converged in 280 iterations.
 
     Returns:
         ``(x, info)``: ``wp.array(float64, N)`` and a :class:`SolveInfo` with the true residual.
@@ -509,23 +566,39 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     n, dev = A.nrow, A.device
     b = _as_vector(b, n, dev, "b")
     x = wp.zeros(n, dtype=wp.float64, device=dev) if x0 is None else wp.clone(_as_vector(x0, n, dev, "x0"))
-    nthreads = cpu_threads() if threads is None else max(1, int(threads))
+    for name, v in (("b", b), ("x0", x)):
+        if not math.isfinite(_norm(v)):
+            raise NonFiniteError(f"{name} contains NaN or infinity")
+    if threads is None:  # a thread hand-off costs ~0.1-0.2 ms: not worth it for small products
+        nthreads = cpu_threads() if A.nnz >= _THREAD_MIN_NNZ else 1
+    else:
+        nthreads = max(1, int(threads))
     t0 = time.perf_counter()
     try:
         M = None if preconditioner in (None, "id") else wl.preconditioner(A, preconditioner)
     except ValueError as exc:
         raise InvalidInputError(f"unknown preconditioner {preconditioner!r}: {exc}") from exc
-    op = _threaded_operator(A, nthreads) if (dev.is_cpu and nthreads > 1) else A
+    if product not in ("csr", "bsr_mv"):
+        raise InvalidInputError(f"product must be 'csr' or 'bsr_mv', got {product!r}")
+    op = _threaded_operator(A, nthreads) if (dev.is_cpu and product == "csr") else A
     lim = int(maxiter) if maxiter is not None else n
-    kw = dict(tol=float(tol), atol=0.0, maxiter=lim, M=M, check_every=int(check_every))
-    if method == "cg":
-        it, res, _ = wl.cg(op, b, x, **kw)
-    elif method == "cr":
-        it, res, _ = wl.cr(op, b, x, **kw)
-    elif method == "bicgstab":
-        it, res, _ = wl.bicgstab(op, b, x, **kw)
-    else:
-        it, res, _ = wl.gmres(op, b, x, restart=min(int(restart), lim), **kw)
+    kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
+          "callback": _stop_on_nan}
+    try:
+        if method == "cg":
+            it, res, _ = wl.cg(op, b, x, **kw)
+        elif method == "cr":
+            it, res, _ = wl.cr(op, b, x, **kw)
+        elif method == "bicgstab":
+            it, res, _ = wl.bicgstab(op, b, x, is_left_preconditioner=bool(left_preconditioner), **kw)
+        else:
+            left = True if left_preconditioner is None else bool(left_preconditioner)
+            it, res, _ = wl.gmres(op, b, x, restart=min(int(restart), lim), is_left_preconditioner=left, **kw)
+    except _NaNResidual as exc:
+        raise NonFiniteError(
+            f"{method} produced a NaN or infinite residual by iteration {exc.args[0]} (likely cause: a singular "
+            "matrix, a zero diagonal with the Jacobi preconditioner, or a breakdown of the method: try "
+            "method='gmres')") from None
     wp.synchronize_device(dev)
     elapsed = time.perf_counter() - t0
     rn, bn = true_residual(A, x, b)
