@@ -10,6 +10,7 @@ from __future__ import annotations
 
 __all__ = [
     "PntwrksError",
+    "ConvergenceError",
     "InvalidSceneError",
     "InvalidInputError",
     "NeighborError",
@@ -73,3 +74,15 @@ class DeviceError(RuntimeError, PntwrksError):
 
 class OutputError(OSError, PntwrksError):
     """A writer or reader failed: missing file, missing frame, incompatible layout."""
+
+
+class ConvergenceError(RuntimeError, PntwrksError):
+    """An iterative solve ended with a true relative residual far above its tolerance.
+
+    Attributes:
+        info: the solver's record (``pntwrks_warp.linear.SolveInfo``: iterations, residuals, method).
+    """
+
+    def __init__(self, message: str, info=None):
+        super().__init__(message)
+        self.info = info

@@ -57,7 +57,7 @@ import warp as wp
 import warp.sparse as wsp
 from warp.optim import linear as wl
 
-from .errors import InvalidInputError, NonFiniteError, PntwrksError
+from .errors import ConvergenceError, InvalidInputError, NonFiniteError
 from .kernels import sparse as KSP
 from .kernels import stencil as KS
 from .runtime import _get_pool, cpu_threads, init, launch, resolve_device
@@ -76,18 +76,6 @@ __all__ = [
 ]
 
 METHODS = ("bicgstab", "gmres", "cg", "cr")
-
-
-class ConvergenceError(RuntimeError, PntwrksError):
-    """An iterative solve ended with a true relative residual far above the tolerance.
-
-    Attributes:
-        info: the :class:`SolveInfo` of the failed solve (iterations, residuals, method).
-    """
-
-    def __init__(self, message: str, info: SolveInfo | None = None):
-        super().__init__(message)
-        self.info = info
 
 
 @dataclass

@@ -1,0 +1,240 @@
+"""Domain decomposition (pntwrks_warp.decomposition): slabs own every point once, halos hold every
+stencil neighbour, and decomposed runs on 1, 2 and 4 ranks (threads on the CPU) equal the
+single-domain Simulation to round-off, with the same output layout; tracers migrate between
+slabs and still equal the single-domain run.
+
+Reference: the single-domain run itself (the decomposition changes only the order in which
+stencil terms are summed, so the results differ by float64 rounding, not by discretisation)."""
+
+import numpy as np
+import pytest
+
+from pntwrks_warp.decomposition import (
+    DecomposedModel,
+    DecomposedSimulation,
+    DecomposedTracers,
+    decompose,
+)
+from pntwrks_warp.errors import InvalidSceneError
+from pntwrks_warp.scene import parse_scene
+from pntwrks_warp.simulation import Simulation, build_particles
+from pntwrks_warp.writers import list_frames, read_frame
+
+BASE = """
+[scene]
+name = "decomposition"
+model = "{model}"
+dim = 2
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0]
+hi = [{L}, 1.0]
+periodic = [{per}, {per}]
+[particles]
+spacing = 0.03125
+method = "jittered"
+boundary = {bnd}
+[neighbors]
+support = 3.1
+[time]
+t_end = 0.05
+order = 2
+[output]
+frames = 2
+fields = ["u"]
+usd = false
+"""
+
+HEAT = BASE.format(model="heat", L=1.0, per="false", bnd="true") + """
+[physics]
+diffusivity = 0.1
+source = "x*y"
+[initial]
+u = "sin(pi*x)*sin(pi*y) + x"
+[[boundary]]
+tags = ["boundary"]
+type = "dirichlet"
+value = "x*t"
+"""
+
+# Dirichlet on one wall only (held by one slab), Neumann on the others: the Jacobi sweeps of
+# the boundary rows couple points across the cuts along the y walls.
+HEAT_NEUMANN = BASE.format(model="heat", L=1.0, per="false", bnd="true") + """
+[physics]
+diffusivity = 0.1
+[initial]
+u = "cos(pi*x) + y*y"
+[[boundary]]
+tags = ["xmin"]
+type = "dirichlet"
+value = 1.0
+[[boundary]]
+tags = ["xmax", "ymax", "ymin"]
+type = "neumann"
+value = 0.0
+"""
+
+# Fisher-KPP on a periodic 2 x 1 strip, the pulse next to the periodic seam at x = 0.
+FISHER = BASE.format(model="reaction_diffusion", L=2.0, per="true", bnd="false") + """
+[physics]
+kind = "fisher_kpp"
+diffusivity = 0.01
+rate = 2.0
+[initial]
+u = "exp(-30*((x-0.1)**2+(y-0.5)**2))"
+"""
+
+
+def _single(text, tmp_path):
+    sim = Simulation(parse_scene(text), out=tmp_path / "single", progress=False)
+    sim.run()
+    return sim
+
+
+def _decomposed(text, tmp_path, ranks):
+    sim = DecomposedSimulation(parse_scene(text), ranks=ranks, out=tmp_path / f"r{ranks}", progress=False)
+    sim.run()
+    return sim
+
+
+@pytest.mark.parametrize("text, ranks", [(HEAT, 3), (FISHER, 4)], ids=["box", "periodic"])
+def test_slabs_own_every_point_once_and_halos_hold_every_stencil_neighbour(text, ranks, tmp_path):
+    sc = parse_scene(text)
+    single = Simulation(sc, out=tmp_path, progress=False)
+    glob = build_particles(parse_scene(text), "cpu", "float64")
+    dec = decompose(glob.positions(), glob.domain, ranks, sc.neighbors.support * glob.spacing)
+    owned = np.concatenate(dec.owned)
+    assert np.array_equal(np.sort(owned), np.arange(glob.n))  # each point owned exactly once
+    sizes = [len(o) for o in dec.owned]
+    assert max(sizes) - min(sizes) <= 1  # equal counts
+    off, idx = single.model.neighbors.to_numpy(original=True)
+    model = DecomposedModel(parse_scene(text), glob, ranks)
+    for r in model.ranks:
+        assert not np.intersect1d(dec.owned[r.q], dec.halo[r.q]).size
+        local = set(dec.local(r.q).tolist())
+        loff, lidx = r.model.neighbors.to_numpy(original=True)
+        for k, g in enumerate(dec.owned[r.q]):
+            want = set(idx[off[g]:off[g + 1]].tolist())
+            assert want <= local  # the halo holds every stencil neighbour
+            assert set(r.gidx[lidx[loff[k]:loff[k + 1]]].tolist()) == want  # and the stencil is the same
+    if sc.domain.periodic[0]:  # the first and last slabs meet through the periodic seam
+        assert np.isin(dec.owned[ranks - 1], dec.halo[0]).any()
+    model.close()
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 4])
+def test_heat_dirichlet_matches_single_domain(ranks, tmp_path):
+    ref = _single(HEAT, tmp_path)
+    sim = _decomposed(HEAT, tmp_path, ranks)
+    assert sim.steps_per_frame == ref.steps_per_frame and sim.dt == ref.dt
+    u0, u = ref.model.output(["u"])["u"], sim.model.output(["u"])["u"]
+    init = read_frame(tmp_path / "single" / "run.h5", 0).fields["u"]
+    assert np.abs(u0 - init).max() > 1e-2  # the run changed the field: the comparison can fail
+    err = np.abs(u - u0).max() / np.abs(u0).max()
+    assert err < 1e-13, err  # measured 0 (1 rank), 1.5e-16 (2 and 4 ranks)
+
+
+@pytest.mark.parametrize("text, ranks", [(FISHER, 2), (HEAT_NEUMANN, 2), (HEAT_NEUMANN, 4)],
+                         ids=["fisher-periodic-2", "neumann-2", "neumann-4"])
+def test_periodic_and_neumann_runs_match_single_domain(text, ranks, tmp_path):
+    ref = _single(text, tmp_path)
+    sim = _decomposed(text, tmp_path, ranks)
+    assert sim.steps_per_frame == ref.steps_per_frame
+    # dt limits: each rank's own power iteration; the global minimum is within a few % of the
+    # single-domain estimate (measured 0.2-0.5 %)
+    assert abs(sim.dt_limit / ref.dt_limit - 1) < 0.05
+    u0, u = ref.model.output(["u"])["u"], sim.model.output(["u"])["u"]
+    init = read_frame(tmp_path / "single" / "run.h5", 0).fields["u"]
+    assert np.abs(u0 - init).max() > 1e-2  # measured 0.18 (Fisher): the comparison can fail
+    err = np.abs(u - u0).max() / np.abs(u0).max()
+    assert err < 1e-13, err  # measured: Fisher 0, Neumann 2.8e-16 (2 ranks), 5.6e-16 (4 ranks)
+
+
+def test_hdf5_output_has_the_single_domain_layout(tmp_path):
+    ref = _single(HEAT, tmp_path)
+    sim = _decomposed(HEAT, tmp_path, 2)
+    a, b = tmp_path / "single" / "run.h5", tmp_path / "r2" / "run.h5"
+    assert list_frames(a) == list_frames(b)
+    for k in range(len(list_frames(a))):
+        fa, fb = read_frame(a, k), read_frame(b, k)
+        assert np.array_equal(fa.positions, fb.positions)
+        assert sorted(fa.fields) == sorted(fb.fields)
+        for name in fa.fields:
+            assert fa.fields[name].shape == fb.fields[name].shape and fa.fields[name].dtype == fb.fields[name].dtype
+            np.testing.assert_allclose(fb.fields[name], fa.fields[name], rtol=0, atol=1e-14)
+    assert read_frame(b).metadata["ranks"] == 2
+    for name in ("summary.json", "run.xdmf"):
+        assert (tmp_path / "r2" / name).exists()
+    assert sim.frame_index == ref.frame_index
+
+
+@pytest.mark.parametrize("model, physics, why", [
+    ("cahn_hilliard", "", "global reduction"),
+    ("allen_cahn", '[physics]\nconservation = "lagrange"', "global reduction"),
+    ("level_set", '[physics]\nform = "conservative"', "global reduction"),
+    ("poisson", "", "global linear system"),
+])
+def test_models_with_global_reductions_are_refused(model, physics, why, tmp_path):
+    text = BASE.format(model=model, L=1.0, per="true", bnd="false").replace('fields = ["u"]', "fields = []") + physics
+    with pytest.raises(InvalidSceneError, match=f"{model}.*{why}"):
+        DecomposedSimulation(parse_scene(text), ranks=2, out=tmp_path, progress=False)
+
+
+def test_staged_copies_through_receive_buffers_match(tmp_path):
+    # staged=True sends halo values through a buffer on the holder's device, the path two devices
+    # take (there a peer copy); 3 ranks on two device entries (both the CPU here)
+    ref = _single(HEAT_NEUMANN, tmp_path)
+    sc = parse_scene(HEAT_NEUMANN)
+    model = DecomposedModel(sc, build_particles(sc, "cpu", "float64"), 3, ["cpu", "cpu"], staged=True)
+    assert any(recv is not None for r in model.ranks for _, recv, _ in r.recvs)
+    for _ in range(2 * ref.steps_per_frame):
+        model.step(ref.dt)
+    u0, u = ref.model.output(["u"])["u"], model.output(["u"])["u"]
+    assert abs(model.t - ref.model.t) < 1e-15
+    err = np.abs(u - u0).max() / np.abs(u0).max()
+    assert err < 1e-13, err  # measured 5.6e-16
+    model.close()
+
+
+TRACERS = """
+[scene]
+name = "decomposed vortex"
+dim = 2
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0]
+hi = [1.0, 1.0]
+[particles]
+spacing = 0.025
+[[phases]]
+center = [0.5, 0.75]
+radius = 0.15
+[motion]
+velocity = "single_vortex"
+period = 2.0
+[time]
+t_end = 1.0
+cfl = 0.5
+[output]
+frames = 4
+fields = ["phase", "color", "displacement"]
+color_by = "color"
+usd = false
+"""
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_tracers_migrate_between_slabs_and_match_single_domain(ranks, tmp_path):
+    ref = _single(TRACERS, tmp_path)
+    sim = _decomposed(TRACERS, tmp_path, ranks)
+    assert isinstance(sim.model, DecomposedTracers) and sim.dt == ref.dt
+    first = sim.model._owners(read_frame(tmp_path / f"r{ranks}" / "run.h5", 0).positions)
+    moved = int((first != sim.model.owner).sum())
+    assert moved > 50 and sim.model.migrations >= 1  # measured: particles change slab at every frame
+    a, b = tmp_path / "single" / "run.h5", tmp_path / f"r{ranks}" / "run.h5"
+    assert list_frames(a) == list_frames(b)
+    for k in range(len(list_frames(a))):
+        fa, fb = read_frame(a, k), read_frame(b, k)
+        assert sorted(fa.fields) == sorted(fb.fields)
+        assert np.abs(fa.positions - fb.positions).max() < 1e-14  # measured 0
+        assert np.abs(fa.fields["color"] - fb.fields["color"]).max() < 1e-12  # measured 0
