@@ -164,3 +164,13 @@ def test_diagnostics_report_mass_and_change(tmp_path):
     last = json.loads(lines[-1])
     assert last["mass_u"] < json.loads(lines[0])["mass_u"]  # heat leaves through the cold walls
     assert last["max_change_u"] > 0 and last["dt"] == pytest.approx(sim.dt)
+
+
+def test_unstable_operator_is_named_as_the_likely_cause(tmp_path):
+    # Plain least squares (unit weights) gives a Laplacian with eigenvalues of positive real part on
+    # jittered points: measured (benchmarks/bench_models.py) heat at h = 1/128 blows up within the
+    # measured |lambda|max limit (here at step 47); the error must point at the operator.
+    sc = scene(DIRICHLET0, h=1 / 128, t_end=0.1)
+    sc.operator.method = "ls"
+    with pytest.raises(NonFiniteError, match=r"within the linear stability limit.*operator.method = 'ls'.*use gfdm"):
+        run(sc, tmp_path)

@@ -303,7 +303,13 @@ class FieldModel:
             cause = f"dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what})"
         else:
             cause = (f"dt = {dt:.4g} s is within the linear stability limit {limit:.4g} s, so a nonlinear term or "
-                     "an initial/boundary value outside the model's range grew; try time.safety < 1 or check them")
+                     "an initial/boundary value outside the model's range grew, or the operator has growing modes "
+                     "that no dt damps")
+            if self.scene.operator.method in ("ls", "sph"):
+                cause += (f" (operator.method = {self.scene.operator.method!r} gives Laplacians with eigenvalues of "
+                          "positive real part on irregular points: use gfdm, wls or mls)")
+            else:
+                cause += "; try time.safety < 1 or check them"
         raise NonFiniteError(
             f"{self.name}: field {', '.join(map(repr, worst or self.fields))} became NaN, infinite or larger than "
             f"the blow-up limit {self.blowup_limit:.3g} at step {bad} (t = {bad * dt:.6g} s); likely cause: {cause}")
