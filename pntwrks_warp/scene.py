@@ -262,7 +262,7 @@ def load_scene(path_or_name: str | Path | None = None) -> Scene:
     """Load a scene file, or a built-in scene by name (default: :data:`DEFAULT_SCENE`)."""
     key = DEFAULT_SCENE if path_or_name is None else str(path_or_name)
     path = Path(key)
-    if not path.exists():
+    if not path.is_file():  # a folder of that name (e.g. an output dir) must not hide a built-in
         builtins = builtin_scenes()
         if key in builtins:
             path = builtins[key]
