@@ -1,4 +1,4 @@
-"""Kernels shared by the field models on points: boundary rows, finite-value watch, reductions.
+"""Kernels shared by the field models on points: boundary rows, finite-value watch, axpy.
 
 Boundary conditions are imposed on the boundary points' values: the Robin row
 ``a u_i + b du/dn_i = g_i`` with ``du/dn_i = sum_k wn_k (u_k - u_i)`` (``wn_k = n_i . grad
@@ -99,20 +99,12 @@ def watch_finite(start: int, y: wp.array(dtype=Any), limit: Any, step: int, firs
         wp.atomic_min(first_bad, 0, step)
 
 
-@wp.kernel
-def weighted_sum(start: int, u: wp.array(dtype=Any), w: wp.array(dtype=Any), out: wp.array(dtype=wp.float64)):
-    """out[0] += sum_i w_i u_i (float64 accumulation: the mass of a field)."""
-    i = wp.tid() + start
-    wp.atomic_add(out, 0, wp.float64(w[i] * u[i]))
-
-
 for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
     _a, _w = wp.array(dtype=_s), wp.array2d(dtype=_s)
     _i = wp.array(dtype=int)
     wp.overload(robin_values, [int, _i, _a, _a, _a, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a, _a])
     wp.overload(normal_weight_sums, [int, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a])
     wp.overload(watch_finite, [int, _a, _s, int, _i])
-    wp.overload(weighted_sum, [int, _a, _a, wp.array(dtype=wp.float64)])
 overload_float(scatter_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)])
 overload_float(zero_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s)])
 

@@ -101,7 +101,7 @@ class BoundarySet:
         dev, s = p.device, p.dtype
         g = dict(field=field, rows=wp.array(rows.astype(np.int32), dtype=int, device=dev), n=len(rows), expr=expr,
                  a=wp.full(len(rows), s(a), dtype=s, device=dev), b=wp.full(len(rows), s(b), dtype=s, device=dev),
-                 neumann=b != 0, rng=rng)
+                 neumann=b != 0)
         g["points"] = p.x.numpy()[rows].astype(np.float64)
         g["normals"] = p.normals.numpy()[rows].astype(np.float64) if p.normals is not None else np.zeros((len(rows), 3))
         d = self.domain_center

@@ -193,19 +193,14 @@ class FieldModel:
 
     def apply(self, f: wp.array, comp: int, out: wp.array) -> wp.array:
         """``out = D_comp f`` with the model's operator (difference form for derivatives)."""
-        nl, op = self.neighbors, self.op
-        launch(KS.apply_scalar, self.n, [nl.offsets, nl.indices, op.W, op.Ws, op.columns[comp], int(comp != KS.VALUE),
-                                          f, out], self.particles.device)
-        return out
+        return self.op.apply(f, comp, out=out)
 
     def laplacian(self, f, out):
-        return self.apply(f, KS.LAPLACIAN, out)
+        return self.op.apply(f, KS.LAPLACIAN, out=out)
 
     def gradient(self, f, out):
         """``out`` (vec3 array) = grad f."""
-        nl, op, p = self.neighbors, self.op, self.particles
-        launch(KS.apply_gradient, self.n, [nl.offsets, nl.indices, op.W, op.columns[KS.GRAD_X], p.dim, f, out], p.device)
-        return out
+        return self.op.gradient(f, out=out)
 
     def expression_field(self, source, where: str, t: float = 0.0):
         """A number or expression of (x, y, z, r, t) as a field array (internal order); constant

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Optional, Union
 
 import numpy as np
-import warp as wp
 
 from .. import linear
 from ..config import spec

@@ -183,14 +183,15 @@ class Operator:
             return f
         raise InvalidInputError("fields are wp.arrays in the particle set's internal order")
 
-    def apply(self, f: wp.array, comp: int) -> wp.array:
-        """One component (``kernels.stencil.VALUE``, ``GRAD_X``, ``LAPLACIAN``, ``D_XY`` ...) of D f."""
+    def apply(self, f: wp.array, comp: int, out: wp.array | None = None) -> wp.array:
+        """One component (``kernels.stencil.VALUE``, ``GRAD_X``, ``LAPLACIAN``, ``D_XY`` ...) of D f,
+        into ``out`` when given (time steppers reuse their buffers)."""
         f = self._scalar_field(f)
         p, nl = self.particles, self.neighbors
-        out = wp.empty(p.n, dtype=p.dtype, device=p.device)
+        col = self._col(comp, COMPONENT_NAMES[comp])
+        out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
         launch(KS.apply_scalar, p.n,
-               [nl.offsets, nl.indices, self.W, self.Ws, self._col(comp, COMPONENT_NAMES[comp]), int(comp != KS.VALUE),
-                f, out], p.device)
+               [nl.offsets, nl.indices, self.W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
         return out
 
     def value(self, f):
@@ -199,12 +200,12 @@ class Operator:
     def laplacian(self, f):
         return self.apply(f, KS.LAPLACIAN)
 
-    def gradient(self, f: wp.array) -> wp.array:
-        """Gradient of a scalar field, ``wp.array(vec3, N)`` (z = 0 in 2D)."""
+    def gradient(self, f: wp.array, out: wp.array | None = None) -> wp.array:
+        """Gradient of a scalar field, ``wp.array(vec3, N)`` (z = 0 in 2D), into ``out`` when given."""
         f = self._scalar_field(f)
         p, nl = self.particles, self.neighbors
         col = self._col(KS.GRAD_X, "gradient")
-        out = wp.zeros(p.n, dtype=p.x.dtype, device=p.device)
+        out = wp.empty(p.n, dtype=p.x.dtype, device=p.device) if out is None else out  # every entry written
         launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, f, out], p.device)
         return out
 
