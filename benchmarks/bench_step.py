@@ -12,6 +12,9 @@ Kothe's 2D vortex, AB2) with a NeighborList of radius 2.4 x spacing and skin 0.3
     Advection.step with the list attached (advection, NaN check, skin test, rebuild when due);
     dt is chosen so a rebuild falls due about every ``--rebuild-every`` steps.
   Split: advection kernel alone, skin test (``max_displacement``) alone, full rebuild alone.
+  Sync-free: the same loop with ``step(dt, sync=False)`` (skin test on the device, rebuild under
+  ``wp.capture_if``, fixed buffers, ``check()`` every 10 steps), and on CUDA that step recorded
+  once by ``Advection.capture`` and replayed (conditional graph node for the rebuild).
   Host synchronisations per step are counted by wrapping ``wp.array.numpy`` (every host read of
   device data in these code paths goes through it) and ``wp.synchronize*``; kernel launches by
   wrapping ``wp.launch`` (a launch split over CPU threads counted once). Native operations
@@ -191,12 +194,53 @@ def moving(dim, n, dtype, device, repeat, rebuild_every, steps):
     res["counts_rebuild_step"] = pick(True)
     for k in ("advection", "skin_check", "rebuild"):
         res[k + "_ms"] = res[k]["median_s"] * 1e3
+    res.update(sync_free(adv, dt, steps, sync))
     nr, rb = res["counts_no_rebuild_step"], res["counts_rebuild_step"]
     print(f"moving {dim}D N={n} {dtype}: {res['step_ms_mean']:.3f} ms/step mean over {steps} steps "
           f"({res['rebuilds']} rebuilds); advection {res['advection_ms']:.3f}, skin check {res['skin_check_ms']:.3f}, "
           f"rebuild {res['rebuild_ms']:.3f} ms; host reads per step {nr and nr['host_reads']} "
           f"(rebuild step {rb and rb['host_reads']})", flush=True)
     return res
+
+
+def sync_free(adv, dt, steps, sync, check_every=10):
+    """Mean ms/step of ``steps`` sync-free steps (checks every ``check_every`` included), directly
+    and (CUDA) replayed from a captured graph; rebuild counts from the checks."""
+    out = {}
+    for mode in ("deferred", "graph"):
+        if mode == "graph" and not adv.particles.device.is_cuda:
+            continue
+        try:
+            adv.check()
+            rebuilds0 = adv.rebuilds
+            graph = adv.capture(dt) if mode == "graph" else None
+            adv.check()
+            rebuilds0 = adv.rebuilds
+            with counting() as c:
+                sync()
+                t0 = time.perf_counter()
+                for k in range(steps):
+                    if graph is not None:
+                        graph.run(1)
+                    else:
+                        adv.step(dt, sync=False)
+                    if (k + 1) % check_every == 0:
+                        adv.check()
+                adv.check()
+                sync()
+                t = time.perf_counter() - t0
+            out[mode] = {"step_ms_mean": t / steps * 1e3, "rebuilds": adv.rebuilds - rebuilds0, "steps": steps,
+                         "check_every": check_every, "host_reads_per_step": c["host_reads"] / steps,
+                         "launches_per_step": c["launches"] / steps,
+                         "captured": graph is not None and graph.graph is not None,
+                         "capture_error": graph.error if graph is not None else None}
+            print(f"  sync-free {mode}: {out[mode]['step_ms_mean']:.3f} ms/step mean ({out[mode]['rebuilds']} rebuilds, "
+                  f"{out[mode]['host_reads_per_step']:.2f} host reads/step)"
+                  + (f"; capture failed: {graph.error}" if graph is not None and graph.error else ""), flush=True)
+        except Exception as e:  # record and go on: the rest of the suite must still run
+            out[mode] = {"error": f"{type(e).__name__}: {e}"}
+            print(f"  sync-free {mode} failed: {out[mode]['error']}", flush=True)
+    return {"sync_free": out}
 
 
 def main():

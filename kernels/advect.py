@@ -59,7 +59,8 @@ overload_float(
 
 
 def make_advect_by_function(velocity, dtype):
-    """Kernel that advects with the ``@wp.func`` ``velocity(x, t)`` (one kernel per function)."""
+    """Kernel that advects with the ``@wp.func`` ``velocity(x, t)`` (one kernel per function),
+    evaluated at ``t = t0 + clock[0] dt``."""
     vec = wp.vec3d if dtype == wp.float64 else wp.vec3f
 
     @wp.kernel(module="unique")
@@ -67,7 +68,8 @@ def make_advect_by_function(velocity, dtype):
         start: int,
         x: wp.array(dtype=vec),
         v_prev: wp.array(dtype=vec),
-        t: dtype,
+        t0: dtype,
+        clock: wp.array(dtype=int),
         dt: dtype,
         scheme: int,
         first: int,
@@ -75,8 +77,10 @@ def make_advect_by_function(velocity, dtype):
         period: vec,
         flags: wp.array(dtype=int),
     ):
+        # t = t0 + n dt with n the step count on the device: a replayed CUDA graph sees the
+        # time advance although its arguments were recorded once.
         i = wp.tid() + start
-        vi = velocity(x[i], t)
+        vi = velocity(x[i], t0 + dtype(clock[0]) * dt)
         store_position(x, i, wrap_periodic(x[i] + dt * ab_step(vi, v_prev[i], scheme, first), lo, period), flags)
         v_prev[i] = vi
 

@@ -9,7 +9,7 @@ from typing import Any
 import warp as wp
 
 from .common import min_image, overload_float, wrap_periodic
-from .flags import FLAG_NEIGHBOR_OVERFLOW
+from .flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
 
 
 @wp.kernel
@@ -172,3 +172,59 @@ def cell_order(start: int, grid: wp.uint64, perm: wp.array(dtype=int)):
     """``perm[k]`` = index of the k-th point in hash-cell order."""
     k = wp.tid() + start
     perm[k] = wp.hash_grid_point_id(grid, k)
+
+
+# ---------------------------------------------------------------------------- sync-free updates
+@wp.kernel
+def skin_exceeded(
+    disp_sq: wp.array(dtype=Any),
+    limit_sq: Any,
+    rebuild: wp.array(dtype=int),
+    flags: wp.array(dtype=int),
+):
+    """One thread: ``rebuild[0] = max displacement^2 > limit^2``; a NaN/inf position (``disp_sq``
+    infinite) sets the flags word instead, for the host's next check, and skips the rebuild."""
+    d = disp_sq[0]
+    rebuild[0] = 0
+    if not wp.isfinite(d):
+        flags[0] = flags[0] | FLAG_NONFINITE
+    elif d > limit_sq:
+        rebuild[0] = 1
+
+
+overload_float(skin_exceeded, lambda s, v: [wp.array(dtype=s), s, wp.array(dtype=int), wp.array(dtype=int)])
+
+
+@wp.kernel
+def compact_rows_capped(
+    start: int,
+    cap: int,
+    padded: wp.array(dtype=int),
+    offsets: wp.array(dtype=int),
+    capacity: int,
+    indices: wp.array(dtype=int),
+):
+    """:func:`compact_rows` into an ``indices`` buffer of fixed ``capacity``, each row clipped to
+    its padded slot ``cap`` and to the capacity (``query_fill`` and :func:`capacity_check` flag
+    those overflows; no atomics here, so the CPU launch stays split over threads)."""
+    i = wp.tid() + start
+    dst = offsets[i]
+    n = wp.max(0, wp.min(offsets[i + 1] - dst, wp.min(cap, capacity - dst)))
+    src = i * cap
+    for k in range(n):
+        indices[dst + k] = padded[src + k]
+
+
+@wp.kernel
+def capacity_check(offsets: wp.array(dtype=int), n: int, capacity: int, flags: wp.array(dtype=int)):
+    """One thread: flag an overflow when the lists hold more pairs than ``indices`` has room for
+    (or the int32 total wrapped negative)."""
+    total = offsets[n]
+    if total > capacity or total < 0:
+        flags[0] = flags[0] | FLAG_NEIGHBOR_OVERFLOW
+
+
+@wp.kernel
+def tick(counter: wp.array(dtype=int)):
+    """One thread: ``counter[0] += 1`` (step and build counters kept on the device)."""
+    counter[0] = counter[0] + 1

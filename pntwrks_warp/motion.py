@@ -3,6 +3,10 @@
 The velocity is either a ``@wp.func`` ``(x, t) -> vec3`` (see :mod:`pntwrks_warp.kernels.advect`
 for built-in fields) or the name of a per-particle field of the set. After each step the
 neighbour list, if given, is rebuilt only when its Verlet skin says so.
+
+``step(dt, sync=False)`` does a step with no host read (the NaN flag and the skin test stay on
+the device until :meth:`Advection.check`), and :meth:`Advection.capture` records such a step as a
+CUDA graph (a conditional node holds the rebuild) that :class:`StepGraph` replays.
 """
 
 from __future__ import annotations
@@ -14,11 +18,12 @@ import warp as wp
 
 from .errors import InvalidInputError
 from .kernels import advect as KA
+from .kernels import neighbors as KN
 from .neighbors import NeighborList
 from .particles import ParticleSet
 from .runtime import check_flags, launch, scalar
 
-__all__ = ["Advection", "SCHEMES", "velocity_function"]
+__all__ = ["Advection", "SCHEMES", "StepGraph", "velocity_function"]
 
 SCHEMES = {"euler": KA.SCHEME_EULER, "ab2": KA.SCHEME_AB2}
 _HISTORY = "_velocity_prev"
@@ -98,6 +103,7 @@ class Advection:
             particles.add_field(_HISTORY, wp.zeros(particles.n, dtype=particles.x.dtype, device=particles.device))
         # Set on the device when a position turns NaN/inf; read at :meth:`check` and each rebuild test.
         self.flags = wp.zeros(1, dtype=wp.int32, device=particles.device)
+        self._clock = wp.zeros(1, dtype=wp.int32, device=particles.device)  # steps since _t0, on the device
         dom = particles.domain
         v3 = particles.x.dtype
         self._lo = v3(*dom.lo3())
@@ -118,19 +124,40 @@ class Advection:
         self.t = float(t)
         self._last_dt = dt
         self._t0, self._n = self.t, 0
+        self._clock.zero_()
         self.steps = int(steps)
 
     def check(self) -> None:
-        """Raise :class:`NonFiniteError` if a position turned NaN/inf (one host sync)."""
+        """Raise :class:`NonFiniteError` if a position turned NaN/inf (one host sync); after
+        sync-free steps also the neighbour list's check, which counts their rebuilds."""
         check_flags(self.flags, f"advection up to step {self.steps} (t = {self.t:g} s)")
+        if self.neighbors is not None:
+            self.rebuilds += self.neighbors.check()
 
-    def step(self, dt: float) -> bool:
-        """Advance by ``dt`` [s]; returns True if the neighbour list was rebuilt."""
+    def step(self, dt: float, sync: bool = True) -> bool | None:
+        """Advance by ``dt`` [s]; returns True if the neighbour list was rebuilt.
+
+        ``sync=False``: no host read in the step (NaN and list overflow are found at
+        :meth:`check`, which also counts the rebuilds); returns None.
+        """
         dt = float(dt)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
-        p = self.particles
+        if self._n is None or dt != self._last_dt:
+            self._t0, self._n = self.t, 0
+            self._clock.zero_()
         first = int(self._last_dt is None or dt != self._last_dt or self.scheme == "euler")
+        self._launch(dt, first, sync)
+        self._advance(dt, 1)
+        if self.neighbors is None or not sync:
+            return None if self.neighbors is not None else False
+        rebuilt = self.neighbors.update()
+        self.rebuilds += int(rebuilt)
+        return rebuilt
+
+    def _launch(self, dt: float, first: int, sync: bool) -> None:
+        """The device work of one step (what a graph records)."""
+        p = self.particles
         s = p.dtype
         hist = p.fields[_HISTORY]
         if self._kernel is None:
@@ -139,17 +166,66 @@ class Advection:
                     self._lo, self._period, self.flags], p.device)
         else:
             launch(self._kernel, p.n,
-                   [p.x, hist, scalar(s, self.t), scalar(s, dt), SCHEMES[self.scheme], first,
+                   [p.x, hist, scalar(s, self._t0), self._clock, scalar(s, dt), SCHEMES[self.scheme], first,
                     self._lo, self._period, self.flags], p.device)
-        if self._n is None or dt != self._last_dt:
-            self._t0, self._n = self.t, 0
-        self._last_dt = dt
-        self._n += 1
-        self.t = self._t0 + self._n * dt  # no drift from summing dt thousands of times
-        self.steps += 1
+        wp.launch(KN.tick, dim=1, inputs=[self._clock], device=p.device)
         if self.neighbors is None:
-            return False
-        self.check()
-        rebuilt = self.neighbors.update()
-        self.rebuilds += int(rebuilt)
-        return rebuilt
+            return
+        if sync:
+            self.check()
+        else:
+            self.neighbors.update(sync=False)
+
+    def _advance(self, dt: float, k: int) -> None:
+        self._last_dt = dt
+        self._n += k
+        self.t = self._t0 + self._n * dt  # no drift from summing dt thousands of times
+        self.steps += k
+
+    def capture(self, dt: float) -> "StepGraph":
+        """Record one sync-free step of size ``dt`` for replay (see :class:`StepGraph`).
+
+        Takes one ordinary sync-free step first when ``dt`` is new (AB2's Euler start, buffer
+        sizing, kernel loading must not be recorded). A host rebuild of the list afterwards (a
+        changed particle count, an explicit ``build``) invalidates the graph.
+        """
+        dt = float(dt)
+        if self._last_dt != dt or (self.neighbors is not None and self.neighbors._dev is None):
+            self.step(dt, sync=False)
+        return StepGraph(self, dt)
+
+
+class StepGraph:
+    """Sync-free advection steps of one ``dt``, replayed as a CUDA graph (on the CPU, or where
+    capture fails, the same launches run one by one: one code path, identical results).
+
+    Attributes:
+        graph: the ``wp.Graph``, or None where the launches run directly.
+        error: why capture failed (str), or None.
+    """
+
+    def __init__(self, advection: Advection, dt: float):
+        self.advection = advection
+        self.dt = float(dt)
+        self.graph = None
+        self.error = None
+        dev = advection.particles.device
+        if dev.is_cuda:
+            try:
+                with wp.ScopedCapture(device=dev) as cap:
+                    advection._launch(self.dt, 0, sync=False)
+                self.graph = cap.graph
+            except Exception as e:  # e.g. a driver without conditional graph nodes (CUDA < 12.4)
+                self.error = f"{type(e).__name__}: {e}"
+
+    def run(self, steps: int = 1) -> None:
+        """Advance ``steps`` steps; call ``advection.check()`` at output frames."""
+        adv = self.advection
+        if adv._last_dt != self.dt:
+            raise InvalidInputError(f"this graph steps dt = {self.dt:g}; the advection last stepped {adv._last_dt}")
+        for _ in range(int(steps)):
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            else:
+                adv._launch(self.dt, 0, sync=False)
+        adv._advance(self.dt, int(steps))

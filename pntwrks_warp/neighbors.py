@@ -12,6 +12,14 @@ periodic image; distances are then taken with the minimum-image convention.
 Moving points: lists hold every pair within ``radius + skin`` and are rebuilt by :meth:`update`
 only once some point moved more than ``skin / 2`` since the last build (Verlet skin), so
 consumers filter pairs by the true radius.
+
+Sync-free updates (``update(sync=False)``, for CUDA graphs of whole steps): the skin test runs on
+the device and sets a flag that ``wp.capture_if`` turns into a rebuild (a conditional graph node
+on CUDA). That rebuild writes into buffers sized once (row slots and a total capacity of
+``capacity_margin`` x the pairs of the last host build), reorders the particles in place, and
+counts itself on the device, so no step reads anything back. Overflows and NaN positions set bits
+of ``flags``; :meth:`check` (once per output frame, say) raises on them and brings the host's
+counters up to date.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from .errors import (
     TooFewNeighborsError,
 )
 from .kernels import neighbors as K
+from .kernels.flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
 from .particles import ParticleSet
 from .runtime import launch, scalar
 
@@ -61,6 +70,8 @@ class NeighborList:
             particle, else :class:`TooFewNeighborsError` (0 disables the check).
         include_self: list ``i`` in its own row.
         reorder: sort particles by hash cell at each build (memory coherence).
+        capacity_margin: sync-free updates keep row slots and a total capacity of this many
+            times the largest row and the pairs of the last host build (>= 1).
 
     Attributes:
         offsets: ``wp.array(int32, N + 1)``; indices: ``wp.array(int32, nnz)``;
@@ -77,6 +88,7 @@ class NeighborList:
         include_self: bool = False,
         reorder: bool = True,
         build: bool = True,
+        capacity_margin: float = 1.5,
     ):
         if not (isinstance(particles, ParticleSet)):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
@@ -85,6 +97,8 @@ class NeighborList:
             raise InvalidInputError(f"radius must be a finite number > 0, got {radius}")
         if not (math.isfinite(skin) and skin >= 0):
             raise InvalidInputError(f"skin must be a finite number >= 0, got {skin}")
+        if not (math.isfinite(float(capacity_margin)) and float(capacity_margin) >= 1.0):
+            raise InvalidInputError(f"capacity_margin must be a finite number >= 1, got {capacity_margin}")
         if int(min_neighbors) < 0:
             raise InvalidInputError(f"min_neighbors must be >= 0, got {min_neighbors}")
         self.particles = particles
@@ -101,7 +115,8 @@ class NeighborList:
         self._grid = None
         self._grid_dims = None
         self._x_build = None
-        self._nnz = 0
+        self.capacity_margin = float(capacity_margin)
+        self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._setup_geometry()
         if build:
@@ -164,7 +179,13 @@ class NeighborList:
 
     # ------------------------------------------------------------------ build
     def build(self) -> None:
-        """Rebuild the lists (and reorder the particles, if asked) from the current positions."""
+        """Rebuild the lists (and reorder the particles, if asked) from the current positions.
+
+        New arrays replace the old ones, so a CUDA graph captured before must be captured again.
+        """
+        if self._dev is not None:
+            self.check()  # flags of earlier sync-free updates, before the build clears them
+            self._dev = None
         p = self.particles
         n = p.n
         self._build_grid()
@@ -195,10 +216,13 @@ class NeighborList:
         self.flags.zero_()
         cap = self._cap or self._estimate_cap()
         if m * cap <= min(_padded_budget(), _INT32_MAX):
+            # Point queries keep their own buffer: the lists' one is reserved by sync-free updates.
+            buf = "_padded" if self_query else "_padded_query"
             for attempt in range(2):
-                if self._padded is None or self._padded.shape[0] < m * cap:
-                    self._padded = wp.empty(m * cap, dtype=wp.int32, device=dev)
-                launch(K.query_fill, m, [*common, 0, cap, offsets, counts, self._padded, self.flags], dev)
+                if getattr(self, buf, None) is None or getattr(self, buf).shape[0] < m * cap:
+                    setattr(self, buf, wp.empty(m * cap, dtype=wp.int32, device=dev))
+                padded = getattr(self, buf)
+                launch(K.query_fill, m, [*common, 0, cap, offsets, counts, padded, self.flags], dev)
                 if not self.flags.numpy()[0]:
                     break
                 # Overflow: the kernel counted every neighbour, so the retry cannot overflow.
@@ -212,7 +236,7 @@ class NeighborList:
             wp.utils.array_scan(counts, offsets[1:], inclusive=True)
             nnz = self._total(offsets, m)
             indices = wp.empty(nnz, dtype=wp.int32, device=dev)
-            launch(K.compact_rows, m, [cap, self._padded, offsets, indices], dev)
+            launch(K.compact_rows, m, [cap, padded, offsets, indices], dev)
             return offsets, indices, counts
         return self._query_two_pass(common, m, counts, offsets)
 
@@ -255,15 +279,21 @@ class NeighborList:
         launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, out], self.device)
         return math.sqrt(float(out.numpy()[0]))
 
-    def update(self) -> bool:
+    def update(self, sync: bool = True) -> bool | None:
         """Rebuild if some particle moved more than half the skin since the last build.
 
+        Args:
+            sync: False runs the skin test and the rebuild on the device with no host read
+                (capturable in a CUDA graph); errors then surface at :meth:`check`.
         Returns:
-            True if the lists were rebuilt.
+            True if the lists were rebuilt; None with ``sync=False`` (the host does not know).
         """
         if self._x_build is None or self._x_build.shape[0] != self.particles.n:
             self.build()
             return True
+        if not sync:
+            self._update_on_device()
+            return None
         if self.skin > 0:
             moved = self.max_displacement()
             if not math.isfinite(moved):
@@ -275,6 +305,101 @@ class NeighborList:
                 return False
         self.build()
         return True
+
+    def _reserve_device_updates(self):
+        """Size the buffers of sync-free rebuilds from the last host build (host reads, once)."""
+        if self._dev is not None and self._dev["n"] == self.particles.n:
+            return
+        p, dev = self.particles, self.device
+        nnz = self._total(self.offsets, p.n)
+        longest = int(self.counts.numpy().max()) if p.n else 0
+        cap = max(self._cap, int(math.ceil(self.capacity_margin * longest)) + 1)
+        capacity = int(math.ceil(self.capacity_margin * nnz)) + 64
+        if p.n * cap > min(_padded_budget(), _INT32_MAX) or capacity > _INT32_MAX:
+            raise NeighborOverflowError(
+                f"sync-free neighbour updates need {p.n} x {cap} padded entries and {capacity} pairs, past the "
+                "padded-buffer budget (PNTWRKS_PADDED_ENTRIES) or int32 indexing; use update(sync=True)"
+            )
+        if self._padded is None or self._padded.shape[0] < p.n * cap:
+            self._padded = wp.empty(p.n * cap, dtype=wp.int32, device=dev)
+        indices = wp.empty(capacity, dtype=wp.int32, device=dev)
+        wp.copy(indices, self.indices, count=nnz)
+        self.indices = indices
+        self._dev = {
+            "n": p.n, "cap": cap, "capacity": capacity, "nnz_host": nnz,
+            "disp": wp.zeros(1, dtype=self.dtype, device=dev),
+            "rebuild": wp.zeros(1, dtype=wp.int32, device=dev),
+            "order": wp.empty(p.n, dtype=wp.int32, device=dev),
+            "builds": wp.zeros(1, dtype=wp.int32, device=dev),
+        }
+        if self.reorder:
+            p.reserve_scratch()
+
+    def _update_on_device(self):
+        self._reserve_device_updates()
+        d, p = self._dev, self.particles
+        if self.skin == 0:
+            self._rebuild_on_device()
+            return
+        d["disp"].zero_()
+        launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, d["disp"]], self.device)
+        wp.launch(K.skin_exceeded, dim=1, inputs=[d["disp"], scalar(self.dtype, 0.25 * self.skin**2), d["rebuild"],
+                  self.flags], device=self.device)
+        wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
+
+    def _rebuild_on_device(self):
+        """:meth:`build` into the reserved buffers: fixed addresses, no allocation, no host read."""
+        d, p, dev = self._dev, self.particles, self.device
+        n = p.n
+        coords = [self._lo_wp, self._period_wp, self._scale_wp, self._q]
+        launch(K.grid_coordinates, n, [p.x, *coords], dev)
+        self._grid.build(self._q, self._w)
+        if self.reorder and n > 1:
+            launch(K.cell_order, n, [self._grid.id, d["order"]], dev)
+            p.reorder(d["order"], in_place=True)
+            launch(K.grid_coordinates, n, [p.x, *coords], dev)
+            self._grid.build(self._q, self._w)
+        r = self.list_radius
+        launch(K.query_fill, n,
+               [wp.uint64(self._grid.id), 1, int(not self.include_self), p.x, self._q, p.x,
+                scalar(self.dtype, r * r), scalar(self.dtype, r * (1.0 + _EPS)), self._period_wp,
+                0, d["cap"], self.offsets, self.counts, self._padded, self.flags], dev)
+        wp.utils.array_scan(self.counts, self.offsets[1:], inclusive=True)
+        launch(K.compact_rows_capped, n, [d["cap"], self._padded, self.offsets, d["capacity"], self.indices], dev)
+        wp.launch(K.capacity_check, dim=1, inputs=[self.offsets, n, d["capacity"], self.flags], device=dev)
+        wp.copy(self._x_build, p.x)
+        wp.launch(K.tick, dim=1, inputs=[d["builds"]], device=dev)
+
+    def check(self) -> int:
+        """After sync-free updates: raise on what the device flagged, bring ``n_builds`` and the
+        particles' ``perm`` up to date, and re-check ``min_neighbors`` if a rebuild happened.
+
+        Returns:
+            the number of sync-free rebuilds since the last check.
+        """
+        if self._dev is None:
+            return 0
+        word = int(self.flags.numpy()[0])
+        d = self._dev
+        builds = int(d["builds"].numpy()[0])
+        d["builds"].zero_()
+        self.n_builds += builds
+        self.particles.reordered_on_device(builds if self.reorder else 0)
+        if word & FLAG_NEIGHBOR_OVERFLOW:
+            raise NeighborOverflowError(
+                f"a sync-free neighbour rebuild overflowed its buffers ({d['cap']} entries per row, {d['capacity']} "
+                f"pairs in all, from capacity_margin = {self.capacity_margin:g} x the last host build's "
+                f"{d['nnz_host']} pairs): the lists, and anything computed from them since the last check, are "
+                "incomplete; use a larger capacity_margin or update(sync=True)"
+            )
+        if word & FLAG_NONFINITE:
+            raise NonFiniteError(
+                "particle positions became NaN or infinite since the last check (seen by the skin test; likely "
+                "cause: a time step beyond the stability limit, or a NaN velocity)"
+            )
+        if builds and self.min_neighbors > 0:
+            self._check_min_neighbors()
+        return builds
 
     # ------------------------------------------------------------------ queries and checks
     def query(self, points) -> tuple[wp.array, wp.array]:
@@ -288,6 +413,7 @@ class NeighborList:
         if self._x_build is None:
             raise NeighborError("the neighbour list has not been built yet")
         xq = self._as_vec3(points)
+        self.check()  # pending flags of sync-free updates first: the query clears the word
         # The grid holds positions of the last build; particles moved at most skin/2 since.
         offsets, indices, _ = self._query(
             xq, self._grid_coords(xq), self.radius, self_query=False, window=self.radius + 0.5 * self.skin
@@ -392,4 +518,7 @@ class NeighborList:
 
     @property
     def nnz(self) -> int:
-        return self.indices.shape[0]
+        """Number of stored pairs (after sync-free updates ``indices`` is a larger buffer: one host read)."""
+        if self._dev is None:
+            return self.indices.shape[0]
+        return self._total(self.offsets, self.particles.n)

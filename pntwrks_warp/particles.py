@@ -107,6 +107,7 @@ class ParticleSet:
         self.fields: dict[str, wp.array] = {}
         self.perm_wp = wp.array(np.arange(x.shape[0], dtype=np.int32), dtype=wp.int32, device=self.device)
         self._perm_np = None
+        self._scratch = {}
         self.n_reorders = 0
 
     # ------------------------------------------------------------------ construction
@@ -273,17 +274,50 @@ class ParticleSet:
         return np.flatnonzero(tags == self.tag_names[name])
 
     # ------------------------------------------------------------------ reordering
-    def reorder(self, order: wp.array) -> None:
-        """Permute every per-particle array so that new index k holds old index ``order[k]``."""
-        for name in self._core:
-            a = getattr(self, name)
-            if a is not None:
-                setattr(self, name, _gather(a, order))
-        for name, a in self.fields.items():
-            self.fields[name] = _gather(a, order)
-        self.perm_wp = _gather(self.perm_wp, order)
-        self._perm_np = None
-        self.n_reorders += 1
+    def reorder(self, order: wp.array, in_place: bool = False) -> None:
+        """Permute every per-particle array so that new index k holds old index ``order[k]``.
+
+        ``in_place`` gathers through persistent scratch buffers and copies back, so every array
+        keeps its address (a captured CUDA graph stays valid across reorders) and nothing is
+        allocated once :meth:`reserve_scratch` ran; it also skips the host-side bookkeeping, which
+        the caller does (``NeighborList.check``), so it needs no host sync.
+        """
+        if not in_place:
+            for name in self._core:
+                a = getattr(self, name)
+                if a is not None:
+                    setattr(self, name, _gather(a, order))
+            for name, a in self.fields.items():
+                self.fields[name] = _gather(a, order)
+            self.perm_wp = _gather(self.perm_wp, order)
+            self._perm_np = None
+            self.n_reorders += 1
+            return
+        for a in self._arrays():
+            tmp = self._scratch_for(a)
+            wp.copy(tmp, a[order])
+            wp.copy(a, tmp)
+
+    def _arrays(self) -> list:
+        core = [getattr(self, name) for name in self._core]
+        return [a for a in core if a is not None] + list(self.fields.values()) + [self.perm_wp]
+
+    def _scratch_for(self, a: wp.array) -> wp.array:
+        key = (a.dtype, a.shape)
+        if key not in self._scratch:
+            self._scratch[key] = wp.empty_like(a)
+        return self._scratch[key]
+
+    def reserve_scratch(self) -> None:
+        """Allocate the buffers of in-place reorders now (not inside a graph capture)."""
+        for a in self._arrays():
+            self._scratch_for(a)
+
+    def reordered_on_device(self, count: int) -> None:
+        """Record ``count`` in-place reorders done on the device (drops the cached ``perm``)."""
+        if count:
+            self._perm_np = None
+            self.n_reorders += int(count)
 
     @property
     def perm(self) -> np.ndarray:

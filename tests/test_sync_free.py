@@ -1,0 +1,118 @@
+"""Sync-free moving-particle steps (``step(dt, sync=False)``, ``Advection.capture``): the same
+positions and lists as host-synchronised steps, errors deferred to ``check()`` but never lost."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from pntwrks_warp.errors import InvalidInputError, NeighborOverflowError, NonFiniteError
+from pntwrks_warp.kernels.advect import deformation_3d, single_vortex
+from pntwrks_warp.motion import Advection
+from pntwrks_warp.neighbors import NeighborList
+from pntwrks_warp.particles import Domain, ParticleSet
+
+
+def moving(mode, device, dim=2, n=1500, steps=30, periodic=False):
+    rng = np.random.default_rng(4)
+    dom = Domain((0.0,) * dim, (1.0,) * dim, (periodic,) * dim)
+    ps = ParticleSet.from_numpy(rng.random((n, dim)), domain=dom, dtype="float64", device=device)
+    R = 2.4 * n ** (-1.0 / dim)
+    nl = NeighborList(ps, R, skin=0.3 * R)
+    adv = Advection(ps, single_vortex(2.0) if dim == 2 else deformation_3d(2.0), scheme="ab2", neighbors=nl)
+    dt = 0.03 * R  # |v| <= 1 (2D), 2 (3D): a rebuild every few steps
+    if mode == "sync":
+        for _ in range(steps):
+            adv.step(dt)
+    elif mode == "deferred":
+        for k in range(steps):
+            assert adv.step(dt, sync=False) is None
+            if k % 7 == 3:
+                adv.check()
+        adv.check()
+    else:  # one ordinary step, then the recorded one replayed (directly on the CPU)
+        adv.step(dt, sync=False)
+        graph = adv.capture(dt)  # dt unchanged: records without another step
+        assert adv.steps == 1
+        graph.run(steps - 1)
+        adv.check()
+    off, idx = nl.to_numpy()
+    return ps, nl, adv, off, idx
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sync_free_steps_match_synchronised_ones(dim, device):
+    ref = moving("sync", device, dim)
+    for mode in ("deferred", "graph"):
+        ps, nl, adv, off, idx = moving(mode, device, dim)
+        assert adv.rebuilds == ref[2].rebuilds >= 2 and nl.n_builds == ref[1].n_builds
+        assert adv.steps == ref[2].steps and adv.t == ref[2].t
+        np.testing.assert_array_equal(ps.positions(), ref[0].positions())  # same launches, same bits
+        np.testing.assert_array_equal(off, ref[3])
+        for i in range(0, ps.n, 37):  # rows as sets: same pairs (row order follows the cells)
+            assert set(idx[off[i]:off[i + 1]]) == set(ref[4][ref[3][i]:ref[3][i + 1]])
+        assert nl.nnz == ref[1].nnz and nl.indices.shape[0] > nl.nnz  # capacity buffer kept
+
+
+def test_lists_hold_every_pair_after_sync_free_rebuilds(device):
+    ps, nl, adv, off, idx = moving("deferred", device, periodic=True)
+    x = ps.positions()
+    d = x[None] - x[:, None]
+    d -= np.round(d)
+    ref = np.sqrt((d**2).sum(-1)) <= nl.radius * (1 - 1e-6)
+    np.fill_diagonal(ref, False)
+    got = np.zeros_like(ref)
+    got[np.repeat(np.arange(ps.n), np.diff(off)), idx] = True
+    assert adv.rebuilds >= 2 and not (ref & ~got).any()
+
+
+def test_overflow_is_raised_at_check(device):
+    # particles drawn towards the centre: the pair count grows past a capacity sized at margin 1
+    rng = np.random.default_rng(5)
+    pts = rng.random((1200, 2))
+    ps = ParticleSet.from_numpy(pts, dtype="float64", device=device)
+    v = np.zeros((1200, 3))
+    v[:, :2] = 0.5 - pts
+    ps.add_field("v", wp.array(v, dtype=wp.vec3d, device=device))
+    nl = NeighborList(ps, 0.07, skin=0.02, capacity_margin=1.0)
+    adv = Advection(ps, "v", scheme="euler", neighbors=nl)
+    for _ in range(40):
+        adv.step(0.01, sync=False)  # nothing raised inside the steps
+    with pytest.raises(NeighborOverflowError, match="capacity_margin"):
+        adv.check()
+
+
+@wp.func
+def nan_velocity(x: wp.vec3f, t: wp.float32):
+    return wp.vec3f(wp.sqrt(-1.0 - x[0]), 0.0, 0.0)
+
+
+def test_nan_is_raised_at_check(device):
+    ps = ParticleSet.from_numpy(np.random.default_rng(0).random((100, 2)), device=device)
+    nl = NeighborList(ps, 0.2, skin=0.05)
+    adv = Advection(ps, nan_velocity, scheme="euler", neighbors=nl)
+    adv.step(0.01, sync=False)
+    with pytest.raises(NonFiniteError, match="NaN"):
+        adv.check()
+
+
+def test_point_queries_and_host_builds_after_sync_free_steps(device):
+    ps, nl, adv, off, idx = moving("deferred", device, steps=10)
+    q_off, q_idx = nl.query(np.array([[0.5, 0.5]]))
+    x = ps.x.numpy()[:, :2]
+    inside = np.flatnonzero(np.linalg.norm(x - 0.5, axis=1) <= nl.radius * (1 - 1e-6))
+    assert set(inside) <= set(q_idx.numpy())
+    nl.build()  # a host build after sync-free ones: exact-size lists again
+    assert nl.indices.shape[0] == nl.nnz
+    adv.step(0.001, sync=False)  # and sync-free updates resume (buffers reserved again)
+    adv.check()
+
+
+def test_bad_capacity_margin_and_graph_dt(device):
+    ps = ParticleSet.from_numpy(np.random.default_rng(0).random((50, 2)), device=device)
+    with pytest.raises(InvalidInputError, match="capacity_margin"):
+        NeighborList(ps, 0.2, capacity_margin=0.5)
+    adv = Advection(ps, single_vortex(1.0), neighbors=NeighborList(ps, 0.2, skin=0.05))
+    graph = adv.capture(0.01)
+    adv.step(0.02)
+    with pytest.raises(InvalidInputError, match="dt"):
+        graph.run(1)
