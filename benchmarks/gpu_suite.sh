@@ -95,6 +95,11 @@ if (r := load("step")):
         print(f"moving {m['dim']}D N={m['n']:.1e}: {m['step_ms_mean']:.3f} mean ({m['rebuilds']} rebuilds/{m['steps']}); "
               f"advection {m['advection_ms']:.3f}, skin check {m['skin_check_ms']:.3f}, rebuild {m['rebuild_ms']:.3f}; "
               f"host reads/step {nr.get('host_reads')} (rebuild step {rb.get('host_reads')})")
+        for mode, v in m.get("sync_free", {}).items():
+            print(f"  sync-free {mode}: " + (v["error"] if "error" in v else
+                  f"{v['step_ms_mean']:.3f} ms/step mean ({v['rebuilds']} rebuilds/{v['steps']}, "
+                  f"{v['host_reads_per_step']:.2f} host reads/step, captured {v['captured']}"
+                  + (f", capture error {v['capture_error']}" if v.get("capture_error") else "") + ")"))
 if (r := load("scaling")):
     print("== scaling slopes (all N / N >= 1e5): " + ", ".join(
         f"{k} {v['all']:.2f}/{v['n_ge_1e5'] or float('nan'):.2f}" for k, v in r["slopes"].items()))
