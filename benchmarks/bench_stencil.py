@@ -14,6 +14,8 @@ read in the difference form):
 The ideal figure is what DRAM must deliver if every gathered value hits in cache; per-access
 counts every load. Achieved GB/s = bytes / median time; compared with the device-to-device
 copy bandwidth measured in the same run (``wp.copy`` of a large array, read + write counted).
+Also the same weights in the sliced-ELL layout (``operators.base.SlicedEll``, SELL-32, kernel
+``apply_scalar_sell``): bytes counted with its stored (padded) entries.
 On the CPU also scipy.sparse CSR matvec of the same matrix (diagonal -sum_k W_k added,
 ``nnz + N`` entries; one thread), with the same byte model.
 
@@ -39,6 +41,7 @@ from pntwrks_warp.kernels import stencil as KS
 
 from pntwrks_warp.geometry import Box, generate
 from pntwrks_warp.neighbors import NeighborList
+from pntwrks_warp.operators.base import SlicedEll
 from pntwrks_warp.operators.gfdm import OperatorGFDM
 from pntwrks_warp.particles import ParticleSet
 from pntwrks_warp.runtime import cpu_threads, init, launch
@@ -96,6 +99,20 @@ def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on):
         msg = (f"  {dtype}: apply {s * 1e3:8.3f} ms, {row['GB_per_s']['ideal']:7.1f} GB/s ideal "
                f"({row['fraction_of_copy']['ideal'] * 100:.0f} % of copy), {row['GB_per_s']['per_access']:7.1f} "
                f"GB/s per-access ({row['fraction_of_copy']['per_access'] * 100:.0f} %)")
+        ell = SlicedEll(nl.offsets, nl.indices, w64, wt, device)
+        out_ell = wp.empty_like(out)
+        te = timed(lambda: [ell.apply(f, out_ell) for _ in range(inner)], repeat=repeat,
+                   sync=lambda: wp.synchronize_device(device))
+        se = te["median_s"] / inner
+        me = {k: v - (4 + size) * nnz + (4 + size) * ell.stored - 4 * (n + 1) + 4 * (ell.slice_ptr.shape[0])
+              for k, v in byte_model(n, nnz, size).items()}
+        row["sell"] = {"apply_s": se, "timing": te, "stored": ell.stored, "padding": ell.padding, "bytes": me,
+                       "GB_per_s": {k: v / se / 1e9 for k, v in me.items()},
+                       "GB_per_s_useful": {k: v / se / 1e9 for k, v in model.items()},
+                       "fraction_of_copy": {k: v / se / 1e9 / copy_bw["GB_per_s"] for k, v in me.items()},
+                       "max_abs_diff_to_csr": float(np.abs(out_ell.numpy() - out.numpy()).max())}
+        msg += (f" | SELL-32 (padding x{ell.padding:.2f}) {se * 1e3:8.3f} ms, "
+                f"{row['sell']['fraction_of_copy']['ideal'] * 100:.0f} % of copy")
         if scipy_on:
             row["scipy"] = bench_scipy(nl, w64, f64, npf, out.numpy(), repeat)
             msg += (f" | scipy CSR {row['scipy']['s'] * 1e3:8.3f} ms, {row['scipy']['GB_per_s']['ideal']:6.1f} GB/s "

@@ -103,6 +103,39 @@ overload_float(
 )
 
 
+SLICE = wp.constant(32)  # rows per slice of the sliced-ELL layout: one warp
+
+
+@wp.kernel
+def apply_scalar_sell(
+    start: int,
+    slice_ptr: wp.array(dtype=int),
+    cols: wp.array(dtype=int),
+    vals: wp.array(dtype=Any),
+    f: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+):
+    """Difference-form apply over a sliced-ELL copy of the lists (SELL-32): slice ``s`` holds rows
+    ``32 s .. 32 s + 31`` padded to its longest row, entry ``k`` of row ``i`` at
+    ``slice_ptr[s] + 32 k + i % 32``. The 32 threads of a warp then read 32 consecutive indices
+    and weights per step (coalesced), where CSR rows make each thread read its own row. Padding
+    entries hold ``cols = i`` and weight 0, so they add nothing and need no branch."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    fi = f[i]
+    acc = fi * type(fi)(0.0)
+    for p in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+        acc += vals[p] * (f[cols[p]] - fi)
+    out[i] = acc
+
+
+overload_float(
+    apply_scalar_sell,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s),
+                  wp.array(dtype=s)],
+)
+
+
 @wp.kernel
 def apply_gradient(
     start: int,

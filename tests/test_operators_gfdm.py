@@ -132,3 +132,17 @@ def test_bad_options(device):
         OperatorGFDM(op.neighbors, "laplacian", order=1)
     with pytest.raises(InvalidInputError, match="weight"):
         OperatorGFDM(op.neighbors, weight="gaussian")
+
+
+@pytest.mark.parametrize("dim,dtype", [(2, "float64"), (3, "float32")])
+def test_sliced_ell_layout_gives_the_csr_result(dim, dtype, device):
+    from pntwrks_warp.operators.base import SlicedEll
+
+    h = 1.0 / 40 if dim == 2 else 1.0 / 12
+    ps, op, x = setup(dim, h, method="jittered", dtype=dtype, device=device)
+    f = field(ps, np.sin(3 * x[:, 0]) * x[:, 1] ** 2 + x[:, 2])
+    ell = SlicedEll(op.neighbors.offsets, op.neighbors.indices, op.W.numpy()[:, op.columns[4]],
+                    ps.dtype, device)
+    assert 1.0 <= ell.padding < 1.5 and ell.stored % 32 == 0
+    # same terms in the same order: the layouts agree to the last bit
+    np.testing.assert_array_equal(ell.apply(f).numpy(), op.laplacian(f).numpy())

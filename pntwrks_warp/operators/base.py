@@ -18,7 +18,7 @@ from ..kernels import stencil as KS
 from ..neighbors import NeighborList
 from ..runtime import launch
 
-__all__ = ["Operator", "KINDS", "components_for"]
+__all__ = ["Operator", "KINDS", "components_for", "SlicedEll"]
 
 # kind -> components, by dimension
 KINDS = {
@@ -249,3 +249,54 @@ def _to_float32(a: wp.array) -> wp.array:
     out = wp.empty(a.shape, dtype=wp.float32, device=a.device)
     launch(KS.narrow_rows, a.shape[0], [a, out], a.device)
     return out
+
+
+class SlicedEll:
+    """One stencil column of fixed points in the sliced-ELL layout (SELL-32) for
+    ``kernels.stencil.apply_scalar_sell``: coalesced index and weight loads on GPUs, at the cost
+    of padding each 32-row slice to its longest row (rows in hash-cell order have similar
+    lengths, so the padding stays small: ``padding`` = stored / real entries).
+
+    Args:
+        offsets, indices: CSR lists (NumPy or Warp, internal order).
+        weights: ``(nnz,)`` weights of one component, in the row order of the lists.
+        dtype: Warp scalar type of the stored weights; device: where to put them.
+    """
+
+    def __init__(self, offsets, indices, weights, dtype, device):
+        off = np.asarray(offsets.numpy() if isinstance(offsets, wp.array) else offsets, dtype=np.int64)
+        idx = np.asarray(indices.numpy() if isinstance(indices, wp.array) else indices, dtype=np.int64)
+        w = np.asarray(weights.numpy() if isinstance(weights, wp.array) else weights, dtype=np.float64)
+        n, c = off.size - 1, int(KS.SLICE)
+        nnz = int(off[-1])
+        if idx.shape[0] < nnz or w.shape[0] < nnz:
+            raise InvalidInputError(f"the lists hold {nnz} pairs; got {idx.shape[0]} indices and {w.shape[0]} weights")
+        lens = np.zeros(-(-n // c) * c, dtype=np.int64)
+        lens[:n] = np.diff(off)
+        width = lens.reshape(-1, c).max(axis=1)
+        ptr = np.zeros(width.size + 1, dtype=np.int64)
+        np.cumsum(c * width, out=ptr[1:])
+        total = int(ptr[-1])
+        if total >= 2**31:
+            raise InvalidInputError(f"sliced-ELL layout needs {total} entries, past int32 indexing")
+        # padding slots point at their own row with weight 0: f_i - f_i adds nothing
+        slot_slice = np.repeat(np.arange(width.size), c * width)
+        row_of_slot = slot_slice * c + (np.arange(total) - ptr[slot_slice]) % c
+        cols = np.where(row_of_slot < n, row_of_slot, 0)
+        vals = np.zeros(total)
+        rows = np.repeat(np.arange(n), np.diff(off))
+        k = np.arange(nnz) - off[rows]
+        pos = ptr[rows // c] + c * k + rows % c
+        cols[pos] = idx[:nnz]
+        vals[pos] = w[:nnz]
+        self.n, self.nnz, self.stored = n, nnz, total
+        self.padding = total / max(nnz, 1)
+        self.slice_ptr = wp.array(ptr.astype(np.int32), dtype=wp.int32, device=device)
+        self.cols = wp.array(cols.astype(np.int32), dtype=wp.int32, device=device)
+        self.vals = wp.array(vals, dtype=dtype, device=device)
+
+    def apply(self, f: wp.array, out: wp.array | None = None) -> wp.array:
+        """``out_i = sum_k w_ik (f_{j_k} - f_i)`` (difference form)."""
+        out = wp.empty_like(f) if out is None else out
+        launch(KS.apply_scalar_sell, self.n, [self.slice_ptr, self.cols, self.vals, f, out], f.device)
+        return out
