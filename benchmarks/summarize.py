@@ -192,8 +192,8 @@ def stencil_table(rec: dict, path: Path) -> str:
         f"; ×scipy = scipy CSR matvec time / ours; `{_rel(path)}`):",
         "",
         "| dim | N | dtype | neighbours | apply | GB/s ideal | GB/s per-access | of copy ideal | of copy per-access "
-        "| scipy CSR | ×scipy |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| SELL-32 apply (padding, of copy ideal) | scipy CSR | ×scipy |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rec.get("rows") or []:
         ours, sc = r.get("apply_s"), _get(r, "scipy", "s")
@@ -201,8 +201,25 @@ def stencil_table(rec: dict, path: Path) -> str:
         lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), str(r.get("dtype", DASH)),
                            _f(r.get("mean_neighbors"), ".1f"), _s(ours), _f(_get(r, "GB_per_s", "ideal"), ".1f"),
                            _f(_get(r, "GB_per_s", "per_access"), ".1f"), _f(_get(r, "fraction_of_copy", "ideal"), ".0%"),
-                           _f(_get(r, "fraction_of_copy", "per_access"), ".0%"), _s(sc), _f(ratio, ".2f")]))
+                           _f(_get(r, "fraction_of_copy", "per_access"), ".0%"), _sell(r.get("sell")), _s(sc),
+                           _f(ratio, ".2f")]))
     return "\n".join(lines)
+
+
+def _sell(e) -> str:
+    if not isinstance(e, dict):
+        return DASH
+    return f"{_s(e.get('apply_s'))} (×{_f(e.get('padding'), '.2f')}, {_f(_get(e, 'fraction_of_copy', 'ideal'), '.0%')})"
+
+
+def _sync_free(r, mode) -> str:
+    v = (r.get("sync_free") or {}).get(mode)
+    if not isinstance(v, dict):
+        return DASH
+    if "error" in v:
+        return "failed: " + v["error"][:60]
+    note = "" if mode != "graph" or v.get("captured") else ", not captured"
+    return f"{_ms(v.get('step_ms_mean'))} ({v.get('rebuilds', DASH)}{note})"
 
 
 def _counts(c) -> str:
@@ -233,14 +250,15 @@ def step_tables(rec: dict, path: Path) -> str:
             f"{rec.get('dtype', '')}; host reads / launches per step; `{_rel(path)}`):",
             "",
             "| dim | N | step (mean) | advection | skin check | rebuild | rebuilds / steps | plain step | "
-            "rebuild step |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "rebuild step | sync-free step (mean, rebuilds) | CUDA graph step (mean, rebuilds) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in moving:
             lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("step_ms_mean")),
                                _ms(r.get("advection_ms")), _ms(r.get("skin_check_ms")), _ms(r.get("rebuild_ms")),
                                f"{r.get('rebuilds', DASH)} / {r.get('steps', DASH)}",
-                               _counts(r.get("counts_no_rebuild_step")), _counts(r.get("counts_rebuild_step"))]))
+                               _counts(r.get("counts_no_rebuild_step")), _counts(r.get("counts_rebuild_step")),
+                               _sync_free(r, "deferred"), _sync_free(r, "graph")]))
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 
