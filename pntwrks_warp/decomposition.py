@@ -536,7 +536,7 @@ class DecomposedTracers:
             if state is not None:
                 fields, t, dt, steps, t0, n = state
                 m.load_state({k: v[idx] for k, v in fields.items()}, t, dt, steps)
-                m.advection._t0, m.advection._n = t0, n  # the same t = t0 + n dt as never split
+                m.advection.set_clock(t0, n)  # the same t = t0 + n dt as never split
             self.models.append(m)
 
     def _rank_scene(self):

@@ -127,6 +127,12 @@ class Advection:
         self._clock.zero_()
         self.steps = int(steps)
 
+    def set_clock(self, t0: float, n: int | None) -> None:
+        """Carry on a time count ``t = t0 + n dt`` (host and device) from another run, e.g. the
+        same particles split over ranks; ``n = None`` restarts the count at the next step."""
+        self._t0, self._n = float(t0), n
+        self._clock.assign(np.array([0 if n is None else int(n)], dtype=np.int32))
+
     def check(self) -> None:
         """Raise :class:`NonFiniteError` if a position turned NaN/inf (one host sync); after
         sync-free steps also the neighbour list's check, which counts their rebuilds."""

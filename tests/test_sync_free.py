@@ -33,6 +33,8 @@ def moving(mode, device, dim=2, n=1500, steps=30, periodic=False):
         adv.step(dt, sync=False)
         graph = adv.capture(dt)  # dt unchanged: records without another step
         assert adv.steps == 1
+        # on CUDA the step must really be recorded (needs conditional graph nodes, CUDA >= 12.4)
+        assert (graph.graph is not None) == ps.device.is_cuda, graph.error
         graph.run(steps - 1)
         adv.check()
     off, idx = nl.to_numpy()
