@@ -7,6 +7,9 @@ built once in float64, stored in the run's dtype, radius 2.5 h / 2.2 h), three w
     euler       preallocated: apply_scalar (u -> L u), then combine (u += dt beta L u in place);
     graph       (CUDA) the euler step captured once with wp.ScopedCapture and replayed.
   Split: the apply and the update kernel timed alone.
+    model       the product path: the built-in ``heat`` scene at this spacing (GFDM, Dirichlet
+                boundary, AB2, blow-up watch) stepped by ``Simulation.model.step``; the gap to
+                ``integrator`` is what boundary conditions and watching cost.
 (2) N moving particles (uniform random in the unit box, LeVeque's 3D deformation field or Rider &
 Kothe's 2D vortex, AB2) with a NeighborList of radius 2.4 x spacing and skin 0.3 R:
     Advection.step with the list attached (advection, NaN check, skin test, rebuild when due);
@@ -128,6 +131,7 @@ def heat(dim, n_target, dtype, device, repeat, steps):
     with counting() as c:
         integ.step(beta * dt)
     res["integrator_counts"] = c
+    res["model"] = heat_model(dim, h, dtype, device, repeat, steps)
     if wp.get_device(device).is_cuda:
         with wp.ScopedCapture(device=device) as cap:
             euler()
@@ -138,13 +142,71 @@ def heat(dim, n_target, dtype, device, repeat, steps):
     for k in ("apply", "update", "euler", "integrator", "graph"):
         if k in res:
             res[k + "_ms_per_step"] = res[k]["median_s"] / steps * 1e3
+    res["model_ms_per_step"] = res["model"].get("ms_per_step")
     msg = (f"heat {dim}D N={n} {dtype}: euler {res['euler_ms_per_step']:.3f} ms/step (apply "
            f"{res['apply_ms_per_step']:.3f} + update {res['update_ms_per_step']:.3f}), integrator AB2 "
            f"{res['integrator_ms_per_step']:.3f}")
     if "graph" in res:
         msg += f", graph {res['graph_ms_per_step']:.3f}"
+    if res["model_ms_per_step"] is not None:
+        msg += f", heat model {res['model_ms_per_step']:.3f}"
     print(msg + f"; launches/step {c['launches']} (AB2), host reads {c['host_reads']}", flush=True)
     return res
+
+
+HEAT_SCENE = """
+[scene]
+model = "heat"
+dim = {dim}
+dtype = "{dtype}"
+[domain]
+lo = {lo}
+hi = {hi}
+[particles]
+method = "jittered"
+spacing = {h}
+boundary = true
+[neighbors]
+support = {support}
+[physics]
+diffusivity = 1.0
+[initial]
+u = "sin(pi*x)*sin(pi*y)"
+[[boundary]]
+tags = ["boundary"]
+type = "dirichlet"
+value = 0.0
+[time]
+t_end = 1.0
+order = 2
+[output]
+frames = 1
+fields = ["u"]
+png = false
+"""
+
+
+def heat_model(dim, h, dtype, device, repeat, steps):
+    """ms/step of the heat model on the same kind of points (jittered, GFDM radius, Dirichlet
+    walls, AB2, blow-up watch), stepped as ``Simulation`` steps it; set-up excluded."""
+    from pntwrks_warp.scene import parse_scene
+    from pntwrks_warp.simulation import Simulation
+
+    scene = parse_scene(HEAT_SCENE.format(dim=dim, dtype=dtype, lo=[0.0] * dim, hi=[1.0] * dim, h=h,
+                                          support=GFDM_FACTORS[dim]))
+    scene.output.usd = scene.output.hdf5 = False
+    t0 = time.perf_counter()
+    sim = Simulation(scene, device=device, out="/tmp/bench_step_model", progress=False)
+    setup = time.perf_counter() - t0
+    m, dt = sim.model, sim.dt
+    sync = lambda: wp.synchronize_device(device)
+    m.step(dt)  # warm-up (compilation)
+    t = timed(lambda: [m.step(dt) for _ in range(steps)], repeat=repeat, sync=sync)
+    with counting() as c:
+        m.step(dt)
+    m.check()
+    return {"n": sim.particles.n, "setup_s": setup, "dt": dt, "dt_limit_reason": sim.dt_limit_reason,
+            "timing": t, "ms_per_step": t["median_s"] / steps * 1e3, "counts": c}
 
 
 # ---------------------------------------------------------------------------- (2) moving particles
