@@ -48,6 +48,12 @@ def one_size(dim, n, device, cuda):
     row = {"n": n, "dim": dim, "radius": R}
     row["neighbor_build"] = timed(nl.build, repeat=repeat, sync=sync)
     row["nnz"] = nl.nnz
+    # memory the lists keep: CSR offsets/indices/counts and the padded buffer reused by rebuilds
+    kept = [nl.offsets, nl.indices, nl.counts, nl._padded]
+    row["list_bytes"] = int(sum(a.capacity for a in kept if a is not None))
+    row["list_bytes_csr"] = int(sum(a.capacity for a in kept[:3]))
+    if cuda:
+        row["mempool_used_bytes"] = int(wp.get_mempool_used_mem_current(device))
     W = wp.full((nl.nnz, 1), 0.5, dtype=wp.float32, device=device)  # values do not change the memory traffic
     Ws = wp.zeros((n, 1), dtype=wp.float32, device=device)
     f = wp.array(rng.random(n).astype(np.float32), dtype=wp.float32, device=device)
@@ -64,7 +70,8 @@ def one_size(dim, n, device, cuda):
     row["sph_interaction"] = _per_call(t, inner)
     print(f"{dim}D N={n:>9d}: build {row['neighbor_build']['median_s'] * 1e3:9.3f} ms, apply "
           f"{row['stencil_apply']['median_s'] * 1e3:8.3f} ms, SPH {row['sph_interaction']['median_s'] * 1e3:8.3f} ms "
-          f"({nl.nnz / n:.1f} neighbours)", flush=True)
+          f"({nl.nnz / n:.1f} neighbours; lists keep {row['list_bytes'] / n:.0f} B/particle, "
+          f"{row['list_bytes_csr'] / n:.0f} of them CSR)", flush=True)
     return row
 
 
@@ -95,6 +102,8 @@ def main():
     ns = [r["n"] for r in rows]
     slopes = {p: {"all": slope(ns, [r[p]["median_s"] for r in rows]),
                   "n_ge_1e5": slope(ns, [r[p]["median_s"] for r in rows], 1e5)} for p in PARTS}
+    slopes["list_bytes"] = {"all": slope(ns, [r["list_bytes"] for r in rows]),
+                            "n_ge_1e5": slope(ns, [r["list_bytes"] for r in rows], 1e5)}
     for p, s in slopes.items():
         print(f"slope {p}: all N {s['all']:.3f}" + (f", N >= 1e5 {s['n_ge_1e5']:.3f}" if s["n_ge_1e5"] else ""))
     dev = args.device.replace(":", "")

@@ -266,7 +266,7 @@ def step_tables(rec: dict, path: Path) -> str:
 
 
 SCALING_NAMES = {"neighbor_build": "neighbour build", "stencil_apply": "stencil apply",
-                 "sph_interaction": "SPH interaction"}
+                 "sph_interaction": "SPH interaction", "list_bytes": "memory kept by the lists"}
 
 
 def scaling_table(rec: dict, path: Path) -> str:
@@ -285,8 +285,11 @@ def scaling_table(rec: dict, path: Path) -> str:
     ]
     for k, v in (rec.get("slopes") or {}).items():
         v = v if isinstance(v, dict) else {}
-        lines.append(_row([SCALING_NAMES.get(k, k), _f(v.get("all"), ".2f"), _f(v.get("n_ge_1e5"), ".2f"),
-                           _s(_get(lo, k, "median_s")), _s(_get(hi, k, "median_s"))]))
+        if k == "list_bytes":  # memory, not time
+            at = [f"{r[k] / r['n']:.0f} B/particle" if isinstance(r.get(k), (int, float)) else DASH for r in (lo, hi)]
+        else:
+            at = [_s(_get(lo, k, "median_s")), _s(_get(hi, k, "median_s"))]
+        lines.append(_row([SCALING_NAMES.get(k, k), _f(v.get("all"), ".2f"), _f(v.get("n_ge_1e5"), ".2f"), *at]))
     return "\n".join(lines)
 
 

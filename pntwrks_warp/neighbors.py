@@ -195,6 +195,10 @@ class NeighborList:
             p.reorder(order)
             self._build_grid()
         self.offsets, self.indices, self.counts = self._query(p.x, self._q, self.list_radius, self_query=True)
+        # The padded rows were 1.8x the CSR lists' memory (3D, 53 neighbours: 400 of 620 B per
+        # particle); a rebuild allocates them again (cheap from CUDA's pool). Sync-free updates
+        # keep their own.
+        self._padded = None
         self._x_build = wp.clone(p.x)
         self.n_builds += 1
         if self.min_neighbors > 0:
