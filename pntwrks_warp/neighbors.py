@@ -389,6 +389,8 @@ class NeighborList:
         d["builds"].zero_()
         self.n_builds += builds
         self.particles.reordered_on_device(builds if self.reorder else 0)
+        if word:
+            self.flags.zero_()  # reported once: a build() after catching the error starts clean
         if word & FLAG_NEIGHBOR_OVERFLOW:
             raise NeighborOverflowError(
                 f"a sync-free neighbour rebuild overflowed its buffers ({d['cap']} entries per row, {d['capacity']} "

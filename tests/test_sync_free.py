@@ -81,6 +81,10 @@ def test_overflow_is_raised_at_check(device):
         adv.step(0.01, sync=False)  # nothing raised inside the steps
     with pytest.raises(NeighborOverflowError, match="capacity_margin"):
         adv.check()
+    nl.build()  # recovery after the error: complete lists again, no stale flag
+    assert nl.counts.numpy().sum() == nl.nnz
+    adv.step(0.001, sync=False)
+    adv.check()
 
 
 @wp.func
