@@ -99,12 +99,15 @@ def nan_velocity(x: wp.vec3f, t: wp.float32):
     return wp.vec3f(wp.sqrt(-1.0 - x[0]), 0.0, 0.0)
 
 
-def test_nan_positions_are_named(device):
+@pytest.mark.parametrize("sync", [True, False])
+def test_nan_positions_are_named(sync, device):
     ps = ParticleSet.from_numpy(np.random.default_rng(0).random((100, 2)), device=device)
     nl = NeighborList(ps, 0.2, skin=0.05)
     adv = Advection(ps, nan_velocity, scheme="euler", neighbors=nl)
+    if not sync:
+        adv.step(0.01, sync=False)  # nothing is read back: the error waits for check()
     with pytest.raises(NonFiniteError, match="NaN"):
-        adv.step(0.01)
+        adv.step(0.01) if sync else adv.check()
 
 
 def test_bad_arguments(device):

@@ -1,11 +1,12 @@
 """Sync-free moving-particle steps (``step(dt, sync=False)``, ``Advection.capture``): the same
-positions and lists as host-synchronised steps, errors deferred to ``check()`` but never lost."""
+positions and lists as host-synchronised steps, errors deferred to ``check()`` but never lost
+(the NaN case is in test_motion.py)."""
 
 import numpy as np
 import pytest
 import warp as wp
 
-from pntwrks_warp.errors import InvalidInputError, NeighborOverflowError, NonFiniteError
+from pntwrks_warp.errors import InvalidInputError, NeighborOverflowError
 from pntwrks_warp.kernels.advect import deformation_3d, single_vortex
 from pntwrks_warp.motion import Advection
 from pntwrks_warp.neighbors import NeighborList
@@ -85,20 +86,6 @@ def test_overflow_is_raised_at_check(device):
     assert nl.counts.numpy().sum() == nl.nnz
     adv.step(0.001, sync=False)
     adv.check()
-
-
-@wp.func
-def nan_velocity(x: wp.vec3f, t: wp.float32):
-    return wp.vec3f(wp.sqrt(-1.0 - x[0]), 0.0, 0.0)
-
-
-def test_nan_is_raised_at_check(device):
-    ps = ParticleSet.from_numpy(np.random.default_rng(0).random((100, 2)), device=device)
-    nl = NeighborList(ps, 0.2, skin=0.05)
-    adv = Advection(ps, nan_velocity, scheme="euler", neighbors=nl)
-    adv.step(0.01, sync=False)
-    with pytest.raises(NonFiniteError, match="NaN"):
-        adv.check()
 
 
 def test_point_queries_and_host_builds_after_sync_free_steps(device):
