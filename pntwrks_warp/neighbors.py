@@ -287,8 +287,9 @@ class NeighborList:
         """Rebuild if some particle moved more than half the skin since the last build.
 
         Args:
-            sync: False runs the skin test and the rebuild on the device with no host read
-                (capturable in a CUDA graph); errors then surface at :meth:`check`.
+            sync: False runs the skin test and the rebuild on the device (capturable in a CUDA
+                graph, which then reads nothing back; outside a graph ``wp.capture_if`` reads
+                the rebuild flag); errors surface at :meth:`check`.
         Returns:
             True if the lists were rebuilt; None with ``sync=False`` (the host does not know).
         """
