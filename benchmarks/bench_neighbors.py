@@ -104,6 +104,9 @@ def main():
     init()
     rng = np.random.default_rng(0)
     rows = []
+    dev = args.device.replace(":", "")
+    record = {"benchmark": "neighbors", "machine": machine(args.device), "cpu_threads": cpu_threads(),
+              "dtype": args.dtype, "radius_factor": FACTOR, "rows": rows}
     for dim in args.dims:
         for n in (int(s) for s in args.sizes):
             pts = rng.random((n, dim))
@@ -124,10 +127,7 @@ def main():
                 msg += f" | cKDTree CSR {row['ckdtree']['build_csr']['median_s']*1e3:9.1f} ms " \
                        f"(x{row['build_speedup']:.1f}), count-only x{row['count_only_ratio']:.1f}, sum x{row['kernel_sum_speedup']:.1f}"
             print(msg, flush=True)
-    dev = args.device.replace(":", "")
-    record = {"benchmark": "neighbors", "machine": machine(args.device), "cpu_threads": cpu_threads(),
-              "dtype": args.dtype, "radius_factor": FACTOR, "rows": rows}
-    path = write_json(f"neighbors_{dev}", record, args.out)
+            path = write_json(f"neighbors_{dev}", record, args.out)  # after each row: a cut-short run keeps it
     plot(record, Path(args.out) / f"neighbors_{dev}.png")
     print(f"wrote {path}")
 

@@ -98,7 +98,12 @@ def main():
     cuda = wp.get_device(args.device).is_cuda
     sizes = args.sizes or ([1e4, 3e4, 1e5, 3e5, 1e6, 3e6, 1e7] if cuda else [1e4, 3e4, 1e5, 3e5, 1e6])
     load0 = os.getloadavg()
-    rows = [one_size(args.dim, int(n), args.device, cuda) for n in sizes]
+    dev = args.device.replace(":", "")
+    rows = []
+    for n in sizes:  # rows saved as they come: a cut-short run keeps them (slopes come at the end)
+        rows.append(one_size(args.dim, int(n), args.device, cuda))
+        write_json(f"scaling_{dev}", {"benchmark": "scaling", "machine": machine(args.device), "dtype": "float32",
+                                      "dim": args.dim, "radius_factor": FACTOR, "rows": rows, "slopes": {}}, args.out)
     ns = [r["n"] for r in rows]
     slopes = {p: {"all": slope(ns, [r[p]["median_s"] for r in rows]),
                   "n_ge_1e5": slope(ns, [r[p]["median_s"] for r in rows], 1e5)} for p in PARTS}
@@ -106,7 +111,6 @@ def main():
                             "n_ge_1e5": slope(ns, [r["list_bytes"] for r in rows], 1e5)}
     for p, s in slopes.items():
         print(f"slope {p}: all N {s['all']:.3f}" + (f", N >= 1e5 {s['n_ge_1e5']:.3f}" if s["n_ge_1e5"] else ""))
-    dev = args.device.replace(":", "")
     record = {"benchmark": "scaling", "machine": machine(args.device), "cpu_threads": cpu_threads(),
               "loadavg_start_end": [load0, os.getloadavg()], "dtype": "float32", "dim": args.dim,
               "radius_factor": FACTOR, "rows": rows, "slopes": slopes}

@@ -176,19 +176,18 @@ def main():
     sizes2 = args.sizes_2d if args.sizes_2d is not None else ([4e6] if cuda else [4e5])
     repeat = args.repeat or (10 if cuda else 3)
     inner = args.inner or (10 if cuda else 1)
-    rows = []
+    dev = args.device.replace(":", "")
+    record = {"benchmark": "sph_step", "machine": machine(args.device), "cpu_threads": cpu_threads(),
+              "radius_factor": FACTOR, "kernel": "cubic_spline", "rho0": RHO0, "c0": C0, "alpha": ALPHA,
+              "targets": {"3D 1e6 float32 H100 ms": 2.0, "published best 3D 1e6 H100 ms (fp32/fp64)": [2.906, 5.087],
+                          "published 2D 4e6 H100 ms": 1.652},
+              "rows": []}
     for dim, sizes in ((3, sizes3), (2, sizes2)):
         for n in (int(s) for s in sizes):
             for dtype in args.dtypes:
-                rows.append(run_case(dim, n, dtype, args, repeat, inner, cuda))
-    dev = args.device.replace(":", "")
-    record = {"benchmark": "sph_step", "machine": machine(args.device), "cpu_threads": cpu_threads(),
-              "loadavg_start_end": [load0, os.getloadavg()], "radius_factor": FACTOR,
-              "kernel": "cubic_spline", "rho0": RHO0, "c0": C0, "alpha": ALPHA,
-              "targets": {"3D 1e6 float32 H100 ms": 2.0, "published best 3D 1e6 H100 ms (fp32/fp64)": [2.906, 5.087],
-                          "published 2D 4e6 H100 ms": 1.652},
-              "rows": rows}
-    path = write_json(f"sph_step_{dev}", record, args.out)
+                record["rows"].append(run_case(dim, n, dtype, args, repeat, inner, cuda))
+                record["loadavg_start_end"] = [load0, os.getloadavg()]
+                path = write_json(f"sph_step_{dev}", record, args.out)  # after each case: a cut-short run keeps it
     plot(record, Path(args.out) / f"sph_step_{dev}.png")
     print(f"wrote {path}")
 

@@ -15,7 +15,8 @@ The ideal figure is what DRAM must deliver if every gathered value hits in cache
 counts every load. Achieved GB/s = bytes / median time; compared with the device-to-device
 copy bandwidth measured in the same run (``wp.copy`` of a large array, read + write counted).
 Also the same weights in the sliced-ELL layout (``operators.base.SlicedEll``, SELL-32, kernel
-``apply_scalar_sell``): bytes counted with its stored (padded) entries.
+``apply_scalar_sell``, up to ``--sell-max`` points: its layout is converted on the host): bytes
+counted with its stored (padded) entries.
 On the CPU also scipy.sparse CSR matvec of the same matrix (diagonal -sum_k W_k added,
 ``nnz + N`` entries; one thread), with the same byte model.
 
@@ -69,7 +70,7 @@ def byte_model(n, nnz, size):
     return {"ideal": common + size * n, "per_access": common + size * n + size * nnz}
 
 
-def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on):
+def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, sell_max=2e6):
     h = n_target ** (-1.0 / dim)
     cloud = generate(Box([0.0] * dim, [1.0] * dim), h, method="jittered", boundary=True, seed=0)
     ps = ParticleSet.from_cloud(cloud, dtype="float64", device=device)
@@ -99,6 +100,10 @@ def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on):
         msg = (f"  {dtype}: apply {s * 1e3:8.3f} ms, {row['GB_per_s']['ideal']:7.1f} GB/s ideal "
                f"({row['fraction_of_copy']['ideal'] * 100:.0f} % of copy), {row['GB_per_s']['per_access']:7.1f} "
                f"GB/s per-access ({row['fraction_of_copy']['per_access'] * 100:.0f} %)")
+        if n > sell_max:  # the layout is converted on the host: minutes at 4e6 x 40
+            print(msg, flush=True)
+            rows.append(row)
+            continue
         ell = SlicedEll(nl.offsets, nl.indices, w64, wt, device)
         out_ell = wp.empty_like(out)
         te = timed(lambda: [ell.apply(f, out_ell) for _ in range(inner)], repeat=repeat,
@@ -153,6 +158,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=None)
     ap.add_argument("--inner", type=int, default=None, help="applies per timing (default 20 CUDA, 2 CPU)")
     ap.add_argument("--no-scipy", action="store_true")
+    ap.add_argument("--sell-max", type=float, default=2e6, help="time the SELL-32 layout up to this many points")
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     init()
@@ -163,17 +169,16 @@ def main():
     inner = args.inner or (20 if cuda else 2)
     copy_bw = copy_bandwidth(args.device, (1 << 30) if cuda else (1 << 28), repeat, 10 if cuda else 2)
     print(f"wp.copy of {copy_bw['bytes'] / 2 / 2**20:.0f} MiB: {copy_bw['GB_per_s']:.1f} GB/s (read + write)", flush=True)
-    rows = []
-    for dim in args.dims:
-        for n in sizes:
-            rows += run_case(dim, n, args.dtypes, args.device, repeat, inner, copy_bw,
-                             scipy_on=not cuda and not args.no_scipy)
     dev = args.device.replace(":", "")
     record = {"benchmark": "stencil", "machine": machine(args.device), "cpu_threads": cpu_threads(),
-              "loadavg_start_end": [load0, os.getloadavg()],
               "operator": "GFDM Laplacian (order 2, quartic weight), difference form",
-              "radius_factors": FACTORS, "copy": copy_bw, "target_fraction_of_copy": 0.7, "rows": rows}
-    path = write_json(f"stencil_{dev}", record, args.out)
+              "radius_factors": FACTORS, "copy": copy_bw, "target_fraction_of_copy": 0.7, "rows": []}
+    for dim in args.dims:
+        for n in sizes:
+            record["rows"] += run_case(dim, n, args.dtypes, args.device, repeat, inner, copy_bw,
+                                       scipy_on=not cuda and not args.no_scipy, sell_max=args.sell_max)
+            record["loadavg_start_end"] = [load0, os.getloadavg()]
+            path = write_json(f"stencil_{dev}", record, args.out)  # after each case: a cut-short run keeps it
     plot(record, Path(args.out) / f"stencil_{dev}.png")
     print(f"wrote {path}")
 

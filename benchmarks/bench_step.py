@@ -131,7 +131,6 @@ def heat(dim, n_target, dtype, device, repeat, steps):
     with counting() as c:
         integ.step(beta * dt)
     res["integrator_counts"] = c
-    res["model"] = heat_model(dim, h, dtype, device, repeat, steps)
     if wp.get_device(device).is_cuda:
         with wp.ScopedCapture(device=device) as cap:
             euler()
@@ -142,14 +141,12 @@ def heat(dim, n_target, dtype, device, repeat, steps):
     for k in ("apply", "update", "euler", "integrator", "graph"):
         if k in res:
             res[k + "_ms_per_step"] = res[k]["median_s"] / steps * 1e3
-    res["model_ms_per_step"] = res["model"].get("ms_per_step")
+    res["h"] = h
     msg = (f"heat {dim}D N={n} {dtype}: euler {res['euler_ms_per_step']:.3f} ms/step (apply "
            f"{res['apply_ms_per_step']:.3f} + update {res['update_ms_per_step']:.3f}), integrator AB2 "
            f"{res['integrator_ms_per_step']:.3f}")
     if "graph" in res:
         msg += f", graph {res['graph_ms_per_step']:.3f}"
-    if res["model_ms_per_step"] is not None:
-        msg += f", heat model {res['model_ms_per_step']:.3f}"
     print(msg + f"; launches/step {c['launches']} (AB2), host reads {c['host_reads']}", flush=True)
     return res
 
@@ -327,14 +324,30 @@ def main():
     move_steps = args.move_steps or (40 if cuda else 12)
     rebuild_every = args.rebuild_every if cuda or args.move_steps else min(args.rebuild_every, 5)
     n = int(args.n)
-    heat_rows = [] if args.skip_heat else [heat(d, n, args.dtype, args.device, repeat, steps) for d in args.dims]
-    move_rows = [] if args.skip_moving else [moving(d, n, args.dtype, args.device, repeat, rebuild_every, move_steps)
-                                             for d in args.dims]
     dev = args.device.replace(":", "")
     record = {"benchmark": "step", "machine": machine(args.device), "cpu_threads": cpu_threads(),
-              "loadavg_start_end": [load0, os.getloadavg()], "dtype": args.dtype,
-              "heat": heat_rows, "moving": move_rows}
-    path = write_json(f"step_{dev}", record, args.out)
+              "dtype": args.dtype, "heat": [], "moving": []}
+
+    def save():  # after every part: a run cut short keeps what it measured
+        record["loadavg_start_end"] = [load0, os.getloadavg()]
+        return write_json(f"step_{dev}", record, args.out)
+
+    for d in [] if args.skip_heat else args.dims:
+        record["heat"].append(heat(d, n, args.dtype, args.device, repeat, steps))
+        save()
+    for d in [] if args.skip_moving else args.dims:
+        record["moving"].append(moving(d, n, args.dtype, args.device, repeat, rebuild_every, move_steps))
+        save()
+    for r in record["heat"]:  # last: a cold start compiles the model's many kernels
+        try:
+            r["model"] = heat_model(r["dim"], r["h"], args.dtype, args.device, repeat, steps)
+        except Exception as e:  # record and go on
+            r["model"] = {"error": f"{type(e).__name__}: {e}"}
+        r["model_ms_per_step"] = r["model"].get("ms_per_step")
+        print(f"heat model {r['dim']}D N={r['model'].get('n')}: {r['model_ms_per_step']} ms/step, "
+              f"counts {r['model'].get('counts')}", flush=True)
+        save()
+    path = save()
     plot(record, Path(args.out) / f"step_{dev}.png")
     print(f"wrote {path}")
 

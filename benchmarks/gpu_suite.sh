@@ -44,8 +44,8 @@ step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf 
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
     --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
-step bench_stencil 60 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
-step bench_step 60 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
+step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
+step bench_step 110 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
 step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$OUT"
 
 {
