@@ -83,7 +83,9 @@ if (r := load("stencil")):
     for row in r["rows"]:
         print(f"{row['dim']}D N={row['n']:.1e} {row['dtype']}: {row['apply_s'] * 1e3:.3f} ms, ideal "
               f"{row['GB_per_s']['ideal']:.0f} GB/s ({row['fraction_of_copy']['ideal'] * 100:.0f} %), per-access "
-              f"{row['GB_per_s']['per_access']:.0f} GB/s ({row['fraction_of_copy']['per_access'] * 100:.0f} %)")
+              f"{row['GB_per_s']['per_access']:.0f} GB/s ({row['fraction_of_copy']['per_access'] * 100:.0f} %)"
+              + (f"; SELL-32 {row['sell']['apply_s'] * 1e3:.3f} ms (x{row['sell']['padding']:.2f} padding, "
+                 f"{row['sell']['fraction_of_copy']['ideal'] * 100:.0f} % of copy)" if "sell" in row else ""))
 if (r := load("step")):
     print("== whole steps (ms/step)")
     for h in r["heat"]:
