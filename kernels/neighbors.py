@@ -216,6 +216,22 @@ def compact_rows_capped(
 
 
 @wp.kernel
+def clip_counts(start: int, cap: int, counts: wp.array(dtype=int)):
+    """Row lengths cut to the padded slot (``query_fill`` counts past it and flags it), so the
+    offsets only span entries that were stored."""
+    i = wp.tid() + start
+    counts[i] = wp.min(counts[i], cap)
+
+
+@wp.kernel
+def clamp_offsets(start: int, capacity: int, offsets: wp.array(dtype=int)):
+    """``offsets[i + 1] <= capacity``: after an overflow (flagged by :func:`capacity_check`) rows
+    past the buffer come out short or empty, and no consumer reads past its end."""
+    i = wp.tid() + start
+    offsets[i + 1] = wp.min(offsets[i + 1], capacity)
+
+
+@wp.kernel
 def capacity_check(offsets: wp.array(dtype=int), n: int, capacity: int, flags: wp.array(dtype=int)):
     """One thread: flag an overflow when the lists hold more pairs than ``indices`` has room for
     (or the int32 total wrapped negative)."""

@@ -369,9 +369,12 @@ class NeighborList:
                [wp.uint64(self._grid.id), 1, int(not self.include_self), p.x, self._q, p.x,
                 scalar(self.dtype, r * r), scalar(self.dtype, r * (1.0 + _EPS)), self._period_wp,
                 0, d["cap"], self.offsets, self.counts, self._padded, self.flags], dev)
+        # Overflows are flagged for check(); the lists stay in bounds meanwhile (short rows).
+        launch(K.clip_counts, n, [d["cap"], self.counts], dev)
         wp.utils.array_scan(self.counts, self.offsets[1:], inclusive=True)
-        launch(K.compact_rows_capped, n, [d["cap"], self._padded, self.offsets, d["capacity"], self.indices], dev)
         wp.launch(K.capacity_check, dim=1, inputs=[self.offsets, n, d["capacity"], self.flags], device=dev)
+        launch(K.clamp_offsets, n, [d["capacity"], self.offsets], dev)
+        launch(K.compact_rows_capped, n, [d["cap"], self._padded, self.offsets, d["capacity"], self.indices], dev)
         wp.copy(self._x_build, p.x)
         wp.launch(K.tick, dim=1, inputs=[d["builds"]], device=dev)
 

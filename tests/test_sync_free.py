@@ -80,6 +80,9 @@ def test_overflow_is_raised_at_check(device):
     adv = Advection(ps, "v", scheme="euler", neighbors=nl)
     for _ in range(40):
         adv.step(0.01, sync=False)  # nothing raised inside the steps
+        off = nl.offsets.numpy()  # meanwhile the lists stay within their buffer (short rows)
+        assert np.all(np.diff(off) >= 0) and off[-1] <= nl.indices.shape[0]
+        assert nl.indices.numpy()[: off[-1]].max() < ps.n
     with pytest.raises(NeighborOverflowError, match="capacity_margin"):
         adv.check()
     nl.build()  # recovery after the error: complete lists again, no stale flag
