@@ -5,7 +5,8 @@ built once in float64, stored in the run's dtype, radius 2.5 h / 2.2 h), three w
     integrator  IntegratorAB (order 2) with rhs = the stored-weight Laplacian (allocates its
                 stages each step; beta folded into dt);
     euler       preallocated: apply_scalar (u -> L u), then combine (u += dt beta L u in place);
-    graph       (CUDA) the euler step captured once with wp.ScopedCapture and replayed.
+    graph       (CUDA) the euler step captured once with wp.ScopedCapture and replayed;
+                also two IntegratorAB steps (its fixed buffers repeat every 2 steps for AB2).
   Split: the apply and the update kernel timed alone.
     model       the product path: the built-in ``heat`` scene at this spacing (GFDM, Dirichlet
                 boundary, AB2, blow-up watch) stepped by ``Simulation.model.step``; the gap to
@@ -135,10 +136,18 @@ def heat(dim, n_target, dtype, device, repeat, steps):
         with wp.ScopedCapture(device=device) as cap:
             euler()
         res["graph"] = timed(lambda: [wp.capture_launch(cap.graph) for _ in range(steps)], repeat=repeat, sync=sync)
+        # IntegratorAB's buffers repeat every lcm(2, 2) = 2 steps: two steps recorded, replayed
+        # (device work only: the host's t and step count do not advance on replay)
+        with wp.ScopedCapture(device=device) as cap2:
+            integ.step(beta * dt)
+            integ.step(beta * dt)
+        res["integrator_graph"] = timed(lambda: [wp.capture_launch(cap2.graph) for _ in range(steps // 2)],
+                                        repeat=repeat, sync=sync)
+        res["integrator_graph"]["median_s"] *= steps / (2 * (steps // 2))  # per `steps` steps
     sync()
     res["u_max_end"] = float(np.abs(u.numpy()).max())
     res["integrator_u_max_end"] = float(np.abs(integ.y.numpy()).max())
-    for k in ("apply", "update", "euler", "integrator", "graph"):
+    for k in ("apply", "update", "euler", "integrator", "graph", "integrator_graph"):
         if k in res:
             res[k + "_ms_per_step"] = res[k]["median_s"] / steps * 1e3
     res["h"] = h
@@ -146,7 +155,7 @@ def heat(dim, n_target, dtype, device, repeat, steps):
            f"{res['apply_ms_per_step']:.3f} + update {res['update_ms_per_step']:.3f}), integrator AB2 "
            f"{res['integrator_ms_per_step']:.3f}")
     if "graph" in res:
-        msg += f", graph {res['graph_ms_per_step']:.3f}"
+        msg += f", graph {res['graph_ms_per_step']:.3f}, integrator graph {res['integrator_graph_ms_per_step']:.3f}"
     print(msg + f"; launches/step {c['launches']} (AB2), host reads {c['host_reads']}", flush=True)
     return res
 

@@ -234,14 +234,15 @@ def step_tables(rec: dict, path: Path) -> str:
             f"Whole explicit steps, heat equation on GFDM stencils ({_where(rec)}; {rec.get('dtype', '')}; ms per "
             f"step; host reads / launches of one AB2 step; `{_rel(path)}`):",
             "",
-            "| dim | N | Euler step | apply | update | IntegratorAB2 | CUDA graph | host reads / launches | heat model "
+            "| dim | N | Euler step | apply | update | IntegratorAB2 | CUDA graph (Euler / AB2) | host reads / launches | heat model "
             "step (host reads / launches) |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in heat:
             lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("euler_ms_per_step")),
                                _ms(r.get("apply_ms_per_step")), _ms(r.get("update_ms_per_step")),
-                               _ms(r.get("integrator_ms_per_step")), _ms(r.get("graph_ms_per_step")),
+                               _ms(r.get("integrator_ms_per_step")),
+                               f"{_ms(r.get('graph_ms_per_step'))} / {_ms(r.get('integrator_graph_ms_per_step'))}",
                                _counts(r.get("integrator_counts")),
                                f"{_ms(r.get('model_ms_per_step'))} ({_counts(_get(r, 'model', 'counts'))})"]))
         parts.append("\n".join(lines))

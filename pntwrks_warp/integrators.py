@@ -47,35 +47,57 @@ class IntegratorAB:
         if not isinstance(y0, wp.array) or y0.ndim != 1:
             raise InvalidInputError("y0 must be a one-dimensional wp.array")
         self.rhs, self.order, self.constrain = rhs, order, constrain
-        self.y = wp.clone(y0)
+        # Fixed buffers, nothing allocated per step: the state alternates between two arrays (a
+        # step writes the other one, so the previous state stays readable until the next step),
+        # the right-hand sides f_n, f_{n-1}, ... live in a ring of ``order`` arrays. The pattern
+        # repeats every lcm(2, order) steps, so that many steps can be captured as a CUDA graph.
+        self._ys = [wp.clone(y0), wp.empty_like(y0)]
+        self._cur = 0
+        self._ring = [wp.empty_like(y0) for _ in range(order)]
+        self._head = 0  # ring slot of the newest right-hand side
+        self._nhist = 0  # how many right-hand sides the ring holds
+        self._rk = None  # RK4 start-up buffers (stage, k2, k3, k4), made on first use
         self.t = float(t0)
         self.steps = 0
         self.rhs_evaluations = 0
         self._scalar = y0.dtype if y0.dtype in (wp.float32, wp.float64) else y0.dtype._wp_scalar_type_
-        self._history: list[wp.array] = []  # f_n, f_{n-1}, ... (newest first)
         self._dt = None
 
-    def _eval(self, t, y) -> wp.array:
-        out = wp.empty_like(y)
+    @property
+    def y(self) -> wp.array:
+        """The current state (one of two arrays that alternate step by step)."""
+        return self._ys[self._cur]
+
+    def _history(self) -> list[wp.array]:
+        """Stored right-hand sides, newest first."""
+        return [self._ring[(self._head - m) % self.order] for m in range(self._nhist)]
+
+    def _eval(self, t, y, out) -> wp.array:
         self.rhs(t, y, out)
         self.rhs_evaluations += 1
         return out
 
+    def _push(self, t, y) -> None:
+        """Evaluate f(t, y) into the ring slot after the newest (the oldest once it is full)."""
+        self._head = (self._head + 1) % self.order if self._nhist else self._head
+        self._eval(t, y, self._ring[self._head])
+        self._nhist = min(self._nhist + 1, self.order)
+
     def reset_history(self) -> None:
         """Forget the stored right-hand sides (after the state was changed from outside): the
         next steps start up with RK4 again."""
-        self._history = []
+        self._nhist = 0
 
-    def _stage(self, t, y, fs, cs, dt) -> wp.array:
-        out = self._combine(y, fs, cs, dt)
+    def _stage(self, t, y, fs, cs, dt, out) -> wp.array:
+        self._combine(y, fs, cs, dt, out)
         if self.constrain is not None:
             self.constrain(t, out)
         return out
 
-    def _combine(self, y, fs, cs, dt) -> wp.array:
+    def _combine(self, y, fs, cs, dt, out=None) -> wp.array:
         fs = list(fs) + [fs[0]] * (4 - len(fs))
         cs = list(cs) + [0.0] * (4 - len(cs))
-        out = wp.empty_like(y)
+        out = wp.empty_like(y) if out is None else out
         s = self._scalar
         launch(KI.combine, y.shape[0], [y, *fs, *(s(c) for c in cs), s(dt), out], y.device)
         return out
@@ -86,21 +108,26 @@ class IntegratorAB:
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
         if dt != self._dt:
-            self._history = []
+            self._nhist = 0
             self._dt = dt
-        if not self._history:
-            self._history = [self._eval(self.t, self.y)]
-        if len(self._history) < self.order:
-            self.y = self._rk4(dt)  # start-up: not enough history for order k yet
+        if not self._nhist:
+            self._push(self.t, self.y)
+        out = self._ys[1 - self._cur]
+        if self._nhist < self.order:
+            self._rk4(dt, out)  # start-up: not enough history for order k yet
         else:
-            self.y = self._stage(self.t + dt, self.y, self._history, AB_COEFFICIENTS[self.order], dt)
+            self._stage(self.t + dt, self.y, self._history(), AB_COEFFICIENTS[self.order], dt, out)
+        self._cur = 1 - self._cur
         self.steps += 1
         self.t += dt
-        self._history = [self._eval(self.t, self.y)] + self._history[: self.order - 1]
+        self._push(self.t, self.y)
 
-    def _rk4(self, dt) -> wp.array:
-        t, y, k1 = self.t, self.y, self._history[0]
-        k2 = self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k1], [0.5], dt))
-        k3 = self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k2], [0.5], dt))
-        k4 = self._eval(t + dt, self._stage(t + dt, y, [k3], [1.0], dt))
-        return self._stage(t + dt, y, [k1, k2, k3, k4], [1 / 6, 1 / 3, 1 / 3, 1 / 6], dt)
+    def _rk4(self, dt, out) -> None:
+        if self._rk is None:
+            self._rk = [wp.empty_like(self.y) for _ in range(4)]
+        stage, k2, k3, k4 = self._rk
+        t, y, k1 = self.t, self.y, self._ring[self._head]
+        self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k1], [0.5], dt, stage), k2)
+        self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k2], [0.5], dt, stage), k3)
+        self._eval(t + dt, self._stage(t + dt, y, [k3], [1.0], dt, stage), k4)
+        self._stage(t + dt, y, [k1, k2, k3, k4], [1 / 6, 1 / 3, 1 / 3, 1 / 6], dt, out)

@@ -1,5 +1,5 @@
 """Integrator orders on dy/dt = lambda y (reference: y = y0 exp(lambda t)): Euler 1, AB2 2,
-AB3 3, AB4 4, each with its RK4 start-up; vector states; argument checks."""
+AB3 3, AB4 4, each with its RK4 start-up; vector states; argument checks; fixed buffers."""
 
 import numpy as np
 import pytest
@@ -75,3 +75,45 @@ def test_bad_arguments(device):
         IntegratorAB(lambda t, y, o: None, y0, order=5)
     with pytest.raises(InvalidInputError, match="dt"):
         IntegratorAB(lambda t, y, o: None, y0).step(0.0)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+def test_fixed_buffers_repeat_every_lcm_2_order_steps(order, device):
+    # no array is made per step once started, and the buffers a step reads and writes come back
+    # every lcm(2, order) steps: what a CUDA graph of that many steps needs
+    y0 = wp.array(np.linspace(0.5, 2.0, 8), dtype=wp.float64, device=device)
+    rhs = lambda t, y, out: launch(_scale, y.shape[0], [wp.float64(-1.0), y, out], device)  # noqa: E731
+    integ = IntegratorAB(rhs, y0, order=order)
+    for _ in range(order + 1):  # past the RK4 start-up
+        integ.step(0.01)
+    period = int(np.lcm(2, order))
+    state = lambda: (integ.y.ptr, tuple(f.ptr for f in integ._history()))  # noqa: E731
+    seen = []
+    for _ in range(2 * period):
+        seen.append(state())
+        integ.step(0.01)
+    assert seen[:period] == seen[period:] and len(set(seen)) == period
+    assert {p for s in seen for p in (s[0], *s[1])} <= {a.ptr for a in (*integ._ys, *integ._ring)}
+    assert integ.y.ptr != seen[-1][0]  # a step writes the other array: the previous state stays readable
+
+
+def test_two_recorded_ab2_steps_replay_as_ten_steps(device):
+    # Warp records graphs on the CPU too (small arrays: runtime.launch does not split them)
+    def run(graph):
+        y0 = wp.array(np.linspace(0.5, 2.0, 8), dtype=wp.float64, device=device)
+        rhs = lambda t, y, out: launch(_scale, y.shape[0], [wp.float64(-1.3), y, out], device)  # noqa: E731
+        integ = IntegratorAB(rhs, y0, order=2)
+        for _ in range(3):
+            integ.step(0.01)
+        if not graph:
+            for _ in range(10):
+                integ.step(0.01)
+            return integ.y.numpy()
+        with wp.ScopedCapture(device=device) as cap:
+            integ.step(0.01)
+            integ.step(0.01)
+        for _ in range(5):
+            wp.capture_launch(cap.graph)
+        return integ.y.numpy()
+
+    np.testing.assert_array_equal(run(True), run(False))
