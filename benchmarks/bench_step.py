@@ -279,10 +279,8 @@ def sync_free(adv, dt, steps, sync, check_every=10):
         if mode == "graph" and not adv.particles.device.is_cuda:
             continue
         try:
-            adv.check()
-            rebuilds0 = adv.rebuilds
             graph = adv.capture(dt) if mode == "graph" else None
-            adv.check()
+            adv.check()  # rebuilds so far (a capture may take a step first)
             rebuilds0 = adv.rebuilds
             with counting() as c:
                 sync()

@@ -155,8 +155,10 @@ class Advection:
         first = int(self._last_dt is None or dt != self._last_dt or self.scheme == "euler")
         self._launch(dt, first, sync)
         self._advance(dt, 1)
-        if self.neighbors is None or not sync:
-            return None if self.neighbors is not None else False
+        if self.neighbors is None:
+            return False
+        if not sync:
+            return None
         rebuilt = self.neighbors.update()
         self.rebuilds += int(rebuilt)
         return rebuilt

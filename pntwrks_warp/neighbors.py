@@ -114,6 +114,7 @@ class NeighborList:
         self._padded = None
         self._grid = None
         self._grid_dims = None
+        self._q = None
         self._x_build = None
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
@@ -169,11 +170,15 @@ class NeighborList:
             self._grid_dims = dims
 
     def _build_grid(self):
-        self._q = self._grid_coords(self.particles.x)
-        self._grid.build(self._q, self._w)
+        """Grid of the current positions; the grid coordinates ``_q`` keep their array (sync-free
+        rebuilds need a fixed address)."""
+        x = self.particles.x
+        if self._q is None or self._q.shape != x.shape:
+            self._q = wp.empty_like(x)
+        self._grid.build(self._grid_coords(x, self._q), self._w)
 
-    def _grid_coords(self, x: wp.array) -> wp.array:
-        q = wp.empty_like(x)
+    def _grid_coords(self, x: wp.array, q: wp.array | None = None) -> wp.array:
+        q = wp.empty_like(x) if q is None else q
         launch(K.grid_coordinates, x.shape[0], [x, self._lo_wp, self._period_wp, self._scale_wp, q], self.device)
         return q
 
@@ -211,10 +216,7 @@ class NeighborList:
         dev = self.device
         counts = wp.empty(m, dtype=wp.int32, device=dev)
         offsets = wp.zeros(m + 1, dtype=wp.int32, device=dev)
-        r2 = scalar(self.dtype, r * r)
-        rq = scalar(self.dtype, (r if window is None else window) * (1.0 + _EPS))
-        common = [wp.uint64(self._grid.id), int(self_query), int(self_query and not self.include_self), xq, qq,
-                  self.particles.x, r2, rq, self._period_wp]
+        common = self._query_args(xq, qq, r, self_query, window)
         if m == 0:
             return offsets, wp.empty(0, dtype=wp.int32, device=dev), counts
         self.flags.zero_()
@@ -243,6 +245,13 @@ class NeighborList:
             launch(K.compact_rows, m, [cap, padded, offsets, indices], dev)
             return offsets, indices, counts
         return self._query_two_pass(common, m, counts, offsets)
+
+    def _query_args(self, xq, qq, r: float, self_query: bool, window: float | None = None) -> list:
+        """``query_fill``'s arguments up to ``csr_mode``."""
+        r2 = scalar(self.dtype, r * r)
+        rq = scalar(self.dtype, (r if window is None else window) * (1.0 + _EPS))
+        return [wp.uint64(self._grid.id), int(self_query), int(self_query and not self.include_self), xq, qq,
+                self.particles.x, r2, rq, self._period_wp]
 
     def _query_two_pass(self, common, m, counts, offsets):
         """Count pass, scan, fill pass: for buffers too large to pad."""
@@ -278,10 +287,14 @@ class NeighborList:
     # ------------------------------------------------------------------ moving points
     def max_displacement(self) -> float:
         """Largest displacement [m] of any particle since the last build (minimum image)."""
-        p = self.particles
         out = wp.zeros(1, dtype=self.dtype, device=self.device)
-        launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, out], self.device)
+        self._displacement_sq(out)
         return math.sqrt(float(out.numpy()[0]))
+
+    def _displacement_sq(self, out: wp.array) -> None:
+        """``out[0] = max(out[0], max_i |x_i - x_build_i|^2)`` (minimum image)."""
+        p = self.particles
+        launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, out], self.device)
 
     def update(self, sync: bool = True) -> bool | None:
         """Rebuild if some particle moved more than half the skin since the last build.
@@ -342,12 +355,12 @@ class NeighborList:
 
     def _update_on_device(self):
         self._reserve_device_updates()
-        d, p = self._dev, self.particles
+        d = self._dev
         if self.skin == 0:
             self._rebuild_on_device()
             return
         d["disp"].zero_()
-        launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, d["disp"]], self.device)
+        self._displacement_sq(d["disp"])
         wp.launch(K.skin_exceeded, dim=1, inputs=[d["disp"], scalar(self.dtype, 0.25 * self.skin**2), d["rebuild"],
                   self.flags], device=self.device)
         wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
@@ -356,19 +369,13 @@ class NeighborList:
         """:meth:`build` into the reserved buffers: fixed addresses, no allocation, no host read."""
         d, p, dev = self._dev, self.particles, self.device
         n = p.n
-        coords = [self._lo_wp, self._period_wp, self._scale_wp, self._q]
-        launch(K.grid_coordinates, n, [p.x, *coords], dev)
-        self._grid.build(self._q, self._w)
+        self._build_grid()
         if self.reorder and n > 1:
             launch(K.cell_order, n, [self._grid.id, d["order"]], dev)
             p.reorder(d["order"], in_place=True)
-            launch(K.grid_coordinates, n, [p.x, *coords], dev)
-            self._grid.build(self._q, self._w)
-        r = self.list_radius
-        launch(K.query_fill, n,
-               [wp.uint64(self._grid.id), 1, int(not self.include_self), p.x, self._q, p.x,
-                scalar(self.dtype, r * r), scalar(self.dtype, r * (1.0 + _EPS)), self._period_wp,
-                0, d["cap"], self.offsets, self.counts, self._padded, self.flags], dev)
+            self._build_grid()
+        launch(K.query_fill, n, [*self._query_args(p.x, self._q, self.list_radius, True), 0, d["cap"], self.offsets,
+                                 self.counts, self._padded, self.flags], dev)
         # Overflows are flagged for check(); the lists stay in bounds meanwhile (short rows).
         launch(K.clip_counts, n, [d["cap"], self.counts], dev)
         wp.utils.array_scan(self.counts, self.offsets[1:], inclusive=True)
