@@ -10,7 +10,8 @@ built once in float64, stored in the run's dtype, radius 2.5 h / 2.2 h), three w
   Split: the apply and the update kernel timed alone.
     model       the product path: the built-in ``heat`` scene at this spacing (GFDM, Dirichlet
                 boundary, AB2, blow-up watch) stepped by ``Simulation.model.step``; the gap to
-                ``integrator`` is what boundary conditions and watching cost.
+                ``integrator`` is what boundary conditions and watching cost; also replayed as
+                graphs by ``FieldModel.capture`` (``time.graph``: one launch per 2 AB2 steps).
 (2) N moving particles (uniform random in the unit box, LeVeque's 3D deformation field or Rider &
 Kothe's 2D vortex, AB2) with a NeighborList of radius 2.4 x spacing and skin 0.3 R:
     Advection.step with the list attached (advection, NaN check, skin test, rebuild when due);
@@ -61,9 +62,9 @@ GFDM_FACTORS = {2: 2.5, 3: 2.2}
 @contextlib.contextmanager
 def counting():
     """Count host reads (``wp.array.numpy``), explicit synchronisations and kernel launches."""
-    counts = {"host_reads": 0, "synchronize": 0, "launches": 0}
+    counts = {"host_reads": 0, "synchronize": 0, "launches": 0, "graph_launches": 0}
     arr = wp.array
-    orig_numpy, orig_launch = arr.numpy, wp.launch
+    orig_numpy, orig_launch, orig_graph = arr.numpy, wp.launch, wp.capture_launch
     orig_sync = {k: getattr(wp, k) for k in ("synchronize", "synchronize_device", "synchronize_stream")}
 
     def numpy(self, *a, **kw):
@@ -71,9 +72,14 @@ def counting():
         return orig_numpy(self, *a, **kw)
 
     def launch_(kernel, dim=None, inputs=(), *a, **kw):
-        if not inputs or inputs[0] == 0:  # split CPU launches: only the first chunk starts at 0
+        start = inputs[0] if inputs else 0
+        if not isinstance(start, int) or start == 0:  # split CPU launches: only the first chunk starts at 0
             counts["launches"] += 1
         return orig_launch(kernel, dim, inputs, *a, **kw)
+
+    def graph_(*a, **kw):
+        counts["graph_launches"] += 1
+        return orig_graph(*a, **kw)
 
     def wrap(f):
         def g(*a, **kw):
@@ -81,13 +87,13 @@ def counting():
             return f(*a, **kw)
         return g
 
-    arr.numpy, wp.launch = numpy, launch_
+    arr.numpy, wp.launch, wp.capture_launch = numpy, launch_, graph_
     for k, f in orig_sync.items():
         setattr(wp, k, wrap(f))
     try:
         yield counts
     finally:
-        arr.numpy, wp.launch = orig_numpy, orig_launch
+        arr.numpy, wp.launch, wp.capture_launch = orig_numpy, orig_launch, orig_graph
         for k, f in orig_sync.items():
             setattr(wp, k, f)
 
@@ -211,8 +217,20 @@ def heat_model(dim, h, dtype, device, repeat, steps):
     with counting() as c:
         m.step(dt)
     m.check()
-    return {"n": sim.particles.n, "setup_s": setup, "dt": dt, "dt_limit_reason": sim.dt_limit_reason,
-            "timing": t, "ms_per_step": t["median_s"] / steps * 1e3, "counts": c}
+    out = {"n": sim.particles.n, "setup_s": setup, "dt": dt, "dt_limit_reason": sim.dt_limit_reason,
+           "timing": t, "ms_per_step": t["median_s"] / steps * 1e3, "counts": c}
+    # the same steps replayed as graphs (what time.graph = "auto" does on CUDA); on the CPU the
+    # recorded launches are not split over threads, so there it measures that cost instead
+    g = m.capture(dt)
+    k = g.period * max(1, steps // g.period)
+    g.run(2 * g.period)  # records the graph(s)
+    tg = timed(lambda: g.run(k), repeat=repeat, sync=sync)
+    with counting() as cg:
+        g.run(g.period)
+    m.check()
+    out.update(graph_timing=tg, graph_ms_per_step=tg["median_s"] / k * 1e3, graph_period=g.period,
+               graph_counts_per_period=cg)
+    return out
 
 
 # ---------------------------------------------------------------------------- (2) moving particles
@@ -351,8 +369,11 @@ def main():
         except Exception as e:  # record and go on
             r["model"] = {"error": f"{type(e).__name__}: {e}"}
         r["model_ms_per_step"] = r["model"].get("ms_per_step")
+        r["model_graph_ms_per_step"] = r["model"].get("graph_ms_per_step")
         print(f"heat model {r['dim']}D N={r['model'].get('n')}: {r['model_ms_per_step']} ms/step, "
-              f"counts {r['model'].get('counts')}", flush=True)
+              f"counts {r['model'].get('counts')}; replayed as graphs {r['model_graph_ms_per_step']} ms/step, "
+              f"counts per {r['model'].get('graph_period')} steps {r['model'].get('graph_counts_per_period')}",
+              flush=True)
         save()
     path = save()
     plot(record, Path(args.out) / f"step_{dev}.png")

@@ -91,7 +91,8 @@ if (r := load("step")):
     for h in r["heat"]:
         print(f"heat {h['dim']}D N={h['n']:.1e}: euler {h['euler_ms_per_step']:.3f} (apply {h['apply_ms_per_step']:.3f}, "
               f"update {h['update_ms_per_step']:.3f}), graph {h.get('graph_ms_per_step', float('nan')):.3f} (AB2 {h.get('integrator_graph_ms_per_step', float('nan')):.3f}), "
-              f"IntegratorAB2 {h['integrator_ms_per_step']:.3f}, heat model {h.get('model_ms_per_step') or float('nan'):.3f}")
+              f"IntegratorAB2 {h['integrator_ms_per_step']:.3f}, heat model {h.get('model_ms_per_step') or float('nan'):.3f}"
+              f" (as graphs {h.get('model_graph_ms_per_step') or float('nan'):.3f})")
     for m in r["moving"]:
         nr, rb = m["counts_no_rebuild_step"] or {}, m["counts_rebuild_step"] or {}
         print(f"moving {m['dim']}D N={m['n']:.1e}: {m['step_ms_mean']:.3f} mean ({m['rebuilds']} rebuilds/{m['steps']}); "

@@ -235,8 +235,8 @@ def step_tables(rec: dict, path: Path) -> str:
             f"step; host reads / launches of one AB2 step; `{_rel(path)}`):",
             "",
             "| dim | N | Euler step | apply | update | IntegratorAB2 | CUDA graph (Euler / AB2) | host reads / launches | heat model "
-            "step (host reads / launches) |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "step (host reads / launches) | heat model replayed as graphs |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in heat:
             lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("euler_ms_per_step")),
@@ -244,7 +244,8 @@ def step_tables(rec: dict, path: Path) -> str:
                                _ms(r.get("integrator_ms_per_step")),
                                f"{_ms(r.get('graph_ms_per_step'))} / {_ms(r.get('integrator_graph_ms_per_step'))}",
                                _counts(r.get("integrator_counts")),
-                               f"{_ms(r.get('model_ms_per_step'))} ({_counts(_get(r, 'model', 'counts'))})"]))
+                               f"{_ms(r.get('model_ms_per_step'))} ({_counts(_get(r, 'model', 'counts'))})",
+                               _ms(r.get("model_graph_ms_per_step"))]))
         parts.append("\n".join(lines))
     moving = rec.get("moving") or []
     if moving:

@@ -90,13 +90,15 @@ def zero_rows(start: int, rows: wp.array(dtype=int), u: wp.array(dtype=Any)):
 
 
 @wp.kernel
-def watch_finite(start: int, y: wp.array(dtype=Any), limit: Any, step: int, first_bad: wp.array(dtype=int)):
-    """first_bad[0] = the first step at which some value was NaN, infinite or beyond ``limit``
-    (atomic min, no host sync: read when a frame is written)."""
+def watch_finite(start: int, y: wp.array(dtype=Any), limit: Any, clock: wp.array(dtype=int),
+                 first_bad: wp.array(dtype=int)):
+    """first_bad[0] = the first step (``clock[0]``, counted on the device so that a replayed graph
+    sees it advance) at which some value was NaN, infinite or beyond ``limit`` (atomic min, no
+    host sync: read when a frame is written)."""
     i = wp.tid() + start
     v = y[i]
     if not wp.isfinite(v) or wp.abs(v) > limit:
-        wp.atomic_min(first_bad, 0, step)
+        wp.atomic_min(first_bad, 0, clock[0])
 
 
 for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
@@ -104,7 +106,7 @@ for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
     _i = wp.array(dtype=int)
     wp.overload(robin_values, [int, _i, _a, _a, _a, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a, _a])
     wp.overload(normal_weight_sums, [int, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a])
-    wp.overload(watch_finite, [int, _a, _s, int, _i])
+    wp.overload(watch_finite, [int, _a, _s, _i, _i])
 overload_float(scatter_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)])
 overload_float(zero_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s)])
 

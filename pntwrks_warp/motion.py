@@ -23,7 +23,7 @@ from .neighbors import NeighborList
 from .particles import ParticleSet
 from .runtime import check_flags, launch, scalar
 
-__all__ = ["Advection", "SCHEMES", "StepGraph", "velocity_function"]
+__all__ = ["Advection", "SCHEMES", "StepGraph", "velocity_function", "velocity_uses_time"]
 
 SCHEMES = {"euler": KA.SCHEME_EULER, "ab2": KA.SCHEME_AB2}
 _HISTORY = "_velocity_prev"
@@ -40,6 +40,11 @@ def velocity_function(motion, domain):
         return KA.uniform(*m.value)
     c = m.center or [0.5 * (lo + hi) for lo, hi in zip(domain.lo, domain.hi)]
     return KA.rigid_rotation(m.omega, c[0], c[1])
+
+
+def velocity_uses_time(motion) -> bool:
+    """Whether the ``[motion]`` field depends on t (the time-reversed test flows do)."""
+    return motion.velocity in ("single_vortex", "deformation_3d")
 
 
 @functools.lru_cache(maxsize=None)

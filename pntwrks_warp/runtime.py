@@ -124,7 +124,9 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None, bas
 
     On the CPU the range is cut into one contiguous chunk per thread, launched concurrently;
     on CUDA it is one launch (and can be captured in a graph). Kernels must write disjoint
-    items per ``i``; kernels using atomics run as one CPU launch (see :func:`_uses_atomics`).
+    items per ``i``; kernels using atomics run as one CPU launch (see :func:`_uses_atomics`), and
+    so does every launch while a CPU graph is being recorded (a capture records only the calling
+    thread's launches: the pool's would run at once instead of being recorded).
     """
     device = resolve_device(device)
     if n <= 0:
@@ -132,7 +134,7 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None, bas
     nthreads = cpu_threads() if threads is None else threads
     if device.is_cpu and nthreads > 1 and _uses_atomics(kernel):
         nthreads = 1
-    if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT:
+    if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT or device.is_capturing:
         wp.launch(kernel, dim=n, inputs=[base, *inputs], device=device)
         return
     key = (id(kernel), str(device))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .errors import InvalidSceneError, NonFiniteError, StabilityError
+from .errors import InvalidInputError, InvalidSceneError, NonFiniteError, StabilityError
 from .geometry import Ball, Box, generate
 from .models import MODELS
 from .neighbors import NeighborList
@@ -236,6 +236,22 @@ class Simulation:
         self._writers = []
 
     # ------------------------------------------------------------------ run
+    def _graph(self):
+        """The model's steps as replayed graphs (``time.graph``), or None to step directly."""
+        mode = self.scene.time.graph
+        if mode == "off" or (mode == "auto" and not self.device.is_cuda):
+            return None
+        if not hasattr(self.model, "capture"):
+            if mode == "on":
+                raise InvalidSceneError(f"time.graph = 'on': the {self.scene.scene.model} model has no graph replay")
+            return None
+        try:
+            graph = self.model.capture(self._dt, strict=mode == "on")
+        except InvalidInputError as e:
+            raise InvalidSceneError(f"time.graph = 'on': {e}") from None
+        self.graph = graph
+        return graph
+
     def run(self, _restart_writer=None, _replay=None) -> dict:
         """Run to ``t_end`` (or ``max_steps``); returns the summary also written to summary.json."""
         s = self.scene
@@ -250,9 +266,15 @@ class Simulation:
         try:
             if _restart_writer is None:
                 self._write_frame()
+            graph = self._graph()
             while self.step_index < total:
-                self.model.step(self._dt)
-                self.step_index += 1
+                if graph is None:
+                    self.model.step(self._dt)
+                    self.step_index += 1
+                else:  # the steps up to the next frame, replayed
+                    k = min(total, (self.step_index // self.steps_per_frame + 1) * self.steps_per_frame)
+                    graph.run(k - self.step_index)
+                    self.step_index = k
                 if self.step_index % self.steps_per_frame == 0 or self.step_index == total:
                     self._write_frame()
                 bar.update(self.step_index, self.model.t)

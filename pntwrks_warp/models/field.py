@@ -25,17 +25,18 @@ import warp as wp
 
 from ..boundary import BoundaryCondition, BoundarySet
 from ..config import from_dict
-from ..errors import InvalidSceneError, NonFiniteError
+from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError
 from ..expressions import Expression
 from ..integrators import IntegratorAB
 from ..kernels import fields as KF
+from ..kernels import neighbors as KN
 from ..kernels import stencil as KS
 from ..neighbors import NeighborList
 from ..operators import OperatorGFDM, OperatorMLS, OperatorRBF, OperatorSPH
 from ..runtime import launch, scalar
 from ..stability import REAL_AXIS_INTERVAL
 
-__all__ = ["FieldModel", "make_operator", "spectral_radius"]
+__all__ = ["FieldModel", "ModelGraph", "make_operator", "spectral_radius"]
 
 _NO_BAD_STEP = 2**31 - 1
 
@@ -116,6 +117,8 @@ class FieldModel:
         init_max = float(np.abs(self.integrator.y.numpy()).max()) if self.n else 0.0
         self.blowup_limit = scene.time.blowup * max(1.0, init_max)
         self._first_bad = wp.array([_NO_BAD_STEP], dtype=wp.int32, device=p.device)
+        self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)  # steps taken, counted on the device
+        self._host_time_terms = set()  # expressions of t evaluated on the host (see graph_blockers)
         self.steps = 0
         self._rho_lap = None
         self.dt_used = None
@@ -217,21 +220,8 @@ class FieldModel:
         expr, arr = cache[key]
         if arr is not None and not expr.uses_time:
             return arr
-        d = self.scene.domain
-        center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
-        values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))
-        if arr is None:
-            arr = wp.array(values, dtype=p.dtype, device=p.device)
-        else:
-            arr.assign(values)
-        cache[key] = (expr, arr)
-        return arr
-        p = self.particles
-        if self.__dict__.get("_x64_for") != p.n_reorders:  # positions in the current internal order
-            self._x64, self._x64_for = p.x.numpy().astype(np.float64), p.n_reorders
-            cache.clear()
-            cache[key] = (expr, None)
-            arr = None
+        if expr.uses_time:
+            self._host_time_terms.add(where)  # a recorded graph would replay these values frozen
         d = self.scene.domain
         center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
         values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))
@@ -276,9 +266,35 @@ class FieldModel:
         self.steps += 1
         self.dt_used = dt
         self.after_step()
-        y = self.integrator.y
-        launch(KF.watch_finite, y.shape[0], [y, self._scalar(self.blowup_limit), self.steps, self._first_bad],
-               self.particles.device)
+        self._watch()
+
+    def _watch(self) -> None:
+        y, dev = self.integrator.y, self.particles.device
+        wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
+        launch(KF.watch_finite, y.shape[0], [y, self._scalar(self.blowup_limit), self._clock, self._first_bad], dev)
+
+    def graph_blockers(self) -> list[str]:
+        """Why :meth:`step` cannot be recorded as a graph and replayed (empty: it can).
+
+        A graph replays its launches with the arguments they were recorded with, so anything a
+        step computes on the host per step would be frozen: values of t-dependent expressions
+        (boundary values, sources: evaluated on the host and uploaded), a time passed to a kernel
+        when the velocity depends on it, host decisions such as "reinitialise every k steps".
+        Subclasses add their own. Expressions used by :meth:`rhs` are known once it has run.
+        """
+        out = [f"boundary[{k}].value depends on t (evaluated on the host)"
+               for k, g in enumerate(self.bcs.groups) if g["expr"].uses_time]
+        terms = set(self._host_time_terms)  # seen by expression_field so far, and the usual one, known before
+        source = getattr(self.params, "source", None)
+        if source is not None and Expression(source, "physics.source").uses_time:
+            terms.add("physics.source")
+        out += [f"{w} depends on t (evaluated on the host)" for w in sorted(terms)]
+        return out
+
+    def capture(self, dt: float, *, strict: bool = True) -> "ModelGraph":
+        """Steps of size ``dt`` to be replayed as graphs (see :class:`ModelGraph`); ``strict``
+        raises :class:`InvalidInputError` naming what prevents it (:meth:`graph_blockers`)."""
+        return ModelGraph(self, dt, strict=strict)
 
     def after_step(self) -> None:
         """Hook run after each step (e.g. reinitialisation)."""
@@ -365,6 +381,7 @@ class FieldModel:
         self.integrator.t = t
         self.integrator.reset_history()
         self.steps = steps
+        self._clock.assign(np.array([steps], dtype=np.int32))
         self._y_prev = wp.clone(self.integrator.y)
 
     def summary(self) -> dict:
@@ -376,3 +393,70 @@ class FieldModel:
             out[f"mass_change_{f}"] = d[f"mass_{f}"] - m0
         return out
 
+
+
+class ModelGraph:
+    """Steps of a :class:`FieldModel` recorded once and replayed (CUDA graphs; Warp records CPU
+    graphs too), so ``period`` steps cost one graph launch and no host work.
+
+    The integrator's buffers repeat every ``period = lcm(2, order)`` steps, so a graph holds
+    ``period`` steps; one is recorded per buffer phase met (at most two), when first needed. The
+    blow-up watch counts steps on the device. Steps a graph cannot take (the RK4 start-up after
+    a change of dt or state, a remainder shorter than ``period``) are taken by
+    :meth:`FieldModel.step`; the results are identical either way.
+
+    Args:
+        strict: raise :class:`InvalidInputError` naming what prevents replay
+            (:meth:`FieldModel.graph_blockers`); otherwise step directly and say why in ``blocked``.
+    """
+
+    def __init__(self, model: FieldModel, dt: float, *, strict: bool = True):
+        self.model, self.dt, self.strict = model, float(dt), strict
+        self.period = math.lcm(2, model.integrator.order)
+        self.graphs = {}
+        self.replays = 0
+        self.blocked = None
+        self._check()
+
+    def _check(self) -> bool:
+        if self.blocked is None and (why := self.model.graph_blockers()):
+            self.blocked = f"the {self.model.name} model's step cannot be replayed as a graph: {'; '.join(why)}"
+            if self.strict:
+                raise InvalidInputError(self.blocked)
+        return self.blocked is None
+
+    def _graph(self):
+        """The graph for the integrator's current buffer phase, recorded on first use."""
+        m, integ = self.model, self.model.integrator
+        key = (integ._cur, integ._head)
+        if key not in self.graphs:
+            saved = (integ.t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev)
+            with wp.ScopedCapture(device=m.particles.device) as cap:  # records the launches; runs none
+                for _ in range(self.period):
+                    m.step(self.dt)
+            integ.t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev = saved
+            assert (integ._cur, integ._head) == key  # the buffer pattern repeats after period steps
+            self.graphs[key] = cap.graph
+        return self.graphs[key]
+
+    def run(self, steps: int) -> None:
+        """Advance ``steps`` steps of ``dt``."""
+        m, integ = self.model, self.model.integrator
+        k = int(steps)
+        while k > 0:
+            # replay only once the start-up is done at this dt (its rhs calls also reveal the
+            # expressions of t that _check looks for)
+            if k >= self.period and integ._dt == self.dt and integ._nhist == integ.order and self._check():
+                wp.capture_launch(self._graph())
+                self.replays += 1
+                for _ in range(self.period):  # the recorded steps' host bookkeeping, summed as step() does
+                    integ.t += self.dt
+                integ.steps += self.period
+                integ.rhs_evaluations += self.period
+                m.steps += self.period
+                m.dt_used = self.dt
+                m._y_prev = integ._ys[1 - integ._cur]
+                k -= self.period
+            else:
+                m.step(self.dt)
+                k -= 1

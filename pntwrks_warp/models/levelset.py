@@ -89,7 +89,7 @@ from ..kernels import advect as KA
 from ..kernels import fields as KF
 from ..kernels import levelset as KL
 from ..kernels import stencil as KS
-from ..motion import velocity_function
+from ..motion import velocity_function, velocity_uses_time
 from ..runtime import launch
 from .field import FieldModel, spectral_radius
 
@@ -305,6 +305,14 @@ class ModelLevelSet(FieldModel):
             out["real"] = (real, " + ".join(what))
         if speed > 0:
             out["speed"] = (speed, "transport |V| + |V_n|")
+        return out
+
+    def graph_blockers(self):
+        out = super().graph_blockers()
+        if self._vel_kernel is not None and velocity_uses_time(self.scene.motion):
+            out.append(f"motion.velocity = {self.scene.motion.velocity!r} depends on t (passed per step)")
+        if self.params.reinit_every:
+            out.append("physics.reinit_every: reinitialisation is decided on the host")
         return out
 
     def after_step(self):

@@ -20,7 +20,7 @@ from ..kernels import advect as KA
 from ..kernels import fields as KF
 from ..kernels import phasefield as KP
 from ..kernels import stencil as KS
-from ..motion import velocity_function
+from ..motion import velocity_function, velocity_uses_time
 from ..runtime import launch
 from .field import FieldModel, spectral_radius
 
@@ -208,6 +208,12 @@ class ModelCahnHilliard(_PhaseFieldBase):
             launch(self._advect, n, [self.particles.x, self._scalar(t), g, out], dev)
         if p.conserve:
             self._remove_mean(out)
+
+    def graph_blockers(self):
+        out = super().graph_blockers()
+        if self.params.advection and velocity_uses_time(self.scene.motion):
+            out.append(f"motion.velocity = {self.scene.motion.velocity!r} depends on t (passed per step)")
+        return out
 
     def fourth_order_radius(self) -> float:
         """Largest |eigenvalue| of v -> D(max|f''| v - eps^2 lap v) (D = div grad of the chosen form,

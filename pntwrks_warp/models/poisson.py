@@ -56,6 +56,9 @@ class ModelPoisson(FieldModel):
                                     "up to a constant; add a Dirichlet condition on some boundary points")
         self.info = None
 
+    def graph_blockers(self):
+        return ["a steady solve (one linear solve on the host side, not time steps)"]
+
     def rhs(self, t, u, du):  # steady: nothing is integrated
         du["u"].zero_()
 

@@ -24,7 +24,7 @@ from ..expressions import Expression
 from ..kernels import advect as KA
 from ..kernels import stencil as KS
 from ..kernels import transport as KT
-from ..motion import velocity_function
+from ..motion import velocity_function, velocity_uses_time
 from ..runtime import launch
 from .field import FieldModel
 
@@ -124,6 +124,12 @@ class ModelAdvectionDiffusion(FieldModel):
                [nl.offsets, nl.indices, op.W, _grad_cols(op), op.columns[KS.LAPLACIAN], self._ch, p.dim,
                 self._scalar(p.spacing), int(pr.form == "conservative"), int(self.streamline), u["u"], v,
                 self._diffusivity(), src, du["u"]], p.device)
+
+    def graph_blockers(self):
+        out = super().graph_blockers()
+        if velocity_uses_time(self.scene.motion):
+            out.append(f"motion.velocity = {self.scene.motion.velocity!r} depends on t (passed per step)")
+        return out
 
     def velocity_divergence(self, t: float = 0.0) -> np.ndarray:
         """div V at the points (internal order) as the conservative form computes it."""
