@@ -153,12 +153,14 @@ def uniform(vx: float, vy: float, vz: float = 0.0):
 
 
 def make_velocity_eval(velocity, dtype):
-    """Kernel writing ``v[i] = velocity(x[i], t)`` (outputs and the CFL estimate)."""
+    """Kernel writing ``v[i] = velocity(x[i], t)``, ``t = t_base[0] + t_shift`` (a device clock:
+    see ``pntwrks_warp.integrators.time_args``)."""
     vec = wp.vec3d if dtype == wp.float64 else wp.vec3f
 
     @wp.kernel(module="unique")
-    def evaluate_velocity(start: int, x: wp.array(dtype=vec), t: dtype, v: wp.array(dtype=vec)):
+    def evaluate_velocity(start: int, x: wp.array(dtype=vec), t_base: wp.array(dtype=wp.float64), t_shift: wp.float64,
+                          v: wp.array(dtype=vec)):
         i = wp.tid() + start
-        v[i] = velocity(x[i], t)
+        v[i] = velocity(x[i], dtype(t_base[0] + t_shift))
 
     return evaluate_velocity

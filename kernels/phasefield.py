@@ -202,10 +202,10 @@ def make_advection_term(velocity, dtype):
     vec = wp.vec3d if dtype == wp.float64 else wp.vec3f
 
     @wp.kernel(module="unique")
-    def subtract_advection(start: int, x: wp.array(dtype=vec), t: dtype, g: wp.array(dtype=vec),
-                           du: wp.array(dtype=dtype)):
+    def subtract_advection(start: int, x: wp.array(dtype=vec), t_base: wp.array(dtype=wp.float64),
+                           t_shift: wp.float64, g: wp.array(dtype=vec), du: wp.array(dtype=dtype)):
         i = wp.tid() + start
-        du[i] = du[i] - wp.dot(velocity(x[i], t), g[i])
+        du[i] = du[i] - wp.dot(velocity(x[i], dtype(t_base[0] + t_shift)), g[i])
 
     return subtract_advection
 

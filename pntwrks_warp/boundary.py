@@ -16,7 +16,7 @@ import numpy as np
 import warp as wp
 
 from .errors import InvalidInputError, InvalidSceneError
-from .expressions import Expression
+from .expressions import DeviceExpression, Expression
 from .kernels import fields as KF
 from .kernels import stencil as KS
 from .runtime import launch
@@ -106,7 +106,12 @@ class BoundarySet:
         g["normals"] = p.normals.numpy()[rows].astype(np.float64) if p.normals is not None else np.zeros((len(rows), 3))
         d = self.domain_center
         g["eval"] = lambda t: expr(g["points"], t, rng=rng, normals=g["normals"], center=d)
-        g["g"] = wp.array(g["eval"](0.0), dtype=s, device=dev)
+        g["g"] = wp.array(g["eval"](0.0), dtype=s, device=dev)  # (also checks the expression)
+        g["dx"] = None  # values of t evaluated on the device (no upload per stage; replayable as a graph)
+        if expr.uses_time and expr.program() is not None:
+            v3 = p.x.dtype
+            g["dx"] = DeviceExpression(expr, wp.array(g["points"], dtype=v3, device=dev),
+                                       wp.array(g["normals"], dtype=v3, device=dev), center=d)
         g["new"] = wp.empty(len(rows), dtype=s, device=dev)
         if b != 0:
             if p.normals is None:
@@ -135,7 +140,9 @@ class BoundarySet:
             return
         p, op = self.particles, self.op
         for g in self.groups:
-            if g["expr"].uses_time:
+            if g["dx"] is not None:
+                g["dx"](t, g["g"])
+            elif g["expr"].uses_time:
                 g["g"].assign(g["eval"](t))
         for sweep in range(self.sweeps if any(g["neumann"] for g in self.groups) else 1):
             for g in self.groups:

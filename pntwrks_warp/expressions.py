@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InvalidSceneError
 
-__all__ = ["Expression", "FUNCTIONS"]
+__all__ = ["DeviceExpression", "Expression", "FUNCTIONS", "compile_program"]
 
 FUNCTIONS = {
     "sin": np.sin, "cos": np.cos, "tan": np.tan, "exp": np.exp, "log": np.log, "sqrt": np.sqrt,
@@ -30,7 +30,11 @@ _NAMES = ("x", "y", "z", "r", "t", "pi", "e")
 _NORMALS = ("nx", "ny", "nz")
 _RANDOM = ("rand", "randn")
 _NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.BoolOp, ast.IfExp, ast.Call, ast.Name,
-          ast.Load, ast.Constant, ast.operator, ast.unaryop, ast.cmpop, ast.boolop)
+          ast.Load, ast.Constant, ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.Mod, ast.FloorDiv, ast.USub,
+          ast.UAdd, ast.Not, ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq, ast.boolop,
+          ast.BitAnd, ast.BitOr, ast.Invert)
+# &, | and ~ as the logical operations they are on NumPy's boolean arrays ("(x > 0) & (y < 1)");
+# no shifts, xor, matrix or membership operators: on arrays they mean something else or nothing
 
 
 class Expression:
@@ -67,9 +71,23 @@ class Expression:
                 if node.id not in names_ok:
                     raise InvalidSceneError(f"{where}: unknown name {node.id!r} in {source!r}; names: {', '.join(names_ok)}")
                 names.add(node.id)
+            elif isinstance(node, ast.Constant) and (isinstance(node.value, (str, bytes)) or node.value is None):
+                raise InvalidSceneError(f"{where}: {node.value!r} is not a number in {source!r}")
         self.uses_time = "t" in names
         self.uses_random = any(isinstance(n, ast.Name) and n.id in _RANDOM for n in ast.walk(tree))
         self._code = compile(tree, where, "eval")
+        self._tree = tree
+
+    def program(self):
+        """The postfix program of :mod:`kernels.expr` (``ops``, ``consts``: NumPy arrays) that
+        evaluates this expression on the device, or None where it cannot (random draws: the host
+        generator's sequence is the reference; nesting deeper than its stack). A wrong number of
+        arguments raises :class:`InvalidSceneError`."""
+        if self._code is None:
+            return compile_program(ast.Constant(float(self.source)), self.where)
+        if self.uses_random:
+            return None
+        return compile_program(self._tree.body, self.where)
 
     @property
     def constant(self) -> bool:
@@ -101,3 +119,129 @@ class Expression:
             bad = int((~np.isfinite(v)).sum())
             raise InvalidSceneError(f"{self.where}: {self.source!r} is NaN or infinite at {bad} of {n} points")
         return v
+
+
+def _ops():
+    from .kernels import expr as K  # noqa: PLC0415 - Warp code, imported on first use
+
+    return K
+
+
+def compile_program(node, where: str = "expression"):
+    """Postfix program (``ops`` int32, ``consts`` float64) of a checked expression AST, or None
+    when it needs more than ``kernels.expr.MAX_STACK`` stack slots."""
+    K = _ops()
+    leaves = {"x": K.OP_X, "y": K.OP_Y, "z": K.OP_Z, "r": K.OP_R, "t": K.OP_T, "nx": K.OP_NX, "ny": K.OP_NY,
+              "nz": K.OP_NZ}
+    binary = {ast.Add: K.OP_ADD, ast.Sub: K.OP_SUB, ast.Mult: K.OP_MUL, ast.Div: K.OP_DIV, ast.Pow: K.OP_POW,
+              ast.Mod: K.OP_MOD, ast.FloorDiv: K.OP_FLOORDIV, ast.BitAnd: K.OP_AND, ast.BitOr: K.OP_OR}
+    compare = {ast.Lt: K.OP_LT, ast.LtE: K.OP_LE, ast.Gt: K.OP_GT, ast.GtE: K.OP_GE, ast.Eq: K.OP_EQ,
+               ast.NotEq: K.OP_NE}
+    calls = {"sin": (K.OP_SIN, 1), "cos": (K.OP_COS, 1), "tan": (K.OP_TAN, 1), "exp": (K.OP_EXP, 1),
+             "log": (K.OP_LOG, 1), "sqrt": (K.OP_SQRT, 1), "tanh": (K.OP_TANH, 1), "sinh": (K.OP_SINH, 1),
+             "cosh": (K.OP_COSH, 1), "arctan": (K.OP_ATAN, 1), "abs": (K.OP_ABS, 1), "sign": (K.OP_SIGN, 1),
+             "floor": (K.OP_FLOOR, 1), "heaviside": (K.OP_HEAVISIDE, 1), "erf": (K.OP_ERF, 1),
+             "arctan2": (K.OP_ATAN2, 2), "minimum": (K.OP_MIN, 2), "maximum": (K.OP_MAX, 2), "where": (K.OP_WHERE, 3)}
+    ops, consts = [], []
+    depth = [0, 0]  # current, deepest
+
+    def emit(op, value=0.0, pops=0):
+        ops.append(op)
+        consts.append(value)
+        depth[0] += 1 - pops
+        depth[1] = max(depth[1], depth[0])
+
+    def fold(op, args):  # a op b op c ... left to right
+        walk(args[0])
+        for a in args[1:]:
+            walk(a)
+            emit(op, pops=2)
+
+    def walk(n):
+        if isinstance(n, ast.Constant):
+            if isinstance(n.value, str) or n.value is None:
+                raise InvalidSceneError(f"{where}: {n.value!r} is not a number")
+            emit(K.OP_CONST, float(n.value))
+        elif isinstance(n, ast.Name):
+            if n.id in ("pi", "e"):
+                emit(K.OP_CONST, math.pi if n.id == "pi" else math.e)
+            else:
+                emit(leaves[n.id])
+        elif isinstance(n, ast.BinOp):
+            if type(n.op) not in binary:
+                raise InvalidSceneError(f"{where}: the operator {type(n.op).__name__} is not allowed")
+            walk(n.left)
+            walk(n.right)
+            emit(binary[type(n.op)], pops=2)
+        elif isinstance(n, ast.UnaryOp):
+            walk(n.operand)
+            if isinstance(n.op, ast.USub):
+                emit(K.OP_NEG, pops=1)
+            elif isinstance(n.op, (ast.Not, ast.Invert)):
+                emit(K.OP_NOT, pops=1)
+            elif not isinstance(n.op, ast.UAdd):
+                raise InvalidSceneError(f"{where}: the operator {type(n.op).__name__} is not allowed")
+        elif isinstance(n, ast.Compare):  # a < b <= c: (a < b) and (b <= c)
+            left = n.left
+            for k, (op, right) in enumerate(zip(n.ops, n.comparators)):
+                if type(op) not in compare:
+                    raise InvalidSceneError(f"{where}: the comparison {type(op).__name__} is not allowed")
+                walk(left)
+                walk(right)
+                emit(compare[type(op)], pops=2)
+                if k:
+                    emit(K.OP_AND, pops=2)
+                left = right
+        elif isinstance(n, ast.BoolOp):
+            fold(K.OP_AND if isinstance(n.op, ast.And) else K.OP_OR, n.values)
+        elif isinstance(n, ast.IfExp):
+            walk(n.test)
+            walk(n.body)
+            walk(n.orelse)
+            emit(K.OP_WHERE, pops=3)
+        elif isinstance(n, ast.Call):
+            op, nargs = calls[n.func.id]
+            if len(n.args) != nargs:
+                raise InvalidSceneError(f"{where}: {n.func.id}() takes {nargs} argument{'s' * (nargs > 1)}, "
+                                        f"got {len(n.args)}")
+            for a in n.args:
+                walk(a)
+            emit(op, pops=nargs)
+        else:  # pragma: no cover - Expression checked the node types
+            raise InvalidSceneError(f"{where}: {type(n).__name__} is not allowed")
+
+    walk(node)
+    if depth[1] > K.MAX_STACK:
+        return None
+    return np.array(ops, dtype=np.int32), np.array(consts, dtype=np.float64)
+
+
+class DeviceExpression:
+    """An :class:`Expression` evaluated on the device at the points ``x`` (``wp.array`` of vec3,
+    with ``normals`` for nx, ny, nz) by :mod:`kernels.expr`: no host work and no upload per call,
+    and a time taken from the integrator's device clock (a ``StageTime``) stays right in a
+    replayed graph. Raises ValueError when the expression has no device program
+    (:meth:`Expression.program`)."""
+
+    def __init__(self, expr: Expression, x, normals=None, center=None):
+        import warp as wp  # noqa: PLC0415 - keeps this module free of Warp for the scene schema
+
+        prog = expr.program()
+        if prog is None:
+            raise ValueError(f"{expr.where}: no device program (random draws or nesting deeper than the stack)")
+        dev = x.device
+        self.expr, self.x, self.normals = expr, x, normals if normals is not None else x
+        self.ops = wp.array(prog[0], dtype=int, device=dev)
+        self.consts = wp.array(prog[1], dtype=wp.float64, device=dev)
+        c = [0.0, 0.0, 0.0] if center is None else [*map(float, center), 0.0, 0.0][:3]
+        self.center = wp.vec3d(*c)
+
+    def __call__(self, t, out):
+        """Write the values at time ``t`` into ``out`` (one value per point); returns ``out``."""
+        from .integrators import time_args  # noqa: PLC0415
+        from .runtime import launch  # noqa: PLC0415
+
+        base, shift = time_args(t, self.x.device)
+        launch(_ops().evaluate, self.x.shape[0], [self.ops, self.consts, self.x, self.normals, self.center, base, shift,
+                                                  out], self.x.device)
+        return out

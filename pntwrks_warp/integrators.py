@@ -13,10 +13,31 @@ import numpy as np
 import warp as wp
 
 from .errors import InvalidInputError
+from .kernels import expr as KE
 from .kernels import integrate as KI
 from .runtime import launch
 
-__all__ = ["IntegratorAB", "AB_COEFFICIENTS"]
+
+class StageTime(float):
+    """A stage time handed to ``rhs`` and ``constrain``: the number, and the same number as device
+    data, ``base[0] + shift`` (``base`` the integrator's device clock, advanced by a kernel),
+    so kernels that take it from there stay right when the step is replayed as a graph. The two
+    agree to the bit: the device computes the same float64 sums as the host."""
+
+    def __new__(cls, value: float, base: wp.array, shift: float):
+        obj = float.__new__(cls, value)
+        obj.base, obj.shift = base, float(shift)
+        return obj
+
+
+def time_args(t, device):
+    """``(base, shift)`` for a kernel: from a :class:`StageTime`, else a new one-value array
+    holding ``t`` (not for use inside a recorded step)."""
+    if isinstance(t, StageTime):
+        return t.base, wp.float64(t.shift)
+    return wp.array([float(t)], dtype=wp.float64, device=device), wp.float64(0.0)
+
+__all__ = ["IntegratorAB", "AB_COEFFICIENTS", "StageTime", "time_args"]
 
 # b_m of y_{n+1} = y_n + dt * sum_m b_m f_{n-m}  (Hairer, Norsett & Wanner, Solving ODEs I, III.1)
 AB_COEFFICIENTS = {
@@ -57,11 +78,26 @@ class IntegratorAB:
         self._head = 0  # ring slot of the newest right-hand side
         self._nhist = 0  # how many right-hand sides the ring holds
         self._rk = None  # RK4 start-up buffers (stage, k2, k3, k4), made on first use
-        self.t = float(t0)
+        self._t = float(t0)
+        self._t_dev = wp.array([self._t], dtype=wp.float64, device=y0.device)  # the same clock on the device
         self.steps = 0
         self.rhs_evaluations = 0
         self._scalar = y0.dtype if y0.dtype in (wp.float32, wp.float64) else y0.dtype._wp_scalar_type_
         self._dt = None
+
+    @property
+    def t(self) -> float:
+        """The current time."""
+        return self._t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        self._t = float(value)
+        self._t_dev.assign(np.array([self._t]))
+
+    def _at(self, shift: float) -> StageTime:
+        """The stage time t + shift (host and device)."""
+        return StageTime(self._t + shift, self._t_dev, shift)
 
     @property
     def y(self) -> wp.array:
@@ -111,23 +147,24 @@ class IntegratorAB:
             self._nhist = 0
             self._dt = dt
         if not self._nhist:
-            self._push(self.t, self.y)
+            self._push(self._at(0.0), self.y)
         out = self._ys[1 - self._cur]
         if self._nhist < self.order:
             self._rk4(dt, out)  # start-up: not enough history for order k yet
         else:
-            self._stage(self.t + dt, self.y, self._history(), AB_COEFFICIENTS[self.order], dt, out)
+            self._stage(self._at(dt), self.y, self._history(), AB_COEFFICIENTS[self.order], dt, out)
         self._cur = 1 - self._cur
         self.steps += 1
-        self.t += dt
-        self._push(self.t, self.y)
+        self._t += dt
+        wp.launch(KE.advance_time, dim=1, inputs=[self._t_dev, wp.float64(dt)], device=self._t_dev.device)
+        self._push(self._at(0.0), self.y)
 
     def _rk4(self, dt, out) -> None:
         if self._rk is None:
             self._rk = [wp.empty_like(self.y) for _ in range(4)]
         stage, k2, k3, k4 = self._rk
-        t, y, k1 = self.t, self.y, self._ring[self._head]
-        self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k1], [0.5], dt, stage), k2)
-        self._eval(t + 0.5 * dt, self._stage(t + 0.5 * dt, y, [k2], [0.5], dt, stage), k3)
-        self._eval(t + dt, self._stage(t + dt, y, [k3], [1.0], dt, stage), k4)
-        self._stage(t + dt, y, [k1, k2, k3, k4], [1 / 6, 1 / 3, 1 / 3, 1 / 6], dt, out)
+        half, full, y, k1 = self._at(0.5 * dt), self._at(dt), self.y, self._ring[self._head]
+        self._eval(half, self._stage(half, y, [k1], [0.5], dt, stage), k2)
+        self._eval(half, self._stage(half, y, [k2], [0.5], dt, stage), k3)
+        self._eval(full, self._stage(full, y, [k3], [1.0], dt, stage), k4)
+        self._stage(full, y, [k1, k2, k3, k4], [1 / 6, 1 / 3, 1 / 3, 1 / 6], dt, out)

@@ -17,6 +17,7 @@ import numpy as np
 import warp as wp
 
 from .errors import InvalidInputError
+from .integrators import time_args
 from .kernels import advect as KA
 from .kernels import neighbors as KN
 from .neighbors import NeighborList
@@ -120,7 +121,7 @@ class Advection:
         if self._kernel is None:
             return p.fields[self._field]
         v = wp.empty_like(p.x)
-        launch(_eval_kernel(self._velocity, p.dtype), p.n, [p.x, scalar(p.dtype, self.t), v], p.device)
+        launch(_eval_kernel(self._velocity, p.dtype), p.n, [p.x, *time_args(self.t, p.device), v], p.device)
         return v
 
     def resume(self, t: float, dt: float | None, steps: int = 0) -> None:

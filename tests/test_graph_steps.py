@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pntwrks_warp.errors import InvalidInputError, InvalidSceneError, NonFiniteError
+from pntwrks_warp.scene import load_scene
 from pntwrks_warp.simulation import Simulation
 from test_models_heat import DIRICHLET0, QUAD, scene
 
@@ -62,11 +63,30 @@ def test_blowup_in_a_replayed_graph_names_the_same_step(tmp_path, device):
     assert messages[0] == messages[1]
 
 
+def test_values_of_t_come_from_the_device_clock_in_a_replay(tmp_path, device):
+    """The manufactured quadratic: Dirichlet values and a source that depend on t, evaluated on
+    the device at the integrator's device time; replayed they must still follow t."""
+    beta = 0.1
+    runs = []
+    for mode in ("off", "on"):
+        sc = scene(f'\n[[boundary]]\ntags = ["boundary"]\nvalue = "{QUAD}"\n', beta=beta, u0=QUAD, t_end=0.05,
+                   source=f"-{QUAD} - 6*{beta}*exp(-t)", extra_time=f'graph = "{mode}"')
+        runs.append(_run(sc, tmp_path / mode, device))
+    direct, replayed = runs
+    assert replayed.graph.replays > 0 and replayed.model.graph_blockers() == []
+    u = replayed.model.output(["u"])["u"]
+    np.testing.assert_array_equal(direct.model.output(["u"])["u"], u)
+    x = replayed.particles.positions()
+    exact = (1 + x[:, 0] ** 2 + 2 * x[:, 1] ** 2) * np.exp(-replayed.model.t)
+    assert np.abs(u - exact).max() < 1e-5  # measured 2.6e-6; frozen t (the recording's) would be off by ~dt u = 3e-2
+
+
 @pytest.mark.parametrize("what, bcs, source", [
-    ("boundary\\[0\\].value depends on t", f'\n[[boundary]]\ntags = ["boundary"]\nvalue = "{QUAD}"\n', "0.0"),
-    ("physics.source depends on t", DIRICHLET0, "sin(t) * x"),
+    ("boundary\\[0\\].value depends on t", '\n[[boundary]]\ntags = ["boundary"]\nvalue = "0.01 * rand() * t"\n', "0.0"),
+    ("physics.source depends on t", DIRICHLET0, "sin(t) * rand()"),
 ])
 def test_host_values_of_t_are_named_not_frozen(tmp_path, what, bcs, source):
+    # random draws come from the scene's host generator, so such expressions stay on the host
     on = scene(bcs, source=source, t_end=0.01, extra_time='graph = "on"')
     with pytest.raises(InvalidSceneError, match=f"time.graph = 'on': the heat model's step cannot be replayed.*{what}"):
         _run(on, tmp_path / "on")
@@ -80,7 +100,23 @@ def test_host_values_of_t_are_named_not_frozen(tmp_path, what, bcs, source):
 def test_a_t_dependence_seen_only_when_the_rhs_runs_is_caught(tmp_path):
     sim = Simulation(scene(DIRICHLET0, t_end=0.01), device="cpu", out=tmp_path, progress=False)
     graph = sim.model.capture(sim.dt)
-    sim.model.expression_field("1 + t", "a.term", 0.0)  # what a model's rhs evaluating an expression of t does
+    sim.model.expression_field("rand() + t", "a.term", 0.0)  # a model's rhs evaluating a host expression of t
     with pytest.raises(InvalidInputError, match="a.term depends on t"):
         graph.run(6)
     assert graph.replays == 0
+
+
+@pytest.mark.parametrize("name, spacing", [("level_set_vortex", 1 / 32), ("advection_diffusion", 1 / 24)])
+def test_scenes_with_a_velocity_and_values_of_t_replay_exactly(tmp_path, device, name, spacing):
+    # single_vortex: V depends on t (device clock); advection_diffusion: t-dependent boundary values
+    results = []
+    for mode in ("off", "on"):
+        s = load_scene(name)
+        s.particles.spacing = spacing
+        s.time.max_steps, s.time.graph = 30, mode
+        s.output.png = s.output.usd = s.output.hdf5 = False
+        sim = _run(s, tmp_path / mode, device)
+        results.append((sim, sim.model.output([sim.model.fields[0]])[sim.model.fields[0]]))
+    (direct, a), (replayed, b) = results
+    assert replayed.graph.replays > 0 and replayed.step_index == 30
+    np.testing.assert_array_equal(a, b)

@@ -26,7 +26,7 @@ import warp as wp
 from ..boundary import BoundaryCondition, BoundarySet
 from ..config import from_dict
 from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError
-from ..expressions import Expression
+from ..expressions import DeviceExpression, Expression
 from ..integrators import IntegratorAB
 from ..kernels import fields as KF
 from ..kernels import neighbors as KN
@@ -216,20 +216,24 @@ class FieldModel:
         cache = self._expr_cache
         key = (where, repr(source))
         if key not in cache:
-            cache[key] = (Expression(source, where), None)
-        expr, arr = cache[key]
+            cache[key] = (Expression(source, where), None, None)
+        expr, arr, dx = cache[key]
         if arr is not None and not expr.uses_time:
             return arr
-        if expr.uses_time:
-            self._host_time_terms.add(where)  # a recorded graph would replay these values frozen
         d = self.scene.domain
         center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
-        values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))
-        if arr is None:
-            arr = wp.array(values, dtype=p.dtype, device=p.device)
-        else:
-            arr.assign(values)
-        cache[key] = (expr, arr)
+        if arr is None or dx is None:
+            values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))  # checks it
+            arr = wp.array(values, dtype=p.dtype, device=p.device) if arr is None else arr
+            if expr.uses_time and expr.program() is not None:
+                dx = DeviceExpression(expr, p.x, center=center)  # from now on evaluated on the device
+            else:
+                arr.assign(values)
+                if expr.uses_time:
+                    self._host_time_terms.add(where)  # a recorded graph would replay these values frozen
+            cache[key] = (expr, arr, dx)
+        if dx is not None:
+            dx(t, arr)
         return arr
 
     def laplacian_radius(self) -> float:
@@ -282,13 +286,15 @@ class FieldModel:
         when the velocity depends on it, host decisions such as "reinitialise every k steps".
         Subclasses add their own. Expressions used by :meth:`rhs` are known once it has run.
         """
-        out = [f"boundary[{k}].value depends on t (evaluated on the host)"
-               for k, g in enumerate(self.bcs.groups) if g["expr"].uses_time]
+        out = [f"boundary[{k}].value depends on t and is evaluated on the host (it draws random numbers)"
+               for k, g in enumerate(self.bcs.groups) if g["expr"].uses_time and g["dx"] is None]
         terms = set(self._host_time_terms)  # seen by expression_field so far, and the usual one, known before
         source = getattr(self.params, "source", None)
-        if source is not None and Expression(source, "physics.source").uses_time:
-            terms.add("physics.source")
-        out += [f"{w} depends on t (evaluated on the host)" for w in sorted(terms)]
+        if source is not None:
+            e = Expression(source, "physics.source")
+            if e.uses_time and e.program() is None:
+                terms.add("physics.source")
+        out += [f"{w} depends on t and is evaluated on the host (it draws random numbers)" for w in sorted(terms)]
         return out
 
     def capture(self, dt: float, *, strict: bool = True) -> "ModelGraph":
@@ -430,11 +436,11 @@ class ModelGraph:
         m, integ = self.model, self.model.integrator
         key = (integ._cur, integ._head)
         if key not in self.graphs:
-            saved = (integ.t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev)
+            saved = (integ._t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev)
             with wp.ScopedCapture(device=m.particles.device) as cap:  # records the launches; runs none
                 for _ in range(self.period):
                     m.step(self.dt)
-            integ.t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev = saved
+            integ._t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev = saved  # (the device clock did not move)
             assert (integ._cur, integ._head) == key  # the buffer pattern repeats after period steps
             self.graphs[key] = cap.graph
         return self.graphs[key]
@@ -450,7 +456,7 @@ class ModelGraph:
                 wp.capture_launch(self._graph())
                 self.replays += 1
                 for _ in range(self.period):  # the recorded steps' host bookkeeping, summed as step() does
-                    integ.t += self.dt
+                    integ._t += self.dt
                 integ.steps += self.period
                 integ.rhs_evaluations += self.period
                 m.steps += self.period

@@ -89,7 +89,8 @@ from ..kernels import advect as KA
 from ..kernels import fields as KF
 from ..kernels import levelset as KL
 from ..kernels import stencil as KS
-from ..motion import velocity_function, velocity_uses_time
+from ..integrators import time_args
+from ..motion import velocity_function
 from ..runtime import launch
 from .field import FieldModel, spectral_radius
 
@@ -202,7 +203,8 @@ class ModelLevelSet(FieldModel):
 
     def _velocity(self, t):
         if self._vel_kernel is not None:
-            launch(self._vel_kernel, self.n, [self.particles.x, self._scalar(t), self._vel], self.particles.device)
+            launch(self._vel_kernel, self.n, [self.particles.x, *time_args(t, self.particles.device), self._vel],
+                   self.particles.device)
         return self._vel
 
     def _mass_fix(self, rate, psi):
@@ -309,8 +311,6 @@ class ModelLevelSet(FieldModel):
 
     def graph_blockers(self):
         out = super().graph_blockers()
-        if self._vel_kernel is not None and velocity_uses_time(self.scene.motion):
-            out.append(f"motion.velocity = {self.scene.motion.velocity!r} depends on t (passed per step)")
         if self.params.reinit_every:
             out.append("physics.reinit_every: reinitialisation is decided on the host")
         return out

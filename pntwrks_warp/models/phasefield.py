@@ -20,7 +20,8 @@ from ..kernels import advect as KA
 from ..kernels import fields as KF
 from ..kernels import phasefield as KP
 from ..kernels import stencil as KS
-from ..motion import velocity_function, velocity_uses_time
+from ..integrators import time_args
+from ..motion import velocity_function
 from ..runtime import launch
 from .field import FieldModel, spectral_radius
 
@@ -175,7 +176,7 @@ class ModelCahnHilliard(_PhaseFieldBase):
             vel = velocity_function(scene.motion, scene.domain)
             self._advect = KP.make_advection_term(vel, particles.dtype)
             v = wp.empty(self.n, dtype=particles.x.dtype, device=particles.device)
-            launch(KA.make_velocity_eval(vel, particles.dtype), self.n, [particles.x, self._scalar(0.0), v],
+            launch(KA.make_velocity_eval(vel, particles.dtype), self.n, [particles.x, *time_args(0.0, particles.device), v],
                    particles.device)
             self._velocity = float(np.linalg.norm(v.numpy(), axis=1).max()) if self.n else 0.0
 
@@ -205,15 +206,9 @@ class ModelCahnHilliard(_PhaseFieldBase):
         if p.advection:
             g = self._buf("g_psi", vector=True)
             self.gradient(psi, g)
-            launch(self._advect, n, [self.particles.x, self._scalar(t), g, out], dev)
+            launch(self._advect, n, [self.particles.x, *time_args(t, dev), g, out], dev)
         if p.conserve:
             self._remove_mean(out)
-
-    def graph_blockers(self):
-        out = super().graph_blockers()
-        if self.params.advection and velocity_uses_time(self.scene.motion):
-            out.append(f"motion.velocity = {self.scene.motion.velocity!r} depends on t (passed per step)")
-        return out
 
     def fourth_order_radius(self) -> float:
         """Largest |eigenvalue| of v -> D(max|f''| v - eps^2 lap v) (D = div grad of the chosen form,

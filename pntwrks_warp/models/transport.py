@@ -24,6 +24,7 @@ from ..expressions import Expression
 from ..kernels import advect as KA
 from ..kernels import stencil as KS
 from ..kernels import transport as KT
+from ..integrators import time_args
 from ..motion import velocity_function, velocity_uses_time
 from ..runtime import launch
 from .field import FieldModel
@@ -109,10 +110,11 @@ class ModelAdvectionDiffusion(FieldModel):
         return self.expression_field(self.params.diffusivity, "physics.diffusivity")
 
     def velocity_at(self, t: float) -> wp.array:
-        """V(x_i, t) at every point (internal order), evaluated once per distinct t."""
-        if self._v_t != t:
+        """V(x_i, t) at every point (internal order): evaluated at every call for a field of t
+        (no cache keyed on t: a graph recording must not skip a launch), once for a steady one."""
+        if self._v_t is None or velocity_uses_time(self.scene.motion):
             p = self.particles
-            launch(self._eval_v, self.n, [p.x, self._scalar(t), self._v], p.device)
+            launch(self._eval_v, self.n, [p.x, *time_args(t, p.device), self._v], p.device)
             self._v_t = t
         return self._v
 
@@ -124,12 +126,6 @@ class ModelAdvectionDiffusion(FieldModel):
                [nl.offsets, nl.indices, op.W, _grad_cols(op), op.columns[KS.LAPLACIAN], self._ch, p.dim,
                 self._scalar(p.spacing), int(pr.form == "conservative"), int(self.streamline), u["u"], v,
                 self._diffusivity(), src, du["u"]], p.device)
-
-    def graph_blockers(self):
-        out = super().graph_blockers()
-        if velocity_uses_time(self.scene.motion):
-            out.append(f"motion.velocity = {self.scene.motion.velocity!r} depends on t (passed per step)")
-        return out
 
     def velocity_divergence(self, t: float = 0.0) -> np.ndarray:
         """div V at the points (internal order) as the conservative form computes it."""
