@@ -12,6 +12,9 @@ built once in float64, stored in the run's dtype, radius 2.5 h / 2.2 h), three w
                 boundary, AB2, blow-up watch) stepped by ``Simulation.model.step``; the gap to
                 ``integrator`` is what boundary conditions and watching cost; also replayed as
                 graphs by ``FieldModel.capture`` (``time.graph``: one launch per 2 AB2 steps).
+                Again with walls and a source that depend on t (evaluated on the device at the
+                integrator's device clock), and one evaluation of that source on the device
+                against the host evaluation + upload that each stage cost before.
 (2) N moving particles (uniform random in the unit box, LeVeque's 3D deformation field or Rider &
 Kothe's 2D vortex, AB2) with a NeighborList of radius 2.4 x spacing and skin 0.3 R:
     Advection.step with the list attached (advection, NaN check, skin test, rebuild when due);
@@ -182,12 +185,13 @@ boundary = true
 support = {support}
 [physics]
 diffusivity = 1.0
+source = "{source}"
 [initial]
 u = "sin(pi*x)*sin(pi*y)"
 [[boundary]]
 tags = ["boundary"]
 type = "dirichlet"
-value = 0.0
+value = "{bc}"
 [time]
 t_end = 1.0
 order = 2
@@ -198,14 +202,20 @@ png = false
 """
 
 
-def heat_model(dim, h, dtype, device, repeat, steps):
+# the manufactured u = (1 + x^2 + 2 y^2) e^-t (beta = 1): Dirichlet values and a source of t
+MANUFACTURED = {"bc": "(1 + x**2 + 2*y**2)*exp(-t)", "source": "-(1 + x**2 + 2*y**2)*exp(-t) - 6*exp(-t)"}
+
+
+def heat_model(dim, h, dtype, device, repeat, steps, manufactured=False):
     """ms/step of the heat model on the same kind of points (jittered, GFDM radius, Dirichlet
-    walls, AB2, blow-up watch), stepped as ``Simulation`` steps it; set-up excluded."""
+    walls, AB2, blow-up watch), stepped as ``Simulation`` steps it; set-up excluded.
+    ``manufactured``: boundary values and source depend on t (evaluated on the device per stage)."""
     from pntwrks_warp.scene import parse_scene
     from pntwrks_warp.simulation import Simulation
 
+    terms = MANUFACTURED if manufactured else {"bc": "0.0", "source": "0.0"}
     scene = parse_scene(HEAT_SCENE.format(dim=dim, dtype=dtype, lo=[0.0] * dim, hi=[1.0] * dim, h=h,
-                                          support=GFDM_FACTORS[dim]))
+                                          support=GFDM_FACTORS[dim], **terms))
     scene.output.usd = scene.output.hdf5 = False
     t0 = time.perf_counter()
     sim = Simulation(scene, device=device, out="/tmp/bench_step_model", progress=False)
@@ -230,6 +240,14 @@ def heat_model(dim, h, dtype, device, repeat, steps):
     m.check()
     out.update(graph_timing=tg, graph_ms_per_step=tg["median_s"] / k * 1e3, graph_period=g.period,
                graph_counts_per_period=cg)
+    if manufactured:  # one evaluation of the source at all points: on the device vs the host path it replaced
+        from pntwrks_warp.expressions import DeviceExpression, Expression
+
+        e, p = Expression(terms["source"], "physics.source"), sim.particles
+        x64, arr = p.x.numpy().astype(np.float64), wp.empty(p.n, dtype=p.dtype, device=device)
+        dx = DeviceExpression(e, p.x)
+        out["source_eval_device"] = timed(lambda: dx(0.5, arr), repeat=repeat, sync=sync)
+        out["source_eval_host"] = timed(lambda: arr.assign(e(x64, 0.5)), repeat=repeat, sync=sync)
     return out
 
 
@@ -370,6 +388,14 @@ def main():
             r["model"] = {"error": f"{type(e).__name__}: {e}"}
         r["model_ms_per_step"] = r["model"].get("ms_per_step")
         r["model_graph_ms_per_step"] = r["model"].get("graph_ms_per_step")
+        try:
+            r["model_manufactured"] = heat_model(r["dim"], r["h"], args.dtype, args.device, repeat, steps, True)
+        except Exception as e:
+            r["model_manufactured"] = {"error": f"{type(e).__name__}: {e}"}
+        mm = r["model_manufactured"]
+        print(f"heat model, t-dependent walls and source, {r['dim']}D: {mm.get('ms_per_step')} ms/step, replayed "
+              f"{mm.get('graph_ms_per_step')}; one source evaluation on the device "
+              f"{_get_ms(mm, 'source_eval_device')} ms, host + upload {_get_ms(mm, 'source_eval_host')} ms", flush=True)
         print(f"heat model {r['dim']}D N={r['model'].get('n')}: {r['model_ms_per_step']} ms/step, "
               f"counts {r['model'].get('counts')}; replayed as graphs {r['model_graph_ms_per_step']} ms/step, "
               f"counts per {r['model'].get('graph_period')} steps {r['model'].get('graph_counts_per_period')}",
@@ -378,6 +404,10 @@ def main():
     path = save()
     plot(record, Path(args.out) / f"step_{dev}.png")
     print(f"wrote {path}")
+
+
+def _get_ms(d, key):
+    return d[key]["median_s"] * 1e3 if key in d else None
 
 
 def plot(record, path):

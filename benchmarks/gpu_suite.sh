@@ -93,6 +93,13 @@ if (r := load("step")):
               f"update {h['update_ms_per_step']:.3f}), graph {h.get('graph_ms_per_step', float('nan')):.3f} (AB2 {h.get('integrator_graph_ms_per_step', float('nan')):.3f}), "
               f"IntegratorAB2 {h['integrator_ms_per_step']:.3f}, heat model {h.get('model_ms_per_step') or float('nan'):.3f}"
               f" (as graphs {h.get('model_graph_ms_per_step') or float('nan'):.3f})")
+        mm = h.get("model_manufactured") or {}
+        if "ms_per_step" in mm:
+            print(f"  walls and source of t: {mm['ms_per_step']:.3f} ms/step, as graphs {mm['graph_ms_per_step']:.3f}; "
+                  f"source evaluation device {mm['source_eval_device']['median_s'] * 1e3:.3f} ms vs host + upload "
+                  f"{mm['source_eval_host']['median_s'] * 1e3:.3f} ms")
+        elif mm:
+            print(f"  walls and source of t: {mm.get('error')}")
     for m in r["moving"]:
         nr, rb = m["counts_no_rebuild_step"] or {}, m["counts_rebuild_step"] or {}
         print(f"moving {m['dim']}D N={m['n']:.1e}: {m['step_ms_mean']:.3f} mean ({m['rebuilds']} rebuilds/{m['steps']}); "

@@ -226,6 +226,10 @@ def _counts(c) -> str:
     return f"{c.get('host_reads', DASH)} / {c.get('launches', DASH)}" if isinstance(c, dict) else DASH
 
 
+def _seconds_ms(timing):
+    return timing["median_s"] * 1e3 if isinstance(timing, dict) and "median_s" in timing else None
+
+
 def step_tables(rec: dict, path: Path) -> str:
     parts = []
     heat = rec.get("heat") or []
@@ -235,8 +239,9 @@ def step_tables(rec: dict, path: Path) -> str:
             f"step; host reads / launches of one AB2 step; `{_rel(path)}`):",
             "",
             "| dim | N | Euler step | apply | update | IntegratorAB2 | CUDA graph (Euler / AB2) | host reads / launches | heat model "
-            "step (host reads / launches) | heat model replayed as graphs |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "step (host reads / launches) | heat model replayed as graphs | walls and source of t: step / replayed | "
+            "one source evaluation: device / host + upload |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in heat:
             lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("euler_ms_per_step")),
@@ -245,7 +250,11 @@ def step_tables(rec: dict, path: Path) -> str:
                                f"{_ms(r.get('graph_ms_per_step'))} / {_ms(r.get('integrator_graph_ms_per_step'))}",
                                _counts(r.get("integrator_counts")),
                                f"{_ms(r.get('model_ms_per_step'))} ({_counts(_get(r, 'model', 'counts'))})",
-                               _ms(r.get("model_graph_ms_per_step"))]))
+                               _ms(r.get("model_graph_ms_per_step")),
+                               f"{_ms(_get(r, 'model_manufactured', 'ms_per_step'))} / "
+                               f"{_ms(_get(r, 'model_manufactured', 'graph_ms_per_step'))}",
+                               f"{_ms(_seconds_ms(_get(r, 'model_manufactured', 'source_eval_device')))} / "
+                               f"{_ms(_seconds_ms(_get(r, 'model_manufactured', 'source_eval_host')))}"]))
         parts.append("\n".join(lines))
     moving = rec.get("moving") or []
     if moving:

@@ -27,6 +27,8 @@ OP_ATAN, OP_ABS, OP_SIGN, OP_FLOOR, OP_HEAVISIDE, OP_ERF = range(41, 47)
 # ternary
 OP_WHERE = 50
 
+wp.set_module_options({"enable_backward": False})  # evaluated, never differentiated
+
 _stack = wp.types.vector(length=MAX_STACK, dtype=wp.float64)
 
 
