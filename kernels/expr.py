@@ -23,7 +23,7 @@ OP_LT, OP_LE, OP_GT, OP_GE, OP_EQ, OP_NE, OP_AND, OP_OR = range(17, 25)
 OP_ATAN2, OP_MIN, OP_MAX = range(25, 28)
 # unary
 OP_NEG, OP_NOT, OP_SIN, OP_COS, OP_TAN, OP_EXP, OP_LOG, OP_SQRT, OP_TANH, OP_SINH, OP_COSH = range(30, 41)
-OP_ATAN, OP_ABS, OP_SIGN, OP_FLOOR, OP_HEAVISIDE, OP_ERF = range(41, 47)
+OP_ATAN, OP_ABS, OP_SIGN, OP_FLOOR, OP_HEAVISIDE, OP_ERF, OP_SQUARE = range(41, 48)
 # ternary
 OP_WHERE = 50
 
@@ -70,6 +70,8 @@ def _unary(op: int, a: wp.float64):
         r = wp.where(a > zero, one, wp.where(a < zero, zero, wp.where(a == zero, wp.float64(0.5), a)))
     elif op == OP_ERF:
         r = wp.erf(a)
+    elif op == OP_SQUARE:  # a**2, as NumPy computes it (and cheaper than pow)
+        r = a * a
     return r
 
 

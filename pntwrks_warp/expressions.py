@@ -170,6 +170,10 @@ def compile_program(node, where: str = "expression"):
         elif isinstance(n, ast.BinOp):
             if type(n.op) not in binary:
                 raise InvalidSceneError(f"{where}: the operator {type(n.op).__name__} is not allowed")
+            if isinstance(n.op, ast.Pow) and isinstance(n.right, ast.Constant) and n.right.value == 2:
+                walk(n.left)
+                emit(K.OP_SQUARE, pops=1)
+                return
             walk(n.left)
             walk(n.right)
             emit(binary[type(n.op)], pops=2)
