@@ -168,6 +168,8 @@ for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
 
 
 @wp.kernel
-def advance_time(t: wp.array(dtype=wp.float64), dt: wp.float64):
-    """One thread: t[0] += dt (the same float64 sum as the host's, so both clocks agree to the bit)."""
+def advance_time(t: wp.array(dtype=wp.float64), dt: wp.float64, steps: wp.array(dtype=int)):
+    """One thread: t[0] += dt (the same float64 sum as the host's, so both clocks agree to the
+    bit) and steps[0] += 1."""
     t[0] = t[0] + dt
+    steps[0] = steps[0] + 1

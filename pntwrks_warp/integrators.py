@@ -80,6 +80,7 @@ class IntegratorAB:
         self._rk = None  # RK4 start-up buffers (stage, k2, k3, k4), made on first use
         self._t = float(t0)
         self._t_dev = wp.array([self._t], dtype=wp.float64, device=y0.device)  # the same clock on the device
+        self.steps_dev = wp.zeros(1, dtype=wp.int32, device=y0.device)  # and the step count (set_steps)
         self.steps = 0
         self.rhs_evaluations = 0
         self._scalar = y0.dtype if y0.dtype in (wp.float32, wp.float64) else y0.dtype._wp_scalar_type_
@@ -94,6 +95,11 @@ class IntegratorAB:
     def t(self, value: float) -> None:
         self._t = float(value)
         self._t_dev.assign(np.array([self._t]))
+
+    def set_steps(self, steps: int) -> None:
+        """Set the step count (host and device), e.g. on a restart."""
+        self.steps = int(steps)
+        self.steps_dev.assign(np.array([self.steps], dtype=np.int32))
 
     def _at(self, shift: float) -> StageTime:
         """The stage time t + shift (host and device)."""
@@ -156,7 +162,7 @@ class IntegratorAB:
         self._cur = 1 - self._cur
         self.steps += 1
         self._t += dt
-        wp.launch(KE.advance_time, dim=1, inputs=[self._t_dev, wp.float64(dt)], device=self._t_dev.device)
+        wp.launch(KE.advance_time, dim=1, inputs=[self._t_dev, wp.float64(dt), self.steps_dev], device=self._t_dev.device)
         self._push(self._at(0.0), self.y)
 
     def _rk4(self, dt, out) -> None:

@@ -29,7 +29,6 @@ from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError
 from ..expressions import DeviceExpression, Expression
 from ..integrators import IntegratorAB
 from ..kernels import fields as KF
-from ..kernels import neighbors as KN
 from ..kernels import stencil as KS
 from ..neighbors import NeighborList
 from ..operators import OperatorGFDM, OperatorMLS, OperatorRBF, OperatorSPH
@@ -117,7 +116,6 @@ class FieldModel:
         init_max = float(np.abs(self.integrator.y.numpy()).max()) if self.n else 0.0
         self.blowup_limit = scene.time.blowup * max(1.0, init_max)
         self._first_bad = wp.array([_NO_BAD_STEP], dtype=wp.int32, device=p.device)
-        self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)  # steps taken, counted on the device
         self._host_time_terms = set()  # expressions of t evaluated on the host (see graph_blockers)
         self.steps = 0
         self._rho_lap = None
@@ -273,9 +271,9 @@ class FieldModel:
         self._watch()
 
     def _watch(self) -> None:
-        y, dev = self.integrator.y, self.particles.device
-        wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
-        launch(KF.watch_finite, y.shape[0], [y, self._scalar(self.blowup_limit), self._clock, self._first_bad], dev)
+        integ, dev = self.integrator, self.particles.device  # the step number: the integrator's device count
+        y = integ.y
+        launch(KF.watch_finite, y.shape[0], [y, self._scalar(self.blowup_limit), integ.steps_dev, self._first_bad], dev)
 
     def graph_blockers(self) -> list[str]:
         """Why :meth:`step` cannot be recorded as a graph and replayed (empty: it can).
@@ -387,7 +385,7 @@ class FieldModel:
         self.integrator.t = t
         self.integrator.reset_history()
         self.steps = steps
-        self._clock.assign(np.array([steps], dtype=np.int32))
+        self.integrator.set_steps(steps)
         self._y_prev = wp.clone(self.integrator.y)
 
     def summary(self) -> dict:
