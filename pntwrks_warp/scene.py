@@ -134,9 +134,9 @@ class TimeSpec:
     force_dt: bool = spec(False, doc="accept a time.dt beyond the stability limit (the blow-up watch stays on)")
     blowup: float = spec(1e3, gt=1.0, doc="stop when |field| exceeds this x max(1, initial max |field|)")
     graph: str = spec("auto", choices=("auto", "on", "off"),
-                      doc="field models: replay recorded steps as graphs (one launch per lcm(2, order) steps, no "
-                          "host work); 'auto': on CUDA where nothing in a step depends on t on the host, 'on': "
-                          "also on the CPU, and an error naming what prevents it")
+                      doc="field models and tracers: replay recorded steps as graphs (field models: one launch per "
+                          "lcm(2, order) steps, no host work); 'auto': on CUDA where no step does host work, "
+                          "'on': also on the CPU, and an error naming what prevents it")
 
 
 @dataclass

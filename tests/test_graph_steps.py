@@ -120,3 +120,16 @@ def test_scenes_with_a_velocity_and_values_of_t_replay_exactly(tmp_path, device,
     (direct, a), (replayed, b) = results
     assert replayed.graph.replays > 0 and replayed.step_index == 30
     np.testing.assert_array_equal(a, b)
+
+
+def test_tracers_replay_their_advection_exactly(tmp_path, device):
+    runs = []
+    for mode in ("off", "on"):
+        s = load_scene("vortex2d")
+        s.particles.spacing, s.time.max_steps, s.time.graph = 0.02, 40, mode
+        s.output.fields, s.output.usd, s.output.hdf5 = ["phase"], False, False
+        runs.append(_run(s, tmp_path / mode, device))
+    direct, replayed = runs
+    assert replayed.graph.replays == 39 and replayed.model.advection.steps == 40  # the Euler start taken directly
+    np.testing.assert_array_equal(direct.particles.positions(), replayed.particles.positions())
+    assert direct.model.t == replayed.model.t

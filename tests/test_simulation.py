@@ -76,12 +76,14 @@ def test_vortex_returns_particles_home(tmp_path, device):
     assert np.allclose(c[deep], 1.0)
 
 
-def test_restart_continues_exactly(tmp_path, device):
+@pytest.mark.parametrize("graph", ["auto", "on"])
+def test_restart_continues_exactly(tmp_path, device, graph):
+    small = SMALL.replace("cfl = 0.5", f"cfl = 0.5\ngraph = {graph!r}")
     full = tmp_path / "full"
-    Simulation(parse_scene(SMALL), device=device, out=full, progress=False).run()
+    Simulation(parse_scene(small), device=device, out=full, progress=False).run()
     # an "interrupted" run: stop after 3 frames, then restart from its file
     part = tmp_path / "part"
-    scene = parse_scene(SMALL)
+    scene = parse_scene(small)
     sim = Simulation(scene, device=device, out=part, progress=False)
     scene.time.max_steps = 3 * sim.steps_per_frame
     sim.run()

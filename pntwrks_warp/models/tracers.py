@@ -15,12 +15,12 @@ import warp as wp
 
 from ..errors import InvalidSceneError
 from ..kernels import smoothing as KS
-from ..motion import Advection, velocity_function
+from ..motion import Advection, StepGraph, velocity_function
 from ..neighbors import NeighborList
 from ..particles import ParticleSet
 from ..runtime import launch, scalar
 
-__all__ = ["ModelTracers"]
+__all__ = ["ModelTracers", "TracerGraph"]
 
 _X0 = "_x0"
 
@@ -73,6 +73,10 @@ class ModelTracers:
 
     def step(self, dt: float) -> None:
         self.advection.step(dt)
+
+    def capture(self, dt: float, *, strict: bool = True) -> "TracerGraph":
+        """Steps of ``dt`` replayed as a graph (``time.graph``; nothing here blocks it)."""
+        return TracerGraph(self.advection, dt)
 
     def check(self) -> None:
         """Device-side checks (NaN positions), read at each frame."""
@@ -146,3 +150,25 @@ class ModelTracers:
         if self.neighbors is not None:
             out["neighbor_builds"] = self.neighbors.n_builds
         return out
+
+
+class TracerGraph:
+    """The tracers' steps replayed from one recorded step (:class:`StepGraph`); the first step
+    at a new dt (AB2's Euler start) is taken directly, as :meth:`Advection.capture` requires.
+    Same interface as :class:`~pntwrks_warp.models.field.ModelGraph`."""
+
+    blocked = None
+
+    def __init__(self, advection: Advection, dt: float):
+        self.advection, self.dt = advection, float(dt)
+        self.graph, self.replays = None, 0
+
+    def run(self, steps: int) -> None:
+        k, adv = int(steps), self.advection
+        while k > 0 and adv._last_dt != self.dt:
+            adv.step(self.dt)
+            k -= 1
+        if k > 0:
+            self.graph = self.graph or StepGraph(adv, self.dt)
+            self.graph.run(k)
+            self.replays += k
