@@ -279,10 +279,11 @@ class FieldModel:
         """Why :meth:`step` cannot be recorded as a graph and replayed (empty: it can).
 
         A graph replays its launches with the arguments they were recorded with, so anything a
-        step computes on the host per step would be frozen: values of t-dependent expressions
-        (boundary values, sources: evaluated on the host and uploaded), a time passed to a kernel
-        when the velocity depends on it, host decisions such as "reinitialise every k steps".
-        Subclasses add their own. Expressions used by :meth:`rhs` are known once it has run.
+        step computes on the host per step would be frozen. Expressions of t and velocity fields
+        read t from the integrator's device clock and replay correctly; expressions of t that
+        draw random numbers are evaluated on the host (the scene's seeded generator) and block
+        replay, as do what subclasses add (reinitialisation every k steps, a steady solve).
+        Expressions that only :meth:`rhs` evaluates are known once it has run.
         """
         out = [f"boundary[{k}].value depends on t and is evaluated on the host (it draws random numbers)"
                for k, g in enumerate(self.bcs.groups) if g["expr"].uses_time and g["dx"] is None]
@@ -396,7 +397,6 @@ class FieldModel:
             m0 = self.initial[f"mass_{f}"]
             out[f"mass_change_{f}"] = d[f"mass_{f}"] - m0
         return out
-
 
 
 class ModelGraph:
