@@ -77,6 +77,23 @@ class BoundarySet:
                 raise InvalidSceneError(f"{where}: a = b = 0 is no condition")
             expr = Expression(bc.value, f"{where}.value", normals=True)
             self.groups.append(self._group(field, rows, a, b, expr, where, rng))
+        self._merged = [self._merge(f) for f in dict.fromkeys(g["field"] for g in self.groups)]
+
+    def _merge(self, field) -> dict:
+        """All rows of ``field``'s conditions in one set of arrays, so a sweep is one launch per
+        field rather than per condition; each condition's values ``g`` become a view into it."""
+        p = self.particles
+        gs = [g for g in self.groups if g["field"] == field]
+        cat = lambda key: np.concatenate([g[key].numpy() for g in gs])  # noqa: E731
+        n = sum(g["n"] for g in gs)
+        m = dict(field=field, n=n, rows=wp.array(cat("rows"), dtype=int, device=p.device),
+                 new=wp.empty(n, dtype=p.dtype, device=p.device),
+                 **{k: wp.array(cat(k), dtype=p.dtype, device=p.device) for k in ("a", "b", "g")})
+        off = 0
+        for g in gs:
+            g["g"] = m["g"][off:off + g["n"]]
+            off += g["n"]
+        return m
 
     def _rows(self, tags, tags_int, where) -> np.ndarray:
         p = self.particles
@@ -145,19 +162,19 @@ class BoundarySet:
             elif g["expr"].uses_time:
                 g["g"].assign(g["eval"](t))
         for sweep in range(self.sweeps if any(g["neumann"] for g in self.groups) else 1):
-            for g in self.groups:
-                u = views[g["field"]]
-                launch(KF.robin_values, g["n"], [g["rows"], g["a"], g["b"], g["g"], op.neighbors.offsets,
+            for m in self._merged:
+                launch(KF.robin_values, m["n"], [m["rows"], m["a"], m["b"], m["g"], op.neighbors.offsets,
                                                  op.neighbors.indices, op.W, *self._gcols(), p.dim,
-                                                 p.normals if p.normals is not None else p.x, u, g["new"]], p.device)
-            for g in self.groups:
-                launch(KF.scatter_rows, g["n"], [g["rows"], g["new"], views[g["field"]]], p.device)
+                                                 p.normals if p.normals is not None else p.x, views[m["field"]],
+                                                 m["new"]], p.device)
+            for m in self._merged:
+                launch(KF.scatter_rows, m["n"], [m["rows"], m["new"], views[m["field"]]], p.device)
 
     def zero_rows(self, views: dict) -> None:
         """Set the boundary rows of ``views`` (time derivatives) to zero: those values are set by
         :meth:`apply`, not integrated."""
-        for g in self.groups:
-            launch(KF.zero_rows, g["n"], [g["rows"], views[g["field"]]], self.particles.device)
+        for m in self._merged:
+            launch(KF.zero_rows, m["n"], [m["rows"], views[m["field"]]], self.particles.device)
 
     def rows(self, field: str) -> np.ndarray:
         """Internal indices of the points with a condition on ``field``."""
