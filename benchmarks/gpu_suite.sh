@@ -12,6 +12,9 @@
 # ends within SUITE_BUDGET (default 470 s) even when a step hangs; a step cut short leaves its
 # partial log (rc 124 in the summary). Order: tests, then the benchmarks by priority.
 set -uo pipefail
+# A checkout run without an install (the device machines): pntwrks_warp.kernels is the top-level
+# kernels/ folder (pyproject's package-dir), so map it with a link there.
+python3 -c "import pntwrks_warp.kernels" 2>/dev/null || ln -sfn ../kernels pntwrks_warp/kernels
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-}:$PWD
@@ -26,8 +29,9 @@ left() {  # seconds for the next step: min(its own timeout, the budget left), at
     echo "$l"
 }
 
-step() {  # step NAME TIMEOUT CMD...: full output in $OUT/NAME.log
+step() {  # step NAME TIMEOUT CMD...: full output in $OUT/NAME.log; STEPS="a b" runs only those
     local name=$1 t s rc
+    if [[ -n "${STEPS:-}" && " $STEPS " != *" $name "* ]]; then return; fi
     t=$(left "$2")
     shift 2
     s=$SECONDS
@@ -51,7 +55,7 @@ step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out 
 {
     echo "== GPU"; cat "$OUT/gpu.txt"
     echo "== steps (total $(( SECONDS - T0 )) s of budget $BUDGET s)"; cat "$OUT/steps.txt"
-    echo "== pytest"; tail -n 15 "$OUT/pytest.log"
+    [[ -f "$OUT/pytest.log" ]] && { echo "== pytest"; tail -n 15 "$OUT/pytest.log"; }
     python3 - "$OUT" <<'PY'
 import json, sys
 from pathlib import Path
