@@ -133,3 +133,27 @@ def test_tracers_replay_their_advection_exactly(tmp_path, device):
     assert replayed.graph.replays == 39 and replayed.model.advection.steps == 40  # the Euler start taken directly
     np.testing.assert_array_equal(direct.particles.positions(), replayed.particles.positions())
     assert direct.model.t == replayed.model.t
+
+
+@pytest.mark.parametrize("strict", [True, False])
+def test_a_step_that_cannot_be_recorded_falls_back_or_raises(tmp_path, strict):
+    sim = Simulation(scene(DIRICHLET0, t_end=0.01), device="cpu", out=tmp_path, progress=False)
+    ref = Simulation(scene(DIRICHLET0, t_end=0.01), device="cpu", out=tmp_path / "ref", progress=False)
+    m, dev = sim.model, sim.particles.device
+
+    def after_step():  # something a capture cannot hold
+        if dev.is_capturing:
+            raise RuntimeError("not recordable")
+
+    m.after_step = after_step
+    graph = m.capture(sim.dt, strict=strict)
+    if strict:
+        with pytest.raises(RuntimeError, match="not recordable"):
+            graph.run(8)
+        return
+    graph.run(8)
+    for _ in range(8):
+        ref.model.step(ref.dt)
+    assert graph.replays == 0 and "not recordable" in graph.blocked
+    assert (m.steps, m.integrator.steps, m.t) == (8, 8, ref.model.t)
+    np.testing.assert_array_equal(m.integrator.y.numpy(), ref.model.integrator.y.numpy())

@@ -430,16 +430,24 @@ class ModelGraph:
         return self.blocked is None
 
     def _graph(self):
-        """The graph for the integrator's current buffer phase, recorded on first use."""
+        """The graph for the integrator's current buffer phase, recorded on first use; None
+        (and ``blocked`` says why) where recording failed and ``strict`` is off."""
         m, integ = self.model, self.model.integrator
         key = (integ._cur, integ._head)
         if key not in self.graphs:
-            saved = (integ._t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev)
-            with wp.ScopedCapture(device=m.particles.device) as cap:  # records the launches; runs none
-                for _ in range(self.period):
-                    m.step(self.dt)
-            integ._t, integ.steps, integ.rhs_evaluations, m.steps, m._y_prev = saved  # (the device clock did not move)
-            assert (integ._cur, integ._head) == key  # the buffer pattern repeats after period steps
+            saved = (integ._t, integ.steps, integ.rhs_evaluations, integ._cur, integ._head, m.steps, m._y_prev)
+            try:
+                with wp.ScopedCapture(device=m.particles.device) as cap:  # records the launches; runs none
+                    for _ in range(self.period):
+                        m.step(self.dt)
+                    assert (integ._cur, integ._head) == key  # the buffer pattern repeats after period steps
+            except Exception as e:  # e.g. an operation a capture cannot hold: step directly instead
+                self.blocked = f"recording the {m.name} model's step failed: {type(e).__name__}: {e}"
+                if self.strict:
+                    raise
+                return None
+            finally:  # the recording's host bookkeeping undone (the device clock did not move)
+                integ._t, integ.steps, integ.rhs_evaluations, integ._cur, integ._head, m.steps, m._y_prev = saved
             self.graphs[key] = cap.graph
         return self.graphs[key]
 
@@ -450,8 +458,11 @@ class ModelGraph:
         while k > 0:
             # replay only once the start-up is done at this dt (its rhs calls also reveal the
             # expressions of t that _check looks for)
+            graph = None
             if k >= self.period and integ._dt == self.dt and integ._nhist == integ.order and self._check():
-                wp.capture_launch(self._graph())
+                graph = self._graph()
+            if graph is not None:
+                wp.capture_launch(graph)
                 self.replays += 1
                 for _ in range(self.period):  # the recorded steps' host bookkeeping, summed as step() does
                     integ._t += self.dt
