@@ -129,7 +129,6 @@ class BoundarySet:
             v3 = p.x.dtype
             g["dx"] = DeviceExpression(expr, wp.array(g["points"], dtype=v3, device=dev),
                                        wp.array(g["normals"], dtype=v3, device=dev), center=d)
-        g["new"] = wp.empty(len(rows), dtype=s, device=dev)
         if b != 0:
             if p.normals is None:
                 raise InvalidSceneError(f"{where}: a Neumann/Robin condition needs boundary normals "

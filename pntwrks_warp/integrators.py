@@ -17,6 +17,8 @@ from .kernels import expr as KE
 from .kernels import integrate as KI
 from .runtime import launch
 
+__all__ = ["IntegratorAB", "AB_COEFFICIENTS", "StageTime", "time_args"]
+
 
 class StageTime(float):
     """A stage time handed to ``rhs`` and ``constrain``: the number, and the same number as device
@@ -37,7 +39,6 @@ def time_args(t, device):
         return t.base, wp.float64(t.shift)
     return wp.array([float(t)], dtype=wp.float64, device=device), wp.float64(0.0)
 
-__all__ = ["IntegratorAB", "AB_COEFFICIENTS", "StageTime", "time_args"]
 
 # b_m of y_{n+1} = y_n + dt * sum_m b_m f_{n-m}  (Hairer, Norsett & Wanner, Solving ODEs I, III.1)
 AB_COEFFICIENTS = {
