@@ -71,7 +71,7 @@ class Expression:
                 if node.id not in names_ok:
                     raise InvalidSceneError(f"{where}: unknown name {node.id!r} in {source!r}; names: {', '.join(names_ok)}")
                 names.add(node.id)
-            elif isinstance(node, ast.Constant) and (isinstance(node.value, (str, bytes)) or node.value is None):
+            elif isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):  # str, None, 1j ...
                 raise InvalidSceneError(f"{where}: {node.value!r} is not a number in {source!r}")
         self.uses_time = "t" in names
         self.uses_random = any(isinstance(n, ast.Name) and n.id in _RANDOM for n in ast.walk(tree))
@@ -82,12 +82,13 @@ class Expression:
         """The postfix program of :mod:`kernels.expr` (``ops``, ``consts``: NumPy arrays) that
         evaluates this expression on the device, or None where it cannot (random draws: the host
         generator's sequence is the reference; nesting deeper than its stack). A wrong number of
-        arguments raises :class:`InvalidSceneError`."""
-        if self._code is None:
-            return compile_program(ast.Constant(float(self.source)), self.where)
-        if self.uses_random:
-            return None
-        return compile_program(self._tree.body, self.where)
+        arguments raises :class:`InvalidSceneError`. Compiled once."""
+        if "_program" not in self.__dict__:
+            if self._code is None:
+                self._program = compile_program(ast.Constant(float(self.source)), self.where)
+            else:
+                self._program = None if self.uses_random else compile_program(self._tree.body, self.where)
+        return self._program
 
     @property
     def constant(self) -> bool:
@@ -128,8 +129,9 @@ def _ops():
 
 
 def compile_program(node, where: str = "expression"):
-    """Postfix program (``ops`` int32, ``consts`` float64) of a checked expression AST, or None
-    when it needs more than ``kernels.expr.MAX_STACK`` stack slots."""
+    """Postfix program (``ops`` int32, ``consts`` float64) of an expression AST checked by
+    :class:`Expression` (its node types only), or None when it needs more than
+    ``kernels.expr.MAX_STACK`` stack slots."""
     K = _ops()
     leaves = {"x": K.OP_X, "y": K.OP_Y, "z": K.OP_Z, "r": K.OP_R, "t": K.OP_T, "nx": K.OP_NX, "ny": K.OP_NY,
               "nz": K.OP_NZ}
@@ -159,8 +161,6 @@ def compile_program(node, where: str = "expression"):
 
     def walk(n):
         if isinstance(n, ast.Constant):
-            if isinstance(n.value, str) or n.value is None:
-                raise InvalidSceneError(f"{where}: {n.value!r} is not a number")
             emit(K.OP_CONST, float(n.value))
         elif isinstance(n, ast.Name):
             if n.id in ("pi", "e"):
@@ -168,8 +168,6 @@ def compile_program(node, where: str = "expression"):
             else:
                 emit(leaves[n.id])
         elif isinstance(n, ast.BinOp):
-            if type(n.op) not in binary:
-                raise InvalidSceneError(f"{where}: the operator {type(n.op).__name__} is not allowed")
             if isinstance(n.op, ast.Pow) and isinstance(n.right, ast.Constant) and n.right.value == 2:
                 walk(n.left)
                 emit(K.OP_SQUARE, pops=1)
@@ -183,13 +181,9 @@ def compile_program(node, where: str = "expression"):
                 emit(K.OP_NEG, pops=1)
             elif isinstance(n.op, (ast.Not, ast.Invert)):
                 emit(K.OP_NOT, pops=1)
-            elif not isinstance(n.op, ast.UAdd):
-                raise InvalidSceneError(f"{where}: the operator {type(n.op).__name__} is not allowed")
         elif isinstance(n, ast.Compare):  # a < b <= c: (a < b) and (b <= c)
             left = n.left
             for k, (op, right) in enumerate(zip(n.ops, n.comparators)):
-                if type(op) not in compare:
-                    raise InvalidSceneError(f"{where}: the comparison {type(op).__name__} is not allowed")
                 walk(left)
                 walk(right)
                 emit(compare[type(op)], pops=2)
@@ -211,8 +205,6 @@ def compile_program(node, where: str = "expression"):
             for a in n.args:
                 walk(a)
             emit(op, pops=nargs)
-        else:  # pragma: no cover - Expression checked the node types
-            raise InvalidSceneError(f"{where}: {type(n).__name__} is not allowed")
 
     walk(node)
     if depth[1] > K.MAX_STACK:

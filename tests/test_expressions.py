@@ -63,6 +63,7 @@ def test_wrong_argument_counts_are_named(source, message):
     ("x ^ y", "BitXor is not allowed"),
     ("x in y", "In is not allowed"),
     ("'a' + x", "'a' is not a number"),
+    ("x + 1j", "1j is not a number"),
 ])
 def test_operators_without_a_pointwise_meaning_are_refused(source, message):
     with pytest.raises(InvalidSceneError, match=message):

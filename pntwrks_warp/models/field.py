@@ -431,10 +431,13 @@ class ModelGraph:
 
     def _graph(self):
         """The graph for the integrator's current buffer phase, recorded on first use; None
-        (and ``blocked`` says why) where recording failed and ``strict`` is off."""
+        (and ``blocked`` says why) where something blocks replay or recording failed and
+        ``strict`` is off."""
         m, integ = self.model, self.model.integrator
         key = (integ._cur, integ._head)
         if key not in self.graphs:
+            if not self._check():  # checked when recording (the rhs has run by then), not per replay
+                return None
             saved = (integ._t, integ.steps, integ.rhs_evaluations, integ._cur, integ._head, m.steps, m._y_prev)
             try:
                 with wp.ScopedCapture(device=m.particles.device) as cap:  # records the launches; runs none
@@ -459,7 +462,7 @@ class ModelGraph:
             # replay only once the start-up is done at this dt (its rhs calls also reveal the
             # expressions of t that _check looks for)
             graph = None
-            if k >= self.period and integ._dt == self.dt and integ._nhist == integ.order and self._check():
+            if k >= self.period and integ._dt == self.dt and integ._nhist == integ.order and self.blocked is None:
                 graph = self._graph()
             if graph is not None:
                 wp.capture_launch(graph)
