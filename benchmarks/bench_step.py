@@ -53,6 +53,7 @@ from pntwrks_warp.kernels import stencil as KS
 
 from pntwrks_warp.geometry import Box, generate
 from pntwrks_warp.integrators import IntegratorAB
+from pntwrks_warp.models.field import spectral_radius
 from pntwrks_warp.motion import Advection
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.operators.gfdm import OperatorGFDM
@@ -111,12 +112,27 @@ def heat(dim, n_target, dtype, device, repeat, steps):
     op = OperatorGFDM(nl, needs=("laplacian",))
     n, s = ps.n, ps.dtype
     beta = 1.0
-    dt = 0.2 / (beta * float(np.abs(op.Ws.numpy()).max()))  # explicit Euler stability: dt |lambda| < 2
+    # Boundary rows held at their initial values by zero weights: their one-sided stencils
+    # have eigenvalues with positive real part, so over hundreds of timed steps u would grow
+    # without bound. The same bytes are read as before.
+    bnd = ps.tags.numpy() != 0
+    rows = np.repeat(np.arange(n), np.diff(nl.offsets.numpy()))
+    W = op.W.numpy()
+    W[bnd[rows]] = 0.0
+    W = wp.array(W, dtype=s, device=device)
+    apply_args = [nl.offsets, nl.indices, W, op.Ws, op.columns[KS.LAPLACIAN], 1]
+
+    def lap(y):
+        out = wp.empty_like(y)
+        launch(KS.apply_scalar, n, [*apply_args, y, out], device)
+        return out
+
+    rho = spectral_radius(lap, n, device, s, mask_rows=np.flatnonzero(bnd), iterations=30)
+    dt = 0.5 / (beta * rho)  # explicit Euler: |lambda dt| <= 0.5, inside its stability disc
     x = ps.x.numpy().astype(np.float64)
     u0 = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
     u = wp.array(u0, dtype=s, device=device)
     lu = wp.empty_like(u)
-    apply_args = [nl.offsets, nl.indices, op.W, op.Ws, op.columns[KS.LAPLACIAN], 1]
 
     def apply(y, out):
         launch(KS.apply_scalar, n, [*apply_args, y, out], device)

@@ -363,10 +363,24 @@ class NeighborList:
         self._displacement_sq(d["disp"])
         wp.launch(K.skin_exceeded, dim=1, inputs=[d["disp"], scalar(self.dtype, 0.25 * self.skin**2), d["rebuild"],
                   self.flags], device=self.device)
-        wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
+        if wp.get_device(self.device).is_capturing:
+            # CUB's scan (wp.utils.array_scan) allocates its temporary storage at every call, and
+            # the body of a conditional graph node may not allocate: the scan runs outside the
+            # body, at every replayed step (lists left alone give the same offsets again).
+            wp.capture_if(d["rebuild"], on_true=self._rebuild_rows)
+            self._scan_rows()
+            wp.capture_if(d["rebuild"], on_true=self._compact_rows)
+        else:  # outside a graph capture_if reads the flag on the host: once, not twice
+            wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
 
     def _rebuild_on_device(self):
         """:meth:`build` into the reserved buffers: fixed addresses, no allocation, no host read."""
+        self._rebuild_rows()
+        self._scan_rows()
+        self._compact_rows()
+
+    def _rebuild_rows(self):
+        """Grid, in-place reorder and the padded rows with their (clipped) lengths."""
         d, p, dev = self._dev, self.particles, self.device
         n = p.n
         self._build_grid()
@@ -378,10 +392,17 @@ class NeighborList:
                                  self.counts, self._padded, self.flags], dev)
         # Overflows are flagged for check(); the lists stay in bounds meanwhile (short rows).
         launch(K.clip_counts, n, [d["cap"], self.counts], dev)
+
+    def _scan_rows(self):
+        """Offsets from the row lengths, clamped to the reserved capacity (idempotent)."""
+        d, n, dev = self._dev, self.particles.n, self.device
         wp.utils.array_scan(self.counts, self.offsets[1:], inclusive=True)
         wp.launch(K.capacity_check, dim=1, inputs=[self.offsets, n, d["capacity"], self.flags], device=dev)
         launch(K.clamp_offsets, n, [d["capacity"], self.offsets], dev)
-        launch(K.compact_rows_capped, n, [d["cap"], self._padded, self.offsets, d["capacity"], self.indices], dev)
+
+    def _compact_rows(self):
+        d, p, dev = self._dev, self.particles, self.device
+        launch(K.compact_rows_capped, p.n, [d["cap"], self._padded, self.offsets, d["capacity"], self.indices], dev)
         wp.copy(self._x_build, p.x)
         wp.launch(K.tick, dim=1, inputs=[d["builds"]], device=dev)
 

@@ -15,6 +15,17 @@ import warp as wp  # noqa: E402
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 
 
+def pytest_collection_modifyitems(config, items):
+    """usd-core is a dependency, so CI runs every ``usd`` test; the GPU machines lack it."""
+    try:
+        import pxr  # noqa: F401
+    except ImportError:
+        skip = pytest.mark.skip(reason="usd-core (pxr) is not installed")
+        for item in items:
+            if "usd" in item.keywords:
+                item.add_marker(skip)
+
+
 @pytest.fixture(params=DEVICES)
 def device(request):
     return request.param

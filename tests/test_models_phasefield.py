@@ -329,6 +329,7 @@ def test_dendrite_is_2d_only():
         Simulation(s, device="cpu", progress=False)
 
 
+@pytest.mark.usd
 @pytest.mark.parametrize("name", ["spinodal", "allen_cahn_circle", "dendrite", "dendrite_hex"])
 def test_scenes_run_a_few_steps(name, tmp_path, device):
     s = load_scene(name)

@@ -140,6 +140,7 @@ def test_variable_diffusivity_term():
     assert res[-1] < 3e-3 and res[0] / res[-1] > 4, res
 
 
+@pytest.mark.usd
 def test_streamline_diffusion_keeps_high_peclet_bounded(tmp_path, device):
     # A slab of width 0.3 with tanh edges (width h) carried around a periodic square at cell
     # Peclet number 1.6e4. Measured up to t = 3: without stabilisation min/max reach -5.3/5.6
@@ -278,6 +279,7 @@ def shock_scene(c, h=1 / 32, t_end=0.48, frames=6):
                  periodic=(True, True), t_end=t_end, frames=frames)
 
 
+@pytest.mark.usd
 def test_inviscid_burgers_shock(tmp_path, device):
     # t* = 1/max|du0/dx| = 1/(2 pi) = 0.159; run to 3 t*. Measured at h = 1/32: with C = 4,
     # max|u| over the frames 1.0250 (at t = 0.24; max|u0| = 0.9987), mean |u - u_entropy| at

@@ -39,6 +39,7 @@ color_by = "color"
 """
 
 
+@pytest.mark.usd
 @pytest.mark.parametrize("scene", ["vortex2d", *EXAMPLES], ids=lambda s: Path(str(s)).stem)
 def test_example_scenes_run_a_few_steps(scene, tmp_path, device):
     s = load_scene(scene)
@@ -60,6 +61,7 @@ def test_example_scenes_run_a_few_steps(scene, tmp_path, device):
     assert (tmp_path / "run.xdmf").exists() and (tmp_path / "summary.json").exists()
 
 
+@pytest.mark.usd
 def test_vortex_returns_particles_home(tmp_path, device):
     # Reference: Rider & Kothe's field is time-reversed, so x(T) = x(0) exactly.
     sim = Simulation(parse_scene(SMALL), device=device, out=tmp_path, progress=False)
@@ -76,6 +78,7 @@ def test_vortex_returns_particles_home(tmp_path, device):
     assert np.allclose(c[deep], 1.0)
 
 
+@pytest.mark.usd
 @pytest.mark.parametrize("graph", ["auto", "on"])
 def test_restart_continues_exactly(tmp_path, device, graph):
     small = SMALL.replace("cfl = 0.5", f"cfl = 0.5\ngraph = {graph!r}")
