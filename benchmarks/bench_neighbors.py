@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import sys
 from pathlib import Path
 
@@ -51,13 +52,44 @@ def bench_ours(pts, r, device, dtype, repeat):
     nl = NeighborList(ps, r)
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
     build = timed(nl.build, repeat=repeat, sync=sync)
+    stages = build_stages(nl, repeat, sync)
+    # the same build through the count pass, scan and fill pass (what too large a padded buffer
+    # falls back to): one more grid query, no padded buffer to write, allocate and compact
+    old_budget = os.environ.get("PNTWRKS_PADDED_ENTRIES")
+    os.environ["PNTWRKS_PADDED_ENTRIES"] = "1"
+    try:
+        two_pass = timed(nl.build, repeat=repeat, sync=sync)
+    finally:
+        if old_budget is None:
+            del os.environ["PNTWRKS_PADDED_ENTRIES"]
+        else:
+            os.environ["PNTWRKS_PADDED_ENTRIES"] = old_budget
     out = wp.empty(ps.n, dtype=ps.dtype, device=device)
     f = wp.array(ps.x.numpy()[:, 0], dtype=ps.dtype, device=device)
     args = [nl.offsets, nl.indices, ps.x, nl._period_wp, scalar(ps.dtype, r), dim, f, out]
     query = timed(lambda: launch(shepard_average, ps.n, args, device), repeat=repeat, sync=sync)
     s = ps.to_original(out)
-    return {"build": build, "kernel_sum": query, "nnz": int(nl.nnz), "mean_neighbors": nl.nnz / ps.n,
-            "pairs_per_s": nl.nnz / build["median_s"]}, s
+    return {"build": build, "build_two_pass": two_pass, "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
+            "mean_neighbors": nl.nnz / ps.n, "pairs_per_s": nl.nnz / build["median_s"],
+            "pairs_per_s_two_pass": nl.nnz / two_pass["median_s"]}, s
+
+
+def build_stages(nl, repeat, sync):
+    """Median seconds of each stage of ``NeighborList.build`` (synchronised after each, so the
+    sum exceeds the build a little): where the time of a build goes."""
+    from pntwrks_warp.kernels import neighbors as KN
+
+    p, dev = nl.particles, nl.device
+
+    def reorder():
+        order = wp.empty(p.n, dtype=wp.int32, device=dev)
+        launch(KN.cell_order, p.n, [nl._grid.id, order], dev)
+        p.reorder(order)
+
+    parts = {"grid_build": nl._build_grid, "cell_order_and_reorder": reorder,
+             "query_scan_compact": lambda: nl._query(p.x, nl._q, nl.list_radius, self_query=True),
+             "clone_positions": lambda: wp.clone(p.x)}
+    return {k: timed(f, repeat=repeat, sync=sync)["median_s"] for k, f in parts.items()}
 
 
 def bench_ckdtree(pts, r, repeat):
@@ -122,7 +154,9 @@ def main():
                 row["kernel_sum_max_rel_diff"] = float(np.max(np.abs(s_ours - s_ref) / np.maximum(np.abs(s_ref), 1e-30)))
             rows.append(row)
             msg = f"{dim}D N={n:>8d}: build {ours['build']['median_s']*1e3:9.2f} ms ({ours['pairs_per_s']:.3g} pairs/s), " \
-                  f"kernel sum {ours['kernel_sum']['median_s']*1e3:8.2f} ms"
+                  f"two-pass {ours['build_two_pass']['median_s']*1e3:.2f} ms, kernel sum " \
+                  f"{ours['kernel_sum']['median_s']*1e3:8.2f} ms; stages " + \
+                  ", ".join(f"{k} {v * 1e3:.2f}" for k, v in ours["stages_s"].items())
             if "ckdtree" in row:
                 msg += f" | cKDTree CSR {row['ckdtree']['build_csr']['median_s']*1e3:9.1f} ms " \
                        f"(x{row['build_speedup']:.1f}), count-only x{row['count_only_ratio']:.1f}, sum x{row['kernel_sum_speedup']:.1f}"

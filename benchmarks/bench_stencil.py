@@ -15,8 +15,8 @@ The ideal figure is what DRAM must deliver if every gathered value hits in cache
 counts every load. Achieved GB/s = bytes / median time; compared with the device-to-device
 copy bandwidth measured in the same run (``wp.copy`` of a large array, read + write counted).
 Also the same weights in the sliced-ELL layout (``operators.base.SlicedEll``, SELL-32, kernel
-``apply_scalar_sell``, up to ``--sell-max`` points: its layout is converted on the host): bytes
-counted with its stored (padded) entries.
+``apply_scalar_sell``, up to ``--sell-max`` points; built on the device from the lists): bytes
+counted with its stored (padded) entries; the layout build is timed too (``sell.build_s``).
 On the CPU also scipy.sparse CSR matvec of the same matrix (diagonal -sum_k W_k added,
 ``nnz + N`` entries; one thread), with the same byte model.
 
@@ -70,7 +70,7 @@ def byte_model(n, nnz, size):
     return {"ideal": common + size * n, "per_access": common + size * n + size * nnz}
 
 
-def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, sell_max=2e6):
+def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, sell_max=2e7):
     h = n_target ** (-1.0 / dim)
     cloud = generate(Box([0.0] * dim, [1.0] * dim), h, method="jittered", boundary=True, seed=0)
     ps = ParticleSet.from_cloud(cloud, dtype="float64", device=device)
@@ -100,18 +100,21 @@ def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, se
         msg = (f"  {dtype}: apply {s * 1e3:8.3f} ms, {row['GB_per_s']['ideal']:7.1f} GB/s ideal "
                f"({row['fraction_of_copy']['ideal'] * 100:.0f} % of copy), {row['GB_per_s']['per_access']:7.1f} "
                f"GB/s per-access ({row['fraction_of_copy']['per_access'] * 100:.0f} %)")
-        if n > sell_max:  # the layout is converted on the host: minutes at 4e6 x 40
+        if n > sell_max:
             print(msg, flush=True)
             rows.append(row)
             continue
-        ell = SlicedEll(nl.offsets, nl.indices, w64, wt, device)
+        tb = timed(lambda: SlicedEll(nl.offsets, nl.indices).values(W), repeat=3,
+                   sync=lambda: wp.synchronize_device(device))
+        ell = SlicedEll(nl.offsets, nl.indices)
+        vals = ell.values(W)
         out_ell = wp.empty_like(out)
-        te = timed(lambda: [ell.apply(f, out_ell) for _ in range(inner)], repeat=repeat,
+        te = timed(lambda: [ell.apply(vals, f, out_ell) for _ in range(inner)], repeat=repeat,
                    sync=lambda: wp.synchronize_device(device))
         se = te["median_s"] / inner
         me = {k: v - (4 + size) * nnz + (4 + size) * ell.stored - 4 * (n + 1) + 4 * (ell.slice_ptr.shape[0])
               for k, v in byte_model(n, nnz, size).items()}
-        row["sell"] = {"apply_s": se, "timing": te, "stored": ell.stored, "padding": ell.padding, "bytes": me,
+        row["sell"] = {"apply_s": se, "timing": te, "build_s": tb["median_s"], "stored": ell.stored, "padding": ell.padding, "bytes": me,
                        "GB_per_s": {k: v / se / 1e9 for k, v in me.items()},
                        "GB_per_s_useful": {k: v / se / 1e9 for k, v in model.items()},
                        "fraction_of_copy": {k: v / se / 1e9 / copy_bw["GB_per_s"] for k, v in me.items()},
@@ -158,7 +161,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=None)
     ap.add_argument("--inner", type=int, default=None, help="applies per timing (default 20 CUDA, 2 CPU)")
     ap.add_argument("--no-scipy", action="store_true")
-    ap.add_argument("--sell-max", type=float, default=2e6, help="time the SELL-32 layout up to this many points")
+    ap.add_argument("--sell-max", type=float, default=2e7, help="time the SELL-32 layout up to this many points")
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     init()

@@ -81,7 +81,9 @@ if (r := load("neighbors")):
     print("== neighbour build (hash grid + reorder + query + scan + CSR; target >= 1e10 pairs/s in 3D)")
     for row in r["rows"]:
         o = row["ours"]
-        print(f"{row['dim']}D N={row['n']:.1e}: build {o['build']['median_s'] * 1e3:.3f} ms, {o['pairs_per_s']:.2e} pairs/s")
+        print(f"{row['dim']}D N={row['n']:.1e}: build {o['build']['median_s'] * 1e3:.3f} ms, {o['pairs_per_s']:.2e} pairs/s"
+              + (f"; two-pass {o['build_two_pass']['median_s'] * 1e3:.3f} ms; stages " +
+                 ", ".join(f"{k} {v * 1e3:.3f}" for k, v in o["stages_s"].items()) if "stages_s" in o else ""))
 if (r := load("stencil")):
     print(f"== stencil apply (copy {r['copy']['GB_per_s']:.0f} GB/s; target >= 70 % of copy)")
     for row in r["rows"]:

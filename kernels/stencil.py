@@ -137,6 +137,63 @@ overload_float(
 
 
 @wp.kernel
+def sell_slice_sizes(start: int, offsets: wp.array(dtype=int), n: int, sizes: wp.array(dtype=int)):
+    """``sizes[s]`` = 32 x the longest row of slice ``s`` (its entries in the SELL-32 layout)."""
+    s = wp.tid() + start
+    w = int(0)
+    for i in range(s * SLICE, wp.min(s * SLICE + SLICE, n)):
+        w = wp.max(w, offsets[i + 1] - offsets[i])
+    sizes[s] = w * SLICE
+
+
+@wp.func
+def sell_row(i: int, n: int, offsets: wp.array(dtype=int)):
+    """First CSR entry and length of row ``i`` of the padded slices (length 0 past ``n``)."""
+    if i < n:
+        return offsets[i], offsets[i + 1] - offsets[i]
+    return 0, 0
+
+
+@wp.kernel
+def sell_fill_cols(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), n: int,
+                   slice_ptr: wp.array(dtype=int), cols: wp.array(dtype=int)):
+    """Neighbour indices of row ``i`` into its SELL-32 slots (one thread per row of the padded
+    slices); slots past the row's length point at the row itself (its weight is 0)."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    k0, length = sell_row(i, n, offsets)
+    m = int(0)
+    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+        if m < length:
+            cols[q] = indices[k0 + m]
+        else:
+            cols[q] = wp.min(i, n - 1)
+        m += 1
+
+
+@wp.kernel
+def sell_fill_vals(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=Any), col: int, n: int,
+                   slice_ptr: wp.array(dtype=int), vals: wp.array(dtype=Any)):
+    """Column ``col`` of the CSR weights into the SELL-32 slots (0 past the row's length)."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    k0, length = sell_row(i, n, offsets)
+    m = int(0)
+    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+        if m < length:
+            vals[q] = W[k0 + m, col]
+        else:
+            vals[q] = type(vals[q])(0.0)
+        m += 1
+
+
+overload_float(
+    sell_fill_vals,
+    lambda s, v: [int, wp.array(dtype=int), wp.array2d(dtype=s), int, int, wp.array(dtype=int), wp.array(dtype=s)],
+)
+
+
+@wp.kernel
 def apply_gradient(
     start: int,
     offsets: wp.array(dtype=int),

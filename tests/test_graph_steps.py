@@ -157,3 +157,16 @@ def test_a_step_that_cannot_be_recorded_falls_back_or_raises(tmp_path, strict):
     assert graph.replays == 0 and "not recordable" in graph.blocked
     assert (m.steps, m.integrator.steps, m.t) == (8, 8, ref.model.t)
     np.testing.assert_array_equal(m.integrator.y.numpy(), ref.model.integrator.y.numpy())
+
+
+def test_the_sell_layout_steps_and_replays_like_csr(tmp_path, device):
+    """operator.layout: the SELL-32 copy gives the CSR result bit for bit, stepped and replayed."""
+    runs = []
+    for layout, mode in (("csr", "off"), ("sell", "off"), ("sell", "on")):
+        sc = scene(DIRICHLET0, extra_time=f'graph = "{mode}"', t_end=0.05)
+        sc.operator.layout = layout
+        sim = _run(sc, tmp_path / f"{layout}_{mode}", device)
+        assert sim.model.op.uses_sell() == (layout == "sell")
+        runs.append(sim.model.output(["u"])["u"])
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])

@@ -141,8 +141,40 @@ def test_sliced_ell_layout_gives_the_csr_result(dim, dtype, device):
     h = 1.0 / 40 if dim == 2 else 1.0 / 12
     ps, op, x = setup(dim, h, method="jittered", dtype=dtype, device=device)
     f = field(ps, np.sin(3 * x[:, 0]) * x[:, 1] ** 2 + x[:, 2])
-    ell = SlicedEll(op.neighbors.offsets, op.neighbors.indices, op.W.numpy()[:, op.columns[4]],
-                    ps.dtype, device)
-    assert 1.0 <= ell.padding < 1.5 and ell.stored % 32 == 0
+    op.layout = "csr"
+    csr = op.laplacian(f).numpy()
+    ell = SlicedEll(op.neighbors.offsets, op.neighbors.indices)
+    assert 1.0 <= ell.padding < 1.5 and ell.stored % 32 == 0 and ell.nnz == op.neighbors.nnz
+    # every real entry lands once; the padding points at its own row
+    cols = ell.cols.numpy()
+    assert np.bincount(cols, minlength=ps.n).sum() == ell.stored
     # same terms in the same order: the layouts agree to the last bit
-    np.testing.assert_array_equal(ell.apply(f).numpy(), op.laplacian(f).numpy())
+    np.testing.assert_array_equal(ell.apply(ell.values(op.W, op.columns[4]), f).numpy(), csr)
+    op.layout = "sell"
+    assert op.uses_sell()
+    np.testing.assert_array_equal(op.laplacian(f).numpy(), csr)
+    gx = op.apply(f, 1).numpy()  # a second column shares the layout
+    op.layout = "csr"
+    np.testing.assert_array_equal(op.apply(f, 1).numpy(), gx)
+    op.layout = "diagonal"
+    with pytest.raises(InvalidInputError, match="layout"):
+        op.laplacian(f)
+
+
+def test_sliced_ell_weights_follow_a_rebuild(device):
+    """After the particles move and the lists are rebuilt, the SELL copy is made again."""
+    ps, op, x = setup(2, 1.0 / 30, method="jittered", dtype="float64", device=device)
+    op.layout = "sell"
+    f = field(ps, x[:, 0] ** 2)
+    assert np.abs(op.laplacian(f).numpy() - 2.0).max() < 1e-8  # exact for quadratics
+    rng = np.random.default_rng(3)
+    xs = ps.x.numpy()
+    xs[:, :2] += 0.1 / 30 * (rng.random((ps.n, 2)) - 0.5)
+    ps.x.assign(xs)
+    op.neighbors.build()  # reorders the particles: stale weights would be wrong everywhere
+    assert op.update()
+    f = field(ps, ps.x.numpy()[:, 0] ** 2)
+    after = op.laplacian(f).numpy()
+    assert np.abs(after - 2.0).max() < 1e-8
+    op.layout = "csr"
+    np.testing.assert_array_equal(after, op.laplacian(f).numpy())

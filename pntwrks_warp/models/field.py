@@ -45,14 +45,17 @@ def make_operator(spec, neighbors, needs):
     m = spec.method
     needs = tuple(needs)
     if m == "gfdm":
-        return OperatorGFDM(neighbors, needs, order=spec.order, weight=spec.weight or "quartic")
-    if m in ("mls", "wls", "ls"):
-        return OperatorMLS(neighbors, needs, method=m, order=spec.order, weight=spec.weight or "mls_gaussian")
-    if m == "rbf":
-        return OperatorRBF(neighbors, needs, rbf=spec.rbf, epsilon=spec.epsilon, degree=spec.degree)
-    if m == "sph":
-        return OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland")
-    raise InvalidSceneError(f"operator.method: unknown method {m!r}")  # pragma: no cover - schema checks it
+        op = OperatorGFDM(neighbors, needs, order=spec.order, weight=spec.weight or "quartic")
+    elif m in ("mls", "wls", "ls"):
+        op = OperatorMLS(neighbors, needs, method=m, order=spec.order, weight=spec.weight or "mls_gaussian")
+    elif m == "rbf":
+        op = OperatorRBF(neighbors, needs, rbf=spec.rbf, epsilon=spec.epsilon, degree=spec.degree)
+    elif m == "sph":
+        op = OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland")
+    else:  # pragma: no cover - schema checks it
+        raise InvalidSceneError(f"operator.method: unknown method {m!r}")
+    op.layout = spec.layout
+    return op
 
 
 def spectral_radius(apply, n: int, device, dtype, *, mask_rows=None, iterations: int = 80, seed: int = 0) -> float:

@@ -60,6 +60,10 @@ class Operator:
 
     method = "base"
     supported = ("value", "gradient", "laplacian", "hessian")
+    #: storage :meth:`apply` reads derivative weights from: "csr" (the lists' rows), "sell" (a
+    #: SELL-32 copy of each applied column, :class:`SlicedEll`: coalesced loads, 2-7x faster on
+    #: an H100, slightly slower on the CPU), "auto" (sell on CUDA). Fused model kernels read CSR.
+    layout = "auto"
 
     def __init__(self, neighbors: NeighborList, needs=("gradient",), *, build: bool = True):
         if not isinstance(neighbors, NeighborList):
@@ -76,6 +80,7 @@ class Operator:
         self.columns = {c: k for k, c in enumerate(self.components)}
         self.W = self.Ws = None
         self._W64 = self._Ws64 = None
+        self._sell, self._sell_for, self._sell_vals = None, None, {}
         self._built_for = None
         self.n_builds = 0
         if build:
@@ -121,6 +126,7 @@ class Operator:
         else:
             self.W, self.Ws = _to_float32(self._W64), _to_float32(self._Ws64)
         self._built_for = (nl.n_builds, p.n_reorders)
+        self._sell_vals = {}  # weight columns in the SELL layout, made again on first use
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
         self.rows_rebuilt = len(rows)
@@ -190,9 +196,37 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(comp, COMPONENT_NAMES[comp])
         out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
-        launch(KS.apply_scalar, p.n,
-               [nl.offsets, nl.indices, self.W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
+        vals = self._sell_values(col) if comp != KS.VALUE else None
+        if vals is not None:
+            self._sell.apply(vals, f, out)
+        else:
+            launch(KS.apply_scalar, p.n,
+                   [nl.offsets, nl.indices, self.W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
         return out
+
+    def uses_sell(self) -> bool:
+        """Whether :meth:`apply` reads derivative weights from the SELL-32 layout."""
+        if self.layout not in ("auto", "csr", "sell"):
+            raise InvalidInputError(f"operator layout must be 'auto', 'csr' or 'sell', got {self.layout!r}")
+        return self.layout == "sell" or (self.layout == "auto" and self.particles.device.is_cuda)
+
+    def _sell_values(self, col: int):
+        """Column ``col`` in the SELL layout (made on first use), or None for the CSR path (also
+        while a graph is being recorded and the column is not made yet: making it reads the
+        stored size back)."""
+        if not self.uses_sell():
+            return None
+        vals = self._sell_vals.get(col)
+        if vals is not None:
+            return vals
+        dev = self.particles.device
+        if dev.is_capturing:
+            return None
+        nl, key = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
+        if self._sell is None or self._sell_for != key:
+            self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), key
+        vals = self._sell_vals[col] = self._sell.values(self.W, col)
+        return vals
 
     def value(self, f):
         return self.apply(f, KS.VALUE)
@@ -252,51 +286,52 @@ def _to_float32(a: wp.array) -> wp.array:
 
 
 class SlicedEll:
-    """One stencil column of fixed points in the sliced-ELL layout (SELL-32) for
-    ``kernels.stencil.apply_scalar_sell``: coalesced index and weight loads on GPUs, at the cost
-    of padding each 32-row slice to its longest row (rows in hash-cell order have similar
-    lengths, so the padding stays small: ``padding`` = stored / real entries).
+    """The neighbour lists of fixed points in the sliced-ELL layout (SELL-32) for
+    ``kernels.stencil.apply_scalar_sell``: coalesced index and weight loads on GPUs (on an H100
+    0.15-0.5x the time of the CSR thread-per-row loop, `benchmarks/NOTES.md`), at the cost of
+    padding each 32-row slice to its longest row (rows in hash-cell order have similar lengths,
+    so the padding stays small: ``padding`` = stored / real entries). Built on the device from the
+    CSR lists (one host read: the stored size); weights are added per column by :meth:`values`.
 
     Args:
-        offsets, indices: CSR lists (NumPy or Warp, internal order).
-        weights: ``(nnz,)`` weights of one component, in the row order of the lists.
-        dtype: Warp scalar type of the stored weights; device: where to put them.
+        offsets, indices: CSR lists (Warp arrays, internal order, on one device).
     """
 
-    def __init__(self, offsets, indices, weights, dtype, device):
-        off = np.asarray(offsets.numpy() if isinstance(offsets, wp.array) else offsets, dtype=np.int64)
-        idx = np.asarray(indices.numpy() if isinstance(indices, wp.array) else indices, dtype=np.int64)
-        w = np.asarray(weights.numpy() if isinstance(weights, wp.array) else weights, dtype=np.float64)
-        n, c = off.size - 1, int(KS.SLICE)
-        nnz = int(off[-1])
-        if idx.shape[0] < nnz or w.shape[0] < nnz:
-            raise InvalidInputError(f"the lists hold {nnz} pairs; got {idx.shape[0]} indices and {w.shape[0]} weights")
-        lens = np.zeros(-(-n // c) * c, dtype=np.int64)
-        lens[:n] = np.diff(off)
-        width = lens.reshape(-1, c).max(axis=1)
-        ptr = np.zeros(width.size + 1, dtype=np.int64)
-        np.cumsum(c * width, out=ptr[1:])
-        total = int(ptr[-1])
-        if total >= 2**31:
-            raise InvalidInputError(f"sliced-ELL layout needs {total} entries, past int32 indexing")
-        # padding slots point at their own row with weight 0: f_i - f_i adds nothing
-        slot_slice = np.repeat(np.arange(width.size), c * width)
-        row_of_slot = slot_slice * c + (np.arange(total) - ptr[slot_slice]) % c
-        cols = np.where(row_of_slot < n, row_of_slot, 0)
-        vals = np.zeros(total)
-        rows = np.repeat(np.arange(n), np.diff(off))
-        k = np.arange(nnz) - off[rows]
-        pos = ptr[rows // c] + c * k + rows % c
-        cols[pos] = idx[:nnz]
-        vals[pos] = w[:nnz]
-        self.n, self.nnz, self.stored = n, nnz, total
-        self.padding = total / max(nnz, 1)
-        self.slice_ptr = wp.array(ptr.astype(np.int32), dtype=wp.int32, device=device)
-        self.cols = wp.array(cols.astype(np.int32), dtype=wp.int32, device=device)
-        self.vals = wp.array(vals, dtype=dtype, device=device)
+    def __init__(self, offsets: wp.array, indices: wp.array):
+        dev = offsets.device
+        n, c = offsets.shape[0] - 1, int(KS.SLICE)
+        slices = -(-n // c)
+        self.n, self.nnz, self.device = n, int(offsets[n:].numpy()[0]) if n else 0, dev
+        if indices.shape[0] < self.nnz:
+            raise InvalidInputError(f"the lists hold {self.nnz} pairs; got {indices.shape[0]} indices")
+        self.offsets = offsets
+        self.slice_ptr = wp.zeros(slices + 1, dtype=wp.int32, device=dev)
+        sizes = wp.empty(slices, dtype=wp.int32, device=dev)
+        launch(KS.sell_slice_sizes, slices, [offsets, n, sizes], dev)
+        if slices:  # int64 total first: the int32 scan could wrap past 2^31 entries
+            total = int(sizes.numpy().astype(np.int64).sum())
+            if total >= 2**31:
+                raise InvalidInputError(f"sliced-ELL layout needs {total} entries, past int32 indexing")
+            wp.utils.array_scan(sizes, self.slice_ptr[1:], inclusive=True)
+        else:
+            total = 0
+        self.stored = total
+        self.padding = total / max(self.nnz, 1)
+        self.cols = wp.empty(total, dtype=wp.int32, device=dev)
+        launch(KS.sell_fill_cols, slices * c, [offsets, indices, n, self.slice_ptr, self.cols], dev)
 
-    def apply(self, f: wp.array, out: wp.array | None = None) -> wp.array:
-        """``out_i = sum_k w_ik (f_{j_k} - f_i)`` (difference form)."""
+    def values(self, W: wp.array, col: int = 0) -> wp.array:
+        """Column ``col`` of CSR weights ``W`` (``(nnz, ncomp)``, or ``(nnz,)``) in this layout."""
+        W2 = W.reshape((W.shape[0], 1)) if W.ndim == 1 else W
+        if W2.shape[0] < self.nnz or not 0 <= col < W2.shape[1]:
+            raise InvalidInputError(f"weights of shape {W.shape} and column {col} do not fit {self.nnz} pairs")
+        vals = wp.empty(self.stored, dtype=W2.dtype, device=self.device)
+        launch(KS.sell_fill_vals, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
+               [self.offsets, W2, int(col), self.n, self.slice_ptr, vals], self.device)
+        return vals
+
+    def apply(self, vals: wp.array, f: wp.array, out: wp.array | None = None) -> wp.array:
+        """``out_i = sum_k w_ik (f_{j_k} - f_i)`` (difference form) with weights ``vals``."""
         out = wp.empty_like(f) if out is None else out
-        launch(KS.apply_scalar_sell, self.n, [self.slice_ptr, self.cols, self.vals, f, out], f.device)
+        launch(KS.apply_scalar_sell, self.n, [self.slice_ptr, self.cols, vals, f, out], f.device)
         return out
