@@ -47,6 +47,8 @@ def machine(device: str | None = None) -> dict:
         d = wp.get_device(device)
         info["device"] = str(d)
         info["device_name"] = d.name
+        if d.is_cuda and d.is_mempool_supported:
+            info["mempool_release_threshold"] = wp.get_mempool_release_threshold(d)
     try:
         import scipy
 

@@ -40,7 +40,23 @@ def init() -> None:
         wp.config.enable_backward = False
         wp.config.log_level = wp.LOG_INFO if os.environ.get("PNTWRKS_VERBOSE") else wp.LOG_WARNING
         wp.init()
+        _keep_pool_memory()
         _initialised = True
+
+
+def _keep_pool_memory() -> None:
+    """Let CUDA's stream-ordered pool keep freed memory (up to ``PNTWRKS_MEMPOOL_RELEASE``: a
+    fraction of the card's memory, or bytes; default 0.25) instead of CUDA's default 0, which
+    hands every free block back to the driver at each synchronisation, so that the next neighbour
+    rebuild maps its hundreds of MB of buffers again. A threshold set by the user is kept."""
+    text = os.environ.get("PNTWRKS_MEMPOOL_RELEASE", "0.25")
+    try:
+        value = float(text)
+    except ValueError:
+        raise InvalidInputError(f"PNTWRKS_MEMPOOL_RELEASE must be a fraction of memory or a byte count, got {text!r}")
+    for d in wp.get_cuda_devices():
+        if d.is_mempool_supported and wp.get_mempool_release_threshold(d) == 0 and value > 0:
+            wp.set_mempool_release_threshold(d, value)
 
 
 def resolve_device(device=None) -> wp.Device:
