@@ -48,6 +48,9 @@ step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf 
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
     --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
+# the same with CUDA's default pool (freed memory handed back at every sync): before/after
+step bench_neighbors_pool0 80 env PNTWRKS_MEMPOOL_RELEASE=0 python3 benchmarks/bench_neighbors.py --device cuda:0 \
+    --no-scipy --sizes 1e6 4e6 --dims 3 --repeat 10 --out "$OUT/pool0"
 step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
 step bench_step 110 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
 step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$OUT"
@@ -63,8 +66,8 @@ from pathlib import Path
 out = Path(sys.argv[1])
 
 
-def load(name):
-    p = out / f"{name}_cuda0.json"
+def load(name, sub="."):
+    p = out / sub / f"{name}_cuda0.json"
     return json.loads(p.read_text()) if p.exists() else None
 
 
@@ -77,8 +80,10 @@ if (r := load("sph_step")):
         print(f"{c['dim']}D N={c['n']:.0e} {c['dtype']} ({c['mean_neighbors']:.1f} nbrs): " +
               ", ".join(f"{k} {v[k]['ms']:.3f}" for k in pick) + f" | best {c['best']['name']} {c['best']['ms']:.3f} ms "
               f"{c['best']['pairs_per_s']:.2e} pairs/s")
-if (r := load("neighbors")):
-    print("== neighbour build (hash grid + reorder + query + scan + CSR; target >= 1e10 pairs/s in 3D)")
+for sub, label in ((".", ""), ("pool0", " with PNTWRKS_MEMPOOL_RELEASE=0")):
+    if not (r := load("neighbors", sub)):
+        continue
+    print(f"== neighbour build{label} (hash grid + reorder + query + scan + CSR; target >= 1e10 pairs/s in 3D)")
     for row in r["rows"]:
         o = row["ours"]
         print(f"{row['dim']}D N={row['n']:.1e}: build {o['build']['median_s'] * 1e3:.3f} ms, {o['pairs_per_s']:.2e} pairs/s"
