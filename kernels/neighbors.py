@@ -128,7 +128,10 @@ def max_displacement_sq(
     dd = wp.dot(d, d)
     if not wp.isfinite(dd):
         dd = type(dd)(wp.inf)
-    wp.atomic_max(out, 0, dd)
+    # out[0] only grows, so a value not above it now cannot be the maximum: skipping those keeps
+    # 1e6 threads from queueing atomics on one address (most rows have not moved furthest)
+    if dd > out[0]:
+        wp.atomic_max(out, 0, dd)
 
 
 overload_float(

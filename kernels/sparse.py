@@ -159,7 +159,8 @@ def row_abs_sum_max(
         s = wp.float64(0.0)
         for k in range(offsets[i], offsets[i + 1]):
             s += wp.abs(values[k])
-        wp.atomic_max(out, 0, s)
+        if s > out[0]:  # out[0] only grows: skip atomics that cannot raise it
+            wp.atomic_max(out, 0, s)
 
 
 @wp.kernel

@@ -194,6 +194,49 @@ overload_float(
 
 
 @wp.kernel
+def sell_fill_grad(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=Any), col: int, dim: int, n: int,
+                   slice_ptr: wp.array(dtype=int), vals: wp.array(dtype=Any)):
+    """Gradient columns ``col .. col + dim - 1`` packed as one vec3 per SELL-32 slot (0 past the
+    row's length): one coalesced 12- or 24-byte load per neighbour."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    k0, length = sell_row(i, n, offsets)
+    m = int(0)
+    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+        g = type(vals[q])()
+        if m < length:
+            for a in range(dim):
+                g[a] = W[k0 + m, col + a]
+        vals[q] = g
+        m += 1
+
+
+overload_float(
+    sell_fill_grad,
+    lambda s, v: [int, wp.array(dtype=int), wp.array2d(dtype=s), int, int, int, wp.array(dtype=int), wp.array(dtype=v)],
+)
+
+
+@wp.kernel
+def apply_gradient_sell(start: int, slice_ptr: wp.array(dtype=int), cols: wp.array(dtype=int),
+                        vals: wp.array(dtype=Any), f: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """:func:`apply_gradient` over the SELL-32 layout (weights packed by :func:`sell_fill_grad`)."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    fi = f[i]
+    g = type(out[i])()
+    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+        g += vals[q] * (f[cols[q]] - fi)
+    out[i] = g
+
+
+overload_float(
+    apply_gradient_sell,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), wp.array(dtype=s), wp.array(dtype=v)],
+)
+
+
+@wp.kernel
 def apply_gradient(
     start: int,
     offsets: wp.array(dtype=int),

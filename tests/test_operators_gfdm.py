@@ -154,8 +154,11 @@ def test_sliced_ell_layout_gives_the_csr_result(dim, dtype, device):
     assert op.uses_sell()
     np.testing.assert_array_equal(op.laplacian(f).numpy(), csr)
     gx = op.apply(f, 1).numpy()  # a second column shares the layout
+    g = op.gradient(f).numpy()
     op.layout = "csr"
     np.testing.assert_array_equal(op.apply(f, 1).numpy(), gx)
+    np.testing.assert_array_equal(op.gradient(f).numpy(), g)
+    assert np.abs(g).max() > 0
     op.layout = "diagonal"
     with pytest.raises(InvalidInputError, match="layout"):
         op.laplacian(f)

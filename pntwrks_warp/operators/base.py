@@ -210,13 +210,14 @@ class Operator:
             raise InvalidInputError(f"operator layout must be 'auto', 'csr' or 'sell', got {self.layout!r}")
         return self.layout == "sell" or (self.layout == "auto" and self.particles.device.is_cuda)
 
-    def _sell_values(self, col: int):
-        """Column ``col`` in the SELL layout (made on first use), or None for the CSR path (also
-        while a graph is being recorded and the column is not made yet: making it reads the
-        stored size back)."""
+    def _sell_values(self, col: int, gradient: bool = False):
+        """Column ``col`` (with ``gradient``: the ``dim`` gradient columns from ``col`` packed as
+        vec3) in the SELL layout, made on first use; or None for the CSR path (also while a graph
+        is being recorded and the column is not made yet: making it reads the stored size back)."""
         if not self.uses_sell():
             return None
-        vals = self._sell_vals.get(col)
+        key = ("gradient", col) if gradient else col
+        vals = self._sell_vals.get(key)
         if vals is not None:
             return vals
         dev = self.particles.device
@@ -225,7 +226,11 @@ class Operator:
         nl, key = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
         if self._sell is None or self._sell_for != key:
             self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), key
-        vals = self._sell_vals[col] = self._sell.values(self.W, col)
+        if gradient:
+            vals = self._sell.gradient_values(self.W, col, self.dim, self.particles.x.dtype)
+        else:
+            vals = self._sell.values(self.W, col)
+        self._sell_vals[key] = vals
         return vals
 
     def value(self, f):
@@ -240,7 +245,11 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(KS.GRAD_X, "gradient")
         out = wp.empty(p.n, dtype=p.x.dtype, device=p.device) if out is None else out  # every entry written
-        launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, f, out], p.device)
+        vals = self._sell_values(col, gradient=True)
+        if vals is not None:
+            launch(KS.apply_gradient_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals, f, out], p.device)
+        else:
+            launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, f, out], p.device)
         return out
 
     def hessian(self, f: wp.array) -> dict:
@@ -328,6 +337,15 @@ class SlicedEll:
         vals = wp.empty(self.stored, dtype=W2.dtype, device=self.device)
         launch(KS.sell_fill_vals, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
                [self.offsets, W2, int(col), self.n, self.slice_ptr, vals], self.device)
+        return vals
+
+    def gradient_values(self, W: wp.array, col: int, dim: int, vec) -> wp.array:
+        """Columns ``col .. col + dim - 1`` of ``W`` packed as ``vec`` (vec3f / vec3d) per slot."""
+        if W.shape[0] < self.nnz or not (0 <= col and col + dim <= W.shape[1]):
+            raise InvalidInputError(f"weights of shape {W.shape} lack {dim} gradient columns from {col}")
+        vals = wp.empty(self.stored, dtype=vec, device=self.device)
+        launch(KS.sell_fill_grad, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
+               [self.offsets, W, int(col), int(dim), self.n, self.slice_ptr, vals], self.device)
         return vals
 
     def apply(self, vals: wp.array, f: wp.array, out: wp.array | None = None) -> wp.array:
