@@ -135,6 +135,22 @@ def _uses_atomics(kernel) -> bool:
     return _serial[key]
 
 
+_overloads: dict = {}
+
+
+def _concrete(kernel, args: list):
+    """The overload of a generic kernel for ``args``, cached by their types: ``wp.launch`` of a
+    generic kernel infers the argument types again at every launch (~0.1 ms of Python, a third of
+    a small model's step)."""
+    if not kernel.is_generic:
+        return kernel
+    key = (id(kernel), *((type(a), a.dtype, a.ndim) if wp.types.is_array(a) else type(a) for a in args))
+    ovl = _overloads.get(key)
+    if ovl is None:
+        ovl = _overloads[key] = wp.overload(kernel, kernel.infer_argument_types(args))
+    return ovl
+
+
 def launch(kernel, n: int, inputs: list, device, threads: int | None = None, base: int = 0) -> None:
     """Launch ``kernel(start, *inputs)`` over items ``base .. base + n - 1``.
 
@@ -150,6 +166,7 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None, bas
     nthreads = cpu_threads() if threads is None else threads
     if device.is_cpu and nthreads > 1 and _uses_atomics(kernel):
         nthreads = 1
+    kernel = _concrete(kernel, [base, *inputs])
     if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT or device.is_capturing:
         wp.launch(kernel, dim=n, inputs=[base, *inputs], device=device)
         return
