@@ -112,3 +112,37 @@ def test_bad_capacity_margin_and_graph_dt(device):
     adv.step(0.02)
     with pytest.raises(InvalidInputError, match="dt"):
         graph.run(1)
+
+
+def test_recorded_rebuilds_match_synchronised_ones(device):
+    """A recorded ``update(sync=False)`` (the scan between two conditional bodies: a conditional
+    body may not allocate, and the scan does) replayed over moving points gives the lists of
+    host-synchronised updates. Without reordering: a CPU capture cannot record the indexed copy
+    of an in-place reorder."""
+    rng = np.random.default_rng(7)
+    x0 = rng.random((600, 2))
+    steps = 0.0012 * rng.standard_normal((12, 600, 2))
+    results = []
+    for mode in ("sync", "graph"):
+        ps = ParticleSet.from_numpy(x0, domain=Domain((0.0, 0.0), (1.0, 1.0), (False, False)), dtype="float64",
+                                    device=device)
+        nl = NeighborList(ps, 0.1, skin=0.02, reorder=False)
+        nl.update(sync=False)  # reserves the buffers outside the capture
+        if mode == "graph":
+            with wp.ScopedCapture(device=device) as cap:
+                nl.update(sync=False)
+        for d in steps:
+            x = ps.x.numpy()
+            x[:, :2] += d
+            ps.x.assign(x)
+            if mode == "graph":
+                wp.capture_launch(cap.graph)
+            else:
+                nl.update()
+        nl.check()
+        nnz = int(nl.offsets.numpy()[-1])
+        results.append((nl.n_builds, nl.offsets.numpy(), nl.indices.numpy()[:nnz]))
+    (b0, o0, i0), (b1, o1, i1) = results
+    assert 2 < b0 < 12 and b0 == b1  # some steps rebuild, some do not
+    np.testing.assert_array_equal(o0, o1)
+    np.testing.assert_array_equal(i0, i1)
