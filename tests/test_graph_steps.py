@@ -170,3 +170,17 @@ def test_the_sell_layout_steps_and_replays_like_csr(tmp_path, device):
         runs.append(sim.model.output(["u"])["u"])
     np.testing.assert_array_equal(runs[0], runs[1])
     np.testing.assert_array_equal(runs[0], runs[2])
+
+
+def test_sell_columns_are_remade_when_the_weights_are(tmp_path):
+    """A rebuild of the weights remakes the SELL copies already in use, outside any capture, so
+    a graph recorded afterwards reads them (and not the CSR fallback)."""
+    sc = scene(DIRICHLET0, t_end=0.01)
+    sc.operator.layout = "sell"
+    sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
+    op = sim.model.op
+    sim.model.laplacian_radius()
+    made = dict(op._sell_vals)
+    assert list(made) == [op.columns[4]]  # the Laplacian's column, made once for every apply
+    op.build()
+    assert list(op._sell_vals) == list(made) and op._sell_vals[op.columns[4]] is not made[op.columns[4]]

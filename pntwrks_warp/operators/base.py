@@ -126,7 +126,11 @@ class Operator:
         else:
             self.W, self.Ws = _to_float32(self._W64), _to_float32(self._Ws64)
         self._built_for = (nl.n_builds, p.n_reorders)
-        self._sell_vals = {}  # weight columns in the SELL layout, made again on first use
+        # SELL copies of the columns applied so far are made again now, outside any graph capture
+        # (making one reads its size back): a step recorded later then reads SELL, not CSR
+        used, self._sell_vals = list(self._sell_vals), {}
+        for key in used:
+            self._sell_values(key[1] if isinstance(key, tuple) else key, gradient=isinstance(key, tuple))
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
         self.rows_rebuilt = len(rows)
@@ -223,9 +227,9 @@ class Operator:
         dev = self.particles.device
         if dev.is_capturing:
             return None
-        nl, key = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
-        if self._sell is None or self._sell_for != key:
-            self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), key
+        nl, lists = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
+        if self._sell is None or self._sell_for != lists:
+            self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), lists
         if gradient:
             vals = self._sell.gradient_values(self.W, col, self.dim, self.particles.x.dtype)
         else:
