@@ -38,10 +38,11 @@ def main():
     sync = lambda: wp.synchronize_device(args.device)  # noqa: E731
     rows = []
     variants = [
-        ("padded one pass, reorder", {}, True, None),
-        ("padded one pass, no reorder", {}, False, None),
-        ("count + fill passes, reorder", {"PNTWRKS_PADDED_ENTRIES": "1"}, True, None),
-        ("padded one pass, reorder, 1 CPU thread", {}, True, 1),
+        ("padded one pass, reorder", {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, True, None),
+        ("padded one pass, no reorder", {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, False, None),
+        ("count + fill passes, reorder", {"PNTWRKS_NEIGHBOR_METHOD": "two_pass"}, True, None),
+        ("count + fill passes, no reorder", {"PNTWRKS_NEIGHBOR_METHOD": "two_pass"}, False, None),
+        ("padded one pass, reorder, 1 CPU thread", {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, True, 1),
     ]
     for name, env, reorder, threads in variants:
         if threads is not None and args.device != "cpu":

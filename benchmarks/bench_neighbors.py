@@ -1,8 +1,9 @@
 """Neighbour-list build and one kernel-sum pass: pntwrks_warp against scipy's cKDTree.
 
 Same points (uniform random in the unit box), same radius r = 2.4 h with h = N^(-1/dim).
-pntwrks: ``NeighborList.build()`` (hash-grid build, reorder by cell, one padded query pass,
-scan, compaction into CSR), then one pass over the CSR lists: the Shepard (normalised
+pntwrks: ``NeighborList.build()`` (hash-grid build, reorder by cell, then the device's default
+method: CUDA a count pass, scan and fill pass; CPU one padded query pass, scan, compaction into
+CSR; both methods are timed, ``build_one_pass`` / ``build_two_pass``), then one pass over the CSR lists: the Shepard (normalised
 cubic-spline) average of f = x, the library's ``shepard_average`` kernel.
 cKDTree: tree build + ``query_ball_point(workers=-1)`` + conversion of its lists to CSR arrays
 (what a CSR consumer needs), then the same average in vectorised NumPy over the CSR arrays.
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
 import sys
 from pathlib import Path
 
@@ -53,25 +53,22 @@ def bench_ours(pts, r, device, dtype, repeat):
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
     build = timed(nl.build, repeat=repeat, sync=sync)
     stages = build_stages(nl, repeat, sync)
-    # the same build through the count pass, scan and fill pass (what too large a padded buffer
-    # falls back to): one more grid query, no padded buffer to write, allocate and compact
-    old_budget = os.environ.get("PNTWRKS_PADDED_ENTRIES")
-    os.environ["PNTWRKS_PADDED_ENTRIES"] = "1"
-    try:
-        two_pass = timed(nl.build, repeat=repeat, sync=sync)
-    finally:
-        if old_budget is None:
-            del os.environ["PNTWRKS_PADDED_ENTRIES"]
-        else:
-            os.environ["PNTWRKS_PADDED_ENTRIES"] = old_budget
+    # both methods (the padded one pass, the count + fill passes) on the same lists
+    default, by_method = nl.method, {}
+    for m in ("one_pass", "two_pass"):
+        nl.method = m
+        by_method[m] = timed(nl.build, repeat=repeat, sync=sync)
+    nl.method = default
     out = wp.empty(ps.n, dtype=ps.dtype, device=device)
     f = wp.array(ps.x.numpy()[:, 0], dtype=ps.dtype, device=device)
     args = [nl.offsets, nl.indices, ps.x, nl._period_wp, scalar(ps.dtype, r), dim, f, out]
     query = timed(lambda: launch(shepard_average, ps.n, args, device), repeat=repeat, sync=sync)
     s = ps.to_original(out)
-    return {"build": build, "build_two_pass": two_pass, "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
+    return {"build": build, "method": default, "build_one_pass": by_method["one_pass"],
+            "build_two_pass": by_method["two_pass"], "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
             "mean_neighbors": nl.nnz / ps.n, "pairs_per_s": nl.nnz / build["median_s"],
-            "pairs_per_s_two_pass": nl.nnz / two_pass["median_s"]}, s
+            "pairs_per_s_one_pass": nl.nnz / by_method["one_pass"]["median_s"],
+            "pairs_per_s_two_pass": nl.nnz / by_method["two_pass"]["median_s"]}, s
 
 
 def build_stages(nl, repeat, sync):
@@ -153,7 +150,8 @@ def main():
                 row["kernel_sum_speedup"] = ref["kernel_sum"]["median_s"] / ours["kernel_sum"]["median_s"]
                 row["kernel_sum_max_rel_diff"] = float(np.max(np.abs(s_ours - s_ref) / np.maximum(np.abs(s_ref), 1e-30)))
             rows.append(row)
-            msg = f"{dim}D N={n:>8d}: build {ours['build']['median_s']*1e3:9.2f} ms ({ours['pairs_per_s']:.3g} pairs/s), " \
+            msg = f"{dim}D N={n:>8d}: build ({ours['method']}) {ours['build']['median_s']*1e3:9.2f} ms " \
+                  f"({ours['pairs_per_s']:.3g} pairs/s), one-pass {ours['build_one_pass']['median_s']*1e3:.2f} ms, " \
                   f"two-pass {ours['build_two_pass']['median_s']*1e3:.2f} ms, kernel sum " \
                   f"{ours['kernel_sum']['median_s']*1e3:8.2f} ms; stages " + \
                   ", ".join(f"{k} {v * 1e3:.2f}" for k, v in ours["stages_s"].items())

@@ -45,6 +45,7 @@ python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in
 
 # No -x: one failing test must not hide the results behind it.
 step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}
+step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$OUT"
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
     --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
@@ -71,6 +72,10 @@ def load(name, sub="."):
     return json.loads(p.read_text()) if p.exists() else None
 
 
+if (r := load("probe_graphs")):
+    print("== graph probe (conditional nodes)")
+    for row in r["rows"]:
+        print(("ok   " if row["ok"] else "FAIL ") + row["case"] + (f": {row['error']}" if "error" in row else ""))
 if (r := load("sph_step")):
     print("== SPH interaction (ms, pairs/s; target 3D 1e6 float32 <= 2.0 ms on H100)")
     for c in r["rows"]:
@@ -86,7 +91,9 @@ for sub, label in ((".", ""), ("pool0", " with PNTWRKS_MEMPOOL_RELEASE=0")):
     print(f"== neighbour build{label} (hash grid + reorder + query + scan + CSR; target >= 1e10 pairs/s in 3D)")
     for row in r["rows"]:
         o = row["ours"]
-        print(f"{row['dim']}D N={row['n']:.1e}: build {o['build']['median_s'] * 1e3:.3f} ms, {o['pairs_per_s']:.2e} pairs/s"
+        print(f"{row['dim']}D N={row['n']:.1e}: build ({o.get('method', 'one_pass')}) {o['build']['median_s'] * 1e3:.3f} ms, "
+              f"{o['pairs_per_s']:.2e} pairs/s"
+              + (f"; one-pass {o['build_one_pass']['median_s'] * 1e3:.3f}" if "build_one_pass" in o else "")
               + (f"; two-pass {o['build_two_pass']['median_s'] * 1e3:.3f} ms; stages " +
                  ", ".join(f"{k} {v * 1e3:.3f}" for k, v in o["stages_s"].items()) if "stages_s" in o else ""))
 if (r := load("stencil")):

@@ -127,3 +127,19 @@ def scale(start: int, a: Any, x: wp.array(dtype=Any), out: wp.array(dtype=Any)):
 
 overload_float(axpy, lambda s, v: [int, s, wp.array(dtype=s), wp.array(dtype=s), wp.array(dtype=s)])
 overload_float(scale, lambda s, v: [int, s, wp.array(dtype=s), wp.array(dtype=s)])
+
+
+@wp.kernel
+def gather_rows(start: int, order: wp.array(dtype=int), src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
+    """``dst[i] = src[order[i]]``: a permutation as one kernel (a CPU graph capture cannot record
+    ``wp.copy`` of an indexed array)."""
+    i = wp.tid() + start
+    dst[i] = src[order[i]]
+
+
+@wp.kernel
+def gather_rows_2d(start: int, order: wp.array(dtype=int), src: wp.array2d(dtype=Any), dst: wp.array2d(dtype=Any)):
+    """:func:`gather_rows` of every column of a 2D array."""
+    i = wp.tid() + start
+    for k in range(src.shape[1]):
+        dst[i, k] = src[order[i], k]

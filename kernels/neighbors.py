@@ -59,7 +59,7 @@ def query_fill(
     """Find the points ``j`` with ``|x_j - xq_i| <= r`` (minimum image on periodic axes).
 
     Padded mode (``csr_mode == 0``) writes row ``i`` at ``out[i * cap ...]`` and counts past
-    ``cap`` so the host can retry with the true maximum; ``cap = 0`` only counts. CSR mode writes
+    ``cap`` so the host can retry with the true maximum; ``cap = 0`` only counts (no flag). CSR mode writes
     at ``out[offsets[i] ...]`` with the row length ``offsets[i+1] - offsets[i]``.
     ``grid_order`` visits queries in hash-cell order (queries are the grid's own points).
     """
@@ -82,7 +82,7 @@ def query_fill(
                     out[base + n] = j
                 n += 1
     counts[i] = n
-    if n > limit:
+    if n > limit and (cap > 0 or csr_mode != 0):  # cap = 0 in padded mode: a count pass
         wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)
 
 

@@ -1,9 +1,13 @@
 """Fixed-radius neighbour lists in CSR layout, built from ``wp.HashGrid``.
 
-Build: hash-grid build -> one query pass writing each row into a padded buffer (counting past
-its capacity, so an overflow is retried once with the true maximum) -> ``warp.utils.array_scan``
-of the row lengths -> compaction into CSR. One query pass instead of the usual count pass plus
-fill pass halves the dominant cost.
+Build, two methods of the same kernels (``method``; "auto" picks per device):
+
+- ``one_pass`` (CPU): one query pass writes each row into a padded buffer (counting past its
+  capacity, so an overflow is retried once with the true maximum) -> ``warp.utils.array_scan`` of
+  the row lengths -> compaction into CSR. One query instead of two: 1.7x faster on the CPU.
+- ``two_pass`` (CUDA): a count pass, the scan, a fill pass straight into CSR. On an H100 it was
+  1.8x faster at 1e6 points in 3D (the padded rows cost more memory traffic than a second query
+  costs arithmetic) and needs no padded buffer (1.8x the lists' memory).
 
 Periodic axes reuse the grid's own modulo wrap-around: grid coordinates are scaled on each
 periodic axis so that its period spans a whole number of cells, making a wrapped cell exactly the
@@ -15,9 +19,10 @@ consumers filter pairs by the true radius.
 
 Sync-free updates (``update(sync=False)``, for CUDA graphs of whole steps): the skin test runs on
 the device and sets a flag that ``wp.capture_if`` turns into a rebuild (a conditional graph node
-on CUDA). That rebuild writes into buffers sized once (row slots and a total capacity of
-``capacity_margin`` x the pairs of the last host build), reorders the particles in place, and
-counts itself on the device, so no step reads anything back. Overflows and NaN positions set bits
+on CUDA). That rebuild writes into buffers sized once (a total capacity of ``capacity_margin`` x the pairs
+of the last host build, and row slots for ``one_pass``), scans with :class:`FixedScan` (CUB's
+scan allocates, which a conditional body may not), reorders the particles in place, and counts
+itself on the device, so no step reads anything back. Overflows and NaN positions set bits
 of ``flags``; :meth:`check` (once per output frame, say) raises on them and brings the host's
 counters up to date.
 """
@@ -41,6 +46,7 @@ from .kernels import neighbors as K
 from .kernels.flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
 from .particles import ParticleSet
 from .runtime import launch, scalar
+from .scan import FixedScan
 
 __all__ = ["NeighborList"]
 
@@ -49,9 +55,23 @@ _MAX_CELLS = 1 << 26
 _INT32_MAX = (1 << 31) - 1
 
 
+_METHODS = ("auto", "one_pass", "two_pass")
+
+
 def _padded_budget() -> int:
-    """Largest padded buffer (entries) before falling back to two passes (count, then fill)."""
+    """Largest padded buffer (entries) before ``one_pass`` falls back to two passes."""
     return int(os.environ.get("PNTWRKS_PADDED_ENTRIES", 1 << 30))
+
+
+def _resolve_method(method: str, device) -> str:
+    """``auto``: PNTWRKS_NEIGHBOR_METHOD if set, else two passes on CUDA and one on the CPU."""
+    if method == "auto":
+        method = os.environ.get("PNTWRKS_NEIGHBOR_METHOD", "auto")
+    if method not in _METHODS:
+        raise InvalidInputError(f"neighbour method must be one of {', '.join(_METHODS)}, got {method!r}")
+    if method == "auto":
+        method = "two_pass" if wp.get_device(device).is_cuda else "one_pass"
+    return method
 
 
 class NeighborList:
@@ -70,8 +90,9 @@ class NeighborList:
             particle, else :class:`TooFewNeighborsError` (0 disables the check).
         include_self: list ``i`` in its own row.
         reorder: sort particles by hash cell at each build (memory coherence).
-        capacity_margin: sync-free updates keep row slots and a total capacity of this many
-            times the largest row and the pairs of the last host build (>= 1).
+        capacity_margin: sync-free updates keep a total capacity of this many times the pairs of
+            the last host build, and (``one_pass``) row slots this many times its largest row (>= 1).
+        method: ``one_pass``, ``two_pass`` or ``auto`` (see the module notes).
 
     Attributes:
         offsets: ``wp.array(int32, N + 1)``; indices: ``wp.array(int32, nnz)``;
@@ -89,6 +110,7 @@ class NeighborList:
         reorder: bool = True,
         build: bool = True,
         capacity_margin: float = 1.5,
+        method: str = "auto",
     ):
         if not (isinstance(particles, ParticleSet)):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
@@ -109,6 +131,7 @@ class NeighborList:
         self.reorder = bool(reorder)
         self.device = particles.device
         self.dtype = particles.dtype
+        self.method = _resolve_method(method, self.device)
         self.n_builds = 0
         self._cap = 0
         self._padded = None
@@ -221,7 +244,7 @@ class NeighborList:
             return offsets, wp.empty(0, dtype=wp.int32, device=dev), counts
         self.flags.zero_()
         cap = self._cap or self._estimate_cap()
-        if m * cap <= min(_padded_budget(), _INT32_MAX):
+        if self.method == "one_pass" and m * cap <= min(_padded_budget(), _INT32_MAX):
             # Point queries keep their own buffer: the lists' one is reserved by sync-free updates.
             buf = "_padded" if self_query else "_padded_query"
             for attempt in range(2):
@@ -261,7 +284,6 @@ class NeighborList:
         wp.utils.array_scan(counts, offsets[1:], inclusive=True)
         nnz = self._total(offsets, m)
         indices = wp.empty(nnz, dtype=wp.int32, device=dev)
-        self.flags.zero_()
         launch(K.query_fill, m, [*common, 1, 0, offsets, counts, indices, self.flags], dev)
         if self.flags.numpy()[0]:
             raise NeighborOverflowError("neighbour rows changed between the count and fill passes")
@@ -330,21 +352,24 @@ class NeighborList:
             return
         p, dev = self.particles, self.device
         nnz = self._total(self.offsets, p.n)
-        longest = int(self.counts.numpy().max()) if p.n else 0
-        cap = max(self._cap, int(math.ceil(self.capacity_margin * longest)) + 1)
         capacity = int(math.ceil(self.capacity_margin * nnz)) + 64
+        cap = 0
+        if self.method == "one_pass":
+            longest = int(self.counts.numpy().max()) if p.n else 0
+            cap = max(self._cap, int(math.ceil(self.capacity_margin * longest)) + 1)
         if p.n * cap > min(_padded_budget(), _INT32_MAX) or capacity > _INT32_MAX:
             raise NeighborOverflowError(
                 f"sync-free neighbour updates need {p.n} x {cap} padded entries and {capacity} pairs, past the "
                 "padded-buffer budget (PNTWRKS_PADDED_ENTRIES) or int32 indexing; use update(sync=True)"
             )
-        if self._padded is None or self._padded.shape[0] < p.n * cap:
+        if cap and (self._padded is None or self._padded.shape[0] < p.n * cap):
             self._padded = wp.empty(p.n * cap, dtype=wp.int32, device=dev)
         indices = wp.empty(capacity, dtype=wp.int32, device=dev)
         wp.copy(indices, self.indices, count=nnz)
         self.indices = indices
         self._dev = {
             "n": p.n, "cap": cap, "capacity": capacity, "nnz_host": nnz,
+            "scan": FixedScan(p.n, dev),
             "disp": wp.zeros(1, dtype=self.dtype, device=dev),
             "rebuild": wp.zeros(1, dtype=wp.int32, device=dev),
             "order": wp.empty(p.n, dtype=wp.int32, device=dev),
@@ -363,46 +388,30 @@ class NeighborList:
         self._displacement_sq(d["disp"])
         wp.launch(K.skin_exceeded, dim=1, inputs=[d["disp"], scalar(self.dtype, 0.25 * self.skin**2), d["rebuild"],
                   self.flags], device=self.device)
-        if wp.get_device(self.device).is_capturing:
-            # CUB's scan (wp.utils.array_scan) allocates its temporary storage at every call, and
-            # the body of a conditional graph node may not allocate: the scan runs outside the
-            # body, at every replayed step (lists left alone give the same offsets again).
-            wp.capture_if(d["rebuild"], on_true=self._rebuild_rows)
-            self._scan_rows()
-            wp.capture_if(d["rebuild"], on_true=self._compact_rows)
-        else:  # outside a graph capture_if reads the flag on the host: once, not twice
-            wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
+        wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
 
     def _rebuild_on_device(self):
-        """:meth:`build` into the reserved buffers: fixed addresses, no allocation, no host read."""
-        self._rebuild_rows()
-        self._scan_rows()
-        self._compact_rows()
-
-    def _rebuild_rows(self):
-        """Grid, in-place reorder and the padded rows with their (clipped) lengths."""
+        """:meth:`build` into the reserved buffers: fixed addresses, no allocation, no host read.
+        Overflows are flagged for :meth:`check`; the lists stay in bounds meanwhile (short rows)."""
         d, p, dev = self._dev, self.particles, self.device
-        n = p.n
+        n, cap, capacity = p.n, d["cap"], d["capacity"]
         self._build_grid()
         if self.reorder and n > 1:
             launch(K.cell_order, n, [self._grid.id, d["order"]], dev)
             p.reorder(d["order"], in_place=True)
             self._build_grid()
-        launch(K.query_fill, n, [*self._query_args(p.x, self._q, self.list_radius, True), 0, d["cap"], self.offsets,
-                                 self.counts, self._padded, self.flags], dev)
-        # Overflows are flagged for check(); the lists stay in bounds meanwhile (short rows).
-        launch(K.clip_counts, n, [d["cap"], self.counts], dev)
-
-    def _scan_rows(self):
-        """Offsets from the row lengths, clamped to the reserved capacity (idempotent)."""
-        d, n, dev = self._dev, self.particles.n, self.device
-        wp.utils.array_scan(self.counts, self.offsets[1:], inclusive=True)
-        wp.launch(K.capacity_check, dim=1, inputs=[self.offsets, n, d["capacity"], self.flags], device=dev)
-        launch(K.clamp_offsets, n, [d["capacity"], self.offsets], dev)
-
-    def _compact_rows(self):
-        d, p, dev = self._dev, self.particles, self.device
-        launch(K.compact_rows_capped, p.n, [d["cap"], self._padded, self.offsets, d["capacity"], self.indices], dev)
+        common = self._query_args(p.x, self._q, self.list_radius, True)
+        out = self._padded if cap else self.indices  # one_pass: padded rows; two_pass: a count pass
+        launch(K.query_fill, n, [*common, 0, cap, self.offsets, self.counts, out, self.flags], dev)
+        if cap:
+            launch(K.clip_counts, n, [cap, self.counts], dev)
+        d["scan"](self.counts, self.offsets[1:])
+        wp.launch(K.capacity_check, dim=1, inputs=[self.offsets, n, capacity, self.flags], device=dev)
+        launch(K.clamp_offsets, n, [capacity, self.offsets], dev)
+        if cap:
+            launch(K.compact_rows_capped, n, [cap, self._padded, self.offsets, capacity, self.indices], dev)
+        else:  # the fill pass writes each row up to its (clamped) offsets
+            launch(K.query_fill, n, [*common, 1, 0, self.offsets, self.counts, self.indices, self.flags], dev)
         wp.copy(self._x_build, p.x)
         wp.launch(K.tick, dim=1, inputs=[d["builds"]], device=dev)
 
@@ -425,8 +434,9 @@ class NeighborList:
             self.flags.zero_()  # reported once: a build() after catching the error starts clean
         if word & FLAG_NEIGHBOR_OVERFLOW:
             raise NeighborOverflowError(
-                f"a sync-free neighbour rebuild overflowed its buffers ({d['cap']} entries per row, {d['capacity']} "
-                f"pairs in all, from capacity_margin = {self.capacity_margin:g} x the last host build's "
+                f"a sync-free neighbour rebuild overflowed its buffers ({d['capacity']} pairs in all"
+                + (f", {d['cap']} entries per row" if d["cap"] else "")
+                + f", from capacity_margin = {self.capacity_margin:g} x the last host build's "
                 f"{d['nnz_host']} pairs): the lists, and anything computed from them since the last check, are "
                 "incomplete; use a larger capacity_margin or update(sync=True)"
             )

@@ -14,7 +14,8 @@ import numpy as np
 import warp as wp
 
 from .errors import InvalidInputError
-from .runtime import resolve_device, resolve_dtype, vec3_type
+from .kernels import fields as F
+from .runtime import launch, resolve_device, resolve_dtype, vec3_type
 
 __all__ = ["Domain", "ParticleSet"]
 
@@ -295,7 +296,7 @@ class ParticleSet:
             return
         for a in self._arrays():
             tmp = self._scratch_for(a)
-            wp.copy(tmp, a[order])
+            _gather_into(tmp, a, order)
             wp.copy(a, tmp)
 
     def _arrays(self) -> list:
@@ -329,5 +330,12 @@ class ParticleSet:
 
 def _gather(a: wp.array, order: wp.array) -> wp.array:
     out = wp.empty_like(a)
-    wp.copy(out, a[order])
+    _gather_into(out, a, order)
     return out
+
+
+def _gather_into(out: wp.array, a: wp.array, order: wp.array) -> None:
+    if a.ndim > 2:
+        raise InvalidInputError(f"per-particle arrays must be 1D or 2D to be reordered, got shape {a.shape}")
+    kernel = F.gather_rows if a.ndim == 1 else F.gather_rows_2d
+    launch(kernel, a.shape[0], [order, a, out], a.device)

@@ -44,3 +44,10 @@ def dtype(request):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(params=["one_pass", "two_pass"])
+def neighbor_method(request, monkeypatch):
+    """Both list-build methods, whatever the device would pick ("auto" reads this variable)."""
+    monkeypatch.setenv("PNTWRKS_NEIGHBOR_METHOD", request.param)
+    return request.param

@@ -64,7 +64,7 @@ def point_sets(kind, dim, rng):
 
 
 @pytest.mark.parametrize("kind", ["random", "clustered", "duplicates", "boundary"])
-def test_matches_brute_force(kind, dim, dtype, device, rng):
+def test_matches_brute_force(kind, dim, dtype, device, rng, neighbor_method):
     pts = point_sets(kind, dim, rng)
     r = 0.12 if dim == 2 else 0.2
     nl = NeighborList(make(pts, dtype, device), r)
@@ -82,7 +82,7 @@ def test_include_self_and_reorder(dim, device, rng, reorder):
     assert (ps.n_reorders > 0) == reorder
 
 
-def test_periodic(dim, dtype, device, rng):
+def test_periodic(dim, dtype, device, rng, neighbor_method):
     lo, hi = (-1.0, 0.5, 2.0)[:dim], (1.5, 2.0, 3.25)[:dim]
     per = (True, False, True)[:dim]
     L = np.array(hi) - np.array(lo)
@@ -110,7 +110,7 @@ def test_periodic_too_short_is_refused(device):
 
 
 @pytest.mark.parametrize("n", [0, 1])
-def test_empty_and_single(n, dim, device):
+def test_empty_and_single(n, dim, device, neighbor_method):
     pts = np.zeros((n, dim))
     nl = NeighborList(make(pts, "float32", device), 0.1)
     off, idx = nl.to_numpy()
@@ -134,10 +134,25 @@ def test_overflow_retry(device, rng):
     assert_matches(nl, pts, 0.05)
 
 
-def test_two_pass_path(device, rng, monkeypatch):
+def test_one_pass_falls_back_to_two_past_the_padded_budget(device, rng, monkeypatch):
     monkeypatch.setenv("PNTWRKS_PADDED_ENTRIES", "10")
     pts = rng.random((500, 3))
-    assert_matches(NeighborList(make(pts, "float64", device), 0.2), pts, 0.2)
+    nl = NeighborList(make(pts, "float64", device), 0.2, method="one_pass")
+    assert nl.method == "one_pass" and nl._cap == 0  # no padded rows were made
+    assert_matches(nl, pts, 0.2)
+
+
+def test_method_choice(device, monkeypatch):
+    ps = make(np.random.default_rng(0).random((40, 2)), "float32", device)
+    monkeypatch.delenv("PNTWRKS_NEIGHBOR_METHOD", raising=False)
+    auto = NeighborList(ps, 0.3, build=False).method
+    assert auto == ("two_pass" if ps.device.is_cuda else "one_pass")
+    assert NeighborList(ps, 0.3, build=False, method="two_pass").method == "two_pass"
+    with pytest.raises(InvalidInputError, match="one_pass, two_pass"):
+        NeighborList(ps, 0.3, method="three_pass")
+    monkeypatch.setenv("PNTWRKS_NEIGHBOR_METHOD", "padded")
+    with pytest.raises(InvalidInputError, match="'padded'"):
+        NeighborList(ps, 0.3)
 
 
 def test_skin_rebuild_rule(dim, device, rng):

@@ -43,7 +43,7 @@ def moving(mode, device, dim=2, n=1500, steps=30, periodic=False):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_sync_free_steps_match_synchronised_ones(dim, device):
+def test_sync_free_steps_match_synchronised_ones(dim, device, neighbor_method):
     ref = moving("sync", device, dim)
     for mode in ("deferred", "graph"):
         ps, nl, adv, off, idx = moving(mode, device, dim)
@@ -68,7 +68,7 @@ def test_lists_hold_every_pair_after_sync_free_rebuilds(device):
     assert adv.rebuilds >= 2 and not (ref & ~got).any()
 
 
-def test_overflow_is_raised_at_check(device):
+def test_overflow_is_raised_at_check(device, neighbor_method):
     # particles drawn towards the centre: the pair count grows past a capacity sized at margin 1
     rng = np.random.default_rng(5)
     pts = rng.random((1200, 2))
@@ -114,11 +114,13 @@ def test_bad_capacity_margin_and_graph_dt(device):
         graph.run(1)
 
 
-def test_recorded_rebuilds_match_synchronised_ones(device):
-    """A recorded ``update(sync=False)`` (the scan between two conditional bodies: a conditional
-    body may not allocate, and the scan does) replayed over moving points gives the lists of
-    host-synchronised updates. Without reordering: a CPU capture cannot record the indexed copy
-    of an in-place reorder."""
+def test_recorded_rebuilds_match_synchronised_ones(device, neighbor_method):
+    """A recorded ``update(sync=False)`` (the whole rebuild in one conditional body, scanned by
+    ``FixedScan``: a conditional body may not allocate) replayed over moving points gives the
+    lists of host-synchronised updates; on CUDA with the particles reordered in place by the recorded
+    rebuilds. Not on the CPU: Warp's CPU capture replays the reorder's gather of the positions
+    from their content at capture time, not the current one (benchmarks/NOTES.md)."""
+    reorder = wp.get_device(device).is_cuda
     rng = np.random.default_rng(7)
     x0 = rng.random((600, 2))
     steps = 0.0012 * rng.standard_normal((12, 600, 2))
@@ -126,7 +128,7 @@ def test_recorded_rebuilds_match_synchronised_ones(device):
     for mode in ("sync", "graph"):
         ps = ParticleSet.from_numpy(x0, domain=Domain((0.0, 0.0), (1.0, 1.0), (False, False)), dtype="float64",
                                     device=device)
-        nl = NeighborList(ps, 0.1, skin=0.02, reorder=False)
+        nl = NeighborList(ps, 0.1, skin=0.02, reorder=reorder)
         nl.update(sync=False)  # reserves the buffers outside the capture
         if mode == "graph":
             with wp.ScopedCapture(device=device) as cap:
@@ -141,8 +143,10 @@ def test_recorded_rebuilds_match_synchronised_ones(device):
                 nl.update()
         nl.check()
         nnz = int(nl.offsets.numpy()[-1])
-        results.append((nl.n_builds, nl.offsets.numpy(), nl.indices.numpy()[:nnz]))
-    (b0, o0, i0), (b1, o1, i1) = results
+        results.append((nl.n_builds, nl.offsets.numpy(), nl.indices.numpy()[:nnz], ps.perm.copy()))
+    (b0, o0, i0, p0), (b1, o1, i1, p1) = results
     assert 2 < b0 < 12 and b0 == b1  # some steps rebuild, some do not
+    np.testing.assert_array_equal(p0, p1)
+    assert np.array_equal(p0, np.arange(600)) != reorder  # the rebuilds did reorder (CUDA)
     np.testing.assert_array_equal(o0, o1)
     np.testing.assert_array_equal(i0, i1)

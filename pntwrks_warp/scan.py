@@ -1,0 +1,39 @@
+"""Inclusive scan with buffers fixed at construction: capturable anywhere in a CUDA graph.
+
+Reduce-then-scan over blocks of ``kernels.scan.TILE`` values, recursing on the block totals
+(three levels reach 2^30 values). ``wp.utils.array_scan`` stays the scan of host-driven builds;
+this one serves sync-free neighbour rebuilds, whose scan sits in a conditional graph body where
+CUDA forbids memory allocation (CUB's scan allocates at every call).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .kernels import scan as K
+from .runtime import launch
+
+__all__ = ["FixedScan"]
+
+
+class FixedScan:
+    """``dst = cumsum(src)`` for int32 arrays of length ``n`` on ``device``, allocation-free after
+    construction (``src`` and ``dst`` may be the same array, or views such as ``offsets[1:]``)."""
+
+    def __init__(self, n: int, device):
+        self.n = int(n)
+        self.device = device
+        self.blocks = max(1, -(-self.n // K.TILE))
+        self._sums = wp.empty(self.blocks, dtype=wp.int32, device=device)
+        self._inner = FixedScan(self.blocks, device) if self.blocks > 1 else None
+
+    def __call__(self, src: wp.array, dst: wp.array) -> None:
+        if src.shape[0] != self.n or dst.shape[0] != self.n:
+            raise ValueError(f"FixedScan of {self.n} values given arrays of {src.shape[0]} and {dst.shape[0]}")
+        if self.n == 0:
+            return
+        wp.launch_tiled(K.scan_tiles, dim=[self.blocks], inputs=[src, dst, self._sums], block_dim=256,
+                        device=self.device)
+        if self._inner is not None:
+            self._inner(self._sums, self._sums)
+            launch(K.add_block_carry, self.n, [self._sums, dst], self.device)
