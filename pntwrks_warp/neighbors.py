@@ -277,7 +277,7 @@ class NeighborList:
                 self.particles.x, r2, rq, self._period_wp]
 
     def _query_two_pass(self, common, m, counts, offsets):
-        """Count pass, scan, fill pass: for buffers too large to pad."""
+        """Count pass, scan, fill pass: the ``two_pass`` method, and ``one_pass`` past the padded budget."""
         dev = self.device
         dummy = wp.empty(1, dtype=wp.int32, device=dev)
         launch(K.query_fill, m, [*common, 0, 0, offsets, counts, dummy, self.flags], dev)
