@@ -2,7 +2,7 @@
 is captured, instantiated and replayed on its own, and its error (if any) recorded.
 
 The sync-free neighbour rebuild is one conditional body holding a hash-grid build (radix sort
-with Warp's side-allocated temporary), an in-place reorder (indexed copies), query kernels and a
+with Warp's side-allocated temporary), an in-place reorder (gather kernels), query kernels and a
 scan. CUDA forbids memory allocation inside a conditional body, and the second H100 visit saw
 the whole step fail at instantiation ("invalid argument") with CUB's scan (which allocates) in
 the parent graph. The cases split that up, so one visit says which part fails:
@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import machine, write_json  # noqa: E402
+from common import machine, timed, write_json  # noqa: E402
 
 from pntwrks_warp import runtime  # noqa: E402
 from pntwrks_warp.neighbors import NeighborList  # noqa: E402
@@ -69,7 +69,7 @@ def cases(device, n):
             lambda c: wp.capture_if(c, on_true=lambda: fs(counts, out)), lambda: np.array_equal(out.numpy(), ref)),
         "HashGrid.build in a conditional body": (
             lambda c: wp.capture_if(c, on_true=lambda: grid.build(ps.x, 1.0 / 64)), None),
-        "indexed copy (in-place reorder) in a conditional body": (
+        "in-place reorder (gather kernels) in a conditional body": (
             lambda c: wp.capture_if(c, on_true=lambda: ps.reorder(order, in_place=True)), None),
     }
 
@@ -139,8 +139,19 @@ def main(argv=None):
                 continue  # a CPU capture cannot record the indexed copy of an in-place reorder
             record(f"recorded sync-free update, {method}, reorder={reorder}",
                    lambda m=method, r=reorder: sync_free_case(dev, args.n, m, r))
+    # what the allocation-free scan costs against CUB's, at the sizes of the list builds
+    scans = []
+    for m in (args.n, 1_000_000, 16_000_000):
+        a = wp.array(np.random.default_rng(m).integers(0, 60, m).astype(np.int32), device=dev)
+        b = wp.empty(m, dtype=wp.int32, device=dev)
+        fs = FixedScan(m, dev)
+        sync = lambda: wp.synchronize_device(dev)  # noqa: E731
+        t_fixed = timed(lambda: fs(a, b), repeat=20, warmup=2, sync=sync)["median_s"]
+        t_cub = timed(lambda: wp.utils.array_scan(a, b, inclusive=True), repeat=20, warmup=2, sync=sync)["median_s"]
+        scans.append({"n": m, "fixed_scan_s": t_fixed, "array_scan_s": t_cub})
+        print(f"scan n={m:.1e}: FixedScan {t_fixed * 1e3:.3f} ms, array_scan {t_cub * 1e3:.3f} ms")
     path = write_json(f"probe_graphs_{str(dev).replace(':', '')}", {"machine": machine(str(dev)), "n": args.n,
-                                                                      "rows": rows}, args.out)
+                                                                      "rows": rows, "scans": scans}, args.out)
     print("wrote", path)
 
 
