@@ -8,6 +8,7 @@ launch as a few contiguous ranges from a thread pool on the CPU (one launch on C
 from __future__ import annotations
 
 import os
+import re
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -126,12 +127,20 @@ _serial: dict = {}
 
 
 def _uses_atomics(kernel) -> bool:
-    """True for kernels whose source calls ``wp.atomic_*``: Warp's CPU atomics are plain
-    read-modify-writes (one launch runs on one thread), so two concurrent launches over halves of
-    the range would lose updates (a sum or a max from one half)."""
+    """True for kernels whose atomics two concurrent CPU launches could get wrong: Warp's CPU
+    atomics are plain read-modify-writes (one launch runs on one thread), so launches over halves
+    of the range would lose updates of a sum, a max or a min. An ``atomic_or`` of one constant
+    (a flag bit, the same in every thread) is safe: a lost update writes the same bit."""
     key = id(kernel)
     if key not in _serial:
-        _serial[key] = "atomic_" in getattr(getattr(kernel, "adj", None), "source", "atomic_")
+        source = getattr(getattr(kernel, "adj", None), "source", None)
+        if source is None:
+            _serial[key] = True
+        else:
+            calls = re.findall(r"wp\.atomic_(\w+)\(([^()]*)\)", source)
+            bits = {args.rsplit(",", 1)[-1].strip() for op, args in calls if op == "or"}
+            _serial[key] = "atomic_" in source and (any(op != "or" for op, _ in calls) or len(bits) > 1
+                                                    or len(calls) < source.count("atomic_"))
     return _serial[key]
 
 

@@ -1,0 +1,46 @@
+"""runtime.launch on the CPU: which kernels may be split over threads (Warp's CPU atomics are
+plain read-modify-writes), and that the split ones still give the one-thread answer."""
+
+import numpy as np
+import warp as wp
+
+from pntwrks_warp import runtime
+from pntwrks_warp.kernels import fields as KF
+from pntwrks_warp.kernels import neighbors as KN
+from pntwrks_warp.kernels import phasefield as KP
+
+
+@wp.kernel
+def _two_bits(start: int, x: wp.array(dtype=float), flags: wp.array(dtype=int)):
+    i = wp.tid() + start
+    if x[i] < 0.1:
+        wp.atomic_or(flags, 0, 1)
+    if x[i] > 0.9:
+        wp.atomic_or(flags, 0, 2)
+
+
+@wp.kernel
+def _one_bit(start: int, x: wp.array(dtype=float), flags: wp.array(dtype=int)):
+    i = wp.tid() + start
+    if x[i] > 0.999:
+        wp.atomic_or(flags, 0, 4)
+
+
+def test_flag_bits_split_reductions_do_not():
+    assert not runtime._uses_atomics(KN.query_fill)  # one overflow bit: split
+    assert not runtime._uses_atomics(_one_bit)
+    assert not runtime._uses_atomics(KF.axpy)
+    assert runtime._uses_atomics(_two_bits)  # two bits: a lost update could drop one
+    assert runtime._uses_atomics(KN.max_displacement_sq)  # atomic_max
+    assert runtime._uses_atomics(KP.weighted_sum_into)  # atomic_add
+    assert runtime._uses_atomics(KF.watch_finite)  # atomic_min
+
+
+def test_split_flag_kernel_sets_its_bit():
+    x = np.random.default_rng(0).random(200_000).astype(np.float32)
+    flags = wp.zeros(1, dtype=int, device="cpu")
+    runtime.launch(_one_bit, x.size, [wp.array(x, device="cpu"), flags], "cpu", threads=2)
+    assert flags.numpy()[0] == (4 if (x > 0.999).any() else 0)
+    flags.zero_()
+    runtime.launch(_one_bit, x.size, [wp.array(np.zeros_like(x), device="cpu"), flags], "cpu", threads=2)
+    assert flags.numpy()[0] == 0
