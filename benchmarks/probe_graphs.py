@@ -5,7 +5,10 @@ The sync-free neighbour rebuild is one conditional body holding a hash-grid buil
 with Warp's side-allocated temporary), an in-place reorder (gather kernels), query kernels and a
 scan. CUDA forbids memory allocation inside a conditional body, and the second H100 visit saw
 the whole step fail at instantiation ("invalid argument") with CUB's scan (which allocates) in
-the parent graph. The cases split that up, so one visit says which part fails:
+the parent graph. The cases split that up, so one visit says which part fails. The first H200
+visit (c445799) found it: ``HashGrid.build`` in a conditional body; the rebuild now builds the
+grid in the parent graph. The whole recorded updates run first, the pieces after them, the known
+failure last: a failed instantiation can leave later CUDA calls failing too.
 
     python benchmarks/probe_graphs.py [--device cuda:0] [--n 100000] [--out DIR]
 
@@ -67,10 +70,12 @@ def cases(device, n):
             lambda: np.array_equal(out.numpy(), ref)),
         "FixedScan in a conditional body": (
             lambda c: wp.capture_if(c, on_true=lambda: fs(counts, out)), lambda: np.array_equal(out.numpy(), ref)),
-        "HashGrid.build in a conditional body": (
-            lambda c: wp.capture_if(c, on_true=lambda: grid.build(ps.x, 1.0 / 64)), None),
         "in-place reorder (gather kernels) in a conditional body": (
             lambda c: wp.capture_if(c, on_true=lambda: ps.reorder(order, in_place=True)), None),
+        "HashGrid.build beside a conditional body": (
+            lambda c: (grid.build(ps.x, 1.0 / 64), wp.capture_if(c, on_true=body_kernel)), None),
+        "HashGrid.build in a conditional body": (
+            lambda c: wp.capture_if(c, on_true=lambda: grid.build(ps.x, 1.0 / 64)), None),
     }
 
 
@@ -124,19 +129,10 @@ def main(argv=None):
         rows.append(row)
         print(f"{'ok  ' if row['ok'] else 'FAIL'} {name}" + (f": {row.get('error', '')}" if not row["ok"] else ""))
 
-    for name, (rec, check) in cases(dev, args.n).items():
-        def run(rec=rec, check=check):
-            cond = wp.ones(1, dtype=wp.int32, device=dev)
-            with wp.ScopedCapture(device=dev) as cap:
-                rec(cond)
-            wp.capture_launch(cap.graph)
-            wp.synchronize_device(dev)
-            return {"match": bool(check())} if check else {}
-        record(name, run)
     for method in ("two_pass", "one_pass"):
         for reorder in (False, True):
             if dev.is_cpu and reorder:
-                continue  # a CPU capture cannot record the indexed copy of an in-place reorder
+                continue  # a CPU capture replays the reorder from capture-time positions (NOTES.md)
             record(f"recorded sync-free update, {method}, reorder={reorder}",
                    lambda m=method, r=reorder: sync_free_case(dev, args.n, m, r))
     # what the allocation-free scan costs against CUB's, at the sizes of the list builds
@@ -146,10 +142,23 @@ def main(argv=None):
         b = wp.empty(m, dtype=wp.int32, device=dev)
         fs = FixedScan(m, dev)
         sync = lambda: wp.synchronize_device(dev)  # noqa: E731
-        t_fixed = timed(lambda: fs(a, b), repeat=20, warmup=2, sync=sync)["median_s"]
-        t_cub = timed(lambda: wp.utils.array_scan(a, b, inclusive=True), repeat=20, warmup=2, sync=sync)["median_s"]
+        try:
+            t_fixed = timed(lambda: fs(a, b), repeat=20, warmup=2, sync=sync)["median_s"]
+            t_cub = timed(lambda: wp.utils.array_scan(a, b, inclusive=True), repeat=20, warmup=2, sync=sync)["median_s"]
+        except Exception as e:  # after a failed instantiation CUDA calls may keep failing
+            scans.append({"n": m, "error": f"{type(e).__name__}: {e}"})
+            break
         scans.append({"n": m, "fixed_scan_s": t_fixed, "array_scan_s": t_cub})
         print(f"scan n={m:.1e}: FixedScan {t_fixed * 1e3:.3f} ms, array_scan {t_cub * 1e3:.3f} ms")
+    for name, (rec, check) in cases(dev, args.n).items():
+        def run(rec=rec, check=check):
+            cond = wp.ones(1, dtype=wp.int32, device=dev)
+            with wp.ScopedCapture(device=dev) as cap:
+                rec(cond)
+            wp.capture_launch(cap.graph)
+            wp.synchronize_device(dev)
+            return {"match": bool(check())} if check else {}
+        record(name, run)
     path = write_json(f"probe_graphs_{str(dev).replace(':', '')}", {"machine": machine(str(dev)), "n": args.n,
                                                                       "rows": rows, "scans": scans}, args.out)
     print("wrote", path)

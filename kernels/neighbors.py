@@ -49,6 +49,7 @@ def query_fill(
     radius_sq: Any,
     query_radius: Any,
     period: Any,
+    renumber: wp.array(dtype=int),
     csr_mode: int,
     cap: int,
     offsets: wp.array(dtype=int),
@@ -62,26 +63,36 @@ def query_fill(
     ``cap`` so the host can retry with the true maximum; ``cap = 0`` only counts (no flag). CSR mode writes
     at ``out[offsets[i] ...]`` with the row length ``offsets[i+1] - offsets[i]``.
     ``grid_order`` visits queries in hash-cell order (queries are the grid's own points).
+    A non-empty ``renumber`` writes the lists in a new numbering: point ``i``'s row is
+    ``renumber[i]`` and neighbour ``j`` is stored as ``renumber[j]`` (lists of the order a reorder
+    by ``renumber``'s inverse will give, computed before it moves the points).
     """
     t = wp.tid() + start
     i = t
     if grid_order != 0:
         i = wp.hash_grid_point_id(grid, t)
+    renumbered = renumber.shape[0] > 0
+    row = i
+    if renumbered:
+        row = renumber[i]
     xi = xq[i]
-    base = i * cap
+    base = row * cap
     limit = cap
     if csr_mode != 0:
-        base = offsets[i]
-        limit = offsets[i + 1] - base
+        base = offsets[row]
+        limit = offsets[row + 1] - base
     n = int(0)
     for j in wp.hash_grid_query(grid, qq[i], query_radius):
         if exclude_self == 0 or j != i:
             d = min_image(x[j] - xi, period)
             if wp.dot(d, d) <= radius_sq:
                 if n < limit:
-                    out[base + n] = j
+                    if renumbered:
+                        out[base + n] = renumber[j]
+                    else:
+                        out[base + n] = j
                 n += 1
-    counts[i] = n
+    counts[row] = n
     if n > limit and (cap > 0 or csr_mode != 0):  # cap = 0 in padded mode: a count pass
         wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)
 
@@ -91,7 +102,7 @@ overload_float(
     lambda s, v: [
         int, wp.uint64, int, int,
         wp.array(dtype=v), wp.array(dtype=v), wp.array(dtype=v),
-        s, s, v, int, int,
+        s, s, v, wp.array(dtype=int), int, int,
         wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int),
     ],
 )
@@ -175,6 +186,13 @@ def cell_order(start: int, grid: wp.uint64, perm: wp.array(dtype=int)):
     """``perm[k]`` = index of the k-th point in hash-cell order."""
     k = wp.tid() + start
     perm[k] = wp.hash_grid_point_id(grid, k)
+
+
+@wp.kernel
+def cell_rank(start: int, grid: wp.uint64, rank: wp.array(dtype=int)):
+    """``rank[i]`` = position of point ``i`` in hash-cell order (the inverse of :func:`cell_order`)."""
+    k = wp.tid() + start
+    rank[wp.hash_grid_point_id(grid, k)] = k
 
 
 # ---------------------------------------------------------------------------- sync-free updates

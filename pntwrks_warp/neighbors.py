@@ -139,6 +139,7 @@ class NeighborList:
         self._grid_dims = None
         self._q = None
         self._x_build = None
+        self._no_renumber = None
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
@@ -269,12 +270,16 @@ class NeighborList:
             return offsets, indices, counts
         return self._query_two_pass(common, m, counts, offsets)
 
-    def _query_args(self, xq, qq, r: float, self_query: bool, window: float | None = None) -> list:
+    def _query_args(self, xq, qq, r: float, self_query: bool, window: float | None = None, renumber=None) -> list:
         """``query_fill``'s arguments up to ``csr_mode``."""
         r2 = scalar(self.dtype, r * r)
         rq = scalar(self.dtype, (r if window is None else window) * (1.0 + _EPS))
+        if renumber is None:
+            if self._no_renumber is None:
+                self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)
+            renumber = self._no_renumber
         return [wp.uint64(self._grid.id), int(self_query), int(self_query and not self.include_self), xq, qq,
-                self.particles.x, r2, rq, self._period_wp]
+                self.particles.x, r2, rq, self._period_wp, renumber]
 
     def _query_two_pass(self, common, m, counts, offsets):
         """Count pass, scan, fill pass: the ``two_pass`` method, and ``one_pass`` past the padded budget."""
@@ -373,6 +378,7 @@ class NeighborList:
             "disp": wp.zeros(1, dtype=self.dtype, device=dev),
             "rebuild": wp.zeros(1, dtype=wp.int32, device=dev),
             "order": wp.empty(p.n, dtype=wp.int32, device=dev),
+            "rank": wp.empty(p.n, dtype=wp.int32, device=dev),
             "builds": wp.zeros(1, dtype=wp.int32, device=dev),
         }
         if self.reorder:
@@ -382,25 +388,36 @@ class NeighborList:
         self._reserve_device_updates()
         d = self._dev
         if self.skin == 0:
-            self._rebuild_on_device()
+            self._build_grid()
+            self._rebuild_from_grid()
             return
         d["disp"].zero_()
         self._displacement_sq(d["disp"])
         wp.launch(K.skin_exceeded, dim=1, inputs=[d["disp"], scalar(self.dtype, 0.25 * self.skin**2), d["rebuild"],
                   self.flags], device=self.device)
-        wp.capture_if(d["rebuild"], on_true=self._rebuild_on_device)
+        if wp.get_device(self.device).is_capturing:
+            # The hash grid's build (a radix sort with its temporary storage) cannot be recorded in
+            # a conditional body: CUDA refuses to instantiate the graph (benchmarks/probe_graphs.py).
+            # So a recorded step builds the grid at every step, and the body works from it.
+            self._build_grid()
+            wp.capture_if(d["rebuild"], on_true=self._rebuild_from_grid)
+        else:  # outside a graph capture_if reads the flag on the host: the grid only when needed
+            wp.capture_if(d["rebuild"], on_true=lambda: (self._build_grid(), self._rebuild_from_grid()))
 
-    def _rebuild_on_device(self):
-        """:meth:`build` into the reserved buffers: fixed addresses, no allocation, no host read.
+    def _rebuild_from_grid(self):
+        """:meth:`build` from a grid of the current positions, into the reserved buffers: fixed
+        addresses, no allocation, no host read, no grid build. With ``reorder`` the lists are
+        written in hash-cell numbering (``query_fill``'s ``renumber``) from the grid of the
+        unsorted points, then the points are sorted in place: one grid build instead of two.
         Overflows are flagged for :meth:`check`; the lists stay in bounds meanwhile (short rows)."""
         d, p, dev = self._dev, self.particles, self.device
         n, cap, capacity = p.n, d["cap"], d["capacity"]
-        self._build_grid()
+        renumber = None
         if self.reorder and n > 1:
             launch(K.cell_order, n, [self._grid.id, d["order"]], dev)
-            p.reorder(d["order"], in_place=True)
-            self._build_grid()
-        common = self._query_args(p.x, self._q, self.list_radius, True)
+            launch(K.cell_rank, n, [self._grid.id, d["rank"]], dev)
+            renumber = d["rank"]
+        common = self._query_args(p.x, self._q, self.list_radius, True, renumber=renumber)
         out = self._padded if cap else self.indices  # one_pass: padded rows; two_pass: a count pass
         launch(K.query_fill, n, [*common, 0, cap, self.offsets, self.counts, out, self.flags], dev)
         if cap:
@@ -412,6 +429,8 @@ class NeighborList:
             launch(K.compact_rows_capped, n, [cap, self._padded, self.offsets, capacity, self.indices], dev)
         else:  # the fill pass writes each row up to its (clamped) offsets
             launch(K.query_fill, n, [*common, 1, 0, self.offsets, self.counts, self.indices, self.flags], dev)
+        if renumber is not None:
+            p.reorder(d["order"], in_place=True)
         wp.copy(self._x_build, p.x)
         wp.launch(K.tick, dim=1, inputs=[d["builds"]], device=dev)
 
@@ -462,7 +481,9 @@ class NeighborList:
             raise NeighborError("the neighbour list has not been built yet")
         xq = self._as_vec3(points)
         self.check()  # pending flags of sync-free updates first: the query clears the word
-        # The grid holds positions of the last build; particles moved at most skin/2 since.
+        if self._dev is not None:  # after a sync-free reorder the grid may number points the old way
+            self._build_grid()
+        # The grid holds positions of the last build (or newer); particles moved at most skin/2 since.
         offsets, indices, _ = self._query(
             xq, self._grid_coords(xq), self.radius, self_query=False, window=self.radius + 0.5 * self.skin
         )

@@ -129,7 +129,7 @@ def test_points_far_outside_grid_extent(device, rng):
 def test_overflow_retry(device, rng):
     # a dense cluster far above the density-based capacity estimate forces the retry path
     pts = np.concatenate([rng.random((500, 2)), 0.5 + 1e-3 * rng.random((300, 2))])
-    nl = NeighborList(make(pts, "float32", device), 0.05)
+    nl = NeighborList(make(pts, "float32", device), 0.05, method="one_pass")
     assert nl._cap >= 299
     assert_matches(nl, pts, 0.05)
 
