@@ -51,7 +51,7 @@ def bench_ours(pts, r, device, dtype, repeat):
                                 device=device, dtype=dtype)
     nl = NeighborList(ps, r)
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
-    build = timed(nl.build, repeat=repeat, sync=sync)
+    build = timed(nl.build, repeat=repeat, warmup=3, sync=sync)  # 3: the first series ran 10-20 % slow (clocks)
     stages = build_stages(nl, repeat, sync)
     # both methods (the padded one pass, the count + fill passes) on the same lists
     default, by_method = nl.method, {}
