@@ -12,6 +12,7 @@ CUDA graph (a conditional node holds the rebuild) that :class:`StepGraph` replay
 from __future__ import annotations
 
 import functools
+import warnings
 
 import numpy as np
 import warp as wp
@@ -239,7 +240,24 @@ class StepGraph:
             raise InvalidInputError(f"this graph steps dt = {self.dt:g}; the advection last stepped {adv._last_dt}")
         for _ in range(int(steps)):
             if self.graph is not None:
-                wp.capture_launch(self.graph)
+                self._replay()
             else:
                 adv._launch(self.dt, 0, sync=False)
         adv._advance(self.dt, int(steps))
+
+    def _replay(self) -> None:
+        """One replay; the first one instantiates the graph, and if CUDA refuses (Warp 1.19 on an
+        H200 refused one holding a hash-grid build in a conditional body) the step runs its
+        launches directly from then on, with ``error`` saying why."""
+        if self.graph.graph_exec is not None:
+            wp.capture_launch(self.graph)
+            return
+        try:
+            wp.capture_launch(self.graph)
+        except RuntimeError as e:
+            if "Graph creation error" not in str(e):
+                raise
+            self.graph, self.error = None, f"{type(e).__name__}: {e}"
+            warnings.warn(f"the recorded step could not be instantiated ({e}); running its launches directly",
+                          RuntimeWarning, stacklevel=3)
+            self.advection._launch(self.dt, 0, sync=False)

@@ -37,6 +37,7 @@ def moving(mode, device, dim=2, n=1500, steps=30, periodic=False):
         # on CUDA the step must really be recorded (needs conditional graph nodes, CUDA >= 12.4)
         assert (graph.graph is not None) == ps.device.is_cuda, graph.error
         graph.run(steps - 1)
+        assert (graph.graph is not None) == ps.device.is_cuda, graph.error  # and it instantiated
         adv.check()
     off, idx = nl.to_numpy()
     return ps, nl, adv, off, idx
@@ -150,3 +151,32 @@ def test_recorded_rebuilds_match_synchronised_ones(device, neighbor_method):
     assert np.array_equal(p0, np.arange(600)) != reorder  # the rebuilds did reorder (CUDA)
     np.testing.assert_array_equal(o0, o1)
     np.testing.assert_array_equal(i0, i1)
+
+
+def test_a_graph_cuda_refuses_to_instantiate_falls_back_to_direct_launches(device, monkeypatch):
+    """``StepGraph.run``: when the first replay cannot instantiate the graph, that step and the
+    later ones run their launches directly (same results, a warning, ``error`` set)."""
+    ref = moving("deferred", device, steps=8)
+    rng = np.random.default_rng(4)
+    dom = Domain((0.0,) * 2, (1.0,) * 2, (False,) * 2)
+    ps = ParticleSet.from_numpy(rng.random((1500, 2)), domain=dom, dtype="float64", device=device)
+    R = 2.4 * 1500 ** (-0.5)
+    nl = NeighborList(ps, R, skin=0.3 * R)
+    adv = Advection(ps, single_vortex(2.0), scheme="ab2", neighbors=nl)
+    adv.step(0.03 * R, sync=False)
+    graph = adv.capture(0.03 * R)
+
+    class Refused:
+        graph_exec = None
+
+    def refuse(g, *a, **kw):
+        raise RuntimeError("Graph creation error: Warp CUDA error 1: invalid argument")
+
+    graph.graph = Refused()
+    monkeypatch.setattr(wp, "capture_launch", refuse)
+    with pytest.warns(RuntimeWarning, match="could not be instantiated"):
+        graph.run(7)
+    adv.check()
+    assert graph.graph is None and "invalid argument" in graph.error
+    assert adv.steps == ref[2].steps and adv.rebuilds == ref[2].rebuilds
+    np.testing.assert_array_equal(ps.positions(), ref[0].positions())
