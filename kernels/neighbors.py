@@ -189,10 +189,12 @@ def cell_order(start: int, grid: wp.uint64, perm: wp.array(dtype=int)):
 
 
 @wp.kernel
-def cell_rank(start: int, grid: wp.uint64, rank: wp.array(dtype=int)):
-    """``rank[i]`` = position of point ``i`` in hash-cell order (the inverse of :func:`cell_order`)."""
+def cell_order_and_rank(start: int, grid: wp.uint64, perm: wp.array(dtype=int), rank: wp.array(dtype=int)):
+    """:func:`cell_order` and its inverse: ``rank[i]`` = position of point ``i`` in hash-cell order."""
     k = wp.tid() + start
-    rank[wp.hash_grid_point_id(grid, k)] = k
+    i = wp.hash_grid_point_id(grid, k)
+    perm[k] = i
+    rank[i] = k
 
 
 # ---------------------------------------------------------------------------- sync-free updates

@@ -249,13 +249,10 @@ class StepGraph:
         """One replay; the first one instantiates the graph, and if CUDA refuses (Warp 1.19 on an
         H200 refused one holding a hash-grid build in a conditional body) the step runs its
         launches directly from then on, with ``error`` saying why."""
-        if self.graph.graph_exec is not None:
-            wp.capture_launch(self.graph)
-            return
         try:
             wp.capture_launch(self.graph)
         except RuntimeError as e:
-            if "Graph creation error" not in str(e):
+            if self.graph.graph_exec is not None or "Graph creation error" not in str(e):
                 raise
             self.graph, self.error = None, f"{type(e).__name__}: {e}"
             warnings.warn(f"the recorded step could not be instantiated ({e}); running its launches directly",

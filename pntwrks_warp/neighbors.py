@@ -139,7 +139,7 @@ class NeighborList:
         self._grid_dims = None
         self._q = None
         self._x_build = None
-        self._no_renumber = None
+        self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)  # query_fill's "no renumbering"
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
@@ -274,10 +274,7 @@ class NeighborList:
         """``query_fill``'s arguments up to ``csr_mode``."""
         r2 = scalar(self.dtype, r * r)
         rq = scalar(self.dtype, (r if window is None else window) * (1.0 + _EPS))
-        if renumber is None:
-            if self._no_renumber is None:
-                self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)
-            renumber = self._no_renumber
+        renumber = self._no_renumber if renumber is None else renumber
         return [wp.uint64(self._grid.id), int(self_query), int(self_query and not self.include_self), xq, qq,
                 self.particles.x, r2, rq, self._period_wp, renumber]
 
@@ -414,8 +411,7 @@ class NeighborList:
         n, cap, capacity = p.n, d["cap"], d["capacity"]
         renumber = None
         if self.reorder and n > 1:
-            launch(K.cell_order, n, [self._grid.id, d["order"]], dev)
-            launch(K.cell_rank, n, [self._grid.id, d["rank"]], dev)
+            launch(K.cell_order_and_rank, n, [self._grid.id, d["order"], d["rank"]], dev)
             renumber = d["rank"]
         common = self._query_args(p.x, self._q, self.list_radius, True, renumber=renumber)
         out = self._padded if cap else self.indices  # one_pass: padded rows; two_pass: a count pass
