@@ -46,6 +46,7 @@ python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in
 # No -x: one failing test must not hide the results behind it.
 step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}
 step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$OUT"
+step bench_fused 120 python3 benchmarks/bench_fused.py --device cuda:0 --out "$OUT"
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
     --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
@@ -76,6 +77,12 @@ if (r := load("probe_graphs")):
     print("== graph probe (conditional nodes)")
     for row in r["rows"]:
         print(("ok   " if row["ok"] else "FAIL ") + row["case"] + (f": {row['error']}" if "error" in row else ""))
+if (r := load("fused")):
+    print("== fused model kernels, CSR vs SELL-32 (ms/step direct, replayed)")
+    for row in r["rows"]:
+        print(f"{row['model']} {row['dim']}D {row['layout']}: " + (row["error"] if "error" in row else
+              f"N={row['n']:.2e} {row['columns']} cols: {row['ms_per_step']:.3f} / {row['graph_ms_per_step']:.3f}"
+              + (f" (padding x{row['sell_padding']:.2f}, same as CSR: {row.get('same_as_csr')})" if "sell_padding" in row else "")))
 if (r := load("sph_step")):
     print("== SPH interaction (ms, pairs/s; target 3D 1e6 float32 <= 2.0 ms on H100)")
     for c in r["rows"]:

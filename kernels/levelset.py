@@ -24,6 +24,7 @@ from typing import Any
 import warp as wp
 
 from .common import min_image, overload_float
+from .stencil import row_start
 
 
 @wp.func
@@ -58,6 +59,7 @@ def upwind_term(W: wp.array2d(dtype=Any), k: int, cg: int, dim: int, w: Any, df:
 def levelset_rate(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cg: int,
@@ -104,7 +106,8 @@ def levelset_rate(
     hxy = zero
     hxz = zero
     hyz = zero
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         df = phi[j] - fi
         lap += W[k, clap] * df
@@ -116,6 +119,7 @@ def levelset_rate(
             hxz += W[k, cxz] * df
             hyz += W[k, cyz] * df
         up += upwind_term(W, k, cg, dim, w, df, gi, grad[j], min_image(x[j] - xi, period))
+        k += dk
     one = type(fi)(1.0)
     diff = b * (a_lap * lap + a_nn * quad_form(hxx, hyy, hzz, hxy, hxz, hyz, n) + a_react * fi * (one - fi * fi) * inv_w2)
     out[i] = diff - wp.dot(w, gi) + alpha * up + streamline(hxx, hyy, hzz, hxy, hxz, hyz, w, stab_h)
@@ -123,7 +127,7 @@ def levelset_rate(
 
 overload_float(
     levelset_rate,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s)] + [int] * 9
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s)] + [int] * 9
     + [wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=v)] + [s] * 9 + [wp.array(dtype=s)],
 )
 
@@ -132,6 +136,7 @@ overload_float(
 def conservative_rate(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cg: int,
@@ -168,7 +173,8 @@ def conservative_rate(
     hxy = zero
     hxz = zero
     hyz = zero
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         df = psi[j] - fi
         dF = psi[j] * vel[j] - fl
@@ -182,12 +188,13 @@ def conservative_rate(
             hxz += W[k, cxz] * df
             hyz += W[k, cyz] * df
         up += upwind_term(W, k, cg, dim, vi, df, gi, grad[j], min_image(x[j] - xi, period))
+        k += dk
     out[i] = -div + alpha * up + streamline(hxx, hyy, hzz, hxy, hxz, hyz, vi, stab_h)
 
 
 overload_float(
     conservative_rate,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s)] + [int] * 8
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s)] + [int] * 8
     + [wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=v), s, s, wp.array(dtype=s)],
 )
 
@@ -196,6 +203,7 @@ overload_float(
 def compression_rate(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cg: int,
@@ -215,7 +223,8 @@ def compression_rate(
     fl = fi * (one - fi) * nrm[i]
     div = fi - fi
     lap = div
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         pj = psi[j]
         dF = pj * (one - pj) * nrm[j] - fl
@@ -223,12 +232,13 @@ def compression_rate(
         if dim == 3:
             div += W[k, cg + 2] * dF[2]
         lap += W[k, clap] * (pj - fi)
+        k += dk
     out[i] = eps * lap - div
 
 
 overload_float(
     compression_rate,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, int, int,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, int,
                   wp.array(dtype=s), wp.array(dtype=v), s, wp.array(dtype=s)],
 )
 
@@ -248,6 +258,7 @@ overload_float(normalize, lambda s, v: [int, wp.array(dtype=v), s, wp.array(dtyp
 def reinit_rate(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cg: int,
@@ -271,15 +282,17 @@ def reinit_rate(
     s = sgn[i]
     w = s * gi / wp.sqrt(wp.dot(gi, gi) + eps_g * eps_g)
     up = fi - fi
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         up += upwind_term(W, k, cg, dim, w, phi[j] - fi, gi, grad[j], min_image(x[j] - xi, period))
+        k += dk
     out[i] = s * (type(fi)(1.0) - wp.length(gi)) + alpha * up
 
 
 overload_float(
     reinit_rate,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, int,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int,
                   wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=s), s, s,
                   wp.array(dtype=s)],
 )

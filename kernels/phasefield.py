@@ -13,6 +13,8 @@ from typing import Any
 
 import warp as wp
 
+from .stencil import row_start
+
 VARIABLE_SYMMETRIC = 0
 VARIABLE_CONCENTRATION = 1
 MOBILITY_CONSTANT = 0
@@ -114,16 +116,19 @@ def scale_vectors(start: int, a: wp.array(dtype=Any), v: wp.array(dtype=Any), ou
 
 
 @wp.kernel
-def divergence(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), W: wp.array2d(dtype=Any),
+def divergence(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int), indices: wp.array(dtype=int),
+               W: wp.array2d(dtype=Any),
                col: int, dim: int, F: wp.array(dtype=Any), out: wp.array(dtype=Any)):
     """out_i = div F_i = sum_k sum_a W[k, col + a] (F_j[a] - F_i[a]) (gradient weights, difference form)."""
     i = wp.tid() + start
     Fi = F[i]
     s = Fi[0] - Fi[0]
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         d = F[indices[k]] - Fi
         for a in range(dim):
             s += W[k, col + a] * d[a]
+        k += dk
     out[i] = s
 
 
@@ -159,7 +164,8 @@ def dendrite_flux(start: int, g: wp.array(dtype=Any), eps_bar: Any, delta: Any, 
 
 
 @wp.kernel
-def dendrite_split_divergence(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+def dendrite_split_divergence(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int),
+                              indices: wp.array(dtype=int),
                               W: wp.array2d(dtype=Any), gcol: int, lcol: int, phi: wp.array(dtype=Any),
                               g: wp.array(dtype=Any), Q: wp.array(dtype=Any), out: wp.array(dtype=Any)):
     """div Q of the split form: eps^2 lap phi + grad(eps^2) . grad phi + div(eps eps' (-phi_y, phi_x)),
@@ -172,7 +178,8 @@ def dendrite_split_divergence(start: int, offsets: wp.array(dtype=int), indices:
     lap = pi - pi
     div = lap
     ge = gi - gi
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         jj = indices[k]
         d = Q[jj] - Qi
         wx = W[k, gcol]
@@ -180,6 +187,7 @@ def dendrite_split_divergence(start: int, offsets: wp.array(dtype=int), indices:
         lap += W[k, lcol] * (phi[jj] - pi)
         div += wx * d[0] + wy * d[1]
         ge = ge + type(gi)(wx * d[2], wy * d[2], pi - pi)
+        k += dk
     out[i] = Qi[2] * lap + wp.dot(ge, gi) + div
 
 
@@ -221,8 +229,8 @@ for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
     wp.overload(ch_mobility, [int, _a, _s, int, int, _a])
     wp.overload(ch_expanded, [int, _a, _a, _va, _va, _a])
     wp.overload(scale_vectors, [int, _a, _va, _va])
-    wp.overload(divergence, [int, _i, _i, wp.array2d(dtype=_s), int, int, _va, _a])
+    wp.overload(divergence, [int, _i, _i, _i, wp.array2d(dtype=_s), int, int, _va, _a])
     wp.overload(ac_rhs, [int, _a, _a, _s, _s, _a])
     wp.overload(dendrite_flux, [int, _va, _s, _s, _s, _s, int, _va])
-    wp.overload(dendrite_split_divergence, [int, _i, _i, wp.array2d(dtype=_s), int, int, _a, _va, _va, _a])
+    wp.overload(dendrite_split_divergence, [int, _i, _i, _i, wp.array2d(dtype=_s), int, int, _a, _va, _va, _a])
     wp.overload(dendrite_rhs, [int, _a, _a, _s, _s, _s, _s, _s, _a, _a])

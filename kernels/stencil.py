@@ -106,6 +106,21 @@ overload_float(
 SLICE = wp.constant(32)  # rows per slice of the sliced-ELL layout: one warp
 
 
+@wp.func
+def row_start(i: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int)):
+    """Entry of row ``i``'s first neighbour and the step to its next one, for the fused model
+    kernels: CSR rows (``slice_ptr`` empty) are contiguous, a SELL-32 copy interleaves the 32 rows
+    of a slice (:func:`apply_scalar_sell`). Either way a kernel walks ``offsets[i + 1] -
+    offsets[i]`` entries (no padding): the same terms in the same order, the same result to the bit."""
+    k = offsets[i]
+    step = int(1)
+    if slice_ptr.shape[0] > 0:
+        sl = i / SLICE
+        k = slice_ptr[sl] + i - sl * SLICE
+        step = SLICE
+    return k, step
+
+
 @wp.kernel
 def apply_scalar_sell(
     start: int,
@@ -190,6 +205,30 @@ def sell_fill_vals(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype
 overload_float(
     sell_fill_vals,
     lambda s, v: [int, wp.array(dtype=int), wp.array2d(dtype=s), int, int, wp.array(dtype=int), wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def sell_fill_all(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=Any), n: int,
+                  slice_ptr: wp.array(dtype=int), vals: wp.array2d(dtype=Any)):
+    """Every column of the CSR weights into the SELL-32 slots, ``vals[c, slot]`` (one contiguous
+    row per column: a warp's 32 rows read 32 consecutive weights of a column; 0 past a row's length)."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    k0, length = sell_row(i, n, offsets)
+    m = int(0)
+    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+        for c in range(vals.shape[0]):
+            if m < length:
+                vals[c, q] = W[k0 + m, c]
+            else:
+                vals[c, q] = type(vals[c, q])(0.0)
+        m += 1
+
+
+overload_float(
+    sell_fill_all,
+    lambda s, v: [int, wp.array(dtype=int), wp.array2d(dtype=s), int, wp.array(dtype=int), wp.array2d(dtype=s)],
 )
 
 

@@ -12,6 +12,7 @@ from typing import Any
 import warp as wp
 
 from .common import overload_float
+from .stencil import row_start
 
 
 @wp.func
@@ -40,6 +41,7 @@ def streamline_tau(speed: Any, d: Any, h: Any):
 def advection_diffusion_rhs(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cg: int,
@@ -70,7 +72,8 @@ def advection_diffusion_rhs(
     divv = zero
     vvh = zero
     two = type(ui)(2.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         dj = u[j] - ui
         ddj = D[j] - di
@@ -86,6 +89,7 @@ def advection_diffusion_rhs(
             if dim == 3:
                 s += vi[2] * vi[2] * W[k, ch[2]] + two * (vi[0] * vi[2] * W[k, ch[4]] + vi[1] * vi[2] * W[k, ch[5]])
             vvh += s * dj
+        k += dk
     out = di * lap + wp.dot(gd, g) - wp.dot(vi, g) + R[i]
     if conservative != 0:
         out -= ui * divv
@@ -96,55 +100,62 @@ def advection_diffusion_rhs(
 
 overload_float(
     advection_diffusion_rhs,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, int, wp.array(dtype=int),
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, wp.array(dtype=int),
                   int, s, int, int, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=s), wp.array(dtype=s),
                   wp.array(dtype=s)],
 )
 
 
 @wp.kernel
-def velocity_divergence(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+def velocity_divergence(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int),
+                        indices: wp.array(dtype=int),
                         W: wp.array2d(dtype=Any), cg: int, dim: int, V: wp.array(dtype=Any),
                         out: wp.array(dtype=Any)):
     """out_i = div V at point i from the gradient weights (what the conservative form uses)."""
     i = wp.tid() + start
     vi = V[i]
     s = vi[0] - vi[0]
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         vj = V[indices[k]] - vi
         for a in range(dim):
             s += W[k, cg + a] * vj[a]
+        k += dk
     out[i] = s
 
 
 overload_float(
     velocity_divergence,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, int, wp.array(dtype=v),
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, wp.array(dtype=v),
                   wp.array(dtype=s)],
 )
 
 
 @wp.kernel
-def fisher_kpp_rhs(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), W: wp.array2d(dtype=Any),
+def fisher_kpp_rhs(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int),
+                   indices: wp.array(dtype=int), W: wp.array2d(dtype=Any),
                    cl: int, d: Any, r: Any, u: wp.array(dtype=Any), du: wp.array(dtype=Any)):
     """du = D lap u + r u (1 - u) (Fisher 1937; Kolmogorov, Petrovsky & Piskunov 1937)."""
     i = wp.tid() + start
     ui = u[i]
     lap = ui - ui
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         lap += W[k, cl] * (u[indices[k]] - ui)
+        k += dk
     du[i] = d * lap + r * ui * (type(ui)(1.0) - ui)
 
 
 overload_float(
     fisher_kpp_rhs,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, s, s, wp.array(dtype=s),
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, s, s, wp.array(dtype=s),
                   wp.array(dtype=s)],
 )
 
 
 @wp.kernel
-def gray_scott_rhs(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), W: wp.array2d(dtype=Any),
+def gray_scott_rhs(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int),
+                   indices: wp.array(dtype=int), W: wp.array2d(dtype=Any),
                    cl: int, diff_u: Any, diff_v: Any, feed: Any, kill: Any, u: wp.array(dtype=Any),
                    v: wp.array(dtype=Any), du: wp.array(dtype=Any), dv: wp.array(dtype=Any)):
     """du = Du lap u - u v^2 + F (1 - u), dv = Dv lap v + u v^2 - (F + k) v (Pearson 1993)."""
@@ -153,11 +164,13 @@ def gray_scott_rhs(start: int, offsets: wp.array(dtype=int), indices: wp.array(d
     vi = v[i]
     lu = ui - ui
     lv = lu
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         w = W[k, cl]
         lu += w * (u[j] - ui)
         lv += w * (v[j] - vi)
+        k += dk
     uvv = ui * vi * vi
     du[i] = diff_u * lu - uvv + feed * (type(ui)(1.0) - ui)
     dv[i] = diff_v * lv + uvv - (feed + kill) * vi
@@ -165,7 +178,7 @@ def gray_scott_rhs(start: int, offsets: wp.array(dtype=int), indices: wp.array(d
 
 overload_float(
     gray_scott_rhs,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, s, s, s, s,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, s, s, s, s,
                   wp.array(dtype=s), wp.array(dtype=s), wp.array(dtype=s), wp.array(dtype=s)],
 )
 
@@ -174,6 +187,7 @@ overload_float(
 def burgers_rhs(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cg: int,
@@ -203,7 +217,8 @@ def burgers_rhs(
     adv = wp.vector(zero, zero, zero)
     lap = adv
     div = zero
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         j = indices[k]
         wj = zero
         if dim == 3:
@@ -216,6 +231,7 @@ def burgers_rhs(
             div += gw * dU[b]
         adv += ug * dU
         lap += W[k, cl] * dU
+        k += dk
     na = wp.min(c_shock * h * h * wp.abs(div), nu_cap)
     out = (nu + na) * lap - adv
     nu_art[i] = na
@@ -227,6 +243,6 @@ def burgers_rhs(
 
 overload_float(
     burgers_rhs,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int, int, int, s, s, s, s,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, int, s, s, s, s,
                   *([wp.array(dtype=s)] * 7)],
 )

@@ -181,6 +181,48 @@ def test_sell_columns_are_remade_when_the_weights_are(tmp_path):
     op = sim.model.op
     sim.model.laplacian_radius()
     made = dict(op._sell_vals)
-    assert list(made) == [op.columns[4]]  # the Laplacian's column, made once for every apply
+    assert list(made) == ["all"]  # every column, made once for every apply
     op.build()
-    assert list(op._sell_vals) == list(made) and op._sell_vals[op.columns[4]] is not made[op.columns[4]]
+    assert list(op._sell_vals) == list(made) and op._sell_vals["all"] is not made["all"]
+
+
+# Every fused model kernel (kernels/transport.py, levelset.py, phasefield.py) reads its
+# neighbours through Operator.rows(): the SELL-32 copy on CUDA, the CSR lists on the CPU.
+FUSED = [
+    ("advection_diffusion", 1 / 24, {"form": "conservative"}),  # with streamline (Hessian columns), div V
+    ("fisher_kpp", None, {}),  # its own spacing: the strip is 0.1 wide
+    ("gray_scott", 1 / 24, {}),
+    ("burgers", 1 / 24, {}),
+    ("level_set_rotation", 1 / 32, {"reinit_every": 3, "reinit_iterations": 2}),  # standard + reinit_rate
+    ("level_set_ginzburg_landau", 1 / 32, {}),
+    ("level_set_conservative", 1 / 32, {"reinit_every": 3, "reinit_iterations": 2}),  # compression_rate
+    ("spinodal", 1 / 24, {"mobility_form": "degenerate", "divergence": "flux"}),  # divergence
+    ("dendrite", 1 / 20, {"form": "split"}),  # dendrite_split_divergence
+    ("dendrite", 1 / 20, {"form": "flux"}),
+]
+
+
+@pytest.mark.parametrize("name, spacing, physics", FUSED, ids=[f"{n}-{'-'.join(map(str, p.values()))}"
+                                                                 for n, _, p in FUSED])
+def test_fused_model_kernels_read_sell_like_csr(tmp_path, name, spacing, physics):
+    """operator.layout = "sell" on the CPU: the fused kernels walk the SELL-32 copy (strided
+    entries of interleaved rows) and give the CSR run's fields bit for bit."""
+    runs = []
+    for layout in ("csr", "sell"):
+        s = load_scene(name)
+        s.particles.spacing = spacing or s.particles.spacing
+        s.time.max_steps = 6
+        s.output.png = s.output.usd = s.output.hdf5 = False
+        for k, v in physics.items():
+            s.physics[k] = v
+        s.operator.layout = layout
+        sim = _run(s, tmp_path / layout)
+        op = sim.model.op
+        assert ("all" in op._sell_vals) == (layout == "sell")
+        rows = op.rows()
+        assert (rows[1].shape[0] > 0) == (layout == "sell") and (rows[2] is op.neighbors.indices) == (layout == "csr")
+        runs.append(sim.model.output(sim.model.fields))
+    assert sim.step_index == 6
+    for f in runs[0]:
+        assert np.isfinite(runs[0][f]).all()
+        np.testing.assert_array_equal(runs[0][f], runs[1][f], err_msg=f)

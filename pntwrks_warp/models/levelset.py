@@ -233,9 +233,8 @@ class ModelLevelSet(FieldModel):
     # ------------------------------------------------------------------ model
     def _common(self, f):
         """Launch arguments every transport kernel shares; computes grad f into ``self._grad``."""
-        nl = self.neighbors
         self.gradient(f, self._grad)
-        return [nl.offsets, nl.indices, self.op.W]
+        return self.op.rows()
 
     def _geometry(self):
         p = self.particles
@@ -357,9 +356,9 @@ class ModelLevelSet(FieldModel):
             nrm = wp.empty(self.n, dtype=p.x.dtype, device=p.device)
             self.gradient(f, self._grad)
             launch(KL.normalize, self.n, [self._grad, s(1e-3 / self.width), nrm], p.device)
-            c, nl = self.op.columns, self.neighbors
+            c = self.op.columns
             for _ in range(iterations):
-                launch(KL.compression_rate, self.n, [nl.offsets, nl.indices, self.op.W, c[KS.GRAD_X], c[KS.LAPLACIAN],
+                launch(KL.compression_rate, self.n, [*self.op.rows(), c[KS.GRAD_X], c[KS.LAPLACIAN],
                                                      p.dim, f, nrm, s(self.width), rate], p.device)
                 self._mass_fix(rate, f)
                 launch(KF.axpy, self.n, [dtau, rate, f, f], p.device)

@@ -75,8 +75,8 @@ class _PhaseFieldBase(FieldModel):
 
     def _divergence(self, F: wp.array, out: wp.array) -> wp.array:
         """out = div F with the gradient weights (difference form)."""
-        nl, p = self.neighbors, self.particles
-        launch(KP.divergence, self.n, [nl.offsets, nl.indices, self.op.W, self.op.columns[KS.GRAD_X], p.dim, F, out],
+        p = self.particles
+        launch(KP.divergence, self.n, [*self.op.rows(), self.op.columns[KS.GRAD_X], p.dim, F, out],
                p.device)
         return out
 
@@ -399,8 +399,8 @@ class ModelDendrite(_PhaseFieldBase):
         launch(KP.dendrite_flux, n, [g, self._scalar(p.eps_bar), self._scalar(p.delta), self._scalar(float(p.j)),
                                      self._scalar(p.theta0), split, Q], dev)
         if split:
-            nl, cols = self.neighbors, self.op.columns
-            launch(KP.dendrite_split_divergence, n, [nl.offsets, nl.indices, self.op.W, cols[KS.GRAD_X],
+            cols = self.op.columns
+            launch(KP.dendrite_split_divergence, n, [*self.op.rows(), cols[KS.GRAD_X],
                                                      cols[KS.LAPLACIAN], u["phi"], g, Q, du["phi"]], dev)
         else:
             self._divergence(Q, du["phi"])

@@ -119,19 +119,19 @@ class ModelAdvectionDiffusion(FieldModel):
         return self._v
 
     def rhs(self, t, u, du):
-        p, nl, op, pr = self.particles, self.neighbors, self.op, self.params
+        p, op, pr = self.particles, self.op, self.params
         v = self.velocity_at(t)
         src = self.expression_field(pr.source, "physics.source", t)
         launch(KT.advection_diffusion_rhs, self.n,
-               [nl.offsets, nl.indices, op.W, _grad_cols(op), op.columns[KS.LAPLACIAN], self._ch, p.dim,
+               [*op.rows(), _grad_cols(op), op.columns[KS.LAPLACIAN], self._ch, p.dim,
                 self._scalar(p.spacing), int(pr.form == "conservative"), int(self.streamline), u["u"], v,
                 self._diffusivity(), src, du["u"]], p.device)
 
     def velocity_divergence(self, t: float = 0.0) -> np.ndarray:
         """div V at the points (internal order) as the conservative form computes it."""
-        p, nl = self.particles, self.neighbors
+        p = self.particles
         out = wp.empty(self.n, dtype=p.dtype, device=p.device)
-        launch(KT.velocity_divergence, self.n, [nl.offsets, nl.indices, self.op.W, _grad_cols(self.op), p.dim,
+        launch(KT.velocity_divergence, self.n, [*self.op.rows(), _grad_cols(self.op), p.dim,
                                                 self.velocity_at(t), out], p.device)
         return out.numpy()
 
@@ -236,14 +236,14 @@ class ModelReactionDiffusion(FieldModel):
                                         f"{', '.join(_FK_KEYS if other is _GS_KEYS else _GS_KEYS)})")
 
     def rhs(self, t, u, du):
-        p, nl, op, pr = self.particles, self.neighbors, self.op, self.params
+        p, op, pr = self.particles, self.op, self.params
         s = self._scalar
         cl = op.columns[KS.LAPLACIAN]
         if pr.kind == "fisher_kpp":
-            launch(KT.fisher_kpp_rhs, self.n, [nl.offsets, nl.indices, op.W, cl, s(pr.diffusivity), s(pr.rate),
+            launch(KT.fisher_kpp_rhs, self.n, [*op.rows(), cl, s(pr.diffusivity), s(pr.rate),
                                                u["u"], du["u"]], p.device)
         else:
-            launch(KT.gray_scott_rhs, self.n, [nl.offsets, nl.indices, op.W, cl, s(pr.diffusivity_u),
+            launch(KT.gray_scott_rhs, self.n, [*op.rows(), cl, s(pr.diffusivity_u),
                                                s(pr.diffusivity_v), s(pr.feed), s(pr.kill), u["u"], u["v"], du["u"],
                                                du["v"]], p.device)
 
@@ -290,10 +290,10 @@ class ModelBurgers(FieldModel):
         self._umax = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
 
     def rhs(self, t, u, du):
-        p, nl, op, pr = self.particles, self.neighbors, self.op, self.params
+        p, op, pr = self.particles, self.op, self.params
         s = self._scalar
         w, dw = (u["w"], du["w"]) if p.dim == 3 else (u["u"], du["u"])
-        launch(KT.burgers_rhs, self.n, [nl.offsets, nl.indices, op.W, _grad_cols(op), op.columns[KS.LAPLACIAN], p.dim,
+        launch(KT.burgers_rhs, self.n, [*op.rows(), _grad_cols(op), op.columns[KS.LAPLACIAN], p.dim,
                                         s(pr.viscosity), s(pr.shock_viscosity), s(p.spacing),
                                         s(self.shock_viscosity_bound()), u["u"], u["v"], w,
                                         du["u"], du["v"], dw, self._nu_art], p.device)

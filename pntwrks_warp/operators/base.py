@@ -60,9 +60,10 @@ class Operator:
 
     method = "base"
     supported = ("value", "gradient", "laplacian", "hessian")
-    #: storage :meth:`apply` reads derivative weights from: "csr" (the lists' rows), "sell" (a
-    #: SELL-32 copy of each applied column, :class:`SlicedEll`: coalesced loads, 2-7x faster on
-    #: an H100, slightly slower on the CPU), "auto" (sell on CUDA). Fused model kernels read CSR.
+    #: storage :meth:`apply`, :meth:`gradient` and the fused model kernels (:meth:`rows`) read
+    #: derivative weights from: "csr" (the lists' rows), "sell" (a SELL-32 copy of the weights,
+    #: :class:`SlicedEll`: coalesced loads, 2-7x faster on an H100, slightly slower on the CPU;
+    #: it holds as many bytes again as ``W`` times the padding), "auto" (sell on CUDA).
     layout = "auto"
 
     def __init__(self, neighbors: NeighborList, needs=("gradient",), *, build: bool = True):
@@ -80,7 +81,7 @@ class Operator:
         self.columns = {c: k for k, c in enumerate(self.components)}
         self.W = self.Ws = None
         self._W64 = self._Ws64 = None
-        self._sell, self._sell_for, self._sell_vals = None, None, {}
+        self._sell, self._sell_for, self._sell_vals, self._no_slices = None, None, {}, None
         self._built_for = None
         self.n_builds = 0
         if build:
@@ -130,7 +131,7 @@ class Operator:
         # (making one reads its size back): a step recorded later then reads SELL, not CSR
         used, self._sell_vals = list(self._sell_vals), {}
         for key in used:
-            self._sell_values(key[1] if isinstance(key, tuple) else key, gradient=isinstance(key, tuple))
+            self._sell_values(key)
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
         self.rows_rebuilt = len(rows)
@@ -200,9 +201,9 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(comp, COMPONENT_NAMES[comp])
         out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
-        vals = self._sell_values(col) if comp != KS.VALUE else None
+        vals = self._sell_values("all") if comp != KS.VALUE else None
         if vals is not None:
-            self._sell.apply(vals, f, out)
+            self._sell.apply(vals[:, col], f, out)
         else:
             launch(KS.apply_scalar, p.n,
                    [nl.offsets, nl.indices, self.W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
@@ -214,13 +215,14 @@ class Operator:
             raise InvalidInputError(f"operator layout must be 'auto', 'csr' or 'sell', got {self.layout!r}")
         return self.layout == "sell" or (self.layout == "auto" and self.particles.device.is_cuda)
 
-    def _sell_values(self, col: int, gradient: bool = False):
-        """Column ``col`` (with ``gradient``: the ``dim`` gradient columns from ``col`` packed as
-        vec3) in the SELL layout, made on first use; or None for the CSR path (also while a graph
-        is being recorded and the column is not made yet: making it reads the stored size back)."""
+    def _sell_values(self, key):
+        """SELL-32 copy of the weights, made on first use: ``"all"`` = every column, as the
+        ``(stored, ncomp)`` view of a column-major array (``[:, c]`` is one contiguous column);
+        ``("gradient", col)`` = the ``dim`` gradient columns from ``col`` packed as vec3. None for
+        the CSR path (also while a graph is being recorded and the copy is not made yet: making
+        it reads the stored size back)."""
         if not self.uses_sell():
             return None
-        key = ("gradient", col) if gradient else col
         vals = self._sell_vals.get(key)
         if vals is not None:
             return vals
@@ -230,12 +232,25 @@ class Operator:
         nl, lists = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
         if self._sell is None or self._sell_for != lists:
             self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), lists
-        if gradient:
-            vals = self._sell.gradient_values(self.W, col, self.dim, self.particles.x.dtype)
+        if key == "all":
+            vals = self._sell.all_values(self.W)
         else:
-            vals = self._sell.values(self.W, col)
+            vals = self._sell.gradient_values(self.W, key[1], self.dim, self.particles.x.dtype)
         self._sell_vals[key] = vals
         return vals
+
+    def rows(self) -> list:
+        """``[offsets, slice_ptr, indices, W]``: how the fused model kernels (``kernels.transport``,
+        ``levelset``, ``phasefield``) walk the neighbours with :func:`kernels.stencil.row_start`,
+        from the SELL-32 copy when :meth:`uses_sell` (coalesced on GPUs), else the CSR lists with
+        an empty ``slice_ptr``. Both give the same result to the bit."""
+        nl = self.neighbors
+        vals = self._sell_values("all")
+        if vals is None:
+            if self._no_slices is None or self._no_slices.device != nl.offsets.device:
+                self._no_slices = wp.empty(0, dtype=wp.int32, device=nl.offsets.device)
+            return [nl.offsets, self._no_slices, nl.indices, self.W]
+        return [nl.offsets, self._sell.slice_ptr, self._sell.cols, vals]
 
     def value(self, f):
         return self.apply(f, KS.VALUE)
@@ -249,7 +264,7 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(KS.GRAD_X, "gradient")
         out = wp.empty(p.n, dtype=p.x.dtype, device=p.device) if out is None else out  # every entry written
-        vals = self._sell_values(col, gradient=True)
+        vals = self._sell_values(("gradient", col))
         if vals is not None:
             launch(KS.apply_gradient_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals, f, out], p.device)
         else:
@@ -342,6 +357,17 @@ class SlicedEll:
         launch(KS.sell_fill_vals, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
                [self.offsets, W2, int(col), self.n, self.slice_ptr, vals], self.device)
         return vals
+
+    def all_values(self, W: wp.array) -> wp.array:
+        """Every column of CSR weights ``W`` (``(nnz, ncomp)``) in this layout, as the
+        ``(stored, ncomp)`` transposed view of a ``(ncomp, stored)`` array: ``[slot, c]`` indexes
+        it like ``W``, and ``[:, c]`` is column ``c``, contiguous (what :meth:`apply` takes)."""
+        if W.ndim != 2 or W.shape[0] < self.nnz:
+            raise InvalidInputError(f"weights of shape {W.shape} do not fit {self.nnz} pairs")
+        vals = wp.empty((W.shape[1], self.stored), dtype=W.dtype, device=self.device)
+        launch(KS.sell_fill_all, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
+               [self.offsets, W, self.n, self.slice_ptr, vals], self.device)
+        return vals.transpose()
 
     def gradient_values(self, W: wp.array, col: int, dim: int, vec) -> wp.array:
         """Columns ``col .. col + dim - 1`` of ``W`` packed as ``vec`` (vec3f / vec3d) per slot."""
