@@ -149,8 +149,9 @@ class OperatorSpec:
     epsilon: float = spec(1.0, gt=0.0, doc="rbf shape parameter")
     degree: int = spec(2, choices=(0, 1, 2), doc="rbf polynomial degree")
     layout: str = spec("auto", choices=("auto", "csr", "sell"),
-                       doc="weights read by Laplacian, gradient and single-component applies: 'sell' = a SELL-32 copy "
-                           "(coalesced loads on GPUs), 'csr' = the lists' rows; 'auto': sell on CUDA")
+                       doc="weights read by applies and the fused model kernels: 'sell' = a SELL-32 copy (coalesced "
+                           "loads on GPUs; as many bytes again as the weights), 'csr' = the lists' rows; 'auto': sell "
+                           "on CUDA")
 
 
 @dataclass
