@@ -156,7 +156,36 @@ def main():
                 same = bool(np.array_equal(fields["csr"][0], fields["sell"][0]))
                 record["rows"][-1]["same_as_csr"] = same
                 print(f"  same field after {fields['csr'][1]} steps: {same}", flush=True)
-    print(f"wrote {write_json(f'fused_{dev}', record, args.out)}")
+    path = write_json(f"fused_{dev}", record, args.out)
+    plot(record, Path(args.out) / f"fused_{dev}.png")
+    print(f"wrote {path}")
+
+
+def plot(record, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    rows = [r for r in record["rows"] if "error" not in r]
+    cases = sorted({(r["model"], r["dim"]) for r in rows}, key=lambda c: (c[0], c[1]))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    x = np.arange(len(cases))
+    for k, (layout, kind) in enumerate((("csr", "ms_per_step"), ("sell", "ms_per_step"),
+                                        ("csr", "graph_ms_per_step"), ("sell", "graph_ms_per_step"))):
+        v = [next((r[kind] for r in rows if (r["model"], r["dim"]) == c and r["layout"] == layout), np.nan)
+             for c in cases]
+        ax.bar(x + 0.2 * k - 0.3, v, 0.2, label=f"{layout}, {'replayed' if 'graph' in kind else 'direct'}")
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{m} {d}D" for m, d in cases], fontsize=8)
+    ax.set_ylabel("ms per model step (median)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    ax.set_title(f"fused model kernels, {record['machine'].get('device_name', '')}, {record['dtype']}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 if __name__ == "__main__":

@@ -386,9 +386,36 @@ def poisson_table(rec: dict, path: Path) -> str:
     return "\n".join(lines)
 
 
+def fused_table(rec: dict, path: Path) -> str:
+    rows = [r for r in rec.get("rows") or [] if isinstance(r, dict)]
+    if not rows:
+        return ""
+    lines = [
+        f"Fused model kernels, CSR rows against the SELL-32 copy (`operator.layout`) ({_where(rec)}; "
+        f"{rec.get('dtype', '')}; jittered lattice with walls, GFDM, AB2; ms per model step; `{_rel(path)}`):",
+        "",
+        "| model | dim | N | neighbours | columns | layout | step | replayed | launches / host reads | SELL padding | same field as CSR |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if "error" in r:
+            lines.append(_row([str(r.get("model")), str(r.get("dim")), DASH, DASH, DASH, str(r.get("layout")), r["error"][:60],
+                               DASH, DASH, DASH, DASH]))
+            continue
+        c = r.get("counts") or {}
+        same = r.get("same_as_csr")
+        lines.append(_row([r["model"], str(r["dim"]), _n(r["n"]), _f(r.get("mean_neighbors"), ".1f"), str(r.get("columns")),
+                           r["layout"], _ms(r.get("ms_per_step")), _ms(r.get("graph_ms_per_step")),
+                           f"{c.get('launches', DASH)} / {c.get('host_reads', DASH)}",
+                           _f(r.get("sell_padding"), ".2f") if r.get("sell_padding") else DASH,
+                           DASH if same is None else ("yes" if same else "no")]))
+    return "\n".join(lines)
+
+
 # file pattern -> table; every device's file (*_cpu.json, *_cuda0.json, *_gpu.json) in name order
 NEW_TABLES = (("sph_step_*.json", sph_step_table), ("stencil_*.json", stencil_table), ("step_*.json", step_tables),
-              ("scaling_*.json", scaling_table), ("models_*.json", models_tables), ("poisson_*.json", poisson_table))
+              ("scaling_*.json", scaling_table), ("models_*.json", models_tables), ("poisson_*.json", poisson_table),
+              ("fused_*.json", fused_table))
 
 
 def render() -> str:
