@@ -77,14 +77,15 @@ def build_stages(nl, repeat, sync):
     from pntwrks_warp.kernels import neighbors as KN
 
     p, dev = nl.particles, nl.device
+    order, rank = (wp.empty(p.n, dtype=wp.int32, device=dev) for _ in range(2))
+    nl._build_grid()
 
-    def reorder():
-        order = wp.empty(p.n, dtype=wp.int32, device=dev)
-        launch(KN.cell_order, p.n, [nl._grid.id, order], dev)
-        p.reorder(order)
-
-    parts = {"grid_build": nl._build_grid, "cell_order_and_reorder": reorder,
-             "query_scan_compact": lambda: nl._query(p.x, nl._q, nl.list_radius, self_query=True),
+    # as build() runs them: one grid of the (already sorted) points, its cell order and rank, the
+    # query writing rows in that numbering, the gather that sorts the points by it
+    parts = {"grid_build": nl._build_grid,
+             "cell_order_and_rank": lambda: launch(KN.cell_order_and_rank, p.n, [nl._grid.id, order, rank], dev),
+             "query_scan_compact": lambda: nl._query(p.x, nl._q, nl.list_radius, self_query=True, renumber=rank),
+             "reorder": lambda: p.reorder(order),
              "clone_positions": lambda: wp.clone(p.x)}
     return {k: timed(f, repeat=repeat, sync=sync)["median_s"] for k, f in parts.items()}
 

@@ -136,6 +136,7 @@ class NeighborList:
         self._cap = 0
         self._padded = None
         self._grid = None
+        self._grid_numbering_stale = False
         self._grid_dims = None
         self._q = None
         self._x_build = None
@@ -218,12 +219,17 @@ class NeighborList:
         p = self.particles
         n = p.n
         self._build_grid()
+        order = None
         if self.reorder and n > 1:
-            order = wp.empty(n, dtype=wp.int32, device=self.device)
-            launch(K.cell_order, n, [self._grid.id, order], self.device)
+            # one grid: the lists are written in hash-cell numbering (query_fill's renumber) from
+            # the grid of the unsorted points, then the points are sorted to match
+            order, rank = (wp.empty(n, dtype=wp.int32, device=self.device) for _ in range(2))
+            launch(K.cell_order_and_rank, n, [self._grid.id, order, rank], self.device)
+        self.offsets, self.indices, self.counts = self._query(p.x, self._q, self.list_radius, self_query=True,
+                                                              renumber=None if order is None else rank)
+        if order is not None:
             p.reorder(order)
-            self._build_grid()
-        self.offsets, self.indices, self.counts = self._query(p.x, self._q, self.list_radius, self_query=True)
+        self._grid_numbering_stale = order is not None  # the grid numbers the points the unsorted way
         # The padded rows were 1.8x the CSR lists' memory (3D, 53 neighbours: 400 of 620 B per
         # particle); a rebuild allocates them again (cheap from CUDA's pool). Sync-free updates
         # keep their own.
@@ -233,14 +239,16 @@ class NeighborList:
         if self.min_neighbors > 0:
             self._check_min_neighbors()
 
-    def _query(self, xq: wp.array, qq: wp.array, r: float, self_query: bool, window: float | None = None):
+    def _query(self, xq: wp.array, qq: wp.array, r: float, self_query: bool, window: float | None = None,
+               renumber: wp.array | None = None):
         """CSR lists of the particles within ``r`` of query points ``xq`` (grid coordinates ``qq``);
-        ``window`` is the grid search radius (default ``r``, plus the rounding margin)."""
+        ``window`` is the grid search radius (default ``r``, plus the rounding margin); ``renumber``
+        (self queries): rows and neighbours written at ``renumber[i]`` instead of ``i``."""
         m = xq.shape[0]
         dev = self.device
         counts = wp.empty(m, dtype=wp.int32, device=dev)
         offsets = wp.zeros(m + 1, dtype=wp.int32, device=dev)
-        common = self._query_args(xq, qq, r, self_query, window)
+        common = self._query_args(xq, qq, r, self_query, window, renumber=renumber)
         if m == 0:
             return offsets, wp.empty(0, dtype=wp.int32, device=dev), counts
         self.flags.zero_()
@@ -477,8 +485,9 @@ class NeighborList:
             raise NeighborError("the neighbour list has not been built yet")
         xq = self._as_vec3(points)
         self.check()  # pending flags of sync-free updates first: the query clears the word
-        if self._dev is not None:  # after a sync-free reorder the grid may number points the old way
+        if self._dev is not None or self._grid_numbering_stale:  # after a reorder the grid numbers points the old way
             self._build_grid()
+            self._grid_numbering_stale = False
         # The grid holds positions of the last build (or newer); particles moved at most skin/2 since.
         offsets, indices, _ = self._query(
             xq, self._grid_coords(xq), self.radius, self_query=False, window=self.radius + 0.5 * self.skin
