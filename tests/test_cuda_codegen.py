@@ -8,7 +8,10 @@ import warp as wp
 
 import pntwrks_warp.kernels.advect as A
 import pntwrks_warp.kernels.expr as EXPR
+import pntwrks_warp.kernels.fields as F
+import pntwrks_warp.kernels.levelset as LS
 import pntwrks_warp.kernels.neighbors as N
+import pntwrks_warp.kernels.phasefield as PF
 import pntwrks_warp.kernels.implicit as IMP
 import pntwrks_warp.kernels.integrate as INT
 import pntwrks_warp.kernels.rbf as RBF
@@ -16,6 +19,7 @@ import pntwrks_warp.kernels.scan as SCAN
 import pntwrks_warp.kernels.smoothing as S
 import pntwrks_warp.kernels.sph as SPH
 import pntwrks_warp.kernels.stencil as ST
+import pntwrks_warp.kernels.transport as TR
 
 
 def _compile(module):
@@ -23,7 +27,7 @@ def _compile(module):
         return wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
 
 
-@pytest.mark.parametrize("module", [N, A, S, SPH, ST, RBF, IMP, INT, EXPR, SCAN], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
+@pytest.mark.parametrize("module", [N, A, S, SPH, ST, RBF, IMP, INT, EXPR, SCAN, TR, LS, PF, F], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
 def test_module_compiles_for_cuda(module):
     assert _compile(module)
 
