@@ -204,8 +204,8 @@ FUSED = [
 
 @pytest.mark.parametrize("name, spacing, physics", FUSED, ids=[f"{n}-{'-'.join(map(str, p.values()))}"
                                                                  for n, _, p in FUSED])
-def test_fused_model_kernels_read_sell_like_csr(tmp_path, name, spacing, physics):
-    """operator.layout = "sell" on the CPU: the fused kernels walk the SELL-32 copy (strided
+def test_fused_model_kernels_read_sell_like_csr(tmp_path, device, name, spacing, physics):
+    """operator.layout "sell" against "csr": the fused kernels walk the SELL-32 copy (strided
     entries of interleaved rows) and give the CSR run's fields bit for bit."""
     runs = []
     for layout in ("csr", "sell"):
@@ -216,7 +216,7 @@ def test_fused_model_kernels_read_sell_like_csr(tmp_path, name, spacing, physics
         for k, v in physics.items():
             s.physics[k] = v
         s.operator.layout = layout
-        sim = _run(s, tmp_path / layout)
+        sim = _run(s, tmp_path / layout, device)
         op = sim.model.op
         assert ("all" in op._sell_vals) == (layout == "sell")
         rows = op.rows()
