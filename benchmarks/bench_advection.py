@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, machine, write_json  # noqa: E402
+from common import RESULTS, machine, pyplot, write_json  # noqa: E402
 
 import warp as wp  # noqa: E402
 
@@ -80,12 +80,8 @@ def main():
     record = {"benchmark": "advection", "machine": machine(args.device), "n": n, "period": args.period,
               "reference": "Rider & Kothe (1998) single vortex, exact return at t = T", "rows": rows}
     write_json(f"advection_{dev}", record, args.out)
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for dtype, ls in (("float32", "--"), ("float64", "-")):

@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp
 from bench_step import GFDM_FACTORS, counting
-from common import RESULTS, machine, timed, write_json
+from common import RESULTS, machine, pyplot, timed, write_json
 
 from pntwrks_warp.runtime import cpu_threads, init
 from pntwrks_warp.scene import parse_scene
@@ -162,12 +162,8 @@ def main():
 
 
 def plot(record, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     rows = [r for r in record["rows"] if "error" not in r]
     cases = sorted({(r["model"], r["dim"]) for r in rows}, key=lambda c: (c[0], c[1]))

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, machine, timed, write_json  # noqa: E402
+from common import RESULTS, machine, pyplot, timed, write_json  # noqa: E402
 
 import warp as wp  # noqa: E402
 
@@ -166,12 +166,8 @@ def main():
 
 
 def plot(record, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, dim in zip(axes, (2, 3)):

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, machine, timed, write_json  # noqa: E402
+from common import RESULTS, machine, pyplot, timed, write_json  # noqa: E402
 
 import warp as wp  # noqa: E402
 
@@ -107,12 +107,8 @@ def main():
 
 
 def plot(rec, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     for ci, kind in enumerate(("gradient", "laplacian")):

@@ -44,7 +44,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp
-from common import RESULTS, machine, timed, write_json
+from common import RESULTS, machine, pyplot, timed, write_json
 
 from pntwrks_warp import linear as L
 from pntwrks_warp.geometry import Box, generate
@@ -244,12 +244,8 @@ def main():
 
 
 def plot(rec, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     rows = rec["rows"]
     n = [r["n"] for r in rows]

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp
-from common import RESULTS, machine, timed, write_json
+from common import RESULTS, machine, pyplot, timed, write_json
 from pntwrks_warp.kernels import stencil as KS
 
 from pntwrks_warp.neighbors import NeighborList
@@ -120,12 +120,8 @@ def main():
 
 
 def plot(record, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     rows = record["rows"]
     ns = np.array([r["n"] for r in rows], float)

@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp
-from common import RESULTS, machine, timed, write_json
+from common import RESULTS, machine, pyplot, timed, write_json
 from pntwrks_warp.kernels import advect as KA
 from pntwrks_warp.kernels import integrate as KI
 from pntwrks_warp.kernels import stencil as KS
@@ -427,12 +427,8 @@ def _get_ms(d, key):
 
 
 def plot(record, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:  # plots are optional
         return
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     ax = axes[0]

@@ -84,3 +84,15 @@ def write_json(name: str, record: dict, out_dir: Path | None = None) -> Path:
     tmp.write_text(json.dumps(record, indent=2))
     os.replace(tmp, path)
     return path
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the file backend, or None where matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt

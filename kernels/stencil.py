@@ -187,28 +187,6 @@ def sell_fill_cols(start: int, offsets: wp.array(dtype=int), indices: wp.array(d
 
 
 @wp.kernel
-def sell_fill_vals(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=Any), col: int, n: int,
-                   slice_ptr: wp.array(dtype=int), vals: wp.array(dtype=Any)):
-    """Column ``col`` of the CSR weights into the SELL-32 slots (0 past the row's length)."""
-    i = wp.tid() + start
-    sl = i / SLICE
-    k0, length = sell_row(i, n, offsets)
-    m = int(0)
-    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
-        if m < length:
-            vals[q] = W[k0 + m, col]
-        else:
-            vals[q] = type(vals[q])(0.0)
-        m += 1
-
-
-overload_float(
-    sell_fill_vals,
-    lambda s, v: [int, wp.array(dtype=int), wp.array2d(dtype=s), int, int, wp.array(dtype=int), wp.array(dtype=s)],
-)
-
-
-@wp.kernel
 def sell_fill_all(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=Any), n: int,
                   slice_ptr: wp.array(dtype=int), vals: wp.array2d(dtype=Any)):
     """Every column of the CSR weights into the SELL-32 slots, ``vals[c, slot]`` (one contiguous

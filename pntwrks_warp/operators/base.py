@@ -353,10 +353,7 @@ class SlicedEll:
         W2 = W.reshape((W.shape[0], 1)) if W.ndim == 1 else W
         if W2.shape[0] < self.nnz or not 0 <= col < W2.shape[1]:
             raise InvalidInputError(f"weights of shape {W.shape} and column {col} do not fit {self.nnz} pairs")
-        vals = wp.empty(self.stored, dtype=W2.dtype, device=self.device)
-        launch(KS.sell_fill_vals, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
-               [self.offsets, W2, int(col), self.n, self.slice_ptr, vals], self.device)
-        return vals
+        return self.all_values(W2[:, col:col + 1])[:, 0]
 
     def all_values(self, W: wp.array) -> wp.array:
         """Every column of CSR weights ``W`` (``(nnz, ncomp)``) in this layout, as the
