@@ -354,12 +354,12 @@ def mass_weight(psi: Any, free: Any, mode: int):
 
 
 @wp.kernel
-def mass_sums(start: int, rate: wp.array(dtype=Any), vol: wp.array(dtype=Any), psi: wp.array(dtype=Any),
-              free: wp.array(dtype=Any), mode: int, sums: wp.array(dtype=wp.float64)):
-    """``sums += (sum_i V_i rate_i, sum_i V_i w_i)`` in float64 (``sums`` zeroed before)."""
+def mass_terms(start: int, rate: wp.array(dtype=Any), vol: wp.array(dtype=Any), psi: wp.array(dtype=Any),
+               free: wp.array(dtype=Any), mode: int, a: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64)):
+    """``a_i = V_i rate_i``, ``b_i = V_i w_i`` in float64 (summed by ``FixedReduce``)."""
     i = wp.tid() + start
-    wp.atomic_add(sums, 0, wp.float64(vol[i] * rate[i]))
-    wp.atomic_add(sums, 1, wp.float64(vol[i] * mass_weight(psi[i], free[i], mode)))
+    a[i] = wp.float64(vol[i] * rate[i])
+    b[i] = wp.float64(vol[i] * mass_weight(psi[i], free[i], mode))
 
 
 @wp.kernel
@@ -374,5 +374,5 @@ def remove_mass(start: int, rate: wp.array(dtype=Any), psi: wp.array(dtype=Any),
 
 for _s in (wp.float32, wp.float64):
     _a = wp.array(dtype=_s)
-    wp.overload(mass_sums, [int, _a, _a, _a, _a, int, wp.array(dtype=wp.float64)])
+    wp.overload(mass_terms, [int, _a, _a, _a, _a, int, wp.array(dtype=wp.float64), wp.array(dtype=wp.float64)])
     wp.overload(remove_mass, [int, _a, _a, _a, int, wp.array(dtype=wp.float64)])

@@ -125,28 +125,26 @@ def compact_rows(
 
 
 @wp.kernel
-def max_displacement_sq(
+def displacement_sq(
     start: int,
     x: wp.array(dtype=Any),
     x0: wp.array(dtype=Any),
     period: Any,
     out: wp.array(dtype=Any),
 ):
-    """``out[0] = max_i |x_i - x0_i|^2`` (minimum image), for the Verlet-skin test; a NaN
-    position gives infinity (max() would skip it) so the host can name it."""
+    """``out_i = |x_i - x0_i|^2`` (minimum image) for the Verlet-skin test, reduced to its maximum
+    by ``FixedReduce`` (an atomic maximum per point into one word serialised on GPUs); a NaN position
+    gives infinity (a maximum would skip it) so the host can name it."""
     i = wp.tid() + start
     d = min_image(x[i] - x0[i], period)
     dd = wp.dot(d, d)
     if not wp.isfinite(dd):
         dd = type(dd)(wp.inf)
-    # out[0] only grows, so a value not above it now cannot be the maximum: skipping those keeps
-    # 1e6 threads from queueing atomics on one address (most rows have not moved furthest)
-    if dd > out[0]:
-        wp.atomic_max(out, 0, dd)
+    out[i] = dd
 
 
 overload_float(
-    max_displacement_sq,
+    displacement_sq,
     lambda s, v: [int, wp.array(dtype=v), wp.array(dtype=v), v, wp.array(dtype=s)],
 )
 

@@ -5,8 +5,8 @@ Double wells (``variable``): 0 = symmetric, psi in [-1, 1], ``f = (psi^2 - 1)^2 
 ``f' = psi^3 - psi``; 1 = concentration, c in [0, 1], ``f = c^2 (1 - c)^2``,
 ``f' = 2 c (1 - c)(1 - 2 c)``. Both have max |f''| = 2 on their range.
 
-Reductions (``weighted_sum_into``) add into a float64 device scalar with ``atomic_add``; on the
-CPU backend Warp's atomics are plain read-modify-writes, so the host launches them on one thread.
+Reductions (mass sums) write float64 terms per point that ``FixedReduce`` sums by tiles: no
+atomics on one address (serialised on GPUs, racy across CPU threads).
 """
 
 from typing import Any
@@ -43,19 +43,17 @@ def clear_sums(start: int, sums: wp.array(dtype=wp.float64)):
 
 
 @wp.kernel
-def weighted_sum_into(start: int, u: wp.array(dtype=Any), w: wp.array(dtype=Any), sums: wp.array(dtype=wp.float64),
-                      slot: int):
-    """sums[slot] += sum_i w_i u_i (float64 accumulation)."""
+def weighted_terms(start: int, u: wp.array(dtype=Any), w: wp.array(dtype=Any), out: wp.array(dtype=wp.float64)):
+    """out_i = w_i u_i in float64 (summed by ``FixedReduce``)."""
     i = wp.tid() + start
-    wp.atomic_add(sums, slot, wp.float64(w[i]) * wp.float64(u[i]))
+    out[i] = wp.float64(w[i]) * wp.float64(u[i])
 
 
 @wp.kernel
-def well_root_sum_into(start: int, psi: wp.array(dtype=Any), w: wp.array(dtype=Any),
-                       sums: wp.array(dtype=wp.float64), slot: int):
-    """sums[slot] += sum_i w_i k(psi_i)."""
+def well_root_terms(start: int, psi: wp.array(dtype=Any), w: wp.array(dtype=Any), out: wp.array(dtype=wp.float64)):
+    """out_i = w_i k(psi_i) in float64."""
     i = wp.tid() + start
-    wp.atomic_add(sums, slot, wp.float64(w[i]) * wp.float64(well_root(psi[i])))
+    out[i] = wp.float64(w[i]) * wp.float64(well_root(psi[i]))
 
 
 @wp.kernel
@@ -221,8 +219,8 @@ def make_advection_term(velocity, dtype):
 for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
     _a, _va, _d = wp.array(dtype=_s), wp.array(dtype=_v), wp.array(dtype=wp.float64)
     _i = wp.array(dtype=int)
-    wp.overload(weighted_sum_into, [int, _a, _a, _d, int])
-    wp.overload(well_root_sum_into, [int, _a, _a, _d, int])
+    wp.overload(weighted_terms, [int, _a, _a, _d])
+    wp.overload(well_root_terms, [int, _a, _a, _d])
     wp.overload(subtract_mean, [int, _a, _d, wp.float64])
     wp.overload(add_well_root, [int, _a, _d, _a])
     wp.overload(ch_potential, [int, _a, _a, _s, int, _a])

@@ -4,6 +4,8 @@
 inside the body of a conditional CUDA graph node; these kernels only touch buffers given to them.
 """
 
+from typing import Any
+
 import warp as wp
 
 TILE = 1024  # elements per block; 1024^3 covers int32 indexing in three levels
@@ -26,3 +28,38 @@ def add_block_carry(start: int, scanned_sums: wp.array(dtype=wp.int32), dst: wp.
     b = i // TILE
     if b > 0:
         dst[i] = dst[i] + scanned_sums[b - 1]
+
+
+# ---------------------------------------------------------------------------- reductions
+# Sums and maxima over all points by tiles (FixedReduce), instead of one atomic per point into one
+# address: on a GPU those serialise (the skin test written that way took 0.31 ms at 1e6 points on
+# an H200, host read included, for 24 MB read), and on the CPU they force a launch onto one thread.
+
+
+@wp.kernel
+def sum_tiles(src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
+    """``dst[b] = sum(src[b*TILE : (b+1)*TILE])`` (loads past the end read zero)."""
+    b = wp.tid()
+    wp.tile_store(dst, wp.tile_sum(wp.tile_load(src, shape=TILE, offset=b * TILE)), offset=b)
+
+
+@wp.kernel
+def max_tiles(src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
+    """``dst[b] = max(src[b*TILE : (b+1)*TILE])`` of non-negative values (the padding reads zero)."""
+    b = wp.tid()
+    wp.tile_store(dst, wp.tile_max(wp.tile_load(src, shape=TILE, offset=b * TILE)), offset=b)
+
+
+@wp.kernel
+def fold_into(total: wp.array(dtype=Any), op: int, out: wp.array(dtype=Any), slot: int):
+    """``out[slot] += total[0]`` (op 0) or ``out[slot] = max(out[slot], total[0])`` (op 1)."""
+    if op == 0:
+        out[slot] = out[slot] + total[0]
+    else:
+        out[slot] = wp.max(out[slot], total[0])
+
+
+for _s in (wp.float32, wp.float64):
+    wp.overload(sum_tiles, [wp.array(dtype=_s), wp.array(dtype=_s)])
+    wp.overload(max_tiles, [wp.array(dtype=_s), wp.array(dtype=_s)])
+    wp.overload(fold_into, [wp.array(dtype=_s), int, wp.array(dtype=_s), int])

@@ -46,7 +46,7 @@ from .kernels import neighbors as K
 from .kernels.flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
 from .particles import ParticleSet
 from .runtime import launch, scalar
-from .scan import FixedScan
+from .scan import FixedReduce, FixedScan
 
 __all__ = ["NeighborList"]
 
@@ -143,6 +143,7 @@ class NeighborList:
         self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)  # query_fill's "no renumbering"
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
+        self._disp = None  # per-point squared displacements and their FixedReduce (skin test)
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._setup_geometry()
         if build:
@@ -324,9 +325,15 @@ class NeighborList:
         return math.sqrt(float(out.numpy()[0]))
 
     def _displacement_sq(self, out: wp.array) -> None:
-        """``out[0] = max(out[0], max_i |x_i - x_build_i|^2)`` (minimum image)."""
+        """``out[0] = max(out[0], max_i |x_i - x_build_i|^2)`` (minimum image): per point, then a
+        tile reduction (buffers kept per particle count, so that a recorded step can run it)."""
         p = self.particles
-        launch(K.max_displacement_sq, p.n, [p.x, self._x_build, self._period_wp, out], self.device)
+        if self._disp is None or self._disp[0].shape[0] != p.n:
+            self._disp = (wp.empty(p.n, dtype=self.dtype, device=self.device),
+                          FixedReduce(p.n, self.dtype, "max", self.device))
+        buf, reduce_max = self._disp
+        launch(K.displacement_sq, p.n, [p.x, self._x_build, self._period_wp, buf], self.device)
+        reduce_max(buf, out)
 
     def update(self, sync: bool = True) -> bool | None:
         """Rebuild if some particle moved more than half the skin since the last build.
@@ -388,6 +395,7 @@ class NeighborList:
         }
         if self.reorder:
             p.reserve_scratch()
+        self._displacement_sq(self._dev["disp"])  # makes the skin test's buffers before any capture
 
     def _update_on_device(self):
         self._reserve_device_updates()

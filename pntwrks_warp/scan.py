@@ -13,7 +13,7 @@ import warp as wp
 from .kernels import scan as K
 from .runtime import launch
 
-__all__ = ["FixedScan"]
+__all__ = ["FixedScan", "FixedReduce"]
 
 
 class FixedScan:
@@ -37,3 +37,35 @@ class FixedScan:
         if self._inner is not None:
             self._inner(self._sums, self._sums)
             launch(K.add_block_carry, self.n, [self._sums, dst], self.device)
+
+
+class FixedReduce:
+    """Sum or maximum of ``n`` values (float32/float64) of ``device`` folded into one slot of an
+    output array, allocation-free after construction (capturable anywhere in a CUDA graph).
+
+    A tile reduction per block of ``kernels.scan.TILE`` values, recursing on the block results,
+    instead of an atomic per value into one address. ``op="max"`` assumes non-negative values
+    (the last block's padding reads 0)."""
+
+    def __init__(self, n: int, dtype, op: str, device):
+        if op not in ("sum", "max"):
+            raise ValueError(f"FixedReduce op must be 'sum' or 'max', got {op!r}")
+        self.n, self.dtype, self.op, self.device = int(n), dtype, op, device
+        self.blocks = max(1, -(-self.n // K.TILE))
+        self._part = wp.zeros(self.blocks, dtype=dtype, device=device)
+        self._inner = FixedReduce(self.blocks, dtype, op, device) if self.blocks > 1 else None
+        self._kernel = K.sum_tiles if op == "sum" else K.max_tiles
+
+    def __call__(self, src: wp.array, out: wp.array, slot: int = 0) -> None:
+        """``out[slot] += sum(src)`` or ``out[slot] = max(out[slot], max(src))``."""
+        if src.shape[0] != self.n or src.dtype != self.dtype or out.dtype != self.dtype:
+            raise ValueError(f"FixedReduce of {self.n} {self.dtype.__name__} values given {src.shape[0]} "
+                             f"{src.dtype.__name__} into {out.dtype.__name__}")
+        if self.n == 0:
+            return
+        wp.launch_tiled(self._kernel, dim=[self.blocks], inputs=[src, self._part], block_dim=256, device=self.device)
+        if self._inner is not None:
+            self._inner(self._part, out, slot)
+        else:
+            wp.launch(K.fold_into, dim=1, inputs=[self._part, int(self.op == "max"), out, int(slot)],
+                      device=self.device)

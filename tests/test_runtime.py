@@ -7,7 +7,7 @@ import warp as wp
 from pntwrks_warp import runtime
 from pntwrks_warp.kernels import fields as KF
 from pntwrks_warp.kernels import neighbors as KN
-from pntwrks_warp.kernels import phasefield as KP
+from pntwrks_warp.kernels import sparse as KSP
 
 
 @wp.kernel
@@ -31,8 +31,8 @@ def test_flag_bits_split_reductions_do_not():
     assert not runtime._uses_atomics(_one_bit)
     assert not runtime._uses_atomics(KF.axpy)
     assert runtime._uses_atomics(_two_bits)  # two bits: a lost update could drop one
-    assert runtime._uses_atomics(KN.max_displacement_sq)  # atomic_max
-    assert runtime._uses_atomics(KP.weighted_sum_into)  # atomic_add
+    assert runtime._uses_atomics(KSP.row_abs_sum_max)  # atomic_max
+    assert not runtime._uses_atomics(KN.displacement_sq)  # reduced by tiles, not atomics
     assert runtime._uses_atomics(KF.watch_finite)  # atomic_min
 
 

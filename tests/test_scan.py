@@ -25,3 +25,32 @@ def test_matches_cumsum(n, device):
 def test_wrong_length_is_refused(device):
     with pytest.raises(ValueError, match="FixedScan of 8 values"):
         FixedScan(8, device)(wp.zeros(9, dtype=wp.int32, device=device), wp.zeros(8, dtype=wp.int32, device=device))
+
+
+@pytest.mark.parametrize("n", [1, 7, TILE, TILE + 1, 5 * TILE - 3, TILE * TILE + 3])
+@pytest.mark.parametrize("dtype", [wp.float32, wp.float64])
+def test_fixed_reduce_matches_numpy(n, dtype, device):
+    from pntwrks_warp.scan import FixedReduce
+
+    a = np.random.default_rng(n).random(n).astype(wp.dtype_to_numpy(dtype))
+    a[n // 2] = 3.0  # the maximum, in the middle of a block
+    src = wp.array(a, dtype=dtype, device=device)
+    out = wp.array([0.5, 2.0, 7.0], dtype=dtype, device=device)
+    FixedReduce(n, dtype, "sum", device)(src, out, 0)
+    red = FixedReduce(n, dtype, "max", device)
+    red(src, out, 1)  # 3 > 2: replaced
+    red(src, out, 2)  # 7 stays
+    got = out.numpy()
+    rtol = 1e-5 if dtype == wp.float32 else 1e-12
+    np.testing.assert_allclose(got[0], 0.5 + a.astype(np.float64).sum(), rtol=rtol)
+    assert got[1] == 3.0 and got[2] == 7.0
+
+
+def test_fixed_reduce_refuses_a_wrong_input(device):
+    from pntwrks_warp.scan import FixedReduce
+
+    with pytest.raises(ValueError, match="op must be"):
+        FixedReduce(4, wp.float32, "min", device)
+    with pytest.raises(ValueError, match="FixedReduce of 8 float32"):
+        FixedReduce(8, wp.float32, "sum", device)(wp.zeros(8, dtype=wp.float64, device=device),
+                                                 wp.zeros(1, dtype=wp.float32, device=device))

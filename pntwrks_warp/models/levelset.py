@@ -92,6 +92,7 @@ from ..kernels import stencil as KS
 from ..integrators import time_args
 from ..motion import velocity_function
 from ..runtime import launch
+from ..scan import FixedReduce
 from .field import FieldModel, spectral_radius
 
 __all__ = ["FORMS", "LevelSetParams", "ModelLevelSet"]
@@ -162,6 +163,7 @@ class ModelLevelSet(FieldModel):
         self._rate = wp.empty(self.n, dtype=p.dtype, device=p.device)
         self._grad = wp.empty(self.n, dtype=v3, device=p.device)
         self._sums = wp.zeros(2, dtype=wp.float64, device=p.device)
+        self._terms = self._sum = None  # the mass fix's float64 terms and their sum, made on first use
         free = np.ones(self.n)
         free[self.bcs.rows(self.field)] = 0.0
         self._free = wp.array(free, dtype=p.dtype, device=p.device)  # 0 on rows a boundary condition sets
@@ -217,8 +219,13 @@ class ModelLevelSet(FieldModel):
         p = self.particles
         mode = _MASS_FIX[fix]
         self._sums.zero_()
-        # one CPU thread: Warp's CPU atomics are plain read-modify-writes, so the split launch races
-        launch(KL.mass_sums, self.n, [rate, p.volume, psi, self._free, mode, self._sums], p.device, threads=1)
+        if self._terms is None:
+            self._terms = tuple(wp.empty(self.n, dtype=wp.float64, device=p.device) for _ in range(2))
+            self._sum = FixedReduce(self.n, wp.float64, "sum", p.device)
+        a, b = self._terms
+        launch(KL.mass_terms, self.n, [rate, p.volume, psi, self._free, mode, a, b], p.device)
+        self._sum(a, self._sums, 0)
+        self._sum(b, self._sums, 1)
         launch(KL.remove_mass, self.n, [rate, psi, self._free, mode, self._sums], p.device)
 
     def direction_radius(self) -> float:

@@ -23,6 +23,7 @@ from ..kernels import stencil as KS
 from ..integrators import time_args
 from ..motion import velocity_function
 from ..runtime import launch
+from ..scan import FixedReduce
 from .field import FieldModel, spectral_radius
 
 __all__ = ["ModelAllenCahn", "ModelCahnHilliard", "ModelDendrite"]
@@ -55,17 +56,21 @@ class _PhaseFieldBase(FieldModel):
             self._w = wp.array(w, dtype=self.particles.dtype, device=self.particles.device)
             self._inv_w = 1.0 / w.sum()
             self._sums = wp.zeros(2, dtype=wp.float64, device=self.particles.device)
+            self._terms = wp.empty(self.n, dtype=wp.float64, device=self.particles.device)
+            self._sum = FixedReduce(self.n, wp.float64, "sum", self.particles.device)
         return self._w, self._inv_w
 
     def _weighted_sums(self, du: wp.array, psi: wp.array | None = None) -> None:
-        """sums[0] = sum w du; with ``psi`` also sums[1] = sum w k(psi). One thread on the CPU:
-        Warp's CPU atomics are not thread-safe across the launch's thread split."""
+        """sums[0] = sum w du; with ``psi`` also sums[1] = sum w k(psi) (float64 terms per point,
+        summed by tiles)."""
         w, _ = self._weights(self.fields[0])
         dev = self.particles.device
         launch(KP.clear_sums, 2, [self._sums], dev)
-        launch(KP.weighted_sum_into, self.n, [du, w, self._sums, 0], dev, threads=1)
+        launch(KP.weighted_terms, self.n, [du, w, self._terms], dev)
+        self._sum(self._terms, self._sums, 0)
         if psi is not None:
-            launch(KP.well_root_sum_into, self.n, [psi, w, self._sums, 1], dev, threads=1)
+            launch(KP.well_root_terms, self.n, [psi, w, self._terms], dev)
+            self._sum(self._terms, self._sums, 1)
 
     def _remove_mean(self, du: wp.array) -> None:
         """du -= (sum w du) / (sum w): the discrete mass sum V psi then changes only by round-off."""
