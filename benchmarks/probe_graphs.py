@@ -31,7 +31,7 @@ from common import machine, timed, write_json  # noqa: E402
 from pntwrks_warp import runtime  # noqa: E402
 from pntwrks_warp.neighbors import NeighborList  # noqa: E402
 from pntwrks_warp.particles import Domain, ParticleSet  # noqa: E402
-from pntwrks_warp.scan import FixedScan  # noqa: E402
+from pntwrks_warp.scan import FixedReduce, FixedScan  # noqa: E402
 
 
 @wp.kernel
@@ -57,6 +57,14 @@ def cases(device, n):
     ps.reserve_scratch()
     fs = FixedScan(n, dev)
     bump = wp.zeros(1, dtype=wp.int32, device=dev)
+    # radix sort of (key, value) pairs: what a cell list of our own would need inside the body
+    keys_np = np.random.default_rng(3).integers(0, 1 << 20, n).astype(np.int32)
+    keys0 = wp.array(keys_np, device=dev)
+    keys, vals = wp.zeros(2 * n, dtype=wp.int32, device=dev), wp.zeros(2 * n, dtype=wp.int32, device=dev)
+
+    disp = wp.array(np.random.default_rng(4).random(n).astype(np.float32), device=dev)
+    dmax = wp.zeros(1, dtype=wp.float32, device=dev)
+    red = FixedReduce(n, wp.float32, "max", dev)
 
     def body_kernel():
         wp.launch(_bump, dim=1, inputs=[bump], device=dev)
@@ -72,6 +80,13 @@ def cases(device, n):
             lambda c: wp.capture_if(c, on_true=lambda: fs(counts, out)), lambda: np.array_equal(out.numpy(), ref)),
         "in-place reorder (gather kernels) in a conditional body": (
             lambda c: wp.capture_if(c, on_true=lambda: ps.reorder(order, in_place=True)), None),
+        "FixedReduce in a conditional body": (
+            lambda c: wp.capture_if(c, on_true=lambda: red(disp, dmax)),
+            lambda: float(dmax.numpy()[0]) == float(disp.numpy().max())),
+        "radix_sort_pairs in a conditional body": (
+            lambda c: (wp.copy(keys, keys0, count=n),
+                       wp.capture_if(c, on_true=lambda: wp.utils.radix_sort_pairs(keys, vals, n))),
+            lambda: np.array_equal(keys.numpy()[:n], np.sort(keys_np))),
         "HashGrid.build beside a conditional body": (
             lambda c: (grid.build(ps.x, 1.0 / 64), wp.capture_if(c, on_true=body_kernel)), None),
         "HashGrid.build in a conditional body": (
