@@ -59,13 +59,21 @@ def bench_ours(pts, r, device, dtype, repeat):
         nl.method = m
         by_method[m] = timed(nl.build, repeat=repeat, sync=sync)
     nl.method = default
+    # the same build over the cell list (CellGrid: the hash grid's cells in fixed buffers,
+    # 9 contiguous ranges per 3D query instead of 27 cells), then its grid build alone
+    nl.grid = "cells"
+    cells = timed(nl.build, repeat=repeat, sync=sync)
+    cells_grid = timed(nl._build_grid, repeat=repeat, sync=sync)
+    nl.grid = "hash"
+    nl.build()
     out = wp.empty(ps.n, dtype=ps.dtype, device=device)
     f = wp.array(ps.x.numpy()[:, 0], dtype=ps.dtype, device=device)
     args = [nl.offsets, nl.indices, ps.x, nl._period_wp, scalar(ps.dtype, r), dim, f, out]
     query = timed(lambda: launch(shepard_average, ps.n, args, device), repeat=repeat, sync=sync)
     s = ps.to_original(out)
     return {"build": build, "method": default, "build_one_pass": by_method["one_pass"],
-            "build_two_pass": by_method["two_pass"], "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
+            "build_two_pass": by_method["two_pass"], "build_cells": cells, "grid_build_cells_s": cells_grid["median_s"],
+            "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
             "mean_neighbors": nl.nnz / ps.n, "pairs_per_s": nl.nnz / build["median_s"],
             "pairs_per_s_one_pass": nl.nnz / by_method["one_pass"]["median_s"],
             "pairs_per_s_two_pass": nl.nnz / by_method["two_pass"]["median_s"]}, s
@@ -153,7 +161,8 @@ def main():
             rows.append(row)
             msg = f"{dim}D N={n:>8d}: build ({ours['method']}) {ours['build']['median_s']*1e3:9.2f} ms " \
                   f"({ours['pairs_per_s']:.3g} pairs/s), one-pass {ours['build_one_pass']['median_s']*1e3:.2f} ms, " \
-                  f"two-pass {ours['build_two_pass']['median_s']*1e3:.2f} ms, kernel sum " \
+                  f"two-pass {ours['build_two_pass']['median_s']*1e3:.2f} ms, cells {ours['build_cells']['median_s']*1e3:.2f} ms "\
+                  f"(grid {ours['grid_build_cells_s']*1e3:.2f}), kernel sum " \
                   f"{ours['kernel_sum']['median_s']*1e3:8.2f} ms; stages " + \
                   ", ".join(f"{k} {v * 1e3:.2f}" for k, v in ours["stages_s"].items())
             if "ckdtree" in row:

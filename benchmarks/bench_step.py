@@ -327,11 +327,14 @@ def sync_free(adv, dt, steps, sync, check_every=10):
     """Mean ms/step of ``steps`` sync-free steps (checks every ``check_every`` included), directly
     and (CUDA) replayed from a captured graph; rebuild counts from the checks."""
     out = {}
-    for mode in ("deferred", "graph"):
-        if mode == "graph" and not adv.particles.device.is_cuda:
+    for mode in ("deferred", "graph", "graph_cells"):
+        if mode != "deferred" and not adv.particles.device.is_cuda:
             continue
         try:
-            graph = adv.capture(dt) if mode == "graph" else None
+            if mode == "graph_cells":  # the cell list: its build goes inside the conditional body
+                adv.neighbors.grid = "cells"
+                adv.neighbors.build()
+            graph = adv.capture(dt) if mode != "deferred" else None
             adv.check()  # rebuilds so far (a capture may take a step first)
             rebuilds0 = adv.rebuilds
             with counting() as c:
@@ -358,6 +361,7 @@ def sync_free(adv, dt, steps, sync, check_every=10):
         except Exception as e:  # record and go on: the rest of the suite must still run
             out[mode] = {"error": f"{type(e).__name__}: {e}"}
             print(f"  sync-free {mode} failed: {out[mode]['error']}", flush=True)
+    adv.neighbors.grid = "hash"
     return {"sync_free": out}
 
 

@@ -101,6 +101,8 @@ for sub, label in ((".", ""), ("pool0", " with PNTWRKS_MEMPOOL_RELEASE=0")):
         print(f"{row['dim']}D N={row['n']:.1e}: build ({o.get('method', 'one_pass')}) {o['build']['median_s'] * 1e3:.3f} ms, "
               f"{o['pairs_per_s']:.2e} pairs/s"
               + (f"; one-pass {o['build_one_pass']['median_s'] * 1e3:.3f}" if "build_one_pass" in o else "")
+              + (f"; cells {o['build_cells']['median_s'] * 1e3:.3f} (grid {o['grid_build_cells_s'] * 1e3:.3f})"
+                 if "build_cells" in o else "")
               + (f"; two-pass {o['build_two_pass']['median_s'] * 1e3:.3f} ms; stages " +
                  ", ".join(f"{k} {v * 1e3:.3f}" for k, v in o["stages_s"].items()) if "stages_s" in o else ""))
 if (r := load("stencil")):

@@ -94,13 +94,13 @@ def cases(device, n):
     }
 
 
-def sync_free_case(device, n, method, reorder):
+def sync_free_case(device, n, method, reorder, grid="hash"):
     """The whole recorded ``update(sync=False)`` replayed, against host-synchronised updates."""
     results = []
     for mode in ("sync", "graph"):
         ps = _particles(n, device, seed=3)
         r = 2.4 * n ** (-1.0 / 3.0)
-        nl = NeighborList(ps, r, skin=0.3 * r, method=method, reorder=reorder)
+        nl = NeighborList(ps, r, skin=0.3 * r, method=method, reorder=reorder, grid=grid)
         nl.update(sync=False)
         graph = None
         if mode == "graph":
@@ -150,6 +150,11 @@ def main(argv=None):
                 continue  # a CPU capture replays the reorder from capture-time positions (NOTES.md)
             record(f"recorded sync-free update, {method}, reorder={reorder}",
                    lambda m=method, r=reorder: sync_free_case(dev, args.n, m, r))
+    # the cell list builds inside the conditional body (the hash grid cannot)
+    for reorder in (False, True):
+        if not (dev.is_cpu and reorder):
+            record(f"recorded sync-free update, cell list, two_pass, reorder={reorder}",
+                   lambda r=reorder: sync_free_case(dev, args.n, "two_pass", r, grid="cells"))
     # what the allocation-free scan costs against CUB's, at the sizes of the list builds
     scans = []
     for m in (args.n, 1_000_000, 16_000_000):

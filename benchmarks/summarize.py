@@ -218,7 +218,7 @@ def _sync_free(r, mode) -> str:
         return DASH
     if "error" in v:
         return "failed: " + v["error"][:60]
-    note = "" if mode != "graph" or v.get("captured") else ", not captured"
+    note = "" if mode == "deferred" or v.get("captured") else ", not captured"
     return f"{_ms(v.get('step_ms_mean'))} ({v.get('rebuilds', DASH)}{note})"
 
 
@@ -263,15 +263,16 @@ def step_tables(rec: dict, path: Path) -> str:
             f"{rec.get('dtype', '')}; host reads / launches per step; `{_rel(path)}`):",
             "",
             "| dim | N | step (mean) | advection | skin check | rebuild | rebuilds / steps | plain step | "
-            "rebuild step | sync-free step (mean, rebuilds) | CUDA graph step (mean, rebuilds) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "rebuild step | sync-free step (mean, rebuilds) | CUDA graph step (mean, rebuilds) | "
+            "CUDA graph step, cell list |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in moving:
             lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("step_ms_mean")),
                                _ms(r.get("advection_ms")), _ms(r.get("skin_check_ms")), _ms(r.get("rebuild_ms")),
                                f"{r.get('rebuilds', DASH)} / {r.get('steps', DASH)}",
                                _counts(r.get("counts_no_rebuild_step")), _counts(r.get("counts_rebuild_step")),
-                               _sync_free(r, "deferred"), _sync_free(r, "graph")]))
+                               _sync_free(r, "deferred"), _sync_free(r, "graph"), _sync_free(r, "graph_cells")]))
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 

@@ -42,6 +42,7 @@ from .errors import (
     NonFiniteError,
     TooFewNeighborsError,
 )
+from .kernels import cells as KC
 from .kernels import neighbors as K
 from .kernels.flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
 from .particles import ParticleSet
@@ -74,6 +75,37 @@ def _resolve_method(method: str, device) -> str:
     return method
 
 
+class CellGrid:
+    """Points sorted by the cells of the hash grid, with every buffer made once for ``n`` points
+    (``kernels.cells``): the grid of ``NeighborList(grid="cells")``, which a recorded sync-free
+    rebuild can build inside its conditional graph body (``wp.HashGrid.build`` cannot go there).
+
+    Attributes: ``ids`` (point of each sorted slot; the first ``n`` entries), ``first`` (lower
+    bound of each cell in the sorted keys, ``ncells + 1``), ``dims``, ``inv_w``.
+    """
+
+    def __init__(self, n: int, dims: tuple, w: float, dtype, device):
+        self.n, self.dims, self.w, self.device = int(n), wp.vec3i(*dims), float(w), device
+        self.ncells = int(np.prod(dims))
+        self.inv_w = scalar(dtype, 1.0 / w)
+        # radix_sort_pairs needs room for twice the keys
+        self.keys = wp.empty(2 * max(self.n, 1), dtype=wp.int32, device=device)
+        self.ids = wp.empty(2 * max(self.n, 1), dtype=wp.int32, device=device)
+        self.first = wp.zeros(self.ncells + 1, dtype=wp.int32, device=device)
+
+    def build(self, q: wp.array) -> None:
+        """Sort the points of grid coordinates ``q`` by cell (stable) and find each cell's range."""
+        n, dev = self.n, self.device
+        launch(KC.cell_keys, n, [q, self.inv_w, self.dims, self.keys, self.ids], dev)
+        if n > 1:
+            wp.utils.radix_sort_pairs(self.keys, self.ids, n)
+        launch(KC.cell_bounds, n + 1, [self.keys, n, self.ncells, self.first], dev)
+
+    def source(self) -> list:
+        """The grid arguments of ``query_fill_cells``."""
+        return [self.first, self.ids, self.dims, self.inv_w]
+
+
 class NeighborList:
     """CSR neighbour lists of a :class:`ParticleSet` within a support radius.
 
@@ -93,6 +125,9 @@ class NeighborList:
         capacity_margin: sync-free updates keep a total capacity of this many times the pairs of
             the last host build, and (``one_pass``) row slots this many times its largest row (>= 1).
         method: ``one_pass``, ``two_pass`` or ``auto`` (see the module notes).
+        grid: ``hash`` (``wp.HashGrid``) or ``cells`` (:class:`CellGrid`: the same cells and
+            lists from Warp's radix sort into fixed buffers; a recorded sync-free rebuild builds
+            it inside its conditional body instead of at every step).
 
     Attributes:
         offsets: ``wp.array(int32, N + 1)``; indices: ``wp.array(int32, nnz)``;
@@ -111,6 +146,7 @@ class NeighborList:
         build: bool = True,
         capacity_margin: float = 1.5,
         method: str = "auto",
+        grid: str = "hash",
     ):
         if not (isinstance(particles, ParticleSet)):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
@@ -132,6 +168,10 @@ class NeighborList:
         self.device = particles.device
         self.dtype = particles.dtype
         self.method = _resolve_method(method, self.device)
+        if grid not in ("hash", "cells"):
+            raise InvalidInputError(f"neighbour grid must be 'hash' or 'cells', got {grid!r}")
+        self.grid = grid
+        self._cells = None
         self.n_builds = 0
         self._cap = 0
         self._padded = None
@@ -191,8 +231,8 @@ class NeighborList:
         self._period_wp = v3(*period)
         self._scale_wp = v3(*scale)
         dims = tuple(int(d) for d in dims)
-        if self._grid is None or self._grid_dims != dims:
-            self._grid = wp.HashGrid(*dims, device=self.device, dtype=self.dtype)
+        if self._grid_dims != dims:  # the cell list is sized from _grid_dims when built
+            self._grid = wp.HashGrid(*dims, device=self.device, dtype=self.dtype) if self.grid == "hash" else None
             self._grid_dims = dims
 
     def _build_grid(self):
@@ -201,7 +241,22 @@ class NeighborList:
         x = self.particles.x
         if self._q is None or self._q.shape != x.shape:
             self._q = wp.empty_like(x)
-        self._grid.build(self._grid_coords(x, self._q), self._w)
+        q = self._grid_coords(x, self._q)
+        if self.grid == "hash":
+            self._grid.build(q, self._w)
+            return
+        c = self._cells
+        if c is None or (c.n, tuple(c.dims), c.w) != (x.shape[0], self._grid_dims, self._w):
+            self._cells = CellGrid(x.shape[0], self._grid_dims, self._w, self.dtype, self.device)
+        self._cells.build(q)
+
+    def _cell_order(self, order: wp.array, rank: wp.array) -> None:
+        """``order`` = the points in cell order of the current grid, ``rank`` its inverse."""
+        n = self.particles.n
+        if self.grid == "hash":
+            launch(K.cell_order_and_rank, n, [self._grid.id, order, rank], self.device)
+        else:
+            launch(KC.order_and_rank, n, [self._cells.ids, order, rank], self.device)
 
     def _grid_coords(self, x: wp.array, q: wp.array | None = None) -> wp.array:
         q = wp.empty_like(x) if q is None else q
@@ -225,7 +280,7 @@ class NeighborList:
             # one grid: the lists are written in hash-cell numbering (query_fill's renumber) from
             # the grid of the unsorted points, then the points are sorted to match
             order, rank = (wp.empty(n, dtype=wp.int32, device=self.device) for _ in range(2))
-            launch(K.cell_order_and_rank, n, [self._grid.id, order, rank], self.device)
+            self._cell_order(order, rank)
         self.offsets, self.indices, self.counts = self._query(p.x, self._q, self.list_radius, self_query=True,
                                                               renumber=None if order is None else rank)
         if order is not None:
@@ -261,7 +316,7 @@ class NeighborList:
                 if getattr(self, buf, None) is None or getattr(self, buf).shape[0] < m * cap:
                     setattr(self, buf, wp.empty(m * cap, dtype=wp.int32, device=dev))
                 padded = getattr(self, buf)
-                launch(K.query_fill, m, [*common, 0, cap, offsets, counts, padded, self.flags], dev)
+                launch(self._fill, m, [*common, 0, cap, offsets, counts, padded, self.flags], dev)
                 if not self.flags.numpy()[0]:
                     break
                 # Overflow: the kernel counted every neighbour, so the retry cannot overflow.
@@ -284,18 +339,24 @@ class NeighborList:
         r2 = scalar(self.dtype, r * r)
         rq = scalar(self.dtype, (r if window is None else window) * (1.0 + _EPS))
         renumber = self._no_renumber if renumber is None else renumber
-        return [wp.uint64(self._grid.id), int(self_query), int(self_query and not self.include_self), xq, qq,
+        src = [wp.uint64(self._grid.id)] if self.grid == "hash" else self._cells.source()
+        return [*src, int(self_query), int(self_query and not self.include_self), xq, qq,
                 self.particles.x, r2, rq, self._period_wp, renumber]
+
+    @property
+    def _fill(self):
+        """The query kernel of this list's grid (same arguments after the grid's)."""
+        return K.query_fill if self.grid == "hash" else KC.query_fill_cells
 
     def _query_two_pass(self, common, m, counts, offsets):
         """Count pass, scan, fill pass: the ``two_pass`` method, and ``one_pass`` past the padded budget."""
         dev = self.device
         dummy = wp.empty(1, dtype=wp.int32, device=dev)
-        launch(K.query_fill, m, [*common, 0, 0, offsets, counts, dummy, self.flags], dev)
+        launch(self._fill, m, [*common, 0, 0, offsets, counts, dummy, self.flags], dev)
         wp.utils.array_scan(counts, offsets[1:], inclusive=True)
         nnz = self._total(offsets, m)
         indices = wp.empty(nnz, dtype=wp.int32, device=dev)
-        launch(K.query_fill, m, [*common, 1, 0, offsets, counts, indices, self.flags], dev)
+        launch(self._fill, m, [*common, 1, 0, offsets, counts, indices, self.flags], dev)
         if self.flags.numpy()[0]:
             raise NeighborOverflowError("neighbour rows changed between the count and fill passes")
         return offsets, indices, counts
@@ -408,10 +469,10 @@ class NeighborList:
         self._displacement_sq(d["disp"])
         wp.launch(K.skin_exceeded, dim=1, inputs=[d["disp"], scalar(self.dtype, 0.25 * self.skin**2), d["rebuild"],
                   self.flags], device=self.device)
-        if wp.get_device(self.device).is_capturing:
-            # The hash grid's build (a radix sort with its temporary storage) cannot be recorded in
-            # a conditional body: CUDA refuses to instantiate the graph (benchmarks/probe_graphs.py).
-            # So a recorded step builds the grid at every step, and the body works from it.
+        if wp.get_device(self.device).is_capturing and self.grid == "hash":
+            # The hash grid's build cannot be recorded in a conditional body: CUDA refuses to
+            # instantiate the graph (benchmarks/probe_graphs.py). So a recorded step builds the
+            # grid at every step, and the body works from it (grid="cells" builds in the body).
             self._build_grid()
             wp.capture_if(d["rebuild"], on_true=self._rebuild_from_grid)
         else:  # outside a graph capture_if reads the flag on the host: the grid only when needed
@@ -427,11 +488,11 @@ class NeighborList:
         n, cap, capacity = p.n, d["cap"], d["capacity"]
         renumber = None
         if self.reorder and n > 1:
-            launch(K.cell_order_and_rank, n, [self._grid.id, d["order"], d["rank"]], dev)
+            self._cell_order(d["order"], d["rank"])
             renumber = d["rank"]
         common = self._query_args(p.x, self._q, self.list_radius, True, renumber=renumber)
         out = self._padded if cap else self.indices  # one_pass: padded rows; two_pass: a count pass
-        launch(K.query_fill, n, [*common, 0, cap, self.offsets, self.counts, out, self.flags], dev)
+        launch(self._fill, n, [*common, 0, cap, self.offsets, self.counts, out, self.flags], dev)
         if cap:
             launch(K.clip_counts, n, [cap, self.counts], dev)
         d["scan"](self.counts, self.offsets[1:])
@@ -440,7 +501,7 @@ class NeighborList:
         if cap:
             launch(K.compact_rows_capped, n, [cap, self._padded, self.offsets, capacity, self.indices], dev)
         else:  # the fill pass writes each row up to its (clamped) offsets
-            launch(K.query_fill, n, [*common, 1, 0, self.offsets, self.counts, self.indices, self.flags], dev)
+            launch(self._fill, n, [*common, 1, 0, self.offsets, self.counts, self.indices, self.flags], dev)
         if renumber is not None:
             p.reorder(d["order"], in_place=True)
         wp.copy(self._x_build, p.x)
