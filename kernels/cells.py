@@ -14,8 +14,9 @@ from typing import Any
 
 import warp as wp
 
-from .common import min_image, overload_float
+from .common import overload_float
 from .flags import FLAG_NEIGHBOR_OVERFLOW
+from .neighbors import row_slot, take_candidate
 
 
 @wp.func
@@ -111,17 +112,9 @@ def query_fill_cells(
     i = t
     if grid_order != 0:
         i = ids[t]
-    renumbered = renumber.shape[0] > 0
-    row = i
-    if renumbered:
-        row = renumber[i]
+    row, base, limit = row_slot(i, renumber, csr_mode, cap, offsets)
     xi = xq[i]
     p = qq[i]
-    base = row * cap
-    limit = cap
-    if csr_mode != 0:
-        base = offsets[row]
-        limit = offsets[row + 1] - base
     x0 = cell_coord((p[0] - query_radius) * inv_w)
     y0 = cell_coord((p[1] - query_radius) * inv_w)
     z0 = cell_coord((p[2] - query_radius) * inv_w)
@@ -146,16 +139,8 @@ def query_fill_cells(
                     b = cx + run - nx
                 if b > a:
                     for k in range(first[row0 + a], first[row0 + b]):
-                        j = ids[k]
-                        if exclude_self == 0 or j != i:
-                            d = min_image(x[j] - xi, period)
-                            if wp.dot(d, d) <= radius_sq:
-                                if n < limit:
-                                    if renumbered:
-                                        out[base + n] = renumber[j]
-                                    else:
-                                        out[base + n] = j
-                                n += 1
+                        n = take_candidate(ids[k], i, exclude_self, xi, x, period, radius_sq, renumber, out, base,
+                                           limit, n)
     counts[row] = n
     if n > limit and (cap > 0 or csr_mode != 0):  # cap = 0 in padded mode: a count pass
         wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)

@@ -37,6 +37,40 @@ overload_float(
 )
 
 
+@wp.func
+def row_slot(i: int, renumber: wp.array(dtype=int), csr_mode: int, cap: int, offsets: wp.array(dtype=int)):
+    """Row of query ``i`` (``renumber[i]`` when renumbering), where its entries start and how
+    many fit: padded rows of ``cap`` (``csr_mode == 0``) or the CSR row."""
+    row = i
+    if renumber.shape[0] > 0:
+        row = renumber[i]
+    base = row * cap
+    limit = cap
+    if csr_mode != 0:
+        base = offsets[row]
+        limit = offsets[row + 1] - base
+    return row, base, limit
+
+
+@wp.func
+def take_candidate(j: int, i: int, exclude_self: int, xi: Any, x: wp.array(dtype=Any), period: Any,
+                   radius_sq: Any, renumber: wp.array(dtype=int), out: wp.array(dtype=int), base: int,
+                   limit: int, n: int):
+    """Candidate ``j`` of query ``i``: stored (as ``renumber[j]`` when renumbering) if within the
+    radius while the row has room; returns the row's new count (which goes on past ``limit``)."""
+    m = n
+    if exclude_self == 0 or j != i:
+        d = min_image(x[j] - xi, period)
+        if wp.dot(d, d) <= radius_sq:
+            if m < limit:
+                if renumber.shape[0] > 0:
+                    out[base + m] = renumber[j]
+                else:
+                    out[base + m] = j
+            m += 1
+    return m
+
+
 @wp.kernel
 def query_fill(
     start: int,
@@ -71,27 +105,11 @@ def query_fill(
     i = t
     if grid_order != 0:
         i = wp.hash_grid_point_id(grid, t)
-    renumbered = renumber.shape[0] > 0
-    row = i
-    if renumbered:
-        row = renumber[i]
+    row, base, limit = row_slot(i, renumber, csr_mode, cap, offsets)
     xi = xq[i]
-    base = row * cap
-    limit = cap
-    if csr_mode != 0:
-        base = offsets[row]
-        limit = offsets[row + 1] - base
     n = int(0)
     for j in wp.hash_grid_query(grid, qq[i], query_radius):
-        if exclude_self == 0 or j != i:
-            d = min_image(x[j] - xi, period)
-            if wp.dot(d, d) <= radius_sq:
-                if n < limit:
-                    if renumbered:
-                        out[base + n] = renumber[j]
-                    else:
-                        out[base + n] = j
-                n += 1
+        n = take_candidate(j, i, exclude_self, xi, x, period, radius_sq, renumber, out, base, limit, n)
     counts[row] = n
     if n > limit and (cap > 0 or csr_mode != 0):  # cap = 0 in padded mode: a count pass
         wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)

@@ -7,6 +7,7 @@ import pytest
 import warp as wp
 
 import pntwrks_warp.kernels.advect as A
+import pntwrks_warp.kernels.cells as CELLS
 import pntwrks_warp.kernels.expr as EXPR
 import pntwrks_warp.kernels.fields as F
 import pntwrks_warp.kernels.levelset as LS
@@ -27,7 +28,7 @@ def _compile(module):
         return wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
 
 
-@pytest.mark.parametrize("module", [N, A, S, SPH, ST, RBF, IMP, INT, EXPR, SCAN, TR, LS, PF, F], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
+@pytest.mark.parametrize("module", [N, A, S, SPH, ST, RBF, IMP, INT, EXPR, SCAN, TR, LS, PF, F, CELLS], ids=lambda m: m.__name__.rsplit(".", 1)[-1])
 def test_module_compiles_for_cuda(module):
     assert _compile(module)
 
