@@ -7,8 +7,9 @@ launch as a few contiguous ranges from a thread pool on the CPU (one launch on C
 
 from __future__ import annotations
 
+import ast
 import os
-import re
+import textwrap
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -130,17 +131,23 @@ def _uses_atomics(kernel) -> bool:
     """True for kernels whose atomics two concurrent CPU launches could get wrong: Warp's CPU
     atomics are plain read-modify-writes (one launch runs on one thread), so launches over halves
     of the range would lose updates of a sum, a max or a min. An ``atomic_or`` of one constant
-    (a flag bit, the same in every thread) is safe: a lost update writes the same bit."""
+    (a flag bit, the same in every thread) is safe: a lost update writes the same bit. Read from
+    the kernel's syntax tree (docstrings and comments that name atomics do not count)."""
     key = id(kernel)
     if key not in _serial:
         source = getattr(getattr(kernel, "adj", None), "source", None)
-        if source is None:
+        try:
+            tree = ast.parse(textwrap.dedent(source)) if source is not None else None
+        except SyntaxError:
+            tree = None
+        if tree is None:
             _serial[key] = True
         else:
-            calls = re.findall(r"wp\.atomic_(\w+)\(([^()]*)\)", source)
-            bits = {args.rsplit(",", 1)[-1].strip() for op, args in calls if op == "or"}
-            _serial[key] = "atomic_" in source and (any(op != "or" for op, _ in calls) or len(bits) > 1
-                                                    or len(calls) < source.count("atomic_"))
+            refs = [n for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr.startswith("atomic_")]
+            calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and n.func in refs]
+            bits = {ast.dump(c.args[-1]) for c in calls if c.func.attr == "atomic_or" and c.args}
+            _serial[key] = bool(refs) and (any(c.func.attr != "atomic_or" for c in calls) or len(bits) > 1
+                                           or len(calls) < len(refs))
     return _serial[key]
 
 

@@ -26,7 +26,15 @@ def _one_bit(start: int, x: wp.array(dtype=float), flags: wp.array(dtype=int)):
         wp.atomic_or(flags, 0, 4)
 
 
+@wp.kernel
+def _mentions_atomics(start: int, x: wp.array(dtype=float)):
+    """Names wp.atomic_max(x, 0, v) and atomic_add in its docstring only."""
+    i = wp.tid() + start
+    x[i] = 2.0 * x[i]  # not wp.atomic_add(x, i, x[i])
+
+
 def test_flag_bits_split_reductions_do_not():
+    assert not runtime._uses_atomics(_mentions_atomics)  # words in a docstring or comment are not calls
     assert not runtime._uses_atomics(KN.query_fill)  # one overflow bit: split
     assert not runtime._uses_atomics(_one_bit)
     assert not runtime._uses_atomics(KF.axpy)
