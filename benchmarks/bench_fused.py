@@ -133,7 +133,7 @@ def main():
     init()
     cuda = wp.get_device(args.device).is_cuda
     n = args.n or (1e6 if cuda else 4e4)
-    repeat, steps = args.repeat or (10 if cuda else 3), args.steps or (20 if cuda else 4)
+    repeat, steps = args.repeat or (5 if cuda else 3), args.steps or (10 if cuda else 4)
     dev = args.device.replace(":", "")
     record = {"benchmark": "fused", "machine": machine(args.device), "cpu_threads": cpu_threads(),
               "dtype": args.dtype, "rows": []}
