@@ -43,8 +43,10 @@ step() {  # step NAME TIMEOUT CMD...: full output in $OUT/NAME.log; STEPS="a b" 
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in wp.get_devices()])" >> "$OUT/gpu.txt" 2>&1
 
-# No -x: one failing test must not hide the results behind it.
-step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}
+# No -x: one failing test must not hide the results behind it. PYTEST_LAST=1 runs the tests after
+# the benchmarks (a visit cut short then keeps the figures).
+run_pytest() { step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}; }
+[[ -z "${PYTEST_LAST:-}" ]] && run_pytest
 step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$OUT"
 step bench_fused 120 python3 benchmarks/bench_fused.py --device cuda:0 --out "$OUT"
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
@@ -56,6 +58,7 @@ step bench_neighbors_pool0 80 env PNTWRKS_MEMPOOL_RELEASE=0 python3 benchmarks/b
 step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
 step bench_step 110 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
 step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$OUT"
+[[ -n "${PYTEST_LAST:-}" ]] && run_pytest
 
 {
     echo "== GPU"; cat "$OUT/gpu.txt"
