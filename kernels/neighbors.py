@@ -198,15 +198,9 @@ overload_float(
 
 
 @wp.kernel
-def cell_order(start: int, grid: wp.uint64, perm: wp.array(dtype=int)):
-    """``perm[k]`` = index of the k-th point in hash-cell order."""
-    k = wp.tid() + start
-    perm[k] = wp.hash_grid_point_id(grid, k)
-
-
-@wp.kernel
 def cell_order_and_rank(start: int, grid: wp.uint64, perm: wp.array(dtype=int), rank: wp.array(dtype=int)):
-    """:func:`cell_order` and its inverse: ``rank[i]`` = position of point ``i`` in hash-cell order."""
+    """``perm[k]`` = index of the k-th point in hash-cell order, ``rank`` its inverse (``rank[i]`` =
+    position of point ``i``)."""
     k = wp.tid() + start
     i = wp.hash_grid_point_id(grid, k)
     perm[k] = i

@@ -231,9 +231,8 @@ class NeighborList:
         self._period_wp = v3(*period)
         self._scale_wp = v3(*scale)
         dims = tuple(int(d) for d in dims)
-        if self._grid_dims != dims:  # the cell list is sized from _grid_dims when built
-            self._grid = wp.HashGrid(*dims, device=self.device, dtype=self.dtype) if self.grid == "hash" else None
-            self._grid_dims = dims
+        if self._grid_dims != dims:  # the grid (hash or cells) is made for these dims at its next build
+            self._grid, self._grid_dims = None, dims
 
     def _build_grid(self):
         """Grid of the current positions; the grid coordinates ``_q`` keep their array (sync-free
@@ -243,6 +242,8 @@ class NeighborList:
             self._q = wp.empty_like(x)
         q = self._grid_coords(x, self._q)
         if self.grid == "hash":
+            if self._grid is None:
+                self._grid = wp.HashGrid(*self._grid_dims, device=self.device, dtype=self.dtype)
             self._grid.build(q, self._w)
             return
         c = self._cells

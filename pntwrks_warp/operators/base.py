@@ -81,7 +81,8 @@ class Operator:
         self.columns = {c: k for k, c in enumerate(self.components)}
         self.W = self.Ws = None
         self._W64 = self._Ws64 = None
-        self._sell, self._sell_for, self._sell_vals, self._no_slices = None, None, {}, None
+        self._sell, self._sell_for, self._sell_vals = None, None, {}
+        self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
         self._built_for = None
         self.n_builds = 0
         if build:
@@ -247,8 +248,6 @@ class Operator:
         nl = self.neighbors
         vals = self._sell_values("all")
         if vals is None:
-            if self._no_slices is None or self._no_slices.device != nl.offsets.device:
-                self._no_slices = wp.empty(0, dtype=wp.int32, device=nl.offsets.device)
             return [nl.offsets, self._no_slices, nl.indices, self.W]
         return [nl.offsets, self._sell.slice_ptr, self._sell.cols, vals]
 
