@@ -1,5 +1,6 @@
 """Neighbour-build variants on the same points (1e6, 3D, r = 2.4 h): one padded pass vs count +
-fill passes, reorder by cell on/off, CPU threads 1 vs all. Records what the design choices in
+fill passes, reorder by cell on/off, CPU threads 1 vs all, the hash grid vs the cell list with
+cells of r, r/2, r/3. Records what the design choices in
 ``pntwrks_warp/neighbors.py`` rest on.
 
     python benchmarks/bench_neighbor_variants.py [--device cpu] [--n 1e6] [--dim 3]
@@ -37,14 +38,16 @@ def main():
     r = 2.4 * n ** (-1.0 / dim)
     sync = lambda: wp.synchronize_device(args.device)  # noqa: E731
     rows = []
+    one, two = {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, {"PNTWRKS_NEIGHBOR_METHOD": "two_pass"}
     variants = [
-        ("padded one pass, reorder", {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, True, None),
-        ("padded one pass, no reorder", {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, False, None),
-        ("count + fill passes, reorder", {"PNTWRKS_NEIGHBOR_METHOD": "two_pass"}, True, None),
-        ("count + fill passes, no reorder", {"PNTWRKS_NEIGHBOR_METHOD": "two_pass"}, False, None),
-        ("padded one pass, reorder, 1 CPU thread", {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, True, 1),
-    ]
-    for name, env, reorder, threads in variants:
+        ("padded one pass, reorder", one, {"reorder": True}, None),
+        ("padded one pass, no reorder", one, {"reorder": False}, None),
+        ("count + fill passes, reorder", two, {"reorder": True}, None),
+        ("count + fill passes, no reorder", two, {"reorder": False}, None),
+        ("padded one pass, reorder, 1 CPU thread", one, {"reorder": True}, 1),
+    ] + [(f"count + fill passes, no reorder, cell list r/{k}", two, {"reorder": False, "grid": "cells", "cell_split": k},
+          None) for k in (1, 2, 3)]
+    for name, env, kw, threads in variants:
         if threads is not None and args.device != "cpu":
             continue
         saved = {k: os.environ.get(k) for k in list(env) + ["PNTWRKS_CPU_THREADS"]}
@@ -54,7 +57,7 @@ def main():
         try:
             ps = ParticleSet.from_numpy(pts, domain=Domain((0.0,) * dim, (1.0,) * dim, (False,) * dim),
                                         device=args.device)
-            nl = NeighborList(ps, r, reorder=reorder)
+            nl = NeighborList(ps, r, **kw)
             t = timed(nl.build, repeat=args.repeat, sync=sync)
         finally:
             for k, v in saved.items():

@@ -60,10 +60,14 @@ def bench_ours(pts, r, device, dtype, repeat):
         by_method[m] = timed(nl.build, repeat=repeat, sync=sync)
     nl.method = default
     # the same build over the cell list (CellGrid: the hash grid's cells in fixed buffers,
-    # 9 contiguous ranges per 3D query instead of 27 cells), then its grid build alone
+    # 9 contiguous ranges per 3D query instead of 27 cells), then its grid build alone; and with
+    # cells of half the radius (cell_split=2: 25 ranges covering 0.58x the volume in 3D)
     nl.grid = "cells"
     cells = timed(nl.build, repeat=repeat, sync=sync)
     cells_grid = timed(nl._build_grid, repeat=repeat, sync=sync)
+    nl.cell_split = 2
+    cells2 = timed(nl.build, repeat=repeat, sync=sync)
+    nl.cell_split = 1
     nl.grid = "hash"
     nl.build()
     out = wp.empty(ps.n, dtype=ps.dtype, device=device)
@@ -73,6 +77,7 @@ def bench_ours(pts, r, device, dtype, repeat):
     s = ps.to_original(out)
     return {"build": build, "method": default, "build_one_pass": by_method["one_pass"],
             "build_two_pass": by_method["two_pass"], "build_cells": cells, "grid_build_cells_s": cells_grid["median_s"],
+            "build_cells_split2": cells2,
             "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
             "mean_neighbors": nl.nnz / ps.n, "pairs_per_s": nl.nnz / build["median_s"],
             "pairs_per_s_one_pass": nl.nnz / by_method["one_pass"]["median_s"],
@@ -162,7 +167,7 @@ def main():
             msg = f"{dim}D N={n:>8d}: build ({ours['method']}) {ours['build']['median_s']*1e3:9.2f} ms " \
                   f"({ours['pairs_per_s']:.3g} pairs/s), one-pass {ours['build_one_pass']['median_s']*1e3:.2f} ms, " \
                   f"two-pass {ours['build_two_pass']['median_s']*1e3:.2f} ms, cells {ours['build_cells']['median_s']*1e3:.2f} ms "\
-                  f"(grid {ours['grid_build_cells_s']*1e3:.2f}), kernel sum " \
+                  f"(grid {ours['grid_build_cells_s']*1e3:.2f}; split 2 {ours['build_cells_split2']['median_s']*1e3:.2f}), kernel sum " \
                   f"{ours['kernel_sum']['median_s']*1e3:8.2f} ms; stages " + \
                   ", ".join(f"{k} {v * 1e3:.2f}" for k, v in ours["stages_s"].items())
             if "ckdtree" in row:

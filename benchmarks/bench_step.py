@@ -327,12 +327,13 @@ def sync_free(adv, dt, steps, sync, check_every=10):
     """Mean ms/step of ``steps`` sync-free steps (checks every ``check_every`` included), directly
     and (CUDA) replayed from a captured graph; rebuild counts from the checks."""
     out = {}
-    for mode in ("deferred", "graph", "graph_cells"):
+    for mode in ("deferred", "graph", "graph_cells", "graph_cells2"):
         if mode != "deferred" and not adv.particles.device.is_cuda:
             continue
         try:
-            if mode == "graph_cells":  # the cell list: its build goes inside the conditional body
+            if mode.startswith("graph_cells"):  # the cell list: its build goes inside the conditional body
                 adv.neighbors.grid = "cells"
+                adv.neighbors.cell_split = 2 if mode == "graph_cells2" else 1
                 adv.neighbors.build()
             graph = adv.capture(dt) if mode != "deferred" else None
             adv.check()  # rebuilds so far (a capture may take a step first)
@@ -361,7 +362,7 @@ def sync_free(adv, dt, steps, sync, check_every=10):
         except Exception as e:  # record and go on: the rest of the suite must still run
             out[mode] = {"error": f"{type(e).__name__}: {e}"}
             print(f"  sync-free {mode} failed: {out[mode]['error']}", flush=True)
-    adv.neighbors.grid = "hash"
+    adv.neighbors.grid, adv.neighbors.cell_split = "hash", 1
     return {"sync_free": out}
 
 

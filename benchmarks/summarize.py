@@ -264,15 +264,16 @@ def step_tables(rec: dict, path: Path) -> str:
             "",
             "| dim | N | step (mean) | advection | skin check | rebuild | rebuilds / steps | plain step | "
             "rebuild step | sync-free step (mean, rebuilds) | CUDA graph step (mean, rebuilds) | "
-            "CUDA graph step, cell list |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "CUDA graph step, cell list | the same, cells of r/2 |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in moving:
             lines.append(_row([str(r.get("dim", DASH)), _n(r.get("n")), _ms(r.get("step_ms_mean")),
                                _ms(r.get("advection_ms")), _ms(r.get("skin_check_ms")), _ms(r.get("rebuild_ms")),
                                f"{r.get('rebuilds', DASH)} / {r.get('steps', DASH)}",
                                _counts(r.get("counts_no_rebuild_step")), _counts(r.get("counts_rebuild_step")),
-                               _sync_free(r, "deferred"), _sync_free(r, "graph"), _sync_free(r, "graph_cells")]))
+                               _sync_free(r, "deferred"), _sync_free(r, "graph"), _sync_free(r, "graph_cells"),
+                               _sync_free(r, "graph_cells2")]))
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 

@@ -128,6 +128,10 @@ class NeighborList:
         grid: ``hash`` (``wp.HashGrid``) or ``cells`` (:class:`CellGrid`: the same cells and
             lists from Warp's radix sort into fixed buffers; a recorded sync-free rebuild builds
             it inside its conditional body instead of at every step).
+        cell_split: ``grid="cells"`` only: cells per list radius along each axis. A query walks
+            ``(2 k + 1)^(dim - 1)`` contiguous ranges covering ``(2 k + 1) / k`` radii per axis
+            instead of 3, so fewer distance tests (3D: 0.58x at k = 2) for more ranges. Rows
+            hold the same neighbours; their order within a row follows the finer cells.
 
     Attributes:
         offsets: ``wp.array(int32, N + 1)``; indices: ``wp.array(int32, nnz)``;
@@ -147,6 +151,7 @@ class NeighborList:
         capacity_margin: float = 1.5,
         method: str = "auto",
         grid: str = "hash",
+        cell_split: int = 1,
     ):
         if not (isinstance(particles, ParticleSet)):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
@@ -171,6 +176,9 @@ class NeighborList:
         if grid not in ("hash", "cells"):
             raise InvalidInputError(f"neighbour grid must be 'hash' or 'cells', got {grid!r}")
         self.grid = grid
+        if isinstance(cell_split, bool) or not isinstance(cell_split, (int, np.integer)) or not 1 <= cell_split <= 4:
+            raise InvalidInputError(f"cell_split must be an integer from 1 to 4, got {cell_split!r}")
+        self.cell_split = int(cell_split)
         self._cells = None
         self.n_builds = 0
         self._cap = 0
@@ -246,9 +254,15 @@ class NeighborList:
                 self._grid = wp.HashGrid(*self._grid_dims, device=self.device, dtype=self.dtype)
             self._grid.build(q, self._w)
             return
+        # k cells per hash-grid cell along each axis that has more than one: the same scaled
+        # coordinates, so periodic axes still hold whole cells; k = 1 past the cell budget
+        k = self.cell_split
+        dims = tuple(d * k if d > 1 else 1 for d in self._grid_dims)
+        if np.prod(dims) > _MAX_CELLS:
+            k, dims = 1, self._grid_dims
         c = self._cells
-        if c is None or (c.n, tuple(c.dims), c.w) != (x.shape[0], self._grid_dims, self._w):
-            self._cells = CellGrid(x.shape[0], self._grid_dims, self._w, self.dtype, self.device)
+        if c is None or (c.n, tuple(c.dims), c.w) != (x.shape[0], dims, self._w / k):
+            self._cells = CellGrid(x.shape[0], dims, self._w / k, self.dtype, self.device)
         self._cells.build(q)
 
     def _cell_order(self, order: wp.array, rank: wp.array) -> None:

@@ -18,7 +18,9 @@ def _pair(pts, device, periodic=None, dtype="float32", **kw):
     out = []
     for grid in ("hash", "cells"):
         ps = ParticleSet.from_numpy(pts, domain=dom, dtype=dtype, device=device)
-        out.append(NeighborList(ps, kw.pop("radius", 0.12) if grid == "hash" else out[0].radius, grid=grid, **kw))
+        split = kw.pop("cell_split", 1) if grid == "hash" else split
+        out.append(NeighborList(ps, kw.pop("radius", 0.12) if grid == "hash" else out[0].radius, grid=grid,
+                                **kw, **({"cell_split": split} if grid == "cells" else {})))
     return out
 
 
@@ -80,3 +82,30 @@ def test_unknown_grid_is_refused(device):
     ps = ParticleSet.from_numpy(np.zeros((4, 2)), device=device)
     with pytest.raises(InvalidInputError, match="grid must be"):
         NeighborList(ps, 0.1, grid="octree")
+
+
+def _row_sets(nl):
+    off, idx = nl.to_numpy(original=True)
+    return [np.sort(idx[off[i]:off[i + 1]]) for i in range(len(off) - 1)]
+
+
+@pytest.mark.parametrize("split", [2, 3])
+@pytest.mark.parametrize("kind", ["random", "clustered", "boundary"])
+def test_finer_cells_give_the_same_neighbours(kind, split, dim, device, rng):
+    """cell_split = k: the same neighbour of every row as the hash grid (order within a row may
+    differ), in open and periodic boxes (the periodic axes keep whole cells), reordered or not."""
+    pts = point_sets(kind, dim, rng)
+    for periodic in (None, (True, False, True)[:dim]):
+        for reorder in (True, False):
+            h, c = _pair(pts, device, periodic=periodic, reorder=reorder, radius=0.15, cell_split=split)
+            assert tuple(c._cells.dims)[:dim] == tuple(d * split for d in h._grid_dims[:dim])
+            for a, b in zip(_row_sets(h), _row_sets(c)):
+                np.testing.assert_array_equal(a, b)
+            assert_matches(c, pts, 0.15, period=None if periodic is None else [float(p) for p in periodic])
+
+
+def test_cell_split_is_checked(device):
+    ps = ParticleSet.from_numpy(np.zeros((4, 2)), device=device)
+    for bad in (0, 5, 1.5, True, "2"):
+        with pytest.raises(InvalidInputError, match="cell_split"):
+            NeighborList(ps, 0.1, grid="cells", cell_split=bad)
