@@ -62,20 +62,21 @@ def bench_ours(pts, r, device, dtype, repeat):
     # the same build over the cell list (CellGrid: the hash grid's cells in fixed buffers,
     # 9 contiguous ranges per 3D query instead of 27 cells), then its grid build alone; and with
     # cells of half the radius (cell_split=2: 25 ranges covering 0.58x the volume in 3D)
-    nl.grid = "cells"
+    default_grid, default_split = nl.grid, nl.cell_split
+    nl.grid, nl.cell_split = "cells", 1
     cells = timed(nl.build, repeat=repeat, sync=sync)
     cells_grid = timed(nl._build_grid, repeat=repeat, sync=sync)
     nl.cell_split = 2
     cells2 = timed(nl.build, repeat=repeat, sync=sync)
-    nl.cell_split = 1
-    nl.grid = "hash"
+    nl.grid, nl.cell_split = default_grid, default_split
     nl.build()
     out = wp.empty(ps.n, dtype=ps.dtype, device=device)
     f = wp.array(ps.x.numpy()[:, 0], dtype=ps.dtype, device=device)
     args = [nl.offsets, nl.indices, ps.x, nl._period_wp, scalar(ps.dtype, r), dim, f, out]
     query = timed(lambda: launch(shepard_average, ps.n, args, device), repeat=repeat, sync=sync)
     s = ps.to_original(out)
-    return {"build": build, "method": default, "build_one_pass": by_method["one_pass"],
+    return {"build": build, "method": default, "grid": default_grid, "cell_split": default_split,
+            "build_one_pass": by_method["one_pass"],
             "build_two_pass": by_method["two_pass"], "build_cells": cells, "grid_build_cells_s": cells_grid["median_s"],
             "build_cells_split2": cells2,
             "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
@@ -87,8 +88,6 @@ def bench_ours(pts, r, device, dtype, repeat):
 def build_stages(nl, repeat, sync):
     """Median seconds of each stage of ``NeighborList.build`` (synchronised after each, so the
     sum exceeds the build a little): where the time of a build goes."""
-    from pntwrks_warp.kernels import neighbors as KN
-
     p, dev = nl.particles, nl.device
     order, rank = (wp.empty(p.n, dtype=wp.int32, device=dev) for _ in range(2))
     nl._build_grid()
@@ -96,7 +95,7 @@ def build_stages(nl, repeat, sync):
     # as build() runs them: one grid of the (already sorted) points, its cell order and rank, the
     # query writing rows in that numbering, the gather that sorts the points by it
     parts = {"grid_build": nl._build_grid,
-             "cell_order_and_rank": lambda: launch(KN.cell_order_and_rank, p.n, [nl._grid.id, order, rank], dev),
+             "cell_order_and_rank": lambda: nl._cell_order(order, rank),
              "query_scan_compact": lambda: nl._query(p.x, nl._q, nl.list_radius, self_query=True, renumber=rank),
              "reorder": lambda: p.reorder(order),
              "clone_positions": lambda: wp.clone(p.x)}

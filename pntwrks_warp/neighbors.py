@@ -1,4 +1,5 @@
-"""Fixed-radius neighbour lists in CSR layout, built from ``wp.HashGrid``.
+"""Fixed-radius neighbour lists in CSR layout, built from ``wp.HashGrid`` or from a cell list of
+our own (``grid``; "auto" picks per device, :class:`CellGrid`).
 
 Build, two methods of the same kernels (``method``; "auto" picks per device):
 
@@ -75,6 +76,23 @@ def _resolve_method(method: str, device) -> str:
     return method
 
 
+_GRIDS = ("auto", "hash", "cells")
+
+
+def _resolve_grid(grid: str, device) -> str:
+    """``auto``: PNTWRKS_NEIGHBOR_GRID if set, else the cell list on the CPU (with cells of r/2
+    its builds took 0.79-0.96x the hash grid's here, NOTES) and ``wp.HashGrid`` on CUDA (until a
+    GPU measures the cell list)."""
+    where = ""
+    if grid == "auto":
+        grid, where = os.environ.get("PNTWRKS_NEIGHBOR_GRID", "auto"), " (from PNTWRKS_NEIGHBOR_GRID)"
+    if grid not in _GRIDS:
+        raise InvalidInputError(f"neighbour grid must be one of {', '.join(_GRIDS)}, got {grid!r}{where}")
+    if grid == "auto":
+        grid = "hash" if wp.get_device(device).is_cuda else "cells"
+    return grid
+
+
 class CellGrid:
     """Points sorted by the cells of the hash grid, with every buffer made once for ``n`` points
     (``kernels.cells``): the grid of ``NeighborList(grid="cells")``, which a recorded sync-free
@@ -111,7 +129,7 @@ class NeighborList:
 
     Row ``i`` (internal order) lists ``indices[offsets[i]:offsets[i+1]]``: every ``j != i``
     (``j == i`` too with ``include_self``) with ``|x_j - x_i| <= radius + skin`` at the last
-    build, minimum image on periodic axes. Row order within a row is the hash-cell order.
+    build, minimum image on periodic axes. Row order within a row is the grid's cell order.
 
     Args:
         particles: the set; with ``reorder=True`` each build permutes it into hash-cell order
@@ -125,9 +143,10 @@ class NeighborList:
         capacity_margin: sync-free updates keep a total capacity of this many times the pairs of
             the last host build, and (``one_pass``) row slots this many times its largest row (>= 1).
         method: ``one_pass``, ``two_pass`` or ``auto`` (see the module notes).
-        grid: ``hash`` (``wp.HashGrid``) or ``cells`` (:class:`CellGrid`: the same cells and
-            lists from Warp's radix sort into fixed buffers; a recorded sync-free rebuild builds
-            it inside its conditional body instead of at every step).
+        grid: ``hash`` (``wp.HashGrid``), ``cells`` (:class:`CellGrid`: the hash grid's cells,
+            ``cell_split`` times finer, from Warp's radix sort into fixed buffers; a recorded
+            sync-free rebuild builds it inside its conditional body instead of at every step) or
+            ``auto`` (see :func:`_resolve_grid`).
         cell_split: ``grid="cells"`` only: cells per list radius along each axis. A query walks
             ``(2 k + 1)^(dim - 1)`` contiguous ranges covering ``(2 k + 1) / k`` radii per axis
             instead of 3, so fewer distance tests (3D: 0.58x at k = 2) for more ranges. Rows
@@ -150,8 +169,8 @@ class NeighborList:
         build: bool = True,
         capacity_margin: float = 1.5,
         method: str = "auto",
-        grid: str = "hash",
-        cell_split: int = 1,
+        grid: str = "auto",
+        cell_split: int = 2,
     ):
         if not (isinstance(particles, ParticleSet)):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
@@ -173,9 +192,7 @@ class NeighborList:
         self.device = particles.device
         self.dtype = particles.dtype
         self.method = _resolve_method(method, self.device)
-        if grid not in ("hash", "cells"):
-            raise InvalidInputError(f"neighbour grid must be 'hash' or 'cells', got {grid!r}")
-        self.grid = grid
+        self.grid = _resolve_grid(grid, self.device)
         if isinstance(cell_split, bool) or not isinstance(cell_split, (int, np.integer)) or not 1 <= cell_split <= 4:
             raise InvalidInputError(f"cell_split must be an integer from 1 to 4, got {cell_split!r}")
         self.cell_split = int(cell_split)

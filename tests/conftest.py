@@ -51,3 +51,10 @@ def neighbor_method(request, monkeypatch):
     """Both list-build methods, whatever the device would pick ("auto" reads this variable)."""
     monkeypatch.setenv("PNTWRKS_NEIGHBOR_METHOD", request.param)
     return request.param
+
+
+@pytest.fixture(params=["hash", "cells"])
+def neighbor_grid(request, monkeypatch):
+    """Both grids of the lists (``wp.HashGrid``, the cell list), whatever the device would pick."""
+    monkeypatch.setenv("PNTWRKS_NEIGHBOR_GRID", request.param)
+    return request.param

@@ -15,12 +15,10 @@ from test_neighbors import assert_matches, point_sets
 def _pair(pts, device, periodic=None, dtype="float32", **kw):
     dim = pts.shape[1]
     dom = Domain((0.0,) * dim, (1.0,) * dim, periodic) if periodic is not None else None
-    out = []
+    out, split, radius = [], kw.pop("cell_split", 1), kw.pop("radius", 0.12)
     for grid in ("hash", "cells"):
         ps = ParticleSet.from_numpy(pts, domain=dom, dtype=dtype, device=device)
-        split = kw.pop("cell_split", 1) if grid == "hash" else split
-        out.append(NeighborList(ps, kw.pop("radius", 0.12) if grid == "hash" else out[0].radius, grid=grid,
-                                **kw, **({"cell_split": split} if grid == "cells" else {})))
+        out.append(NeighborList(ps, radius, grid=grid, cell_split=split, **kw))
     return out
 
 
@@ -109,3 +107,16 @@ def test_cell_split_is_checked(device):
     for bad in (0, 5, 1.5, True, "2"):
         with pytest.raises(InvalidInputError, match="cell_split"):
             NeighborList(ps, 0.1, grid="cells", cell_split=bad)
+
+
+def test_auto_grid_per_device_and_variable(device, monkeypatch):
+    ps = ParticleSet.from_numpy(np.random.default_rng(1).random((50, 2)), device=device)
+    expect = "hash" if device.startswith("cuda") else "cells"
+    nl = NeighborList(ps, 0.2)
+    assert nl.grid == expect and (nl._cells is not None) == (expect == "cells")
+    monkeypatch.setenv("PNTWRKS_NEIGHBOR_GRID", "hash")
+    assert NeighborList(ps, 0.2).grid == "hash"
+    assert NeighborList(ps, 0.2, grid="cells").grid == "cells"  # an explicit grid wins
+    monkeypatch.setenv("PNTWRKS_NEIGHBOR_GRID", "kd")
+    with pytest.raises(InvalidInputError, match="from PNTWRKS_NEIGHBOR_GRID"):
+        NeighborList(ps, 0.2)

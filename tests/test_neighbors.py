@@ -64,7 +64,7 @@ def point_sets(kind, dim, rng):
 
 
 @pytest.mark.parametrize("kind", ["random", "clustered", "duplicates", "boundary"])
-def test_matches_brute_force(kind, dim, dtype, device, rng, neighbor_method):
+def test_matches_brute_force(kind, dim, dtype, device, rng, neighbor_method, neighbor_grid):
     pts = point_sets(kind, dim, rng)
     r = 0.12 if dim == 2 else 0.2
     nl = NeighborList(make(pts, dtype, device), r)
@@ -82,7 +82,7 @@ def test_include_self_and_reorder(dim, device, rng, reorder):
     assert (ps.n_reorders > 0) == reorder
 
 
-def test_periodic(dim, dtype, device, rng, neighbor_method):
+def test_periodic(dim, dtype, device, rng, neighbor_method, neighbor_grid):
     lo, hi = (-1.0, 0.5, 2.0)[:dim], (1.5, 2.0, 3.25)[:dim]
     per = (True, False, True)[:dim]
     L = np.array(hi) - np.array(lo)

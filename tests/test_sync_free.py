@@ -44,7 +44,7 @@ def moving(mode, device, dim=2, n=1500, steps=30, periodic=False):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_sync_free_steps_match_synchronised_ones(dim, device, neighbor_method):
+def test_sync_free_steps_match_synchronised_ones(dim, device, neighbor_method, neighbor_grid):
     ref = moving("sync", device, dim)
     for mode in ("deferred", "graph"):
         ps, nl, adv, off, idx = moving(mode, device, dim)
@@ -115,7 +115,7 @@ def test_bad_capacity_margin_and_graph_dt(device):
         graph.run(1)
 
 
-def test_recorded_rebuilds_match_synchronised_ones(device, neighbor_method):
+def test_recorded_rebuilds_match_synchronised_ones(device, neighbor_method, neighbor_grid):
     """A recorded ``update(sync=False)`` (the whole rebuild in one conditional body, scanned by
     ``FixedScan``: a conditional body may not allocate) replayed over moving points gives the
     lists of host-synchronised updates; on CUDA with the particles reordered in place by the recorded
