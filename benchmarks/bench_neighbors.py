@@ -63,6 +63,8 @@ def bench_ours(pts, r, device, dtype, repeat):
     # 9 contiguous ranges per 3D query instead of 27 cells), then its grid build alone; and with
     # cells of half the radius (cell_split=2: 25 ranges covering 0.58x the volume in 3D)
     default_grid, default_split = nl.grid, nl.cell_split
+    nl.grid = "hash"
+    hashed = timed(nl.build, repeat=repeat, sync=sync)
     nl.grid, nl.cell_split = "cells", 1
     cells = timed(nl.build, repeat=repeat, sync=sync)
     cells_grid = timed(nl._build_grid, repeat=repeat, sync=sync)
@@ -78,7 +80,7 @@ def bench_ours(pts, r, device, dtype, repeat):
     return {"build": build, "method": default, "grid": default_grid, "cell_split": default_split,
             "build_one_pass": by_method["one_pass"],
             "build_two_pass": by_method["two_pass"], "build_cells": cells, "grid_build_cells_s": cells_grid["median_s"],
-            "build_cells_split2": cells2,
+            "build_cells_split2": cells2, "build_hash": hashed,
             "stages_s": stages, "kernel_sum": query, "nnz": int(nl.nnz),
             "mean_neighbors": nl.nnz / ps.n, "pairs_per_s": nl.nnz / build["median_s"],
             "pairs_per_s_one_pass": nl.nnz / by_method["one_pass"]["median_s"],
@@ -166,7 +168,8 @@ def main():
             msg = f"{dim}D N={n:>8d}: build ({ours['method']}) {ours['build']['median_s']*1e3:9.2f} ms " \
                   f"({ours['pairs_per_s']:.3g} pairs/s), one-pass {ours['build_one_pass']['median_s']*1e3:.2f} ms, " \
                   f"two-pass {ours['build_two_pass']['median_s']*1e3:.2f} ms, cells {ours['build_cells']['median_s']*1e3:.2f} ms "\
-                  f"(grid {ours['grid_build_cells_s']*1e3:.2f}; split 2 {ours['build_cells_split2']['median_s']*1e3:.2f}), kernel sum " \
+                  f"(grid {ours['grid_build_cells_s']*1e3:.2f}; split 2 {ours['build_cells_split2']['median_s']*1e3:.2f}), " \
+                  f"hash grid {ours['build_hash']['median_s']*1e3:.2f} ms, kernel sum " \
                   f"{ours['kernel_sum']['median_s']*1e3:8.2f} ms; stages " + \
                   ", ".join(f"{k} {v * 1e3:.2f}" for k, v in ours["stages_s"].items())
             if "ckdtree" in row:

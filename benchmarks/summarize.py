@@ -22,14 +22,17 @@ def neighbors_table(rec: dict) -> str:
         f"Neighbour lists ({where}; Warp {m['warp']}, {rec['dtype']}, uniform random points, "
         f"r = {rec['radius_factor']} h; medians; `benchmarks/results/neighbors_{m.get('device', 'cpu').replace(':', '')}.json`):",
         "",
-        "| dim | N | neighbours | CSR build | pairs/s | kernel sum | cKDTree lists→CSR | ×build | cKDTree count only | ×count | ×sum |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| dim | N | neighbours | CSR build (grid) | pairs/s | hash grid | cell list, r | cell list, r/2 | kernel sum | "
+        "cKDTree lists→CSR | ×build | cKDTree count only | ×count | ×sum |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rec["rows"]:
         o = r["ours"]
         c = r.get("ckdtree")
-        cells = [str(r["dim"]), f"{r['n']:.0e}".replace("e+0", "e"), f"{o['mean_neighbors']:.1f}",
-                 f"{o['build']['median_s'] * 1e3:.1f} ms", f"{o['pairs_per_s']:.2e}",
+        cells = [str(r["dim"]), _n(r["n"]), f"{o['mean_neighbors']:.1f}",
+                 f"{o['build']['median_s'] * 1e3:.1f} ms ({_grid_name(o)})", f"{o['pairs_per_s']:.2e}",
+                 *(f"{o[k]['median_s'] * 1e3:.1f} ms" if k in o else "—"
+                   for k in ("build_hash", "build_cells", "build_cells_split2")),
                  f"{o['kernel_sum']['median_s'] * 1e3:.2f} ms"]
         if c:
             cells += [f"{c['build_csr']['median_s'] * 1e3:.0f} ms", f"{r['build_speedup']:.1f}",
@@ -39,6 +42,12 @@ def neighbors_table(rec: dict) -> str:
             cells += ["—"] * 5
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _grid_name(o: dict) -> str:
+    """The default grid of a neighbours row (rows before the cell list: the hash grid)."""
+    g = o.get("grid", "hash")
+    return f"cells r/{o.get('cell_split', 1)}" if g == "cells" else g
 
 
 def advection_table(rec: dict) -> str:
@@ -136,11 +145,14 @@ def _f(x, fmt: str) -> str:
 
 
 def _n(n) -> str:
-    """N as 1e5 where it is round, else in full."""
+    """N as 1e5 or 1.6e7 where that is exact, else in full."""
     if not isinstance(n, (int, float)):
         return DASH
-    short = f"{n:.0e}".replace("e+0", "e").replace("e+", "e")
-    return short if float(short) == n else str(int(n))
+    for digits in (0, 1, 2):
+        short = f"{n:.{digits}e}".replace("e+0", "e").replace("e+", "e")
+        if float(short) == n:
+            return short
+    return str(int(n))
 
 
 def _row(cells) -> str:
