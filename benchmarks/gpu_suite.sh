@@ -48,15 +48,15 @@ python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in
 run_pytest() { step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}; }
 [[ -z "${PYTEST_LAST:-}" ]] && run_pytest
 step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$OUT"
-step bench_fused 120 python3 benchmarks/bench_fused.py --device cuda:0 --out "$OUT"
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
     --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
 # the same with CUDA's default pool (freed memory handed back at every sync): before/after
 step bench_neighbors_pool0 80 env PNTWRKS_MEMPOOL_RELEASE=0 python3 benchmarks/bench_neighbors.py --device cuda:0 \
     --no-scipy --sizes 1e6 4e6 --dims 3 --repeat 10 --out "$OUT/pool0"
-step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
 step bench_step 110 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
+step bench_fused 120 python3 benchmarks/bench_fused.py --device cuda:0 --out "$OUT"
+step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
 step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$OUT"
 [[ -n "${PYTEST_LAST:-}" ]] && run_pytest
 
