@@ -211,52 +211,10 @@ overload_float(
 
 
 @wp.kernel
-def sell_fill_grad(start: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=Any), col: int, dim: int, n: int,
-                   slice_ptr: wp.array(dtype=int), vals: wp.array(dtype=Any)):
-    """Gradient columns ``col .. col + dim - 1`` packed as one vec3 per SELL-32 slot (0 past the
-    row's length): one coalesced 12- or 24-byte load per neighbour."""
-    i = wp.tid() + start
-    sl = i / SLICE
-    k0, length = sell_row(i, n, offsets)
-    m = int(0)
-    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
-        g = type(vals[q])()
-        if m < length:
-            for a in range(dim):
-                g[a] = W[k0 + m, col + a]
-        vals[q] = g
-        m += 1
-
-
-overload_float(
-    sell_fill_grad,
-    lambda s, v: [int, wp.array(dtype=int), wp.array2d(dtype=s), int, int, int, wp.array(dtype=int), wp.array(dtype=v)],
-)
-
-
-@wp.kernel
-def apply_gradient_sell(start: int, slice_ptr: wp.array(dtype=int), cols: wp.array(dtype=int),
-                        vals: wp.array(dtype=Any), f: wp.array(dtype=Any), out: wp.array(dtype=Any)):
-    """:func:`apply_gradient` over the SELL-32 layout (weights packed by :func:`sell_fill_grad`)."""
-    i = wp.tid() + start
-    sl = i / SLICE
-    fi = f[i]
-    g = type(out[i])()
-    for q in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
-        g += vals[q] * (f[cols[q]] - fi)
-    out[i] = g
-
-
-overload_float(
-    apply_gradient_sell,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), wp.array(dtype=s), wp.array(dtype=v)],
-)
-
-
-@wp.kernel
 def apply_gradient(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     col: int,
@@ -265,20 +223,23 @@ def apply_gradient(
     out: wp.array(dtype=Any),
 ):
     """Gradient of a scalar: columns ``col .. col + dim - 1`` hold d/dx, d/dy (, d/dz); difference
-    form, so the self weights are not read."""
+    form, so the self weights are not read. Rows as :func:`row_start` walks them (CSR lists or
+    the SELL-32 copy, ``Operator.rows()``)."""
     i = wp.tid() + start
     fi = f[i]
     g = type(out[i])()
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         df = f[indices[k]] - fi
         for a in range(dim):
             g[a] = g[a] + W[k, col + a] * df
+        k += dk
     out[i] = g
 
 
 overload_float(
     apply_gradient,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int,
                   int, wp.array(dtype=s), wp.array(dtype=v)],
 )
 
@@ -287,6 +248,7 @@ overload_float(
 def apply_jacobian(
     start: int,
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     col: int,
@@ -295,22 +257,25 @@ def apply_jacobian(
     out: wp.array(dtype=Any),
 ):
     """Velocity-gradient tensor ``out_i[a, b] = d v_a / d x_b`` of a vec3 field, difference form
-    (``jacobian_divergence`` and ``jacobian_curl`` read divergence and curl from it)."""
+    (``jacobian_divergence`` and ``jacobian_curl`` read divergence and curl from it); rows as in
+    :func:`apply_gradient`."""
     i = wp.tid() + start
     J = type(out[i])()
     vi = v[i]
-    for k in range(offsets[i], offsets[i + 1]):
+    k, dk = row_start(i, offsets, slice_ptr)
+    for _m in range(offsets[i + 1] - offsets[i]):
         vj = v[indices[k]] - vi
         for b in range(dim):
             w = W[k, col + b]
             for a in range(3):
                 J[a, b] = J[a, b] + w * vj[a]
+        k += dk
     out[i] = J
 
 
 overload_float(
     apply_jacobian,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), int,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int,
                   int, wp.array(dtype=v), wp.array(dtype=wp.types.matrix(shape=(3, 3), dtype=s))],
 )
 

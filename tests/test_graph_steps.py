@@ -180,10 +180,10 @@ def test_sell_columns_are_remade_when_the_weights_are(tmp_path):
     sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
     op = sim.model.op
     sim.model.laplacian_radius()
-    made = dict(op._sell_vals)
-    assert list(made) == ["all"]  # every column, made once for every apply
+    made = op._sell_w
+    assert made is not None and made.shape[1] == len(op.components)  # every column, made once for every apply
     op.build()
-    assert list(op._sell_vals) == list(made) and op._sell_vals["all"] is not made["all"]
+    assert op._sell_w is not None and op._sell_w is not made
 
 
 # Every fused model kernel (kernels/transport.py, levelset.py, phasefield.py) reads its
@@ -218,7 +218,7 @@ def test_fused_model_kernels_read_sell_like_csr(tmp_path, device, name, spacing,
         s.operator.layout = layout
         sim = _run(s, tmp_path / layout, device)
         op = sim.model.op
-        assert ("all" in op._sell_vals) == (layout == "sell")
+        assert (op._sell_w is not None) == (layout == "sell")
         rows = op.rows()
         assert (rows[1].shape[0] > 0) == (layout == "sell") and (rows[2] is op.neighbors.indices) == (layout == "csr")
         runs.append(sim.model.output(sim.model.fields))

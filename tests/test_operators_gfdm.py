@@ -154,11 +154,15 @@ def test_sliced_ell_layout_gives_the_csr_result(dim, dtype, device):
     assert op.uses_sell()
     np.testing.assert_array_equal(op.laplacian(f).numpy(), csr)
     gx = op.apply(f, 1).numpy()  # a second column shares the layout
-    g = op.gradient(f).numpy()
+    g = op.gradient(f).numpy()  # gradient and Jacobian walk the same copy (Operator.rows)
+    v = wp.array(np.stack([np.cos(2 * x[:, 1]), x[:, 0] * x[:, 2], x[:, 1] ** 2], axis=1), dtype=ps.x.dtype,
+                 device=device)
+    J = op.jacobian(v).numpy()
     op.layout = "csr"
     np.testing.assert_array_equal(op.apply(f, 1).numpy(), gx)
     np.testing.assert_array_equal(op.gradient(f).numpy(), g)
-    assert np.abs(g).max() > 0
+    np.testing.assert_array_equal(op.jacobian(v).numpy(), J)
+    assert np.abs(g).max() > 0 and np.abs(J[:, :, :dim]).max() > 0
     op.layout = "diagonal"
     with pytest.raises(InvalidInputError, match="layout"):
         op.laplacian(f)

@@ -81,7 +81,7 @@ class Operator:
         self.columns = {c: k for k, c in enumerate(self.components)}
         self.W = self.Ws = None
         self._W64 = self._Ws64 = None
-        self._sell, self._sell_for, self._sell_vals = None, None, {}
+        self._sell, self._sell_for, self._sell_w = None, None, None
         self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
         self._built_for = None
         self.n_builds = 0
@@ -128,11 +128,11 @@ class Operator:
         else:
             self.W, self.Ws = _to_float32(self._W64), _to_float32(self._Ws64)
         self._built_for = (nl.n_builds, p.n_reorders)
-        # SELL copies of the columns applied so far are made again now, outside any graph capture
-        # (making one reads its size back): a step recorded later then reads SELL, not CSR
-        used, self._sell_vals = list(self._sell_vals), {}
-        for key in used:
-            self._sell_values(key)
+        # a SELL copy already in use is made again now, outside any graph capture (making one
+        # reads its size back): a step recorded later then reads SELL, not CSR
+        if self._sell_w is not None:
+            self._sell_w = None
+            self._sell_weights()
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
         self.rows_rebuilt = len(rows)
@@ -202,7 +202,7 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(comp, COMPONENT_NAMES[comp])
         out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
-        vals = self._sell_values("all") if comp != KS.VALUE else None
+        vals = self._sell_weights() if comp != KS.VALUE else None
         if vals is not None:
             self._sell.apply(vals[:, col], f, out)
         else:
@@ -216,29 +216,21 @@ class Operator:
             raise InvalidInputError(f"operator layout must be 'auto', 'csr' or 'sell', got {self.layout!r}")
         return self.layout == "sell" or (self.layout == "auto" and self.particles.device.is_cuda)
 
-    def _sell_values(self, key):
-        """SELL-32 copy of the weights, made on first use: ``"all"`` = every column, as the
-        ``(stored, ncomp)`` view of a column-major array (``[:, c]`` is one contiguous column);
-        ``("gradient", col)`` = the ``dim`` gradient columns from ``col`` packed as vec3. None for
-        the CSR path (also while a graph is being recorded and the copy is not made yet: making
-        it reads the stored size back)."""
+    def _sell_weights(self):
+        """SELL-32 copy of every weight column, made on first use, as the ``(stored, ncomp)``
+        view of a column-major array (``[:, c]`` is one contiguous column; :meth:`apply`,
+        :meth:`gradient`, :meth:`jacobian` and :meth:`rows` read it). None for the CSR path
+        (also while a graph is being recorded and the copy is not made yet: making it reads the
+        stored size back)."""
         if not self.uses_sell():
             return None
-        vals = self._sell_vals.get(key)
-        if vals is not None:
-            return vals
-        dev = self.particles.device
-        if dev.is_capturing:
-            return None
+        if self._sell_w is not None or self.particles.device.is_capturing:
+            return self._sell_w
         nl, lists = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
         if self._sell is None or self._sell_for != lists:
             self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), lists
-        if key == "all":
-            vals = self._sell.all_values(self.W)
-        else:
-            vals = self._sell.gradient_values(self.W, key[1], self.dim, self.particles.x.dtype)
-        self._sell_vals[key] = vals
-        return vals
+        self._sell_w = self._sell.all_values(self.W)
+        return self._sell_w
 
     def rows(self) -> list:
         """``[offsets, slice_ptr, indices, W]``: how the fused model kernels (``kernels.transport``,
@@ -246,7 +238,7 @@ class Operator:
         from the SELL-32 copy when :meth:`uses_sell` (coalesced on GPUs), else the CSR lists with
         an empty ``slice_ptr``. Both give the same result to the bit."""
         nl = self.neighbors
-        vals = self._sell_values("all")
+        vals = self._sell_weights()
         if vals is None:
             return [nl.offsets, self._no_slices, nl.indices, self.W]
         return [nl.offsets, self._sell.slice_ptr, self._sell.cols, vals]
@@ -260,14 +252,10 @@ class Operator:
     def gradient(self, f: wp.array, out: wp.array | None = None) -> wp.array:
         """Gradient of a scalar field, ``wp.array(vec3, N)`` (z = 0 in 2D), into ``out`` when given."""
         f = self._scalar_field(f)
-        p, nl = self.particles, self.neighbors
+        p = self.particles
         col = self._col(KS.GRAD_X, "gradient")
         out = wp.empty(p.n, dtype=p.x.dtype, device=p.device) if out is None else out  # every entry written
-        vals = self._sell_values(("gradient", col))
-        if vals is not None:
-            launch(KS.apply_gradient_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals, f, out], p.device)
-        else:
-            launch(KS.apply_gradient, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, f, out], p.device)
+        launch(KS.apply_gradient, p.n, [*self.rows(), col, self.dim, f, out], p.device)
         return out
 
     def hessian(self, f: wp.array) -> dict:
@@ -276,13 +264,13 @@ class Operator:
 
     def jacobian(self, v: wp.array) -> wp.array:
         """``J[i][a, b] = d v_a / d x_b`` of a ``vec3`` field, ``wp.array(mat33, N)``."""
-        p, nl = self.particles, self.neighbors
+        p = self.particles
         if v.shape != (p.n,) or v.dtype != p.x.dtype:
             raise InvalidInputError(f"vector field must be wp.array({p.x.dtype.__name__}, {p.n})")
         col = self._col(KS.GRAD_X, "gradient")
         m33 = wp.types.matrix(shape=(3, 3), dtype=p.dtype)
         out = wp.zeros(p.n, dtype=m33, device=p.device)
-        launch(KS.apply_jacobian, p.n, [nl.offsets, nl.indices, self.W, col, self.dim, v, out], p.device)
+        launch(KS.apply_jacobian, p.n, [*self.rows(), col, self.dim, v, out], p.device)
         return out
 
     def divergence(self, v: wp.array) -> wp.array:
@@ -364,15 +352,6 @@ class SlicedEll:
         launch(KS.sell_fill_all, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
                [self.offsets, W, self.n, self.slice_ptr, vals], self.device)
         return vals.transpose()
-
-    def gradient_values(self, W: wp.array, col: int, dim: int, vec) -> wp.array:
-        """Columns ``col .. col + dim - 1`` of ``W`` packed as ``vec`` (vec3f / vec3d) per slot."""
-        if W.shape[0] < self.nnz or not (0 <= col and col + dim <= W.shape[1]):
-            raise InvalidInputError(f"weights of shape {W.shape} lack {dim} gradient columns from {col}")
-        vals = wp.empty(self.stored, dtype=vec, device=self.device)
-        launch(KS.sell_fill_grad, -(-self.n // int(KS.SLICE)) * int(KS.SLICE),
-               [self.offsets, W, int(col), int(dim), self.n, self.slice_ptr, vals], self.device)
-        return vals
 
     def apply(self, vals: wp.array, f: wp.array, out: wp.array | None = None) -> wp.array:
         """``out_i = sum_k w_ik (f_{j_k} - f_i)`` (difference form) with weights ``vals``."""
