@@ -17,6 +17,8 @@ copy bandwidth measured in the same run (``wp.copy`` of a large array, read + wr
 Also the same weights in the sliced-ELL layout (``operators.base.SlicedEll``, SELL-32, kernel
 ``apply_scalar_sell``, up to ``--sell-max`` points; built on the device from the lists): bytes
 counted with its stored (padded) entries; the layout build is timed too (``sell.build_s``).
+Gradient and Jacobian (``Operator.gradient`` / ``.jacobian``, float32 GFDM gradient weights,
+the Jacobian's output allocated per call as in use), CSR against SELL-32, in each size's first row.
 On the CPU also scipy.sparse CSR matvec of the same matrix (diagonal -sum_k W_k added,
 ``nnz + N`` entries; one thread), with the same byte model.
 
@@ -127,7 +129,37 @@ def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, se
                     f"ideal, ours x{row['scipy']['s'] / s:.2f}")
         print(msg, flush=True)
         rows.append(row)
+    if rows and n <= sell_max:
+        rows[0]["gradient"] = gradient_case(nl, f64, device, repeat, inner)
     return rows
+
+
+def gradient_case(nl, f64, device, repeat, inner):
+    """``Operator.gradient`` and ``.jacobian`` (float32, GFDM gradient weights) through the CSR
+    lists and the SELL-32 copy (``Operator.rows``): ms per apply and the largest difference."""
+    ps = ParticleSet.from_numpy(nl.particles.x.numpy()[:, :nl.particles.dim], dtype="float32", device=device)
+    op = OperatorGFDM(NeighborList(ps, nl.radius, reorder=False), needs=("gradient",))
+    f = wp.array(f64.astype(np.float32), dtype=wp.float32, device=device)
+    v = wp.array(np.stack([f64, 2 * f64, -f64], axis=1).astype(np.float32), dtype=wp.vec3f, device=device)
+    g, J = wp.empty(ps.n, dtype=wp.vec3f, device=device), None
+    res, ref = {}, {}
+    for layout in ("csr", "sell"):
+        op.layout = layout
+        op.gradient(f, out=g)  # makes the SELL copy outside the timing
+        tg = timed(lambda: [op.gradient(f, out=g) for _ in range(inner)], repeat=repeat,
+                   sync=lambda: wp.synchronize_device(device))
+        tj = timed(lambda: [op.jacobian(v) for _ in range(inner)], repeat=repeat,
+                   sync=lambda: wp.synchronize_device(device))
+        J = op.jacobian(v)
+        ref.setdefault("g", g.numpy().copy())
+        ref.setdefault("J", J.numpy())
+        res[layout] = {"gradient_s": tg["median_s"] / inner, "jacobian_s": tj["median_s"] / inner,
+                       "max_abs_diff_to_csr": max(float(np.abs(g.numpy() - ref["g"]).max()),
+                                                  float(np.abs(J.numpy() - ref["J"]).max()))}
+    print(f"  float32 gradient CSR {res['csr']['gradient_s'] * 1e3:.3f} / SELL {res['sell']['gradient_s'] * 1e3:.3f} ms,"
+          f" Jacobian CSR {res['csr']['jacobian_s'] * 1e3:.3f} / SELL {res['sell']['jacobian_s'] * 1e3:.3f} ms "
+          f"(max diff {res['sell']['max_abs_diff_to_csr']:.1e})", flush=True)
+    return res
 
 
 def bench_scipy(nl, w64, f64, npf, ours, repeat):
