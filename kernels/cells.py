@@ -16,7 +16,8 @@ import warp as wp
 
 from .common import overload_float
 from .flags import FLAG_NEIGHBOR_OVERFLOW
-from .neighbors import row_slot, take_candidate
+from .common import min_image
+from .neighbors import row_slot, store_neighbor
 
 
 @wp.func
@@ -75,6 +76,17 @@ def cell_bounds(start: int, keys: wp.array(dtype=int), n: int, ncells: int, firs
 
 
 @wp.kernel
+def sorted_positions(start: int, ids: wp.array(dtype=int), x: wp.array(dtype=Any), xs: wp.array(dtype=Any)):
+    """``xs[k]`` = position of the k-th point in cell order: a query reads candidates' positions
+    contiguously and their index only for those within the radius (one dependent load fewer)."""
+    k = wp.tid() + start
+    xs[k] = x[ids[k]]
+
+
+overload_float(sorted_positions, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=v), wp.array(dtype=v)])
+
+
+@wp.kernel
 def order_and_rank(start: int, ids: wp.array(dtype=int), perm: wp.array(dtype=int), rank: wp.array(dtype=int)):
     """``perm[k]`` = the k-th point in cell order and ``rank`` its inverse."""
     k = wp.tid() + start
@@ -88,6 +100,7 @@ def query_fill_cells(
     start: int,
     first: wp.array(dtype=int),
     ids: wp.array(dtype=int),
+    xs: wp.array(dtype=Any),
     dims: wp.vec3i,
     inv_w: Any,
     grid_order: int,
@@ -107,7 +120,9 @@ def query_fill_cells(
     flags: wp.array(dtype=int),
 ):
     """``kernels.neighbors.query_fill`` over the cell list: the same arguments after the grid's
-    (``first``, ``ids``, ``dims``, ``inv_w`` instead of the hash grid's id), the same rows."""
+    (``first``, ``ids``, ``xs``, ``dims``, ``inv_w`` instead of the hash grid's id), the same
+    rows. Candidates' positions come from ``xs`` (the positions of the grid's build, equal to
+    ``x[ids[k]]``: the grid must be built from the current ``x``)."""
     t = wp.tid() + start
     i = t
     if grid_order != 0:
@@ -139,8 +154,9 @@ def query_fill_cells(
                     b = cx + run - nx
                 if b > a:
                     for k in range(first[row0 + a], first[row0 + b]):
-                        n = take_candidate(ids[k], i, exclude_self, xi, x, period, radius_sq, renumber, out, base,
-                                           limit, n)
+                        d = min_image(xs[k] - xi, period)
+                        if wp.dot(d, d) <= radius_sq:
+                            n = store_neighbor(ids[k], i, exclude_self, renumber, out, base, limit, n)
     counts[row] = n
     if n > limit and (cap > 0 or csr_mode != 0):  # cap = 0 in padded mode: a count pass
         wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)
@@ -149,7 +165,7 @@ def query_fill_cells(
 overload_float(
     query_fill_cells,
     lambda s, v: [
-        int, wp.array(dtype=int), wp.array(dtype=int), wp.vec3i, s, int, int,
+        int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), wp.vec3i, s, int, int,
         wp.array(dtype=v), wp.array(dtype=v), wp.array(dtype=v),
         s, s, v, wp.array(dtype=int), int, int,
         wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int),

@@ -53,21 +53,30 @@ def row_slot(i: int, renumber: wp.array(dtype=int), csr_mode: int, cap: int, off
 
 
 @wp.func
+def store_neighbor(j: int, i: int, exclude_self: int, renumber: wp.array(dtype=int), out: wp.array(dtype=int),
+                   base: int, limit: int, n: int):
+    """Neighbour ``j`` (within the radius) of query ``i``: stored (as ``renumber[j]`` when
+    renumbering) while the row has room; returns the row's new count (which goes on past ``limit``)."""
+    m = n
+    if exclude_self == 0 or j != i:
+        if m < limit:
+            if renumber.shape[0] > 0:
+                out[base + m] = renumber[j]
+            else:
+                out[base + m] = j
+        m += 1
+    return m
+
+
+@wp.func
 def take_candidate(j: int, i: int, exclude_self: int, xi: Any, x: wp.array(dtype=Any), period: Any,
                    radius_sq: Any, renumber: wp.array(dtype=int), out: wp.array(dtype=int), base: int,
                    limit: int, n: int):
-    """Candidate ``j`` of query ``i``: stored (as ``renumber[j]`` when renumbering) if within the
-    radius while the row has room; returns the row's new count (which goes on past ``limit``)."""
+    """Candidate ``j`` of query ``i``: :func:`store_neighbor` if within the radius."""
     m = n
-    if exclude_self == 0 or j != i:
-        d = min_image(x[j] - xi, period)
-        if wp.dot(d, d) <= radius_sq:
-            if m < limit:
-                if renumber.shape[0] > 0:
-                    out[base + m] = renumber[j]
-                else:
-                    out[base + m] = j
-            m += 1
+    d = min_image(x[j] - xi, period)
+    if wp.dot(d, d) <= radius_sq:
+        m = store_neighbor(j, i, exclude_self, renumber, out, base, limit, n)
     return m
 
 

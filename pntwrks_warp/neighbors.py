@@ -98,8 +98,9 @@ class CellGrid:
     (``kernels.cells``): the grid of ``NeighborList(grid="cells")``, which a recorded sync-free
     rebuild can build inside its conditional graph body (``wp.HashGrid.build`` cannot go there).
 
-    Attributes: ``ids`` (point of each sorted slot; the first ``n`` entries), ``first`` (lower
-    bound of each cell in the sorted keys, ``ncells + 1``), ``dims``, ``inv_w``.
+    Attributes: ``ids`` (point of each sorted slot; the first ``n`` entries), ``xs`` (its
+    position at the build), ``first`` (lower bound of each cell in the sorted keys,
+    ``ncells + 1``), ``dims``, ``inv_w``.
     """
 
     def __init__(self, n: int, dims: tuple, w: float, dtype, device):
@@ -109,19 +110,22 @@ class CellGrid:
         # radix_sort_pairs needs room for twice the keys
         self.keys = wp.empty(2 * max(self.n, 1), dtype=wp.int32, device=device)
         self.ids = wp.empty(2 * max(self.n, 1), dtype=wp.int32, device=device)
+        self.xs = wp.empty(self.n, dtype=wp.vec3d if dtype == wp.float64 else wp.vec3f, device=device)
         self.first = wp.zeros(self.ncells + 1, dtype=wp.int32, device=device)
 
-    def build(self, q: wp.array) -> None:
-        """Sort the points of grid coordinates ``q`` by cell (stable) and find each cell's range."""
+    def build(self, q: wp.array, x: wp.array) -> None:
+        """Sort the points of grid coordinates ``q`` (positions ``x``) by cell (stable), find each
+        cell's range and copy the positions into cell order."""
         n, dev = self.n, self.device
         launch(KC.cell_keys, n, [q, self.inv_w, self.dims, self.keys, self.ids], dev)
         if n > 1:
             wp.utils.radix_sort_pairs(self.keys, self.ids, n)
         launch(KC.cell_bounds, n + 1, [self.keys, n, self.ncells, self.first], dev)
+        launch(KC.sorted_positions, n, [self.ids, x, self.xs], dev)
 
     def source(self) -> list:
         """The grid arguments of ``query_fill_cells``."""
-        return [self.first, self.ids, self.dims, self.inv_w]
+        return [self.first, self.ids, self.xs, self.dims, self.inv_w]
 
 
 class NeighborList:
@@ -280,7 +284,7 @@ class NeighborList:
         c = self._cells
         if c is None or (c.n, tuple(c.dims), c.w) != (x.shape[0], dims, self._w / k):
             self._cells = CellGrid(x.shape[0], dims, self._w / k, self.dtype, self.device)
-        self._cells.build(q)
+        self._cells.build(q, x)
 
     def _cell_order(self, order: wp.array, rank: wp.array) -> None:
         """``order`` = the points in cell order of the current grid, ``rank`` its inverse."""
@@ -586,10 +590,12 @@ class NeighborList:
             raise NeighborError("the neighbour list has not been built yet")
         xq = self._as_vec3(points)
         self.check()  # pending flags of sync-free updates first: the query clears the word
-        if self._dev is not None or self._grid_numbering_stale:  # after a reorder the grid numbers points the old way
+        # after a reorder the grid numbers points the old way; the cell list reads positions of
+        # its own build, so it is made from the current ones
+        if self._dev is not None or self._grid_numbering_stale or self.grid == "cells":
             self._build_grid()
             self._grid_numbering_stale = False
-        # The grid holds positions of the last build (or newer); particles moved at most skin/2 since.
+        # The hash grid holds positions of the last build (or newer); particles moved at most skin/2 since.
         offsets, indices, _ = self._query(
             xq, self._grid_coords(xq), self.radius, self_query=False, window=self.radius + 0.5 * self.skin
         )
