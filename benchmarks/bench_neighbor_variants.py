@@ -1,6 +1,6 @@
 """Neighbour-build variants on the same points (1e6, 3D, r = 2.4 h): one padded pass vs count +
-fill passes, reorder by cell on/off, CPU threads 1 vs all, the hash grid vs the cell list with
-cells of r, r/2, r/3. Records what the design choices in
+fill passes, reorder by cell on/off, CPU threads 1 vs all (these with the hash grid), the hash
+grid vs the cell list with cells of r, r/2, r/3. Records what the design choices in
 ``pntwrks_warp/neighbors.py`` rest on.
 
     python benchmarks/bench_neighbor_variants.py [--device cpu] [--n 1e6] [--dim 3]
@@ -40,13 +40,17 @@ def main():
     rows = []
     one, two = {"PNTWRKS_NEIGHBOR_METHOD": "one_pass"}, {"PNTWRKS_NEIGHBOR_METHOD": "two_pass"}
     variants = [
-        ("padded one pass, reorder", one, {"reorder": True}, None),
-        ("padded one pass, no reorder", one, {"reorder": False}, None),
-        ("count + fill passes, reorder", two, {"reorder": True}, None),
-        ("count + fill passes, no reorder", two, {"reorder": False}, None),
-        ("padded one pass, reorder, 1 CPU thread", one, {"reorder": True}, 1),
+        ("padded one pass, reorder", one, {"reorder": True, "grid": "hash"}, None),
+        ("padded one pass, no reorder", one, {"reorder": False, "grid": "hash"}, None),
+        ("count + fill passes, reorder", two, {"reorder": True, "grid": "hash"}, None),
+        ("count + fill passes, no reorder", two, {"reorder": False, "grid": "hash"}, None),
+        ("padded one pass, reorder, 1 CPU thread", one, {"reorder": True, "grid": "hash"}, 1),
     ] + [(f"count + fill passes, no reorder, cell list r/{k}", two, {"reorder": False, "grid": "cells", "cell_split": k},
-          None) for k in (1, 2, 3)]
+          None) for k in (1, 2, 3)] + [
+        ("padded one pass, reorder, hash grid", one, {"grid": "hash"}, None),
+        ("padded one pass, reorder, cell list r", one, {"grid": "cells", "cell_split": 1}, None),
+        ("padded one pass, reorder, cell list r/2", one, {"grid": "cells", "cell_split": 2}, None),
+    ]
     for name, env, kw, threads in variants:
         if threads is not None and args.device != "cpu":
             continue
