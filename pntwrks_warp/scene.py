@@ -108,8 +108,11 @@ class PhaseRegion:
 class NeighborsSpec:
     support: float = spec(2.0, gt=0.0, doc="support radius, in units of the spacing h")
     skin: float = spec(0.5, min=0.0, doc="Verlet skin, in units of h: lists rebuilt after skin/2 moves")
-    reorder: bool = spec(True, doc="sort particles by hash-grid cell at each rebuild")
+    reorder: bool = spec(True, doc="sort particles by grid cell at each rebuild")
     min_neighbors: int = spec(0, min=0, doc="error if a particle has fewer neighbours")
+    grid: str = spec("auto", choices=("auto", "hash", "cells"),
+                     doc="grid of the list builds: wp.HashGrid, the cell list, or auto (cells on the CPU, hash on CUDA)")
+    cell_split: int = spec(2, choices=(1, 2, 3, 4), doc="cell list only: cells per support radius along each axis")
 
 
 @dataclass

@@ -76,3 +76,19 @@ def test_builtin_default_scene_loads():
     assert s.scene.dim == 2 and s.source.startswith("#")
     with pytest.raises(InvalidSceneError, match="built-in"):
         load_scene("no-such-scene")
+
+
+def test_neighbour_grid_keys_reach_the_lists(tmp_path):
+    """neighbors.grid / cell_split: checked at parsing, passed to the model's NeighborList."""
+    from pntwrks_warp.simulation import Simulation
+
+    assert "neighbors.grid" in err("[neighbors]\ngrid = 'octree'\n")
+    assert "neighbors.cell_split" in err("[neighbors]\ncell_split = 5\n")
+    for grid, split in (("hash", 2), ("cells", 3)):
+        sc = load_scene("heat")
+        sc.particles.spacing = 0.1
+        sc.neighbors.grid, sc.neighbors.cell_split = grid, split
+        sim = Simulation(sc, device="cpu", out=tmp_path / grid, progress=False)
+        nl = sim.model.neighbors
+        assert (nl.grid, nl.cell_split) == (grid, split)
+        assert (nl._cells is not None) == (grid == "cells")

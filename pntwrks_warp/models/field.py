@@ -102,7 +102,8 @@ class FieldModel:
         self.check_params()
         nb = scene.neighbors
         h = p.spacing
-        self.neighbors = NeighborList(p, nb.support * h, skin=0.0, min_neighbors=nb.min_neighbors, reorder=nb.reorder)
+        self.neighbors = NeighborList(p, nb.support * h, skin=0.0, min_neighbors=nb.min_neighbors, reorder=nb.reorder,
+                                      grid=nb.grid, cell_split=nb.cell_split)
         conditions = [BoundaryCondition(b.type, tuple(b.tags), b.value, b.field, b.a, b.b) for b in scene.boundary]
         needs = set(self.needs)
         if any(c.coefficients()[1] != 0 for c in conditions):

@@ -47,7 +47,8 @@ class ModelTracers:
         if "color" in scene.output.fields:
             nb = scene.neighbors
             self.neighbors = NeighborList(
-                particles, nb.support * h, skin=nb.skin * h, min_neighbors=nb.min_neighbors, reorder=nb.reorder
+                particles, nb.support * h, skin=nb.skin * h, min_neighbors=nb.min_neighbors, reorder=nb.reorder,
+                grid=nb.grid, cell_split=nb.cell_split,
             )
         if _X0 not in particles.fields:
             particles.add_field(_X0, wp.clone(particles.x))
