@@ -112,7 +112,7 @@ class NeighborsSpec:
     min_neighbors: int = spec(0, min=0, doc="error if a particle has fewer neighbours")
     grid: str = spec("auto", choices=("auto", "hash", "cells"),
                      doc="grid of the list builds: wp.HashGrid, the cell list, or auto (cells on the CPU, hash on CUDA)")
-    cell_split: int = spec(2, choices=(1, 2, 3, 4), doc="cell list only: cells per support radius along each axis")
+    cell_split: int = spec(2, choices=(1, 2, 3, 4), doc="cell list only: cells per list radius (support + skin) along each axis")
 
 
 @dataclass
