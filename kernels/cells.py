@@ -153,10 +153,13 @@ def query_fill_cells(
                     a = 0
                     b = cx + run - nx
                 if b > a:
-                    for k in range(first[row0 + a], first[row0 + b]):
+                    k = first[row0 + a]
+                    k_end = first[row0 + b]
+                    while k < k_end:  # not range(): its iterator costs 1.5x in such loops on the CPU
                         d = min_image(xs[k] - xi, period)
                         if wp.dot(d, d) <= radius_sq:
                             n = store_neighbor(ids[k], i, exclude_self, renumber, out, base, limit, n)
+                        k += 1
     counts[row] = n
     if n > limit and (cap > 0 or csr_mode != 0):  # cap = 0 in padded mode: a count pass
         wp.atomic_or(flags, 0, FLAG_NEIGHBOR_OVERFLOW)

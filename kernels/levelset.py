@@ -107,7 +107,9 @@ def levelset_rate(
     hxz = zero
     hyz = zero
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         df = phi[j] - fi
         lap += W[k, clap] * df
@@ -174,7 +176,9 @@ def conservative_rate(
     hxz = zero
     hyz = zero
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         df = psi[j] - fi
         dF = psi[j] * vel[j] - fl
@@ -224,7 +228,9 @@ def compression_rate(
     div = fi - fi
     lap = div
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         pj = psi[j]
         dF = pj * (one - pj) * nrm[j] - fl
@@ -283,7 +289,9 @@ def reinit_rate(
     w = s * gi / wp.sqrt(wp.dot(gi, gi) + eps_g * eps_g)
     up = fi - fi
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         up += upwind_term(W, k, cg, dim, w, phi[j] - fi, gi, grad[j], min_image(x[j] - xi, period))
         k += dk

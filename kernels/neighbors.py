@@ -190,10 +190,13 @@ def count_within(
     """Row lengths restricted to ``|x_ij| <= r`` (lists built with a skin hold more)."""
     i = wp.tid() + start
     n = int(0)
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         d = min_image(x[indices[k]] - xq[i], period)
         if wp.dot(d, d) <= radius_sq:
             n += 1
+        k += 1
     counts[i] = n
 
 

@@ -122,10 +122,13 @@ def divergence(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dty
     Fi = F[i]
     s = Fi[0] - Fi[0]
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         d = F[indices[k]] - Fi
-        for a in range(dim):
-            s += W[k, col + a] * d[a]
+        for a in range(3):
+            if a < dim:
+                s += W[k, col + a] * d[a]
         k += dk
     out[i] = s
 
@@ -177,7 +180,9 @@ def dendrite_split_divergence(start: int, offsets: wp.array(dtype=int), slice_pt
     div = lap
     ge = gi - gi
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         jj = indices[k]
         d = Q[jj] - Qi
         wx = W[k, gcol]

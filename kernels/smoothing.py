@@ -387,12 +387,15 @@ def shepard_average(
     w0 = cubic_spline(type(support)(0.0), support, dim)
     num = w0 * f[i]
     den = w0
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         j = indices[k]
         d = min_image(x[j] - xi, period)
         w = cubic_spline(wp.length(d), support, dim)
         num += w * f[j]
         den += w
+        k += 1
     out[i] = num / den
 
 

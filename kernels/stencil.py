@@ -86,13 +86,18 @@ def apply_scalar(
     i = wp.tid() + start
     fi = f[i]
     s = fi * type(fi)(0.0)
+    # while loops, not range(): Warp's range iterator costs 1.5x in this loop on the CPU (NOTES)
+    k = offsets[i]
+    end = offsets[i + 1]
     if difference != 0:
-        for k in range(offsets[i], offsets[i + 1]):
+        while k < end:
             s += W[k, col] * (f[indices[k]] - fi)
+            k += 1
     else:
         s = Ws[i, col] * fi
-        for k in range(offsets[i], offsets[i + 1]):
+        while k < end:
             s += W[k, col] * f[indices[k]]
+            k += 1
     out[i] = s
 
 
@@ -139,8 +144,11 @@ def apply_scalar_sell(
     sl = i / SLICE
     fi = f[i]
     acc = fi * type(fi)(0.0)
-    for p in range(slice_ptr[sl] + i - sl * SLICE, slice_ptr[sl + 1], SLICE):
+    p = slice_ptr[sl] + i - sl * SLICE
+    end = slice_ptr[sl + 1]
+    while p < end:
         acc += vals[p] * (f[cols[p]] - fi)
+        p += SLICE
     out[i] = acc
 
 
@@ -229,11 +237,15 @@ def apply_gradient(
     fi = f[i]
     g = type(out[i])()
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    m = offsets[i + 1] - offsets[i]
+    while m > 0:  # x, y unrolled, z if 3D: a range(dim) loop per entry cost 2x on the CPU
         df = f[indices[k]] - fi
-        for a in range(dim):
-            g[a] = g[a] + W[k, col + a] * df
+        g[0] = g[0] + W[k, col] * df
+        g[1] = g[1] + W[k, col + 1] * df
+        if dim == 3:
+            g[2] = g[2] + W[k, col + 2] * df
         k += dk
+        m -= 1
     out[i] = g
 
 
@@ -242,6 +254,14 @@ overload_float(
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int,
                   int, wp.array(dtype=s), wp.array(dtype=v)],
 )
+
+
+@wp.func
+def jacobian_column(J: Any, b: int, w: Any, vj: Any):
+    """``J[:, b] += w vj`` (column ``b`` of the velocity gradient)."""
+    for a in range(3):
+        J[a, b] = J[a, b] + w * vj[a]
+    return J
 
 
 @wp.kernel
@@ -263,13 +283,15 @@ def apply_jacobian(
     J = type(out[i])()
     vi = v[i]
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    m = offsets[i + 1] - offsets[i]
+    while m > 0:
         vj = v[indices[k]] - vi
-        for b in range(dim):
-            w = W[k, col + b]
-            for a in range(3):
-                J[a, b] = J[a, b] + w * vj[a]
+        J = jacobian_column(J, 0, W[k, col], vj)
+        J = jacobian_column(J, 1, W[k, col + 1], vj)
+        if dim == 3:
+            J = jacobian_column(J, 2, W[k, col + 2], vj)
         k += dk
+        m -= 1
     out[i] = J
 
 

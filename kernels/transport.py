@@ -73,17 +73,20 @@ def advection_diffusion_rhs(
     vvh = zero
     two = type(ui)(2.0)
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         dj = u[j] - ui
         ddj = D[j] - di
         lap += W[k, cl] * dj
         vj = V[j] - vi
-        for a in range(dim):
-            w = W[k, cg + a]
-            g[a] = g[a] + w * dj
-            gd[a] = gd[a] + w * ddj
-            divv += w * vj[a]
+        for a in range(3):
+            if a < dim:
+                w = W[k, cg + a]
+                g[a] = g[a] + w * dj
+                gd[a] = gd[a] + w * ddj
+                divv += w * vj[a]
         if streamline != 0:
             s = vi[0] * vi[0] * W[k, ch[0]] + vi[1] * vi[1] * W[k, ch[1]] + two * vi[0] * vi[1] * W[k, ch[3]]
             if dim == 3:
@@ -116,10 +119,13 @@ def velocity_divergence(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.
     vi = V[i]
     s = vi[0] - vi[0]
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         vj = V[indices[k]] - vi
-        for a in range(dim):
-            s += W[k, cg + a] * vj[a]
+        for a in range(3):
+            if a < dim:
+                s += W[k, cg + a] * vj[a]
         k += dk
     out[i] = s
 
@@ -140,7 +146,9 @@ def fisher_kpp_rhs(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array
     ui = u[i]
     lap = ui - ui
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         lap += W[k, cl] * (u[indices[k]] - ui)
         k += dk
     du[i] = d * lap + r * ui * (type(ui)(1.0) - ui)
@@ -165,7 +173,9 @@ def gray_scott_rhs(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array
     lu = ui - ui
     lv = lu
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         w = W[k, cl]
         lu += w * (u[j] - ui)
@@ -218,17 +228,20 @@ def burgers_rhs(
     lap = adv
     div = zero
     k, dk = row_start(i, offsets, slice_ptr)
-    for _m in range(offsets[i + 1] - offsets[i]):
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
         j = indices[k]
         wj = zero
         if dim == 3:
             wj = w[j]
         dU = wp.vector(u[j], v[j], wj) - Ui
         ug = zero  # U_i . (gradient weights of neighbour k)
-        for b in range(dim):
-            gw = W[k, cg + b]
-            ug += Ui[b] * gw
-            div += gw * dU[b]
+        for b in range(3):
+            if b < dim:
+                gw = W[k, cg + b]
+                ug += Ui[b] * gw
+                div += gw * dU[b]
         adv += ug * dU
         lap += W[k, cl] * dU
         k += dk

@@ -108,7 +108,9 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         r_max2 = support * support
         d = s(0.0)
         acc = vec()
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             j = indices[k]
             x_ij = min_image(xi - x[j], period)
             r2 = wp.dot(x_ij, x_ij)
@@ -120,6 +122,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
                 rho_j = rho[j]
                 c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
                 acc -= (m_j * c) * gw
+            k += 1
         drho[i] = d
         dv[i] = acc + gravity
 
@@ -149,7 +152,9 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         r_max2 = support * support
         d = s(0.0)
         acc = vec()
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             j = indices[k]
             aj = xm[j]
             x_ij = min_image(xi - vec(aj[0], aj[1], aj[2]), period)
@@ -162,6 +167,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
                 d += aj[3] * wp.dot(v_ij, gw)
                 c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
                 acc -= (aj[3] * c) * gw
+            k += 1
         drho[i] = d
         dv[i] = acc + gravity
 
@@ -176,12 +182,15 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         vi = v[i]
         r_max2 = support * support
         d = s(0.0)
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             j = indices[k]
             x_ij = min_image(xi - x[j], period)
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
                 d += mass[j] * wp.dot(vi - v[j], grad_kernel(x_ij, r2, support))
+            k += 1
         drho[i] = d
 
     @wp.kernel(module=module)
@@ -198,7 +207,9 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
         r_max2 = support * support
         acc = vec()
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             j = indices[k]
             x_ij = min_image(xi - x[j], period)
             r2 = wp.dot(x_ij, x_ij)
@@ -207,6 +218,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
                 c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, vi - v[j], x_ij, r2,
                                    c_visc, eps_h2)
                 acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
+            k += 1
         dv[i] = acc + gravity
 
     # ---------------------------------------------------------------- on-the-fly hash-grid queries
