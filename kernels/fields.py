@@ -47,10 +47,13 @@ def robin_values(
     s = acc
     if b[r] != acc:
         n = normals[i]
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             wn = _normal_weight(W, k, cx, cy, cz, dim, n)
             acc += wn * u[indices[k]]
             s += wn
+            k += 1
     u_new[r] = (g[r] - b[r] * acc) / (a[r] - b[r] * s)
 
 
@@ -72,8 +75,11 @@ def normal_weight_sums(
     i = rows[r]
     n = normals[i]
     acc = W[0, 0] - W[0, 0]
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         acc += _normal_weight(W, k, cx, cy, cz, dim, n)
+        k += 1
     s[r] = acc
 
 

@@ -36,7 +36,9 @@ def imls_evaluate(
     S = wp.float64(0.0)
     gN = wp.vec3d()
     gS = wp.vec3d()
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         j = indices[k]
         d = qi - p[j]
         r = wp.length(d)
@@ -48,6 +50,7 @@ def imls_evaluate(
             S += w
             gN += gw * g + w * n[j]
             gS += gw
+        k += 1
     if S > wp.float64(0.0):
         fi = N / S
         f[i] = fi
@@ -71,10 +74,13 @@ def nearest_in_rows(
     i = wp.tid() + start
     best = int(-1)
     dmin = wp.float64(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         j = indices[k]
         d = wp.length_sq(p[j] - q[i])
         if best < 0 or d < dmin:
             best = j
             dmin = d
+        k += 1
     out[i] = best

@@ -60,24 +60,30 @@ def make_interp_kernel(dim: int, order: int):
         qi = q[i]
         inv_r = wp.float64(1.0) / support
         A = mat()
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             d = min_image(x[indices[k]] - qi, period)
             r = wp.length(d)
             if r < support:
                 p = basis(d, inv_r)
                 A += weight(wkind, r, support, dim, wparam) * wp.outer(p, p)
+            k += 1
         L, ok = factor(A)
         status[i] = 0
         if not ok:
             status[i] = 1
             wp.atomic_or(flags, 0, FLAG_SINGULAR)
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             d = min_image(x[indices[k]] - qi, period)
             r = wp.length(d)
             c = wp.float64(0.0)
             if r < support and ok:
                 c = solve(L, weight(wkind, r, support, dim, wparam) * basis(d, inv_r))[0]
             out[k] = c
+            k += 1
 
     return interp_weights
 
@@ -94,8 +100,11 @@ def apply_rows(
     """``out_i = sum_k w_k f_{j_k}`` over row i (f in either precision, summed in float64)."""
     i = wp.tid() + start
     s = wp.float64(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         s += w[k] * wp.float64(f[indices[k]])
+        k += 1
     out[i] = s
 
 

@@ -147,8 +147,11 @@ def compact_rows(
     i = wp.tid() + start
     src = i * cap
     dst = offsets[i]
-    for k in range(offsets[i + 1] - dst):
+    k = int(0)
+    n = offsets[i + 1] - dst
+    while k < n:
         indices[dst + k] = padded[src + k]
+        k += 1
 
 
 @wp.kernel

@@ -157,8 +157,11 @@ def row_abs_sum_max(
     i = wp.tid() + start
     if is_bc[i] == 0:
         s = wp.float64(0.0)
-        for k in range(offsets[i], offsets[i + 1]):
+        k = offsets[i]
+        k_end = offsets[i + 1]
+        while k < k_end:
             s += wp.abs(values[k])
+            k += 1
         if s > out[0]:  # out[0] only grows: skip atomics that cannot raise it
             wp.atomic_max(out, 0, s)
 
@@ -180,8 +183,11 @@ def relax_sweep(
     is re-imposed by solving it for ``x_i`` with the neighbours' current values."""
     i = wp.tid() + start
     s = wp.float64(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         s += values[k] * x[columns[k]]
+        k += 1
     xi = x[i]
     if is_bc[i] == 0:
         x_new[i] = xi + step * (s - b[i])
@@ -194,5 +200,8 @@ def relax_sweep(
 def row_of_slot(start: int, offsets: wp.array(dtype=int), rows: wp.array(dtype=int)):
     """``rows[k] = i`` for every slot k of row i (COO row indices of a CSR layout)."""
     i = wp.tid() + start
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         rows[k] = i
+        k += 1

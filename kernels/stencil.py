@@ -35,9 +35,12 @@ N_COMPONENTS = 11
 def clear_row(i: int, offsets: wp.array(dtype=int), W: wp.array2d(dtype=wp.float64), Ws: wp.array2d(dtype=wp.float64)):
     """Zero row i's weights before a (re)build writes it: entries that left the support since the
     last build must not keep their old weights."""
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         for c in range(W.shape[1]):
             W[k, c] = wp.float64(0.0)
+        k += 1
     for c in range(Ws.shape[1]):
         Ws[i, c] = wp.float64(0.0)
 
@@ -63,9 +66,12 @@ def mark_dirty(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype
     """A stencil needs rebuilding when its point or any of its neighbours moved."""
     i = wp.tid() + start
     d = moved[i]
-    for k in range(offsets[i], offsets[i + 1]):
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
         if moved[indices[k]] != 0:
             d = 1
+        k += 1
     dirty[i] = d
 
 
