@@ -327,6 +327,7 @@ def sync_free(adv, dt, steps, sync, check_every=10):
     """Mean ms/step of ``steps`` sync-free steps (checks every ``check_every`` included), directly
     and (CUDA) replayed from a captured graph; rebuild counts from the checks."""
     out = {}
+    grid0 = adv.neighbors.grid, adv.neighbors.cell_split
     for mode in ("deferred", "graph", "graph_cells", "graph_cells2"):
         if mode != "deferred" and not adv.particles.device.is_cuda:
             continue
@@ -362,7 +363,7 @@ def sync_free(adv, dt, steps, sync, check_every=10):
         except Exception as e:  # record and go on: the rest of the suite must still run
             out[mode] = {"error": f"{type(e).__name__}: {e}"}
             print(f"  sync-free {mode} failed: {out[mode]['error']}", flush=True)
-    adv.neighbors.grid, adv.neighbors.cell_split = "hash", 1
+    adv.neighbors.grid, adv.neighbors.cell_split = grid0
     return {"sync_free": out}
 
 

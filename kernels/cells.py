@@ -14,9 +14,8 @@ from typing import Any
 
 import warp as wp
 
-from .common import overload_float
+from .common import min_image, overload_float
 from .flags import FLAG_NEIGHBOR_OVERFLOW
-from .common import min_image
 from .neighbors import row_slot, store_neighbor
 
 

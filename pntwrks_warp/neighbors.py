@@ -65,12 +65,20 @@ def _padded_budget() -> int:
     return int(os.environ.get("PNTWRKS_PADDED_ENTRIES", 1 << 30))
 
 
+def _choice(value: str, choices: tuple, variable: str, what: str) -> str:
+    """``value``, or for ``auto`` the environment ``variable`` if set, checked against ``choices``
+    (the error names the variable when the value came from it); may still be ``auto``."""
+    where = ""
+    if value == "auto":
+        value, where = os.environ.get(variable, "auto"), f" (from {variable})"
+    if value not in choices:
+        raise InvalidInputError(f"neighbour {what} must be one of {', '.join(choices)}, got {value!r}{where}")
+    return value
+
+
 def _resolve_method(method: str, device) -> str:
     """``auto``: PNTWRKS_NEIGHBOR_METHOD if set, else two passes on CUDA and one on the CPU."""
-    if method == "auto":
-        method = os.environ.get("PNTWRKS_NEIGHBOR_METHOD", "auto")
-    if method not in _METHODS:
-        raise InvalidInputError(f"neighbour method must be one of {', '.join(_METHODS)}, got {method!r}")
+    method = _choice(method, _METHODS, "PNTWRKS_NEIGHBOR_METHOD", "method")
     if method == "auto":
         method = "two_pass" if wp.get_device(device).is_cuda else "one_pass"
     return method
@@ -83,11 +91,7 @@ def _resolve_grid(grid: str, device) -> str:
     """``auto``: PNTWRKS_NEIGHBOR_GRID if set, else the cell list on the CPU (with cells of r/2
     its builds took 0.79-0.96x the hash grid's here, NOTES) and ``wp.HashGrid`` on CUDA (until a
     GPU measures the cell list)."""
-    where = ""
-    if grid == "auto":
-        grid, where = os.environ.get("PNTWRKS_NEIGHBOR_GRID", "auto"), " (from PNTWRKS_NEIGHBOR_GRID)"
-    if grid not in _GRIDS:
-        raise InvalidInputError(f"neighbour grid must be one of {', '.join(_GRIDS)}, got {grid!r}{where}")
+    grid = _choice(grid, _GRIDS, "PNTWRKS_NEIGHBOR_GRID", "grid")
     if grid == "auto":
         grid = "hash" if wp.get_device(device).is_cuda else "cells"
     return grid
