@@ -156,9 +156,11 @@ def gradient_case(nl, f64, device, repeat, inner):
         res[layout] = {"gradient_s": tg["median_s"] / inner, "jacobian_s": tj["median_s"] / inner,
                        "max_abs_diff_to_csr": max(float(np.abs(g.numpy() - ref["g"]).max()),
                                                   float(np.abs(J.numpy() - ref["J"]).max()))}
+    # what the operator keeps (float32 weights, SELL copy and its indices, build positions)
+    res["operator_bytes_per_point"] = op.nbytes / ps.n
     print(f"  float32 gradient CSR {res['csr']['gradient_s'] * 1e3:.3f} / SELL {res['sell']['gradient_s'] * 1e3:.3f} ms,"
           f" Jacobian CSR {res['csr']['jacobian_s'] * 1e3:.3f} / SELL {res['sell']['jacobian_s'] * 1e3:.3f} ms "
-          f"(max diff {res['sell']['max_abs_diff_to_csr']:.1e})", flush=True)
+          f"(max diff {res['sell']['max_abs_diff_to_csr']:.1e}; operator keeps {op.nbytes / ps.n:.0f} B/point)", flush=True)
     return res
 
 

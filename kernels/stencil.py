@@ -347,3 +347,20 @@ def narrow_rows(start: int, src: wp.array2d(dtype=wp.float64), dst: wp.array2d(d
     i = wp.tid() + start
     for c in range(src.shape[1]):
         dst[i, c] = wp.float32(src[i, c])
+
+
+@wp.kernel
+def narrow_listed_rows(start: int, rows: wp.array(dtype=int), offsets: wp.array(dtype=int),
+                       src: wp.array2d(dtype=wp.float64), dst: wp.array2d(dtype=wp.float32),
+                       src_self: wp.array2d(dtype=wp.float64), dst_self: wp.array2d(dtype=wp.float32)):
+    """The rebuilt stencils' float64 weights -> float32 storage, the other rows untouched."""
+    r = rows[wp.tid() + start]
+    k = offsets[r]
+    k_end = offsets[r + 1]
+    nc = src.shape[1]
+    for c in range(nc):
+        dst_self[r, c] = wp.float32(src_self[r, c])
+    while k < k_end:
+        for c in range(nc):
+            dst[k, c] = wp.float32(src[k, c])
+        k += 1

@@ -288,7 +288,7 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
     """The sparse matrix of ``laplacian * L + diagonal * I`` with boundary rows replaced.
 
     Interior row ``i``: ``laplacian * (Ws[i] e_i + sum_k W[k] e_{j_k}) + diagonal_i e_i`` with the
-    float64 Laplacian weights of ``op`` (``op._W64``, ``op._Ws64``). Boundary row ``i``
+    float64 Laplacian weights of ``op`` (``op.weights64()``). Boundary row ``i``
     (``bc_rows``): the Robin row ``a_i u_i + b_i (n_i . grad u)_i`` with the operator's gradient
     weights; Dirichlet is ``a = 1, b = 0`` (the default), Neumann ``a = 0, b = 1``.
 
@@ -314,7 +314,7 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
 
     if not isinstance(op, Operator):
         raise InvalidInputError(f"op must be an operator (OperatorGFDM, OperatorMLS, ...), got {type(op).__name__}")
-    if op._W64 is None:
+    if op.W is None:
         raise InvalidInputError("the operator has no weights yet: call op.build()")
     if KS.LAPLACIAN not in op.columns:
         raise InvalidInputError(f"the operator was built for {', '.join(op.needs)}; assemble needs 'laplacian'")
@@ -362,8 +362,9 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
     launch(KSP.offsets_with_diagonal, n + 1, [nl.offsets, offsets], dev)
     columns = wp.empty(nnz, dtype=wp.int32, device=dev)
     values = wp.empty(nnz, dtype=wp.float64, device=dev)
+    W64, Ws64 = op.weights64()
     launch(KSP.assemble_rows, n,
-           [nl.offsets, nl.indices, op._W64, op._Ws64, op.columns[KS.LAPLACIAN], cg[0], cg[1], cg[2], dim,
+           [nl.offsets, nl.indices, W64, Ws64, op.columns[KS.LAPLACIAN], cg[0], cg[1], cg[2], dim,
             wp.float64(lap), wp.float64(diag_const), diag_rows, is_bc, row_a, row_b, nrm, columns, values], dev)
     if _via == "triplets":
         rows_of = wp.empty(nnz, dtype=wp.int32, device=dev)

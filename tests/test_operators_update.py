@@ -16,11 +16,12 @@ METHODS = {
 }
 
 
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
 @pytest.mark.parametrize("method", list(METHODS))
-def test_moved_stencils_only(method, dim, device):
+def test_moved_stencils_only(method, dtype, dim, device):
     h = 0.1 if dim == 2 else 0.2
     cloud = generate(Box([0.0] * dim, [1.0] * dim), h, method="jittered", boundary=True, seed=5)
-    ps = ParticleSet.from_cloud(cloud, dtype="float64", device=device)
+    ps = ParticleSet.from_cloud(cloud, dtype=dtype, device=device)
     nl = NeighborList(ps, 2.5 * h, skin=0.5 * h)
     op = METHODS[method](nl)
     assert not op.update()  # nothing moved: nothing rebuilt
@@ -38,8 +39,34 @@ def test_moved_stencils_only(method, dim, device):
             involved.add(i)
     assert op.rows_rebuilt == len(involved) < ps.n
     fresh = METHODS[method](nl)
+    # float32: the rebuilt rows are narrowed alone, into the kept float32 weights
+    assert (op._W64 is None) == (dtype == "float32") and op.W.dtype == fresh.W.dtype == ps.dtype
     np.testing.assert_allclose(op.W.numpy(), fresh.W.numpy(), rtol=0, atol=1e-12 * np.abs(fresh.W.numpy()).max())
     np.testing.assert_allclose(op.Ws.numpy(), fresh.Ws.numpy(), rtol=0, atol=1e-12 * np.abs(fresh.Ws.numpy()).max())
+
+
+def test_float32_operator_keeps_float64_weights_only_when_asked(device):
+    """A float32 scene's operator holds float32 weights; weights64() computes the float64 ones
+    once (the float32 ones are those narrowed) and later partial rebuilds keep both up to date."""
+    h = 0.1
+    cloud = generate(Box([0.0, 0.0], [1.0, 1.0]), h, method="jittered", boundary=True, seed=5)
+    ps = ParticleSet.from_cloud(cloud, dtype="float32", device=device)
+    nl = NeighborList(ps, 2.5 * h, skin=0.5 * h)
+    op = OperatorGFDM(nl, ("gradient", "laplacian"))
+    assert op._W64 is None and op.keep_float64 is False
+    W32 = op.W.numpy()
+    W64, Ws64 = op.weights64()
+    assert W64.numpy().dtype == Ws64.numpy().dtype == np.float64 and op.keep_float64
+    np.testing.assert_array_equal(W64.numpy().astype(np.float32), W32)
+    np.testing.assert_array_equal(Ws64.numpy().astype(np.float32), op.Ws.numpy())
+    x = ps.x.numpy()
+    x[[3, 17], 1] += 0.1 * h
+    ps.x.assign(x)
+    assert not nl.update() and op.update() and op.rows_rebuilt < ps.n
+    fresh = OperatorGFDM(nl, ("gradient", "laplacian"))
+    F64, _ = fresh.weights64()
+    np.testing.assert_array_equal(op.weights64()[0].numpy(), F64.numpy())
+    np.testing.assert_array_equal(op.W.numpy(), fresh.W.numpy())
 
 
 def test_list_rebuild_means_full_rebuild(device):
@@ -50,3 +77,19 @@ def test_list_rebuild_means_full_rebuild(device):
     ps.x.assign(ps.x.numpy() * 1.05)  # beyond the skin
     assert nl.update()
     assert op.update() and op.rows_rebuilt == ps.n
+
+
+def test_float32_operator_memory(device):
+    """The float32 weights are all a float32 operator keeps (4 B per weight, no float64 copy)."""
+    cloud = generate(Box([0.0, 0.0], [1.0, 1.0]), 0.1, method="jittered", boundary=True, seed=5)
+    sizes = {}
+    for dtype in ("float32", "float64"):
+        ps = ParticleSet.from_cloud(cloud, dtype=dtype, device=device)
+        op = OperatorGFDM(NeighborList(ps, 0.25), ("gradient", "laplacian"))
+        op.layout = "csr"
+        ncomp = len(op.components)
+        weights = (op.neighbors.nnz + ps.n) * ncomp
+        sizes[dtype] = op.nbytes - op._x_built.capacity
+        assert sizes[dtype] == weights * (4 if dtype == "float32" else 8)
+    op.weights64()  # a float64 scene's weights are already float64: nothing more kept
+    assert op.nbytes - op._x_built.capacity == sizes["float64"]

@@ -83,7 +83,7 @@ class Operator:
         self._W64 = self._Ws64 = None
         self._sell, self._sell_for, self._sell_w = None, None, None
         self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
-        self._built_for = None
+        self._built_for, self._x_built = None, None
         self.n_builds = 0
         if build:
             self.build()
@@ -105,37 +105,73 @@ class Operator:
 
     # ------------------------------------------------------------------ build
     partial_rebuild = False  # subclasses whose kernels take a row list rebuild moved stencils only
+    keep_float64 = False  # a float32 scene's operator also keeps its float64 weights (weights64())
 
     def build(self, rows: np.ndarray | None = None) -> None:
         """Compute the weights of every stencil (or of the internal ``rows`` only, keeping the
-        others) from the current positions and lists."""
+        others) from the current positions and lists.
+
+        Weights are computed in float64. A float32 scene keeps only their float32 copy ``W``
+        (the float64 one would double the weights' memory) unless :meth:`weights64` asked for
+        them; a partial rebuild computes the listed rows in float64 and narrows those rows only.
+        """
         p, nl = self.particles, self.neighbors
         dev = p.device
-        full = rows is None or self._W64 is None or not self.partial_rebuild
-        if full:
-            ncomp = len(self.components)
-            self._W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
-            self._Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
+        keep = p.dtype == wp.float64 or self.keep_float64
+        full = (rows is None or self.W is None or not self.partial_rebuild
+                or (keep and self._W64 is None))
+        remake_sell = self._sell_w is not None
+        if full:  # the old weights and their SELL copy go first (peak memory of a rebuild)
             rows = np.arange(p.n)
+            self.W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None
+        if keep and not full:  # rewrite the kept float64 rows in place
+            W64, Ws64 = self._W64, self._Ws64
+        else:
+            ncomp = len(self.components)
+            W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
+            Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
         x64 = p.x if p.dtype == wp.float64 else _to_float64(p.x)
         if self.partial_rebuild:
             rows_wp = wp.array(np.asarray(rows, dtype=np.int32), dtype=wp.int32, device=dev)
-            self._build_weights(x64, self._W64, self._Ws64, self._column_map(), rows_wp)
+            self._build_weights(x64, W64, Ws64, self._column_map(), rows_wp)
         else:
-            self._build_weights(x64, self._W64, self._Ws64, self._column_map())
+            self._build_weights(x64, W64, Ws64, self._column_map())
         if p.dtype == wp.float64:
-            self.W, self.Ws = self._W64, self._Ws64
+            self.W, self.Ws = W64, Ws64
+        elif full:
+            self.W, self.Ws = _to_float32(W64), _to_float32(Ws64)
         else:
-            self.W, self.Ws = _to_float32(self._W64), _to_float32(self._Ws64)
+            launch(KS.narrow_listed_rows, len(rows), [rows_wp, nl.offsets, W64, self.W, Ws64, self.Ws], dev)
+        self._W64, self._Ws64 = (W64, Ws64) if keep else (None, None)
+        del W64, Ws64, x64  # freed before the SELL copy below is made (peak memory)
         self._built_for = (nl.n_builds, p.n_reorders)
         # a SELL copy already in use is made again now, outside any graph capture (making one
         # reads its size back): a step recorded later then reads SELL, not CSR
-        if self._sell_w is not None:
+        if remake_sell:
             self._sell_w = None
             self._sell_weights()
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
         self.rows_rebuilt = len(rows)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the device arrays the operator keeps: its weights (float32 and, where kept,
+        float64), the SELL-32 copy with its index arrays, and the positions it was built at."""
+        kept = {id(a): a for a in (self.W, self.Ws, self._W64, self._Ws64, self._sell_w, self._x_built)
+                if a is not None}
+        if self._sell is not None:
+            kept.update({id(a): a for a in (self._sell.slice_ptr, self._sell.cols)})
+        return int(sum(a.capacity for a in kept.values()))
+
+    def weights64(self) -> tuple[wp.array, wp.array]:
+        """The float64 weights ``(W, Ws)`` of every stencil (what :func:`pntwrks_warp.linear.assemble`
+        puts in its matrix). A float32 scene's operator computes them again once and keeps them
+        from then on (``keep_float64``); a float64 one returns ``W, Ws``."""
+        if self._W64 is None:
+            self.keep_float64 = True
+            self.build()
+        return self._W64, self._Ws64
 
     def _build_weights(self, x64, W, Ws, cols, rows=None) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
