@@ -162,7 +162,9 @@ class Operator:
                 if a is not None}
         if self._sell is not None:
             kept.update({id(a): a for a in (self._sell.slice_ptr, self._sell.cols)})
-        return int(sum(a.capacity for a in kept.values()))
+        # size x element bytes, not .capacity: Warp 1.19 gives a transposed view (the SELL
+        # copy) the capacity of one of its rows
+        return int(sum(a.size * wp.types.type_size_in_bytes(a.dtype) for a in kept.values()))
 
     def weights64(self) -> tuple[wp.array, wp.array]:
         """The float64 weights ``(W, Ws)`` of every stencil (what :func:`pntwrks_warp.linear.assemble`
