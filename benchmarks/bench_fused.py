@@ -109,7 +109,7 @@ def case(model, dim, n_target, dtype, device, layout, repeat, steps):
            "ms_per_step": t["median_s"] / steps * 1e3, "counts": cnt}
     if op.uses_sell():
         out["sell_padding"] = op._sell.padding
-        out["sell_weight_bytes"] = op._sell.stored * len(op.components) * np.dtype(op.W.numpy().dtype).itemsize
+        out["sell_weight_bytes"] = op._sell.stored * len(op.components) * wp.types.type_size_in_bytes(op.Ws.dtype)
     g = m.capture(dt)
     k = g.period * max(1, steps // g.period)
     g.run(2 * g.period)

@@ -1,5 +1,7 @@
 """Bytes an operator keeps per point (``Operator.nbytes``): weights, the SELL-32 copy with its
-indices, the build positions; beside the neighbour lists' CSR arrays.
+indices, the build positions; beside the neighbour lists' CSR arrays. Per operator: with the
+CSR layout and with the SELL-32 one (CUDA's default; a float32 scene then keeps the SELL copy
+only, a float64 one CSR and SELL).
 
 Jittered lattice in the unit box with boundary points, r = 2.5 h; every method with
 gradient + Laplacian (+ Hessian where it has one), float32 and float64 scenes. Memory is exact
@@ -53,16 +55,15 @@ def main():
                 op = cls(nl, needs)
                 op.layout = "csr"
                 csr = op.nbytes
-                op.layout = "sell"
-                op._sell_weights()
+                op.layout = "sell"  # float32: the weights move into the SELL copy; float64: it is added
                 row = {"dim": dim, "n": ps.n, "dtype": dtype, "method": name, "needs": list(needs),
                        "columns": len(op.components), "mean_neighbors": nl.nnz / ps.n,
                        "lists_B_per_point": lists / ps.n, "operator_csr_B_per_point": csr / ps.n,
-                       "operator_with_sell_B_per_point": op.nbytes / ps.n, "sell_padding": op._sell.padding}
+                       "operator_sell_B_per_point": op.nbytes / ps.n, "sell_padding": op._sell.padding}
                 rows.append(row)
                 print(f"{dim}D N={ps.n} {dtype} {name} ({row['columns']} columns, {row['mean_neighbors']:.1f} "
                       f"neighbours): operator {row['operator_csr_B_per_point']:.0f} B/point CSR, "
-                      f"{row['operator_with_sell_B_per_point']:.0f} with SELL; lists {row['lists_B_per_point']:.0f}",
+                      f"{row['operator_sell_B_per_point']:.0f} SELL layout; lists {row['lists_B_per_point']:.0f}",
                       flush=True)
     dev = args.device.replace(":", "")
     path = write_json(f"operator_memory_{dev}", {"benchmark": "operator_memory", "machine": machine(args.device),

@@ -11,6 +11,7 @@ from typing import Any
 import warp as wp
 
 from .common import overload_float
+from .stencil import row_start
 
 
 @wp.func
@@ -29,6 +30,7 @@ def robin_values(
     b: wp.array(dtype=Any),
     g: wp.array(dtype=Any),
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     indices: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cx: int,
@@ -40,20 +42,22 @@ def robin_values(
     u_new: wp.array(dtype=Any),
 ):
     """u_new[r] = the value at boundary row r = rows[r] satisfying its Robin condition, from the
-    current neighbour values (Jacobi: ``u`` is only read)."""
+    current neighbour values (Jacobi: ``u`` is only read). The rows are ``Operator.rows()``: CSR,
+    or the SELL-32 copy with ``slice_ptr`` (the same terms in the same order)."""
     r = wp.tid() + start
     i = rows[r]
     acc = a[r] - a[r]
     s = acc
     if b[r] != acc:
         n = normals[i]
-        k = offsets[i]
-        k_end = offsets[i + 1]
-        while k < k_end:
+        m = offsets[i + 1] - offsets[i]
+        k, step = row_start(i, offsets, slice_ptr)
+        while m > 0:
             wn = _normal_weight(W, k, cx, cy, cz, dim, n)
             acc += wn * u[indices[k]]
             s += wn
-            k += 1
+            k += step
+            m -= 1
     u_new[r] = (g[r] - b[r] * acc) / (a[r] - b[r] * s)
 
 
@@ -62,6 +66,7 @@ def normal_weight_sums(
     start: int,
     rows: wp.array(dtype=int),
     offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
     W: wp.array2d(dtype=Any),
     cx: int,
     cy: int,
@@ -75,11 +80,12 @@ def normal_weight_sums(
     i = rows[r]
     n = normals[i]
     acc = W[0, 0] - W[0, 0]
-    k = offsets[i]
-    k_end = offsets[i + 1]
-    while k < k_end:
+    m = offsets[i + 1] - offsets[i]
+    k, step = row_start(i, offsets, slice_ptr)
+    while m > 0:
         acc += _normal_weight(W, k, cx, cy, cz, dim, n)
-        k += 1
+        k += step
+        m -= 1
     s[r] = acc
 
 
@@ -110,8 +116,8 @@ def watch_finite(start: int, y: wp.array(dtype=Any), limit: Any, clock: wp.array
 for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):
     _a, _w = wp.array(dtype=_s), wp.array2d(dtype=_s)
     _i = wp.array(dtype=int)
-    wp.overload(robin_values, [int, _i, _a, _a, _a, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a, _a])
-    wp.overload(normal_weight_sums, [int, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a])
+    wp.overload(robin_values, [int, _i, _a, _a, _a, _i, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a, _a])
+    wp.overload(normal_weight_sums, [int, _i, _i, _i, _w, int, int, int, int, wp.array(dtype=_v), _a])
     wp.overload(watch_finite, [int, _a, _s, _i, _i])
 overload_float(scatter_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)])
 overload_float(zero_rows, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s)])

@@ -351,16 +351,72 @@ def narrow_rows(start: int, src: wp.array2d(dtype=wp.float64), dst: wp.array2d(d
 
 @wp.kernel
 def narrow_listed_rows(start: int, rows: wp.array(dtype=int), offsets: wp.array(dtype=int),
-                       src: wp.array2d(dtype=wp.float64), dst: wp.array2d(dtype=wp.float32),
-                       src_self: wp.array2d(dtype=wp.float64), dst_self: wp.array2d(dtype=wp.float32)):
-    """The rebuilt stencils' float64 weights -> float32 storage, the other rows untouched."""
+                       slice_ptr: wp.array(dtype=int), src: wp.array2d(dtype=wp.float64),
+                       dst: wp.array2d(dtype=wp.float32), src_self: wp.array2d(dtype=wp.float64),
+                       dst_self: wp.array2d(dtype=wp.float32)):
+    """The rebuilt stencils' float64 CSR weights -> the kept float32 ones (CSR, or the SELL-32
+    copy with ``slice_ptr``: :func:`row_start`), the other rows untouched."""
     r = rows[wp.tid() + start]
     k = offsets[r]
     k_end = offsets[r + 1]
+    d, step = row_start(r, offsets, slice_ptr)
     nc = src.shape[1]
     for c in range(nc):
         dst_self[r, c] = wp.float32(src_self[r, c])
     while k < k_end:
         for c in range(nc):
-            dst[k, c] = wp.float32(src[k, c])
+            dst[d, c] = wp.float32(src[k, c])
         k += 1
+        d += step
+
+
+@wp.kernel
+def sell_to_csr(start: int, offsets: wp.array(dtype=int), slice_ptr: wp.array(dtype=int),
+                vals: wp.array2d(dtype=Any), W: wp.array2d(dtype=Any)):
+    """The CSR weights back from the SELL-32 copy (``vals[slot, c]``), for readers that want CSR."""
+    i = wp.tid() + start
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    d, step = row_start(i, offsets, slice_ptr)
+    while k < k_end:
+        for c in range(W.shape[1]):
+            W[k, c] = vals[d, c]
+        k += 1
+        d += step
+
+
+overload_float(
+    sell_to_csr,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s)],
+)
+
+
+@wp.kernel
+def apply_value_sell(
+    start: int,
+    slice_ptr: wp.array(dtype=int),
+    cols: wp.array(dtype=int),
+    vals: wp.array(dtype=Any),
+    Ws: wp.array2d(dtype=Any),
+    col: int,
+    f: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+):
+    """``out_i = Ws[i, col] f_i + sum_k w_ik f_{j_k}`` (values, :func:`apply_scalar`'s other form)
+    over the SELL-32 copy: the CSR terms in the CSR order, then the padding's ``0 f_i``."""
+    i = wp.tid() + start
+    sl = i / SLICE
+    acc = Ws[i, col] * f[i]
+    p = slice_ptr[sl] + i - sl * SLICE
+    end = slice_ptr[sl + 1]
+    while p < end:
+        acc += vals[p] * f[cols[p]]
+        p += SLICE
+    out[i] = acc
+
+
+overload_float(
+    apply_value_sell,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array2d(dtype=s), int,
+                  wp.array(dtype=s), wp.array(dtype=s)],
+)

@@ -136,7 +136,8 @@ class BoundarySet:
             if KS.GRAD_X not in op.columns:
                 raise InvalidInputError(f"{where}: the operator was built without 'gradient'; du/dn needs it")
             ssum = wp.empty(len(rows), dtype=s, device=dev)
-            launch(KF.normal_weight_sums, len(rows), [g["rows"], op.neighbors.offsets, op.W, *self._gcols(), p.dim,
+            offsets, slices, _, W = op.rows()
+            launch(KF.normal_weight_sums, len(rows), [g["rows"], offsets, slices, W, *self._gcols(), p.dim,
                                                       p.normals, ssum], dev)
             den = a - b * ssum.numpy().astype(np.float64)
             scale = np.abs(b * ssum.numpy()).max() + abs(a)
@@ -162,8 +163,7 @@ class BoundarySet:
                 g["g"].assign(g["eval"](t))
         for sweep in range(self.sweeps if any(g["neumann"] for g in self.groups) else 1):
             for m in self._merged:
-                launch(KF.robin_values, m["n"], [m["rows"], m["a"], m["b"], m["g"], op.neighbors.offsets,
-                                                 op.neighbors.indices, op.W, *self._gcols(), p.dim,
+                launch(KF.robin_values, m["n"], [m["rows"], m["a"], m["b"], m["g"], *op.rows(), *self._gcols(), p.dim,
                                                  p.normals if p.normals is not None else p.x, views[m["field"]],
                                                  m["new"]], p.device)
             for m in self._merged:

@@ -381,12 +381,12 @@ class DecomposedModel:
             for g in r.groups:
                 if g["expr"].uses_time:
                     g["g"].assign(g["eval"](t))
-            nl, op = m.neighbors, m.op
+            op = m.op
             cols = m.bcs._gcols()
             for _ in range(self.sweeps):  # Jacobi sweeps as BoundarySet.apply, halos refreshed after each
                 for g in r.groups:
-                    launch(KF.robin_values, g["n"], [g["rows"], g["a"], g["b"], g["g"], nl.offsets, nl.indices, op.W,
-                                                     *cols, p.dim, p.normals if p.normals is not None else p.x,
+                    launch(KF.robin_values, g["n"], [g["rows"], g["a"], g["b"], g["g"], *op.rows(), *cols, p.dim,
+                                                     p.normals if p.normals is not None else p.x,
                                                      views[g["field"]], g["new"]], p.device)
                 for g in r.groups:
                     launch(KF.scatter_rows, g["n"], [g["rows"], g["new"], views[g["field"]]], p.device)

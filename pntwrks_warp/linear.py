@@ -314,7 +314,7 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
 
     if not isinstance(op, Operator):
         raise InvalidInputError(f"op must be an operator (OperatorGFDM, OperatorMLS, ...), got {type(op).__name__}")
-    if op.W is None:
+    if op.Ws is None:
         raise InvalidInputError("the operator has no weights yet: call op.build()")
     if KS.LAPLACIAN not in op.columns:
         raise InvalidInputError(f"the operator was built for {', '.join(op.needs)}; assemble needs 'laplacian'")

@@ -13,7 +13,7 @@ import pytest
 from pntwrks_warp.errors import InvalidInputError, InvalidSceneError, NonFiniteError
 from pntwrks_warp.scene import load_scene
 from pntwrks_warp.simulation import Simulation
-from test_models_heat import DIRICHLET0, QUAD, scene
+from test_models_heat import DIRICHLET0, QUAD, _quad_bc, scene
 
 
 def _run(sc, out, device="cpu"):
@@ -159,14 +159,20 @@ def test_a_step_that_cannot_be_recorded_falls_back_or_raises(tmp_path, strict):
     np.testing.assert_array_equal(m.integrator.y.numpy(), ref.model.integrator.y.numpy())
 
 
-def test_the_sell_layout_steps_and_replays_like_csr(tmp_path, device):
-    """operator.layout: the SELL-32 copy gives the CSR result bit for bit, stepped and replayed."""
+@pytest.mark.parametrize("bc", ["dirichlet", "neumann"])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_sell_layout_steps_and_replays_like_csr(tmp_path, device, bc, dtype):
+    """operator.layout: the SELL-32 copy gives the CSR result bit for bit, stepped and replayed
+    (Neumann rows: the boundary sweeps walk the copy too; float32: it is the only copy kept)."""
     runs = []
+    bcs = DIRICHLET0 if bc == "dirichlet" else _quad_bc("neumann")
     for layout, mode in (("csr", "off"), ("sell", "off"), ("sell", "on")):
-        sc = scene(DIRICHLET0, extra_time=f'graph = "{mode}"', t_end=0.05)
+        sc = scene(bcs, extra_time=f'graph = "{mode}"', t_end=0.05, dtype=dtype)
         sc.operator.layout = layout
         sim = _run(sc, tmp_path / f"{layout}_{mode}", device)
-        assert sim.model.op.uses_sell() == (layout == "sell")
+        op = sim.model.op
+        assert op.uses_sell() == (layout == "sell")
+        assert (op._W is None) == (layout == "sell" and dtype == "float32")
         runs.append(sim.model.output(["u"])["u"])
     np.testing.assert_array_equal(runs[0], runs[1])
     np.testing.assert_array_equal(runs[0], runs[2])

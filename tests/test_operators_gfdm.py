@@ -163,9 +163,8 @@ def test_sliced_ell_layout_gives_the_csr_result(dim, dtype, device):
     np.testing.assert_array_equal(op.gradient(f).numpy(), g)
     np.testing.assert_array_equal(op.jacobian(v).numpy(), J)
     assert np.abs(g).max() > 0 and np.abs(J[:, :, :dim]).max() > 0
-    op.layout = "diagonal"
     with pytest.raises(InvalidInputError, match="layout"):
-        op.laplacian(f)
+        op.layout = "diagonal"
 
 
 def test_sliced_ell_weights_follow_a_rebuild(device):

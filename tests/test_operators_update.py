@@ -3,6 +3,7 @@ stencils that involve a moved particle are rebuilt, and the result equals a full
 
 import numpy as np
 import pytest
+import warp as wp
 
 from pntwrks_warp.geometry import Box, generate
 from pntwrks_warp.neighbors import NeighborList
@@ -93,3 +94,44 @@ def test_float32_operator_memory(device):
         assert sizes[dtype] == weights * (4 if dtype == "float32" else 8)
     op.weights64()  # a float64 scene's weights are already float64: nothing more kept
     assert op.nbytes - op._x_built.capacity == sizes["float64"]
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_float32_weights_live_in_the_layout_they_are_read_from(method, device):
+    """A float32 operator with the SELL-32 layout keeps only the SELL copy (no CSR weights): its
+    applies (values too), a partial rebuild into the copy and the CSR view made from it agree with
+    a CSR operator to the bit; switching the layout converts the one copy."""
+    from pntwrks_warp.kernels import stencil as KS
+
+    h = 0.1
+    cloud = generate(Box([0.0, 0.0], [1.0, 1.0]), h, method="jittered", boundary=True, seed=5)
+    ps = ParticleSet.from_cloud(cloud, dtype="float32", device=device)
+    nl = NeighborList(ps, 2.5 * h, skin=0.5 * h)
+    csr = METHODS[method](nl)
+    csr.layout = "csr"
+    sell = METHODS[method](nl)
+    sell.layout = "sell"
+    assert sell._W is None and sell._sell_w is not None and csr._sell_w is None
+    ncomp = len(sell.components)
+    stored = sell._sell.stored
+    assert sell.nbytes == (stored * ncomp + ps.n * ncomp + stored + sell._sell.slice_ptr.shape[0]) * 4 + ps.n * 12
+    f = wp.array(np.sin(3 * ps.x.numpy()[:, 0]).astype(np.float32), dtype=wp.float32, device=device)
+
+    def same():
+        np.testing.assert_array_equal(sell.W.numpy(), csr.W.numpy())  # CSR made from the SELL copy
+        for c in sell.components:
+            np.testing.assert_array_equal(sell.apply(f, c).numpy(), csr.apply(f, c).numpy(), err_msg=str(c))
+        np.testing.assert_array_equal(sell.gradient(f).numpy(), csr.gradient(f).numpy())
+
+    same()
+    x = ps.x.numpy()
+    x[[3, 17], 0] += 0.1 * h
+    ps.x.assign(x)
+    assert not nl.update() and sell.update() and csr.update() and 0 < sell.rows_rebuilt < ps.n
+    assert sell._W is None  # rebuilt rows narrowed into the SELL copy
+    same()
+    sell.layout = "csr"
+    assert sell._W is not None and sell._sell_w is None
+    same()
+    if KS.VALUE in sell.components:
+        assert np.abs(sell.apply(f, KS.VALUE).numpy()).max() > 0

@@ -60,11 +60,6 @@ class Operator:
 
     method = "base"
     supported = ("value", "gradient", "laplacian", "hessian")
-    #: storage :meth:`apply`, :meth:`gradient` and the fused model kernels (:meth:`rows`) read
-    #: derivative weights from: "csr" (the lists' rows), "sell" (a SELL-32 copy of the weights,
-    #: :class:`SlicedEll`: coalesced loads, 2-7x faster on an H100, slightly slower on the CPU;
-    #: it holds as many bytes again as ``W`` times the padding), "auto" (sell on CUDA).
-    layout = "auto"
 
     def __init__(self, neighbors: NeighborList, needs=("gradient",), *, build: bool = True):
         if not isinstance(neighbors, NeighborList):
@@ -79,7 +74,8 @@ class Operator:
         self.needs = needs
         self.components = components_for(needs, self.dim)
         self.columns = {c: k for k, c in enumerate(self.components)}
-        self.W = self.Ws = None
+        self._layout = "auto"
+        self._W = self.Ws = None
         self._W64 = self._Ws64 = None
         self._sell, self._sell_for, self._sell_w = None, None, None
         self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
@@ -87,6 +83,49 @@ class Operator:
         self.n_builds = 0
         if build:
             self.build()
+
+    @property
+    def layout(self) -> str:
+        """Where :meth:`apply`, :meth:`gradient` and the fused model kernels (:meth:`rows`) read
+        the weights from: ``"csr"`` (the lists' rows), ``"sell"`` (a SELL-32 copy,
+        :class:`SlicedEll`: coalesced loads, 2-7x faster on an H100, slightly slower on the CPU),
+        ``"auto"`` (sell on CUDA). A float32 scene's operator keeps its weights in that layout
+        only (setting it converts them); a float64 one keeps CSR (partial rebuilds, the Poisson
+        matrix) and adds the SELL copy."""
+        return self._layout
+
+    @layout.setter
+    def layout(self, value: str) -> None:
+        if value not in ("auto", "csr", "sell"):
+            raise InvalidInputError(f"operator layout must be 'auto', 'csr' or 'sell', got {value!r}")
+        self._layout = value
+        self._settle_storage()
+
+    @property
+    def W(self) -> wp.array | None:
+        """CSR weights ``(nnz, ncomp)``. When a float32 operator keeps only its SELL-32 copy,
+        this is a CSR copy made from it at each access (for readers on the host)."""
+        if self._W is None and self._sell_w is not None:
+            W = wp.empty((self._sell.nnz, len(self.components)), dtype=self.particles.dtype, device=self._sell.device)
+            launch(KS.sell_to_csr, self._sell.n, [self._sell.offsets, self._sell.slice_ptr, self._sell_w, W],
+                   self._sell.device)
+            return W
+        return self._W
+
+    def _settle_storage(self) -> None:
+        """The weights in the layout they are read from: the SELL copy is made here, after a
+        build, outside any graph capture (so a step recorded later reads it); float32 scenes
+        then drop the CSR weights, and keep no SELL copy with the CSR layout."""
+        if self._W is None and self._sell_w is None:  # not built
+            return
+        if self.uses_sell():
+            self._sell_weights()
+            if self.particles.dtype == wp.float32:
+                self._W = None
+        else:
+            if self._W is None:
+                self._W = self.W
+            self._sell = self._sell_w = None
 
     @property
     def radius(self) -> float:
@@ -118,12 +157,11 @@ class Operator:
         p, nl = self.particles, self.neighbors
         dev = p.device
         keep = p.dtype == wp.float64 or self.keep_float64
-        full = (rows is None or self.W is None or not self.partial_rebuild
+        full = (rows is None or (self._W is None and self._sell_w is None) or not self.partial_rebuild
                 or (keep and self._W64 is None))
-        remake_sell = self._sell_w is not None
         if full:  # the old weights and their SELL copy go first (peak memory of a rebuild)
             rows = np.arange(p.n)
-            self.W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None
+            self._W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None
         if keep and not full:  # rewrite the kept float64 rows in place
             W64, Ws64 = self._W64, self._Ws64
         else:
@@ -137,19 +175,21 @@ class Operator:
         else:
             self._build_weights(x64, W64, Ws64, self._column_map())
         if p.dtype == wp.float64:
-            self.W, self.Ws = W64, Ws64
+            self._W, self.Ws = W64, Ws64
         elif full:
-            self.W, self.Ws = _to_float32(W64), _to_float32(Ws64)
-        else:
-            launch(KS.narrow_listed_rows, len(rows), [rows_wp, nl.offsets, W64, self.W, Ws64, self.Ws], dev)
+            self._W, self.Ws = _to_float32(W64), _to_float32(Ws64)
+        else:  # into the one float32 copy kept, CSR or SELL (same slots as before: same lists)
+            dst, sp = (self._W, self._no_slices) if self._W is not None else (self._sell_w, self._sell.slice_ptr)
+            launch(KS.narrow_listed_rows, len(rows), [rows_wp, nl.offsets, sp, W64, dst, Ws64, self.Ws], dev)
         self._W64, self._Ws64 = (W64, Ws64) if keep else (None, None)
         del W64, Ws64, x64  # freed before the SELL copy below is made (peak memory)
         self._built_for = (nl.n_builds, p.n_reorders)
-        # a SELL copy already in use is made again now, outside any graph capture (making one
-        # reads its size back): a step recorded later then reads SELL, not CSR
-        if remake_sell:
+        # the SELL copy of the layout is made (again) now, outside any graph capture (making one
+        # reads its size back): a step recorded later reads SELL, not CSR. A float32 SELL-only
+        # operator's partial rebuild wrote into its copy in place.
+        if self._sell_w is not None and self._W is not None:  # float64 partial rebuild
             self._sell_w = None
-            self._sell_weights()
+        self._settle_storage()
         self._x_built = wp.clone(p.x)
         self.n_builds += 1
         self.rows_rebuilt = len(rows)
@@ -158,7 +198,7 @@ class Operator:
     def nbytes(self) -> int:
         """Bytes of the device arrays the operator keeps: its weights (float32 and, where kept,
         float64), the SELL-32 copy with its index arrays, and the positions it was built at."""
-        kept = {id(a): a for a in (self.W, self.Ws, self._W64, self._Ws64, self._sell_w, self._x_built)
+        kept = {id(a): a for a in (self._W, self.Ws, self._W64, self._Ws64, self._sell_w, self._x_built)
                 if a is not None}
         if self._sell is not None:
             kept.update({id(a): a for a in (self._sell.slice_ptr, self._sell.cols)})
@@ -240,18 +280,19 @@ class Operator:
         p, nl = self.particles, self.neighbors
         col = self._col(comp, COMPONENT_NAMES[comp])
         out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
-        vals = self._sell_weights() if comp != KS.VALUE else None
-        if vals is not None:
+        vals = self._sell_weights()
+        if vals is not None and comp == KS.VALUE:
+            launch(KS.apply_value_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals[:, col], self.Ws, col, f, out],
+                   p.device)
+        elif vals is not None:
             self._sell.apply(vals[:, col], f, out)
         else:
             launch(KS.apply_scalar, p.n,
-                   [nl.offsets, nl.indices, self.W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
+                   [nl.offsets, nl.indices, self._W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
         return out
 
     def uses_sell(self) -> bool:
         """Whether :meth:`apply` reads derivative weights from the SELL-32 layout."""
-        if self.layout not in ("auto", "csr", "sell"):
-            raise InvalidInputError(f"operator layout must be 'auto', 'csr' or 'sell', got {self.layout!r}")
         return self.layout == "sell" or (self.layout == "auto" and self.particles.device.is_cuda)
 
     def _sell_weights(self):
@@ -267,7 +308,7 @@ class Operator:
         nl, lists = self.neighbors, (self.neighbors.n_builds, self.particles.n_reorders)
         if self._sell is None or self._sell_for != lists:
             self._sell, self._sell_for = SlicedEll(nl.offsets, nl.indices), lists
-        self._sell_w = self._sell.all_values(self.W)
+        self._sell_w = self._sell.all_values(self._W)
         return self._sell_w
 
     def rows(self) -> list:
@@ -278,7 +319,7 @@ class Operator:
         nl = self.neighbors
         vals = self._sell_weights()
         if vals is None:
-            return [nl.offsets, self._no_slices, nl.indices, self.W]
+            return [nl.offsets, self._no_slices, nl.indices, self._W]
         return [nl.offsets, self._sell.slice_ptr, self._sell.cols, vals]
 
     def value(self, f):
