@@ -38,7 +38,8 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--h", type=float, default=1 / 30)
     ap.add_argument("--dims", type=int, nargs="+", default=[3, 2])
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    # mls keeps what gfdm keeps and rbf what sph keeps (same columns): two by default
+    ap.add_argument("--methods", nargs="+", default=["gfdm", "sph"], choices=list(METHODS))
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     init()

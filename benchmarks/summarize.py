@@ -426,10 +426,29 @@ def fused_table(rec: dict, path: Path) -> str:
     return "\n".join(lines)
 
 
+def operator_memory_table(rec: dict, path: Path) -> str:
+    rows = [r for r in rec.get("rows") or [] if isinstance(r, dict)]
+    if not rows:
+        return ""
+    lines = [
+        f"Memory an operator keeps (`Operator.nbytes`: weights, SELL-32 copy and its indices, build positions; "
+        f"exact sizes; {_where(rec)}; jittered lattice with walls, r = {rec.get('radius_factor')} h; "
+        f"B per point; `{_rel(path)}`):",
+        "",
+        "| dim | N | dtype | method | columns | neighbours | CSR layout | SELL layout (CUDA default) | lists |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(_row([str(r.get("dim")), _n(r.get("n")), str(r.get("dtype")), str(r.get("method")), str(r.get("columns")),
+                           _f(r.get("mean_neighbors"), ".1f"), _f(r.get("operator_csr_B_per_point"), ".0f"),
+                           _f(r.get("operator_sell_B_per_point"), ".0f"), _f(r.get("lists_B_per_point"), ".0f")]))
+    return "\n".join(lines)
+
+
 # file pattern -> table; every device's file (*_cpu.json, *_cuda0.json, *_gpu.json) in name order
 NEW_TABLES = (("sph_step_*.json", sph_step_table), ("stencil_*.json", stencil_table), ("step_*.json", step_tables),
               ("scaling_*.json", scaling_table), ("models_*.json", models_tables), ("poisson_*.json", poisson_table),
-              ("fused_*.json", fused_table))
+              ("fused_*.json", fused_table), ("operator_memory_*.json", operator_memory_table))
 
 
 def render() -> str:
