@@ -350,24 +350,31 @@ def narrow_rows(start: int, src: wp.array2d(dtype=wp.float64), dst: wp.array2d(d
 
 
 @wp.kernel
-def narrow_listed_rows(start: int, rows: wp.array(dtype=int), offsets: wp.array(dtype=int),
-                       slice_ptr: wp.array(dtype=int), src: wp.array2d(dtype=wp.float64),
-                       dst: wp.array2d(dtype=wp.float32), src_self: wp.array2d(dtype=wp.float64),
-                       dst_self: wp.array2d(dtype=wp.float32)):
-    """The rebuilt stencils' float64 CSR weights -> the kept float32 ones (CSR, or the SELL-32
-    copy with ``slice_ptr``: :func:`row_start`), the other rows untouched."""
+def copy_listed_rows(start: int, rows: wp.array(dtype=int), offsets: wp.array(dtype=int),
+                     slice_ptr: wp.array(dtype=int), src: wp.array2d(dtype=wp.float64),
+                     dst: wp.array2d(dtype=Any), src_self: wp.array2d(dtype=wp.float64),
+                     dst_self: wp.array2d(dtype=Any)):
+    """The rebuilt stencils' float64 CSR weights -> the kept ones, in the scene's precision (CSR,
+    or the SELL-32 copy with ``slice_ptr``: :func:`row_start`), the other rows untouched."""
     r = rows[wp.tid() + start]
     k = offsets[r]
     k_end = offsets[r + 1]
     d, step = row_start(r, offsets, slice_ptr)
     nc = src.shape[1]
     for c in range(nc):
-        dst_self[r, c] = wp.float32(src_self[r, c])
+        dst_self[r, c] = type(dst_self[r, c])(src_self[r, c])
     while k < k_end:
         for c in range(nc):
-            dst[d, c] = wp.float32(src[k, c])
+            dst[d, c] = type(dst[d, c])(src[k, c])
         k += 1
         d += step
+
+
+overload_float(
+    copy_listed_rows,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=wp.float64),
+                  wp.array2d(dtype=s), wp.array2d(dtype=wp.float64), wp.array2d(dtype=s)],
+)
 
 
 @wp.kernel

@@ -163,7 +163,7 @@ def test_a_step_that_cannot_be_recorded_falls_back_or_raises(tmp_path, strict):
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_the_sell_layout_steps_and_replays_like_csr(tmp_path, device, bc, dtype):
     """operator.layout: the SELL-32 copy gives the CSR result bit for bit, stepped and replayed
-    (Neumann rows: the boundary sweeps walk the copy too; float32: it is the only copy kept)."""
+    (Neumann rows: the boundary sweeps walk the copy too, the only one kept)."""
     runs = []
     bcs = DIRICHLET0 if bc == "dirichlet" else _quad_bc("neumann")
     for layout, mode in (("csr", "off"), ("sell", "off"), ("sell", "on")):
@@ -172,7 +172,7 @@ def test_the_sell_layout_steps_and_replays_like_csr(tmp_path, device, bc, dtype)
         sim = _run(sc, tmp_path / f"{layout}_{mode}", device)
         op = sim.model.op
         assert op.uses_sell() == (layout == "sell")
-        assert (op._W is None) == (layout == "sell" and dtype == "float32")
+        assert (op._W is None) == (layout == "sell")  # one copy of the weights, in the layout read
         runs.append(sim.model.output(["u"])["u"])
     np.testing.assert_array_equal(runs[0], runs[1])
     np.testing.assert_array_equal(runs[0], runs[2])

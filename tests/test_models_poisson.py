@@ -52,3 +52,23 @@ def test_laplace_scene_reproduces_the_separable_solution(tmp_path, device):
     sc.output.hdf5 = sc.output.usd = sc.output.png = False
     s = Simulation(sc, device=device, out=tmp_path, progress=False).run()
     assert s["error_max"] < 1e-3 and s["solve"]["residual"] < 1e-9  # measured 2.8e-4, residual 7e-11
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_matrix_comes_from_weights_built_once_in_either_layout(tmp_path, dtype):
+    """A Poisson operator keeps its float64 CSR weights for the matrix (keep_float64), in the
+    SELL layout too: one build, and the same solution as with the CSR layout."""
+    out = []
+    for layout in ("csr", "sell"):
+        sc = load_scene("poisson")
+        sc.particles.spacing = 1 / 16
+        sc.particles.dtype = dtype
+        sc.operator.layout = layout
+        sc.output.hdf5 = sc.output.usd = sc.output.png = False
+        sim = Simulation(sc, device="cpu", out=tmp_path / layout, progress=False)
+        sim.run()
+        op = sim.model.op
+        assert op.keep_float64 and op.n_builds == 1 and op._W64 is not None
+        assert (op._sell_w is not None) == (layout == "sell")
+        out.append(sim.model.output(["u"])["u"])
+    np.testing.assert_array_equal(out[0], out[1])

@@ -41,7 +41,7 @@ def test_moved_stencils_only(method, dtype, dim, device):
     assert op.rows_rebuilt == len(involved) < ps.n
     fresh = METHODS[method](nl)
     # float32: the rebuilt rows are narrowed alone, into the kept float32 weights
-    assert (op._W64 is None) == (dtype == "float32") and op.W.dtype == fresh.W.dtype == ps.dtype
+    assert (op._W64 is None) == (dtype == "float32" or op.uses_sell()) and op.W.dtype == fresh.W.dtype == ps.dtype
     np.testing.assert_allclose(op.W.numpy(), fresh.W.numpy(), rtol=0, atol=1e-12 * np.abs(fresh.W.numpy()).max())
     np.testing.assert_allclose(op.Ws.numpy(), fresh.Ws.numpy(), rtol=0, atol=1e-12 * np.abs(fresh.Ws.numpy()).max())
 
@@ -96,26 +96,28 @@ def test_float32_operator_memory(device):
     assert op.nbytes - op._x_built.capacity == sizes["float64"]
 
 
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("method", list(METHODS))
-def test_float32_weights_live_in_the_layout_they_are_read_from(method, device):
-    """A float32 operator with the SELL-32 layout keeps only the SELL copy (no CSR weights): its
+def test_weights_live_in_the_layout_they_are_read_from(method, dtype, device):
+    """An operator with the SELL-32 layout keeps only the SELL copy (no CSR weights): its
     applies (values too), a partial rebuild into the copy and the CSR view made from it agree with
     a CSR operator to the bit; switching the layout converts the one copy."""
     from pntwrks_warp.kernels import stencil as KS
 
     h = 0.1
     cloud = generate(Box([0.0, 0.0], [1.0, 1.0]), h, method="jittered", boundary=True, seed=5)
-    ps = ParticleSet.from_cloud(cloud, dtype="float32", device=device)
+    ps = ParticleSet.from_cloud(cloud, dtype=dtype, device=device)
     nl = NeighborList(ps, 2.5 * h, skin=0.5 * h)
     csr = METHODS[method](nl)
     csr.layout = "csr"
     sell = METHODS[method](nl)
     sell.layout = "sell"
-    assert sell._W is None and sell._sell_w is not None and csr._sell_w is None
-    ncomp = len(sell.components)
+    assert sell._W is None and sell._W64 is None and sell._sell_w is not None and csr._sell_w is None
+    ncomp, size = len(sell.components), 4 if dtype == "float32" else 8
     stored = sell._sell.stored
-    assert sell.nbytes == (stored * ncomp + ps.n * ncomp + stored + sell._sell.slice_ptr.shape[0]) * 4 + ps.n * 12
-    f = wp.array(np.sin(3 * ps.x.numpy()[:, 0]).astype(np.float32), dtype=wp.float32, device=device)
+    assert sell.nbytes == ((stored * ncomp + ps.n * ncomp) * size + (stored + sell._sell.slice_ptr.shape[0]) * 4
+                           + ps.n * 3 * size)
+    f = wp.array(np.sin(3 * ps.x.numpy()[:, 0]), dtype=ps.dtype, device=device)
 
     def same():
         np.testing.assert_array_equal(sell.W.numpy(), csr.W.numpy())  # CSR made from the SELL copy

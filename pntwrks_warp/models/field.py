@@ -40,21 +40,26 @@ __all__ = ["FieldModel", "ModelGraph", "make_operator", "spectral_radius"]
 _NO_BAD_STEP = 2**31 - 1
 
 
-def make_operator(spec, neighbors, needs):
-    """The scene's ``[operator]`` method built on ``neighbors`` for the kinds ``needs``."""
+def make_operator(spec, neighbors, needs, keep_float64: bool = False):
+    """The scene's ``[operator]`` method built on ``neighbors`` for the kinds ``needs``, its
+    weights made once in the scene's layout (and kept in float64 CSR too with ``keep_float64``,
+    for a model that assembles a matrix from them)."""
     m = spec.method
     needs = tuple(needs)
     if m == "gfdm":
-        op = OperatorGFDM(neighbors, needs, order=spec.order, weight=spec.weight or "quartic")
+        op = OperatorGFDM(neighbors, needs, order=spec.order, weight=spec.weight or "quartic", build=False)
     elif m in ("mls", "wls", "ls"):
-        op = OperatorMLS(neighbors, needs, method=m, order=spec.order, weight=spec.weight or "mls_gaussian")
+        op = OperatorMLS(neighbors, needs, method=m, order=spec.order, weight=spec.weight or "mls_gaussian",
+                         build=False)
     elif m == "rbf":
-        op = OperatorRBF(neighbors, needs, rbf=spec.rbf, epsilon=spec.epsilon, degree=spec.degree)
+        op = OperatorRBF(neighbors, needs, rbf=spec.rbf, epsilon=spec.epsilon, degree=spec.degree, build=False)
     elif m == "sph":
-        op = OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland")
+        op = OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland", build=False)
     else:  # pragma: no cover - schema checks it
         raise InvalidSceneError(f"operator.method: unknown method {m!r}")
     op.layout = spec.layout
+    op.keep_float64 = keep_float64
+    op.build()
     return op
 
 
@@ -94,6 +99,7 @@ class FieldModel:
     defaults: dict = {}
     derived: tuple = ()
     fixed_points = True
+    assembles = False  # builds a sparse matrix from the float64 weights (Operator.weights64)
 
     def __init__(self, scene, particles):
         self.scene, self.particles = scene, particles
@@ -108,7 +114,7 @@ class FieldModel:
         needs = set(self.needs)
         if any(c.coefficients()[1] != 0 for c in conditions):
             needs.add("gradient")
-        self.op = make_operator(scene.operator, self.neighbors, sorted(needs))
+        self.op = make_operator(scene.operator, self.neighbors, sorted(needs), keep_float64=self.assembles)
         self.n = p.n
         center = [0.5 * (lo + hi) for lo, hi in zip(scene.domain.lo, scene.domain.hi)]
         self.bcs = BoundarySet(conditions, self.op, self.fields, seed=scene.scene.seed, center=center)

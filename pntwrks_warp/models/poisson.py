@@ -44,6 +44,7 @@ class ModelPoisson(FieldModel):
     needs = ("laplacian",)
     Params = PoissonParams
     derived = ("error",)
+    assembles = True
 
     def check_params(self):
         if self.params.exact is not None:

@@ -89,9 +89,8 @@ class Operator:
         """Where :meth:`apply`, :meth:`gradient` and the fused model kernels (:meth:`rows`) read
         the weights from: ``"csr"`` (the lists' rows), ``"sell"`` (a SELL-32 copy,
         :class:`SlicedEll`: coalesced loads, 2-7x faster on an H100, slightly slower on the CPU),
-        ``"auto"`` (sell on CUDA). A float32 scene's operator keeps its weights in that layout
-        only (setting it converts them); a float64 one keeps CSR (partial rebuilds, the Poisson
-        matrix) and adds the SELL copy."""
+        ``"auto"`` (sell on CUDA). The operator keeps its weights in that layout only (setting it
+        converts them), and the float64 CSR ones too where ``keep_float64``."""
         return self._layout
 
     @layout.setter
@@ -103,8 +102,8 @@ class Operator:
 
     @property
     def W(self) -> wp.array | None:
-        """CSR weights ``(nnz, ncomp)``. When a float32 operator keeps only its SELL-32 copy,
-        this is a CSR copy made from it at each access (for readers on the host)."""
+        """CSR weights ``(nnz, ncomp)``. When the operator keeps only its SELL-32 copy, this is a
+        CSR copy made from it at each access (for readers on the host)."""
         if self._W is None and self._sell_w is not None:
             W = wp.empty((self._sell.nnz, len(self.components)), dtype=self.particles.dtype, device=self._sell.device)
             launch(KS.sell_to_csr, self._sell.n, [self._sell.offsets, self._sell.slice_ptr, self._sell_w, W],
@@ -114,17 +113,22 @@ class Operator:
 
     def _settle_storage(self) -> None:
         """The weights in the layout they are read from: the SELL copy is made here, after a
-        build, outside any graph capture (so a step recorded later reads it); float32 scenes
-        then drop the CSR weights, and keep no SELL copy with the CSR layout."""
+        build, outside any graph capture (so a step recorded later reads it), and the CSR weights
+        are then dropped unless the float64 ones are kept for :meth:`weights64` (a float64
+        scene's are the same array); with the CSR layout no SELL copy is kept."""
         if self._W is None and self._sell_w is None:  # not built
             return
         if self.uses_sell():
             self._sell_weights()
-            if self.particles.dtype == wp.float32:
+            if self._W is not self._W64 or not self.keep_float64:
+                if self._W is self._W64:
+                    self._W64 = self._Ws64 = None
                 self._W = None
         else:
             if self._W is None:
                 self._W = self.W
+                if self.particles.dtype == wp.float64:
+                    self._W64, self._Ws64 = self._W, self.Ws
             self._sell = self._sell_w = None
 
     @property
@@ -144,50 +148,50 @@ class Operator:
 
     # ------------------------------------------------------------------ build
     partial_rebuild = False  # subclasses whose kernels take a row list rebuild moved stencils only
-    keep_float64 = False  # a float32 scene's operator also keeps its float64 weights (weights64())
+    keep_float64 = False  # also keep the float64 CSR weights (for weights64(): the Poisson matrix)
 
     def build(self, rows: np.ndarray | None = None) -> None:
         """Compute the weights of every stencil (or of the internal ``rows`` only, keeping the
         others) from the current positions and lists.
 
-        Weights are computed in float64. A float32 scene keeps only their float32 copy ``W``
-        (the float64 one would double the weights' memory) unless :meth:`weights64` asked for
-        them; a partial rebuild computes the listed rows in float64 and narrows those rows only.
+        Weights are computed in float64 and kept once, in the scene's precision and the layout
+        they are read from (:attr:`layout`); the float64 CSR weights are kept beside them only
+        when :meth:`weights64` asked for them (``keep_float64``). A partial rebuild computes the
+        listed rows in float64 and writes those rows only into the kept copy.
         """
         p, nl = self.particles, self.neighbors
         dev = p.device
-        keep = p.dtype == wp.float64 or self.keep_float64
+        f64 = p.dtype == wp.float64
         full = (rows is None or (self._W is None and self._sell_w is None) or not self.partial_rebuild
-                or (keep and self._W64 is None))
+                or (self.keep_float64 and self._W64 is None))
         if full:  # the old weights and their SELL copy go first (peak memory of a rebuild)
             rows = np.arange(p.n)
-            self._W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None
-        if keep and not full:  # rewrite the kept float64 rows in place
+            self._W = self.Ws = self._W64 = self._Ws64 = self._sell = self._sell_w = None
+        if not full and self._W64 is not None:  # rewrite the kept float64 rows in place
             W64, Ws64 = self._W64, self._Ws64
         else:
             ncomp = len(self.components)
             W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
             Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
-        x64 = p.x if p.dtype == wp.float64 else _to_float64(p.x)
+        x64 = p.x if f64 else _to_float64(p.x)
         if self.partial_rebuild:
             rows_wp = wp.array(np.asarray(rows, dtype=np.int32), dtype=wp.int32, device=dev)
             self._build_weights(x64, W64, Ws64, self._column_map(), rows_wp)
         else:
             self._build_weights(x64, W64, Ws64, self._column_map())
-        if p.dtype == wp.float64:
-            self._W, self.Ws = W64, Ws64
-        elif full:
-            self._W, self.Ws = _to_float32(W64), _to_float32(Ws64)
-        else:  # into the one float32 copy kept, CSR or SELL (same slots as before: same lists)
+        if full:
+            self._W, self.Ws = (W64, Ws64) if f64 else (_to_float32(W64), _to_float32(Ws64))
+        elif W64 is not self._W:  # the rows into the kept copy, CSR or SELL (same lists: same slots)
             dst, sp = (self._W, self._no_slices) if self._W is not None else (self._sell_w, self._sell.slice_ptr)
-            launch(KS.narrow_listed_rows, len(rows), [rows_wp, nl.offsets, sp, W64, dst, Ws64, self.Ws], dev)
+            launch(KS.copy_listed_rows, len(rows), [rows_wp, nl.offsets, sp, W64, dst, Ws64, self.Ws], dev)
+        keep = self.keep_float64 or (f64 and self._W is W64)
         self._W64, self._Ws64 = (W64, Ws64) if keep else (None, None)
         del W64, Ws64, x64  # freed before the SELL copy below is made (peak memory)
         self._built_for = (nl.n_builds, p.n_reorders)
         # the SELL copy of the layout is made (again) now, outside any graph capture (making one
-        # reads its size back): a step recorded later reads SELL, not CSR. A float32 SELL-only
-        # operator's partial rebuild wrote into its copy in place.
-        if self._sell_w is not None and self._W is not None:  # float64 partial rebuild
+        # reads its size back): a step recorded later reads SELL, not CSR. Where the operator
+        # keeps SELL only, a partial rebuild wrote into it in place.
+        if self._sell_w is not None and self._W is not None:  # both kept: made again from CSR
             self._sell_w = None
         self._settle_storage()
         self._x_built = wp.clone(p.x)
