@@ -120,7 +120,7 @@ class Operator:
             return
         if self.uses_sell():
             self._sell_weights()
-            if self._W is not self._W64 or not self.keep_float64:
+            if not (self.keep_float64 and self._W is self._W64):  # else a float64 CSR kept for weights64()
                 if self._W is self._W64:
                     self._W64 = self._Ws64 = None
                 self._W = None
@@ -212,8 +212,8 @@ class Operator:
 
     def weights64(self) -> tuple[wp.array, wp.array]:
         """The float64 weights ``(W, Ws)`` of every stencil (what :func:`pntwrks_warp.linear.assemble`
-        puts in its matrix). A float32 scene's operator computes them again once and keeps them
-        from then on (``keep_float64``); a float64 one returns ``W, Ws``."""
+        puts in its matrix). An operator that does not keep them (a float32 scene, or the SELL
+        layout) computes them again once and keeps them from then on (``keep_float64``)."""
         if self._W64 is None:
             self.keep_float64 = True
             self.build()
