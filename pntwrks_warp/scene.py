@@ -152,9 +152,9 @@ class OperatorSpec:
     epsilon: float = spec(1.0, gt=0.0, doc="rbf shape parameter")
     degree: int = spec(2, choices=(0, 1, 2), doc="rbf polynomial degree")
     layout: str = spec("auto", choices=("auto", "csr", "sell"),
-                       doc="weights read by applies and the fused model kernels: 'sell' = a SELL-32 copy (coalesced "
-                           "loads on GPUs; as many bytes again as the weights), 'csr' = the lists' rows; 'auto': sell "
-                           "on CUDA")
+                       doc="where the weights are kept and read from: 'sell' = a SELL-32 copy (coalesced loads on "
+                           "GPUs; padding makes it 1.1-1.2x CSR), 'csr' = the lists' rows; 'auto': sell on CUDA, csr "
+                           "on the CPU and for models that assemble a matrix (poisson)")
 
 
 @dataclass

@@ -57,9 +57,10 @@ def test_laplace_scene_reproduces_the_separable_solution(tmp_path, device):
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_the_matrix_comes_from_weights_built_once_in_either_layout(tmp_path, dtype):
     """A Poisson operator keeps its float64 CSR weights for the matrix (keep_float64), in the
-    SELL layout too: one build, and the same solution as with the CSR layout."""
+    SELL layout too: one build, and the same solution as with the CSR layout. "auto" means CSR
+    here on CUDA too (no SELL copy for a model that only assembles)."""
     out = []
-    for layout in ("csr", "sell"):
+    for layout in ("auto", "csr", "sell"):
         sc = load_scene("poisson")
         sc.particles.spacing = 1 / 16
         sc.particles.dtype = dtype
@@ -69,6 +70,7 @@ def test_the_matrix_comes_from_weights_built_once_in_either_layout(tmp_path, dty
         sim.run()
         op = sim.model.op
         assert op.keep_float64 and op.n_builds == 1 and op._W64 is not None
-        assert (op._sell_w is not None) == (layout == "sell")
+        assert (op._sell_w is not None) == (layout == "sell") and op.layout == ("csr" if layout == "auto" else layout)
         out.append(sim.model.output(["u"])["u"])
     np.testing.assert_array_equal(out[0], out[1])
+    np.testing.assert_array_equal(out[0], out[2])

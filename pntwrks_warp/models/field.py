@@ -57,7 +57,8 @@ def make_operator(spec, neighbors, needs, keep_float64: bool = False):
         op = OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland", build=False)
     else:  # pragma: no cover - schema checks it
         raise InvalidSceneError(f"operator.method: unknown method {m!r}")
-    op.layout = spec.layout
+    # a model that assembles a matrix reads the float64 CSR weights: no SELL copy unless asked
+    op.layout = "csr" if keep_float64 and spec.layout == "auto" else spec.layout
     op.keep_float64 = keep_float64
     op.build()
     return op
