@@ -1,10 +1,11 @@
 """Bytes an operator keeps per point (``Operator.nbytes``): weights, the SELL-32 copy with its
 indices, the build positions; beside the neighbour lists' CSR arrays. Per operator: with the
-CSR layout and with the SELL-32 one (CUDA's default; a float32 scene then keeps the SELL copy
-only, a float64 one CSR and SELL).
+CSR layout and with the SELL-32 one (CUDA's default; the operator then keeps the SELL copy
+only).
 
-Jittered lattice in the unit box with boundary points, r = 2.5 h; every method with
-gradient + Laplacian (+ Hessian where it has one), float32 and float64 scenes. Memory is exact
+Jittered lattice in the unit box with boundary points, r = 2.5 h; GFDM and SPH by default (MLS
+keeps what GFDM keeps, RBF what SPH keeps) with gradient + Laplacian (+ Hessian where the
+method has one), float32 and float64 scenes. Memory is exact
 (array sizes), so one small size says it: B/point scales with the neighbour count, not N.
 
     python benchmarks/bench_operator_memory.py [--device cpu|cuda:0] [--h 0.0333] [--dims 3 2]
@@ -38,7 +39,6 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--h", type=float, default=1 / 30)
     ap.add_argument("--dims", type=int, nargs="+", default=[3, 2])
-    # mls keeps what gfdm keeps and rbf what sph keeps (same columns): two by default
     ap.add_argument("--methods", nargs="+", default=["gfdm", "sph"], choices=list(METHODS))
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
@@ -56,7 +56,7 @@ def main():
                 op = cls(nl, needs)
                 op.layout = "csr"
                 csr = op.nbytes
-                op.layout = "sell"  # float32: the weights move into the SELL copy; float64: it is added
+                op.layout = "sell"  # the weights move into the SELL copy
                 row = {"dim": dim, "n": ps.n, "dtype": dtype, "method": name, "needs": list(needs),
                        "columns": len(op.components), "mean_neighbors": nl.nnz / ps.n,
                        "lists_B_per_point": lists / ps.n, "operator_csr_B_per_point": csr / ps.n,

@@ -145,7 +145,7 @@ def gradient_case(nl, f64, device, repeat, inner):
     res, ref = {}, {}
     for layout in ("csr", "sell"):
         op.layout = layout
-        op.gradient(f, out=g)  # makes the SELL copy outside the timing
+        op.gradient(f, out=g)  # warm-up (setting the layout made the SELL copy)
         tg = timed(lambda: [op.gradient(f, out=g) for _ in range(inner)], repeat=repeat,
                    sync=lambda: wp.synchronize_device(device))
         tj = timed(lambda: [op.jacobian(v) for _ in range(inner)], repeat=repeat,

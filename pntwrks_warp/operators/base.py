@@ -4,7 +4,8 @@
 of the neighbour lists: ``W[k, c]`` for neighbour k and component c, ``Ws[i, c]`` for the
 particle itself, so ``D_c f_i = Ws[i, c] f_i + sum_k W[k, c] f_{j_k}``. Weights are computed in
 float64 (least-squares second derivatives lose about 1e-2 in float32, see WARP_NOTES) and
-stored in the particle set's precision. ``update()`` rebuilds them only if the neighbour lists
+kept once, in the particle set's precision and the layout they are read from
+(``Operator.layout``: CSR, or a SELL-32 copy on CUDA). ``update()`` rebuilds them only if the neighbour lists
 were rebuilt or the particles moved since the last build.
 """
 
@@ -55,7 +56,8 @@ class Operator:
 
     Attributes:
         columns: component id -> column of ``W`` / ``Ws``.
-        W: ``wp.array2d(dtype, (nnz, ncomp))``; Ws: ``wp.array2d(dtype, (N, ncomp))``.
+        W: ``wp.array2d(dtype, (nnz, ncomp))`` (with the SELL layout, a CSR copy made per access);
+        Ws: ``wp.array2d(dtype, (N, ncomp))``.
     """
 
     method = "base"
@@ -296,15 +298,15 @@ class Operator:
         return out
 
     def uses_sell(self) -> bool:
-        """Whether :meth:`apply` reads derivative weights from the SELL-32 layout."""
+        """Whether the weights are kept in, and read from, the SELL-32 layout."""
         return self.layout == "sell" or (self.layout == "auto" and self.particles.device.is_cuda)
 
     def _sell_weights(self):
-        """SELL-32 copy of every weight column, made on first use, as the ``(stored, ncomp)``
-        view of a column-major array (``[:, c]`` is one contiguous column; :meth:`apply`,
-        :meth:`gradient`, :meth:`jacobian` and :meth:`rows` read it). None for the CSR path
-        (also while a graph is being recorded and the copy is not made yet: making it reads the
-        stored size back)."""
+        """SELL-32 copy of every weight column (made by :meth:`_settle_storage` after a build, or
+        here on first use), as the ``(stored, ncomp)`` view of a column-major array (``[:, c]`` is
+        one contiguous column; :meth:`apply`, :meth:`gradient`, :meth:`jacobian` and :meth:`rows`
+        read it). None for the CSR path (also while a graph is being recorded and the copy is not
+        made yet: making it reads the stored size back)."""
         if not self.uses_sell():
             return None
         if self._sell_w is not None or self.particles.device.is_capturing:
