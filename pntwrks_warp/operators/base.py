@@ -168,7 +168,7 @@ class Operator:
                 or (self.keep_float64 and self._W64 is None))
         if full:  # the old weights and their SELL copy go first (peak memory of a rebuild)
             rows = np.arange(p.n)
-            self._W = self.Ws = self._W64 = self._Ws64 = self._sell = self._sell_w = None
+            self._W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None  # _sell: reused if the lists stand
         if not full and self._W64 is not None:  # rewrite the kept float64 rows in place
             W64, Ws64 = self._W64, self._Ws64
         else:
