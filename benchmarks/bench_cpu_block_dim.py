@@ -39,8 +39,7 @@ def main():
     idx = np.clip(np.arange(n * k) // k + rng.integers(-500, 500, n * k), 0, n - 1).astype(np.int32)
     w = rng.random(n * k).astype(np.float32)
     f = rng.random(n).astype(np.float32)
-    a = [wp.array(off), wp.array(idx), wp.array(w.reshape(-1, 1)), wp.zeros((n, 1), dtype=wp.float32), 0, 1,
-         wp.array(f)]
+    a = [wp.array(off), wp.array(idx), wp.array(w), wp.zeros(n, dtype=wp.float32), 1, wp.array(f)]
     out = wp.empty(n, dtype=wp.float32, device="cpu")
     rows = []
     for bd in (256, 64, 16, 1):

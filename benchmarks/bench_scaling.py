@@ -54,11 +54,11 @@ def one_size(dim, n, device, cuda):
     row["list_bytes_csr"] = int(sum(a.capacity for a in kept[:3]))
     if cuda:
         row["mempool_used_bytes"] = int(wp.get_mempool_used_mem_current(device))
-    W = wp.full((nl.nnz, 1), 0.5, dtype=wp.float32, device=device)  # values do not change the memory traffic
-    Ws = wp.zeros((n, 1), dtype=wp.float32, device=device)
+    W = wp.full(nl.nnz, 0.5, dtype=wp.float32, device=device)  # values do not change the memory traffic
+    Ws = wp.zeros(n, dtype=wp.float32, device=device)
     f = wp.array(rng.random(n).astype(np.float32), dtype=wp.float32, device=device)
     out = wp.empty_like(f)
-    args = [nl.offsets, nl.indices, W, Ws, 0, 1, f, out]
+    args = [nl.offsets, nl.indices, W, Ws, 1, f, out]
     t = timed(lambda: [launch(KS.apply_scalar, n, args, device) for _ in range(inner)], repeat=repeat, sync=sync)
     row["stencil_apply"] = _per_call(t, inner)
     v = np.zeros((n, 3), dtype=np.float32)

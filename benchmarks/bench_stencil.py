@@ -62,7 +62,7 @@ def copy_bandwidth(device, nbytes, repeat, inner):
 
 
 def time_apply(n, args, device, repeat, inner):
-    """``args`` of apply_scalar after ``start``: col 0, difference form."""
+    """``args`` of apply_scalar after ``start`` (difference form)."""
     return timed(lambda: [launch(KS.apply_scalar, n, args, device) for _ in range(inner)], repeat=repeat,
                  sync=lambda: wp.synchronize_device(device))
 
@@ -88,11 +88,11 @@ def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, se
         npf = np.float64 if dtype == "float64" else np.float32
         wt = wp.float64 if dtype == "float64" else wp.float32
         size = np.dtype(npf).itemsize
-        W = wp.array(w64.astype(npf).reshape(-1, 1), dtype=wt, device=device)
-        Ws = wp.zeros((n, 1), dtype=wt, device=device)  # not read in the difference form
+        W = wp.array(w64.astype(npf), dtype=wt, device=device)
+        Ws = wp.zeros(n, dtype=wt, device=device)  # not read in the difference form
         f = wp.array(f64.astype(npf), dtype=wt, device=device)
         out = wp.empty(n, dtype=wt, device=device)
-        t = time_apply(n, [nl.offsets, nl.indices, W, Ws, 0, 1, f, out], device, repeat, inner)
+        t = time_apply(n, [nl.offsets, nl.indices, W, Ws, 1, f, out], device, repeat, inner)
         s = t["median_s"] / inner
         model = byte_model(n, nnz, size)
         row = {"dim": dim, "n": n, "nnz": nnz, "mean_neighbors": nnz / n, "dtype": dtype, "apply_s": s,

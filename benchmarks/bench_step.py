@@ -117,10 +117,11 @@ def heat(dim, n_target, dtype, device, repeat, steps):
     # without bound. The same bytes are read as before.
     bnd = ps.tags.numpy() != 0
     rows = np.repeat(np.arange(n), np.diff(nl.offsets.numpy()))
-    W = op.W.numpy()
+    col = op.columns[KS.LAPLACIAN]
+    W = op.W.numpy()[:, col]
     W[bnd[rows]] = 0.0
     W = wp.array(W, dtype=s, device=device)
-    apply_args = [nl.offsets, nl.indices, W, op.Ws, op.columns[KS.LAPLACIAN], 1]
+    apply_args = [nl.offsets, nl.indices, W, op.Ws[:, col], 1]
 
     def lap(y):
         out = wp.empty_like(y)

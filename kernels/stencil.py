@@ -80,15 +80,15 @@ def apply_scalar(
     start: int,
     offsets: wp.array(dtype=int),
     indices: wp.array(dtype=int),
-    W: wp.array2d(dtype=Any),
-    Ws: wp.array2d(dtype=Any),
-    col: int,
+    w: wp.array(dtype=Any),
+    ws: wp.array(dtype=Any),
     difference: int,
     f: wp.array(dtype=Any),
     out: wp.array(dtype=Any),
 ):
-    """``out_i = Ws[i, col] f_i + sum_k W[k, col] f_{j_k}`` (values), or with ``difference``
-    ``sum_k W[k, col] (f_{j_k} - f_i)`` (derivatives)."""
+    """``out_i = ws_i f_i + sum_k w_k f_{j_k}`` (values), or with ``difference``
+    ``sum_k w_k (f_{j_k} - f_i)`` (derivatives); ``w``, ``ws``: one column of ``W``, ``Ws``.
+    Only 1D arguments: Warp's CPU code then specializes unit strides (1.2x, NOTES)."""
     i = wp.tid() + start
     fi = f[i]
     s = fi * type(fi)(0.0)
@@ -97,19 +97,19 @@ def apply_scalar(
     end = offsets[i + 1]
     if difference != 0:
         while k < end:
-            s += W[k, col] * (f[indices[k]] - fi)
+            s += w[k] * (f[indices[k]] - fi)
             k += 1
     else:
-        s = Ws[i, col] * fi
+        s = ws[i] * fi
         while k < end:
-            s += W[k, col] * f[indices[k]]
+            s += w[k] * f[indices[k]]
             k += 1
     out[i] = s
 
 
 overload_float(
     apply_scalar,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array2d(dtype=s), wp.array2d(dtype=s), int,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s),
                   int, wp.array(dtype=s), wp.array(dtype=s)],
 )
 
@@ -404,16 +404,15 @@ def apply_value_sell(
     slice_ptr: wp.array(dtype=int),
     cols: wp.array(dtype=int),
     vals: wp.array(dtype=Any),
-    Ws: wp.array2d(dtype=Any),
-    col: int,
+    ws: wp.array(dtype=Any),
     f: wp.array(dtype=Any),
     out: wp.array(dtype=Any),
 ):
-    """``out_i = Ws[i, col] f_i + sum_k w_ik f_{j_k}`` (values, :func:`apply_scalar`'s other form)
+    """``out_i = ws_i f_i + sum_k w_ik f_{j_k}`` (values, :func:`apply_scalar`'s other form)
     over the SELL-32 copy: the CSR terms in the CSR order, then the padding's ``0 f_i``."""
     i = wp.tid() + start
     sl = i / SLICE
-    acc = Ws[i, col] * f[i]
+    acc = ws[i] * f[i]
     p = slice_ptr[sl] + i - sl * SLICE
     end = slice_ptr[sl + 1]
     while p < end:
@@ -424,6 +423,6 @@ def apply_value_sell(
 
 overload_float(
     apply_value_sell,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array2d(dtype=s), int,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s),
                   wp.array(dtype=s), wp.array(dtype=s)],
 )

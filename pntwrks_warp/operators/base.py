@@ -5,8 +5,10 @@ of the neighbour lists: ``W[k, c]`` for neighbour k and component c, ``Ws[i, c]`
 particle itself, so ``D_c f_i = Ws[i, c] f_i + sum_k W[k, c] f_{j_k}``. Weights are computed in
 float64 (least-squares second derivatives lose about 1e-2 in float32, see WARP_NOTES) and
 kept once, in the particle set's precision and the layout they are read from
-(``Operator.layout``: CSR, or a SELL-32 copy on CUDA). ``update()`` rebuilds them only if the neighbour lists
-were rebuilt or the particles moved since the last build.
+(``Operator.layout``: CSR, or a SELL-32 copy on CUDA). Both layouts store the weights column
+by column (``W`` is the ``(nnz, ncomp)`` view of a ``(ncomp, nnz)`` array), so that one
+component's apply reads one contiguous column (``benchmarks/NOTES.md``). ``update()`` rebuilds
+them only if the neighbour lists were rebuilt or the particles moved since the last build.
 """
 
 from __future__ import annotations
@@ -56,8 +58,9 @@ class Operator:
 
     Attributes:
         columns: component id -> column of ``W`` / ``Ws``.
-        W: ``wp.array2d(dtype, (nnz, ncomp))`` (with the SELL layout, a CSR copy made per access);
-        Ws: ``wp.array2d(dtype, (N, ncomp))``.
+        W: ``wp.array2d(dtype, (nnz, ncomp))``, stored column by column (with the SELL layout, a
+            CSR copy made per access);
+        Ws: ``wp.array2d(dtype, (N, ncomp))``, stored column by column.
     """
 
     method = "base"
@@ -80,6 +83,7 @@ class Operator:
         self._W = self.Ws = None
         self._W64 = self._Ws64 = None
         self._sell, self._sell_for, self._sell_w = None, None, None
+        self._columns = (None, None, {})  # (W, Ws, {col: (W[:, col], Ws[:, col])}): views made once
         self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
         self._built_for, self._x_built = None, None
         self.n_builds = 0
@@ -107,7 +111,7 @@ class Operator:
         """CSR weights ``(nnz, ncomp)``. When the operator keeps only its SELL-32 copy, this is a
         CSR copy made from it at each access (for readers on the host)."""
         if self._W is None and self._sell_w is not None:
-            W = wp.empty((self._sell.nnz, len(self.components)), dtype=self.particles.dtype, device=self._sell.device)
+            W = _column_major(self._sell.nnz, len(self.components), self.particles.dtype, self._sell.device)
             launch(KS.sell_to_csr, self._sell.n, [self._sell.offsets, self._sell.slice_ptr, self._sell_w, W],
                    self._sell.device)
             return W
@@ -173,8 +177,8 @@ class Operator:
             W64, Ws64 = self._W64, self._Ws64
         else:
             ncomp = len(self.components)
-            W64 = wp.zeros((nl.nnz, ncomp), dtype=wp.float64, device=dev)
-            Ws64 = wp.zeros((p.n, ncomp), dtype=wp.float64, device=dev)
+            W64 = _column_major(nl.nnz, ncomp, wp.float64, dev, zero=True)
+            Ws64 = _column_major(p.n, ncomp, wp.float64, dev, zero=True)
         x64 = p.x if f64 else _to_float64(p.x)
         if self.partial_rebuild:
             rows_wp = wp.array(np.asarray(rows, dtype=np.int32), dtype=wp.int32, device=dev)
@@ -288,14 +292,26 @@ class Operator:
         out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
         vals = self._sell_weights()
         if vals is not None and comp == KS.VALUE:
-            launch(KS.apply_value_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals[:, col], self.Ws, col, f, out],
+            launch(KS.apply_value_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals[:, col], self.Ws[:, col], f, out],
                    p.device)
         elif vals is not None:
             self._sell.apply(vals[:, col], f, out)
         else:
-            launch(KS.apply_scalar, p.n,
-                   [nl.offsets, nl.indices, self._W, self.Ws, col, int(comp != KS.VALUE), f, out], p.device)
+            w, ws = self._csr_column(col)
+            launch(KS.apply_scalar, p.n, [nl.offsets, nl.indices, w, ws, int(comp != KS.VALUE), f, out], p.device)
         return out
+
+    def _csr_column(self, col: int) -> tuple[wp.array, wp.array]:
+        """``(W[:, col], Ws[:, col])``: contiguous 1D views (column-major storage), which keep
+        :func:`kernels.stencil.apply_scalar` a kernel of 1D arrays only, the kind Warp's CPU code
+        generator specializes for unit strides. Made once per column and weight array (a view
+        costs ~12 us of Python)."""
+        W, Ws, views = self._columns
+        if W is not self._W or Ws is not self.Ws:
+            W, Ws, views = self._columns = (self._W, self.Ws, {})
+        if col not in views:
+            views[col] = (W[:, col], Ws[:, col])
+        return views[col]
 
     def uses_sell(self) -> bool:
         """Whether the weights are kept in, and read from, the SELL-32 layout."""
@@ -379,8 +395,14 @@ def _to_float64(x: wp.array) -> wp.array:
     return out
 
 
+def _column_major(rows: int, ncomp: int, dtype, device, zero: bool = False) -> wp.array:
+    """A ``(rows, ncomp)`` weight array stored column by column: the transposed view of a
+    ``(ncomp, rows)`` array, indexed ``[k, c]`` like a row-major one by every kernel."""
+    return (wp.zeros if zero else wp.empty)((ncomp, rows), dtype=dtype, device=device).transpose()
+
+
 def _to_float32(a: wp.array) -> wp.array:
-    out = wp.empty(a.shape, dtype=wp.float32, device=a.device)
+    out = _column_major(a.shape[0], a.shape[1], wp.float32, a.device)
     launch(KS.narrow_rows, a.shape[0], [a, out], a.device)
     return out
 
