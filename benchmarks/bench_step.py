@@ -284,7 +284,8 @@ def moving(dim, n, dtype, device, repeat, rebuild_every, steps):
     vmax = float(np.linalg.norm(adv.velocity().numpy(), axis=1).max())
     dt = 0.5 * skin / (rebuild_every * vmax)
     res = {"dim": dim, "n": n, "dtype": dtype, "radius": R, "skin": skin, "dt": dt, "v_max": vmax,
-           "nnz": nl.nnz, "mean_list_entries": nl.nnz / n, "rebuild_every_target": rebuild_every}
+           "nnz": nl.nnz, "mean_list_entries": nl.nnz / n, "rebuild_every_target": rebuild_every,
+           "grid": nl.grid, "cell_split": nl.cell_split}
     free.step(dt)  # warm-up (compilation) of every piece
     nl.max_displacement()
     adv.step(dt)
@@ -333,9 +334,10 @@ def sync_free(adv, dt, steps, sync, check_every=10):
         if mode != "deferred" and not adv.particles.device.is_cuda:
             continue
         try:
-            if mode.startswith("graph_cells"):  # the cell list: its build goes inside the conditional body
-                adv.neighbors.grid = "cells"
-                adv.neighbors.cell_split = 2 if mode == "graph_cells2" else 1
+            if mode != "deferred":  # graph: wp.HashGrid (built at every recorded step, outside the
+                # conditional body); graph_cells(2): the cell list, built inside it (cells of r, r/2)
+                grid = {"graph": ("hash", grid0[1]), "graph_cells": ("cells", 1), "graph_cells2": ("cells", 2)}[mode]
+                adv.neighbors.grid, adv.neighbors.cell_split = grid
                 adv.neighbors.build()
             graph = adv.capture(dt) if mode != "deferred" else None
             adv.check()  # rebuilds so far (a capture may take a step first)

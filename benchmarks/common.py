@@ -69,6 +69,10 @@ def _cpu_name() -> str:
 
 
 def _git_commit() -> str:
+    """HEAD, or PNTWRKS_COMMIT where set: the device machines get the working tree with a
+    .git that can lag it (a visit recorded the commit before the one it ran)."""
+    if os.environ.get("PNTWRKS_COMMIT"):
+        return os.environ["PNTWRKS_COMMIT"]
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                               cwd=Path(__file__).parent).stdout.strip()

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# One GPU visit: the tests, then the GPU benchmarks, with logs, JSON and PNGs under $OUT and a
-# compact summary printed at the end (also $OUT/summary.txt). Expects warp-lang (and usd-core) on
-# PYTHONPATH, e.g. /tmp/site.
+# One GPU visit: the tests, then the GPU benchmarks, with logs, JSON and PNGs under $RES, packed
+# into $OUT/results.tgz after every step (the device tool returns at most 8 files from $OUT, and
+# what is there when a step runs past its limit), and a compact summary printed at the end (also
+# $OUT/summary.txt). Expects warp-lang (and usd-core) on PYTHONPATH, e.g. /tmp/site. Set
+# PNTWRKS_COMMIT to the commit that runs: the device's .git can lag the working tree.
 #
 # Tests: by default the CUDA-parametrised tests and the CUDA code-generation checks
 # (PYTEST_SELECT="-k cuda"): the whole suite on a fresh machine (empty kernel cache) took 3.5 min
@@ -16,11 +18,12 @@ set -uo pipefail
 # kernels/ folder (pyproject's package-dir), so map it with a link there.
 python3 -c "import pntwrks_warp.kernels" 2>/dev/null || ln -sfn ../kernels pntwrks_warp/kernels
 OUT=${OUT:-/tmp/out}
-mkdir -p "$OUT"
+RES=${RES:-/tmp/suite_results}
+mkdir -p "$OUT" "$RES"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-}:$PWD
 BUDGET=${SUITE_BUDGET:-470}
 T0=$SECONDS
-: > "$OUT/steps.txt"
+: > "$RES/steps.txt"
 
 left() {  # seconds for the next step: min(its own timeout, the budget left), at least 5
     local l=$(( BUDGET - (SECONDS - T0) ))
@@ -29,42 +32,43 @@ left() {  # seconds for the next step: min(its own timeout, the budget left), at
     echo "$l"
 }
 
-step() {  # step NAME TIMEOUT CMD...: full output in $OUT/NAME.log; STEPS="a b" runs only those
+step() {  # step NAME TIMEOUT CMD...: full output in $RES/NAME.log; STEPS="a b" runs only those
     local name=$1 t s rc
     if [[ -n "${STEPS:-}" && " $STEPS " != *" $name "* ]]; then return; fi
     t=$(left "$2")
     shift 2
     s=$SECONDS
-    timeout "$t" "$@" > "$OUT/$name.log" 2>&1
+    timeout "$t" "$@" > "$RES/$name.log" 2>&1
     rc=$?
-    printf '%-16s rc=%-3s %4ss (limit %ss)\n' "$name" "$rc" "$(( SECONDS - s ))" "$t" | tee -a "$OUT/steps.txt"
+    printf '%-16s rc=%-3s %4ss (limit %ss)\n' "$name" "$rc" "$(( SECONDS - s ))" "$t" | tee -a "$RES/steps.txt"
+    tar czf "$OUT/results.tgz" -C "$RES" .
 }
 
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
-python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in wp.get_devices()])" >> "$OUT/gpu.txt" 2>&1
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RES/gpu.txt" 2>&1
+python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in wp.get_devices()])" >> "$RES/gpu.txt" 2>&1
 
 # No -x: one failing test must not hide the results behind it. PYTEST_LAST=1 runs the tests after
 # the benchmarks (a visit cut short then keeps the figures).
 run_pytest() { step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}; }
 [[ -z "${PYTEST_LAST:-}" ]] && run_pytest
-step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$OUT"
-step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$OUT"
+step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$RES"
+step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$RES"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
-    --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$OUT"
+    --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$RES"
 # the same with CUDA's default pool (freed memory handed back at every sync): before/after
 step bench_neighbors_pool0 80 env PNTWRKS_MEMPOOL_RELEASE=0 python3 benchmarks/bench_neighbors.py --device cuda:0 \
-    --no-scipy --sizes 1e6 4e6 --dims 3 --repeat 10 --out "$OUT/pool0"
-step bench_step 110 python3 benchmarks/bench_step.py --device cuda:0 --out "$OUT"
-step bench_fused 120 python3 benchmarks/bench_fused.py --device cuda:0 --out "$OUT"
-step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$OUT"
-step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$OUT"
+    --no-scipy --sizes 1e6 4e6 --dims 3 --repeat 10 --out "$RES/pool0"
+step bench_step 110 python3 benchmarks/bench_step.py --device cuda:0 --out "$RES"
+step bench_fused 120 python3 benchmarks/bench_fused.py --device cuda:0 --out "$RES"
+step bench_stencil 90 python3 benchmarks/bench_stencil.py --device cuda:0 --out "$RES"
+step bench_scaling 80 python3 benchmarks/bench_scaling.py --device cuda:0 --out "$RES"
 [[ -n "${PYTEST_LAST:-}" ]] && run_pytest
 
 {
-    echo "== GPU"; cat "$OUT/gpu.txt"
-    echo "== steps (total $(( SECONDS - T0 )) s of budget $BUDGET s)"; cat "$OUT/steps.txt"
-    [[ -f "$OUT/pytest.log" ]] && { echo "== pytest"; tail -n 15 "$OUT/pytest.log"; }
-    python3 - "$OUT" <<'PY'
+    echo "== GPU"; cat "$RES/gpu.txt"
+    echo "== steps (total $(( SECONDS - T0 )) s of budget $BUDGET s)"; cat "$RES/steps.txt"
+    [[ -f "$RES/pytest.log" ]] && { echo "== pytest"; tail -n 15 "$RES/pytest.log"; }
+    python3 - "$RES" <<'PY'
 import json, sys
 from pathlib import Path
 

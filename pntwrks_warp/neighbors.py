@@ -87,14 +87,13 @@ def _resolve_method(method: str, device) -> str:
 _GRIDS = ("auto", "hash", "cells")
 
 
-def _resolve_grid(grid: str, device) -> str:
-    """``auto``: PNTWRKS_NEIGHBOR_GRID if set, else the cell list on the CPU (with cells of r/2
-    its builds took 0.79-0.96x the hash grid's here, NOTES) and ``wp.HashGrid`` on CUDA (until a
-    GPU measures the cell list)."""
+def _resolve_grid(grid: str) -> str:
+    """``auto``: PNTWRKS_NEIGHBOR_GRID if set, else the cell list on either device. Its builds
+    (cells of r/2) took 0.79-0.96x the hash grid's on the CPU here, and on an H200 0.75-1.0x at
+    1e6-1.6e7 points (1.07-1.11x at 1e5, about 1.3 ms either way), and a recorded moving step
+    builds it inside its conditional body: 0.61x (2D) / 0.79x (3D) the time per step (NOTES)."""
     grid = _choice(grid, _GRIDS, "PNTWRKS_NEIGHBOR_GRID", "grid")
-    if grid == "auto":
-        grid = "hash" if wp.get_device(device).is_cuda else "cells"
-    return grid
+    return "cells" if grid == "auto" else grid
 
 
 class CellGrid:
@@ -200,7 +199,7 @@ class NeighborList:
         self.device = particles.device
         self.dtype = particles.dtype
         self.method = _resolve_method(method, self.device)
-        self.grid = _resolve_grid(grid, self.device)
+        self.grid = _resolve_grid(grid)
         if isinstance(cell_split, bool) or not isinstance(cell_split, (int, np.integer)) or not 1 <= cell_split <= 4:
             raise InvalidInputError(f"cell_split must be an integer from 1 to 4, got {cell_split!r}")
         self.cell_split = int(cell_split)

@@ -111,7 +111,7 @@ class NeighborsSpec:
     reorder: bool = spec(True, doc="sort particles by grid cell at each rebuild")
     min_neighbors: int = spec(0, min=0, doc="error if a particle has fewer neighbours")
     grid: str = spec("auto", choices=("auto", "hash", "cells"),
-                     doc="grid of the list builds: wp.HashGrid, the cell list, or auto (cells on the CPU, hash on CUDA)")
+                     doc="grid of the list builds: wp.HashGrid, the cell list, or auto (the cell list)")
     cell_split: int = spec(2, choices=(1, 2, 3, 4), doc="cell list only: cells per list radius (support + skin) along each axis")
 
 

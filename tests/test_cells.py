@@ -109,11 +109,10 @@ def test_cell_split_is_checked(device):
             NeighborList(ps, 0.1, grid="cells", cell_split=bad)
 
 
-def test_auto_grid_per_device_and_variable(device, monkeypatch):
+def test_auto_grid_and_variable(device, monkeypatch):
     ps = ParticleSet.from_numpy(np.random.default_rng(1).random((50, 2)), device=device)
-    expect = "hash" if device.startswith("cuda") else "cells"
     nl = NeighborList(ps, 0.2)
-    assert nl.grid == expect and (nl._cells is not None) == (expect == "cells")
+    assert nl.grid == "cells" and nl._cells is not None and nl._grid is None
     monkeypatch.setenv("PNTWRKS_NEIGHBOR_GRID", "hash")
     assert NeighborList(ps, 0.2).grid == "hash"
     assert NeighborList(ps, 0.2, grid="cells").grid == "cells"  # an explicit grid wins
