@@ -451,18 +451,39 @@ NEW_TABLES = (("sph_step_*.json", sph_step_table), ("stencil_*.json", stencil_ta
               ("fused_*.json", fused_table), ("operator_memory_*.json", operator_memory_table))
 
 
+# records of other cards, each rendered after the main folder's with the commit and date it ran
+CARD_FOLDERS = ("h200",)
+
+
+def _records(pattern: str) -> list[Path]:
+    res = HERE / "results"
+    return sorted(res.glob(pattern)) + [p for sub in CARD_FOLDERS for p in sorted((res / sub).glob(pattern))]
+
+
+def _provenance(path: Path, rec: dict) -> str:
+    """For a record of another card's folder: where it comes from (the main folder's records
+    are this README's current figures; these may be older)."""
+    if path.parent.name not in CARD_FOLDERS:
+        return ""
+    m = rec.get("machine", {})
+    return f"From `{_rel(path)}` ({m.get('device_name')}, commit {m.get('commit')}, {str(m.get('date', ''))[:16]}):\n\n"
+
+
 def render() -> str:
     parts = []
-    for path in sorted((HERE / "results").glob("neighbors_*.json")):
-        parts.append(neighbors_table(json.loads(path.read_text())))
-    for path in sorted((HERE / "results").glob("advection_*.json")):
+    for path in _records("neighbors_*.json"):
+        rec = json.loads(path.read_text())
+        parts.append(_provenance(path, rec) + neighbors_table(rec))
+    for path in _records("advection_*.json"):
         parts.append(advection_table(json.loads(path.read_text())))
-    for path in sorted((HERE / "results").glob("operators_*.json")):
+    for path in _records("operators_*.json"):
         parts.append(operators_table(json.loads(path.read_text())))
     for pattern, table in NEW_TABLES:
-        for path in sorted((HERE / "results").glob(pattern)):
+        for path in _records(pattern):
             try:
-                text = table(json.loads(path.read_text()), path)
+                rec = json.loads(path.read_text())
+                text = table(rec, path)
+                text = _provenance(path, rec) + text if text else text
             except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:  # a malformed record: say so
                 text = f"(`{_rel(path)}` not rendered: {type(e).__name__}: {e})"
             if text:
