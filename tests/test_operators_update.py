@@ -96,6 +96,38 @@ def test_float32_operator_memory(device):
     assert op.nbytes - op._x_built.capacity == sizes["float64"]
 
 
+@pytest.mark.parametrize("layout", ["csr", "sell"])
+def test_column_views_do_not_keep_old_weights_alive(layout, device):
+    """apply, gradient and jacobian read contiguous column views (which hold their array); a
+    rebuild or a layout change must drop them with the weights, or the old weights stay in memory."""
+    import gc
+    import weakref
+
+    from pntwrks_warp.kernels import stencil as KS
+
+    cloud = generate(Box([0.0, 0.0], [1.0, 1.0]), 0.1, method="jittered", boundary=True, seed=5)
+    ps = ParticleSet.from_cloud(cloud, dtype="float32", device=device)
+    op = OperatorGFDM(NeighborList(ps, 0.25), ("gradient", "laplacian"))
+    op.layout = layout
+    f = wp.array(ps.x.numpy()[:, 0].copy(), dtype=wp.float32, device=device)
+    v = wp.array(ps.x.numpy(), dtype=wp.vec3f, device=device)
+    for step in ("build", "layout"):
+        lap, grad, jac = op.laplacian(f).numpy(), op.gradient(f).numpy(), op.jacobian(v).numpy()
+        # a rebuild replaces every weight array; a layout change the CSR or SELL weights (Ws stays)
+        kept = (op._W, op.Ws, op._sell_w) if step == "build" else (op._W, op._sell_w)
+        old = [weakref.ref(a) for a in kept if a is not None]
+        del kept
+        if step == "build":
+            op.build()
+        else:
+            op.layout = "sell" if layout == "csr" else "csr"
+        gc.collect()
+        assert all(r() is None for r in old), f"old weights kept alive after a {step}"
+        # and the views made afterwards read the new weights
+        assert np.array_equal(op.laplacian(f).numpy(), lap) and np.array_equal(op.apply(f, KS.LAPLACIAN).numpy(), lap)
+        assert np.array_equal(op.gradient(f).numpy(), grad) and np.array_equal(op.jacobian(v).numpy(), jac)
+
+
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("method", list(METHODS))
 def test_weights_live_in_the_layout_they_are_read_from(method, dtype, device):

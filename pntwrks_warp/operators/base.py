@@ -83,7 +83,7 @@ class Operator:
         self._W = self.Ws = None
         self._W64 = self._Ws64 = None
         self._sell, self._sell_for, self._sell_w = None, None, None
-        self._columns = (None, None, {})  # (W, Ws, {col: (W[:, col], Ws[:, col])}): views made once
+        self._columns = (None, {})  # ids of the kept weights, {(id(array), col): array[:, col]}
         self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
         self._built_for, self._x_built = None, None
         self.n_builds = 0
@@ -122,6 +122,7 @@ class Operator:
         build, outside any graph capture (so a step recorded later reads it), and the CSR weights
         are then dropped unless the float64 ones are kept for :meth:`weights64` (a float64
         scene's are the same array); with the CSR layout no SELL copy is kept."""
+        self._columns = (None, {})  # the column views hold their arrays: dropped with them
         if self._W is None and self._sell_w is None:  # not built
             return
         if self.uses_sell():
@@ -172,6 +173,7 @@ class Operator:
                 or (self.keep_float64 and self._W64 is None))
         if full:  # the old weights and their SELL copy go first (peak memory of a rebuild)
             rows = np.arange(p.n)
+            self._columns = (None, {})
             self._W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None  # _sell: reused if the lists stand
         if not full and self._W64 is not None:  # rewrite the kept float64 rows in place
             W64, Ws64 = self._W64, self._Ws64
@@ -292,26 +294,31 @@ class Operator:
         out = wp.empty(p.n, dtype=p.dtype, device=p.device) if out is None else out
         vals = self._sell_weights()
         if vals is not None and comp == KS.VALUE:
-            launch(KS.apply_value_sell, p.n, [self._sell.slice_ptr, self._sell.cols, vals[:, col], self.Ws[:, col], f, out],
+            launch(KS.apply_value_sell, p.n,
+                   [self._sell.slice_ptr, self._sell.cols, self._column(vals, col), self._column(self.Ws, col), f, out],
                    p.device)
         elif vals is not None:
-            self._sell.apply(vals[:, col], f, out)
+            self._sell.apply(self._column(vals, col), f, out)
         else:
             w, ws = self._csr_column(col)
             launch(KS.apply_scalar, p.n, [nl.offsets, nl.indices, w, ws, int(comp != KS.VALUE), f, out], p.device)
         return out
 
+    def _column(self, a: wp.array, col: int) -> wp.array:
+        """``a[:, col]`` of a kept weight array: a contiguous 1D view (column-major storage). Kernels
+        of 1D arrays only are the kind Warp's CPU code generator specializes for unit strides
+        (``apply_scalar``, ``apply_value_sell``, ``apply_scalar_sell``). Made once per column and
+        array (a view costs ~12 us of Python); dropped with the weights (a view keeps its array)."""
+        kept, views = self._columns
+        if kept != (id(self._W), id(self.Ws), id(self._sell_w)):
+            kept, views = self._columns = ((id(self._W), id(self.Ws), id(self._sell_w)), {})
+        key = (id(a), col)
+        if key not in views:
+            views[key] = a[:, col]
+        return views[key]
+
     def _csr_column(self, col: int) -> tuple[wp.array, wp.array]:
-        """``(W[:, col], Ws[:, col])``: contiguous 1D views (column-major storage), which keep
-        :func:`kernels.stencil.apply_scalar` a kernel of 1D arrays only, the kind Warp's CPU code
-        generator specializes for unit strides. Made once per column and weight array (a view
-        costs ~12 us of Python)."""
-        W, Ws, views = self._columns
-        if W is not self._W or Ws is not self.Ws:
-            W, Ws, views = self._columns = (self._W, self.Ws, {})
-        if col not in views:
-            views[col] = (W[:, col], Ws[:, col])
-        return views[col]
+        return self._column(self._W, col), self._column(self.Ws, col)
 
     def uses_sell(self) -> bool:
         """Whether the weights are kept in, and read from, the SELL-32 layout."""
