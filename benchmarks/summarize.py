@@ -14,13 +14,14 @@ HERE = Path(__file__).resolve().parent
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
 
-def neighbors_table(rec: dict) -> str:
+def neighbors_table(rec: dict, path: Path | None = None) -> str:
     m = rec["machine"]
     dev = m.get("device_name") or m.get("device")
     where = f"{m.get('cpu')}, {rec.get('cpu_threads')} threads" if m.get("device") == "cpu" else dev
     lines = [
         f"Neighbour lists ({where}; Warp {m['warp']}, {rec['dtype']}, uniform random points, "
-        f"r = {rec['radius_factor']} h; medians; `benchmarks/results/neighbors_{m.get('device', 'cpu').replace(':', '')}.json`):",
+        f"r = {rec['radius_factor']} h; medians; `"
+        + (_rel(path) if path else f"benchmarks/results/neighbors_{m.get('device', 'cpu').replace(':', '')}.json") + "`):",
         "",
         "| dim | N | neighbours | CSR build (grid) | pairs/s | hash grid | cell list, r | cell list, r/2 | kernel sum | "
         "cKDTree lists→CSR | ×build | cKDTree count only | ×count | ×sum |",
@@ -473,7 +474,7 @@ def render() -> str:
     parts = []
     for path in _records("neighbors_*.json"):
         rec = json.loads(path.read_text())
-        parts.append(_provenance(path, rec) + neighbors_table(rec))
+        parts.append(_provenance(path, rec) + neighbors_table(rec, path))
     for path in _records("advection_*.json"):
         parts.append(advection_table(json.loads(path.read_text())))
     for path in _records("operators_*.json"):
