@@ -83,7 +83,7 @@ class Operator:
         self._W = self.Ws = None
         self._W64 = self._Ws64 = None
         self._sell, self._sell_for, self._sell_w = None, None, None
-        self._columns = (None, {})  # ids of the kept weights, {(id(array), col): array[:, col]}
+        self._col_views = {}  # {(id(array), col): array[:, col]} of the kept weights (_column)
         self._no_slices = wp.empty(0, dtype=wp.int32, device=self.particles.device)  # rows(): "CSR, no slices"
         self._built_for, self._x_built = None, None
         self.n_builds = 0
@@ -122,7 +122,7 @@ class Operator:
         build, outside any graph capture (so a step recorded later reads it), and the CSR weights
         are then dropped unless the float64 ones are kept for :meth:`weights64` (a float64
         scene's are the same array); with the CSR layout no SELL copy is kept."""
-        self._columns = (None, {})  # the column views hold their arrays: dropped with them
+        self._col_views = {}  # the column views hold their arrays: dropped with them
         if self._W is None and self._sell_w is None:  # not built
             return
         if self.uses_sell():
@@ -173,7 +173,7 @@ class Operator:
                 or (self.keep_float64 and self._W64 is None))
         if full:  # the old weights and their SELL copy go first (peak memory of a rebuild)
             rows = np.arange(p.n)
-            self._columns = (None, {})
+            self._col_views = {}
             self._W = self.Ws = self._W64 = self._Ws64 = self._sell_w = None  # _sell: reused if the lists stand
         if not full and self._W64 is not None:  # rewrite the kept float64 rows in place
             W64, Ws64 = self._W64, self._Ws64
@@ -308,14 +308,12 @@ class Operator:
         """``a[:, col]`` of a kept weight array: a contiguous 1D view (column-major storage). Kernels
         of 1D arrays only are the kind Warp's CPU code generator specializes for unit strides
         (``apply_scalar``, ``apply_value_sell``, ``apply_scalar_sell``). Made once per column and
-        array (a view costs ~12 us of Python); dropped with the weights (a view keeps its array)."""
-        kept, views = self._columns
-        if kept != (id(self._W), id(self.Ws), id(self._sell_w)):
-            kept, views = self._columns = ((id(self._W), id(self.Ws), id(self._sell_w)), {})
-        key = (id(a), col)
-        if key not in views:
-            views[key] = a[:, col]
-        return views[key]
+        array (a view costs ~12 us of Python); :meth:`build` and :meth:`_settle_storage` drop them
+        with the weights (a view keeps its array alive)."""
+        key = (id(a), col)  # the view holds ``a``: no other array can take its id meanwhile
+        if key not in self._col_views:
+            self._col_views[key] = a[:, col]
+        return self._col_views[key]
 
     def _csr_column(self, col: int) -> tuple[wp.array, wp.array]:
         return self._column(self._W, col), self._column(self.Ws, col)
