@@ -1,5 +1,5 @@
 """Fixed-radius neighbour lists in CSR layout, built from ``wp.HashGrid`` or from a cell list of
-our own (``grid``; "auto" picks per device, :class:`CellGrid`).
+our own (``grid``; "auto" takes the cell list on either device, :class:`CellGrid`).
 
 Build, two methods of the same kernels (``method``; "auto" picks per device):
 
