@@ -154,28 +154,42 @@ def compact_rows(
         k += 1
 
 
+DISP_BLOCK = 4096  # points per block of displacement_max: one atomic per block into one word
+
+
 @wp.kernel
-def displacement_sq(
-    start: int,
+def displacement_max(
     x: wp.array(dtype=Any),
     x0: wp.array(dtype=Any),
     period: Any,
     out: wp.array(dtype=Any),
 ):
-    """``out_i = |x_i - x0_i|^2`` (minimum image) for the Verlet-skin test, reduced to its maximum
-    by ``FixedReduce`` (an atomic maximum per point into one word serialised on GPUs); a NaN position
-    gives infinity (a maximum would skip it) so the host can name it."""
-    i = wp.tid() + start
-    d = min_image(x[i] - x0[i], period)
-    dd = wp.dot(d, d)
-    if not wp.isfinite(dd):
-        dd = type(dd)(wp.inf)
-    out[i] = dd
+    """``out[0] = max(out[0], max_i |x_i - x0_i|^2)`` (minimum image) for the Verlet-skin test, in
+    one launch: each block folds ``DISP_BLOCK`` points by a tile maximum, then one atomic maximum
+    per block (an atomic per point into one word serialises on GPUs; three launches of a separate
+    reduction cost more host time than the work). A NaN position gives infinity (a maximum would
+    skip it) so the host can name it."""
+    b, lane = wp.tid()
+    step = wp.block_dim()
+    p0 = period[0]
+    m = type(p0)(0.0)
+    i = b * DISP_BLOCK + lane
+    end = wp.min((b + 1) * DISP_BLOCK, x.shape[0])
+    while i < end:
+        d = min_image(x[i] - x0[i], period)
+        dd = wp.dot(d, d)
+        if not wp.isfinite(dd):
+            dd = type(dd)(wp.inf)
+        m = wp.max(m, dd)
+        i += step
+    top = wp.tile_max(wp.tile(m))
+    if lane == 0:
+        wp.atomic_max(out, 0, top[0])
 
 
 overload_float(
-    displacement_sq,
-    lambda s, v: [int, wp.array(dtype=v), wp.array(dtype=v), v, wp.array(dtype=s)],
+    displacement_max,
+    lambda s, v: [wp.array(dtype=v), wp.array(dtype=v), v, wp.array(dtype=s)],
 )
 
 

@@ -48,7 +48,7 @@ from .kernels import neighbors as K
 from .kernels.flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
 from .particles import ParticleSet
 from .runtime import launch, scalar
-from .scan import FixedReduce, FixedScan
+from .scan import FixedScan
 
 __all__ = ["NeighborList"]
 
@@ -215,7 +215,7 @@ class NeighborList:
         self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)  # query_fill's "no renumbering"
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
-        self._disp = None  # per-point squared displacements and their FixedReduce (skin test)
+        self._disp = None  # the host-synced skin test's squared maximum (one word, kept)
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._setup_geometry()
         if build:
@@ -420,20 +420,21 @@ class NeighborList:
     # ------------------------------------------------------------------ moving points
     def max_displacement(self) -> float:
         """Largest displacement [m] of any particle since the last build (minimum image)."""
-        out = wp.zeros(1, dtype=self.dtype, device=self.device)
-        self._displacement_sq(out)
-        return math.sqrt(float(out.numpy()[0]))
+        if self._disp is None:
+            self._disp = wp.zeros(1, dtype=self.dtype, device=self.device)
+        else:
+            self._disp.zero_()
+        self._displacement_sq(self._disp)
+        return math.sqrt(float(self._disp.numpy()[0]))
 
     def _displacement_sq(self, out: wp.array) -> None:
-        """``out[0] = max(out[0], max_i |x_i - x_build_i|^2)`` (minimum image): per point, then a
-        tile reduction (buffers kept per particle count, so that a recorded step can run it)."""
+        """``out[0] = max(out[0], max_i |x_i - x_build_i|^2)`` (minimum image), one launch
+        (capturable in a recorded step)."""
         p = self.particles
-        if self._disp is None or self._disp[0].shape[0] != p.n:
-            self._disp = (wp.empty(p.n, dtype=self.dtype, device=self.device),
-                          FixedReduce(p.n, self.dtype, "max", self.device))
-        buf, reduce_max = self._disp
-        launch(K.displacement_sq, p.n, [p.x, self._x_build, self._period_wp, buf], self.device)
-        reduce_max(buf, out)
+        blocks = -(-p.n // K.DISP_BLOCK)
+        if blocks:
+            wp.launch_tiled(K.displacement_max, dim=[blocks], inputs=[p.x, self._x_build, self._period_wp, out],
+                            block_dim=256, device=self.device)
 
     def update(self, sync: bool = True) -> bool | None:
         """Rebuild if some particle moved more than half the skin since the last build.
@@ -495,7 +496,7 @@ class NeighborList:
         }
         if self.reorder:
             p.reserve_scratch()
-        self._displacement_sq(self._dev["disp"])  # makes the skin test's buffers before any capture
+        self._displacement_sq(self._dev["disp"])  # loads the skin test's module before any capture
 
     def _update_on_device(self):
         self._reserve_device_updates()

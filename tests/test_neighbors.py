@@ -4,7 +4,8 @@ point sets in 2D and 3D, both precisions; skin, reorder, minimum-neighbour and q
 import numpy as np
 import pytest
 
-from pntwrks_warp.errors import InvalidInputError, TooFewNeighborsError
+from pntwrks_warp.errors import InvalidInputError, NonFiniteError, TooFewNeighborsError
+from pntwrks_warp.kernels import neighbors as KN
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.particles import Domain, ParticleSet
 
@@ -187,6 +188,28 @@ def test_max_displacement_uses_minimum_image(device):
     x[0, 0] = 0.995  # crossed the seam: moved 0.015, not 0.985
     ps.x.assign(x)
     assert nl.max_displacement() == pytest.approx(0.015, abs=1e-9)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_max_displacement_over_many_blocks(device, rng, dtype):
+    # three blocks of the one-launch reduction, the last one partial: each block's maximum must
+    # reach the total, and a second call must not keep the first call's maximum
+    pts = rng.random((2 * KN.DISP_BLOCK + 123, 3))
+    ps = make(pts, dtype, device)
+    nl = NeighborList(ps, 0.05, skin=0.01, reorder=False)
+    x0 = ps.x.numpy().copy()  # numpy() of a CPU array is a view
+    for moved, shift in ((2 * KN.DISP_BLOCK + 100, 3e-3), (KN.DISP_BLOCK - 1, 2e-3), (5, 1e-3)):
+        x = x0.copy()
+        x += 1e-4 * rng.standard_normal(x.shape)
+        x[moved] += shift
+        ps.x.assign(x)
+        ref = np.sqrt(((x.astype(np.float64) - x0) ** 2).sum(axis=1).max())
+        assert nl.max_displacement() == pytest.approx(ref, rel=1e-5)
+    x[17, 1] = np.nan
+    ps.x.assign(x)
+    assert nl.max_displacement() == np.inf  # a NaN position is not skipped by the maximum
+    with pytest.raises(NonFiniteError, match="NaN or infinite"):
+        nl.update()
 
 
 def test_min_neighbors_error_names_particles_and_radius(device, rng):

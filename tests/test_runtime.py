@@ -40,7 +40,7 @@ def test_flag_bits_split_reductions_do_not():
     assert not runtime._uses_atomics(KF.axpy)
     assert runtime._uses_atomics(_two_bits)  # two bits: a lost update could drop one
     assert runtime._uses_atomics(KSP.row_abs_sum_max)  # atomic_max
-    assert not runtime._uses_atomics(KN.displacement_sq)  # reduced by tiles, not atomics
+    assert not runtime._uses_atomics(KN.count_within)
     assert runtime._uses_atomics(KF.watch_finite)  # atomic_min
 
 
