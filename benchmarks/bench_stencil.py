@@ -123,6 +123,17 @@ def run_case(dim, n_target, dtypes, device, repeat, inner, copy_bw, scipy_on, se
                        "max_abs_diff_to_csr": float(np.abs(out_ell.numpy() - out.numpy()).max())}
         msg += (f" | SELL-32 (padding x{ell.padding:.2f}) {se * 1e3:8.3f} ms, "
                 f"{row['sell']['fraction_of_copy']['ideal'] * 100:.0f} % of copy")
+        if wp.get_device(device).is_cuda:
+            # the same applies replayed as one graph: no host time between kernels, so a gap
+            # between this and the row above is launch cost, not the kernel's
+            with wp.ScopedCapture(device=device) as cap:
+                for _ in range(inner):
+                    ell.apply(vals, f, out_ell)
+            tg = timed(lambda: wp.capture_launch(cap.graph), repeat=repeat, sync=lambda: wp.synchronize_device(device))
+            sg = tg["median_s"] / inner
+            row["sell"]["graph"] = {"apply_s": sg, "timing": tg,
+                                    "fraction_of_copy": {k: v / sg / 1e9 / copy_bw["GB_per_s"] for k, v in me.items()}}
+            msg += f" (as a graph {sg * 1e3:.3f} ms, {row['sell']['graph']['fraction_of_copy']['ideal'] * 100:.0f} %)"
         if scipy_on:
             row["scipy"] = bench_scipy(nl, w64, f64, npf, out.numpy(), repeat)
             msg += (f" | scipy CSR {row['scipy']['s'] * 1e3:8.3f} ms, {row['scipy']['GB_per_s']['ideal']:6.1f} GB/s "

@@ -222,7 +222,9 @@ def stencil_table(rec: dict, path: Path) -> str:
 def _sell(e) -> str:
     if not isinstance(e, dict):
         return DASH
-    return f"{_s(e.get('apply_s'))} (×{_f(e.get('padding'), '.2f')}, {_f(_get(e, 'fraction_of_copy', 'ideal'), '.0%')})"
+    g = e.get("graph")
+    graph = f"; graph {_f(_get(g, 'fraction_of_copy', 'ideal'), '.0%')}" if isinstance(g, dict) else ""
+    return f"{_s(e.get('apply_s'))} (×{_f(e.get('padding'), '.2f')}, {_f(_get(e, 'fraction_of_copy', 'ideal'), '.0%')}{graph})"
 
 
 def _sync_free(r, mode) -> str:
