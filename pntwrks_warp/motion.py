@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 import warp as wp
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, NonFiniteError
 from .integrators import time_args
 from .kernels import advect as KA
 from .kernels import neighbors as KN
@@ -166,7 +166,16 @@ class Advection:
             return False
         if not sync:
             return None
-        rebuilt = self.neighbors.update()
+        nl = self.neighbors
+        if nl.skin == 0 or nl._dev is not None:
+            self.check()  # before a rebuild from these positions; also counts sync-free rebuilds
+        try:
+            # with a skin, the skin test's host read is the step's only one: a NaN position
+            # reads as an infinite move there
+            rebuilt = nl.update()
+        except NonFiniteError:
+            self.check()  # the advection's flag names the step and time
+            raise
         self.rebuilds += int(rebuilt)
         return rebuilt
 
@@ -184,11 +193,7 @@ class Advection:
                    [p.x, hist, scalar(s, self._t0), self._clock, scalar(s, dt), SCHEMES[self.scheme], first,
                     self._lo, self._period, self.flags], p.device)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=p.device)
-        if self.neighbors is None:
-            return
-        if sync:
-            self.check()
-        else:
+        if self.neighbors is not None and not sync:
             self.neighbors.update(sync=False)
 
     def _advance(self, dt: float, k: int) -> None:

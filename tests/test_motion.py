@@ -106,8 +106,23 @@ def test_nan_positions_are_named(sync, device):
     adv = Advection(ps, nan_velocity, scheme="euler", neighbors=nl)
     if not sync:
         adv.step(0.01, sync=False)  # nothing is read back: the error waits for check()
-    with pytest.raises(NonFiniteError, match="NaN"):
+    # named by the advection's flag (step and time), though with a skin the host-synced step reads
+    # only the skin test, which sees the NaN as an infinite move
+    with pytest.raises(NonFiniteError, match="NaN or infinity produced during advection up to step"):
         adv.step(0.01) if sync else adv.check()
+
+
+def test_host_synced_step_reads_the_device_once(device, monkeypatch):
+    # with a skin and no rebuild due, the skin test's word is the step's one host read
+    ps = ParticleSet.from_numpy(np.random.default_rng(0).random((400, 2)), device=device)
+    nl = NeighborList(ps, 0.15, skin=0.05)
+    adv = Advection(ps, single_vortex(2.0), scheme="ab2", neighbors=nl)
+    adv.step(1e-4)
+    reads = []
+    numpy = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda a: reads.append(a.shape) or numpy(a))
+    assert adv.step(1e-4) is False
+    assert len(reads) == 1
 
 
 def test_bad_arguments(device):
