@@ -119,7 +119,9 @@ if (r := load("stencil")):
               f"{row['GB_per_s']['ideal']:.0f} GB/s ({row['fraction_of_copy']['ideal'] * 100:.0f} %), per-access "
               f"{row['GB_per_s']['per_access']:.0f} GB/s ({row['fraction_of_copy']['per_access'] * 100:.0f} %)"
               + (f"; SELL-32 {row['sell']['apply_s'] * 1e3:.3f} ms (x{row['sell']['padding']:.2f} padding, "
-                 f"{row['sell']['fraction_of_copy']['ideal'] * 100:.0f} % of copy)" if "sell" in row else ""))
+                 f"{row['sell']['fraction_of_copy']['ideal'] * 100:.0f} % of copy)" if "sell" in row else "")
+              + (f"; as a graph {row['sell']['graph']['apply_s'] * 1e3:.3f} ms "
+                 f"({row['sell']['graph']['fraction_of_copy']['ideal'] * 100:.0f} %)" if "graph" in row.get("sell", {}) else ""))
 if (r := load("step")):
     print("== whole steps (ms/step)")
     for h in r["heat"]:
