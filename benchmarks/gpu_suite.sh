@@ -52,6 +52,7 @@ python3 -c "import warp as wp; wp.init(); print(wp.__version__, [str(d) for d in
 run_pytest() { step pytest "${TEST_TIMEOUT:-210}" python3 -m pytest -q -p no:cacheprovider -rf ${PYTEST_SELECT--k cuda} ${PYTEST_ARGS:-}; }
 [[ -z "${PYTEST_LAST:-}" ]] && run_pytest
 step probe_graphs 60 python3 benchmarks/probe_graphs.py --device cuda:0 --out "$RES"
+step probe_launch 40 python3 benchmarks/probe_launch.py --device cuda:0 --out "$RES"
 step bench_sph_step 100 python3 benchmarks/bench_sph_step.py --device cuda:0 --out "$RES"
 step bench_neighbors 80 python3 benchmarks/bench_neighbors.py --device cuda:0 --no-scipy \
     --sizes 1e5 1e6 4e6 1.6e7 --dims 3 2 --repeat 10 --out "$RES"
@@ -146,6 +147,13 @@ if (r := load("step")):
                   f"{v['step_ms_mean']:.3f} ms/step mean ({v['rebuilds']} rebuilds/{v['steps']}, "
                   f"{v['host_reads_per_step']:.2f} host reads/step, captured {v['captured']}"
                   + (f", capture error {v['capture_error']}" if v.get("capture_error") else "") + ")"))
+if (r := load("launch")):
+    print("== host time per launch (us): " + "; ".join(
+        f"{k}: wp.launch {v['wp_launch_us']:.1f}, runtime.launch {v['runtime_launch_us']:.1f}, recorded {v['recorded_launch_us']:.1f}"
+        for k, v in r["launch"].items()))
+    for b in r["build"]:
+        print(f"  build {b['dim']}D N={b['n']} {b['grid']}: {b['launches']} launches, {b['host_reads']} host reads, "
+              f"{b['allocations']} allocations, {b['build_ms']:.2f} ms")
 if (r := load("scaling")):
     print("== scaling slopes (all N / N >= 1e5): " + ", ".join(
         f"{k} {v['all']:.2f}/{v['n_ge_1e5'] or float('nan'):.2f}" for k, v in r["slopes"].items()))

@@ -179,12 +179,16 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None, bas
     device = resolve_device(device)
     if n <= 0:
         return
+    args = [base, *inputs]
+    kernel = _concrete(kernel, args)
+    if not device.is_cpu or n < _MIN_SPLIT or device.is_capturing:  # one launch: no thread count needed
+        wp.launch(kernel, dim=n, inputs=args, device=device)
+        return
     nthreads = cpu_threads() if threads is None else threads
-    if device.is_cpu and nthreads > 1 and _uses_atomics(kernel):
+    if nthreads > 1 and _uses_atomics(kernel):
         nthreads = 1
-    kernel = _concrete(kernel, [base, *inputs])
-    if not device.is_cpu or nthreads == 1 or n < _MIN_SPLIT or device.is_capturing:
-        wp.launch(kernel, dim=n, inputs=[base, *inputs], device=device)
+    if nthreads == 1:
+        wp.launch(kernel, dim=n, inputs=args, device=device)
         return
     key = (id(kernel), str(device))
     if key not in _loaded:

@@ -42,6 +42,9 @@ def test_flag_bits_split_reductions_do_not():
     assert runtime._uses_atomics(KSP.row_abs_sum_max)  # atomic_max
     assert not runtime._uses_atomics(KN.count_within)
     assert runtime._uses_atomics(KF.watch_finite)  # atomic_min
+    # launch() asks of the overload it resolved: it must read the same source
+    y, c = wp.zeros(10, dtype=wp.float32, device="cpu"), wp.zeros(1, dtype=wp.int32, device="cpu")
+    assert runtime._uses_atomics(runtime._concrete(KF.watch_finite, [0, y, wp.float32(1.0), c, c]))
 
 
 def test_split_flag_kernel_sets_its_bit():
