@@ -32,8 +32,9 @@ def add_block_carry(start: int, scanned_sums: wp.array(dtype=wp.int32), dst: wp.
 
 # ---------------------------------------------------------------------------- reductions
 # Sums and maxima over all points by tiles (FixedReduce), instead of one atomic per point into one
-# address: on a GPU those serialise (the skin test written that way took 0.31 ms at 1e6 points on
-# an H200, host read included, for 24 MB read), and on the CPU they force a launch onto one thread.
+# address: on a GPU those serialise, and on the CPU they force a launch onto one thread. (The skin
+# test folds its maximum in its own launch instead, kernels.neighbors.displacement_max: there the
+# host time of three more launches cost more than the work.)
 
 
 @wp.kernel
