@@ -181,12 +181,11 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None, bas
         return
     args = [base, *inputs]
     kernel = _concrete(kernel, args)
-    if not device.is_cpu or n < _MIN_SPLIT or device.is_capturing:  # one launch: no thread count needed
-        wp.launch(kernel, dim=n, inputs=args, device=device)
-        return
-    nthreads = cpu_threads() if threads is None else threads
-    if nthreads > 1 and _uses_atomics(kernel):
-        nthreads = 1
+    nthreads = 1  # CUDA, small ranges and captures: one launch, no thread count needed
+    if device.is_cpu and n >= _MIN_SPLIT and not device.is_capturing:
+        nthreads = cpu_threads() if threads is None else threads
+        if nthreads > 1 and _uses_atomics(kernel):
+            nthreads = 1
     if nthreads == 1:
         wp.launch(kernel, dim=n, inputs=args, device=device)
         return
