@@ -215,7 +215,7 @@ class NeighborList:
         self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)  # query_fill's "no renumbering"
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
-        self._disp = None  # the host-synced skin test's squared maximum (one word, kept)
+        self._disp = wp.zeros(1, dtype=self.dtype, device=self.device)  # the host-synced skin test's word
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._setup_geometry()
         if build:
@@ -420,10 +420,7 @@ class NeighborList:
     # ------------------------------------------------------------------ moving points
     def max_displacement(self) -> float:
         """Largest displacement [m] of any particle since the last build (minimum image)."""
-        if self._disp is None:
-            self._disp = wp.zeros(1, dtype=self.dtype, device=self.device)
-        else:
-            self._disp.zero_()
+        self._disp.zero_()
         self._displacement_sq(self._disp)
         return math.sqrt(float(self._disp.numpy()[0]))
 
