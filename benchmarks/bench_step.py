@@ -65,10 +65,11 @@ GFDM_FACTORS = {2: 2.5, 3: 2.2}
 
 @contextlib.contextmanager
 def counting():
-    """Count host reads (``wp.array.numpy``), explicit synchronisations and kernel launches."""
+    """Count host reads (``wp.array.numpy``), explicit synchronisations and kernel launches
+    (``wp.launch`` and ``wp.launch_tiled``: Warp's tiled launch does not go through ``wp.launch``)."""
     counts = {"host_reads": 0, "synchronize": 0, "launches": 0, "graph_launches": 0}
     arr = wp.array
-    orig_numpy, orig_launch, orig_graph = arr.numpy, wp.launch, wp.capture_launch
+    orig_numpy, orig_launch, orig_graph, orig_tiled = arr.numpy, wp.launch, wp.capture_launch, wp.launch_tiled
     orig_sync = {k: getattr(wp, k) for k in ("synchronize", "synchronize_device", "synchronize_stream")}
 
     def numpy(self, *a, **kw):
@@ -81,6 +82,10 @@ def counting():
             counts["launches"] += 1
         return orig_launch(kernel, dim, inputs, *a, **kw)
 
+    def tiled_(*a, **kw):
+        counts["launches"] += 1
+        return orig_tiled(*a, **kw)
+
     def graph_(*a, **kw):
         counts["graph_launches"] += 1
         return orig_graph(*a, **kw)
@@ -91,13 +96,13 @@ def counting():
             return f(*a, **kw)
         return g
 
-    arr.numpy, wp.launch, wp.capture_launch = numpy, launch_, graph_
+    arr.numpy, wp.launch, wp.capture_launch, wp.launch_tiled = numpy, launch_, graph_, tiled_
     for k, f in orig_sync.items():
         setattr(wp, k, wrap(f))
     try:
         yield counts
     finally:
-        arr.numpy, wp.launch, wp.capture_launch = orig_numpy, orig_launch, orig_graph
+        arr.numpy, wp.launch, wp.capture_launch, wp.launch_tiled = orig_numpy, orig_launch, orig_graph, orig_tiled
         for k, f in orig_sync.items():
             setattr(wp, k, f)
 

@@ -153,7 +153,7 @@ if (r := load("launch")):
         for k, v in r["launch"].items()))
     for b in r["build"]:
         print(f"  build {b['dim']}D N={b['n']} {b['grid']}: {b['launches']} launches, {b['host_reads']} host reads, "
-              f"{b['allocations']} allocations, {b['build_ms']:.2f} ms")
+              f"{b['synchronize']} synchronisations, {b['build_ms']:.2f} ms")
 if (r := load("scaling")):
     print("== scaling slopes (all N / N >= 1e5): " + ", ".join(
         f"{k} {v['all']:.2f}/{v['n_ge_1e5'] or float('nan'):.2f}" for k, v in r["slopes"].items()))

@@ -4,8 +4,9 @@ Host-synced steps on a GPU are bound by host time per operation (the skin test w
 1e6 points, mostly not kernel time). This measures, on a kernel of 100 items (its own run time
 negligible), the host time of ``wp.launch``, of ``pntwrks_warp.runtime.launch`` (overload cache,
 CPU thread split) and of a recorded ``wp.Launch`` (``record_cmd=True``) replayed; the same three
-for a kernel that is generic over its array types; and the launches, host reads and
-allocations of one ``NeighborList.build`` at 1e4 points (both grids, 2D and 3D).
+for a kernel that is generic over its array types; and the launches and host reads of one
+``NeighborList.build`` at 1e4 points (both grids, 2D and 3D; ``bench_step.counting``: a CPU
+launch split over threads counts once).
 
     python benchmarks/probe_launch.py [--device cpu|cuda:0] [--out DIR]
 
@@ -24,6 +25,7 @@ import numpy as np
 import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_step import counting  # noqa: E402
 from common import machine, write_json  # noqa: E402
 
 from pntwrks_warp import runtime  # noqa: E402
@@ -83,28 +85,16 @@ def build_counts(device, n=10_000) -> list:
         for grid in ("cells", "hash"):
             nl = NeighborList(ps, 2.4 * n ** (-1.0 / dim), grid=grid)
             nl.build()  # warm-up: compilation, buffers
-            c = {"launches": 0, "host_reads": 0, "allocations": 0}
-            saved = wp.launch, wp.array.numpy, wp.empty, wp.zeros
-
-            def count(key, f):
-                def wrapped(*a, **k):
-                    c[key] += 1
-                    return f(*a, **k)
-                return wrapped
-
-            wp.launch, wp.array.numpy = count("launches", saved[0]), count("host_reads", saved[1])
-            wp.empty, wp.zeros = count("allocations", saved[2]), count("allocations", saved[3])
-            try:
-                wp.synchronize_device(device)
+            wp.synchronize_device(device)
+            with counting() as c:
                 t0 = time.perf_counter()
                 nl.build()
                 wp.synchronize_device(device)
                 t = time.perf_counter() - t0
-            finally:
-                wp.launch, wp.array.numpy, wp.empty, wp.zeros = saved
+            c["synchronize"] -= 1  # the timing's own
             rows.append({"dim": dim, "n": n, "grid": grid, **c, "build_ms": 1e3 * t})
-            print(f"{dim}D N={n} {grid}: {c['launches']} wp.launch calls, {c['host_reads']} host reads, "
-                  f"{c['allocations']} allocations, {1e3 * t:.2f} ms", flush=True)
+            print(f"{dim}D N={n} {grid}: {c['launches']} launches, {c['host_reads']} host reads, "
+                  f"{c['synchronize']} synchronisations, {1e3 * t:.2f} ms", flush=True)
     return rows
 
 
