@@ -167,7 +167,7 @@ class Advection:
         if not sync:
             return None
         nl = self.neighbors
-        if nl.skin == 0 or nl._dev is not None:
+        if nl.skin == 0 or nl.sync_free:
             self.check()  # before a rebuild from these positions; also counts sync-free rebuilds
         try:
             # with a skin, the skin test's host read is the step's only one: a NaN position
@@ -210,7 +210,7 @@ class Advection:
         changed particle count, an explicit ``build``) invalidates the graph.
         """
         dt = float(dt)
-        if self._last_dt != dt or (self.neighbors is not None and self.neighbors._dev is None):
+        if self._last_dt != dt or (self.neighbors is not None and not self.neighbors.sync_free):
             self.step(dt, sync=False)
         return StepGraph(self, dt)
 

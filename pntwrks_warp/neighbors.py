@@ -433,6 +433,13 @@ class NeighborList:
             wp.launch_tiled(K.displacement_max, dim=[blocks], inputs=[p.x, self._x_build, self._period_wp, out],
                             block_dim=256, device=self.device)
 
+    @property
+    def sync_free(self) -> bool:
+        """True once an ``update(sync=False)`` has reserved the device-side rebuild buffers (until
+        the next host :meth:`build`): the lists may then have been rebuilt on the device without
+        the host knowing, and their errors wait for :meth:`check`."""
+        return self._dev is not None
+
     def update(self, sync: bool = True) -> bool | None:
         """Rebuild if some particle moved more than half the skin since the last build.
 

@@ -94,14 +94,16 @@ def test_overflow_is_raised_at_check(device, neighbor_method):
 
 def test_point_queries_and_host_builds_after_sync_free_steps(device):
     ps, nl, adv, off, idx = moving("deferred", device, steps=10)
+    assert nl.sync_free
     q_off, q_idx = nl.query(np.array([[0.5, 0.5]]))
     x = ps.x.numpy()[:, :2]
     inside = np.flatnonzero(np.linalg.norm(x - 0.5, axis=1) <= nl.radius * (1 - 1e-6))
     assert set(inside) <= set(q_idx.numpy())
     nl.build()  # a host build after sync-free ones: exact-size lists again
-    assert nl.indices.shape[0] == nl.nnz
+    assert nl.indices.shape[0] == nl.nnz and not nl.sync_free
     adv.step(0.001, sync=False)  # and sync-free updates resume (buffers reserved again)
     adv.check()
+    assert nl.sync_free
 
 
 def test_bad_capacity_margin_and_graph_dt(device):
