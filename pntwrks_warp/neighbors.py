@@ -6,9 +6,12 @@ Build, two methods of the same kernels (``method``; "auto" picks per device):
 - ``one_pass`` (CPU): one query pass writes each row into a padded buffer (counting past its
   capacity, so an overflow is retried once with the true maximum) -> ``warp.utils.array_scan`` of
   the row lengths -> compaction into CSR. One query instead of two: 1.7x faster on the CPU.
+  One host read (the pair count and the overflow word together).
 - ``two_pass`` (CUDA): a count pass, the scan, a fill pass straight into CSR. On an H100 it was
   1.8x faster at 1e6 points in 3D (the padded rows cost more memory traffic than a second query
-  costs arithmetic) and needs no padded buffer (1.8x the lists' memory).
+  costs arithmetic) and needs no padded buffer (1.8x the lists' memory). Two host reads: the
+  pair count, and the fill's check flag after the build's last launch (so the host issues the
+  reorder while the fill runs).
 
 Periodic axes reuse the grid's own modulo wrap-around: grid coordinates are scaled on each
 periodic axis so that its period spans a whole number of cells, making a wrapped cell exactly the
@@ -215,6 +218,7 @@ class NeighborList:
         self._no_renumber = wp.empty(0, dtype=wp.int32, device=self.device)  # query_fill's "no renumbering"
         self.capacity_margin = float(capacity_margin)
         self._dev = None  # buffers of sync-free updates (see _reserve_device_updates)
+        self._fill_pending = False  # a two-pass fill's flag not read yet (_check_fill)
         self._disp = wp.zeros(1, dtype=self.dtype, device=self.device)  # the host-synced skin test's word
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._setup_geometry()
@@ -321,7 +325,8 @@ class NeighborList:
             order, rank = (wp.empty(n, dtype=wp.int32, device=self.device) for _ in range(2))
             self._cell_order(order, rank)
         self.offsets, self.indices, self.counts = self._query(p.x, self._q, self.list_radius, self_query=True,
-                                                              renumber=None if order is None else rank)
+                                                              renumber=None if order is None else rank,
+                                                              check=False)
         if order is not None:
             p.reorder(order)
         self._grid_numbering_stale = order is not None  # the grid numbers the points the unsorted way
@@ -330,48 +335,50 @@ class NeighborList:
         # keep their own.
         self._padded = None
         self._x_build = wp.clone(p.x)
+        self._check_fill()  # the build's one host read with two_pass after the nnz (all launched)
         self.n_builds += 1
         if self.min_neighbors > 0:
             self._check_min_neighbors()
 
     def _query(self, xq: wp.array, qq: wp.array, r: float, self_query: bool, window: float | None = None,
-               renumber: wp.array | None = None):
+               renumber: wp.array | None = None, check: bool = True):
         """CSR lists of the particles within ``r`` of query points ``xq`` (grid coordinates ``qq``);
         ``window`` is the grid search radius (default ``r``, plus the rounding margin); ``renumber``
         (self queries): rows and neighbours written at ``renumber[i]`` instead of ``i``."""
         m = xq.shape[0]
         dev = self.device
         counts = wp.empty(m, dtype=wp.int32, device=dev)
-        offsets = wp.zeros(m + 1, dtype=wp.int32, device=dev)
+        # the offsets, then the fill's overflow word: one host read after the scan gives both
+        buf = wp.zeros(m + 2, dtype=wp.int32, device=dev)
+        offsets, overflow = buf[: m + 1], buf[m + 1 :]
         common = self._query_args(xq, qq, r, self_query, window, renumber=renumber)
         if m == 0:
             return offsets, wp.empty(0, dtype=wp.int32, device=dev), counts
-        self.flags.zero_()
         cap = self._cap or self._estimate_cap()
         if self.method == "one_pass" and m * cap <= min(_padded_budget(), _INT32_MAX):
             # Point queries keep their own buffer: the lists' one is reserved by sync-free updates.
-            buf = "_padded" if self_query else "_padded_query"
+            name = "_padded" if self_query else "_padded_query"
             for attempt in range(2):
-                if getattr(self, buf, None) is None or getattr(self, buf).shape[0] < m * cap:
-                    setattr(self, buf, wp.empty(m * cap, dtype=wp.int32, device=dev))
-                padded = getattr(self, buf)
-                launch(self._fill, m, [*common, 0, cap, offsets, counts, padded, self.flags], dev)
-                if not self.flags.numpy()[0]:
+                if getattr(self, name, None) is None or getattr(self, name).shape[0] < m * cap:
+                    setattr(self, name, wp.empty(m * cap, dtype=wp.int32, device=dev))
+                padded = getattr(self, name)
+                launch(self._fill, m, [*common, 0, cap, offsets, counts, padded, overflow], dev)
+                wp.utils.array_scan(counts, offsets[1:], inclusive=True)
+                nnz, flag = (int(v) for v in buf[m:].numpy())
+                if not flag:
                     break
                 # Overflow: the kernel counted every neighbour, so the retry cannot overflow.
                 cap = int(counts.numpy().max())
                 cap = cap + cap // 8 + 4
-                self.flags.zero_()
+                overflow.zero_()
                 if m * cap > min(_padded_budget(), _INT32_MAX):
-                    return self._query_two_pass(common, m, counts, offsets)
+                    return self._query_two_pass(common, m, counts, offsets, check)
             if self_query:
                 self._cap = cap
-            wp.utils.array_scan(counts, offsets[1:], inclusive=True)
-            nnz = self._total(offsets, m)
-            indices = wp.empty(nnz, dtype=wp.int32, device=dev)
+            indices = wp.empty(self._checked_total(nnz), dtype=wp.int32, device=dev)
             launch(K.compact_rows, m, [cap, padded, offsets, indices], dev)
             return offsets, indices, counts
-        return self._query_two_pass(common, m, counts, offsets)
+        return self._query_two_pass(common, m, counts, offsets, check)
 
     def _query_args(self, xq, qq, r: float, self_query: bool, window: float | None = None, renumber=None) -> list:
         """``query_fill``'s arguments up to ``csr_mode``."""
@@ -387,21 +394,35 @@ class NeighborList:
         """The query kernel of this list's grid (same arguments after the grid's)."""
         return K.query_fill if self.grid == "hash" else KC.query_fill_cells
 
-    def _query_two_pass(self, common, m, counts, offsets):
-        """Count pass, scan, fill pass: the ``two_pass`` method, and ``one_pass`` past the padded budget."""
+    def _query_two_pass(self, common, m, counts, offsets, check: bool = True):
+        """Count pass, scan, fill pass: the ``two_pass`` method, and ``one_pass`` past the padded
+        budget. ``check=False`` leaves the fill's flag for :meth:`_check_fill` (``build`` reads it
+        after its last launch, so the host issues the reorder while the fill runs)."""
         dev = self.device
         dummy = wp.empty(1, dtype=wp.int32, device=dev)
+        self.flags.zero_()
         launch(self._fill, m, [*common, 0, 0, offsets, counts, dummy, self.flags], dev)
         wp.utils.array_scan(counts, offsets[1:], inclusive=True)
         nnz = self._total(offsets, m)
         indices = wp.empty(nnz, dtype=wp.int32, device=dev)
         launch(self._fill, m, [*common, 1, 0, offsets, counts, indices, self.flags], dev)
-        if self.flags.numpy()[0]:
-            raise NeighborOverflowError("neighbour rows changed between the count and fill passes")
+        self._fill_pending = True
+        if check:
+            self._check_fill()
         return offsets, indices, counts
 
+    def _check_fill(self) -> None:
+        """The two-pass fill's flag: rows must not change between the count and fill passes."""
+        if self._fill_pending:
+            self._fill_pending = False
+            if self.flags.numpy()[0]:
+                raise NeighborOverflowError("neighbour rows changed between the count and fill passes")
+
     def _total(self, offsets: wp.array, m: int) -> int:
-        nnz = int(offsets[m : m + 1].numpy()[0])
+        return self._checked_total(int(offsets[m : m + 1].numpy()[0]))
+
+    @staticmethod
+    def _checked_total(nnz: int) -> int:
         if nnz < 0:
             raise NeighborOverflowError(
                 f"more than {_INT32_MAX} neighbour pairs: int32 offsets overflow; use a smaller radius or fewer points"

@@ -3,8 +3,10 @@ point sets in 2D and 3D, both precisions; skin, reorder, minimum-neighbour and q
 
 import numpy as np
 import pytest
+import warp as wp
 
-from pntwrks_warp.errors import InvalidInputError, NonFiniteError, TooFewNeighborsError
+from pntwrks_warp import neighbors as NB
+from pntwrks_warp.errors import InvalidInputError, NeighborOverflowError, NonFiniteError, TooFewNeighborsError
 from pntwrks_warp.kernels import neighbors as KN
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.particles import Domain, ParticleSet
@@ -141,6 +143,33 @@ def test_one_pass_falls_back_to_two_past_the_padded_budget(device, rng, monkeypa
     nl = NeighborList(make(pts, "float64", device), 0.2, method="one_pass")
     assert nl.method == "one_pass" and nl._cap == 0  # no padded rows were made
     assert_matches(nl, pts, 0.2)
+
+
+def test_rows_changed_between_the_two_passes_are_named(device, rng, monkeypatch):
+    # the build reads the fill pass's flag after its last launch; it must still raise (the hash
+    # grid: the cell list reads its own copy of the positions)
+    ps = make(rng.random((300, 3)), "float32", device)
+    nl = NeighborList(ps, 0.2, method="two_pass", grid="hash")
+    real = NB.launch
+
+    def squeeze(kernel, dim, inputs, device, *args, **kwargs):
+        if kernel is nl._fill and inputs[-6] == 1:  # the fill pass: the points draw together first
+            ps.x.assign(0.5 * ps.x.numpy())
+        return real(kernel, dim, inputs, device, *args, **kwargs)
+
+    monkeypatch.setattr(NB, "launch", squeeze)
+    with pytest.raises(NeighborOverflowError, match="count and fill"):
+        nl.build()
+
+
+def test_one_pass_build_reads_the_device_once(device, rng, monkeypatch):
+    # the pair count and the overflow word come back in one read
+    nl = NeighborList(make(rng.random((300, 3)), "float32", device), 0.2, method="one_pass")
+    reads = []
+    numpy = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda a: reads.append(a.shape) or numpy(a))
+    nl.build()
+    assert reads == [(2,)]
 
 
 def test_method_choice(device, monkeypatch):
