@@ -152,8 +152,8 @@ if (r := load("launch")):
         f"{k}: wp.launch {v['wp_launch_us']:.1f}, runtime.launch {v['runtime_launch_us']:.1f}, recorded {v['recorded_launch_us']:.1f}"
         for k, v in r["launch"].items()))
     for b in r["build"]:
-        print(f"  build {b['dim']}D N={b['n']} {b['grid']}: {b['launches']} launches, {b['host_reads']} host reads, "
-              f"{b['synchronize']} synchronisations, {b['build_ms']:.2f} ms")
+        print(f"  build {b['dim']}D N={b['n']} {b['grid']} {b.get('method', '')}: {b['launches']} launches, "
+              f"{b['host_reads']} host reads, {b['synchronize']} synchronisations, {b['build_ms']:.3f} ms")
 if (r := load("scaling")):
     print("== scaling slopes (all N / N >= 1e5): " + ", ".join(
         f"{k} {v['all']:.2f}/{v['n_ge_1e5'] or float('nan'):.2f}" for k, v in r["slopes"].items()))

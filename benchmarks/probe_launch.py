@@ -4,9 +4,10 @@ Host-synced steps on a GPU are bound by host time per operation (the skin test w
 1e6 points, mostly not kernel time). This measures, on a kernel of 100 items (its own run time
 negligible), the host time of ``wp.launch``, of ``pntwrks_warp.runtime.launch`` (overload cache,
 CPU thread split) and of a recorded ``wp.Launch`` (``record_cmd=True``) replayed; the same three
-for a kernel that is generic over its array types; and the launches and host reads of one
-``NeighborList.build`` at 1e4 points (both grids, 2D and 3D; ``bench_step.counting``: a CPU
-launch split over threads counts once).
+for a kernel that is generic over its array types; and the launches, host reads and time
+(median of 20) of one ``NeighborList.build`` at 200 points (host time only) and 1e4, both
+grids, both methods, 2D and 3D (``bench_step.counting``: a CPU launch split over threads
+counts once).
 
     python benchmarks/probe_launch.py [--device cpu|cuda:0] [--out DIR]
 
@@ -76,25 +77,32 @@ def launch_costs(device) -> dict:
     return res
 
 
-def build_counts(device, n=10_000) -> list:
+def build_counts(device, sizes=(200, 10_000), repeat=20) -> list:
     rows = []
-    for dim in (2, 3):
-        pts = np.random.default_rng(0).random((n, dim))
-        ps = ParticleSet.from_numpy(pts, domain=Domain((0.0,) * dim, (1.0,) * dim, (False,) * dim), device=device,
-                                    dtype="float32")
-        for grid in ("cells", "hash"):
-            nl = NeighborList(ps, 2.4 * n ** (-1.0 / dim), grid=grid)
-            nl.build()  # warm-up: compilation, buffers
-            wp.synchronize_device(device)
-            with counting() as c:
-                t0 = time.perf_counter()
-                nl.build()
-                wp.synchronize_device(device)
-                t = time.perf_counter() - t0
-            c["synchronize"] -= 1  # the timing's own
-            rows.append({"dim": dim, "n": n, "grid": grid, **c, "build_ms": 1e3 * t})
-            print(f"{dim}D N={n} {grid}: {c['launches']} launches, {c['host_reads']} host reads, "
-                  f"{c['synchronize']} synchronisations, {1e3 * t:.2f} ms", flush=True)
+    for n in sizes:
+        for dim in (2, 3):
+            pts = np.random.default_rng(0).random((n, dim))
+            ps = ParticleSet.from_numpy(pts, domain=Domain((0.0,) * dim, (1.0,) * dim, (False,) * dim),
+                                        device=device, dtype="float32")
+            for grid in ("cells", "hash"):
+                for method in ("one_pass", "two_pass"):
+                    nl = NeighborList(ps, 2.4 * n ** (-1.0 / dim), grid=grid, method=method)
+                    nl.build()  # warm-up: compilation, buffers
+                    wp.synchronize_device(device)
+                    with counting() as c:
+                        nl.build()
+                        wp.synchronize_device(device)
+                    c["synchronize"] -= 1  # the count's own
+                    times = []
+                    for _ in range(repeat):
+                        t0 = time.perf_counter()
+                        nl.build()
+                        wp.synchronize_device(device)
+                        times.append(time.perf_counter() - t0)
+                    t = float(np.median(times))
+                    rows.append({"dim": dim, "n": n, "grid": grid, "method": method, **c, "build_ms": 1e3 * t})
+                    print(f"{dim}D N={n} {grid} {method}: {c['launches']} launches, {c['host_reads']} host reads, "
+                          f"{c['synchronize']} synchronisations, {1e3 * t:.3f} ms (median of {repeat})", flush=True)
     return rows
 
 
