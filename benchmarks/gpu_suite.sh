@@ -4,6 +4,10 @@
 # what is there when a step runs past its limit), and a compact summary printed at the end (also
 # $OUT/summary.txt). Expects warp-lang (and usd-core) on PYTHONPATH, e.g. /tmp/site. Set
 # PNTWRKS_COMMIT to the commit that runs: the device's .git can lag the working tree.
+# A visit in two calls (benchmarks/prepare_device_warp.sh first, here):
+#   carry [".wc2/a"]:  mkdir -p /tmp/w && cp .wc2/a/* /tmp/w/
+#   carry [".wc2/b"]:  bash .wc2/b/install.sh > /tmp/inst.log 2>&1; export PYTHONPATH=/tmp/site:$PWD
+#                      PNTWRKS_COMMIT=<head> && SUITE_BUDGET=<s> OUT=$OUT bash benchmarks/gpu_suite.sh
 #
 # Tests: by default the CUDA-parametrised tests and the CUDA code-generation checks
 # (PYTEST_SELECT="-k cuda"): the whole suite on a fresh machine (empty kernel cache) took 3.5 min
