@@ -46,6 +46,15 @@ def rng():
     return np.random.default_rng(12345)
 
 
+@pytest.fixture
+def host_reads(monkeypatch):
+    """Shapes of the arrays read back to the host (``wp.array.numpy``) from here on."""
+    reads = []
+    numpy = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda a: reads.append(a.shape) or numpy(a))
+    return reads
+
+
 @pytest.fixture(params=["one_pass", "two_pass"])
 def neighbor_method(request, monkeypatch):
     """Both list-build methods, whatever the device would pick ("auto" reads this variable)."""

@@ -112,15 +112,13 @@ def test_nan_positions_are_named(sync, device):
         adv.step(0.01) if sync else adv.check()
 
 
-def test_host_synced_step_reads_the_device_once(device, monkeypatch):
+def test_host_synced_step_reads_the_device_once(device, request):
     # with a skin and no rebuild due, the skin test's word is the step's one host read
     ps = ParticleSet.from_numpy(np.random.default_rng(0).random((400, 2)), device=device)
     nl = NeighborList(ps, 0.15, skin=0.05)
     adv = Advection(ps, single_vortex(2.0), scheme="ab2", neighbors=nl)
     adv.step(1e-4)
-    reads = []
-    numpy = wp.array.numpy
-    monkeypatch.setattr(wp.array, "numpy", lambda a: reads.append(a.shape) or numpy(a))
+    reads = request.getfixturevalue("host_reads")  # from here on
     assert adv.step(1e-4) is False
     assert len(reads) == 1
 

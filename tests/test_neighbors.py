@@ -3,7 +3,6 @@ point sets in 2D and 3D, both precisions; skin, reorder, minimum-neighbour and q
 
 import numpy as np
 import pytest
-import warp as wp
 
 from pntwrks_warp import neighbors as NB
 from pntwrks_warp.errors import InvalidInputError, NeighborOverflowError, NonFiniteError, TooFewNeighborsError
@@ -162,12 +161,10 @@ def test_rows_changed_between_the_two_passes_are_named(device, rng, monkeypatch)
         nl.build()
 
 
-def test_one_pass_build_reads_the_device_once(device, rng, monkeypatch):
+def test_one_pass_build_reads_the_device_once(device, rng, request):
     # the pair count and the overflow word come back in one read
     nl = NeighborList(make(rng.random((300, 3)), "float32", device), 0.2, method="one_pass")
-    reads = []
-    numpy = wp.array.numpy
-    monkeypatch.setattr(wp.array, "numpy", lambda a: reads.append(a.shape) or numpy(a))
+    reads = request.getfixturevalue("host_reads")  # from here: the first build's reads not counted
     nl.build()
     assert reads == [(2,)]
 
