@@ -10,7 +10,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import overload_float
+from .common import SCALARS, VEC3, overload_float
 from .stencil import row_start
 
 
@@ -147,6 +147,55 @@ def gather_rows(start: int, order: wp.array(dtype=int), src: wp.array(dtype=Any)
     ``wp.copy`` of an indexed array)."""
     i = wp.tid() + start
     dst[i] = src[order[i]]
+
+
+@wp.kernel
+def gather_particles(
+    start: int,
+    order: wp.array(dtype=int),
+    x: wp.array(dtype=Any),
+    normals: wp.array(dtype=Any),
+    tags: wp.array(dtype=int),
+    phase: wp.array(dtype=int),
+    volume: wp.array(dtype=Any),
+    mass: wp.array(dtype=Any),
+    perm: wp.array(dtype=int),
+    ox: wp.array(dtype=Any),
+    onormals: wp.array(dtype=Any),
+    otags: wp.array(dtype=int),
+    ophase: wp.array(dtype=int),
+    ovolume: wp.array(dtype=Any),
+    omass: wp.array(dtype=Any),
+    operm: wp.array(dtype=int),
+):
+    """A particle set's arrays permuted in one launch, not one per array: ``o[i] = a[order[i]]``,
+    a plain copy where ``order`` is null; arrays passed as null (a set without normals) are
+    skipped."""
+    i = wp.tid() + start
+    j = i
+    if order:
+        j = order[i]
+    ox[i] = x[j]
+    operm[i] = perm[j]
+    if normals:
+        onormals[i] = normals[j]
+    if tags:
+        otags[i] = tags[j]
+    if phase:
+        ophase[i] = phase[j]
+    if volume:
+        ovolume[i] = volume[j]
+    if mass:
+        omass[i] = mass[j]
+
+
+def _gather_particles_types(s, v):
+    vs, ss, ii = wp.array(dtype=v), wp.array(dtype=s), wp.array(dtype=int)
+    return [int, ii, *(2 * [vs, vs, ii, ii, ss, ss, ii])]
+
+
+# by scalar type: null arguments leave nothing to infer an overload from
+GATHER_PARTICLES = {s: wp.overload(gather_particles, _gather_particles_types(s, VEC3[s])) for s in SCALARS}
 
 
 @wp.kernel

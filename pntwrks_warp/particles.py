@@ -283,36 +283,49 @@ class ParticleSet:
         allocated once :meth:`reserve_scratch` ran; it also skips the host-side bookkeeping, which
         the caller does (``NeighborList.check``), so it needs no host sync.
         """
+        names, core = zip(*self._core_items())
         if not in_place:
-            for name in self._core:
-                a = getattr(self, name)
-                if a is not None:
-                    setattr(self, name, _gather(a, order))
+            out = [None if a is None else wp.empty_like(a) for a in core]
+            self._gather_core(order, core, out)
+            for name, a in zip(names, out):
+                setattr(self, name, a)
             for name, a in self.fields.items():
                 self.fields[name] = _gather(a, order)
-            self.perm_wp = _gather(self.perm_wp, order)
             self._perm_np = None
             self.n_reorders += 1
             return
-        for a in self._arrays():
-            tmp = self._scratch_for(a)
-            _gather_into(tmp, a, order)
-            wp.copy(a, tmp)
+        tmp = [None if a is None else self._scratch_for(a, name) for name, a in zip(names, core)]
+        self._gather_core(order, core, tmp)
+        self._gather_core(None, tmp, core)  # copied back: every array keeps its address
+        for name, a in self.fields.items():
+            t = self._scratch_for(a, None)
+            _gather_into(t, a, order)
+            wp.copy(a, t)
 
-    def _arrays(self) -> list:
-        core = [getattr(self, name) for name in self._core]
-        return [a for a in core if a is not None] + list(self.fields.values()) + [self.perm_wp]
+    def _core_items(self) -> list:
+        """(attribute, array or None) of the arrays :func:`F.gather_particles` permutes, in its order."""
+        return [(name, getattr(self, name)) for name in self._core] + [("perm_wp", self.perm_wp)]
 
-    def _scratch_for(self, a: wp.array) -> wp.array:
-        key = (a.dtype, a.shape)
+    def _gather_core(self, order, src: list, dst: list) -> None:
+        # one launch for x, normals, tags, phase, volume, mass and perm (six fewer launches and
+        # passes over ``order`` than one gather each)
+        launch(F.GATHER_PARTICLES[self.dtype], self.n, [order, *src, *dst], self.device)
+
+    def _scratch_for(self, a: wp.array, name: str | None) -> wp.array:
+        # core arrays are gathered in one launch, so each needs its own buffer; fields, gathered
+        # one at a time, share one per dtype and shape
+        key = (name, a.dtype, a.shape)
         if key not in self._scratch:
             self._scratch[key] = wp.empty_like(a)
         return self._scratch[key]
 
     def reserve_scratch(self) -> None:
         """Allocate the buffers of in-place reorders now (not inside a graph capture)."""
-        for a in self._arrays():
-            self._scratch_for(a)
+        for name, a in self._core_items():
+            if a is not None:
+                self._scratch_for(a, name)
+        for a in self.fields.values():
+            self._scratch_for(a, None)
 
     def reordered_on_device(self, count: int) -> None:
         """Record ``count`` in-place reorders done on the device (drops the cached ``perm``)."""

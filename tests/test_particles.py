@@ -35,6 +35,41 @@ def test_fields_follow_reorder(device, rng):
     np.testing.assert_allclose(ps.fields["u"].numpy(), np.sin(ps.x.numpy()[:, 0]))
 
 
+@pytest.mark.parametrize("in_place", [False, True])
+@pytest.mark.parametrize("with_normals", [False, True])
+def test_reorder_permutes_every_array(device, rng, dtype, in_place, with_normals):
+    """All core arrays go through one launch: each must land in its own output, in the new order
+    (in place: at the same address), and a missing one (no normals) must stay missing."""
+    n = 300
+    pts = rng.random((n, 3))
+    nrm = rng.normal(size=(n, 3)) if with_normals else None
+    vol, mass = rng.random(n) + 0.5, rng.random(n) + 2.0
+    tags, phase = rng.integers(0, 3, n), rng.integers(0, 4, n)
+    names = {"interior": 0, "a": 1, "b": 2}
+    ps = ParticleSet.from_numpy(pts, normals=nrm, tags=tags, tag_names=names, phase=phase, volume=vol, mass=mass,
+                                device=device, dtype=dtype)
+    ps.add_field("u", pts[:, 1] * 3.0)
+    before = {name: getattr(ps, name) for name in ("x", "tags", "mass")}
+    order = rng.permutation(n)
+    ps.reorder(wp.array(order.astype(np.int32), device=device), in_place=in_place)
+    if in_place:
+        ps.reordered_on_device(1)
+        assert all(getattr(ps, name).ptr == a.ptr for name, a in before.items())
+    np.testing.assert_array_equal(ps.perm, order)
+    tol = 1e-6 if dtype == "float32" else 0
+    np.testing.assert_allclose(ps.x.numpy(), pts[order], rtol=tol)
+    np.testing.assert_allclose(ps.volume.numpy(), vol[order], rtol=tol)
+    np.testing.assert_allclose(ps.mass.numpy(), mass[order], rtol=tol)
+    np.testing.assert_array_equal(ps.tags.numpy(), tags[order])
+    np.testing.assert_array_equal(ps.phase.numpy(), phase[order])
+    np.testing.assert_allclose(ps.fields["u"].numpy(), 3.0 * pts[order, 1], rtol=tol)
+    if with_normals:
+        np.testing.assert_allclose(ps.normals.numpy(), nrm[order], rtol=tol)
+    else:
+        assert ps.normals is None
+    np.testing.assert_allclose(ps.get("mass"), mass, rtol=tol)  # back in the caller's order
+
+
 def test_volume_and_mass_defaults(device):
     cloud = generate(Ball([0.0, 0.0], 1.0), 0.1, method="lattice")
     ps = ParticleSet.from_cloud(cloud, density=1000.0, device=device)
