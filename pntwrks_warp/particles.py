@@ -307,8 +307,8 @@ class ParticleSet:
         return [(name, getattr(self, name)) for name in self._core] + [("perm_wp", self.perm_wp)]
 
     def _gather_core(self, order, src: list, dst: list) -> None:
-        # one launch for x, normals, tags, phase, volume, mass and perm (six fewer launches and
-        # passes over ``order`` than one gather each)
+        # x, normals, tags, phase, volume, mass and perm in one launch and one pass over ``order``,
+        # not one gather each
         launch(F.GATHER_PARTICLES[self.dtype], self.n, [order, *src, *dst], self.device)
 
     def _scratch_for(self, a: wp.array, name: str | None) -> wp.array:
