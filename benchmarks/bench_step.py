@@ -316,6 +316,8 @@ def moving(dim, n, dtype, device, repeat, rebuild_every, steps):
     res["step_ms_mean"] = float(per_step.mean() * 1e3)
     res["step_ms_median_no_rebuild"] = float(np.median(per_step[~flags]) * 1e3) if (~flags).any() else None
     res["step_ms_median_rebuild"] = float(np.median(per_step[flags]) * 1e3) if flags.any() else None
+    res["step_ms"] = (per_step * 1e3).round(4).tolist()  # each step, to see outliers the mean hides
+    res["step_rebuilt"] = flags.tolist()
     pick = lambda want: next((c for c, f in zip(counts, flags) if f == want), None)
     res["counts_no_rebuild_step"] = pick(False)
     res["counts_rebuild_step"] = pick(True)
@@ -328,6 +330,25 @@ def moving(dim, n, dtype, device, repeat, rebuild_every, steps):
           f"rebuild {res['rebuild_ms']:.3f} ms; host reads per step {nr and nr['host_reads']} "
           f"(rebuild step {rb and rb['host_reads']})", flush=True)
     return res
+
+
+def device_split(graph, adv, steps, check_every):
+    """Device time of each replayed step, after the timed run: a pair of CUDA events around each
+    replay (a fresh start event, so the host's checks between steps are not counted). Steps with
+    a rebuild are the longest ``rebuilds`` of them (the count comes from the checks)."""
+    ev = [(wp.Event(enable_timing=True), wp.Event(enable_timing=True)) for _ in range(steps)]
+    r0 = adv.rebuilds
+    for k, (a, b) in enumerate(ev):
+        wp.record_event(a)
+        graph.run(1)
+        wp.record_event(b)
+        if (k + 1) % check_every == 0:
+            adv.check()
+    adv.check()
+    ms = np.sort([wp.get_event_elapsed_time(a, b) for a, b in ev])
+    r = min(adv.rebuilds - r0, steps)
+    return {"rebuilds": r, "plain_ms_median": float(np.median(ms[: steps - r])) if r < steps else None,
+            "rebuild_ms_mean": float(ms[steps - r:].mean()) if r else None, "step_ms_sorted": ms.tolist()}
 
 
 def sync_free(adv, dt, steps, sync, check_every=10):
@@ -365,8 +386,18 @@ def sync_free(adv, dt, steps, sync, check_every=10):
                          "launches_per_step": c["launches"] / steps,
                          "captured": graph is not None and graph.graph is not None,
                          "capture_error": graph.error if graph is not None else None}
+            split = ""
+            if graph is not None and graph.graph is not None:
+                try:  # a failure here must not lose the timing above
+                    out[mode]["device_split"] = sp = device_split(graph, adv, steps, check_every)
+                    split = (f"; device: plain {sp['plain_ms_median']:.3f}"
+                             + (f", rebuild {sp['rebuild_ms_mean']:.3f}" if sp["rebuild_ms_mean"] is not None else "")
+                             + " ms")
+                except Exception as e:
+                    out[mode]["device_split"] = {"error": f"{type(e).__name__}: {e}"}
+                    split = f"; device split failed: {type(e).__name__}: {e}"
             print(f"  sync-free {mode}: {out[mode]['step_ms_mean']:.3f} ms/step mean ({out[mode]['rebuilds']} rebuilds, "
-                  f"{out[mode]['host_reads_per_step']:.2f} host reads/step)"
+                  f"{out[mode]['host_reads_per_step']:.2f} host reads/step){split}"
                   + (f"; capture failed: {graph.error}" if graph is not None and graph.error else ""), flush=True)
         except Exception as e:  # record and go on: the rest of the suite must still run
             out[mode] = {"error": f"{type(e).__name__}: {e}"}
