@@ -6,7 +6,9 @@ query, scan, CSR), one ``apply_scalar`` over the lists with stored weights (synt
 the cost does not depend on them, and it spares a GFDM build at 1e7), one WCSPH interaction
 (``csr_fused``, inline EOS: one launch). Medians after a warm-up, synchronised; fast calls are
 repeated ``inner`` times per timing. The slope of log t against log N is fitted over every N and
-over N >= 1e5 (below that a GPU is launch-bound and t flattens).
+over N >= 1e5 (below that a GPU is launch-bound and t flattens) and N >= 1e6 (below that the
+lists of a GPU run fit its L2 cache). The stencil apply is timed on the CSR lists and on their
+SELL-32 copy (what ``Operator.apply`` reads on CUDA).
 
     python benchmarks/bench_scaling.py [--device cpu|cuda:0] [--sizes 1e4 ... 1e7] [--dim 3]
 
@@ -28,12 +30,13 @@ from common import RESULTS, machine, pyplot, timed, write_json
 from pntwrks_warp.kernels import stencil as KS
 
 from pntwrks_warp.neighbors import NeighborList
+from pntwrks_warp.operators.base import SlicedEll
 from pntwrks_warp.particles import Domain, ParticleSet
 from pntwrks_warp.runtime import cpu_threads, init, launch
 from pntwrks_warp.wcsph import WCSPHInteraction
 
 FACTOR = 2.4
-PARTS = ("neighbor_build", "stencil_apply", "sph_interaction")
+PARTS = ("neighbor_build", "stencil_apply", "stencil_apply_sell", "sph_interaction")
 
 
 def one_size(dim, n, device, cuda):
@@ -61,6 +64,11 @@ def one_size(dim, n, device, cuda):
     args = [nl.offsets, nl.indices, W, Ws, 1, f, out]
     t = timed(lambda: [launch(KS.apply_scalar, n, args, device) for _ in range(inner)], repeat=repeat, sync=sync)
     row["stencil_apply"] = _per_call(t, inner)
+    # the same weights in the SELL-32 layout: what Operator.apply reads on CUDA (layout "auto")
+    ell = SlicedEll(nl.offsets, nl.indices)
+    vals = ell.values(W)
+    t = timed(lambda: [ell.apply(vals, f, out) for _ in range(inner)], repeat=repeat, sync=sync)
+    row["stencil_apply_sell"] = {**_per_call(t, inner), "padding": ell.padding}
     v = np.zeros((n, 3), dtype=np.float32)
     v[:, :dim] = rng.normal(size=(n, dim))
     v = wp.array(v, dtype=wp.vec3f, device=device)
@@ -69,7 +77,7 @@ def one_size(dim, n, device, cuda):
     t = timed(lambda: [sph.compute(v, rho) for _ in range(inner)], repeat=repeat, sync=sync)
     row["sph_interaction"] = _per_call(t, inner)
     print(f"{dim}D N={n:>9d}: build {row['neighbor_build']['median_s'] * 1e3:9.3f} ms, apply "
-          f"{row['stencil_apply']['median_s'] * 1e3:8.3f} ms, SPH {row['sph_interaction']['median_s'] * 1e3:8.3f} ms "
+          f"{row['stencil_apply']['median_s'] * 1e3:8.3f} ms (SELL-32 {row['stencil_apply_sell']['median_s'] * 1e3:8.3f}), SPH {row['sph_interaction']['median_s'] * 1e3:8.3f} ms "
           f"({nl.nnz / n:.1f} neighbours; lists keep {row['list_bytes'] / n:.0f} B/particle, "
           f"{row['list_bytes_csr'] / n:.0f} of them CSR)", flush=True)
     return row
@@ -105,12 +113,14 @@ def main():
         write_json(f"scaling_{dev}", {"benchmark": "scaling", "machine": machine(args.device), "dtype": "float32",
                                       "dim": args.dim, "radius_factor": FACTOR, "rows": rows, "slopes": {}}, args.out)
     ns = [r["n"] for r in rows]
-    slopes = {p: {"all": slope(ns, [r[p]["median_s"] for r in rows]),
-                  "n_ge_1e5": slope(ns, [r[p]["median_s"] for r in rows], 1e5)} for p in PARTS}
-    slopes["list_bytes"] = {"all": slope(ns, [r["list_bytes"] for r in rows]),
-                            "n_ge_1e5": slope(ns, [r["list_bytes"] for r in rows], 1e5)}
+    # fits over every N, N >= 1e5 (past launch-bound sizes) and N >= 1e6 (past the sizes whose
+    # lists fit a GPU's L2 cache, 50 MB on an H100: 1e5 points x 57 neighbours x 8 B)
+    fits = lambda ys: {"all": slope(ns, ys), "n_ge_1e5": slope(ns, ys, 1e5), "n_ge_1e6": slope(ns, ys, 1e6)}
+    slopes = {p: fits([r[p]["median_s"] for r in rows]) for p in PARTS}
+    slopes["list_bytes"] = fits([r["list_bytes"] for r in rows])
     for p, s in slopes.items():
-        print(f"slope {p}: all N {s['all']:.3f}" + (f", N >= 1e5 {s['n_ge_1e5']:.3f}" if s["n_ge_1e5"] else ""))
+        print(f"slope {p}: all N {s['all']:.3f}" + (f", N >= 1e5 {s['n_ge_1e5']:.3f}" if s["n_ge_1e5"] else "")
+              + (f", N >= 1e6 {s['n_ge_1e6']:.3f}" if s["n_ge_1e6"] else ""))
     record = {"benchmark": "scaling", "machine": machine(args.device), "cpu_threads": cpu_threads(),
               "loadavg_start_end": [load0, os.getloadavg()], "dtype": "float32", "dim": args.dim,
               "radius_factor": FACTOR, "rows": rows, "slopes": slopes}
@@ -126,7 +136,7 @@ def plot(record, path):
     rows = record["rows"]
     ns = np.array([r["n"] for r in rows], float)
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    for p, mk in zip(PARTS, "osd"):
+    for p, mk in zip(PARTS, "osd^"):
         t = np.array([r[p]["median_s"] for r in rows])
         s = record["slopes"][p]
         lab = f"{p.replace('_', ' ')} (slope {s['all']:.2f}" + (f"; N>=1e5 {s['n_ge_1e5']:.2f})" if s["n_ge_1e5"] else ")")

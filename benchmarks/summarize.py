@@ -293,7 +293,8 @@ def step_tables(rec: dict, path: Path) -> str:
     return "\n\n".join(parts)
 
 
-SCALING_NAMES = {"neighbor_build": "neighbour build", "stencil_apply": "stencil apply",
+SCALING_NAMES = {"neighbor_build": "neighbour build", "stencil_apply": "stencil apply (CSR)",
+                 "stencil_apply_sell": "stencil apply (SELL-32)",
                  "sph_interaction": "SPH interaction", "list_bytes": "memory kept by the lists"}
 
 
@@ -308,8 +309,9 @@ def scaling_table(rec: dict, path: Path) -> str:
         f"{rec.get('radius_factor')} × spacing, N = {_n(lo.get('n'))} … {_n(hi.get('n'))}; slope of log time "
         f"against log N; `{_rel(path)}`):",
         "",
-        f"| component | slope, all N | slope, N ≥ 1e5 | time at N = {_n(lo.get('n'))} | time at N = {_n(hi.get('n'))} |",
-        "|---|---|---|---|---|",
+        f"| component | slope, all N | slope, N ≥ 1e5 | slope, N ≥ 1e6 | time at N = {_n(lo.get('n'))} | "
+        f"time at N = {_n(hi.get('n'))} |",
+        "|---|---|---|---|---|---|",
     ]
     for k, v in (rec.get("slopes") or {}).items():
         v = v if isinstance(v, dict) else {}
@@ -317,7 +319,8 @@ def scaling_table(rec: dict, path: Path) -> str:
             at = [f"{r[k] / r['n']:.0f} B/particle" if isinstance(r.get(k), (int, float)) else DASH for r in (lo, hi)]
         else:
             at = [_s(_get(lo, k, "median_s")), _s(_get(hi, k, "median_s"))]
-        lines.append(_row([SCALING_NAMES.get(k, k), _f(v.get("all"), ".2f"), _f(v.get("n_ge_1e5"), ".2f"), *at]))
+        lines.append(_row([SCALING_NAMES.get(k, k), _f(v.get("all"), ".2f"), _f(v.get("n_ge_1e5"), ".2f"),
+                           _f(v.get("n_ge_1e6"), ".2f"), *at]))
     return "\n".join(lines)
 
 
