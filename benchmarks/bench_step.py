@@ -366,8 +366,11 @@ def sync_free(adv, dt, steps, sync, check_every=10):
                 adv.neighbors.grid, adv.neighbors.cell_split = grid
                 adv.neighbors.build()
             graph = adv.capture(dt) if mode != "deferred" else None
-            if graph is None:  # warm-up: the deferred step's kernels load before the timing
-                adv.step(dt, sync=False)
+            if graph is None:  # warm-up: the deferred steps' kernels (rebuild ones too) load untimed
+                for k in range(steps):
+                    adv.step(dt, sync=False)
+                    if (k + 1) % check_every == 0:
+                        adv.check()
             adv.check()  # rebuilds so far (a capture may take a step first)
             rebuilds0 = adv.rebuilds
             with counting() as c:
