@@ -366,24 +366,23 @@ def sync_free(adv, dt, steps, sync, check_every=10):
                 adv.neighbors.grid, adv.neighbors.cell_split = grid
                 adv.neighbors.build()
             graph = adv.capture(dt) if mode != "deferred" else None
-            if graph is None:  # warm-up: the deferred steps' kernels (rebuild ones too) load untimed
+            step = (lambda: graph.run(1)) if graph is not None else (lambda: adv.step(dt, sync=False))
+
+            def run():  # the steps, checked every check_every
                 for k in range(steps):
-                    adv.step(dt, sync=False)
+                    step()
                     if (k + 1) % check_every == 0:
                         adv.check()
+                adv.check()
+
+            if graph is None:  # warm-up: the deferred steps' kernels (rebuild ones too) load untimed
+                run()
             adv.check()  # rebuilds so far (a capture may take a step first)
             rebuilds0 = adv.rebuilds
             with counting() as c:
                 sync()
                 t0 = time.perf_counter()
-                for k in range(steps):
-                    if graph is not None:
-                        graph.run(1)
-                    else:
-                        adv.step(dt, sync=False)
-                    if (k + 1) % check_every == 0:
-                        adv.check()
-                adv.check()
+                run()
                 sync()
                 t = time.perf_counter() - t0
             out[mode] = {"step_ms_mean": t / steps * 1e3, "rebuilds": adv.rebuilds - rebuilds0, "steps": steps,
