@@ -294,7 +294,7 @@ class ParticleSet:
             self._perm_np = None
             self.n_reorders += 1
             return
-        tmp = [None if a is None else self._scratch_for(a, name) for name, a in zip(names, core)]
+        tmp = self._core_scratch()
         self._gather_core(order, core, tmp)
         self._gather_core(None, tmp, core)  # copied back: every array keeps its address
         for name, a in self.fields.items():
@@ -305,6 +305,10 @@ class ParticleSet:
     def _core_items(self) -> list:
         """(attribute, array or None) of the arrays :func:`F.gather_particles` permutes, in its order."""
         return [(name, getattr(self, name)) for name in self._core] + [("perm_wp", self.perm_wp)]
+
+    def _core_scratch(self) -> list:
+        """The in-place reorder's buffer of each core array (None where the array is)."""
+        return [None if a is None else self._scratch_for(a, name) for name, a in self._core_items()]
 
     def _gather_core(self, order, src: list, dst: list) -> None:
         # x, normals, tags, phase, volume, mass and perm in one launch and one pass over ``order``,
@@ -321,9 +325,7 @@ class ParticleSet:
 
     def reserve_scratch(self) -> None:
         """Allocate the buffers of in-place reorders now (not inside a graph capture)."""
-        for name, a in self._core_items():
-            if a is not None:
-                self._scratch_for(a, name)
+        self._core_scratch()
         for a in self.fields.values():
             self._scratch_for(a, None)
 
