@@ -79,7 +79,7 @@ def main():
                 nl = NeighborList(ps, radius)
                 x = ps.x.numpy().astype(np.float64)
                 u, gx, lap = exact(x, dim)
-                f = wp.array(u, dtype=ps.dtype, device=args.device)
+                f = ps.internal_array(u)  # made from ps.x: the internal order
                 inner = np.all((x[:, :dim] > 0.2) & (x[:, :dim] < 0.8), axis=1)
                 for kind in ("gradient", "laplacian"):
                     op = cls(nl, kind, **opts)

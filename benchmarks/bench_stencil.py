@@ -150,8 +150,8 @@ def gradient_case(nl, f64, device, repeat, inner):
     lists and the SELL-32 copy (``Operator.rows``): ms per apply and the largest difference."""
     ps = ParticleSet.from_numpy(nl.particles.x.numpy()[:, :nl.particles.dim], dtype="float32", device=device)
     op = OperatorGFDM(NeighborList(ps, nl.radius, reorder=False), needs=("gradient",))
-    f = wp.array(f64.astype(np.float32), dtype=wp.float32, device=device)
-    v = wp.array(np.stack([f64, 2 * f64, -f64], axis=1).astype(np.float32), dtype=wp.vec3f, device=device)
+    f = ps.internal_array(f64.astype(np.float32))  # reorder=False: the internal order stays the given one
+    v = ps.internal_array(np.stack([f64, 2 * f64, -f64], axis=1))
     g, J = wp.empty(ps.n, dtype=wp.vec3f, device=device), None
     res, ref = {}, {}
     for layout in ("csr", "sell"):

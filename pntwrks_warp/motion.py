@@ -107,7 +107,8 @@ class Advection:
                 f"velocity must be a @wp.func (x, t) -> vec3 or a particle field name, got {type(velocity).__name__}"
             )
         if _HISTORY not in particles.fields:
-            particles.add_field(_HISTORY, wp.zeros(particles.n, dtype=particles.x.dtype, device=particles.device))
+            particles.add_field(_HISTORY, particles.internal_array(
+                wp.zeros(particles.n, dtype=particles.x.dtype, device=particles.device)))
         # Set on the device when a position turns NaN/inf; read at :meth:`check` and each rebuild test.
         self.flags = wp.zeros(1, dtype=wp.int32, device=particles.device)
         self._clock = wp.zeros(1, dtype=wp.int32, device=particles.device)  # steps since _t0, on the device

@@ -4,10 +4,19 @@ Positions are stored as ``vec3`` (2D points carry z = 0), because ``wp.HashGrid`
 kernel then serves both dimensions. Arrays are kept in an internal order that
 :class:`~pntwrks_warp.neighbors.NeighborList` may change (cell order, for memory coherence);
 ``perm`` maps internal to original indices so callers and writers see the original order.
+
+The order contract: every public entry point that takes or returns per-particle values (operators,
+interpolators, :meth:`ParticleSet.get`, model fields) takes NumPy in the caller's order (the order
+of the points given to :meth:`ParticleSet.from_numpy`, that of :meth:`ParticleSet.positions`) and
+returns NumPy in that order. A ``wp.array`` is taken only where the set knows it is in its current
+internal order: an array of the set itself (``x``, ``fields``), one made by :meth:`to_internal` /
+:meth:`internal_array`, or one an operator returned, and only until the set is next reordered.
+Anything else is an error, not a silent permutation of the caller's data.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +27,9 @@ from .kernels import fields as F
 from .runtime import launch, resolve_device, resolve_dtype, vec3_type
 
 __all__ = ["Domain", "ParticleSet"]
+
+_SET_IDS = itertools.count()  # ids of particle sets for the order tags (id() values are reused)
+_ORDER_TAG = "_pntwrks_order"  # attribute a wp.array carries: (set id, reorders) of the order it is in
 
 
 @dataclass(frozen=True)
@@ -110,6 +122,7 @@ class ParticleSet:
         self._perm_np = None
         self._scratch = {}
         self.n_reorders = 0
+        self._id = next(_SET_IDS)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -227,22 +240,116 @@ class ParticleSet:
         return self.x.shape[0]
 
     def add_field(self, name: str, values, dtype=None) -> wp.array:
-        """Attach a per-particle array (NumPy in original order, or a Warp array in internal
-        order) that is permuted with the particles; returns the Warp array."""
+        """Attach a per-particle array (NumPy in the caller's order, or a ``wp.array`` in the
+        current internal order: :meth:`internal_array`) that is permuted with the particles;
+        returns the Warp array."""
         if name in self._core:
             raise InvalidInputError(f"field name {name!r} is reserved")
         if isinstance(values, wp.array):
-            a = values
+            a, _ = self.from_user(values, f"field {name!r}")
         else:
             v = np.asarray(values)
             if v.shape[0] != self.n:
                 raise InvalidInputError(f"field {name!r} has {v.shape[0]} rows, the set has {self.n} particles")
             v = v[self.perm]
-            a = wp.array(v, dtype=dtype or self.dtype, device=self.device)
+            vector = dtype is None and v.ndim == 2 and v.shape[1] in (self.dim, 3)
+            a = self._device_values(v) if vector else wp.array(v, dtype=dtype or self.dtype, device=self.device)
         if a.shape[0] != self.n or a.device != self.device:
             raise InvalidInputError(f"field {name!r} must have {self.n} rows on {self.device}")
         self.fields[name] = a
         return a
+
+    # ------------------------------------------------------------------ the order contract
+    @property
+    def order(self) -> tuple:
+        """Token of the current internal order: changes at every reorder (see the module docstring)."""
+        return (self._id, self.n_reorders)
+
+    def _owns(self, a: wp.array) -> bool:
+        # the set's own arrays follow every reorder (in place or not): always in the current order
+        return a is self.x or a is self.normals or any(a is f for f in self.fields.values())
+
+    def is_internal(self, a) -> bool:
+        """Whether ``a`` is a ``wp.array`` known to be in this set's current internal order."""
+        return isinstance(a, wp.array) and (self._owns(a) or getattr(a, _ORDER_TAG, None) == self.order)
+
+    def internal_array(self, values, dtype=None) -> wp.array:
+        """Declare per-particle ``values`` to be in the set's *current internal* order (e.g.
+        computed from ``ps.x.numpy()``, or written by one's own kernel reading ``ps.x``) and return
+        them as a ``wp.array`` the operators accept until the next reorder. NumPy values are
+        copied to the device (``(N, dim)`` or ``(N, 3)`` as ``vec3``); a ``wp.array`` is tagged
+        and returned as it is. Values in the caller's order go through :meth:`to_internal`."""
+        if isinstance(values, wp.array):
+            a = values
+            if a.shape[0] != self.n or a.device != self.device:
+                raise InvalidInputError(f"a per-particle array must have {self.n} rows on {self.device}, "
+                                        f"got shape {a.shape} on {a.device}")
+        else:
+            a = self._device_values(np.asarray(values), dtype)
+        setattr(a, _ORDER_TAG, self.order)
+        return a
+
+    def to_internal(self, values, dtype=None) -> wp.array:
+        """Per-particle values in the caller's order (NumPy ``(N,)``, or ``(N, dim)`` / ``(N, 3)``
+        vectors) as a ``wp.array`` in the current internal order (vectors as ``vec3``)."""
+        v = self._user_values(values, "values")
+        return self.internal_array(v[self.perm], dtype)
+
+    def _user_values(self, values, what: str) -> np.ndarray:
+        """``values`` as a real NumPy array with one row per particle, or a clear error."""
+        if isinstance(values, wp.array):
+            raise InvalidInputError(
+                f"{what} is a wp.array of unknown order: device arrays are read in the particle set's internal "
+                "(cell) order, which differs from the caller's after a neighbour-list reorder. Pass NumPy values "
+                "in the caller's order (that of ps.positions()), or an array made by ps.to_internal(values) / "
+                "ps.internal_array(values_in_internal_order), or returned by an operator, since the last reorder")
+        try:
+            v = np.asarray(values)
+        except Exception as e:  # ragged lists and the like
+            raise InvalidInputError(f"{what} cannot be read as an array: {e}") from None
+        if v.dtype.kind not in "biuf":
+            raise InvalidInputError(f"{what} must hold real numbers, got dtype {v.dtype}")
+        if v.ndim == 0 or v.shape[0] != self.n or v.ndim > 2 or (v.ndim == 2 and v.shape[1] not in (self.dim, 3)):
+            raise InvalidInputError(f"{what} must have shape ({self.n},) or ({self.n}, {self.dim}), got {v.shape}")
+        return v
+
+    def _device_values(self, v: np.ndarray, dtype=None) -> wp.array:
+        if v.ndim == 2:
+            return wp.array(_pad3(v).astype(np.float64 if self.dtype == wp.float64 else np.float32),
+                            dtype=vec3_type(self.dtype), device=self.device)
+        return wp.array(v, dtype=dtype or self.dtype, device=self.device)
+
+    def from_user(self, values, what: str = "field") -> tuple[wp.array, bool]:
+        """``(array in the internal order, given as NumPy)`` for a public entry point: NumPy in
+        the caller's order is moved to the device; a ``wp.array`` must be in the current internal
+        order (:meth:`is_internal`), else :class:`InvalidInputError` says how to pass it."""
+        if isinstance(values, wp.array):
+            if values.shape[0] != self.n or values.device != self.device:
+                raise InvalidInputError(f"{what} must have {self.n} rows on {self.device}, got shape "
+                                        f"{values.shape} on {values.device}")
+            if not self.is_internal(values):
+                tag = getattr(values, _ORDER_TAG, None)
+                if tag is not None and tag[0] == self._id:
+                    raise InvalidInputError(
+                        f"{what} was made in an internal order the particle set has left (it was reordered "
+                        f"{self.n_reorders - tag[1]} time(s) since): make it again after the reorder")
+                self._user_values(values, what)  # raises, saying how to pass it
+            return values, False
+        return self.to_internal(self._user_values(values, what)), True
+
+    def to_user(self, out: wp.array, as_numpy: bool):
+        """An entry point's result: NumPy in the caller's order (``vec3`` as ``(N, dim)``, 3x3
+        matrices as ``(N, dim, dim)``) where the input was NumPy, else the ``wp.array`` tagged with
+        the current internal order."""
+        if not as_numpy:
+            setattr(out, _ORDER_TAG, self.order)
+            return out
+        v = self.to_original(out)
+        if out.ndim == 1 and v.ndim == 2 and v.shape[1] == 3:
+            return v[:, : self.dim]
+        if out.ndim == 1 and v.ndim == 3 and v.shape[1:] == (3, 3):
+            return v[:, : self.dim, : self.dim]
+        return v
 
     def to_original(self, values) -> np.ndarray:
         """Return a per-particle array (Warp or NumPy, internal order) in the original order."""

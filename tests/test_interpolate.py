@@ -30,14 +30,14 @@ def test_exact_for_polynomials_of_its_order(order, dim, device):
     ps, nl = setup(dim, 0.05 if dim == 2 else 0.125, device=device)
     q = np.random.default_rng(5).random((400, dim))  # corners and edges included
     it = Interpolator(nl, q, order=order)
-    f = wp.array(poly(ps.x.numpy(), order), dtype=ps.dtype, device=device)
+    f = ps.internal_array(poly(ps.x.numpy(), order))
     np.testing.assert_allclose(it(f), poly(q, order), rtol=0, atol=1e-11)
 
 
 def test_shepard_reproduces_constants(device):
     ps, nl = setup(2, 0.05, device=device)
     it = Interpolator(nl, np.random.default_rng(6).random((100, 2)), order=0)
-    np.testing.assert_allclose(it(wp.array(np.ones(ps.n), dtype=ps.dtype, device=device)), 1.0, atol=1e-14)
+    np.testing.assert_allclose(it(np.ones(ps.n)), 1.0, atol=1e-14)
 
 
 def test_quadratic_fit_converges_at_third_order():
@@ -48,7 +48,7 @@ def test_quadratic_fit_converges_at_third_order():
         ps, nl = setup(2, h)
         x = ps.x.numpy()
         it = Interpolator(nl, q, order=2)
-        v = it(wp.array(np.sin(3 * x[:, 0]) * np.cos(2 * x[:, 1]), dtype=wp.float64))
+        v = it(ps.internal_array(np.sin(3 * x[:, 0]) * np.cos(2 * x[:, 1])))
         errs.append(np.abs(v - np.sin(3 * q[:, 0]) * np.cos(2 * q[:, 1])).max())
     assert np.polyfit(np.log(hs), np.log(errs), 1)[0] > 2.7, errs
 
@@ -57,7 +57,7 @@ def test_float32_fields(device):
     ps, nl = setup(2, 0.05, dtype="float32", device=device)
     q = np.random.default_rng(8).random((50, 2))
     it = Interpolator(nl, q, order=2)
-    v = it(wp.array(poly(ps.x.numpy().astype(np.float64), 2), dtype=wp.float32, device=device))
+    v = it(ps.internal_array(poly(ps.x.numpy().astype(np.float64), 2)))
     np.testing.assert_allclose(v, poly(q, 2), atol=1e-5)
 
 

@@ -82,7 +82,7 @@ def solve_errors(dim, hs, method, neumann=()):
 def test_rows_equal_the_operator(dim, device):
     ps, op, x = setup(dim, 0.1 if dim == 2 else 0.2, "scattered", device)
     u, _, _ = exact(x, dim)
-    f = wp.array(u, dtype=wp.float64, device=device)
+    f = ps.internal_array(u)
     tags = ps.tags.numpy()
     dr = np.flatnonzero(tags == ps.tag_names["xmin"])
     nr = np.flatnonzero(tags == ps.tag_names["ymax"])

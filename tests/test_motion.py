@@ -62,7 +62,7 @@ def test_field_velocity_and_periodic_wrap(device):
     dom = Domain((0.0, 0.0), (1.0, 1.0), (True, True))
     ps = ParticleSet.from_numpy(pts, domain=dom, dtype="float64", device=device)
     v = np.array([[0.2, 0.0, 0.0], [-0.2, 0.0, 0.0], [0.0, 0.1, 0.0]])
-    ps.add_field("v", wp.array(v, dtype=wp.vec3d, device=device))
+    ps.add_field("v", v)  # NumPy in the caller's order
     adv = Advection(ps, "v", scheme="euler")
     for _ in range(5):
         adv.step(0.1)
@@ -76,7 +76,7 @@ def test_neighbors_rebuilt_only_when_skin_exceeded(device):
     ps = ParticleSet.from_numpy(pts, domain=Domain((0, 0), (1, 1), (True, True)), dtype="float32", device=device)
     v = np.zeros((2000, 3), np.float32)
     v[:, 0] = 1.0
-    ps.add_field("v", wp.array(v, dtype=wp.vec3f, device=device))
+    ps.add_field("v", v)  # NumPy in the caller's order
     nl = NeighborList(ps, 0.05, skin=0.02)
     adv = Advection(ps, "v", scheme="euler", neighbors=nl)
     for _ in range(20):

@@ -27,7 +27,7 @@ def setup(dim, h, method="scattered", dtype="float64", device="cpu", order=2, sh
 
 
 def field(ps, v):
-    return wp.array(v, dtype=ps.dtype, device=ps.device)
+    return ps.internal_array(np.asarray(v, dtype=np.float64))  # values made from ps.x: internal order
 
 
 @pytest.mark.parametrize("method", ["jittered", "scattered"])
@@ -155,8 +155,7 @@ def test_sliced_ell_layout_gives_the_csr_result(dim, dtype, device):
     np.testing.assert_array_equal(op.laplacian(f).numpy(), csr)
     gx = op.apply(f, 1).numpy()  # a second column shares the layout
     g = op.gradient(f).numpy()  # gradient and Jacobian walk the same copy (Operator.rows)
-    v = wp.array(np.stack([np.cos(2 * x[:, 1]), x[:, 0] * x[:, 2], x[:, 1] ** 2], axis=1), dtype=ps.x.dtype,
-                 device=device)
+    v = ps.internal_array(np.stack([np.cos(2 * x[:, 1]), x[:, 0] * x[:, 2], x[:, 1] ** 2], axis=1))
     J = op.jacobian(v).numpy()
     op.layout = "csr"
     np.testing.assert_array_equal(op.apply(f, 1).numpy(), gx)

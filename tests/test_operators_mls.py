@@ -36,7 +36,7 @@ def setup(dim, h, method="mls", points="scattered", dtype="float64", device="cpu
 
 
 def field(ps, v):
-    return wp.array(v, dtype=ps.dtype, device=ps.device)
+    return ps.internal_array(np.asarray(v, dtype=np.float64))  # values made from ps.x: internal order
 
 
 def on_boundary(ps):

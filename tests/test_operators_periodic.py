@@ -32,7 +32,7 @@ def test_seam_as_accurate_as_interior(method, device):
     y = ps.x.numpy()
     u = np.sin(2 * np.pi * y[:, 0]) * np.cos(2 * np.pi * y[:, 1])
     gx = 2 * np.pi * np.cos(2 * np.pi * y[:, 0]) * np.cos(2 * np.pi * y[:, 1])
-    f = wp.array(u, dtype=wp.float64, device=device)
+    f = ps.internal_array(u)  # from ps.x: internal order
     seam = np.any((y[:, :2] < 3 * h) | (y[:, :2] > 1 - 3 * h), axis=1)
     # Measured seam/interior max-error ratios: 0.9-1.25 with the minimum image; without it the
     # one-sided seam stencils give Laplacian ratios of 2.9-16 (checked by zeroing the period).
@@ -51,5 +51,5 @@ def test_interpolation_across_the_seam(device):
     it = Interpolator(nl, q, order=2)
     y = ps.x.numpy()
     f = np.cos(2 * np.pi * y[:, 0]) + np.sin(2 * np.pi * y[:, 1])
-    np.testing.assert_allclose(it(wp.array(f, dtype=wp.float64, device=device)),
+    np.testing.assert_allclose(it(ps.internal_array(f)),
                                np.cos(2 * np.pi * q[:, 0]) + np.sin(2 * np.pi * q[:, 1]), atol=2e-3)

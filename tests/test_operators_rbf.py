@@ -23,7 +23,7 @@ def setup(dim, h, method="scattered", dtype="float64", device="cpu", needs=("val
 
 
 def field(ps, v):
-    return wp.array(v, dtype=ps.dtype, device=ps.device)
+    return ps.internal_array(np.asarray(v, dtype=np.float64))  # values made from ps.x: internal order
 
 
 @pytest.mark.parametrize("rbf", ["phs3", "phs5", "tps4", "gaussian", "mq", "imq"])

@@ -21,7 +21,7 @@ def setup(dim, h, method="jittered", dtype="float64", device="cpu", shape=None, 
 
 
 def field(ps, values):
-    return wp.array(values, dtype=ps.dtype, device=ps.device)
+    return ps.internal_array(np.asarray(values, dtype=np.float64))  # values made from ps.x: internal order
 
 
 @pytest.mark.parametrize("kernel", list(SPH_KERNELS))
@@ -98,7 +98,7 @@ def test_divergence_and_curl_of_linear_field(dim, device):
     if dim == 2:
         A[2, :] = 0.0
         A[:, 2] = 0.0
-    v = wp.array(x @ A.T, dtype=wp.vec3d, device=device)
+    v = ps.internal_array(x @ A.T)
     np.testing.assert_allclose(op.divergence(v).numpy(), np.trace(A[:dim, :dim]), atol=1e-10)
     curl = np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
     np.testing.assert_allclose(op.curl(v).numpy(), np.broadcast_to(curl, (ps.n, 3)), atol=1e-10)

@@ -109,8 +109,8 @@ def test_column_views_do_not_keep_old_weights_alive(layout, device):
     ps = ParticleSet.from_cloud(cloud, dtype="float32", device=device)
     op = OperatorGFDM(NeighborList(ps, 0.25), ("gradient", "laplacian"))
     op.layout = layout
-    f = wp.array(ps.x.numpy()[:, 0].copy(), dtype=wp.float32, device=device)
-    v = wp.array(ps.x.numpy(), dtype=wp.vec3f, device=device)
+    f = ps.internal_array(ps.x.numpy()[:, 0].copy())
+    v = ps.internal_array(ps.x.numpy())
     for step in ("build", "layout"):
         lap, grad, jac = op.laplacian(f).numpy(), op.gradient(f).numpy(), op.jacobian(v).numpy()
         # a rebuild replaces every weight array; a layout change the CSR or SELL weights (Ws stays)
@@ -149,7 +149,7 @@ def test_weights_live_in_the_layout_they_are_read_from(method, dtype, device):
     stored = sell._sell.stored
     assert sell.nbytes == ((stored * ncomp + ps.n * ncomp) * size + (stored + sell._sell.slice_ptr.shape[0]) * 4
                            + ps.n * 3 * size)
-    f = wp.array(np.sin(3 * ps.x.numpy()[:, 0]), dtype=ps.dtype, device=device)
+    f = ps.internal_array(np.sin(3 * ps.x.numpy()[:, 0]))
 
     def same():
         np.testing.assert_array_equal(sell.W.numpy(), csr.W.numpy())  # CSR made from the SELL copy

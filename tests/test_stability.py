@@ -43,7 +43,7 @@ def heat_run(factor, order=1, steps=400):
     beta = 1.0
 
     def rhs(t, u, out):
-        lap = op.laplacian(u)
+        lap = op.laplacian(ps.internal_array(u))  # the state is in the set's internal order
         launch(_masked_scale, u.shape[0], [wp.float64(beta), lap, mask, out], "cpu")
 
     u0 = wp.array(np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1]) * interior, dtype=wp.float64)

@@ -76,7 +76,7 @@ def test_overflow_is_raised_at_check(device, neighbor_method):
     ps = ParticleSet.from_numpy(pts, dtype="float64", device=device)
     v = np.zeros((1200, 3))
     v[:, :2] = 0.5 - pts
-    ps.add_field("v", wp.array(v, dtype=wp.vec3d, device=device))
+    ps.add_field("v", v)  # NumPy in the caller's order
     nl = NeighborList(ps, 0.07, skin=0.02, capacity_margin=1.0)
     adv = Advection(ps, "v", scheme="euler", neighbors=nl)
     for _ in range(40):

@@ -180,7 +180,10 @@ class FieldModel:
 
     @property
     def state(self) -> dict:
-        return self.views(self.integrator.y)
+        """Field name -> the state array (internal order, accepted by the operators' public
+        methods until the particles are reordered)."""
+        p = self.particles
+        return {f: p.internal_array(v) for f, v in self.views(self.integrator.y).items()}
 
     @property
     def t(self) -> float:
@@ -195,8 +198,12 @@ class FieldModel:
         self.bcs.apply(t, self.views(y))
 
     def set_field(self, name: str, values) -> None:
-        """Overwrite state field ``name`` (internal order) and restart the integrator history."""
-        self.state[name].assign(np.asarray(values))
+        """Overwrite state field ``name`` (NumPy in the caller's order, or a ``wp.array`` in the
+        internal order: see :mod:`pntwrks_warp.particles`) and restart the integrator history."""
+        if name not in self.fields:
+            raise InvalidInputError(f"the {self.name} model has no state field {name!r}; fields: {', '.join(self.fields)}")
+        a, _ = self.particles.from_user(values, f"values of {name!r}")
+        wp.copy(self.state[name], self.op._scalar_field(a))
         self.integrator.reset_history()
 
     # ------------------------------------------------------------------ operator helpers
@@ -205,14 +212,14 @@ class FieldModel:
 
     def apply(self, f: wp.array, comp: int, out: wp.array) -> wp.array:
         """``out = D_comp f`` with the model's operator (difference form for derivatives)."""
-        return self.op.apply(f, comp, out=out)
+        return self.op._apply(f, comp, out)
 
     def laplacian(self, f, out):
-        return self.op.apply(f, KS.LAPLACIAN, out=out)
+        return self.op._apply(f, KS.LAPLACIAN, out)
 
     def gradient(self, f, out):
         """``out`` (vec3 array) = grad f."""
-        return self.op.gradient(f, out=out)
+        return self.op._gradient(f, out)
 
     def expression_field(self, source, where: str, t: float = 0.0):
         """A number or expression of (x, y, z, r, t) as a field array (internal order); constant

@@ -51,7 +51,7 @@ class ModelTracers:
                 grid=nb.grid, cell_split=nb.cell_split,
             )
         if _X0 not in particles.fields:
-            particles.add_field(_X0, wp.clone(particles.x))
+            particles.add_field(_X0, particles.internal_array(wp.clone(particles.x)))
         # The lists serve only the colour output, so they are brought up to date (skin check,
         # rebuild if needed) when a frame asks for it, not after every step.
         self.advection = Advection(particles, velocity, scheme=m.scheme)

@@ -279,15 +279,72 @@ class Operator:
 
     def _scalar_field(self, f) -> wp.array:
         p = self.particles
-        if isinstance(f, wp.array):
-            if f.shape != (p.n,) or f.dtype != p.dtype or f.device != p.device:
-                raise InvalidInputError(f"field must be wp.array({p.dtype.__name__}, {p.n}) on {p.device}")
-            return f
-        raise InvalidInputError("fields are wp.arrays in the particle set's internal order")
+        if f.shape != (p.n,) or f.dtype != p.dtype or f.device != p.device:
+            raise InvalidInputError(f"field must be wp.array({p.dtype.__name__}, {p.n}) on {p.device}, "
+                                    f"got wp.array({wp.types.type_repr(f.dtype)}, {f.shape}) on {f.device}")
+        return f
 
-    def apply(self, f: wp.array, comp: int, out: wp.array | None = None) -> wp.array:
-        """One component (``kernels.stencil.VALUE``, ``GRAD_X``, ``LAPLACIAN``, ``D_XY`` ...) of D f,
-        into ``out`` when given (time steppers reuse their buffers)."""
+    def _vector_field(self, v) -> wp.array:
+        p = self.particles
+        if v.shape != (p.n,) or v.dtype != p.x.dtype or v.device != p.device:
+            raise InvalidInputError(f"vector field must be wp.array({p.x.dtype.__name__}, {p.n}) on {p.device}")
+        return v
+
+    # The public methods below follow the particle set's order contract (pntwrks_warp.particles):
+    # NumPy in the caller's order in, NumPy in the caller's order out; a wp.array only in the set's
+    # current internal order (ps.to_internal / ps.internal_array / an operator's result), answered
+    # in kind. Models call the underscored methods on their own internal buffers.
+    def _public(self, method, f, what, *args, **kw):
+        p = self.particles
+        f, as_numpy = p.from_user(f, what)
+        out = method(f, *args, **kw)
+        if isinstance(out, dict):
+            return {k: p.to_user(v, as_numpy) for k, v in out.items()}
+        return p.to_user(out, as_numpy)
+
+    def apply(self, f, comp: int, out: wp.array | None = None):
+        """One component (``kernels.stencil.VALUE``, ``GRAD_X``, ``LAPLACIAN``, ``D_XY`` ...) of D f
+        (into ``out`` when given: time steppers reuse their buffers)."""
+        return self._public(self._apply, f, "field", comp, out)
+
+    def value(self, f):
+        """The operator's value (smoothed or interpolated) of a scalar field."""
+        return self._public(self._apply, f, "field", KS.VALUE)
+
+    def laplacian(self, f):
+        """The Laplacian of a scalar field."""
+        return self._public(self._apply, f, "field", KS.LAPLACIAN)
+
+    def gradient(self, f, out: wp.array | None = None):
+        """Gradient of a scalar field: ``(N, dim)`` NumPy, or ``wp.array(vec3, N)`` (z = 0 in 2D)
+        for an internal-order ``wp.array``, into ``out`` when given."""
+        return self._public(self._gradient, f, "field", out)
+
+    def hessian(self, f) -> dict:
+        """Second derivatives ``{"xx": ..., "yy": ..., "xy": ...}`` (and z terms in 3D)."""
+        return self._public(self._hessian, f, "field")
+
+    def jacobian(self, v):
+        """``J[i][a, b] = d v_a / d x_b`` of a vector field (``(N, dim)`` NumPy or ``wp.array(vec3, N)``):
+        ``(N, 3, 3)`` NumPy or ``wp.array(mat33, N)``."""
+        return self._public(self._jacobian, v, "vector field")
+
+    def divergence(self, v):
+        """Divergence of a vector field, one value per particle."""
+        return self._public(self._divergence, v, "vector field")
+
+    def curl(self, v):
+        """Curl of a vector field: ``(N, 3)`` NumPy in 3D and the z component ``(N,)`` in 2D, or
+        ``wp.array(vec3, N)`` for an internal-order ``wp.array`` (in 2D only z is non-zero)."""
+        p = self.particles
+        v, as_numpy = p.from_user(v, "vector field")
+        out = self._curl(v)
+        if not as_numpy:
+            return p.to_user(out, False)
+        c = p.to_original(out)
+        return c[:, 2] if self.dim == 2 else c
+
+    def _apply(self, f: wp.array, comp: int, out: wp.array | None = None) -> wp.array:
         f = self._scalar_field(f)
         p, nl = self.particles, self.neighbors
         col = self._col(comp, COMPONENT_NAMES[comp])
@@ -349,14 +406,7 @@ class Operator:
             return [nl.offsets, self._no_slices, nl.indices, self._W]
         return [nl.offsets, self._sell.slice_ptr, self._sell.cols, vals]
 
-    def value(self, f):
-        return self.apply(f, KS.VALUE)
-
-    def laplacian(self, f):
-        return self.apply(f, KS.LAPLACIAN)
-
-    def gradient(self, f: wp.array, out: wp.array | None = None) -> wp.array:
-        """Gradient of a scalar field, ``wp.array(vec3, N)`` (z = 0 in 2D), into ``out`` when given."""
+    def _gradient(self, f: wp.array, out: wp.array | None = None) -> wp.array:
         f = self._scalar_field(f)
         p = self.particles
         col = self._col(KS.GRAD_X, "gradient")
@@ -364,33 +414,28 @@ class Operator:
         launch(KS.apply_gradient, p.n, [*self.rows(), col, self.dim, f, out], p.device)
         return out
 
-    def hessian(self, f: wp.array) -> dict:
-        """Second derivatives ``{"xx": ..., "yy": ..., "xy": ...}`` (and z terms in 3D)."""
-        return {COMPONENT_NAMES[c]: self.apply(f, c) for c in KINDS["hessian"][self.dim]}
+    def _hessian(self, f: wp.array) -> dict:
+        return {COMPONENT_NAMES[c]: self._apply(f, c) for c in KINDS["hessian"][self.dim]}
 
-    def jacobian(self, v: wp.array) -> wp.array:
-        """``J[i][a, b] = d v_a / d x_b`` of a ``vec3`` field, ``wp.array(mat33, N)``."""
+    def _jacobian(self, v: wp.array) -> wp.array:
         p = self.particles
-        if v.shape != (p.n,) or v.dtype != p.x.dtype:
-            raise InvalidInputError(f"vector field must be wp.array({p.x.dtype.__name__}, {p.n})")
+        v = self._vector_field(v)
         col = self._col(KS.GRAD_X, "gradient")
         m33 = wp.types.matrix(shape=(3, 3), dtype=p.dtype)
         out = wp.zeros(p.n, dtype=m33, device=p.device)
         launch(KS.apply_jacobian, p.n, [*self.rows(), col, self.dim, v, out], p.device)
         return out
 
-    def divergence(self, v: wp.array) -> wp.array:
-        """Divergence of a ``vec3`` field, ``wp.array(dtype, N)``."""
+    def _divergence(self, v: wp.array) -> wp.array:
         p = self.particles
         out = wp.empty(p.n, dtype=p.dtype, device=p.device)
-        launch(KS.jacobian_divergence, p.n, [self.jacobian(v), self.dim, out], p.device)
+        launch(KS.jacobian_divergence, p.n, [self._jacobian(v), self.dim, out], p.device)
         return out
 
-    def curl(self, v: wp.array) -> wp.array:
-        """Curl of a ``vec3`` field, ``wp.array(vec3, N)`` (in 2D only z is non-zero)."""
+    def _curl(self, v: wp.array) -> wp.array:
         p = self.particles
         out = wp.empty(p.n, dtype=p.x.dtype, device=p.device)
-        launch(KS.jacobian_curl, p.n, [self.jacobian(v), out], p.device)
+        launch(KS.jacobian_curl, p.n, [self._jacobian(v), out], p.device)
         return out
 
 

@@ -59,12 +59,14 @@ class Interpolator:
         self._perm_at_build = p.n_reorders
 
     def __call__(self, f) -> np.ndarray:
-        """Interpolate a particle field (``wp.array`` in internal order) to the query points."""
+        """Interpolate a particle field (NumPy in the caller's order, or a ``wp.array`` in the
+        set's current internal order: :mod:`pntwrks_warp.particles`) to the query points."""
         p = self.particles
         if p.n_reorders != self._perm_at_build:
             raise InvalidInputError("the particles were reordered since the interpolator was built: rebuild it")
-        if not isinstance(f, wp.array) or f.shape != (p.n,):
-            raise InvalidInputError(f"field must be a wp.array of {p.n} values in the set's internal order")
+        f, _ = p.from_user(f, "field")
+        if f.shape != (p.n,) or f.dtype != p.dtype:
+            raise InvalidInputError(f"field must hold {p.n} scalar values, got a wp.array of shape {f.shape}")
         out = wp.empty(self.offsets.shape[0] - 1, dtype=wp.float64, device=p.device)
         launch(KI.apply_rows, out.shape[0], [self.offsets, self.indices, self.w, f, out], p.device)
         return out.numpy()

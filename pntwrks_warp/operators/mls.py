@@ -53,10 +53,10 @@ class OperatorMLS(Operator):
         >>> ps = ParticleSet.from_cloud(generate(Box([0, 0], [1, 1]), 0.1, method="jittered"),
         ...                             dtype="float64", device="cpu")
         >>> op = OperatorMLS(NeighborList(ps, 0.3), ("value", "gradient"), method="mls")
-        >>> x = ps.x.numpy()
-        >>> g = op.gradient(wp.array(3.0 * x[:, 0] - x[:, 1], dtype=wp.float64)).numpy()
-        >>> bool(np.allclose(g[:, :2], [3.0, -1.0]))
-        True
+        >>> x = ps.positions()  # the caller's order: operators take and return NumPy in it
+        >>> g = op.gradient(3.0 * x[:, 0] - x[:, 1])
+        >>> g.shape, bool(np.allclose(g, [3.0, -1.0]))
+        ((121, 2), True)
     """
 
     supported = ("value", "gradient", "laplacian", "hessian")
