@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import ast
 import os
+import sys
+import tempfile
 import textwrap
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -40,10 +42,41 @@ def init() -> None:
         if _initialised:
             return
         wp.config.enable_backward = False
-        wp.config.log_level = wp.LOG_INFO if os.environ.get("PNTWRKS_VERBOSE") else wp.LOG_WARNING
-        wp.init()
+        verbose = bool(os.environ.get("PNTWRKS_VERBOSE"))
+        wp.config.log_level = wp.LOG_INFO if verbose else wp.LOG_WARNING
+        if verbose:
+            wp.init()
+        else:
+            _without_driver_warning(wp.init)
         _keep_pool_memory()
         _initialised = True
+
+
+def _without_driver_warning(fn) -> None:
+    """Run ``fn`` with the process's stderr captured and write back all but Warp's "could not find
+    or load the NVIDIA CUDA driver" line, which its native code prints on every start of a
+    machine without a GPU (``pntwrks info`` says which devices there are; ``PNTWRKS_VERBOSE=1``
+    keeps the line). Other output, and any exception, pass through."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stderr (captured by a test runner)
+        fn()
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            fn()
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+            kept = [ln for ln in text.splitlines(True) if "NVIDIA CUDA driver" not in ln]
+            if kept:
+                sys.stderr.write("".join(kept))
+                sys.stderr.flush()
 
 
 def _keep_pool_memory() -> None:

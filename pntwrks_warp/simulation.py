@@ -262,7 +262,7 @@ class Simulation:
         self._open_writers(_restart_writer, _replay)
         if _restart_writer is None and self._writers and (self.out_dir / "diagnostics.jsonl").exists():
             (self.out_dir / "diagnostics.jsonl").unlink()
-        bar = Progress(total, s.time.t_end, enabled=self.progress_enabled)
+        bar = Progress(total, s.time.t_end, enabled=self.progress_enabled, start=self.step_index)
         try:
             if _restart_writer is None:
                 self._write_frame()
