@@ -179,7 +179,7 @@ class OutputSpec:
     width: Optional[float] = spec(None, gt=0.0, doc="USD point width [m]; default the spacing")
     png: bool = spec(False, doc="also write png/frame_XXXX.png of color_by (2D, or the mid z plane in 3D)")
     png_pixels: int = spec(512, min=16, max=8192, doc="PNG pixels along the longer side")
-    png_range: Optional[list[float]] = spec(None, length=2, doc="fixed colour range [vmin, vmax]; default per frame")
+    png_range: Optional[list[float]] = spec(None, length=2, doc="fixed colour range [vmin, vmax] of every frame; default the first frame's")
     restart_data: bool = spec(True, doc="also store in the HDF5 frames the state an exact restart needs")
     usd_save_every: int = spec(
         20, min=1, doc="save the USD layer every this many frames: each save rewrites the whole file, so "

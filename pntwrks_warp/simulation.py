@@ -188,7 +188,7 @@ class Simulation:
         if own:  # a list only for the pictures: no reordering, so the model's arrays stay put
             nl = NeighborList(self.particles, 1.5 * self.particles.spacing, skin=self.particles.spacing, reorder=False)
         self._png = (SnapshotPNG(self.out_dir / "png", d.lo, d.hi, pixels=o.png_pixels, colormap_name=o.colormap,
-                                 value_range=o.png_range), nl, own)
+                                 value_range=o.png_range, resume=hasattr(self, "_restart")), nl, own)
 
     def _write_png(self, values_original):
         png, nl, own = self._png
