@@ -3,6 +3,7 @@
     pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64]
     pntwrks run --restart OUT/run.h5
     pntwrks validate SCENE
+    pntwrks plot OUT
     pntwrks scenes
     pntwrks info
 """
@@ -48,6 +49,14 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_plot(args) -> int:
+    from .plot import plot_run
+
+    for path in plot_run(args.out):
+        print(path)
+    return 0
+
+
 def _cmd_scenes(args) -> int:
     from .scene import DEFAULT_SCENE, builtin_scenes
 
@@ -89,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a scene file without running it")
     val.add_argument("scene")
     val.set_defaults(func=_cmd_validate)
+    plot = sub.add_parser("plot", help="draw a run's diagnostics.jsonl and summary.json as PNGs (needs matplotlib)")
+    plot.add_argument("out", help="the run's output folder")
+    plot.set_defaults(func=_cmd_plot)
     sub.add_parser("scenes", help="list the built-in scenes").set_defaults(func=_cmd_scenes)
     sub.add_parser("info", help="Warp version and devices").set_defaults(func=_cmd_info)
     return ap
