@@ -149,6 +149,12 @@ def gather_rows(start: int, order: wp.array(dtype=int), src: wp.array(dtype=Any)
     dst[i] = src[order[i]]
 
 
+# every per-particle dtype a field may have, declared up front: a first reorder of a vec3 field
+# after the module was loaded would otherwise add an overload and compile the whole module again
+for _t in (wp.float32, wp.float64, wp.vec3f, wp.vec3d, wp.int32):
+    wp.overload(gather_rows, [int, wp.array(dtype=int), wp.array(dtype=_t), wp.array(dtype=_t)])
+
+
 @wp.kernel
 def gather_particles(
     start: int,
@@ -204,3 +210,7 @@ def gather_rows_2d(start: int, order: wp.array(dtype=int), src: wp.array2d(dtype
     i = wp.tid() + start
     for k in range(src.shape[1]):
         dst[i, k] = src[order[i], k]
+
+
+for _t in (wp.float32, wp.float64, wp.int32):
+    wp.overload(gather_rows_2d, [int, wp.array(dtype=int), wp.array2d(dtype=_t), wp.array2d(dtype=_t)])

@@ -225,7 +225,9 @@ def launch(kernel, n: int, inputs: list, device, threads: int | None = None, bas
     key = (id(kernel), str(device))
     if key not in _loaded:
         # Compile/load on this thread first: concurrent first launches would race on the module.
-        kernel.module.load(device)
+        # block_dim=1 is what a CPU launch without one resolves to; the module default (256, for
+        # CUDA) would compile a variant no CPU launch uses (the whole module once more).
+        kernel.module.load(device, 1)
         _loaded.add(key)
     bounds = np.linspace(0, n, nthreads + 1).astype(np.int64)
     pool = _get_pool(nthreads)
