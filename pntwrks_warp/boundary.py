@@ -61,7 +61,7 @@ class BoundarySet:
         self.groups = []  # one per (field, coefficients, value)
         claimed = {}
         tags_int = p.tags.numpy()
-        rng = np.random.default_rng(seed)
+        self.rng = rng = np.random.default_rng(seed)  # drawn from at every evaluation of rand(): restart state
         for k, bc in enumerate(conditions):
             where = f"boundary[{k}]"
             field = bc.field or self.fields[0]

@@ -1,7 +1,7 @@
 """The ``pntwrks`` command line.
 
     pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64]
-    pntwrks run --restart OUT/run.h5
+    pntwrks run --restart OUT/run.h5 [--frame K] [--max-steps N]
     pntwrks validate SCENE
     pntwrks scenes
     pntwrks info
@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import warnings
 
 from . import __version__
-from .errors import PntwrksError
+from .errors import InvalidInputError, PntwrksError
 
 __all__ = ["main"]
 
@@ -24,9 +26,16 @@ def _cmd_run(args) -> int:
     from .simulation import Simulation
 
     if args.restart:
-        sim = Simulation.restart(args.restart, device=args.device, progress=not args.quiet)
+        if args.scene is not None:
+            raise InvalidInputError(f"give either a scene ({args.scene!r}) or --restart, not both")
+        sim = Simulation.restart(args.restart, frame=-1 if args.frame is None else args.frame, device=args.device, progress=not args.quiet,
+                                 max_steps=args.max_steps)
+        for note in sim.notes:
+            print(f"pntwrks: note: {note}", file=sys.stderr)
         run = sim.resume
     else:
+        if args.frame is not None:
+            raise InvalidInputError("--frame picks the frame a --restart continues from: it needs --restart")
         scene = load_scene(args.scene)
         if args.max_steps is not None:
             scene.time.max_steps = args.max_steps
@@ -83,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="output folder (default: the scene's output.dir)")
     run.add_argument("--dtype", default=None, choices=("float32", "float64"), help="override the scene's precision")
     run.add_argument("--restart", default=None, metavar="RUN_H5", help="continue a run from the last frame of its HDF5 file")
+    run.add_argument("--frame", type=int, default=None,
+                     help="with --restart: the frame to continue from (default the last; later frames are dropped)")
     run.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
@@ -94,12 +105,23 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"pntwrks: warning: {message}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _show_warning  # one line, not the source location
     try:
         return args.func(args)
     except PntwrksError as e:
         print(f"pntwrks: error: {type(e).__name__}: {e}", file=sys.stderr)
+        from .writers import hdf5_failed
+
+        if hdf5_failed():  # HDF5 failed mid-write and may crash while the process exits: leave now
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(2)
         return 2
 
 

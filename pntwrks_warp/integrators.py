@@ -102,6 +102,36 @@ class IntegratorAB:
         self.steps = int(steps)
         self.steps_dev.assign(np.array([self.steps], dtype=np.int32))
 
+    def get_state(self) -> tuple[dict, dict]:
+        """Everything the next steps depend on, for an exact restart: ``(arrays, attrs)`` with the
+        state, the other state buffer (the previous state), the stored right-hand sides (newest
+        first), the host and device clocks, the step count, the step size and the buffer phase."""
+        arrays = {"y": self.y.numpy(), "y_other": self._ys[1 - self._cur].numpy()}
+        hist = self._history()
+        if hist:
+            arrays["history"] = np.stack([h.numpy() for h in hist])
+        attrs = {"t": self._t, "t_dev": float(self._t_dev.numpy()[0]), "steps": self.steps,
+                 "steps_dev": int(self.steps_dev.numpy()[0]), "dt": self._dt, "cur": self._cur, "head": self._head,
+                 "nhist": self._nhist, "rhs_evaluations": self.rhs_evaluations, "order": self.order}
+        return arrays, attrs
+
+    def set_state(self, arrays: dict, attrs: dict) -> None:
+        """Restore what :meth:`get_state` returned: the next step is the one the saved run took."""
+        if attrs["order"] != self.order or arrays["y"].shape != tuple(self.y.shape):
+            raise InvalidInputError(f"the saved integrator state (order {attrs['order']}, {arrays['y'].shape[0]} "
+                                    f"values) does not fit this one (order {self.order}, {self.y.shape[0]} values)")
+        self._cur, self._head, self._nhist = int(attrs["cur"]), int(attrs["head"]), int(attrs["nhist"])
+        self._ys[self._cur].assign(arrays["y"])
+        self._ys[1 - self._cur].assign(arrays["y_other"])
+        for m in range(self._nhist):
+            self._ring[(self._head - m) % self.order].assign(arrays["history"][m])
+        self._t = float(attrs["t"])
+        self._t_dev.assign(np.array([attrs["t_dev"]], dtype=np.float64))
+        self.steps = int(attrs["steps"])
+        self.steps_dev.assign(np.array([attrs["steps_dev"]], dtype=np.int32))
+        self._dt = None if attrs["dt"] is None else float(attrs["dt"])
+        self.rhs_evaluations = int(attrs["rhs_evaluations"])
+
     def _at(self, shift: float) -> StageTime:
         """The stage time t + shift (host and device)."""
         return StageTime(self._t + shift, self._t_dev, shift)

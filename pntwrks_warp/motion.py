@@ -134,6 +134,19 @@ class Advection:
         self._clock.zero_()
         self.steps = int(steps)
 
+    def get_state(self) -> dict:
+        """The clock and counters an exact restart needs (the history is a particle field)."""
+        return {"t": self.t, "t0": self._t0, "n": self._n, "last_dt": self._last_dt, "steps": self.steps,
+                "rebuilds": self.rebuilds, "clock": int(self._clock.numpy()[0])}
+
+    def set_state(self, s: dict) -> None:
+        """Restore :meth:`get_state`: the next step is the one the saved run took."""
+        self.t, self._t0, self._n = float(s["t"]), float(s["t0"]), None if s["n"] is None else int(s["n"])
+        self._last_dt = None if s["last_dt"] is None else float(s["last_dt"])
+        self.steps, self.rebuilds = int(s["steps"]), int(s["rebuilds"])
+        self._clock.assign(np.array([s["clock"]], dtype=np.int32))
+        self.flags.zero_()
+
     def set_clock(self, t0: float, n: int | None) -> None:
         """Carry on a time count ``t = t0 + n dt`` (host and device) from another run, e.g. the
         same particles split over ranks; ``n = None`` restarts the count at the next step."""

@@ -8,16 +8,20 @@ breaks that limit).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import operator
 import os
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .errors import InvalidInputError, InvalidSceneError, NonFiniteError, StabilityError
+from .config import from_dict, to_dict
+from .errors import InvalidInputError, InvalidSceneError, NonFiniteError, OutputError, PntwrksError, StabilityError
 from .geometry import Ball, Box, generate
 from .models import MODELS
 from .neighbors import NeighborList
@@ -26,7 +30,7 @@ from .png import SnapshotPNG
 from .progress import Progress
 from .runtime import resolve_device
 from .scene import Scene, load_scene, parse_scene
-from .writers import WriterHDF5, WriterUSD, read_frame
+from .writers import OutputLock, WriterHDF5, WriterUSD, find_restart, make_folder, read_frame
 
 __all__ = ["Simulation", "build_particles"]
 
@@ -58,6 +62,55 @@ def _periodic_lattice(scene: Scene) -> np.ndarray:
         per = np.asarray(d.periodic)
         x[:, per] = lo[per] + np.mod(x[:, per] - lo[per], (hi - lo)[per])
     return x
+
+
+def _scene_dict(scene: Scene) -> dict:
+    """The scene as a plain table (what :func:`scene_from_dict` reads back): the run's own
+    settings, including changes made in Python after loading its file."""
+    d = to_dict(scene)
+    d.pop("source", None)
+    return d
+
+
+def scene_from_dict(data: dict, source: str = "") -> Scene:
+    scene = from_dict(Scene, data)
+    scene.source = source
+    return scene
+
+
+def _finite_json(obj, path="", bad=None):
+    """``obj`` with every non-finite float replaced by None; ``bad`` collects their key paths."""
+    if isinstance(obj, dict):
+        return {k: _finite_json(v, f"{path}.{k}" if path else str(k), bad) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_json(v, f"{path}[{k}]", bad) for k, v in enumerate(obj)]
+    if isinstance(obj, (float, np.floating)) and not math.isfinite(obj):
+        bad.append(path)
+        return None
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _static_particles(p: ParticleSet) -> tuple[dict, dict]:
+    """The set as it starts (original order) for ``/restart/static``: a restart rebuilds it from this."""
+    arrays = {"x": p.to_original(p.x), "tags": p.get("tags"), "phase": p.get("phase"),
+              "volume": p.to_original(p.volume), "mass": p.to_original(p.mass)}
+    if p.normals is not None:
+        arrays["normals"] = p.to_original(p.normals)
+    attrs = {"tag_names": p.tag_names, "spacing": p.spacing, "dim": p.dim, "n": p.n}
+    return arrays, attrs
+
+
+def _particles_from_static(static, scene: Scene, device) -> ParticleSet:
+    a, attrs = static
+    dim = int(attrs["dim"])
+    d = scene.domain
+    return ParticleSet.from_numpy(
+        a["x"][:, :dim], normals=a["normals"][:, :dim] if "normals" in a else None, tags=a["tags"],
+        tag_names=attrs["tag_names"], phase=a["phase"], volume=a["volume"], mass=a["mass"],
+        spacing=float(attrs["spacing"]), domain=Domain(tuple(d.lo), tuple(d.hi), tuple(d.periodic)),
+        device=device, dtype=scene.scene.dtype)
 
 
 def build_particles(scene: Scene, device, dtype) -> ParticleSet:
@@ -113,7 +166,7 @@ class Simulation:
         self.device = resolve_device(dev)
         self.out_dir = Path(out if out is not None else scene.output.dir)
         self.progress_enabled = progress
-        self.particles = _particles or build_particles(scene, self.device, scene.scene.dtype)
+        self.particles = _particles if _particles is not None else build_particles(scene, self.device, scene.scene.dtype)
         self.model = MODELS[scene.scene.model](scene, self.particles)
         self.step_index = 0
         self.frame_index = 0
@@ -145,6 +198,7 @@ class Simulation:
         return {
             "scene": self.scene.scene.name,
             "scene_toml": self.scene.source,
+            "scene_json": json.dumps(_scene_dict(self.scene)),
             "model": self.scene.scene.model,
             "version": __version__,
             "device": str(self.device),
@@ -154,18 +208,30 @@ class Simulation:
         }
 
     def _hdf5_fields(self) -> list:
-        names = list(self.scene.output.fields)
-        if self.scene.output.restart_data:
-            names += [n for n in self.model.state_fields if n not in names]
-        return names
+        return list(self.scene.output.fields)
 
-    def _open_writers(self, restart_writer=None, replay=None):
+    def _restart_payload(self):
+        """``(arrays, attrs)`` an exact restart from the frame being written needs, or None (the
+        model keeps no such state, or ``output.restart_data`` is off)."""
+        state = getattr(self.model, "restart_state", None)
+        if state is None or not self.scene.output.restart_data:
+            return None
+        arrays, attrs = state()
+        run = {"step_index": self.step_index, "frame_index": self.frame_index, "dt": self._dt,
+               "steps_per_frame": self.steps_per_frame, "dt_limit": self.dt_limit,
+               "dt_limit_reason": self.dt_limit_reason}
+        return arrays, {"run": run, "model": attrs}
+
+    def _open_writers(self):
         o = self.scene.output
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        restart = getattr(self, "_restart", None)
         if o.hdf5:
-            self._writers.append(("hdf5", restart_writer or WriterHDF5(
-                self.out_dir / "run.h5", dim=self.particles.dim, fields=self._hdf5_fields(),
-                metadata=self._metadata())))
+            if restart is not None:
+                writer, _ = WriterHDF5.open_for_restart(restart[0], frame=restart[1])
+            else:
+                writer = WriterHDF5(self.out_dir / "run.h5", dim=self.particles.dim, fields=self._hdf5_fields(),
+                                    metadata=self._metadata())
+            self._writers.append(("hdf5", writer))
         if o.usd:
             frame_dt = self.scene.time.t_end / o.frames
             usd_path = self.out_dir / "run.usd"
@@ -174,8 +240,8 @@ class Simulation:
                 colormap=o.colormap, width=o.width or self.particles.spacing,
                 time_codes_per_second=1.0 / frame_dt, metadata={"scene": self.scene.scene.name},
                 save_every=o.usd_save_every)))
-            if replay is not None:  # a restart: rebuild the USD animation from the kept HDF5 frames
-                path, last = replay
+            if restart is not None:  # rebuild the USD animation from the kept HDF5 frames
+                path, last = restart
                 usd = self._writers[-1][1]
                 for k in range(last + 1):
                     f = read_frame(path, k)
@@ -194,7 +260,11 @@ class Simulation:
         png, nl, own = self._png
         if own:
             nl.update()
-        png.write(self.frame_index, np.asarray(values_original)[self.particles.perm], nl)
+        try:
+            png.write(self.frame_index, np.asarray(values_original)[self.particles.perm], nl)
+        except OSError as e:
+            raise OutputError(f"cannot write the PNG snapshot of frame {self.frame_index} in {self.out_dir}: "
+                              f"{e}") from None
 
     def _write_frame(self):
         check = getattr(self.model, "check", None)
@@ -208,9 +278,6 @@ class Simulation:
                 f"(t = {self.model.t:g} s); likely cause: a time step beyond the stability limit"
             )
         names = set(self.scene.output.fields)
-        for kind, _ in self._writers:
-            if kind == "hdf5":
-                names |= set(self._hdf5_fields())
         fields = self.model.output(sorted(names))
         for name, v in fields.items():
             if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
@@ -221,19 +288,49 @@ class Simulation:
             self._write_png(fields[self.scene.output.color_by])
         diag = getattr(self.model, "diagnostics", None)
         if diag is not None and self._writers:
-            with open(self.out_dir / "diagnostics.jsonl", "a") as fh:  # one line per frame, flushed at once
-                fh.write(json.dumps(diag()) + "\n")
+            path = self.out_dir / "diagnostics.jsonl"
+            try:
+                with open(path, "a") as fh:  # one line per frame, flushed at once
+                    fh.write(json.dumps(_finite_json(diag(), bad=[])) + "\n")
+            except OSError as e:
+                raise OutputError(f"cannot append to {path}: {e}") from None
         for kind, w in self._writers:
             if kind == "hdf5":
-                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self._hdf5_fields()})
+                if self.frame_index == 0 and getattr(self, "_restart", None) is None:
+                    w.write_static(*_static_particles(self.particles))
+                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self._hdf5_fields()},
+                              restart=self._restart_payload())
             else:
                 w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self.scene.output.fields})
         self.frame_index += 1
 
-    def _close_writers(self):
+    def _close_writers(self, failing: bool = False):
+        """Close every writer; a failure to close is raised unless another error is on its way."""
+        first = None
         for _, w in self._writers:
-            w.close()
+            try:
+                w.close()
+            except PntwrksError as e:
+                first = first or e
         self._writers = []
+        if first is not None and not failing:
+            raise first
+
+    def _write_summary(self, summary: dict) -> dict:
+        bad = []
+        clean = _finite_json(summary, bad=bad)
+        if bad:
+            clean["non_finite"] = bad  # entries that were infinite or NaN, written as null
+        path = self.out_dir / "summary.json"
+        tmp = path.with_name("summary.json.tmp")
+        try:
+            tmp.write_text(json.dumps(clean, indent=2, allow_nan=False))
+            os.replace(tmp, path)
+        except OSError as e:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise OutputError(f"cannot write {path}: {e}") from None
+        return clean
 
     # ------------------------------------------------------------------ run
     def _graph(self):
@@ -252,19 +349,34 @@ class Simulation:
         self.graph = graph
         return graph
 
-    def run(self, _restart_writer=None, _replay=None) -> dict:
-        """Run to ``t_end`` (or ``max_steps``); returns the summary also written to summary.json."""
+    def run(self) -> dict:
+        """Run to ``t_end`` (or ``max_steps``); returns the summary also written to summary.json.
+
+        The output folder is locked for the run (:class:`~pntwrks_warp.writers.OutputLock`): a
+        second run into it is refused. The summary says ``"truncated": true`` (and lists the
+        model's results as ``not_final``) when ``time.max_steps`` stopped the run before
+        ``t_end``; non-finite numbers are written as null and named in ``non_finite``.
+        """
         s = self.scene
-        total = s.output.frames * self.steps_per_frame
-        if s.time.max_steps is not None:
-            total = min(total, s.time.max_steps)
+        full = s.output.frames * self.steps_per_frame
+        total = full if s.time.max_steps is None else min(full, s.time.max_steps)
+        restart = getattr(self, "_restart", None)
         start_wall = time.perf_counter()
-        self._open_writers(_restart_writer, _replay)
-        if _restart_writer is None and self._writers and (self.out_dir / "diagnostics.jsonl").exists():
-            (self.out_dir / "diagnostics.jsonl").unlink()
-        bar = Progress(total, s.time.t_end, enabled=self.progress_enabled)
+        make_folder(self.out_dir)
+        lock = OutputLock(self.out_dir)
+        if lock.stale:
+            st = lock.stale
+            warnings.warn(f"took over the lock of {self.out_dir}: a run (pid {st.get('pid')} on host "
+                          f"{st.get('host')}, started {st.get('started')}) did not end cleanly", RuntimeWarning,
+                          stacklevel=2)
+        failing = False
         try:
-            if _restart_writer is None:
+            with contextlib.suppress(FileNotFoundError):
+                (self.out_dir / "summary.json").unlink()  # a stale summary must not outlive a failed run
+            self._open_writers()
+            self._trim_diagnostics(None if restart is None else restart[1] + 1)
+            bar = Progress(total, s.time.t_end, enabled=self.progress_enabled)
+            if restart is None:
                 self._write_frame()
             graph = self._graph()
             while self.step_index < total:
@@ -279,60 +391,119 @@ class Simulation:
                     self._write_frame()
                 bar.update(self.step_index, self.model.t)
             bar.close(self.model.t)
-        finally:
+            truncated = self.step_index < full
+            model_summary = self.model.summary()
+            summary = {
+                "scene": s.scene.name,
+                "status": "truncated" if truncated else "complete",
+                "truncated": truncated,
+                "device": str(self.device),
+                "dtype": s.scene.dtype,
+                "dim": self.particles.dim,
+                "steps": self.step_index,
+                "steps_full_run": full,
+                "dt": self._dt,
+                "dt_limit": self.dt_limit,
+                "t": self.model.t,
+                "t_end": s.time.t_end,
+                "frames_written": self.frame_index,
+                "wall_seconds": time.perf_counter() - start_wall,
+                **model_summary,
+            }
+            if truncated:  # the model's numbers describe step `steps`, not the run's end at t_end
+                summary["not_final"] = sorted(model_summary)
             self._close_writers()
-        summary = {
-            "scene": s.scene.name,
-            "device": str(self.device),
-            "dtype": s.scene.dtype,
-            "dim": self.particles.dim,
-            "steps": self.step_index,
-            "dt": self._dt,
-            "dt_limit": self.dt_limit,
-            "t": self.model.t,
-            "frames_written": self.frame_index,
-            "wall_seconds": time.perf_counter() - start_wall,
-            **self.model.summary(),
-        }
-        tmp = self.out_dir / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2))
-        os.replace(tmp, self.out_dir / "summary.json")
-        return summary
+            return self._write_summary(summary)
+        except BaseException:
+            failing = True
+            raise
+        finally:
+            self._close_writers(failing)
+            lock.release()
+
+    def _trim_diagnostics(self, keep: int | None) -> None:
+        """A fresh run starts diagnostics.jsonl anew; a restart keeps its first ``keep`` lines (one per
+        frame up to the one it continues from)."""
+        path = self.out_dir / "diagnostics.jsonl"
+        if not self._writers or not path.exists():
+            return
+        try:
+            if keep is None:
+                path.unlink()
+                return
+            lines = path.read_text().splitlines(keepends=True)[:keep]
+            tmp = path.with_name("diagnostics.jsonl.tmp")
+            tmp.write_text("".join(lines))
+            os.replace(tmp, path)
+        except OSError as e:
+            raise OutputError(f"cannot rewrite {path}: {e}") from None
 
     # ------------------------------------------------------------------ restart
     @classmethod
-    def restart(cls, path, *, frame: int = -1, device=None, progress: bool = True) -> "Simulation":
+    def restart(cls, path, *, frame: int = -1, device=None, progress: bool = True,
+                max_steps: int | None = None) -> "Simulation":
         """Continue the run stored in HDF5 file ``path`` from ``frame`` (default the last), in the
         same folder; later frames are dropped and the USD file is rebuilt from the HDF5 frames
-        kept. With ``output.restart_data`` the continuation is exact (AB2 history restored).
-        Call :meth:`resume` to run it."""
+        kept. Where the file keeps the frame's restart state (the newest frames of a run with
+        ``output.restart_data``), the continuation is bit for bit the uninterrupted run's; from
+        other frames it restarts the time integration from the frame's fields (``notes`` says so).
+
+        Args:
+            max_steps: stop at this step of the run (counted from its start), instead of the
+                first run's ``time.max_steps``, which is not applied again.
+
+        Call :meth:`resume` to run it.
+
+        Raises:
+            OutputError: missing, damaged or foreign file (the message names a frame that can be
+                used instead, if any).
+        """
         path = Path(path)
-        first = read_frame(path, frame)
-        if "scene_toml" not in first.metadata or "spacing" not in first.metadata:
+        point = find_restart(path, frame)
+        first, state = point.frame, point.state
+        md = first.metadata
+        if "scene_toml" not in md or "spacing" not in md:
             raise InvalidSceneError(f"{path} holds no pntwrks scene metadata: it cannot be restarted")
-        scene = parse_scene(str(first.metadata["scene_toml"]), str(path))
+        if "scene_json" in md:
+            scene = scene_from_dict(json.loads(md["scene_json"]), str(md["scene_toml"]))
+        else:  # written before the scene itself was stored: its file's text
+            scene = parse_scene(str(md["scene_toml"]), str(path))
+        scene.time.max_steps = None
+        if max_steps is not None:
+            try:
+                max_steps = operator.index(max_steps)
+            except TypeError:
+                raise InvalidInputError(f"max_steps must be an integer, got {max_steps!r}") from None
+            if max_steps <= first.step:
+                raise InvalidInputError(f"max_steps = {max_steps} must be beyond the step {first.step} of the "
+                                        f"frame the restart continues from (frame {first.index})")
+            scene.time.max_steps = max_steps
         dev = device if device is not None else (None if scene.scene.device == "auto" else scene.scene.device)
         dev = resolve_device(dev)
-        if getattr(MODELS[scene.scene.model], "fixed_points", False):
+        if point.static is not None:
+            p = _particles_from_static(point.static, scene, dev)
+        elif getattr(MODELS[scene.scene.model], "fixed_points", False):
             p = build_particles(scene, dev, scene.scene.dtype)  # same seed: the same points, tags and normals
         else:
             p = ParticleSet.from_numpy(
-                first.positions, phase=first.fields.get("phase"), spacing=float(first.metadata["spacing"]),
+                first.positions, phase=first.fields.get("phase"), spacing=float(md["spacing"]),
                 domain=Domain(tuple(scene.domain.lo), tuple(scene.domain.hi), tuple(scene.domain.periodic)),
                 device=dev, dtype=scene.scene.dtype,
             )
         sim = cls(scene, device=dev, out=path.parent, progress=progress, _particles=p)
-        writer, fr = WriterHDF5.open_for_restart(path, frame=frame)
-        sim.model.load_state(fr.fields, fr.time, sim._dt, fr.step)
-        sim.step_index = fr.step
-        sim.frame_index = fr.index + 1
-        sim._restart = (writer, path, fr.index)
+        sim.notes = list(point.notes)
+        if state is not None:
+            run = state.attrs["run"]
+            sim.model.load_restart(state.arrays, state.attrs["model"])
+            sim._dt, sim.steps_per_frame = float(run["dt"]), int(run["steps_per_frame"])
+            sim.dt_limit, sim.dt_limit_reason = float(run["dt_limit"]), run["dt_limit_reason"]
+        else:
+            sim.model.load_state(first.fields, first.time, sim._dt, first.step)
+        sim.step_index = first.step
+        sim.frame_index = first.index + 1
+        sim._restart = (path, first.index)
         return sim
 
     def resume(self) -> dict:
         """Run a simulation made by :meth:`restart` to its end."""
-        restart = getattr(self, "_restart", None)
-        if restart is None:
-            return self.run()
-        writer, path, last = restart
-        return self.run(_restart_writer=writer, _replay=(path, last))
+        return self.run()

@@ -9,19 +9,35 @@ HDF5 layout (``pntwrks_format = 1``)::
     /frames/000000        attrs: index, step, time
     /frames/000000/positions   (N, dim)
     /frames/000000/<field>     (N,) or (N, k)
+    /restart              what an exact restart needs, outside the frames (not in the XDMF)
+    /restart/static       written once: the particles at the start (original order), attrs
+    /restart/slot0, slot1 the run's state at the newest two frames (attr ``frame``), each dataset
+                          with a ``crc32`` attribute; overwritten in place, alternately
 
 Every frame is flushed as soon as it is written and the XDMF sidecar is replaced atomically, so
 an interrupted run keeps every finished frame and ParaView can open the series at any moment.
+A frame's restart state is flushed before the frame is marked finished, into the slot that does
+not hold the previous frame's, so at any moment (a kill included) the newest finished frame has
+a finished restart state. The disk space a frame needs is reserved (``posix_fallocate``) before
+HDF5 writes any of it: HDF5 cannot recover from a failed write (a later flush or close crashes the
+process), so a full disk or a file-size limit must fail before HDF5 sees it.
 Files are opened without HDF5 file locking so a viewer or :func:`read_frame` can read them
-while a run is still writing.
+while a run is still writing; :class:`OutputLock` keeps two runs out of one folder.
 """
 
 from __future__ import annotations
 
+import contextlib
+import datetime
+import errno
+import fcntl
+import json
 import math
 import operator
 import os
-from dataclasses import dataclass
+import socket
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 from xml.sax.saxutils import escape, quoteattr
@@ -31,9 +47,10 @@ import numpy as np
 
 from .colormaps import COLORMAPS
 from .colormaps import colormap as apply_colormap
-from .errors import InvalidInputError, OutputError
+from .errors import InvalidInputError, OutputError, PntwrksError
 
-__all__ = ["FORMAT_VERSION", "Frame", "WriterHDF5", "WriterUSD", "list_frames", "read_frame"]
+__all__ = ["FORMAT_VERSION", "Frame", "OutputLock", "RestartPoint", "WriterHDF5", "WriterUSD", "find_restart",
+           "hdf5_failed", "list_frames", "make_folder", "read_frame"]
 
 #: Version of the HDF5 layout, stored as the root attribute ``pntwrks_format``.
 FORMAT_VERSION = 1
@@ -41,6 +58,20 @@ FORMAT_VERSION = 1
 _FRAMES = "frames"
 _FRAME_ATTRS = ("index", "step", "time")  # written last: their presence marks a complete frame
 _OWNED_ATTRS = ("pntwrks_format", "fields")  # root attributes the writer owns (plus "dim")
+_RESTART = "restart"
+_STATIC = "static"
+_SLOTS = ("slot0", "slot1")
+_METADATA_MARGIN = 256 * 1024  # bytes reserved beyond the raw data for HDF5's headers, B-trees and heaps
+_ABANDONED: list = []  # HDF5 files that failed: kept referenced so this process never frees (closes) them
+
+
+def hdf5_failed() -> bool:
+    """Whether an HDF5 file of this process failed to write and was left open: HDF5 may then
+    crash when the process exits, so a command line ends with ``os._exit``."""
+    return bool(_ABANDONED)
+# h5py's own failures: OSError (I/O, unreadable objects), RuntimeError (library state), KeyError /
+# ValueError / TypeError (damaged structures read back)
+_H5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, AttributeError)
 
 
 # ----------------------------------------------------------------------------------- validation
@@ -165,9 +196,9 @@ def _open_read(path) -> tuple[Path, h5py.File]:
         raise OutputError(f"no such output file: {path}")
     try:
         f = h5py.File(path, "r", locking=False)
-    except OSError as e:
-        raise OutputError(f"cannot read {path} as HDF5: {e}") from e
-    version = f.attrs.get("pntwrks_format")
+        version = f.attrs.get("pntwrks_format")
+    except _H5_ERRORS as e:
+        raise OutputError(f"cannot read {path} as HDF5 (damaged or not HDF5): {e}") from None
     if version != FORMAT_VERSION:
         f.close()
         raise OutputError(
@@ -176,11 +207,20 @@ def _open_read(path) -> tuple[Path, h5py.File]:
 
 
 def _complete_frames(f: h5py.File) -> list[int]:
-    """Sorted indices of frames whose attributes were written, i.e. that were finished."""
+    """Sorted indices of frames whose attributes were written, i.e. that were finished. A group
+    that cannot be read (a half-written or damaged one) counts as unfinished."""
     frames = f.get(_FRAMES)
     if frames is None:
         return []
-    return sorted(int(name) for name, g in frames.items() if all(a in g.attrs for a in _FRAME_ATTRS))
+    out = []
+    for name in list(frames):
+        try:
+            g = frames.get(name)
+            if isinstance(g, h5py.Group) and name.isdigit() and all(a in g.attrs for a in _FRAME_ATTRS):
+                out.append(int(name))
+        except _H5_ERRORS:
+            continue
+    return sorted(out)
 
 
 def _resolve_frame(path: Path, indices: list[int], frame) -> int:
@@ -209,15 +249,35 @@ def list_frames(path) -> list[tuple[int, int, float]]:
         ``(index, step, time)`` for every frame, in index order.
 
     Raises:
-        OutputError: the file is missing or is not a pntwrks_warp HDF5 file.
+        OutputError: the file is missing, damaged or is not a pntwrks_warp HDF5 file.
     """
-    _, f = _open_read(path)
+    path, f = _open_read(path)
     with f:
         out = []
-        for i in _complete_frames(f):
-            a = f[_FRAMES][f"{i:06d}"].attrs
-            out.append((int(a["index"]), int(a["step"]), float(a["time"])))
+        try:
+            for i in _complete_frames(f):
+                a = f[_FRAMES][f"{i:06d}"].attrs
+                out.append((int(a["index"]), int(a["step"]), float(a["time"])))
+        except _H5_ERRORS as e:
+            raise OutputError(f"cannot list the frames of {path} (damaged?): {e}") from None
         return out
+
+
+def _read_frame_group(path: Path, f: h5py.File, index: int) -> Frame:
+    g = f[_FRAMES][f"{index:06d}"]
+    metadata = {k: _from_attr(v) for k, v in f.attrs.items()}
+    names = metadata.get("fields", [])
+    lost = [name for name in ["positions", *names] if name not in g]
+    if lost:
+        raise OutputError(f"frame {index} of {path} lacks dataset(s) {lost}")
+    return Frame(
+        index=index,
+        step=int(g.attrs["step"]),
+        time=float(g.attrs["time"]),
+        positions=g["positions"][()],
+        fields={name: g[name][()] for name in names},
+        metadata=metadata,
+    )
 
 
 def read_frame(path, frame: int = -1) -> Frame:
@@ -231,27 +291,166 @@ def read_frame(path, frame: int = -1) -> Frame:
         The :class:`Frame`, with the fields listed in the file's ``fields`` attribute.
 
     Raises:
-        OutputError: missing file, missing frame (the message gives the available range), or a
-            frame lacking a listed field.
+        OutputError: missing or damaged file, missing frame (the message gives the available
+            range), or a frame lacking a listed field.
         InvalidInputError: ``frame`` is not an integer.
     """
     path, f = _open_read(path)
     with f:
         index = _resolve_frame(path, _complete_frames(f), frame)
-        g = f[_FRAMES][f"{index:06d}"]
-        metadata = {k: _from_attr(v) for k, v in f.attrs.items()}
-        names = metadata.get("fields", [])
-        lost = [name for name in ["positions", *names] if name not in g]
-        if lost:
-            raise OutputError(f"frame {index} of {path} lacks dataset(s) {lost}")
-        return Frame(
-            index=index,
-            step=int(g.attrs["step"]),
-            time=float(g.attrs["time"]),
-            positions=g["positions"][()],
-            fields={name: g[name][()] for name in names},
-            metadata=metadata,
-        )
+        try:
+            return _read_frame_group(path, f, index)
+        except _H5_ERRORS as e:
+            raise OutputError(f"frame {index} of {path} cannot be read (damaged?): {e}") from None
+
+
+# ------------------------------------------------------------------------------------ restart data
+
+
+def _json(attrs) -> str:
+    """Restart scalars as JSON (read back only by this module: infinities are kept as such)."""
+    def plain(v):
+        if isinstance(v, np.generic):
+            return v.item()
+        if isinstance(v, np.ndarray):
+            return v.tolist()
+        raise InvalidInputError(f"restart attribute of type {type(v).__name__} cannot be stored")
+
+    return json.dumps(dict(attrs), default=plain)
+
+
+def _crc(a: np.ndarray) -> int:
+    return zlib.crc32(np.ascontiguousarray(a).reshape(-1).view(np.uint8))
+
+
+def _read_checked(g: h5py.Group, what: str) -> dict[str, np.ndarray]:
+    """Every dataset of ``g``, each checked against its ``crc32`` attribute."""
+    out = {}
+    for name in g:
+        a = g[name][()]
+        if "crc32" not in g[name].attrs or int(g[name].attrs["crc32"]) != _crc(a):
+            raise OutputError(f"{what}/{name} fails its checksum")
+        out[name] = a
+    return out
+
+
+@dataclass
+class RestartState:
+    """The state a run stored for an exact restart at one frame (see the module docstring).
+
+    Attributes:
+        frame, step, time: the frame it belongs to.
+        arrays: name -> array (the model's and the run's state, internal order).
+        attrs: the state's scalars (decoded JSON).
+    """
+
+    frame: int
+    step: int
+    time: float
+    arrays: dict[str, np.ndarray]
+    attrs: dict[str, Any]
+
+
+@dataclass
+class RestartPoint:
+    """What :func:`find_restart` found: the frame to continue from, its restart state (None
+    where the file keeps none for that frame: the continuation is then not bit-exact) and the
+    particles at the start (``static``: arrays and attrs, or None)."""
+
+    frame: Frame
+    state: RestartState | None
+    static: tuple[dict[str, np.ndarray], dict[str, Any]] | None
+    notes: list[str] = field(default_factory=list)
+
+
+def _slot_frames(f: h5py.File) -> dict[str, int]:
+    """Slot name -> the frame whose state it holds (-1: being written or invalidated)."""
+    root = f.get(_RESTART)
+    out = {}
+    for name in _SLOTS:
+        g = root.get(name) if root is not None else None
+        out[name] = int(g.attrs.get("frame", -1)) if g is not None else -1
+    return out
+
+
+def _read_slot(f: h5py.File, name: str) -> RestartState:
+    g = f[_RESTART][name]
+    return RestartState(frame=int(g.attrs["frame"]), step=int(g.attrs["step"]), time=float(g.attrs["time"]),
+                        arrays=_read_checked(g, f"/{_RESTART}/{name}"), attrs=json.loads(_from_attr(g.attrs["state"])))
+
+
+def _read_static(f: h5py.File):
+    g = f.get(_RESTART + "/" + _STATIC) if _RESTART in f else None
+    if g is None or not g.attrs.get("complete", False):
+        return None
+    return _read_checked(g, f"/{_RESTART}/{_STATIC}"), json.loads(_from_attr(g.attrs["state"]))
+
+
+def _usable(f: h5py.File, path: Path, index: int, slots: dict) -> str | None:
+    """None if frame ``index`` and its restart state (if kept) read back intact, else why not."""
+    try:
+        _read_frame_group(path, f, index)
+    except (OutputError, *_H5_ERRORS) as e:
+        return f"frame {index}: {e}"
+    for name, k in slots.items():
+        if k == index:
+            try:
+                _read_slot(f, name)
+            except (OutputError, *_H5_ERRORS) as e:
+                return f"the restart state of frame {index}: {e}"
+    return None
+
+
+def find_restart(path, frame: int = -1) -> RestartPoint:
+    """Find where a run stored in ``path`` can continue from.
+
+    ``frame`` (default the last finished one) is read back and checked; its restart state is used
+    if the file keeps one for it (the newest two frames have one), else the continuation starts
+    from the frame's fields (not bit-exact; said in ``notes``).
+
+    Raises:
+        OutputError: the file is missing, not a pntwrks file, holds no frames, or is damaged;
+            for a damaged file the message names the newest frame that reads back intact and
+            whether restarting from it is exact.
+        InvalidInputError: ``frame`` is not an integer.
+    """
+    path, f = _open_read(path)
+    with f:
+        indices, index = [], None
+        try:
+            indices = _complete_frames(f)
+            index = _resolve_frame(path, indices, frame)
+            slots = _slot_frames(f)
+            static = _read_static(f)
+            why = _usable(f, path, index, slots)
+            if why is None:
+                start = _read_frame_group(path, f, index)
+                match = [name for name, k in slots.items() if k == index]
+                state = _read_slot(f, match[0]) if match else None
+                notes = [] if state is not None else [
+                    f"{path} keeps no restart state for frame {index} (only for the newest frames, and only with "
+                    "output.restart_data): the run continues from the frame's fields, not bit-exact"]
+                return RestartPoint(start, state, static, notes)
+        except OutputError as e:
+            if "fails its checksum" not in str(e):
+                raise
+            why = str(e)
+        except _H5_ERRORS as e:
+            why = f"{type(e).__name__}: {e}"
+        # damaged: name what could be used instead, without choosing for the user (a restart
+        # drops the frames after the one it starts from)
+        hint = ""
+        for k in reversed([i for i in indices if index is None or i < index]):
+            if _usable(f, path, k, slots) is None:
+                exact = any(v == k for v in slots.values())
+                hint = (f"; frame {k} reads back intact: restart from it with --frame {k} "
+                        f"(Simulation.restart(path, frame={k})), "
+                        + ("exact (its restart state is intact)" if exact else "not bit-exact (no restart state "
+                           "is kept for it)") + f"; frames after {k} are then dropped")
+                break
+        else:
+            hint = "; no earlier frame reads back intact"
+        raise OutputError(f"{path} is damaged: {why}{hint}")
 
 
 def _xdmf_item(h5name: str, dataset: str, shape: tuple[int, ...], dtype: np.dtype) -> str:
@@ -336,25 +535,96 @@ class WriterHDF5:
         self._grids: list[str] = []
         self._next_index = 0
         append = mode == "a" and self.path.exists()
+        self._file = None
+        self._fd = None  # a descriptor of our own for the space reservation (see _reserve)
+        self._broken = None  # why HDF5 failed (it cannot be used again in this process)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             # No file locking: a viewer or read_frame may open the file while the run writes.
             h5mode = "r+" if append else ("w" if mode == "a" else mode)
             self._file = h5py.File(self.path, h5mode, locking=False)
-        except OSError as e:
-            raise OutputError(f"cannot open {self.path} for writing (mode {mode!r}): {e}") from e
+        except (OSError, RuntimeError) as e:
+            raise OutputError(f"cannot open {self.path} for writing (mode {mode!r}): {e}") from None
         if append:
             self._check_layout()
-        else:
-            self._file.attrs["pntwrks_format"] = FORMAT_VERSION
-            self._file.attrs["dim"] = self.dim
-            self._file.attrs["fields"] = np.array(self.fields, dtype=h5py.string_dtype())
-            self._file.create_group(_FRAMES)
-        for key, value in attrs.items():
-            self._file.attrs[key] = value
-        self._load_grids()
-        self._file.flush()
+        self._reserve(_METADATA_MARGIN + sum(len(str(v)) for v in attrs.values()), "the file's metadata")
+        with self._guard("the file's metadata"):
+            if not append:
+                self._file.attrs["pntwrks_format"] = FORMAT_VERSION
+                self._file.attrs["dim"] = self.dim
+                self._file.attrs["fields"] = np.array(self.fields, dtype=h5py.string_dtype())
+                self._file.create_group(_FRAMES)
+            for key, value in attrs.items():
+                self._file.attrs[key] = value
+            self._load_grids()
+            self._file.flush()
+        self._release()
         self._write_xdmf()
+
+    # ------------------------------------------------------------------ failure handling
+    @contextlib.contextmanager
+    def _guard(self, what: str):
+        """h5py's exceptions while writing ``what`` as :class:`OutputError`; after one, the
+        writer refuses further work (HDF5's state is not to be trusted again)."""
+        if self._file is None:
+            raise OutputError(f"WriterHDF5 for {self.path} is closed")
+        if self._broken is not None:
+            raise OutputError(f"{self.path}: nothing more is written after the earlier failure ({self._broken})")
+        try:
+            yield
+        except PntwrksError:
+            raise
+        except _H5_ERRORS as e:
+            self._broken = f"writing {what} failed: {e}"
+            raise OutputError(f"cannot write {what} to {self.path}: {e}") from None
+
+    @property
+    def broken(self) -> str | None:
+        """Why writing failed (HDF5 is then left alone: see the module docstring), or None."""
+        return self._broken
+
+    def _reserve(self, nbytes: int, what: str) -> None:
+        """Allocate ``nbytes`` past the end of the file before HDF5 writes ``what`` there, so a
+        full disk or a file-size limit (RLIMIT_FSIZE) fails here, cleanly, and not inside HDF5.
+        :meth:`_release` gives back what HDF5 did not use."""
+        nbytes = int(nbytes)
+        size = None
+        try:
+            if self._fd is None:
+                self._fd = os.open(self.path, os.O_RDWR)
+            size = os.fstat(self._fd).st_size
+            os.posix_fallocate(self._fd, size, nbytes)
+        except (OSError, AttributeError) as e:  # AttributeError: no posix_fallocate (macOS)
+            if size is not None:
+                with contextlib.suppress(OSError):
+                    os.ftruncate(self._fd, size)  # a failed allocation may leave part of it
+            code = getattr(e, "errno", None)
+            if code in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+                raise OutputError(
+                    f"no space to write {what} to {self.path}: it needs up to {nbytes / 2**20:.3g} MiB "
+                    f"({os.strerror(code)}); every finished frame is kept") from None
+            if code not in (None, errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+                raise OutputError(f"cannot reserve space for {what} in {self.path}: {e}") from None
+            self._check_free(nbytes, what)  # no allocation on this file system: the free space at least
+
+    def _check_free(self, nbytes: int, what: str) -> None:
+        try:
+            st = os.statvfs(self.path.parent)
+        except OSError:
+            return
+        free = st.f_bavail * st.f_frsize
+        if free < nbytes:
+            raise OutputError(f"no space to write {what} to {self.path}: it needs up to {nbytes / 2**20:.3g} MiB, "
+                              f"{free / 2**20:.3g} MiB are free; every finished frame is kept")
+
+    def _release(self) -> None:
+        """Cut the file back to what HDF5 uses (after a flush): the unused part of the reservation."""
+        if self._fd is None or self._broken is not None:
+            return
+        with contextlib.suppress(OSError, RuntimeError):
+            used = self._file.id.get_filesize()  # HDF5's end of file: never below what it wrote
+            if os.fstat(self._fd).st_size > used:
+                os.ftruncate(self._fd, used)
 
     def _metadata_attrs(self, metadata: Mapping[str, Any]) -> dict[str, Any]:
         out = {}
@@ -393,17 +663,25 @@ class WriterHDF5:
         self._next_index = indices[-1] + 1 if indices else 0
 
     def _truncate_after(self, index: int) -> None:
-        """Delete frames after ``index`` and unfinished ones, so a restart overwrites the tail.
+        """Delete frames after ``index`` and unfinished ones, so a restart overwrites the tail, and
+        drop the restart state of frames after ``index`` (the slots are reused).
 
         HDF5 does not shrink the file; the freed space is reused by later frames only in part.
         """
-        frames = self._file[_FRAMES]
-        complete = set(_complete_frames(self._file))
-        for name in list(frames):
-            if int(name) > index or int(name) not in complete:
-                del frames[name]
-        self._load_grids()
-        self._file.flush()
+        self._reserve(_METADATA_MARGIN, "the truncation of later frames")
+        with self._guard(f"the truncation after frame {index}"):
+            frames = self._file[_FRAMES]
+            complete = set(_complete_frames(self._file))
+            root = self._file.get(_RESTART)
+            for name, k in _slot_frames(self._file).items():
+                if k > index:
+                    root[name].attrs["frame"] = -1
+            for name in list(frames):
+                if not name.isdigit() or int(name) > index or int(name) not in complete:
+                    del frames[name]
+            self._load_grids()
+            self._file.flush()
+        self._release()
         self._write_xdmf()
 
     @classmethod
@@ -422,15 +700,22 @@ class WriterHDF5:
             ``(writer, frame)``: an open writer and the :class:`Frame` to restart from.
 
         Raises:
-            OutputError: missing file or frame.
+            OutputError: missing or damaged file, missing frame.
         """
         start = read_frame(path, frame)
         _, f = _open_read(path)
         with f:
-            compression = f[_FRAMES][f"{start.index:06d}"]["positions"].compression
+            try:
+                compression = f[_FRAMES][f"{start.index:06d}"]["positions"].compression
+            except _H5_ERRORS as e:
+                raise OutputError(f"frame {start.index} of {path} cannot be read (damaged?): {e}") from None
         writer = cls(path, dim=start.metadata["dim"], fields=start.metadata.get("fields", []),
                      compression=compression, mode="a")
-        writer._truncate_after(start.index)
+        try:
+            writer._truncate_after(start.index)
+        except BaseException:
+            writer.close()
+            raise
         return writer, start
 
     @property
@@ -442,7 +727,53 @@ class WriterHDF5:
     def closed(self) -> bool:
         return self._file is None
 
-    def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None) -> int:
+    def write_static(self, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
+        """Store restart data that never changes during the run (``/restart/static``), once: e.g.
+        the particles at the start. Each array gets a ``crc32`` attribute; ``attrs`` are stored as
+        JSON. Call it before the first frame that has restart state."""
+        arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
+        text = _json(attrs)
+        self._reserve(_METADATA_MARGIN + sum(a.nbytes for a in arrays.values()) + len(text), "the restart data")
+        with self._guard("the restart data"):
+            root = self._file.require_group(_RESTART)
+            if _STATIC in root:
+                del root[_STATIC]
+            g = root.create_group(_STATIC)
+            for key, a in arrays.items():
+                g.create_dataset(key, data=a).attrs["crc32"] = _crc(a)
+            g.attrs["state"] = text
+            g.attrs["complete"] = True  # last: its presence means the group is whole
+            self._file.flush()
+        self._release()
+
+    def _write_slot(self, index: int, step: int, time: float, arrays: dict, text: str) -> None:
+        """Write the restart state of frame ``index`` into the slot not holding the newest state:
+        invalidated first (flushed), overwritten in place where shapes agree, validated last."""
+        root = self._file.require_group(_RESTART)
+        slots = _slot_frames(self._file)
+        name = min(_SLOTS, key=lambda k: slots[k])
+        g = root.require_group(name)
+        g.attrs["frame"] = -1
+        self._file.flush()
+        for key in list(g):
+            if key not in arrays:
+                del g[key]
+        for key, a in arrays.items():
+            if key in g and g[key].shape == a.shape and g[key].dtype == a.dtype:
+                g[key][...] = a
+            else:
+                if key in g:
+                    del g[key]
+                g.create_dataset(key, data=a)  # contiguous, no filter: rewritten in place next time
+            g[key].attrs["crc32"] = _crc(a)
+        g.attrs["state"] = text
+        g.attrs["step"] = step
+        g.attrs["time"] = time
+        g.attrs["frame"] = index
+        self._file.flush()
+
+    def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None,
+                    restart: tuple[Mapping[str, np.ndarray], Mapping[str, Any]] | None = None) -> int:
         """Write one frame and flush it to disk.
 
         Args:
@@ -451,39 +782,56 @@ class WriterHDF5:
             positions: array of shape (N, dim); N may change between frames.
             fields: dict name -> array of shape (N,) or (N, k); every requested field must be
                 present, other entries are ignored.
+            restart: ``(arrays, attrs)``: the state an exact restart from this frame needs
+                (stored outside the frame, see the module docstring; attrs as JSON), or None.
 
         Returns:
             The index of the frame written.
 
         Raises:
             InvalidInputError: wrong shapes or a requested field missing (named in the message).
-            OutputError: the writer is closed.
+            OutputError: the writer is closed, or the disk is full (nothing of this frame is then
+                written; the earlier frames are kept), or writing failed.
         """
         if self._file is None:
             raise OutputError(f"WriterHDF5 for {self.path} is closed")
         step, time = _check_step_time(step, time)
         pos = _check_positions(positions, self.dim)
         data = {"positions": pos, **_check_fields(fields, self.fields, pos.shape[0])}
-        index = self._next_index
-        frames = self._file[_FRAMES]
-        name = f"{index:06d}"
-        if name in frames:  # an unfinished frame left by an interrupted run
-            del frames[name]
-        g = frames.create_group(name)
-        filters = {}
-        if self.compression is not None:
-            filters = {"chunks": True, "compression": self.compression, "shuffle": True}
         for key, a in data.items():
             # XDMF has no bool or half type: store them as uint8 / float32.
             if a.dtype.kind == "b" or a.dtype == np.float16:
-                a = a.astype(np.uint8 if a.dtype.kind == "b" else np.float32)
-            g.create_dataset(key, data=a, **filters)
-        # Attributes last: read_frame and list_frames take their presence to mean "frame finished".
-        g.attrs["step"] = step
-        g.attrs["time"] = time
-        g.attrs["index"] = index
-        self._file.flush()
-        self._grids.append(_xdmf_grid(self.path.name, index, time, {k: g[k] for k in data}, self.dim))
+                data[key] = a.astype(np.uint8 if a.dtype.kind == "b" else np.float32)
+        state = text = None
+        if restart is not None:
+            state = {k: np.ascontiguousarray(v) for k, v in restart[0].items()}
+            text = _json(restart[1])
+        index = self._next_index
+        nbytes = sum(a.nbytes for a in data.values()) * 1.1 + _METADATA_MARGIN
+        if state is not None:
+            nbytes += sum(a.nbytes for a in state.values()) + len(text)
+        self._reserve(nbytes, f"frame {index}")
+        with self._guard(f"frame {index}"):
+            frames = self._file[_FRAMES]
+            name = f"{index:06d}"
+            if name in frames:  # an unfinished frame left by an interrupted run
+                del frames[name]
+            g = frames.create_group(name)
+            filters = {}
+            if self.compression is not None:
+                filters = {"chunks": True, "compression": self.compression, "shuffle": True}
+            for key, a in data.items():
+                g.create_dataset(key, data=a, **filters)
+            if state is not None:  # flushed before the frame counts as finished
+                self._write_slot(index, step, time, state, text)
+            # Attributes last: read_frame and list_frames take their presence to mean "frame finished".
+            g.attrs["step"] = step
+            g.attrs["time"] = time
+            g.attrs["index"] = index
+            self._file.flush()
+            grid = _xdmf_grid(self.path.name, index, time, {k: g[k] for k in data}, self.dim)
+        self._release()
+        self._grids.append(grid)
         self._next_index = index + 1
         self._write_xdmf()
         return index
@@ -501,20 +849,147 @@ class WriterHDF5:
             tmp.write_text(text, encoding="utf-8")
             os.replace(tmp, self.xdmf_path)
         except OSError as e:
-            raise OutputError(f"cannot write XDMF sidecar {self.xdmf_path}: {e}") from e
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise OutputError(f"cannot write XDMF sidecar {self.xdmf_path}: {e}") from None
 
     def close(self) -> None:
-        """Flush and close the file (idempotent)."""
-        if self._file is not None:
-            self._file.flush()
-            self._file.close()
+        """Flush and close the file (idempotent). After a failed write the HDF5 file is left
+        open (closing it could crash the process); the frames finished before stay readable."""
+        f, self._file = self._file, None
+        try:
+            if f is not None and self._broken is None:
+                self._file = f  # for _reserve / _release
+                with contextlib.suppress(OutputError):  # everything was flushed: closing writes little
+                    self._reserve(_METADATA_MARGIN, "closing")
+                try:
+                    f.flush()
+                    self._release()
+                    f.close()
+                except _H5_ERRORS as e:
+                    self._broken = f"closing failed: {e}"
+                    raise OutputError(f"cannot close {self.path}: {e}") from None
+            if f is not None and self._broken is not None:
+                _ABANDONED.append(f)
+        finally:
             self._file = None
+            if self._fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(self._fd)
+                self._fd = None
 
     def __enter__(self) -> WriterHDF5:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# ----------------------------------------------------------------------------------------- locking
+
+
+class OutputLock:
+    """Exclusive use of an output folder by one run: ``DIR/pntwrks.lock`` holds the owner's pid,
+    host and start time, and an ``flock`` on it lasts as long as the owner's process (the kernel
+    drops it when the process dies, however it dies).
+
+    A second run refuses the folder, naming the first. A lock file whose ``flock`` is free was
+    left by a run that did not end cleanly (killed): it is taken over, and ``stale`` tells whose
+    it was.
+
+    Args:
+        folder: the output folder (created if missing).
+
+    Raises:
+        OutputError: the folder cannot be created or written, or another live run holds it.
+    """
+
+    NAME = "pntwrks.lock"
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.path = self.folder / self.NAME
+        self.stale: dict | None = None
+        self._fd = None
+        make_folder(self.folder)
+        for _ in range(10):  # retried if the file was replaced while we waited for it
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as e:
+                raise OutputError(f"cannot write to the output folder {self.folder}: {e.strerror} "
+                                  f"(creating {self.path})") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                owner = self._read(fd)
+                os.close(fd)
+                if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    raise OutputError(f"cannot lock the output folder {self.folder}: {e.strerror}") from None
+                who = (f"pid {owner.get('pid', '?')} on host {owner.get('host', '?')}, started "
+                       f"{owner.get('started', '?')}") if owner else "a process that has not written its name yet"
+                raise OutputError(
+                    f"the output folder {self.folder} is in use by another run ({who}; lock {self.path}): "
+                    "wait for it to end or choose another --out") from None
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # the previous owner removed the file between our open and flock
+                os.close(fd)
+                continue
+            self._fd = fd
+            break
+        else:  # pragma: no cover - a folder whose lock file is replaced ten times over
+            raise OutputError(f"cannot lock the output folder {self.folder}: its lock file keeps changing")
+        self.stale = self._read(fd) or None
+        me = {"pid": os.getpid(), "host": socket.gethostname(),
+              "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds")}
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(me) + "\n").encode(), 0)
+        except OSError as e:
+            self.release()
+            raise OutputError(f"cannot write to the output folder {self.folder}: {e.strerror}") from None
+
+    @staticmethod
+    def _read(fd) -> dict:
+        try:
+            text = os.pread(fd, 4096, 0).decode("utf-8", "replace").strip()
+            return json.loads(text) if text else {}
+        except (OSError, ValueError):
+            return {"pid": "?", "host": "?", "started": "?"}
+
+    def release(self) -> None:
+        """Remove the lock file and drop the lock (idempotent)."""
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.path)  # while still holding it: a waiting run then makes a new file
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> OutputLock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def make_folder(folder) -> Path:
+    """Create an output folder (and its parents), or raise :class:`OutputError` saying why not."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"cannot create the output folder {folder}: a file of that name (or of a parent) "
+                          "is in the way") from None
+    except NotADirectoryError:
+        raise OutputError(f"cannot create the output folder {folder}: a parent is a file, not a folder") from None
+    except OSError as e:
+        raise OutputError(f"cannot create the output folder {folder}: {e.strerror}") from None
+    if not folder.is_dir():
+        raise OutputError(f"cannot create the output folder {folder}: a file of that name is in the way")
+    return folder
 
 
 # ------------------------------------------------------------------------------------------- USD

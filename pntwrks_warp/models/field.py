@@ -388,10 +388,16 @@ class FieldModel:
         return r[0] if r else 0.0
 
     def load_state(self, fields: dict, t: float, dt: float, steps: int) -> None:
-        """Restore the fields (original order) of a restart; the Adams-Bashforth history restarts
-        with the RK4 start-up, so a restart agrees with an uninterrupted run to the scheme's
-        truncation error, not bit for bit."""
+        """Restore the fields (original order) of a frame; the Adams-Bashforth history restarts
+        with the RK4 start-up, so the continuation agrees with an uninterrupted run to the scheme's
+        truncation error, not bit for bit (:meth:`load_restart` is exact)."""
         p = self.particles
+        missing = [f for f in self.fields if f not in fields]
+        if missing:
+            from ..errors import OutputError
+
+            raise OutputError(f"the frame lacks the state field(s) {missing} of the {self.name} model (not in "
+                              "output.fields): it cannot be continued from")
         y = np.concatenate([np.asarray(fields[f], dtype=np.float64)[p.perm] for f in self.fields])
         self.integrator.y.assign(y)
         self.integrator.t = t
@@ -399,6 +405,38 @@ class FieldModel:
         self.steps = steps
         self.integrator.set_steps(steps)
         self._y_prev = wp.clone(self.integrator.y)
+
+    #: attributes (plain numbers) a subclass changes while stepping, kept in the restart state
+    restart_attrs: tuple = ()
+
+    def restart_state(self) -> tuple[dict, dict]:
+        """Everything the next steps depend on, for a bit-exact restart: ``(arrays, attrs)``
+        (internal order; the points themselves are rebuilt from the run's start)."""
+        arrays, integ = self.integrator.get_state()
+        arrays = {f"integrator.{k}": v for k, v in arrays.items()}
+        arrays["perm"] = self.particles.perm_wp.numpy()
+        attrs = {"integrator": integ, "steps": self.steps, "dt_used": self.dt_used,
+                 "first_bad": int(self._first_bad.numpy()[0]),
+                 "rng": self.bcs.rng.bit_generator.state, **{k: getattr(self, k) for k in self.restart_attrs}}
+        return arrays, attrs
+
+    def load_restart(self, arrays: dict, attrs: dict) -> None:
+        """Restore :meth:`restart_state`: the run goes on bit for bit as if never stopped."""
+        if not np.array_equal(arrays["perm"], self.particles.perm_wp.numpy()):
+            from ..errors import OutputError
+
+            raise OutputError("the restarted points are not in the order of the saved run (the neighbour "
+                              "lists sorted them differently): the restart state does not fit them")
+        self.integrator.set_state({k[len("integrator."):]: v for k, v in arrays.items() if k.startswith("integrator.")},
+                                  attrs["integrator"])
+        integ = self.integrator
+        # the previous state: the other buffer once a step was taken (as step() leaves it)
+        self._y_prev = integ._ys[1 - integ._cur] if integ.steps else wp.clone(integ.y)
+        self.steps, self.dt_used = int(attrs["steps"]), attrs["dt_used"]
+        self._first_bad.assign(np.array([attrs["first_bad"]], dtype=np.int32))
+        self.bcs.rng.bit_generator.state = attrs["rng"]
+        for k in self.restart_attrs:
+            setattr(self, k, attrs[k])
 
     def summary(self) -> dict:
         d = self.diagnostics()

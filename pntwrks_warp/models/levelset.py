@@ -143,6 +143,7 @@ class ModelLevelSet(FieldModel):
     needs = ("gradient", "laplacian", "hessian")
     Params = LevelSetParams
     derived = ("inside",)
+    restart_attrs = ("reinitializations",)
 
     def __init__(self, scene, particles):
         form = (scene.physics or {}).get("form", "standard")

@@ -11,6 +11,7 @@ Neumann) determines u only up to a constant and is refused.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Optional, Union
 
@@ -97,6 +98,16 @@ class ModelPoisson(FieldModel):
         self.integrator.t += dt
         self.steps += 1
         self.dt_used = dt
+
+    def restart_state(self):
+        arrays, attrs = super().restart_state()
+        attrs["solve_info"] = None if self.info is None else dataclasses.asdict(self.info)
+        return arrays, attrs
+
+    def load_restart(self, arrays, attrs):
+        super().load_restart(arrays, attrs)
+        info = attrs.get("solve_info")
+        self.info = None if info is None else linear.SolveInfo(**info)  # solved: not solved again
 
     def derived_field(self, name):
         if self.params.exact is None:

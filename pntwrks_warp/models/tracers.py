@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..errors import InvalidSceneError
+from ..errors import InvalidSceneError, OutputError
 from ..kernels import smoothing as KS
-from ..motion import Advection, StepGraph, velocity_function
+from ..motion import _HISTORY, Advection, StepGraph, velocity_function
 from ..neighbors import NeighborList
 from ..particles import ParticleSet
 from ..runtime import launch, scalar
@@ -135,6 +135,43 @@ class ModelTracers:
             p.fields[name].assign(pad[p.perm].astype(np.float64 if p.dtype == wp.float64 else np.float32))
         exact = "_velocity_prev" in fields
         self.advection.resume(t, dt if exact else None, steps)
+
+    def restart_state(self) -> tuple[dict, dict]:
+        """Everything the next steps and frames depend on, for a bit-exact restart: the particle
+        order, positions, the AB2 history, the clock, and the colour lists' build positions
+        (internal order; the start positions and the rest of the set come from the run's start)."""
+        p, nl = self.particles, self.neighbors
+        arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), _HISTORY: p.fields[_HISTORY].numpy()}
+        attrs = {"advection": self.advection.get_state()}
+        if nl is not None and nl._x_build is not None:
+            arrays["x_build"] = nl._x_build.numpy()
+            attrs["neighbor_builds"] = nl.n_builds
+        return arrays, attrs
+
+    def load_restart(self, arrays: dict, attrs: dict) -> None:
+        """Restore :meth:`restart_state` on a set rebuilt from the run's start: the particles are
+        put back in the saved order, the colour lists rebuilt from the positions of their last
+        build (in that order a build keeps the order and gives the same rows), then the current
+        positions and history are set."""
+        p, nl = self.particles, self.neighbors
+        saved = np.asarray(arrays["perm"], dtype=np.int64)
+        now = p.perm
+        if saved.shape != now.shape or not np.array_equal(np.sort(saved), np.arange(p.n)):
+            raise OutputError(f"the restart state holds {saved.shape[0]} particles, the set {p.n}")
+        rank = np.empty_like(now)
+        rank[now] = np.arange(p.n)
+        order = rank[saved]
+        if not np.array_equal(order, np.arange(p.n)):
+            p.reorder(wp.array(order.astype(np.int32), dtype=wp.int32, device=p.device))
+        if nl is not None and "x_build" in arrays:
+            p.x.assign(arrays["x_build"])
+            nl.build()
+            if not np.array_equal(p.perm, saved):
+                raise OutputError("rebuilding the neighbour lists of the restart changed the particle order")
+            nl.n_builds = int(attrs["neighbor_builds"])
+        p.x.assign(arrays["x"])
+        p.fields[_HISTORY].assign(arrays[_HISTORY])
+        self.advection.set_state(attrs["advection"])
 
     def summary(self) -> dict:
         """Return-to-start error: at t = T of a time-reversed flow every particle is home."""
