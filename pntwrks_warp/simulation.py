@@ -227,7 +227,11 @@ class Simulation:
         restart = getattr(self, "_restart", None)
         if o.hdf5:
             if restart is not None:
-                writer, _ = WriterHDF5.open_for_restart(restart[0], frame=restart[1])
+                writer, _ = WriterHDF5.open_for_restart(restart[0], frame=restart[1], salvage=restart[2])
+                if restart[2]:
+                    warnings.warn(f"{restart[0]} was damaged: it is kept as {restart[0].name}.damaged* beside the "
+                                  f"new file, which holds its intact frames up to frame {restart[1]}", RuntimeWarning,
+                                  stacklevel=3)
             else:
                 writer = WriterHDF5(self.out_dir / "run.h5", dim=self.particles.dim, fields=self._hdf5_fields(),
                                     metadata=self._metadata())
@@ -241,9 +245,11 @@ class Simulation:
                 time_codes_per_second=1.0 / frame_dt, metadata={"scene": self.scene.scene.name},
                 save_every=o.usd_save_every)))
             if restart is not None:  # rebuild the USD animation from the kept HDF5 frames
-                path, last = restart
+                path, last, _, damaged = restart
                 usd = self._writers[-1][1]
                 for k in range(last + 1):
+                    if k in damaged:
+                        continue
                     f = read_frame(path, k)
                     usd.write_frame(f.step, f.time, f.positions, {n: f.fields[n] for n in o.fields})
 
@@ -492,6 +498,12 @@ class Simulation:
             )
         sim = cls(scene, device=dev, out=path.parent, progress=progress, _particles=p)
         sim.notes = list(point.notes)
+        if point.static is None and not getattr(MODELS[scene.scene.model], "fixed_points", False):
+            if "_x0" not in first.fields:  # files of the first layout kept it in every frame
+                raise OutputError(f"{path} keeps no intact start positions of the particles (/restart/static): the "
+                                  "displacements and the return error of a continuation would be measured from the "
+                                  "wrong place, so it is refused")
+            state = None  # moving points need their start to use the saved state
         if state is not None:
             run = state.attrs["run"]
             sim.model.load_restart(state.arrays, state.attrs["model"])
@@ -501,7 +513,7 @@ class Simulation:
             sim.model.load_state(first.fields, first.time, sim._dt, first.step)
         sim.step_index = first.step
         sim.frame_index = first.index + 1
-        sim._restart = (path, first.index)
+        sim._restart = (path, first.index, point.salvage, set(point.damaged))
         return sim
 
     def resume(self) -> dict:

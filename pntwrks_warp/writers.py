@@ -61,7 +61,7 @@ _OWNED_ATTRS = ("pntwrks_format", "fields")  # root attributes the writer owns (
 _RESTART = "restart"
 _STATIC = "static"
 _SLOTS = ("slot0", "slot1")
-_METADATA_MARGIN = 256 * 1024  # bytes reserved beyond the raw data for HDF5's headers, B-trees and heaps
+_METADATA_MARGIN = 128 * 1024  # bytes reserved beyond the raw data for HDF5's headers, B-trees and heaps
 _ABANDONED: list = []  # HDF5 files that failed: kept referenced so this process never frees (closes) them
 
 
@@ -206,9 +206,10 @@ def _open_read(path) -> tuple[Path, h5py.File]:
     return path, f
 
 
-def _complete_frames(f: h5py.File) -> list[int]:
+def _complete_frames(f: h5py.File, damaged: dict | None = None) -> list[int]:
     """Sorted indices of frames whose attributes were written, i.e. that were finished. A group
-    that cannot be read (a half-written or damaged one) counts as unfinished."""
+    without them (an interrupted write) is unfinished; one that cannot be read is damaged (its
+    index and the reason go into ``damaged``, if given)."""
     frames = f.get(_FRAMES)
     if frames is None:
         return []
@@ -216,10 +217,13 @@ def _complete_frames(f: h5py.File) -> list[int]:
     for name in list(frames):
         try:
             g = frames.get(name)
-            if isinstance(g, h5py.Group) and name.isdigit() and all(a in g.attrs for a in _FRAME_ATTRS):
+            if not isinstance(g, h5py.Group):  # h5py gives None for a link to an unreadable object
+                raise OutputError("its group is not a readable HDF5 group")
+            if name.isdigit() and all(a in g.attrs for a in _FRAME_ATTRS):
                 out.append(int(name))
-        except _H5_ERRORS:
-            continue
+        except (OutputError, *_H5_ERRORS) as e:
+            if damaged is not None and name.isdigit():
+                damaged[int(name)] = f"frame {int(name)} cannot be read: {e}"
     return sorted(out)
 
 
@@ -270,12 +274,19 @@ def _read_frame_group(path: Path, f: h5py.File, index: int) -> Frame:
     lost = [name for name in ["positions", *names] if name not in g]
     if lost:
         raise OutputError(f"frame {index} of {path} lacks dataset(s) {lost}")
+    data = {}
+    for name in ["positions", *names]:
+        a = g[name][()]
+        crc = g[name].attrs.get("crc32")  # files written before checksums have none
+        if crc is not None and int(crc) != _crc(a):
+            raise OutputError(f"frame {index} of {path}: {name} fails its checksum (the file is damaged)")
+        data[name] = a
     return Frame(
         index=index,
         step=int(g.attrs["step"]),
         time=float(g.attrs["time"]),
-        positions=g["positions"][()],
-        fields={name: g[name][()] for name in names},
+        positions=data.pop("positions"),
+        fields=data,
         metadata=metadata,
     )
 
@@ -354,13 +365,16 @@ class RestartState:
 @dataclass
 class RestartPoint:
     """What :func:`find_restart` found: the frame to continue from, its restart state (None
-    where the file keeps none for that frame: the continuation is then not bit-exact) and the
-    particles at the start (``static``: arrays and attrs, or None)."""
+    where the file keeps none for that frame: the continuation is then not bit-exact), the
+    particles at the start (``static``: arrays and attrs, or None), notes for the user, and
+    whether the file must be rebuilt from its intact frames (``salvage``)."""
 
     frame: Frame
     state: RestartState | None
     static: tuple[dict[str, np.ndarray], dict[str, Any]] | None
     notes: list[str] = field(default_factory=list)
+    salvage: bool = False  # damage the continuation must not write into: a new file is made
+    damaged: list[int] = field(default_factory=list)  # damaged frames (indices)
 
 
 def _slot_frames(f: h5py.File) -> dict[str, int]:
@@ -386,71 +400,94 @@ def _read_static(f: h5py.File):
     return _read_checked(g, f"/{_RESTART}/{_STATIC}"), json.loads(_from_attr(g.attrs["state"]))
 
 
-def _usable(f: h5py.File, path: Path, index: int, slots: dict) -> str | None:
-    """None if frame ``index`` and its restart state (if kept) read back intact, else why not."""
+def _try(fn, *args):
+    """``(value, None)``, or ``(None, why)`` where reading failed."""
     try:
-        _read_frame_group(path, f, index)
+        return fn(*args), None
     except (OutputError, *_H5_ERRORS) as e:
-        return f"frame {index}: {e}"
-    for name, k in slots.items():
-        if k == index:
-            try:
-                _read_slot(f, name)
-            except (OutputError, *_H5_ERRORS) as e:
-                return f"the restart state of frame {index}: {e}"
-    return None
+        return None, str(e) if isinstance(e, OutputError) else f"{type(e).__name__}: {e}"
 
 
 def find_restart(path, frame: int = -1) -> RestartPoint:
-    """Find where a run stored in ``path`` can continue from.
+    """Find where a run stored in ``path`` can continue from, checking what it reads.
 
-    ``frame`` (default the last finished one) is read back and checked; its restart state is used
-    if the file keeps one for it (the newest two frames have one), else the continuation starts
-    from the frame's fields (not bit-exact; said in ``notes``).
+    Every finished frame is read back (checksums where stored), and so is the restart state.
+    ``frame`` (default the newest finished one) is continued from with its restart state if the
+    file keeps one for it (the newest two frames have one), else from the frame's fields (not
+    bit-exact; said in ``notes``). Damaged frames before it are named in ``notes`` (the
+    continuation does not read them); with damaged frames after it, ``salvage`` is set: the
+    restart then writes a new file from the intact frames (see :meth:`WriterHDF5.open_for_restart`).
 
     Raises:
-        OutputError: the file is missing, not a pntwrks file, holds no frames, or is damaged;
-            for a damaged file the message names the newest frame that reads back intact and
-            whether restarting from it is exact.
+        OutputError: the file is missing, not a pntwrks file, holds no frames, or is damaged
+            where the default restart needs it (the newest frame, its restart state, or frames
+            after the one asked for by default); the message names the newest frame that reads
+            back intact, with ``--frame`` / ``frame=``, and whether restarting from it is exact.
         InvalidInputError: ``frame`` is not an integer.
     """
     path, f = _open_read(path)
     with f:
-        indices, index = [], None
-        try:
-            indices = _complete_frames(f)
-            index = _resolve_frame(path, indices, frame)
-            slots = _slot_frames(f)
-            static = _read_static(f)
-            why = _usable(f, path, index, slots)
+        damaged = {}
+        complete, why = _try(_complete_frames, f, damaged)
+        if why is not None:
+            raise OutputError(f"{path} is damaged: its list of frames cannot be read ({why}); no frame can be "
+                              "recovered from it")
+        frames = {}
+        for i in complete:
+            fr, why = _try(_read_frame_group, path, f, i)
             if why is None:
-                start = _read_frame_group(path, f, index)
-                match = [name for name, k in slots.items() if k == index]
-                state = _read_slot(f, match[0]) if match else None
-                notes = [] if state is not None else [
-                    f"{path} keeps no restart state for frame {index} (only for the newest frames, and only with "
-                    "output.restart_data): the run continues from the frame's fields, not bit-exact"]
-                return RestartPoint(start, state, static, notes)
-        except OutputError as e:
-            if "fails its checksum" not in str(e):
-                raise
-            why = str(e)
-        except _H5_ERRORS as e:
-            why = f"{type(e).__name__}: {e}"
-        # damaged: name what could be used instead, without choosing for the user (a restart
-        # drops the frames after the one it starts from)
-        hint = ""
-        for k in reversed([i for i in indices if index is None or i < index]):
-            if _usable(f, path, k, slots) is None:
-                exact = any(v == k for v in slots.values())
-                hint = (f"; frame {k} reads back intact: restart from it with --frame {k} "
-                        f"(Simulation.restart(path, frame={k})), "
-                        + ("exact (its restart state is intact)" if exact else "not bit-exact (no restart state "
-                           "is kept for it)") + f"; frames after {k} are then dropped")
-                break
-        else:
-            hint = "; no earlier frame reads back intact"
-        raise OutputError(f"{path} is damaged: {why}{hint}")
+                frames[i] = fr
+            else:
+                damaged[i] = why
+        slots, why = _try(_slot_frames, f)
+        states, bad_state = {}, []
+        for name, k in (slots or {}).items():
+            if k >= 0:
+                st, why = _try(_read_slot, f, name)
+                if why is None:
+                    states[st.frame] = st
+                else:
+                    bad_state.append(f"the restart state of frame {k}: {why}")
+        static, why = _try(_read_static, f)
+        if why is not None:
+            bad_state.append(f"the particles at the start (/restart/static): {why}")
+        intact = sorted(frames)
+        newest = max([*complete, *damaged], default=None)
+        if newest is None:
+            raise OutputError(f"{path} holds no frames")
+        default = frame == -1
+        index = _resolve_frame(path, sorted({*complete, *damaged}) if default else sorted({*intact, *damaged}), frame)
+        problems = []
+        if index in damaged:
+            problems.append(damaged[index])
+        if default:  # the default continuation must not lose anything silently
+            problems += [damaged[k] for k in sorted(damaged) if k > index]
+            problems += [b for b in bad_state if f"frame {index}:" in b or "static" in b]
+        if problems:
+            usable = [k for k in intact if k < index or (k == index and index not in damaged)]
+            if usable:
+                k = usable[-1]
+                exact = k in states and static is not None
+                hint = (f"; frame {k} reads back intact: continue from it with --frame {k} (Simulation.restart(path, "
+                        f"frame={k})), " + ("exact" if exact else "not bit-exact (no intact restart state for it)")
+                        + (f"; frames after {k} are dropped" if k < newest else "")
+                        + "; the damaged file is kept beside the new one")
+            else:
+                hint = "; no frame reads back intact"
+            raise OutputError(f"{path} is damaged: {'; '.join(problems)}{hint}")
+        notes = []
+        older = [k for k in sorted(damaged) if k < index]
+        if older:
+            notes.append(f"frames {older} of {path} are damaged ({damaged[older[0]]}): the continuation does not "
+                         "depend on them; they are left out of the rebuilt USD")
+        state = states.get(index)
+        if state is None:
+            notes.append(f"{path} keeps no intact restart state for frame {index} (only the newest frames have one, "
+                         "with output.restart_data): the run continues from the frame's fields, not bit-exact")
+        if static is None and bad_state:
+            notes.append("; ".join(bad_state))
+        return RestartPoint(frames[index], state, static, notes, salvage=any(k > index for k in damaged) or
+                            bool(bad_state), damaged=sorted(damaged))
 
 
 def _xdmf_item(h5name: str, dataset: str, shape: tuple[int, ...], dtype: np.dtype) -> str:
@@ -538,8 +575,14 @@ class WriterHDF5:
         self._file = None
         self._fd = None  # a descriptor of our own for the space reservation (see _reserve)
         self._broken = None  # why HDF5 failed (it cannot be used again in this process)
+        need = _METADATA_MARGIN + sum(len(str(v)) for v in attrs.values())
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"cannot create the folder of {self.path}: {e}") from None
+        if not append:  # before HDF5 makes the file: its superblock is written whatever happens next
+            self._check_free(need, "the file's metadata")
+        try:
             # No file locking: a viewer or read_frame may open the file while the run writes.
             h5mode = "r+" if append else ("w" if mode == "a" else mode)
             self._file = h5py.File(self.path, h5mode, locking=False)
@@ -547,7 +590,11 @@ class WriterHDF5:
             raise OutputError(f"cannot open {self.path} for writing (mode {mode!r}): {e}") from None
         if append:
             self._check_layout()
-        self._reserve(_METADATA_MARGIN + sum(len(str(v)) for v in attrs.values()), "the file's metadata")
+        try:
+            self._reserve(need, "the file's metadata")
+        except OutputError:
+            self.close()
+            raise
         with self._guard("the file's metadata"):
             if not append:
                 self._file.attrs["pntwrks_format"] = FORMAT_VERSION
@@ -608,14 +655,21 @@ class WriterHDF5:
             self._check_free(nbytes, what)  # no allocation on this file system: the free space at least
 
     def _check_free(self, nbytes: int, what: str) -> None:
-        try:
+        """The free space and the file-size limit, where nothing can be allocated ahead."""
+        free = math.inf
+        with contextlib.suppress(OSError):
             st = os.statvfs(self.path.parent)
-        except OSError:
-            return
-        free = st.f_bavail * st.f_frsize
+            free = st.f_bavail * st.f_frsize
+        with contextlib.suppress(ImportError, OSError, ValueError):
+            import resource
+
+            limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+            if limit != resource.RLIM_INFINITY:
+                size = self.path.stat().st_size if self.path.exists() else 0
+                free = min(free, limit - size)
         if free < nbytes:
             raise OutputError(f"no space to write {what} to {self.path}: it needs up to {nbytes / 2**20:.3g} MiB, "
-                              f"{free / 2**20:.3g} MiB are free; every finished frame is kept")
+                              f"{max(free, 0) / 2**20:.3g} MiB are free; every finished frame is kept")
 
     def _release(self) -> None:
         """Cut the file back to what HDF5 uses (after a flush): the unused part of the reservation."""
@@ -685,7 +739,7 @@ class WriterHDF5:
         self._write_xdmf()
 
     @classmethod
-    def open_for_restart(cls, path, frame: int = -1) -> tuple[WriterHDF5, Frame]:
+    def open_for_restart(cls, path, frame: int = -1, salvage: bool = False) -> tuple[WriterHDF5, Frame]:
         """Reopen a run's file to continue it from one of its frames.
 
         Frames after the chosen one are deleted, so the restarted run overwrites the tail; the
@@ -695,6 +749,9 @@ class WriterHDF5:
         Args:
             path: file written by :class:`WriterHDF5`.
             frame: frame to restart from; negative values count from the end.
+            salvage: the file is damaged (:func:`find_restart` says so): it is renamed
+                ``<name>.damaged`` (``.damaged.1``, ... if taken) and a new file is written with its
+                intact frames up to ``frame`` (indices kept), its restart data where intact.
 
         Returns:
             ``(writer, frame)``: an open writer and the :class:`Frame` to restart from.
@@ -702,6 +759,8 @@ class WriterHDF5:
         Raises:
             OutputError: missing or damaged file, missing frame.
         """
+        if salvage:
+            return cls._salvage(Path(path), frame)
         start = read_frame(path, frame)
         _, f = _open_read(path)
         with f:
@@ -716,6 +775,41 @@ class WriterHDF5:
         except BaseException:
             writer.close()
             raise
+        return writer, start
+
+    @classmethod
+    def _salvage(cls, path: Path, frame: int) -> tuple[WriterHDF5, Frame]:
+        point = find_restart(path, frame)  # raises if the frame itself is damaged
+        start = point.frame
+        old = path.with_name(path.name + ".damaged")
+        k = 0
+        while old.exists():
+            k += 1
+            old = path.with_name(f"{path.name}.damaged.{k}")
+        try:
+            os.replace(path, old)
+        except OSError as e:
+            raise OutputError(f"cannot set the damaged {path} aside as {old}: {e}") from None
+        md = {k: v for k, v in start.metadata.items() if k not in (*_OWNED_ATTRS, "dim")}
+        _, f = _open_read(old)
+        with f:
+            compression = f[_FRAMES][f"{start.index:06d}"]["positions"].compression
+            writer = cls(path, dim=start.metadata["dim"], fields=start.metadata.get("fields", []),
+                         metadata=md, compression=compression, mode="x")
+            try:
+                if point.static is not None:
+                    writer.write_static(*point.static)
+                for i in _complete_frames(f):
+                    if i > start.index or i in point.damaged:
+                        continue
+                    fr = _read_frame_group(old, f, i)
+                    writer._next_index = i
+                    st = point.state if i == start.index else None
+                    writer.write_frame(fr.step, fr.time, fr.positions, fr.fields,
+                                       restart=None if st is None else (st.arrays, st.attrs))
+            except BaseException:
+                writer.close()
+                raise
         return writer, start
 
     @property
@@ -821,7 +915,7 @@ class WriterHDF5:
             if self.compression is not None:
                 filters = {"chunks": True, "compression": self.compression, "shuffle": True}
             for key, a in data.items():
-                g.create_dataset(key, data=a, **filters)
+                g.create_dataset(key, data=a, **filters).attrs["crc32"] = _crc(a)  # read_frame checks it
             if state is not None:  # flushed before the frame counts as finished
                 self._write_slot(index, step, time, state, text)
             # Attributes last: read_frame and list_frames take their presence to mean "frame finished".
