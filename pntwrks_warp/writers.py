@@ -1072,6 +1072,8 @@ class OutputLock:
 def make_folder(folder) -> Path:
     """Create an output folder (and its parents), or raise :class:`OutputError` saying why not."""
     folder = Path(folder)
+    if os.path.isdir(folder):  # (mkdir would ask the parent's permission first; isdir never raises)
+        return folder
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -1081,7 +1083,7 @@ def make_folder(folder) -> Path:
         raise OutputError(f"cannot create the output folder {folder}: a parent is a file, not a folder") from None
     except OSError as e:
         raise OutputError(f"cannot create the output folder {folder}: {e.strerror}") from None
-    if not folder.is_dir():
+    if not os.path.isdir(folder):
         raise OutputError(f"cannot create the output folder {folder}: a file of that name is in the way")
     return folder
 
