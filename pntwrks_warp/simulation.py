@@ -79,9 +79,10 @@ def scene_from_dict(data: dict, source: str = "") -> Scene:
 
 
 def _finite_json(obj, path="", bad=None):
-    """``obj`` with every non-finite float replaced by None; ``bad`` collects their key paths."""
+    """``obj`` as it reads back from JSON: every non-finite float replaced by None (``bad``
+    collects their key paths), keys as strings."""
     if isinstance(obj, dict):
-        return {k: _finite_json(v, f"{path}.{k}" if path else str(k), bad) for k, v in obj.items()}
+        return {str(k): _finite_json(v, f"{path}.{k}" if path else str(k), bad) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_finite_json(v, f"{path}[{k}]", bad) for k, v in enumerate(obj)]
     if isinstance(obj, (float, np.floating)) and not math.isfinite(obj):
@@ -89,6 +90,16 @@ def _finite_json(obj, path="", bad=None):
         return None
     if isinstance(obj, np.generic):
         return obj.item()
+    return obj
+
+
+def _lookup(obj, path: str):
+    """The entry of a nested dict/list at a key path of :func:`_finite_json`."""
+    for part in path.replace("[", ".[").split("."):
+        if part.startswith("["):
+            obj = obj[int(part[1:-1])]
+        elif part:
+            obj = obj[part] if part in obj else obj[int(part)]
     return obj
 
 
@@ -172,6 +183,13 @@ class Simulation:
         self.frame_index = 0
         self._writers = []
         self._dt = self._choose_dt()
+        self._tell_model_dt()
+
+    def _tell_model_dt(self) -> None:
+        """The model's blow-up watch needs the dt and the limit it was checked against."""
+        hook = getattr(self.model, "set_step", None)
+        if hook is not None:
+            hook(self._dt, self.dt_limit, self.dt_limit_reason)
 
     # ------------------------------------------------------------------ time step
     def _choose_dt(self) -> float:
@@ -399,6 +417,11 @@ class Simulation:
             bar.close(self.model.t)
             truncated = self.step_index < full
             model_summary = self.model.summary()
+            nan = []
+            _finite_json({k: v for k, v in model_summary.items()}, bad=nan)
+            nan = [k for k in nan if _lookup(model_summary, k) != _lookup(model_summary, k)]  # NaN, not inf
+            if nan:  # a result that is not a number is a failed run, whatever the frames said
+                raise NonFiniteError(f"the run's results {nan} are NaN at step {self.step_index} (t = {self.model.t:g} s)")
             summary = {
                 "scene": s.scene.name,
                 "status": "truncated" if truncated else "complete",
@@ -506,9 +529,10 @@ class Simulation:
             state = None  # moving points need their start to use the saved state
         if state is not None:
             run = state.attrs["run"]
-            sim.model.load_restart(state.arrays, state.attrs["model"])
             sim._dt, sim.steps_per_frame = float(run["dt"]), int(run["steps_per_frame"])
             sim.dt_limit, sim.dt_limit_reason = float(run["dt_limit"]), run["dt_limit_reason"]
+            sim._tell_model_dt()
+            sim.model.load_restart(state.arrays, state.attrs["model"])
         else:
             sim.model.load_state(first.fields, first.time, sim._dt, first.step)
         sim.step_index = first.step

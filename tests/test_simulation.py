@@ -143,3 +143,146 @@ def test_periodic_box_is_filled_without_seam_gap(tmp_path):
     assert sim.particles.n == 20 * 10 and counts.min() == counts.max() > 0
     with pytest.raises(InvalidSceneError, match="periodic domain"):
         Simulation(parse_scene(PERIODIC.replace('"lattice"', '"scattered"')), device="cpu", out=tmp_path)
+
+
+# ------------------------------------------------------------------ forced time steps that blow up
+
+
+def _burgers_forced(dt, steps, tmp_path):
+    s = load_scene("burgers_inviscid")
+    s.output.usd = s.output.png = False
+    s.time.dt, s.time.force_dt = dt, True
+    s.time.t_end, s.output.frames = steps * dt, steps
+    return Simulation(s, device="cpu", out=tmp_path, progress=False)
+
+
+@pytest.mark.parametrize("dt", [0.06, 0.1])
+def test_forced_burgers_beyond_its_limit_is_stopped(tmp_path, dt):
+    # the issue's case: inviscid Burgers at h = 1/64 with dt ~25x its CFL limit went u 1 -> 571 in
+    # 4 steps and exited 0. Burgers' maximum principle keeps max |U| at its initial 1 (plus the
+    # Gibbs overshoot of a shock): far above it the answer is wrong, and the run must say so
+    sim = _burgers_forced(dt, 4, tmp_path)
+    assert sim.dt > 10 * sim.dt_limit
+    with pytest.raises(StabilityError, match=r"is \d+(\.\d+)?x the stability limit .*time.force_dt = true.*"
+                                             r"(maximum principle|reversed direction and grew)"):
+        sim.run()
+    assert not (tmp_path / "summary.json").exists()
+
+
+def _heat(spacing=0.05, order=2):
+    s = load_scene("heat")
+    s.particles.spacing = spacing
+    s.time.order = order
+    s.output.usd = s.output.png = False
+    return s
+
+
+def test_forced_heat_beyond_its_limit_stops_on_the_growth_signature(tmp_path):
+    # heat has no maximum-principle check here: what stops it is the measured signature of the
+    # real-axis instability (kernels.watch): at 1.5x the AB2 limit the fastest modes have G < -1,
+    # the step-to-step change flips sign and grows. It is stopped while |u| is still far below the
+    # blow-up limit (1e3 x the initial max)
+    s = _heat()
+    limit = Simulation(s, device="cpu", out=tmp_path, progress=False).dt_limit
+    s.time.dt, s.time.force_dt = 1.5 * limit, True
+    s.time.t_end, s.output.frames = 400 * s.time.dt, 40
+    sim = Simulation(s, device="cpu", out=tmp_path, progress=False)
+    with pytest.raises(StabilityError, match="reversed direction and grew at every step") as e:
+        sim.run()
+    assert float(str(e.value).split("max |u| = ")[1].split()[0]) < 100
+    assert sim.step_index < 400
+
+
+@pytest.mark.parametrize("make", [lambda: _heat(order=3), lambda: load_scene("dendrite")], ids=["heat_ab3", "dendrite"])
+def test_growth_watch_stays_quiet_on_stable_runs(tmp_path, make):
+    # the same watch switched on at the scene's own (stable) dt must never fire
+    s = make()
+    if s.scene.model == "dendrite":
+        s.particles.spacing, s.time.t_end, s.output.frames = 0.15, 0.02, 4
+    s.output.usd = s.output.png = False
+    sim = Simulation(s, device="cpu", out=tmp_path, progress=False)
+    sim.model.set_step(sim.dt, 0.5 * sim.dt, "pretend limit")  # dt "beyond" the limit: the watch runs
+    assert sim.model._growth is not None
+    sim.run()
+    assert int(sim.model._growth["first"].numpy()[0]) == 2**31 - 1
+
+
+def test_forced_vortex_far_beyond_cfl_is_stopped(tmp_path):
+    # the issue's case: tracers at many times the CFL limit end with position errors of metres
+    scene = parse_scene(SMALL)
+    limit = Simulation(scene, device="cpu", out=tmp_path, progress=False).dt_limit
+    scene.time.dt, scene.time.force_dt = 155 * limit, True
+    sim = Simulation(scene, device="cpu", out=tmp_path, progress=False)
+    assert sim.dt > 10 * sim.dt_limit  # (capped at one frame interval)
+    with pytest.raises(StabilityError, match=r"paths are wrong; likely cause: dt = .* is \d+(\.\d+)?x the CFL limit"):
+        sim.run()
+
+
+def test_vortex_a_little_beyond_cfl_still_runs(tmp_path):
+    # 2x the CFL limit is still resolved (return error well below a spacing): not stopped
+    scene = parse_scene(SMALL)
+    limit = Simulation(scene, device="cpu", out=tmp_path, progress=False).dt_limit
+    scene.time.dt, scene.time.force_dt = 2 * limit, True
+    s = Simulation(scene, device="cpu", out=tmp_path, progress=False).run()
+    assert s["return_error_max_over_spacing"] < 0.5
+
+
+def test_nan_in_the_last_frame_is_an_error_not_a_summary(tmp_path):
+    from pntwrks_warp.errors import NonFiniteError
+
+    s = _heat()
+    limit = Simulation(s, device="cpu", out=tmp_path, progress=False).dt_limit
+    s.scene.dtype = "float32"
+    s.time.dt, s.time.force_dt = 1e6 * limit, True
+    s.time.t_end, s.output.frames = 8 * s.time.dt, 1  # one frame: the last one is the first check
+    sim = Simulation(s, device="cpu", out=tmp_path, progress=False)
+    with pytest.raises((NonFiniteError, StabilityError)):
+        sim.run()
+    assert not np.all(np.isfinite(sim.model.integrator.y.numpy()))
+    assert not (tmp_path / "summary.json").exists()
+
+
+# ------------------------------------------------------------------------------------- summary.json
+
+
+def _strict_json(path):
+    import json
+
+    def refuse(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def test_summary_is_strict_json_with_non_finite_entries_flagged(tmp_path):
+    # no motion: the CFL limit is infinite; written as null and named, not as Infinity
+    scene = parse_scene(SMALL.replace('velocity = "single_vortex"', 'velocity = "uniform"\nvalue = [0.0, 0.0]'))
+    scene.output.fields = ["phase"]
+    scene.output.color_by = None
+    s = Simulation(scene, device="cpu", out=tmp_path, progress=False).run()
+    d = _strict_json(tmp_path / "summary.json")
+    assert d["dt_limit"] is None and "dt_limit" in d["non_finite"] and s == d
+
+
+def test_truncated_run_says_so(tmp_path):
+    scene = parse_scene(SMALL)
+    scene.time.max_steps = 5
+    Simulation(scene, device="cpu", out=tmp_path, progress=False).run()
+    d = _strict_json(tmp_path / "summary.json")
+    assert d["truncated"] is True and d["status"] == "truncated" and d["steps"] == 5 < d["steps_full_run"]
+    assert {"return_error_max", "return_error_rms"} <= set(d["not_final"]) and d["t"] < d["t_end"]
+    full = Simulation(parse_scene(SMALL), device="cpu", out=tmp_path / "full", progress=False).run()
+    assert full["truncated"] is False and "not_final" not in full and full["status"] == "complete"
+
+
+def test_nan_result_is_an_error_not_a_summary(tmp_path, monkeypatch):
+    # a NaN among the results (here injected into the model's summary) must fail the run: exit 2
+    # on the command line, no summary.json (infinite limits are written as null and flagged)
+    sim = Simulation(parse_scene(SMALL), device="cpu", out=tmp_path, progress=False)
+    summary = sim.model.summary
+    monkeypatch.setattr(sim.model, "summary", lambda: {**summary(), "return_error_max": float("nan")})
+    from pntwrks_warp.errors import NonFiniteError
+
+    with pytest.raises(NonFiniteError, match="return_error_max"):
+        sim.run()
+    assert not (tmp_path / "summary.json").exists()

@@ -25,19 +25,22 @@ import warp as wp
 
 from ..boundary import BoundaryCondition, BoundarySet
 from ..config import from_dict
-from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError
+from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError, StabilityError
 from ..expressions import DeviceExpression, Expression
 from ..integrators import IntegratorAB
 from ..kernels import fields as KF
 from ..kernels import stencil as KS
+from ..kernels import watch as KW
 from ..neighbors import NeighborList
 from ..operators import OperatorGFDM, OperatorMLS, OperatorRBF, OperatorSPH
 from ..runtime import launch, scalar
+from ..scan import FixedReduce
 from ..stability import REAL_AXIS_INTERVAL
 
 __all__ = ["FieldModel", "ModelGraph", "make_operator", "spectral_radius"]
 
 _NO_BAD_STEP = 2**31 - 1
+GROWTH_STEPS = 2  # steps in a row whose change reverses and grows (kernels.watch) that stop a run
 
 
 def make_operator(spec, neighbors, needs, keep_float64: bool = False):
@@ -127,6 +130,8 @@ class FieldModel:
         init_max = float(np.abs(self.integrator.y.numpy()).max()) if self.n else 0.0
         self.blowup_limit = scene.time.blowup * max(1.0, init_max)
         self._first_bad = wp.array([_NO_BAD_STEP], dtype=wp.int32, device=p.device)
+        self._growth = None  # the growth watch's buffers, when stepping beyond the limit (set_step)
+        self._step_limit = None
         self._host_time_terms = set()  # expressions of t evaluated on the host (see graph_blockers)
         self.steps = 0
         self._rho_lap = None
@@ -285,6 +290,34 @@ class FieldModel:
         integ, dev = self.integrator, self.particles.device  # the step number: the integrator's device count
         y = integ.y
         launch(KF.watch_finite, y.shape[0], [y, self._scalar(self.blowup_limit), integ.steps_dev, self._first_bad], dev)
+        g = self._growth
+        if g is not None:
+            launch(KW.increment_terms, y.shape[0], [y, self._y_prev, g["free"], g["d_prev"], g["dot"], g["nn"]], dev)
+            g["sum"](g["dot"], g["sums"], 0)
+            g["sum"](g["nn"], g["sums"], 1)
+            wp.launch(KW.growth_streak, dim=1, inputs=[g["sums"], g["state"], g["streak"], integ.steps_dev,
+                                                      GROWTH_STEPS, g["first"]], device=dev)
+
+    def set_step(self, dt: float, limit: float, what: str) -> None:
+        """The run's dt and the stability limit it was checked against (:class:`Simulation` calls
+        this). Beyond the limit (``time.force_dt``) the growth watch of :mod:`kernels.watch` runs
+        at every step, on the device: :meth:`check` stops the run once the step-to-step change
+        reversed and grew ``GROWTH_STEPS`` steps in a row."""
+        self._step_limit = (float(dt), float(limit), what)
+        if dt > limit * (1 + 1e-9) and self._growth is None:
+            n, dev = self.integrator.y.shape[0], self.particles.device
+            free = np.ones(n)
+            for k, f in enumerate(self.fields):
+                free[k * self.n + self.bcs.rows(f)] = 0.0
+            self._growth = {
+                "free": wp.array(free, dtype=self.integrator.y.dtype, device=dev),
+                "d_prev": wp.zeros_like(self.integrator.y),
+                "dot": wp.zeros(n, dtype=wp.float64, device=dev), "nn": wp.zeros(n, dtype=wp.float64, device=dev),
+                "sum": FixedReduce(n, wp.float64, "sum", dev),
+                "sums": wp.zeros(2, dtype=wp.float64, device=dev), "state": wp.zeros(2, dtype=wp.float64, device=dev),
+                "streak": wp.zeros(1, dtype=wp.int32, device=dev),
+                "first": wp.array([_NO_BAD_STEP], dtype=wp.int32, device=dev),
+            }
 
     def graph_blockers(self) -> list[str]:
         """Why :meth:`step` cannot be recorded as a graph and replayed (empty: it can).
@@ -318,6 +351,15 @@ class FieldModel:
     def check(self) -> None:
         """Raise :class:`NonFiniteError` naming the step, field and likely cause if a value became
         NaN, infinite or beyond the blow-up limit since the start (one host sync)."""
+        if self._growth is not None:
+            self._check_growth()
+            broken = self.bound_violation()
+            if broken:
+                dt, limit, what = self._step_limit
+                raise StabilityError(
+                    f"{self.name}: dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what}), run "
+                    f"with time.force_dt = true, and the solution broke a bound of the equation at step {self.steps} "
+                    f"(t = {self.t:.6g} s): {broken}. Use time.dt <= {limit:.4g} s")
         bad = int(self._first_bad.numpy()[0])
         if bad == _NO_BAD_STEP:
             return
@@ -340,6 +382,29 @@ class FieldModel:
         raise NonFiniteError(
             f"{self.name}: field {', '.join(map(repr, worst or self.fields))} became NaN, infinite or larger than "
             f"the blow-up limit {self.blowup_limit:.3g} at step {bad} (t = {bad * dt:.6g} s); likely cause: {cause}")
+
+    def bound_violation(self) -> str | None:
+        """Models whose equation bounds the solution (a maximum principle) say here, in words, how
+        the current state breaks that bound, or return None. Checked at frames when the run
+        steps beyond its stability limit (``time.force_dt``)."""
+        return None
+
+    def _check_growth(self) -> None:
+        g = self._growth
+        bad = int(g["first"].numpy()[0])
+        if bad == _NO_BAD_STEP:
+            return
+        dt, limit, what = self._step_limit
+        y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)
+        d = g["d_prev"].numpy().astype(np.float64).reshape(len(self.fields), self.n)
+        k = int(np.argmax(np.abs(d).max(axis=1))) if self.n else 0
+        f = self.fields[k]
+        raise StabilityError(
+            f"{self.name}: dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what}), run with "
+            f"time.force_dt = true, and it is unstable: from step {bad - GROWTH_STEPS} to step {bad} (t = "
+            f"{bad * dt:.6g} s) the step-to-step change reversed direction and grew at every step (by up to "
+            f"{float(g['state'].numpy()[1]):.3g}x), the signature of the explicit scheme's unstable modes; stopped "
+            f"before they blow up (max |{f}| = {np.abs(y[k]).max():.4g} now). Use time.dt <= {limit:.4g} s")
 
     # ------------------------------------------------------------------ output
     def diagnostics(self) -> dict:
@@ -418,6 +483,9 @@ class FieldModel:
         attrs = {"integrator": integ, "steps": self.steps, "dt_used": self.dt_used,
                  "first_bad": int(self._first_bad.numpy()[0]),
                  "rng": self.bcs.rng.bit_generator.state, **{k: getattr(self, k) for k in self.restart_attrs}}
+        if self._growth is not None:
+            for key in ("d_prev", "state", "streak", "first"):
+                arrays[f"watch.{key}"] = self._growth[key].numpy()
         return arrays, attrs
 
     def load_restart(self, arrays: dict, attrs: dict) -> None:
@@ -437,6 +505,9 @@ class FieldModel:
         self.bcs.rng.bit_generator.state = attrs["rng"]
         for k in self.restart_attrs:
             setattr(self, k, attrs[k])
+        if self._growth is not None and "watch.d_prev" in arrays:
+            for key in ("d_prev", "state", "streak", "first"):
+                self._growth[key].assign(arrays[f"watch.{key}"])
 
     def summary(self) -> dict:
         d = self.diagnostics()

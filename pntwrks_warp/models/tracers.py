@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..errors import InvalidSceneError, OutputError
+from ..errors import InvalidSceneError, OutputError, StabilityError
 from ..kernels import smoothing as KS
 from ..motion import _HISTORY, Advection, StepGraph, velocity_function
 from ..neighbors import NeighborList
@@ -80,8 +80,77 @@ class ModelTracers:
         return TracerGraph(self.advection, dt)
 
     def check(self) -> None:
-        """Device-side checks (NaN positions), read at each frame."""
+        """Device-side checks (NaN positions), read at each frame, and the flow's invariant."""
         self.advection.check()
+        self._check_paths()
+
+    def set_step(self, dt: float, limit: float, what: str) -> None:
+        """The run's dt and its CFL limit (:class:`Simulation` calls this), for the messages."""
+        self._step_limit = (float(dt), float(limit), what)
+
+    def _path_error(self):
+        """How far each particle is from the set its exact path keeps to (the prescribed flow's
+        invariant) [m], and that set in words; None where the flow keeps none we check."""
+        m, p = self.scene.motion, self.particles
+        x, x0 = p.positions(), p.get(_X0)[:, : p.dim]
+        per = np.asarray(p.domain.periodic, dtype=bool)
+        if m.velocity == "uniform":  # exact for any dt: x = x0 + v t (minimum image on periodic axes)
+            d = x - x0 - np.asarray(m.value[: p.dim]) * self.t
+            ext = np.asarray(p.domain.extent3()[: p.dim])
+            d[:, per] -= ext[per] * np.round(d[:, per] / ext[per])
+            return np.linalg.norm(d, axis=1), "its start moved by the uniform velocity times t"
+        if per.any():
+            return None
+        if m.velocity in ("single_vortex", "deformation_3d"):
+            # every factor sin(pi x_a) vanishes on the integer lines: no exact path leaves its unit cell
+            c = np.floor(x0)
+            return (np.maximum(np.maximum(c - x, x - (c + 1)), 0.0).max(axis=1),
+                    "the unit cell it started in (the flow's normal velocity vanishes on every integer line)")
+        c = m.center or [0.5 * (lo + hi) for lo, hi in zip(self.scene.domain.lo, self.scene.domain.hi)]
+        r, r0 = (np.linalg.norm(a[:, :2] - np.asarray(c[:2]), axis=1) for a in (x, x0))
+        err = np.abs(r - r0)
+        if p.dim == 3:
+            err = np.maximum(err, np.abs(x[:, 2] - x0[:, 2]))
+        return err, "its distance from the rotation axis (and its height), constant on every exact path"
+
+    def step_correction(self) -> float:
+        """``dt/2 max_i |v_i(x, t) - v_i^prev|`` [m]: what AB2 adds to an Euler step of the next
+        step (the velocity there against the one of the last step). It estimates the Euler step's
+        error; AB2 is accurate while it is far below the spacing, and when it reaches the spacing a
+        single step misplaces particles by as much as their distance to each other."""
+        a = self.advection
+        if a._last_dt is None or not self.particles.n:
+            return 0.0
+        d = a.velocity().numpy().astype(np.float64) - self.particles.fields[_HISTORY].numpy().astype(np.float64)
+        return 0.5 * a._last_dt * float(np.sqrt((d * d).sum(axis=1)).max())
+
+    def _check_paths(self) -> None:
+        """Stop a run whose paths are wrong by a particle spacing or more (StabilityError):
+        particles that far off the set their exact paths keep to (the flow's invariant), or a step
+        whose AB2 correction (:meth:`step_correction`) is that large."""
+        h = self.particles.spacing
+        got = self._path_error()
+        problem = None
+        if got is not None and len(got[0]):
+            err, where = got
+            worst = float(err.max())
+            if worst > h:
+                problem = (f"{int((err > h).sum())} of {len(err)} particles are more than one spacing ({h:g} m) off "
+                           f"{where}, up to {worst:.3g} m")
+        if problem is None:
+            c = self.step_correction()
+            if c > h:
+                problem = (f"a step changes the particles' velocity so much that AB2's correction to the Euler step, "
+                           f"dt/2 |v_n - v_(n-1)| = {c:.3g} m, exceeds the spacing {h:g} m: the time step does not "
+                           "resolve the paths")
+        if problem is None:
+            return
+        dt, limit, what = getattr(self, "_step_limit", (None, None, ""))
+        cause = "a time step too long for the flow's curvature"
+        if dt is not None and limit and dt > limit * (1 + 1e-9):
+            cause = f"dt = {dt:.4g} s is {dt / limit:.3g}x the CFL limit {limit:.4g} s ({what}), run with time.force_dt"
+        raise StabilityError(f"tracers: {problem}, at step {self.advection.steps} (t = {self.t:g} s): their paths "
+                             f"are wrong; likely cause: {cause}")
 
     def output(self, names) -> dict:
         """Requested fields as NumPy arrays in the original particle order."""

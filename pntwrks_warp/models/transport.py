@@ -316,6 +316,22 @@ class ModelBurgers(FieldModel):
         y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)
         return 0.5 * float((self.particles.volume.numpy() * (y * y).sum(axis=0)).sum())
 
+    # Wilbraham-Gibbs overshoot of a jump: 8.95 % of its height; a shock jumps by up to 2 max|U|
+    GIBBS = 0.0895
+
+    def bound_violation(self):
+        """Maximum principle: (|U|^2)_t + U . grad |U|^2 <= nu lap |U|^2, so max |U| never exceeds its
+        initial value; allowed: the Gibbs overshoot of a jump from +max|U| to -max|U|."""
+        if self.scene.boundary:  # boundary values would enter the bound
+            return None
+        y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)
+        speed = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
+        bound = self._umax * (1 + 2 * self.GIBBS)
+        if speed > bound:
+            return (f"max |U| = {speed:.4g} m/s, but Burgers' maximum principle keeps it at most its initial "
+                    f"{self._umax:.4g} m/s (allowing a Gibbs overshoot at a shock: {bound:.4g} m/s)")
+        return None
+
     def derived_field(self, name):
         if name == "speed":
             y = self.integrator.y.numpy().reshape(len(self.fields), self.n)
