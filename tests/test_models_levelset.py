@@ -338,15 +338,17 @@ def test_stability_limit_sharp(tmp_path, form, order):
 
 def test_stability_limit_of_curvature_flow(tmp_path):
     """Standard form (curvature flow): 0.9x bounded, 1.5x refused; forced, the field is wrecked
-    but saturates below the blow-up watch (the curvature term is homogeneous of degree 1 and its
-    normals follow the oscillation): measured max|phi| 0.19 at 0.9x, 2.1 forced at 1.5x (AB2)."""
+    but saturates below the blow-up limit (the curvature term is homogeneous of degree 1 and its
+    normals follow the oscillation): measured max|phi| 0.19 at 0.9x, 2.1 forced at 1.5x (AB2).
+    That wrecked run used to end normally; the growth watch of forced runs (kernels.watch) stops
+    it at the onset of the oscillation (measured: steps 9-11 of 400)."""
     limit = Simulation(_stress_scene("standard", 2), device="cpu", out=tmp_path / "p", progress=False).dt_limit
     _, ok = run(_stress_scene("standard", 2, 0.9 * limit), tmp_path / "ok")
     assert ok["final"]["max_phi"] < 0.45
     with pytest.raises(StabilityError):
         Simulation(_stress_scene("standard", 2, 1.5 * limit), device="cpu", out=tmp_path / "bad", progress=False)
-    _, forced = run(_stress_scene("standard", 2, 1.5 * limit, force=True), tmp_path / "forced")
-    assert forced["final"]["max_phi"] > 2 * ok["final"]["max_phi"], (forced["final"], ok["final"])
+    with pytest.raises(StabilityError, match=r"is 1.5x the stability limit .* reversed direction and grew"):
+        run(_stress_scene("standard", 2, 1.5 * limit, force=True), tmp_path / "forced")
 
 
 # ---------------------------------------------------------------------------- errors, 3D, scenes

@@ -351,17 +351,17 @@ class FieldModel:
     def check(self) -> None:
         """Raise :class:`NonFiniteError` naming the step, field and likely cause if a value became
         NaN, infinite or beyond the blow-up limit since the start (one host sync)."""
-        if self._growth is not None:
-            self._check_growth()
-            broken = self.bound_violation()
-            if broken:
-                dt, limit, what = self._step_limit
-                raise StabilityError(
-                    f"{self.name}: dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what}), run "
-                    f"with time.force_dt = true, and the solution broke a bound of the equation at step {self.steps} "
-                    f"(t = {self.t:.6g} s): {broken}. Use time.dt <= {limit:.4g} s")
         bad = int(self._first_bad.numpy()[0])
-        if bad == _NO_BAD_STEP:
+        if bad == _NO_BAD_STEP:  # (values that already blew up are reported as such, below)
+            if self._growth is not None:
+                self._check_growth()
+                broken = self.bound_violation()
+                if broken:
+                    dt, limit, what = self._step_limit
+                    raise StabilityError(
+                        f"{self.name}: dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what}), "
+                        f"run with time.force_dt = true, and the solution broke a bound of the equation at step "
+                        f"{self.steps} (t = {self.t:.6g} s): {broken}. Use time.dt <= {limit:.4g} s")
             return
         y = self.integrator.y.numpy().reshape(len(self.fields), self.n)
         worst = [f for k, f in enumerate(self.fields)
@@ -403,8 +403,9 @@ class FieldModel:
             f"{self.name}: dt = {dt:.4g} s is {dt / limit:.3g}x the stability limit {limit:.4g} s ({what}), run with "
             f"time.force_dt = true, and it is unstable: from step {bad - GROWTH_STEPS} to step {bad} (t = "
             f"{bad * dt:.6g} s) the step-to-step change reversed direction and grew at every step (by up to "
-            f"{float(g['state'].numpy()[1]):.3g}x), the signature of the explicit scheme's unstable modes; stopped "
-            f"before they blow up (max |{f}| = {np.abs(y[k]).max():.4g} now). Use time.dt <= {limit:.4g} s")
+            f"{float(g['state'].numpy()[1]):.3g}x), the signature of the explicit scheme's unstable modes, found "
+            f"before they blew up (max |{f}| = {np.abs(y[k]).max():.4g} at step {self.steps}). Use time.dt <= "
+            f"{limit:.4g} s")
 
     # ------------------------------------------------------------------ output
     def diagnostics(self) -> dict:
