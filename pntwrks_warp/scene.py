@@ -180,7 +180,8 @@ class OutputSpec:
     png: bool = spec(False, doc="also write png/frame_XXXX.png of color_by (2D, or the mid z plane in 3D)")
     png_pixels: int = spec(512, min=16, max=8192, doc="PNG pixels along the longer side")
     png_range: Optional[list[float]] = spec(None, length=2, doc="fixed colour range [vmin, vmax]; default per frame")
-    restart_data: bool = spec(True, doc="also store in the HDF5 frames the state an exact restart needs")
+    restart_data: bool = spec(True, doc="also store in run.h5 (outside the frames: /restart) the state an exact "
+                              "restart from the newest frames needs")
     usd_save_every: int = spec(
         20, min=1, doc="save the USD layer every this many frames: each save rewrites the whole file, so "
         "saving every frame costs time quadratic in the frame count; HDF5 keeps every frame and a restart "
