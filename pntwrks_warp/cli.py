@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--restart", default=None, metavar="RUN_H5", help="continue a run from the last frame of its HDF5 file")
     run.add_argument("--frame", type=int, default=None,
                      help="with --restart: the frame to continue from (default the last; later frames are dropped)")
-    run.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
+    run.add_argument("--max-steps", type=int, default=None,
+                     help="stop after this many steps (counted from the run's start, also with --restart)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
     val = sub.add_parser("validate", help="check a scene file without running it")

@@ -302,6 +302,9 @@ class Simulation:
                 f"(t = {self.model.t:g} s); likely cause: a time step beyond the stability limit"
             )
         names = set(self.scene.output.fields)
+        for kind, w in self._writers:
+            if kind == "hdf5":  # a restarted file of the first layout also lists _x0, _velocity_prev
+                names |= set(w.fields)
         fields = self.model.output(sorted(names))
         for name, v in fields.items():
             if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
@@ -322,7 +325,7 @@ class Simulation:
             if kind == "hdf5":
                 if self.frame_index == 0 and getattr(self, "_restart", None) is None:
                     w.write_static(*_static_particles(self.particles))
-                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self._hdf5_fields()},
+                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in w.fields},
                               restart=self._restart_payload())
             else:
                 w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self.scene.output.fields})

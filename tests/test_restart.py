@@ -171,3 +171,27 @@ def test_restart_max_steps(tmp_path):
     assert s["steps"] == 3 * spf and s["truncated"] and "return_error_max" in s["not_final"]
     with pytest.raises(ValueError, match="beyond the step"):
         Simulation.restart(tmp_path / "run.h5", device="cpu", progress=False, max_steps=2 * spf)
+
+
+def test_restart_of_a_file_of_the_first_layout(tmp_path):
+    # files written before /restart existed kept _x0 and _velocity_prev in every frame (and in the
+    # file's field list); they continue (not bit-exact) and the frames they add keep that layout
+    import h5py
+
+    scene = _vortex()
+    sim = Simulation(scene, device="cpu", out=tmp_path, progress=False)
+    scene.time.max_steps = 2 * sim.steps_per_frame
+    sim.run()
+    x0, v_prev = sim.particles.get("_x0")[:, :2], sim.particles.get("_velocity_prev")  # (at the last frame)
+    with h5py.File(tmp_path / "run.h5", "r+") as f:
+        del f["restart"]
+        f.attrs["fields"] = np.array([*f.attrs["fields"], "_velocity_prev", "_x0"], dtype=h5py.string_dtype())
+        for g in f["frames"].values():
+            g["_x0"] = np.pad(x0, ((0, 0), (0, 1))).astype(np.float32)
+            g["_velocity_prev"] = v_prev
+    r = Simulation.restart(tmp_path / "run.h5", device="cpu", progress=False)
+    assert any("not bit-exact" in n for n in r.notes)
+    s = r.resume()
+    assert not s["truncated"] and s["return_error_max_over_spacing"] < 0.05
+    last = read_frame(tmp_path / "run.h5")
+    assert {"_x0", "_velocity_prev"} <= set(last.fields) and last.index == 6
