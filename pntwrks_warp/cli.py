@@ -116,7 +116,8 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except PntwrksError as e:
-        print(f"pntwrks: error: {type(e).__name__}: {e}", file=sys.stderr)
+        message = " ".join(str(e).split())  # one line, whatever the libraries' texts hold
+        print(f"pntwrks: error: {type(e).__name__}: {message}", file=sys.stderr)
         from .writers import hdf5_failed
 
         if hdf5_failed():  # HDF5 failed mid-write and may crash while the process exits: leave now

@@ -1316,9 +1316,26 @@ class WriterUSD:
             self._save()
 
     def _save(self) -> None:
-        # Sdf writes to a temporary file and renames it, so a kill during a save keeps the last one.
-        if not self._layer.Save():
-            raise OutputError(f"saving USD layer {self.path} failed")
+        # Written beside the file, then renamed over it: a full disk or a kill during a save keeps
+        # the last saved file whole (Sdf's own Save of a crate file was measured to leave a
+        # truncated, unreadable file when the disk filled).
+        from pxr import Tf
+
+        tmp = self.path.with_name(f".{self.path.name}.tmp{os.getpid()}{self.path.suffix}")
+        try:
+            ok = self._layer.Export(str(tmp))
+            if ok:
+                os.replace(tmp, self.path)
+        except (Tf.ErrorException, OSError, RuntimeError) as e:
+            text = str(e).strip()
+            ok, why = False, f": {text.splitlines()[0][:200] if text else type(e).__name__}"
+        else:
+            why = ""
+        if not ok:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise OutputError(f"saving the USD layer {self.path} failed{why}; the file saved before is kept, and "
+                              "pntwrks run --restart rebuilds it from the HDF5 frames")
 
     def close(self) -> None:
         """Save the layer and release the stage (idempotent)."""

@@ -365,3 +365,32 @@ def test_colormap_errors():
         colormap("gray", np.zeros((2, 2)))
     with pytest.raises(InvalidInputError):
         colormap("gray", [0.0, 1.0], vmin=2.0, vmax=1.0)
+
+
+@pytest.mark.usd
+def test_usd_save_on_a_full_disk_keeps_the_last_saved_file(tmp_path):
+    # a file-size limit (RLIMIT_FSIZE) stands in for a full disk; Sdf's own Save of a crate file
+    # left a truncated, unreadable file there
+    path = tmp_path / "run.usd"
+    code = textwrap.dedent(f"""
+        import numpy as np, resource
+        from pntwrks_warp.errors import OutputError
+        from pntwrks_warp.writers import WriterUSD
+        w = WriterUSD({str(path)!r}, dim=3, fields=["a"], save_every=1)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000_000, 2_000_000))
+        rng = np.random.default_rng(0)
+        try:
+            for k in range(40):
+                w.write_frame(k, 0.1 * (k + 1), rng.random((20000, 3)), {{"a": rng.random(20000)}})
+        except OutputError as e:
+            print("saved", k, "|", e)
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "saved" in proc.stdout, proc.stderr[-2000:]
+    k = int(proc.stdout.split()[1])
+    assert "\n" not in proc.stdout.strip() and "the file saved before is kept" in proc.stdout
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path))
+    assert len(UsdGeom.Points(stage.GetPrimAtPath("/World/particles")).GetPointsAttr().GetTimeSamples()) == k
+    assert [p.name for p in tmp_path.iterdir()] == ["run.usd"]  # no temporary file left
