@@ -181,25 +181,35 @@ from pntwrks_warp import writers
 from pntwrks_warp.cli import main
 
 where, at = sys.argv[1], int(sys.argv[2])
-write_frame, write_slot = writers.WriterHDF5.write_frame, writers.WriterHDF5._write_slot
+write_frame, write_slot, crc = writers.WriterHDF5.write_frame, writers.WriterHDF5._write_slot, writers._crc
+armed = []
 
 def frame(self, *a, **k):
+    if self.next_index == at:
+        armed.append(0)
     index = write_frame(self, *a, **k)
     if where == "after_frame" and index == at:
         os.kill(os.getpid(), signal.SIGKILL)
     return index
+
+def checksum(a):  # called after each dataset is written: 4 of the frame's, then the restart state's
+    if where == "mid_slot" and armed:
+        armed.append(0)
+        if len(armed) == 7:  # the restart slot half overwritten
+            os.kill(os.getpid(), signal.SIGKILL)
+    return crc(a)
 
 def slot(self, index, *a, **k):
     write_slot(self, index, *a, **k)
     if where == "mid_frame" and index == at:  # the frame's data and restart state are on disk, not its attributes
         os.kill(os.getpid(), signal.SIGKILL)
 
-writers.WriterHDF5.write_frame, writers.WriterHDF5._write_slot = frame, slot
+writers.WriterHDF5.write_frame, writers.WriterHDF5._write_slot, writers._crc = frame, slot, checksum
 sys.exit(main(["run", sys.argv[3], "--out", sys.argv[4], "--quiet", "--device", "cpu"]))
 """
 
 
-@pytest.mark.parametrize("where", ["after_frame", "mid_frame"])
+@pytest.mark.parametrize("where", ["after_frame", "mid_frame", "mid_slot"])
 def test_sigkill_keeps_frames_and_restart_continues_exactly(tmp_path, scene_file, reference, where):
     out = tmp_path / "o"
     proc = subprocess.run([sys.executable, "-c", KILLED, where, "5", scene_file, out], capture_output=True,
