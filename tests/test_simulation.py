@@ -286,3 +286,15 @@ def test_nan_result_is_an_error_not_a_summary(tmp_path, monkeypatch):
     with pytest.raises(NonFiniteError, match="return_error_max"):
         sim.run()
     assert not (tmp_path / "summary.json").exists()
+
+
+def test_growth_watch_kernels_compile_for_cuda():
+    # as tests/test_cuda_codegen.py does for the other kernel modules: sm_90 PTX through NVRTC
+    import tempfile
+
+    import warp as wp
+
+    import pntwrks_warp.kernels.watch as W
+
+    with tempfile.TemporaryDirectory() as d:
+        assert wp.compile_aot_module(W, arch=90, use_ptx=True, module_dir=d)
