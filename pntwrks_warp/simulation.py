@@ -421,8 +421,8 @@ class Simulation:
             truncated = self.step_index < full
             model_summary = self.model.summary()
             nan = []
-            _finite_json({k: v for k, v in model_summary.items()}, bad=nan)
-            nan = [k for k in nan if _lookup(model_summary, k) != _lookup(model_summary, k)]  # NaN, not inf
+            _finite_json(model_summary, bad=nan)
+            nan = [k for k in nan if math.isnan(_lookup(model_summary, k))]  # (infinite limits are fine)
             if nan:  # a result that is not a number is a failed run, whatever the frames said
                 raise NonFiniteError(f"the run's results {nan} are NaN at step {self.step_index} (t = {self.model.t:g} s)")
             summary = {
