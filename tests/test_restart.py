@@ -130,7 +130,14 @@ def test_tracers_restart_is_bit_exact(tmp_path, device, graph):
     _assert_identical_runs(*runs)
 
 
-@pytest.mark.parametrize("make", [_heat_ab3, _dendrite, _levelset], ids=["heat_ab3_rand_bc", "dendrite", "levelset"])
+def _dendrite_graph():
+    s = _dendrite()
+    s.time.graph = "on"  # the steps recorded and replayed (ModelGraph; CPU graphs too)
+    return s
+
+
+@pytest.mark.parametrize("make", [_heat_ab3, _dendrite, _dendrite_graph, _levelset],
+                         ids=["heat_ab3_rand_bc", "dendrite", "dendrite_graph", "levelset"])
 def test_field_model_restart_is_bit_exact(tmp_path, device, make):
     runs = _interrupted_and_restarted(make, tmp_path, device, stop_frame=2)
     _assert_identical_runs(*runs)
