@@ -118,8 +118,9 @@ def _assert_identical_runs(full, part, whole, again):
             assert np.array_equal(a.fields[name], b.fields[name]), f"{name!r} differs at frame {index}"
     if (full / "diagnostics.jsonl").exists():
         assert (full / "diagnostics.jsonl").read_text() == (part / "diagnostics.jsonl").read_text()
-    whole.pop("wall_seconds")
-    again.pop("wall_seconds")
+    for summary in (whole, again):  # measured times, not results
+        summary.pop("wall_seconds")
+        summary.get("solve", {}).pop("time_s", None)
     assert again == whole
     assert json.loads((part / "summary.json").read_text())["truncated"] is False
 
@@ -136,8 +137,18 @@ def _dendrite_graph():
     return s
 
 
-@pytest.mark.parametrize("make", [_heat_ab3, _dendrite, _dendrite_graph, _levelset],
-                         ids=["heat_ab3_rand_bc", "dendrite", "dendrite_graph", "levelset"])
+def _poisson():
+    # a steady model: solved at the first step, kept after (the solve's record is restart state)
+    s = load_scene("poisson")
+    s.particles.spacing = 0.05
+    s.output.frames = 4
+    s.output.png = False
+    s.output.usd = False
+    return s
+
+
+@pytest.mark.parametrize("make", [_heat_ab3, _dendrite, _dendrite_graph, _levelset, _poisson],
+                         ids=["heat_ab3_rand_bc", "dendrite", "dendrite_graph", "levelset", "poisson"])
 def test_field_model_restart_is_bit_exact(tmp_path, device, make):
     runs = _interrupted_and_restarted(make, tmp_path, device, stop_frame=2)
     _assert_identical_runs(*runs)

@@ -481,6 +481,9 @@ class FieldModel:
         arrays, integ = self.integrator.get_state()
         arrays = {f"integrator.{k}": v for k, v in arrays.items()}
         arrays["perm"] = self.particles.perm_wp.numpy()
+        integrator = self.integrator
+        if self._y_prev is not integrator._ys[1 - integrator._cur]:  # a copy (start, load_state, steady models)
+            arrays["y_prev"] = self._y_prev.numpy()
         attrs = {"integrator": integ, "steps": self.steps, "dt_used": self.dt_used,
                  "first_bad": int(self._first_bad.numpy()[0]),
                  "rng": self.bcs.rng.bit_generator.state, **{k: getattr(self, k) for k in self.restart_attrs}}
@@ -499,8 +502,11 @@ class FieldModel:
         self.integrator.set_state({k[len("integrator."):]: v for k, v in arrays.items() if k.startswith("integrator.")},
                                   attrs["integrator"])
         integ = self.integrator
-        # the previous state: the other buffer once a step was taken (as step() leaves it)
-        self._y_prev = integ._ys[1 - integ._cur] if integ.steps else wp.clone(integ.y)
+        # the previous state (diagnostics' max change): the other buffer, as step() leaves it, or a copy
+        self._y_prev = integ._ys[1 - integ._cur]
+        if "y_prev" in arrays:
+            self._y_prev = wp.clone(integ.y)
+            self._y_prev.assign(arrays["y_prev"])
         self.steps, self.dt_used = int(attrs["steps"]), attrs["dt_used"]
         self._first_bad.assign(np.array([attrs["first_bad"]], dtype=np.int32))
         self.bcs.rng.bit_generator.state = attrs["rng"]
