@@ -323,7 +323,7 @@ class Simulation:
                 raise OutputError(f"cannot append to {path}: {e}") from None
         for kind, w in self._writers:
             if kind == "hdf5":
-                if self.frame_index == 0 and getattr(self, "_restart", None) is None:
+                if self.frame_index == 0 and getattr(self, "_restart", None) is None and self.scene.output.restart_data:
                     w.write_static(*_static_particles(self.particles))
                 w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in w.fields},
                               restart=self._restart_payload())
@@ -526,9 +526,9 @@ class Simulation:
         sim.notes = list(point.notes)
         if point.static is None and not getattr(MODELS[scene.scene.model], "fixed_points", False):
             if "_x0" not in first.fields:  # files of the first layout kept it in every frame
-                raise OutputError(f"{path} keeps no intact start positions of the particles (/restart/static): the "
-                                  "displacements and the return error of a continuation would be measured from the "
-                                  "wrong place, so it is refused")
+                raise OutputError(f"{path} keeps no intact start positions of the particles (/restart/static; a run "
+                                  "with output.restart_data = false writes none): the displacements and the return "
+                                  "error of a continuation would be measured from the wrong place, so it is refused")
             state = None  # moving points need their start to use the saved state
         if state is not None:
             run = state.attrs["run"]

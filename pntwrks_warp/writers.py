@@ -470,6 +470,8 @@ def find_restart(path, frame: int = -1) -> RestartPoint:
                 exact = k in states and static is not None
                 hint = (f"; frame {k} reads back intact: continue from it with --frame {k} (Simulation.restart(path, "
                         f"frame={k})), " + ("exact" if exact else "not bit-exact (no intact restart state for it)")
+                        + ("" if static is not None else "; without the particles' start positions a run of moving "
+                           "particles cannot continue")
                         + (f"; frames after {k} are dropped" if k < newest else "")
                         + "; the damaged file is kept beside the new one")
             else:
