@@ -213,3 +213,27 @@ def test_restart_of_a_file_of_the_first_layout(tmp_path):
     assert not s["truncated"] and s["return_error_max_over_spacing"] < 0.05
     last = read_frame(tmp_path / "run.h5")
     assert {"_x0", "_velocity_prev"} <= set(last.fields) and last.index == 6
+
+
+def test_restart_of_a_run_on_the_callers_own_points(tmp_path):
+    # points the scene cannot regenerate: the restart rebuilds them from /restart/static
+    from pntwrks_warp.particles import Domain, ParticleSet
+    from pntwrks_warp.simulation import build_particles
+
+    def own():
+        s = _dendrite()
+        base = build_particles(s, "cpu", s.scene.dtype)
+        x = np.mod(base.positions() + 0.37 * s.particles.spacing, 6.0)  # shifted off the scene's lattice
+        p = ParticleSet.from_numpy(x, spacing=base.spacing, domain=Domain((0.0, 0.0), (6.0, 6.0), (True, True)),
+                                   device="cpu", dtype=s.scene.dtype)
+        return s, p
+
+    full, part = tmp_path / "full", tmp_path / "part"
+    s, p = own()
+    whole = Simulation(s, device="cpu", out=full, progress=False, _particles=p).run()
+    s, p = own()
+    sim = Simulation(s, device="cpu", out=part, progress=False, _particles=p)
+    s.time.max_steps = 2 * sim.steps_per_frame
+    sim.run()
+    again = Simulation.restart(part / "run.h5", device="cpu", progress=False).resume()
+    _assert_identical_runs(full, part, whole, again)
