@@ -252,7 +252,7 @@ class Simulation:
                                   stacklevel=3)
             else:
                 writer = WriterHDF5(self.out_dir / "run.h5", dim=self.particles.dim, fields=self._hdf5_fields(),
-                                    metadata=self._metadata())
+                                    metadata=self._metadata(), units=getattr(self.model, "units", None))
             self._writers.append(("hdf5", writer))
         if o.usd:
             frame_dt = self.scene.time.t_end / o.frames

@@ -6,9 +6,11 @@ fields they were asked for, so a scene that doesn't need a field doesn't pay for
 HDF5 layout (``pntwrks_format = 1``)::
 
     /                     attrs: pntwrks_format, dim, fields, run metadata (scene, version, ...)
-    /frames/000000        attrs: index, step, time
-    /frames/000000/positions   (N, dim)
-    /frames/000000/<field>     (N,) or (N, k)
+    /frames/000000        attrs: index, step, time (time_units)
+    /frames/000000/positions   (N, dim), attr units = "m"
+    /frames/000000/<field>     (N,) or (N, k), attr units where the model states them
+    /topology/polyvertex_N     0 .. N-1 (int32), once per particle count: the XDMF Polyvertex
+                               connectivity (readers such as meshio need it as data)
     /restart              what an exact restart needs, outside the frames (not in the XDMF)
     /restart/static       written once: the particles at the start (original order), attrs
     /restart/slot0, slot1 the run's state at the newest two frames (attr ``frame``), each dataset
@@ -21,6 +23,8 @@ not hold the previous frame's, so at any moment (a kill included) the newest fin
 a finished restart state. The disk space a frame needs is reserved (``posix_fallocate``) before
 HDF5 writes any of it: HDF5 cannot recover from a failed write (a later flush or close crashes the
 process), so a full disk or a file-size limit must fail before HDF5 sees it.
+Datasets are compressed with deflate (gzip level 1) and the byte-shuffle filter, the filters
+every HDF5 build has (LZF, faster to write, is a plugin that ParaView's and VTK's HDF5 lack).
 Files are opened without HDF5 file locking so a viewer or :func:`read_frame` can read them
 while a run is still writing; :class:`OutputLock` keeps two runs out of one folder.
 """
@@ -56,8 +60,9 @@ __all__ = ["FORMAT_VERSION", "Frame", "OutputLock", "RestartPoint", "WriterHDF5"
 FORMAT_VERSION = 1
 
 _FRAMES = "frames"
+_TOPOLOGY = "topology"
 _FRAME_ATTRS = ("index", "step", "time")  # written last: their presence marks a complete frame
-_OWNED_ATTRS = ("pntwrks_format", "fields")  # root attributes the writer owns (plus "dim")
+_OWNED_ATTRS = ("pntwrks_format", "fields", "units")  # root attributes the writer owns (plus "dim")
 _RESTART = "restart"
 _STATIC = "static"
 _SLOTS = ("slot0", "slot1")
@@ -509,10 +514,13 @@ def _xdmf_grid(h5name: str, index: int, time: float, datasets: Mapping[str, Any]
     group = f"/{_FRAMES}/{index:06d}"
     pos = datasets["positions"]
     n = pos.shape[0]
+    conn = _xdmf_item(h5name, f"/{_TOPOLOGY}/polyvertex_{n}", (n, 1), np.dtype(np.int32))
     lines = [
         f'      <Grid Name="frame_{index:06d}" GridType="Uniform">',
         f'        <Time Value="{time!r}"/>',
-        f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>',
+        f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">',
+        f"          {conn}",
+        "        </Topology>",
         f'        <Geometry GeometryType="{"XY" if dim == 2 else "XYZ"}">',
         f"          {_xdmf_item(h5name, group + '/positions', pos.shape, pos.dtype)}",
         "        </Geometry>",
@@ -540,8 +548,11 @@ class WriterHDF5:
         fields: names of the fields to write; only these are written.
         metadata: run metadata stored as root attributes (str, bool, int, float or lists of them),
             e.g. scene name, scene TOML text, version, device, dtype.
-        compression: ``"lzf"`` (fast, default), ``"gzip"`` (smaller, slower) or ``None``;
+        compression: ``"gzip"`` (deflate level 1, default: every HDF5 reader has it), ``None``,
+            or ``"lzf"`` (a little faster to write, but a plugin: ParaView and VTK cannot read it);
             compressed datasets are chunked with the byte-shuffle filter.
+        units: field name -> unit string, stored as each dataset's ``units`` attribute
+            (positions are always ``"m"``, frame times ``"s"``).
         mode: ``"w"`` truncate, ``"x"`` fail if the file exists, ``"a"`` continue an existing file
             with the same ``dim`` and ``fields`` (created if missing).
 
@@ -560,7 +571,7 @@ class WriterHDF5:
     """
 
     def __init__(self, path, *, dim: int, fields: Sequence[str], metadata: Mapping[str, Any] | None = None,
-                 compression: str | None = "lzf", mode: str = "w"):
+                 compression: str | None = "gzip", mode: str = "w", units: Mapping[str, str] | None = None):
         self.path = Path(path)
         self.xdmf_path = self.path.with_suffix(".xdmf")
         self.dim = _check_dim(dim)
@@ -570,6 +581,7 @@ class WriterHDF5:
         if mode not in ("w", "x", "a"):
             raise InvalidInputError(f"mode must be 'w', 'x' or 'a', got {mode!r}")
         self.compression = compression
+        self.units = {"positions": "m", **{k: str(v) for k, v in (units or {}).items() if k in self.fields}}
         attrs = self._metadata_attrs(metadata or {})
         self._grids: list[str] = []
         self._next_index = 0
@@ -592,6 +604,8 @@ class WriterHDF5:
             raise OutputError(f"cannot open {self.path} for writing (mode {mode!r}): {e}") from None
         if append:
             self._check_layout()
+            if units is None and "units" in self._file.attrs:  # a continued run keeps the file's units
+                self.units = json.loads(_from_attr(self._file.attrs["units"]))
         try:
             self._reserve(need, "the file's metadata")
         except OutputError:
@@ -602,6 +616,7 @@ class WriterHDF5:
                 self._file.attrs["pntwrks_format"] = FORMAT_VERSION
                 self._file.attrs["dim"] = self.dim
                 self._file.attrs["fields"] = np.array(self.fields, dtype=h5py.string_dtype())
+                self._file.attrs["units"] = json.dumps(self.units)
                 self._file.create_group(_FRAMES)
             for key, value in attrs.items():
                 self._file.attrs[key] = value
@@ -796,8 +811,9 @@ class WriterHDF5:
         _, f = _open_read(old)
         with f:
             compression = f[_FRAMES][f"{start.index:06d}"]["positions"].compression
+            units = json.loads(_from_attr(f.attrs["units"])) if "units" in f.attrs else None
             writer = cls(path, dim=start.metadata["dim"], fields=start.metadata.get("fields", []),
-                         metadata=md, compression=compression, mode="x")
+                         metadata=md, compression=compression, mode="x", units=units)
             try:
                 if point.static is not None:
                     writer.write_static(*point.static)
@@ -916,11 +932,21 @@ class WriterHDF5:
             filters = {}
             if self.compression is not None:
                 filters = {"chunks": True, "compression": self.compression, "shuffle": True}
+                if self.compression == "gzip":
+                    filters["compression_opts"] = 1  # 10 % larger than level 4, a fifth faster
+            n = pos.shape[0]
+            topo = self._file.require_group(_TOPOLOGY)
+            if f"polyvertex_{n}" not in topo:
+                topo.create_dataset(f"polyvertex_{n}", data=np.arange(n, dtype=np.int32).reshape(n, 1), **filters)
             for key, a in data.items():
-                g.create_dataset(key, data=a, **filters).attrs["crc32"] = _crc(a)  # read_frame checks it
+                ds = g.create_dataset(key, data=a, **filters)
+                ds.attrs["crc32"] = _crc(a)  # read_frame checks it
+                if key in self.units:
+                    ds.attrs["units"] = self.units[key]
             if state is not None:  # flushed before the frame counts as finished
                 self._write_slot(index, step, time, state, text)
             # Attributes last: read_frame and list_frames take their presence to mean "frame finished".
+            g.attrs["time_units"] = "s"
             g.attrs["step"] = step
             g.attrs["time"] = time
             g.attrs["index"] = index

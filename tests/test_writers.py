@@ -54,7 +54,7 @@ def test_hdf5_round_trip(tmp_path, dim):
     with h5py.File(path, "r") as f:
         g = f["frames/000001"]
         assert (g.attrs["step"], g.attrs["time"], g.attrs["index"]) == (10, 0.1, 1)
-        assert g["positions"].compression == "lzf" and g["positions"].shuffle and g["positions"].chunks
+        assert g["positions"].compression == "gzip" and g["positions"].shuffle and g["positions"].chunks
 
 
 def test_hdf5_varying_n_and_only_requested_fields(tmp_path):

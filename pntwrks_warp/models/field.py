@@ -102,6 +102,8 @@ class FieldModel:
     Params = None
     defaults: dict = {}
     derived: tuple = ()
+    units: dict = {"tags": "1"}  # output field -> unit (the HDF5 ``units`` attribute) where the model knows it
+    static_outputs = ("positions", "tags")  # outputs that never change: fixed points, their tags
     fixed_points = True
     assembles = False  # builds a sparse matrix from the float64 weights (Operator.weights64)
 

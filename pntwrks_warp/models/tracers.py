@@ -30,6 +30,8 @@ class ModelTracers:
     ``displacement`` (distance from the start position), ``tags``."""
 
     output_fields = ("phase", "color", "velocity", "speed", "displacement", "tags")
+    units = {"phase": "1", "color": "1", "velocity": "m/s", "speed": "m/s", "displacement": "m", "tags": "1"}
+    static_outputs = ("phase", "tags")  # carried by the particles, never changed
     state_fields = ("phase", "_velocity_prev", _X0)
 
     def __init__(self, scene, particles: ParticleSet):

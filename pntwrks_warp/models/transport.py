@@ -77,6 +77,7 @@ class ModelAdvectionDiffusion(FieldModel):
     fields = ("u",)
     Params = AdvectionDiffusionParams
     derived = ("speed", "peclet")
+    units = {**FieldModel.units, "speed": "m/s", "peclet": "1"}
 
     def __init__(self, scene, particles):
         params = from_dict(self.Params, scene.physics or {}, "physics")
@@ -281,6 +282,7 @@ class ModelBurgers(FieldModel):
     needs = ("gradient", "laplacian")
     Params = BurgersParams
     derived = ("speed", "artificial_viscosity")
+    units = {**FieldModel.units, "u": "m/s", "v": "m/s", "w": "m/s", "speed": "m/s", "artificial_viscosity": "m^2/s"}
 
     def __init__(self, scene, particles):
         self.fields = ("u", "v") if particles.dim == 2 else ("u", "v", "w")
