@@ -125,9 +125,19 @@ def _warn_once(msg: str) -> None:
                       RuntimeWarning, stacklevel=3)
 
 
+def _warp_solver_internals():
+    """Warp's private solver module (``warp._src.optim.linear``, home of ``TiledDot``), or None
+    if this Warp has moved it: the one place that names it, so tests reach it through here."""
+    try:
+        from warp._src.optim import linear as src
+    except ImportError:
+        return None
+    return src
+
+
 def _install_cpu_dot_hook() -> None:
     """Wrap ``TiledDot.__init__`` / ``compute`` (see the module docstring); idempotent."""
-    from warp._src.optim import linear as src
+    src = _warp_solver_internals()
 
     with _hook_lock:
         if _hook["installed"]:
@@ -186,8 +196,7 @@ def _self_check(orig_init, scalar_type, dev) -> bool:
     """Compare one hooked dot product with NumPy once (called under construction)."""
     _hook["checked"] = True
     try:
-        from warp._src.optim import linear as src
-
+        src = _warp_solver_internals()
         v = np.linspace(-1.0, 2.0, 1031)
         a = wp.array(v, dtype=scalar_type, device=dev)
         td = object.__new__(src.TiledDot)

@@ -1,6 +1,7 @@
 """Shared fixtures: devices (CPU always, CUDA when present), dimensions and dtypes."""
 
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -15,15 +16,35 @@ import warp as wp  # noqa: E402
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 
 
-def pytest_collection_modifyitems(config, items):
-    """usd-core is a dependency, so CI runs every ``usd`` test; the GPU machines lack it."""
+def _has_pxr() -> bool:
     try:
         import pxr  # noqa: F401
     except ImportError:
+        return False
+    return True
+
+
+HAS_PXR = _has_pxr()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Only tests whose subject is USD carry the ``usd`` marker, and only they are skipped where
+    usd-core is missing (the GPU machines); see ``_pxr_only_for_usd_tests``."""
+    if not HAS_PXR:
         skip = pytest.mark.skip(reason="usd-core (pxr) is not installed")
         for item in items:
-            if "usd" in item.keywords:
+            if item.get_closest_marker("usd") is not None:
                 item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _pxr_only_for_usd_tests(request, monkeypatch):
+    """A test without the ``usd`` marker cannot import pxr, even where it is installed: one that
+    needs it (a verification that writes run.usd only to get an output folder, say) errors here
+    on every machine instead of being skipped on the GPU machines, where its CUDA run would then
+    never happen."""
+    if request.node.get_closest_marker("usd") is None:
+        monkeypatch.setitem(sys.modules, "pxr", None)  # `import pxr` raises ImportError
 
 
 @pytest.fixture(params=DEVICES)

@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from pntwrks_warp.cli import main
 
 SCENE = """
@@ -23,6 +25,7 @@ frames = 2
 """
 
 
+@pytest.mark.usd
 def test_run_writes_outputs(tmp_path, capsys):
     f = tmp_path / "s.toml"
     f.write_text(SCENE)
@@ -35,7 +38,7 @@ def test_run_writes_outputs(tmp_path, capsys):
 
 def test_restart_from_cli(tmp_path, capsys):
     f = tmp_path / "s.toml"
-    f.write_text(SCENE)
+    f.write_text(SCENE + "usd = false\n")  # HDF5 only: the restart is the subject
     out = tmp_path / "o"
     main(["run", str(f), "--out", str(out), "--max-steps", "3", "--quiet"])
     capsys.readouterr()

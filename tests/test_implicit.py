@@ -45,6 +45,7 @@ def test_sign_far_from_the_surface():
     assert np.all(np.sign(f[far]) == np.sign(exact[far]))
 
 
+@pytest.mark.usd
 def test_mesh_and_usd(tmp_path):
     s = sphere(0.05)
     v, t = s.mesh(40)

@@ -10,7 +10,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 import warp.sparse as wsp
-from warp._src.optim.linear import TiledDot
 
 from pntwrks_warp import linear as L
 from pntwrks_warp.errors import InvalidInputError, NonFiniteError, PntwrksError
@@ -18,6 +17,10 @@ from pntwrks_warp.geometry import Box, generate
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.operators.gfdm import OperatorGFDM
 from pntwrks_warp.particles import ParticleSet
+
+# Warp's private dot-product class that the CPU hook wraps, reached through the library (which
+# warns and keeps Warp's stock path if a Warp release moves it); only the hook's tests use it.
+TiledDot = getattr(L._warp_solver_internals(), "TiledDot", None)
 
 FACTOR = {2: 2.5, 3: 2.2}  # support radius / spacing, as in test_operators_gfdm
 K = np.pi

@@ -424,6 +424,7 @@ def test_scenes_smoke(tmp_path, name):
     sc = load_scene(name)
     sc.particles.spacing = max(sc.particles.spacing, 1 / 40)
     sc.time.max_steps = 3
+    sc.output.usd = False  # the USD writer has its own tests
     sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
     s = sim.run()
     assert s["steps"] == 3 and s["frames_written"] == 2

@@ -13,6 +13,7 @@ import warp as wp
 from pntwrks_warp.errors import InvalidSceneError, NonFiniteError, StabilityError
 from pntwrks_warp.scene import load_scene, parse_scene
 from pntwrks_warp.simulation import Simulation
+from pntwrks_warp.writers import list_frames
 
 SCENE = """
 [scene]
@@ -329,14 +330,14 @@ def test_dendrite_is_2d_only():
         Simulation(s, device="cpu", progress=False)
 
 
-@pytest.mark.usd
 @pytest.mark.parametrize("name", ["spinodal", "allen_cahn_circle", "dendrite", "dendrite_hex"])
 def test_scenes_run_a_few_steps(name, tmp_path, device):
     s = load_scene(name)
     s.time.max_steps = 3
+    s.output.usd = False  # the USD writer has its own tests (test_writers, test_simulation)
     summary = Simulation(s, device=device, out=tmp_path, progress=False).run()
     assert summary["steps"] == 3 and summary["frames_written"] == 2
-    assert (tmp_path / "run.h5").exists() and (tmp_path / "run.usd").exists()
+    assert len(list_frames(tmp_path / "run.h5")) == 2
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])

@@ -140,7 +140,6 @@ def test_variable_diffusivity_term():
     assert res[-1] < 3e-3 and res[0] / res[-1] > 4, res
 
 
-@pytest.mark.usd
 def test_streamline_diffusion_keeps_high_peclet_bounded(tmp_path, device):
     # A slab of width 0.3 with tanh edges (width h) carried around a periodic square at cell
     # Peclet number 1.6e4. Measured up to t = 3: without stabilisation min/max reach -5.3/5.6
@@ -152,9 +151,7 @@ def test_streamline_diffusion_keeps_high_peclet_bounded(tmp_path, device):
         text = scene("advection_diffusion", h, {"diffusivity": 1e-6, "stabilization": stab},
                      {"u": f"0.5*(1+tanh((0.15-abs(x-0.5))/{h}))"}, periodic=(True, True), t_end=3.0, frames=6,
                      motion='[motion]\nvelocity = "uniform"\nvalue = [1.0, 0.0]')
-        s = parse_scene(text)
-        s.output.usd = True  # a writer, so diagnostics.jsonl is written
-        sim = Simulation(s, device=device, out=tmp_path / stab, progress=False)
+        sim = Simulation(parse_scene(text), device=device, out=tmp_path / stab, progress=False)
         summary = sim.run()
         results[stab] = summary
     bad, good = results["none"]["final"], results["streamline"]["final"]
@@ -279,7 +276,6 @@ def shock_scene(c, h=1 / 32, t_end=0.48, frames=6):
                  periodic=(True, True), t_end=t_end, frames=frames)
 
 
-@pytest.mark.usd
 def test_inviscid_burgers_shock(tmp_path, device):
     # t* = 1/max|du0/dx| = 1/(2 pi) = 0.159; run to 3 t*. Measured at h = 1/32: with C = 4,
     # max|u| over the frames 1.0250 (at t = 0.24; max|u0| = 0.9987), mean |u - u_entropy| at
@@ -287,7 +283,7 @@ def test_inviscid_burgers_shock(tmp_path, device):
     # farther than 0.1 from it); without shock viscosity the watch fires at step 37 (t = 0.247)
     # and names the field.
     s = parse_scene(shock_scene(4.0))
-    s.output.usd = True
+    assert s.output.hdf5 and not s.output.usd  # a writer (HDF5), so diagnostics.jsonl is written
     sim = Simulation(s, device=device, out=tmp_path / "c4", progress=False)
     summary = sim.run()
     peaks = [max(abs(d["min_u"]), abs(d["max_u"])) for d in _diagnostics(tmp_path / "c4")]

@@ -1,5 +1,6 @@
 """Packaging: kernels/ ships as pntwrks_warp.kernels, never as a top-level ``kernels`` module."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -31,10 +32,16 @@ def test_regular_install_ships_kernels(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
     py = venv / "bin" / "python"
-    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(ROOT)], check=True)
+    # Offline: no index, no isolated build environment (which would download setuptools and wheel);
+    # the build uses the setuptools and wheel installed here (the `test` extra lists them).
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--no-build-isolation",
+                        str(ROOT)], capture_output=True, text=True)
+    assert r.returncode == 0, f"offline install failed (setuptools and wheel installed?):\n{r.stdout}{r.stderr}"
     code = ("import pntwrks_warp.kernels.neighbors as k, importlib.util as u; print(k.__file__); "
             "print(u.find_spec('kernels') is None); import pntwrks_warp.simulation, pntwrks_warp.operators, "
             "pntwrks_warp.cli; from pntwrks_warp.scene import load_scene; load_scene()")
-    out = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # the installed copy, not a checkout
+    out = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True,
+                         env=env).stdout
     path, no_top_level = out.split()
     assert "site-packages" in path and no_top_level == "True"

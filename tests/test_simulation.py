@@ -36,15 +36,16 @@ cfl = 0.5
 frames = 8
 fields = ["phase", "color", "displacement"]
 color_by = "color"
+usd = false
 """
 
 
-@pytest.mark.usd
 @pytest.mark.parametrize("scene", ["vortex2d", *EXAMPLES], ids=lambda s: Path(str(s)).stem)
 def test_example_scenes_run_a_few_steps(scene, tmp_path, device):
     s = load_scene(scene)
     s.particles.spacing = max(s.particles.spacing, 0.05 if s.scene.dim == 3 else 0.02)
     s.time.max_steps = 3
+    s.output.usd = False  # HDF5 is read back below; USD has test_example_scene_writes_usd
     sim = Simulation(s, device=device, out=tmp_path, progress=False)
     summary = sim.run()
     assert summary["steps"] == 3 and summary["frames_written"] == 2
@@ -53,15 +54,22 @@ def test_example_scenes_run_a_few_steps(scene, tmp_path, device):
     last = read_frame(tmp_path / "run.h5")
     assert set(s.output.fields) <= set(last.fields)
     assert last.positions.shape == (sim.particles.n, s.scene.dim)
+    assert (tmp_path / "run.xdmf").exists() and (tmp_path / "summary.json").exists()
+
+
+@pytest.mark.usd
+def test_example_scene_writes_usd(tmp_path, device):
+    s = load_scene("vortex2d")
+    s.particles.spacing = max(s.particles.spacing, 0.02)
+    s.time.max_steps = 3
+    Simulation(s, device=device, out=tmp_path, progress=False).run()
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(tmp_path / "run.usd"))
     pts = UsdGeom.Points(stage.GetPrimAtPath("/World/particles"))
     assert len(pts.GetPointsAttr().GetTimeSamples()) == 2
-    assert (tmp_path / "run.xdmf").exists() and (tmp_path / "summary.json").exists()
 
 
-@pytest.mark.usd
 def test_vortex_returns_particles_home(tmp_path, device):
     # Reference: Rider & Kothe's field is time-reversed, so x(T) = x(0) exactly.
     sim = Simulation(parse_scene(SMALL), device=device, out=tmp_path, progress=False)
@@ -78,7 +86,6 @@ def test_vortex_returns_particles_home(tmp_path, device):
     assert np.allclose(c[deep], 1.0)
 
 
-@pytest.mark.usd
 @pytest.mark.parametrize("graph", ["auto", "on"])
 def test_restart_continues_exactly(tmp_path, device, graph):
     small = SMALL.replace("cfl = 0.5", f"cfl = 0.5\ngraph = {graph!r}")
@@ -97,6 +104,17 @@ def test_restart_continues_exactly(tmp_path, device, graph):
     assert a.step == b.step and a.time == pytest.approx(b.time)
     np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-13)
     assert [f[1] for f in list_frames(part / "run.h5")] == [f[1] for f in list_frames(full / "run.h5")]
+
+
+@pytest.mark.usd
+def test_restart_rebuilds_usd(tmp_path, device):
+    # the restarted run's USD holds all 9 frames: 4 rebuilt from the HDF5 file, 5 written after
+    part = tmp_path / "part"
+    scene = parse_scene(SMALL.replace("usd = false", "usd = true"))
+    sim = Simulation(scene, device=device, out=part, progress=False)
+    scene.time.max_steps = 3 * sim.steps_per_frame
+    sim.run()
+    Simulation.restart(part / "run.h5", device=device, progress=False).resume()
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(part / "run.usd"))

@@ -224,6 +224,7 @@ def test_interrupted_run_keeps_frames(tmp_path):
 # ------------------------------------------------------------------------------------------- USD
 
 
+@pytest.mark.usd
 def test_usd_points_time_samples(tmp_path):
     from pxr import Usd, UsdGeom
 
@@ -271,6 +272,7 @@ def test_usd_points_time_samples(tmp_path):
     assert prim.GetAttribute("pntwrks:step").Get(codes[2]) == 2
 
 
+@pytest.mark.usd
 def test_usd_2d_padding_and_fields_only_requested(tmp_path):
     from pxr import Usd, UsdGeom
 
@@ -288,6 +290,7 @@ def test_usd_2d_padding_and_fields_only_requested(tmp_path):
     assert np.asarray(pts.GetDisplayColorPrimvar().Get(0.0)).shape == (5, 3)
 
 
+@pytest.mark.usd
 def test_usd_errors_and_saves(tmp_path):
     from pxr import Usd
 
