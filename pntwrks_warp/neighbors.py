@@ -34,7 +34,9 @@ counters up to date.
 from __future__ import annotations
 
 import math
+import numbers
 import os
+import warnings
 
 import numpy as np
 import warp as wp
@@ -58,6 +60,50 @@ __all__ = ["NeighborList"]
 _EPS = 1e-6  # relative margin of the grid query over the list radius (rounding at cell faces)
 _MAX_CELLS = 1 << 26
 _INT32_MAX = (1 << 31) - 1
+
+
+_MAX_CELL_COORD = 1 << 30  # cell coordinates are int32 in the grid kernels (wp.HashGrid's too)
+# a build warns past both: more than 1024 neighbours per point on average (no stencil needs that
+# many) and more than 2**24 pairs (64 MiB of indices; small global-support fits stay quiet)
+_CROWDED, _CROWDED_PAIRS = 1024, 1 << 24
+
+
+def _pair_budget(device) -> int:
+    """Most pairs a list may hold: ``PNTWRKS_MAX_PAIRS`` if set, else the device's memory / 16 B
+    (a pair's 4-byte index, and room for what operators keep per pair), and never past int32."""
+    env = os.environ.get("PNTWRKS_MAX_PAIRS")
+    if env is not None:
+        try:
+            budget = int(env)
+        except ValueError:
+            budget = 0
+        if budget <= 0:
+            raise InvalidInputError(f"PNTWRKS_MAX_PAIRS must be a whole number > 0, got {env!r}")
+        return min(budget, _INT32_MAX)
+    dev = wp.get_device(device)
+    if dev.is_cuda:
+        memory = int(dev.total_memory)
+    else:
+        try:
+            memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            memory = 16 << 30
+    return min(memory // 16, _INT32_MAX)
+
+
+def _real(name: str, value) -> float:
+    """``value`` as a float if it is a real number (not a bool, string or None), else InvalidInputError."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+    return float(value)
+
+
+def _flag(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidInputError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+    return bool(value)
 
 
 _METHODS = ("auto", "one_pass", "two_pass")
@@ -162,6 +208,12 @@ class NeighborList:
             instead of 3, so fewer distance tests (3D: 0.58x at k = 2) for more ranges. Rows
             hold the same neighbours; their order within a row follows the finer cells.
 
+    Memory: a build or query that would hold more pairs than ``PNTWRKS_MAX_PAIRS`` (default: the
+    device's memory / 16 B, at most int32) raises :class:`NeighborOverflowError` naming the count,
+    before the lists are allocated; one above 1024 neighbours per point and 2**24 pairs (duplicate
+    points, a radius far above the spacing) warns with the count. Radii whose cells would overflow
+    int32 coordinates, or that the positions' precision cannot resolve, are refused.
+
     Attributes:
         offsets: ``wp.array(int32, N + 1)``; indices: ``wp.array(int32, nnz)``;
         counts: ``wp.array(int32, N)`` row lengths; n_builds: number of builds so far.
@@ -184,23 +236,29 @@ class NeighborList:
     ):
         if not (isinstance(particles, ParticleSet)):
             raise InvalidInputError(f"particles must be a ParticleSet, got {type(particles).__name__}")
-        radius, skin = float(radius), float(skin)
+        radius, skin = _real("radius", radius), _real("skin", skin)
         if not (math.isfinite(radius) and radius > 0):
             raise InvalidInputError(f"radius must be a finite number > 0, got {radius}")
         if not (math.isfinite(skin) and skin >= 0):
             raise InvalidInputError(f"skin must be a finite number >= 0, got {skin}")
-        if not (math.isfinite(float(capacity_margin)) and float(capacity_margin) >= 1.0):
+        capacity_margin = _real("capacity_margin", capacity_margin)
+        if not (math.isfinite(capacity_margin) and capacity_margin >= 1.0):
             raise InvalidInputError(f"capacity_margin must be a finite number >= 1, got {capacity_margin}")
-        if int(min_neighbors) < 0:
+        if isinstance(min_neighbors, (bool, np.bool_)) or not isinstance(min_neighbors, (int, np.integer)):
+            raise InvalidInputError(f"min_neighbors must be a whole number, got {min_neighbors!r} "
+                                    f"({type(min_neighbors).__name__})")
+        if min_neighbors < 0:
             raise InvalidInputError(f"min_neighbors must be >= 0, got {min_neighbors}")
         self.particles = particles
         self.radius = radius
         self.skin = skin
         self.min_neighbors = int(min_neighbors)
-        self.include_self = bool(include_self)
-        self.reorder = bool(reorder)
+        self.include_self = _flag("include_self", include_self)
+        self.reorder = _flag("reorder", reorder)
+        build = _flag("build", build)
         self.device = particles.device
         self.dtype = particles.dtype
+        self._check_scale()
         self.method = _resolve_method(method, self.device)
         self.grid = _resolve_grid(grid)
         if isinstance(cell_split, bool) or not isinstance(cell_split, (int, np.integer)) or not 1 <= cell_split <= 4:
@@ -230,6 +288,41 @@ class NeighborList:
     def list_radius(self) -> float:
         return self.radius + self.skin
 
+    def _check_scale(self):
+        """The list radius against the domain and the precision: its square must be finite, the
+        grid's cell coordinates must fit int32, and positions must resolve it."""
+        dom, r = self.particles.domain, self.list_radius
+        fin = np.finfo(np.float64 if self.dtype == wp.float64 else np.float32)
+        what = f"radius {self.radius:g}" + (f" + skin {self.skin:g}" if self.skin else "")
+        if not r < math.sqrt(float(fin.max)) / 2:
+            raise InvalidInputError(f"{what} is too large for {fin.dtype} (its square overflows)")
+        ext = float(dom.extent3().max())
+        if ext / r >= _MAX_CELL_COORD:
+            raise InvalidInputError(
+                f"{what} is {ext / r:.3g} times smaller than the domain (extent {ext:g}): grid cell "
+                "coordinates would overflow int32; use a larger radius or a smaller domain")
+        big = max(abs(v) for v in (*dom.lo, *dom.hi))
+        step = float(np.spacing(fin.dtype.type(big)))
+        if r < 8 * step:
+            raise InvalidInputError(
+                f"{what} is below the resolution of {fin.dtype} positions in this domain (coordinates up to "
+                f"{big:g} are {step:g} apart): use float64 or a larger radius")
+
+    def _check_pairs(self, nnz: int, m: int, r: float, self_query: bool) -> None:
+        """Refuse lists past the pair budget and warn about crowded ones, before allocating them."""
+        budget = _pair_budget(self.device)
+        mean = nnz / max(m, 1)
+        if nnz > budget:
+            raise NeighborOverflowError(
+                f"{nnz} neighbour pairs for {m} points ({mean:.0f} per point) within {r:g} exceed the budget of "
+                f"{budget} pairs (PNTWRKS_MAX_PAIRS; default the device's memory / 16 B): duplicate points, or a "
+                "radius much larger than the spacing?")
+        if self_query and mean > _CROWDED and nnz > _CROWDED_PAIRS:
+            warnings.warn(
+                f"NeighborList: {nnz} pairs for {m} points, {mean:.0f} per point (radius + skin {r:g}; "
+                f"{4 * nnz / 2**20:.0f} MiB of indices): no stencil needs that many; duplicate points, or a radius "
+                "much larger than the spacing?", RuntimeWarning, stacklevel=4)
+
     def _setup_geometry(self):
         """Cell width, per-axis scale (periodic axes) and grid dimensions."""
         dom = self.particles.domain
@@ -238,7 +331,7 @@ class NeighborList:
         period = dom.period3()
         extent = dom.extent3()
         scale = np.ones(3)
-        dims = np.ones(3, dtype=np.int64)
+        dims = [1, 1, 1]  # Python ints: their product must not wrap (points far apart, tiny radius)
         for a in range(self.particles.dim):
             if period[a] > 0:
                 ncell = int(math.floor(period[a] / w))
@@ -253,7 +346,7 @@ class NeighborList:
                 dims[a] = max(1, int(math.ceil(extent[a] / w)) + 1)
         # Cap the cell count for sparse sets in huge boxes; the hash wrap-around keeps it correct.
         free = [a for a in range(3) if period[a] == 0 and dims[a] > 1]
-        while np.prod(dims) > max(_MAX_CELLS, 1) and free:
+        while math.prod(dims) > _MAX_CELLS and free:
             a = max(free, key=lambda k: dims[k])
             dims[a] = max(3, dims[a] // 2)
             if dims[a] == 3:
@@ -365,6 +458,8 @@ class NeighborList:
                 launch(self._fill, m, [*common, 0, cap, offsets, counts, padded, overflow], dev)
                 wp.utils.array_scan(counts, offsets[1:], inclusive=True)
                 nnz, flag = (int(v) for v in buf[m:].numpy())
+                if attempt == 0:  # every pair is counted, even past the row capacity
+                    self._check_pairs(self._checked_total(nnz), m, r, self_query)
                 if not flag:
                     break
                 # Overflow: the kernel counted every neighbour, so the retry cannot overflow.
@@ -378,7 +473,7 @@ class NeighborList:
             indices = wp.empty(self._checked_total(nnz), dtype=wp.int32, device=dev)
             launch(K.compact_rows, m, [cap, padded, offsets, indices], dev)
             return offsets, indices, counts
-        return self._query_two_pass(common, m, counts, offsets, check)
+        return self._query_two_pass(common, m, counts, offsets, check, r, self_query)
 
     def _query_args(self, xq, qq, r: float, self_query: bool, window: float | None = None, renumber=None) -> list:
         """``query_fill``'s arguments up to ``csr_mode``."""
@@ -394,16 +489,20 @@ class NeighborList:
         """The query kernel of this list's grid (same arguments after the grid's)."""
         return K.query_fill if self.grid == "hash" else KC.query_fill_cells
 
-    def _query_two_pass(self, common, m, counts, offsets, check: bool = True):
+    def _query_two_pass(self, common, m, counts, offsets, check: bool = True, r: float | None = None,
+                        self_query: bool = False):
         """Count pass, scan, fill pass: the ``two_pass`` method, and ``one_pass`` past the padded
         budget. ``check=False`` leaves the fill's flag for :meth:`_check_fill` (``build`` reads it
-        after its last launch, so the host issues the reorder while the fill runs)."""
+        after its last launch, so the host issues the reorder while the fill runs). ``r`` and
+        ``self_query`` are for :meth:`_check_pairs` (``r=None``: checked already)."""
         dev = self.device
         dummy = wp.empty(1, dtype=wp.int32, device=dev)
         self.flags.zero_()
         launch(self._fill, m, [*common, 0, 0, offsets, counts, dummy, self.flags], dev)
         wp.utils.array_scan(counts, offsets[1:], inclusive=True)
         nnz = self._total(offsets, m)
+        if r is not None:
+            self._check_pairs(nnz, m, r, self_query)
         indices = wp.empty(nnz, dtype=wp.int32, device=dev)
         launch(self._fill, m, [*common, 1, 0, offsets, counts, indices, self.flags], dev)
         self._fill_pending = True
@@ -432,10 +531,10 @@ class NeighborList:
     def _estimate_cap(self) -> int:
         """Padded row capacity from the mean density in the domain box (one retry fixes a miss)."""
         p = self.particles
-        ext = p.domain.extent3()[: p.dim]
-        ext = np.maximum(ext, self.list_radius)
-        ball = math.pi * self.list_radius**2 if p.dim == 2 else 4.0 / 3.0 * math.pi * self.list_radius**3
-        mean = p.n * ball / float(np.prod(ext))
+        r = self.list_radius
+        ext = np.maximum(p.domain.extent3()[: p.dim], r)
+        # the ball's share of the box as a product of ratios <= 1: no overflow for any radius
+        mean = p.n * (math.pi if p.dim == 2 else 4.0 / 3.0 * math.pi) * float(np.prod(r / ext))
         return int(min(p.n, 1.5 * mean + 16))
 
     # ------------------------------------------------------------------ moving points

@@ -8,6 +8,7 @@ kernel then serves both dimensions. Arrays are kept in an internal order that
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,46 @@ class Domain:
         if len(points) == 0:
             return Domain((0.0,) * dim, (0.0,) * dim, (False,) * dim)
         return Domain(tuple(points.min(axis=0)), tuple(points.max(axis=0)), periodic or (False,) * dim)
+
+
+_INT32 = np.iinfo(np.int32)
+
+
+def _numbers(name: str, a, integer: bool = False) -> np.ndarray:
+    """``a`` as a NumPy array of real numbers (float64, or int32 with ``integer``), checked: not
+    strings, complex or ragged nesting; finite; integers whole and within int32. The error
+    names ``name``."""
+    try:
+        arr = np.asarray(a)
+        if arr.dtype == object:  # a list of Python numbers mixed with other objects
+            arr = arr.astype(np.float64)
+    except (ValueError, TypeError) as e:
+        raise InvalidInputError(f"{name}: not an array of real numbers ({e})") from None
+    if arr.dtype.kind not in ("biuf" if integer else "iuf"):
+        raise InvalidInputError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        rows = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1)) if arr.ndim else None
+        where = "" if rows is None else f" at rows {rows[:10].tolist()}"
+        raise InvalidInputError(f"{name} contains NaN or infinity{where}")
+    if integer:
+        if arr.dtype.kind == "f" and not np.all(arr == np.round(arr)):
+            bad = arr[arr != np.round(arr)].flat[0].item()
+            raise InvalidInputError(f"{name} must hold whole numbers, got {bad!r}")
+        if arr.size and (arr.min() < _INT32.min or arr.max() > _INT32.max):
+            raise InvalidInputError(f"{name} must lie within int32 [{_INT32.min}, {_INT32.max}], got "
+                                    f"{arr.min().item()} .. {arr.max().item()}")
+        return arr.astype(np.int32)
+    return arr.astype(np.float64)
+
+
+def _scalar(name: str, v) -> float:
+    """A finite real number (not a bool or string), else InvalidInputError naming ``name``."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise InvalidInputError(f"{name} must be a real number, got {v!r} ({type(v).__name__})")
+    v = float(v)
+    if not math.isfinite(v):
+        raise InvalidInputError(f"{name} must be finite, got {v}")
+    return v
 
 
 def _pad3(a: np.ndarray) -> np.ndarray:
@@ -141,12 +182,9 @@ class ParticleSet:
             spacing: mean particle spacing h [m]; default estimated from the bounding box.
             domain: bounding box and periodic axes; default the points' bounding box.
         """
-        pts = np.asarray(points, dtype=np.float64)
+        pts = _numbers("points", points)
         if pts.ndim != 2 or pts.shape[1] not in (2, 3):
             raise InvalidInputError(f"points must have shape (N, 2) or (N, 3), got {pts.shape}")
-        if not np.all(np.isfinite(pts)):
-            bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
-            raise InvalidInputError(f"points contain NaN or infinity at rows {bad[:10].tolist()}")
         n, dim = pts.shape
         device = resolve_device(device)
         dtype = resolve_dtype(dtype)
@@ -154,13 +192,16 @@ class ParticleSet:
         v3 = vec3_type(dtype)
 
         def per_particle(name, a, dt, shape=(n,)):
-            a = np.asarray(a, dtype=dt)
+            a = _numbers(name, a, integer=dt == np.int32)
             if a.ndim == 0:
                 a = np.full(shape, a, dtype=dt)
             if a.shape != shape:
                 raise InvalidInputError(f"{name} must have shape {shape}, got {a.shape}")
             return a
 
+        if domain is not None and not isinstance(domain, Domain):
+            raise InvalidInputError(f"domain must be a Domain, got {type(domain).__name__}")
+        density = _scalar("density", density)
         domain = domain or Domain.bounding(pts)
         if domain.dim != dim:
             raise InvalidInputError(f"domain is {domain.dim}D but points are {dim}D")
@@ -169,9 +210,9 @@ class ParticleSet:
             meas = float(np.prod(ext[ext > 0])) if np.any(ext > 0) else 0.0
             k = int(np.count_nonzero(ext > 0))
             spacing = (meas / max(n, 1)) ** (1.0 / k) if (n and k) else 1.0
-        spacing = float(spacing)
-        if not spacing > 0:
-            raise InvalidInputError(f"spacing must be > 0, got {spacing}")
+        spacing = _scalar("spacing", spacing)
+        if not 0 < spacing < np.finfo(np.float64).max ** (1.0 / dim):  # spacing**dim is a volume
+            raise InvalidInputError(f"spacing must be > 0 and spacing**{dim} finite, got {spacing}")
         if normals is not None:
             normals = per_particle("normals", normals, np.float64, (n, dim))
         tags = per_particle("tags", 0 if tags is None else tags, np.int32)
@@ -187,15 +228,27 @@ class ParticleSet:
         def arr(a, dt):
             return wp.array(a, dtype=dt, device=device)
 
+        def real(name, a):
+            """``a`` in the set's precision: still finite (float32 ends at 3.4e38), volumes and masses > 0."""
+            with np.errstate(over="ignore"):
+                out = a.astype(npf)
+            if not np.all(np.isfinite(out)):
+                raise InvalidInputError(f"{name} has values beyond the range of {dtype.__name__} "
+                                        f"(largest magnitude {np.abs(a).max():g})")
+            if name in ("volume", "mass") and not np.all(out > 0):
+                bad = a[~(out > 0)].flat[0].item()
+                raise InvalidInputError(f"{name} must be > 0 in {dtype.__name__}, got {bad!r}")
+            return out
+
         return cls(
             dim,
-            arr(_pad3(pts).astype(npf), v3),
-            None if normals is None else arr(_pad3(normals).astype(npf), v3),
+            arr(_pad3(real("points", pts)), v3),
+            None if normals is None else arr(_pad3(real("normals", normals)), v3),
             arr(tags, wp.int32),
             tag_names,
             arr(phase, wp.int32),
-            arr(volume.astype(npf), dtype),
-            arr(mass.astype(npf), dtype),
+            arr(real("volume", volume), dtype),
+            arr(real("mass", mass), dtype),
             domain,
             spacing,
         )
