@@ -1,6 +1,7 @@
 """Packaging: kernels/ ships as pntwrks_warp.kernels, never as a top-level ``kernels`` module."""
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -33,9 +34,13 @@ def test_regular_install_ships_kernels(tmp_path):
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
     py = venv / "bin" / "python"
     # Offline: no index, no isolated build environment (which would download setuptools and wheel);
-    # the build uses the setuptools and wheel installed here (the `test` extra lists them).
+    # the build uses the setuptools and wheel installed here (the `test` extra lists them). It
+    # builds in the tree it is given: a copy, so the checkout gets no build/ or egg-info.
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", "build", "dist", "*.egg-info", "__pycache__", ".hypothesis", ".pytest_cache", "out", "runs"))
     r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--no-build-isolation",
-                        str(ROOT)], capture_output=True, text=True)
+                        str(src)], capture_output=True, text=True)
     assert r.returncode == 0, f"offline install failed (setuptools and wheel installed?):\n{r.stdout}{r.stderr}"
     code = ("import pntwrks_warp.kernels.neighbors as k, importlib.util as u; print(k.__file__); "
             "print(u.find_spec('kernels') is None); import pntwrks_warp.simulation, pntwrks_warp.operators, "
