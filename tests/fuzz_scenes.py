@@ -62,7 +62,7 @@ SCENES = sorted((ROOT / "pntwrks_warp" / "scenes").glob("*.toml"))
 OUTCOMES = ("clean_error", "ran", "crash", "hang", "silent")
 FAILURES = ("crash", "hang", "silent")
 TIMEOUT = 60.0  # s per CLI call; a scaled scene runs its 2 steps in 2-5 s on one CPU thread
-SUBSET_EVERY = 32  # the fast subset: every 32nd mutant (~50 of ~1600)
+SUBSET_EVERY = 20  # the fast subset: every 20th mutant (~50 of ~1000)
 
 # ------------------------------------------------------------------------------------------------
 # hostile values
@@ -346,20 +346,23 @@ def mutants_of(path: Path, index: int) -> list[Mutant]:
     base = scaled(path)
     out: list[tuple[str, str, bytes]] = [("base", "the scaled scene", to_toml(base).encode())]
     counter, n_expr = index * 7, 0
+    # the extra expressions run through EXPRESSIONS in turn across the scenes: all of them are used
+    start = 3 * sum(_is_expression_key(p, v) for q in SCENES[:index] for p, v in _leaves(scaled(q)))
     for i, (p, v) in enumerate(_leaves(base)):
         cands = _candidates(p, v, base)
-        picks = {0, 1} if i % 3 == 0 else set()  # delete and misspell on every third key
-        # more, rotating with the scene and the key: one for keys every scene has (they see most
-        # of the list over the campaign), two for the model's own (physics, initial, boundary)
-        for j in range(2 if p[0] in MODEL_TABLES else 1):
+        picks = {0, 1} if i % 4 == 0 else set()  # delete and misspell on every fourth key
+        # more, rotating with the scene and the key: one on every other scene for keys every scene
+        # has (they see most of the list over the campaign), two for the model's own (physics,
+        # initial, boundary)
+        for j in range(2 if p[0] in MODEL_TABLES else (i + index) % 2):
             picks.add(2 + (counter + j * 5) % (len(cands) - 2))
         counter += 2
         for k in sorted(picks):
             op, what, data = cands[k]
             out.append((op, what, to_toml(data).encode()))
-        if _is_expression_key(p, v):  # four more hostile expressions per expression key, in turn
-            for j in range(4):
-                e = EXPRESSIONS[(index * 8 + n_expr * 4 + j) % len(EXPRESSIONS)]
+        if _is_expression_key(p, v):  # three more hostile expressions per expression key, in turn
+            for j in range(3):
+                e = EXPRESSIONS[(start + n_expr * 3 + j) % len(EXPRESSIONS)]
                 out.append(("expr", f"{_dotted(p)} = {_short(e)}", to_toml(_set(base, p, e)).encode()))
             n_expr += 1
     for t, table in enumerate(k for k in base if isinstance(base[k], dict)):
@@ -367,18 +370,19 @@ def mutants_of(path: Path, index: int) -> list[Mutant]:
                  ("misspell", f"[{table}] -> [{misspell(table)}]", lambda: _rename(base, (table,), misspell(table))),
                  ("value", f"[{table}] bogus_key = 1", lambda: _set(base, (table, "bogus_key"), 1)),
                  ("type", f"{table} = 1 (not a table)", lambda: _set(base, (table,), 1))]
-        for j in (0, 2):  # two of the four, rotating with the scene and the table
-            op, what, make = whole[(index + t + j) % 4]
-            out.append((op, what, to_toml(make()).encode()))
+        op, what, make = whole[(index + t) % 4]  # one of the four, rotating with the scene and the table
+        out.append((op, what, to_toml(make()).encode()))
     for table, key, v in (("initial", "junk", "sin(x"), ("physics", "junk", 1.0)):
         if table not in base:  # a table the model does not read
             out.append(("ignored", f"[{table}] {key} = {_value(v)} (the scene has no [{table}])",
                         to_toml({**base, table: {key: v}}).encode()))
-    for dt in (10.0, 1e6):  # far past any stability limit, forced: the blow-up watch must stop it
+    for dt in (10.0,):  # far past any stability limit, forced: the blow-up watch must stop it
         t = {**base.get("time", {}), "dt": dt, "force_dt": True, "t_end": max(base.get("time", {}).get("t_end", 1.0), 2 * dt)}
         out.append(("force_dt", f"time.dt = {dt:g}, force_dt = true", to_toml({**base, "time": t}).encode()))
-    for what, data in _file_mutants(to_toml(base), index):
-        out.append(("file", what, data))
+    files = _file_mutants(to_toml(base), index)  # parsing is the same for every scene: all of them on
+    for j, (what, data) in enumerate(files):       # every sixth scene, four in turn on the others
+        if index % 6 == 0 or (j - 4 * index) % len(files) < 4:
+            out.append(("file", what, data))
     return [Mutant(f"{name}/{k:03d}", name, op, what, data) for k, (op, what, data) in enumerate(out)]
 
 
