@@ -51,7 +51,7 @@ from .errors import (
 from .kernels import cells as KC
 from .kernels import neighbors as K
 from .kernels.flags import FLAG_NEIGHBOR_OVERFLOW, FLAG_NONFINITE
-from .particles import ParticleSet
+from .particles import ParticleSet, _numbers
 from .runtime import launch, scalar
 from .scan import FixedScan
 
@@ -734,7 +734,7 @@ class NeighborList:
             if points.dtype != self._v3 or points.device != self.device:
                 raise InvalidInputError(f"query points must be wp.array({self._v3.__name__}) on {self.device}")
             return points
-        pts = np.asarray(points, dtype=np.float64)
+        pts = _numbers("query points", points)  # real, finite: else InvalidInputError
         if pts.ndim != 2 or pts.shape[1] != self.particles.dim:
             raise InvalidInputError(f"query points must have shape (M, {self.particles.dim}), got {pts.shape}")
         pad = np.zeros((pts.shape[0], 3))
@@ -743,7 +743,9 @@ class NeighborList:
 
     def counts_within(self, radius: float | None = None) -> wp.array:
         """Row lengths counting only pairs within ``radius`` (default: the support radius)."""
-        r = self.radius if radius is None else float(radius)
+        r = self.radius if radius is None else _real("radius", radius)
+        if not (math.isfinite(r) and r >= 0):
+            raise InvalidInputError(f"radius must be a finite number >= 0, got {r}")
         out = wp.empty(self.particles.n, dtype=wp.int32, device=self.device)
         launch(
             K.count_within,

@@ -132,13 +132,13 @@ def _assert_no_failures(results):
 
 
 def test_fuzz_subset():
-    # ~70 mutants (every scaled scene and every 32nd mutant), 2 side by side: ~75 s on 2 cores
+    # ~60 mutants (the 18 scaled scenes and every 24th mutant), 2 side by side: ~60-90 s on 2 cores
     _assert_no_failures(F.campaign(F.subset(F.mutants()), jobs=2, timeout=30))
 
 
 @pytest.mark.slow
 def test_fuzz_full_campaign():
-    # every mutant (~1600): ~30 min on 2 cores; `python3 tests/fuzz_scenes.py --all` prints the counts
+    # every mutant (~1000): ~40 min on 2 shared cores; `python3 tests/fuzz_scenes.py --all` prints the counts
     _assert_no_failures(F.campaign(F.mutants(), jobs=2, timeout=F.TIMEOUT))
 
 

@@ -162,3 +162,14 @@ def test_pair_budget_refuses_before_allocating_the_lists(method, monkeypatch):
 def test_domain_must_match():
     with pytest.raises(InvalidInputError, match="domain is 3D but points are 2D"):
         ParticleSet.from_numpy(P2, domain=Domain((0,) * 3, (1,) * 3, (False,) * 3), device="cpu")
+
+
+def test_queries_refuse_bad_points_and_radii():
+    nl = NeighborList(_set(P2), 0.3)
+    for q, match in [([["a", "b"]], "query points must hold real numbers"), ([[np.nan, 0.0]], "query points contains NaN"),
+                     (np.zeros((2, 3)), r"query points must have shape \(M, 2\)"), (P2 + 1j, "real numbers")]:
+        with pytest.raises(InvalidInputError, match=match):
+            nl.query(q)
+    for r in ("0.1", np.nan, -1.0, True):
+        with pytest.raises(InvalidInputError, match="radius must be"):
+            nl.counts_within(r)
