@@ -25,7 +25,9 @@ Each mutant runs as ``python3 -m pntwrks_warp.cli run MUTANT.toml --max-steps 2 
   for present (``run.h5`` with finite float data, ``run.usd``, ``png/*.png``);
 - ``crash``: a traceback, a signal or another exit code;
 - ``hang``: the timeout passed;
-- ``silent``: exit 0 but a missing/invalid/non-finite ``summary.json`` or output.
+- ``silent``: exit 0 but a missing/invalid/non-finite ``summary.json`` or output, or exit 0 on
+  a mutant that every correct run must refuse (:func:`must_refuse`: unknown keys and tables,
+  tables the model ignores, invalid expressions such as ``sin(x, y)``, non-UTF-8 files).
 
 ``validate`` is classified the same way (``valid`` for exit 0); a mutant that validates but
 whose run ends in a clean error counts as a ``validate_gap`` (reported, not an outcome).
@@ -115,6 +117,17 @@ EXPRESSIONS = [
     "nx + ny",
     "unknown_name + x",
 ]
+# expressions no scene may accept: wrong arity (NumPy's out= argument writes the caller's array),
+# syntax, names, node kinds, and values that are not finite numbers on the points
+REFUSE_EXPRESSIONS = [
+    "sin(x", "sin(x, y) + y", "sin(x, x)", "sin()", "where(x > 0.5, 1)", "where(x > 0.5, 1, 2, 3)", "minimum(x)",
+    "rand(1)", "heaviside(x, 1)", "__import__('os').getcwd()", "__import__",
+    "().__class__.__bases__[0].__subclasses__()", "x.real", "open('/etc/hostname').read()", "lambda: 0",
+    "[x for x in (1, 2)]", "None", "1j * x", "x @ y", "'abc'", "2**2**2**2**2", "1e400 * x", "x / 0",
+    "0 * x / (x - x)", "log(x - x)", "exp(1000 * (x + 1))", "x % 0", "randn() * 1e308 * 10", "unknown_name + x",
+]
+REFUSE_FILES = ["binary garbage (512 random bytes)", "binary garbage after a valid scene", "non-UTF-8 byte in a string",
+                "NUL byte", "duplicate table", "unknown table"]
 CAPPED = {("physics", "reinit_iterations"): 4}
 MODEL_TABLES = ("physics", "initial", "boundary")  # work per step: at most this times the scene's value
 
@@ -129,6 +142,27 @@ class Mutant:
     op: str
     what: str
     data: bytes
+
+    @property
+    def refuse(self) -> bool:
+        """Whether every correct run must refuse this mutant (see :func:`must_refuse`)."""
+        return must_refuse(self.op, self.what)
+
+
+def must_refuse(op: str, what: str) -> bool:
+    """Mutants no scene may accept, whatever the model: an unknown (misspelt or invented) key or
+    table, a table the model does not read, a table given as a number, an invalid expression
+    (:data:`REFUSE_EXPRESSIONS`), a file that is not UTF-8 TOML (:data:`REFUSE_FILES`). Exit 0 on
+    one of them is a silent wrong answer: the scene did not mean what ran."""
+    if op in ("misspell", "ignored"):
+        return True
+    if op == "value" and what.endswith("] bogus_key = 1"):
+        return True
+    if op == "type" and what.endswith("(not a table)"):
+        return True
+    if op == "expr":
+        return any(what.endswith(" = " + _short(e)) for e in REFUSE_EXPRESSIONS)
+    return op == "file" and what in REFUSE_FILES
 
 
 @dataclass
@@ -520,6 +554,8 @@ def run_mutant(m: Mutant, timeout: float = TIMEOUT, keep: Path | None = None) ->
         detail = ""
         if kind is None:
             detail = _check_outputs(tmp / "out", m.data)
+            if not detail and m.refuse:
+                detail = "exit 0 on a scene that must be refused"
             kind = "silent" if detail else "ran"
         vrc, _vout, verr, vsecs = _cli(["validate", str(scene)], tmp, timeout)
         vkind = "valid" if vrc == 0 and _TRACE not in verr else (_exit_kind(vrc, verr) or "crash")
@@ -612,7 +648,8 @@ def main(argv=None) -> int:
     if report:
         print("\nFailure classes (where | outcome | last line):\n" + report)
     if args.json:
-        args.json.write_text(json.dumps([{"id": r.mutant.id, "op": r.mutant.op, "what": r.mutant.what, "run": r.run,
+        args.json.write_text(json.dumps([{"id": r.mutant.id, "op": r.mutant.op, "what": r.mutant.what,
+                                          "refuse": r.mutant.refuse, "run": r.run,
                                           "validate": r.validate, "rc": r.run_rc, "last_line": r.last_line,
                                           "where": r.where, "detail": r.detail, "seconds": round(r.seconds, 2)}
                                          for r in results], indent=1))

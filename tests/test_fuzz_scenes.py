@@ -111,6 +111,31 @@ def test_output_checks_catch_silent_runs(tmp_path):
     assert F._check_outputs(ok, b"[output]\nusd = true\n") == "no run.usd"
 
 
+def test_exit_0_on_a_scene_that_must_be_refused_is_silent(monkeypatch):
+    # a CLI stand-in that "runs" every scene and writes complete, finite outputs
+    import numpy as np
+
+    def fake_cli(args, cwd, timeout):
+        if args[0] == "run":
+            out = F.Path(args[args.index("--out") + 1])
+            (out / "png").mkdir(parents=True)
+            (out / "png" / "frame_0000.png").write_bytes(b"")
+            _fake_run(out, '{"t": 1.0}', np.ones(2))
+        return 0, "", "", 0.01
+
+    monkeypatch.setattr(F, "_cli", fake_cli)
+    ms = F.mutants(["heat"])
+    for op, refused in (("misspell", True), ("ignored", None), ("delete", False)):
+        m = next((m for m in ms if m.op == op), None)
+        if m is None:  # heat has every table its model reads
+            continue
+        r = F.run_mutant(m)
+        assert (r.run, m.refuse) == (("silent", True) if refused else ("ran", False)), (m.what, r.detail)
+    bad = next(m for m in ms if m.op == "expr" and m.refuse)
+    assert F.run_mutant(bad).detail == "exit 0 on a scene that must be refused"
+    assert not F.must_refuse("expr", 'initial.u = "-----x"') and F.must_refuse("file", "NUL byte")
+
+
 def test_a_clean_error_and_a_run_through_the_cli():
     # one misspelt key (a clean error) and the scaled heat scene (it runs): the classifier's
     # two good outcomes on real CLI calls
