@@ -35,6 +35,7 @@ whose run ends in a clean error counts as a ``validate_gap`` (reported, not an o
     python3 tests/fuzz_scenes.py --all            # the full campaign: counts per outcome, findings
     python3 tests/fuzz_scenes.py                  # the fast subset of the test suite
     python3 tests/fuzz_scenes.py --all --jobs 2 --keep /tmp/fuzz   # keep failing mutants
+    python3 tests/fuzz_scenes.py --dump heat/013 > m.toml        # one mutant, to reproduce it
 """
 
 from __future__ import annotations
@@ -160,8 +161,9 @@ def must_refuse(op: str, what: str) -> bool:
         return True
     if op == "type" and what.endswith("(not a table)"):
         return True
-    if op == "expr":
-        return any(what.endswith(" = " + _short(e)) for e in REFUSE_EXPRESSIONS)
+    if op == "expr":  # in a key that is read as a value (not, say, scene.name)
+        return what.startswith(("initial.", "boundary[", "physics.")) and any(
+            what.endswith(" = " + _short(e)) for e in REFUSE_EXPRESSIONS)
     return op == "file" and what in REFUSE_FILES
 
 
@@ -597,7 +599,7 @@ def counts(results: list[Result]) -> dict:
 def _signature(r: Result) -> str:
     """A failure class: where it happened and what, with numbers and quoted values elided."""
     msg = re.sub(r"'[^']*'|\"[^\"]*\"", "'…'", r.last_line if r.run != "silent" else r.detail)
-    msg = re.sub(r"\d+(\.\d+)?(e[+-]?\d+)?", "N", msg)[:160]
+    msg = re.sub(r"0x[0-9a-f]+|\d+(\.\d+)?(e[+-]?\d+)?", "N", msg)[:160]
     return f"{r.where or '-'} | {r.run} | {msg}"
 
 
@@ -631,8 +633,12 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep failing mutants and their output here")
     ap.add_argument("--json", type=Path, default=None, help="write every result here")
     ap.add_argument("--list", action="store_true", help="list the mutants, run nothing")
+    ap.add_argument("--dump", metavar="ID", help="write mutant ID (e.g. heat/012) to stdout, run nothing")
     args = ap.parse_args(argv)
     ms = mutants(args.scene)
+    if args.dump:
+        sys.stdout.buffer.write(next(m.data for m in ms if m.id == args.dump))
+        return 0
     if not args.all:
         ms = subset(ms)
     if args.list:
