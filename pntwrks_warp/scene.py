@@ -183,9 +183,8 @@ class OutputSpec:
     restart_data: bool = spec(True, doc="also store in run.h5 (outside the frames: /restart) the state an exact "
                               "restart from the newest frames needs")
     usd_save_every: int = spec(
-        20, min=1, doc="save the USD layer every this many frames: each save rewrites the whole file, so "
-        "saving every frame costs time quadratic in the frame count; HDF5 keeps every frame and a restart "
-        "rebuilds the USD from it")
+        1, min=1, doc="rewrite the small USD root layer every this many frames (each frame's values go to "
+        "their own clip file at once; the root names the frames that play)")
 
 
 @dataclass

@@ -30,7 +30,8 @@ from .png import SnapshotPNG
 from .progress import Progress
 from .runtime import resolve_device
 from .scene import Scene, load_scene, parse_scene
-from .writers import OutputLock, WriterHDF5, WriterUSD, find_restart, make_folder, read_frame
+from .usd import WriterUSD
+from .writers import OutputLock, WriterHDF5, find_restart, make_folder, read_frame
 
 __all__ = ["Simulation", "build_particles"]
 
@@ -261,7 +262,7 @@ class Simulation:
                 usd_path, dim=self.particles.dim, fields=list(o.fields), color_by=o.color_by,
                 colormap=o.colormap, width=o.width or self.particles.spacing,
                 time_codes_per_second=1.0 / frame_dt, metadata={"scene": self.scene.scene.name},
-                save_every=o.usd_save_every)))
+                save_every=o.usd_save_every, static=getattr(self.model, "static_outputs", ()))))
             if restart is not None:  # rebuild the USD animation from the kept HDF5 frames
                 path, last, _, damaged = restart
                 usd = self._writers[-1][1]

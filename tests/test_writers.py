@@ -13,7 +13,8 @@ import pytest
 
 from pntwrks_warp.colormaps import COLORMAPS, NAN_COLOR, colormap
 from pntwrks_warp.errors import InvalidInputError, OutputError
-from pntwrks_warp.writers import Frame, WriterHDF5, WriterUSD, list_frames, read_frame
+from pntwrks_warp.usd import WriterUSD
+from pntwrks_warp.writers import Frame, WriterHDF5, list_frames, read_frame
 
 RNG = np.random.default_rng(7)
 
@@ -312,26 +313,28 @@ def test_usd_errors_and_saves(tmp_path):
         w.write_frame(1, 0.0, pos, {"rho": np.ones(3), "temperature": np.ones(3)})
     with pytest.raises(InvalidInputError, match="widths"):
         w.write_frame(1, 1.0, pos, {"rho": np.ones(3), "temperature": np.ones(3)}, widths=np.ones(2))
-    w.write_frame(1, 1.0, pos, {"rho": np.ones(3), "temperature": np.ones(3)})  # 2nd frame: saved
-    w.write_frame(2, 2.0, pos, {"rho": np.ones(3), "temperature": np.ones(3)})  # not yet saved
-    on_disk = _disk_samples(path)
-    assert on_disk == 2
+    w.write_frame(1, 1.0, pos, {"rho": np.ones(3), "temperature": np.ones(3)})  # 2nd frame: root saved
+    w.write_frame(2, 2.0, pos, {"rho": np.ones(3), "temperature": np.ones(3)})  # its clip only, so far
+    assert _disk_samples(path) == 2
     w.close()
     assert _disk_samples(path) == 3
-    # a second writer on the same path replaces the run, even with the layer open in this process
+    # a second writer on the same path replaces the run, even with the stage open in this process
     stage = Usd.Stage.Open(str(path))
     with WriterUSD(path, dim=3, fields=[]) as w2:
         w2.write_frame(0, 0.0, pos)
     del stage
     assert _disk_samples(path) == 1
+    assert sorted(p.name for p in (tmp_path / "run_frames").iterdir()) == ["frame_000000.usdc", "manifest.usda"]
 
 
 def _disk_samples(path) -> int:
-    """Time samples of ``points`` in the file on disk (not the layer held in memory)."""
-    from pxr import Sdf
+    """Frames of ``points`` the root layer on disk plays (a fresh stage: not one held in memory)."""
+    from pxr import Sdf, Usd, UsdGeom
 
-    layer = Sdf.Layer.OpenAsAnonymous(str(path))
-    return layer.GetNumTimeSamplesForPath("/World/particles.points")
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    layer.Reload()
+    stage = Usd.Stage.Open(layer)
+    return len(UsdGeom.Points(stage.GetPrimAtPath("/World/particles")).GetPointsAttr().GetTimeSamples())
 
 
 # ------------------------------------------------------------------------------------- colormaps
@@ -378,12 +381,13 @@ def test_usd_save_on_a_full_disk_keeps_the_last_saved_file(tmp_path):
     code = textwrap.dedent(f"""
         import numpy as np, resource
         from pntwrks_warp.errors import OutputError
-        from pntwrks_warp.writers import WriterUSD
+        from pntwrks_warp.usd import WriterUSD
         w = WriterUSD({str(path)!r}, dim=3, fields=["a"], save_every=1)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000_000, 2_000_000))
         rng = np.random.default_rng(0)
         try:
             for k in range(40):
+                if k == 3:  # each frame's clip is ~0.3 MB: from now on none fits
+                    resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
                 w.write_frame(k, 0.1 * (k + 1), rng.random((20000, 3)), {{"a": rng.random(20000)}})
         except OutputError as e:
             print("saved", k, "|", e)
@@ -391,9 +395,15 @@ def test_usd_save_on_a_full_disk_keeps_the_last_saved_file(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and "saved" in proc.stdout, proc.stderr[-2000:]
     k = int(proc.stdout.split()[1])
-    assert "\n" not in proc.stdout.strip() and "the file saved before is kept" in proc.stdout
+    assert k == 3
+    assert "\n" not in proc.stdout.strip() and "the frames saved before are kept" in proc.stdout
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(path))
     assert len(UsdGeom.Points(stage.GetPrimAtPath("/World/particles")).GetPointsAttr().GetTimeSamples()) == k
-    assert [p.name for p in tmp_path.iterdir()] == ["run.usd"]  # no temporary file left
+    np.testing.assert_array_equal(  # and the last one plays its values
+        np.asarray(UsdGeom.Points(stage.GetPrimAtPath("/World/particles")).GetPointsAttr().Get(0.1 * k)).shape,
+        (20000, 3))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.usd", "run_frames"]  # no temporary file left
+    frames = sorted(p.name for p in (tmp_path / "run_frames").iterdir())
+    assert frames == [f"frame_{i:06d}.usdc" for i in range(len(frames) - 1)] + ["manifest.usda"]

@@ -1,0 +1,355 @@
+"""USD output: a run as an animated ``UsdGeom.Points`` that usdview, Omniverse, Houdini and Blender
+play, written frame by frame without ever rewriting what is on disk.
+
+Layout (``run.usd`` and the folder ``run_frames/`` beside it; keep them together)::
+
+    run.usd                       the root layer (crate): the prim, its static attributes as plain
+                                  values, and value-clip metadata naming one clip per frame
+    run_frames/frame_000000.usdc  frame 0: the time samples of everything that changes
+    run_frames/manifest.usda      the attributes the clips carry
+
+Each frame's clip is written once, to a temporary name renamed into place, and the small root
+layer is then rewritten the same way, so a frame costs its own bytes (the whole-stage saves this
+replaces grew quadratically with the run) and an interrupted run keeps a playable animation of
+every frame saved. Attributes that never change (``widths``, the fields a model names static such
+as ``phase``, and ``points`` of fixed points) are stored once in the root layer; each frame checks
+they did not change. USD resolves clip values exactly like time samples (``attr.Get(code)``,
+``attr.GetTimeSamples()``), interpolating between frames as usual.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .colormaps import COLORMAPS
+from .colormaps import colormap as apply_colormap
+from .errors import InvalidInputError, OutputError
+from .writers import _check_dim, _check_fields, _check_names, _check_positions, _check_step_time
+
+__all__ = ["WriterUSD"]
+
+
+class WriterUSD:
+    """Write a run as an animated ``UsdGeom.Points`` (see the module docstring for the files).
+
+    Each frame gives, at time code ``time * time_codes_per_second``: ``points`` (2D positions get
+    z = 0), ``widths`` (one per particle), ``extent``, the custom ``pntwrks:step``, a primvar per
+    requested field (vertex interpolation; (N,) float -> ``float[]``, (N,) int/bool -> ``int[]``,
+    (N, 3) -> ``float3[]``, other (N, k) -> ``float[]`` with element size k; values are stored as
+    float32/int32) and, with ``color_by``, ``displayColor``.
+
+    Args:
+        path: ``.usd`` / ``.usdc`` (binary crate, recommended) or ``.usda`` (text). An existing
+            run there (root layer and frames folder) is replaced.
+        dim: spatial dimension, 2 or 3.
+        fields: names of the fields to write as primvars (valid USD identifiers).
+        color_by: field that colours the points; one of the requested fields or any other field
+            passed to every :meth:`write_frame` (e.g. ``"phase"``); (N, k) fields are coloured by
+            their Euclidean norm. None writes no ``displayColor``.
+        colormap: one of :data:`pntwrks_warp.colormaps.COLORMAPS`.
+        color_range: ``(vmin, vmax)``; None takes the finite range of the first frame, so colours
+            mean the same at every frame.
+        width: particle width used when :meth:`write_frame` gets no ``widths`` [m].
+        time_codes_per_second: time codes per second of simulated time; also the stage's
+            timeCodesPerSecond and framesPerSecond (``metersPerUnit`` is 1: lengths in metres).
+        prim_path: absolute path of the Points prim; its ancestors become Xforms and the top one
+            the default prim.
+        save_every: rewrite the root layer every this many frames (and at close); each frame's
+            clip is written at once, but only frames the root names play.
+        metadata: run metadata (str, bool, int, float values) stored as the layer's customLayerData.
+        static: names that never change during the run, stored once: ``"positions"`` (fixed
+            points), field names; ``widths`` are static unless the first frame passes them.
+
+    Raises:
+        InvalidInputError: a bad argument (named in the message).
+        OutputError: the files cannot be written.
+    """
+
+    def __init__(self, path, *, dim: int, fields: Sequence[str], color_by: str | None = None,
+                 colormap: str = "viridis", color_range: tuple[float, float] | None = None,
+                 width: float = 0.01, time_codes_per_second: float = 24.0,
+                 prim_path: str = "/World/particles", save_every: int = 1,
+                 metadata: Mapping[str, Any] | None = None, static: Sequence[str] = ()):
+        from pxr import Sdf, Tf  # imported here so HDF5-only runs don't load USD
+
+        self.path = Path(path)
+        if self.path.suffix not in (".usd", ".usdc", ".usda"):
+            raise InvalidInputError(f"WriterUSD path must end in .usd, .usdc or .usda, got {str(path)!r}")
+        self.dim = _check_dim(dim)
+        self.fields = _check_names(fields, "WriterUSD")
+        bad = [name for name in self.fields if not Tf.IsValidIdentifier(name)]
+        if bad:
+            raise InvalidInputError(f"WriterUSD: field names {bad} are not valid USD identifiers")
+        if colormap not in COLORMAPS:
+            raise InvalidInputError(f"unknown colormap {colormap!r}; valid names: {', '.join(COLORMAPS)}")
+        if color_by is not None and (not isinstance(color_by, str) or not color_by):
+            raise InvalidInputError(f"color_by must be a field name or None, got {color_by!r}")
+        if color_range is not None:
+            try:
+                lo, hi = (float(v) for v in color_range)
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"color_range must be (vmin, vmax), got {color_range!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise InvalidInputError(f"color_range must be finite with vmin <= vmax, got {color_range!r}")
+            color_range = (lo, hi)
+        if not (isinstance(width, (int, float)) and math.isfinite(width) and width >= 0):
+            raise InvalidInputError(f"width must be a finite number >= 0, got {width!r}")
+        if not (isinstance(time_codes_per_second, (int, float)) and math.isfinite(time_codes_per_second)
+                and time_codes_per_second > 0):
+            raise InvalidInputError(f"time_codes_per_second must be > 0, got {time_codes_per_second!r}")
+        if isinstance(save_every, bool) or not isinstance(save_every, int) or save_every < 1:
+            raise InvalidInputError(f"save_every must be an integer >= 1, got {save_every!r}")
+        if not (isinstance(prim_path, str) and Sdf.Path.IsValidPathString(prim_path)
+                and Sdf.Path(prim_path).IsAbsolutePath() and Sdf.Path(prim_path).IsPrimPath()):
+            raise InvalidInputError(
+                f"prim_path must be an absolute prim path such as '/World/particles', got {prim_path!r}")
+        custom = {}
+        for key, value in (metadata or {}).items():
+            if not isinstance(key, str) or not isinstance(value, (str, bool, int, float)):
+                raise InvalidInputError(
+                    f"USD metadata[{key!r}] must be str, bool, int or float, got {type(value).__name__}")
+            custom[key] = value
+        self.color_by, self.colormap, self.color_range = color_by, colormap, color_range
+        self.width = float(width)
+        self.time_codes_per_second = float(time_codes_per_second)
+        self.save_every = save_every
+        self.prim_path = prim_path
+        self.static_names = frozenset(static)
+        self.custom = custom
+        self.frames_dir = self.path.with_name(self.path.stem + "_frames")
+        self.frames_written = 0
+        self._codes: list[float] = []  # time code of each frame whose clip is on disk
+        self._static: dict[str, np.ndarray] | None = None  # attribute -> the value stored once
+        self._kinds: dict[str, Any] = {}  # attribute the clips carry -> (value type name, element size)
+        self._static_kinds: dict[str, Any] = {}
+        self._open = True
+        try:
+            self.frames_dir.mkdir(parents=True, exist_ok=True)
+            for old in self.frames_dir.glob("frame_*.usd*"):  # an earlier run's frames
+                old.unlink()
+            self.path.unlink(missing_ok=True)
+        except OSError as e:
+            raise OutputError(f"cannot prepare the USD output {self.path}: {e}") from None
+
+    # ------------------------------------------------------------------ a frame's values
+    def _values(self, pos: np.ndarray, data: dict, widths, fields) -> dict[str, tuple]:
+        """Attribute name -> (numpy value, Sdf type name, element size) of one frame."""
+        from pxr import Sdf
+
+        t = Sdf.ValueTypeNames
+        n = pos.shape[0]
+        p3 = np.zeros((n, 3), dtype=np.float32)
+        p3[:, : self.dim] = pos
+        w = np.asarray(self.width if widths is None else widths, dtype=np.float64)
+        if w.ndim == 0:
+            w = np.full(n, float(w))
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise InvalidInputError(f"widths must be a scalar or shape ({n},), finite and >= 0, got shape {w.shape}")
+        half = float(w.max()) / 2 if n else 0.0
+        lo, hi = (p3.min(axis=0) - half, p3.max(axis=0) + half) if n else (np.zeros(3), np.zeros(3))
+        out = {"points": (p3, t.Point3fArray, 1), "widths": (w.astype(np.float32), t.FloatArray, 1),
+               "extent": (np.stack([lo, hi]).astype(np.float32), t.Float3Array, 1)}
+        for name, a in data.items():
+            if a.dtype.kind in "biu" and a.ndim == 1:
+                if a.size and (a.min() < -2**31 or a.max() >= 2**31):
+                    raise InvalidInputError(f"field {name!r} has integers outside the int32 range USD stores")
+                out[f"primvars:{name}"] = (np.ascontiguousarray(a, dtype=np.int32), t.IntArray, 1)
+            elif a.ndim == 2 and a.shape[1] == 3:
+                out[f"primvars:{name}"] = (np.ascontiguousarray(a, dtype=np.float32), t.Float3Array, 1)
+            else:
+                k = 1 if a.ndim == 1 else a.shape[1]
+                out[f"primvars:{name}"] = (np.ascontiguousarray(a, dtype=np.float32).ravel(), t.FloatArray, k)
+        if self.color_by is not None:
+            if self.color_by not in (fields or {}):
+                raise InvalidInputError(
+                    f"color_by field {self.color_by!r} not among the given fields {sorted(fields or {})}")
+            c = np.asarray(fields[self.color_by])
+            if c.ndim not in (1, 2) or c.shape[0] != n or c.dtype.kind not in "biuf":
+                raise InvalidInputError(
+                    f"color_by field {self.color_by!r} must have shape ({n},) or ({n}, k), got {c.shape}")
+            c = np.linalg.norm(c.astype(np.float64), axis=1) if c.ndim == 2 else c.astype(np.float64)
+            if self.color_range is None:
+                finite = c[np.isfinite(c)]
+                self.color_range = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            out["primvars:displayColor"] = (apply_colormap(self.colormap, c, *self.color_range), t.Color3fArray, 1)
+        return out
+
+    def _static_set(self, widths_given: bool) -> set[str]:
+        names = {f"primvars:{f}" for f in self.static_names if f in self.fields}
+        if "positions" in self.static_names:
+            names.add("points")
+        if not widths_given:
+            names.add("widths")
+        if {"points", "widths"} <= names:
+            names.add("extent")
+        if self.color_by is not None and self.color_by in self.static_names:
+            names.add("primvars:displayColor")
+        return names
+
+    def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None,
+                    widths=None) -> None:
+        """Add one frame at time code ``time * time_codes_per_second``.
+
+        Args:
+            step: solver step number (stored as ``pntwrks:step``).
+            time: simulated time [s]; must increase from frame to frame.
+            positions: array of shape (N, dim).
+            fields: dict name -> array of shape (N,) or (N, k); every requested field (and
+                ``color_by``) must be present, other entries are ignored.
+            widths: None (use ``width``), a scalar, or an array of shape (N,).
+
+        Raises:
+            InvalidInputError: wrong shapes, a missing field, non-increasing time, a static
+                attribute that changed.
+            OutputError: the writer is closed or writing failed (the frames saved before stay).
+        """
+        if not self._open:
+            raise OutputError(f"WriterUSD for {self.path} is closed")
+        step, time = _check_step_time(step, time)
+        code = time * self.time_codes_per_second
+        if self._codes and code <= self._codes[-1]:
+            last = self._codes[-1] / self.time_codes_per_second
+            raise InvalidInputError(f"time must increase between frames: got {time} after {last}")
+        pos = _check_positions(positions, self.dim)
+        values = self._values(pos, _check_fields(fields, self.fields, pos.shape[0]), widths, fields)
+        if self._static is None:  # the first frame fixes what is stored once
+            self._static = {k: values[k][0] for k in self._static_set(widths is not None)}
+            self._static_kinds = {k: values[k][1:] for k in self._static}
+            self._kinds = {k: v[1:] for k, v in values.items() if k not in self._static}
+            self._kinds["pntwrks:step"] = None
+            self._write_manifest()
+        for k, v in self._static.items():
+            if not np.array_equal(values[k][0], v):
+                what = "positions" if k == "points" else k.removeprefix("primvars:")
+                raise InvalidInputError(f"USD attribute {k} is stored once ({what} was declared static) but "
+                                        f"changed at step {step}")
+        self._write_clip(len(self._codes), code, step, values)
+        self._codes.append(code)
+        self.frames_written += 1
+        if self.frames_written % self.save_every == 0 or self.frames_written == 1:
+            self._save()
+
+    # ------------------------------------------------------------------ files
+    def _clip_name(self, index: int) -> str:
+        return f"frame_{index:06d}.usdc"
+
+    def _export(self, layer, path: Path, what: str) -> None:
+        """``layer`` to ``path`` through a temporary file renamed into place (a full disk or a
+        kill leaves the previous file whole: Sdf's own save was measured to truncate it)."""
+        from pxr import Tf
+
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
+        try:
+            ok = layer.Export(str(tmp))
+            if ok:
+                os.replace(tmp, path)
+        except (Tf.ErrorException, OSError, RuntimeError) as e:
+            text = str(e).strip()
+            ok, why = False, f": {text.splitlines()[0][:200] if text else type(e).__name__}"
+        else:
+            why = ""
+        if not ok:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise OutputError(f"writing {what} ({path}) failed{why}; the frames saved before are kept, and "
+                              "pntwrks run --restart rebuilds the USD output from the HDF5 frames")
+
+    def _over(self, layer):
+        from pxr import Sdf
+
+        return Sdf.CreatePrimInLayer(layer, self.prim_path)
+
+    def _attr_spec(self, prim_spec, name: str, kind):
+        from pxr import Sdf
+
+        if kind is None:  # pntwrks:step
+            return Sdf.AttributeSpec(prim_spec, name, Sdf.ValueTypeNames.Int64, Sdf.VariabilityVarying, True)
+        spec = Sdf.AttributeSpec(prim_spec, name, kind[0])
+        if name.startswith("primvars:"):
+            spec.SetInfo("interpolation", "vertex")
+            if kind[1] != 1:
+                spec.SetInfo("elementSize", kind[1])
+        return spec
+
+    def _write_manifest(self) -> None:
+        from pxr import Sdf
+
+        layer = Sdf.Layer.CreateAnonymous(".usda")
+        prim = self._over(layer)
+        for name, kind in self._kinds.items():
+            self._attr_spec(prim, name, kind)
+        self._export(layer, self.frames_dir / "manifest.usda", "the USD clip manifest")
+
+    def _write_clip(self, index: int, code: float, step: int, values: dict) -> None:
+        from pxr import Sdf
+
+        layer = Sdf.Layer.CreateAnonymous(".usdc")
+        prim = self._over(layer)
+        for name, kind in self._kinds.items():
+            spec = self._attr_spec(prim, name, kind)
+            layer.SetTimeSample(spec.path, code, step if kind is None else _vt(values[name][0], kind[0]))
+        self._export(layer, self.frames_dir / self._clip_name(index), f"USD frame {index}")
+
+    def _save(self) -> None:
+        """The root layer: the prim, the static values, the clips of every frame written. Made with
+        Sdf alone (a Usd.Stage would compose the clips, opening every frame file at each save)."""
+        from pxr import Sdf, Vt
+
+        layer = Sdf.Layer.CreateAnonymous(self.path.suffix)
+        layer.timeCodesPerSecond = layer.framesPerSecond = self.time_codes_per_second
+        layer.pseudoRoot.SetInfo("upAxis", "Z")
+        layer.pseudoRoot.SetInfo("metersPerUnit", 1.0)  # lengths in metres
+        if self.custom:
+            layer.customLayerData = self.custom
+        names = Sdf.Path(self.prim_path).GetPrefixes()
+        layer.defaultPrim = names[0].name
+        parent = layer
+        for k, path in enumerate(names):
+            parent = Sdf.PrimSpec(parent, path.name, Sdf.SpecifierDef, "Points" if k == len(names) - 1 else "Xform")
+        for name, kind in self._kinds.items():  # declared here, valued by the clips
+            self._attr_spec(parent, name, kind)
+        for name, value in (self._static or {}).items():  # stored once, as plain values
+            kind = self._static_kinds[name]
+            self._attr_spec(parent, name, kind).default = _vt(value, kind[0])
+        if self._codes:
+            frames = os.path.relpath(self.frames_dir, self.path.parent)
+            parent.SetInfo("clips", {"default": {
+                "assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(f"./{frames}/{self._clip_name(k)}")
+                                                  for k in range(len(self._codes))]),
+                "primPath": self.prim_path,
+                "active": Vt.Vec2dArray([(c, k) for k, c in enumerate(self._codes)]),
+                "times": Vt.Vec2dArray([(c, c) for c in self._codes]),
+                "manifestAssetPath": Sdf.AssetPath(f"./{frames}/manifest.usda")}})
+            layer.startTimeCode, layer.endTimeCode = self._codes[0], self._codes[-1]
+        self._export(layer, self.path, "the USD root layer")
+
+    def close(self) -> None:
+        """Write the root layer naming every frame written (idempotent)."""
+        if self._open:
+            self._open = False
+            if self._codes:
+                self._save()
+
+    def __enter__(self) -> WriterUSD:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _vt(a: np.ndarray, type_name):
+    """A NumPy array as the Vt array of USD value type ``type_name``."""
+    from pxr import Sdf, Vt
+
+    t = Sdf.ValueTypeNames
+    if type_name == t.IntArray:
+        return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32))
+    if type_name in (t.Point3fArray, t.Float3Array, t.Color3fArray):
+        return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+    return Vt.FloatArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).ravel())
