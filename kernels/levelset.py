@@ -16,7 +16,11 @@ Upwind-biased transport (``upwind``): for a transport velocity ``w_i`` the edge 
 upwind flux with linearly reconstructed states: with alpha = 1 on a lattice in 1D it turns the
 central difference into upwinding of the reconstructed values. The bracket is O(h^3) on
 smooth fields (zero on quadratics), so the added rate is O(h^2) and the scheme stays second
-order; at a kink it is O(h) and rounds the kink at a rate of order alpha |w|.
+order; at a kink it is O(h) and rounds the kink at a rate of order alpha |w|. The transport
+kernels take alpha per point and a separate per-point coefficient ``beta`` of the reconstruction
+term (``alpha_i sum_k |w . a_k| (f_j - f_i) - beta_i sum_k |w . a_k| 1/2 (g_i + g_j) . x_ij``;
+``beta = alpha`` except where the model lowers it to keep a row's diagonal <= 0, see
+:meth:`pntwrks_warp.models.levelset.ModelLevelSet.upwind_alphas`).
 """
 
 from typing import Any
@@ -55,6 +59,15 @@ def upwind_term(W: wp.array2d(dtype=Any), k: int, cg: int, dim: int, w: Any, df:
     return wp.abs(aw) * (df - type(df)(0.5) * wp.dot(gi + gj, dx))
 
 
+@wp.func
+def upwind_weight(W: wp.array2d(dtype=Any), k: int, cg: int, dim: int, w: Any):
+    """``|w . a_k|`` of neighbour k."""
+    aw = W[k, cg] * w[0] + W[k, cg + 1] * w[1]
+    if dim == 3:
+        aw += W[k, cg + 2] * w[2]
+    return wp.abs(aw)
+
+
 @wp.kernel
 def levelset_rate(
     start: int,
@@ -82,7 +95,8 @@ def levelset_rate(
     a_react: Any,
     inv_w2: Any,
     vn: Any,
-    alpha: Any,
+    alpha: wp.array(dtype=Any),
+    beta: wp.array(dtype=Any),
     stab_h: Any,
     eps_g: Any,
     out: wp.array(dtype=Any),
@@ -100,6 +114,7 @@ def levelset_rate(
     w = vel[i] + vn * n
     lap = zero
     up = zero
+    rec = zero
     hxx = zero
     hyy = zero
     hzz = zero
@@ -120,17 +135,21 @@ def levelset_rate(
             hzz += W[k, czz] * df
             hxz += W[k, cxz] * df
             hyz += W[k, cyz] * df
-        up += upwind_term(W, k, cg, dim, w, df, gi, grad[j], min_image(x[j] - xi, period))
+        aw = upwind_weight(W, k, cg, dim, w)
+        up += aw * df
+        rec += aw * wp.dot(gi + grad[j], min_image(x[j] - xi, period))
         k += dk
     one = type(fi)(1.0)
+    up = alpha[i] * up - type(fi)(0.5) * beta[i] * rec
     diff = b * (a_lap * lap + a_nn * quad_form(hxx, hyy, hzz, hxy, hxz, hyz, n) + a_react * fi * (one - fi * fi) * inv_w2)
-    out[i] = diff - wp.dot(w, gi) + alpha * up + streamline(hxx, hyy, hzz, hxy, hxz, hyz, w, stab_h)
+    out[i] = diff - wp.dot(w, gi) + up + streamline(hxx, hyy, hzz, hxy, hxz, hyz, w, stab_h)
 
 
 overload_float(
     levelset_rate,
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s)] + [int] * 9
-    + [wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=v)] + [s] * 9 + [wp.array(dtype=s)],
+    + [wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=v)] + [s] * 6
+    + [wp.array(dtype=s), wp.array(dtype=s), s, s, wp.array(dtype=s)],
 )
 
 
@@ -154,7 +173,8 @@ def conservative_rate(
     psi: wp.array(dtype=Any),
     grad: wp.array(dtype=Any),
     vel: wp.array(dtype=Any),
-    alpha: Any,
+    alpha: wp.array(dtype=Any),
+    beta: wp.array(dtype=Any),
     stab_h: Any,
     out: wp.array(dtype=Any),
 ):
@@ -169,6 +189,7 @@ def conservative_rate(
     fl = fi * vi
     div = zero
     up = zero
+    rec = zero
     hxx = zero
     hyy = zero
     hzz = zero
@@ -191,15 +212,19 @@ def conservative_rate(
             hzz += W[k, czz] * df
             hxz += W[k, cxz] * df
             hyz += W[k, cyz] * df
-        up += upwind_term(W, k, cg, dim, vi, df, gi, grad[j], min_image(x[j] - xi, period))
+        aw = upwind_weight(W, k, cg, dim, vi)
+        up += aw * df
+        rec += aw * wp.dot(gi + grad[j], min_image(x[j] - xi, period))
         k += dk
-    out[i] = -div + alpha * up + streamline(hxx, hyy, hzz, hxy, hxz, hyz, vi, stab_h)
+    up = alpha[i] * up - type(fi)(0.5) * beta[i] * rec
+    out[i] = -div + up + streamline(hxx, hyy, hzz, hxy, hxz, hyz, vi, stab_h)
 
 
 overload_float(
     conservative_rate,
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s)] + [int] * 8
-    + [wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=v), s, s, wp.array(dtype=s)],
+    + [wp.array(dtype=v), v, wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=v), wp.array(dtype=s),
+       wp.array(dtype=s), s, wp.array(dtype=s)],
 )
 
 

@@ -428,3 +428,81 @@ def test_scenes_smoke(tmp_path, name):
     s = sim.run()
     assert s["steps"] == 3 and s["frames_written"] == 2
     assert (tmp_path / "summary.json").exists() and "area" in s
+
+
+# ---------------------------------------------------------------------------- irregular points
+
+
+def _min_distance_sim(tmp_path, h, radius, seed, dtype="float64", **physics):
+    """The shipped level_set_rotation scene (GFDM, support 2.5 h, upwind 0.25, AB2, CFL 0.25, dt at
+    0.9x its limit) on a ball of minimum-distance random points (tests/point_sets.py), not the
+    library's own generator."""
+    from point_sets import TAG_NAMES, min_distance
+
+    from pntwrks_warp.particles import Domain, ParticleSet
+
+    sc = load_scene("level_set_rotation")
+    sc.particles.spacing, sc.scene.dtype = h, dtype
+    sc.output.hdf5 = sc.output.usd = False
+    sc.output.frames = 1
+    sc.physics.update(physics)
+    x, nrm, tags, _ = min_distance("ball", h, radius=radius, seed=seed)
+    p = ParticleSet.from_numpy(x, normals=nrm, tags=tags, tag_names=TAG_NAMES, spacing=h,
+                               domain=Domain((0.0, 0.0), (1.0, 1.0), (False, False)), device="cpu", dtype=dtype)
+    return Simulation(sc, device="cpu", out=tmp_path, progress=False, _particles=p)
+
+
+def _transport_matrix(model):
+    """The model's right-hand side at t = 0 as a dense matrix, column by column (for the standard
+    form without curvature or normal speed it is linear in phi: -V . grad phi + upwind)."""
+    import warp as wp
+
+    n = model.n
+    y = wp.zeros(n, dtype=wp.float64, device="cpu")
+    out = wp.zeros_like(y)
+    A = np.empty((n, n))
+    e = np.zeros(n)
+    for j in range(n):
+        e[j] = 1.0
+        y.assign(e)
+        e[j] = 0.0
+        model._rhs(0.0, y, out)
+        A[:, j] = out.numpy()
+    return A
+
+
+def _ab2_growth(eigenvalues, dt, t):
+    """Largest amplification over time t of AB2, y_{n+1} = y_n + dt (3/2 f_n - 1/2 f_{n-1}), on the
+    modes of the given eigenvalues: the larger root of z^2 - (1 + 3/2 w) z + w/2 = 0, w = lambda dt,
+    raised to the number of steps."""
+    w = np.asarray(eigenvalues) * dt
+    q = np.sqrt((1 + 1.5 * w) ** 2 - 2 * w)
+    z = np.maximum(np.abs(0.5 * (1 + 1.5 * w + q)), np.abs(0.5 * (1 + 1.5 * w - q)))
+    return float(z.max()) ** math.ceil(t / dt)
+
+
+def test_transport_has_no_growing_modes_on_min_distance_points(tmp_path):
+    """Issue 21: with the shipped settings the slotted disc blew up on uniform random points with
+    a minimum distance of 0.55 h (isolated real eigenvalues up to +0.115 |V|/h). Reference: a
+    linear semi-discretisation is stable for a run of length T when every eigenvalue of its
+    operator, times dt, gives an AB2 amplification whose T/dt-th power stays O(1) (Hairer & Wanner,
+    Solving ODEs II, V.1). The operator is the model's own right-hand side, measured as a matrix on
+    four independent point sets (h = 1/64 on a ball of radius 0.25, 855 points each)."""
+    growth = []
+    for seed in range(4):
+        sim = _min_distance_sim(tmp_path / str(seed), 1 / 64, 0.25, seed)
+        ev = np.linalg.eigvals(_transport_matrix(sim.model))
+        growth.append((seed, ev.real.max(), _ab2_growth(ev, 0.9 * sim.dt_limit, 1.0)))
+    # measured before the per-point alpha (uniform 0.25): Re max 0.13 / 1.8 / 0.008 / 4.5 1/s, growth
+    # per revolution 1.13 / 6.0 / 1.008 / 91; after: Re max <= 0.011 1/s, growth <= 1.011 (seeds 0-5)
+    assert all(g < 1.05 for _, _, g in growth), growth
+
+
+def test_slotted_disc_runs_on_min_distance_points(tmp_path):
+    """The reproduction of issue 21 at h = 1/64 (3317 points): before the per-point alpha the
+    shipped scene blew up at step 697 of 896 (t = 0.78 s); it must finish the revolution with
+    the area of the slotted disc kept to the bound the jittered points meet (test below)."""
+    sim = _min_distance_sim(tmp_path, 1 / 64, 0.5, 0, dtype="float32")
+    s = sim.run()
+    assert s["t"] == pytest.approx(1.0) and sim.model.upwind_raised > 0
+    assert abs(s["area"]["relative_change"]) < 0.2, s["area"]

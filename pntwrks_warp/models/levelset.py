@@ -56,6 +56,21 @@ moved every eigenvalue of the measured rotation and vortex operators to Re <= 0.
 ``c h |w| kappa``; ``c = 1/2`` (``tau = h / (2 |w|)``) dissolves the rotating disc within one
 revolution, so it is off by default.
 
+Irregular points: on uniform random points with a minimum distance of 0.55 h (nearest
+neighbours 0.55-1.35 h) a uniform ``alpha = 0.25`` is not enough. The transport operator then
+has isolated real eigenvalues of positive real part (measured up to +0.115 |V|/h at h = 1/64,
+the slotted disc blowing up after 0.78 revolutions), each localised at a point whose row has a
+positive diagonal: its gradient stencil leans downwind (``V_i . sum_k a_k > 0``, ``a_k`` the
+gradient weights) by more than the upwind term's diagonal removes, and the reconstruction term
+gives some of that back. No time step damps such a mode. So ``alpha`` is set per point
+(:meth:`ModelLevelSet.upwind_alphas`): raised where a row's diagonal would be positive (for
+either sign of V) to what makes it zero, up to 1, with the reconstruction cut back past that;
+on the library's jittered points this touches about 1.3 % of the points and changes nothing
+measurable, on the minimum-distance sets 12-15 %, and every eigenvalue measured then had
+Re <= 0.011 1/s (tests). A non-positive diagonal is a local condition, not a proof of
+stability; the tests measure the spectrum on independent point sets. ``upwind_order = 1``
+drops the reconstruction (first-order upwinding; for comparison).
+
 Reinitialisation (``standard`` form) to a signed distance: Sussman, Smereka & Osher (1994,
 J. Comput. Phys. 114:146) ``dphi/dtau = S(phi0) (1 - |grad phi|)``, ``S = phi0 / sqrt(phi0^2 +
 h^2)``, forward Euler with pseudo-time step ``reinit_dtau h``, central gradients and the same
@@ -114,6 +129,8 @@ class LevelSetParams:
     advect: bool = spec(True, doc="transport by the scene's [motion] velocity field (false: V = 0)")
     upwind: float = spec(0.25, min=0.0, max=2.0, doc="alpha: upwind-biased edge dissipation along the transport velocity "
                          "(1 = full upwinding of linearly reconstructed states; 0 = central differences only)")
+    upwind_order: int = spec(2, choices=(1, 2), doc="2: the upwind dissipation reconstructs linearly (second order); "
+                             "1: it does not (first-order upwinding, for comparison)")
     streamline: float = spec(0.0, min=0.0, max=1.0, doc="c: streamline diffusion c h |w| along the transport velocity w "
                              "(1/2 = first-order upwind diffusion; smears interfaces, see the module docstring)")
     width: Optional[float] = spec(None, gt=0.0, doc="interface width in units of h: eps of the smoothed Heaviside "  # noqa: UP045
@@ -169,6 +186,8 @@ class ModelLevelSet(FieldModel):
         self._free = wp.array(free, dtype=p.dtype, device=p.device)  # 0 on rows a boundary condition sets
         self._rho_dir = None
         self._wsums = None
+        self._alpha = self._alpha_np = None
+        self.upwind_raised = 0  # points whose alpha upwind_alphas() raised above physics.upwind
         self.reinitializations = 0
         self.inside0 = self.inside()
 
@@ -252,16 +271,17 @@ class ModelLevelSet(FieldModel):
         f, out = u[self.field], du[self.field]
         vel = self._velocity(t)
         head = self._common(f)
-        alpha, stab_h = s(prm.upwind), s(prm.streamline * self.h)
+        (alpha, beta), stab_h = self.upwind_alphas(), s(prm.streamline * self.h)
         if self.form == "conservative":
             launch(KL.conservative_rate, self.n, [*head, *self._cols(laplacian=False), p.dim, *self._geometry(), f,
-                                                  self._grad, vel, alpha, stab_h, out], p.device)
+                                                  self._grad, vel, alpha, beta, stab_h, out], p.device)
             self._mass_fix(out, f)
             return
         a_lap, a_nn, a_react = _COEFFICIENTS[self.form]
         launch(KL.levelset_rate, self.n, [*head, *self._cols(), p.dim, *self._geometry(), f, self._grad, vel,
                                           s(prm.curvature), s(a_lap), s(a_nn), s(a_react), s(1.0 / self.width**2),
-                                          s(prm.normal_speed), alpha, stab_h, s(self._eps_gradient()), out], p.device)
+                                          s(prm.normal_speed), alpha, beta, stab_h, s(self._eps_gradient()), out],
+               p.device)
 
     def _eps_gradient(self):
         # |grad phi| regularisation: 1e-3 of the interface gradient (1 for a distance, 1/(2 sqrt2 w) for tanh)
@@ -280,13 +300,77 @@ class ModelLevelSet(FieldModel):
                            np.bincount(rows, np.linalg.norm(a, axis=1), self.n))
         return self._wsums
 
+    def _transport_diagonals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per point the diagonal entries of the parts of the linear transport operator at t = 0,
+        ``(central, difference, reconstruction)``: of ``-V . grad`` (``V_i . sum_k a_k``, the same
+        for the conservative ``-div(psi V)``), of the upwind difference term of unit alpha
+        (``-sum_k |V_i . a_k|``) and of its reconstruction term of unit beta (``sum_k |V_i . a_k|
+        1/2 (sum_m a_m - b_k) . x_ij``, ``b_k`` the weight of ``j``'s gradient stencil on ``i``),
+        from the stored gradient weights, on the host."""
+        p, n, dim = self.particles, self.n, self.particles.dim
+        c = self.op.columns[KS.GRAD_X]
+        a = self.op.W.numpy().astype(np.float64)[:, c:c + dim]
+        off = self.neighbors.offsets.numpy().astype(np.int64)
+        i = np.repeat(np.arange(n), np.diff(off))
+        j = self.neighbors.indices.numpy()[:off[-1]].astype(np.int64)
+        x = p.x.numpy().astype(np.float64)[:, :dim]
+        period = p.domain.period3()[:dim]
+        d = x[j] - x[i]
+        d -= np.where(period > 0, period * np.round(d / np.where(period > 0, period, 1.0)), 0.0)
+        key = i * n + j
+        order = np.argsort(key, kind="stable")
+        pos = np.minimum(np.searchsorted(key[order], j * n + i), key.size - 1)
+        back = order[pos]
+        b = np.where((key[back] == j * n + i)[:, None], a[back], 0.0)  # j's weight on i (0: i not in j's list)
+        S = np.stack([np.bincount(i, a[:, k], n) for k in range(dim)], axis=1)
+        v = self._vel0[:, :dim]
+        s = np.abs((v[i] * a).sum(axis=1))
+        central = (v * S).sum(axis=1)
+        return central, -np.bincount(i, s, n), np.bincount(i, 0.5 * s * ((S[i] - b) * d).sum(axis=1), n)
+
+    def upwind_alphas(self) -> tuple[wp.array, wp.array]:
+        """Per point coefficients ``(alpha_i, beta_i)`` of the upwind dissipation's difference and
+        reconstruction terms (:mod:`pntwrks_warp.kernels.levelset`): ``physics.upwind`` for both,
+        except where the diagonal of a point's row of the transport operator would be positive
+        (module docstring, "irregular points"): there alpha is raised to what makes it zero, up to
+        1 (full upwinding), and past that the reconstruction is cut back (``beta < alpha``) until it
+        is, which is always possible (``|V_i . sum_k a_k| <= sum_k |V_i . a_k|``). Every row's
+        diagonal is then <= 0 for either sign of the velocity. Made once (the built-in velocity
+        fields are ``V_0(x) c(t)``, which scales both diagonals alike); ``physics.upwind = 0``
+        asks for central differences only and gets no floor, nor does transport by ``V_n`` alone.
+        """
+        if self._alpha is None:
+            prm, n = self.params, self.n
+            alpha, beta = np.full(n, prm.upwind), np.full(n, prm.upwind if prm.upwind_order == 2 else 0.0)
+            if prm.upwind > 0 and self.max_velocity > 0 and n:
+                central, first, rec = self._transport_diagonals()  # |central| <= -first
+                rec = rec * (beta > 0)
+                c = np.abs(central)
+                bad = c + prm.upwind * (first + rec) > 0
+                top = max(prm.upwind, 1.0)
+                u = first + rec
+                raise_ = bad & (u < 0) & (c <= -top * u)
+                alpha[raise_] = c[raise_] / -u[raise_]
+                beta[raise_] = np.where(beta[raise_] > 0, alpha[raise_], 0.0)
+                cut = bad & ~raise_  # alpha = max(upwind, 1) and the reconstruction cut back
+                alpha[cut] = top
+                beta[cut] = np.clip((-top * first[cut] - c[cut]) / np.where(rec[cut] > 0, rec[cut], 1.0), 0.0, top)
+                self.upwind_raised = int(bad.sum())
+            dev, dt = self.particles.device, self.particles.dtype
+            self._alpha = (wp.array(alpha, dtype=dt, device=dev), wp.array(beta, dtype=dt, device=dev))
+            self._alpha_np = alpha
+        return self._alpha
+
     def upwind_rate(self) -> float:
-        """Bound [1/s] on the rate of the upwind dissipation: ``3 alpha max_i sum_k (|V_i . a_k|
+        """Bound [1/s] on the rate of the upwind dissipation: ``3 max_i alpha_i sum_k (|V_i . a_k|
         + |V_n| |a_k|)``. The factor 3 covers the reconstruction term and Adams-Bashforth's
         narrower stability region off the real axis: AB2 on the measured spectrum of a rotation
         became unstable at 2.4 (jittered disc with boundary points) and 1.15 (single vortex, box)."""
+        if not self.n:
+            return 0.0
         sv, sa = self._weight_sums()
-        return 3.0 * self.params.upwind * float((sv + abs(self.params.normal_speed) * sa).max()) if self.n else 0.0
+        self.upwind_alphas()
+        return 3.0 * float((self._alpha_np * (sv + abs(self.params.normal_speed) * sa)).max())
 
     def rates(self):
         prm = self.params
