@@ -16,6 +16,7 @@ import warp as wp
 from .errors import InvalidInputError
 from .kernels import fields as F
 from .runtime import launch, resolve_device, resolve_dtype, vec3_type
+from .volumes import voronoi_volumes
 
 __all__ = ["Domain", "ParticleSet"]
 
@@ -99,7 +100,8 @@ class ParticleSet:
 
     def __init__(self, dim, x, normals, tags, tag_names, phase, volume, mass, domain, spacing):
         self.dim = dim
-        self.x, self.normals, self.tags, self.phase, self.volume, self.mass = x, normals, tags, phase, volume, mass
+        self.x, self.normals, self.tags, self.phase, self._volume, self._mass = x, normals, tags, phase, volume, mass
+        self._mass_density = None  # mass = this x volume, made with the volume estimate (from_numpy)
         self.tag_names = dict(tag_names)
         self.domain = domain
         self.spacing = spacing
@@ -136,7 +138,9 @@ class ParticleSet:
             normals: ``(N, dim)`` unit outward normals (zero rows inside) or None.
             tags: ``(N,)`` integer codes, named by ``tag_names`` (default all "interior").
             phase: ``(N,)`` phase ids (default 0).
-            volume: ``(N,)`` or scalar particle volumes; default ``spacing**dim``.
+            volume: ``(N,)`` or scalar particle volumes [m^dim]; default estimated from the points
+                (:func:`~pntwrks_warp.volumes.voronoi_volumes`: Voronoi cells within the domain box,
+                closed by the boundary points' tangent planes; ``spacing**dim`` on a lattice).
             mass: ``(N,)`` masses; default ``density * volume``.
             spacing: mean particle spacing h [m]; default estimated from the bounding box.
             domain: bounding box and periodic axes; default the points' bounding box.
@@ -181,13 +185,14 @@ class ParticleSet:
         if unknown:
             raise InvalidInputError(f"tags {sorted(unknown)} have no name in tag_names {tag_names}")
         phase = per_particle("phase", 0 if phase is None else phase, np.int32)
-        volume = per_particle("volume", spacing**dim if volume is None else volume, np.float64)
-        mass = per_particle("mass", density * volume if mass is None else mass, np.float64)
+        estimate, mass_default = volume is None, mass is None
+        volume = per_particle("volume", spacing**dim if estimate else volume, np.float64)
+        mass = per_particle("mass", density * volume if mass_default else mass, np.float64)
 
         def arr(a, dt):
             return wp.array(a, dtype=dt, device=device)
 
-        return cls(
+        ps = cls(
             dim,
             arr(_pad3(pts).astype(npf), v3),
             None if normals is None else arr(_pad3(normals).astype(npf), v3),
@@ -199,6 +204,11 @@ class ParticleSet:
             domain,
             spacing,
         )
+        if estimate and n:  # estimated on first use (sets made only to search neighbours never pay for it)
+            ps._volume = None
+            if mass_default:
+                ps._mass, ps._mass_density = None, float(density)
+        return ps
 
     @classmethod
     def from_cloud(cls, cloud, *, phase=None, density=1.0, periodic=None, device=None, dtype="float32"):
@@ -217,6 +227,37 @@ class ParticleSet:
             device=device,
             dtype=dtype,
         )
+
+    # ------------------------------------------------------------------ volume and mass
+    @property
+    def volume(self) -> wp.array:
+        """Particle volumes [m^dim], ``wp.array(dtype, N)``, internal order; unless given,
+        estimated from the points on first use (:func:`~pntwrks_warp.volumes.voronoi_volumes`)."""
+        if self._volume is None:
+            if self.device.is_capturing:
+                raise InvalidInputError("the particle volumes are estimated on the host on first use: read "
+                                        "ParticleSet.volume once before capturing a graph")
+            v = voronoi_volumes(self, self.spacing)
+            self._volume = wp.array(v.astype(np.float64 if self.dtype == wp.float64 else np.float32),
+                                    dtype=self.dtype, device=self.device)
+        return self._volume
+
+    @volume.setter
+    def volume(self, a) -> None:
+        self._volume = a
+
+    @property
+    def mass(self) -> wp.array:
+        """Particle masses [kg], ``wp.array(dtype, N)``, internal order; default density x volume."""
+        if self._mass is None:
+            v = self.volume
+            self._mass = wp.array((v.numpy().astype(np.float64) * self._mass_density).astype(v.numpy().dtype),
+                                  dtype=self.dtype, device=self.device)
+        return self._mass
+
+    @mass.setter
+    def mass(self, a) -> None:
+        self._mass = a
 
     # ------------------------------------------------------------------ access
     def __len__(self) -> int:
@@ -304,7 +345,10 @@ class ParticleSet:
 
     def _core_items(self) -> list:
         """(attribute, array or None) of the arrays :func:`F.gather_particles` permutes, in its order."""
-        return [(name, getattr(self, name)) for name in self._core] + [("perm_wp", self.perm_wp)]
+        # volume and mass not estimated yet stay so (estimated later from the reordered points)
+        lazy = {"volume": self._volume, "mass": self._mass}
+        return [(name, lazy[name] if name in lazy else getattr(self, name)) for name in self._core] + [
+            ("perm_wp", self.perm_wp)]
 
     def _core_scratch(self) -> list:
         """The in-place reorder's buffer of each core array (None where the array is)."""

@@ -71,10 +71,64 @@ def test_reorder_permutes_every_array(device, rng, dtype, in_place, with_normals
 
 
 def test_volume_and_mass_defaults(device):
+    # (issue 21: this test used to require spacing^dim on every point, boundary points included,
+    # which summed to 3.56 for a disc of area pi.) Interior lattice points whose cell is whole
+    # get exactly spacing^dim; masses default to density x volume.
     cloud = generate(Ball([0.0, 0.0], 1.0), 0.1, method="lattice")
     ps = ParticleSet.from_cloud(cloud, density=1000.0, device=device)
-    np.testing.assert_allclose(ps.get("volume"), 0.01, rtol=1e-6)
-    np.testing.assert_allclose(ps.get("mass"), 10.0, rtol=1e-6)
+    vol = ps.get("volume")
+    deep = np.linalg.norm(cloud.points, axis=1) < 0.8
+    np.testing.assert_allclose(vol[deep], 0.01, rtol=1e-6)
+    np.testing.assert_allclose(ps.get("mass"), 1000.0 * vol, rtol=1e-6)
+    assert vol.sum() == pytest.approx(np.pi, rel=2e-3)
+
+
+def _measure_error_bound(shape, h, dim):
+    # a box is closed by its domain box: exact up to float32 round-off; a ball by the tangent
+    # planes of its boundary points, a circumscribed polygon / polyhedron: a relative excess of
+    # O((h / R)^2) (pi^2 / (3 m^2) for a polygon of m = 2 pi R / h sides)
+    return 1e-5 if shape == "box" else 0.5 * (h / 0.4) ** 2
+
+
+@pytest.mark.parametrize("method", ["lattice", "jittered", "scattered", "min_distance"])
+@pytest.mark.parametrize("shape", ["box", "ball"])
+def test_default_volumes_sum_to_the_domain_measure(dim, shape, method):
+    """Issue 21: volumes defaulted to spacing^dim whatever the point density. Reference: the
+    exact area / volume of the domain (the unit square / cube, or a ball of radius 0.4), which the
+    estimated volumes must sum to, boundary points included, on the library's lattice, jittered
+    and scattered sets and on minimum-distance random sets (tests/point_sets.py); and interior
+    lattice volumes must be spacing^dim exactly. spacing^dim summed to 1.06-1.43 here."""
+    from point_sets import TAG_NAMES, min_distance
+
+    h = 1 / 32 if dim == 2 else 1 / 10
+    lo, hi, c = (0.0,) * dim, (1.0,) * dim, (0.5,) * dim
+    if method == "min_distance":
+        x, nrm, tags, measure = min_distance(shape, h, center=c, radius=0.4, lo=lo, hi=hi, seed=1)
+        ps = ParticleSet.from_numpy(x, normals=nrm, tags=tags, tag_names=TAG_NAMES, spacing=h,
+                                    domain=Domain(lo, hi, (False,) * dim), device="cpu")
+    else:
+        geom = Box(lo, hi) if shape == "box" else Ball(c, 0.4)
+        measure = geom.measure
+        ps = ParticleSet.from_cloud(generate(geom, h, method=method, seed=1), device="cpu")
+    vol = ps.get("volume").astype(np.float64)
+    assert abs(vol.sum() / measure - 1.0) < _measure_error_bound(shape, h, dim), (vol.sum() / measure, ps.n * h**dim / measure)
+    assert np.all(vol > 0)
+    if method == "lattice" and shape == "box":
+        inner = np.all(np.abs(ps.positions() - 0.5) < 0.5 - 1.5 * h, axis=1)
+        np.testing.assert_allclose(vol[inner], h**dim, rtol=1e-6)
+
+
+def test_default_volumes_of_a_periodic_set_fill_the_box():
+    # Reference: a periodic box is tiled by the Voronoi cells of its points and their images, so
+    # the volumes sum to the box's measure exactly (up to round-off) however the points sit.
+    rng = np.random.default_rng(4)
+    n = 24
+    x = (np.stack(np.meshgrid(*[np.arange(n) + 0.5] * 2, indexing="ij"), -1).reshape(-1, 2)
+         + rng.uniform(-0.3, 0.3, (n * n, 2))) / n % 1.0
+    ps = ParticleSet.from_numpy(x, spacing=1 / n, domain=Domain((0.0, 0.0), (1.0, 1.0), (True, True)),
+                                device="cpu", dtype="float64")
+    vol = ps.get("volume")
+    assert vol.sum() == pytest.approx(1.0, abs=1e-12) and vol.min() > 0.2 / n**2
 
 
 @pytest.mark.parametrize(
