@@ -494,17 +494,53 @@ class _NaNResidual(Exception):
     pass
 
 
-def _stop_on_nan(iteration, residual, atol):
-    """Solver callback (host side, at each convergence check): a NaN residual never meets the
-    tolerance, so without this the solver would run to ``maxiter``."""
-    if not math.isfinite(residual):
-        raise _NaNResidual(iteration)
+class _Stopped(Exception):
+    """The watch stopped a solve that diverged or stalled; ``args[0]`` says why."""
+
+
+class _Watch:
+    """Solver callback (host side, at each convergence check, every ``check_every`` iterations):
+
+    - a NaN residual never meets the tolerance, so without this the solver would run to
+      ``maxiter``: it stops with :class:`_NaNResidual`;
+    - a residual ``diverge`` times the initial one (or ``||b||``, whichever is larger) stops it
+      as diverging, and one that has not reached a new best (by 1 %) for ``stall`` iterations as
+      stalled, both with :class:`_Stopped` (each of them would otherwise run to ``maxiter``: a 3D
+      Poisson matrix with 64k rows and an ill-posed boundary ran for over 600 s);
+    - ``progress(iteration, residual / ||b||)`` is called, if given.
+    """
+
+    def __init__(self, b_norm: float, diverge: float, stall: int, progress=None):
+        self.b_norm, self.diverge, self.stall, self.progress = b_norm, diverge, stall, progress
+        self.r0 = self.best = None
+        self.best_it = 0
+        self.history = []
+
+    def __call__(self, iteration, residual, atol):
+        if not math.isfinite(residual):
+            raise _NaNResidual(iteration)
+        self.history.append((int(iteration), float(residual)))
+        if self.progress is not None:
+            self.progress(int(iteration), residual / self.b_norm if self.b_norm > 0 else residual)
+        if self.r0 is None:
+            self.r0 = self.best = residual
+            return
+        if residual < 0.99 * self.best:
+            self.best, self.best_it = residual, iteration
+        scale = max(self.r0, self.b_norm)
+        if residual > self.diverge * scale:
+            raise _Stopped(f"diverging: the solver's residual grew to {residual / scale:.3e} x its start by iteration "
+                           f"{iteration}")
+        if iteration - self.best_it >= self.stall:
+            raise _Stopped(f"stalled: no 1 % decrease of the solver's residual in {iteration - self.best_it} "
+                           f"iterations (best {self.best / scale:.3e} x its start, at iteration {self.best_it})")
 
 
 def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditioner: str | None = "diag",
           tol: float = 1e-10, maxiter: int | None = None, restart: int = 50, check_every: int = 10,
           slack: float = 10.0, check: bool = True, threads: int | None = None, product: str = "csr",
-          left_preconditioner: bool | None = None):
+          left_preconditioner: bool | None = None, diverge: float = 1e6, stall: int | None = None,
+          progress=None):
     """Solve ``A x = b`` with a ``warp.optim.linear`` Krylov method, in float64.
 
     Args:
@@ -531,6 +567,11 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
             default). Boundary rows (~1) and interior rows (~1/h^2) differ in scale by 1e4 or
             more: right-preconditioned GMRES(20) stagnated at a residual of 0.8 on a 2D GFDM
             matrix where left-preconditioned GMRES(20) converged in 280 iterations.
+        diverge: stop (ConvergenceError) once the solver's residual exceeds this multiple of its
+            initial value or of ``||b||``, whichever is larger.
+        stall: stop (ConvergenceError) after this many iterations without a 1 % decrease of the
+            best residual so far (default 1000).
+        progress: optional ``progress(iteration, relative_residual)``, called at each check.
 
     Returns:
         ``(x, info)``: ``wp.array(float64, N)`` and a :class:`SolveInfo` with the true residual.
@@ -571,8 +612,15 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
         raise InvalidInputError(f"product must be 'csr' or 'bsr_mv', got {product!r}")
     op = _threaded_operator(A, nthreads) if (dev.is_cpu and product == "csr") else A
     lim = int(maxiter) if maxiter is not None else n
+    if not (diverge > 1 and math.isfinite(diverge)):
+        raise InvalidInputError(f"diverge must be a finite number > 1, got {diverge!r}")
+    stall_its = 1000 if stall is None else int(stall)
+    if stall_its < 1:
+        raise InvalidInputError(f"stall must be >= 1, got {stall!r}")
+    watch = _Watch(_norm(b), float(diverge), stall_its, progress)
     kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
-          "callback": _stop_on_nan}
+          "callback": watch}
+    stopped = None
     try:
         if method == "cg":
             it, res, _ = wl.cg(op, b, x, **kw)
@@ -583,6 +631,9 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
         else:
             left = True if left_preconditioner is None else bool(left_preconditioner)
             it, res, _ = wl.gmres(op, b, x, restart=min(int(restart), lim), is_left_preconditioner=left, **kw)
+    except _Stopped as exc:
+        stopped = str(exc.args[0])
+        it, res = watch.history[-1]
     except _NaNResidual as exc:
         raise NonFiniteError(
             f"{method} produced a NaN or infinite residual by iteration {exc.args[0]} (likely cause: a singular "
@@ -593,7 +644,7 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     rn, bn = true_residual(A, x, b)
     rel = rn / bn if bn > 0 else rn
     info = SolveInfo(method, preconditioner, int(it), lim, float(res), rel, rn, bn, float(tol),
-                     bool(rel <= slack * tol), elapsed)
+                     bool(rel <= slack * tol and stopped is None), elapsed, {"stopped": stopped} if stopped else {})
     if not math.isfinite(rn):
         raise NonFiniteError(
             f"{method} produced NaN or infinity after {it} iterations (likely cause: a singular matrix, a zero "
@@ -607,6 +658,8 @@ def _failure_message(info: SolveInfo) -> str:
     msg = (f"{info.method} (preconditioner {info.preconditioner}) did not converge: true relative residual "
            f"||b - A x|| / ||b|| = {info.residual:.3e} after {info.iterations} iterations, tolerance {info.tol:.1e}")
     causes = []
+    if info.extra.get("stopped"):
+        msg += f" (stopped early, {info.extra['stopped']})"
     if info.iterations >= info.maxiter:
         causes.append(f"the iteration limit maxiter = {info.maxiter} was reached: raise maxiter")
     if info.solver_residual <= info.tol * max(info.b_norm, 1e-300) * 1.0001:
@@ -619,7 +672,8 @@ def _failure_message(info: SolveInfo) -> str:
         causes.append("a larger restart (Krylov subspace) may help")
     else:
         causes.append("BiCGSTAB may break down or stagnate: try method='gmres' with a large restart")
-    causes.append("a matrix without Dirichlet rows (pure Neumann) is singular")
+    causes.append("a matrix without Dirichlet rows (pure Neumann) is singular, and one whose boundary points have "
+                  "no boundary condition is ill-posed")
     return msg + "; " + "; ".join(causes)
 
 

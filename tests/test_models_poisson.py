@@ -74,3 +74,60 @@ def test_the_matrix_comes_from_weights_built_once_in_either_layout(tmp_path, dty
         out.append(sim.model.output(["u"])["u"])
     np.testing.assert_array_equal(out[0], out[1])
     np.testing.assert_array_equal(out[0], out[2])
+
+
+def poisson3d(h, z_faces=True, method="scattered"):
+    """The poisson scene with dim = 3 (the manufactured solution does not depend on z); with
+    ``z_faces`` the z faces get its exact normal derivative, 0."""
+    from pntwrks_warp.scene import BoundarySpec
+
+    sc = load_scene("poisson")
+    sc.scene.dim = 3
+    sc.domain.lo, sc.domain.hi, sc.domain.periodic = [0.0] * 3, [1.0] * 3, [False] * 3
+    sc.particles.spacing, sc.particles.method = h, method
+    sc.output.hdf5 = sc.output.usd = sc.output.png = False
+    if z_faces:
+        sc.boundary.append(BoundarySpec(tags=["zmin", "zmax"], type="neumann", value=0.0))
+    return sc
+
+
+def test_3d_poisson_without_conditions_on_some_faces_is_refused(tmp_path):
+    """Issue 21: the poisson scene with dim = 3 ran past 600 s (64k points) with no output: its
+    z faces had no [[boundary]] condition, so their rows were the PDE on one-sided stencils and
+    the problem had no boundary condition there; BiCGSTAB stalled (relative residual 0.3 from
+    iteration 40 on, measured at h = 1/12) and ran to maxiter = N. It is refused, naming the tags."""
+    with pytest.raises(InvalidSceneError, match=r"242 boundary points have no \[\[boundary\]\] condition .*"
+                                                r"zmin \(121\), zmax \(121\)"):
+        Simulation(poisson3d(1 / 12, z_faces=False), device="cpu", out=tmp_path, progress=False)
+
+
+def test_3d_poisson_converges(tmp_path):
+    """Reference: the manufactured solution of the module docstring (z-independent, so du/dn = 0
+    on the z faces). Measured RMS errors 5.8e-2 / 3.9e-2 / 2.8e-2 at h = 1/8, 1/10, 1/12 (slope 1.8)
+    in 40-50 BiCGSTAB iterations; h = 1/40 (68921 points) converged in 160 iterations, 18 s."""
+    hs = [1 / 8, 1 / 10, 1 / 12]
+    out = [Simulation(poisson3d(h), device="cpu", out=tmp_path / str(k), progress=False).run()
+           for k, h in enumerate(hs)]
+    errs = [s["error_rms"] for s in out]
+    slope = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert slope > 1.5, (slope, errs)
+    assert all(s["solve"]["iterations"] < 200 for s in out), [s["solve"] for s in out]
+
+
+def test_a_stalled_solve_stops_early_naming_its_residual(tmp_path, monkeypatch, capsys):
+    """linear.solve stops a Krylov solve whose residual stops falling with ConvergenceError naming
+    the residual, long before maxiter (here the ill-posed system of the refused scene above, with
+    the refusal switched off; before, BiCGSTAB ran all N = 2197 iterations), and the Poisson model
+    reports the progress of a solve that takes longer than 5 s on stderr."""
+    from pntwrks_warp.errors import ConvergenceError
+    from pntwrks_warp.models import poisson as P
+
+    monkeypatch.setattr(P.ModelPoisson, "_check_boundary_covered", lambda self: None)
+    monkeypatch.setattr(P._SolveProgress, "FIRST", 0.0)
+    monkeypatch.setattr(P._SolveProgress, "EVERY", 0.0)
+    sim = Simulation(poisson3d(1 / 12, z_faces=False), device="cpu", out=tmp_path, progress=False)
+    with pytest.raises(ConvergenceError, match=r"stopped early, stalled: no 1 % decrease .* in 1000 iterations") as e:
+        sim.run()
+    assert e.value.info.iterations <= 1100 < e.value.info.maxiter
+    err = capsys.readouterr().err
+    assert "poisson: bicgstab on 2197 unknowns: iteration 10, relative residual" in err

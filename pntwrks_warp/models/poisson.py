@@ -11,6 +11,8 @@ Neumann) determines u only up to a constant and is refused.
 
 from __future__ import annotations
 
+import sys
+import time
 from dataclasses import dataclass
 from typing import Optional, Union
 
@@ -36,6 +38,27 @@ class PoissonParams:
     exact: Optional[str] = spec(None, doc="exact solution (expression), if known: the summary reports the error")
 
 
+class _SolveProgress:
+    """Progress of a long solve on stderr: a line after ``FIRST`` seconds, then every ``EVERY``
+    seconds (iteration and relative residual), so a slow solve shows that it moves."""
+
+    FIRST, EVERY = 5.0, 10.0
+
+    def __init__(self, method: str, n: int, stream=None):
+        self.method, self.n = method, n
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self.next = self.FIRST
+
+    def __call__(self, iteration: int, residual: float) -> None:
+        elapsed = time.perf_counter() - self.t0
+        if elapsed >= self.next:
+            self.next = elapsed + self.EVERY
+            self.stream.write(f"poisson: {self.method} on {self.n} unknowns: iteration {iteration}, relative residual "
+                              f"{residual:.3e}, {elapsed:.0f} s\n")
+            self.stream.flush()
+
+
 class ModelPoisson(FieldModel):
     """``lap u - shift u = f`` on the points, boundary rows from ``[[boundary]]``."""
 
@@ -55,7 +78,25 @@ class ModelPoisson(FieldModel):
         if not any(g["a"].numpy().any() for g in self.bcs.groups) and self.params.shift == 0:
             raise InvalidSceneError("poisson: no Dirichlet or Robin condition (a != 0) and shift = 0: u is fixed only "
                                     "up to a constant; add a Dirichlet condition on some boundary points")
+        self._check_boundary_covered()
         self.info = None
+
+    def _check_boundary_covered(self):
+        """Refuse boundary points (any tag but interior) without a [[boundary]] condition: their
+        rows would be the PDE on a one-sided stencil, which leaves the problem without a boundary
+        condition there (a 3D scene whose z faces had none made BiCGSTAB stall at a relative
+        residual of 0.3 and run past 600 s at 64k points)."""
+        p = self.particles
+        tags = p.tags.numpy()
+        free = tags != p.tag_names.get("interior", 0)
+        free[self.bcs.rows("u")] = False
+        if free.any():
+            names = {v: k for k, v in p.tag_names.items()}
+            left = ", ".join(f"{names.get(int(t), t)} ({int((tags[free] == t).sum())})" for t in np.unique(tags[free]))
+            raise InvalidSceneError(f"poisson: {int(free.sum())} boundary points have no [[boundary]] condition (tags "
+                                    f"and counts: {left}): a steady problem needs one on every boundary point; add "
+                                    "them to a [[boundary]] table (e.g. type = 'neumann', value = 0 for a symmetry "
+                                    "face)")
 
     def graph_blockers(self):
         return ["a steady solve (one linear solve on the host side, not time steps)"]
@@ -86,7 +127,8 @@ class ModelPoisson(FieldModel):
         else:
             A = linear.assemble(self.op, **kw)
             pre = None if p.preconditioner == "none" else p.preconditioner
-            x, info = linear.solve(A, b, x0, method=p.solver, preconditioner=pre, tol=p.tol, maxiter=p.maxiter)
+            x, info = linear.solve(A, b, x0, method=p.solver, preconditioner=pre, tol=p.tol, maxiter=p.maxiter,
+                                   progress=_SolveProgress(p.solver, self.n))
         self.state["u"].assign(x.numpy().astype(np.float64))
         self.info = info
         return info
