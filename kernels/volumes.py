@@ -4,6 +4,9 @@
 import warp as wp
 
 
+TIES = 4  # points that can share one sample
+
+
 @wp.kernel
 def nearest_owner(
     start: int,
@@ -17,13 +20,17 @@ def nearest_owner(
     first: wp.vec3i,
     counts: wp.vec3i,
     radius: wp.float64,
-    out: wp.array(dtype=int),
+    tie: wp.float64,
+    out: wp.array2d(dtype=int),
 ):
-    """``out[k - base]`` = the particle (``owner`` of the nearest copy) nearest to sample ``k``
-    (grid index ``first + unravel(k, counts)``, centre ``lo + (index + 1/2) delta``) within
-    ``radius``, or -1 if there is none or the sample lies outside the tangent plane of the
-    nearest boundary copy (``normal != 0``) within ``radius``. Ties go to the lower owner."""
+    """``out[k - base, :]`` = the particles (``owner`` of the nearest copies) nearest to sample
+    ``k`` (grid index ``first + unravel(k, counts)``, centre ``lo + (index + 1/2) delta``) within
+    ``radius``: the nearest and up to ``TIES - 1`` others as near to within ``tie`` (squared
+    distance), which share the sample (so the result does not hang on the rounding of positions),
+    -1 in the unused slots; all -1 if there is none or the sample lies outside the tangent plane of
+    the nearest boundary copy (``normal != 0``) within ``radius``."""
     t = wp.tid() + start
+    row = t - base
     kz = t % counts[2]
     r = t / counts[2]
     ky = r % counts[1]
@@ -41,17 +48,29 @@ def nearest_owner(
         d = x[j] - s
         r2 = wp.dot(d, d)
         if r2 < r2max:
-            if r2 < best or (r2 == best and bi >= 0 and owner[j] < owner[bi]):
+            if r2 < best:
                 best = r2
                 bi = j
             nj = normal[j]
             if wp.dot(nj, nj) > wp.float64(0.0) and r2 < bb:
                 bb = r2
                 bj = j
-    o = int(-1)
-    if bi >= 0:
-        o = owner[bi]
-        if bj >= 0:
-            if wp.dot(s - x[bj], normal[bj]) > wp.float64(0.0):
-                o = -1
-    out[t - base] = o
+    for m in range(TIES):
+        out[row, m] = -1
+    if bi < 0:
+        return
+    if bj >= 0:
+        if wp.dot(s - x[bj], normal[bj]) > wp.float64(0.0):
+            return
+    count = int(0)
+    for j in wp.hash_grid_query(grid, s, radius):
+        d = x[j] - s
+        if wp.dot(d, d) - best <= tie and count < TIES:
+            oj = owner[j]
+            seen = int(0)
+            for m in range(count):
+                if out[row, m] == oj:
+                    seen = int(1)
+            if seen == 0:
+                out[row, count] = oj
+                count += 1

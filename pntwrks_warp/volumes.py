@@ -18,8 +18,9 @@ The volumes then sum to the measure of that region up to the sampling error of i
 a lattice of step ``step`` every whole cell holds exactly ``s^dim`` samples, so interior lattice
 points get exactly ``step^dim`` (boundary points on a flat face exactly half of it). A uniform
 ``spacing^dim`` does not follow the actual density: on the minimum-distance random sets of the
-tests it summed to 1.03-1.06 of the domain. Coincident points split nothing: one of them gets
-the cell, the others 0.
+tests it summed to 1.06-1.43 of the domain. A sample equidistant (to 1e-9 |delta|^2) to several
+points is shared by them (up to 4), so the estimate does not hang on the rounding of positions
+(translating a set changes no volume); coincident points share their cell likewise.
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ __all__ = ["CUT", "SAMPLES_PER_AXIS", "voronoi_volumes"]
 
 SAMPLES_PER_AXIS = 4
 CUT = 1.5
-_CHUNK = 1 << 24  # samples per launch (bounds the owner array: 64 MiB)
+_CHUNK = 1 << 22  # samples per launch (bounds the owner array: 64 MiB)
+_TIE = 1e-9  # squared distances this close (x |delta|^2) tie: the sample is shared
 
 
 def voronoi_volumes(particles, spacing: float, samples_per_axis: int = SAMPLES_PER_AXIS) -> np.ndarray:
@@ -88,12 +90,15 @@ def voronoi_volumes(particles, spacing: float, samples_per_axis: int = SAMPLES_P
     grid.build(xw, reach)
     args = [grid.id, xw, wp.array(owner.astype(np.int32), dtype=wp.int32, device=dev),
             wp.array(n3, dtype=wp.vec3d, device=dev), wp.vec3d(*pad(lo)), wp.vec3d(*pad(delta)),
-            wp.vec3i(*[int(v) for v in pad(first, 0)]), wp.vec3i(*[int(v) for v in counts]), wp.float64(reach)]
-    out = wp.empty(min(total, _CHUNK), dtype=wp.int32, device=dev)
-    hits = np.zeros(n, dtype=np.int64)
+            wp.vec3i(*[int(v) for v in pad(first, 0)]), wp.vec3i(*[int(v) for v in counts]), wp.float64(reach),
+            wp.float64(_TIE * float(np.dot(delta, delta)))]
+    out = wp.empty((min(total, _CHUNK), KV.TIES), dtype=wp.int32, device=dev)
+    hits = np.zeros(n)
     for base in range(0, total, _CHUNK):
         m = min(_CHUNK, total - base)
         launch(KV.nearest_owner, m, [base, *args, out], dev, base=base)
         o = out.numpy()[:m]
-        hits += np.bincount(o[o >= 0], minlength=n)
+        used = o >= 0
+        share = np.repeat(1.0 / np.maximum(used.sum(axis=1), 1), KV.TIES).reshape(o.shape)
+        hits += np.bincount(o[used], share[used], minlength=n)
     return hits * float(np.prod(delta))
