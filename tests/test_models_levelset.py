@@ -90,8 +90,9 @@ def band_error(sim, exact, width):
 
 
 def test_rotating_disc_keeps_area_and_shape(tmp_path, device):
-    # Reference: rigid rotation returns the disc to its start after one revolution (Zalesak 1979,
-    # J. Comput. Phys. 31:335): area and the indicator H(-phi) must come back.
+    # Reference: rigid rotation returns the disc to its start after one revolution: area and the
+    # indicator H(-phi) must come back. (A plain disc, not Zalesak's slotted one: that is
+    # test_zalesak_slotted_disc below; these bounds are loose, upwind 1 passes them too.)
     _, s = run(make(), tmp_path, device)
     a = s["area"]
     assert s["steps"] > 500 and s["t"] == pytest.approx(1.0)
@@ -101,6 +102,61 @@ def test_rotating_disc_keeps_area_and_shape(tmp_path, device):
     assert abs(a["relative_change"]) < 0.10, a
     assert a["relative_shape_error"] < 0.28, a
     assert s["final"]["min_phi"] > -0.16 and s["final"]["max_phi"] < 0.62  # no over/undershoot beyond O(h)
+
+
+# Zalesak (1979, J. Comput. Phys. 31:335): a disc of radius 0.15 centred (0.5, 0.75) with a slot
+# 0.05 wide reaching 0.25 up from its bottom (x in [0.475, 0.525], y < 0.85), in rigid rotation
+# about (0.5, 0.5) once a second; after one revolution the exact solution is the initial shape.
+# Its area: pi R^2 - [0.05 * 0.1 + a sqrt(R^2 - a^2) + R^2 asin(a / R)], a = 0.025 (the slot's
+# part inside the disc: a rectangle above y = 0.75 and a circular segment below).
+ZALESAK_AREA = math.pi * 0.15**2 - (0.05 * 0.1 + 0.025 * math.sqrt(0.15**2 - 0.025**2) + 0.15**2 * math.asin(0.025 / 0.15))
+
+
+def _zalesak_inside(x):
+    disc = np.hypot(x[:, 0] - 0.5, x[:, 1] - 0.75) < 0.15
+    return disc & ~((np.abs(x[:, 0] - 0.5) < 0.025) & (x[:, 1] < 0.85))
+
+
+def _zalesak(tmp_path, h, **physics):
+    """The shipped level_set_rotation scene at spacing h: (area error, symmetric difference)
+    after one revolution against the exact slotted disc, both relative to its exact area; the
+    symmetric difference is sum_i V_i |1[phi_i < 0] - 1[x_i in disc]| (0 at t = 0: phi_0 is the
+    exact signed distance)."""
+    sc = load_scene("level_set_rotation")
+    sc.particles.spacing = h
+    sc.output.hdf5 = sc.output.usd = False
+    sc.output.frames = 1
+    sc.physics.update(physics)
+    sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
+    sim.run()
+    m = sim.model
+    x = sim.particles.x.numpy()[:, :2].astype(np.float64)
+    vol = sim.particles.volume.numpy().astype(np.float64)
+    phi = m.state["phi"].numpy()
+    sym = float((vol * ((phi < 0) != _zalesak_inside(x))).sum()) / ZALESAK_AREA
+    return (m.area() - ZALESAK_AREA) / ZALESAK_AREA, sym
+
+
+def test_zalesak_slotted_disc(tmp_path):
+    """Issue 21: the slotted disc against its exact area and shape after one revolution, with the
+    shipped settings at h = 1/64 (3320 jittered points, 894 AB2 steps). Measured: area -9.6 %,
+    symmetric difference 54 % of the area (the slot closes and the shape lags: the dispersion of
+    the central GFDM gradient; h = 1/128: +6.2 % / 40 %, h = 1/32: -6.4 % / 36 %). The bounds must
+    fail for a clearly worse setting: first-order upwinding everywhere (measured -100 % / 101 %:
+    the disc is gone) and 4x coarser (h = 1/16, the slot narrower than h: -14 % / 90 %)."""
+    area, sym = _zalesak(tmp_path / "shipped", 1 / 64)
+    assert abs(area) < 0.15 and sym < 0.65, (area, sym)
+    for name, h, physics in (("first-order", 1 / 64, {"upwind": 1.0, "upwind_order": 1}), ("4x coarser", 1 / 16, {})):
+        a, d = _zalesak(tmp_path / name, h, **physics)
+        assert not (abs(a) < 0.15 and d < 0.65), (name, a, d)
+
+
+@pytest.mark.slow
+def test_zalesak_slotted_disc_fine(tmp_path):
+    """The same at h = 1/128 (13071 points, 1788 steps); measured area +6.2 %, symmetric
+    difference 40 %."""
+    area, sym = _zalesak(tmp_path, 1 / 128)
+    assert abs(area) < 0.1 and sym < 0.5, (area, sym)
 
 
 def test_stabilisation_is_needed(tmp_path):
