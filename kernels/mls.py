@@ -296,3 +296,20 @@ def make_mls_kernel(dim: int, order: int, moving: bool):
         store(Ws, i, cols, -total)
 
     return mls_weights
+
+
+@wp.kernel
+def copy_second_derivatives(start: int, rows: wp.array(dtype=int), offsets: wp.array(dtype=int),
+                            cols: wp.array(dtype=int), src: wp.array2d(dtype=wp.float64),
+                            src_s: wp.array2d(dtype=wp.float64), W: wp.array2d(dtype=wp.float64),
+                            Ws: wp.array2d(dtype=wp.float64)):
+    """The Laplacian and Hessian columns of the listed rows from ``src`` / ``src_s`` into ``W`` /
+    ``Ws`` (the WLS fallback of :class:`~pntwrks_warp.operators.mls.OperatorMLS`)."""
+    i = rows[wp.tid() + start]
+    for m in range(N_COMPONENTS):
+        c = cols[m]
+        if c >= 0 and (m == LAPLACIAN or m == D_XX or m == D_YY or m == D_ZZ or m == D_XY or m == D_XZ
+                       or m == D_YZ):
+            for k in range(offsets[i], offsets[i + 1]):
+                W[k, c] = src[k, c]
+            Ws[i, c] = src_s[i, c]

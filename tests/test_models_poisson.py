@@ -131,3 +131,40 @@ def test_a_stalled_solve_stops_early_naming_its_residual(tmp_path, monkeypatch, 
     assert e.value.info.iterations <= 1100 < e.value.info.maxiter
     err = capsys.readouterr().err
     assert "poisson: bicgstab on 2197 unknowns: iteration 10, relative residual" in err
+
+
+def _disc_errors(method, seed, hs, tmp_path):
+    """Max errors of the poisson scene's manufactured solution with Dirichlet values on a disc of
+    minimum-distance random points (tests/point_sets.py, centre (0.5, 0.5), radius 0.5), support
+    3.1 h, at each spacing in ``hs``."""
+    from point_sets import TAG_NAMES, min_distance
+
+    from pntwrks_warp.particles import Domain, ParticleSet
+    from pntwrks_warp.scene import BoundarySpec
+
+    out = []
+    for h in hs:
+        sc = load_scene("poisson")
+        sc.particles.spacing, sc.operator.method = h, method
+        sc.boundary = [BoundarySpec(tags=["boundary"], type="dirichlet", value=sc.physics["exact"])]
+        sc.output.hdf5 = sc.output.usd = sc.output.png = False
+        x, nrm, tags, _ = min_distance("ball", h, seed=seed)
+        p = ParticleSet.from_numpy(x, normals=nrm, tags=tags, tag_names=TAG_NAMES, spacing=h,
+                                   domain=Domain((0.0, 0.0), (1.0, 1.0), (False, False)), device="cpu", dtype="float64")
+        out.append(Simulation(sc, device="cpu", out=tmp_path / f"{seed}_{h}", progress=False, _particles=p).run()["error_max"])
+    return np.array(out)
+
+
+def test_mls_poisson_on_a_disc_converges_steadily(tmp_path):
+    """Issue 21: MLS Poisson was erratic in h on a disc. Measured here before the WLS fallback of
+    MLS Laplacian rows that lean on negative weights (OperatorMLS._diffuse_fallback), max errors at
+    h = 0.025, 0.0175, 0.0125, 0.01: seed 0: 7.1e-2, 2.7e-2, 3.8e-3, 1.2e-2; seed 1: 5.6e-3,
+    7.9e-3, 1.1e-2, 9.7e-4; seed 2: 4.6e-3, 2.5e-3, 7.5e-3, 2.6e-3. After: 3.0e-3, 2.3e-3, 1.2e-3,
+    7.7e-4 / 3.9e-3, 1.8e-3, 1.4e-3, 5.5e-4 / 4.0e-3, 4.2e-3, 8.7e-4, 6.3e-4 (GFDM: 7e-3, 3.4e-3,
+    1.7e-3, 1.1e-3). Reference: the manufactured solution (module docstring). Asserted per point
+    set: no refinement raises the max error by more than 10 %, and the fitted slope is > 1.4."""
+    hs = [0.025, 0.0175, 0.0125, 0.01]
+    for seed in range(3):
+        e = _disc_errors("mls", seed, hs, tmp_path)
+        slope = np.polyfit(np.log(hs), np.log(e), 1)[0]
+        assert np.all(e[1:] < 1.1 * e[:-1]) and slope > 1.4, (seed, e, slope)

@@ -150,6 +150,14 @@ def test_mls_derivatives_are_those_of_the_interpolant(weight, dim, device):
     comps = [KS.GRAD_X + a for a in range(dim)] + list(KINDS["hessian"][dim])
     b = np.flatnonzero(on_boundary(ps))
     sample = np.r_[b[:: max(1, b.size // 8)], np.flatnonzero(~on_boundary(ps))[::97]]
+    # rows whose MLS Laplacian leans on negative weights have the WLS second derivatives
+    # (OperatorMLS._diffuse_fallback); their gradients stay MLS (checked below)
+    fb = op.fallback_rows
+    k = np.concatenate([np.arange(off[i], off[i + 1]) for i in fb]) if fb.size else np.zeros(0, int)
+    second = [op.columns[c] for c in KINDS["hessian"][dim]] + [op.columns[KS.LAPLACIAN]]
+    np.testing.assert_array_equal(op.W.numpy()[k][:, second], wls.W.numpy()[k][:, second])
+    np.testing.assert_array_equal(op.Ws.numpy()[fb][:, second], wls.Ws.numpy()[fb][:, second])
+    is_fb = np.isin(np.arange(ps.n), fb)
     eps = EPS[weight] * R
     E = np.eye(dim) * eps
     worst = diffuse = 0.0
@@ -168,6 +176,8 @@ def test_mls_derivatives_are_those_of_the_interpolant(weight, dim, device):
             else:
                 fd.append((N(E[a] + E[c]) - N(E[a] - E[c]) - N(E[c] - E[a]) + N(-E[a] - E[c])) / (4 * eps**2))
         for comp, ref in zip(comps, fd):
+            if is_fb[i] and comp not in (KS.GRAD_X, KS.GRAD_Y, KS.GRAD_Z):
+                continue
             col = op.columns[comp]
             got = np.r_[op.Ws.numpy()[i, col], op.W.numpy()[off[i]:off[i + 1], col][inside]]
             diff = np.r_[wls.Ws.numpy()[i, col], wls.W.numpy()[off[i]:off[i + 1], col][inside]]

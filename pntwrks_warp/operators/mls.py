@@ -3,12 +3,13 @@ and moving (``mls``) least squares; formulas in :mod:`pntwrks_warp.kernels.mls`.
 
 from __future__ import annotations
 
-import numpy as np  # noqa: F401  (used by the docstring example)
+import numpy as np
 import warp as wp
 
 from ..errors import InvalidInputError
 from ..kernels import mls as KM
 from ..kernels import smoothing as KW
+from ..kernels import stencil as KS
 from ..runtime import launch, scalar
 from .base import Operator
 
@@ -16,6 +17,7 @@ __all__ = ["OperatorMLS", "MLS_METHODS", "MLS_WEIGHTS"]
 
 MLS_METHODS = ("mls", "wls", "ls")
 MLS_WEIGHTS = {"mls_gaussian": KW.WEIGHT_MLS_GAUSSIAN, "quartic": KW.WEIGHT_QUARTIC}
+NEGATIVE_RATIO = 0.5  # an MLS Laplacian row whose negative off-centre weights exceed this x |centre| falls back to WLS
 
 
 class OperatorMLS(Operator):
@@ -29,6 +31,8 @@ class OperatorMLS(Operator):
     * ``mls``: shape functions :math:`N_j(x) = p(x)^T A(x)^{-1} w(|x - x_j|) p_j` with the
       weight moving with x, differentiated exactly at :math:`x = x_i` (Belytschko, Krongauz,
       Fleming & Organ 1996). Value weights are a partition of unity, not interpolating.
+      Where a point's MLS Laplacian leans on negative off-centre weights its second derivatives
+      fall back to WLS (``fallback_rows``; :meth:`_diffuse_fallback` says why).
 
     Args:
         neighbors: the :class:`NeighborList`; its ``radius`` is the stencil radius R.
@@ -94,3 +98,48 @@ class OperatorMLS(Operator):
                 cols, W, Ws, status, self.flags], p.device)
         if self.flags.numpy()[0]:
             self._raise_failed(status, f"{self.method.upper()} (order {self.order}): the moment matrix", self.unknowns)
+        if self.method == "mls" and KS.LAPLACIAN in self.columns:
+            self._diffuse_fallback(x64, W, Ws, cols, rows, wkind)
+
+    def _diffuse_fallback(self, x64, W, Ws, cols, rows, wkind):
+        """Give the WLS (diffuse) second derivatives (Laplacian and Hessian; the gradient stays
+        MLS) to the rows whose MLS Laplacian leans on negative weights: ``sum_j max(-w_ij, 0) >
+        NEGATIVE_RATIO |w_ii|`` or ``w_ii >= 0`` (:attr:`fallback_rows`: their internal indices).
+
+        Why (issue 21, MLS Poisson erratic in h on a disc): MLS differentiates the moving weight
+        too, and on irregular points those terms leave Laplacian rows with large negative
+        off-centre weights, some even with a positive centre weight (37-76 rows of a 1320-8011
+        point disc). Where close points couple through such weights the assembled Laplacian has
+        spurious, nearly singular local modes (measured: an extra eigenvalue at -0.0078 / h^2
+        between the disc's first two, -0.0036 and -0.0092, that GFDM does not have), which
+        amplify the truncation error about 100x there: the Poisson max error went 7.1e-2,
+        2.7e-2, 3.8e-3, 1.2e-2 at h = 0.025, 0.0175, 0.0125, 0.01. WLS uses the same weights
+        and basis without the moving-weight terms and is exact on the same polynomials, so the
+        operator keeps its order; with the fallback (15-20 % of the rows of those discs) the
+        errors fall with h (3.0e-3, 2.3e-3, 1.2e-3, 7.7e-4). A threshold of 1 left a spike in
+        one of 11 cases measured (3 point sets, 3-4 spacings); see tests/test_operators_mls.py."""
+        p, nl = self.particles, self.neighbors
+        c = self.columns[KS.LAPLACIAN]
+        built = rows.numpy()
+        off = nl.offsets.numpy()
+        Wl, Wsl = W.numpy()[:, c], Ws.numpy()[:, c]
+        counts = np.diff(off)[built]
+        start = np.repeat(off[built], counts)
+        k = start + np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        neg = np.bincount(np.repeat(np.arange(built.size), counts), np.maximum(-Wl[k], 0.0), built.size)
+        centre = Wsl[built]
+        bad = (centre >= 0) | (neg > -NEGATIVE_RATIO * centre)
+        flag = getattr(self, "_fallback", None)
+        if flag is None or flag.size != p.n:
+            flag = self._fallback = np.zeros(p.n, bool)
+        flag[built] = bad
+        self.fallback_rows = np.flatnonzero(flag)
+        if bad.any():  # WLS weights of those rows into scratch, then their second-derivative columns
+            dev, m = p.device, int(bad.sum())
+            sel = wp.array(built[bad].astype(np.int32), dtype=wp.int32, device=dev)
+            W2, Ws2 = wp.zeros(W.shape, dtype=wp.float64, device=dev), wp.zeros(Ws.shape, dtype=wp.float64, device=dev)
+            launch(KM.make_mls_kernel(self.dim, self.order, False), m,
+                   [sel, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.period64, wkind,
+                    scalar(wp.float64, self.alpha), cols, W2, Ws2, wp.zeros(p.n, dtype=wp.int32, device=dev),
+                    self.flags], dev)
+            launch(KM.copy_second_derivatives, m, [sel, nl.offsets, cols, W2, Ws2, W, Ws], dev)
