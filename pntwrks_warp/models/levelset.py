@@ -128,7 +128,8 @@ class LevelSetParams:
     normal_speed: float = spec(0.0, doc="V_n [m/s]: normal speed of the interface, towards phi > 0")
     advect: bool = spec(True, doc="transport by the scene's [motion] velocity field (false: V = 0)")
     upwind: float = spec(0.25, min=0.0, max=2.0, doc="alpha: upwind-biased edge dissipation along the transport velocity "
-                         "(1 = full upwinding of linearly reconstructed states; 0 = central differences only)")
+                         "(1 = full upwinding of linearly reconstructed states; 0 = central differences only); raised "
+                         "per point where a transport row's diagonal would be positive (irregular points)")
     upwind_order: int = spec(2, choices=(1, 2), doc="2: the upwind dissipation reconstructs linearly (second order); "
                              "1: it does not (first-order upwinding, for comparison)")
     streamline: float = spec(0.0, min=0.0, max=1.0, doc="c: streamline diffusion c h |w| along the transport velocity w "
