@@ -109,7 +109,8 @@ def test_rotating_disc_keeps_area_and_shape(tmp_path, device):
 # about (0.5, 0.5) once a second; after one revolution the exact solution is the initial shape.
 # Its area: pi R^2 - [0.05 * 0.1 + a sqrt(R^2 - a^2) + R^2 asin(a / R)], a = 0.025 (the slot's
 # part inside the disc: a rectangle above y = 0.75 and a circular segment below).
-ZALESAK_AREA = math.pi * 0.15**2 - (0.05 * 0.1 + 0.025 * math.sqrt(0.15**2 - 0.025**2) + 0.15**2 * math.asin(0.025 / 0.15))
+ZALESAK_AREA = math.pi * 0.15**2 - (0.05 * 0.1 + 0.025 * math.sqrt(0.15**2 - 0.025**2)
+                                    + 0.15**2 * math.asin(0.025 / 0.15))
 
 
 def _zalesak_inside(x):

@@ -111,7 +111,8 @@ def test_default_volumes_sum_to_the_domain_measure(dim, shape, method):
         measure = geom.measure
         ps = ParticleSet.from_cloud(generate(geom, h, method=method, seed=1), device="cpu")
     vol = ps.get("volume").astype(np.float64)
-    assert abs(vol.sum() / measure - 1.0) < _measure_error_bound(shape, h, dim), (vol.sum() / measure, ps.n * h**dim / measure)
+    bound = _measure_error_bound(shape, h, dim)
+    assert abs(vol.sum() / measure - 1.0) < bound, (vol.sum() / measure, ps.n * h**dim / measure)
     assert np.all(vol > 0)
     if method == "lattice" and shape == "box":
         inner = np.all(np.abs(ps.positions() - 0.5) < 0.5 - 1.5 * h, axis=1)
