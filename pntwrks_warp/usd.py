@@ -27,12 +27,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .colormaps import COLORMAPS
+from .colormaps import COLORMAPS, NAN_COLOR
 from .colormaps import colormap as apply_colormap
 from .errors import InvalidInputError, OutputError
 from .writers import _check_dim, _check_fields, _check_names, _check_positions, _check_step_time
 
 __all__ = ["WriterUSD"]
+
+_COLORS = 256  # palette entries of displayColor (8-bit colour), plus one for NaN
 
 
 class WriterUSD:
@@ -42,7 +44,9 @@ class WriterUSD:
     z = 0), ``widths`` (one per particle), ``extent``, the custom ``pntwrks:step``, a primvar per
     requested field (vertex interpolation; (N,) float -> ``float[]``, (N,) int/bool -> ``int[]``,
     (N, 3) -> ``float3[]``, other (N, k) -> ``float[]`` with element size k; values are stored as
-    float32/int32) and, with ``color_by``, ``displayColor``.
+    float32/int32) and, with ``color_by``, ``displayColor`` as an indexed primvar: a palette of 256
+    colours of the colormap over the colour range (stored once) and an index per point (what a
+    renderer shows is 8-bit colour anyway; ``primvar.ComputeFlattened(code)`` gives the colours).
 
     Args:
         path: ``.usd`` / ``.usdc`` (binary crate, recommended) or ``.usda`` (text). An existing
@@ -177,7 +181,17 @@ class WriterUSD:
             if self.color_range is None:
                 finite = c[np.isfinite(c)]
                 self.color_range = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-            out["primvars:displayColor"] = (apply_colormap(self.colormap, c, *self.color_range), t.Color3fArray, 1)
+            # an indexed primvar: a palette of the colormap (stored once) and an index per point
+            # (4 B, and crate compresses runs of equal indices) instead of 12 B of colour per point
+            lo, hi = self.color_range
+            pal = np.linspace(lo, hi, _COLORS)
+            palette = np.concatenate([apply_colormap(self.colormap, pal, lo, hi), [NAN_COLOR]]).astype(np.float32)
+            scale = (_COLORS - 1) / (hi - lo) if hi > lo else 0.0
+            with np.errstate(invalid="ignore"):
+                idx = np.clip(np.rint((c - lo) * scale), 0, _COLORS - 1)
+            idx = np.where(np.isnan(c), _COLORS, idx).astype(np.int32)
+            out["primvars:displayColor"] = (palette, t.Color3fArray, 1)
+            out["primvars:displayColor:indices"] = (idx, t.IntArray, 1)
         return out
 
     def _static_set(self, widths_given: bool) -> set[str]:
@@ -188,8 +202,10 @@ class WriterUSD:
             names.add("widths")
         if {"points", "widths"} <= names:
             names.add("extent")
-        if self.color_by is not None and self.color_by in self.static_names:
-            names.add("primvars:displayColor")
+        if self.color_by is not None:
+            names.add("primvars:displayColor")  # the palette: the colour range is fixed by the first frame
+            if self.color_by in self.static_names:
+                names.add("primvars:displayColor:indices")
         return names
 
     def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None,
@@ -271,7 +287,7 @@ class WriterUSD:
         if kind is None:  # pntwrks:step
             return Sdf.AttributeSpec(prim_spec, name, Sdf.ValueTypeNames.Int64, Sdf.VariabilityVarying, True)
         spec = Sdf.AttributeSpec(prim_spec, name, kind[0])
-        if name.startswith("primvars:"):
+        if name.startswith("primvars:") and not name.endswith(":indices"):
             spec.SetInfo("interpolation", "vertex")
             if kind[1] != 1:
                 spec.SetInfo("elementSize", kind[1])

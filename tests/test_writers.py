@@ -266,10 +266,12 @@ def test_usd_points_time_samples(tmp_path):
     np.testing.assert_array_equal(np.asarray(pv.GetPrimvar("phase").Get(codes[1])), fields["phase"])
     np.testing.assert_allclose(np.asarray(pv.GetPrimvar("s2").Get(codes[1])), fields["s2"].ravel(), rtol=1e-6)
     assert pv.GetPrimvar("rho").GetAttr().GetNumTimeSamples() == 3
-    color = np.asarray(pts.GetDisplayColorPrimvar().Get(codes[1]))
+    color = np.asarray(pts.GetDisplayColorPrimvar().ComputeFlattened(codes[1]))  # an indexed primvar
     assert color.shape == (9, 3) and np.all((color >= 0) & (color <= 1))
-    rho0 = frames[0][1]["rho"]  # colour range fixed by the first frame
-    np.testing.assert_allclose(color, colormap("viridis", fields["rho"], rho0.min(), rho0.max()), atol=1e-6)
+    rho0 = frames[0][1]["rho"]  # colour range fixed by the first frame, quantised to a 256-colour palette
+    lo, hi = rho0.min(), rho0.max()
+    level = lo + np.clip(np.rint((fields["rho"] - lo) / (hi - lo) * 255), 0, 255) / 255 * (hi - lo)
+    np.testing.assert_allclose(color, colormap("viridis", level, lo, hi), atol=1e-6)
     assert prim.GetAttribute("pntwrks:step").Get(codes[2]) == 2
 
 
@@ -288,7 +290,7 @@ def test_usd_2d_padding_and_fields_only_requested(tmp_path):
     np.testing.assert_array_equal(p[:, 2], 0.0)
     names = {q.GetPrimvarName() for q in UsdGeom.PrimvarsAPI(pts).GetAuthoredPrimvars()}
     assert names == {"rho", "displayColor"}  # "phase" only colours, "vel" was not requested
-    assert np.asarray(pts.GetDisplayColorPrimvar().Get(0.0)).shape == (5, 3)
+    assert np.asarray(pts.GetDisplayColorPrimvar().ComputeFlattened(0.0)).shape == (5, 3)
 
 
 @pytest.mark.usd
