@@ -53,7 +53,8 @@ def main():
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise SystemExit(r.stderr[-3000:])
-        frames = json.loads((out / "summary.json").read_text())["frames_written"]
+        summary = json.loads((out / "summary.json").read_text())
+        frames = summary["frames_written"]
         import h5py
 
         with h5py.File(out / "run.h5", "r") as f:
@@ -65,7 +66,7 @@ def main():
     usd_total = sum(v for k, v in files.items() if k not in ("run.h5", "run.xdmf"))
     record = {"benchmark": "outputs", "tag": args.tag, "scene": args.scene, "spacing": args.spacing,
               "repo": args.repo, "points": n, "frames": frames, "wall_s": wall, "bytes": files,
-              "bytes_per_point_frame": per, "usd_bytes_per_point_frame": usd_total / (n * frames),
+              "bytes_per_point_frame": per, "usd_bytes_per_point_frame": usd_total / (n * frames), "summary": summary,
               "machine": machine("cpu")}
     print(f"{args.tag}: {n} points x {frames} frames, {wall:.1f} s; "
           + ", ".join(f"{k} {v / 1e6:.1f} MB ({per[k]:.2f} B/pt/frame)" for k, v in files.items()))

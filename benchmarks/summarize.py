@@ -1,6 +1,7 @@
-"""Print the README's benchmark tables (Markdown) from the JSON records in benchmarks/results/.
+"""Print the benchmark tables (docs/benchmarks.md) and the README's headline figures (Markdown)
+from the JSON records in benchmarks/results/.
 
-    python benchmarks/summarize.py [--write]     # --write replaces the table in README.md
+    python benchmarks/summarize.py [--write]     # --write replaces them in docs/benchmarks.md and README.md
 """
 
 from __future__ import annotations
@@ -497,18 +498,72 @@ def render() -> str:
     return "\n\n".join(parts)
 
 
+HEAD_START, HEAD_END = "<!-- headline:start -->", "<!-- headline:end -->"
+
+
+def _load(name: str):
+    path = HERE / "results" / name
+    return (json.loads(path.read_text()), path) if path.exists() else (None, path)
+
+
+def headline() -> str:
+    """The README's headline figures, each from its results file (named beside it)."""
+    out = []
+    rec, path = _load("outputs_default.json")
+    if rec:
+        s = rec["summary"]
+        err = s.get("return_error_max")
+        usd = sum(v for k, v in rec["bytes"].items() if k not in ("run.h5", "run.xdmf"))
+        out.append(f"- Default scene (`pntwrks run`): {rec['points']:,} tracers, {s['steps']} AB2 steps, "
+                   f"{rec['frames']} frames in {rec['wall_s']:.0f} s on {rec['machine'].get('cpu_cores_usable')} CPU "
+                   f"cores; particles return to within {err:.2g} m of their start (exact: 0) after the flow "
+                   f"reverses; it writes {rec['bytes']['run.h5'] / 1e6:.0f} MB of HDF5 and {usd / 1e6:.0f} MB of USD "
+                   f"({rec['usd_bytes_per_point_frame']:.1f} B per point per frame; `{_rel(path)}`).")
+    rec, path = _load("cold_start_cpu.json")
+    if rec:
+        c, w = rec["cold"], rec["warm"]
+        what = "the default scene" if rec.get("scene") in (None, "default") else f"scene {rec['scene']}"
+        steps = f", {rec['max_steps']} steps" if rec.get("max_steps") else ""
+        out.append(f"- First run of {what}{steps} on the CPU: {c['wall_s']:.0f} s with an empty kernel cache "
+                   f"({c['modules_compiled']} modules compiled, each once, in {c['compile_ms'] / 1e3:.0f} s), "
+                   f"{w['wall_s']:.0f} s once cached (`{_rel(path)}`).")
+    rec, path = _load("neighbors_cpu.json")
+    gpu, gpath = _load("neighbors_cuda0.json")
+    if rec and gpu:
+        c = next(r for r in rec["rows"] if r["dim"] == 2 and r["n"] == 10**6)
+        g = next(r for r in gpu["rows"] if r["dim"] == 3 and r["n"] == 10**6)
+        out.append(f"- Neighbour lists of 1e6 points: 2D in {c['ours']['build']['median_s'] * 1e3:.0f} ms on 2 CPU "
+                   f"cores ({c['build_speedup']:.0f}x scipy's cKDTree on both), 3D in "
+                   f"{g['ours']['build']['median_s'] * 1e3:.1f} ms on an {gpu['machine'].get('device_name')} "
+                   f"({g['ours']['pairs_per_s']:.2g} pairs/s; `{_rel(path)}`, `{_rel(gpath)}`).")
+    rec, path = _load("sph_step_cuda0.json")
+    if rec:
+        row = next((r for r in rec["rows"] if r["dim"] == 3 and r["n"] == 10**6 and r["dtype"] == "float32"), None)
+        if row:
+            best = min(row["variants"], key=lambda v: v["ms"])
+            out.append(f"- WCSPH fluid-fluid interaction (continuity + momentum), 3D, 1e6 particles, float32: "
+                       f"{best['ms']:.2f} ms per step on an {rec['machine'].get('device_name')} "
+                       f"({best['pairs_per_s']:.2g} pairs/s; `{_rel(path)}`).")
+    return "\n".join(out)
+
+
+def _replace(src: str, start: str, end: str, text: str) -> str:
+    block = f"{start}\n{text}\n{end}"
+    return re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _: block, src, flags=re.S)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--write", action="store_true", help="replace the table between the markers in README.md")
+    ap.add_argument("--write", action="store_true",
+                    help="replace the tables in docs/benchmarks.md and the headline figures in README.md")
     args = ap.parse_args()
-    text = render()
+    text, head = render(), headline()
     if args.write:
+        page = HERE.parent / "docs" / "benchmarks.md"
+        page.write_text(_replace(page.read_text(), START, END, text))
         readme = HERE.parent / "README.md"
-        src = readme.read_text()
-        block = f"{START}\n{text}\n{END}"
-        src = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, src, flags=re.S)
-        readme.write_text(src)
-    print(text)
+        readme.write_text(_replace(readme.read_text(), HEAD_START, HEAD_END, head))
+    print(head + "\n\n" + text)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
-"""Scene-key tables for the README, generated from the schema so they cannot drift.
+"""Scene-key tables for docs/scenes.md, generated from the schema so they cannot drift.
 
-``python3 -m pntwrks_warp.docs --write README.md`` rewrites the text between
+``python3 -m pntwrks_warp.docs --write docs/scenes.md`` rewrites the text between
 ``<!-- keys:start -->`` / ``<!-- keys:end -->`` (scene sections) and ``<!-- physics:start -->`` /
-``<!-- physics:end -->`` (each model's ``[physics]`` keys); a test checks the README is current.
+``<!-- physics:end -->`` (each model's ``[physics]`` keys); a test checks the page is current.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from . import scene as S
 
-__all__ = ["keys_table", "physics_table", "update_readme"]
+__all__ = ["keys_table", "physics_table", "update_page"]
 
 SECTIONS = [("scene", S.SceneInfo), ("domain", S.DomainSpec), ("particles", S.ParticlesSpec), ("[[phases]]", S.PhaseRegion),
             ("neighbors", S.NeighborsSpec), ("motion", S.MotionSpec), ("operator", S.OperatorSpec),
@@ -91,22 +91,22 @@ def physics_table() -> str:
 def _replace(text: str, tag: str, body: str) -> str:
     start, end = f"<!-- {tag}:start -->", f"<!-- {tag}:end -->"
     if start not in text or end not in text:
-        raise SystemExit(f"README has no {start} ... {end} markers")
+        raise SystemExit(f"the page has no {start} ... {end} markers")
     head, rest = text.split(start, 1)
     _, tail = rest.split(end, 1)
     return f"{head}{start}\n{body}\n{end}{tail}"
 
 
-def update_readme(text: str) -> str:
+def update_page(text: str) -> str:
     return _replace(_replace(text, "keys", keys_table()), "physics", physics_table())
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--write", type=Path, help="README to update in place")
+    ap.add_argument("--write", type=Path, help="page to update in place (docs/scenes.md)")
     args = ap.parse_args(argv)
     if args.write:
-        args.write.write_text(update_readme(args.write.read_text()))
+        args.write.write_text(update_page(args.write.read_text()))
     else:
         print(keys_table())
         print()
