@@ -129,6 +129,7 @@ def evaluate(start: int, ops: wp.array(dtype=int), consts: wp.array(dtype=wp.flo
     t = t_base[0] + t_shift
     st = _stack()
     sp = int(0)
+    ok = bool(True)  # a malformed program (the host checks against it) gives NaN; the stack is never indexed outside
     for k in range(ops.shape[0]):
         op = ops[k]
         if op < OP_ADD:  # push a leaf
@@ -149,17 +150,32 @@ def evaluate(start: int, ops: wp.array(dtype=int), consts: wp.array(dtype=wp.flo
                 v = n[1]
             elif op == OP_NZ:
                 v = n[2]
-            st[sp] = v
-            sp += 1
+            if sp < MAX_STACK:
+                st[sp] = v
+                sp += 1
+            else:
+                ok = False
         elif op < OP_NEG:
-            sp -= 1
-            st[sp - 1] = _binary(op, st[sp - 1], st[sp])
+            if sp >= 2:
+                sp -= 1
+                st[sp - 1] = _binary(op, st[sp - 1], st[sp])
+            else:
+                ok = False
         elif op < OP_WHERE:
-            st[sp - 1] = _unary(op, st[sp - 1])
+            if sp >= 1:
+                st[sp - 1] = _unary(op, st[sp - 1])
+            else:
+                ok = False
         else:  # where(c, a, b)
-            sp -= 2
-            st[sp - 1] = wp.where(st[sp - 1] != wp.float64(0.0), st[sp], st[sp + 1])
-    out[i] = out.dtype(st[0])
+            if sp >= 3:
+                sp -= 2
+                st[sp - 1] = wp.where(st[sp - 1] != wp.float64(0.0), st[sp], st[sp + 1])
+            else:
+                ok = False
+    r = st[0]
+    if not ok or sp != 1:
+        r = wp.float64(wp.nan)
+    out[i] = out.dtype(r)
 
 
 for _s, _v in ((wp.float32, wp.vec3f), (wp.float64, wp.vec3d)):

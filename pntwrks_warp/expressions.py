@@ -5,8 +5,10 @@ Names: ``x, y, z`` (coordinates), ``r`` (distance from ``center``, the domain ce
 given), ``t`` (time), ``pi, e``, and in boundary values ``nx, ny, nz`` (the point's unit
 outward normal, so a flux condition reads ``"nx * 2 * x + ny * 4 * y"``); functions: the NumPy ufuncs listed in :data:`FUNCTIONS` plus
 ``rand()`` (uniform in [0, 1)) and ``randn()`` (standard normal), one draw per point from the
-scene's seeded generator. Anything else (attributes, subscripts, unknown names, keywords other
-than in :data:`FUNCTIONS`' calls) is refused before evaluation.
+scene's seeded generator. Anything else (attributes, subscripts, unknown names, keywords, a
+call with the wrong number of arguments) is refused before evaluation, as is a source longer
+than :data:`MAX_LENGTH` characters or nested deeper than :data:`MAX_DEPTH` (a sum of n terms
+nests n deep). Evaluation cannot write into the caller's arrays: the names are read-only copies.
 """
 
 from __future__ import annotations
@@ -16,9 +18,16 @@ import math
 
 import numpy as np
 
-from .errors import InvalidSceneError
+from .errors import InvalidInputError, InvalidSceneError
 
-__all__ = ["DeviceExpression", "Expression", "FUNCTIONS", "compile_program"]
+__all__ = ["ARITY", "DeviceExpression", "Expression", "FUNCTIONS", "MAX_DEPTH", "MAX_LENGTH", "check_program",
+           "compile_program"]
+
+MAX_LENGTH = 10_000
+"""Longest expression source, in characters."""
+MAX_DEPTH = 200
+"""Deepest nesting of an expression's syntax tree (Python's parser and compiler recurse; this
+keeps both, and :func:`compile_program`, far from the interpreter's recursion limit)."""
 
 FUNCTIONS = {
     "sin": np.sin, "cos": np.cos, "tan": np.tan, "exp": np.exp, "log": np.log, "sqrt": np.sqrt,
@@ -26,6 +35,8 @@ FUNCTIONS = {
     "abs": np.abs, "minimum": np.minimum, "maximum": np.maximum, "where": np.where, "sign": np.sign,
     "floor": np.floor, "heaviside": lambda a: np.heaviside(a, 0.5), "erf": np.vectorize(math.erf),
 }
+ARITY = {**{f: 1 for f in FUNCTIONS}, "arctan2": 2, "minimum": 2, "maximum": 2, "where": 3, "rand": 0, "randn": 0}
+"""Number of arguments of each function (a NumPy ufunc takes an extra one, ``out``: refused)."""
 _NAMES = ("x", "y", "z", "r", "t", "pi", "e")
 _NORMALS = ("nx", "ny", "nz")
 _RANDOM = ("rand", "randn")
@@ -55,24 +66,43 @@ class Expression:
             self._code = None
             self.uses_time = self.uses_random = False
             return
+        if len(source) > MAX_LENGTH:
+            raise InvalidSceneError(f"{where}: an expression of {len(source)} characters; the limit is {MAX_LENGTH}")
         try:
             tree = ast.parse(source, mode="eval")
         except SyntaxError as e:
-            raise InvalidSceneError(f"{where}: {source!r} is not a valid expression: {e.msg}") from None
+            raise InvalidSceneError(f"{where}: {_short(source)} is not a valid expression: {e.msg}") from None
+        except (RecursionError, MemoryError):  # the parser's own limits, met before MAX_DEPTH could be checked
+            raise InvalidSceneError(f"{where}: {_short(source)} is nested too deeply to parse (limit: depth "
+                                    f"{MAX_DEPTH}; a sum of n terms nests n deep)") from None
+        except ValueError as e:  # an integer literal beyond Python's digit limit, a NUL byte
+            raise InvalidSceneError(f"{where}: {_short(source)} is not a valid expression: {e}") from None
+        depth = _depth(tree)
+        if depth > MAX_DEPTH:
+            raise InvalidSceneError(f"{where}: {_short(source)} nests {depth} deep; the limit is {MAX_DEPTH} (a sum "
+                                    "of n terms nests n deep)")
         names = set()
         for node in ast.walk(tree):
             if not isinstance(node, _NODES):
-                raise InvalidSceneError(f"{where}: {type(node).__name__} is not allowed in {source!r}")
+                raise InvalidSceneError(f"{where}: {type(node).__name__} is not allowed in {_short(source)}")
             if isinstance(node, ast.Call):
-                if not isinstance(node.func, ast.Name) or node.func.id not in (*FUNCTIONS, *_RANDOM) or node.keywords:
-                    raise InvalidSceneError(f"{where}: only calls of {', '.join((*FUNCTIONS, *_RANDOM))} are allowed "
-                                            f"in {source!r}")
-            elif isinstance(node, ast.Name) and node.id not in (*FUNCTIONS, *_RANDOM):
+                if not isinstance(node.func, ast.Name) or node.func.id not in ARITY or node.keywords:
+                    raise InvalidSceneError(f"{where}: only calls of {', '.join(ARITY)} are allowed "
+                                            f"in {_short(source)}")
+                want = ARITY[node.func.id]
+                if len(node.args) != want:
+                    raise InvalidSceneError(f"{where}: {node.func.id}() takes {want} argument{'s' * (want != 1)}, "
+                                            f"got {len(node.args)} in {_short(source)}")
+            elif isinstance(node, ast.Name) and node.id not in ARITY:
                 if node.id not in names_ok:
-                    raise InvalidSceneError(f"{where}: unknown name {node.id!r} in {source!r}; names: {', '.join(names_ok)}")
+                    raise InvalidSceneError(f"{where}: unknown name {node.id!r} in {_short(source)}; names: "
+                                            f"{', '.join(names_ok)}")
                 names.add(node.id)
-            elif isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):  # str, None, 1j ...
-                raise InvalidSceneError(f"{where}: {node.value!r} is not a number in {source!r}")
+            elif isinstance(node, ast.Constant):
+                if not isinstance(node.value, (int, float)):  # str, None, 1j ...
+                    raise InvalidSceneError(f"{where}: {node.value!r} is not a number in {_short(source)}")
+                # floats, so that 10**10**10 overflows at once instead of building a huge integer
+                node.value = float(node.value)
         self.uses_time = "t" in names
         self.uses_random = any(isinstance(n, ast.Name) and n.id in _RANDOM for n in ast.walk(tree))
         self._code = compile(tree, where, "eval")
@@ -81,8 +111,7 @@ class Expression:
     def program(self):
         """The postfix program of :mod:`kernels.expr` (``ops``, ``consts``: NumPy arrays) that
         evaluates this expression on the device, or None where it cannot (random draws: the host
-        generator's sequence is the reference; nesting deeper than its stack). A wrong number of
-        arguments raises :class:`InvalidSceneError`. Compiled once."""
+        generator's sequence is the reference; nesting deeper than its stack). Compiled once."""
         if "_program" not in self.__dict__:
             if self._code is None:
                 self._program = compile_program(ast.Constant(float(self.source)), self.where)
@@ -101,25 +130,54 @@ class Expression:
         n = len(points)
         if self._code is None:
             return np.full(n, float(self.source))
-        pts = np.asarray(points, dtype=np.float64)
-        c = np.zeros(3) if center is None else np.pad(np.asarray(center, float), (0, 3 - len(center)))
-        rng = rng if rng is not None else np.random.default_rng(0)
-        env = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "r": np.linalg.norm(pts - c, axis=1),
-               "t": float(t), "pi": math.pi, "e": math.e, **FUNCTIONS,
-               "rand": lambda: rng.random(n), "randn": lambda: rng.standard_normal(n)}
-        if normals is not None:
-            nrm = np.asarray(normals, dtype=np.float64)
-            env.update(nx=nrm[:, 0], ny=nrm[:, 1], nz=nrm[:, 2])
+        env = self._env(points, t, center, rng, normals)
         try:
             with np.errstate(all="ignore"):
                 v = eval(self._code, {"__builtins__": {}}, env)  # noqa: S307 - AST checked above
         except Exception as e:  # a wrong argument count, shapes that do not broadcast ...
-            raise InvalidSceneError(f"{self.where}: evaluating {self.source!r} failed: {e}") from None
+            raise InvalidSceneError(f"{self.where}: evaluating {_short(self.source)} failed: {e}") from None
         v = np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)).copy()
         if not np.all(np.isfinite(v)):
             bad = int((~np.isfinite(v)).sum())
-            raise InvalidSceneError(f"{self.where}: {self.source!r} is NaN or infinite at {bad} of {n} points")
+            raise InvalidSceneError(f"{self.where}: {_short(self.source)} is NaN or infinite at {bad} of {n} points")
         return v
+
+    @staticmethod
+    def _env(points, t, center, rng, normals) -> dict:
+        """The names an expression sees: read-only float64 copies (never views of the caller's
+        arrays), so no function can write into them."""
+        pts = np.array(points, dtype=np.float64)  # a copy
+        n = len(pts)
+        c = np.zeros(3) if center is None else np.pad(np.asarray(center, float), (0, 3 - len(center)))
+        r = np.linalg.norm(pts - c, axis=1)
+        nrm = None if normals is None else np.array(normals, dtype=np.float64)
+        for a in (pts, r, nrm):  # before the views are taken: views of a read-only array are read-only
+            if a is not None:
+                a.flags.writeable = False
+        rng = rng if rng is not None else np.random.default_rng(0)
+        env = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "r": r,
+               "t": float(t), "pi": math.pi, "e": math.e, **FUNCTIONS,
+               "rand": lambda: rng.random(n), "randn": lambda: rng.standard_normal(n)}
+        if nrm is not None:
+            env.update(nx=nrm[:, 0], ny=nrm[:, 1], nz=nrm[:, 2])
+        return env
+
+
+def _short(source, n: int = 80) -> str:
+    """``repr`` of an expression source, cut to about ``n`` characters for error messages."""
+    text = repr(source)
+    return text if len(text) <= n else f"{text[: n - 20]}...{text[-12:]} ({len(source)} characters)"
+
+
+def _depth(tree) -> int:
+    """Deepest nesting of ``tree`` (iterative: the tree may be deeper than Python's recursion limit)."""
+    deepest, stack = 0, [(tree, 1)]
+    while stack:
+        node, d = stack.pop()
+        deepest = max(deepest, d)
+        stack.extend((c, d + 1) for c in ast.iter_child_nodes(node)
+                     if not isinstance(c, (ast.expr_context, ast.operator, ast.unaryop, ast.cmpop, ast.boolop)))
+    return deepest
 
 
 def _ops():
@@ -128,10 +186,46 @@ def _ops():
     return K
 
 
+def check_program(ops) -> int:
+    """Stack slots the postfix program ``ops`` needs; raises :class:`InvalidInputError` unless
+    every opcode is known, none pops more values than the stack holds, it needs at most
+    ``kernels.expr.MAX_STACK`` slots and it leaves exactly one value (what the device stack
+    machine relies on: it never indexes its stack outside these bounds)."""
+    K = _ops()
+    depth = deepest = 0
+    for k, op in enumerate(np.asarray(ops).tolist()):
+        if K.OP_CONST <= op <= K.OP_NZ:
+            pops = 0
+        elif K.OP_ADD <= op <= K.OP_MAX:
+            pops = 2
+        elif K.OP_NEG <= op <= K.OP_SQUARE:
+            pops = 1
+        elif op == K.OP_WHERE:
+            pops = 3
+        else:
+            raise InvalidInputError(f"expression program: unknown opcode {op} at {k}")
+        if depth < pops:
+            raise InvalidInputError(f"expression program: opcode {op} at {k} pops {pops} values from a stack of {depth}")
+        depth += 1 - pops
+        deepest = max(deepest, depth)
+        if deepest > K.MAX_STACK:
+            raise InvalidInputError(f"expression program: needs more than {K.MAX_STACK} stack slots")
+    if depth != 1:
+        raise InvalidInputError(f"expression program: leaves {depth} values on the stack, not 1")
+    return deepest
+
+
 def compile_program(node, where: str = "expression"):
     """Postfix program (``ops`` int32, ``consts`` float64) of an expression AST checked by
-    :class:`Expression` (its node types only), or None when it needs more than
+    :class:`Expression` (its node types, arity and depth), or None when it needs more than
     ``kernels.expr.MAX_STACK`` stack slots."""
+    try:
+        return _compile_program(node, where)
+    except RecursionError:  # a tree :class:`Expression` would have refused (deeper than MAX_DEPTH)
+        raise InvalidSceneError(f"{where}: nested too deeply for a device program (limit: depth {MAX_DEPTH})") from None
+
+
+def _compile_program(node, where):
     K = _ops()
     leaves = {"x": K.OP_X, "y": K.OP_Y, "z": K.OP_Z, "r": K.OP_R, "t": K.OP_T, "nx": K.OP_NX, "ny": K.OP_NY,
               "nz": K.OP_NZ}
@@ -225,6 +319,7 @@ class DeviceExpression:
         prog = expr.program()
         if prog is None:
             raise ValueError(f"{expr.where}: no device program (random draws or nesting deeper than the stack)")
+        check_program(prog[0])
         dev = x.device
         self.expr, self.x, self.normals = expr, x, normals if normals is not None else x
         self.ops = wp.array(prog[0], dtype=int, device=dev)

@@ -68,3 +68,97 @@ def test_wrong_argument_counts_are_named(source, message):
 def test_operators_without_a_pointwise_meaning_are_refused(source, message):
     with pytest.raises(InvalidSceneError, match=message):
         Expression(source, "physics.source")
+
+
+@pytest.mark.parametrize("source, message", [
+    ("sin(x, y) + y", r"sin\(\) takes 1 argument, got 2"),  # NumPy would take y as `out` and overwrite it
+    ("sin(x, x)", r"sin\(\) takes 1 argument, got 2"),
+    ("minimum(x, y, x)", r"minimum\(\) takes 2 arguments, got 3"),
+    ("arctan2(x)", r"arctan2\(\) takes 2 arguments, got 1"),
+    ("where(x > 0)", r"where\(\) takes 3 arguments, got 1"),
+    ("rand(x)", r"rand\(\) takes 0 arguments, got 1"),
+    ("exp()", r"exp\(\) takes 1 argument, got 0"),
+])
+def test_arity_is_checked_when_the_expression_is_made(source, message):
+    """Refused at parse time (what `pntwrks validate` runs), before anything is evaluated."""
+    with pytest.raises(InvalidSceneError, match=r"initial\.u: " + message):
+        Expression(source, "initial.u")
+
+
+def test_evaluation_cannot_write_into_the_callers_arrays():
+    rng = np.random.default_rng(0)
+    pts, nrm = rng.uniform(-1, 1, (50, 3)), rng.normal(size=(50, 3))
+    keep_p, keep_n = pts.copy(), nrm.copy()
+    for source in CASES:
+        Expression(source, "a", normals=True)(pts, 0.3, center=[0.1, 0.2], normals=nrm)
+    np.testing.assert_array_equal(pts, keep_p)
+    np.testing.assert_array_equal(nrm, keep_n)
+    env = Expression._env(pts, 0.0, None, None, nrm)  # what every function of an expression receives
+    for name in ("x", "y", "z", "r", "nx", "ny", "nz"):
+        a = env[name]
+        assert not a.flags.writeable, name
+        assert not np.shares_memory(a, pts) and not np.shares_memory(a, nrm), name
+        with pytest.raises(ValueError, match="read-only"):
+            np.sin(a, a)  # what "sin(x, x)" did before arity was checked
+
+
+HOSTILE = {
+    "5001-term sum": "x + " * 5000 + "x",
+    "5000 unary minus": "-" * 5000 + "x",
+    "1000 nested calls": "sin(" * 1000 + "x" + ")" * 1000,
+    "300 nested parentheses": "(" * 300 + "x" + ")" * 300,
+    "1e6 characters": "x" + "+1" * 500_000,
+    "250-term sum": "x" + " + x" * 249,  # within the length limit, beyond the depth limit
+}
+
+
+@pytest.mark.parametrize("name", list(HOSTILE))
+def test_huge_and_deep_expressions_are_one_clean_error(name):
+    with pytest.raises(InvalidSceneError, match=r"^boundary\[0\]\.value: ") as e:
+        Expression(HOSTILE[name], "boundary[0].value").program()
+    assert len(str(e.value)) < 400  # the source is shortened, not echoed whole
+
+
+def test_reasonable_long_expressions_still_work(device):
+    """A 150-term polynomial (nesting 150 deep) and a 40-deep call chain stay within the limits,
+    on the host and as a device program."""
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-1, 1, (64, 3))
+    poly = " + ".join(f"{k % 7 - 3}*x**{k % 5}*y" for k in range(150))
+    ref = sum((k % 7 - 3) * pts[:, 0] ** (k % 5) * pts[:, 1] for k in range(150))
+    chain = "sin(" * 40 + "x" + ")" * 40
+    x = wp.array(pts, dtype=wp.vec3d, device=device)
+    for source, want in ((poly, ref), (chain, None)):
+        e = Expression(source, "initial.u")
+        host = e(pts)
+        if want is not None:
+            np.testing.assert_allclose(host, want, rtol=1e-12, atol=1e-12)
+        dev = DeviceExpression(e, x)(0.0, wp.empty(64, dtype=wp.float64, device=device)).numpy()
+        np.testing.assert_allclose(dev, host, rtol=1e-12, atol=1e-12)
+
+
+def test_integer_powers_overflow_instead_of_building_huge_integers():
+    """Constants are floats: 10**10**10 is infinite at once (refused), not a 1e10-digit integer."""
+    with pytest.raises(InvalidSceneError, match="10\\*\\*10\\*\\*10"):
+        Expression("10**10**10 + x", "initial.u")(np.zeros((3, 3)))
+
+
+def test_malformed_device_programs_are_refused_and_cannot_index_outside_the_stack(device):
+    from pntwrks_warp.expressions import check_program
+    from pntwrks_warp.kernels import expr as K
+    from pntwrks_warp.runtime import launch
+
+    bad = {"underflow": [K.OP_X, K.OP_ADD], "overflow": [K.OP_X] * (K.MAX_STACK + 4) + [K.OP_ADD] * (K.MAX_STACK + 3),
+           "two left": [K.OP_X, K.OP_Y], "unknown opcode": [K.OP_X, 99], "empty": []}
+    x = wp.array(np.ones((8, 3)), dtype=wp.vec3d, device=device)
+    base = wp.zeros(1, dtype=wp.float64, device=device)
+    for name, ops in bad.items():
+        with pytest.raises(ValueError, match="expression program"):
+            check_program(ops)
+        # the kernel itself, handed such a program anyway, gives NaN and stays within its stack
+        out = wp.zeros(8, dtype=wp.float64, device=device)
+        launch(K.evaluate, 8, [wp.array(np.array(ops, np.int32), dtype=int, device=device),
+                               wp.zeros(max(len(ops), 1), dtype=wp.float64, device=device), x, x, wp.vec3d(),
+                               base, wp.float64(0.0), out], device)
+        assert np.isnan(out.numpy()).all(), name
+    assert check_program([K.OP_X, K.OP_Y, K.OP_ADD]) == 2
