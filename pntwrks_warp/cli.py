@@ -1,10 +1,14 @@
 """The ``pntwrks`` command line.
 
-    pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64]
-    pntwrks run --restart OUT/run.h5
-    pntwrks validate SCENE
+    pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64] [--max-steps N]
+    pntwrks run --restart OUT/run.h5 [--max-steps N]
+    pntwrks validate SCENE [--device cpu|cuda:0] [--dtype float32|float64]
     pntwrks scenes
     pntwrks info
+
+``validate`` builds what ``run`` builds (particles, model, time step) without stepping or
+writing, so it refuses exactly what ``run`` would refuse before its first step. Every error is
+one line on stderr, ``pntwrks: error: <Type>: <message>``, and exit status 2.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ def _cmd_run(args) -> int:
 
     if args.restart:
         sim = Simulation.restart(args.restart, device=args.device, progress=not args.quiet)
+        if args.max_steps is not None:  # this many more steps, not a total counted from the first run's start
+            sim.scene.time.max_steps = sim.step_index + args.max_steps
         run = sim.resume
     else:
         scene = load_scene(args.scene)
@@ -42,9 +48,14 @@ def _cmd_run(args) -> int:
 
 def _cmd_validate(args) -> int:
     from .scene import load_scene
+    from .simulation import Simulation
 
     scene = load_scene(args.scene)
-    print(f"{args.scene}: valid ({scene.scene.model}, {scene.scene.dim}D, {scene.scene.dtype})")
+    sim = Simulation(scene, device=args.device, dtype=args.dtype, progress=False)  # builds, never steps or writes
+    sc = sim.scene.scene
+    steps = sim.scene.output.frames * sim.steps_per_frame
+    print(f"{args.scene}: valid ({sc.model}, {sc.dim}D, {sc.dtype}, {sim.particles.n} particles on {sim.device}, "
+          f"dt = {sim.dt:.4g} s, {steps} steps)")
     return 0
 
 
@@ -73,8 +84,25 @@ def _cmd_info(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line and exit status 2, like every other error of the CLI."""
+
+    def error(self, message):
+        self.exit(2, f"pntwrks: error: {message} (see {self.prog} --help)\n")
+
+
+def _steps(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of steps, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pntwrks", description="Meshfree PDE solvers on points and particles (NVIDIA Warp)")
+    ap = _Parser(prog="pntwrks", description="Meshfree PDE solvers on points and particles (NVIDIA Warp)")
     ap.add_argument("--version", action="version", version=f"pntwrks_warp {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scene (default: the built-in default scene)")
@@ -83,11 +111,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="output folder (default: the scene's output.dir)")
     run.add_argument("--dtype", default=None, choices=("float32", "float64"), help="override the scene's precision")
     run.add_argument("--restart", default=None, metavar="RUN_H5", help="continue a run from the last frame of its HDF5 file")
-    run.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
+    run.add_argument("--max-steps", type=_steps, default=None,
+                     help="stop after this many steps (>= 1; with --restart: this many more steps)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
-    val = sub.add_parser("validate", help="check a scene file without running it")
+    val = sub.add_parser("validate", help="check a scene file: build what run builds, without stepping or writing")
     val.add_argument("scene")
+    val.add_argument("--device", default=None, help="as for run")
+    val.add_argument("--dtype", default=None, choices=("float32", "float64"), help="as for run")
     val.set_defaults(func=_cmd_validate)
     sub.add_parser("scenes", help="list the built-in scenes").set_defaults(func=_cmd_scenes)
     sub.add_parser("info", help="Warp version and devices").set_defaults(func=_cmd_info)
@@ -98,8 +129,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except PntwrksError as e:
-        print(f"pntwrks: error: {type(e).__name__}: {e}", file=sys.stderr)
+    except (PntwrksError, OSError) as e:  # OSError: a file system refusing what the library did not foresee
+        print(f"pntwrks: error: {type(e).__name__}: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
 
 

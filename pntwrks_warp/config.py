@@ -2,7 +2,8 @@
 
 A dataclass field may carry ``metadata`` with ``min`` / ``max`` (inclusive), ``gt`` (exclusive
 lower bound), ``choices``, ``length`` (for lists) and ``doc``. Unknown keys are errors that
-suggest the nearest valid key.
+suggest the nearest valid key. Integers must fit in 32 bits (they reach kernels as int32) and
+numbers must be finite.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import typing
 from .errors import InvalidSceneError
 
 __all__ = ["from_dict", "to_dict", "spec"]
+
+_INT32 = 2**31
 
 
 def spec(default=dataclasses.MISSING, *, doc: str = "", factory=None, **checks):
@@ -68,6 +71,8 @@ def _convert(value, tp, where: str):
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise InvalidSceneError(f"{where}: expected an integer, got {type(value).__name__} {value!r}")
+        if not -_INT32 <= value < _INT32:
+            raise InvalidSceneError(f"{where}: {value} does not fit in 32 bits (|value| < 2**31)")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -139,6 +144,8 @@ def to_dict(obj) -> dict:
     """Plain dictionary of a (nested) dataclass, dropping None values (TOML has no null)."""
     out = {}
     for f in dataclasses.fields(obj):
+        if not f.init:  # bookkeeping such as Scene.source
+            continue
         v = getattr(obj, f.name)
         if v is None:
             continue

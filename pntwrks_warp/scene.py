@@ -3,7 +3,11 @@
 A scene file has one table per section below; every key is optional except where marked, and
 an unknown key, a wrong type or an out-of-range value raises :class:`InvalidSceneError` naming
 the key (``particles.spacing``) and, for a misspelt key, the nearest valid one. Lengths are in
-metres, times in seconds; ``support`` and ``skin`` are multiples of the particle spacing.
+metres, times in seconds; ``support`` and ``skin`` are multiples of the particle spacing. An
+empty file is a valid scene (every key at its default). Each model reads some of the optional
+tables (``[motion]``, ``[operator]``, ``[physics]``, ``[initial]``, ``[[boundary]]``,
+``[[phases]]``, ``[neighbors]``) and refuses the others when given (:meth:`Scene.check_tables`),
+so that nothing in a scene is silently ignored.
 
 Example (the built-in default, ``pntwrks_warp/scenes/vortex2d.toml``)::
 
@@ -23,6 +27,7 @@ Example (the built-in default, ``pntwrks_warp/scenes/vortex2d.toml``)::
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -54,6 +59,17 @@ __all__ = [
 ]
 
 DEFAULT_SCENE = "vortex2d"
+MAX_PARTICLES = 50_000_000
+"""Most particles a scene may ask for (the point generator's own limit, and the periodic
+lattice's): a guard against a spacing typo filling all memory."""
+MAX_COORDINATE = 1e30
+"""Largest |coordinate| of the domain's corners [m]."""
+MAX_SCENE_BYTES = 16 * 2**20
+"""Largest scene file read."""
+OPTIONAL_TABLES = ("motion", "operator", "physics", "initial", "boundary", "phases", "neighbors")
+"""Tables a model may or may not read (the others are read by every model)."""
+_TABLE_NAMES = {"boundary": "[[boundary]]", "phases": "[[phases]]"}
+_INT32_MAX = 2**31 - 1
 MODELS = MODEL_NAMES
 VELOCITY_FIELDS = ("single_vortex", "deformation_3d", "rigid_rotation", "uniform")
 OPERATOR_METHODS = ("gfdm", "mls", "wls", "ls", "rbf", "sph")
@@ -71,8 +87,8 @@ class SceneInfo:
 
 @dataclass
 class DomainSpec:
-    lo: list[float] = spec(factory=lambda: [0.0, 0.0, 0.0], length=(2, 3), doc="lower corner [m]")
-    hi: list[float] = spec(factory=lambda: [1.0, 1.0, 1.0], length=(2, 3), doc="upper corner [m]")
+    lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner [m]; default 0 on every axis")
+    hi: Optional[list[float]] = spec(None, length=(2, 3), doc="upper corner [m]; default 1 on every axis")
     periodic: Optional[list[bool]] = spec(None, length=(2, 3), doc="per axis: wraps around")
 
 
@@ -90,7 +106,7 @@ class ParticlesSpec:
 
 @dataclass
 class PhaseRegion:
-    phase: int = spec(1, min=0, doc="phase id given to particles inside the region")
+    phase: int = spec(1, min=0, max=_INT32_MAX, doc="phase id given to particles inside the region (int32)")
     shape: str = spec("ball", choices=("ball", "box"), doc="region shape")
     center: Optional[list[float]] = spec(None, length=(2, 3), doc="ball centre [m]")
     radius: Optional[float] = spec(None, gt=0.0, doc="ball radius [m]")
@@ -106,7 +122,9 @@ class PhaseRegion:
 
 @dataclass
 class NeighborsSpec:
-    support: float = spec(2.0, gt=0.0, doc="support radius, in units of the spacing h")
+    support: Optional[float] = spec(None, gt=0.0, doc="support radius, in units of the spacing h; default 2.0 for "
+                                    "tracers and on a domain periodic on every axis, else 3.5 (a point in a corner of "
+                                    "a box sees a quarter of its disc: order-2 operators need about 3.3 there)")
     skin: float = spec(0.5, min=0.0, doc="Verlet skin, in units of h: lists rebuilt after skin/2 moves")
     reorder: bool = spec(True, doc="sort particles by grid cell at each rebuild")
     min_neighbors: int = spec(0, min=0, doc="error if a particle has fewer neighbours")
@@ -173,7 +191,8 @@ class OutputSpec:
     hdf5: bool = spec(True, doc="write run.h5 (+ run.xdmf for ParaView)")
     usd: bool = spec(True, doc="write run.usd (UsdGeom.Points, time-sampled)")
     frames: int = spec(50, min=1, doc="frames written after the initial one, evenly spaced in time")
-    fields: list[str] = spec(factory=lambda: ["phase"], doc="per-particle fields to write")
+    fields: Optional[list[str]] = spec(None, doc="per-particle fields to write; default the model's state fields "
+                                       "(tracers: phase)")
     color_by: Optional[str] = spec(None, doc="field coloured into USD displayColor")
     colormap: str = spec("viridis", choices=("viridis", "coolwarm", "gray"), doc="colormap of color_by")
     width: Optional[float] = spec(None, gt=0.0, doc="USD point width [m]; default the spacing")
@@ -205,9 +224,17 @@ class Scene:
     output: OutputSpec = spec(factory=OutputSpec)
     source: str = dataclasses.field(default="", init=False, repr=False, metadata={"doc": "scene text"})
 
+    given: Optional[frozenset] = dataclasses.field(default=None, init=False, repr=False, compare=False,
+                                                   metadata={"doc": "top-level tables of the source"})
+
     def validate(self, where=""):
         d = self.scene.dim
-        checks = [("domain.lo", self.domain.lo), ("domain.hi", self.domain.hi), ("domain.periodic", self.domain.periodic),
+        dom = self.domain
+        if dom.lo is None:
+            dom.lo = [0.0] * d
+        if dom.hi is None:
+            dom.hi = [1.0] * d
+        checks = [("domain.lo", dom.lo), ("domain.hi", dom.hi), ("domain.periodic", dom.periodic),
                   ("particles.center", self.particles.center), ("motion.center", self.motion.center),
                   ("motion.value", self.motion.value)]
         for k, r in enumerate(self.phases):
@@ -215,22 +242,40 @@ class Scene:
         for key, v in checks:
             if v is not None and len(v) != d:
                 raise InvalidSceneError(f"{key}: expected {d} entries for a {d}D scene, got {len(v)}")
-        if self.domain.periodic is None:
-            self.domain.periodic = [False] * d
-        for a, (l, h) in enumerate(zip(self.domain.lo, self.domain.hi)):
+        if dom.periodic is None:
+            dom.periodic = [False] * d
+        for a, (l, h) in enumerate(zip(dom.lo, dom.hi)):
             if not h > l:
                 raise InvalidSceneError(f"domain.hi[{a}] = {h} must be greater than domain.lo[{a}] = {l}")
+            if max(abs(l), abs(h)) > MAX_COORDINATE:
+                raise InvalidSceneError(f"domain: corner coordinates up to {max(abs(l), abs(h)):g} m on axis {a}, beyond "
+                                        f"the limit {MAX_COORDINATE:g} m (lengths to the power dim must stay finite)")
         p = self.particles
         if p.shape == "ball" and (p.center is None or p.radius is None):
             raise InvalidSceneError("particles: shape = 'ball' needs 'center' and 'radius'")
-        ext = min(h - l for l, h in zip(self.domain.lo, self.domain.hi))
+        ext = min(h - l for l, h in zip(dom.lo, dom.hi))
         if p.spacing > ext / 2:
             raise InvalidSceneError(f"particles.spacing = {p.spacing} is larger than half the domain's smallest side {ext}")
-        n_est = 1.0
-        for l, h in zip(self.domain.lo, self.domain.hi):
-            n_est *= (h - l) / p.spacing
-        if n_est > 2e8:
-            raise InvalidSceneError(f"particles.spacing = {p.spacing} would make about {n_est:.3g} particles (limit 2e8)")
+        n_est = self.estimated_particles()
+        if n_est > MAX_PARTICLES:
+            raise InvalidSceneError(f"particles.spacing = {p.spacing} would make about {n_est:.3g} particles (limit "
+                                    f"{MAX_PARTICLES:.0e})")
+        nb = self.neighbors
+        if nb.support is None:
+            nb.support = 2.0 if self.scene.model == "tracers" or all(dom.periodic) else 3.5
+        expected = self.expected_neighbors(nb.support)
+        if expected < 1.0:
+            least = ((2.0 / _unit_ball(d)) ** (1.0 / d))
+            raise InvalidSceneError(f"neighbors.support = {nb.support:g} (in units of h) gives about "
+                                    f"{max(expected, 0.0):.2g} neighbours per particle, fewer than one: use "
+                                    f"neighbors.support >= {least:.3g}")
+        radius = nb.support + (nb.skin if self.scene.model == "tracers" else 0.0)  # field models keep no skin
+        pairs = n_est * (self.expected_neighbors(radius) + 1.0)
+        if pairs > _INT32_MAX:
+            raise InvalidSceneError(
+                f"neighbors.support = {nb.support:g}" + (f" + skin {nb.skin:g}" if radius != nb.support else "")
+                + f" (in units of h) gives about {self.expected_neighbors(radius):.3g} neighbours for each of about "
+                f"{n_est:.3g} particles, {pairs:.3g} pairs: more than the neighbour lists' int32 limit {_INT32_MAX}")
         if self.motion.velocity is None:  # only models that move things read it
             self.motion.velocity = "single_vortex" if d == 2 else "deformation_3d"
         if self.motion.velocity == "deformation_3d" and d != 3:
@@ -246,10 +291,64 @@ class Scene:
             raise InvalidSceneError(f"scene.device: {self.scene.device!r} is not 'auto', 'cpu' or 'cuda:N'")
         if self.output.png and self.output.color_by is None:
             raise InvalidSceneError("output.png = true needs output.color_by (the field the snapshots show)")
-        if self.output.color_by is not None and self.output.color_by not in self.output.fields:
+        if self.output.fields is None and self.scene.model == "tracers":  # field models: their state, once made
+            self.output.fields = ["phase"]
+        if self.output.color_by is not None and self.output.fields is not None and \
+                self.output.color_by not in self.output.fields:
             raise InvalidSceneError(
                 f"output.color_by = {self.output.color_by!r} must be one of output.fields {self.output.fields}"
             )
+
+    def estimated_particles(self) -> float:
+        """Particles the scene's generator makes, from above: the lattice nodes of the domain box
+        (periodic: the cell-centred lattice), of the ball's bounding box for a ball, as
+        :func:`pntwrks_warp.geometry.generate` counts them before it generates."""
+        p, dom = self.particles, self.domain
+        if any(dom.periodic):
+            cells = [max(1.0, round((h - l) / p.spacing)) for l, h in zip(dom.lo, dom.hi)]
+            return float(math.prod(cells))
+        ext = [h - l for l, h in zip(dom.lo, dom.hi)] if p.shape == "box" else [2.0 * p.radius] * len(dom.lo)
+        return float(math.prod(max(1.0, round(e / p.spacing)) + 1.0 for e in ext))
+
+    def expected_neighbors(self, support: float) -> float:
+        """Neighbours (not counting itself) of an interior particle within ``support`` h on
+        points of mean spacing h: the unit ball's measure times support^dim, less one."""
+        d = self.scene.dim
+        return _unit_ball(d) * support**d - 1.0
+
+    def tables_given(self) -> set:
+        """The optional tables (:data:`OPTIONAL_TABLES`) the scene gives: those of its source
+        when it was parsed, else (a scene built in Python) those that differ from their defaults."""
+        if self.given is not None:
+            return set(self.given) & set(OPTIONAL_TABLES)
+        out = {k for k in ("physics", "initial", "boundary", "phases") if getattr(self, k)}
+        if self.operator != OperatorSpec():
+            out.add("operator")
+        m, default = self.motion, MotionSpec()
+        if any(getattr(m, f.name) != getattr(default, f.name) for f in dataclasses.fields(m) if f.name != "velocity"):
+            out.add("motion")
+        if m.velocity not in (None, "single_vortex" if self.scene.dim == 2 else "deformation_3d"):
+            out.add("motion")
+        nb = dataclasses.replace(self.neighbors, support=None)
+        if nb != NeighborsSpec():
+            out.add("neighbors")
+        return out
+
+    def check_tables(self, reads, model: str, why: Optional[dict] = None) -> None:
+        """Raise :class:`InvalidSceneError` naming the first optional table the scene gives that
+        ``model`` does not read (``reads``: the tables it does; ``why``: per table, what decided it)."""
+        given = self.tables_given()
+        for table in OPTIONAL_TABLES:
+            if table in given and table not in reads:
+                name = _TABLE_NAMES.get(table, f"[{table}]")
+                uses = ", ".join(_TABLE_NAMES.get(t, f"[{t}]") for t in OPTIONAL_TABLES if t in reads) or "none"
+                raise InvalidSceneError(f"{name}: the {model} model does not read this table{(why or {}).get(table, '')} "
+                                        f"and would ignore it; remove it (optional tables it reads: {uses})")
+
+
+def _unit_ball(d: int) -> float:
+    """Measure of the unit ball in ``d`` dimensions (pi in 2D, 4 pi / 3 in 3D)."""
+    return math.pi ** (d / 2) / math.gamma(d / 2 + 1)
 
 
 def parse_scene(text: str, name: str = "<scene>") -> Scene:
@@ -257,9 +356,14 @@ def parse_scene(text: str, name: str = "<scene>") -> Scene:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise InvalidSceneError(f"{name}: not valid TOML: {e}") from e
+        raise InvalidSceneError(f"{name}: not valid TOML: {e}") from None
+    except RecursionError:  # arrays or inline tables nested thousands deep
+        raise InvalidSceneError(f"{name}: not valid TOML: nested too deeply") from None
+    except ValueError as e:  # an integer beyond Python's digit limit
+        raise InvalidSceneError(f"{name}: not valid TOML: {e}") from None
     scene = from_dict(Scene, data)
     scene.source = text
+    scene.given = frozenset(data)
     return scene
 
 
@@ -277,8 +381,22 @@ def load_scene(path_or_name: str | Path | None = None) -> Scene:
         builtins = builtin_scenes()
         if key in builtins:
             path = builtins[key]
+        elif path.is_dir():
+            raise InvalidSceneError(f"scene {key!r} is a directory, not a scene file")
         else:
             raise InvalidSceneError(
                 f"scene {key!r} is neither a file nor a built-in scene (built-ins: {', '.join(sorted(builtins))})"
             )
-    return parse_scene(path.read_text(), str(path))
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_SCENE_BYTES + 1)
+    except OSError as e:
+        raise InvalidSceneError(f"{path}: cannot read the scene file: {e.strerror or e}") from None
+    if len(data) > MAX_SCENE_BYTES:
+        raise InvalidSceneError(f"{path}: larger than {MAX_SCENE_BYTES // 2**20} MiB; not a scene file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InvalidSceneError(f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}): a scene "
+                                "file is TOML, which is UTF-8") from None
+    return parse_scene(text, str(path))

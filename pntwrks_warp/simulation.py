@@ -3,7 +3,10 @@
 Time stepping: ``output.frames`` frames are evenly spaced over ``[0, t_end]``; each frame
 interval holds a whole number of equal steps (so AB2 never changes its step), the step being
 the largest that keeps ``dt <= cfl * h / max|v|`` (or the scene's ``time.dt``, refused if it
-breaks that limit).
+breaks that limit). A run of more than :data:`MAX_STEPS` steps, a step below the smallest normal
+number of the scene's dtype, or a stability limit that is not a number is refused with the
+numbers. Constructing a :class:`Simulation` checks everything a run checks short of stepping
+(``pntwrks validate`` does just that): particles, model, time step, output fields, graph mode.
 """
 
 from __future__ import annotations
@@ -11,13 +14,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .errors import InvalidInputError, InvalidSceneError, NonFiniteError, StabilityError
+from .errors import InvalidInputError, InvalidSceneError, NonFiniteError, StabilityError, TooFewNeighborsError
 from .geometry import Ball, Box, generate
 from .models import MODELS
 from .neighbors import NeighborList
@@ -28,7 +32,91 @@ from .runtime import resolve_device
 from .scene import Scene, load_scene, parse_scene
 from .writers import WriterHDF5, WriterUSD, read_frame
 
-__all__ = ["Simulation", "build_particles"]
+__all__ = ["MAX_STEPS", "Simulation", "build_particles"]
+
+MAX_STEPS = 10**9
+"""Most steps a run may plan (device step counters are int32)."""
+
+# Memory a run needs per particle [bytes], from above: arrays, fields and generation temporaries,
+# and per neighbour the lists (CSR and the padded build buffer) and the stencil weights per
+# derivative column (float64 build and the stored copy). Measured peak RSS per particle of
+# `run --max-steps 2` on the CPU (1e4-2e5 points) against this estimate: tracers 2D with colour
+# 660 B (est. 700 B), heat 2D float64 820 B (1.3 kB), level set 2D 3.7 kB (4.1 kB), heat 3D
+# float64 2.8 kB (6.7 kB), Allen-Cahn 2D periodic 360 B (740 B).
+_BYTES_PARTICLE, _BYTES_PAIR, _BYTES_COLUMN = 256, 16, 20
+_HOST_BYTES_PARTICLE = 200  # points, normals, tags and jitter temporaries made on the host (float64)
+
+
+def _check_resolution(scene: Scene) -> None:
+    """Refuse a spacing the position dtype cannot resolve at the domain's coordinates (float32
+    keeps 24 bits: at x = 1e6 m its rounding step is 0.06 m, and points 0.01 m apart collapse)."""
+    eps = float(np.finfo(np.float64 if scene.scene.dtype == "float64" else np.float32).eps)
+    top = max(abs(v) for v in (*scene.domain.lo, *scene.domain.hi))
+    if scene.particles.spacing < 100 * eps * top:
+        raise InvalidSceneError(
+            f"particles.spacing = {scene.particles.spacing:g} m is below what {scene.scene.dtype} positions resolve at "
+            f"coordinates up to {top:g} m ({100 * eps * top:.3g} m: 100 x their rounding step); use scene.dtype = "
+            "'float64' or place the domain near the origin")
+
+
+def _available_memory(device) -> int | None:
+    """Bytes ``device`` can still allocate, or None if unknown: a GPU's free memory; for the CPU
+    the least of the host's MemAvailable, the cgroup's headroom and the address-space limit
+    (``ulimit -v``) less what the process maps already."""
+    if getattr(device, "is_cuda", False):
+        return int(device.free_memory)
+    out = []
+    try:
+        with open("/proc/meminfo") as fh:
+            out += [int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:")]
+    except OSError:
+        pass
+    for limit, usage in (("memory.max", "memory.current"), ("memory/memory.limit_in_bytes", "memory/memory.usage_in_bytes")):
+        try:
+            lim = Path("/sys/fs/cgroup", limit).read_text().strip()
+            if lim.isdigit() and int(lim) < 2**60:
+                out.append(int(lim) - int(Path("/sys/fs/cgroup", usage).read_text()))
+        except (OSError, ValueError):
+            pass
+    try:
+        import resource  # noqa: PLC0415 - POSIX only
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            with open("/proc/self/status") as fh:
+                vm = [int(line.split()[1]) * 1024 for line in fh if line.startswith("VmSize:")]
+            out.append(soft - (vm[0] if vm else 0))
+    except (ImportError, OSError, ValueError):
+        pass
+    return max(0, min(out)) if out else None
+
+
+def _check_memory(scene: Scene, device) -> None:
+    """Refuse a scene whose particles, neighbour lists and stencils would not fit in memory
+    (an estimate from above of what a run holds, from the particle count the scene asks for)."""
+    n = scene.estimated_particles()
+    d = scene.scene.dim
+    cls = MODELS[scene.scene.model]
+    cols = 0
+    if not getattr(cls, "fixed_points", False):  # tracers: lists only for the colour output
+        k = scene.expected_neighbors(scene.neighbors.support + scene.neighbors.skin) + 1.0 \
+            if "color" in (scene.output.fields or ()) else 0.0
+    else:
+        k = scene.expected_neighbors(scene.neighbors.support) + 1.0
+        width = {"value": 1, "gradient": d, "laplacian": 1, "hessian": d * (d + 1) // 2}
+        cols = sum(width.get(w, 1) for w in getattr(cls, "needs", ()))
+    per = _BYTES_PARTICLE + k * (_BYTES_PAIR + _BYTES_COLUMN * cols)
+    checks = [(device, n * per)]
+    if getattr(device, "is_cuda", False):  # the points are made on the host, then copied
+        checks.append(("the host", n * _HOST_BYTES_PARTICLE))
+    for where, need in checks:
+        avail = _available_memory(device if where is device else None)
+        if avail is not None and need > avail:
+            raise InvalidSceneError(
+                f"particles.spacing = {scene.particles.spacing:g} gives about {n:.3g} particles"
+                + (f" with about {k:.0f} neighbours each (neighbors.support = {scene.neighbors.support:g} h)" if k else "")
+                + f": about {need / 2**30:.3g} GiB, more than the {avail / 2**30:.3g} GiB available on {where}; use a "
+                "larger spacing")
 
 
 def _phase_of(points: np.ndarray, scene: Scene) -> np.ndarray:
@@ -40,6 +128,19 @@ def _phase_of(points: np.ndarray, scene: Scene) -> np.ndarray:
             inside = np.all((points >= np.asarray(r.lo)) & (points <= np.asarray(r.hi)), axis=1)
         phase[inside] = r.phase
     return phase
+
+
+def _support_in_h(message: str, scene: Scene, h: float) -> str:
+    """``message`` of a :class:`TooFewNeighborsError` with its radii [m] restated as
+    ``neighbors.support`` in units of the spacing h, the unit of the scene key."""
+    def repl(m):
+        need, now = float(m.group(1)), float(m.group(2))
+        return (f"neighbors.support >= {need / h:.3g} (now {now / h:.3g}; in units of the spacing h = {h:g} m)")
+
+    out, n = re.subn(r"a support radius of at least ([-+.\deE]+) \(now ([-+.\deE]+)\)", repl, message)
+    out = re.sub(r"within radius ([-+.\deE]+)", lambda m: f"within neighbors.support = {float(m.group(1)) / h:.3g} h",
+                 out)
+    return out if n else f"{out} (neighbors.support = {scene.neighbors.support:g}, in units of the spacing h = {h:g} m)"
 
 
 def _periodic_lattice(scene: Scene) -> np.ndarray:
@@ -113,19 +214,43 @@ class Simulation:
         self.device = resolve_device(dev)
         self.out_dir = Path(out if out is not None else scene.output.dir)
         self.progress_enabled = progress
+        _check_resolution(scene)
+        if _particles is None:
+            _check_memory(scene, self.device)
         self.particles = _particles or build_particles(scene, self.device, scene.scene.dtype)
-        self.model = MODELS[scene.scene.model](scene, self.particles)
+        try:
+            self.model = MODELS[scene.scene.model](scene, self.particles)
+        except TooFewNeighborsError as e:  # the operators speak in metres; the scene key is in units of h
+            raise TooFewNeighborsError(_support_in_h(str(e), scene, self.particles.spacing), particles=e.particles,
+                                       required=e.required, suggested_radius=e.suggested_radius) from None
         self.step_index = 0
         self.frame_index = 0
         self._writers = []
         self._dt = self._choose_dt()
+        has = tuple(self.model.output_fields)
+        for name in scene.output.fields:  # a field model would only find out when writing the first frame
+            if name not in has:
+                raise InvalidSceneError(f"output.fields: the {scene.scene.model} model has no field {name!r}; it has "
+                                        f"{', '.join(has)}")
+        o = scene.output
+        if o.color_by is not None and o.color_by not in o.fields:  # fields may have come from the model's state
+            raise InvalidSceneError(f"output.color_by = {o.color_by!r} must be one of output.fields {o.fields}")
+        if scene.time.graph == "on":  # what run() checks before its first step
+            self._graph()
 
     # ------------------------------------------------------------------ time step
     def _choose_dt(self) -> float:
-        ts = self.scene.time
-        frame_dt = ts.t_end / self.scene.output.frames
+        ts, frames = self.scene.time, self.scene.output.frames
+        tiny = float(np.finfo(np.float64 if self.scene.scene.dtype == "float64" else np.float32).tiny)
+        frame_dt = ts.t_end / frames
+        if not frame_dt >= tiny:
+            raise InvalidSceneError(f"time.t_end = {ts.t_end:g} s over output.frames = {frames} puts frames {frame_dt:g} s "
+                                    f"apart, below the smallest normal {self.scene.scene.dtype} number {tiny:.3g}")
         limit, what = self.model.dt_limit()
         self.dt_limit, self.dt_limit_reason = limit, what
+        if math.isnan(limit) or limit < 0:
+            raise StabilityError(f"the stability limit is {limit} s ({what}): a parameter, velocity or rate is not a "
+                                 "finite number")
         if ts.dt is not None and ts.dt > limit * (1 + 1e-12) and not ts.force_dt:
             raise StabilityError(
                 f"time.dt = {ts.dt:g} s exceeds the stability limit {limit:g} s ({what}); use time.dt <= {limit:g} "
@@ -133,7 +258,17 @@ class Simulation:
             )
         safety = ts.safety if getattr(self.model, "fixed_points", False) else 1.0
         target = min(ts.dt if ts.dt is not None else safety * limit, frame_dt)
-        self.steps_per_frame = max(1, math.ceil(frame_dt / target - 1e-9))
+        ratio = frame_dt / target if target > 0 else math.inf
+        if not ratio * frames <= MAX_STEPS:
+            src = "time.dt" if ts.dt is not None else f"{safety:g} x the stability limit {limit:.3g} s ({what})"
+            err = InvalidSceneError if src == "time.dt" else StabilityError
+            raise err(f"time: t_end = {ts.t_end:g} s at dt = {target:.3g} s ({src}) is {ratio * frames:.3g} steps, more "
+                      f"than the limit {MAX_STEPS:.0e}; use a larger time.dt or a shorter time.t_end"
+                      + ("" if src == "time.dt" else ", or parameters that allow a larger step"))
+        if not target >= tiny:
+            raise InvalidSceneError(f"time: dt = {target:g} s is below the smallest normal {self.scene.scene.dtype} "
+                                    f"number {tiny:.3g}: the fields would not change")
+        self.steps_per_frame = max(1, math.ceil(ratio - 1e-9))
         return frame_dt / self.steps_per_frame
 
     @property

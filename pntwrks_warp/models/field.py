@@ -18,7 +18,9 @@ explicit step). The base class provides the rest:
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
 
 import numpy as np
 import warp as wp
@@ -101,11 +103,16 @@ class FieldModel:
     derived: tuple = ()
     fixed_points = True
     assembles = False  # builds a sparse matrix from the float64 weights (Operator.weights64)
+    reads_motion = False  # reads the scene's [motion] velocity field
+    motion_switch = None  # or the boolean physics key that decides it (e.g. "advect")
 
     def __init__(self, scene, particles):
         self.scene, self.particles = scene, particles
         p = particles
         self.params = from_dict(self.Params, scene.physics or {}, "physics") if self.Params else None
+        why = {"motion": f" with physics.{self.motion_switch} = false"} if self.motion_switch else {}
+        scene.check_tables(self.tables_read(), self.name, why)
+        self._check_physics()
         self.check_params()
         nb = scene.neighbors
         h = p.spacing
@@ -132,10 +139,65 @@ class FieldModel:
         self._rho_lap = None
         self.dt_used = None
         self.initial = self.diagnostics()
+        if scene.output.fields is None:  # the scene's default: the state
+            scene.output.fields = list(self.fields)
 
     # ------------------------------------------------------------------ subclass hooks
+    def tables_read(self) -> set:
+        """The optional scene tables (:data:`pntwrks_warp.scene.OPTIONAL_TABLES`) the model reads;
+        a scene that gives another is refused, since the model would silently ignore it."""
+        out = {"neighbors", "operator", "initial", "boundary"}
+        if self.Params is not None:
+            out.add("physics")
+        uses = getattr(self.params, self.motion_switch) if self.motion_switch else self.reads_motion
+        if uses:
+            out.add("motion")
+        return out
+
     def check_params(self) -> None:
-        """Raise :class:`InvalidSceneError` for parameter combinations the dataclass cannot check."""
+        """Raise :class:`InvalidSceneError` for parameter combinations the dataclass cannot check
+        (and for coefficients derived from them that the field dtype cannot hold: :meth:`coefficient`)."""
+
+    def _check_physics(self) -> None:
+        """Every number of ``[physics]`` within the field dtype (:meth:`coefficient`), every
+        expression of it (a str where a number may stand, or ``exact``) valid and finite at the
+        points at t = 0: what the first step or frame would otherwise find."""
+        if self.params is None:
+            return
+        hints = typing.get_type_hints(type(self.params))
+        x = None
+        for f in dataclasses.fields(self.params):
+            v = getattr(self.params, f.name)
+            where = f"physics.{f.name}"
+            if isinstance(v, float):
+                self.coefficient(v, where)
+            elif isinstance(v, str) and (float in typing.get_args(hints[f.name]) or f.name == "exact"):
+                if x is None:
+                    x = self.particles.x.numpy().astype(np.float64)
+                    d = self.scene.domain
+                    center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+                self._fits(Expression(v, where)(x, 0.0, center=center, rng=np.random.default_rng(self.scene.scene.seed)),
+                           where)
+
+    def _fits(self, values: np.ndarray, where: str) -> np.ndarray:
+        """``values`` (float64) if the field dtype holds them, else :class:`InvalidSceneError`."""
+        big = float(np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32).max)
+        top = float(np.abs(values).max()) if values.size else 0.0
+        if top > big:
+            raise InvalidSceneError(f"{where}: values up to {top:.3g} overflow {self.scene.scene.dtype} (largest "
+                                    f"{big:.3g}); use scene.dtype = 'float64' or rescale")
+        return values
+
+    def coefficient(self, value: float, what: str) -> float:
+        """``value`` if it is 0 or a normal number of the field dtype (what a kernel receives),
+        else :class:`InvalidSceneError` naming ``what``: a parameter that overflows, or underflows
+        to 0 or a subnormal, would silently change the equation."""
+        fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
+        a = abs(value)
+        if not (math.isfinite(value) and (a == 0 or fi.tiny <= a <= fi.max)):
+            raise InvalidSceneError(f"{what} = {value:g} is outside the range of {fi.dtype} (0 or {fi.tiny:.3g} to "
+                                    f"{fi.max:.3g} in magnitude), the precision of the scene's fields (scene.dtype)")
+        return value
 
     def rhs(self, t: float, u: dict, du: dict) -> None:  # pragma: no cover - abstract
         """Write the time derivative of every state field ``du[name]`` from the fields ``u``."""
@@ -170,7 +232,7 @@ class FieldModel:
         y0 = np.zeros(len(self.fields) * self.n)
         for k, f in enumerate(self.fields):
             expr = Expression(initial.get(f, self.defaults.get(f, 0.0)), f"initial.{f}")
-            y0[k * self.n:(k + 1) * self.n] = expr(x, 0.0, center=center, rng=rng)
+            y0[k * self.n:(k + 1) * self.n] = self._fits(expr(x, 0.0, center=center, rng=rng), f"initial.{f}")
         return wp.array(y0, dtype=p.dtype, device=p.device)
 
     def views(self, y: wp.array) -> dict:
@@ -233,6 +295,7 @@ class FieldModel:
         center = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
         if arr is None or dx is None:
             values = expr(self._x64, t, center=center, rng=np.random.default_rng(self.scene.scene.seed))  # checks it
+            self._fits(values, where)
             arr = wp.array(values, dtype=p.dtype, device=p.device) if arr is None else arr
             if expr.uses_time and expr.program() is not None:
                 dx = DeviceExpression(expr, p.x, center=center)  # from now on evaluated on the device

@@ -169,6 +169,12 @@ class ModelCahnHilliard(_PhaseFieldBase):
     needs = ("laplacian", "gradient")
     Params = CahnHilliardParams
     _velocity = None
+    motion_switch = "advection"
+
+    def check_params(self):
+        eps = self.params.epsilon
+        self.coefficient(eps * eps, "physics.epsilon^2")
+        self.coefficient(self.params.mobility * eps * eps, "physics.mobility x physics.epsilon^2")
 
     def __init__(self, scene, particles):
         variable = (scene.physics or {}).get("variable", "symmetric")
@@ -300,6 +306,12 @@ class ModelAllenCahn(_PhaseFieldBase):
     needs = ("laplacian",)
     Params = AllenCahnParams
 
+    def check_params(self):
+        eps = self.params.epsilon
+        self.coefficient(1.0 / (eps * eps) if eps * eps > 0 else math.inf, "1 / physics.epsilon^2")
+        self.coefficient(self.params.mobility / (eps * eps) if eps * eps > 0 else math.inf,
+                         "physics.mobility / physics.epsilon^2")
+
     def __init__(self, scene, particles):
         eps = (scene.physics or {}).get("epsilon", 0.01)
         # a disc of radius 0.25 about the domain centre with the equilibrium profile
@@ -395,6 +407,9 @@ class ModelDendrite(_PhaseFieldBase):
                                     "or the liquid (phi = 0) or solid (phi = 1) state loses stability")
         if p.delta >= 1.0:
             raise InvalidSceneError(f"physics.delta = {p.delta:g} must be < 1 (eps = eps_bar (1 + delta cos) > 0)")
+        self.coefficient(1.0 / p.tau, "1 / physics.tau")
+        self.coefficient(p.eps_bar * p.eps_bar * (1 + p.delta * p.j) ** 2, "physics.eps_bar^2 (1 + delta j)^2")
+        self.coefficient(p.alpha * p.gamma / p.tau, "physics.alpha x gamma / tau")
 
     def rhs(self, t, u, du):
         p, dev, n = self.params, self.particles.device, self.n

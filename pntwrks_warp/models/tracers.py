@@ -35,6 +35,8 @@ class ModelTracers:
     def __init__(self, scene, particles: ParticleSet):
         self.scene = scene
         self.particles = particles
+        scene.check_tables(self.tables_read(), "tracers",
+                           {"neighbors": " unless output.fields has 'color' (the only output that needs lists)"})
         for name in scene.output.fields:
             if name not in self.output_fields:
                 raise InvalidSceneError(
@@ -55,6 +57,11 @@ class ModelTracers:
         # The lists serve only the colour output, so they are brought up to date (skin check,
         # rebuild if needed) when a frame asks for it, not after every step.
         self.advection = Advection(particles, velocity, scheme=m.scheme)
+
+    def tables_read(self) -> set:
+        """The optional scene tables the model reads (the others are refused when given): the
+        velocity field, the phase regions, and the neighbour lists only for the ``color`` output."""
+        return {"motion", "phases"} | ({"neighbors"} if "color" in self.scene.output.fields else set())
 
     @property
     def t(self) -> float:

@@ -75,7 +75,9 @@ class ModelAdvectionDiffusion(FieldModel):
 
     name = "advection_diffusion"
     fields = ("u",)
+    needs = ("gradient", "laplacian", "hessian")  # per instance: no hessian without streamline diffusion
     Params = AdvectionDiffusionParams
+    reads_motion = True
     derived = ("speed", "peclet")
 
     def __init__(self, scene, particles):
