@@ -270,12 +270,12 @@ class Scene:
                                     f"{max(expected, 0.0):.2g} neighbours per particle, fewer than one: use "
                                     f"neighbors.support >= {least:.3g}")
         radius = nb.support + (nb.skin if self.scene.model == "tracers" else 0.0)  # field models keep no skin
-        pairs = n_est * (self.expected_neighbors(radius) + 1.0)
-        if pairs > _INT32_MAX:
+        per = min(self.expected_neighbors(radius) + 1.0, n_est)  # a row holds at most every particle
+        if n_est * per > _INT32_MAX:
             raise InvalidSceneError(
                 f"neighbors.support = {nb.support:g}" + (f" + skin {nb.skin:g}" if radius != nb.support else "")
-                + f" (in units of h) gives about {self.expected_neighbors(radius):.3g} neighbours for each of about "
-                f"{n_est:.3g} particles, {pairs:.3g} pairs: more than the neighbour lists' int32 limit {_INT32_MAX}")
+                + f" (in units of h) gives about {per:.3g} neighbours for each of about {n_est:.3g} particles, "
+                f"{n_est * per:.3g} pairs: more than the neighbour lists' int32 limit {_INT32_MAX}")
         if self.motion.velocity is None:  # only models that move things read it
             self.motion.velocity = "single_vortex" if d == 2 else "deformation_3d"
         if self.motion.velocity == "deformation_3d" and d != 3:

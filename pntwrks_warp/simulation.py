@@ -105,6 +105,7 @@ def _check_memory(scene: Scene, device) -> None:
         k = scene.expected_neighbors(scene.neighbors.support) + 1.0
         width = {"value": 1, "gradient": d, "laplacian": 1, "hessian": d * (d + 1) // 2}
         cols = sum(width.get(w, 1) for w in getattr(cls, "needs", ()))
+    k = min(k, n)  # a row holds at most every particle
     per = _BYTES_PARTICLE + k * (_BYTES_PAIR + _BYTES_COLUMN * cols)
     checks = [(device, n * per)]
     if getattr(device, "is_cuda", False):  # the points are made on the host, then copied
@@ -233,7 +234,7 @@ class Simulation:
                 raise InvalidSceneError(f"output.fields: the {scene.scene.model} model has no field {name!r}; it has "
                                         f"{', '.join(has)}")
         o = scene.output
-        if o.color_by is not None and o.color_by not in o.fields:  # fields may have come from the model's state
+        if o.color_by is not None and (o.usd or o.png) and o.color_by not in o.fields:  # fields: maybe the model's state
             raise InvalidSceneError(f"output.color_by = {o.color_by!r} must be one of output.fields {o.fields}")
         if scene.time.graph == "on":  # what run() checks before its first step
             self._graph()

@@ -230,7 +230,7 @@ def test_ginzburg_landau_cancels_curvature_motion(tmp_path):
 def test_reinitialisation_gives_a_signed_distance(tmp_path, init, name):
     # Reference: Sussman, Smereka & Osher (1994): the steady state of phi_tau = S(phi0)(1 - |grad phi|)
     # is the signed distance d = r - R with the same zero contour.
-    sc = make("advect = false", init=init)
+    sc = make("advect = false", init=init, extra="")  # no [motion]: with advect = false it would be ignored
     sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
     m, h = sim.model, sim.particles.spacing
     x = m.particles.x.numpy()[:, :2].astype(np.float64)  # internal order, as the state
@@ -259,7 +259,7 @@ def test_reinitialisation_without_upwind_drifts(tmp_path):
     # Same start, central gradients only: after 40 iterations |grad phi| - 1 reached 0.53 (max),
     # the zero contour moved 0.13 h and |phi - d| 2.0 h (measured), against 0.076, 0.026 h and
     # 0.13 h with the upwind term.
-    sc = make("advect = false\nreinit_upwind = 0.0", init=f"({DISC})*(0.1 + (x-0.3)**2 + (y-0.4)**2)*5")
+    sc = make("advect = false\nreinit_upwind = 0.0", init=f"({DISC})*(0.1 + (x-0.3)**2 + (y-0.4)**2)*5", extra="")
     sim = Simulation(sc, device="cpu", out=tmp_path, progress=False)
     m, h = sim.model, sim.particles.spacing
     x = m.particles.x.numpy()[:, :2].astype(np.float64)

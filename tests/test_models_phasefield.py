@@ -123,9 +123,6 @@ hi = [1.0, 1.0, 1.0]
 periodic = [true, true, true]
 [particles]
 spacing = 0.041666666666666664
-[motion]
-velocity = "uniform"
-value = [0.0, 0.0, 0.0]
 [physics]
 epsilon = 0.08
 [initial]

@@ -373,8 +373,7 @@ def test_bad_parameters_name_the_key(model, physics, match, tmp_path):
 
 def test_burgers_3d_has_three_fields(tmp_path):
     text = scene("burgers", 0.1, {"viscosity": 0.01}, {"u": "sin(2*pi*x)", "v": 0.0, "w": "cos(2*pi*z)"},
-                 lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0), periodic=(True, True, True),
-                 motion='[motion]\nvelocity = "rigid_rotation"', t_end=0.05)
+                 lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0), periodic=(True, True, True), t_end=0.05)
     text = text.replace('dtype = "float64"', 'dtype = "float64"\ndim = 3')
     sim = run(text, out=tmp_path)
     assert sim.model.fields == ("u", "v", "w") and np.isfinite(sim.model.state["w"].numpy()).all()

@@ -35,8 +35,7 @@ class ModelTracers:
     def __init__(self, scene, particles: ParticleSet):
         self.scene = scene
         self.particles = particles
-        scene.check_tables(self.tables_read(), "tracers",
-                           {"neighbors": " unless output.fields has 'color' (the only output that needs lists)"})
+        scene.check_tables(self.tables_read(), "tracers")
         for name in scene.output.fields:
             if name not in self.output_fields:
                 raise InvalidSceneError(
@@ -60,8 +59,9 @@ class ModelTracers:
 
     def tables_read(self) -> set:
         """The optional scene tables the model reads (the others are refused when given): the
-        velocity field, the phase regions, and the neighbour lists only for the ``color`` output."""
-        return {"motion", "phases"} | ({"neighbors"} if "color" in self.scene.output.fields else set())
+        velocity field, the phase regions and the neighbour lists (made when the ``color`` output
+        is asked for; a scene may keep its ``[neighbors]`` while that output is switched off)."""
+        return {"motion", "phases", "neighbors"}
 
     @property
     def t(self) -> float:
