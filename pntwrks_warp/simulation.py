@@ -260,7 +260,8 @@ class Simulation:
         safety = ts.safety if getattr(self.model, "fixed_points", False) else 1.0
         target = min(ts.dt if ts.dt is not None else safety * limit, frame_dt)
         ratio = frame_dt / target if target > 0 else math.inf
-        if not ratio * frames <= MAX_STEPS:
+        per_frame = max(1, math.ceil(ratio - max(1e-9, 1e-12 * ratio))) if ratio <= MAX_STEPS else math.inf
+        if not per_frame * frames <= MAX_STEPS:
             src = "time.dt" if ts.dt is not None else f"{safety:g} x the stability limit {limit:.3g} s ({what})"
             err = InvalidSceneError if src == "time.dt" else StabilityError
             raise err(f"time: t_end = {ts.t_end:g} s at dt = {target:.3g} s ({src}) is {ratio * frames:.3g} steps, more "
@@ -269,7 +270,7 @@ class Simulation:
         if not target >= tiny:
             raise InvalidSceneError(f"time: dt = {target:g} s is below the smallest normal {self.scene.scene.dtype} "
                                     f"number {tiny:.3g}: the fields would not change")
-        self.steps_per_frame = max(1, math.ceil(ratio - 1e-9))
+        self.steps_per_frame = per_frame
         return frame_dt / self.steps_per_frame
 
     @property

@@ -188,15 +188,16 @@ class FieldModel:
                                     f"{big:.3g}); use scene.dtype = 'float64' or rescale")
         return values
 
-    def coefficient(self, value: float, what: str) -> float:
-        """``value`` if it is 0 or a normal number of the field dtype (what a kernel receives),
-        else :class:`InvalidSceneError` naming ``what``: a parameter that overflows, or underflows
-        to 0 or a subnormal, would silently change the equation."""
+    def coefficient(self, value: float, what: str, zero_ok: bool = True) -> float:
+        """``value`` if it is a normal number of the field dtype (what a kernel receives) or, with
+        ``zero_ok``, 0; else :class:`InvalidSceneError` naming ``what``: a parameter that overflows,
+        or underflows to 0 or a subnormal, would silently change the equation."""
         fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
         a = abs(value)
-        if not (math.isfinite(value) and (a == 0 or fi.tiny <= a <= fi.max)):
-            raise InvalidSceneError(f"{what} = {value:g} is outside the range of {fi.dtype} (0 or {fi.tiny:.3g} to "
-                                    f"{fi.max:.3g} in magnitude), the precision of the scene's fields (scene.dtype)")
+        if not (math.isfinite(value) and ((a == 0 and zero_ok) or float(fi.tiny) <= a <= float(fi.max))):
+            raise InvalidSceneError(f"{what} = {value:g} is outside the range of {fi.dtype} ({'0 or ' * zero_ok}"
+                                    f"{fi.tiny:.3g} to {fi.max:.3g} in magnitude), the precision of the scene's fields "
+                                    "(scene.dtype)")
         return value
 
     def rhs(self, t: float, u: dict, du: dict) -> None:  # pragma: no cover - abstract

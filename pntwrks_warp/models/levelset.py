@@ -180,7 +180,7 @@ class ModelLevelSet(FieldModel):
         self.form, self.field, self.h = prm.form, self.fields[0], self.particles.spacing
         self.width = (prm.width if prm.width is not None else _WIDTH[self.form]) * self.h
         self.coefficient(1.0 / (self.width * self.width) if self.width * self.width > 0 else math.inf,
-                         "1 / (physics.width h)^2")
+                         "1 / (physics.width h)^2", zero_ok=False)
         phase_field = prm.form in ("ginzburg_landau", "reaction_diffusion")
         if phase_field and prm.curvature <= 0:
             raise InvalidSceneError(f"physics.curvature: the {prm.form} form needs a mobility b > 0 (it holds the "

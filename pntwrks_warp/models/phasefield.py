@@ -173,8 +173,8 @@ class ModelCahnHilliard(_PhaseFieldBase):
 
     def check_params(self):
         eps = self.params.epsilon
-        self.coefficient(eps * eps, "physics.epsilon^2")
-        self.coefficient(self.params.mobility * eps * eps, "physics.mobility x physics.epsilon^2")
+        self.coefficient(eps * eps, "physics.epsilon^2", zero_ok=False)
+        self.coefficient(self.params.mobility * eps * eps, "physics.mobility x physics.epsilon^2", zero_ok=False)
 
     def __init__(self, scene, particles):
         variable = (scene.physics or {}).get("variable", "symmetric")
@@ -308,9 +308,9 @@ class ModelAllenCahn(_PhaseFieldBase):
 
     def check_params(self):
         eps = self.params.epsilon
-        self.coefficient(1.0 / (eps * eps) if eps * eps > 0 else math.inf, "1 / physics.epsilon^2")
+        self.coefficient(1.0 / (eps * eps) if eps * eps > 0 else math.inf, "1 / physics.epsilon^2", zero_ok=False)
         self.coefficient(self.params.mobility / (eps * eps) if eps * eps > 0 else math.inf,
-                         "physics.mobility / physics.epsilon^2")
+                         "physics.mobility / physics.epsilon^2", zero_ok=False)
 
     def __init__(self, scene, particles):
         eps = (scene.physics or {}).get("epsilon", 0.01)
@@ -407,9 +407,10 @@ class ModelDendrite(_PhaseFieldBase):
                                     "or the liquid (phi = 0) or solid (phi = 1) state loses stability")
         if p.delta >= 1.0:
             raise InvalidSceneError(f"physics.delta = {p.delta:g} must be < 1 (eps = eps_bar (1 + delta cos) > 0)")
-        self.coefficient(1.0 / p.tau, "1 / physics.tau")
-        self.coefficient(p.eps_bar * p.eps_bar * (1 + p.delta * p.j) ** 2, "physics.eps_bar^2 (1 + delta j)^2")
-        self.coefficient(p.alpha * p.gamma / p.tau, "physics.alpha x gamma / tau")
+        self.coefficient(1.0 / p.tau, "1 / physics.tau", zero_ok=False)
+        self.coefficient(p.eps_bar * p.eps_bar * (1 + p.delta * p.j) ** 2, "physics.eps_bar^2 (1 + delta j)^2",
+                         zero_ok=False)
+        self.coefficient(p.alpha * p.gamma / p.tau, "physics.alpha x gamma / tau", zero_ok=False)
 
     def rhs(self, t, u, du):
         p, dev, n = self.params, self.particles.device, self.n
