@@ -126,7 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # usage errors (one line, see _Parser), --help, --version
+        return e.code if isinstance(e.code, int) else 2
     try:
         return args.func(args)
     except (PntwrksError, OSError) as e:  # OSError: a file system refusing what the library did not foresee
