@@ -38,6 +38,8 @@ try:
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
+import numpy as np
+
 from .config import from_dict, spec
 from .errors import InvalidSceneError
 from .models.registry import MODEL_NAMES
@@ -270,6 +272,12 @@ class Scene:
                                     f"{max(expected, 0.0):.2g} neighbours per particle, fewer than one: use "
                                     f"neighbors.support >= {least:.3g}")
         radius = nb.support + (nb.skin if self.scene.model == "tracers" else 0.0)  # field models keep no skin
+        diagonal = math.hypot(*(h - l for l, h in zip(dom.lo, dom.hi)))
+        if radius * p.spacing > diagonal:
+            raise InvalidSceneError(
+                f"neighbors.support = {nb.support:g}" + (f" + skin {nb.skin:g}" if radius != nb.support else "")
+                + f" (in units of h) is {radius * p.spacing:.3g} m, beyond the domain's diagonal {diagonal:.3g} m: "
+                "every particle would be every other's neighbour")
         per = min(self.expected_neighbors(radius) + 1.0, n_est)  # a row holds at most every particle
         if n_est * per > _INT32_MAX:
             raise InvalidSceneError(
@@ -304,17 +312,19 @@ class Scene:
         (periodic: the cell-centred lattice), of the ball's bounding box for a ball, as
         :func:`pntwrks_warp.geometry.generate` counts them before it generates."""
         p, dom = self.particles, self.domain
-        if any(dom.periodic):
-            cells = [max(1.0, round((h - l) / p.spacing)) for l, h in zip(dom.lo, dom.hi)]
-            return float(math.prod(cells))
-        ext = [h - l for l, h in zip(dom.lo, dom.hi)] if p.shape == "box" else [2.0 * p.radius] * len(dom.lo)
-        return float(math.prod(max(1.0, round(e / p.spacing)) + 1.0 for e in ext))
+        # floats throughout: a hostile spacing gives inf here, never an OverflowError
+        ext = [h - l for l, h in zip(dom.lo, dom.hi)] if p.shape == "box" or any(dom.periodic) else \
+            [2.0 * p.radius] * len(dom.lo)
+        cells = [max(1.0, float(np.rint(e / p.spacing))) for e in ext]
+        with np.errstate(over="ignore"):
+            return float(np.prod(cells if any(dom.periodic) else [c + 1.0 for c in cells]))
 
     def expected_neighbors(self, support: float) -> float:
         """Neighbours (not counting itself) of an interior particle within ``support`` h on
         points of mean spacing h: the unit ball's measure times support^dim, less one."""
         d = self.scene.dim
-        return _unit_ball(d) * support**d - 1.0
+        with np.errstate(over="ignore"):
+            return _unit_ball(d) * float(np.float64(support) ** d) - 1.0
 
     def tables_given(self) -> set:
         """The optional tables (:data:`OPTIONAL_TABLES`) the scene gives: those of its source

@@ -150,7 +150,8 @@ def test_support_needs_about_one_neighbour_and_lists_within_int32():
     m = err_text(big + "support = 30.0\n")  # x 2.8e3 neighbours each
     assert "pairs" in m and "int32 limit" in m
     assert "skin" in err_text(big + "support = 2.0\nskin = 28.0\n")  # the tracers' lists hold support + skin
-    assert parse_scene(BASE + "[neighbors]\nsupport = 1000.0\n")  # 441 points: every pair, 2e5 of them, is fine
+    assert parse_scene(BASE + "[neighbors]\nsupport = 25.0\n")  # 441 points: every pair, 2e5 of them, is fine
+    assert "beyond the domain's diagonal 1.41 m" in err("[neighbors]\nsupport = 1e308\n")  # was OverflowError
 
 
 def test_particle_count_limit_covers_the_periodic_lattice():
