@@ -1,11 +1,15 @@
 """The ``pntwrks`` command line.
 
-    pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64]
+    pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64] [--max-steps N]
     pntwrks run --restart OUT/run.h5 [--frame K] [--max-steps N]
-    pntwrks validate SCENE
+    pntwrks validate SCENE [--device cpu|cuda:0] [--dtype float32|float64]
     pntwrks plot OUT
     pntwrks scenes
     pntwrks info
+
+``validate`` builds what ``run`` builds (particles, model, time step) without stepping or
+writing, so it refuses exactly what ``run`` would refuse before its first step. Every error is
+one line on stderr, ``pntwrks: error: <Type>: <message>``, and exit status 2.
 """
 
 from __future__ import annotations
@@ -52,9 +56,14 @@ def _cmd_run(args) -> int:
 
 def _cmd_validate(args) -> int:
     from .scene import load_scene
+    from .simulation import Simulation
 
     scene = load_scene(args.scene)
-    print(f"{args.scene}: valid ({scene.scene.model}, {scene.scene.dim}D, {scene.scene.dtype})")
+    sim = Simulation(scene, device=args.device, dtype=args.dtype, progress=False)  # builds, never steps or writes
+    sc = sim.scene.scene
+    steps = sim.scene.output.frames * sim.steps_per_frame
+    print(f"{args.scene}: valid ({sc.model}, {sc.dim}D, {sc.dtype}, {sim.particles.n} particles on {sim.device}, "
+          f"dt = {sim.dt:.4g} s, {steps} steps)")
     return 0
 
 
@@ -91,8 +100,25 @@ def _cmd_info(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line and exit status 2, like every other error of the CLI."""
+
+    def error(self, message):
+        self.exit(2, f"pntwrks: error: {message} (see {self.prog} --help)\n")
+
+
+def _steps(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of steps, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pntwrks", description="Meshfree PDE solvers on points and particles (NVIDIA Warp)")
+    ap = _Parser(prog="pntwrks", description="Meshfree PDE solvers on points and particles (NVIDIA Warp)")
     ap.add_argument("--version", action="version", version=f"pntwrks_warp {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scene (default: the built-in default scene)")
@@ -103,12 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--restart", default=None, metavar="RUN_H5", help="continue a run from the last frame of its HDF5 file")
     run.add_argument("--frame", type=int, default=None,
                      help="with --restart: the frame to continue from (default the last; later frames are dropped)")
-    run.add_argument("--max-steps", type=int, default=None,
-                     help="stop after this many steps (counted from the run's start, also with --restart)")
+    run.add_argument("--max-steps", type=_steps, default=None,
+                     help="stop after this many steps (>= 1; counted from the run's start, also with --restart)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
-    val = sub.add_parser("validate", help="check a scene file without running it")
+    val = sub.add_parser("validate", help="check a scene file: build what run builds, without stepping or writing")
     val.add_argument("scene")
+    val.add_argument("--device", default=None, help="as for run")
+    val.add_argument("--dtype", default=None, choices=("float32", "float64"), help="as for run")
     val.set_defaults(func=_cmd_validate)
     plot = sub.add_parser("plot", help="draw a run's diagnostics.jsonl and summary.json as PNGs (needs matplotlib)")
     plot.add_argument("out", help="the run's output folder")
@@ -123,11 +151,14 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # usage errors (one line, see _Parser), --help, --version
+        return e.code if isinstance(e.code, int) else 2
     warnings.showwarning = _show_warning  # one line, not the source location
     try:
         return args.func(args)
-    except PntwrksError as e:
+    except (PntwrksError, OSError) as e:  # OSError: a file system refusing what the library did not foresee
         message = " ".join(str(e).split())  # one line, whatever the libraries' texts hold
         print(f"pntwrks: error: {type(e).__name__}: {message}", file=sys.stderr)
         from .writers import hdf5_failed

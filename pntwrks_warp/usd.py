@@ -80,7 +80,11 @@ class WriterUSD:
                  width: float = 0.01, time_codes_per_second: float = 24.0,
                  prim_path: str = "/World/particles", save_every: int = 1,
                  metadata: Mapping[str, Any] | None = None, static: Sequence[str] = ()):
-        from pxr import Sdf, Tf  # imported here so HDF5-only runs don't load USD
+        try:
+            from pxr import Sdf, Tf  # imported here so HDF5-only runs don't load USD
+        except ImportError as e:
+            raise OutputError(f"USD output needs usd-core, which cannot be imported here ({e}): install it "
+                              "(pip install usd-core) or set output.usd = false") from None
 
         self.path = Path(path)
         if self.path.suffix not in (".usd", ".usdc", ".usda"):

@@ -135,3 +135,15 @@ def test_static_attribute_that_changes_is_an_error(tmp_path):
     with pytest.raises(InvalidInputError, match="phase was declared static"):
         w.write_frame(1, 1.0, np.zeros((3, 2)), {"phase": np.array([0, 1, 0])})
     w.close()
+
+
+def test_usd_without_usd_core_is_one_clean_error(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['pxr'] = None\n"  # as on a machine without usd-core
+            "from pntwrks_warp.cli import main\n"
+            f"sys.exit(main(['run', 'heat', '--max-steps', '1', '--out', {str(tmp_path)!r}, '--quiet', '--device', 'cpu']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "pntwrks: error: OutputError: USD output needs usd-core" in r.stderr

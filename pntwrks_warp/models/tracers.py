@@ -37,6 +37,7 @@ class ModelTracers:
     def __init__(self, scene, particles: ParticleSet):
         self.scene = scene
         self.particles = particles
+        scene.check_tables(self.tables_read(), "tracers")
         for name in scene.output.fields:
             if name not in self.output_fields:
                 raise InvalidSceneError(
@@ -57,6 +58,12 @@ class ModelTracers:
         # The lists serve only the colour output, so they are brought up to date (skin check,
         # rebuild if needed) when a frame asks for it, not after every step.
         self.advection = Advection(particles, velocity, scheme=m.scheme)
+
+    def tables_read(self) -> set:
+        """The optional scene tables the model reads (the others are refused when given): the
+        velocity field, the phase regions and the neighbour lists (made when the ``color`` output
+        is asked for; a scene may keep its ``[neighbors]`` while that output is switched off)."""
+        return {"motion", "phases", "neighbors"}
 
     @property
     def t(self) -> float:
