@@ -1,8 +1,9 @@
 """The ``pntwrks`` command line.
 
     pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64] [--max-steps N]
+                [--set KEY=VALUE ...]
     pntwrks run --restart OUT/run.h5 [--frame K] [--max-steps N]
-    pntwrks validate SCENE [--device cpu|cuda:0] [--dtype float32|float64]
+    pntwrks validate SCENE [--device cpu|cuda:0] [--dtype float32|float64] [--set KEY=VALUE ...]
     pntwrks plot OUT
     pntwrks scenes
     pntwrks info
@@ -15,6 +16,7 @@ one line on stderr, ``pntwrks: error: <Type>: <message>``, and exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -31,8 +33,9 @@ def _cmd_run(args) -> int:
     from .simulation import Simulation
 
     if args.restart:
-        if args.scene is not None:
-            raise InvalidInputError(f"give either a scene ({args.scene!r}) or --restart, not both")
+        if args.scene is not None or args.set:
+            what = f"a scene ({args.scene!r})" if args.scene is not None else "--set"
+            raise InvalidInputError(f"give either {what} or --restart, not both: a restart continues the run's own scene")
         sim = Simulation.restart(args.restart, frame=-1 if args.frame is None else args.frame, device=args.device, progress=not args.quiet,
                                  max_steps=args.max_steps)
         for note in sim.notes:
@@ -41,7 +44,7 @@ def _cmd_run(args) -> int:
     else:
         if args.frame is not None:
             raise InvalidInputError("--frame picks the frame a --restart continues from: it needs --restart")
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene, args.set)
         if args.max_steps is not None:
             scene.time.max_steps = args.max_steps
         sim = Simulation(scene, device=args.device, dtype=args.dtype, out=args.out, progress=not args.quiet)
@@ -49,16 +52,28 @@ def _cmd_run(args) -> int:
     p = sim.particles
     print(f"pntwrks {__version__}: scene {sim.scene.scene.name!r}, {p.n} particles ({p.dim}D, "
           f"{sim.scene.scene.dtype}) on {sim.device}, dt = {sim.dt:.4g} s, output in {sim.out_dir}", file=sys.stderr)
-    summary = run()
+    try:
+        summary = run()
+    except KeyboardInterrupt:  # Ctrl-C: the frames written are kept (the writers close on the way out)
+        print(f"\npntwrks: interrupted at step {sim.step_index} (t = {sim.model.t:.6g} s); {_continue_hint(sim)}",
+              file=sys.stderr)
+        return 130
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _continue_hint(sim) -> str:
+    h5 = sim.out_dir / "run.h5"
+    if not (sim.scene.output.hdf5 and h5.exists()):
+        return "no HDF5 output to continue from (output.hdf5 = false)"
+    return f"the frames written are kept; continue with: pntwrks run --restart {h5}"
 
 
 def _cmd_validate(args) -> int:
     from .scene import load_scene
     from .simulation import Simulation
 
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene, args.set)
     sim = Simulation(scene, device=args.device, dtype=args.dtype, progress=False)  # builds, never steps or writes
     sc = sim.scene.scene
     steps = sim.scene.output.frames * sim.steps_per_frame
@@ -76,10 +91,15 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_scenes(args) -> int:
-    from .scene import DEFAULT_SCENE, builtin_scenes
+    from .scene import DEFAULT_SCENE, builtin_scenes, load_scene
 
-    for name, path in sorted(builtin_scenes().items()):
-        print(f"{name}{' (default)' if name == DEFAULT_SCENE else ''}: {path}")
+    scenes = sorted(builtin_scenes().items())
+    width = max(len(name) for name, _ in scenes)
+    for name, path in scenes:
+        info = load_scene(path).scene
+        about = info.description or info.name
+        print(f"{name:<{width}}  {about}{' [default]' if name == DEFAULT_SCENE else ''}")
+    print(f"\n(files in {scenes[0][1].parent}; run one with: pntwrks run NAME, or copy it and edit)")
     return 0
 
 
@@ -132,11 +152,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-steps", type=_steps, default=None,
                      help="stop after this many steps (>= 1; counted from the run's start, also with --restart)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene key, checked like the file (e.g. --set physics.diffusivity=0.2 "
+                          "--set particles.spacing=0.02); repeatable")
     run.set_defaults(func=_cmd_run)
     val = sub.add_parser("validate", help="check a scene file: build what run builds, without stepping or writing")
     val.add_argument("scene")
     val.add_argument("--device", default=None, help="as for run")
     val.add_argument("--dtype", default=None, choices=("float32", "float64"), help="as for run")
+    val.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as for run")
     val.set_defaults(func=_cmd_validate)
     plot = sub.add_parser("plot", help="draw a run's diagnostics.jsonl and summary.json as PNGs (needs matplotlib)")
     plot.add_argument("out", help="the run's output folder")
@@ -158,6 +182,13 @@ def main(argv=None) -> int:
     warnings.showwarning = _show_warning  # one line, not the source location
     try:
         return args.func(args)
+    except KeyboardInterrupt:  # Ctrl-C before a run started (compiling, building)
+        print("\npntwrks: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # the reader went away (pntwrks scenes | head): nothing more to say
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except (PntwrksError, OSError) as e:  # OSError: a file system refusing what the library did not foresee
         message = " ".join(str(e).split())  # one line, whatever the libraries' texts hold
         print(f"pntwrks: error: {type(e).__name__}: {message}", file=sys.stderr)

@@ -73,7 +73,7 @@ class IntegratorAB:
         # step writes the other one, so the previous state stays readable until the next step),
         # the right-hand sides f_n, f_{n-1}, ... live in a ring of ``order`` arrays. The pattern
         # repeats every lcm(2, order) steps, so that many steps can be captured as a CUDA graph.
-        self._ys = [wp.clone(y0), wp.empty_like(y0)]
+        self._ys = [wp.clone(y0), wp.clone(y0)]  # before the first step the previous state is y0 (never garbage)
         self._cur = 0
         self._ring = [wp.empty_like(y0) for _ in range(order)]
         self._head = 0  # ring slot of the newest right-hand side

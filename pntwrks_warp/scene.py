@@ -27,6 +27,7 @@ Example (the built-in default, ``pntwrks_warp/scenes/vortex2d.toml``)::
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -55,6 +56,7 @@ __all__ = [
     "TimeSpec",
     "OutputSpec",
     "load_scene",
+    "apply_overrides",
     "parse_scene",
     "builtin_scenes",
     "DEFAULT_SCENE",
@@ -80,6 +82,7 @@ OPERATOR_METHODS = ("gfdm", "mls", "wls", "ls", "rbf", "sph")
 @dataclass
 class SceneInfo:
     name: str = spec("unnamed", doc="human-readable name, stored in the outputs")
+    description: str = spec("", doc="one line on what the scene shows (pntwrks scenes lists it)")
     model: str = spec("tracers", choices=MODELS, doc="the model (PDE) the scene runs")
     dim: int = spec(2, choices=(2, 3), doc="spatial dimension")
     dtype: str = spec("float32", choices=("float32", "float64"), doc="precision of positions and fields")
@@ -361,8 +364,52 @@ def _unit_ball(d: int) -> float:
     return math.pi ** (d / 2) / math.gamma(d / 2 + 1)
 
 
-def parse_scene(text: str, name: str = "<scene>") -> Scene:
-    """Parse and validate TOML text."""
+def _override_value(text: str):
+    """A ``--set`` value read as TOML (``400``, ``1e-3``, ``true``, ``[0.0, 1.0]``, ``"text"``), and
+    as a plain string where it is not TOML (``--set scene.name=my run``)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError):
+        return text
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """Set ``KEY=VALUE`` items (``physics.Re=400``, ``particles.spacing=0.01``,
+    ``boundary[0].value=1``) in parsed scene ``data``; the result is validated like a file."""
+    for item in overrides:
+        key, sep, text = str(item).partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts):
+            raise InvalidSceneError(f"--set {item!r}: expected KEY=VALUE, e.g. physics.Re=400 or particles.spacing=0.01")
+        node = data
+        for k, part in enumerate(parts):
+            name, _, index = part.partition("[")
+            where = ".".join(parts[:k + 1])
+            last = k == len(parts) - 1
+            if index:  # an array of tables: boundary[0], phases[1]
+                if not index.endswith("]") or not index[:-1].isdigit():
+                    raise InvalidSceneError(f"--set {item!r}: {part!r} is not NAME[INDEX]")
+                items = node.get(name)
+                i = int(index[:-1])
+                if not isinstance(items, list) or not i < len(items) or not isinstance(items[i], dict):
+                    have = len(items) if isinstance(items, list) else 0
+                    raise InvalidSceneError(f"--set {item!r}: the scene has {have} [[{name}]] table(s), no {where}")
+                if last:
+                    raise InvalidSceneError(f"--set {item!r}: {where} is a table; set one of its keys")
+                node = items[i]
+                continue
+            if last:
+                node[name] = _override_value(text.strip())
+            else:
+                node = node.setdefault(name, {})
+                if not isinstance(node, dict):
+                    raise InvalidSceneError(f"--set {item!r}: {where} is a value, not a table")
+    return data
+
+
+def parse_scene(text: str, name: str = "<scene>", overrides=()) -> Scene:
+    """Parse and validate TOML text, with ``--set`` style ``overrides`` (:func:`apply_overrides`)
+    applied before validation (``source`` keeps the text as given)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -371,6 +418,7 @@ def parse_scene(text: str, name: str = "<scene>") -> Scene:
         raise InvalidSceneError(f"{name}: not valid TOML: nested too deeply") from None
     except ValueError as e:  # an integer beyond Python's digit limit
         raise InvalidSceneError(f"{name}: not valid TOML: {e}") from None
+    data = apply_overrides(data, overrides)
     scene = from_dict(Scene, data)
     scene.source = text
     scene.given = frozenset(data)
@@ -383,8 +431,9 @@ def builtin_scenes() -> dict[str, Path]:
     return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
 
 
-def load_scene(path_or_name: str | Path | None = None) -> Scene:
-    """Load a scene file, or a built-in scene by name (default: :data:`DEFAULT_SCENE`)."""
+def load_scene(path_or_name: str | Path | None = None, overrides=()) -> Scene:
+    """Load a scene file, or a built-in scene by name (default: :data:`DEFAULT_SCENE`), with
+    ``overrides`` (``["physics.Re=400"]``, :func:`apply_overrides`)."""
     key = DEFAULT_SCENE if path_or_name is None else str(path_or_name)
     path = Path(key)
     if not path.is_file():  # a folder of that name (e.g. an output dir) must not hide a built-in
@@ -394,9 +443,9 @@ def load_scene(path_or_name: str | Path | None = None) -> Scene:
         elif path.is_dir():
             raise InvalidSceneError(f"scene {key!r} is a directory, not a scene file")
         else:
-            raise InvalidSceneError(
-                f"scene {key!r} is neither a file nor a built-in scene (built-ins: {', '.join(sorted(builtins))})"
-            )
+            near = difflib.get_close_matches(key, list(builtins), n=1, cutoff=0.6)
+            hint = f" (did you mean {near[0]!r}?)" if near else f" (built-ins: {', '.join(sorted(builtins))})"
+            raise InvalidSceneError(f"scene {key!r} is neither a file nor a built-in scene{hint}")
     try:
         with open(path, "rb") as fh:
             data = fh.read(MAX_SCENE_BYTES + 1)
@@ -409,4 +458,4 @@ def load_scene(path_or_name: str | Path | None = None) -> Scene:
     except UnicodeDecodeError as e:
         raise InvalidSceneError(f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}): a scene "
                                 "file is TOML, which is UTF-8") from None
-    return parse_scene(text, str(path))
+    return parse_scene(text, str(path), overrides)
