@@ -22,6 +22,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import warp as wp
 
 from . import __version__
 from .config import from_dict, to_dict
@@ -258,6 +259,16 @@ def build_particles(scene: Scene, device, dtype) -> ParticleSet:
     )
 
 
+def _check_own_particles(p, scene: Scene, device) -> None:
+    if not isinstance(p, ParticleSet):
+        raise InvalidInputError(f"particles must be a ParticleSet, got {type(p).__name__}")
+    want = (scene.scene.dim, str(device), scene.scene.dtype)
+    have = (p.dim, str(p.device), "float64" if p.dtype == wp.float64 else "float32")
+    for what, w, h in zip(("dimension (scene.dim)", "device", "precision (scene.dtype)"), want, have):
+        if w != h:
+            raise InvalidInputError(f"the particles' {what} is {h}, the scene's {w}: make the set with the scene's")
+
+
 class Simulation:
     """A scene ready to run.
 
@@ -267,9 +278,14 @@ class Simulation:
         dtype: overrides ``scene.dtype``.
         out: overrides ``output.dir``.
         progress: draw the progress bar on stderr.
+        particles: a :class:`~pntwrks_warp.particles.ParticleSet` of your own to run the scene's
+            model on, instead of the points the scene's ``[particles]`` table would make: same
+            dimension, device and precision as the scene; its tags name the points that the scene's
+            ``[[boundary]]`` conditions apply to (boundary points need normals for Neumann and
+            Robin rows). ``[particles]`` then only gives ``density``.
     """
 
-    def __init__(self, scene, *, device=None, dtype=None, out=None, progress: bool = True, _particles=None):
+    def __init__(self, scene, *, device=None, dtype=None, out=None, progress: bool = True, particles=None):
         if not isinstance(scene, Scene):
             scene = load_scene(scene)
         self.scene = scene
@@ -282,9 +298,12 @@ class Simulation:
         self.out_dir = Path(out if out is not None else scene.output.dir)
         self.progress_enabled = progress
         _check_resolution(scene)
-        if _particles is None:
+        if particles is None:
             _check_memory(scene, self.device)
-        self.particles = _particles if _particles is not None else build_particles(scene, self.device, scene.scene.dtype)
+            particles = build_particles(scene, self.device, scene.scene.dtype)
+        else:
+            _check_own_particles(particles, scene, self.device)
+        self.particles = particles
         try:
             self.model = MODELS[scene.scene.model](scene, self.particles)
         except TooFewNeighborsError as e:  # the operators speak in metres; the scene key is in units of h
@@ -661,7 +680,7 @@ class Simulation:
                 domain=Domain(tuple(scene.domain.lo), tuple(scene.domain.hi), tuple(scene.domain.periodic)),
                 device=dev, dtype=scene.scene.dtype,
             )
-        sim = cls(scene, device=dev, out=path.parent, progress=progress, _particles=p)
+        sim = cls(scene, device=dev, out=path.parent, progress=progress, particles=p)
         sim.notes = list(point.notes)
         if point.static is None and not getattr(MODELS[scene.scene.model], "fixed_points", False):
             if "_x0" not in first.fields:  # files of the first layout kept it in every frame

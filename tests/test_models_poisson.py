@@ -151,7 +151,7 @@ def _disc_errors(method, seed, hs, tmp_path):
         x, nrm, tags, _ = min_distance("ball", h, seed=seed)
         p = ParticleSet.from_numpy(x, normals=nrm, tags=tags, tag_names=TAG_NAMES, spacing=h,
                                    domain=Domain((0.0, 0.0), (1.0, 1.0), (False, False)), device="cpu", dtype="float64")
-        sim = Simulation(sc, device="cpu", out=tmp_path / f"{seed}_{h}", progress=False, _particles=p)
+        sim = Simulation(sc, device="cpu", out=tmp_path / f"{seed}_{h}", progress=False, particles=p)
         out.append(sim.run()["error_max"])
     return np.array(out)
 

@@ -140,3 +140,17 @@ fields = ["u"]
     np.testing.assert_allclose(ps.to_original(m.op.laplacian(m.state["u"])), 2.0, atol=1e-8)
     with pytest.raises(InvalidInputError, match="unknown order"):
         m.set_field("u", wp.array(x[:, 0], dtype=wp.float64, device="cpu"))
+
+
+def test_simulation_on_points_of_ones_own_is_checked():
+    from pntwrks_warp.scene import parse_scene
+    from pntwrks_warp.simulation import Simulation
+
+    scene = parse_scene('[scene]\nmodel = "heat"\ndtype = "float64"\ndevice = "cpu"\n[[boundary]]\ntags = ["boundary"]\n')
+    cloud = generate(Box([0.0] * 3, [1.0] * 3), 0.2, method="lattice", boundary=True)
+    for bad, message in ((ParticleSet.from_cloud(cloud, device="cpu", dtype="float64"), "dimension"),
+                         (ParticleSet.from_cloud(generate(Box([0, 0], [1, 1]), 0.1, boundary=True), device="cpu",
+                                                 dtype="float32"), "precision"),
+                         ("points", "must be a ParticleSet")):
+        with pytest.raises(InvalidInputError, match=message):
+            Simulation(scene, particles=bad, progress=False)

@@ -230,9 +230,9 @@ def test_restart_of_a_run_on_the_callers_own_points(tmp_path):
 
     full, part = tmp_path / "full", tmp_path / "part"
     s, p = own()
-    whole = Simulation(s, device="cpu", out=full, progress=False, _particles=p).run()
+    whole = Simulation(s, device="cpu", out=full, progress=False, particles=p).run()
     s, p = own()
-    sim = Simulation(s, device="cpu", out=part, progress=False, _particles=p)
+    sim = Simulation(s, device="cpu", out=part, progress=False, particles=p)
     s.time.max_steps = 2 * sim.steps_per_frame
     sim.run()
     again = Simulation.restart(part / "run.h5", device="cpu", progress=False).resume()
