@@ -61,7 +61,7 @@ def test_info_and_scenes(capsys):
     out = capsys.readouterr().out
     assert "warp 1.19" in out and "device cpu" in out
     assert main(["scenes"]) == 0
-    assert "vortex2d (default)" in capsys.readouterr().out
+    assert "[default]" in next(line for line in capsys.readouterr().out.splitlines() if line.startswith("vortex2d "))
 
 
 def test_console_script_entry_point():

@@ -509,7 +509,7 @@ def _min_distance_sim(tmp_path, h, radius, seed, dtype="float64", **physics):
     x, nrm, tags, _ = min_distance("ball", h, radius=radius, seed=seed)
     p = ParticleSet.from_numpy(x, normals=nrm, tags=tags, tag_names=TAG_NAMES, spacing=h,
                                domain=Domain((0.0, 0.0), (1.0, 1.0), (False, False)), device="cpu", dtype=dtype)
-    return Simulation(sc, device="cpu", out=tmp_path, progress=False, _particles=p)
+    return Simulation(sc, device="cpu", out=tmp_path, progress=False, particles=p)
 
 
 def _transport_matrix(model):
