@@ -14,6 +14,8 @@ from pntwrks_warp.operators import OperatorGFDM
 from pntwrks_warp.operators.interpolate import Interpolator
 from pntwrks_warp.particles import ParticleSet
 from reference_fields import quadratic
+from small_scenes import HEAT
+from small_scenes import scene as small_scene
 
 
 def setup(dim, device, h=None):
@@ -111,27 +113,9 @@ def test_interpolator_and_model_fields_follow_the_contract(device):
 
 
 def test_model_state_and_set_field_use_the_callers_order(tmp_path):
-    from pntwrks_warp.scene import parse_scene
     from pntwrks_warp.simulation import Simulation
 
-    scene = parse_scene("""
-[scene]
-model = "heat"
-dim = 2
-dtype = "float64"
-device = "cpu"
-[domain]
-lo = [0.0, 0.0]
-hi = [1.0, 1.0]
-[particles]
-method = "scattered"
-spacing = 0.05
-boundary = true
-[neighbors]
-support = 3.0
-[output]
-fields = ["u"]
-""")
+    scene = small_scene(HEAT, "neighbors.support=3.0")
     sim = Simulation(scene, out=tmp_path, progress=False)
     m, ps = sim.model, sim.particles
     x = ps.positions()

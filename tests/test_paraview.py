@@ -13,65 +13,17 @@ import pytest
 import vtk
 from vtk.util.numpy_support import vtk_to_numpy
 
-from pntwrks_warp.scene import parse_scene
 from pntwrks_warp.simulation import Simulation
+from small_scenes import HEAT as HEAT_TEXT
+from small_scenes import TRACERS as TRACERS_TEXT
+from small_scenes import scene
 
-HEAT = """
-[scene]
-model = "heat"
-dim = 2
-dtype = "float64"
-device = "cpu"
-[domain]
-lo = [0.0, 0.0]
-hi = [1.0, 1.0]
-[particles]
-method = "scattered"
-spacing = 0.05
-boundary = true
-[neighbors]
-support = 3.1
-[physics]
-diffusivity = 0.1
-[initial]
-u = "sin(pi*x)*sin(pi*y)"
-[[boundary]]
-tags = ["boundary"]
-value = 0.0
-[time]
-t_end = 0.1
-[output]
-frames = 4
-fields = ["u", "tags"]
-usd = false
-"""
-
-TRACERS = """
-[scene]
-model = "tracers"
-dim = 2
-device = "cpu"
-[domain]
-lo = [0.0, 0.0]
-hi = [1.0, 1.0]
-[particles]
-spacing = 0.05
-[[phases]]
-center = [0.5, 0.75]
-radius = 0.15
-[motion]
-period = 2.0
-[time]
-t_end = 0.2
-[output]
-frames = 3
-fields = ["phase", "velocity", "displacement"]
-usd = false
-"""
+HEAT = (HEAT_TEXT, "output.fields=[\"u\", \"tags\"]")
+TRACERS = (TRACERS_TEXT, "output.fields=[\"phase\", \"velocity\", \"displacement\"]")
 
 
-def run(text, out):
-    Simulation(parse_scene(text), out=out, progress=False).run()
+def run(text_and_overrides, out):
+    Simulation(scene(*text_and_overrides), out=out, progress=False).run()
     return out / "run.h5", out / "run.xdmf"
 
 

@@ -6,60 +6,16 @@ import h5py
 import numpy as np
 import pytest
 
-from pntwrks_warp.scene import parse_scene
 from pntwrks_warp.simulation import Simulation
+from small_scenes import HEAT as HEAT_TEXT
+from small_scenes import TRACERS as TRACERS_TEXT
+from small_scenes import scene
 
 pytestmark = pytest.mark.usd
 
-TRACERS = """
-[scene]
-model = "tracers"
-dim = 2
-device = "cpu"
-[domain]
-lo = [0.0, 0.0]
-hi = [1.0, 1.0]
-[particles]
-spacing = 0.05
-[[phases]]
-center = [0.5, 0.75]
-radius = 0.15
-[motion]
-period = 2.0
-[time]
-t_end = 0.4
-[output]
-frames = 4
-fields = ["phase", "speed"]
-color_by = "speed"
-"""
-
-HEAT = """
-[scene]
-model = "heat"
-dim = 2
-dtype = "float64"
-device = "cpu"
-[domain]
-lo = [0.0, 0.0]
-hi = [1.0, 1.0]
-[particles]
-spacing = 0.05
-boundary = true
-[neighbors]
-support = 3.1
-[initial]
-u = "sin(pi*x)*sin(pi*y)"
-[[boundary]]
-tags = ["boundary"]
-value = 0.0
-[time]
-t_end = 0.1
-[output]
-frames = 3
-fields = ["u"]
-color_by = "u"
-"""
+TRACERS = scene(TRACERS_TEXT, "time.t_end=0.4", "output.frames=4", 'output.fields=["phase", "speed"]',
+                'output.color_by="speed"', "output.usd=true")
+HEAT = (HEAT_TEXT, "particles.method=\"jittered\"", "output.frames=3", 'output.color_by="u"', "output.usd=true")
 
 
 def open_points(path):
@@ -77,7 +33,7 @@ def h5_frames(path):
 def test_every_frame_plays_the_hdf5_values(tmp_path):
     from pxr import UsdGeom
 
-    Simulation(parse_scene(TRACERS), out=tmp_path, progress=False).run()
+    Simulation(TRACERS, out=tmp_path, progress=False).run()
     stage, pts = open_points(tmp_path / "run.usd")
     frames = h5_frames(tmp_path / "run.h5")
     tcps = stage.GetTimeCodesPerSecond()
@@ -101,7 +57,7 @@ def test_every_frame_plays_the_hdf5_values(tmp_path):
 
 
 def test_fixed_points_are_stored_once_and_frames_never_rewritten(tmp_path):
-    sim = Simulation(parse_scene(HEAT), out=tmp_path, progress=False)
+    sim = Simulation(scene(*HEAT), out=tmp_path, progress=False)
     sim.run()
     stage, pts = open_points(tmp_path / "run.usd")
     assert pts.GetPointsAttr().GetNumTimeSamples() == 0  # fixed points: one value
