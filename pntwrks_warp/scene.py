@@ -302,6 +302,9 @@ class Scene:
             raise InvalidSceneError(f"scene.device: {self.scene.device!r} is not 'auto', 'cpu' or 'cuda:N'")
         if self.output.png and self.output.color_by is None:
             raise InvalidSceneError("output.png = true needs output.color_by (the field the snapshots show)")
+        twice = sorted({f for f in self.output.fields or () if list(self.output.fields).count(f) > 1})
+        if twice:
+            raise InvalidSceneError(f"output.fields names {', '.join(map(repr, twice))} more than once")
         if self.output.fields is None and self.scene.model == "tracers":  # field models: their state, once made
             self.output.fields = ["phase"]
         if self.output.color_by is not None and self.output.fields is not None and \

@@ -84,3 +84,10 @@ def test_ctrl_c_ends_with_one_line_and_the_restart_command(tmp_path):
     last = err.strip().splitlines()[-1]
     assert last.startswith("pntwrks: interrupted at step") and f"pntwrks run --restart {out / 'run.h5'}" in last
     assert frames() >= 2  # the frames written are kept
+
+
+def test_validate_refuses_a_field_written_twice(capsys):
+    from pntwrks_warp.cli import main
+
+    assert main(["validate", "heat", "--set", 'output.fields=["u", "u"]']) == 2  # run refused it at the writer
+    assert "output.fields names 'u' more than once" in capsys.readouterr().err
