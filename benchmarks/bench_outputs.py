@@ -37,7 +37,8 @@ def main():
     args = ap.parse_args()
     from pntwrks_warp.scene import load_scene
 
-    text = load_scene(args.scene).source
+    own = Path(args.repo or Path(__file__).resolve().parents[1]) / "pntwrks_warp" / "scenes" / f"{args.scene}.toml"
+    text = own.read_text() if own.exists() else load_scene(args.scene).source  # the checkout's own copy of a built-in
     if args.spacing is not None:
         text = re.sub(r"(?m)^spacing\s*=.*$", f"spacing = {args.spacing}", text, count=1)
     env = dict(os.environ)
