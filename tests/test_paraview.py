@@ -89,3 +89,20 @@ def test_filters_units_and_no_restart_state_in_frames(tmp_path):
                 assert ds.compression == "gzip" and ds.shuffle
                 assert ds.attrs["units"] == units[name]
     assert "restart" not in xdmf.read_text() and "_x0" not in xdmf.read_text()
+
+
+def test_the_default_scene_opens_in_vtk(tmp_path):
+    """The built-in default scene, shrunk (coarser points, a shorter run), through VTK's reader."""
+    from pntwrks_warp.scene import load_scene
+
+    sc = load_scene(None, ["particles.spacing=0.02", "time.t_end=0.5", "output.frames=2", "output.usd=false",
+                           "scene.device=\"cpu\""])
+    Simulation(sc, out=tmp_path, progress=False).run()
+    ours = list(h5_frames(tmp_path / "run.h5"))
+    theirs = list(vtk_frames(tmp_path / "run.xdmf"))
+    assert len(theirs) == len(ours) == 3
+    _, data = ours[-1]
+    _, points, cells, arrays = theirs[-1]
+    assert cells == data["positions"].shape[0] and set(arrays) == set(sc.output.fields)
+    np.testing.assert_array_equal(points[:, :2], data["positions"])
+    np.testing.assert_array_equal(arrays["color"], data["color"])
