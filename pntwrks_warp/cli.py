@@ -19,6 +19,7 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import sys
 import warnings
 
@@ -52,14 +53,36 @@ def _cmd_run(args) -> int:
     p = sim.particles
     print(f"pntwrks {__version__}: scene {sim.scene.scene.name!r}, {p.n} particles ({p.dim}D, "
           f"{sim.scene.scene.dtype}) on {sim.device}, dt = {sim.dt:.4g} s, output in {sim.out_dir}", file=sys.stderr)
+    ctrl_c = _CtrlC()
+    sim.stop_requested = ctrl_c.requested
+    previous = signal.signal(signal.SIGINT, ctrl_c)
     try:
         summary = run()
     except KeyboardInterrupt:  # Ctrl-C: the frames written are kept (the writers close on the way out)
         print(f"\npntwrks: interrupted at step {sim.step_index} (t = {sim.model.t:.6g} s); {_continue_hint(sim)}",
               file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
     print(json.dumps(summary, indent=2))
     return 0
+
+
+class _CtrlC:
+    """SIGINT during a run: the first asks the run to stop after the step it is in (raised where
+    Python would raise it, a KeyboardInterrupt can land in a weak-reference callback and be
+    swallowed, and the run goes on); a second one stops at once."""
+
+    def __init__(self):
+        self.hit = False
+
+    def __call__(self, signum, frame):
+        if self.hit:
+            raise KeyboardInterrupt
+        self.hit = True
+
+    def requested(self) -> bool:
+        return self.hit
 
 
 def _continue_hint(sim) -> str:

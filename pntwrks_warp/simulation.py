@@ -311,6 +311,7 @@ class Simulation:
                                        required=e.required, suggested_radius=e.suggested_radius) from None
         self.step_index = 0
         self.frame_index = 0
+        self.stop_requested = None  # a callable: when it returns True, run() stops after the step it is in
         self._writers = []
         self._dt = self._choose_dt()
         has = tuple(self.model.output_fields)
@@ -575,6 +576,8 @@ class Simulation:
                 if self.step_index % self.steps_per_frame == 0 or self.step_index == total:
                     self._write_frame()
                 bar.update(self.step_index, self.model.t)
+                if self.stop_requested is not None and self.stop_requested():
+                    raise KeyboardInterrupt  # here, between steps: the writers close on the way out
             bar.close(self.model.t)
             truncated = self.step_index < full
             model_summary = self.model.summary()
