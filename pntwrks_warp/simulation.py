@@ -285,6 +285,8 @@ class Simulation:
             Robin rows). ``[particles]`` then only gives ``density``.
     """
 
+    stop_requested = None  # a callable: when it returns True, run() stops after the step it is in
+
     def __init__(self, scene, *, device=None, dtype=None, out=None, progress: bool = True, particles=None):
         if not isinstance(scene, Scene):
             scene = load_scene(scene)
@@ -311,7 +313,6 @@ class Simulation:
                                        required=e.required, suggested_radius=e.suggested_radius) from None
         self.step_index = 0
         self.frame_index = 0
-        self.stop_requested = None  # a callable: when it returns True, run() stops after the step it is in
         self._writers = []
         self._dt = self._choose_dt()
         has = tuple(self.model.output_fields)
