@@ -3,6 +3,8 @@
 # Expects warp-lang on PYTHONPATH (e.g. /tmp/site). Modules that need a missing package (usd-core,
 # h5py) are reported as collection errors and the rest still runs.
 set -uo pipefail
+# A checkout without an install: pntwrks_warp.kernels is the top-level kernels/ folder (see gpu_suite.sh).
+python3 -c "import pntwrks_warp.kernels" 2>/dev/null || ln -sfn ../kernels pntwrks_warp/kernels
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-}:$PWD
