@@ -33,11 +33,47 @@ import types
 import warp as wp
 
 from .common import VEC3, min_image
-from .smoothing import cubic_spline_dr, wendland_c2_dr
+from .smoothing import cubic_spline, cubic_spline_dr, wendland_c2, wendland_c2_dr
 
 #: Smoothing-kernel name -> dW/dr (both written with the support radius R).
 KERNEL_DR = {"cubic_spline": cubic_spline_dr, "wendland_c2": wendland_c2_dr}
+KERNEL_W = {"cubic_spline": cubic_spline, "wendland_c2": wendland_c2}
 EOS_MODES = ("stored", "inline")
+
+
+@functools.cache
+def pair_funcs(dim: int, dtype, kernel: str = "cubic_spline"):
+    """The pair terms shared by the interaction's variants and the full model
+    (:func:`make_wcsph_model_kernels`): ``tait(rho, rho0, B)``, ``grad_kernel(x_ij, r2, R)``
+    (grad_i W_ij), ``momentum_coeff(...)`` (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) and ``w(r, R)``."""
+    s = dtype
+    vec = VEC3[dtype]
+    dwdr = KERNEL_DR[kernel]
+    wfun = KERNEL_W[kernel]
+
+    @wp.func
+    def tait(rho: s, rho0: s, B: s):
+        q = rho / rho0
+        q3 = q * q * q
+        return B * (q3 * q3 * q - s(1.0))  # q^7 by multiplies: cheaper than pow, same to round-off
+
+    @wp.func
+    def grad_kernel(x_ij: vec, r2: s, support: s):
+        r = wp.sqrt(r2)
+        return x_ij * (dwdr(r, support, dim) / r)
+
+    @wp.func
+    def kernel_value(r: s, support: s):
+        return wfun(r, support, dim)
+
+    @wp.func
+    def momentum_coeff(a_i: s, rho_i: s, p_j: s, rho_j: s, v_ij: vec, x_ij: vec, r2: s, c_visc: s, eps_h2: s):
+        """m_j-less factor of grad_i W_ij: p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij."""
+        vx = wp.min(wp.dot(v_ij, x_ij), s(0.0))
+        visc = -c_visc * vx / ((r2 + eps_h2) * s(0.5) * (rho_i + rho_j))
+        return a_i + p_j / (rho_j * rho_j) + visc
+
+    return types.SimpleNamespace(tait=tait, grad_kernel=grad_kernel, momentum_coeff=momentum_coeff, w=kernel_value)
 
 
 @functools.cache
@@ -57,16 +93,12 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
     s = dtype
     vec = VEC3[dtype]
     vec4 = wp.types.vector(length=4, dtype=dtype)
-    dwdr = KERNEL_DR[kernel]
     inline = eos == "inline"
     module = f"pntwrks_wcsph_{dim}d_{dtype.__name__}_{kernel}_{eos}" + ("_fastmath" if fast_math else "")
     wp.get_module(module).options["fast_math"] = bool(fast_math)
 
-    @wp.func
-    def tait(rho: s, rho0: s, B: s):
-        q = rho / rho0
-        q3 = q * q * q
-        return B * (q3 * q3 * q - s(1.0))  # q^7 by multiplies: cheaper than pow, same to round-off
+    F = pair_funcs(dim, dtype, kernel)
+    tait, grad_kernel, momentum_coeff = F.tait, F.grad_kernel, F.momentum_coeff
 
     @wp.func
     def pressure(p: wp.array(dtype=s), j: int, rho_j: s, rho0: s, B: s):
@@ -74,18 +106,6 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         if wp.static(inline):
             return tait(rho_j, rho0, B)
         return p[j]
-
-    @wp.func
-    def grad_kernel(x_ij: vec, r2: s, support: s):
-        r = wp.sqrt(r2)
-        return x_ij * (dwdr(r, support, dim) / r)
-
-    @wp.func
-    def momentum_coeff(a_i: s, rho_i: s, p_j: s, rho_j: s, v_ij: vec, x_ij: vec, r2: s, c_visc: s, eps_h2: s):
-        """m_j-less factor of grad_i W_ij: p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij."""
-        vx = wp.min(wp.dot(v_ij, x_ij), s(0.0))
-        visc = -c_visc * vx / ((r2 + eps_h2) * s(0.5) * (rho_i + rho_j))
-        return a_i + p_j / (rho_j * rho_j) + visc
 
     @wp.kernel(module=module)
     def eos_kernel(start: int, rho: wp.array(dtype=s), rho0: s, B: s, p: wp.array(dtype=s)):

@@ -77,6 +77,7 @@ _INT32_MAX = 2**31 - 1
 MODELS = MODEL_NAMES
 VELOCITY_FIELDS = ("single_vortex", "deformation_3d", "rigid_rotation", "uniform")
 OPERATOR_METHODS = ("gfdm", "mls", "wls", "ls", "rbf", "sph")
+MOVING_MODELS = ("tracers", "wcsph")  # models whose neighbour lists keep a skin
 
 
 @dataclass
@@ -128,8 +129,9 @@ class PhaseRegion:
 @dataclass
 class NeighborsSpec:
     support: Optional[float] = spec(None, gt=0.0, doc="support radius, in units of the spacing h; default 2.0 for "
-                                    "tracers and on a domain periodic on every axis, else 3.5 (a point in a corner of "
-                                    "a box sees a quarter of its disc: order-2 operators need about 3.3 there)")
+                                    "tracers and on a domain periodic on every axis, 2.6 for wcsph (h = 1.3 dx), else 3.5 "
+                                    "(a point in a corner of a box sees a quarter of its disc: order-2 operators need "
+                                    "about 3.3 there)")
     skin: float = spec(0.5, min=0.0, doc="Verlet skin, in units of h: lists rebuilt after skin/2 moves")
     reorder: bool = spec(True, doc="sort particles by grid cell at each rebuild")
     min_neighbors: int = spec(0, min=0, doc="error if a particle has fewer neighbours")
@@ -156,7 +158,7 @@ class TimeSpec:
     cfl: float = spec(0.25, gt=0.0, max=1.0, doc="CFL number: dt <= cfl * h / max|v|")
     max_steps: Optional[int] = spec(None, min=1, doc="stop after this many steps (smoke tests)")
     order: int = spec(2, choices=(1, 2, 3, 4), doc="field models: Adams-Bashforth order (1 = forward Euler)")
-    safety: float = spec(0.9, gt=0.0, max=1.0, doc="field models: dt = safety x the stability limit")
+    safety: float = spec(0.9, gt=0.0, max=1.0, doc="field models and wcsph: dt = safety x the stability limit")
     force_dt: bool = spec(False, doc="accept a time.dt beyond the stability limit (the blow-up watch stays on)")
     blowup: float = spec(1e3, gt=1.0, doc="stop when |field| exceeds this x max(1, initial max |field|)")
     graph: str = spec("auto", choices=("auto", "on", "off"),
@@ -266,15 +268,17 @@ class Scene:
             raise InvalidSceneError(f"particles.spacing = {p.spacing} would make about {n_est:.3g} particles (limit "
                                     f"{MAX_PARTICLES:.0e})")
         nb = self.neighbors
+        moving = self.scene.model in MOVING_MODELS
         if nb.support is None:
-            nb.support = 2.0 if self.scene.model == "tracers" or all(dom.periodic) else 3.5
+            nb.support = 2.6 if self.scene.model == "wcsph" else \
+                2.0 if self.scene.model == "tracers" or all(dom.periodic) else 3.5
         expected = self.expected_neighbors(nb.support)
         if expected < 1.0:
             least = ((2.0 / _unit_ball(d)) ** (1.0 / d))
             raise InvalidSceneError(f"neighbors.support = {nb.support:g} (in units of h) gives about "
                                     f"{max(expected, 0.0):.2g} neighbours per particle, fewer than one: use "
                                     f"neighbors.support >= {least:.3g}")
-        radius = nb.support + (nb.skin if self.scene.model == "tracers" else 0.0)  # field models keep no skin
+        radius = nb.support + (nb.skin if moving else 0.0)  # field models keep no skin
         diagonal = math.hypot(*(h - l for l, h in zip(dom.lo, dom.hi)))
         if radius * p.spacing > diagonal:
             raise InvalidSceneError(

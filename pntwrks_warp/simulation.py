@@ -107,7 +107,7 @@ def _check_memory(scene: Scene, device) -> None:
     cols = 0
     if not getattr(cls, "fixed_points", False):  # tracers: lists only for the colour output
         k = scene.expected_neighbors(scene.neighbors.support + scene.neighbors.skin) + 1.0 \
-            if "color" in (scene.output.fields or ()) else 0.0
+            if "color" in (scene.output.fields or ()) or getattr(cls, "moving_neighbors", False) else 0.0
     else:
         k = scene.expected_neighbors(scene.neighbors.support) + 1.0
         width = {"value": 1, "gradient": d, "laplacian": 1, "hessian": d * (d + 1) // 2}
@@ -218,19 +218,31 @@ def _static_particles(p: ParticleSet) -> tuple[dict, dict]:
     return arrays, attrs
 
 
+def _particle_domain(scene: Scene) -> Domain:
+    """The box of the particle set: the scene's domain, or the model's own (wcsph: the tank and
+    its wall layers outside it)."""
+    own = getattr(MODELS[scene.scene.model], "particle_domain", None)
+    if own is not None:
+        return own(scene)
+    d = scene.domain
+    return Domain(tuple(d.lo), tuple(d.hi), tuple(d.periodic))
+
+
 def _particles_from_static(static, scene: Scene, device) -> ParticleSet:
     a, attrs = static
     dim = int(attrs["dim"])
-    d = scene.domain
     return ParticleSet.from_numpy(
         a["x"][:, :dim], normals=a["normals"][:, :dim] if "normals" in a else None, tags=a["tags"],
         tag_names=attrs["tag_names"], phase=a["phase"], volume=a["volume"], mass=a["mass"],
-        spacing=float(attrs["spacing"]), domain=Domain(tuple(d.lo), tuple(d.hi), tuple(d.periodic)),
-        device=device, dtype=scene.scene.dtype)
+        spacing=float(attrs["spacing"]), domain=_particle_domain(scene), device=device, dtype=scene.scene.dtype)
 
 
 def build_particles(scene: Scene, device, dtype) -> ParticleSet:
-    """Generate the scene's particles (positions, normals, tags, phase) on ``device``."""
+    """Generate the scene's particles (positions, normals, tags, phase) on ``device``; a model
+    that makes its own (wcsph: fluid block and wall layers) does so by its ``make_particles``."""
+    own = getattr(MODELS[scene.scene.model], "make_particles", None)
+    if own is not None:
+        return own(scene, device, dtype)
     p, d = scene.particles, scene.domain
     if any(d.periodic):
         if p.shape != "box" or p.boundary or p.method == "scattered":
@@ -351,7 +363,7 @@ class Simulation:
                 f"time.dt = {ts.dt:g} s exceeds the stability limit {limit:g} s ({what}); use time.dt <= {limit:g} "
                 "or set time.force_dt = true to run it anyway"
             )
-        safety = ts.safety if getattr(self.model, "fixed_points", False) else 1.0
+        safety = ts.safety if getattr(self.model, "uses_safety", getattr(self.model, "fixed_points", False)) else 1.0
         target = min(ts.dt if ts.dt is not None else safety * limit, frame_dt)
         ratio = frame_dt / target if target > 0 else math.inf
         per_frame = max(1, math.ceil(ratio - max(1e-9, 1e-12 * ratio))) if ratio <= MAX_STEPS else math.inf

@@ -12,5 +12,6 @@ MODEL_PATHS = {
     "cahn_hilliard": "pntwrks_warp.models.phasefield:ModelCahnHilliard",
     "allen_cahn": "pntwrks_warp.models.phasefield:ModelAllenCahn",
     "dendrite": "pntwrks_warp.models.phasefield:ModelDendrite",
+    "wcsph": "pntwrks_warp.models.wcsph:ModelWCSPH",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)

@@ -1,0 +1,577 @@
+"""Weakly-compressible SPH on particles that move with the fluid (model ``wcsph``).
+
+Equations, wall treatment and integrator are in :mod:`pntwrks_warp.kernels.wcsph_model` (the
+pair terms of :mod:`pntwrks_warp.kernels.wcsph` extended): Tait EOS
+p = B ((rho/rho0)^7 - 1), B = c0^2 rho0 / 7; continuity with delta-SPH density diffusion
+(Antuono et al. 2010, or Molteni & Colagrossi 2009); momentum with Monaghan's artificial
+viscosity (alpha) and the laminar term of Morris et al. (1997) (nu); wall boundaries of dummy
+particles whose pressure is extrapolated from the fluid with the hydrostatic term, no-slip or
+free-slip (Adami, Hu & Adams 2012); kick-drift-kick (velocity Verlet) time stepping.
+
+The particles (:func:`make_particles`): a lattice of spacing dx = ``particles.spacing``,
+cell-centred in the tank ``[domain.lo, domain.lo + n dx]`` (n = round(extent / dx) per axis), fluid
+where the cell centre lies in the block ``[physics.fluid_lo, physics.fluid_hi]`` (default the
+whole tank), and ``physics.wall_layers`` layers of wall particles (tag ``wall``) outside the tank
+on the sides ``physics.walls`` (default: every non-periodic side but the top, the one gravity
+points away from: an open tank). Every particle has mass rho0 dx^dim; the fluid starts at rest
+with the hydrostatic density of its depth below the top of the fluid block, so a column at rest
+starts in equilibrium. 2D and 3D alike.
+
+Free surface: nothing special. The density comes from the continuity equation (not from a
+kernel sum), so it stays near rho0 at the surface, and p = 0 there follows from the EOS. The
+Tait pressure is used as it is, negative values included (``physics.clamp_pressure = true``
+clips p < 0 to 0 in the fluid and on the walls, against particles sticking to walls or to each
+other in splashes).
+
+Time step (:meth:`ModelWCSPH.dt_limit`), h = R/2 (R the support radius):
+acoustic ``cfl h / (c0 + |v|max)`` (``time.cfl``, 0.25 by default), viscous ``0.125 h^2 / nu``,
+force ``0.25 sqrt(h / |a|max)``. Speeds are taken as at least Ritter's dam-break front speed
+2 sqrt(|g| H) (H the fluid's height along gravity: the fastest a gravity-driven collapse gets)
+and accelerations as at least |g|, so the limit set before the first step holds for the run.
+The run's dt is then fixed; at every step a kernel checks each fluid particle's speed and
+acceleration against what that dt allows, and :meth:`ModelWCSPH.check` (at each frame) raises
+:class:`StabilityError` naming the limit broken. With ``time.force_dt`` (a dt beyond the limit)
+those checks are off and the blow-up watch stops the run where a value turns NaN or a density
+leaves rho0 by more than :data:`DENSITY_BLOWUP`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import warp as wp
+
+from ..config import from_dict, spec
+from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError, OutputError, StabilityError
+from ..kernels import neighbors as KN
+from ..kernels import wcsph_model as K
+from ..neighbors import NeighborList
+from ..particles import Domain, ParticleSet
+from ..runtime import launch, scalar
+
+__all__ = ["DENSITY_BLOWUP", "ModelWCSPH", "WCSPHGraph", "WCSPHParams", "make_particles"]
+
+DENSITY_BLOWUP = 0.2
+"""|rho/rho0 - 1| beyond which the run is stopped: 20x the 1 % a Mach-0.1 flow varies by."""
+SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+WALL_TAG = 1
+_NO_STEP = 2**31 - 1
+
+
+@dataclass
+class WCSPHParams:
+    rho0: float = spec(1000.0, gt=0.0, doc="reference density rho0 [kg/m^3]")
+    c0: Optional[float] = spec(None, gt=0.0, doc="numerical sound speed [m/s] (Tait B = c0^2 rho0 / 7); default "
+                               "10 sqrt(|g| H), H the fluid block's height along gravity")
+    gravity: Optional[list[float]] = spec(None, length=(2, 3), doc="body acceleration g [m/s^2]; default -9.81 "
+                                          "along the last axis")
+    nu: float = spec(0.0, min=0.0, doc="kinematic viscosity nu [m^2/s] of the laminar term (Morris et al. 1997)")
+    alpha: float = spec(0.02, min=0.0, doc="Monaghan artificial viscosity alpha [-] (Pi_ij with alpha c0 h)")
+    delta: float = spec(0.1, min=0.0, doc="delta-SPH density diffusion coefficient [-] (0: off)")
+    diffusion: str = spec("fourtakas", choices=("fourtakas", "antuono", "molteni"),
+                          doc="density diffusion form (delta-SPH): Molteni & Colagrossi 2009 less the hydrostatic "
+                              "part (Fourtakas et al. 2019), Antuono et al. 2010 (renormalised gradient; grew "
+                              "unstable at a free surface in our tests: closed tanks only) or Molteni & Colagrossi "
+                              "2009 (diffuses the hydrostatic profile)")
+    kernel: str = spec("wendland_c2", choices=("wendland_c2", "cubic_spline"), doc="smoothing kernel, support R = "
+                       "neighbors.support x dx, h = R/2")
+    fluid_lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner of the fluid block [m]; default "
+                                           "domain.lo")
+    fluid_hi: Optional[list[float]] = spec(None, length=(2, 3), doc="upper corner of the fluid block [m]; default "
+                                           "domain.hi")
+    walls: Optional[list[str]] = spec(None, doc="tank sides lined with wall particles (xmin, xmax, ymin, ymax, zmin, "
+                                      "zmax); default every non-periodic side but the top (open tank)")
+    wall_layers: int = spec(3, min=1, max=8, doc="layers of wall particles; they must span the support radius")
+    slip: str = spec("no_slip", choices=("no_slip", "free_slip"), doc="walls: no-slip (viscous terms with Adami's "
+                     "extrapolated wall velocity) or free-slip (no viscous terms with the wall)")
+    clamp_pressure: bool = spec(False, doc="clip negative pressures to 0 (fluid and walls)")
+
+
+def _params(scene) -> WCSPHParams:
+    return from_dict(WCSPHParams, scene.physics or {}, "physics")
+
+
+def _gravity(scene, params) -> np.ndarray:
+    d = scene.scene.dim
+    if params.gravity is None:
+        g = np.zeros(d)
+        g[-1] = -9.81
+        return g
+    if len(params.gravity) != d:
+        raise InvalidSceneError(f"physics.gravity: expected {d} entries for a {d}D scene, got {len(params.gravity)}")
+    return np.asarray(params.gravity, dtype=np.float64)
+
+
+def _walled_sides(scene, params, g) -> list[str]:
+    d = scene.scene.dim
+    per = scene.domain.periodic or [False] * d
+    valid = SIDES[: 2 * d]
+    if params.walls is not None:
+        for k, side in enumerate(params.walls):
+            if side not in valid:
+                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is not one of {', '.join(valid)}")
+            if per[valid.index(side) // 2]:
+                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is a side of a periodic axis")
+        return list(params.walls)
+    top = None
+    if np.any(g != 0):
+        a = int(np.argmax(np.abs(g)))
+        top = valid[2 * a + (1 if g[a] < 0 else 0)]
+    return [s for k, s in enumerate(valid) if not per[k // 2] and s != top]
+
+
+def _layout(scene):
+    """Lattice counts, the tank's rounded upper corner and wall layers per side (host numbers)."""
+    params = _params(scene)
+    d, dx = scene.scene.dim, scene.particles.spacing
+    lo = np.asarray(scene.domain.lo, dtype=np.float64)
+    ext = np.asarray(scene.domain.hi, dtype=np.float64) - lo
+    n = np.maximum(1, np.rint(ext / dx)).astype(np.int64)
+    per = np.asarray(scene.domain.periodic or [False] * d, dtype=bool)
+    for a in np.flatnonzero(per):
+        if abs(n[a] * dx - ext[a]) > 1e-6 * ext[a]:
+            raise InvalidSceneError(f"domain: the periodic axis {'xyz'[a]} is {ext[a]:g} m long, not a whole number of "
+                                    f"particles.spacing = {dx:g} m")
+    g = _gravity(scene, params)
+    sides = _walled_sides(scene, params, g)
+    layers = params.wall_layers
+    k_lo = np.array([layers if SIDES[2 * a] in sides else 0 for a in range(d)])
+    k_hi = np.array([layers if SIDES[2 * a + 1] in sides else 0 for a in range(d)])
+    return params, lo, n, k_lo, k_hi, g
+
+
+def particle_domain(scene) -> Domain:
+    """The box of the set: the tank (rounded to whole spacings) and its wall layers."""
+    params, lo, n, k_lo, k_hi, _ = _layout(scene)
+    dx = scene.particles.spacing
+    per = tuple(scene.domain.periodic or [False] * len(lo))
+    return Domain(tuple(lo - k_lo * dx), tuple(lo + (n + k_hi) * dx), per)
+
+
+def make_particles(scene, device, dtype) -> ParticleSet:
+    """Fluid block and wall layers of the scene (see the module docstring), tags ``interior``
+    (fluid, 0) and ``wall`` (1), mass rho0 dx^dim each."""
+    params, lo, n, k_lo, k_hi, _ = _layout(scene)
+    d, dx = scene.scene.dim, scene.particles.spacing
+    R = scene.neighbors.support * dx
+    if (k_lo.any() or k_hi.any()) and params.wall_layers * dx < R * (1 - 1e-9):
+        raise InvalidSceneError(f"physics.wall_layers = {params.wall_layers} spans {params.wall_layers * dx:g} m, less "
+                                f"than the support radius {R:g} m (neighbors.support = {scene.neighbors.support:g} h): "
+                                f"use wall_layers >= {math.ceil(scene.neighbors.support - 1e-9)}")
+    hi = lo + n * dx
+    f_lo = np.asarray(params.fluid_lo if params.fluid_lo is not None else lo, dtype=np.float64)
+    f_hi = np.asarray(params.fluid_hi if params.fluid_hi is not None else scene.domain.hi, dtype=np.float64)
+    for key, v in (("fluid_lo", f_lo), ("fluid_hi", f_hi)):
+        if v.size != d:
+            raise InvalidSceneError(f"physics.{key}: expected {d} entries for a {d}D scene, got {v.size}")
+    for a in range(d):
+        if not f_hi[a] > f_lo[a]:
+            raise InvalidSceneError(f"physics.fluid_hi[{a}] = {f_hi[a]:g} must be greater than physics.fluid_lo[{a}] = "
+                                    f"{f_lo[a]:g}")
+        if f_lo[a] < scene.domain.lo[a] - 1e-9 * dx or f_hi[a] > scene.domain.hi[a] + 1e-9 * dx:
+            raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the fluid block [{f_lo[a]:g}, {f_hi[a]:g}] on axis "
+                                    f"{'xyz'[a]} leaves the tank [{scene.domain.lo[a]:g}, {scene.domain.hi[a]:g}]")
+    axes = [lo[a] + (np.arange(-k_lo[a], n[a] + k_hi[a]) + 0.5) * dx for a in range(d)]
+    count = math.prod(len(c) for c in axes)
+    if count > 5e7:
+        raise InvalidSceneError(f"particles.spacing = {dx:g} gives a lattice of {count:.3g} sites (limit 5e7)")
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, d)
+    inside = np.all((x > lo) & (x < hi), axis=1)
+    tol = 1e-9 * dx
+    fluid = inside & np.all((x >= f_lo - tol) & (x <= f_hi + tol), axis=1)
+    keep = fluid | ~inside
+    if not fluid.any():
+        raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the fluid block holds no particle centre at "
+                                f"particles.spacing = {dx:g} m")
+    x, fluid = x[keep], fluid[keep]
+    tags = np.where(fluid, 0, WALL_TAG).astype(np.int32)
+    m = params.rho0 * dx**d
+    return ParticleSet.from_numpy(x, tags=tags, tag_names={"interior": 0, "wall": WALL_TAG}, volume=dx**d, mass=m,
+                                  spacing=dx, domain=particle_domain(scene), device=device, dtype=dtype)
+
+
+class ModelWCSPH:
+    """WCSPH on moving particles (see the module docstring). Outputs ``velocity`` [m/s],
+    ``pressure`` [Pa], ``density`` [kg/m^3], ``speed`` [m/s], ``tags``; walls carry their
+    extrapolated pressure and density and zero velocity.
+
+    Attributes:
+        neighbors: the :class:`NeighborList` (radius R, skin ``neighbors.skin`` dx), rebuilt only
+            once a particle moved more than half the skin.
+        h: smoothing length R/2 [m]; c0 [m/s]; B [Pa]; gravity (dim,) [m/s^2].
+    """
+
+    name = "wcsph"
+    output_fields = ("velocity", "pressure", "density", "speed", "tags")
+    units = {"velocity": "m/s", "pressure": "Pa", "density": "kg/m^3", "speed": "m/s", "tags": "1"}
+    static_outputs = ("tags",)
+    fixed_points = False
+    uses_safety = True  # dt = time.safety x the limit: the speed check then has room for the flow's peaks
+    moving_neighbors = True
+    Params = WCSPHParams
+    state_fields = ("velocity", "density")
+    make_particles = staticmethod(make_particles)
+    particle_domain = staticmethod(particle_domain)
+
+    def __init__(self, scene, particles: ParticleSet):
+        self.scene, self.particles = scene, particles
+        p = particles
+        scene.check_tables({"physics", "neighbors"}, "wcsph")
+        self.params = prm = _params(scene)
+        if scene.output.fields is None:
+            scene.output.fields = ["velocity", "pressure", "density"]
+        for name in scene.output.fields:
+            if name not in self.output_fields:
+                raise InvalidSceneError(f"output.fields: the wcsph model has no field {name!r}; it has "
+                                        f"{', '.join(self.output_fields)}")
+        if "wall" in p.tag_names and p.tag_names["wall"] != WALL_TAG:
+            raise InvalidInputError(f"the wall tag must have code {WALL_TAG}, got {p.tag_names['wall']}")
+        self.dim, dx = p.dim, p.spacing
+        self.R = scene.neighbors.support * dx
+        self.h = 0.5 * self.R
+        self.gravity = _gravity(scene, prm)
+        g_abs = float(np.linalg.norm(self.gravity))
+        tags = p.tags.numpy()
+        fluid = tags != WALL_TAG
+        self.n_fluid = int(fluid.sum())
+        if self.n_fluid == 0:
+            raise InvalidSceneError("the particle set holds no fluid particle (every tag is 'wall')")
+        x = p.x.numpy().astype(np.float64)[:, : self.dim]
+        up = -self.gravity / g_abs if g_abs > 0 else None
+        self.H = 0.0
+        if up is not None:  # the fluid's height along gravity (the lattice's cell-centred extent)
+            z = x[fluid] @ up
+            self.H = float(z.max() - z.min()) + dx
+        if prm.c0 is None:
+            if g_abs == 0:
+                raise InvalidSceneError("physics.c0 must be given where physics.gravity is zero (its default is "
+                                        "10 sqrt(|g| H))")
+            self.c0 = 10.0 * math.sqrt(g_abs * self.H)
+        else:
+            self.c0 = float(prm.c0)
+        self.rho0 = prm.rho0
+        self.B = self.c0**2 * self.rho0 / 7.0
+        self.v_ref = 2.0 * math.sqrt(g_abs * self.H)  # Ritter (1892): dam-break front speed
+        for what, v in (("B = c0^2 rho0 / 7", self.B), ("physics.rho0", self.rho0), ("physics.c0", self.c0)):
+            self._fits(v, what)
+        # state: velocity, density (hydrostatic start), rates (FSAL), wall velocity, pressure, grad rho
+        npf = np.float64 if p.dtype == wp.float64 else np.float32
+        rho = np.full(p.n, self.rho0)
+        if up is not None:
+            depth = (x @ up).astype(np.float64)
+            top = float(depth[fluid].max()) + 0.5 * dx
+            ph = self.rho0 * g_abs * np.maximum(top - depth, 0.0)
+            rho[fluid] = self.rho0 * (1.0 + ph[fluid] / self.B) ** (1.0 / 7.0)
+        zero3 = np.zeros((p.n, 3), dtype=npf)
+        for name, init in (("velocity", zero3), ("density", rho.astype(npf)), ("_accel", zero3),
+                           ("_drho", np.zeros(p.n, npf)), ("_v_wall", zero3), ("pressure", np.zeros(p.n, npf)),
+                           ("_grad_rho", zero3)):
+            if name not in p.fields:
+                p.add_field(name, p.internal_array(init))
+        nb = scene.neighbors
+        self.neighbors = NeighborList(p, self.R, skin=nb.skin * dx, min_neighbors=nb.min_neighbors,
+                                      reorder=nb.reorder, grid=nb.grid, cell_split=nb.cell_split)
+        self.K = K.make_wcsph_model_kernels(self.dim, p.dtype, prm.kernel)
+        s, v3 = p.dtype, p.x.dtype
+        g3 = np.zeros(3)
+        g3[: self.dim] = self.gravity
+        self._g = v3(*g3)
+        self._lo, self._period = v3(*p.domain.lo3()), v3(*p.domain.period3())
+        self._s = lambda v: scalar(s, v)
+        self._clamp = int(prm.clamp_pressure)
+        self._diffusion = K.DIFFUSION["none" if prm.delta == 0 else prm.diffusion]
+        self._wall_visc = int(prm.slip == "no_slip")
+        self._coef = [self._s(prm.alpha * self.c0 * self.h), self._s(0.01 * self.h**2), self._s(prm.nu),
+                      self._s(prm.delta * self.h * self.c0)]
+        self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
+        self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
+        self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
+        self._step_limit = None
+        self._watch_args = None
+        self.rebuilds = 0
+        self._rates()
+        self.initial = self.diagnostics()
+
+    # ------------------------------------------------------------------ helpers
+    def _fits(self, value: float, what: str) -> None:
+        fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
+        if not (math.isfinite(value) and float(fi.tiny) <= abs(value) <= float(fi.max)):
+            raise InvalidSceneError(f"{what} = {value:g} is outside the range of {fi.dtype} (the precision of the "
+                                    "scene's fields, scene.dtype)")
+
+    @property
+    def t(self) -> float:
+        return self.t0 + self.n_steps * (self.dt_used or 0.0)
+
+    def _f(self, name):
+        return self.particles.fields[name]
+
+    def _fluid_mask(self) -> np.ndarray:
+        return self.particles.tags.numpy() != WALL_TAG
+
+    # ------------------------------------------------------------------ the step
+    def _rates(self) -> None:
+        """Pressure, wall state, density gradient and rates at the current (x, v, rho)."""
+        p, nl, k = self.particles, self.neighbors, self.K
+        dev, n, s = p.device, p.n, self._s
+        rho, v, pr = self._f("density"), self._f("velocity"), self._f("pressure")
+        csr = [nl.offsets, nl.indices]
+        R = s(self.R)
+        launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
+        launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, R, self._g, s(self.rho0),
+                                 s(self.B), self._clamp, self._f("_v_wall")], dev)
+        grad = self._f("_grad_rho")
+        if self._diffusion == K.DIFFUSION["antuono"]:
+            launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, R, grad], dev)
+        launch(k.rates, n, [*csr, p.x, v, self._f("_v_wall"), rho, pr, p.mass, p.tags, WALL_TAG, grad, self._period,
+                            R, *self._coef, self._diffusion, self._wall_visc, self._g, s(self.rho0), s(self.B),
+                            self._f("_drho"), self._f("_accel")], dev)
+
+    def _watch_limits(self, dt: float) -> tuple:
+        """Speed^2 and acceleration^2 [SI] at which ``dt`` reaches the acoustic and force limits
+        (infinite when the run was allowed beyond its limit: the blow-up watch then decides)."""
+        beyond = self._step_limit is not None and self._step_limit[0] > self._step_limit[1] * (1 + 1e-9)
+        if beyond:
+            return math.inf, math.inf
+        v = max(self.scene.time.cfl * self.h / dt - self.c0, 0.0)
+        a = self.h * (0.25 / dt) ** 2
+        big = float(np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32).max)
+        return min(v * v, big), min(a * a, big)
+
+    def _launch(self, dt: float, sync: bool) -> None:
+        """One kick-drift-kick step's device work (what a graph records)."""
+        p, k, s = self.particles, self.K, self._s
+        dev, n = p.device, p.n
+        if self._watch_args is None or self._watch_args[0] != dt:
+            self._watch_args = (dt, *self._watch_limits(dt))
+        _, v2, a2 = self._watch_args
+        # (fields are looked up at each launch: a host rebuild reorders them into new arrays)
+        launch(k.kick_drift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_accel"),
+                                 self._f("_drho"), s(0.5 * dt), s(dt), self._lo, self._period], dev)
+        if sync:
+            self.rebuilds += int(self.neighbors.update())
+        else:
+            self.neighbors.update(sync=False)
+        self._rates()
+        launch(k.kick_watch, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("density"), self._f("_accel"),
+                                 self._f("_drho"), s(0.5 * dt), s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP),
+                                 self._clock, self._first], dev)
+        wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
+
+    def _advance(self, dt: float, k: int) -> None:
+        if self.dt_used != dt:
+            self.t0, self.n_steps = self.t, 0
+        self.dt_used = dt
+        self.n_steps += k
+        self.steps += k
+
+    def step(self, dt: float, sync: bool = True) -> None:
+        """Advance one step of ``dt`` [s] (kick-drift-kick)."""
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
+        self._launch(dt, sync)
+        self._advance(dt, 1)
+
+    def capture(self, dt: float, *, strict: bool = True) -> "WCSPHGraph":
+        """Steps of ``dt`` replayed as a CUDA graph (see :class:`WCSPHGraph`)."""
+        return WCSPHGraph(self, dt)
+
+    # ------------------------------------------------------------------ time step
+    def _max_norm(self, name: str) -> float:
+        a = self._f(name).numpy().astype(np.float64)[self._fluid_mask()]
+        return float(np.sqrt((a * a).sum(axis=1)).max()) if len(a) else 0.0
+
+    def max_speed(self) -> float:
+        return self._max_norm("velocity")
+
+    def dt_limit(self) -> tuple[float, str]:
+        """Largest dt [s] and what sets it: acoustic, viscous or force limit (module docstring)."""
+        h, cfl, nu = self.h, self.scene.time.cfl, self.params.nu
+        v_now, a_now = self.max_speed(), self._max_norm("_accel")
+        v, a = max(v_now, self.v_ref), max(a_now, float(np.linalg.norm(self.gravity)))
+        out = [(cfl * h / (self.c0 + v), f"acoustic: {cfl:g} h / (c0 + |v|max) with h = {h:.4g} m, c0 = {self.c0:.4g} "
+                f"m/s, |v|max = {v:.4g} m/s (max of now {v_now:.4g} and 2 sqrt(|g| H) = {self.v_ref:.4g})")]
+        if nu > 0:
+            out.append((0.125 * h * h / nu, f"viscous: 0.125 h^2 / nu with h = {h:.4g} m, nu = {nu:.4g} m^2/s"))
+        if a > 0:
+            out.append((0.25 * math.sqrt(h / a), f"force: 0.25 sqrt(h / |a|max) with h = {h:.4g} m, |a|max = "
+                        f"{a:.4g} m/s^2"))
+        return min(out)
+
+    def set_step(self, dt: float, limit: float, what: str) -> None:
+        """The run's dt and the limit it was checked against (:class:`Simulation` calls this)."""
+        self._step_limit = (float(dt), float(limit), what)
+        self._watch_args = None
+
+    # ------------------------------------------------------------------ checks
+    def check(self) -> None:
+        """Read the step watch (one host sync) and raise what it saw (module docstring)."""
+        self.rebuilds += self.neighbors.check()
+        first = self._first.numpy()
+        if np.all(first == _NO_STEP):
+            return
+        kind = int(np.argmin(first))
+        step = int(first[kind])
+        dt = self.dt_used or 0.0
+        lim = self._step_limit
+        when = f"at step {step} (t = {step * dt:.6g} s)"
+        beyond = lim is not None and lim[0] > lim[1] * (1 + 1e-9)
+        cause = (f"dt = {dt:.4g} s is {dt / lim[1]:.3g}x the stability limit {lim[1]:.4g} s ({lim[2]}), run with "
+                 f"time.force_dt = true" if beyond else "")
+        if kind == K.WATCH_NONFINITE:
+            raise NonFiniteError(f"wcsph: a fluid particle's velocity, acceleration or density became NaN or infinite "
+                                 f"{when}; likely cause: {cause or 'a time step too long for the flow'}")
+        if kind == K.WATCH_DENSITY:
+            why = cause or ("the flow is faster than the weakly-compressible assumption allows: raise physics.c0 "
+                            "(at least 10 x the largest speed)")
+            raise StabilityError(f"wcsph: a fluid particle's density left rho0 = {self.rho0:g} kg/m^3 by more than "
+                                 f"{DENSITY_BLOWUP:.0%} {when}: the run blew up; likely cause: {why}")
+        what = "speed" if kind == K.WATCH_SPEED else "acceleration"
+        limit = ("the acoustic limit time.cfl h / (c0 + |v|)" if kind == K.WATCH_SPEED
+                 else "the force limit 0.25 sqrt(h / |a|)")
+        allowed = math.sqrt(self._watch_args[1 if kind == K.WATCH_SPEED else 2])
+        raise StabilityError(f"wcsph: a fluid particle's {what} passed {allowed:.4g} (SI), where dt = {dt:.4g} s "
+                             f"reaches {limit}, {when}; use a smaller time.dt or time.safety, or time.force_dt = true "
+                             "to run on under the blow-up watch")
+
+    # ------------------------------------------------------------------ output
+    def diagnostics(self) -> dict:
+        """Kinetic, potential and total energy [J (2D: J/m)], fluid mass [kg], max |rho/rho0 - 1|,
+        max speed, dt, neighbour builds."""
+        p = self.particles
+        f = self._fluid_mask()
+        m = p.mass.numpy().astype(np.float64)[f]
+        v = self._f("velocity").numpy().astype(np.float64)[f]
+        x = p.x.numpy().astype(np.float64)[f, : self.dim]
+        rho = self._f("density").numpy().astype(np.float64)[f]
+        ke = 0.5 * float((m * (v * v).sum(axis=1)).sum())
+        pe = -float((m * (x @ self.gravity)).sum())
+        return {"t": self.t, "step": self.steps, "dt": self.dt_used, "kinetic_energy": ke, "potential_energy": pe,
+                "energy": ke + pe, "mass": float(m.sum()),
+                "max_density_deviation": float(np.abs(rho / self.rho0 - 1.0).max()),
+                "max_speed": float(np.sqrt((v * v).sum(axis=1)).max()), "neighbor_builds": self.neighbors.n_builds}
+
+    def output(self, names) -> dict:
+        """Requested fields as NumPy arrays in the original particle order."""
+        p = self.particles
+        out = {}
+        for name in names:
+            if name == "tags":
+                out[name] = p.get("tags")
+            elif name in ("velocity", "speed"):
+                v = p.to_original(self._f("velocity"))[:, : self.dim]
+                out[name] = v if name == "velocity" else np.linalg.norm(v, axis=1)
+            elif name in ("pressure", "density"):
+                out[name] = p.to_original(self._f(name))
+            elif name in p.fields:
+                out[name] = p.to_original(p.fields[name])
+            else:
+                raise InvalidSceneError(f"output.fields: the wcsph model has no field {name!r}")
+        return out
+
+    def summary(self) -> dict:
+        d = self.diagnostics()
+        lim = self.dt_limit()
+        return {"final": d, "initial": self.initial, "particles": self.particles.n, "fluid_particles": self.n_fluid,
+                "wall_particles": self.particles.n - self.n_fluid, "c0": self.c0, "h": self.h,
+                "mass_change": d["mass"] - self.initial["mass"], "energy_change": d["energy"] - self.initial["energy"],
+                "max_density_deviation": d["max_density_deviation"], "neighbor_builds": self.neighbors.n_builds,
+                "stable_dt": lim[0], "stability": lim[1]}
+
+    # ------------------------------------------------------------------ restart
+    _STATE = ("velocity", "density", "_accel", "_drho")
+
+    def load_state(self, fields: dict, t: float, dt: float, steps: int) -> None:
+        raise OutputError("the wcsph model restarts only from frames that keep the restart state (the newest frames "
+                          "of a run with output.restart_data = true)")
+
+    def restart_state(self) -> tuple[dict, dict]:
+        """Particle order, positions, state and rates, the lists' build positions, the watch and
+        the clock: the continuation is bit for bit the uninterrupted run's."""
+        p, nl = self.particles, self.neighbors
+        arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), "x_build": nl._x_build.numpy(),
+                  "first": self._first.numpy(), "clock": self._clock.numpy()}
+        arrays.update({name: self._f(name).numpy() for name in self._STATE})
+        attrs = {"t0": self.t0, "n_steps": self.n_steps, "steps": self.steps, "dt_used": self.dt_used,
+                 "neighbor_builds": nl.n_builds, "rebuilds": self.rebuilds}
+        return arrays, attrs
+
+    def load_restart(self, arrays: dict, attrs: dict) -> None:
+        """Restore :meth:`restart_state` on the set rebuilt from the run's start (as the tracers
+        do: the saved order, the lists rebuilt from their build positions, then the state)."""
+        p, nl = self.particles, self.neighbors
+        saved = np.asarray(arrays["perm"], dtype=np.int64)
+        now = p.perm
+        if saved.shape != now.shape or not np.array_equal(np.sort(saved), np.arange(p.n)):
+            raise OutputError(f"the restart state holds {saved.shape[0]} particles, the set {p.n}")
+        rank = np.empty_like(now)
+        rank[now] = np.arange(p.n)
+        order = rank[saved]
+        if not np.array_equal(order, np.arange(p.n)):
+            p.reorder(wp.array(order.astype(np.int32), dtype=wp.int32, device=p.device))
+        p.x.assign(arrays["x_build"])
+        nl.build()
+        if not np.array_equal(p.perm, saved):
+            raise OutputError("rebuilding the neighbour lists of the restart changed the particle order")
+        nl.n_builds = int(attrs["neighbor_builds"])
+        p.x.assign(arrays["x"])
+        for name in self._STATE:
+            self._f(name).assign(arrays[name])
+        self._first.assign(arrays["first"])
+        self._clock.assign(arrays["clock"])
+        self.t0, self.n_steps, self.steps = float(attrs["t0"]), int(attrs["n_steps"]), int(attrs["steps"])
+        self.dt_used = None if attrs["dt_used"] is None else float(attrs["dt_used"])
+        self.rebuilds = int(attrs["rebuilds"])
+        # pressure, wall state and density gradient of the saved state (the rates are the saved ones)
+        saved_rates = (self._f("_accel").numpy(), self._f("_drho").numpy())
+        self._rates()
+        self._f("_accel").assign(saved_rates[0])
+        self._f("_drho").assign(saved_rates[1])
+
+
+class WCSPHGraph:
+    """The model's steps replayed from one recorded sync-free step (a CUDA graph; the neighbour
+    rebuild sits in a conditional node, :meth:`NeighborList.update` with ``sync=False``). On the
+    CPU, or where capture fails, the same sync-free launches run one by one. Same interface as
+    :class:`~pntwrks_warp.models.field.ModelGraph`."""
+
+    blocked = None
+
+    def __init__(self, model: ModelWCSPH, dt: float):
+        self.model, self.dt = model, float(dt)
+        self.graph, self.error, self.replays = None, None, 0
+
+    def _record(self):
+        m = self.model
+        if not m.neighbors.sync_free:  # buffers reserved and kernels loaded outside the capture
+            m.step(self.dt, sync=False)
+            return True
+        dev = m.particles.device
+        if dev.is_cuda and self.graph is None and self.error is None:
+            try:
+                with wp.ScopedCapture(device=dev) as cap:
+                    m._launch(self.dt, sync=False)
+                self.graph = cap.graph
+            except Exception as e:  # e.g. a driver without conditional graph nodes
+                self.error = f"{type(e).__name__}: {e}"
+        return False
+
+    def run(self, steps: int) -> None:
+        """Advance ``steps`` steps of ``dt``; the model's :meth:`~ModelWCSPH.check` reads the
+        watch and counts the rebuilds at frames."""
+        m, k = self.model, int(steps)
+        while k > 0:
+            if self._record():
+                k -= 1
+                continue
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+                self.replays += 1
+            else:
+                m._launch(self.dt, sync=False)
+            m._advance(self.dt, 1)
+            k -= 1
