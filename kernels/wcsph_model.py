@@ -24,12 +24,17 @@ Walls enter the continuity with their own velocity v_w and the viscous terms (Pi
 laminar term) with v~_w for a no-slip wall; a free-slip wall has no viscous terms. The wall's
 acceleration a_w in Adami's eq. 27 is 0 (walls do not move).
 
-Kick-drift-kick (velocity Verlet), one evaluation of the rates per step (the rates at the end of
-a step start the next)::
+Kick-drift-kick (velocity Verlet) with the density drifting beside the positions, two neighbour
+passes per step (continuity, momentum) and the momentum rates of a step's end starting the next::
 
-  v^{n+1/2} = v^n + dt/2 a^n,  rho^{n+1/2} = rho^n + dt/2 Drho^n,  x^{n+1} = x^n + dt v^{n+1/2}
-  (a, Drho)^{n+1} = rates(x^{n+1}, v^{n+1/2}, rho^{n+1/2})
-  v^{n+1} = v^{n+1/2} + dt/2 a^{n+1},  rho^{n+1} = rho^{n+1/2} + dt/2 Drho^{n+1}
+  v^{n+1/2} = v^n + dt/2 a^n
+  rho^{n+1} = rho^n + dt Drho(x^n, v^{n+1/2}, rho^n),   x^{n+1} = x^n + dt v^{n+1/2}
+  a^{n+1}   = a(x^{n+1}, v^{n+1/2}, rho^{n+1}),         v^{n+1} = v^{n+1/2} + dt/2 a^{n+1}
+
+For the acoustic part (rho and v coupled through the EOS and the continuity) this is the
+velocity Verlet scheme itself, stable for omega dt < 2; updating rho from the same state as v
+(a one-pass scheme) would be forward Euler on that oscillator, which grows at every step. The
+continuity's geometry is taken at x^n (the lists are valid there), the viscous terms at v^{n+1/2}.
 
 The watch in ``kick_watch`` records, per kind, the first step at which a fluid particle's
 speed or acceleration passed what the step's dt allows, its density left rho0 by more than the
@@ -53,7 +58,8 @@ DIFFUSION = {"none": 0, "molteni": 1, "antuono": 2, "fourtakas": 3}
 @functools.cache
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
-    ``wall_state``, ``density_gradient``, ``rates``, ``kick_drift``, ``kick_watch``."""
+    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``kick``, ``drift``,
+    ``kick_watch``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
     s = dtype
@@ -143,25 +149,55 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         grad[i] = out
 
     @wp.kernel(module=module)
-    def rates(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
-              v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
-              mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, grad: wp.array(dtype=vec),
-              period: vec, support: s, c_visc: s, eps_h2: s, nu: s, delta_hc: s, diffusion: int, wall_visc: int,
-              gravity: vec, rho0: s, B: s, drho: wp.array(dtype=s), dv: wp.array(dtype=vec)):
-        """d rho/dt and dv/dt of the fluid particles (0 for wall particles)."""
+    def continuity(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
+                   v: wp.array(dtype=vec), rho: wp.array(dtype=s), mass: wp.array(dtype=s), tags: wp.array(dtype=int),
+                   wall: int, grad: wp.array(dtype=vec), period: vec, support: s, delta_hc: s, diffusion: int,
+                   gravity: vec, rho0: s, B: s, drho: wp.array(dtype=s)):
+        """d rho/dt of the fluid particles, density diffusion included (0 for wall particles)."""
         i = wp.tid() + start
         if tags[i] == wall:
             drho[i] = s(0.0)
+            return
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        g_i = grad[i]
+        r_max2 = support * support
+        d = s(0.0)
+        dd = s(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                gw = F.grad_kernel(x_ij, r2, support)
+                m_j = mass[j]
+                d += m_j * wp.dot(vi - v[j], gw)
+                if diffusion != 0 and tags[j] != wall:
+                    rho_j = rho[j]
+                    diff = rho_j - rho_i
+                    if diffusion == 2:
+                        diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
+                    elif diffusion == 3:  # less the hydrostatic rho_j - rho_i (p_j - p_i = -rho0 g . x_ij)
+                        diff -= rho0 * (wp.pow(s(1.0) - rho0 * wp.dot(gravity, x_ij) / B, s(1.0 / 7.0)) - s(1.0))
+                    dd -= (m_j / rho_j) * s(2.0) * diff * wp.dot(x_ij, gw) / r2
+        drho[i] = d + delta_hc * dd
+
+    @wp.kernel(module=module)
+    def momentum(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
+                 v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
+                 mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, period: vec, support: s, c_visc: s,
+                 eps_h2: s, nu: s, wall_visc: int, gravity: vec, dv: wp.array(dtype=vec)):
+        """dv/dt of the fluid particles (0 for wall particles)."""
+        i = wp.tid() + start
+        if tags[i] == wall:
             dv[i] = vec()
             return
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
         a_i = p[i] / (rho_i * rho_i)
-        g_i = grad[i]
         r_max2 = support * support
-        d = s(0.0)
-        dd = s(0.0)
         acc = vec()
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
@@ -171,56 +207,50 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
                 gw = F.grad_kernel(x_ij, r2, support)
                 m_j = mass[j]
                 rho_j = rho[j]
-                d += m_j * wp.dot(vi - v[j], gw)
                 v_ij = vi - v[j]
                 cv = c_visc
                 nu_ij = nu
-                fluid_j = tags[j] != wall
-                if not fluid_j:
+                if tags[j] == wall:
                     v_ij = vi - v_wall[j]
                     if wall_visc == 0:
                         cv = s(0.0)
                         nu_ij = s(0.0)
                 c = F.momentum_coeff(a_i, rho_i, p[j], rho_j, v_ij, x_ij, r2, cv, eps_h2)
-                xg = wp.dot(x_ij, gw)
-                lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * xg / (r2 + eps_h2)
+                lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
                 acc += lam * v_ij - (m_j * c) * gw
-                if diffusion != 0 and fluid_j:
-                    diff = rho_j - rho_i
-                    if diffusion == 2:
-                        diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
-                    elif diffusion == 3:  # less the hydrostatic rho_j - rho_i (p_j - p_i = -rho0 g . x_ij)
-                        diff -= rho0 * (wp.pow(s(1.0) - rho0 * wp.dot(gravity, x_ij) / B, s(1.0 / 7.0)) - s(1.0))
-                    dd -= (m_j / rho_j) * s(2.0) * diff * xg / r2
-        drho[i] = d + delta_hc * dd
         dv[i] = acc + gravity
 
     @wp.kernel(module=module)
-    def kick_drift(start: int, tags: wp.array(dtype=int), wall: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
-                   rho: wp.array(dtype=s), a: wp.array(dtype=vec), drho: wp.array(dtype=s), half_dt: s, dt: s,
-                   lo: vec, period: vec):
-        """First half kick of v and rho, then the drift of x (wrapped on periodic axes)."""
+    def kick(start: int, tags: wp.array(dtype=int), wall: int, v: wp.array(dtype=vec), a: wp.array(dtype=vec),
+             half_dt: s):
+        """First half kick v^{n+1/2} = v^n + dt/2 a^n."""
         i = wp.tid() + start
         if tags[i] != wall:
-            vh = v[i] + half_dt * a[i]
-            v[i] = vh
-            rho[i] = rho[i] + half_dt * drho[i]
-            x[i] = wrap_periodic(x[i] + dt * vh, lo, period)
+            v[i] = v[i] + half_dt * a[i]
+
+    @wp.kernel(module=module)
+    def drift(start: int, tags: wp.array(dtype=int), wall: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+              rho: wp.array(dtype=s), drho: wp.array(dtype=s), dt: s, lo: vec, period: vec):
+        """Drift of x and rho with v^{n+1/2} (x wrapped on periodic axes)."""
+        i = wp.tid() + start
+        if tags[i] != wall:
+            rho[i] = rho[i] + dt * drho[i]
+            x[i] = wrap_periodic(x[i] + dt * v[i], lo, period)
 
     @wp.kernel(module=module)
     def kick_watch(start: int, tags: wp.array(dtype=int), wall: int, v: wp.array(dtype=vec), rho: wp.array(dtype=s),
-                   a: wp.array(dtype=vec), drho: wp.array(dtype=s), half_dt: s, v2_limit: s, a2_limit: s, rho0: s,
-                   dev_limit: s, clock: wp.array(dtype=int), first: wp.array(dtype=int)):
-        """Second half kick, and the watch: ``first[k]`` = the first step (``clock[0] + 1``) at
-        which kind k (NaN/inf, speed, acceleration, density deviation) was seen."""
+                   a: wp.array(dtype=vec), half_dt: s, v2_limit: s, a2_limit: s, rho0: s, dev_limit: s,
+                   clock: wp.array(dtype=int), first: wp.array(dtype=int)):
+        """Second half kick v^{n+1} = v^{n+1/2} + dt/2 a^{n+1}, and the watch: ``first[k]`` = the
+        first step (``clock[0] + 1``) at which kind k (NaN/inf, speed, acceleration, density
+        deviation) was seen."""
         i = wp.tid() + start
         if tags[i] == wall:
             return
         ai = a[i]
         vn = v[i] + half_dt * ai
-        r = rho[i] + half_dt * drho[i]
         v[i] = vn
-        rho[i] = r
+        r = rho[i]
         step = clock[0] + 1
         v2 = wp.dot(vn, vn)
         a2 = wp.dot(ai, ai)
@@ -234,5 +264,5 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
             wp.atomic_min(first, 3, step)
 
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
-                                 density_gradient=density_gradient, rates=rates, kick_drift=kick_drift,
-                                 kick_watch=kick_watch)
+                                 density_gradient=density_gradient, continuity=continuity, momentum=momentum,
+                                 kick=kick, drift=drift, kick_watch=kick_watch)

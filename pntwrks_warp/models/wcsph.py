@@ -6,7 +6,8 @@ p = B ((rho/rho0)^7 - 1), B = c0^2 rho0 / 7; continuity with delta-SPH density d
 (Antuono et al. 2010, or Molteni & Colagrossi 2009); momentum with Monaghan's artificial
 viscosity (alpha) and the laminar term of Morris et al. (1997) (nu); wall boundaries of dummy
 particles whose pressure is extrapolated from the fluid with the hydrostatic term, no-slip or
-free-slip (Adami, Hu & Adams 2012); kick-drift-kick (velocity Verlet) time stepping.
+free-slip (Adami, Hu & Adams 2012); kick-drift-kick (velocity Verlet) time stepping with the
+density drifting beside the positions (two neighbour passes per step).
 
 The particles (:func:`make_particles`): a lattice of spacing dx = ``particles.spacing``,
 cell-centred in the tank ``[domain.lo, domain.lo + n dx]`` (n = round(extent / dx) per axis), fluid
@@ -292,7 +293,7 @@ class ModelWCSPH:
         self._step_limit = None
         self._watch_args = None
         self.rebuilds = 0
-        self._rates()
+        self._momentum()  # a^0 (the first half kick's)
         self.initial = self.diagnostics()
 
     # ------------------------------------------------------------------ helpers
@@ -313,22 +314,29 @@ class ModelWCSPH:
         return self.particles.tags.numpy() != WALL_TAG
 
     # ------------------------------------------------------------------ the step
-    def _rates(self) -> None:
-        """Pressure, wall state, density gradient and rates at the current (x, v, rho)."""
-        p, nl, k = self.particles, self.neighbors, self.K
-        dev, n, s = p.device, p.n, self._s
-        rho, v, pr = self._f("density"), self._f("velocity"), self._f("pressure")
-        csr = [nl.offsets, nl.indices]
-        R = s(self.R)
-        launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
-        launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, R, self._g, s(self.rho0),
-                                 s(self.B), self._clamp, self._f("_v_wall")], dev)
-        grad = self._f("_grad_rho")
+    def _continuity(self) -> None:
+        """d rho/dt at the current (x, v, rho): the density gradient (Antuono) and the continuity."""
+        p, nl, k, s = self.particles, self.neighbors, self.K, self._s
+        dev, n = p.device, p.n
+        csr, rho, grad = [nl.offsets, nl.indices], self._f("density"), self._f("_grad_rho")
         if self._diffusion == K.DIFFUSION["antuono"]:
-            launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, R, grad], dev)
-        launch(k.rates, n, [*csr, p.x, v, self._f("_v_wall"), rho, pr, p.mass, p.tags, WALL_TAG, grad, self._period,
-                            R, *self._coef, self._diffusion, self._wall_visc, self._g, s(self.rho0), s(self.B),
-                            self._f("_drho"), self._f("_accel")], dev)
+            launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
+                   dev)
+        launch(k.continuity, n, [*csr, p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, grad, self._period,
+                                 s(self.R), self._coef[3], self._diffusion, self._g, s(self.rho0), s(self.B),
+                                 self._f("_drho")], dev)
+
+    def _momentum(self) -> None:
+        """Fluid pressure, wall state (Adami) and dv/dt at the current (x, v, rho)."""
+        p, nl, k, s = self.particles, self.neighbors, self.K, self._s
+        dev, n = p.device, p.n
+        rho, v, pr, vw = self._f("density"), self._f("velocity"), self._f("pressure"), self._f("_v_wall")
+        csr = [nl.offsets, nl.indices]
+        launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
+        launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R), self._g,
+                                 s(self.rho0), s(self.B), self._clamp, vw], dev)
+        launch(k.momentum, n, [*csr, p.x, v, vw, rho, pr, p.mass, p.tags, WALL_TAG, self._period, s(self.R),
+                               *self._coef[:3], self._wall_visc, self._g, self._f("_accel")], dev)
 
     def _watch_limits(self, dt: float) -> tuple:
         """Speed^2 and acceleration^2 [SI] at which ``dt`` reaches the acoustic and force limits
@@ -342,23 +350,26 @@ class ModelWCSPH:
         return min(v * v, big), min(a * a, big)
 
     def _launch(self, dt: float, sync: bool) -> None:
-        """One kick-drift-kick step's device work (what a graph records)."""
+        """One kick-drift-kick step's device work (what a graph records): kick, continuity, drift
+        of x and rho, neighbour update, momentum, kick and watch (kernels.wcsph_model)."""
         p, k, s = self.particles, self.K, self._s
         dev, n = p.device, p.n
         if self._watch_args is None or self._watch_args[0] != dt:
             self._watch_args = (dt, *self._watch_limits(dt))
         _, v2, a2 = self._watch_args
         # (fields are looked up at each launch: a host rebuild reorders them into new arrays)
-        launch(k.kick_drift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_accel"),
-                                 self._f("_drho"), s(0.5 * dt), s(dt), self._lo, self._period], dev)
+        launch(k.kick, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("_accel"), s(0.5 * dt)], dev)
+        self._continuity()
+        launch(k.drift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_drho"), s(dt),
+                            self._lo, self._period], dev)
         if sync:
             self.rebuilds += int(self.neighbors.update())
         else:
             self.neighbors.update(sync=False)
-        self._rates()
+        self._momentum()
         launch(k.kick_watch, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("density"), self._f("_accel"),
-                                 self._f("_drho"), s(0.5 * dt), s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP),
-                                 self._clock, self._first], dev)
+                                 s(0.5 * dt), s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock,
+                                 self._first], dev)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
 
     def _advance(self, dt: float, k: int) -> None:
@@ -526,11 +537,10 @@ class ModelWCSPH:
         self.t0, self.n_steps, self.steps = float(attrs["t0"]), int(attrs["n_steps"]), int(attrs["steps"])
         self.dt_used = None if attrs["dt_used"] is None else float(attrs["dt_used"])
         self.rebuilds = int(attrs["rebuilds"])
-        # pressure, wall state and density gradient of the saved state (the rates are the saved ones)
-        saved_rates = (self._f("_accel").numpy(), self._f("_drho").numpy())
-        self._rates()
-        self._f("_accel").assign(saved_rates[0])
-        self._f("_drho").assign(saved_rates[1])
+        # pressure and wall state of the saved state (its accelerations are the saved ones)
+        accel = self._f("_accel").numpy()
+        self._momentum()
+        self._f("_accel").assign(accel)
 
 
 class WCSPHGraph:
