@@ -3,7 +3,7 @@
 Equations, wall treatment and integrator are in :mod:`pntwrks_warp.kernels.wcsph_model` (the
 pair terms of :mod:`pntwrks_warp.kernels.wcsph` extended): Tait EOS
 p = B ((rho/rho0)^7 - 1), B = c0^2 rho0 / 7; continuity with delta-SPH density diffusion
-(Antuono et al. 2010, or Molteni & Colagrossi 2009); momentum with Monaghan's artificial
+(Antuono et al. 2010; or Fourtakas et al. 2019, Molteni & Colagrossi 2009); momentum with Monaghan's artificial
 viscosity (alpha) and the laminar term of Morris et al. (1997) (nu); wall boundaries of dummy
 particles whose pressure is extrapolated from the fluid with the hydrostatic term, no-slip or
 free-slip (Adami, Hu & Adams 2012); kick-drift-kick (velocity Verlet) time stepping with the
@@ -72,11 +72,10 @@ class WCSPHParams:
     nu: float = spec(0.0, min=0.0, doc="kinematic viscosity nu [m^2/s] of the laminar term (Morris et al. 1997)")
     alpha: float = spec(0.02, min=0.0, doc="Monaghan artificial viscosity alpha [-] (Pi_ij with alpha c0 h)")
     delta: float = spec(0.1, min=0.0, doc="delta-SPH density diffusion coefficient [-] (0: off)")
-    diffusion: str = spec("fourtakas", choices=("fourtakas", "antuono", "molteni"),
-                          doc="density diffusion form (delta-SPH): Molteni & Colagrossi 2009 less the hydrostatic "
-                              "part (Fourtakas et al. 2019), Antuono et al. 2010 (renormalised gradient; grew "
-                              "unstable at a free surface in our tests: closed tanks only) or Molteni & Colagrossi "
-                              "2009 (diffuses the hydrostatic profile)")
+    diffusion: str = spec("antuono", choices=("antuono", "fourtakas", "molteni"),
+                          doc="density diffusion form (delta-SPH): Antuono et al. 2010 (renormalised density "
+                              "gradient, one more neighbour pass), Fourtakas et al. 2019 (the hydrostatic part "
+                              "removed instead) or Molteni & Colagrossi 2009 (diffuses the hydrostatic profile)")
     kernel: str = spec("wendland_c2", choices=("wendland_c2", "cubic_spline"), doc="smoothing kernel, support R = "
                        "neighbors.support x dx, h = R/2")
     fluid_lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner of the fluid block [m]; default "
@@ -363,7 +362,12 @@ class ModelWCSPH:
         launch(k.drift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_drho"), s(dt),
                             self._lo, self._period], dev)
         if sync:
-            self.rebuilds += int(self.neighbors.update())
+            try:
+                self.rebuilds += int(self.neighbors.update())
+            except NonFiniteError:  # the skin test saw a NaN position: the watch names when and why
+                self.check()
+                raise NonFiniteError(f"wcsph: particle positions became NaN or infinite at step {self.steps + 1}; "
+                                     f"likely cause: {self._cause() or 'a time step too long for the flow'}") from None
         else:
             self.neighbors.update(sync=False)
         self._momentum()
@@ -419,6 +423,14 @@ class ModelWCSPH:
         self._watch_args = None
 
     # ------------------------------------------------------------------ checks
+    def _cause(self) -> str:
+        """'dt is Nx the limit ...' where the run steps beyond its limit (time.force_dt), else ''."""
+        lim = self._step_limit
+        if lim is None or not lim[0] > lim[1] * (1 + 1e-9):
+            return ""
+        return (f"dt = {lim[0]:.4g} s is {lim[0] / lim[1]:.3g}x the stability limit {lim[1]:.4g} s ({lim[2]}), run "
+                "with time.force_dt = true")
+
     def check(self) -> None:
         """Read the step watch (one host sync) and raise what it saw (module docstring)."""
         self.rebuilds += self.neighbors.check()
@@ -428,11 +440,8 @@ class ModelWCSPH:
         kind = int(np.argmin(first))
         step = int(first[kind])
         dt = self.dt_used or 0.0
-        lim = self._step_limit
         when = f"at step {step} (t = {step * dt:.6g} s)"
-        beyond = lim is not None and lim[0] > lim[1] * (1 + 1e-9)
-        cause = (f"dt = {dt:.4g} s is {dt / lim[1]:.3g}x the stability limit {lim[1]:.4g} s ({lim[2]}), run with "
-                 f"time.force_dt = true" if beyond else "")
+        cause = self._cause()
         if kind == K.WATCH_NONFINITE:
             raise NonFiniteError(f"wcsph: a fluid particle's velocity, acceleration or density became NaN or infinite "
                                  f"{when}; likely cause: {cause or 'a time step too long for the flow'}")
@@ -501,12 +510,15 @@ class ModelWCSPH:
                           "of a run with output.restart_data = true)")
 
     def restart_state(self) -> tuple[dict, dict]:
-        """Particle order, positions, state and rates, the lists' build positions, the watch and
-        the clock: the continuation is bit for bit the uninterrupted run's."""
+        """Particle order, positions, state and accelerations, the lists (rows and build
+        positions), the watch and the clock: the continuation is bit for bit the uninterrupted
+        run's."""
         p, nl = self.particles, self.neighbors
+        nnz = int(nl.offsets.numpy()[-1])
         arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), "x_build": nl._x_build.numpy(),
+                  "offsets": nl.offsets.numpy(), "indices": nl.indices.numpy()[:nnz],
                   "first": self._first.numpy(), "clock": self._clock.numpy()}
-        arrays.update({name: self._f(name).numpy() for name in self._STATE})
+        arrays.update({name: self._f(name).numpy().copy() for name in self._STATE})
         attrs = {"t0": self.t0, "n_steps": self.n_steps, "steps": self.steps, "dt_used": self.dt_used,
                  "neighbor_builds": nl.n_builds, "rebuilds": self.rebuilds}
         return arrays, attrs
@@ -529,6 +541,12 @@ class ModelWCSPH:
         if not np.array_equal(p.perm, saved):
             raise OutputError("rebuilding the neighbour lists of the restart changed the particle order")
         nl.n_builds = int(attrs["neighbor_builds"])
+        # the saved rows themselves: a build from the sorted points may order a row's neighbours
+        # differently, and float32 sums in another order differ in the last bits
+        offsets = np.asarray(arrays["offsets"], dtype=np.int32)
+        nl.offsets = wp.array(offsets, dtype=wp.int32, device=p.device)
+        nl.indices = wp.array(np.asarray(arrays["indices"], dtype=np.int32), dtype=wp.int32, device=p.device)
+        nl.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
         p.x.assign(arrays["x"])
         for name in self._STATE:
             self._f(name).assign(arrays[name])
@@ -538,7 +556,7 @@ class ModelWCSPH:
         self.dt_used = None if attrs["dt_used"] is None else float(attrs["dt_used"])
         self.rebuilds = int(attrs["rebuilds"])
         # pressure and wall state of the saved state (its accelerations are the saved ones)
-        accel = self._f("_accel").numpy()
+        accel = self._f("_accel").numpy().copy()  # (a CPU array's numpy() is a view)
         self._momentum()
         self._f("_accel").assign(accel)
 

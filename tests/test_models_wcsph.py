@@ -1,0 +1,309 @@
+"""The wcsph model (pntwrks_warp.models.wcsph): hydrostatic tank against rho0 g (H - y), 2D dam
+break against Martin & Moyce (1952), exact mass and momentum conservation of the fluid-fluid
+interaction, the time-step limits (refused beyond, bounded at 0.9x, the per-step watch and the
+blow-up watch under time.force_dt), 3D, restart and the CUDA code generation of the kernels.
+
+Coarse resolutions (the whole file runs in about a minute on 2 CPU cores with a warm kernel cache);
+the finer dam break is the ``slow`` test and benchmarks/bench_wcsph_model.py."""
+
+import tempfile
+
+import numpy as np
+import pytest
+import warp as wp
+
+from pntwrks_warp.errors import InvalidSceneError, NonFiniteError, StabilityError
+from pntwrks_warp.kernels.wcsph_model import make_wcsph_model_kernels
+from pntwrks_warp.scene import load_scene, parse_scene
+from pntwrks_warp.simulation import Simulation
+
+G = 9.81
+A = 0.05715  # Martin & Moyce's column width a = 2.25 in [m]
+
+# Martin & Moyce (1952), Phil. Trans. R. Soc. Lond. A 244:312-324, Fig. 3, n^2 = 2 (column a wide,
+# 2a high): surge front Z/a against T = t sqrt(2 g / a), Z measured from the wall behind the column.
+# Points as digitised in PySPH (pypr/pysph, pysph/examples/db_exp_data.py), up to Z/a = 4.5.
+MM_A1125 = np.array([[0.849, 1.245], [1.212, 1.443], [1.602, 1.884], [2.283, 2.689], [2.950, 3.728],
+                     [3.598, 4.528]])  # a = 1.125 in
+MM_A225 = np.array([[0.832, 1.217], [1.219, 1.474], [1.997, 2.292], [2.547, 2.995], [3.345, 4.134]])  # a = 2.25 in
+
+
+def sim_of(name, *overrides, **kw):
+    sc = load_scene(name, ["output.hdf5=false", "output.usd=false", *overrides])
+    return Simulation(sc, device="cpu", progress=False, **kw)
+
+
+def fluid(sim):
+    return sim.model.output(["tags"])["tags"] == 0
+
+
+# ---------------------------------------------------------------- hydrostatic tank
+def test_hydrostatic_tank_pressure_and_rest():
+    """A 1 m deep tank at rest, 20 x 20 fluid particles, 1 s: against the hydrostatic pressure
+    p = rho0 g (H - y) (H = 1 m, the free surface), averaged over the frames of t = 0.25-1 s (the
+    column's acoustic breathing, period 4H/c0 = 0.13 s, and its first sloshing mode, 1.1 s, are
+    excited by the free-surface layer's truncated kernel and hardly damped), and the particles stay
+    put. Measured (CPU, float32): max |<p> - rho0 g (H - <y>)| = 5.3 % and mean 1.9 % of rho0 g H,
+    max |v| = 0.022 sqrt(g H), largest displacement 0.30 dx, max |rho/rho0 - 1| = 1.0 % (the
+    hydrostatic compression itself)."""
+    sim = sim_of("hydrostatic", "particles.spacing=0.05", "time.t_end=1.0", "output.frames=20")
+    m = sim.model
+    x0 = sim.particles.positions()
+    P, Y, speed = [], [], 0.0
+    for k in range(20):
+        for _ in range(sim.steps_per_frame):
+            m.step(sim.dt)
+        m.check()
+        out = m.output(["pressure", "velocity", "tags"])
+        f = out["tags"] == 0
+        speed = max(speed, np.linalg.norm(out["velocity"][f], axis=1).max())
+        if k >= 4:
+            P.append(out["pressure"][f])
+            Y.append(sim.particles.positions()[f, 1])
+    err = (np.mean(P, axis=0) - 1000.0 * G * (1.0 - np.mean(Y, axis=0))) / (1000.0 * G * 1.0)
+    assert np.abs(err).max() < 0.08 and abs(err.mean()) < 0.03, (np.abs(err).max(), err.mean())
+    assert speed < 0.05 * np.sqrt(G * 1.0), speed
+    x = sim.particles.positions()
+    assert np.abs(x[f] - x0[f]).max() < 0.5 * 0.05  # within half the spacing
+    d = m.diagnostics()
+    assert d["max_density_deviation"] < 0.015
+    assert d["mass"] == m.initial["mass"]  # constant particle masses: exact
+    # the walls' first layer below the bottom holds Adami's extrapolated hydrostatic pressure
+    bottom = ~f & (x[:, 1] < 0) & (x[:, 1] > -0.05) & (x[:, 0] > 0.2) & (x[:, 0] < 0.8)
+    pw = m.output(["pressure"])["pressure"][bottom]
+    assert np.abs(pw / (1000.0 * G * 1.025) - 1).max() < 0.1
+
+
+# ---------------------------------------------------------------- dam break
+def dam_break_front(nper, t_T=3.0, *extra):
+    """Front Z/a (the foremost fluid particle's far edge) at the frame times T of a run to T = t_T."""
+    fac = float(np.sqrt(2 * G / A))
+    sim = sim_of("dam_break", f"particles.spacing={A / nper!r}", f"time.t_end={t_T / fac!r}", "output.frames=30",
+                 *extra)
+    m = sim.model
+    T, Z = [0.0], [1.0]
+    for _ in range(30):
+        for _ in range(sim.steps_per_frame):
+            m.step(sim.dt)
+        m.check()
+        x = sim.particles.x.numpy()[m._fluid_mask()]
+        T.append(m.t * fac)
+        Z.append((x[:, 0].max() + 0.5 * A / nper) / A)
+    return np.array(T), np.array(Z), sim
+
+
+def front_deviation(T, Z):
+    """Largest |Z_sim - Z_exp| / a over Martin & Moyce's points with T within the run."""
+    pts = np.concatenate([MM_A1125, MM_A225])
+    pts = pts[pts[:, 0] <= T[-1]]
+    return float(np.abs(np.interp(pts[:, 0], T, Z) - pts[:, 1]).max()), len(pts)
+
+
+def test_dam_break_front_against_martin_moyce():
+    """2D dam break, n^2 = 2 (a x 2a column, a = 20 dx), to T = t sqrt(2 g / a) = 3 (the front
+    nears the far wall at Z = 4a), against Martin & Moyce (1952) Fig. 3 (both column sizes, 9
+    points with T <= 3). The simulation runs ahead of the experiment, as inviscid SPH does at these
+    times (Colagrossi & Landrini 2003, J. Comput. Phys. 191:448, their Fig. 7): measured (CPU,
+    float32) largest |Z/a - Z_exp/a| = 0.28 at a = 20 dx, 0.29 at 40 dx (slow test), the front
+    ahead at every point. Mass exact, density within 1 % of rho0."""
+    T, Z, sim = dam_break_front(20)
+    dev, npts = front_deviation(T, Z)
+    assert npts == 9
+    assert dev < 0.4, dev
+    pts = np.concatenate([MM_A1125, MM_A225])
+    assert np.all(np.interp(pts[pts[:, 0] <= 3, 0], T, Z) > pts[pts[:, 0] <= 3, 1] - 0.05)
+    assert 3.3 < Z[-1] < 4.0  # moved, and not through the wall at 4a
+    d = sim.model.diagnostics()
+    assert d["mass"] == sim.model.initial["mass"]
+    assert d["max_density_deviation"] < 0.02
+    assert d["energy"] < sim.model.initial["energy"]  # dissipative: no energy gained
+
+
+@pytest.mark.slow
+def test_dam_break_front_fine():
+    """As above at a = 40 dx (3200 fluid particles), same reference and bound."""
+    T, Z, sim = dam_break_front(40)
+    dev, _ = front_deviation(T, Z)
+    assert dev < 0.4, dev
+
+
+# ---------------------------------------------------------------- conservation
+PERIODIC = """
+[scene]
+model = "wcsph"
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0]
+hi = [1.0, 1.0]
+periodic = [true, true]
+[particles]
+spacing = 0.05
+[physics]
+gravity = [0.0, 0.0]
+c0 = 10.0
+nu = 0.01
+alpha = 0.1
+delta = 0.1
+[time]
+t_end = 0.05
+[output]
+hdf5 = false
+usd = false
+frames = 1
+"""
+
+
+@pytest.mark.parametrize("diffusion", ["antuono", "fourtakas"])
+def test_momentum_and_mass_conserved_without_walls(diffusion):
+    """Periodic box, no walls, no gravity, random velocities (1 m/s) and densities (1 %): every
+    pair term of the momentum equation (pressure, Monaghan's Pi_ij, Morris' laminar term) is
+    antisymmetric, so sum_i m_i a_i = 0 to round-off and the total momentum stays at its start
+    to round-off over the steps (float64: measured 1e-16 of sum m |v|); masses are constant, so
+    the total mass is exact."""
+    sc = parse_scene(PERIODIC.replace("delta = 0.1", f"delta = 0.1\ndiffusion = '{diffusion}'"))
+    sim = Simulation(sc, device="cpu", progress=False)
+    m, p = sim.model, sim.particles
+    rng = np.random.default_rng(0)
+    v = np.zeros((p.n, 3))
+    v[:, :2] = rng.normal(size=(p.n, 2))
+    m._f("velocity").assign(v)
+    m._f("density").assign(1000.0 * (1 + 0.01 * rng.normal(size=p.n)))
+    m._momentum()
+    limit, what = m.dt_limit()  # for the speeds just given
+    dt = 0.9 * limit
+    m.set_step(dt, limit, what)
+    mass = p.mass.numpy()
+    a = m._f("_accel").numpy()
+    scale = (mass[:, None] * np.abs(a)).sum()
+    assert np.abs((mass[:, None] * a).sum(axis=0)).max() < 1e-13 * scale
+    mom0 = (mass[:, None] * m._f("velocity").numpy()).sum(axis=0)
+    ref = (mass * np.linalg.norm(v, axis=1)).sum()
+    ke0 = 0.5 * (mass * (v * v).sum(axis=1)).sum()
+    for _ in range(40):
+        m.step(dt)
+    m.check()
+    mom = (mass[:, None] * m._f("velocity").numpy()).sum(axis=0)
+    assert np.abs(mom - mom0).max() < 1e-12 * ref, (mom - mom0, ref)
+    assert m.diagnostics()["mass"] == m.initial["mass"]
+    assert m.diagnostics()["kinetic_energy"] < ke0  # viscous decay
+
+
+# ---------------------------------------------------------------- time-step limits
+def hydro(*extra):
+    return sim_of("hydrostatic", "particles.spacing=0.05", "time.t_end=0.2", "output.frames=2", *extra)
+
+
+def test_time_step_beyond_the_limit_is_refused_and_0_9x_stays_bounded():
+    """The acoustic limit time.cfl h / (c0 + |v|max) with |v|max >= 2 sqrt(g H): 1.1x is refused
+    before any step; 0.9x runs with the density within the hydrostatic 1 % and no motion."""
+    limit = hydro().dt_limit
+    with pytest.raises(StabilityError, match="exceeds the stability limit"):
+        hydro(f"time.dt={1.1 * limit!r}")
+    sim = hydro(f"time.dt={0.9 * limit!r}")
+    s = sim.run()
+    assert s["max_density_deviation"] < 0.015 and s["final"]["max_speed"] < 0.05
+
+
+def test_force_dt_beyond_the_limit_is_stopped_by_the_blowup_watch_naming_the_cause():
+    """time.force_dt beyond the acoustic limit: at 6x (cfl 1.5) the run stays bounded (velocity
+    Verlet's own limit is omega dt < 2), at 10x it blows up and the watch stops it, naming the
+    dt, the limit and force_dt."""
+    limit = hydro().dt_limit
+    assert hydro(f"time.dt={6 * limit!r}", "time.force_dt=true").run()["max_density_deviation"] < 0.015
+    sim = hydro(f"time.dt={10 * limit!r}", "time.force_dt=true")
+    with pytest.raises((StabilityError, NonFiniteError)) as e:
+        sim.run()
+    msg = str(e.value)
+    assert "x the stability limit" in msg and "force_dt" in msg, msg
+
+
+FALL = """
+[scene]
+model = "wcsph"
+[domain]
+lo = [0.0, 0.0]
+hi = [0.4, 1.6]
+[particles]
+spacing = 0.02
+[physics]
+fluid_lo = [0.1, 1.4]
+fluid_hi = [0.3, 1.5]
+[time]
+t_end = 0.5
+[output]
+hdf5 = false
+usd = false
+frames = 10
+"""
+
+
+def test_a_flow_faster_than_the_step_allows_is_stopped_by_the_speed_watch():
+    """A 0.1 m block falling 1.4 m: its free-fall speed (5 m/s) passes what the fixed dt allows
+    (dt was set for 2 sqrt(g H) = 2 m/s and c0 = 10 sqrt(g H) = 9.9 m/s): StabilityError naming
+    the speed, before the block lands."""
+    sim = Simulation(parse_scene(FALL), device="cpu", progress=False)
+    with pytest.raises(StabilityError, match="speed passed") as e:
+        sim.run()
+    assert "acoustic limit" in str(e.value)
+
+
+# ---------------------------------------------------------------- scene checks, 3D, restart, CUDA
+@pytest.mark.parametrize("change, key", [
+    ("physics.wall_layers=2", "physics.wall_layers"),
+    ("physics.fluid_hi=[2.0, 1.0]", "physics.fluid_lo/fluid_hi"),
+    ("physics.walls=['xmin', 'top']", "physics.walls[1]"),
+    ("physics.gravity=[0.0, 0.0]", "physics.c0"),
+])
+def test_bad_scenes_name_the_key(change, key):
+    with pytest.raises(InvalidSceneError) as e:
+        hydro(change)
+    assert key in str(e.value)
+
+
+def test_3d_dam_break_runs_bounded():
+    """The 3D scene, coarse (a = 6 dx): 100 steps, density within 2 %, mass exact; the column
+    spreads along x."""
+    sim = sim_of("dam_break_3d", f"particles.spacing={A / 6!r}", "time.max_steps=100", "output.frames=2")
+    x0 = sim.particles.positions()[fluid(sim)]
+    s = sim.run()
+    x = sim.particles.positions()[fluid(sim)]
+    assert s["max_density_deviation"] < 0.02 and s["mass_change"] == 0.0
+    assert x[:, 0].max() > x0[:, 0].max()
+
+
+def test_restart_is_bit_exact(tmp_path):
+    """A run stopped at frame 2 and restarted from its HDF5 file ends bit for bit like the
+    uninterrupted run (positions, velocity, density, pressure)."""
+    args = ["particles.spacing=0.01143", "time.t_end=0.03", "output.frames=4", "output.usd=false"]
+    full = Simulation(load_scene("dam_break", args), device="cpu", progress=False, out=tmp_path / "a")
+    full.run()
+    part = Simulation(load_scene("dam_break", args + ["time.max_steps=" + str(2 * full.steps_per_frame)]),
+                      device="cpu", progress=False, out=tmp_path / "b")
+    part.run()
+    again = Simulation.restart(tmp_path / "b" / "run.h5", progress=False)
+    again.resume()
+    names = ["velocity", "density", "pressure"]
+    a, b = full.model.output(names), again.model.output(names)
+    np.testing.assert_array_equal(full.particles.positions(), again.particles.positions())
+    for n in names:
+        np.testing.assert_array_equal(a[n], b[n])
+
+
+def test_graph_steps_match_direct_steps():
+    """The sync-free steps of time.graph (a CUDA graph on a GPU; the same launches on the CPU)
+    give the particles of the direct steps, rebuilds included."""
+    a = sim_of("dam_break", f"particles.spacing={A / 10!r}", "time.max_steps=200", "output.frames=2")
+    b = sim_of("dam_break", f"particles.spacing={A / 10!r}", "time.max_steps=200", "output.frames=2", "time.graph='on'")
+    a.run()
+    b.run()
+    assert b.model.neighbors.n_builds > 1 and b.graph.replays == 0  # (CPU: launched directly)
+    np.testing.assert_array_equal(a.particles.positions(), b.particles.positions())
+    np.testing.assert_array_equal(a.model.output(["density"])["density"], b.model.output(["density"])["density"])
+
+
+@pytest.mark.parametrize("dim,dtype", [(3, wp.float32), (2, wp.float64)])
+def test_model_kernels_compile_for_cuda(dim, dtype):
+    """CUDA code generation (sm_90 PTX through NVRTC) without a GPU, as tests/test_cuda_codegen.py."""
+    module = make_wcsph_model_kernels(dim, dtype, "wendland_c2").module
+    with tempfile.TemporaryDirectory() as d:
+        assert wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
