@@ -18,7 +18,7 @@ grad_i W_ij = W'(r) x_ij / r, V_j = m_j / rho_j:
                             / (r^2 + 0.01 h^2) v_ij + g               (Morris et al. 1997)
   walls        p_w = [sum_f p_f W_wf + g . sum_f rho_f x_wf W_wf] / sum_f W_wf,
                rho_w = rho0 (p_w / B + 1)^(1/7),  v~_w = 2 v_w - sum_f v_f W_wf / sum_f W_wf
-                                                        (Adami, Hu & Adams 2012, eqs. 22, 27, 28)
+                                                        (Adami, Hu & Adams 2012, JCP 231:7057)
 
 Walls enter the continuity with their own velocity v_w and the viscous terms (Pi_ij and the
 laminar term) with v~_w for a no-slip wall; a free-slip wall has no viscous terms. The wall's
@@ -38,7 +38,7 @@ continuity's geometry is taken at x^n (the lists are valid there), the viscous t
 
 The watch in ``kick_watch`` records, per kind, the first step at which a fluid particle's
 speed or acceleration passed what the step's dt allows, its density left rho0 by more than the
-blow-up bound, or a value became NaN/infinite (``first[k]``, ``NO_STEP`` when never).
+blow-up bound, or a value became NaN/infinite (``first[k]``, 2**31 - 1 when never).
 Every kernel takes ``start`` first (see :func:`pntwrks_warp.runtime.launch`).
 """
 
@@ -50,7 +50,6 @@ import warp as wp
 from .common import VEC3, min_image, wrap_periodic
 from .wcsph import KERNEL_DR, pair_funcs
 
-NO_STEP = wp.constant(2147483647)
 WATCH_NONFINITE, WATCH_SPEED, WATCH_ACCEL, WATCH_DENSITY = 0, 1, 2, 3
 DIFFUSION = {"none": 0, "molteni": 1, "antuono": 2, "fourtakas": 3}
 

@@ -102,10 +102,11 @@ def front_deviation(T, Z):
 def test_dam_break_front_against_martin_moyce():
     """2D dam break, n^2 = 2 (a x 2a column, a = 20 dx), to T = t sqrt(2 g / a) = 3 (the front
     nears the far wall at Z = 4a), against Martin & Moyce (1952) Fig. 3 (both column sizes, 9
-    points with T <= 3). The simulation runs ahead of the experiment, as inviscid SPH does at these
-    times (Colagrossi & Landrini 2003, J. Comput. Phys. 191:448, their Fig. 7): measured (CPU,
-    float32) largest |Z/a - Z_exp/a| = 0.28 at a = 20 dx, 0.29 at 40 dx (slow test), the front
-    ahead at every point. Mass exact, density within 1 % of rho0."""
+    points with T <= 3). The simulation runs ahead of the measured front at every point, as
+    inviscid simulations of this experiment commonly do (the measured release was not
+    instantaneous). Measured (CPU, float32): largest |Z/a - Z_exp/a| = 0.26 at a = 20 dx and 0.29
+    at 40 dx (the slow test): converged in resolution, the offset is the model's against the
+    experiment. Mass exact, density within 1 % of rho0, energy not gained."""
     T, Z, sim = dam_break_front(20)
     dev, npts = front_deviation(T, Z)
     assert npts == 9

@@ -597,8 +597,14 @@ class WCSPHGraph:
                 k -= 1
                 continue
             if self.graph is not None:
-                wp.capture_launch(self.graph)
-                self.replays += 1
+                try:
+                    wp.capture_launch(self.graph)
+                    self.replays += 1
+                except RuntimeError as e:  # instantiation refused (see motion.StepGraph._replay)
+                    if self.graph.graph_exec is not None or "Graph creation error" not in str(e):
+                        raise
+                    self.graph, self.error = None, f"{type(e).__name__}: {e}"
+                    m._launch(self.dt, sync=False)
             else:
                 m._launch(self.dt, sync=False)
             m._advance(self.dt, 1)

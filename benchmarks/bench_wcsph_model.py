@@ -1,0 +1,129 @@
+"""The wcsph model's whole step on the 2D dam break (Martin & Moyce 1952, scene ``dam_break``).
+
+For each resolution a = N dx (N = ``--sizes``): the scene runs from rest to T = t sqrt(2 g / a) =
+``--warm`` (the collapse under way, so the neighbour lists rebuild as often as in the run), then
+``--steps`` steps are timed as one block: ms per step and particles per second of the whole step
+(kick, continuity with density diffusion, drift, neighbour skin test and the rebuilds that fell in
+the block, Tait EOS, Adami wall state, momentum, kick and watch), with the rebuild count; one
+list rebuild alone is timed too. With ``--front`` each size then runs on to T = 3 and records the
+largest deviation of the surge front Z/a from Martin & Moyce's Fig. 3 data (as
+tests/test_models_wcsph.py measures it). Records, does not assert.
+
+    python benchmarks/bench_wcsph_model.py [--device cpu] [--sizes 20 40 80] [--steps 300] [--front]
+        [--scene dam_break_3d] [--graph]
+
+(--sizes: a / dx.) On a GPU: ``--device cuda:0 --scene dam_break_3d --sizes 20 48 --graph``
+(48: about 1M particles). Writes benchmarks/results/wcsph_model[_3d]_<device>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import warp as wp
+from common import machine, write_json
+
+from pntwrks_warp.runtime import cpu_threads, init
+from pntwrks_warp.scene import load_scene
+from pntwrks_warp.simulation import Simulation
+
+G, A = 9.81, 0.05715
+
+
+def run_size(nper: int, device: str, steps: int, warm: float, front: bool, scene: str = "dam_break",
+             graph: bool = False) -> dict:
+    from test_models_wcsph import MM_A225, MM_A1125  # the reference data, one copy
+
+    fac = float(np.sqrt(2 * G / A))
+    sc = load_scene(scene, [f"particles.spacing={A / nper!r}", f"time.t_end={3.0 / fac!r}", "output.hdf5=false",
+                                  "output.usd=false", "output.frames=30"])
+    sim = Simulation(sc, device=device, progress=False)
+    m, dt = sim.model, sim.dt
+    sync = lambda: wp.synchronize_device(device)
+    T, Z = [0.0], [1.0]
+
+    def frame():
+        m.check()
+        x = sim.particles.x.numpy()[m._fluid_mask()]
+        T.append(m.t * fac)
+        Z.append((x[:, 0].max() + 0.5 * A / nper) / A)
+
+    warm_steps = int(round(warm / fac / dt))
+    for k in range(warm_steps):
+        m.step(dt)
+        if (k + 1) % sim.steps_per_frame == 0:
+            frame()
+    sync()
+    builds0 = m.neighbors.n_builds
+    if graph:  # one recorded sync-free step replayed (CUDA graph; on the CPU the same launches)
+        g = m.capture(dt)
+        g.run(2)  # the first call steps directly (buffers, loading), the second records
+        sync()
+    t0 = time.perf_counter()
+    if graph:
+        g.run(steps)
+    else:
+        for _ in range(steps):
+            m.step(dt)
+    sync()
+    if graph:
+        m.check()  # the sync-free rebuilds counted
+    wall = time.perf_counter() - t0
+    rebuilds = m.neighbors.n_builds - builds0
+    t1 = time.perf_counter()
+    m.neighbors.build()
+    sync()
+    build_s = time.perf_counter() - t1
+    n = sim.particles.n
+    out = {"scene": scene, "a_over_dx": nper, "graph": graph and getattr(g, "graph", None) is not None,
+           "particles": n, "fluid_particles": m.n_fluid, "dt_s": dt, "steps_timed": steps,
+           "T_start": warm, "ms_per_step": 1e3 * wall / steps, "particles_per_s": n * steps / wall,
+           "rebuilds_in_timed_steps": rebuilds, "ms_per_rebuild": 1e3 * build_s,
+           "pairs_per_particle": m.neighbors.nnz / n}
+    if front and scene == "dam_break":
+        done = warm_steps + steps + (2 if graph else 0)
+        total = sim.steps_per_frame * 30
+        t2 = time.perf_counter()
+        for k in range(done, total):
+            m.step(dt)
+            if (k + 1) % sim.steps_per_frame == 0:
+                frame()
+        if total % sim.steps_per_frame:
+            frame()
+        pts = np.concatenate([MM_A1125, MM_A225])
+        pts = pts[pts[:, 0] <= T[-1]]
+        out["front_max_deviation_Z_over_a"] = float(np.abs(np.interp(pts[:, 0], T, Z) - pts[:, 1]).max())
+        out["front_points"] = int(len(pts))
+        out["run_to_T3_s"] = time.perf_counter() - t2 + wall
+        out["max_density_deviation"] = m.diagnostics()["max_density_deviation"]
+    print(out, flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[20, 40, 80])
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--warm", type=float, default=1.0, help="T = t sqrt(2 g / a) at which timing starts")
+    ap.add_argument("--front", action="store_true", help="run on to T = 3 and record the front deviation")
+    ap.add_argument("--scene", default="dam_break", choices=("dam_break", "dam_break_3d"))
+    ap.add_argument("--graph", action="store_true", help="time replayed sync-free steps (CUDA graphs)")
+    args = ap.parse_args()
+    init()
+    rows = [run_size(n, args.device, args.steps, args.warm, args.front, args.scene, args.graph) for n in args.sizes]
+    record = {"benchmark": "wcsph_model", "scene": args.scene, "device": args.device,
+              "cpu_threads": cpu_threads(), "machine": machine(args.device), "rows": rows}
+    name = ("wcsph_model" if args.scene == "dam_break" else "wcsph_model_3d") + "_" + args.device.replace(":", "")
+    write_json(name, record)
+
+
+if __name__ == "__main__":
+    main()
