@@ -120,6 +120,18 @@ def test_dam_break_front_against_martin_moyce():
     assert d["energy"] < sim.model.initial["energy"]  # dissipative: no energy gained
 
 
+def test_free_slip_walls_let_the_front_run_ahead_of_no_slip():
+    """Adami's no-slip wall (viscous terms with the extrapolated wall velocity 2 v_w - v_f) holds
+    the surge back against the bottom; a free-slip wall (no viscous wall terms) does not. Coarse
+    (a = 10 dx, alpha = 0.1) to T = 2: the free-slip front is ahead, both within 4a. Measured (CPU,
+    float32): Z/a = 2.38 no-slip, 2.52 free-slip."""
+    fronts = {}
+    for slip in ("no_slip", "free_slip"):
+        T, Z, _ = dam_break_front(10, 2.0, f"physics.slip='{slip}'", "physics.alpha=0.1")
+        fronts[slip] = Z[-1]
+    assert fronts["no_slip"] < fronts["free_slip"] < 4.0, fronts
+
+
 @pytest.mark.slow
 def test_dam_break_front_fine():
     """As above at a = 40 dx (3200 fluid particles), same reference and bound."""
