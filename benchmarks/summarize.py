@@ -452,10 +452,33 @@ def operator_memory_table(rec: dict, path: Path) -> str:
     return "\n".join(lines)
 
 
+def wcsph_model_table(rec: dict, path: Path) -> str:
+    rows = [r for r in rec.get("rows") or [] if isinstance(r, dict)]
+    if not rows:
+        return ""
+    lines = [
+        f"WCSPH model, whole step of the {rec.get('scene')} scene from T = t sqrt(2 g / a) = {rows[0].get('T_start')} "
+        f"(kick, continuity with delta-SPH, drift, neighbour maintenance with the rebuilds that fell in the timed "
+        f"steps, EOS, Adami walls, momentum, kick; {_where(rec)}; `{_rel(path)}`); front: largest |Z/a - Z_exp/a| "
+        "against Martin & Moyce (1952) up to T = 3:",
+        "",
+        "| a / dx | particles | pairs per particle | ms per step | particles/s | rebuilds / steps | ms per rebuild | "
+        "front deviation |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(_row([str(r.get("a_over_dx")), _n(r.get("particles")), _f(r.get("pairs_per_particle"), ".1f"),
+                           _f(r.get("ms_per_step"), ".3g"), _f(r.get("particles_per_s"), ".3g"),
+                           f"{r.get('rebuilds_in_timed_steps')} / {r.get('steps_timed')}",
+                           _f(r.get("ms_per_rebuild"), ".3g"), _f(r.get("front_max_deviation_Z_over_a"), ".3f")]))
+    return "\n".join(lines)
+
+
 # file pattern -> table; every device's file (*_cpu.json, *_cuda0.json, *_gpu.json) in name order
 NEW_TABLES = (("sph_step_*.json", sph_step_table), ("stencil_*.json", stencil_table), ("step_*.json", step_tables),
               ("scaling_*.json", scaling_table), ("models_*.json", models_tables), ("poisson_*.json", poisson_table),
-              ("fused_*.json", fused_table), ("operator_memory_*.json", operator_memory_table))
+              ("fused_*.json", fused_table), ("operator_memory_*.json", operator_memory_table),
+              ("wcsph_model_*.json", wcsph_model_table))
 
 
 # records of other cards, each rendered after the main folder's with the commit and date it ran
