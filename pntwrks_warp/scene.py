@@ -155,7 +155,8 @@ class MotionSpec:
 class TimeSpec:
     t_end: float = spec(1.0, gt=0.0, doc="end time [s]")
     dt: Optional[float] = spec(None, gt=0.0, doc="time step [s]; default from the CFL number")
-    cfl: float = spec(0.25, gt=0.0, max=1.0, doc="CFL number: dt <= cfl * h / max|v|")
+    cfl: float = spec(0.25, gt=0.0, max=1.0, doc="CFL number: dt <= cfl * h / max|v| (wcsph: the acoustic one, "
+                      "dt <= cfl * h / (c0 + max|v|))")
     max_steps: Optional[int] = spec(None, min=1, doc="stop after this many steps (smoke tests)")
     order: int = spec(2, choices=(1, 2, 3, 4), doc="field models: Adams-Bashforth order (1 = forward Euler)")
     safety: float = spec(0.9, gt=0.0, max=1.0, doc="field models and wcsph: dt = safety x the stability limit")
