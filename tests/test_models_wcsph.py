@@ -201,6 +201,33 @@ def test_momentum_and_mass_conserved_without_walls(diffusion):
     assert m.diagnostics()["kinetic_energy"] < ke0  # viscous decay
 
 
+def test_laminar_viscosity_decays_a_shear_wave_at_the_analytic_rate():
+    """Morris et al. (1997) laminar term alone (alpha = 0): a periodic shear wave
+    u = U sin(k y), k = 2 pi, decays as U exp(-nu k^2 t) (the Navier-Stokes solution; its
+    advection term vanishes). nu = 0.05 m^2/s to t = 0.25 s (amplitude 0.61 U), 20 x 20
+    particles, float64. The effective viscosity ln(A/U) / (-k^2 t) against nu, measured (CPU):
+    -4.7 % at 20 particles per wavelength, -3.9 % at 40 and -3.8 % at 80: the fixed h/dx = 1.3
+    kernel's own error, which refining at fixed h/dx does not remove."""
+    sc = parse_scene(PERIODIC.replace("nu = 0.01", "nu = 0.05").replace("alpha = 0.1", "alpha = 0.0")
+                     .replace("t_end = 0.05", "t_end = 0.25"))
+    sim = Simulation(sc, device="cpu", progress=False)
+    m, p = sim.model, sim.particles
+    k, U, nu, t_end = 2 * np.pi, 0.1, 0.05, 0.25
+    v = np.zeros((p.n, 3))
+    v[:, 0] = U * np.sin(k * p.x.numpy()[:, 1])
+    m._f("velocity").assign(v)
+    m._momentum()
+    limit, what = m.dt_limit()
+    n = int(np.ceil(t_end / (0.9 * limit)))
+    m.set_step(t_end / n, limit, what)
+    for _ in range(n):
+        m.step(t_end / n)
+    m.check()
+    amp = 2 * np.mean(m._f("velocity").numpy()[:, 0] * np.sin(k * p.x.numpy()[:, 1]))
+    nu_eff = np.log(amp / U) / (-k * k * t_end)
+    assert abs(nu_eff / nu - 1) < 0.08, nu_eff / nu
+
+
 # ---------------------------------------------------------------- time-step limits
 def hydro(*extra):
     return sim_of("hydrostatic", "particles.spacing=0.05", "time.t_end=0.2", "output.frames=2", *extra)
