@@ -1,7 +1,8 @@
 """The wcsph model (pntwrks_warp.models.wcsph): hydrostatic tank against rho0 g (H - y), 2D dam
-break against Martin & Moyce (1952), exact mass and momentum conservation of the fluid-fluid
-interaction, the time-step limits (refused beyond, bounded at 0.9x, the per-step watch and the
-blow-up watch under time.force_dt), 3D, restart and the CUDA code generation of the kernels.
+break against Martin & Moyce (1952), free- against no-slip walls, mass and momentum conservation
+of the fluid-fluid interaction, the laminar viscosity against a decaying shear wave, the time-step
+limits (refused beyond, bounded at 0.9x, the per-step watch and the blow-up watch under
+time.force_dt), 3D, restart, graph steps and the CUDA code generation of the kernels.
 
 Coarse resolutions (the whole file runs in about a minute on 2 CPU cores with a warm kernel cache);
 the finer dam break is the ``slow`` test and benchmarks/bench_wcsph_model.py."""
