@@ -284,8 +284,12 @@ class ModelWCSPH:
         self._clamp = int(prm.clamp_pressure)
         self._diffusion = K.DIFFUSION["none" if prm.delta == 0 else prm.diffusion]
         self._wall_visc = int(prm.slip == "no_slip")
-        self._coef = [self._s(prm.alpha * self.c0 * self.h), self._s(0.01 * self.h**2), self._s(prm.nu),
-                      self._s(prm.delta * self.h * self.c0)]
+        coef = [("physics.alpha x c0 h", prm.alpha * self.c0 * self.h), ("0.01 h^2", 0.01 * self.h**2),
+                ("physics.nu", prm.nu), ("physics.delta x h c0", prm.delta * self.h * self.c0)]
+        for what, v in coef:
+            if v != 0:
+                self._fits(v, what)  # what the kernels receive: an overflow would be a NaN at the first step
+        self._coef = [self._s(v) for _, v in coef]
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
         self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
