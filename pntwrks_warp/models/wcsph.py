@@ -457,7 +457,8 @@ class ModelWCSPH:
         what = "speed" if kind == K.WATCH_SPEED else "acceleration"
         limit = ("the acoustic limit time.cfl h / (c0 + |v|)" if kind == K.WATCH_SPEED
                  else "the force limit 0.25 sqrt(h / |a|)")
-        allowed = math.sqrt(self._watch_args[1 if kind == K.WATCH_SPEED else 2])
+        limits = self._watch_limits(dt) if dt > 0 else (math.nan, math.nan)
+        allowed = math.sqrt(limits[0 if kind == K.WATCH_SPEED else 1])
         raise StabilityError(f"wcsph: a fluid particle's {what} passed {allowed:.4g} (SI), where dt = {dt:.4g} s "
                              f"reaches {limit}, {when}; use a smaller time.dt or time.safety, or time.force_dt = true "
                              "to run on under the blow-up watch")
