@@ -75,6 +75,31 @@ def test_hydrostatic_tank_pressure_and_rest():
     assert np.abs(pw / (1000.0 * G * 1.025) - 1).max() < 0.1
 
 
+def test_hydrostatic_tank_3d():
+    """The same in 3D (the one code path): a 0.4 m deep, 0.4 x 0.4 m tank, 8^3 fluid particles,
+    walls on five sides, 0.3 s, pressure averaged over the frames of t = 0.05-0.3 s against
+    rho0 g (H - z). Measured (CPU, float32): max 3.9 % and mean 1.8 % of rho0 g H, max |v| =
+    0.008 sqrt(g H)."""
+    sim = sim_of("hydrostatic", "scene.dim=3", "domain.lo=[0.0, 0.0, 0.0]", "domain.hi=[0.4, 0.4, 0.5]",
+                 "physics.fluid_hi=[0.4, 0.4, 0.4]", "particles.spacing=0.05", "time.t_end=0.3", "output.frames=6")
+    m = sim.model
+    P, Z, speed = [], [], 0.0
+    for k in range(6):
+        for _ in range(sim.steps_per_frame):
+            m.step(sim.dt)
+        m.check()
+        out = m.output(["pressure", "velocity", "tags"])
+        f = out["tags"] == 0
+        speed = max(speed, np.linalg.norm(out["velocity"][f], axis=1).max())
+        if k >= 1:
+            P.append(out["pressure"][f])
+            Z.append(sim.particles.positions()[f, 2])
+    err = (np.mean(P, axis=0) - 1000.0 * G * (0.4 - np.mean(Z, axis=0))) / (1000.0 * G * 0.4)
+    assert np.abs(err).max() < 0.07 and abs(err.mean()) < 0.03, (np.abs(err).max(), err.mean())
+    assert speed < 0.03 * np.sqrt(G * 0.4), speed
+    assert m.n_fluid == 512
+
+
 # ---------------------------------------------------------------- dam break
 def dam_break_front(nper, t_T=3.0, *extra):
     """Front Z/a (the foremost fluid particle's far edge) at the frame times T of a run to T = t_T."""
