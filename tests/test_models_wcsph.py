@@ -197,8 +197,9 @@ def test_momentum_and_mass_conserved_without_walls(diffusion):
     """Periodic box, no walls, no gravity, random velocities (1 m/s) and densities (1 %): every
     pair term of the momentum equation (pressure, Monaghan's Pi_ij, Morris' laminar term) is
     antisymmetric, so sum_i m_i a_i = 0 to round-off and the total momentum stays at its start
-    to round-off over the steps (float64: measured 1e-16 of sum m |v|); masses are constant, so
-    the total mass is exact."""
+    to round-off over the steps (float64, measured: |sum m a| = 8e-18 of sum m |a|, the momentum's
+    change after 40 steps 1.2e-16 (antuono) and 2e-17 (fourtakas) of sum m |v|); masses are
+    constant, so the total mass is exact."""
     sc = parse_scene(PERIODIC.replace("delta = 0.1", f"delta = 0.1\ndiffusion = '{diffusion}'"))
     sim = Simulation(sc, device="cpu", progress=False)
     m, p = sim.model, sim.particles
