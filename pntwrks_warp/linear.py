@@ -69,6 +69,7 @@ __all__ = [
     "assemble",
     "cpu_dot_hook",
     "cpu_dot_hook_status",
+    "make_preconditioner",
     "relax",
     "rhs",
     "solve",
@@ -558,8 +559,10 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
         x0: initial guess (copied; default zero).
         method: ``"bicgstab"`` (default: non-symmetric meshfree Laplacians), ``"gmres"``
             (restarted, ``restart`` inner iterations), ``"cg"`` / ``"cr"`` (symmetric matrices).
-        preconditioner: ``"diag"`` (Jacobi, default), any other name ``warp.optim.linear.preconditioner``
-            accepts, or None.
+        preconditioner: ``"diag"`` (Jacobi, default), ``"amg"`` (smoothed-aggregation multigrid,
+            built for this solve: its set-up time is in ``info.extra["amg_setup_s"]`` and
+            ``info.time_s``), any other name ``warp.optim.linear.preconditioner`` accepts, None,
+            or an object from :func:`make_preconditioner` (built once, reused).
         tol: relative tolerance on ``||b - A x|| / ||b||`` (Warp's ``atol`` is set to 0, so a small
             ``||b||`` does not loosen it).
         maxiter: iteration limit (default: Warp's, the system size).
@@ -613,10 +616,7 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     else:
         nthreads = max(1, int(threads))
     t0 = time.perf_counter()
-    try:
-        M = None if preconditioner in (None, "id") else wl.preconditioner(A, preconditioner)
-    except ValueError as exc:
-        raise InvalidInputError(f"unknown preconditioner {preconditioner!r}: {exc}") from exc
+    M, pre_name, extra = _preconditioner(A, preconditioner)
     if product not in ("csr", "bsr_mv"):
         raise InvalidInputError(f"product must be 'csr' or 'bsr_mv', got {product!r}")
     op = _threaded_operator(A, nthreads) if (dev.is_cpu and product == "csr") else A
@@ -652,8 +652,10 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     elapsed = time.perf_counter() - t0
     rn, bn = true_residual(A, x, b)
     rel = rn / bn if bn > 0 else rn
-    info = SolveInfo(method, preconditioner, int(it), lim, float(res), rel, rn, bn, float(tol),
-                     bool(rel <= slack * tol and stopped is None), elapsed, {"stopped": stopped} if stopped else {})
+    if stopped:
+        extra["stopped"] = stopped
+    info = SolveInfo(method, pre_name, int(it), lim, float(res), rel, rn, bn, float(tol),
+                     bool(rel <= slack * tol and stopped is None), elapsed, extra)
     if not math.isfinite(rn):
         raise NonFiniteError(
             f"{method} produced NaN or infinity after {it} iterations (likely cause: a singular matrix, a zero "
@@ -661,6 +663,61 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     if check and not info.converged:
         raise ConvergenceError(_failure_message(info), info)
     return x, info
+
+
+def make_preconditioner(A: wsp.BsrMatrix, kind: str = "amg", **options):
+    """A reusable preconditioner of ``A`` for :func:`solve` (``solve(A, b, preconditioner=M)``),
+    so that a model solving with the same matrix every step builds it once.
+
+    Args:
+        A: the square float64 ``BsrMatrix`` to be solved with.
+        kind: ``"amg"`` (smoothed-aggregation algebraic multigrid, one V-cycle per application:
+            :class:`pntwrks_warp.amg.AMG`, ``options`` are its keyword arguments), or ``"diag"``
+            and the other names of ``warp.optim.linear.preconditioner`` (no options).
+
+    Returns:
+        an :class:`~pntwrks_warp.amg.AMG` (its set-up time in ``.setup_s``, sizes in ``.stats()``)
+        or a ``warp.optim.linear.LinearOperator``.
+
+    The hierarchy holds the values of ``A`` when it was built: after the matrix changes, build a
+    new one (an old one stays a valid but weaker preconditioner).
+    """
+    from .amg import AMG
+
+    if not isinstance(A, wsp.BsrMatrix):
+        raise InvalidInputError(f"A must be a warp.sparse.BsrMatrix, got {type(A).__name__}")
+    if kind == "amg":
+        return AMG(A, **options)
+    if options:
+        raise InvalidInputError(f"preconditioner {kind!r} takes no options, got {', '.join(options)}")
+    try:
+        return wl.preconditioner(A, kind)
+    except ValueError as exc:
+        raise InvalidInputError(f"unknown preconditioner {kind!r}: {exc}") from exc
+
+
+def _preconditioner(A, preconditioner):
+    """``(LinearOperator or None, name, extra info)`` for :func:`solve`."""
+    from .amg import AMG
+
+    if preconditioner in (None, "id"):
+        return None, preconditioner, {}
+    if isinstance(preconditioner, AMG):
+        if preconditioner.n != A.nrow or preconditioner.device != A.device:
+            raise InvalidInputError(f"the AMG preconditioner was built for {preconditioner.n} unknowns on "
+                                    f"{preconditioner.device}, A has {A.nrow} on {A.device}")
+        return preconditioner.operator, "amg", {}
+    if isinstance(preconditioner, wl.LinearOperator):
+        if preconditioner.shape != A.shape:
+            raise InvalidInputError(f"preconditioner shape {preconditioner.shape} != A's {A.shape}")
+        return preconditioner, "operator", {}
+    if not isinstance(preconditioner, str):
+        raise InvalidInputError(f"preconditioner must be a name, an AMG or a LinearOperator, got "
+                                f"{type(preconditioner).__name__}")
+    M = make_preconditioner(A, preconditioner)
+    if isinstance(M, AMG):
+        return M.operator, "amg", {"amg_setup_s": M.setup_s, "amg_levels": len(M.levels)}
+    return M, preconditioner, {}
 
 
 def _failure_message(info: SolveInfo) -> str:
