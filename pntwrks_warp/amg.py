@@ -86,11 +86,13 @@ class AMG:
 
     Args:
         A: square float64 1x1-block ``BsrMatrix`` (e.g. from :func:`pntwrks_warp.linear.assemble`).
-        theta: strength threshold (0: every non-zero coupling is strong, pyamg's default). On GFDM
-            Laplacians (~20 neighbours in 2D, ~45 in 3D, each |a_ij| a few % of |a_ii|) 0.05
-            keeps the strongest couplings: smaller aggregates, measured (2D, N = 1e5) 10
-            BiCGSTAB iterations at operator complexity 1.12 against 17 at 1.04 for 0; values of
-            0.25 and up leave most points without a strong neighbour (no coarse level).
+        theta: strength threshold (0, pyamg's default: every non-zero coupling is strong). On GFDM
+            Laplacians (~20 neighbours in 2D, ~45 in 3D, each |a_ij| a few % of |a_ii|), 0.05 keeps
+            the strongest couplings: smaller aggregates and fewer iterations (2D, N = 1e5: 10
+            BiCGSTAB iterations against 17), but denser coarse levels whose Galerkin products
+            (``bsr_mm``, one CPU thread) made the set-up 2.2x longer (5.4 s against 2.4 s) for the
+            same solve time (0.69 s against 0.74 s; benchmarks/bench_pressure.py). Values of 0.25
+            and up leave most points without a strong neighbour (no coarse level).
         max_coarse: stop coarsening at this many unknowns (dense coarse solve).
         max_levels: at most this many levels.
         omega_p: prolongator smoothing weight, times 1 / rho(D^-1 A).
@@ -103,7 +105,7 @@ class AMG:
         setup_s: wall time of the set-up [s]; ``stats()`` sizes and complexities.
     """
 
-    def __init__(self, A: wsp.BsrMatrix, *, theta: float = 0.05, max_coarse: int = 300, max_levels: int = 12,
+    def __init__(self, A: wsp.BsrMatrix, *, theta: float = 0.0, max_coarse: int = 300, max_levels: int = 12,
                  omega_p: float = 4.0 / 3.0, omega_smooth: float = 4.0 / 3.0, presmooth: int = 1, postsmooth: int = 1,
                  threads: int | None = None):
         from . import linear as L
