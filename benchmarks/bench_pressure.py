@@ -93,6 +93,8 @@ def main():
     ap.add_argument("--scipy-limit", type=float, default=120.0, help="seconds allowed per scipy solve")
     ap.add_argument("--jacobi-max-n", type=float, default=3.5e5, help="largest N for Warp Jacobi-BiCGSTAB")
     ap.add_argument("--jacobi-warm-max-n", type=float, default=1.2e5)
+    ap.add_argument("--append", action="store_true",
+                    help="keep the rows of other sizes already in the JSON (a large size run on its own)")
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     init()
@@ -118,7 +120,8 @@ def main():
         x = ps.x.numpy().astype(np.float64)
         up, lp = shifted(x, -args.shift)
         b_prev = L.rhs(lp, bc, up[bc], device=dev)
-        row = {"n": n, "h": h, "nnz": int(S.nnz), "loadavg_1min_start": os.getloadavg()[0]}
+        row = {"n": n, "h": h, "nnz": int(S.nnz), "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "loadavg_1min_start": os.getloadavg()[0]}
         print(f"N={n:8d} nnz={S.nnz:9d}", flush=True)
 
         if n <= args.jacobi_max_n:
@@ -179,6 +182,14 @@ def main():
         row["loadavg_1min_end"] = os.getloadavg()[0]
         out.append(row)
 
+    devname = dev.replace(":", "")
+    path = Path(args.out) / f"pressure_{devname}.json"
+    if args.append and path.exists():
+        import json
+
+        old = json.loads(path.read_text())
+        mine = {r["n"] for r in out}
+        out = sorted([r for r in old["rows"] if r["n"] not in mine] + out, key=lambda r: r["n"])
     growth = {}
     ns = np.array([r["n"] for r in out], float)
     if len(ns) >= 2:
@@ -190,7 +201,6 @@ def main():
             if len(pts) >= 2:
                 a = np.array(pts, float)
                 growth[key] = float(np.polyfit(np.log(a[:, 0]), np.log(a[:, 1]), 1)[0])
-    devname = dev.replace(":", "")
     rec = {"benchmark": "pressure", "machine": machine(dev), "cpu_threads": cpu_threads(),
            "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "tol": tol, "shift": args.shift,
            "loadavg_1min_start": load0, "loadavg_1min_end": os.getloadavg()[0],

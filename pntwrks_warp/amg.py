@@ -55,6 +55,7 @@ class _Level:
     A: wsp.BsrMatrix
     dinv: wp.array
     omega: float  # smoother damping (already divided by rho)
+    rho: float  # spectral radius estimate of D^-1 A
     P: wsp.BsrMatrix | None = None
     R: wsp.BsrMatrix | None = None
     x: wp.array | None = None
@@ -98,7 +99,8 @@ class AMG:
         omega_p: prolongator smoothing weight, times 1 / rho(D^-1 A).
         omega_smooth: Jacobi smoother weight, times 1 / rho(D^-1 A).
         presmooth, postsmooth: Jacobi sweeps before / after the coarse correction.
-        threads: CPU threads of the finest-level products (None: as ``linear.solve``).
+        threads: CPU threads of each product (None: as ``linear.solve``, all threads from 5e5
+            non-zeros up, one below).
 
     Attributes:
         levels: list of ``_Level`` (A, dinv, P, R, buffers); ``coarse_inverse`` the dense inverse.
@@ -108,8 +110,6 @@ class AMG:
     def __init__(self, A: wsp.BsrMatrix, *, theta: float = 0.0, max_coarse: int = 300, max_levels: int = 12,
                  omega_p: float = 4.0 / 3.0, omega_smooth: float = 4.0 / 3.0, presmooth: int = 1, postsmooth: int = 1,
                  threads: int | None = None):
-        from . import linear as L
-
         if not isinstance(A, wsp.BsrMatrix):
             raise InvalidInputError(f"AMG needs a warp.sparse.BsrMatrix, got {type(A).__name__}")
         if A.scalar_type != wp.float64 or A.block_shape != (1, 1) or A.nrow != A.ncol:
@@ -146,17 +146,12 @@ class AMG:
             n = lvl.A.nrow
             lvl.x, lvl.b, lvl.r = (wp.zeros(n, dtype=wp.float64, device=self.device) for _ in range(3))
         self._products = {}
-        for k, lvl in enumerate(self.levels):
-            self._products[id(lvl.A)] = self._product(lvl.A, k)
-            for M in (lvl.P, lvl.R):
-                if M is not None:
-                    self._products[id(M)] = self._product(M, k)
-        self._products[id(self.coarse_inverse)] = self._product(self.coarse_inverse, len(self.levels))
+        for M in [self.coarse_inverse] + [m for lv in self.levels for m in (lv.A, lv.P, lv.R) if m is not None]:
+            self._products[id(M)] = self._product(M)
         self._steps = self._record()
         self.operator = wl.LinearOperator(A.shape, wp.float64, self.device, self._matvec)
         wp.synchronize_device(self.device)
         self.setup_s = time.perf_counter() - t0
-        self._L = L
 
     # -- set-up --------------------------------------------------------------------------------
 
@@ -168,9 +163,7 @@ class AMG:
         dinv = wp.empty(n, dtype=wp.float64, device=dev)
         launch(KA.inverse_diagonal, n, [wsp.bsr_get_diag(A), dinv], dev)
         rho = self._rho(A, dinv)
-        lvl = _Level(A, dinv, self.omega_smooth / rho)
-        lvl.rho = rho
-        return lvl
+        return _Level(A, dinv, self.omega_smooth / rho, rho)
 
     def _rho(self, A, dinv, iters: int = 15) -> float:
         """rho(D^-1 A) by power iteration (a random start; the ratio of successive norms)."""
@@ -258,7 +251,7 @@ class AMG:
         self._tick("coarse_s", t1)
         return M
 
-    def _product(self, M: wsp.BsrMatrix, k: int):
+    def _product(self, M: wsp.BsrMatrix):
         """``f(x, y, z, alpha, beta)``: ``z = alpha M x + beta y`` (x must not be z)."""
         from .linear import _THREAD_MIN_NNZ, _CsrProduct
         from .runtime import cpu_threads

@@ -71,6 +71,29 @@ def test_amg_mixed_neumann_and_gmres():
         assert ia.iterations * 3 <= ij.iterations, (method, ia.iterations, ij.iterations)
 
 
+def test_amg_neumann_with_one_pinned_point():
+    """A pressure-like system: Neumann rows on the whole boundary and one Dirichlet point (the
+    constant null space pinned). Jacobi-BiCGSTAB crawls on it; AMG meets the true residual in
+    under a tenth of Jacobi's iterations (or Jacobi does not converge in 3000), and the solution
+    matches the manufactured one to the discretisation error of the Dirichlet problem's size."""
+    from test_linear import exact
+
+    ps, op, x = setup(2, 1 / 60)
+    u, lap, grad = exact(x, 2)
+    rows = np.flatnonzero(ps.tags.numpy() != 0)
+    a = np.zeros(rows.size)
+    a[0] = 1.0
+    g = np.sum(ps.normals.numpy()[rows] * grad[rows], axis=1)
+    g[0] = u[rows[0]]
+    A = L.assemble(op, bc_rows=rows, bc_a=a, bc_b=1.0 - a)
+    b = L.rhs(lap, rows, g)
+    _, ij = L.solve(A, b, tol=TOL, maxiter=3000, check=False, stall=3000)
+    xa, ia = iterations(A, b, "amg")
+    assert ia.converged and ia.residual <= 10 * TOL
+    assert (not ij.converged) or ia.iterations * 10 <= ij.iterations, (ia.iterations, ij.iterations)
+    assert np.abs(xa.numpy() - u).max() < 5e-2
+
+
 def test_amg_against_pyamg():
     """Same algorithm as pyamg's smoothed_aggregation_solver (symmetric strength, theta 0,
     standard aggregation, Jacobi-smoothed P, omega 4/3 / rho): the first coarse level has the same
@@ -132,3 +155,14 @@ def test_options_and_errors():
     A2, b2, _, _, _ = poisson(ps2, op2, x2)
     with pytest.raises(InvalidInputError, match="built for"):
         L.solve(A2, b2, preconditioner=L.make_preconditioner(A, "amg"))
+
+
+def test_amg_kernels_compile_for_cuda():
+    """The V-cycle and set-up kernels compile for CUDA (sm_90 PTX via NVRTC) without a GPU, as
+    tests/test_cuda_codegen.py does for the other kernel modules."""
+    import tempfile
+
+    import pntwrks_warp.kernels.amg as KA
+
+    with tempfile.TemporaryDirectory() as d:
+        assert wp.compile_aot_module(KA, arch=90, use_ptx=True, module_dir=d)
