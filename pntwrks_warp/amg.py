@@ -89,10 +89,10 @@ class AMG:
         A: square float64 1x1-block ``BsrMatrix`` (e.g. from :func:`pntwrks_warp.linear.assemble`).
         theta: strength threshold (0, pyamg's default: every non-zero coupling is strong). On GFDM
             Laplacians (~20 neighbours in 2D, ~45 in 3D, each |a_ij| a few % of |a_ii|), 0.05 keeps
-            the strongest couplings: smaller aggregates and fewer iterations (2D, N = 1e5: 10
-            BiCGSTAB iterations against 17), but denser coarse levels whose Galerkin products
-            (``bsr_mm``, one CPU thread) made the set-up 2.2x longer (5.4 s against 2.4 s) for the
-            same solve time (0.69 s against 0.74 s; benchmarks/bench_pressure.py). Values of 0.25
+            the strongest couplings: smaller aggregates, denser coarse levels. Measured on the 2D
+            Dirichlet benchmark (benchmarks/bench_pressure.py) it took fewer iterations (8/10/12
+            against 15/17/23 at N = 1e4/1e5/3e5) for a set-up up to 2x longer (``bsr_mm``-bound),
+            and more on a Neumann boundary with one pinned point (30 against 24). Values of 0.25
             and up leave most points without a strong neighbour (no coarse level).
         max_coarse: stop coarsening at this many unknowns (dense coarse solve).
         max_levels: at most this many levels.

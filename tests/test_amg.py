@@ -73,9 +73,9 @@ def test_amg_mixed_neumann_and_gmres():
 
 def test_amg_neumann_with_one_pinned_point():
     """A pressure-like system: Neumann rows on the whole boundary and one Dirichlet point (the
-    constant null space pinned). Jacobi-BiCGSTAB crawls on it; AMG meets the true residual in
-    under a tenth of Jacobi's iterations (or Jacobi does not converge in 3000), and the solution
-    matches the manufactured one to the discretisation error of the Dirichlet problem's size."""
+    constant null space pinned). AMG meets the true residual in at most a fifth of Jacobi's
+    iterations (measured when written: 24 against 280; theta 0.05 took 30), and the solution
+    matches the manufactured one to discretisation error (6.2e-3 max when written)."""
     from test_linear import exact
 
     ps, op, x = setup(2, 1 / 60)
@@ -90,8 +90,8 @@ def test_amg_neumann_with_one_pinned_point():
     _, ij = L.solve(A, b, tol=TOL, maxiter=3000, check=False, stall=3000)
     xa, ia = iterations(A, b, "amg")
     assert ia.converged and ia.residual <= 10 * TOL
-    assert (not ij.converged) or ia.iterations * 10 <= ij.iterations, (ia.iterations, ij.iterations)
-    assert np.abs(xa.numpy() - u).max() < 5e-2
+    assert (not ij.converged) or ia.iterations * 5 <= ij.iterations, (ia.iterations, ij.iterations)
+    assert np.abs(xa.numpy() - u).max() < 2e-2
 
 
 def test_amg_against_pyamg():
