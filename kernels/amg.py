@@ -35,15 +35,14 @@ def has_off_diagonal(start: int, offsets: wp.array(dtype=int), columns: wp.array
 @wp.kernel
 def strength(start: int, offsets: wp.array(dtype=int), columns: wp.array(dtype=int),
              values: wp.array(dtype=wp.float64), diag: wp.array(dtype=wp.float64), flag: wp.array(dtype=int),
-             theta: wp.float64, rows: wp.array(dtype=int), mask: wp.array(dtype=wp.float64)):
+             theta: wp.float64, mask: wp.array(dtype=wp.float64)):
     """Symmetric strength of connection: entry k = (i, j), j != i, is strong if
     ``|a_ij| >= theta sqrt(|a_ii a_jj|)`` and both rows couple to others (``flag``);
-    ``mask[k]`` = 1 if strong else 0, ``rows[k] = i`` (COO row index)."""
+    ``mask[k]`` = 1 if strong else 0."""
     i = wp.tid() + start
     di = wp.abs(diag[i])
     for k in range(offsets[i], offsets[i + 1]):
         j = columns[k]
-        rows[k] = i
         m = wp.float64(0.0)
         if j != i and flag[i] != 0 and flag[j] != 0:
             v = wp.abs(values[k])
@@ -52,12 +51,47 @@ def strength(start: int, offsets: wp.array(dtype=int), columns: wp.array(dtype=i
         mask[k] = m
 
 
+@wp.func
+def _free_neighbourhood(i: int, off: wp.array(dtype=int), col: wp.array(dtype=int), agg: wp.array(dtype=int)):
+    """(has a neighbour, has an aggregated neighbour) over row i of one graph."""
+    has_nbr = int(0)
+    has_agg = int(0)
+    for k in range(off[i], off[i + 1]):
+        j = col[k]
+        if j != i:
+            has_nbr = 1
+            if agg[j] != 0:
+                has_agg = 1
+    return has_nbr, has_agg
+
+
+@wp.func
+def _claim(i: int, off: wp.array(dtype=int), col: wp.array(dtype=int), agg: wp.array(dtype=int), a: int,
+           only_free: int):
+    """Put row i's neighbours into aggregate ``a`` (only the free ones if ``only_free``)."""
+    for k in range(off[i], off[i + 1]):
+        j = col[k]
+        if only_free == 0 or agg[j] == 0:
+            agg[j] = a
+    return 0
+
+
+@wp.func
+def _pass1_neighbour(i: int, off: wp.array(dtype=int), col: wp.array(dtype=int), agg: wp.array(dtype=int)):
+    """An aggregate id (> 0) of a pass-1 aggregate among row i's neighbours, or 0."""
+    for k in range(off[i], off[i + 1]):
+        a = agg[col[k]]
+        if a > 0:
+            return a
+    return 0
+
+
 @wp.kernel
-def aggregate(n: int, offsets: wp.array(dtype=int), columns: wp.array(dtype=int), agg: wp.array(dtype=int),
-              count: wp.array(dtype=int)):
-    """Greedy standard aggregation on a symmetric strength graph, one thread (``dim = 1``; run on
-    the CPU device: it is sequential by nature), as pyamg's ``standard_aggregation``
-    (Vanek, Mandel & Brezina 1996):
+def aggregate(n: int, s_off: wp.array(dtype=int), s_col: wp.array(dtype=int), t_off: wp.array(dtype=int),
+              t_col: wp.array(dtype=int), agg: wp.array(dtype=int), count: wp.array(dtype=int)):
+    """Greedy standard aggregation, one thread (``dim = 1``; run on the CPU device: it is
+    sequential by nature), as pyamg's ``standard_aggregation`` (Vanek, Mandel & Brezina 1996), on
+    the undirected strength graph S + S^T given as the rows of S (``s_*``) and of S^T (``t_*``):
 
     1. a node whose strong neighbours are all free starts an aggregate with them;
     2. a free node joins an aggregate of a neighbour made in pass 1;
@@ -71,29 +105,23 @@ def aggregate(n: int, offsets: wp.array(dtype=int), columns: wp.array(dtype=int)
     for i in range(n):
         if agg[i] != 0:
             continue
-        has_nbr = int(0)
-        has_agg = int(0)
-        for k in range(offsets[i], offsets[i + 1]):
-            j = columns[k]
-            if j != i:
-                has_nbr = 1
-                if agg[j] != 0:
-                    has_agg = 1
-        if has_nbr == 0:
+        n1, a1 = _free_neighbourhood(i, s_off, s_col, agg)
+        n2, a2 = _free_neighbourhood(i, t_off, t_col, agg)
+        if n1 + n2 == 0:
             agg[i] = -n - 1
-        elif has_agg == 0:
+        elif a1 + a2 == 0:
             agg[i] = nxt
-            for k in range(offsets[i], offsets[i + 1]):
-                agg[columns[k]] = nxt
+            _claim(i, s_off, s_col, agg, nxt, 0)
+            _claim(i, t_off, t_col, agg, nxt, 0)
             nxt += 1
     # pass 2: join a neighbouring pass-1 aggregate (marked negative so chains do not form)
     for i in range(n):
         if agg[i] == 0:
-            for k in range(offsets[i], offsets[i + 1]):
-                a = agg[columns[k]]
-                if a > 0:
-                    agg[i] = -a
-                    break
+            a = _pass1_neighbour(i, s_off, s_col, agg)
+            if a == 0:
+                a = _pass1_neighbour(i, t_off, t_col, agg)
+            if a > 0:
+                agg[i] = -a
     nxt -= 1
     # pass 3: finalise ids (0-based); leftover free nodes aggregate with their free neighbours
     for i in range(n):
@@ -107,10 +135,8 @@ def aggregate(n: int, offsets: wp.array(dtype=int), columns: wp.array(dtype=int)
                 agg[i] = -a - 1
             continue
         agg[i] = nxt
-        for k in range(offsets[i], offsets[i + 1]):
-            j = columns[k]
-            if agg[j] == 0:
-                agg[j] = nxt
+        _claim(i, s_off, s_col, agg, nxt, 1)
+        _claim(i, t_off, t_col, agg, nxt, 1)
         nxt += 1
     count[0] = nxt
 

@@ -10,9 +10,9 @@ provides, and pyamg's ``smoothed_aggregation_solver`` is the CPU reference to co
 
 Set-up (once per matrix), for each level until at most ``max_coarse`` unknowns:
 
-1. strength of connection ``|a_ij| >= theta sqrt(|a_ii a_jj|)`` on the device, symmetrised with
-   ``warp.sparse.bsr_from_triplets`` (rows without off-diagonal entries -- Dirichlet rows -- are
-   left out: the smoother solves them exactly);
+1. strength of connection ``|a_ij| >= theta sqrt(|a_ii a_jj|)`` on the device, S and its
+   transpose (``warp.sparse.bsr_transposed``) forming the undirected graph; rows without
+   off-diagonal entries -- Dirichlet rows -- are left out: the smoother solves them exactly;
 2. greedy standard aggregation: a sequential graph pass, one Warp thread on the CPU device
    (:func:`kernels.amg.aggregate`), the only host-side step;
 3. tentative prolongator T (one 1/sqrt(|aggregate|) per row: the constant vector, normalised);
@@ -187,29 +187,28 @@ class AMG:
         offsets, columns, values, nnz = _csr(A)
         flag = wp.empty(n, dtype=wp.int32, device=dev)
         launch(KA.has_off_diagonal, n, [offsets, columns, values, flag], dev)
-        rows = wp.empty(nnz, dtype=wp.int32, device=dev)
         mask = wp.empty(nnz, dtype=wp.float64, device=dev)
-        launch(KA.strength, n, [offsets, columns, values, wsp.bsr_get_diag(A), flag, wp.float64(self.theta),
-                                rows, mask], dev)
-        # S + S^T: zeros (weak couplings) pruned, duplicates summed
-        r2 = wp.empty(2 * nnz, dtype=wp.int32, device=dev)
-        c2 = wp.empty(2 * nnz, dtype=wp.int32, device=dev)
-        m2 = wp.empty(2 * nnz, dtype=wp.float64, device=dev)
-        for dst, a, b in ((r2, rows, columns), (c2, columns, rows)):
-            wp.copy(dst, a, dest_offset=0, count=nnz)
-            wp.copy(dst, b, dest_offset=nnz, count=nnz)
-        wp.copy(m2, mask, dest_offset=0, count=nnz)
-        wp.copy(m2, mask, dest_offset=nnz, count=nnz)
-        S = wsp.bsr_from_triplets(n, n, r2, c2, m2, prune_numerical_zeros=True)
-        snnz = S.nnz_sync()
+        launch(KA.strength, n, [offsets, columns, values, wsp.bsr_get_diag(A), flag, wp.float64(self.theta), mask],
+               dev)
+        # S on A's pattern, weak couplings and the diagonal pruned; aggregation walks S and S^T
+        # (the undirected graph): 1.1 s against 2.4 s for assembling S + S^T from triplets (N = 3e5)
+        S = wsp.bsr_zeros(n, n, wp.float64, device=dev)
+        S.offsets, S.columns, S.values, S.nnz = wp.clone(offsets), wp.clone(columns), mask, nnz
+        S = _pruned(S)
+        St = wsp.bsr_transposed(S)
+        St.nnz_sync()
         self._tick("strength_s", t1)
         t1 = time.perf_counter()
         cpu = wp.get_device("cpu")
-        s_off = wp.array(S.offsets.numpy()[: n + 1], dtype=wp.int32, device=cpu)
-        s_col = wp.array(S.columns.numpy()[:snnz] if snnz else np.zeros(1, np.int32), dtype=wp.int32, device=cpu)
+        graph = []
+        for G in (S, St):
+            gnnz = G.nnz
+            graph.append(wp.array(G.offsets.numpy()[: n + 1], dtype=wp.int32, device=cpu))
+            graph.append(wp.array(G.columns.numpy()[:gnnz] if gnnz else np.zeros(1, np.int32), dtype=wp.int32,
+                                  device=cpu))
         agg = wp.zeros(n, dtype=wp.int32, device=cpu)
         count = wp.zeros(1, dtype=wp.int32, device=cpu)
-        wp.launch(KA.aggregate, dim=1, inputs=[n, s_off, s_col, agg, count], device=cpu)
+        wp.launch(KA.aggregate, dim=1, inputs=[n, *graph, agg, count], device=cpu)
         nagg = int(count.numpy()[0])
         a = agg.numpy()
         self._tick("aggregate_s", t1)

@@ -23,6 +23,15 @@ differ in scale by 1e4, and right-preconditioned GMRES(50) stalled at a residual
 both h = 0.01 Neumann cases (GMRES(20) on every case). Use CG/CR for symmetric matrices,
 e.g. a lattice 5-point Laplacian with the boundary eliminated.
 
+**Multigrid.** Jacobi-BiCGSTAB iterations grow as about N^0.5 in 2D (160 -> 970 from 1e4 to 3e5
+points). ``preconditioner="amg"`` (or a reusable ``make_preconditioner(A, "amg")``) is
+smoothed-aggregation algebraic multigrid, one Jacobi-smoothed V-cycle per application
+(:mod:`pntwrks_warp.amg`): 15-23 BiCGSTAB iterations over the same range, N^0.11
+(``benchmarks/bench_pressure.py``). BiCGSTAB (right-preconditioned, two V-cycles an iteration) is
+its default too: GMRES(20) converged as well, in a similar time; CG and CR, which assume a
+symmetric matrix and preconditioner, made no progress with it (no 1 % residual decrease in 1000
+iterations on the 2D N = 1e5 matrix).
+
 **The CPU fix.** As shipped, Warp 1.19's solvers compute every dot product with
 ``warp._src.optim.linear.TiledDot``, whose unbatched path launches ``num_blocks x 512``
 CPU "threads" that each load and reduce a whole 512-element tile (CPU blocks run one thread
