@@ -6,11 +6,11 @@ r = 2.5 h, ~20 non-zeros a row, float64). For each N, on the same matrix, tolera
 the true relative residual ``||b - A x|| / ||b||``:
 
 * ``warp_jacobi``: ``linear.solve`` BiCGSTAB + Jacobi (today's default);
-* ``warp_amg``: ``linear.make_preconditioner(A, "amg")`` (theta 0, the default; set-up timed
+* ``warp_amg``: ``linear.make_preconditioner(A, "amg")`` (theta 0.05, the default; set-up timed
   apart: a model that keeps its matrix builds it once) then ``linear.solve(..., preconditioner=amg)`` with BiCGSTAB (two
   V-cycles an iteration) and with GMRES(20) (one); the hierarchy's sizes and complexities, the
-  time of one V-cycle and of one product with A; ``warp_amg_theta005``: the same with theta 0.05
-  (smaller aggregates: fewer iterations, denser coarse levels);
+  time of one V-cycle and of one product with A; ``warp_amg_theta0``: the same with theta 0
+  (pyamg's default: larger aggregates, sparser coarse levels, more iterations);
 * ``scipy_bicgstab``: ``scipy.sparse.linalg.bicgstab`` + Jacobi (capped at ``--scipy-limit`` s);
 * ``pyamg``: ``pyamg.smoothed_aggregation_solver`` with its defaults (the CPU reference: symmetric
   Gauss-Seidel smoothing, which has no parallel form), ``accel="bicgstab"``;
@@ -151,13 +151,13 @@ def main():
               f"gmres(20) {rg['iterations']} it {rg['time_s']:.2f} s, warm bicgstab {rw['iterations']} it "
               f"{rw['time_s']:.2f} s, max error {err:.2e}", flush=True)
         t0 = time.perf_counter()
-        M0 = L.make_preconditioner(A, "amg", theta=0.05)
+        M0 = L.make_preconditioner(A, "amg", theta=0.0)
         setup0 = time.perf_counter() - t0
         _, r0 = warp_solve(A, b, M0, tol=tol, check_every=1)
-        row["warp_amg_theta005"] = {"setup_s": setup0, "hierarchy": M0.stats(), "bicgstab": r0,
+        row["warp_amg_theta0"] = {"setup_s": setup0, "hierarchy": M0.stats(), "bicgstab": r0,
                                   "total_s": setup0 + r0["time_s"]}
         del M0
-        print(f"    warp amg theta 0.05: setup {setup0:.2f} s, bicgstab {r0['iterations']} it "
+        print(f"    warp amg theta 0 (pyamg's): setup {setup0:.2f} s, bicgstab {r0['iterations']} it "
               f"{r0['time_s']:.2f} s", flush=True)
         if n <= args.jacobi_warm_max_n and "warp_jacobi" in row:
             xj, _ = warp_solve(A, b_prev, "diag", tol=tol)
@@ -221,7 +221,7 @@ def plot(rec, path):
               ("Warp BiCGSTAB+AMG", lambda r: r["warp_amg"]["bicgstab"]),
               ("Warp BiCGSTAB+AMG, warm start", lambda r: r["warp_amg"]["bicgstab_warm"]),
               ("Warp GMRES(20)+AMG", lambda r: r["warp_amg"]["gmres20"]),
-              ("Warp BiCGSTAB+AMG theta 0.05", lambda r: r["warp_amg_theta005"]["bicgstab"]),
+              ("Warp BiCGSTAB+AMG theta 0", lambda r: r["warp_amg_theta0"]["bicgstab"]),
               ("scipy BiCGSTAB+Jacobi", lambda r: r["scipy_bicgstab"]),
               ("pyamg SA + BiCGSTAB", lambda r: r["pyamg"]["bicgstab"]),
               ("pyamg SA + BiCGSTAB, warm start", lambda r: r["pyamg"]["bicgstab_warm"])]

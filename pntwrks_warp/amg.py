@@ -87,13 +87,15 @@ class AMG:
 
     Args:
         A: square float64 1x1-block ``BsrMatrix`` (e.g. from :func:`pntwrks_warp.linear.assemble`).
-        theta: strength threshold (0, pyamg's default: every non-zero coupling is strong). On GFDM
-            Laplacians (~20 neighbours in 2D, ~45 in 3D, each |a_ij| a few % of |a_ii|), 0.05 keeps
+        theta: strength threshold. 0 is pyamg's default (every non-zero coupling strong); on GFDM
+            Laplacians (~20 neighbours in 2D, ~45 in 3D, each |a_ij| a few % of |a_ii|) 0.05 keeps
             the strongest couplings: smaller aggregates, denser coarse levels. Measured on the 2D
-            Dirichlet benchmark (benchmarks/bench_pressure.py) it took fewer iterations (8/10/12
-            against 15/17/23 at N = 1e4/1e5/3e5) for a set-up up to 2x longer (``bsr_mm``-bound),
-            and more on a Neumann boundary with one pinned point (30 against 24). Values of 0.25
-            and up leave most points without a strong neighbour (no coarse level).
+            Dirichlet benchmark (benchmarks/bench_pressure.py, N = 1e5 / 3e5 / 1e6) 0.05 took
+            10 / 12 / 13 BiCGSTAB iterations against 17 / 23 / 23 and 1.2-1.8x less solve time,
+            for a set-up 1.1-1.6x longer (``bsr_mm``-bound); on a Neumann boundary with one pinned
+            point (N = 6.3e4) 38 iterations against 48. A model that solves with one matrix
+            every step gains; one that rebuilds every step may prefer 0. Values of 0.25 and up
+            leave most points without a strong neighbour (no coarse level).
         max_coarse: stop coarsening at this many unknowns (dense coarse solve).
         max_levels: at most this many levels.
         omega_p: prolongator smoothing weight, times 1 / rho(D^-1 A).
@@ -107,7 +109,7 @@ class AMG:
         setup_s: wall time of the set-up [s]; ``stats()`` sizes and complexities.
     """
 
-    def __init__(self, A: wsp.BsrMatrix, *, theta: float = 0.0, max_coarse: int = 300, max_levels: int = 12,
+    def __init__(self, A: wsp.BsrMatrix, *, theta: float = 0.05, max_coarse: int = 300, max_levels: int = 12,
                  omega_p: float = 4.0 / 3.0, omega_smooth: float = 4.0 / 3.0, presmooth: int = 1, postsmooth: int = 1,
                  threads: int | None = None):
         if not isinstance(A, wsp.BsrMatrix):

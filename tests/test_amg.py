@@ -36,8 +36,8 @@ def exponent(ns, its):
 def test_amg_iterations_few_and_slowly_growing(dim, hs, fewer):
     """Iterations against N on three sizes (2D: 2e3-3.3e4 points, 3D: 2.7e3-1.8e4): AMG needs at
     most 1/fewer of Jacobi's iterations on the finest, and its growth exponent is below half of
-    Jacobi's (measured when written: 2D Jacobi 70/123/257 = N^0.47, AMG 10/14/15 = N^0.15;
-    3D Jacobi 17/24/31 = N^0.32, AMG 8/9/9 = N^0.06; with theta = 0.05, 7/8/9 and 5/5/5)."""
+    Jacobi's (measured when written: 2D Jacobi 70/123/257 = N^0.47, AMG 7/8/9 = N^0.09;
+    3D Jacobi 17/24/31 = N^0.32, AMG 5/5/5 = N^0.00; with theta = 0, 10/14/15 and 8/9/9)."""
     ns, jac, amg = [], [], []
     for h in hs:
         ps, op, x = setup(dim, h)
@@ -74,7 +74,7 @@ def test_amg_mixed_neumann_and_gmres():
 def test_amg_neumann_with_one_pinned_point():
     """A pressure-like system: Neumann rows on the whole boundary and one Dirichlet point (the
     constant null space pinned). AMG meets the true residual in at most a fifth of Jacobi's
-    iterations (measured when written: 24 against 280; theta 0.05 took 30), and the solution
+    iterations (measured when written: 30 against 280; theta 0 took 24), and the solution
     matches the manufactured one to discretisation error (6.2e-3 max when written)."""
     from test_linear import exact
 
@@ -103,7 +103,7 @@ def test_amg_against_pyamg():
     ps, op, x = setup(2, 1 / 80)
     A, b, _, _, _ = poisson(ps, op, x)
     S = L.to_scipy(A)
-    M = AMG(A)
+    M = AMG(A, theta=0.0)  # pyamg's default
     ml = pyamg.smoothed_aggregation_solver(S)
     n1, n1_ref = M.levels[1].A.nrow, ml.levels[1].A.shape[0]
     assert abs(n1 - n1_ref) <= 0.10 * n1_ref, (n1, n1_ref)
