@@ -91,8 +91,8 @@ class AMG:
             Laplacians (~20 neighbours in 2D, ~45 in 3D, each |a_ij| a few % of |a_ii|) 0.05 keeps
             the strongest couplings: smaller aggregates, denser coarse levels. Measured on the 2D
             Dirichlet benchmark (benchmarks/bench_pressure.py, N = 1e5 / 3e5 / 1e6) 0.05 took
-            10 / 12 / 13 BiCGSTAB iterations against 17 / 23 / 23 and 1.2-1.8x less solve time,
-            for a set-up 1.1-1.6x longer (``bsr_mm``-bound); on a Neumann boundary with one pinned
+            10 / 11 / 12 BiCGSTAB iterations against 17 / 23 / 23 and 2.1-2.5x less solve time,
+            for a set-up 1.3-1.7x longer (``bsr_mm``-bound); on a Neumann boundary with one pinned
             point (N = 6.3e4) 38 iterations against 48. A model that solves with one matrix
             every step gains; one that rebuilds every step may prefer 0. Values of 0.25 and up
             leave most points without a strong neighbour (no coarse level).

@@ -26,7 +26,7 @@ e.g. a lattice 5-point Laplacian with the boundary eliminated.
 **Multigrid.** Jacobi-BiCGSTAB iterations grow as about N^0.5 in 2D (160 -> 970 from 1e4 to 3e5
 points). ``preconditioner="amg"`` (or a reusable ``make_preconditioner(A, "amg")``) is
 smoothed-aggregation algebraic multigrid, one Jacobi-smoothed V-cycle per application
-(:mod:`pntwrks_warp.amg`): 8-13 BiCGSTAB iterations from 1e4 to 1e6 points, about N^0.1
+(:mod:`pntwrks_warp.amg`): 8-12 BiCGSTAB iterations from 1e4 to 1e6 points, N^0.09
 (``benchmarks/bench_pressure.py``). BiCGSTAB (right-preconditioned, two V-cycles an iteration) is
 its default too: GMRES(20) converged as well, in a similar time; CG and CR, which assume a
 symmetric matrix and preconditioner, made no progress with it (no 1 % residual decrease in 1000
