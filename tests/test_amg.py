@@ -18,7 +18,7 @@ import warp as wp
 from pntwrks_warp import linear as L
 from pntwrks_warp.amg import AMG
 from pntwrks_warp.errors import InvalidInputError
-from test_linear import poisson, setup
+from test_linear import exact, poisson, setup
 
 TOL = 1e-8
 
@@ -76,8 +76,6 @@ def test_amg_neumann_with_one_pinned_point():
     constant null space pinned). AMG meets the true residual in at most a fifth of Jacobi's
     iterations (measured when written: 30 against 280; theta 0 took 24), and the solution
     matches the manufactured one to discretisation error (6.2e-3 max when written)."""
-    from test_linear import exact
-
     ps, op, x = setup(2, 1 / 60)
     u, lap, grad = exact(x, 2)
     rows = np.flatnonzero(ps.tags.numpy() != 0)
@@ -92,6 +90,23 @@ def test_amg_neumann_with_one_pinned_point():
     assert ia.converged and ia.residual <= 10 * TOL
     assert (not ij.converged) or ia.iterations * 5 <= ij.iterations, (ia.iterations, ij.iterations)
     assert np.abs(xa.numpy() - u).max() < 2e-2
+
+
+def test_amg_pure_neumann_consistent_rhs():
+    """Pure Neumann (the matrix is singular: constants are its null space, A 1 = 0 to 3e-12) with a
+    consistent right-hand side b = A u: the coarsest matrix is singular too (pseudo-inverse), and
+    AMG-BiCGSTAB still meets the true residual, in under a fifth of Jacobi's iterations (measured
+    when written: 29 against 208), with the solution u up to a constant."""
+    ps, op, x = setup(2, 1 / 60)
+    u = exact(x, 2)[0]
+    rows = np.flatnonzero(ps.tags.numpy() != 0)
+    A = L.assemble(op, bc_rows=rows, bc_a=0.0, bc_b=1.0)
+    b = wp.array(L.to_scipy(A) @ u, dtype=wp.float64)
+    _, ij = iterations(A, b, "diag")
+    xa, ia = iterations(A, b, "amg")
+    assert ia.converged and ia.iterations * 5 <= ij.iterations, (ia.iterations, ij.iterations)
+    e = xa.numpy() - u
+    assert np.abs(e - e.mean()).max() < 1e-6
 
 
 def test_amg_against_pyamg():
