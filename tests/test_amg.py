@@ -153,7 +153,8 @@ def test_vcycle_is_linear_and_reusable():
 
 
 def test_options_and_errors():
-    """The old preconditioner names keep working; wrong input is refused by name."""
+    """The old preconditioner names keep working; a matrix no larger than ``max_coarse`` is solved
+    by the dense coarse inverse alone; wrong input is refused by name."""
     ps, op, x = setup(2, 1 / 20)
     A, b, _, _, _ = poisson(ps, op, x)
     for pre in ("diag", None):
@@ -166,6 +167,10 @@ def test_options_and_errors():
         L.make_preconditioner(A, "amg", theta=1.5)
     with pytest.raises(InvalidInputError, match="takes no options"):
         L.make_preconditioner(A, "diag", theta=0.1)
+    small = setup(2, 1 / 12)  # 169 points <= max_coarse: one level, the V-cycle is the dense inverse
+    A1, b1, _, _, _ = poisson(*small)
+    M1 = L.make_preconditioner(A1, "amg")
+    assert len(M1.levels) == 1 and iterations(A1, b1, M1)[1].iterations <= 2
     ps2, op2, x2 = setup(2, 1 / 25)
     A2, b2, _, _, _ = poisson(ps2, op2, x2)
     with pytest.raises(InvalidInputError, match="built for"):
