@@ -79,7 +79,8 @@ def main():
                     rec["warp_cold"].append(warp_solve(A, bk, M, tol=tol, check_every=1)[1])
                     rec["pyamg_cold"].append(pyamg_solve(ml, S, bk.numpy(), tol)[1])
                 xw, xp = xw_new, xp_new
-            summ = {key: {"iterations": [r["iterations"] for r in v], "mean_time_s": float(np.mean([r["time_s"] for r in v])),
+            summ = {key: {"iterations": [r["iterations"] for r in v],
+                          "mean_time_s": float(np.mean([r["time_s"] for r in v])),
                           "all_converged": all(r["converged"] for r in v)} for key, v in rec.items()}
             row["shifts"][str(d)] = summ
             print(f"    shift {d}: warp warm {summ['warp_warm']['iterations']} cold {summ['warp_cold']['iterations']} "

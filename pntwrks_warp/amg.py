@@ -44,7 +44,6 @@ from warp.optim import linear as wl
 
 from .errors import InvalidInputError
 from .kernels import amg as KA
-from .kernels import sparse as KSP
 from .runtime import launch
 
 __all__ = ["AMG"]
@@ -222,8 +221,8 @@ class AMG:
         T = wsp.bsr_from_triplets(n, nagg, wp.array(members.astype(np.int32), dtype=wp.int32, device=dev),
                                   wp.array(a[members], dtype=wp.int32, device=dev),
                                   wp.array(1.0 / np.sqrt(size[a[members]]), dtype=wp.float64, device=dev))
-        # P = T - omega_p / rho D^-1 A T (the row scaling by a kernel: bsr_mm with bsr_diag(dinv)
-        # took 0.33 s on the CPU at N = 1e5, the kernel milliseconds)
+        # P = T - omega_p / rho D^-1 A T, the row scaling by a kernel: with bsr_mm(bsr_diag(dinv), A)
+        # this step took 0.82 s on the CPU at N = 1e5, with the kernel 0.35 s
         AT = wsp.bsr_mm(A, T)
         launch(KA.scale_rows, n, [AT.offsets, wp.float64(-self.omega_p / lvl.rho), lvl.dinv, AT.values], dev)
         P = _pruned(wsp.bsr_axpy(T, AT, alpha=1.0, beta=1.0))

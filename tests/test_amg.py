@@ -111,10 +111,11 @@ def test_amg_pure_neumann_consistent_rhs():
 
 def test_amg_against_pyamg():
     """Same algorithm as pyamg's smoothed_aggregation_solver (symmetric strength, theta 0,
-    standard aggregation, Jacobi-smoothed P, omega 4/3 / rho): the first coarse level has the same
-    size within 10 % (not identical: ours aggregates the symmetrised graph S + S^T and keeps
-    Dirichlet rows out; pyamg aggregates A's row graph as given; 273 against 254 here); with pyamg's stronger smoother (symmetric Gauss-Seidel, which has no
-    parallel form) pyamg's BiCGSTAB needs fewer iterations: ours at most 2.5x pyamg's."""
+    standard aggregation, Jacobi-smoothed P, omega 4/3 / rho): the first coarse level has the
+    same size within 10 % (not identical: ours aggregates the undirected graph of S and S^T and
+    keeps Dirichlet rows out, pyamg aggregates A's row graph as given; 273 against 254 when
+    written). pyamg smooths with symmetric Gauss-Seidel (stronger, with no parallel form), so its
+    BiCGSTAB needs fewer iterations: ours at most 2.5x pyamg's (11 against 8 when written)."""
     ps, op, x = setup(2, 1 / 80)
     A, b, _, _, _ = poisson(ps, op, x)
     S = L.to_scipy(A)
