@@ -407,6 +407,41 @@ def poisson_table(rec: dict, path: Path) -> str:
     return "\n".join(lines)
 
 
+def pressure_table(rec: dict, path: Path) -> str:
+    rows = [r for r in rec.get("rows") or [] if isinstance(r, dict)]
+    if not rows:
+        return ""
+    tol = rec.get("tol")
+    growth = rec.get("iteration_growth_exponent") or {}
+    notes = [_where(rec), f"pyamg {rec.get('pyamg', '')}", str(rec.get("problem", "")),
+             "iterations, solve time (AMG set-up apart); one-minute load average per row", f"`{_rel(path)}`"]
+    lines = [
+        "Pressure-type Poisson solve, BiCGSTAB with Jacobi or smoothed-aggregation AMG" +
+        (f" to {tol:g}" if isinstance(tol, (int, float)) else "") + f" ({'; '.join(notes)}):",
+        "",
+        "| N | Warp Jacobi | scipy Jacobi | Warp AMG | Warp AMG set-up | Warp AMG warm start | pyamg SA | pyamg set-up "
+        "| Warp AMG theta 0 | load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def it_t(d, limit=False):
+        if not isinstance(d, dict) or "iterations" not in d:
+            return DASH
+        cap = " (time limit)" if limit and d.get("hit_time_limit") else ""
+        return f"{d['iterations']} it, {_s(d.get('time_s'))}{cap}" + ("" if d.get("converged", True) else " (not converged)")
+
+    for r in rows:
+        a, p = r.get("warp_amg") or {}, r.get("pyamg") or {}
+        lines.append(_row([_n(r.get("n")), it_t(r.get("warp_jacobi")), it_t(r.get("scipy_bicgstab"), True),
+                           it_t(a.get("bicgstab")), _s(a.get("setup_s")), it_t(a.get("bicgstab_warm")),
+                           it_t(p.get("bicgstab")), _s(p.get("setup_s")), it_t(_get(r, "warp_amg_theta0", "bicgstab")),
+                           f"{_f(r.get('loadavg_1min_start'), '.1f')}-{_f(r.get('loadavg_1min_end'), '.1f')}"]))
+    if growth:
+        lines += ["", "Iterations against N, fitted exponent: " +
+                  ", ".join(f"{k.replace('_', ' ')} N^{v:.2f}" for k, v in sorted(growth.items())) + "."]
+    return "\n".join(lines)
+
+
 def fused_table(rec: dict, path: Path) -> str:
     rows = [r for r in rec.get("rows") or [] if isinstance(r, dict)]
     if not rows:
@@ -455,6 +490,7 @@ def operator_memory_table(rec: dict, path: Path) -> str:
 # file pattern -> table; every device's file (*_cpu.json, *_cuda0.json, *_gpu.json) in name order
 NEW_TABLES = (("sph_step_*.json", sph_step_table), ("stencil_*.json", stencil_table), ("step_*.json", step_tables),
               ("scaling_*.json", scaling_table), ("models_*.json", models_tables), ("poisson_*.json", poisson_table),
+              ("pressure_cpu.json", pressure_table), ("pressure_cuda*.json", pressure_table),
               ("fused_*.json", fused_table), ("operator_memory_*.json", operator_memory_table))
 
 
