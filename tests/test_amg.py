@@ -187,3 +187,22 @@ def test_amg_kernels_compile_for_cuda():
 
     with tempfile.TemporaryDirectory() as d:
         assert wp.compile_aot_module(KA, arch=90, use_ptx=True, module_dir=d)
+
+
+def test_poisson_model_with_amg(tmp_path):
+    """The poisson scene with ``physics.preconditioner = "amg"`` reaches the Jacobi run's solution
+    (the same matrix and tolerance) in at most a third of the iterations (measured when written:
+    20 against 100, counted in tens: the model checks the residual every 10)."""
+    from pntwrks_warp.scene import load_scene
+    from pntwrks_warp.simulation import Simulation
+
+    out = {}
+    for pre in ("diag", "amg"):
+        sc = load_scene("poisson")
+        sc.particles.spacing = 1 / 48
+        sc.physics["preconditioner"] = pre
+        sc.output.hdf5 = sc.output.usd = sc.output.png = False
+        sim = Simulation(sc, device="cpu", out=tmp_path / pre, progress=False)
+        out[pre] = (sim.run(), sim.model.state["u"].numpy())
+    assert out["amg"][0]["solve"]["iterations"] * 3 <= out["diag"][0]["solve"]["iterations"]
+    assert np.abs(out["amg"][1] - out["diag"][1]).max() < 1e-6

@@ -33,7 +33,9 @@ class PoissonParams:
     source: Union[float, str] = spec(0.0, doc="f of lap u - shift u = f: number or expression (0: Laplace)")
     shift: float = spec(0.0, min=0.0, doc="c >= 0 of the Helmholtz-type term - c u")
     solver: str = spec("bicgstab", choices=("bicgstab", "gmres", "cg", "cr", "relaxation"), doc="linear solver")
-    preconditioner: str = spec("diag", choices=("diag", "none"), doc="Krylov preconditioner (Jacobi or none)")
+    preconditioner: str = spec("diag", choices=("diag", "amg", "none"),
+                               doc="Krylov preconditioner: Jacobi, smoothed-aggregation multigrid (far fewer "
+                                   "iterations from ~1e5 points up, set-up time extra) or none")
     tol: float = spec(1e-10, gt=0.0, doc="relative tolerance on the true residual ||b - Au|| / ||b||")
     maxiter: Optional[int] = spec(None, min=1, doc="iteration limit (default: the system size; relaxation 200000)")
     exact: Optional[str] = spec(None, doc="exact solution (expression), if known: the summary reports the error")
