@@ -13,9 +13,11 @@ grad_i W_ij = W'(r) x_ij / r, V_j = m_j / rho_j:
                Fourtakas et al. (2019, Comput. Fluids 190:346);
                <grad rho>_i = L_i sum_{j fluid} (rho_j - rho_i) grad_i W_ij V_j with the
                renormalisation L_i = [sum_{j fluid} x_ji (x) grad_i W_ij V_j]^-1 (0 where singular)
-  momentum     d v_i/dt = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij
+  momentum     d v_i/dt = -sum_j m_j (p~_i/rho_i^2 + p~_j/rho_j^2 + Pi_ij) grad_i W_ij
                           + sum_j m_j nu (rho_i + rho_j)/(rho_i rho_j) (x_ij . grad_i W_ij)
                             / (r^2 + 0.01 h^2) v_ij + g               (Morris et al. 1997)
+               p~ = p + p_b: a background pressure p_b (0 by default) keeps p~ > 0 where the flow's
+               pressure is negative (against the tensile instability of the symmetric form)
   walls        p_w = [sum_f p_f W_wf + g . sum_f rho_f x_wf W_wf] / sum_f W_wf,
                rho_w = rho0 (p_w / B + 1)^(1/7),  v~_w = 2 v_w - sum_f v_f W_wf / sum_f W_wf
                                                         (Adami, Hu & Adams 2012, JCP 231:7057)
@@ -186,8 +188,9 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
     def momentum(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
                  v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
                  mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, period: vec, support: s, c_visc: s,
-                 eps_h2: s, nu: s, wall_visc: int, gravity: vec, dv: wp.array(dtype=vec)):
-        """dv/dt of the fluid particles (0 for wall particles)."""
+                 eps_h2: s, nu: s, wall_visc: int, p_back: s, gravity: vec, dv: wp.array(dtype=vec)):
+        """dv/dt of the fluid particles (0 for wall particles), with the pressures raised by the
+        background pressure ``p_back`` (a constant: no force in the continuum)."""
         i = wp.tid() + start
         if tags[i] == wall:
             dv[i] = vec()
@@ -195,7 +198,7 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
-        a_i = p[i] / (rho_i * rho_i)
+        a_i = (p[i] + p_back) / (rho_i * rho_i)
         r_max2 = support * support
         acc = vec()
         for k in range(offsets[i], offsets[i + 1]):
@@ -214,10 +217,63 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
                     if wall_visc == 0:
                         cv = s(0.0)
                         nu_ij = s(0.0)
-                c = F.momentum_coeff(a_i, rho_i, p[j], rho_j, v_ij, x_ij, r2, cv, eps_h2)
+                c = F.momentum_coeff(a_i, rho_i, p[j] + p_back, rho_j, v_ij, x_ij, r2, cv, eps_h2)
                 lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
                 acc += lam * v_ij - (m_j * c) * gw
         dv[i] = acc + gravity
+
+    @wp.kernel(module=module)
+    def shift_displacement(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+                           x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s),
+                           mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, period: vec, support: s,
+                           a_h_dt: s, max_shift: s, dx: wp.array(dtype=vec), dv: wp.array(dtype=vec),
+                           drho: wp.array(dtype=s)):
+        """Fickian shifting of the fluid particles (Skillen et al. 2013): the displacement
+        d_i = -A h |v_i| dt grad C_i, grad C_i = sum_j V_j grad_i W_ij (all neighbours), at most
+        ``max_shift`` long, and the Taylor corrections of velocity and density to the shifted
+        position, d_i . grad phi_i with grad phi_i = sum_{j fluid} V_j (phi_j - phi_i) grad_i W_ij."""
+        i = wp.tid() + start
+        d = vec()
+        cv = vec()
+        cr = s(0.0)
+        if tags[i] != wall:
+            xi = x[i]
+            r_max2 = support * support
+            gc = vec()
+            for k in range(offsets[i], offsets[i + 1]):
+                j = indices[k]
+                x_ij = min_image(xi - x[j], period)
+                r2 = wp.dot(x_ij, x_ij)
+                if r2 < r_max2 and r2 > s(0.0):
+                    gc += (mass[j] / rho[j]) * F.grad_kernel(x_ij, r2, support)
+            d = -(a_h_dt * wp.length(v[i])) * gc
+            ld = wp.length(d)
+            if ld > max_shift:
+                d = d * (max_shift / ld)
+            vi = v[i]
+            rho_i = rho[i]
+            for k in range(offsets[i], offsets[i + 1]):
+                j = indices[k]
+                if tags[j] != wall:
+                    x_ij = min_image(xi - x[j], period)
+                    r2 = wp.dot(x_ij, x_ij)
+                    if r2 < r_max2 and r2 > s(0.0):
+                        c = (mass[j] / rho[j]) * wp.dot(d, F.grad_kernel(x_ij, r2, support))
+                        cv += c * (v[j] - vi)
+                        cr += c * (rho[j] - rho_i)
+        dx[i] = d
+        dv[i] = cv
+        drho[i] = cr
+
+    @wp.kernel(module=module)
+    def shift(start: int, tags: wp.array(dtype=int), wall: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+              rho: wp.array(dtype=s), dx: wp.array(dtype=vec), dv: wp.array(dtype=vec), drho: wp.array(dtype=s)):
+        """Apply :func:`shift_displacement`'s shift and corrections."""
+        i = wp.tid() + start
+        if tags[i] != wall:
+            x[i] = x[i] + dx[i]
+            v[i] = v[i] + dv[i]
+            rho[i] = rho[i] + drho[i]
 
     @wp.kernel(module=module)
     def kick(start: int, tags: wp.array(dtype=int), wall: int, v: wp.array(dtype=vec), a: wp.array(dtype=vec),
@@ -264,4 +320,5 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
 
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,
+                                 shift_displacement=shift_displacement, shift=shift,
                                  kick=kick, drift=drift, kick_watch=kick_watch)

@@ -16,7 +16,18 @@ whole tank), and ``physics.wall_layers`` layers of wall particles (tag ``wall``)
 on the sides ``physics.walls`` (default: every non-periodic side but the top, the one gravity
 points away from: an open tank). Every particle has mass rho0 dx^dim; the fluid starts at rest
 with the hydrostatic density of its depth below the top of the fluid block, so a column at rest
-starts in equilibrium. 2D and 3D alike.
+starts in equilibrium. 2D and 3D alike. ``[initial]`` may give the fluid's velocity components
+``u, v (, w)`` [m/s] and its ``pressure`` [Pa] as numbers or expressions of x, y, z (the density
+then from the inverse Tait EOS, replacing the hydrostatic one); ``physics.perturb`` moves each
+fluid particle off the lattice by a seeded uniform draw in [0, perturb dx) per axis.
+
+Particle shifting (``physics.shift`` = A > 0; for flows without a free surface, e.g. the periodic
+Taylor-Green vortex): before each drift every fluid particle moves by d = -A h |v| dt grad C,
+grad C = sum_j V_j grad W_ij (Skillen et al. 2013's form of Lind et al. 2012's Fickian shift), at
+most 0.2 dx, and its velocity and density are Taylor-corrected by d . grad phi. Without it a
+Lagrangian lattice lines up along the stagnation lines of a vortex flow (the Taylor-Green decay is
+lost by t = 0.15). ``physics.background_pressure`` p_b adds a constant to every pressure in the
+momentum equation (against the tensile instability where p < 0); it is 0 by default.
 
 Free surface: nothing special. The density comes from the continuity equation (not from a
 kernel sum), so it stays near rho0 at the surface, and p = 0 there follows from the EOS. The
@@ -47,6 +58,7 @@ import warp as wp
 
 from ..config import from_dict, spec
 from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError, OutputError, StabilityError
+from ..expressions import Expression
 from ..kernels import neighbors as KN
 from ..kernels import wcsph_model as K
 from ..neighbors import NeighborList
@@ -88,6 +100,14 @@ class WCSPHParams:
     slip: str = spec("no_slip", choices=("no_slip", "free_slip"), doc="walls: no-slip (viscous terms with Adami's "
                      "extrapolated wall velocity) or free-slip (no viscous terms with the wall)")
     clamp_pressure: bool = spec(False, doc="clip negative pressures to 0 (fluid and walls)")
+    background_pressure: float = spec(0.0, min=0.0, doc="background pressure p_b [Pa] added to every pressure in the "
+                                      "momentum equation (a constant: no force in the continuum); p_b > -min p keeps "
+                                      "the pressures positive against the tensile instability (periodic flows)")
+    shift: float = spec(0.0, min=0.0, max=10.0, doc="Fickian particle shifting dx = -A h |v| dt grad C (Skillen et "
+                         "al. 2013; A = shift, 0: off; at most 0.2 dx a step; velocity and density Taylor-corrected), for flows "
+                         "without a free surface (grad C is large there) [-]")
+    perturb: float = spec(0.0, min=0.0, max=0.5, doc="random displacement of each fluid particle off the lattice, "
+                          "uniform in [0, perturb dx) per axis (seeded by scene.seed; as PySPH's --perturb) [-]")
 
 
 def _params(scene) -> WCSPHParams:
@@ -187,6 +207,11 @@ def make_particles(scene, device, dtype) -> ParticleSet:
         raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the fluid block holds no particle centre at "
                                 f"particles.spacing = {dx:g} m")
     x, fluid = x[keep], fluid[keep]
+    if params.perturb > 0:  # off the lattice (SPH on a perfect lattice is a special case), wrapped where periodic
+        rng = np.random.default_rng(scene.scene.seed)
+        x[fluid] += params.perturb * dx * rng.random((int(fluid.sum()), d))
+        per = np.asarray(scene.domain.periodic or [False] * d, dtype=bool)
+        x[:, per] = lo[per] + np.mod(x[:, per] - lo[per], (n * dx)[per])
     tags = np.where(fluid, 0, WALL_TAG).astype(np.int32)
     m = params.rho0 * dx**d
     return ParticleSet.from_numpy(x, tags=tags, tag_names={"interior": 0, "wall": WALL_TAG}, volume=dx**d, mass=m,
@@ -219,7 +244,7 @@ class ModelWCSPH:
     def __init__(self, scene, particles: ParticleSet):
         self.scene, self.particles = scene, particles
         p = particles
-        scene.check_tables({"physics", "neighbors"}, "wcsph")
+        scene.check_tables({"physics", "neighbors", "initial"}, "wcsph")
         self.params = prm = _params(scene)
         if scene.output.fields is None:
             scene.output.fields = ["velocity", "pressure", "density"]
@@ -265,10 +290,18 @@ class ModelWCSPH:
             top = float(depth[fluid].max()) + 0.5 * dx
             ph = self.rho0 * g_abs * np.maximum(top - depth, 0.0)
             rho[fluid] = self.rho0 * (1.0 + ph[fluid] / self.B) ** (1.0 / 7.0)
+        v0, p0 = self._initial(x, fluid)
+        if p0 is not None:  # the density of the given pressure (inverse Tait EOS): a consistent start
+            q = p0 / self.B + 1.0
+            if np.any(q <= 0):
+                raise InvalidSceneError(f"initial.pressure: values below -B = {-self.B:.4g} Pa (B = c0^2 rho0 / 7) "
+                                        "have no Tait density")
+            rho[fluid] = self.rho0 * q ** (1.0 / 7.0)
         zero3 = np.zeros((p.n, 3), dtype=npf)
-        for name, init in (("velocity", zero3), ("density", rho.astype(npf)), ("_accel", zero3),
+        for name, init in (("velocity", v0.astype(npf)), ("density", rho.astype(npf)), ("_accel", zero3),
                            ("_drho", np.zeros(p.n, npf)), ("_v_wall", zero3), ("pressure", np.zeros(p.n, npf)),
-                           ("_grad_rho", zero3)):
+                           ("_grad_rho", zero3)) + ((("_shift_x", zero3), ("_shift_v", zero3),
+                                                     ("_shift_rho", np.zeros(p.n, npf))) if prm.shift > 0 else ()):
             if name not in p.fields:
                 p.add_field(name, p.internal_array(init))
         nb = scene.neighbors
@@ -290,6 +323,9 @@ class ModelWCSPH:
             if v != 0:
                 self._fits(v, what)  # what the kernels receive: an overflow would be a NaN at the first step
         self._coef = [self._s(v) for _, v in coef]
+        if prm.background_pressure != 0:
+            self._fits(prm.background_pressure, "physics.background_pressure")
+        self._p_back = self._s(prm.background_pressure)
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
         self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
@@ -300,6 +336,32 @@ class ModelWCSPH:
         self.initial = self.diagnostics()
 
     # ------------------------------------------------------------------ helpers
+    INITIAL = ("u", "v", "w", "pressure")
+
+    def _initial(self, x: np.ndarray, fluid: np.ndarray) -> tuple:
+        """``[initial]``: fluid velocity components u, v (, w) [m/s] and pressure [Pa] as numbers
+        or expressions of x, y, z (default: at rest, hydrostatic). Returns velocity (N, 3) and the
+        fluid's pressure (or None)."""
+        init = self.scene.initial or {}
+        keys = self.INITIAL[: self.dim] + ("pressure",)
+        for key in init:
+            if key not in keys:
+                raise InvalidSceneError(f"initial.{key}: the wcsph model's initial values are {', '.join(keys)}")
+        sc = self.scene
+        center = [0.5 * (lo + hi) for lo, hi in zip(sc.domain.lo, sc.domain.hi)]
+        rng = np.random.default_rng(sc.scene.seed)
+        pts = np.zeros((int(fluid.sum()), 3))
+        pts[:, : self.dim] = x[fluid]
+        v = np.zeros((len(x), 3))
+        for a, key in enumerate(keys[: self.dim]):
+            if key in init:
+                v[fluid, a] = Expression(init[key], f"initial.{key}")(pts, 0.0, center=center, rng=rng)
+                self._fits(max(float(np.abs(v[:, a]).max()), 1.0), f"initial.{key}")
+        p0 = None
+        if "pressure" in init:
+            p0 = Expression(init["pressure"], "initial.pressure")(pts, 0.0, center=center, rng=rng)
+        return v, p0
+
     def _fits(self, value: float, what: str) -> None:
         fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
         if not (math.isfinite(value) and float(fi.tiny) <= abs(value) <= float(fi.max)):
@@ -339,7 +401,7 @@ class ModelWCSPH:
         launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R), self._g,
                                  s(self.rho0), s(self.B), self._clamp, vw], dev)
         launch(k.momentum, n, [*csr, p.x, v, vw, rho, pr, p.mass, p.tags, WALL_TAG, self._period, s(self.R),
-                               *self._coef[:3], self._wall_visc, self._g, self._f("_accel")], dev)
+                               *self._coef[:3], self._wall_visc, self._p_back, self._g, self._f("_accel")], dev)
 
     def _watch_limits(self, dt: float) -> tuple:
         """Speed^2 and acceleration^2 [SI] at which ``dt`` reaches the acoustic and force limits
@@ -363,6 +425,12 @@ class ModelWCSPH:
         # (fields are looked up at each launch: a host rebuild reorders them into new arrays)
         launch(k.kick, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("_accel"), s(0.5 * dt)], dev)
         self._continuity()
+        if self.params.shift > 0:  # Fickian shifting at x^n (lists valid), before the drift wraps
+            nl, sh = self.neighbors, [self._f("_shift_x"), self._f("_shift_v"), self._f("_shift_rho")]
+            launch(k.shift_displacement, n, [nl.offsets, nl.indices, p.x, self._f("velocity"), self._f("density"),
+                                             p.mass, p.tags, WALL_TAG, self._period, s(self.R),
+                                             s(self.params.shift * self.h * dt), s(0.2 * p.spacing), *sh], dev)
+            launch(k.shift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), *sh], dev)
         launch(k.drift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_drho"), s(dt),
                             self._lo, self._period], dev)
         if sync:
