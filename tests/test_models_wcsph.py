@@ -374,3 +374,43 @@ def test_model_kernels_compile_for_cuda(dim, dtype):
     module = make_wcsph_model_kernels(dim, dtype, "wendland_c2").module
     with tempfile.TemporaryDirectory() as d:
         assert wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
+
+
+# ---------------------------------------------------------------- Taylor-Green vortex, Re 100
+def taylor_green_errors(n, t_end=0.5, frames=10):
+    """Largest |X(t)/X(0) / exp(k b t) - 1| over the frames of scene taylor_green_sph at n^2
+    particles, for X = max |v| (k = 1) and the kinetic energy (k = 2), b = -8 pi^2 nu."""
+    sim = sim_of("taylor_green_sph", f"particles.spacing={1.0 / n!r}", f"time.t_end={t_end!r}",
+                 f"output.frames={frames}")
+    m, b = sim.model, -8 * np.pi**2 * 0.01
+    d0, ev, ek = m.diagnostics(), 0.0, 0.0
+    for _ in range(frames):
+        for _ in range(sim.steps_per_frame):
+            m.step(sim.dt)
+        m.check()
+        d = m.diagnostics()
+        ev = max(ev, abs(d["max_speed"] / d0["max_speed"] / np.exp(b * d["t"]) - 1))
+        ek = max(ek, abs(d["kinetic_energy"] / d0["kinetic_energy"] / np.exp(2 * b * d["t"]) - 1))
+    return ev, ek
+
+
+def test_taylor_green_decay_converges():
+    """Periodic Taylor-Green vortex at Re = 100 (scene taylor_green_sph: PySPH's taylor_green
+    set-up, c0 = 10 U, Morris viscosity, shifting A = 8, particles perturbed by up to 0.1 dx) to
+    t = 0.5 at 20^2, 30^2, 40^2 particles against the analytic decay exp(-8 pi^2 nu t) of max |v|
+    and exp(-16 pi^2 nu t) of the kinetic energy. Measured (CPU, float32): max-speed error 8.8 %,
+    1.6 %, 0.82 %; kinetic-energy error 12.7 %, 5.2 %, 3.6 % (a fitted slope of 1.8 in n; the
+    energy error grows about linearly in time: numerical dissipation of the disordered particles)."""
+    errs = np.array([taylor_green_errors(n) for n in (20, 30, 40)])
+    assert np.all(np.diff(errs, axis=0) < 0), errs  # both fall with every refinement
+    assert errs[-1, 0] < 0.015 and errs[-1, 1] < 0.05, errs
+    slope = -np.polyfit(np.log([20, 30, 40]), np.log(errs[:, 1]), 1)[0]
+    assert slope > 1.2, (slope, errs)
+
+
+def test_initial_table_keys_are_checked():
+    """[initial] takes u, v (, w) and pressure only; a pressure below -B has no Tait density."""
+    with pytest.raises(InvalidSceneError, match="initial.velocity"):
+        sim_of("taylor_green_sph", "particles.spacing=0.1", "initial.velocity=1.0")
+    with pytest.raises(InvalidSceneError, match="initial.pressure"):
+        sim_of("taylor_green_sph", "particles.spacing=0.1", "initial.pressure=-1e3")
