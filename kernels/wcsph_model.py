@@ -13,14 +13,16 @@ grad_i W_ij = W'(r) x_ij / r, V_j = m_j / rho_j:
                Fourtakas et al. (2019, Comput. Fluids 190:346);
                <grad rho>_i = L_i sum_{j fluid} (rho_j - rho_i) grad_i W_ij V_j with the
                renormalisation L_i = [sum_{j fluid} x_ji (x) grad_i W_ij V_j]^-1 (0 where singular)
-  momentum     d v_i/dt = -sum_j m_j (p~_i/rho_i^2 + p~_j/rho_j^2 + Pi_ij) grad_i W_ij
+  momentum     d v_i/dt = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij
                           + sum_j m_j nu (rho_i + rho_j)/(rho_i rho_j) (x_ij . grad_i W_ij)
                             / (r^2 + 0.01 h^2) v_ij + g               (Morris et al. 1997)
-               p~ = p + p_b: a background pressure p_b (0 by default) keeps p~ > 0 where the flow's
-               pressure is negative (against the tensile instability of the symmetric form)
   walls        p_w = [sum_f p_f W_wf + g . sum_f rho_f x_wf W_wf] / sum_f W_wf,
                rho_w = rho0 (p_w / B + 1)^(1/7),  v~_w = 2 v_w - sum_f v_f W_wf / sum_f W_wf
                                                         (Adami, Hu & Adams 2012, JCP 231:7057)
+
+Shifting (optional, before the drift): d_i = -A h |v_i| dt grad C_i, grad C_i = sum_j V_j grad_i W_ij,
+at most 0.2 dx; phi_i += d_i . sum_{j fluid} V_j (phi_j - phi_i) grad_i W_ij for phi = v, rho
+(Skillen et al. 2013, Comput. Methods Appl. Mech. Engrg. 265:163; Lind et al. 2012, JCP 231:1499).
 
 Walls enter the continuity with their own velocity v_w and the viscous terms (Pi_ij and the
 laminar term) with v~_w for a no-slip wall; a free-slip wall has no viscous terms. The wall's
@@ -59,8 +61,8 @@ DIFFUSION = {"none": 0, "molteni": 1, "antuono": 2, "fourtakas": 3}
 @functools.cache
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
-    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``kick``, ``drift``,
-    ``kick_watch``."""
+    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
+    ``shift``, ``kick``, ``drift``, ``kick_watch``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
     s = dtype
@@ -188,9 +190,8 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
     def momentum(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
                  v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
                  mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, period: vec, support: s, c_visc: s,
-                 eps_h2: s, nu: s, wall_visc: int, p_back: s, gravity: vec, dv: wp.array(dtype=vec)):
-        """dv/dt of the fluid particles (0 for wall particles), with the pressures raised by the
-        background pressure ``p_back`` (a constant: no force in the continuum)."""
+                 eps_h2: s, nu: s, wall_visc: int, gravity: vec, dv: wp.array(dtype=vec)):
+        """dv/dt of the fluid particles (0 for wall particles)."""
         i = wp.tid() + start
         if tags[i] == wall:
             dv[i] = vec()
@@ -198,7 +199,7 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         xi = x[i]
         vi = v[i]
         rho_i = rho[i]
-        a_i = (p[i] + p_back) / (rho_i * rho_i)
+        a_i = p[i] / (rho_i * rho_i)
         r_max2 = support * support
         acc = vec()
         for k in range(offsets[i], offsets[i + 1]):
@@ -217,7 +218,7 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
                     if wall_visc == 0:
                         cv = s(0.0)
                         nu_ij = s(0.0)
-                c = F.momentum_coeff(a_i, rho_i, p[j] + p_back, rho_j, v_ij, x_ij, r2, cv, eps_h2)
+                c = F.momentum_coeff(a_i, rho_i, p[j], rho_j, v_ij, x_ij, r2, cv, eps_h2)
                 lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
                 acc += lam * v_ij - (m_j * c) * gw
         dv[i] = acc + gravity

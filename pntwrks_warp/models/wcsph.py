@@ -26,8 +26,7 @@ Taylor-Green vortex): before each drift every fluid particle moves by d = -A h |
 grad C = sum_j V_j grad W_ij (Skillen et al. 2013's form of Lind et al. 2012's Fickian shift), at
 most 0.2 dx, and its velocity and density are Taylor-corrected by d . grad phi. Without it a
 Lagrangian lattice lines up along the stagnation lines of a vortex flow (the Taylor-Green decay is
-lost by t = 0.15). ``physics.background_pressure`` p_b adds a constant to every pressure in the
-momentum equation (against the tensile instability where p < 0); it is 0 by default.
+lost by t = 0.15).
 
 Free surface: nothing special. The density comes from the continuity equation (not from a
 kernel sum), so it stays near rho0 at the surface, and p = 0 there follows from the EOS. The
@@ -100,9 +99,6 @@ class WCSPHParams:
     slip: str = spec("no_slip", choices=("no_slip", "free_slip"), doc="walls: no-slip (viscous terms with Adami's "
                      "extrapolated wall velocity) or free-slip (no viscous terms with the wall)")
     clamp_pressure: bool = spec(False, doc="clip negative pressures to 0 (fluid and walls)")
-    background_pressure: float = spec(0.0, min=0.0, doc="background pressure p_b [Pa] added to every pressure in the "
-                                      "momentum equation (a constant: no force in the continuum); p_b > -min p keeps "
-                                      "the pressures positive against the tensile instability (periodic flows)")
     shift: float = spec(0.0, min=0.0, max=10.0, doc="Fickian particle shifting dx = -A h |v| dt grad C (Skillen et "
                          "al. 2013; A = shift, 0: off; at most 0.2 dx a step; velocity and density Taylor-corrected), for flows "
                          "without a free surface (grad C is large there) [-]")
@@ -323,9 +319,6 @@ class ModelWCSPH:
             if v != 0:
                 self._fits(v, what)  # what the kernels receive: an overflow would be a NaN at the first step
         self._coef = [self._s(v) for _, v in coef]
-        if prm.background_pressure != 0:
-            self._fits(prm.background_pressure, "physics.background_pressure")
-        self._p_back = self._s(prm.background_pressure)
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
         self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
@@ -401,7 +394,7 @@ class ModelWCSPH:
         launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R), self._g,
                                  s(self.rho0), s(self.B), self._clamp, vw], dev)
         launch(k.momentum, n, [*csr, p.x, v, vw, rho, pr, p.mass, p.tags, WALL_TAG, self._period, s(self.R),
-                               *self._coef[:3], self._wall_visc, self._p_back, self._g, self._f("_accel")], dev)
+                               *self._coef[:3], self._wall_visc, self._g, self._f("_accel")], dev)
 
     def _watch_limits(self, dt: float) -> tuple:
         """Speed^2 and acceleration^2 [SI] at which ``dt`` reaches the acoustic and force limits
