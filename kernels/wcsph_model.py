@@ -20,6 +20,10 @@ grad_i W_ij = W'(r) x_ij / r, V_j = m_j / rho_j:
                rho_w = rho0 (p_w / B + 1)^(1/7),  v~_w = 2 v_w - sum_f v_f W_wf / sum_f W_wf
                                                         (Adami, Hu & Adams 2012, JCP 231:7057)
 
+Shifting (optional, before the drift): d_i = -A h |v_i| dt grad C_i, grad C_i = sum_j V_j grad_i W_ij,
+at most 0.2 dx; phi_i += d_i . sum_{j fluid} V_j (phi_j - phi_i) grad_i W_ij for phi = v, rho
+(Skillen et al. 2013, Comput. Methods Appl. Mech. Engrg. 265:163; Lind et al. 2012, JCP 231:1499).
+
 Walls enter the continuity with their own velocity v_w and the viscous terms (Pi_ij and the
 laminar term) with v~_w for a no-slip wall; a free-slip wall has no viscous terms. The wall's
 acceleration a_w in Adami's eq. 27 is 0 (walls do not move).
@@ -57,8 +61,8 @@ DIFFUSION = {"none": 0, "molteni": 1, "antuono": 2, "fourtakas": 3}
 @functools.cache
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
-    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``kick``, ``drift``,
-    ``kick_watch``."""
+    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
+    ``shift``, ``kick``, ``drift``, ``kick_watch``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
     s = dtype
@@ -220,6 +224,59 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         dv[i] = acc + gravity
 
     @wp.kernel(module=module)
+    def shift_displacement(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+                           x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s),
+                           mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, period: vec, support: s,
+                           a_h_dt: s, max_shift: s, dx: wp.array(dtype=vec), dv: wp.array(dtype=vec),
+                           drho: wp.array(dtype=s)):
+        """Fickian shifting of the fluid particles (Skillen et al. 2013): the displacement
+        d_i = -A h |v_i| dt grad C_i, grad C_i = sum_j V_j grad_i W_ij (all neighbours), at most
+        ``max_shift`` long, and the Taylor corrections of velocity and density to the shifted
+        position, d_i . grad phi_i with grad phi_i = sum_{j fluid} V_j (phi_j - phi_i) grad_i W_ij."""
+        i = wp.tid() + start
+        d = vec()
+        cv = vec()
+        cr = s(0.0)
+        if tags[i] != wall:
+            xi = x[i]
+            r_max2 = support * support
+            gc = vec()
+            for k in range(offsets[i], offsets[i + 1]):
+                j = indices[k]
+                x_ij = min_image(xi - x[j], period)
+                r2 = wp.dot(x_ij, x_ij)
+                if r2 < r_max2 and r2 > s(0.0):
+                    gc += (mass[j] / rho[j]) * F.grad_kernel(x_ij, r2, support)
+            d = -(a_h_dt * wp.length(v[i])) * gc
+            ld = wp.length(d)
+            if ld > max_shift:
+                d = d * (max_shift / ld)
+            vi = v[i]
+            rho_i = rho[i]
+            for k in range(offsets[i], offsets[i + 1]):
+                j = indices[k]
+                if tags[j] != wall:
+                    x_ij = min_image(xi - x[j], period)
+                    r2 = wp.dot(x_ij, x_ij)
+                    if r2 < r_max2 and r2 > s(0.0):
+                        c = (mass[j] / rho[j]) * wp.dot(d, F.grad_kernel(x_ij, r2, support))
+                        cv += c * (v[j] - vi)
+                        cr += c * (rho[j] - rho_i)
+        dx[i] = d
+        dv[i] = cv
+        drho[i] = cr
+
+    @wp.kernel(module=module)
+    def shift(start: int, tags: wp.array(dtype=int), wall: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+              rho: wp.array(dtype=s), dx: wp.array(dtype=vec), dv: wp.array(dtype=vec), drho: wp.array(dtype=s)):
+        """Apply :func:`shift_displacement`'s shift and corrections."""
+        i = wp.tid() + start
+        if tags[i] != wall:
+            x[i] = x[i] + dx[i]
+            v[i] = v[i] + dv[i]
+            rho[i] = rho[i] + drho[i]
+
+    @wp.kernel(module=module)
     def kick(start: int, tags: wp.array(dtype=int), wall: int, v: wp.array(dtype=vec), a: wp.array(dtype=vec),
              half_dt: s):
         """First half kick v^{n+1/2} = v^n + dt/2 a^n."""
@@ -264,4 +321,5 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
 
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,
+                                 shift_displacement=shift_displacement, shift=shift,
                                  kick=kick, drift=drift, kick_watch=kick_watch)
