@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# One GPU visit for the fluid models (issue 23): the CUDA tests, then the WCSPH step at scale, the
+# AMG pressure solve and the Navier-Stokes projection on the GPU. Logs and JSON are packed into
+# $OUT/results.tgz after every step (the device tool returns few files). Each step gets
+# min(its timeout, what is left of SUITE_BUDGET seconds). Needs warp-lang on PYTHONPATH (/tmp/site);
+# the two-call staging is in benchmarks/prepare_device_warp.sh.
+set -uo pipefail
+python3 -c "import pntwrks_warp.kernels" 2>/dev/null || ln -sfn ../kernels pntwrks_warp/kernels
+export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-}:$PWD
+OUT=${OUT:-/tmp/out}
+RES=${RES:-/tmp/fluids_results}
+mkdir -p "$OUT" "$RES"
+BUDGET=${SUITE_BUDGET:-540}
+T0=$SECONDS
+
+step() {  # step NAME TIMEOUT CMD...
+    local name=$1 t=$2 s rc l
+    shift 2
+    l=$(( BUDGET - (SECONDS - T0) )); (( l < t )) && t=$l; (( t < 5 )) && t=5
+    s=$SECONDS
+    timeout "$t" "$@" > "$RES/$name.log" 2>&1
+    rc=$?
+    printf '%-14s rc=%-3s %4ss (limit %ss)\n' "$name" "$rc" "$(( SECONDS - s ))" "$t" | tee -a "$RES/steps.txt"
+    cp benchmarks/results/*cuda* "$RES/" 2>/dev/null
+    tar czf "$OUT/results.tgz" -C "$RES" .
+}
+
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RES/gpu.txt" 2>&1
+step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
+    -k cuda -m "not slow" tests
+step wcsph_3d 150 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 20 48 --graph
+step pressure 120 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1e5,1e6 --out "$RES"
+[[ -f benchmarks/bench_navier_stokes.py ]] && \
+    step navier_stokes 120 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --name navier_stokes_cuda0
+cat "$RES/gpu.txt" "$RES/steps.txt"
+tail -n 25 "$RES/pytest.log"
+for f in wcsph_3d pressure navier_stokes; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
