@@ -12,5 +12,6 @@ MODEL_PATHS = {
     "cahn_hilliard": "pntwrks_warp.models.phasefield:ModelCahnHilliard",
     "allen_cahn": "pntwrks_warp.models.phasefield:ModelAllenCahn",
     "dendrite": "pntwrks_warp.models.phasefield:ModelDendrite",
+    "navier_stokes": "pntwrks_warp.models.navier_stokes:ModelNavierStokes",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)

@@ -1,0 +1,211 @@
+"""Incompressible Navier-Stokes terms on fixed points (the projection model of
+:mod:`pntwrks_warp.models.navier_stokes`).
+
+Every derivative is taken from the stored stencil weights in difference form
+(``D f_i = sum_k W[k, c] (f_{j_k} - f_i)``, :mod:`pntwrks_warp.kernels.stencil`). Velocity
+components are separate scalar arrays ``u, v, w`` (``w`` read and written only in 3D; in 2D any
+array of the right type stands in for it), their gradients vec3 arrays ``gu, gv, gw`` from a
+gradient pass before the momentum kernel.
+
+The explicit momentum terms carry the upwind-biased edge dissipation of
+:mod:`pntwrks_warp.kernels.levelset` along the local velocity, applied to each component:
+``alpha sum_k |U_i . a_k| [(f_j - f_i) - 1/2 (g_i + g_j) . x_ij]`` (O(h^3) on smooth fields, zero
+on quadratics, so the scheme stays second order).
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .common import SCALARS, min_image, overload_float
+from .levelset import upwind_weight
+from .stencil import row_start
+
+
+@wp.kernel
+def momentum_rhs(
+    start: int,
+    offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cg: int,
+    cl: int,
+    dim: int,
+    x: wp.array(dtype=Any),
+    period: Any,
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+    gu: wp.array(dtype=Any),
+    gv: wp.array(dtype=Any),
+    gw: wp.array(dtype=Any),
+    nu: Any,
+    alpha: Any,
+    force: Any,
+    du: wp.array(dtype=Any),
+    dv: wp.array(dtype=Any),
+    dw: wp.array(dtype=Any),
+):
+    """``dU = -(U . grad) U + nu lap U + alpha upwind(U) + force`` (the explicit terms; the
+    pressure gradient is the projection's)."""
+    i = wp.tid() + start
+    zero = u[i] - u[i]
+    half = type(zero)(0.5)
+    gui = gu[i]
+    gvi = gv[i]
+    gwi = gui * zero
+    wi = zero
+    if dim == 3:
+        wi = w[i]
+        gwi = gw[i]
+    Ui = wp.vector(u[i], v[i], wi)
+    xi = x[i]
+    lap = Ui * zero
+    up = lap
+    k, dk = row_start(i, offsets, slice_ptr)
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
+        j = indices[k]
+        wj = zero
+        rw = zero
+        if dim == 3:
+            wj = w[j]
+        dU = wp.vector(u[j], v[j], wj) - Ui
+        dx = min_image(x[j] - xi, period)
+        ru = dU[0] - half * wp.dot(gui + gu[j], dx)
+        rv = dU[1] - half * wp.dot(gvi + gv[j], dx)
+        if dim == 3:
+            rw = dU[2] - half * wp.dot(gwi + gw[j], dx)
+        up += upwind_weight(W, k, cg, dim, Ui) * wp.vector(ru, rv, rw)
+        lap += W[k, cl] * dU
+        k += dk
+    adv = wp.vector(wp.dot(Ui, gui), wp.dot(Ui, gvi), wp.dot(Ui, gwi))
+    out = nu * lap - adv + alpha * up + force
+    du[i] = out[0]
+    dv[i] = out[1]
+    if dim == 3:
+        dw[i] = out[2]
+
+
+overload_float(
+    momentum_rhs,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, int, wp.array(dtype=v), v,
+                  *[wp.array(dtype=s)] * 3, *[wp.array(dtype=v)] * 3, s, s, v, *[wp.array(dtype=s)] * 3],
+)
+
+
+@wp.kernel
+def pressure_rhs(
+    start: int,
+    offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cg: int,
+    dim: int,
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+    kind: wp.array(dtype=int),
+    p: wp.array(dtype=Any),
+    p_coef: wp.float64,
+    inv_dt: wp.float64,
+    div: wp.array(dtype=Any),
+    b: wp.array(dtype=wp.float64),
+):
+    """``div_i = (div U)_i``; right-hand side of the pressure system: ``div_i / dt`` on interior
+    rows (kind 0), 0 on Neumann rows (kind 1: d phi / dn = 0), ``p_coef p_i`` on Dirichlet rows
+    (kind 2)."""
+    i = wp.tid() + start
+    ui = u[i]
+    vi = v[i]
+    d = ui - ui
+    wi = d
+    if dim == 3:
+        wi = w[i]
+    k, dk = row_start(i, offsets, slice_ptr)
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
+        j = indices[k]
+        d += W[k, cg] * (u[j] - ui) + W[k, cg + 1] * (v[j] - vi)
+        if dim == 3:
+            d += W[k, cg + 2] * (w[j] - wi)
+        k += dk
+    div[i] = d
+    kd = kind[i]
+    if kd == 0:
+        b[i] = wp.float64(d) * inv_dt
+    elif kd == 1:
+        b[i] = wp.float64(0.0)
+    else:
+        b[i] = p_coef * wp.float64(p[i])
+
+
+overload_float(
+    pressure_rhs,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, *[wp.array(dtype=s)] * 3,
+                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=s),
+                  wp.array(dtype=wp.float64)],
+)
+
+
+@wp.kernel
+def subtract_gradient(
+    start: int,
+    offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cg: int,
+    dim: int,
+    phi: wp.array(dtype=Any),
+    c: Any,
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+):
+    """``U_i -= c (grad phi)_i`` (``phi`` float64 or the field precision; the difference is
+    rounded to the field precision before it meets the weights)."""
+    i = wp.tid() + start
+    zero = c - c
+    gx = zero
+    gy = zero
+    gz = zero
+    pi = phi[i]
+    k, dk = row_start(i, offsets, slice_ptr)
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
+        df = type(zero)(phi[indices[k]] - pi)
+        gx += W[k, cg] * df
+        gy += W[k, cg + 1] * df
+        if dim == 3:
+            gz += W[k, cg + 2] * df
+        k += dk
+    u[i] = u[i] - c * gx
+    v[i] = v[i] - c * gy
+    if dim == 3:
+        w[i] = w[i] - c * gz
+
+
+for _s in SCALARS:
+    for _ph in {_s, wp.float64}:
+        _a = wp.array(dtype=_s)
+        wp.overload(subtract_gradient, [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=_s), int, int,
+                                        wp.array(dtype=_ph), _s, _a, _a, _a])
+
+
+@wp.kernel
+def update_pressure(start: int, p: wp.array(dtype=Any), phi: wp.array(dtype=wp.float64), keep: Any, rot: Any,
+                    div: wp.array(dtype=Any)):
+    """``p = keep p + phi - rot div U*``: incremental (keep 1, rot 0), rotational (keep 1, rot nu)
+    or standard (keep 0, rot 0) pressure update."""
+    i = wp.tid() + start
+    p[i] = keep * p[i] + type(keep)(phi[i]) - rot * div[i]
+
+
+for _s in SCALARS:
+    wp.overload(update_pressure, [int, wp.array(dtype=_s), wp.array(dtype=wp.float64), _s, _s, wp.array(dtype=_s)])

@@ -1,0 +1,469 @@
+"""Incompressible Navier-Stokes on fixed points: an Eulerian pressure-correction (projection)
+scheme (PntWrks eqs. 194-196; Chorin 1968, Math. Comp. 22:745; van Kan 1986, SIAM J. Sci. Stat.
+Comput. 7:870; Guermond, Minev & Shen 2006, Comput. Methods Appl. Mech. Eng. 195:6011)::
+
+    dU/dt + (U . grad) U = -grad p + nu lap U + f,    div U = 0
+
+(``p`` is the kinematic pressure, pressure / density [m^2/s^2]). One step of size dt:
+
+1. ``U* = U^n + dt sum_m b_m N(U^{n-m}) - dt grad p^n`` with ``N(U) = -(U . grad) U + nu lap U + f +
+   upwind(U)`` by Adams-Bashforth of order ``time.order`` (the first steps ramp up from Euler:
+   AB1, AB2, ..., which keeps second order globally), the velocity boundary values imposed;
+2. ``lap phi = div U* / dt`` (the pressure Poisson system, assembled once in float64 from the
+   operator's weights, :func:`pntwrks_warp.linear.assemble`, solved by :func:`pntwrks_warp.linear.solve`
+   warm-started from the last step's phi, the true residual checked);
+3. ``U^{n+1} = U* - dt grad phi`` (boundary values imposed again) and the pressure update
+   ``physics.projection``: ``incremental`` ``p^{n+1} = p^n + phi`` (default), ``rotational``
+   ``p^{n+1} = p^n + phi - nu div U*`` (Timmermans, Minev & van de Vosse 1996; removes the
+   numerical boundary layer of the incremental form's pressure), ``standard`` (the seed's
+   non-incremental form: no ``grad p^n`` in step 1 and ``p^{n+1} = phi``, first order in dt).
+
+Pressure boundary conditions (derived from the velocity's, not given): on boundary points whose
+velocity is prescribed (walls, a moving lid, inflow) ``d phi / dn = 0``, the standard homogeneous
+Neumann condition of the pressure-correction schemes (the normal velocity U* already carries
+its boundary value, so the correction must not change it); the incremental form then keeps
+``dp/dn`` at its initial value at walls (the known O(dt) pressure boundary layer, Guermond et
+al. 2006), the rotational form corrects that. A ``[[boundary]]`` Dirichlet condition on
+``field = "pressure"`` (pressure outflow) makes those rows Dirichlet rows of the system.
+
+Pure Neumann pressure (every boundary point a wall, or a periodic box): the system determines
+phi only up to a constant, and since meshfree Laplacians are not symmetric the solvability
+condition is ``w . b = 0`` for the *left* null vector ``w`` of the matrix (``A^T w = 0``), not a
+zero mean of b: subtracting the mean of b would leave an inconsistent system. It is solved in
+bordered form (the constant null vector 1 appended as a column ``e``, a mean-value row ``c``)::
+
+    [ A    e ] [ phi    ]   [ b ]
+    [ c^T  0 ] [ lambda ] = [ 0 ]      e = 1 on interior rows, c = the point volumes
+
+which is nonsingular when A's null space is the constants (GFDM Laplacian and Neumann rows
+annihilate them exactly) and ``w . e != 0``. Its solution has ``sum_i V_i phi_i = 0`` and
+``A phi = b - lambda e``: b projected onto the range of A along e, with ``lambda = w . b / w . e``,
+without ever forming w. ``lambda`` (diagnostics: ``pressure_compatibility``) measures the
+discrete ``integral div U* != boundary flux`` defect and stays at truncation-error size.
+
+Stabilised advection: the upwind-biased edge dissipation of :mod:`pntwrks_warp.kernels.levelset`
+along the local velocity, ``physics.upwind`` = alpha (O(h^3) on smooth fields; see
+:mod:`pntwrks_warp.kernels.navier_stokes`). A uniform alpha: the level-set model's per-point
+floor (:meth:`~pntwrks_warp.models.levelset.ModelLevelSet.upwind_alphas`) needs a fixed
+velocity field.
+
+Boundary conditions (``[[boundary]]``, one per velocity component ``u``, ``v``, ``w`` and point):
+no-slip walls are Dirichlet 0 on every component, a moving lid Dirichlet values (numbers or
+expressions of x, t), free slip on an axis-aligned wall Dirichlet 0 on the normal component and
+Neumann 0 on the tangential ones, outflow Neumann 0 on the velocity with a pressure Dirichlet
+condition; periodic axes need none. Every boundary point needs a condition on every component.
+
+Time step: the real-axis rate ``nu rho(L) + 3 alpha V max_i sum_k |a_k|`` (the measured spectral
+radius of the Laplacian and a bound on the upwind term) and the CFL number with the velocity
+scale V (``physics.velocity_scale``, default the largest |U| of the initial state with its
+boundary values). A run whose speed grows past twice that scale is stopped (:meth:`check`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import warp as wp
+import warp.sparse as wsp
+
+from .. import linear
+from ..config import spec
+from ..errors import (ConvergenceError, InvalidInputError, InvalidSceneError, NonFiniteError, OutputError,
+                      StabilityError)
+from ..integrators import AB_COEFFICIENTS
+from ..kernels import expr as KE
+from ..kernels import navier_stokes as KN
+from ..kernels import stencil as KS
+from ..runtime import launch
+from .field import FieldModel
+
+__all__ = ["ModelNavierStokes", "NavierStokesParams", "PROJECTIONS"]
+
+PROJECTIONS = ("incremental", "rotational", "standard")
+_INTERIOR, _NEUMANN, _DIRICHLET = 0, 1, 2
+
+
+@dataclass
+class NavierStokesParams:
+    nu: float = spec(0.01, min=0.0, doc="kinematic viscosity nu [m^2/s] (1/Re for unit length and velocity)")
+    force: Optional[list[float]] = spec(None, length=(2, 3), doc="body force per unit mass f [m/s^2], one value "  # noqa: UP045
+                                        "per axis (default 0)")
+    projection: str = spec("incremental", choices=PROJECTIONS, doc="pressure correction: 'incremental' (p += phi), "
+                           "'rotational' (p += phi - nu div U*) or 'standard' (non-incremental, p = phi)")
+    upwind: float = spec(0.25, min=0.0, max=2.0, doc="alpha of the upwind-biased edge dissipation of the advection "
+                         "(0 = central differences only)")
+    solver: str = spec("bicgstab", choices=("bicgstab", "gmres"), doc="Krylov method of the pressure system "
+                       "(not symmetric: no CG)")
+    preconditioner: str = spec("diag", doc="preconditioner of the pressure solve, passed to pntwrks_warp.linear.solve "
+                               "('diag' = Jacobi, 'none', or another name linear.solve accepts)")
+    tol: float = spec(1e-8, gt=0.0, lt=1.0, doc="relative tolerance of the pressure solve on the true residual "
+                      "(or tol x V / (h dt) x sqrt(N) in absolute terms, whichever is looser: a divergence tol x V/h)")
+    maxiter: Optional[int] = spec(None, min=1, doc="iteration limit of the pressure solve (default 5000)")  # noqa: UP045
+    velocity_scale: Optional[float] = spec(None, gt=0.0, doc="V [m/s] of the CFL limit and the upwind rate; default "  # noqa: UP045
+                                           "the largest |U| of the initial state with its boundary values")
+
+
+class ModelNavierStokes(FieldModel):
+    """Incompressible Navier-Stokes by pressure correction (module docstring).
+
+    State: velocity components ``u``, ``v`` (``w`` in 3D) [m/s] and the kinematic pressure
+    ``pressure`` [m^2/s^2], each one value per point. Outputs: ``velocity`` ((N, dim) [m/s]),
+    ``pressure``, ``speed``, ``vorticity`` (2D: a scalar [1/s]; 3D: a vector), ``divergence``
+    [1/s]; only those ``output.fields`` asks for are computed.
+    """
+
+    name = "navier_stokes"
+    fields = ("u", "v", "pressure")  # per instance: ("u", "v", "w", "pressure") in 3D
+    needs = ("gradient", "laplacian")
+    Params = NavierStokesParams
+    derived = ("velocity", "speed", "vorticity", "divergence")
+    units = {**FieldModel.units, "u": "m/s", "v": "m/s", "w": "m/s", "velocity": "m/s", "speed": "m/s",
+             "pressure": "m^2/s^2", "vorticity": "1/s", "divergence": "1/s"}
+    assembles = True
+    restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched")
+
+    def __init__(self, scene, particles):
+        self.fields = ("u", "v", "pressure") if particles.dim == 2 else ("u", "v", "w", "pressure")
+        self.vel = self.fields[:-1]
+        if scene.output.fields is None:
+            scene.output.fields = ["velocity", "pressure"]
+        super().__init__(scene, particles)
+        p = self.particles
+        self.h = p.spacing
+        v3 = p.x.dtype
+        self._g = [wp.zeros(self.n, dtype=v3, device=p.device) for _ in self.vel]
+        self._div = wp.zeros(self.n, dtype=p.dtype, device=p.device)
+        self.solves = self.solve_iterations = 0
+        self.solver, self.solver_switched = self.params.solver, None  # BiCGSTAB falls back to GMRES (_solve)
+        self.solve_seconds = 0.0
+        self._frame = []  # (iterations, residual, lambda) of the solves since the last diagnostics
+        self._check_boundaries()
+        self._assemble_pressure()
+        f = self.params.force or [0.0] * p.dim
+        self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
+        self._vscale = self.params.velocity_scale
+        if self._vscale is None:
+            y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[:-1]
+            self._vscale = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
+            if self._vscale == 0.0 and any(f):
+                raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force: "
+                                        "give the largest speed expected [m/s] (it sets the CFL time step)")
+        # the initial velocity projected onto the discretely divergence-free fields (Chorin)
+        self._project(self.integrator.y, 1.0, 0.0, initial=True)
+        self._phi.zero_()
+        self._y_prev = wp.clone(self.integrator.y)
+        self.integrator.reset_history()
+        self._frame = []
+        self.initial = self.diagnostics()
+
+    # ------------------------------------------------------------------ set-up
+    def check_params(self):
+        f = self.params.force
+        if f is not None and len(f) != self.particles.dim:
+            raise InvalidSceneError(f"physics.force: {len(f)} values for a {self.particles.dim}D scene")
+        if self.params.projection == "rotational" and self.params.nu == 0:
+            raise InvalidSceneError("physics.projection = 'rotational' with nu = 0 is the incremental form; use "
+                                    "'incremental'")
+
+    def _check_boundaries(self):
+        """Every boundary point has a condition on every velocity component; pressure conditions
+        are Dirichlet (outflow) only. Sets the pressure rows' kinds."""
+        p = self.particles
+        for k, b in enumerate(self.scene.boundary):
+            if (b.field or self.fields[0]) == "pressure" and b.type != "dirichlet":
+                raise InvalidSceneError(f"boundary[{k}]: the pressure takes Dirichlet conditions only (an outflow "
+                                        "value); its Neumann condition at walls follows from the velocity's")
+        tags = p.tags.numpy()
+        interior = tags == p.tag_names.get("interior", 0)
+        names = {v: k for k, v in p.tag_names.items()}
+        for c in self.vel:
+            free = ~interior
+            free[self.bcs.rows(c)] = False
+            if free.any():
+                left = ", ".join(f"{names.get(int(t), t)} ({int((tags[free] == t).sum())})" for t in np.unique(tags[free]))
+                raise InvalidSceneError(f"navier_stokes: {int(free.sum())} boundary points have no [[boundary]] "
+                                        f"condition on {c!r} (tags and counts: {left}); give every velocity component "
+                                        "one (no-slip: type = 'dirichlet', value = 0)")
+        kind = np.where(interior, _INTERIOR, _NEUMANN).astype(np.int32)
+        kind[self.bcs.rows("pressure")] = _DIRICHLET
+        self._kind_np = kind
+        self._kind = wp.array(kind, dtype=wp.int32, device=p.device)
+
+    def _assemble_pressure(self):
+        """The pressure system (module docstring), once: fixed points, fixed matrix."""
+        p, n, kind = self.particles, self.n, self._kind_np
+        rows = np.flatnonzero(kind != _INTERIOR)
+        A = linear.assemble(self.op, bc_rows=rows, bc_a=(kind[rows] == _DIRICHLET).astype(np.float64),
+                            bc_b=(kind[rows] == _NEUMANN).astype(np.float64))
+        self.bordered = not np.any(kind == _DIRICHLET)
+        if self.bordered:
+            A = self._bordered(A)
+        self._A = A
+        m = A.nrow
+        self._b = wp.zeros(m, dtype=wp.float64, device=p.device)
+        self._phi = wp.zeros(m, dtype=wp.float64, device=p.device)
+
+    def _bordered(self, A):
+        """``[[A, e], [c^T, 0]]`` (module docstring) with ``e`` = 1 on interior rows and ``c``
+        the volumes over their mean (unit scales: on the Taylor-Green and cavity matrices they
+        needed the fewest BiCGSTAB iterations of the scalings tried)."""
+        n, kind = self.n, self._kind_np
+        nnz = A.nnz_sync()
+        off = A.offsets.numpy()[: n + 1].astype(np.int64)
+        cols = A.columns.numpy()[:nnz].astype(np.int32)
+        vals = A.values.numpy()[:nnz].reshape(-1).astype(np.float64)
+        rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(off))
+        inner = np.flatnonzero(kind == _INTERIOR).astype(np.int32)
+        vol = self.particles.volume.numpy().astype(np.float64)
+        r = np.concatenate([rows, inner, np.full(n, n, np.int32)])
+        k = np.concatenate([cols, np.full(inner.size, n, np.int32), np.arange(n, dtype=np.int32)])
+        v = np.concatenate([vals, np.ones(inner.size), vol / vol.mean()])
+        dev = self.particles.device
+        return wsp.bsr_from_triplets(n + 1, n + 1, wp.array(r, dtype=wp.int32, device=dev),
+                                     wp.array(k, dtype=wp.int32, device=dev), wp.array(v, dtype=wp.float64, device=dev))
+
+    # ------------------------------------------------------------------ terms
+    def _components(self, views):
+        c = [views[f] for f in self.vel]
+        return c + [c[0]] * (3 - len(c))  # w stands in as u in 2D (read and written only in 3D)
+
+    def _gradients(self):
+        return self._g + [self._g[0]] * (3 - len(self._g))
+
+    def rhs(self, t, u, du):
+        p, op, prm = self.particles, self.op, self.params
+        for c, g in zip(self.vel, self._g):
+            self.gradient(u[c], g)
+        launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
+                                         p.x.dtype(*p.domain.period3()), *self._components(u), *self._gradients(),
+                                         self._scalar(prm.nu), self._scalar(prm.upwind), self._force,
+                                         *self._components(du)], p.device)
+        du["pressure"].zero_()
+
+    def _solve(self, dt: float):
+        """Solve the pressure system for ``self._b``, warm-started from the last phi."""
+        prm = self.params
+        bn = math.sqrt(max(float(wp.utils.array_inner(self._b, self._b)), 0.0))
+        floor = prm.tol * max(self._vscale, 1e-300) / (self.h * dt) * math.sqrt(self.n)
+        if bn <= floor:  # nothing to correct beyond the tolerance
+            self._phi.zero_()
+            self._frame.append((0, 0.0, 0.0))
+            self.solves += 1
+            return
+        tol = min(max(prm.tol, floor / bn), 0.1)
+        pre = None if prm.preconditioner == "none" else prm.preconditioner
+        x = info = None
+        for method in dict.fromkeys((self.solver, "gmres")):
+            try:
+                x, info = linear.solve(self._A, self._b, self._phi, method=method, preconditioner=pre, tol=tol,
+                                       maxiter=prm.maxiter or 5000, check=False)
+            except InvalidInputError as e:
+                raise InvalidSceneError(f"physics.preconditioner = {prm.preconditioner!r}: {e}") from None
+            except NonFiniteError:  # a BiCGSTAB breakdown (measured on the bordered cavity system)
+                info = None
+            if info is not None and info.converged:
+                break
+            if method != "gmres":  # GMRES (left-preconditioned) converged on every system where BiCGSTAB broke
+                self.solver = "gmres"  # down: from here on the run uses it
+                self.solver_switched = f"step {self.steps + 1}"
+        if info is None or not info.converged:
+            raise ConvergenceError(f"navier_stokes: the pressure solve failed at step {self.steps + 1} (t = "
+                                   f"{self.t:.6g} s)" + (f": {linear._failure_message(info)}" if info else "")
+                                   + "; raise physics.maxiter or physics.tol", info)
+        self._phi = x
+        lam = float(x.numpy()[-1]) if self.bordered else 0.0
+        self._frame.append((info.iterations, info.residual, lam))
+        self.solves += 1
+        self.solve_iterations += info.iterations
+        self.solve_seconds += info.time_s
+
+    def _project(self, y, dt: float, t1, initial: bool = False):
+        """Steps 1 (its pressure gradient) to 3 of the module docstring on the state ``y`` (the
+        Adams-Bashforth update, boundary values imposed), in place; ``initial``: project the
+        initial velocity (no pressure gradient, no pressure update)."""
+        p, op, prm = self.particles, self.op, self.params
+        n, dev = self.n, p.device
+        views = self.views(y)
+        U, pr = self._components(views), views["pressure"]
+        head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
+        mode = prm.projection
+        if mode != "standard" and not initial:
+            launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
+            self.bcs.apply(t1, views)
+        coef = 1.0 if mode == "standard" and not initial else 0.0
+        launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._div,
+                                    self._b[:n]], dev)
+        self._solve(dt)
+        phi = self._phi[:n]
+        launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
+        if not initial:
+            keep = 0.0 if mode == "standard" else 1.0
+            rot = prm.nu if mode == "rotational" else 0.0
+            launch(KN.update_pressure, n, [pr, phi, self._scalar(keep), self._scalar(rot), self._div], dev)
+        self.bcs.apply(t1, views)
+
+    def step(self, dt: float) -> None:
+        """One pressure-correction step (module docstring); Adams-Bashforth on the explicit terms,
+        the order ramping up from Euler over the first ``time.order`` steps (and after a change
+        of dt)."""
+        integ = self.integrator
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
+        self._y_prev = integ.y
+        if dt != integ._dt:
+            integ._nhist, integ._dt = 0, dt
+        if not integ._nhist:
+            integ._push(integ._at(0.0), integ.y)
+        out = integ._ys[1 - integ._cur]
+        integ._combine(integ.y, integ._history(), AB_COEFFICIENTS[integ._nhist], dt, out)
+        t1 = integ._at(dt)
+        self._constrain(t1, out)
+        self._project(out, dt, t1)
+        integ._cur = 1 - integ._cur
+        integ.steps += 1
+        integ._t += dt
+        wp.launch(KE.advance_time, dim=1, inputs=[integ._t_dev, wp.float64(dt), integ.steps_dev], device=integ._t_dev.device)
+        integ._push(integ._at(0.0), integ.y)
+        self.steps += 1
+        self.dt_used = dt
+        self._watch()
+
+    # ------------------------------------------------------------------ time step
+    def upwind_rate(self) -> float:
+        """Bound [1/s] on the upwind dissipation's rate: ``3 alpha V max_i sum_k |a_k|`` (the
+        factor 3 as in :meth:`~pntwrks_warp.models.levelset.ModelLevelSet.upwind_rate`)."""
+        if not self.n or self.params.upwind == 0:
+            return 0.0
+        c, dim = self.op.columns[KS.GRAD_X], self.particles.dim
+        a = self.op.W.numpy().astype(np.float64)[:, c:c + dim]
+        off = self.neighbors.offsets.numpy()
+        rows = np.repeat(np.arange(self.n), np.diff(off))
+        sa = np.bincount(rows, np.linalg.norm(a[: rows.size], axis=1), self.n)
+        return 3.0 * self.params.upwind * self._vscale * float(sa.max())
+
+    def rates(self):
+        nu = self.params.nu
+        real = nu * self.laplacian_radius() + self.upwind_rate()
+        out = {}
+        if real > 0:
+            out["real"] = (real, f"viscosity nu = {nu:g} m^2/s + upwind alpha = {self.params.upwind:g}")
+        if self._vscale > 0:
+            src = "physics.velocity_scale" if self.params.velocity_scale else "max |U| of the initial state"
+            out["speed"] = (self._vscale, f"advection by {src}:")
+        return out
+
+    def check(self) -> None:
+        """The base checks, and: the speed stays below twice the velocity scale the time step was
+        chosen for (beyond it the CFL number is more than twice time.cfl)."""
+        super().check()
+        s = float(self.speed().max()) if self.n else 0.0
+        if self._vscale > 0 and s > 2.0 * self._vscale:
+            raise StabilityError(f"navier_stokes: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
+                                 f"more than twice the velocity scale {self._vscale:.4g} m/s the time step was chosen "
+                                 "for; set physics.velocity_scale to the speed the flow reaches")
+
+    def graph_blockers(self):
+        return [*super().graph_blockers(), "the pressure solve (Krylov iterations with host-side convergence checks)"]
+
+    # ------------------------------------------------------------------ outputs
+    def _velocity(self) -> np.ndarray:
+        y = self.integrator.y.numpy().reshape(len(self.fields), self.n)
+        return y[:-1].T.copy()
+
+    def speed(self) -> np.ndarray:
+        return np.linalg.norm(self._velocity().astype(np.float64), axis=1)
+
+    def _velocity_gradients(self):
+        st = self.state
+        return [self.gradient(st[c], g).numpy()[:, : self.particles.dim] for c, g in zip(self.vel, self._g)]
+
+    def divergence(self) -> np.ndarray:
+        """div U at the points [1/s] (internal order), with the gradient weights of the projection."""
+        g = self._velocity_gradients()
+        return sum(g[a][:, a] for a in range(self.particles.dim))
+
+    def vorticity(self) -> np.ndarray:
+        """curl U [1/s]: 2D the scalar dv/dx - du/dy, 3D the vector (internal order)."""
+        g = self._velocity_gradients()
+        if self.particles.dim == 2:
+            return g[1][:, 0] - g[0][:, 1]
+        return np.stack([g[2][:, 1] - g[1][:, 2], g[0][:, 2] - g[2][:, 0], g[1][:, 0] - g[0][:, 1]], axis=1)
+
+    def derived_field(self, name):
+        if name == "velocity":
+            return self._velocity()
+        if name == "speed":
+            return self.speed().astype(self._velocity().dtype)
+        if name == "vorticity":
+            return self.vorticity()
+        if name == "divergence":
+            return self.divergence()
+        raise KeyError(name)
+
+    def energy(self):
+        """Kinetic energy per unit density ``1/2 sum_i V_i |U_i|^2`` [m^(dim+2)/s^2]."""
+        u = self._velocity().astype(np.float64)
+        return 0.5 * float((self.particles.volume.numpy().astype(np.float64) * (u * u).sum(axis=1)).sum())
+
+    def diagnostics(self):
+        d = super().diagnostics()
+        if not hasattr(self, "_frame"):  # the base class's call, before the model is complete
+            return d
+        vol = self.particles.volume.numpy().astype(np.float64)
+        s = self.speed()
+        div = np.abs(self.divergence()) if self.n else np.zeros(1)
+        pr = self.state["pressure"].numpy().astype(np.float64)
+        d["kinetic_energy"] = d["energy"]
+        d["max_speed"] = float(s.max()) if self.n else 0.0
+        d["max_divergence"] = float(div.max())
+        d["divergence_relative"] = float(div.max()) * self.h / max(d["max_speed"], 1e-300)  # max |div U| h / max |U|
+        d["cfl"] = d["max_speed"] * (self.dt_used or 0.0) / self.h
+        d["mean_pressure"] = float((vol * pr).sum() / vol.sum()) if self.n else 0.0
+        fr = self._frame
+        if fr:
+            it = [f[0] for f in fr]
+            d["pressure_iterations"] = int(it[-1])
+            d["pressure_iterations_max"] = int(max(it))
+            d["pressure_iterations_mean"] = float(np.mean(it))
+            d["pressure_residual"] = float(fr[-1][1])
+            d["pressure_residual_max"] = float(max(f[1] for f in fr))
+            if self.bordered:
+                d["pressure_compatibility"] = float(fr[-1][2])
+        d["pressure_solves"] = self.solves
+        self._frame = []
+        return d
+
+    def summary(self):
+        out = super().summary()
+        out["pressure_solve"] = {"solves": self.solves, "iterations": self.solve_iterations,
+                                 "iterations_mean": self.solve_iterations / max(self.solves, 1),
+                                 "seconds": self.solve_seconds, "method": self.solver, "switched_to_gmres": self.solver_switched,
+                                 "preconditioner": self.params.preconditioner, "bordered": self.bordered}
+        return out
+
+    # ------------------------------------------------------------------ restart
+    def restart_state(self):
+        arrays, attrs = super().restart_state()
+        arrays["phi"] = self._phi.numpy()
+        return arrays, attrs
+
+    def load_restart(self, arrays, attrs):
+        super().load_restart(arrays, attrs)
+        self._phi.assign(arrays["phi"])
+
+    def load_state(self, fields, t, dt, steps):
+        fields = dict(fields)
+        if "velocity" in fields:  # the written output: split it into the state's components
+            vel = np.asarray(fields["velocity"])
+            for a, c in enumerate(self.vel):
+                fields.setdefault(c, vel[:, a])
+        missing = [f for f in self.fields if f not in fields]
+        if missing:
+            raise OutputError(f"the frame lacks {missing} (output.fields needs 'velocity' and 'pressure' for a "
+                              "navier_stokes run to be continued from it)")
+        super().load_state(fields, t, dt, steps)
+        self._phi.zero_()
