@@ -18,6 +18,16 @@ Comput. 7:870; Guermond, Minev & Shen 2006, Comput. Methods Appl. Mech. Eng. 195
    numerical boundary layer of the incremental form's pressure), ``standard`` (the seed's
    non-incremental form: no ``grad p^n`` in step 1 and ``p^{n+1} = phi``, first order in dt).
 
+``auto`` (the default) takes the incremental form on a domain without boundary points (periodic)
+and the standard one with walls. Measured: with walls the increment forms are unstable here. The
+pressure they carry obeys ``p^{n+1} = (I - A^{-1} D G) p^n + ...`` (A the compact meshfree
+Laplacian with its Neumann rows, D G the divergence of the gradient, the wall velocities not
+corrected), and near walls A and D G differ at O(1): on the Re 100 cavity (h = 1/16) the
+pressure range and the kinetic energy grew steadily from the first steps (KE doubled by t = 0.75)
+with the incremental form, while the standard form reached Ghia's profiles. This is the
+known weakness of the increment form with approximate projections (Almgren, Bell &
+Crutchfield 2000, SIAM J. Sci. Comput. 22:1139, who recommend the pressure form).
+
 Pressure boundary conditions (derived from the velocity's, not given): on boundary points whose
 velocity is prescribed (walls, a moving lid, inflow) ``d phi / dn = 0``, the standard homogeneous
 Neumann condition of the pressure-correction schemes (the normal velocity U* already carries
@@ -82,7 +92,7 @@ from .field import FieldModel
 
 __all__ = ["ModelNavierStokes", "NavierStokesParams", "PROJECTIONS"]
 
-PROJECTIONS = ("incremental", "rotational", "standard")
+PROJECTIONS = ("auto", "incremental", "rotational", "standard")
 _INTERIOR, _NEUMANN, _DIRICHLET = 0, 1, 2
 
 
@@ -91,8 +101,9 @@ class NavierStokesParams:
     nu: float = spec(0.01, min=0.0, doc="kinematic viscosity nu [m^2/s] (1/Re for unit length and velocity)")
     force: Optional[list[float]] = spec(None, length=(2, 3), doc="body force per unit mass f [m/s^2], one value "  # noqa: UP045
                                         "per axis (default 0)")
-    projection: str = spec("incremental", choices=PROJECTIONS, doc="pressure correction: 'incremental' (p += phi), "
-                           "'rotational' (p += phi - nu div U*) or 'standard' (non-incremental, p = phi)")
+    projection: str = spec("auto", choices=PROJECTIONS, doc="pressure correction: 'incremental' (p += phi), "
+                           "'rotational' (p += phi - nu div U*), 'standard' (non-incremental, p = phi) or 'auto': "
+                           "incremental without boundary points (periodic), standard with walls (module docstring)")
     upwind: float = spec(0.25, min=0.0, max=2.0, doc="alpha of the upwind-biased edge dissipation of the advection "
                          "(0 = central differences only)")
     solver: str = spec("bicgstab", choices=("bicgstab", "gmres"), doc="Krylov method of the pressure system "
@@ -141,6 +152,9 @@ class ModelNavierStokes(FieldModel):
         self.solve_seconds = 0.0
         self._frame = []  # (iterations, residual, lambda) of the solves since the last diagnostics
         self._check_boundaries()
+        self.projection = self.params.projection
+        if self.projection == "auto":
+            self.projection = "incremental" if np.all(self._kind_np == _INTERIOR) else "standard"
         self._assemble_pressure()
         f = self.params.force or [0.0] * p.dim
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
@@ -289,7 +303,7 @@ class ModelNavierStokes(FieldModel):
         views = self.views(y)
         U, pr = self._components(views), views["pressure"]
         head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
-        mode = prm.projection
+        mode = self.projection
         if mode != "standard" and not initial:
             launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
             self.bcs.apply(t1, views)
@@ -442,7 +456,8 @@ class ModelNavierStokes(FieldModel):
         out["pressure_solve"] = {"solves": self.solves, "iterations": self.solve_iterations,
                                  "iterations_mean": self.solve_iterations / max(self.solves, 1),
                                  "seconds": self.solve_seconds, "method": self.solver, "switched_to_gmres": self.solver_switched,
-                                 "preconditioner": self.params.preconditioner, "bordered": self.bordered}
+                                 "preconditioner": self.params.preconditioner, "bordered": self.bordered,
+                                 "projection": self.projection}
         return out
 
     # ------------------------------------------------------------------ restart
