@@ -169,6 +169,43 @@ def _periodic_lattice(scene: Scene) -> np.ndarray:
     return x
 
 
+def _periodic_lattice_with_walls(scene: Scene):
+    """A domain periodic on some axes with boundary points on the faces of the others (a channel):
+    cell-centred along the periodic axes, a node lattice ending on both faces along the rest, the
+    face points tagged ``xmin`` ... ``zmax`` (the names :func:`geometry.generate` gives) with unit
+    outward normals; jitter moves interior points along every axis and face points along their
+    face only. Returns ``(points, tags, tag_names, normals)``."""
+    p, d = scene.particles, scene.domain
+    lo, hi, per = np.asarray(d.lo, float), np.asarray(d.hi, float), np.asarray(d.periodic)
+    dim = lo.size
+    n = np.maximum(1, np.rint((hi - lo) / p.spacing)).astype(int)
+    step = (hi - lo) / n
+    axes = [lo[a] + (np.arange(n[a]) + 0.5) * step[a] if per[a] else lo[a] + np.arange(n[a] + 1) * step[a]
+            for a in range(dim)]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+    names = {"interior": 0}
+    tags = np.zeros(len(x), np.int32)
+    normals = np.zeros_like(x)
+    for a in range(dim):
+        if per[a]:
+            continue
+        for side, sign in ((0, -1.0), (1, 1.0)):
+            face = np.isclose(x[:, a], (lo, hi)[side][a])
+            code = 1 + 2 * a + side  # xmin 1, xmax 2, ymin 3, ...
+            names["xyz"[a] + ("min", "max")[side]] = code
+            tags[face & (tags == 0)] = code
+            normals[face, a] += sign
+    nn = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.divide(normals, nn, out=np.zeros_like(normals), where=nn > 0)
+    if p.method == "jittered":
+        rng = np.random.default_rng(scene.scene.seed)
+        shift = rng.uniform(-p.jitter, p.jitter, x.shape) * step
+        shift[np.abs(normals) > 0] = 0.0  # face points stay on their face
+        x = x + shift
+        x[:, per] = lo[per] + np.mod(x[:, per] - lo[per], (hi - lo)[per])
+    return x, tags, names, normals
+
+
 def _scene_dict(scene: Scene) -> dict:
     """The scene as a plain table (what :func:`scene_from_dict` reads back): the run's own
     settings, including changes made in Python after loading its file."""
@@ -233,10 +270,18 @@ def build_particles(scene: Scene, device, dtype) -> ParticleSet:
     """Generate the scene's particles (positions, normals, tags, phase) on ``device``."""
     p, d = scene.particles, scene.domain
     if any(d.periodic):
-        if p.shape != "box" or p.boundary or p.method == "scattered":
+        if p.shape != "box" or (p.boundary and all(d.periodic)) or p.method == "scattered":
             raise InvalidSceneError(
                 "a periodic domain is filled with a (jittered) cell-centred lattice of the whole box: it needs "
-                "particles.shape = 'box', boundary = false and method 'lattice' or 'jittered'"
+                "particles.shape = 'box', method 'lattice' or 'jittered', and boundary = false unless some axis "
+                "is not periodic (its faces then get boundary points)"
+            )
+        if p.boundary:
+            points, tags, names, normals = _periodic_lattice_with_walls(scene)
+            return ParticleSet.from_numpy(
+                points, normals=normals, tags=tags, tag_names=names, phase=_phase_of(points, scene),
+                density=p.density, spacing=p.spacing, domain=Domain(tuple(d.lo), tuple(d.hi), tuple(d.periodic)),
+                device=device, dtype=dtype,
             )
         points = _periodic_lattice(scene)
         return ParticleSet.from_numpy(

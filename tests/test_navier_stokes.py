@@ -145,3 +145,46 @@ field = "u"
         'type = "neumann"\n'
     with pytest.raises(InvalidSceneError, match="Dirichlet conditions only"):
         Simulation(parse_scene(bad), device="cpu", progress=False)
+
+
+def _channel_exact(kind, y, t, nu, f=0.0):
+    """Start-up of plane Poiseuille (body force f) and Couette (top wall at U = 1) flow between
+    walls y = 0 and y = H = 1, fluid at rest at t = 0: the separation-of-variables series
+    (e.g. Pozrikidis, Introduction to Theoretical and Computational Fluid Dynamics, 2nd ed. 2011,
+    sec. 6.13)."""
+    if kind == "poiseuille":
+        n = np.arange(1, 400, 2)[:, None]
+        return f / (2 * nu) * y * (1 - y) - (4 * f / (nu * np.pi**3 * n**3) * np.sin(n * np.pi * y)
+                                             * np.exp(-n**2 * np.pi**2 * nu * t)).sum(0)
+    n = np.arange(1, 4000)[:, None]
+    return y - (2 * (-1.0) ** (n + 1) / (n * np.pi) * np.sin(n * np.pi * y) * np.exp(-n**2 * np.pi**2 * nu * t)).sum(0)
+
+
+def _channel_error(kind, h):
+    sim = _sim(kind, h, 2.0, frames=10)
+    m, err = sim.model, 0.0
+    prm = sim.scene.physics
+    for _ in range(10):
+        for _ in range(sim.steps_per_frame):
+            m.step(sim.dt)
+        x, vel = m.particles.positions(), m.output(["velocity"])["velocity"]
+        err = max(err, np.abs(vel[:, 0] - _channel_exact(kind, x[:, 1], m.t, prm["nu"], (prm.get("force") or [0])[0])).max())
+        assert np.abs(vel[:, 1]).max() < 1e-12  # the flow stays parallel
+    return err
+
+
+def test_poiseuille_start_up_against_the_series_solution():
+    """Poiseuille start-up (body force, walls at y = 0 and 1, periodic x) against the series
+    solution, every 0.2 s to t = 2 (steady peak 1 m/s): largest error measured 1.86e-3 at
+    h = 1/20 and 5.16e-4 at h = 1/40 (slope 1.85; GFDM is exact on the steady parabola, so this is
+    the transient's space and time error)."""
+    e1, e2 = _channel_error("poiseuille", 1 / 20), _channel_error("poiseuille", 1 / 40)
+    assert e1 < 3e-3 and e2 < 1e-3
+    assert math.log(e1 / e2) / math.log(2) > 1.5
+
+
+def test_couette_start_up_against_the_series_solution():
+    """Couette start-up (top wall at 1 m/s from t = 0) against the series solution, every 0.2 s to
+    t = 2: largest error measured 4.1e-3 at h = 1/20 (at t = 0.2, next to the wall that started
+    moving: the initial jump)."""
+    assert _channel_error("couette", 1 / 20) < 6e-3
