@@ -188,3 +188,42 @@ def test_couette_start_up_against_the_series_solution():
     t = 2: largest error measured 4.1e-3 at h = 1/20 (at t = 0.2, next to the wall that started
     moving: the initial jump)."""
     assert _channel_error("couette", 1 / 20) < 6e-3
+
+
+@pytest.mark.parametrize("dim,dtype", [(3, "float64"), (2, "float32")])
+def test_taylor_green_3d_and_float32(dim, dtype):
+    """The same code in 3D and in float32: the 2D Taylor-Green vortex extruded along z is an exact
+    3D solution (w = 0, decay exp(-16 pi^2 nu t) of the kinetic energy). Coarse lattice of
+    h = 1/16 (2048 points in 3D), t = 0.5: measured KE decay error 3.7e-3 (3D), w below 1e-16,
+    max |div U| h / max |U| 1.8e-4."""
+    box = "hi = [1.0, 1.0, 0.5]\nperiodic = [true, true, true]" if dim == 3 else "hi = [1.0, 1.0]\nperiodic = [true, true]"
+    sc = parse_scene(f"""
+[scene]
+model = "navier_stokes"
+dim = {dim}
+dtype = "{dtype}"
+[domain]
+{box}
+[particles]
+method = "lattice"
+spacing = 0.0625
+[neighbors]
+support = 2.5
+[initial]
+u = "sin(2*pi*x)*cos(2*pi*y)"
+v = "-cos(2*pi*x)*sin(2*pi*y)"
+pressure = "0.25*(cos(4*pi*x) + cos(4*pi*y))"
+[time]
+t_end = 0.5
+[output]
+frames = 2
+hdf5 = false
+usd = false
+""")
+    sim = Simulation(sc, device="cpu", progress=False)
+    ke0 = sim.model.diagnostics()["kinetic_energy"]
+    d = _run(sim)[-1]
+    assert abs(d["kinetic_energy"] / ke0 / math.exp(-16 * math.pi**2 * NU * sim.model.t) - 1) < 1e-2
+    assert d["divergence_relative"] < 1e-3
+    if dim == 3:
+        assert np.abs(sim.model.state["w"].numpy()).max() < 1e-12
