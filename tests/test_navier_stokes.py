@@ -227,3 +227,25 @@ usd = false
     assert d["divergence_relative"] < 1e-3
     if dim == 3:
         assert np.abs(sim.model.state["w"].numpy()).max() < 1e-12
+
+
+def _restart_scene(name):
+    def make():
+        s = load_scene(name)
+        s.particles.spacing = 1 / 16
+        s.time.t_end, s.output.frames = 0.2, 4
+        s.output.png = s.output.usd = False
+        return s
+    return make
+
+
+@pytest.mark.parametrize("name", ["taylor_green", "cavity"])
+def test_restart_is_bit_exact(tmp_path, name):
+    """A run cut at frame 2 and restarted from its file ends bit for bit as the uninterrupted run
+    (the warm start of the pressure solve and the solver choice are restart state)."""
+    from test_restart import _assert_identical_runs, _interrupted_and_restarted
+
+    full, part, whole, again = _interrupted_and_restarted(_restart_scene(name), tmp_path, "cpu", stop_frame=2)
+    for s in (whole, again):  # measured times, not results
+        s["pressure_solve"].pop("seconds")
+    _assert_identical_runs(full, part, whole, again)
