@@ -273,7 +273,7 @@ class ModelNavierStokes(FieldModel):
         for method in dict.fromkeys((self.solver, "gmres")):
             try:
                 x, info = linear.solve(self._A, self._b, self._phi, method=method, preconditioner=pre, tol=tol,
-                                       maxiter=prm.maxiter or 5000, check=False)
+                                       maxiter=prm.maxiter or 5000, check=False, check_every=2)
             except InvalidInputError as e:
                 raise InvalidSceneError(f"physics.preconditioner = {prm.preconditioner!r}: {e}") from None
             except NonFiniteError:  # a BiCGSTAB breakdown (measured on the bordered cavity system)
