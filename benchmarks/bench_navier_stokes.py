@@ -12,9 +12,10 @@ Optionally (``--cavity``) the lid-driven cavity at Re 100 / 1000 against Ghia, G
 Tables I and II: the largest deviation of u on x = 0.5 and v on y = 0.5 from the 17 published
 points, as a fraction of the lid speed.
 
-    python benchmarks/bench_navier_stokes.py [--quick] [--cavity 100 1000] [--cavity-h 0.03125]
+    python benchmarks/bench_navier_stokes.py [--quick] [--cavity 100 1000] [--cavity-h 0.03125] [--cavity-t T]
+        [--no-taylor-green] [--name navier_stokes_cpu]
 
-Writes benchmarks/results/navier_stokes_cpu.json (+ navier_stokes_cpu.png with matplotlib).
+Writes benchmarks/results/NAME.json (+ NAME.png with matplotlib), NAME = navier_stokes_cpu by default.
 """
 
 from __future__ import annotations
@@ -101,8 +102,10 @@ def main():
     ap.add_argument("--cavity", type=int, nargs="*", default=[], help="also the cavity at these Re (100, 1000)")
     ap.add_argument("--cavity-h", type=float, default=1 / 32)
     ap.add_argument("--cavity-t", type=float, default=None, help="cavity end time (default 15 at Re 100, 40 at 1000)")
+    ap.add_argument("--no-taylor-green", action="store_true", help="only the cavity runs")
+    ap.add_argument("--name", default="navier_stokes_cpu", help="results file name (benchmarks/results/NAME.json)")
     args = ap.parse_args()
-    sides = [16, 32] if args.quick else [20, 32, 50, 64, 100]
+    sides = [] if args.no_taylor_green else [16, 32] if args.quick else [20, 32, 50, 64, 100]
     runs = []
     for method in ("lattice", "jittered"):
         for n in sides:
@@ -122,10 +125,10 @@ def main():
               "cavity": cav,
               "notes": "Taylor-Green: errors are the largest over 20 frames of |X(t)/X(0) / exact decay - 1| for "
                        "X = max |U| and the kinetic energy; times on the shared CPU, single runs, warm kernel cache"}
-    path = write_json("navier_stokes_cpu", record)
+    path = write_json(args.name, record)
     print("wrote", path)
     plt = pyplot()
-    if plt is not None:
+    if plt is not None and runs:
         fig, ax = plt.subplots(figsize=(6, 4.5))
         for method, mk in (("lattice", "o-"), ("jittered", "s--")):
             rs = [r for r in runs if r["method"] == method]
@@ -138,7 +141,7 @@ def main():
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
         fig.tight_layout()
-        fig.savefig(RESULTS / "navier_stokes_cpu.png", dpi=120)
+        fig.savefig(RESULTS / f"{args.name}.png", dpi=120)
 
 
 if __name__ == "__main__":

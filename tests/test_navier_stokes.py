@@ -249,3 +249,65 @@ def test_restart_is_bit_exact(tmp_path, name):
     for s in (whole, again):  # measured times, not results
         s["pressure_solve"].pop("seconds")
     _assert_identical_runs(full, part, whole, again)
+
+
+CHANNEL = """
+[scene]
+model = "navier_stokes"
+dtype = "float64"
+[domain]
+hi = [2.0, 1.0]
+[particles]
+method = "lattice"
+spacing = 0.05
+boundary = true
+[neighbors]
+support = 3.1
+[physics]
+nu = 0.05
+[initial]
+u = "4*y*(1-y)"
+[[boundary]]
+tags = ["xmin", "ymin", "ymax"]
+field = "u"
+value = "4*y*(1-y)"
+[[boundary]]
+tags = ["xmin", "ymin", "ymax"]
+field = "v"
+[[boundary]]
+tags = ["xmax"]
+field = "u"
+type = "neumann"
+[[boundary]]
+tags = ["xmax"]
+field = "v"
+[[boundary]]
+tags = ["xmax"]
+field = "pressure"
+[time]
+t_end = 0.5
+[output]
+frames = 1
+hdf5 = false
+usd = false
+"""
+
+
+def test_channel_velocity_inflow_pressure_outflow():
+    """Velocity inflow (the Poiseuille parabola u = 4 y (1 - y) at x = 0), no-slip walls, pressure
+    outflow p = 0 with du/dn = 0 at x = 2: the parabola is the exact steady solution with
+    dp/dx = -8 nu (plane Poiseuille flow). Measured at h = 1/20, t = 0.5 (and unchanged to t = 2): dp/dx = -0.4001 against
+    -0.4, interior |u - parabola| <= 6.9e-3 (the two outflow corner points, no-slip wall and
+    outflow at once, take the outflow's du/dn = 0 and are off by 0.075)."""
+    sim = Simulation(parse_scene(CHANNEL), device="cpu", progress=False)
+    m = sim.model
+    assert m.projection == "standard" and not m.bordered  # the outflow's Dirichlet rows fix the constant
+    _run(sim)
+    x, p = m.particles.positions(), m.output(["pressure"])["pressure"]
+    u = m.output(["velocity"])["velocity"][:, 0]
+    tags = m.particles.get("tags")
+    inner = (x[:, 0] > 0.2) & (x[:, 0] < 1.8)
+    slope = np.polyfit(x[inner, 0], p[inner], 1)[0]
+    assert slope == pytest.approx(-8 * 0.05, rel=0.01)
+    assert np.abs(u - 4 * x[:, 1] * (1 - x[:, 1]))[tags == 0].max() < 1.5e-2
+    assert np.all(p[tags == m.particles.tag_names["xmax"]] == 0.0)

@@ -110,7 +110,7 @@ class NavierStokesParams:
                        "(not symmetric: no CG)")
     preconditioner: str = spec("diag", doc="preconditioner of the pressure solve, passed to pntwrks_warp.linear.solve "
                                "('diag' = Jacobi, 'none', or another name linear.solve accepts)")
-    tol: float = spec(1e-8, gt=0.0, lt=1.0, doc="relative tolerance of the pressure solve on the true residual "
+    tol: float = spec(1e-8, gt=0.0, max=0.1, doc="relative tolerance of the pressure solve on the true residual "
                       "(or tol x V / (h dt) x sqrt(N) in absolute terms, whichever is looser: a divergence tol x V/h)")
     maxiter: Optional[int] = spec(None, min=1, doc="iteration limit of the pressure solve (default 5000)")  # noqa: UP045
     velocity_scale: Optional[float] = spec(None, gt=0.0, doc="V [m/s] of the CFL limit and the upwind rate; default "  # noqa: UP045
@@ -288,7 +288,7 @@ class ModelNavierStokes(FieldModel):
                                    f"{self.t:.6g} s)" + (f": {linear._failure_message(info)}" if info else "")
                                    + "; raise physics.maxiter or physics.tol", info)
         self._phi = x
-        lam = float(x.numpy()[-1]) if self.bordered else 0.0
+        lam = float(x[self.n:].numpy()[0]) if self.bordered else 0.0  # lambda (bordered row)
         self._frame.append((info.iterations, info.residual, lam))
         self.solves += 1
         self.solve_iterations += info.iterations
