@@ -77,9 +77,10 @@ def test_taylor_green_decay_converges_at_second_order():
 def test_taylor_green_default_run_divergence_and_null_space():
     """The shipped settings (upwind 0.25, incremental projection, pure-Neumann periodic pressure):
     KE decay error at t = 1 below 1.5 % at h = 1/32 (measured 1.18 %); after each projection
-    max |div U| h / max |U| stays below 1e-4 (measured 4e-6); the bordered system keeps the mean
-    pressure at zero (measured |mean p| < 1e-6 against a pressure range of 0.5) and its
-    compatibility constant small (measured < 1e-4)."""
+    max |div U| h / max |U| stays below 1e-4 (measured 4e-6); the bordered system's mean-value row
+    keeps the mean pressure at its initial value, zero on the lattice (measured |mean p| < 1e-6
+    against a pressure range of 0.5: no drift along the constant null vector), and its
+    compatibility constant lambda small (measured < 1e-4)."""
     err, d = _taylor_green_error(1 / 32)
     assert err < 0.015
     assert d["divergence_relative"] < 1e-4
