@@ -10,7 +10,7 @@ gradient pass before the momentum kernel.
 The explicit momentum terms carry the upwind-biased edge dissipation of
 :mod:`pntwrks_warp.kernels.levelset` along the local velocity, applied to each component:
 ``alpha sum_k |U_i . a_k| [(f_j - f_i) - 1/2 (g_i + g_j) . x_ij]`` (O(h^3) on smooth fields, zero
-on quadratics, so the scheme stays second order).
+on quadratics, so the scheme stays second order), alpha per point.
 """
 
 from typing import Any
@@ -41,14 +41,17 @@ def momentum_rhs(
     gv: wp.array(dtype=Any),
     gw: wp.array(dtype=Any),
     nu: Any,
-    alpha: Any,
+    alpha: wp.array(dtype=Any),
+    beta: wp.array(dtype=Any),
     force: Any,
     du: wp.array(dtype=Any),
     dv: wp.array(dtype=Any),
     dw: wp.array(dtype=Any),
 ):
-    """``dU = -(U . grad) U + nu lap U + alpha upwind(U) + force`` (the explicit terms; the
-    pressure gradient is the projection's)."""
+    """``dU = -(U . grad) U + nu lap U + upwind(U) + force`` (the explicit terms; the pressure
+    gradient is the projection's), the upwind term ``alpha_i sum_k |U_i . a_k| (U_j - U_i) - beta_i
+    sum_k |U_i . a_k| 1/2 (G_i + G_j) x_ij`` with per-point coefficients (``beta = alpha`` except
+    where the model drops the reconstruction, see ``ModelNavierStokes.upwind_alphas``)."""
     i = wp.tid() + start
     zero = u[i] - u[i]
     half = type(zero)(0.5)
@@ -63,6 +66,7 @@ def momentum_rhs(
     xi = x[i]
     lap = Ui * zero
     up = lap
+    rec = lap
     k, dk = row_start(i, offsets, slice_ptr)
     left = offsets[i + 1] - offsets[i]
     while left > 0:
@@ -74,15 +78,15 @@ def momentum_rhs(
             wj = w[j]
         dU = wp.vector(u[j], v[j], wj) - Ui
         dx = min_image(x[j] - xi, period)
-        ru = dU[0] - half * wp.dot(gui + gu[j], dx)
-        rv = dU[1] - half * wp.dot(gvi + gv[j], dx)
         if dim == 3:
-            rw = dU[2] - half * wp.dot(gwi + gw[j], dx)
-        up += upwind_weight(W, k, cg, dim, Ui) * wp.vector(ru, rv, rw)
+            rw = wp.dot(gwi + gw[j], dx)
+        aw = upwind_weight(W, k, cg, dim, Ui)
+        up += aw * dU
+        rec += aw * wp.vector(wp.dot(gui + gu[j], dx), wp.dot(gvi + gv[j], dx), rw)
         lap += W[k, cl] * dU
         k += dk
     adv = wp.vector(wp.dot(Ui, gui), wp.dot(Ui, gvi), wp.dot(Ui, gwi))
-    out = nu * lap - adv + alpha * up + force
+    out = nu * lap - adv + alpha[i] * up - half * beta[i] * rec + force
     du[i] = out[0]
     dv[i] = out[1]
     if dim == 3:
@@ -92,7 +96,8 @@ def momentum_rhs(
 overload_float(
     momentum_rhs,
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, int, wp.array(dtype=v), v,
-                  *[wp.array(dtype=s)] * 3, *[wp.array(dtype=v)] * 3, s, s, v, *[wp.array(dtype=s)] * 3],
+                  *[wp.array(dtype=s)] * 3, *[wp.array(dtype=v)] * 3, s, wp.array(dtype=s), wp.array(dtype=s), v,
+                  *[wp.array(dtype=s)] * 3],
 )
 
 

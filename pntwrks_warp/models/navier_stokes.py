@@ -53,9 +53,9 @@ discrete ``integral div U* != boundary flux`` defect and stays at truncation-err
 
 Stabilised advection: the upwind-biased edge dissipation of :mod:`pntwrks_warp.kernels.levelset`
 along the local velocity, ``physics.upwind`` = alpha (O(h^3) on smooth fields; see
-:mod:`pntwrks_warp.kernels.navier_stokes`). A uniform alpha: the level-set model's per-point
-floor (:meth:`~pntwrks_warp.models.levelset.ModelLevelSet.upwind_alphas`) needs a fixed
-velocity field.
+:mod:`pntwrks_warp.kernels.navier_stokes`), raised per point where a transport row's diagonal
+could be positive for some direction of the velocity (:meth:`ModelNavierStokes.upwind_alphas`,
+the direction-independent version of the level-set model's floor).
 
 Boundary conditions (``[[boundary]]``, one per velocity component ``u``, ``v``, ``w`` and point):
 no-slip walls are Dirichlet 0 on every component, a moving lid Dirichlet values (numbers or
@@ -151,6 +151,8 @@ class ModelNavierStokes(FieldModel):
         self.solver, self.solver_switched = self.params.solver, None  # BiCGSTAB falls back to GMRES (_solve)
         self.solve_seconds = 0.0
         self._frame = []  # (iterations, residual, lambda) of the solves since the last diagnostics
+        self._alpha = self._alpha_np = None
+        self.upwind_raised = 0  # points whose alpha upwind_alphas() raised above physics.upwind
         self._check_boundaries()
         self.projection = self.params.projection
         if self.projection == "auto":
@@ -253,7 +255,7 @@ class ModelNavierStokes(FieldModel):
             self.gradient(u[c], g)
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), *self._gradients(),
-                                         self._scalar(prm.nu), self._scalar(prm.upwind), self._force,
+                                         self._scalar(prm.nu), *self.upwind_alphas(), self._force,
                                          *self._components(du)], p.device)
         du["pressure"].zero_()
 
@@ -261,6 +263,11 @@ class ModelNavierStokes(FieldModel):
         """Solve the pressure system for ``self._b``, warm-started from the last phi."""
         prm = self.params
         bn = math.sqrt(max(float(wp.utils.array_inner(self._b, self._b)), 0.0))
+        if not math.isfinite(bn):
+            raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the pressure solve of step "
+                                 f"{self.steps + 1} (t = {self.t:.6g} s): the explicit step was unstable (dt beyond "
+                                 "its limit with time.force_dt, or the advection needs more physics.upwind on these "
+                                 "points)")
         floor = prm.tol * max(self._vscale, 1e-300) / (self.h * dt) * math.sqrt(self.n)
         if bn <= floor:  # nothing to correct beyond the tolerance
             self._phi.zero_()
@@ -347,17 +354,59 @@ class ModelNavierStokes(FieldModel):
         self._watch()
 
     # ------------------------------------------------------------------ time step
+    def _gradient_weights(self):
+        """``(rows, a)``: the row of each stored neighbour entry and its gradient weights a_k (N_pairs, dim)."""
+        c, dim = self.op.columns[KS.GRAD_X], self.particles.dim
+        off = self.neighbors.offsets.numpy()
+        rows = np.repeat(np.arange(self.n), np.diff(off))
+        return rows, self.op.W.numpy().astype(np.float64)[: rows.size, c:c + dim]
+
+    def upwind_alphas(self) -> tuple[wp.array, wp.array]:
+        """Per point ``(alpha_i, beta_i)`` of the upwind term (:mod:`pntwrks_warp.kernels.navier_stokes`):
+        ``physics.upwind`` for both, except where the diagonal of the point's row of the linear
+        transport operator ``-V . grad`` could be positive, ``V_i . sum_k a_k > alpha sum_k |V_i .
+        a_k|`` for some direction of V (checked for 64 directions in 2D, 200 in 3D: the velocity
+        changes in time, unlike the level-set model's fixed field). There alpha is raised to the
+        largest such ratio (at most 1, since ``|V . sum a_k| <= sum |V . a_k|``) and the
+        reconstruction dropped (``beta = 0``: first-order upwinding at that point), which makes
+        the diagonal <= 0 for every sampled direction. On lattices no point is raised (``sum_k a_k
+        = 0``); on jittered and scattered points it is what kept the Re 1000 cavity bounded."""
+        if self._alpha is None:
+            prm, n, dim = self.params, self.n, self.particles.dim
+            alpha = np.full(n, prm.upwind)
+            beta = alpha.copy()
+            if prm.upwind > 0 and n:
+                rows, a = self._gradient_weights()
+                S = np.stack([np.bincount(rows, a[:, k], n) for k in range(dim)], axis=1)
+                if dim == 2:
+                    th = np.linspace(0.0, np.pi, 64, endpoint=False)  # +-d give the same ratio
+                    dirs = np.stack([np.cos(th), np.sin(th)], axis=1)
+                else:  # Fibonacci sphere (half of it suffices, the ratio is even in d)
+                    k = np.arange(200) + 0.5
+                    z, phi = 1.0 - k / 200.0, np.pi * (1 + 5**0.5) * k
+                    r = np.sqrt(1 - z * z)
+                    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+                ratio = np.zeros(n)
+                for d in dirs:
+                    den = np.bincount(rows, np.abs(a @ d), n)
+                    ratio = np.maximum(ratio, np.abs(S @ d) / np.maximum(den, 1e-300))
+                bad = ratio > prm.upwind * (1 + 1e-12)
+                alpha[bad], beta[bad] = ratio[bad], 0.0
+                self.upwind_raised = int(bad.sum())
+            dev, dt = self.particles.device, self.particles.dtype
+            self._alpha = (wp.array(alpha, dtype=dt, device=dev), wp.array(beta, dtype=dt, device=dev))
+            self._alpha_np = alpha
+        return self._alpha
+
     def upwind_rate(self) -> float:
-        """Bound [1/s] on the upwind dissipation's rate: ``3 alpha V max_i sum_k |a_k|`` (the
+        """Bound [1/s] on the upwind dissipation's rate: ``3 V max_i alpha_i sum_k |a_k|`` (the
         factor 3 as in :meth:`~pntwrks_warp.models.levelset.ModelLevelSet.upwind_rate`)."""
         if not self.n or self.params.upwind == 0:
             return 0.0
-        c, dim = self.op.columns[KS.GRAD_X], self.particles.dim
-        a = self.op.W.numpy().astype(np.float64)[:, c:c + dim]
-        off = self.neighbors.offsets.numpy()
-        rows = np.repeat(np.arange(self.n), np.diff(off))
-        sa = np.bincount(rows, np.linalg.norm(a[: rows.size], axis=1), self.n)
-        return 3.0 * self.params.upwind * self._vscale * float(sa.max())
+        rows, a = self._gradient_weights()
+        sa = np.bincount(rows, np.linalg.norm(a, axis=1), self.n)
+        self.upwind_alphas()
+        return 3.0 * self._vscale * float((self._alpha_np * sa).max())
 
     def rates(self):
         nu = self.params.nu
@@ -458,6 +507,7 @@ class ModelNavierStokes(FieldModel):
                                  "seconds": self.solve_seconds, "method": self.solver, "switched_to_gmres": self.solver_switched,
                                  "preconditioner": self.params.preconditioner, "bordered": self.bordered,
                                  "projection": self.projection}
+        out["upwind_raised_points"] = self.upwind_raised
         return out
 
     # ------------------------------------------------------------------ restart
