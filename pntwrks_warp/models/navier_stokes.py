@@ -399,14 +399,15 @@ class ModelNavierStokes(FieldModel):
         return self._alpha
 
     def upwind_rate(self) -> float:
-        """Bound [1/s] on the upwind dissipation's rate: ``3 V max_i alpha_i sum_k |a_k|`` (the
-        factor 3 as in :meth:`~pntwrks_warp.models.levelset.ModelLevelSet.upwind_rate`)."""
+        """Bound [1/s] on the upwind dissipation's rate: ``3 V max_i alpha_i sum_k |a_k|`` over the
+        points whose velocity is integrated (the factor 3 as in :meth:`~pntwrks_warp.models.levelset.ModelLevelSet.upwind_rate`)."""
         if not self.n or self.params.upwind == 0:
             return 0.0
         rows, a = self._gradient_weights()
         sa = np.bincount(rows, np.linalg.norm(a, axis=1), self.n)
         self.upwind_alphas()
-        return 3.0 * self._vscale * float((self._alpha_np * sa).max())
+        free = self._kind_np == _INTERIOR  # boundary rows are set by their conditions, not integrated
+        return 3.0 * self._vscale * float((self._alpha_np * sa)[free].max()) if free.any() else 0.0
 
     def rates(self):
         nu = self.params.nu
