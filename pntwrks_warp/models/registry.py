@@ -13,5 +13,6 @@ MODEL_PATHS = {
     "allen_cahn": "pntwrks_warp.models.phasefield:ModelAllenCahn",
     "dendrite": "pntwrks_warp.models.phasefield:ModelDendrite",
     "wcsph": "pntwrks_warp.models.wcsph:ModelWCSPH",
+    "navier_stokes": "pntwrks_warp.models.navier_stokes:ModelNavierStokes",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)
