@@ -603,6 +603,38 @@ def headline() -> str:
             out.append(f"- WCSPH fluid-fluid interaction (continuity + momentum), 3D, 1e6 particles, float32: "
                        f"{best['ms']:.2f} ms per step on an {rec['machine'].get('device_name')} "
                        f"({best['pairs_per_s']:.2g} pairs/s; `{_rel(path)}`).")
+    rec, path = _load("navier_stokes_cpu.json")
+    if rec:
+        peer = rec["peer"]
+        best = {}
+        for r in rec["taylor_green"]:  # per point set, the fastest run at or below the peer's error
+            if r["max_error_speed_decay"] <= peer["max_error_decay"] and (
+                    r["method"] not in best or r["total_s"] < best[r["method"]]["total_s"]):
+                best[r["method"]] = r
+        if best:
+            runs = "; ".join(f"{r['max_error_speed_decay'] * 100:.2f} % in {r['total_s']:.1f} s on a {r['method']} "
+                             f"{r['n_side']}x{r['n_side']} set" for r in best.values())
+            sph, spath = _load("taylor_green_sph_cpu.json")
+            moving = ""
+            if sph:
+                r = max(sph["rows"], key=lambda r: r["n"])
+                moving = (f"; WCSPH on moving particles ({r['n']}x{r['n']}): {r['max_speed_decay_error'] * 100:.1f} % "
+                          f"in {r['run_s']:.0f} s, {r['kinetic_energy_decay_error'] * 100:.1f} % in the kinetic energy (`{_rel(spath)}`)")
+            out.append(f"- Taylor-Green vortex, Re 100, to t = 2 on 2 CPU cores, largest error in the decay of max |U|: "
+                       f"incompressible projection on fixed points {runs} (`{_rel(path)}`){moving}. The peer, "
+                       f"{peer['tool']} on {peer['particles']} particles: {peer['max_error_decay'] * 100:.2f} % in "
+                       f"{peer['seconds']:.0f} s on this machine ({peer['source'].split(' (')[0]}, not re-run here).")
+    rec, path = _load("pressure_cpu.json")
+    if rec:
+        row = max(rec["rows"], key=lambda r: r["n"])
+        a, sc = row.get("warp_amg"), row.get("scipy_bicgstab") or {}
+        if a:
+            ref = (f"; scipy's Jacobi-BiCGSTAB on the same matrix: {sc['iterations']} iterations in {sc['time_s']:.0f} s"
+                   + (f", stopped at relative residual {sc['residual']:.1e}" if not sc.get("converged") else "")
+                   if "iterations" in sc else "")
+            out.append(f"- Pressure Poisson (2D GFDM, {row['n']:,} points, rtol 1e-8) on 2 CPU cores: "
+                       f"{a['bicgstab']['iterations']} BiCGSTAB iterations with the smoothed-aggregation AMG, "
+                       f"{a['bicgstab']['time_s']:.1f} s after a {a['setup_s']:.0f} s set-up{ref} (`{_rel(path)}`).")
     return "\n".join(out)
 
 
