@@ -146,8 +146,10 @@ def test_any_input_builds_a_finite_set_or_raises_invalid_input(points, volume, d
     x, v, m = ps.positions(), ps.get("volume"), ps.get("mass")
     assert x.ndim == 2 and x.shape[1] in (2, 3)
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(v > 0) and np.all(m > 0)
-    # what was accepted is what was given (no silent drop of an imaginary part, no truncation)
-    np.testing.assert_array_equal(x, np.asarray(points).astype(x.dtype))
+    # what was accepted is what was given, rounded to the set's dtype (no silent drop of an imaginary
+    # part, no truncation); positions() returns float64, so round the input the same way first
+    f = np.float32 if dtype == "float32" else np.float64
+    np.testing.assert_array_equal(x, np.asarray(points).astype(f).astype(x.dtype))
 
 
 @settings(max_examples=60, deadline=None, derandomize=True)
