@@ -65,7 +65,7 @@ SCENES = sorted((ROOT / "pntwrks_warp" / "scenes").glob("*.toml"))
 OUTCOMES = ("clean_error", "ran", "crash", "hang", "silent")
 FAILURES = ("crash", "hang", "silent")
 TIMEOUT = 60.0  # s per CLI call; a scaled scene runs its 2 steps in 2-5 s on one CPU thread
-SUBSET_EVERY = 24  # the fast subset: every 24th mutant (~40 of ~1000), with the 18 scaled scenes
+SUBSET_EVERY = 40  # ~65 mutants with the 27 scaled scenes: ~90 s of the default suite on 2 cores
 
 # ------------------------------------------------------------------------------------------------
 # hostile values

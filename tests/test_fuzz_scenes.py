@@ -157,7 +157,7 @@ def _assert_no_failures(results):
 
 
 def test_fuzz_subset():
-    # ~60 mutants (the 18 scaled scenes and every 24th mutant), 2 side by side: ~60-90 s on 2 cores
+    # ~65 mutants (the 27 scaled scenes and every 40th mutant), 2 side by side: ~90 s on 2 cores
     _assert_no_failures(F.campaign(F.subset(F.mutants()), jobs=2, timeout=30))
 
 
