@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, OutputError
 from .kernels import fields as F
 from .runtime import launch, resolve_device, resolve_dtype, vec3_type
 from .volumes import voronoi_volumes
@@ -532,6 +532,20 @@ class ParticleSet:
         self._core_scratch()
         for a in self.fields.values():
             self._scratch_for(a, None)
+
+    def restore_order(self, saved) -> None:
+        """Put the set back in a saved internal order (``perm`` as a restart stored it), so a
+        restarted run's neighbour builds and reductions see the points in the order they had;
+        :class:`OutputError` when ``saved`` is not a permutation of this set."""
+        saved = np.asarray(saved, dtype=np.int64)
+        now = self.perm
+        if saved.shape != now.shape or not np.array_equal(np.sort(saved), np.arange(self.n)):
+            raise OutputError(f"the restart state holds {saved.shape[0]} particles, the set {self.n}")
+        rank = np.empty_like(now)
+        rank[now] = np.arange(self.n)
+        order = rank[saved]
+        if not np.array_equal(order, np.arange(self.n)):
+            self.reorder(wp.array(order.astype(np.int32), dtype=wp.int32, device=self.device))
 
     def reordered_on_device(self, count: int) -> None:
         """Record ``count`` in-place reorders done on the device (drops the cached ``perm``)."""

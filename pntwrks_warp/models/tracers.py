@@ -233,14 +233,7 @@ class ModelTracers:
         positions and history are set."""
         p, nl = self.particles, self.neighbors
         saved = np.asarray(arrays["perm"], dtype=np.int64)
-        now = p.perm
-        if saved.shape != now.shape or not np.array_equal(np.sort(saved), np.arange(p.n)):
-            raise OutputError(f"the restart state holds {saved.shape[0]} particles, the set {p.n}")
-        rank = np.empty_like(now)
-        rank[now] = np.arange(p.n)
-        order = rank[saved]
-        if not np.array_equal(order, np.arange(p.n)):
-            p.reorder(wp.array(order.astype(np.int32), dtype=wp.int32, device=p.device))
+        p.restore_order(saved)
         if nl is not None and "x_build" in arrays:
             p.x.assign(arrays["x_build"])
             nl.build()

@@ -594,14 +594,7 @@ class ModelWCSPH:
         do: the saved order, the lists rebuilt from their build positions, then the state)."""
         p, nl = self.particles, self.neighbors
         saved = np.asarray(arrays["perm"], dtype=np.int64)
-        now = p.perm
-        if saved.shape != now.shape or not np.array_equal(np.sort(saved), np.arange(p.n)):
-            raise OutputError(f"the restart state holds {saved.shape[0]} particles, the set {p.n}")
-        rank = np.empty_like(now)
-        rank[now] = np.arange(p.n)
-        order = rank[saved]
-        if not np.array_equal(order, np.arange(p.n)):
-            p.reorder(wp.array(order.astype(np.int32), dtype=wp.int32, device=p.device))
+        p.restore_order(saved)
         p.x.assign(arrays["x_build"])
         nl.build()
         if not np.array_equal(p.perm, saved):
