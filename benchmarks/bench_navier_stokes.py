@@ -13,7 +13,7 @@ Tables I and II: the largest deviation of u on x = 0.5 and v on y = 0.5 from the
 points, as a fraction of the lid speed.
 
     python benchmarks/bench_navier_stokes.py [--quick] [--cavity 100 1000] [--cavity-h 0.03125] [--cavity-t T]
-        [--no-taylor-green] [--name navier_stokes_cpu]
+        [--no-taylor-green] [--device cuda:0] [--sides 32 64] [--name navier_stokes_cpu]
 
 Writes benchmarks/results/NAME.json (+ NAME.png with matplotlib), NAME = navier_stokes_cpu by default.
 """
@@ -42,13 +42,13 @@ PEER = {"tool": "PySPH EDAC", "particles": "100 x 100", "seconds": 248.0, "max_e
         "source": "issue 23 (measured on this 2-core machine)"}
 
 
-def taylor_green(n: int, method: str, frames: int = 20) -> dict:
+def taylor_green(n: int, method: str, frames: int = 20, device: str = "cpu") -> dict:
     sc = load_scene("taylor_green")
     sc.particles.spacing, sc.particles.method = 1.0 / n, method
     sc.output.frames = frames
     sc.output.usd = sc.output.hdf5 = sc.output.png = False
     t0 = time.perf_counter()
-    sim = Simulation(sc, device="cpu", progress=False)
+    sim = Simulation(sc, device=device, progress=False)
     m = sim.model
     d0 = m.diagnostics()
     setup = time.perf_counter() - t0
@@ -70,7 +70,7 @@ def taylor_green(n: int, method: str, frames: int = 20) -> dict:
             "stepping_s": stepping, "total_s": setup + stepping, "max_error_speed_decay": err_v,
             "max_error_kinetic_energy_decay": err_ke, "pressure_iterations_mean": s["iterations_mean"],
             "pressure_solve_s": s["seconds"], "final_divergence_relative": d["divergence_relative"],
-            "projection": m.projection}
+            "projection": m.projection, "device": device}
 
 
 def cavity(re: int, h: float, t_end: float) -> dict:
@@ -103,13 +103,15 @@ def main():
     ap.add_argument("--cavity-h", type=float, default=1 / 32)
     ap.add_argument("--cavity-t", type=float, default=None, help="cavity end time (default 15 at Re 100, 40 at 1000)")
     ap.add_argument("--no-taylor-green", action="store_true", help="only the cavity runs")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--sides", type=int, nargs="*", default=None, help="Taylor-Green lattice sides (default 20 32 50 64 100)")
     ap.add_argument("--name", default="navier_stokes_cpu", help="results file name (benchmarks/results/NAME.json)")
     args = ap.parse_args()
-    sides = [] if args.no_taylor_green else [16, 32] if args.quick else [20, 32, 50, 64, 100]
+    sides = [] if args.no_taylor_green else args.sides or ([16, 32] if args.quick else [20, 32, 50, 64, 100])
     runs = []
     for method in ("lattice", "jittered"):
         for n in sides:
-            r = taylor_green(n, method)
+            r = taylor_green(n, method, device=args.device)
             print(f"taylor_green {method:8s} {n:3d}^2: {r['total_s']:7.1f} s, max error speed decay "
                   f"{100 * r['max_error_speed_decay']:.3f} %, KE decay {100 * r['max_error_kinetic_energy_decay']:.3f} %, "
                   f"{r['pressure_iterations_mean']:.1f} iterations/solve", flush=True)
@@ -121,7 +123,7 @@ def main():
         print(f"cavity Re {re} h = {c['h']:.4g}: max deviation from Ghia u {c['max_deviation_u']:.4f}, "
               f"v {c['max_deviation_v']:.4f} (of the lid speed), {c['seconds']:.0f} s", flush=True)
         cav.append(c)
-    record = {"benchmark": "navier_stokes", "machine": machine("cpu"), "peer": PEER, "taylor_green": runs,
+    record = {"benchmark": "navier_stokes", "machine": machine(args.device), "peer": PEER, "taylor_green": runs,
               "cavity": cav,
               "notes": "Taylor-Green: errors are the largest over 20 frames of |X(t)/X(0) / exact decay - 1| for "
                        "X = max |U| and the kinetic energy; times on the shared CPU, single runs, warm kernel cache"}

@@ -31,7 +31,7 @@ step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf 
 step wcsph_3d 150 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 20 48 --graph
 step pressure 120 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1e5,1e6 --out "$RES"
 [[ -f benchmarks/bench_navier_stokes.py ]] && \
-    step navier_stokes 120 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --name navier_stokes_cuda0
+    step navier_stokes 150 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 200 --name navier_stokes_cuda0
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
 for f in wcsph_3d pressure navier_stokes; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
