@@ -17,8 +17,9 @@ from typing import Any
 
 import warp as wp
 
-from .common import SCALARS, min_image, overload_float
+from .common import SCALARS, min_image, overload_float, wrap_periodic
 from .levelset import upwind_weight
+from .smoothing import wendland_c2_dr
 from .stencil import row_start
 
 
@@ -214,3 +215,98 @@ def update_pressure(start: int, p: wp.array(dtype=Any), phi: wp.array(dtype=wp.f
 
 for _s in SCALARS:
     wp.overload(update_pressure, [int, wp.array(dtype=_s), wp.array(dtype=wp.float64), _s, _s, wp.array(dtype=_s)])
+
+
+# ---------------------------------------------------------------- moving particles (lagrangian_ns)
+@wp.kernel
+def shift_displacement(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    x: wp.array(dtype=Any),
+    period: Any,
+    volume: wp.array(dtype=Any),
+    moving: wp.array(dtype=int),
+    dim: int,
+    support: Any,
+    coef: Any,
+    max_shift: Any,
+    d: wp.array(dtype=Any),
+):
+    """Fickian shift of a moving particle (Lind et al. 2012, J. Comput. Phys. 231:1499):
+    ``d_i = -coef grad C_i``, ``grad C_i = sum_j V_j grad_i W_ij`` (Wendland C2 on the stencil
+    radius, every neighbour, fixed wall points included so particles are pushed off walls), at
+    most ``max_shift`` long; 0 on fixed points."""
+    i = wp.tid() + start
+    xi = x[i]
+    out = xi - xi
+    if moving[i] != 0:
+        zero = support - support
+        gc = out
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r = wp.length(x_ij)
+            if r < support and r > zero:
+                gc += (volume[j] * wendland_c2_dr(r, support, dim) / r) * x_ij
+        out = -coef * gc
+        ld = wp.length(out)
+        if ld > max_shift:
+            out = out * (max_shift / ld)
+    d[i] = out
+
+
+overload_float(
+    shift_displacement,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
+                  wp.array(dtype=int), int, s, s, s, wp.array(dtype=v)],
+)
+
+
+@wp.kernel
+def lagrangian_move(
+    start: int,
+    moving: wp.array(dtype=int),
+    dim: int,
+    x: wp.array(dtype=Any),
+    lo: Any,
+    period: Any,
+    half_dt: Any,
+    u0: wp.array(dtype=Any),
+    v0: wp.array(dtype=Any),
+    w0: wp.array(dtype=Any),
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+    p: wp.array(dtype=Any),
+    gu: wp.array(dtype=Any),
+    gv: wp.array(dtype=Any),
+    gw: wp.array(dtype=Any),
+    gp: wp.array(dtype=Any),
+    d: wp.array(dtype=Any),
+):
+    """Move a particle with the fluid, ``x += dt/2 (U^n + U^{n+1}) + d`` (trapezoidal, then the
+    shift ``d``), wrapped on periodic axes, and carry its values to the shifted position by the
+    first-order Taylor correction ``f += d . grad f`` (velocity and pressure)."""
+    i = wp.tid() + start
+    if moving[i] != 0:
+        di = d[i]
+        z = u[i] - u[i]
+        dw = z
+        wa = z
+        if dim == 3:
+            wa = w0[i] + w[i]
+            dw = wp.dot(di, gw[i])
+            w[i] = w[i] + dw
+        step = half_dt * type(di)(u0[i] + u[i], v0[i] + v[i], wa)
+        x[i] = wrap_periodic(x[i] + step + di, lo, period)
+        u[i] = u[i] + wp.dot(di, gu[i])
+        v[i] = v[i] + wp.dot(di, gv[i])
+        p[i] = p[i] + wp.dot(di, gp[i])
+
+
+overload_float(
+    lagrangian_move,
+    lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), v, v, s, *[wp.array(dtype=s)] * 7,
+                  *[wp.array(dtype=v)] * 5],
+)

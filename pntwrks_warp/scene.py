@@ -77,7 +77,7 @@ _INT32_MAX = 2**31 - 1
 MODELS = MODEL_NAMES
 VELOCITY_FIELDS = ("single_vortex", "deformation_3d", "rigid_rotation", "uniform")
 OPERATOR_METHODS = ("gfdm", "mls", "wls", "ls", "rbf", "sph")
-MOVING_MODELS = ("tracers", "wcsph")  # models whose neighbour lists keep a skin
+MOVING_MODELS = ("tracers", "wcsph", "lagrangian_ns")  # models whose neighbour lists keep a skin
 
 
 @dataclass

@@ -106,7 +106,8 @@ class FieldModel:
     derived: tuple = ()
     units: dict = {"tags": "1"}  # output field -> unit (the HDF5 ``units`` attribute) where the model knows it
     static_outputs = ("positions", "tags")  # outputs that never change: fixed points, their tags
-    fixed_points = True
+    fixed_points = True  # the points are the scene's (built from it again at a restart)
+    moves_points = False  # they move with the flow (lagrangian_ns): lists with a skin, no reorder
     assembles = False  # builds a sparse matrix from the float64 weights (Operator.weights64)
     reads_motion = False  # reads the scene's [motion] velocity field
     motion_switch = None  # or the boolean physics key that decides it (e.g. "advect")
@@ -121,7 +122,11 @@ class FieldModel:
         self.check_params()
         nb = scene.neighbors
         h = p.spacing
-        self.neighbors = NeighborList(p, nb.support * h, skin=0.0, min_neighbors=nb.min_neighbors, reorder=nb.reorder,
+        # points that move with the flow keep a skin, and are not reordered at rebuilds (the
+        # state and its Adams-Bashforth history stay in the order of the start)
+        moving = self.moves_points
+        self.neighbors = NeighborList(p, nb.support * h, skin=nb.skin * h if moving else 0.0,
+                                      min_neighbors=nb.min_neighbors, reorder=nb.reorder and not moving,
                                       grid=nb.grid, cell_split=nb.cell_split)
         conditions = [BoundaryCondition(b.type, tuple(b.tags), b.value, b.field, b.a, b.b) for b in scene.boundary]
         needs = set(self.needs)

@@ -344,6 +344,7 @@ class ModelNavierStokes(FieldModel):
         t1 = integ._at(dt)
         self._constrain(t1, out)
         self._project(out, dt, t1)
+        self._after_projection(dt, out)
         integ._cur = 1 - integ._cur
         integ.steps += 1
         integ._t += dt
@@ -352,6 +353,10 @@ class ModelNavierStokes(FieldModel):
         self.steps += 1
         self.dt_used = dt
         self._watch()
+
+    def _after_projection(self, dt: float, y) -> None:
+        """Hook between the projection and the history push (the Lagrangian model moves its
+        points here, so the next explicit terms are taken where the particles are)."""
 
     # ------------------------------------------------------------------ time step
     def _gradient_weights(self):

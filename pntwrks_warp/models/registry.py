@@ -14,5 +14,6 @@ MODEL_PATHS = {
     "dendrite": "pntwrks_warp.models.phasefield:ModelDendrite",
     "wcsph": "pntwrks_warp.models.wcsph:ModelWCSPH",
     "navier_stokes": "pntwrks_warp.models.navier_stokes:ModelNavierStokes",
+    "lagrangian_ns": "pntwrks_warp.models.lagrangian_ns:ModelLagrangianNS",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)
