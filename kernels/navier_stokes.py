@@ -271,7 +271,8 @@ def lagrangian_move(
     x: wp.array(dtype=Any),
     lo: Any,
     period: Any,
-    half_dt: Any,
+    c0: Any,
+    c1: Any,
     u0: wp.array(dtype=Any),
     v0: wp.array(dtype=Any),
     w0: wp.array(dtype=Any),
@@ -285,9 +286,10 @@ def lagrangian_move(
     gp: wp.array(dtype=Any),
     d: wp.array(dtype=Any),
 ):
-    """Move a particle with the fluid, ``x += dt/2 (U^n + U^{n+1}) + d`` (trapezoidal, then the
-    shift ``d``), wrapped on periodic axes, and carry its values to the shifted position by the
-    first-order Taylor correction ``f += d . grad f`` (velocity and pressure)."""
+    """Move a particle, ``x += c0 U0 + c1 U + d`` (the predictor ``dt U^n``, or the trapezoidal
+    corrector ``dt/2 (U^{n+1} - U^n)``, and the shift ``d``), wrapped on periodic axes, and carry
+    its values to the shifted position by the first-order Taylor correction ``f += d . grad f``
+    (velocity and pressure)."""
     i = wp.tid() + start
     if moving[i] != 0:
         di = d[i]
@@ -295,10 +297,10 @@ def lagrangian_move(
         dw = z
         wa = z
         if dim == 3:
-            wa = w0[i] + w[i]
+            wa = c0 * w0[i] + c1 * w[i]
             dw = wp.dot(di, gw[i])
             w[i] = w[i] + dw
-        step = half_dt * type(di)(u0[i] + u[i], v0[i] + v[i], wa)
+        step = type(di)(c0 * u0[i] + c1 * u[i], c0 * v0[i] + c1 * v[i], wa)
         x[i] = wrap_periodic(x[i] + step + di, lo, period)
         u[i] = u[i] + wp.dot(di, gu[i])
         v[i] = v[i] + wp.dot(di, gv[i])
@@ -307,6 +309,6 @@ def lagrangian_move(
 
 overload_float(
     lagrangian_move,
-    lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), v, v, s, *[wp.array(dtype=s)] * 7,
+    lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), v, v, s, s, *[wp.array(dtype=s)] * 7,
                   *[wp.array(dtype=v)] * 5],
 )

@@ -5,22 +5,29 @@ J. Comput. Phys. 152:584, and Lind et al. 2012, J. Comput. Phys. 231:1499, on GF
 rather than SPH sums).
 
 Along a particle path ``dU/dt = -grad p + nu lap U + f`` with ``div U = 0``: the convective
-term is the motion itself, so there is no advection term and no upwinding. One step of dt:
+term is the motion itself, so there is no advection term and no upwinding. One step of dt, in
+Cummins & Rudman's order (predicted positions first):
 
-1. ``U* = U^n + dt sum_m b_m (nu lap U + f)^{n-m}`` (Adams-Bashforth on the particle values,
+1. the particles move to ``x* = x^n + dt U^n``; the neighbour lists are kept with the skin
+   (``neighbors.skin``, rebuilt after skin/2 moves), every stencil whose point or a neighbour
+   moved is rebuilt (:meth:`Operator.update`) and the pressure matrix is assembled there;
+2. ``U* = U^n + dt sum_m b_m (nu lap U + f)^{n-m}`` (Adams-Bashforth on the particle values,
    material derivatives, ``time.order``), ``- dt grad p^n`` in the incremental form;
-2. the pressure Poisson system on the current points (reassembled every step: the matrix
-   follows the particles), solved warm-started from the last phi; ``U^{n+1} = U* - dt grad phi``;
-3. the particles move, ``x^{n+1} = x^n + dt/2 (U^n + U^{n+1})`` (trapezoidal), plus the Fickian
+3. the pressure Poisson system on x*, solved warm-started from the last phi; ``U^{n+1} = U* -
+   dt grad phi`` is divergence-free on the stencils of x*;
+4. the corrector ``x^{n+1} = x* + dt/2 (U^{n+1} - U^n)`` (trapezoidal in all), plus the Fickian
    shift ``d = -A h V dt grad C`` (``physics.shift`` = A, V the velocity scale, ``grad C = sum_j
    V_j grad W_ij``; Lind et al. 2012) with the velocity and pressure carried to the shifted
    position by ``f += d . grad f`` (gradients on the stencils of ``x^n``). V, not the local
    speed as in Skillen et al. 2013's form: the particles cluster fastest at stagnation points,
    where the local speed is 0 (measured on the Taylor-Green saddles: stencils degenerate by
-   t = 0.15 with the local speed);
-4. the neighbour lists are kept with the skin (``neighbors.skin``, rebuilt after skin/2 moves),
-   every stencil whose point or a neighbour moved is rebuilt (:meth:`Operator.update`), and the
-   explicit terms of the next step are taken at ``x^{n+1}``.
+   t = 0.15 with the local speed); the stencils stay those of x* (O(dt^2) away) until the next
+   predictor.
+
+Projecting on the points where the velocity will be matters: projected on x^n and moved after
+(the order tried first), U^{n+1} is divergence-free where the particles were, the pressure lags
+the motion by a step, and the first step loses the pressure gradient altogether (measured: an
+O(dt) velocity error in one step, 3.6 % at h = 1/16, and first-order convergence).
 
 Points tagged ``interior`` move; boundary points (walls, with their ``[[boundary]]`` conditions
 as in ``navier_stokes``) stay where they are. Without shifting a Lagrangian lattice lines up
@@ -99,28 +106,38 @@ class ModelLagrangianNS(ModelNavierStokes):
                                          self._scalar(prm.nu), *alpha, self._force, *self._components(du)], p.device)
         du["pressure"].zero_()
 
-    def _after_projection(self, dt: float, y) -> None:
-        """Step 3-4 of the module docstring: move, shift, carry the values, update lists, stencils
-        and the pressure matrix."""
-        p, op, prm, n, dev = self.particles, self.op, self.params, self.n, self.particles.device
-        views, old = self.views(y), self.views(self._y_prev)
-        U, U0 = self._components(views), self._components(old)
-        if prm.shift > 0:
+    def _move(self, c0: float, c1: float, y, shift: bool) -> None:
+        """``x += c0 U^n + c1 U(y)`` on the moving points, with the shift and its Taylor
+        corrections of ``y``'s velocity and pressure when ``shift``."""
+        p, prm, n, dev = self.particles, self.params, self.n, self.particles.device
+        views = self.views(y)
+        U, U0 = self._components(views), self._components(self.views(self._y_prev))
+        grads, gp = [self._zero_g] * 3, self._zero_g
+        if shift:
             for c, g in zip(self.vel, self._g):
                 self.gradient(views[c], g)
             self.gradient(views["pressure"], self._gp)
+            grads, gp = self._gradients(), self._gp
             nl = self.neighbors
             launch(KN.shift_displacement, n, [nl.offsets, nl.indices, p.x, self._period, p.volume, self._moving,
                                               p.dim, self._scalar(nl.radius),
-                                              self._scalar(prm.shift * self.h * self._vscale * dt),
+                                              self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
                                               self._scalar(0.2 * self.h), self._shift], dev)
-            grads = self._gradients()
         else:
-            grads = [self._zero_g] * 3
-        launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(0.5 * dt), *U0,
-                                       *U, views["pressure"], *grads, self._gp if prm.shift > 0 else self._zero_g,
-                                       self._shift], dev)
+            self._shift.zero_()
+        launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(c0),
+                                       self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift], dev)
+
+    def _before_step(self, dt: float) -> None:
+        """The predictor ``x* = x^n + dt U^n``, and lists, stencils and matrix there."""
+        self._dt_shift = dt
+        self._move(dt, 0.0, self._y_prev, False)
         self._moved()
+
+    def _after_projection(self, dt: float, y) -> None:
+        """The corrector ``x^{n+1} = x* + dt/2 (U^{n+1} - U^n)`` and the shift (the stencils stay
+        those of x*: the next predictor moves the points again)."""
+        self._move(-0.5 * dt, 0.5 * dt, y, self.params.shift > 0)
 
     def _moved(self) -> None:
         """Lists, stencils and the pressure matrix for the current positions."""

@@ -335,6 +335,7 @@ class ModelNavierStokes(FieldModel):
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
         self._y_prev = integ.y
+        self._before_step(dt)
         if dt != integ._dt:
             integ._nhist, integ._dt = 0, dt
         if not integ._nhist:
@@ -353,6 +354,9 @@ class ModelNavierStokes(FieldModel):
         self.steps += 1
         self.dt_used = dt
         self._watch()
+
+    def _before_step(self, dt: float) -> None:
+        """Hook before the explicit terms (the Lagrangian model's position predictor)."""
 
     def _after_projection(self, dt: float, y) -> None:
         """Hook between the projection and the history push (the Lagrangian model moves its
