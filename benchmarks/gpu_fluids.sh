@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One GPU visit for the fluid models (issue 23): the CUDA tests, then the WCSPH step at scale, the
-# AMG pressure solve and the Navier-Stokes projection on the GPU. Logs and JSON are packed into
+# AMG pressure solve, the Navier-Stokes projection and the Lagrangian projection on the GPU. Logs and JSON are packed into
 # $OUT/results.tgz after every step (the device tool returns few files). Each step gets
 # min(its timeout, what is left of SUITE_BUDGET seconds). Needs warp-lang on PYTHONPATH (/tmp/site);
 # the two-call staging is in benchmarks/prepare_device_warp.sh.
@@ -32,6 +32,8 @@ step wcsph_3d 150 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scen
 step pressure 120 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1e5,1e6 --out "$RES"
 [[ -f benchmarks/bench_navier_stokes.py ]] && \
     step navier_stokes 150 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 200 --name navier_stokes_cuda0
+[[ -f benchmarks/bench_lagrangian_ns.py ]] && \
+    step lagrangian 150 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 50 100 200 --name lagrangian_ns_cuda0
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d pressure navier_stokes; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d pressure navier_stokes lagrangian; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done

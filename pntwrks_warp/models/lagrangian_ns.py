@@ -51,7 +51,7 @@ import numpy as np
 import warp as wp
 
 from ..config import spec
-from ..errors import InvalidSceneError, OutputError
+from ..errors import InvalidSceneError, OutputError, StabilityError, TooFewNeighborsError
 from ..kernels import navier_stokes as KN
 from ..kernels import stencil as KS
 from ..runtime import launch
@@ -64,7 +64,7 @@ __all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
 class LagrangianNSParams(NavierStokesParams):
     upwind: float = spec(0.0, min=0.0, max=0.0, doc="must be 0: on moving particles there is no advection term to "
                          "stabilise")
-    shift: float = spec(2.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
+    shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
 
 
@@ -142,7 +142,15 @@ class ModelLagrangianNS(ModelNavierStokes):
     def _moved(self) -> None:
         """Lists, stencils and the pressure matrix for the current positions."""
         self.rebuilds += int(self.neighbors.update())
-        self.op.update()
+        try:
+            self.op.update()
+        except TooFewNeighborsError as e:
+            s = float(self.speed().max())
+            why = (f"the velocity blew up (max |U| = {s:.4g} m/s, velocity scale {self._vscale:.4g})"
+                   if not s <= 2 * self._vscale else "the particles clustered")
+            raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) {why}: the stencils of "
+                                 f"{len(e.particles)} moving particles degenerated ({e}); raise physics.shift (now "
+                                 f"{self.params.shift:g}) or neighbors.support, or lower time.dt") from None
         self.stencils_rebuilt += self.op.rows_rebuilt
         phi = self._phi
         self._assemble_pressure()
