@@ -26,14 +26,14 @@ step() {  # step NAME TIMEOUT CMD...
 }
 
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RES/gpu.txt" 2>&1
+step wcsph_3d 150 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 20 48 --graph
+step pressure 100 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1e5,1e6 --out "$RES"
+[[ -f benchmarks/bench_navier_stokes.py ]] && \
+    step navier_stokes 100 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 200 --name navier_stokes_cuda0
+[[ -f benchmarks/bench_lagrangian_ns.py ]] && \
+    step lagrangian 120 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 50 100 200 --name lagrangian_ns_cuda0
 step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
     -k cuda -m "not slow" tests
-step wcsph_3d 150 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 20 48 --graph
-step pressure 120 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1e5,1e6 --out "$RES"
-[[ -f benchmarks/bench_navier_stokes.py ]] && \
-    step navier_stokes 150 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 200 --name navier_stokes_cuda0
-[[ -f benchmarks/bench_lagrangian_ns.py ]] && \
-    step lagrangian 150 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 50 100 200 --name lagrangian_ns_cuda0
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
 for f in wcsph_3d pressure navier_stokes lagrangian; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
