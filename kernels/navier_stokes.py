@@ -118,12 +118,15 @@ def pressure_rhs(
     p: wp.array(dtype=Any),
     p_coef: wp.float64,
     inv_dt: wp.float64,
+    normals: wp.array(dtype=Any),
+    flux: Any,
     div: wp.array(dtype=Any),
     b: wp.array(dtype=wp.float64),
 ):
     """``div_i = (div U)_i``; right-hand side of the pressure system: ``div_i / dt`` on interior
-    rows (kind 0), 0 on Neumann rows (kind 1: d phi / dn = 0), ``p_coef p_i`` on Dirichlet rows
-    (kind 2)."""
+    rows (kind 0), ``flux . n_i`` on Neumann rows (kind 1: d phi / dn = f . n, the body force's
+    normal part where phi is the pressure itself, 0 for an increment), ``p_coef p_i`` on
+    Dirichlet rows (kind 2)."""
     i = wp.tid() + start
     ui = u[i]
     vi = v[i]
@@ -145,7 +148,7 @@ def pressure_rhs(
     if kd == 0:
         b[i] = wp.float64(d) * inv_dt
     elif kd == 1:
-        b[i] = wp.float64(0.0)
+        b[i] = wp.float64(wp.dot(flux, normals[i]))
     else:
         b[i] = p_coef * wp.float64(p[i])
 
@@ -153,8 +156,8 @@ def pressure_rhs(
 overload_float(
     pressure_rhs,
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, *[wp.array(dtype=s)] * 3,
-                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=s),
-                  wp.array(dtype=wp.float64)],
+                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=v), v,
+                  wp.array(dtype=s), wp.array(dtype=wp.float64)],
 )
 
 
@@ -285,11 +288,19 @@ def lagrangian_move(
     gw: wp.array(dtype=Any),
     gp: wp.array(dtype=Any),
     d: wp.array(dtype=Any),
+    wall_lo: Any,
+    wall_hi: Any,
+    walled_lo: Any,
+    walled_hi: Any,
+    gap: Any,
 ):
     """Move a particle, ``x += c0 U0 + c1 U + d`` (the predictor ``dt U^n``, or the trapezoidal
     corrector ``dt/2 (U^{n+1} - U^n)``, and the shift ``d``), wrapped on periodic axes, and carry
     its values to the shifted position by the first-order Taylor correction ``f += d . grad f``
-    (velocity and pressure)."""
+    (velocity and pressure). A particle that would come closer than ``gap`` to a planar tank wall
+    (``walled_lo/hi[a] > 0``: the planes ``x_a = wall_lo/hi[a]``) stops at that distance, and its
+    velocity into the wall is removed (the pressure keeps particles off walls only where the wall
+    is wetted: at a surge front it is not yet)."""
     i = wp.tid() + start
     if moving[i] != 0:
         di = d[i]
@@ -301,14 +312,135 @@ def lagrangian_move(
             dw = wp.dot(di, gw[i])
             w[i] = w[i] + dw
         step = type(di)(c0 * u0[i] + c1 * u[i], c0 * v0[i] + c1 * v[i], wa)
-        x[i] = wrap_periodic(x[i] + step + di, lo, period)
+        xn = wrap_periodic(x[i] + step + di, lo, period)
         u[i] = u[i] + wp.dot(di, gu[i])
         v[i] = v[i] + wp.dot(di, gv[i])
         p[i] = p[i] + wp.dot(di, gp[i])
+        zero = gap - gap
+        for a in range(dim):
+            into = int(0)
+            if walled_lo[a] > zero and xn[a] < wall_lo[a] + gap:
+                xn[a] = wall_lo[a] + gap
+                into = -1
+            if walled_hi[a] > zero and xn[a] > wall_hi[a] - gap:
+                xn[a] = wall_hi[a] - gap
+                into = 1
+            if into != 0:
+                if a == 0 and u[i] * type(gap)(float(into)) > zero:
+                    u[i] = zero
+                if a == 1 and v[i] * type(gap)(float(into)) > zero:
+                    v[i] = zero
+                if a == 2 and w[i] * type(gap)(float(into)) > zero:
+                    w[i] = zero
+        x[i] = xn
 
 
 overload_float(
     lagrangian_move,
     lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), v, v, s, s, *[wp.array(dtype=s)] * 7,
-                  *[wp.array(dtype=v)] * 5],
+                  *[wp.array(dtype=v)] * 5, v, v, v, v, s],
+)
+
+
+@wp.func
+def _position_divergence_term(x_ij: Any, support: Any, vol: Any, dim: int):
+    """``-V_j r_ij dW/dr`` of the position divergence (0 outside the support)."""
+    r = wp.length(x_ij)
+    out = vol - vol
+    if r < support and r > out:
+        out = -vol * r * wendland_c2_dr(r, support, dim)
+    return out
+
+
+@wp.func
+def _mirrored(xi: Any, xj: Any, code: int, dim: int, lo: Any, hi: Any, walled_lo: Any, walled_hi: Any, period: Any):
+    """``x_i - x_j'`` for the image x_j' of x_j in the walls picked by ``code`` (base-3 digits per
+    axis: 0 none, 1 the lo wall, 2 the hi wall); a huge vector where a picked wall is not there."""
+    xm = xj
+    big = type(lo[0])(1.0e30)
+    c = code
+    out = min_image(xi - xj, period)
+    ok = int(1)
+    for a in range(dim):
+        digit = c % 3
+        c = c // 3
+        if digit == 1:
+            if walled_lo[a] > type(lo[0])(0.0):
+                xm[a] = type(lo[0])(2.0) * lo[a] - xj[a]
+            else:
+                ok = 0
+        elif digit == 2:
+            if walled_hi[a] > type(lo[0])(0.0):
+                xm[a] = type(lo[0])(2.0) * hi[a] - xj[a]
+            else:
+                ok = 0
+    if ok == 1:
+        out = min_image(xi - xm, period)
+    else:
+        out = type(xi)(big, big, big)
+    return out
+
+
+@wp.kernel
+def free_surface(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    x: wp.array(dtype=Any),
+    period: Any,
+    volume: wp.array(dtype=Any),
+    moving: wp.array(dtype=int),
+    failed: wp.array(dtype=int),
+    dim: int,
+    support: Any,
+    lo: Any,
+    hi: Any,
+    walled_lo: Any,
+    walled_hi: Any,
+    threshold: Any,
+    kind: wp.array(dtype=int),
+    p: wp.array(dtype=Any),
+    div_r: wp.array(dtype=Any),
+):
+    """Free-surface points of a moving fluid: ``div r_i = -sum_j V_j r_ij dW/dr`` (about dim
+    inside a fluid; Lee et al. 2008, J. Comput. Phys. 227:8417) over every neighbour, plus the
+    images of the moving neighbours (and of i itself) in the tank's planar walls, which fill the
+    space behind a wall as fluid would; below ``threshold``, or where the point's stencil could
+    not be solved (``failed``: a splash), the point gets a Dirichlet pressure row (kind 2) and
+    p = 0: fluid on the free surface, and wall points the fluid does not cover (dry, or at the
+    contact line). Other points keep kind 0 (moving) or 1 (wetted walls: Neumann)."""
+    i = wp.tid() + start
+    xi = x[i]
+    zero = support - support
+    s = zero
+    images = int(1)
+    for a in range(dim):
+        images = images * 3
+    for k in range(offsets[i], offsets[i + 1]):
+        j = indices[k]
+        s += _position_divergence_term(min_image(xi - x[j], period), support, volume[j], dim)
+        if moving[j] != 0:
+            for c in range(1, images):
+                s += _position_divergence_term(_mirrored(xi, x[j], c, dim, lo, hi, walled_lo, walled_hi, period),
+                                               support, volume[j], dim)
+    if moving[i] != 0:
+        for c in range(1, images):
+            s += _position_divergence_term(_mirrored(xi, xi, c, dim, lo, hi, walled_lo, walled_hi, period), support,
+                                           volume[i], dim)
+    div_r[i] = s
+    kd = int(1)
+    if moving[i] != 0:
+        kd = 0
+    if s < threshold or failed[i] != 0:
+        kd = 2
+    kind[i] = kd
+    if kd == 2:
+        p[i] = zero
+
+
+overload_float(
+    free_surface,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
+                  wp.array(dtype=int), wp.array(dtype=int), int, s, v, v, v, v, s, wp.array(dtype=int),
+                  wp.array(dtype=s), wp.array(dtype=s)],
 )

@@ -280,6 +280,12 @@ def build_particles(scene: Scene, device, dtype) -> ParticleSet:
     own = getattr(MODELS[scene.scene.model], "make_particles", None)
     if own is not None:
         return own(scene, device, dtype)
+    return scene_particles(scene, device, dtype)
+
+
+def scene_particles(scene: Scene, device, dtype) -> ParticleSet:
+    """The points ``[particles]`` asks for (a box or ball, lattice / jittered / scattered, with
+    boundary points), whatever the model."""
     p, d = scene.particles, scene.domain
     if any(d.periodic):
         if p.shape != "box" or (p.boundary and all(d.periodic)) or p.method == "scattered":

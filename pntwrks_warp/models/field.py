@@ -45,10 +45,11 @@ _NO_BAD_STEP = 2**31 - 1
 GROWTH_STEPS = 2  # steps in a row whose change reverses and grows (kernels.watch) that stop a run
 
 
-def make_operator(spec, neighbors, needs, keep_float64: bool = False):
+def make_operator(spec, neighbors, needs, keep_float64: bool = False, allow_failed: bool = False):
     """The scene's ``[operator]`` method built on ``neighbors`` for the kinds ``needs``, its
     weights made once in the scene's layout (and kept in float64 CSR too with ``keep_float64``,
-    for a model that assembles a matrix from them)."""
+    for a model that assembles a matrix from them). ``allow_failed`` (GFDM only): stencils that
+    cannot be solved get zero weights and are flagged in ``op.status`` instead of raising."""
     m = spec.method
     needs = tuple(needs)
     if m == "gfdm":
@@ -62,6 +63,11 @@ def make_operator(spec, neighbors, needs, keep_float64: bool = False):
         op = OperatorSPH(neighbors, needs, kernel=spec.weight or "wendland", build=False)
     else:  # pragma: no cover - schema checks it
         raise InvalidSceneError(f"operator.method: unknown method {m!r}")
+    if allow_failed:
+        if m != "gfdm":
+            raise InvalidSceneError(f"operator.method = {m!r}: this model needs 'gfdm' (it flags the stencils of "
+                                    "isolated points instead of refusing them)")
+        op.allow_failed = True
     # a model that assembles a matrix reads the float64 CSR weights: no SELL copy unless asked
     op.layout = "csr" if keep_float64 and spec.layout == "auto" else spec.layout
     op.keep_float64 = keep_float64
@@ -108,6 +114,7 @@ class FieldModel:
     static_outputs = ("positions", "tags")  # outputs that never change: fixed points, their tags
     fixed_points = True  # the points are the scene's (built from it again at a restart)
     moves_points = False  # they move with the flow (lagrangian_ns): lists with a skin, no reorder
+    isolated_points = False  # points may lose their stencils (a free surface: splashes, dry walls)
     assembles = False  # builds a sparse matrix from the float64 weights (Operator.weights64)
     reads_motion = False  # reads the scene's [motion] velocity field
     motion_switch = None  # or the boolean physics key that decides it (e.g. "advect")
@@ -132,7 +139,8 @@ class FieldModel:
         needs = set(self.needs)
         if any(c.coefficients()[1] != 0 for c in conditions):
             needs.add("gradient")
-        self.op = make_operator(scene.operator, self.neighbors, sorted(needs), keep_float64=self.assembles)
+        self.op = make_operator(scene.operator, self.neighbors, sorted(needs), keep_float64=self.assembles,
+                                allow_failed=self.isolated_points)
         self.n = p.n
         center = [0.5 * (lo + hi) for lo, hi in zip(scene.domain.lo, scene.domain.hi)]
         self.bcs = BoundarySet(conditions, self.op, self.fields, seed=scene.scene.seed, center=center)

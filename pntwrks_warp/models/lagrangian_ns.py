@@ -46,26 +46,101 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import warp as wp
 
-from ..config import spec
+from ..config import from_dict, spec
+from ..geometry import Box, generate
+from ..particles import Domain, ParticleSet
 from ..errors import InvalidSceneError, OutputError, StabilityError, TooFewNeighborsError
 from ..kernels import navier_stokes as KN
 from ..kernels import stencil as KS
 from ..runtime import launch
-from .navier_stokes import _INTERIOR, ModelNavierStokes, NavierStokesParams
+from .navier_stokes import _DIRICHLET, ModelNavierStokes, NavierStokesParams
 
 __all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
+
+
+SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
+WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]  # div r below which a point is on the free surface (Lee et al. 2008)
 
 
 @dataclass
 class LagrangianNSParams(NavierStokesParams):
     upwind: float = spec(0.0, min=0.0, max=0.0, doc="must be 0: on moving particles there is no advection term to "
                          "stabilise")
+    fluid_lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner of the fluid block in the tank "  # noqa: UP045
+                                           "(domain) [m]; with fluid_lo/fluid_hi the particles are that block and the "
+                                           "tank's wall points, and the fluid has a free surface")
+    fluid_hi: Optional[list[float]] = spec(None, length=(2, 3), doc="upper corner of the fluid block [m]")  # noqa: UP045
+    walls: Optional[list[str]] = spec(None, doc="tank sides with wall points (xmin, xmax, ymin, ymax, zmin, zmax); "  # noqa: UP045
+                                      "default every non-periodic side but the top, the one physics.force points away "
+                                      "from")
+    surface_threshold: Optional[float] = spec(None, gt=0.0, doc="free surface where div r = -sum_j V_j r_ij W'(r_ij) "  # noqa: UP045
+                                              "(about dim inside the fluid, wall images included) is below it; default "
+                                              "1.5 in 2D, 2.4 in 3D (Lee et al. 2008)")
     shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
+
+
+def _params(scene) -> LagrangianNSParams:
+    return from_dict(LagrangianNSParams, scene.physics or {}, "physics")
+
+
+def _walled_sides(scene, prm) -> list[str]:
+    d = scene.scene.dim
+    per = scene.domain.periodic or [False] * d
+    valid = SIDES[: 2 * d]
+    if prm.walls is not None:
+        for k, side in enumerate(prm.walls):
+            if side not in valid:
+                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is not one of {', '.join(valid)}")
+            if per[valid.index(side) // 2]:
+                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is a side of a periodic axis")
+        return list(prm.walls)
+    f = np.asarray(prm.force or [0.0] * d, dtype=np.float64)
+    top = None
+    if np.any(f != 0):
+        a = int(np.argmax(np.abs(f)))
+        top = valid[2 * a + (1 if f[a] < 0 else 0)]
+    return [s for k, s in enumerate(valid) if not per[k // 2] and s != top]
+
+
+def make_particles(scene, device, dtype) -> ParticleSet:
+    """With ``physics.fluid_lo``/``fluid_hi``: the lattice of the tank (the domain, spacing h)
+    inside the fluid block (tag ``interior``) and the boundary points of the walled sides (tags
+    ``xmin`` ... with outward normals); otherwise the scene's ``[particles]``."""
+    from ..simulation import scene_particles
+
+    prm = _params(scene)
+    if prm.fluid_lo is None and prm.fluid_hi is None:
+        return scene_particles(scene, device, dtype)
+    d, h, dom = scene.scene.dim, scene.particles.spacing, scene.domain
+    if any(dom.periodic or []):
+        raise InvalidSceneError("physics.fluid_lo/fluid_hi: a tank with a fluid block needs a domain without periodic axes")
+    lo = np.asarray(prm.fluid_lo if prm.fluid_lo is not None else dom.lo, dtype=np.float64)
+    hi = np.asarray(prm.fluid_hi if prm.fluid_hi is not None else dom.hi, dtype=np.float64)
+    for key, v in (("fluid_lo", lo), ("fluid_hi", hi)):
+        if v.size != d:
+            raise InvalidSceneError(f"physics.{key}: expected {d} entries for a {d}D scene, got {v.size}")
+    if np.any(hi <= lo) or np.any(lo < np.asarray(dom.lo) - 1e-9 * h) or np.any(hi > np.asarray(dom.hi) + 1e-9 * h):
+        raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the block [{lo.tolist()}, {hi.tolist()}] must be non-empty "
+                                f"and inside the domain [{list(dom.lo)}, {list(dom.hi)}]")
+    cloud = generate(Box(dom.lo, dom.hi), h, method="lattice", boundary=True, seed=scene.scene.seed)
+    x, tags, names = cloud.points, cloud.tags, cloud.tag_names
+    inner = tags == names["interior"]
+    tol = 1e-9 * h
+    fluid = inner & np.all((x >= lo - tol) & (x <= hi + tol), axis=1)
+    walled = [names[s] for s in _walled_sides(scene, prm)]
+    keep = fluid | np.isin(tags, walled)
+    if not fluid.any():
+        raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the block holds no lattice point at particles.spacing = {h:g}")
+    return ParticleSet.from_numpy(x[keep], normals=cloud.normals[keep], tags=tags[keep], tag_names=names,
+                                  volume=h**d, density=scene.particles.density, spacing=h, domain=Domain(tuple(dom.lo), tuple(dom.hi),
+                                  tuple(dom.periodic or [False] * d)), device=device, dtype=dtype)
 
 
 class ModelLagrangianNS(ModelNavierStokes):
@@ -78,11 +153,16 @@ class ModelLagrangianNS(ModelNavierStokes):
     moves_points = True
     restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
 
+    make_particles = staticmethod(make_particles)
+
     def __init__(self, scene, particles):
         self.rebuilds = self.stencils_rebuilt = 0
+        prm = _params(scene)
+        self.free_surface = prm.fluid_lo is not None or prm.fluid_hi is not None
+        self.isolated_points = self.free_surface
+        self.surface_points = 0
         super().__init__(scene, particles)
         p = self.particles
-        self._moving = wp.array((self._kind_np == _INTERIOR).astype(np.int32), dtype=wp.int32, device=p.device)
         v3 = p.x.dtype
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -94,6 +174,39 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().check_params()
         if self.particles.dim not in (2, 3):
             raise InvalidSceneError("lagrangian_ns needs scene.dim = 2 or 3")
+
+    def _check_boundaries(self):
+        """The base checks, the moving points (tag ``interior``) and, with a free surface, the
+        first classification of the pressure rows."""
+        p = self.particles
+        moving = p.tags.numpy() == p.tag_names.get("interior", 0)
+        self._moving = wp.array(moving.astype(np.int32), dtype=wp.int32, device=p.device)
+        super()._check_boundaries()
+        v3 = p.x.dtype
+        self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
+        if self.free_surface:
+            if np.any(self._kind_np == _DIRICHLET):
+                raise InvalidSceneError("lagrangian_ns: a free-surface tank (physics.fluid_lo/fluid_hi) takes no pressure "
+                                        "boundary condition (p = 0 on the free surface)")
+            prm, sc = self.params, self.scene
+            d = p.dim
+            sides = _walled_sides(sc, prm)
+            mask = [[1.0 if SIDES[2 * a + e] in sides else 0.0 for a in range(d)] + [0.0] * (3 - d) for e in (0, 1)]
+            self._walls = (v3(*p.domain.lo3()), v3(*(list(sc.domain.hi) + [0.0] * (3 - d))), v3(*mask[0]), v3(*mask[1]))
+            self._threshold = prm.surface_threshold or SURFACE_THRESHOLD[d]
+            self._div_r = wp.zeros(self.n, dtype=p.dtype, device=p.device)
+            self._classify(self.integrator.y)
+
+    def _classify(self, y) -> None:
+        """Pressure rows for the current positions: Dirichlet p = 0 on the free surface and on
+        points whose stencil failed, Neumann on the other wall points (kernel ``free_surface``)."""
+        p, nl = self.particles, self.neighbors
+        pr = self.views(y)["pressure"]
+        launch(KN.free_surface, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()), p.volume,
+                                         self._moving, self.op.status, p.dim, self._scalar(nl.radius), *self._walls,
+                                         self._scalar(self._threshold), self._kind, pr, self._div_r], p.device)
+        self._kind_np = self._kind.numpy().copy()
+        self.surface_points = int((self._kind_np == _DIRICHLET).sum())
 
     def rhs(self, t, u, du):
         """``nu lap U + f`` (the momentum kernel with zero gradients and no upwinding: its advection
@@ -126,7 +239,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         else:
             self._shift.zero_()
         launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(c0),
-                                       self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift], dev)
+                                       self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift,
+                                       *self._walls, self._scalar(WALL_GAP * self.h)], dev)
 
     def _before_step(self, dt: float) -> None:
         """The predictor ``x* = x^n + dt U^n``, and lists, stencils and matrix there."""
@@ -152,9 +266,12 @@ class ModelLagrangianNS(ModelNavierStokes):
                                  f"{len(e.particles)} moving particles degenerated ({e}); raise physics.shift (now "
                                  f"{self.params.shift:g}) or neighbors.support, or lower time.dt") from None
         self.stencils_rebuilt += self.op.rows_rebuilt
+        if self.free_surface:
+            self._classify(self._y_prev)
         phi = self._phi
         self._assemble_pressure()
-        self._phi = phi  # the warm start
+        if phi.shape == self._phi.shape:  # the warm start (unless the system gained or lost its border)
+            self._phi = phi
 
     # ------------------------------------------------------------------ outputs
     def diagnostics(self):
@@ -194,6 +311,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         nl.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
         p.x.assign(arrays["x"])
         self.op.build()
+        if self.free_surface:
+            self._classify(self.integrator.y)
         self._assemble_pressure()
         super().load_restart(arrays, attrs)
 

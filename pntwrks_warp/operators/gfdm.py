@@ -52,12 +52,18 @@ class OperatorGFDM(Operator):
 
     partial_rebuild = True
 
+    allow_failed = False  # True: unsolvable stencils get zero weights and status 1 (no error)
+    status = None  # with allow_failed: 1 where the stencil could not be solved (wp.array(int32, N))
+
     def _build_weights(self, x64, W, Ws, cols, rows):
         p, nl = self.particles, self.neighbors
-        status = wp.zeros(p.n, dtype=wp.int32, device=p.device)
+        status = self.status if self.allow_failed and self.status is not None and self.status.shape[0] == p.n \
+            else wp.zeros(p.n, dtype=wp.int32, device=p.device)  # kept: a partial rebuild writes its rows only
         self.flags.zero_()
         launch(KG.make_gfdm_kernel(self.dim, self.order), rows.shape[0],
                [rows, nl.offsets, nl.indices, x64, scalar(wp.float64, nl.radius), self.period64, GFDM_WEIGHTS[self.weight],
                 scalar(wp.float64, self.alpha), cols, W, Ws, status, self.flags], p.device)
-        if self.flags.numpy()[0]:
+        if self.allow_failed:
+            self.status = status
+        elif self.flags.numpy()[0]:
             self._raise_failed(status, f"GFDM (order {self.order}): the moment matrix", self.unknowns)
