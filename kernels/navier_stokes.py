@@ -230,29 +230,41 @@ def shift_displacement(
     period: Any,
     volume: wp.array(dtype=Any),
     moving: wp.array(dtype=int),
+    kind: wp.array(dtype=int),
     dim: int,
     support: Any,
     coef: Any,
+    r_min: Any,
     max_shift: Any,
     d: wp.array(dtype=Any),
 ):
     """Fickian shift of a moving particle (Lind et al. 2012, J. Comput. Phys. 231:1499):
     ``d_i = -coef grad C_i``, ``grad C_i = sum_j V_j grad_i W_ij`` (Wendland C2 on the stencil
     radius, every neighbour, fixed wall points included so particles are pushed off walls), at
-    most ``max_shift`` long; 0 on fixed points."""
+    most ``max_shift`` long; the Fickian part is 0 on free-surface points (kind 2: there grad C
+    is the surface's normal, and the shift would spread the surface out). Every moving point
+    closer than ``r_min`` to another point also moves half the overlap away from it (a collision
+    correction of the positions, as in MPS codes, Lee et al. 2011, Comput. Methods Appl. Mech.
+    Eng. 200:1113: without it surface particles, which are not shifted, can meet). 0 on fixed
+    points."""
     i = wp.tid() + start
     xi = x[i]
     out = xi - xi
     if moving[i] != 0:
         zero = support - support
         gc = out
+        push = out
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
             x_ij = min_image(xi - x[j], period)
             r = wp.length(x_ij)
             if r < support and r > zero:
                 gc += (volume[j] * wendland_c2_dr(r, support, dim) / r) * x_ij
-        out = -coef * gc
+                if r < r_min:
+                    push += (type(r)(0.5) * (r_min - r) / r) * x_ij
+        if kind[i] != 2:
+            out = -coef * gc
+        out = out + push
         ld = wp.length(out)
         if ld > max_shift:
             out = out * (max_shift / ld)
@@ -262,7 +274,7 @@ def shift_displacement(
 overload_float(
     shift_displacement,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
-                  wp.array(dtype=int), int, s, s, s, wp.array(dtype=v)],
+                  wp.array(dtype=int), wp.array(dtype=int), int, s, s, s, s, wp.array(dtype=v)],
 )
 
 
@@ -398,14 +410,17 @@ def free_surface(
     walled_lo: Any,
     walled_hi: Any,
     threshold: Any,
+    kind_prev: wp.array(dtype=int),
     kind: wp.array(dtype=int),
     p: wp.array(dtype=Any),
     div_r: wp.array(dtype=Any),
 ):
     """Free-surface points of a moving fluid: ``div r_i = -sum_j V_j r_ij dW/dr`` (about dim
-    inside a fluid; Lee et al. 2008, J. Comput. Phys. 227:8417) over every neighbour, plus the
-    images of the moving neighbours (and of i itself) in the tank's planar walls, which fill the
-    space behind a wall as fluid would; below ``threshold``, or where the point's stencil could
+    inside a fluid; Lee et al. 2008, J. Comput. Phys. 227:8417) over the moving neighbours and
+    the wall points the last classification found wetted (``kind_prev != 2``: dry wall above a
+    surface would make a surface point by the wall look covered), plus the images of the moving
+    neighbours (and of i itself) in the tank's planar walls, which fill the space behind a wall
+    as fluid would; below ``threshold``, or where the point's stencil could
     not be solved (``failed``: a splash), the point gets a Dirichlet pressure row (kind 2) and
     p = 0: fluid on the free surface, and wall points the fluid does not cover (dry, or at the
     contact line). Other points keep kind 0 (moving) or 1 (wetted walls: Neumann)."""
@@ -418,7 +433,8 @@ def free_surface(
         images = images * 3
     for k in range(offsets[i], offsets[i + 1]):
         j = indices[k]
-        s += _position_divergence_term(min_image(xi - x[j], period), support, volume[j], dim)
+        if moving[j] != 0 or kind_prev[j] != 2:
+            s += _position_divergence_term(min_image(xi - x[j], period), support, volume[j], dim)
         if moving[j] != 0:
             for c in range(1, images):
                 s += _position_divergence_term(_mirrored(xi, x[j], c, dim, lo, hi, walled_lo, walled_hi, period),
@@ -442,5 +458,5 @@ overload_float(
     free_surface,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
                   wp.array(dtype=int), wp.array(dtype=int), int, s, v, v, v, v, s, wp.array(dtype=int),
-                  wp.array(dtype=s), wp.array(dtype=s)],
+                  wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)],
 )

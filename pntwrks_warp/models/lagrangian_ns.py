@@ -65,7 +65,8 @@ __all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
 
 SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
-WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]  # div r below which a point is on the free surface (Lee et al. 2008)
+WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
+COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart  # div r below which a point is on the free surface (Lee et al. 2008)
 
 
 @dataclass
@@ -195,16 +196,20 @@ class ModelLagrangianNS(ModelNavierStokes):
             self._walls = (v3(*p.domain.lo3()), v3(*(list(sc.domain.hi) + [0.0] * (3 - d))), v3(*mask[0]), v3(*mask[1]))
             self._threshold = prm.surface_threshold or SURFACE_THRESHOLD[d]
             self._div_r = wp.zeros(self.n, dtype=p.dtype, device=p.device)
-            self._classify(self.integrator.y)
+            self._kind_prev = wp.empty_like(self._kind)
+            for _ in range(2):  # the second pass counts only the walls the first found wetted
+                self._classify(self.integrator.y)
 
     def _classify(self, y) -> None:
         """Pressure rows for the current positions: Dirichlet p = 0 on the free surface and on
         points whose stencil failed, Neumann on the other wall points (kernel ``free_surface``)."""
         p, nl = self.particles, self.neighbors
         pr = self.views(y)["pressure"]
+        wp.copy(self._kind_prev, self._kind)
         launch(KN.free_surface, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()), p.volume,
                                          self._moving, self.op.status, p.dim, self._scalar(nl.radius), *self._walls,
-                                         self._scalar(self._threshold), self._kind, pr, self._div_r], p.device)
+                                         self._scalar(self._threshold), self._kind_prev, self._kind, pr, self._div_r],
+               p.device)
         self._kind_np = self._kind.numpy().copy()
         self.surface_points = int((self._kind_np == _DIRICHLET).sum())
 
@@ -233,8 +238,9 @@ class ModelLagrangianNS(ModelNavierStokes):
             grads, gp = self._gradients(), self._gp
             nl = self.neighbors
             launch(KN.shift_displacement, n, [nl.offsets, nl.indices, p.x, self._period, p.volume, self._moving,
-                                              p.dim, self._scalar(nl.radius),
+                                              self._kind, p.dim, self._scalar(nl.radius),
                                               self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
+                                              self._scalar(COLLISION * self.h if self.free_surface else 0.0),
                                               self._scalar(0.2 * self.h), self._shift], dev)
         else:
             self._shift.zero_()
@@ -251,7 +257,7 @@ class ModelLagrangianNS(ModelNavierStokes):
     def _after_projection(self, dt: float, y) -> None:
         """The corrector ``x^{n+1} = x* + dt/2 (U^{n+1} - U^n)`` and the shift (the stencils stay
         those of x*: the next predictor moves the points again)."""
-        self._move(-0.5 * dt, 0.5 * dt, y, self.params.shift > 0)
+        self._move(-0.5 * dt, 0.5 * dt, y, self.params.shift > 0 or self.free_surface)
 
     def _moved(self) -> None:
         """Lists, stencils and the pressure matrix for the current positions."""
