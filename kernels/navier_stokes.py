@@ -19,7 +19,7 @@ import warp as wp
 
 from .common import SCALARS, min_image, overload_float, wrap_periodic
 from .levelset import upwind_weight
-from .smoothing import wendland_c2_dr
+from .smoothing import wendland_c2, wendland_c2_dr
 from .stencil import row_start
 
 
@@ -118,15 +118,12 @@ def pressure_rhs(
     p: wp.array(dtype=Any),
     p_coef: wp.float64,
     inv_dt: wp.float64,
-    normals: wp.array(dtype=Any),
-    flux: Any,
     div: wp.array(dtype=Any),
     b: wp.array(dtype=wp.float64),
 ):
     """``div_i = (div U)_i``; right-hand side of the pressure system: ``div_i / dt`` on interior
-    rows (kind 0), ``flux . n_i`` on Neumann rows (kind 1: d phi / dn = f . n, the body force's
-    normal part where phi is the pressure itself, 0 for an increment), ``p_coef p_i`` on
-    Dirichlet rows (kind 2)."""
+    rows (kind 0), 0 on Neumann rows (kind 1: d phi / dn = 0), ``p_coef p_i`` on Dirichlet rows
+    (kind 2)."""
     i = wp.tid() + start
     ui = u[i]
     vi = v[i]
@@ -148,7 +145,7 @@ def pressure_rhs(
     if kd == 0:
         b[i] = wp.float64(d) * inv_dt
     elif kd == 1:
-        b[i] = wp.float64(wp.dot(flux, normals[i]))
+        b[i] = wp.float64(0.0)
     else:
         b[i] = p_coef * wp.float64(p[i])
 
@@ -156,8 +153,8 @@ def pressure_rhs(
 overload_float(
     pressure_rhs,
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, *[wp.array(dtype=s)] * 3,
-                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=v), v,
-                  wp.array(dtype=s), wp.array(dtype=wp.float64)],
+                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=s),
+                  wp.array(dtype=wp.float64)],
 )
 
 
@@ -410,6 +407,7 @@ def free_surface(
     walled_lo: Any,
     walled_hi: Any,
     threshold: Any,
+    f_surface: Any,
     kind_prev: wp.array(dtype=int),
     kind: wp.array(dtype=int),
     p: wp.array(dtype=Any),
@@ -422,8 +420,9 @@ def free_surface(
     neighbours (and of i itself) in the tank's planar walls, which fill the space behind a wall
     as fluid would; below ``threshold``, or where the point's stencil could
     not be solved (``failed``: a splash), the point gets a Dirichlet pressure row (kind 2) and
-    p = 0: fluid on the free surface, and wall points the fluid does not cover (dry, or at the
-    contact line). Other points keep kind 0 (moving) or 1 (wetted walls: Neumann)."""
+    the value of a zero pressure, ``p = -f_surface . x`` (the model's pressure less the body
+    force's potential): fluid on the free surface, and wall points the fluid does not cover (dry,
+    or at the contact line). Other points keep kind 0 (moving) or 1 (wetted walls: Neumann)."""
     i = wp.tid() + start
     xi = x[i]
     zero = support - support
@@ -451,12 +450,55 @@ def free_surface(
         kd = 2
     kind[i] = kd
     if kd == 2:
-        p[i] = zero
+        p[i] = -wp.dot(f_surface, xi)
 
 
 overload_float(
     free_surface,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
-                  wp.array(dtype=int), wp.array(dtype=int), int, s, v, v, v, v, s, wp.array(dtype=int),
+                  wp.array(dtype=int), wp.array(dtype=int), int, s, v, v, v, v, s, v, wp.array(dtype=int),
                   wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def dry_wall_pressure(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    x: wp.array(dtype=Any),
+    period: Any,
+    moving: wp.array(dtype=int),
+    kind: wp.array(dtype=int),
+    dim: int,
+    support: Any,
+    p: wp.array(dtype=Any),
+):
+    """A wall point with a Dirichlet pressure row (dry, or at the contact line) takes the Shepard
+    average of the moving neighbours' pressures (the model's pressure less the body force's
+    potential: constant in a fluid at rest, so a dry wall above a surface continues the
+    hydrostatic field instead of putting a kink into the stencils of the fluid beside it); with
+    no moving neighbour it keeps its value."""
+    i = wp.tid() + start
+    if moving[i] == 0 and kind[i] == 2:
+        xi = x[i]
+        zero = support - support
+        sw = zero
+        sp = zero
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if moving[j] != 0:
+                r = wp.length(min_image(xi - x[j], period))
+                if r < support:
+                    w = wendland_c2(r, support, dim)
+                    sw += w
+                    sp += w * p[j]
+        if sw > zero:
+            p[i] = sp / sw
+
+
+overload_float(
+    dry_wall_pressure,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=int),
+                  wp.array(dtype=int), int, s, wp.array(dtype=s)],
 )

@@ -165,6 +165,12 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().__init__(scene, particles)
         p = self.particles
         v3 = p.x.dtype
+        if self.free_surface:  # the body force goes into the pressure (module docstring)
+            self._force = v3()
+            pr = self.views(self.integrator.y)["pressure"]
+            pr.assign(pr.numpy() - self._potential())
+            self._classify(self.integrator.y)
+            self.integrator.reset_history()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
         self._zero_g = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -185,6 +191,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         super()._check_boundaries()
         v3 = p.x.dtype
         self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
+        f = list(self.params.force or [0.0] * p.dim)
+        self._gforce = v3(*(f + [0.0] * (3 - p.dim))) if self.free_surface else v3()
         if self.free_surface:
             if np.any(self._kind_np == _DIRICHLET):
                 raise InvalidSceneError("lagrangian_ns: a free-surface tank (physics.fluid_lo/fluid_hi) takes no pressure "
@@ -208,8 +216,11 @@ class ModelLagrangianNS(ModelNavierStokes):
         wp.copy(self._kind_prev, self._kind)
         launch(KN.free_surface, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()), p.volume,
                                          self._moving, self.op.status, p.dim, self._scalar(nl.radius), *self._walls,
-                                         self._scalar(self._threshold), self._kind_prev, self._kind, pr, self._div_r],
+                                         self._scalar(self._threshold), self._gforce, self._kind_prev, self._kind, pr,
+                                         self._div_r],
                p.device)
+        launch(KN.dry_wall_pressure, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()),
+                                              self._moving, self._kind, p.dim, self._scalar(nl.radius), pr], p.device)
         self._kind_np = self._kind.numpy().copy()
         self.surface_points = int((self._kind_np == _DIRICHLET).sum())
 
@@ -279,7 +290,21 @@ class ModelLagrangianNS(ModelNavierStokes):
         if phi.shape == self._phi.shape:  # the warm start (unless the system gained or lost its border)
             self._phi = phi
 
+    def _potential(self) -> np.ndarray:
+        """``f . x`` at the points (internal order): the model's pressure plus it is the pressure."""
+        p = self.particles
+        x = p.x.numpy().astype(np.float64)
+        f = np.array([self._gforce[a] for a in range(3)], dtype=np.float64)
+        return x @ f
+
     # ------------------------------------------------------------------ outputs
+    def output(self, names) -> dict:
+        out = super().output(names)
+        if self.free_surface and "pressure" in out:
+            p = self.particles
+            out["pressure"] = out["pressure"] + p.to_original(self._potential()).astype(out["pressure"].dtype)
+        return out
+
     def diagnostics(self):
         d = super().diagnostics()
         if hasattr(self, "_moving"):

@@ -315,11 +315,8 @@ class ModelNavierStokes(FieldModel):
             launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
             self.bcs.apply(t1, views)
         coef = 1.0 if mode == "standard" and not initial else 0.0
-        # wall rows: d phi/dn = f . n where phi is the pressure (standard form; U* lacks the force's
-        # normal part that the wall's velocity condition takes away), 0 for an increment
-        flux = self._force * self._scalar(coef)
-        launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._normals(),
-                                    flux, self._div, self._b[:n]], dev)
+        launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._div,
+                                    self._b[:n]], dev)
         self._solve(dt)
         phi = self._phi[:n]
         launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
@@ -357,15 +354,6 @@ class ModelNavierStokes(FieldModel):
         self.steps += 1
         self.dt_used = dt
         self._watch()
-
-    def _normals(self) -> wp.array:
-        """The points' outward normals (zeros where the set has none: no wall rows then)."""
-        p = self.particles
-        if p.normals is None:
-            if getattr(self, "_no_normals", None) is None:
-                self._no_normals = wp.zeros(self.n, dtype=p.x.dtype, device=p.device)
-            return self._no_normals
-        return p.normals
 
     def _before_step(self, dt: float) -> None:
         """Hook before the explicit terms (the Lagrangian model's position predictor)."""
