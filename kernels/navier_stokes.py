@@ -502,3 +502,22 @@ overload_float(
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=int),
                   wp.array(dtype=int), int, s, wp.array(dtype=s)],
 )
+
+
+@wp.kernel
+def free_fall(start: int, moving: wp.array(dtype=int), failed: wp.array(dtype=int), dim: int, force: Any,
+              du: wp.array(dtype=Any), dv: wp.array(dtype=Any), dw: wp.array(dtype=Any)):
+    """``dU += f`` on moving points without a stencil (a drop in the air: the body force that the
+    model's pressure carries elsewhere acts on it directly)."""
+    i = wp.tid() + start
+    if moving[i] != 0 and failed[i] != 0:
+        du[i] = du[i] + force[0]
+        dv[i] = dv[i] + force[1]
+        if dim == 3:
+            dw[i] = dw[i] + force[2]
+
+
+overload_float(
+    free_fall,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), int, v, *[wp.array(dtype=s)] * 3],
+)

@@ -233,6 +233,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), zero, zero, zero,
                                          self._scalar(prm.nu), *alpha, self._force, *self._components(du)], p.device)
+        if self.free_surface:
+            launch(KN.free_fall, self.n, [self._moving, op.status, p.dim, self._gforce, *self._components(du)], p.device)
         du["pressure"].zero_()
 
     def _move(self, c0: float, c1: float, y, shift: bool) -> None:
