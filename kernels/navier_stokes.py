@@ -214,3 +214,34 @@ def update_pressure(start: int, p: wp.array(dtype=Any), phi: wp.array(dtype=wp.f
 
 for _s in SCALARS:
     wp.overload(update_pressure, [int, wp.array(dtype=_s), wp.array(dtype=wp.float64), _s, _s, wp.array(dtype=_s)])
+
+
+@wp.kernel
+def viscous_rhs(start: int, u: wp.array(dtype=Any), lap: wp.array(dtype=Any), c: wp.float64,
+                b: wp.array(dtype=wp.float64)):
+    """``b_i = u_i + c lap_i`` in float64: the right-hand side of the Crank-Nicolson viscous
+    system ``(I - c L) U* = U' + c L U^n`` (``c = 0``: a float64 copy of ``u``, the warm start)."""
+    i = wp.tid() + start
+    b[i] = wp.float64(u[i]) + c * wp.float64(lap[i])
+
+
+@wp.kernel
+def scatter_rows64(start: int, rows: wp.array(dtype=int), values: wp.array(dtype=Any), b: wp.array(dtype=wp.float64)):
+    """``b[rows[k]] = values[k]`` in float64: the boundary rows' values g of the viscous system."""
+    k = wp.tid() + start
+    b[rows[k]] = wp.float64(values[k])
+
+
+@wp.kernel
+def copy_from64(start: int, x: wp.array(dtype=wp.float64), u: wp.array(dtype=Any)):
+    """``u_i = x_i`` rounded to the field precision (the viscous solve's result)."""
+    i = wp.tid() + start
+    zero = u[i] - u[i]
+    u[i] = type(zero)(x[i])
+
+
+for _s in SCALARS:
+    _a = wp.array(dtype=_s)
+    wp.overload(viscous_rhs, [int, _a, _a, wp.float64, wp.array(dtype=wp.float64)])
+    wp.overload(scatter_rows64, [int, wp.array(dtype=int), _a, wp.array(dtype=wp.float64)])
+    wp.overload(copy_from64, [int, wp.array(dtype=wp.float64), _a])

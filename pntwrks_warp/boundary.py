@@ -175,6 +175,12 @@ class BoundarySet:
         for m in self._merged:
             launch(KF.zero_rows, m["n"], [m["rows"], views[m["field"]]], self.particles.device)
 
+    def merged(self, field: str) -> dict | None:
+        """Every condition on ``field`` in one set of device arrays: ``rows`` (internal indices),
+        ``a``, ``b`` and ``g`` (the values at the time of the last :meth:`apply`), or None where
+        ``field`` has none (a model assembling these rows into a matrix reads them)."""
+        return next((m for m in self._merged if m["field"] == field), None)
+
     def rows(self, field: str) -> np.ndarray:
         """Internal indices of the points with a condition on ``field``."""
         out = [g["rows"].numpy() for g in self.groups if g["field"] == field]

@@ -717,7 +717,7 @@ def _preconditioner(A, preconditioner):
                                     f"{preconditioner.device}, A has {A.nrow} on {A.device}")
         return preconditioner.operator, "amg", {}
     if isinstance(preconditioner, wl.LinearOperator):
-        if preconditioner.shape != A.shape:
+        if tuple(preconditioner.shape) not in (A.shape, (A.nrow,)):  # Warp's diagonal ones report (n,)
             raise InvalidInputError(f"preconditioner shape {preconditioner.shape} != A's {A.shape}")
         return preconditioner, "operator", {}
     if not isinstance(preconditioner, str):

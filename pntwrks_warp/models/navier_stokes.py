@@ -67,6 +67,24 @@ Time step: the real-axis rate ``nu rho(L) + 3 alpha V max_i sum_k |a_k|`` (the m
 radius of the Laplacian and a bound on the upwind term) and the CFL number with the velocity
 scale V (``physics.velocity_scale``, default the largest |U| of the initial state with its
 boundary values). A run whose speed grows past twice that scale is stopped (:meth:`check`).
+
+Semi-implicit viscosity (``physics.viscosity = "implicit"``): at low Re the explicit diffusion
+limit ``dt <= 1/(nu rho(L))`` (AB2), ~h^2/(8 nu), is far below the CFL limit. Then the viscous
+term is taken by Crank-Nicolson and the rest by Adams-Bashforth (the usual CNAB2 splitting, e.g.
+Kim & Moin 1985, J. Comput. Phys. 59:308), step 1 becoming one Helmholtz solve per component::
+
+    (I - dt nu/2 L) U* = U^n + dt [sum_m b_m N'(U^{n-m}) + nu/2 L U^n - grad p^n],   N' = N - nu lap U
+
+(``grad p^n`` only in the incremental forms; the rotational update subtracts ``nu/2 div U*``, the
+implicit part's share), with the velocity's own boundary rows ``a U* + b dU*/dn = g(t^{n+1})``.
+The matrix is assembled once per dt (:func:`pntwrks_warp.linear.assemble`, float64), solved by
+Jacobi-BiCGSTAB (GMRES if it breaks down) warm-started from ``U^n``: its eigenvalues lie in
+``[1, 1 + dt nu rho(L)/2]``, so at 10x the explicit limit it is well conditioned (a few
+iterations). The viscous rate then leaves the time-step limit: the CFL number and the explicit
+upwind term's rate remain. ``"auto"`` takes the implicit form where the explicit limit is below
+1/4 of the implicit one (there the larger step pays for the solves several times over; measured
+in tests/test_navier_stokes_implicit.py). CN damps the stiffest modes only weakly (amplification
+-> -1 as ``dt nu lambda`` grows): fine for smooth start-ups, not for a velocity jump at t = 0.
 """
 
 from __future__ import annotations
@@ -93,6 +111,8 @@ from .field import FieldModel
 __all__ = ["ModelNavierStokes", "NavierStokesParams", "PROJECTIONS"]
 
 PROJECTIONS = ("auto", "incremental", "rotational", "standard")
+VISCOSITIES = ("explicit", "implicit", "auto")
+AUTO_IMPLICIT_RATIO = 0.25  # 'auto': implicit where the explicit dt limit is below this x the implicit one
 _INTERIOR, _NEUMANN, _DIRICHLET = 0, 1, 2
 
 
@@ -115,6 +135,12 @@ class NavierStokesParams:
     maxiter: Optional[int] = spec(None, min=1, doc="iteration limit of the pressure solve (default 5000)")  # noqa: UP045
     velocity_scale: Optional[float] = spec(None, gt=0.0, doc="V [m/s] of the CFL limit and the upwind rate; default "  # noqa: UP045
                                            "the largest |U| of the initial state with its boundary values")
+    viscosity: str = spec("explicit", choices=VISCOSITIES, doc="viscous term: 'explicit' (Adams-Bashforth with the "
+                          "advection; dt limited by nu times the Laplacian's spectral radius), 'implicit' (Crank-Nicolson: "
+                          "one Helmholtz solve per velocity component and step, no viscous dt limit) or 'auto' (implicit "
+                          "where the explicit limit is below 1/4 of the implicit one)")
+    viscous_tol: float = spec(1e-10, gt=0.0, max=0.1, doc="relative tolerance of the implicit viscous (Helmholtz) "
+                              "solves on the true residual")
 
 
 class ModelNavierStokes(FieldModel):
@@ -134,7 +160,9 @@ class ModelNavierStokes(FieldModel):
     units = {**FieldModel.units, "u": "m/s", "v": "m/s", "w": "m/s", "velocity": "m/s", "speed": "m/s",
              "pressure": "m^2/s^2", "vorticity": "1/s", "divergence": "1/s"}
     assembles = True
-    restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched")
+    restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched", "viscous_solves",
+                     "viscous_iterations", "viscous_seconds")
+    implicit = False  # Crank-Nicolson viscosity (physics.viscosity; set in _init_viscosity)
 
     def __init__(self, scene, particles):
         self.fields = ("u", "v", "pressure") if particles.dim == 2 else ("u", "v", "w", "pressure")
@@ -167,6 +195,7 @@ class ModelNavierStokes(FieldModel):
             if self._vscale == 0.0 and any(f):
                 raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force: "
                                         "give the largest speed expected [m/s] (it sets the CFL time step)")
+        self._init_viscosity()
         # the initial velocity projected onto the discretely divergence-free fields (Chorin)
         self._project(self.integrator.y, 1.0, 0.0, initial=True)
         self._phi.zero_()
@@ -255,7 +284,7 @@ class ModelNavierStokes(FieldModel):
             self.gradient(u[c], g)
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), *self._gradients(),
-                                         self._scalar(prm.nu), *self.upwind_alphas(), self._force,
+                                         self._scalar(0.0 if self.implicit else prm.nu), *self.upwind_alphas(), self._force,
                                          *self._components(du)], p.device)
         du["pressure"].zero_()
 
@@ -301,17 +330,18 @@ class ModelNavierStokes(FieldModel):
         self.solve_iterations += info.iterations
         self.solve_seconds += info.time_s
 
-    def _project(self, y, dt: float, t1, initial: bool = False):
+    def _project(self, y, dt: float, t1, initial: bool = False, gradient: bool = True):
         """Steps 1 (its pressure gradient) to 3 of the module docstring on the state ``y`` (the
         Adams-Bashforth update, boundary values imposed), in place; ``initial``: project the
-        initial velocity (no pressure gradient, no pressure update)."""
+        initial velocity (no pressure gradient, no pressure update); ``gradient = False``: the
+        pressure gradient of step 1 is already in ``y`` (the implicit viscous step put it there)."""
         p, op, prm = self.particles, self.op, self.params
         n, dev = self.n, p.device
         views = self.views(y)
         U, pr = self._components(views), views["pressure"]
         head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
         mode = self.projection
-        if mode != "standard" and not initial:
+        if mode != "standard" and not initial and gradient:
             launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
             self.bcs.apply(t1, views)
         coef = 1.0 if mode == "standard" and not initial else 0.0
@@ -322,7 +352,7 @@ class ModelNavierStokes(FieldModel):
         launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
         if not initial:
             keep = 0.0 if mode == "standard" else 1.0
-            rot = prm.nu if mode == "rotational" else 0.0
+            rot = prm.nu * (0.5 if self.implicit else 1.0) if mode == "rotational" else 0.0  # CN: nu/2 implicit
             launch(KN.update_pressure, n, [pr, phi, self._scalar(keep), self._scalar(rot), self._div], dev)
         self.bcs.apply(t1, views)
 
@@ -342,8 +372,10 @@ class ModelNavierStokes(FieldModel):
         out = integ._ys[1 - integ._cur]
         integ._combine(integ.y, integ._history(), AB_COEFFICIENTS[integ._nhist], dt, out)
         t1 = integ._at(dt)
+        if self.implicit:
+            self._viscous_solve(integ.y, out, dt, t1)
         self._constrain(t1, out)
-        self._project(out, dt, t1)
+        self._project(out, dt, t1, gradient=not self.implicit)
         integ._cur = 1 - integ._cur
         integ.steps += 1
         integ._t += dt
@@ -352,6 +384,86 @@ class ModelNavierStokes(FieldModel):
         self.steps += 1
         self.dt_used = dt
         self._watch()
+
+    # ------------------------------------------------------------------ implicit viscosity
+    def _init_viscosity(self):
+        """Resolve ``physics.viscosity`` (module docstring, "Semi-implicit viscosity")."""
+        self.viscous_solves = self.viscous_iterations = 0
+        self.viscous_seconds = 0.0
+        self._visc_frame, self._visc_A, self._visc_dt = [], {}, None
+        mode = self.params.viscosity
+        if self.params.nu == 0:  # nothing to treat implicitly
+            mode = "explicit"
+        if mode == "auto":
+            self.implicit = False
+            explicit = self.dt_limit()[0]
+            self.implicit = True
+            self.implicit = explicit < AUTO_IMPLICIT_RATIO * self.dt_limit()[0]
+        else:
+            self.implicit = mode == "implicit"
+        self.viscosity = "implicit" if self.implicit else "explicit"
+        if self.implicit:
+            self._lap_u = wp.zeros(self.n, dtype=self.particles.dtype, device=self.particles.device)
+            self._visc_b = wp.zeros(self.n, dtype=wp.float64, device=self.particles.device)
+            self._visc_x0 = wp.zeros(self.n, dtype=wp.float64, device=self.particles.device)
+
+    def _viscous_matrix(self, c: str, dt: float):
+        """``I - dt nu/2 L`` with the boundary rows of velocity component ``c`` (its Robin rows
+        ``a u + b du/dn``), assembled once per dt; components with the same rows share one."""
+        if dt != self._visc_dt:
+            self._visc_A, self._visc_dt = {}, dt
+        m = self.bcs.merged(c)
+        rows, a, b = ((m[k].numpy() for k in ("rows", "a", "b")) if m else (np.zeros(0, np.int32),) * 3)
+        key = (rows.tobytes(), np.asarray(a, np.float64).tobytes(), np.asarray(b, np.float64).tobytes())
+        if key not in self._visc_A:
+            A = linear.assemble(self.op, laplacian=-0.5 * dt * self.params.nu, diagonal=1.0, bc_rows=rows,
+                                bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64))
+            self._visc_A[key] = (A, linear.make_preconditioner(A, "diag"))  # Jacobi, built once with it
+        return (*self._visc_A[key], m)
+
+    def _viscous_solve(self, y0, y, dt: float, t1):
+        """The Crank-Nicolson viscous step, in place on ``y`` (``U^n + dt AB(N)`` without the
+        viscous term): ``(I - dt nu/2 L) U* = y + dt nu/2 L U^n - dt grad p^n`` (the pressure
+        gradient here for the incremental forms), boundary rows ``a U* + b dU*/dn = g(t1)``; one
+        solve per component warm-started from ``U^n`` (``y0``, the current state)."""
+        p, op, prm = self.particles, self.op, self.params
+        n, dev = self.n, p.device
+        views, old = self.views(y), self.views(y0)
+        if self.projection != "standard":
+            head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
+            launch(KN.subtract_gradient, n, [*head, views["pressure"], self._scalar(dt), *self._components(views)], dev)
+        self.bcs.apply(t1, views)  # the boundary values g at t1
+        c = wp.float64(0.5 * dt * prm.nu)
+        for comp in self.vel:
+            A, M, m = self._viscous_matrix(comp, dt)
+            self.laplacian(old[comp], self._lap_u)
+            launch(KN.viscous_rhs, n, [views[comp], self._lap_u, c, self._visc_b], dev)
+            if m is not None:
+                launch(KN.scatter_rows64, m["n"], [m["rows"], m["g"], self._visc_b], dev)
+            bn = float(wp.utils.array_inner(self._visc_b, self._visc_b))
+            if not math.isfinite(bn):
+                raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the viscous solve of step "
+                                     f"{self.steps + 1} (t = {self.t:.6g} s): the explicit advection was unstable (dt "
+                                     "beyond its limit with time.force_dt, or it needs more physics.upwind)")
+            launch(KN.viscous_rhs, n, [old[comp], old[comp], wp.float64(0.0), self._visc_x0], dev)
+            x = info = None
+            for method in ("bicgstab", "gmres"):
+                try:
+                    x, info = linear.solve(A, self._visc_b, self._visc_x0, method=method, preconditioner=M,
+                                           tol=prm.viscous_tol, maxiter=prm.maxiter or 5000, check=False, check_every=2)
+                except NonFiniteError:  # a breakdown: GMRES next
+                    info = None
+                if info is not None and info.converged:
+                    break
+            if info is None or not info.converged:
+                raise ConvergenceError(f"navier_stokes: the viscous solve of {comp!r} failed at step {self.steps + 1} "
+                                       f"(t = {self.t:.6g} s)" + (f": {linear._failure_message(info)}" if info else "")
+                                       + "; raise physics.viscous_tol or physics.maxiter", info)
+            launch(KN.copy_from64, n, [x, views[comp]], dev)
+            self._visc_frame.append(info.iterations)
+            self.viscous_solves += 1
+            self.viscous_iterations += info.iterations
+            self.viscous_seconds += info.time_s
 
     # ------------------------------------------------------------------ time step
     def _gradient_weights(self):
@@ -411,10 +523,14 @@ class ModelNavierStokes(FieldModel):
 
     def rates(self):
         nu = self.params.nu
-        real = nu * self.laplacian_radius() + self.upwind_rate()
+        if self.implicit:  # Crank-Nicolson viscosity: only the explicit upwind term is on the real axis
+            real, what = self.upwind_rate(), f"upwind alpha = {self.params.upwind:g} (viscosity implicit)"
+        else:
+            real = nu * self.laplacian_radius() + self.upwind_rate()
+            what = f"viscosity nu = {nu:g} m^2/s + upwind alpha = {self.params.upwind:g}"
         out = {}
         if real > 0:
-            out["real"] = (real, f"viscosity nu = {nu:g} m^2/s + upwind alpha = {self.params.upwind:g}")
+            out["real"] = (real, what)
         if self._vscale > 0:
             src = "physics.velocity_scale" if self.params.velocity_scale else "max |U| of the initial state"
             out["speed"] = (self._vscale, f"advection by {src}:")
@@ -499,6 +615,10 @@ class ModelNavierStokes(FieldModel):
                 d["pressure_compatibility"] = float(fr[-1][2])
         d["pressure_solves"] = self.solves
         self._frame = []
+        if self.implicit and self._visc_frame:
+            d["viscous_iterations_max"] = int(max(self._visc_frame))
+            d["viscous_iterations_mean"] = float(np.mean(self._visc_frame))
+            self._visc_frame = []
         return d
 
     def summary(self):
@@ -509,6 +629,11 @@ class ModelNavierStokes(FieldModel):
                                  "preconditioner": self.params.preconditioner, "bordered": self.bordered,
                                  "projection": self.projection}
         out["upwind_raised_points"] = self.upwind_raised
+        out["viscosity"] = self.viscosity
+        if self.implicit:
+            out["viscous_solve"] = {"solves": self.viscous_solves, "iterations": self.viscous_iterations,
+                                    "iterations_mean": self.viscous_iterations / max(self.viscous_solves, 1),
+                                    "seconds": self.viscous_seconds}
         return out
 
     # ------------------------------------------------------------------ restart
