@@ -219,8 +219,8 @@ for _s in SCALARS:
 @wp.kernel
 def viscous_rhs(start: int, u: wp.array(dtype=Any), lap: wp.array(dtype=Any), c: wp.float64,
                 b: wp.array(dtype=wp.float64)):
-    """``b_i = u_i + c lap_i`` in float64: the right-hand side of the Crank-Nicolson viscous
-    system ``(I - c L) U* = U' + c L U^n`` (``c = 0``: a float64 copy of ``u``, the warm start)."""
+    """``b_i = u_i + c lap_i`` in float64: the right-hand side ``U' + (1 - theta) dt nu L U^n`` of the
+    implicit viscous system (``c = 0``: a float64 copy of ``u``, the warm start)."""
     i = wp.tid() + start
     b[i] = wp.float64(u[i]) + c * wp.float64(lap[i])
 

@@ -86,8 +86,8 @@ def test_taylor_green_incremental_projection_with_implicit_viscosity():
 def test_implicit_channel_with_neumann_outflow_rows():
     """The inflow / pressure-outflow channel of test_navier_stokes (parabola in, du/dn = 0 and
     p = 0 out: the Helmholtz matrix carries the velocity's Neumann rows) with implicit viscosity:
-    exact steady solution u = 4 y (1 - y), dp/dx = -8 nu. Measured dp/dx = -0.4001, interior
-    |u - parabola| <= 6.9e-3 (as the explicit run)."""
+    exact steady solution u = 4 y (1 - y), dp/dx = -8 nu. Measured at t = 0.5 (45 steps of the
+    CFL-bound dt): dp/dx = -0.3986, interior |u - parabola| <= 8.5e-3 (explicit: -0.4001, 7.2e-3)."""
     sc = parse_scene(CHANNEL.replace("nu = 0.05", 'nu = 0.05\nviscosity = "implicit"'))
     sim = Simulation(sc, device="cpu", progress=False)
     m = sim.model

@@ -141,6 +141,9 @@ class NavierStokesParams:
                           "where the explicit limit is below 1/4 of the implicit one)")
     viscous_tol: float = spec(1e-10, gt=0.0, max=0.1, doc="relative tolerance of the implicit viscous (Helmholtz) "
                               "solves on the true residual")
+    viscous_theta: float = spec(0.5, min=0.5, max=1.0, doc="implicit weight theta of the viscous term with "
+                                "viscosity = 'implicit': 0.5 Crank-Nicolson (second order), 1 backward Euler (first "
+                                "order, damps the stiffest modes: for steps far beyond the explicit limit)")
 
 
 class ModelNavierStokes(FieldModel):
@@ -352,7 +355,7 @@ class ModelNavierStokes(FieldModel):
         launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
         if not initial:
             keep = 0.0 if mode == "standard" else 1.0
-            rot = prm.nu * (0.5 if self.implicit else 1.0) if mode == "rotational" else 0.0  # CN: nu/2 implicit
+            rot = prm.nu * (prm.viscous_theta if self.implicit else 1.0) if mode == "rotational" else 0.0
             launch(KN.update_pressure, n, [pr, phi, self._scalar(keep), self._scalar(rot), self._div], dev)
         self.bcs.apply(t1, views)
 
@@ -408,7 +411,7 @@ class ModelNavierStokes(FieldModel):
             self._visc_x0 = wp.zeros(self.n, dtype=wp.float64, device=self.particles.device)
 
     def _viscous_matrix(self, c: str, dt: float):
-        """``I - dt nu/2 L`` with the boundary rows of velocity component ``c`` (its Robin rows
+        """``I - theta dt nu L`` with the boundary rows of velocity component ``c`` (its Robin rows
         ``a u + b du/dn``), assembled once per dt; components with the same rows share one."""
         if dt != self._visc_dt:
             self._visc_A, self._visc_dt = {}, dt
@@ -416,14 +419,15 @@ class ModelNavierStokes(FieldModel):
         rows, a, b = ((m[k].numpy() for k in ("rows", "a", "b")) if m else (np.zeros(0, np.int32),) * 3)
         key = (rows.tobytes(), np.asarray(a, np.float64).tobytes(), np.asarray(b, np.float64).tobytes())
         if key not in self._visc_A:
-            A = linear.assemble(self.op, laplacian=-0.5 * dt * self.params.nu, diagonal=1.0, bc_rows=rows,
+            A = linear.assemble(self.op, laplacian=-self.params.viscous_theta * dt * self.params.nu, diagonal=1.0,
+                                bc_rows=rows,
                                 bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64))
             self._visc_A[key] = (A, linear.make_preconditioner(A, "diag"))  # Jacobi, built once with it
         return (*self._visc_A[key], m)
 
     def _viscous_solve(self, y0, y, dt: float, t1):
-        """The Crank-Nicolson viscous step, in place on ``y`` (``U^n + dt AB(N)`` without the
-        viscous term): ``(I - dt nu/2 L) U* = y + dt nu/2 L U^n - dt grad p^n`` (the pressure
+        """The implicit viscous step, in place on ``y`` (``U^n + dt AB(N)`` without the viscous
+        term): ``(I - theta dt nu L) U* = y + (1 - theta) dt nu L U^n - dt grad p^n`` (the pressure
         gradient here for the incremental forms), boundary rows ``a U* + b dU*/dn = g(t1)``; one
         solve per component warm-started from ``U^n`` (``y0``, the current state)."""
         p, op, prm = self.particles, self.op, self.params
@@ -433,7 +437,7 @@ class ModelNavierStokes(FieldModel):
             head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
             launch(KN.subtract_gradient, n, [*head, views["pressure"], self._scalar(dt), *self._components(views)], dev)
         self.bcs.apply(t1, views)  # the boundary values g at t1
-        c = wp.float64(0.5 * dt * prm.nu)
+        c = wp.float64((1.0 - prm.viscous_theta) * dt * prm.nu)
         for comp in self.vel:
             A, M, m = self._viscous_matrix(comp, dt)
             self.laplacian(old[comp], self._lap_u)
