@@ -161,3 +161,38 @@ def test_wcsph_dam_break_limits():
     with pytest.raises((StabilityError, NonFiniteError)) as e:
         sim.run()
     assert "x the stability limit" in str(e.value) and "force_dt" in str(e.value), str(e.value)
+
+
+def _taylor_green_jittered(k, t_end, projection="auto", h=H, frames=8):
+    lim = _limit("taylor_green", h=h)[0]
+    sim = _sim("taylor_green", h, t_end, frames=frames, physics={"projection": projection}, time={"dt": k * lim})
+    for _ in range(frames):
+        for _ in range(sim.steps_per_frame):
+            sim.model.step(sim.dt)
+        sim.model.check()
+    return sim
+
+
+def test_incremental_projection_on_jittered_points_is_stopped_not_silent():
+    """A finding of this stress test: the shipped taylor_green scene (jittered points, 'auto' ->
+    the incremental projection) is stable only at large steps. Below the limit the pressure
+    iteration p += phi amplifies (per step, so the smaller dt, the sooner): measured at h = 1/16
+    to t = 2, KE decay error 7.3 % at 0.9x the limit, 8.2 % at 0.7x, 36 % at 0.5x, and at 0.3x max
+    |U| = 3.9 m/s by t = 1.6 (NaN by t = 5.6 unchecked); h = 1/32 at 0.3x grows from t = 1.2; the
+    default 0.9x run grows from t = 4 on. The standard projection at 0.3x stays bounded (5.0 %).
+    This is the increment form's known weakness with approximate projections (the module
+    docstring, Almgren et al. 2000), not a time-step limit: the watch now names it (the kinetic
+    energy of an unforced flow may not grow; the speed watch's message) instead of blaming dt."""
+    with pytest.raises(StabilityError, match="incremental pressure correction") as e:
+        _taylor_green_jittered(0.3, 1.6)
+    assert "within the stability limit" in str(e.value) and "projection = 'standard'" in str(e.value)
+    sim = _taylor_green_jittered(0.3, 1.6, projection="standard")  # the same steps, bounded and decaying
+    assert sim.model.diagnostics()["kinetic_energy"] < sim.model.initial["kinetic_energy"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the incremental projection amplifies on jittered points (see above)")
+def test_incremental_projection_on_jittered_points_stays_bounded_at_small_dt():
+    """What should hold and does not yet: Taylor-Green on the scene's jittered points at 0.3x the
+    limit to t = 2 (strict xfail: remove the mark once the projection is fixed)."""
+    _taylor_green_jittered(0.3, 2.0, frames=10)

@@ -184,6 +184,7 @@ class ModelNavierStokes(FieldModel):
         self._frame = []  # (iterations, residual, lambda) of the solves since the last diagnostics
         self._alpha = self._alpha_np = None
         self.upwind_raised = 0  # points whose alpha upwind_alphas() raised above physics.upwind
+        self._ke_check = None  # (step, t, KE) at the last check of an unforced flow, False if forced (check())
         self._check_boundaries()
         self.projection = self.params.projection
         if self.projection == "auto":
@@ -297,9 +298,7 @@ class ModelNavierStokes(FieldModel):
         bn = math.sqrt(max(float(wp.utils.array_inner(self._b, self._b)), 0.0))
         if not math.isfinite(bn):
             raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the pressure solve of step "
-                                 f"{self.steps + 1} (t = {self.t:.6g} s): the explicit step was unstable (dt beyond "
-                                 "its limit with time.force_dt, or the advection needs more physics.upwind on these "
-                                 "points)")
+                                 f"{self.steps + 1} (t = {self.t:.6g} s); likely cause: {self._unstable_cause()}")
         floor = prm.tol * max(self._vscale, 1e-300) / (self.h * dt) * math.sqrt(self.n)
         if bn <= floor:  # nothing to correct beyond the tolerance
             self._phi.zero_()
@@ -540,15 +539,49 @@ class ModelNavierStokes(FieldModel):
             out["speed"] = (self._vscale, f"advection by {src}:")
         return out
 
+    def _unstable_cause(self) -> str:
+        """Why the velocity grew, in words, for the error messages of the watches."""
+        lim = getattr(self, "_step_limit", None)
+        if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
+            return (f"dt = {lim[0]:.4g} s is {lim[0] / lim[1]:.3g}x the stability limit {lim[1]:.4g} s ({lim[2]}), run "
+                    "with time.force_dt = true")
+        if self.projection in ("incremental", "rotational"):
+            return (f"dt is within the stability limit, and the {self.projection} pressure correction can be unstable "
+                    "on irregular points or at walls at any dt (its pressure iteration p += phi amplifies where the "
+                    "compact Laplacian and div grad differ: module docstring); use physics.projection = 'standard', "
+                    "or more physics.upwind if the advection is the cause")
+        return "dt is within the stability limit: the advection needs more physics.upwind on these points"
+
+    def _unforced(self) -> bool:
+        """No body force and every boundary value zero and constant in time: the kinetic energy
+        can only decay (dKE/dt = -nu ||grad U||^2 for no-slip/free-slip walls and periodic axes)."""
+        if any(self.params.force or []):
+            return False
+        return all(not g["expr"].uses_time and not np.any(g["g"].numpy()) for g in self.bcs.groups)
+
     def check(self) -> None:
         """The base checks, and: the speed stays below twice the velocity scale the time step was
-        chosen for (beyond it the CFL number is more than twice time.cfl)."""
+        chosen for (beyond it the CFL number is more than twice time.cfl); in a flow without
+        forcing or moving boundaries (:meth:`_unforced`) the kinetic energy does not grow by more
+        than 1 % from one check to the next (it can only decay)."""
         super().check()
         s = float(self.speed().max()) if self.n else 0.0
         if self._vscale > 0 and s > 2.0 * self._vscale:
             raise StabilityError(f"navier_stokes: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
                                  f"more than twice the velocity scale {self._vscale:.4g} m/s the time step was chosen "
-                                 "for; set physics.velocity_scale to the speed the flow reaches")
+                                 f"for; set physics.velocity_scale to the speed the flow reaches, or, if it should "
+                                 f"not, likely cause: {self._unstable_cause()}")
+        if self._ke_check is None:
+            self._ke_check = (self.steps, self.t, self.energy()) if self._unforced() else False
+        elif self._ke_check:
+            step0, t0, ke0 = self._ke_check
+            ke = self.energy()
+            if ke > ke0 * 1.01 + 1e-9 * self.initial["kinetic_energy"] and self.steps > step0:  # (not round-off)
+                raise StabilityError(f"navier_stokes: the kinetic energy grew from {ke0:.4g} at step {step0} (t = {t0:.6g} "
+                                     f"s) to {ke:.4g} at step {self.steps} (t = {self.t:.6g} s) in a flow without forcing "
+                                     f"or moving boundaries, where it can only decay; likely cause: "
+                                     f"{self._unstable_cause()}")
+            self._ke_check = (self.steps, self.t, min(ke, ke0))
 
     def graph_blockers(self):
         return [*super().graph_blockers(), "the pressure solve (Krylov iterations with host-side convergence checks)"]
