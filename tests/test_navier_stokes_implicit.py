@@ -113,3 +113,23 @@ def test_auto_viscosity_choice(name, h, expected):
     m = Simulation(sc, device="cpu", progress=False).model
     assert m.viscosity == expected
     assert m.summary()["viscosity"] == expected
+
+
+def test_implicit_restart_is_bit_exact(tmp_path):
+    """A poiseuille_stokes run cut at frame 2 and restarted from its file ends bit for bit as the
+    uninterrupted run (the viscous solves warm-start from the state itself, their counters are
+    restart state)."""
+    from test_restart import _assert_identical_runs, _interrupted_and_restarted
+
+    def make():
+        s = load_scene("poiseuille_stokes")
+        s.particles.spacing = 1 / 20
+        s.time.t_end, s.output.frames = 0.1, 4
+        s.output.png = s.output.usd = False
+        return s
+
+    full, part, whole, again = _interrupted_and_restarted(make, tmp_path, "cpu", stop_frame=2)
+    for s in (whole, again):  # measured times, not results
+        s["pressure_solve"].pop("seconds")
+        s["viscous_solve"].pop("seconds")
+    _assert_identical_runs(full, part, whole, again)
