@@ -100,12 +100,15 @@ def test_implicit_channel_with_neumann_outflow_rows():
     assert np.abs(u - 4 * x[:, 1] * (1 - x[:, 1]))[m.particles.get("tags") == 0].max() < 1.5e-2
 
 
-@pytest.mark.parametrize("name,h,expected", [("poiseuille_stokes", 1 / 20, "implicit"), ("cavity", 1 / 16, "explicit"),
+@pytest.mark.parametrize("name,h,expected", [("poiseuille_stokes", 1 / 40, "implicit"), ("poiseuille_stokes", 1 / 20, "explicit"),
+                                             ("cavity", 1 / 16, "explicit"),
                                              ("taylor_green", 1 / 16, "explicit")])
 def test_auto_viscosity_choice(name, h, expected):
-    """'auto' takes the implicit step where the explicit limit is below 1/4 of the implicit one
-    (poiseuille_stokes: 1.4e-3 against 1.25e-2), else the explicit one (the Re 100 cavity and
-    Taylor-Green, whose limits are set by the CFL number and the upwind term)."""
+    """'auto' takes the implicit step where the explicit limit is below 1/10 of the implicit one
+    (poiseuille_stokes at h = 1/40: 3.7e-4 against 6.25e-3, 17x), else the explicit one
+    (poiseuille_stokes at h = 1/20: 1.44e-3 against 1.25e-2, 8.7x, where the two runs took the
+    same time, 1.4 and 1.5 s; the Re 100 cavity and Taylor-Green, whose limits are set by the CFL
+    number and the upwind term either way)."""
     sc = load_scene(name)
     sc.particles.spacing = h
     sc.physics["viscosity"] = "auto"

@@ -82,9 +82,14 @@ Jacobi-BiCGSTAB (GMRES if it breaks down) warm-started from ``U^n``: its eigenva
 ``[1, 1 + dt nu rho(L)/2]``, so at 10x the explicit limit it is well conditioned (a few
 iterations). The viscous rate then leaves the time-step limit: the CFL number and the explicit
 upwind term's rate remain. ``"auto"`` takes the implicit form where the explicit limit is below
-1/4 of the implicit one (there the larger step pays for the solves several times over; measured
-in tests/test_navier_stokes_implicit.py). CN damps the stiffest modes only weakly (amplification
--> -1 as ``dt nu lambda`` grows): fine for smooth start-ups, not for a velocity jump at t = 0.
+1/10 of the implicit one: on the CPU an implicit step cost 2.3-2.5x an explicit one where the
+pressure solve dominates (cavity h = 1/16, Taylor-Green h = 1/32) and 8.9x where it is skipped
+(parallel Poiseuille flow, h = 1/40: 21.3 against 2.4 ms, Warp's Krylov loop costing ~10 ms a
+solve at these sizes), so a 10x larger step pays in the worst case measured. CN damps the
+stiffest modes only weakly (amplification -> -1 as ``dt nu lambda`` grows: at dt = 0.375 s,
+260x the explicit limit at h = 1/20, the Poiseuille start-up overshoots its steady peak by 0.7 %); ``physics.viscous_theta =
+1`` (backward Euler, first order, L-stable) damps them, for steps far beyond the explicit limit
+or a velocity jump at t = 0.
 """
 
 from __future__ import annotations
@@ -112,7 +117,7 @@ __all__ = ["ModelNavierStokes", "NavierStokesParams", "PROJECTIONS"]
 
 PROJECTIONS = ("auto", "incremental", "rotational", "standard")
 VISCOSITIES = ("explicit", "implicit", "auto")
-AUTO_IMPLICIT_RATIO = 0.25  # 'auto': implicit where the explicit dt limit is below this x the implicit one
+AUTO_IMPLICIT_RATIO = 0.1  # 'auto': implicit where the explicit dt limit is below this x the implicit one
 _INTERIOR, _NEUMANN, _DIRICHLET = 0, 1, 2
 
 
@@ -138,7 +143,7 @@ class NavierStokesParams:
     viscosity: str = spec("explicit", choices=VISCOSITIES, doc="viscous term: 'explicit' (Adams-Bashforth with the "
                           "advection; dt limited by nu times the Laplacian's spectral radius), 'implicit' (Crank-Nicolson: "
                           "one Helmholtz solve per velocity component and step, no viscous dt limit) or 'auto' (implicit "
-                          "where the explicit limit is below 1/4 of the implicit one)")
+                          "where the explicit limit is below 1/10 of the implicit one)")
     viscous_tol: float = spec(1e-10, gt=0.0, max=0.1, doc="relative tolerance of the implicit viscous (Helmholtz) "
                               "solves on the true residual")
     viscous_theta: float = spec(0.5, min=0.5, max=1.0, doc="implicit weight theta of the viscous term with "
