@@ -1,13 +1,16 @@
 """Long-run drift of the Navier-Stokes projection model: the lid-driven cavity at Re 100 (scene
 ``cavity``, lattice h = 1/16, the default standard projection and dt = time.safety x the stability
 limit) stepped far past its steady state, recording every ``--every`` steps the kinetic energy,
-max |div U| (over all points, where the two lid corners, the
-velocity's discontinuities, dominate, and over the interior points), the pressure range and the largest deviation of the
+max |div U| (over all points, where the two lid corners, the velocity's discontinuities,
+dominate, and over the interior points), the pressure range and the largest deviation of the
 centreline velocities from Ghia, Ghia & Shin (1982, J. Comput. Phys. 48:387), Tables I and II, as
 a fraction of the lid speed. A stable scheme settles to its discrete steady state and stays
-there: the records after the transient should agree to round-off, not drift.
+there: the records after the transient should agree to the solver tolerance, not drift.
 
     python benchmarks/bench_cavity_drift.py [--steps 100000] [--every 10000] [--h 0.0625] [--name cavity_drift_cpu]
+
+The recorded run (results/cavity_drift_cpu.json, NOTES.md) used ``--steps 30000 --every 3000``:
+1e5 steps would take ~1.5 h on the shared 2-core CPU.
 
 Writes benchmarks/results/NAME.json (records, not assertions).
 """
@@ -70,7 +73,8 @@ def main():
              "pressure_iterations_mean": d.get("pressure_iterations_mean", 0.0),
              "elapsed_s": time.perf_counter() - t0}
         records.append(r)
-        print(f"step {r['step']:7d} t {r['t']:8.2f}: KE {r['kinetic_energy']:.10e}, max|div U| {r['max_divergence']:.3e} (interior {div_in:.3e}), "
+        print(f"step {r['step']:7d} t {r['t']:8.2f}: KE {r['kinetic_energy']:.10e}, max|div U| "
+              f"{r['max_divergence']:.3e} (interior {div_in:.3e}), "
               f"Ghia u {du:.5f} v {dv:.5f}, {r['pressure_iterations_mean']:.1f} it/solve, {r['elapsed_s']:.0f} s",
               flush=True)
 

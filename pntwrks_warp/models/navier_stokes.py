@@ -87,9 +87,9 @@ pressure solve dominates (cavity h = 1/16, Taylor-Green h = 1/32) and 8.9x where
 (parallel Poiseuille flow, h = 1/40: 21.3 against 2.4 ms, Warp's Krylov loop costing ~10 ms a
 solve at these sizes), so a 10x larger step pays in the worst case measured. CN damps the
 stiffest modes only weakly (amplification -> -1 as ``dt nu lambda`` grows: at dt = 0.375 s,
-260x the explicit limit at h = 1/20, the Poiseuille start-up overshoots its steady peak by 0.7 %); ``physics.viscous_theta =
-1`` (backward Euler, first order, L-stable) damps them, for steps far beyond the explicit limit
-or a velocity jump at t = 0.
+260x the explicit limit at h = 1/20, the Poiseuille start-up overshoots its steady peak by
+0.7 %); ``physics.viscous_theta = 1`` (backward Euler, first order, L-stable) damps them, for
+steps far beyond the explicit limit or a velocity jump at t = 0.
 """
 
 from __future__ import annotations
