@@ -136,3 +136,13 @@ def test_implicit_restart_is_bit_exact(tmp_path):
         s["pressure_solve"].pop("seconds")
         s["viscous_solve"].pop("seconds")
     _assert_identical_runs(full, part, whole, again)
+
+
+def test_implicit_keys_with_explicit_viscosity_are_refused():
+    """physics.viscous_theta / viscous_tol would be silently ignored by the explicit step: refused
+    naming the key."""
+    from pntwrks_warp.errors import InvalidSceneError
+
+    for key, value in (("viscous_theta", 1.0), ("viscous_tol", 1e-6)):
+        with pytest.raises(InvalidSceneError, match=f"physics.{key} is used by the implicit"):
+            _sim("poiseuille", 1 / 20, 0.1, physics={key: value})

@@ -221,6 +221,11 @@ class ModelNavierStokes(FieldModel):
         if self.params.projection == "rotational" and self.params.nu == 0:
             raise InvalidSceneError("physics.projection = 'rotational' with nu = 0 is the incremental form; use "
                                     "'incremental'")
+        defaults = NavierStokesParams()
+        for key in ("viscous_theta", "viscous_tol"):
+            if self.params.viscosity == "explicit" and getattr(self.params, key) != getattr(defaults, key):
+                raise InvalidSceneError(f"physics.{key} is used by the implicit viscous step only, and physics.viscosity "
+                                        "is 'explicit': set physics.viscosity = 'implicit' (or 'auto')")
 
     def _check_boundaries(self):
         """Every boundary point has a condition on every velocity component; pressure conditions
