@@ -179,8 +179,9 @@ class ModelLagrangianNS(ModelNavierStokes):
 
     def check_params(self):
         super().check_params()
-        if self.particles.dim not in (2, 3):
-            raise InvalidSceneError("lagrangian_ns needs scene.dim = 2 or 3")
+        if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
+            raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
+                                    "explicitly only")
 
     def _check_boundaries(self):
         """The base checks, the moving points (tag ``interior``) and, with a free surface, the

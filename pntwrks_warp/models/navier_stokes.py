@@ -67,6 +67,29 @@ Time step: the real-axis rate ``nu rho(L) + 3 alpha V max_i sum_k |a_k|`` (the m
 radius of the Laplacian and a bound on the upwind term) and the CFL number with the velocity
 scale V (``physics.velocity_scale``, default the largest |U| of the initial state with its
 boundary values). A run whose speed grows past twice that scale is stopped (:meth:`check`).
+
+Semi-implicit viscosity (``physics.viscosity = "implicit"``): at low Re the explicit diffusion
+limit ``dt <= 1/(nu rho(L))`` (AB2), ~h^2/(8 nu), is far below the CFL limit. Then the viscous
+term is taken by Crank-Nicolson and the rest by Adams-Bashforth (the usual CNAB2 splitting, e.g.
+Kim & Moin 1985, J. Comput. Phys. 59:308), step 1 becoming one Helmholtz solve per component::
+
+    (I - dt nu/2 L) U* = U^n + dt [sum_m b_m N'(U^{n-m}) + nu/2 L U^n - grad p^n],   N' = N - nu lap U
+
+(``grad p^n`` only in the incremental forms; the rotational update subtracts ``nu/2 div U*``, the
+implicit part's share), with the velocity's own boundary rows ``a U* + b dU*/dn = g(t^{n+1})``.
+The matrix is assembled once per dt (:func:`pntwrks_warp.linear.assemble`, float64), solved by
+Jacobi-BiCGSTAB (GMRES if it breaks down) warm-started from ``U^n``: its eigenvalues lie in
+``[1, 1 + dt nu rho(L)/2]``, so at 10x the explicit limit it is well conditioned (a few
+iterations). The viscous rate then leaves the time-step limit: the CFL number and the explicit
+upwind term's rate remain. ``"auto"`` takes the implicit form where the explicit limit is below
+1/10 of the implicit one: on the CPU an implicit step cost 2.3-2.5x an explicit one where the
+pressure solve dominates (cavity h = 1/16, Taylor-Green h = 1/32) and 8.9x where it is skipped
+(parallel Poiseuille flow, h = 1/40: 21.3 against 2.4 ms, Warp's Krylov loop costing ~10 ms a
+solve at these sizes), so a 10x larger step pays in the worst case measured. CN damps the
+stiffest modes only weakly (amplification -> -1 as ``dt nu lambda`` grows: at dt = 0.375 s,
+260x the explicit limit at h = 1/20, the Poiseuille start-up overshoots its steady peak by
+0.7 %); ``physics.viscous_theta = 1`` (backward Euler, first order, L-stable) damps them, for
+steps far beyond the explicit limit or a velocity jump at t = 0.
 """
 
 from __future__ import annotations
@@ -93,6 +116,8 @@ from .field import FieldModel
 __all__ = ["ModelNavierStokes", "NavierStokesParams", "PROJECTIONS"]
 
 PROJECTIONS = ("auto", "incremental", "rotational", "standard")
+VISCOSITIES = ("explicit", "implicit", "auto")
+AUTO_IMPLICIT_RATIO = 0.1  # 'auto': implicit where the explicit dt limit is below this x the implicit one
 _INTERIOR, _NEUMANN, _DIRICHLET = 0, 1, 2
 
 
@@ -115,6 +140,15 @@ class NavierStokesParams:
     maxiter: Optional[int] = spec(None, min=1, doc="iteration limit of the pressure solve (default 5000)")  # noqa: UP045
     velocity_scale: Optional[float] = spec(None, gt=0.0, doc="V [m/s] of the CFL limit and the upwind rate; default "  # noqa: UP045
                                            "the largest |U| of the initial state with its boundary values")
+    viscosity: str = spec("explicit", choices=VISCOSITIES, doc="viscous term: 'explicit' (Adams-Bashforth with the "
+                          "advection; dt limited by nu times the Laplacian's spectral radius), 'implicit' (Crank-Nicolson: "
+                          "one Helmholtz solve per velocity component and step, no viscous dt limit) or 'auto' (implicit "
+                          "where the explicit limit is below 1/10 of the implicit one)")
+    viscous_tol: float = spec(1e-10, gt=0.0, max=0.1, doc="relative tolerance of the implicit viscous (Helmholtz) "
+                              "solves on the true residual")
+    viscous_theta: float = spec(0.5, min=0.5, max=1.0, doc="implicit weight theta of the viscous term with "
+                                "viscosity = 'implicit': 0.5 Crank-Nicolson (second order), 1 backward Euler (first "
+                                "order, damps the stiffest modes: for steps far beyond the explicit limit)")
 
 
 class ModelNavierStokes(FieldModel):
@@ -134,7 +168,9 @@ class ModelNavierStokes(FieldModel):
     units = {**FieldModel.units, "u": "m/s", "v": "m/s", "w": "m/s", "velocity": "m/s", "speed": "m/s",
              "pressure": "m^2/s^2", "vorticity": "1/s", "divergence": "1/s"}
     assembles = True
-    restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched")
+    restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched", "viscous_solves",
+                     "viscous_iterations", "viscous_seconds")
+    implicit = False  # Crank-Nicolson viscosity (physics.viscosity; set in _init_viscosity)
 
     def __init__(self, scene, particles):
         self.fields = ("u", "v", "pressure") if particles.dim == 2 else ("u", "v", "w", "pressure")
@@ -153,6 +189,7 @@ class ModelNavierStokes(FieldModel):
         self._frame = []  # (iterations, residual, lambda) of the solves since the last diagnostics
         self._alpha = self._alpha_np = None
         self.upwind_raised = 0  # points whose alpha upwind_alphas() raised above physics.upwind
+        self._ke_check = None  # (step, t, KE) at the last check of an unforced flow, False if forced (check())
         self._check_boundaries()
         self.projection = self.params.projection
         if self.projection == "auto":
@@ -167,6 +204,7 @@ class ModelNavierStokes(FieldModel):
             if self._vscale == 0.0 and any(f):
                 raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force: "
                                         "give the largest speed expected [m/s] (it sets the CFL time step)")
+        self._init_viscosity()
         # the initial velocity projected onto the discretely divergence-free fields (Chorin)
         self._project(self.integrator.y, 1.0, 0.0, initial=True)
         self._phi.zero_()
@@ -183,6 +221,11 @@ class ModelNavierStokes(FieldModel):
         if self.params.projection == "rotational" and self.params.nu == 0:
             raise InvalidSceneError("physics.projection = 'rotational' with nu = 0 is the incremental form; use "
                                     "'incremental'")
+        defaults = NavierStokesParams()
+        for key in ("viscous_theta", "viscous_tol"):
+            if self.params.viscosity == "explicit" and getattr(self.params, key) != getattr(defaults, key):
+                raise InvalidSceneError(f"physics.{key} is used by the implicit viscous step only, and physics.viscosity "
+                                        "is 'explicit': set physics.viscosity = 'implicit' (or 'auto')")
 
     def _check_boundaries(self):
         """Every boundary point has a condition on every velocity component; pressure conditions
@@ -255,7 +298,7 @@ class ModelNavierStokes(FieldModel):
             self.gradient(u[c], g)
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), *self._gradients(),
-                                         self._scalar(prm.nu), *self.upwind_alphas(), self._force,
+                                         self._scalar(0.0 if self.implicit else prm.nu), *self.upwind_alphas(), self._force,
                                          *self._components(du)], p.device)
         du["pressure"].zero_()
 
@@ -265,9 +308,7 @@ class ModelNavierStokes(FieldModel):
         bn = math.sqrt(max(float(wp.utils.array_inner(self._b, self._b)), 0.0))
         if not math.isfinite(bn):
             raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the pressure solve of step "
-                                 f"{self.steps + 1} (t = {self.t:.6g} s): the explicit step was unstable (dt beyond "
-                                 "its limit with time.force_dt, or the advection needs more physics.upwind on these "
-                                 "points)")
+                                 f"{self.steps + 1} (t = {self.t:.6g} s); likely cause: {self._unstable_cause()}")
         floor = prm.tol * max(self._vscale, 1e-300) / (self.h * dt) * math.sqrt(self.n)
         if bn <= floor:  # nothing to correct beyond the tolerance
             self._phi.zero_()
@@ -301,17 +342,18 @@ class ModelNavierStokes(FieldModel):
         self.solve_iterations += info.iterations
         self.solve_seconds += info.time_s
 
-    def _project(self, y, dt: float, t1, initial: bool = False):
+    def _project(self, y, dt: float, t1, initial: bool = False, gradient: bool = True):
         """Steps 1 (its pressure gradient) to 3 of the module docstring on the state ``y`` (the
         Adams-Bashforth update, boundary values imposed), in place; ``initial``: project the
-        initial velocity (no pressure gradient, no pressure update)."""
+        initial velocity (no pressure gradient, no pressure update); ``gradient = False``: the
+        pressure gradient of step 1 is already in ``y`` (the implicit viscous step put it there)."""
         p, op, prm = self.particles, self.op, self.params
         n, dev = self.n, p.device
         views = self.views(y)
         U, pr = self._components(views), views["pressure"]
         head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
         mode = self.projection
-        if mode != "standard" and not initial:
+        if mode != "standard" and not initial and gradient:
             launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
             self.bcs.apply(t1, views)
         coef = 1.0 if mode == "standard" and not initial else 0.0
@@ -322,7 +364,7 @@ class ModelNavierStokes(FieldModel):
         launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
         if not initial:
             keep = 0.0 if mode == "standard" else 1.0
-            rot = prm.nu if mode == "rotational" else 0.0
+            rot = prm.nu * (prm.viscous_theta if self.implicit else 1.0) if mode == "rotational" else 0.0
             launch(KN.update_pressure, n, [pr, phi, self._scalar(keep), self._scalar(rot), self._div], dev)
         self.bcs.apply(t1, views)
 
@@ -343,8 +385,10 @@ class ModelNavierStokes(FieldModel):
         out = integ._ys[1 - integ._cur]
         integ._combine(integ.y, integ._history(), AB_COEFFICIENTS[integ._nhist], dt, out)
         t1 = integ._at(dt)
+        if self.implicit:
+            self._viscous_solve(integ.y, out, dt, t1)
         self._constrain(t1, out)
-        self._project(out, dt, t1)
+        self._project(out, dt, t1, gradient=not self.implicit)
         self._after_projection(dt, out)
         integ._cur = 1 - integ._cur
         integ.steps += 1
@@ -361,6 +405,87 @@ class ModelNavierStokes(FieldModel):
     def _after_projection(self, dt: float, y) -> None:
         """Hook between the projection and the history push (the Lagrangian model moves its
         points here, so the next explicit terms are taken where the particles are)."""
+
+    # ------------------------------------------------------------------ implicit viscosity
+    def _init_viscosity(self):
+        """Resolve ``physics.viscosity`` (module docstring, "Semi-implicit viscosity")."""
+        self.viscous_solves = self.viscous_iterations = 0
+        self.viscous_seconds = 0.0
+        self._visc_frame, self._visc_A, self._visc_dt = [], {}, None
+        mode = self.params.viscosity
+        if self.params.nu == 0:  # nothing to treat implicitly
+            mode = "explicit"
+        if mode == "auto":
+            self.implicit = False
+            explicit = self.dt_limit()[0]
+            self.implicit = True
+            self.implicit = explicit < AUTO_IMPLICIT_RATIO * self.dt_limit()[0]
+        else:
+            self.implicit = mode == "implicit"
+        self.viscosity = "implicit" if self.implicit else "explicit"
+        if self.implicit:
+            self._lap_u = wp.zeros(self.n, dtype=self.particles.dtype, device=self.particles.device)
+            self._visc_b = wp.zeros(self.n, dtype=wp.float64, device=self.particles.device)
+            self._visc_x0 = wp.zeros(self.n, dtype=wp.float64, device=self.particles.device)
+
+    def _viscous_matrix(self, c: str, dt: float):
+        """``I - theta dt nu L`` with the boundary rows of velocity component ``c`` (its Robin rows
+        ``a u + b du/dn``), assembled once per dt; components with the same rows share one."""
+        if dt != self._visc_dt:
+            self._visc_A, self._visc_dt = {}, dt
+        m = self.bcs.merged(c)
+        rows, a, b = ((m[k].numpy() for k in ("rows", "a", "b")) if m else (np.zeros(0, np.int32),) * 3)
+        key = (rows.tobytes(), np.asarray(a, np.float64).tobytes(), np.asarray(b, np.float64).tobytes())
+        if key not in self._visc_A:
+            A = linear.assemble(self.op, laplacian=-self.params.viscous_theta * dt * self.params.nu, diagonal=1.0,
+                                bc_rows=rows,
+                                bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64))
+            self._visc_A[key] = (A, linear.make_preconditioner(A, "diag"))  # Jacobi, built once with it
+        return (*self._visc_A[key], m)
+
+    def _viscous_solve(self, y0, y, dt: float, t1):
+        """The implicit viscous step, in place on ``y`` (``U^n + dt AB(N)`` without the viscous
+        term): ``(I - theta dt nu L) U* = y + (1 - theta) dt nu L U^n - dt grad p^n`` (the pressure
+        gradient here for the incremental forms), boundary rows ``a U* + b dU*/dn = g(t1)``; one
+        solve per component warm-started from ``U^n`` (``y0``, the current state)."""
+        p, op, prm = self.particles, self.op, self.params
+        n, dev = self.n, p.device
+        views, old = self.views(y), self.views(y0)
+        if self.projection != "standard":
+            head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
+            launch(KN.subtract_gradient, n, [*head, views["pressure"], self._scalar(dt), *self._components(views)], dev)
+        self.bcs.apply(t1, views)  # the boundary values g at t1
+        c = wp.float64((1.0 - prm.viscous_theta) * dt * prm.nu)
+        for comp in self.vel:
+            A, M, m = self._viscous_matrix(comp, dt)
+            self.laplacian(old[comp], self._lap_u)
+            launch(KN.viscous_rhs, n, [views[comp], self._lap_u, c, self._visc_b], dev)
+            if m is not None:
+                launch(KN.scatter_rows64, m["n"], [m["rows"], m["g"], self._visc_b], dev)
+            bn = float(wp.utils.array_inner(self._visc_b, self._visc_b))
+            if not math.isfinite(bn):
+                raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the viscous solve of step "
+                                     f"{self.steps + 1} (t = {self.t:.6g} s): the explicit advection was unstable (dt "
+                                     "beyond its limit with time.force_dt, or it needs more physics.upwind)")
+            launch(KN.viscous_rhs, n, [old[comp], old[comp], wp.float64(0.0), self._visc_x0], dev)
+            x = info = None
+            for method in ("bicgstab", "gmres"):
+                try:
+                    x, info = linear.solve(A, self._visc_b, self._visc_x0, method=method, preconditioner=M,
+                                           tol=prm.viscous_tol, maxiter=prm.maxiter or 5000, check=False, check_every=2)
+                except NonFiniteError:  # a breakdown: GMRES next
+                    info = None
+                if info is not None and info.converged:
+                    break
+            if info is None or not info.converged:
+                raise ConvergenceError(f"navier_stokes: the viscous solve of {comp!r} failed at step {self.steps + 1} "
+                                       f"(t = {self.t:.6g} s)" + (f": {linear._failure_message(info)}" if info else "")
+                                       + "; raise physics.viscous_tol or physics.maxiter", info)
+            launch(KN.copy_from64, n, [x, views[comp]], dev)
+            self._visc_frame.append(info.iterations)
+            self.viscous_solves += 1
+            self.viscous_iterations += info.iterations
+            self.viscous_seconds += info.time_s
 
     # ------------------------------------------------------------------ time step
     def _gradient_weights(self):
@@ -420,24 +545,62 @@ class ModelNavierStokes(FieldModel):
 
     def rates(self):
         nu = self.params.nu
-        real = nu * self.laplacian_radius() + self.upwind_rate()
+        if self.implicit:  # Crank-Nicolson viscosity: only the explicit upwind term is on the real axis
+            real, what = self.upwind_rate(), f"upwind alpha = {self.params.upwind:g} (viscosity implicit)"
+        else:
+            real = nu * self.laplacian_radius() + self.upwind_rate()
+            what = f"viscosity nu = {nu:g} m^2/s + upwind alpha = {self.params.upwind:g}"
         out = {}
         if real > 0:
-            out["real"] = (real, f"viscosity nu = {nu:g} m^2/s + upwind alpha = {self.params.upwind:g}")
+            out["real"] = (real, what)
         if self._vscale > 0:
             src = "physics.velocity_scale" if self.params.velocity_scale else "max |U| of the initial state"
             out["speed"] = (self._vscale, f"advection by {src}:")
         return out
 
+    def _unstable_cause(self) -> str:
+        """Why the velocity grew, in words, for the error messages of the watches."""
+        lim = getattr(self, "_step_limit", None)
+        if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
+            return (f"dt = {lim[0]:.4g} s is {lim[0] / lim[1]:.3g}x the stability limit {lim[1]:.4g} s ({lim[2]}), run "
+                    "with time.force_dt = true")
+        if self.projection in ("incremental", "rotational"):
+            return (f"dt is within the stability limit, and the {self.projection} pressure correction can be unstable "
+                    "on irregular points or at walls at any dt (its pressure iteration p += phi amplifies where the "
+                    "compact Laplacian and div grad differ: module docstring); use physics.projection = 'standard', "
+                    "or more physics.upwind if the advection is the cause")
+        return "dt is within the stability limit: the advection needs more physics.upwind on these points"
+
+    def _unforced(self) -> bool:
+        """No body force and every boundary value zero and constant in time: the kinetic energy
+        can only decay (dKE/dt = -nu ||grad U||^2 for no-slip/free-slip walls and periodic axes)."""
+        if any(self.params.force or []):
+            return False
+        return all(not g["expr"].uses_time and not np.any(g["g"].numpy()) for g in self.bcs.groups)
+
     def check(self) -> None:
         """The base checks, and: the speed stays below twice the velocity scale the time step was
-        chosen for (beyond it the CFL number is more than twice time.cfl)."""
+        chosen for (beyond it the CFL number is more than twice time.cfl); in a flow without
+        forcing or moving boundaries (:meth:`_unforced`) the kinetic energy does not grow by more
+        than 1 % from one check to the next (it can only decay)."""
         super().check()
         s = float(self.speed().max()) if self.n else 0.0
         if self._vscale > 0 and s > 2.0 * self._vscale:
             raise StabilityError(f"navier_stokes: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
                                  f"more than twice the velocity scale {self._vscale:.4g} m/s the time step was chosen "
-                                 "for; set physics.velocity_scale to the speed the flow reaches")
+                                 f"for; set physics.velocity_scale to the speed the flow reaches, or, if it should "
+                                 f"not, likely cause: {self._unstable_cause()}")
+        if self._ke_check is None:
+            self._ke_check = (self.steps, self.t, self.energy()) if self._unforced() else False
+        elif self._ke_check:
+            step0, t0, ke0 = self._ke_check
+            ke = self.energy()
+            if ke > ke0 * 1.01 + 1e-9 * self.initial["kinetic_energy"] and self.steps > step0:  # (not round-off)
+                raise StabilityError(f"navier_stokes: the kinetic energy grew from {ke0:.4g} at step {step0} (t = {t0:.6g} "
+                                     f"s) to {ke:.4g} at step {self.steps} (t = {self.t:.6g} s) in a flow without forcing "
+                                     f"or moving boundaries, where it can only decay; likely cause: "
+                                     f"{self._unstable_cause()}")
+            self._ke_check = (self.steps, self.t, min(ke, ke0))
 
     def graph_blockers(self):
         return [*super().graph_blockers(), "the pressure solve (Krylov iterations with host-side convergence checks)"]
@@ -508,6 +671,10 @@ class ModelNavierStokes(FieldModel):
                 d["pressure_compatibility"] = float(fr[-1][2])
         d["pressure_solves"] = self.solves
         self._frame = []
+        if self.implicit and self._visc_frame:
+            d["viscous_iterations_max"] = int(max(self._visc_frame))
+            d["viscous_iterations_mean"] = float(np.mean(self._visc_frame))
+            self._visc_frame = []
         return d
 
     def summary(self):
@@ -518,6 +685,11 @@ class ModelNavierStokes(FieldModel):
                                  "preconditioner": self.params.preconditioner, "bordered": self.bordered,
                                  "projection": self.projection}
         out["upwind_raised_points"] = self.upwind_raised
+        out["viscosity"] = self.viscosity
+        if self.implicit:
+            out["viscous_solve"] = {"solves": self.viscous_solves, "iterations": self.viscous_iterations,
+                                    "iterations_mean": self.viscous_iterations / max(self.viscous_solves, 1),
+                                    "seconds": self.viscous_seconds}
         return out
 
     # ------------------------------------------------------------------ restart
