@@ -74,14 +74,16 @@ def _taylor_green_error(n):
 
 def test_taylor_green_on_moving_particles_converges():
     """Taylor-Green Re 100 to t = 2 on moving, shifted particles (taylor_green_lagrangian, A =
-    physics.shift default): the largest error of the max-|U| decay against exp(-8 pi^2 nu t)
-    over 10 frames, measured 3.2e-2 at h = 1/20 and 1.7e-2 at h = 1/40 (slope 0.9: the particles
-    are no lattice after t ~ 0.3, and the GFDM Laplacian of irregular points is first order);
-    the particles move (neighbour lists rebuilt), the velocity stays divergence-free."""
+    physics.shift default, standard projection): the largest error of the max-|U| decay against
+    exp(-8 pi^2 nu t) over 10 frames, measured 4.4e-2 at h = 1/20 and 2.3e-2 at h = 1/40 (slope
+    0.96: the particles are no lattice after t ~ 0.3, and on irregular points the GFDM Laplacian
+    is first order); the particles move (neighbour lists rebuilt), the velocity stays
+    divergence-free."""
     e1, _, _ = _taylor_green_error(20)
     e2, d, m = _taylor_green_error(40)
-    assert e1 < 5e-2 and e2 < 2.5e-2
-    assert math.log2(e1 / e2) > 0.6
+    assert e1 < 6e-2 and e2 < 3e-2
+    assert math.log2(e1 / e2) > 0.7
+    assert m.projection == "standard"
     assert d["divergence_relative"] < 1e-2
     assert m.neighbors.n_builds > 50 and m.summary()["stencils_rebuilt"] > 100 * m.n
 

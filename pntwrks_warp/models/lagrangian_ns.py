@@ -209,6 +209,14 @@ class ModelLagrangianNS(ModelNavierStokes):
             for _ in range(2):  # the second pass counts only the walls the first found wetted
                 self._classify(self.integrator.y)
 
+    def _auto_projection(self) -> str:
+        """Standard everywhere: on the irregular points a Lagrangian flow makes, the increment
+        form's pressure drifts (measured on Taylor-Green, h = 1/40, t = 2: max-|U| decay error
+        1.7 % with shift A = 4 but 5.9 % with A = 2 and a blow-up with A = 6, against 2.3 % and
+        2.4 % with the standard form; the Eulerian model's jittered Taylor-Green shows the same
+        growth at small dt)."""
+        return "standard"
+
     def _classify(self, y) -> None:
         """Pressure rows for the current positions: Dirichlet p = 0 on the free surface and on
         points whose stencil failed, Neumann on the other wall points (kernel ``free_surface``)."""

@@ -193,7 +193,7 @@ class ModelNavierStokes(FieldModel):
         self._check_boundaries()
         self.projection = self.params.projection
         if self.projection == "auto":
-            self.projection = "incremental" if np.all(self._kind_np == _INTERIOR) else "standard"
+            self.projection = self._auto_projection()
         self._assemble_pressure()
         f = self.params.force or [0.0] * p.dim
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
@@ -264,6 +264,11 @@ class ModelNavierStokes(FieldModel):
         m = A.nrow
         self._b = wp.zeros(m, dtype=wp.float64, device=p.device)
         self._phi = wp.zeros(m, dtype=wp.float64, device=p.device)
+
+    def _auto_projection(self) -> str:
+        """``physics.projection = 'auto'``: incremental without boundary points (periodic),
+        standard with walls (module docstring)."""
+        return "incremental" if np.all(self._kind_np == _INTERIOR) else "standard"
 
     def _bordered(self, A):
         """``[[A, e], [c^T, 0]]`` (module docstring) with ``e`` = 1 on interior rows and ``c``
