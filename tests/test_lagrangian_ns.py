@@ -132,3 +132,64 @@ def test_bad_input_is_refused():
         _sim(1 / 16, 0.1, 1, upwind=0.25)
     with pytest.raises(InvalidSceneError, match="physics.shift"):
         _sim(1 / 16, 0.1, 1, shift=-1.0)
+
+
+STILL_WATER = """
+[scene]
+model = "lagrangian_ns"
+dim = 2
+dtype = "float64"
+[domain]
+hi = [0.2, 0.15]
+[particles]
+spacing = {h}
+[neighbors]
+support = 3.1
+[physics]
+fluid_hi = [0.2, 0.1]
+nu = 1e-6
+force = [0.0, -9.81]
+velocity_scale = 0.5
+shift = 0.0
+[[boundary]]
+tags = ["boundary"]
+field = "u"
+[[boundary]]
+tags = ["boundary"]
+field = "v"
+[time]
+t_end = 0.5
+[output]
+frames = 5
+hdf5 = false
+usd = false
+"""
+
+
+@pytest.mark.parametrize("n", [10, 20])
+def test_still_water_in_a_tank_stays_hydrostatic(n):
+    """A free-surface tank (physics.fluid_hi: water H = 0.1 m deep in a 0.2 m wide tank, wall
+    points on the bottom and sides, p = 0 on the detected surface, dry walls above it) at rest
+    under gravity: the analytic state is p = g (H - y), U = 0. Measured over 0.5 s (about
+    one period of the tank's first sloshing mode, 0.53 s): max |p - g (H - y)| / (g H) below 2
+    spacings from the surface 8.4e-4 (h = H/10) and 2.8e-4 (H/20), max |U| 4.5e-3 and 1.9e-3 m/s
+    (sqrt(g H) = 0.99), the surface stays at y = H within 9.3e-4 H and 2.0e-4 H, and the surface
+    points are the top row and the dry walls."""
+    from pntwrks_warp.scene import parse_scene
+
+    G, H, h = 9.81, 0.1, 0.1 / n
+    sim = Simulation(parse_scene(STILL_WATER.format(h=h)), device="cpu", progress=False)
+    m = sim.model
+    fluid = m.particles.get("tags") == 0
+    top = np.isclose(m.particles.positions()[:, 1], H)
+    assert m.surface_points >= int((fluid & top).sum())
+    err = speed = 0.0
+    for _ in _frames(sim):
+        out = m.output(["pressure", "velocity"])
+        x = m.particles.positions()
+        deep = fluid & (x[:, 1] < H - 2 * h)
+        err = max(err, np.abs(out["pressure"][deep] - G * (H - x[deep, 1])).max() / (G * H))
+        speed = max(speed, np.linalg.norm(out["velocity"][fluid], axis=1).max())
+        assert abs(x[fluid, 1].max() - H) < 1e-3 * H
+    assert err < (2e-3 if n == 10 else 1e-3), err
+    assert speed < (1e-2 if n == 10 else 5e-3), speed
