@@ -34,6 +34,27 @@ as in ``navier_stokes``) stay where they are. Without shifting a Lagrangian latt
 along the stagnation lines of a vortex flow and the stencils degenerate; with A = 1-10 the
 points stay quasi-uniform.
 
+Free-surface tanks (``physics.fluid_lo``/``fluid_hi``): the particles are the lattice of the
+tank (the domain) inside the fluid block and the boundary points of the walled sides
+(``physics.walls``), which take the velocity conditions of ``[[boundary]]``. Before each
+pressure solve every point is classified (kernel ``free_surface``): the position divergence
+``div r = -sum_j V_j r_ij W'(r_ij)`` (about dim inside a fluid) is summed over the moving
+neighbours, the wetted wall points and the images of the moving neighbours in the planar walls
+(which fill the space behind a wall as fluid would); below ``physics.surface_threshold`` (1.5
+in 2D, 2.4 in 3D; Lee et al. 2008, J. Comput. Phys. 227:8417), or where a stencil could not be
+solved (a drop, a dry wall: the operator flags it instead of refusing), the point gets a
+Dirichlet row p = 0. A constant body force f is carried by the pressure: the model solves for
+``p - f . x`` (so a wall's Neumann row stays homogeneous and a fluid at rest is exactly
+hydrostatic; measured 8e-4 of g H at h = H/10), outputs ``p``, and applies f directly to
+points without a stencil. Dry wall points continue the fluid's pressure (a Shepard average),
+so the stencils of the fluid beside them see no kink. A moving particle stops 0.5 h from a
+planar wall, with its velocity into the wall removed, and particles closer than 0.5 h are moved
+apart (the pressure keeps particles off walls and each other only where the stencils are
+full). Status: still water is verified (tests); the 2D dam break runs ahead of Martin & Moyce
+by about as much as the WCSPH model until T ~ 2, but its thin surge front is not yet stable
+(velocity spikes there stop the run between T = 1.5 and 3 depending on dt), so no dam-break
+scene ships yet.
+
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
