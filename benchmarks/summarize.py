@@ -620,6 +620,13 @@ def headline() -> str:
                 r = max(sph["rows"], key=lambda r: r["n"])
                 moving = (f"; WCSPH on moving particles ({r['n']}x{r['n']}): {r['max_speed_decay_error'] * 100:.1f} % "
                           f"in {r['run_s']:.0f} s, {r['kinetic_energy_decay_error'] * 100:.1f} % in the kinetic energy (`{_rel(spath)}`)")
+            lag, lpath = _load("lagrangian_ns_cpu.json")
+            if lag:
+                fits = [r for r in lag["taylor_green"] if r["max_error_speed_decay"] <= peer["max_error_decay"]]
+                if fits:
+                    r = min(fits, key=lambda r: r["total_s"])
+                    moving = (f"; the projection on moving particles (`lagrangian_ns`, {r['n_side']}x{r['n_side']}): "
+                              f"{r['max_error_speed_decay'] * 100:.2f} % in {r['total_s']:.0f} s (`{_rel(lpath)}`)" + moving)
             out.append(f"- Taylor-Green vortex, Re 100, to t = 2 on 2 CPU cores, largest error in the decay of max |U|: "
                        f"incompressible projection on fixed points {runs} (`{_rel(path)}`){moving}. The peer, "
                        f"{peer['tool']} on {peer['particles']} particles: {peer['max_error_decay'] * 100:.2f} % in "
