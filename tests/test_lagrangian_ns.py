@@ -193,3 +193,50 @@ def test_still_water_in_a_tank_stays_hydrostatic(n):
         assert abs(x[fluid, 1].max() - H) < 1e-3 * H
     assert err < (2e-3 if n == 10 else 1e-3), err
     assert speed < (1e-2 if n == 10 else 5e-3), speed
+
+
+def _taylor_green_periodic(dim, dtype):
+    from pntwrks_warp.scene import parse_scene
+
+    box = "hi = [1.0, 1.0, 0.625]\nperiodic = [true, true, true]" if dim == 3 else "hi = [1.0, 1.0]\nperiodic = [true, true]"
+    sim = Simulation(parse_scene(f"""
+[scene]
+model = "lagrangian_ns"
+dim = {dim}
+dtype = "{dtype}"
+[domain]
+{box}
+[particles]
+method = "lattice"
+spacing = 0.0625
+[neighbors]
+support = 2.5
+[physics]
+nu = 0.01
+[initial]
+u = "sin(2*pi*x)*cos(2*pi*y)"
+v = "-cos(2*pi*x)*sin(2*pi*y)"
+pressure = "0.25*(cos(4*pi*x) + cos(4*pi*y))"
+[time]
+t_end = 0.5
+[output]
+frames = 2
+hdf5 = false
+usd = false
+"""), device="cpu", progress=False)
+    ke0 = sim.model.diagnostics()["kinetic_energy"]
+    d = list(_frames(sim))[-1]
+    return d["kinetic_energy"] / ke0 / math.exp(-16 * math.pi**2 * NU * sim.model.t) - 1, sim.model
+
+
+def test_3d_and_float32_on_moving_particles():
+    """The same code in 3D and in float32: the 2D Taylor-Green vortex extruded along z is an exact
+    3D solution (w = 0). Coarse h = 1/16 to t = 0.5 (2560 particles in 3D): measured KE decay
+    error -0.117 in 3D against -0.107 in 2D (the same flow on the same xy lattice: the 3D stencils
+    differ), w below 1e-13 (float64) and 1e-5 (float32), float32 within 1e-5 of float64."""
+    e2, _ = _taylor_green_periodic(2, "float64")
+    e3, m3 = _taylor_green_periodic(3, "float64")
+    e3f, m3f = _taylor_green_periodic(3, "float32")
+    assert abs(e2) < 0.15 and abs(e3) < 0.15 and abs(e3 - e2) < 0.03
+    assert abs(e3f - e3) < 1e-3
+    assert np.abs(m3.state["w"].numpy()).max() < 1e-10 and np.abs(m3f.state["w"].numpy()).max() < 1e-4
