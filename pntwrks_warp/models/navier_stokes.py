@@ -200,7 +200,7 @@ class ModelNavierStokes(FieldModel):
             free[self.bcs.rows(c)] = False
             if free.any():
                 left = ", ".join(f"{names.get(int(t), t)} ({int((tags[free] == t).sum())})" for t in np.unique(tags[free]))
-                raise InvalidSceneError(f"navier_stokes: {int(free.sum())} boundary points have no [[boundary]] "
+                raise InvalidSceneError(f"{self.name}: {int(free.sum())} boundary points have no [[boundary]] "
                                         f"condition on {c!r} (tags and counts: {left}); give every velocity component "
                                         "one (no-slip: type = 'dirichlet', value = 0)")
         kind = np.where(interior, _INTERIOR, _NEUMANN).astype(np.int32)
@@ -426,7 +426,7 @@ class ModelNavierStokes(FieldModel):
         super().check()
         s = float(self.speed().max()) if self.n else 0.0
         if self._vscale > 0 and s > 2.0 * self._vscale:
-            raise StabilityError(f"navier_stokes: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
+            raise StabilityError(f"{self.name}: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
                                  f"more than twice the velocity scale {self._vscale:.4g} m/s the time step was chosen "
                                  "for; set physics.velocity_scale to the speed the flow reaches")
 

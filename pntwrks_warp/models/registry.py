@@ -14,5 +14,6 @@ MODEL_PATHS = {
     "dendrite": "pntwrks_warp.models.phasefield:ModelDendrite",
     "wcsph": "pntwrks_warp.models.wcsph:ModelWCSPH",
     "navier_stokes": "pntwrks_warp.models.navier_stokes:ModelNavierStokes",
+    "artificial_compressibility": "pntwrks_warp.models.artificial_compressibility:ModelArtificialCompressibility",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)
