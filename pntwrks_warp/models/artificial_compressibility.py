@@ -49,12 +49,19 @@ from ..config import spec
 from ..errors import InvalidInputError, InvalidSceneError, OutputError
 from ..kernels import artificial_compressibility as KA
 from ..kernels import expr as KE
+from ..kernels import phasefield as KP
 from ..kernels import stencil as KS
 from ..runtime import launch
+from ..scan import FixedReduce
 from .field import FieldModel
-from .navier_stokes import _INTERIOR, ModelNavierStokes
+from .navier_stokes import _DIRICHLET, _INTERIOR, ModelNavierStokes
 
 __all__ = ["ModelArtificialCompressibility", "ArtificialCompressibilityParams"]
+
+# Jacobi sweeps of the boundary rows per step (the boundary set's default is 20). The sweeps
+# start from the last step's values, which differ by O(dt), so a few suffice; at a steady state
+# they are exact. Measured on the Re 100 cavity at h = 1/16: 20 sweeps were ~90 % of a step.
+NEUMANN_SWEEPS = 3
 
 
 @dataclass
@@ -106,6 +113,15 @@ class ModelArtificialCompressibility(ModelNavierStokes):
         self.upwind_raised = 0
         self._check_boundaries()
         self._pressure_walls()
+        self._drift = None  # pure-Neumann (or periodic) pressure: the mean of dp/dt is removed (_remove_drift)
+        if not np.any(self._kind_np == _DIRICHLET):
+            w = p.volume.numpy().astype(np.float64)
+            w[self._kind_np != _INTERIOR] = 0.0
+            dev = p.device
+            self._drift = dict(w=wp.array(w, dtype=p.dtype, device=dev), inv=1.0 / w.sum() if w.sum() > 0 else 0.0,
+                               sums=wp.zeros(2, dtype=wp.float64, device=dev),
+                               terms=wp.zeros(self.n, dtype=wp.float64, device=dev),
+                               sum=FixedReduce(self.n, wp.float64, "sum", dev))
         f = prm.force or [0.0] * p.dim
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
         self._vscale = prm.velocity_scale
@@ -152,7 +168,8 @@ class ModelArtificialCompressibility(ModelNavierStokes):
         conditions = [BoundaryCondition(b.type, tuple(b.tags), b.value, b.field, b.a, b.b) for b in sc.boundary]
         conditions.append(BoundaryCondition("neumann", tuple(names[c] for c in codes), 0.0, "pressure"))
         center = [0.5 * (lo + hi) for lo, hi in zip(sc.domain.lo, sc.domain.hi)]
-        self.bcs = BoundarySet(conditions, self.op, self.fields, seed=sc.scene.seed, center=center)
+        self.bcs = BoundarySet(conditions, self.op, self.fields, sweeps=NEUMANN_SWEEPS, seed=sc.scene.seed,
+                               center=center)
         self._constrain(0.0, self.integrator.y)
         self._y_prev = wp.clone(self.integrator.y)
 
@@ -174,6 +191,21 @@ class ModelArtificialCompressibility(ModelNavierStokes):
                                            *self._components(u), u["pressure"], self._gp, self._scalar(prm.beta),
                                            self._scalar(self._vscale**2), self._scalar(prm.pressure_dissipation),
                                            *self._components(du), du["pressure"]], p.device)
+        if self._drift is not None:
+            self._remove_drift(du["pressure"])
+
+    def _remove_drift(self, dp):
+        """``dp -= sum_i V_i dp_i / sum_i V_i`` over the interior points. With no pressure
+        Dirichlet row nothing fixes the constant pressure mode, and the discrete ``sum_i V_i (div
+        U)_i`` is not zero at a steady state (the boundary flux of the meshfree divergence, large at
+        the lid corners), so the mean pressure would drift at a constant rate and dp/dt never reach
+        0: the counterpart of the projection's compatibility constant lambda. The rate removed is in
+        the diagnostics (``pressure_drift``)."""
+        d, dev = self._drift, self.particles.device
+        launch(KP.clear_sums, 2, [d["sums"]], dev)
+        launch(KP.weighted_terms, self.n, [dp, d["w"], d["terms"]], dev)
+        d["sum"](d["terms"], d["sums"], 0)
+        launch(KP.subtract_mean, self.n, [dp, d["sums"], wp.float64(d["inv"])], dev)
 
     def step(self, dt: float) -> None:
         """One explicit step (the base class's Adams-Bashforth); in steady mode every
@@ -261,6 +293,9 @@ class ModelArtificialCompressibility(ModelNavierStokes):
         d["acoustic_cfl"] = float((s + c).max()) * (self.dt_used or 0.0) / self.h if self.n else 0.0
         d["mach"] = float((s / c).max()) if self.n else 0.0  # max |U| / C, the compressibility
         d["mean_pressure"] = float((vol * pr).sum() / vol.sum()) if self.n else 0.0
+        if self._drift is not None:  # the mean dp/dt removed at the last evaluation, over C^2 V / L
+            drift = float(self._drift["sums"].numpy()[0]) * self._drift["inv"]
+            d["pressure_drift"] = drift * self.length / (self._sound_speed() ** 2 * self._vscale)
         if self.params.steady:
             if self.residuals:
                 d["steady_residual_u"], d["steady_residual_p"] = self.residuals[-1][2:]
