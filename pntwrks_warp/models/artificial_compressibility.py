@@ -71,7 +71,7 @@ class ArtificialCompressibilityParams:
                                         "per axis (default 0)")
     beta: float = spec(3.0, gt=0.0, max=1e4, doc="artificial sound speed factor beta: C = beta sqrt(max(|U|^2, "
                        "V_ref^2 / 2)) [1]; div U errors fall as 1/beta^2, the time step as 1/(1 + beta)")
-    pressure_dissipation: float = spec(0.5, min=0.0, max=2.0, doc="eps of the pressure equation's isotropic "
+    pressure_dissipation: float = spec(0.25, min=0.0, max=2.0, doc="eps of the pressure equation's isotropic "
                                        "upwind-biased dissipation eps C D(p) (0 = none: odd-even pressure modes "
                                        "undamped)")
     upwind: float = spec(0.25, min=0.0, max=2.0, doc="alpha of the upwind-biased edge dissipation of the advection "
