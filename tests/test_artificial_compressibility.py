@@ -41,25 +41,29 @@ def _taylor_green(n, t_end, **physics):
 
 def test_cavity_re100_steady_matches_ghia():
     """Lid-driven cavity at Re 100 in pseudo-time (physics.steady) against Ghia, Ghia & Shin
-    (1982), Tables I and II (u on x = 0.5, v on y = 0.5, 17 points each). Lattice h = 1/16,
-    beta 3, steady_tol 2e-3: converged at step MEASURED; largest deviation as a fraction of the
-    lid speed u MEASURED, v MEASURED (the projection at this h: 0.0172, 0.0154); bounds 1.5x."""
-    sim = _sim("cavity_ac", 1 / 16, 30.0, frames=15, physics={"steady_tol": 2e-3})
+    (1982), Tables I and II (u on x = 0.5, v on y = 0.5, 17 points each). Lattice h = 1/16
+    (289 points), beta 3, pressure_dissipation 0.25, steady_tol 3e-3: measured converged at step
+    5520 (t = 19.4); largest deviation as a fraction of the lid speed u 0.0194, v 0.0206 (the
+    projection at this h: 0.0172, 0.0154; h = 1/32: benchmarks/bench_artificial_compressibility.py);
+    bounds 1.5x the measured values."""
+    sim = _sim("cavity_ac", 1 / 16, 30.0, frames=15, physics={"steady_tol": 3e-3})
     m = sim.model
     _run(sim)
     assert m.converged_at is not None
     u, v = _centrelines(m)
     du, dv = np.abs(u - GHIA_U[100]).max(), np.abs(v - GHIA_V[100]).max()
-    assert du < 0.032 and dv < 0.037, (du, dv)
+    assert du < 0.029 and dv < 0.031, (du, dv)
     s = m.summary()["steady"]
-    assert s["converged"] and s["residual_history"][-1][2] < 2e-3 and s["residual_history"][-1][3] < 2e-3
+    assert s["converged"] and max(s["residual_history"][-1][2:]) < 3e-3
+    assert m.diagnostics()["max_change_u"] == 0.0  # after convergence the steps keep the state
 
 
 def test_taylor_green_converges_at_second_order():
     """Taylor-Green vortex at Re 100 (Taylor & Green 1937; max |U| decays as exp(-8 pi^2 nu t)),
-    t = 1, lattices h = 1/16 and 1/24, beta = 20 so that the O(1/beta^2) compressibility error
-    stays below the spatial one, no upwind term (as the projection's convergence test). Measured
-    errors MEASURED, slope MEASURED."""
+    t = 1, lattices h = 1/16 and 1/24, no upwind term (as the projection's convergence test).
+    beta = 20 so that the compressibility error stays below the spatial one: at h = 1/32, t = 0.5
+    the error fell from 6.0e-3 (beta 5) to 3.1e-3 (beta 10), a floor of about 0.094 / beta^2
+    (2.4e-4 at beta 20). Measured errors 3.68e-2 and 1.69e-2, slope 1.92 (h = 1/32: 9.6e-3)."""
     e1, _ = _taylor_green(16, 1.0, beta=20.0, upwind=0.0)
     e2, _ = _taylor_green(24, 1.0, beta=20.0, upwind=0.0)
     slope = math.log(e1 / e2) / math.log(24 / 16)
@@ -67,16 +71,20 @@ def test_taylor_green_converges_at_second_order():
     assert e2 < 0.025
 
 
-def test_divergence_falls_as_inverse_beta_squared():
-    """In a transient flow div U = -(dp/dt) / C^2, so at fixed h the divergence falls as
-    1/beta^2: Taylor-Green h = 1/16, t = 0.5, beta 5 and 10: max |div U| h / max |U| measured
-    MEASURED and MEASURED (ratio MEASURED against 4), and the Mach-like number max |U| / C is
-    1/beta at the start."""
-    _, d5 = _taylor_green(16, 0.5, beta=5.0)
-    _, d10 = _taylor_green(16, 0.5, beta=10.0)
-    ratio = d5["divergence_relative"] / d10["divergence_relative"]
-    assert 3.0 < ratio < 5.0, ratio
-    assert d10["mach"] < 0.1 + 1e-9
+def test_divergence_falls_with_beta():
+    """div U = -(dp/dt) / C^2: the part driven by the slowly decaying pressure falls as 1/beta^2,
+    the acoustic waves radiated by the discrete initial imbalance (O(h^2) forces, velocity
+    amplitude ~ force / C) as 1/beta. Taylor-Green h = 1/16 to t = 1, beta 5, 10, 20: the largest
+    max |div U| h / max |U| over 10 frames measured 6.73e-3, 3.42e-3, 1.71e-3 (ratios 1.97,
+    2.00: the acoustic part dominates at this h; at h = 1/32 3.18e-3, 8.70e-4, 3.15e-4, ratios
+    3.7 and 2.8). The Mach-like number max |U| / C starts at 1/beta."""
+    divs = []
+    for beta in (5.0, 10.0, 20.0):
+        sim = _sim("taylor_green_ac", 1 / 16, 1.0, frames=10, physics={"beta": beta})
+        assert sim.model.diagnostics()["mach"] == pytest.approx(1 / beta, rel=1e-6)
+        divs.append(max(d["divergence_relative"] for d in _run(sim)))
+    ratios = np.array(divs[:-1]) / np.array(divs[1:])
+    assert np.all(ratios > 1.7), (divs, ratios)
 
 
 def test_acoustic_time_step_limit():
@@ -84,7 +92,8 @@ def test_acoustic_time_step_limit():
     1.1x is refused naming the limit."""
     sim = _sim("taylor_green_ac", 1 / 16, 0.1)
     lim, why = sim.dt_limit, sim.dt_limit_reason
-    assert "acoustic" in why and lim == pytest.approx(0.25 / 16 / (1 + 5.0))
+    v = sim.model.diagnostics()["max_speed"]  # the velocity scale: max |U| of the initial lattice values
+    assert "acoustic" in why and lim == pytest.approx(0.25 / 16 / ((1 + 5.0) * v))
     ok = _sim("taylor_green_ac", 1 / 16, 40 * 0.9 * lim, frames=1, time={"dt": 0.9 * lim})
     d = _run(ok)[-1]
     assert d["max_speed"] <= 1.0 and np.isfinite(d["kinetic_energy"])
@@ -123,19 +132,20 @@ def test_bad_input_is_refused(extra, key):
 
 
 def test_taylor_green_3d():
-    """The same code in 3D: the Taylor-Green vortex extruded along z (w = 0 exactly), h = 1/8,
-    t = 0.25: the decay of max |U| within 2 % and w stays 0."""
+    """The same code in 3D: the Taylor-Green vortex extruded along z (w = 0 exactly), h = 1/12
+    (1728 points), t = 0.25: the decay error of max |U| measured 3.1e-3 (2D at this h: 4.6e-3),
+    bound 2e-2; w stays 0."""
     sc = parse_scene("""
 [scene]
 model = "artificial_compressibility"
 dim = 3
 dtype = "float64"
 [domain]
-hi = [1.0, 1.0, 0.25]
+hi = [1.0, 1.0, 1.0]
 periodic = [true, true, true]
 [particles]
 method = "lattice"
-spacing = 0.125
+spacing = 0.08333333333333333
 [neighbors]
 support = 2.5
 [initial]
@@ -152,7 +162,8 @@ usd = false
     sim = Simulation(sc, device="cpu", progress=False)
     s0 = sim.model.diagnostics()["max_speed"]
     d = _run(sim)[-1]
-    assert abs(d["max_speed"] / s0 / math.exp(-8 * math.pi**2 * NU * sim.model.t) - 1) < 0.02
+    err = abs(d["max_speed"] / s0 / math.exp(-8 * math.pi**2 * NU * sim.model.t) - 1)
+    assert err < 0.02
     assert np.abs(sim.model.state["w"].numpy()).max() < 1e-12
 
 

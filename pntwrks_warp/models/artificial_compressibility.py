@@ -15,9 +15,16 @@ edge dissipation of :mod:`pntwrks_warp.kernels.artificial_compressibility` (O(h^
 pressures): without it (``physics.pressure_dissipation = 0``) the collocated central
 divergence and gradient leave the odd-even pressure modes undamped.
 
-The velocity is divergence free only up to the compressibility: in a transient flow
-``div U = -(dp/dt) / C^2 = O((V/C)^2) V/L``, so the error of a time-accurate run has a floor that
-falls as 1/beta^2; at a steady state ``dp/dt = 0`` and ``div U = eps D(p) / C`` (truncation size).
+The velocity is divergence free only up to the compressibility: ``div U = -(dp/dt) / C^2``. In a
+transient flow the part driven by the evolving pressure is O((V/C)^2) V/L (a floor of the error
+of a time-accurate run that falls as 1/beta^2: Taylor-Green h = 1/32, t = 0.5, about 0.094 /
+beta^2 in the decay of max |U|), while the acoustic waves that the discrete initial imbalance
+radiates carry a divergence ~ 1/beta (measured Taylor-Green h = 1/16: max |div U| halves per
+doubling of beta; h = 1/32: falls 3.7x from beta 5 to 10). At a steady state ``dp/dt = 0`` and
+``div U = eps D(p) / C``, which makes the steady solution depend on eps / beta at truncation
+size (Re 100 cavity, h = 1/16, beta 3, largest deviation from Ghia et al. of u / v: eps 0.1:
+0.0156 / 0.0166, 0.25: 0.0183 / 0.0204, 0.5: 0.0212 / 0.0244, 1.0: 0.0244 / 0.0281; eps 0 and
+0.05 blew up, at t = 2.7 and 8.4: the dissipation is needed, and 0.25 is the default).
 
 Boundary conditions: the velocity's as in the projection model (``[[boundary]]`` per component,
 every boundary point needs one on every component); the pressure takes Dirichlet conditions
