@@ -42,8 +42,9 @@ def _taylor_green(n, t_end, **physics):
 def test_cavity_re100_steady_matches_ghia():
     """Lid-driven cavity at Re 100 in pseudo-time (physics.steady) against Ghia, Ghia & Shin
     (1982), Tables I and II (u on x = 0.5, v on y = 0.5, 17 points each). Lattice h = 1/16
-    (289 points), beta 3, pressure_dissipation 0.25, steady_tol 3e-3: measured converged at step
-    5520 (t = 19.4); largest deviation as a fraction of the lid speed u 0.0194, v 0.0206 (the
+    (289 points), beta 3, pressure_dissipation 0.25, time.cfl 0.5, steady_tol 3e-3: measured
+    converged at step 2840 (t = 19.9); largest deviation as a fraction of the lid speed u 0.0182,
+    v 0.0206 (the
     projection at this h: 0.0172, 0.0154; h = 1/32: benchmarks/bench_artificial_compressibility.py);
     bounds 1.5x the measured values."""
     sim = _sim("cavity_ac", 1 / 16, 30.0, frames=15, physics={"steady_tol": 3e-3})
@@ -52,7 +53,7 @@ def test_cavity_re100_steady_matches_ghia():
     assert m.converged_at is not None
     u, v = _centrelines(m)
     du, dv = np.abs(u - GHIA_U[100]).max(), np.abs(v - GHIA_V[100]).max()
-    assert du < 0.029 and dv < 0.031, (du, dv)
+    assert du < 0.028 and dv < 0.031, (du, dv)
     s = m.summary()["steady"]
     assert s["converged"] and max(s["residual_history"][-1][2:]) < 3e-3
     assert m.diagnostics()["max_change_u"] == 0.0  # after convergence the steps keep the state
@@ -63,7 +64,7 @@ def test_taylor_green_converges_at_second_order():
     t = 1, lattices h = 1/16 and 1/24, no upwind term (as the projection's convergence test).
     beta = 20 so that the compressibility error stays below the spatial one: at h = 1/32, t = 0.5
     the error fell from 6.0e-3 (beta 5) to 3.1e-3 (beta 10), a floor of about 0.094 / beta^2
-    (2.4e-4 at beta 20). Measured errors 3.68e-2 and 1.69e-2, slope 1.92 (h = 1/32: 9.6e-3)."""
+    (2.4e-4 at beta 20). Measured errors 3.68e-2 and 1.69e-2, slope 1.92 (h = 1/32: 9.6e-3 with time.cfl 0.25)."""
     e1, _ = _taylor_green(16, 1.0, beta=20.0, upwind=0.0)
     e2, _ = _taylor_green(24, 1.0, beta=20.0, upwind=0.0)
     slope = math.log(e1 / e2) / math.log(24 / 16)
@@ -75,9 +76,9 @@ def test_divergence_falls_with_beta():
     """div U = -(dp/dt) / C^2: the part driven by the slowly decaying pressure falls as 1/beta^2,
     the acoustic waves radiated by the discrete initial imbalance (O(h^2) forces, velocity
     amplitude ~ force / C) as 1/beta. Taylor-Green h = 1/16 to t = 1, beta 5, 10, 20: the largest
-    max |div U| h / max |U| over 10 frames measured 6.73e-3, 3.42e-3, 1.71e-3 (ratios 1.97,
-    2.00: the acoustic part dominates at this h; at h = 1/32 3.18e-3, 8.70e-4, 3.15e-4, ratios
-    3.7 and 2.8). The Mach-like number max |U| / C starts at 1/beta."""
+    max |div U| h / max |U| over 10 frames measured 6.75e-3, 3.58e-3, 1.51e-3 (ratios 1.89,
+    2.37: the acoustic part dominates at this h; at h = 1/32, time.cfl 0.25, 3.18e-3, 8.70e-4,
+    3.15e-4, ratios 3.7 and 2.8). The Mach-like number max |U| / C starts at 1/beta."""
     divs = []
     for beta in (5.0, 10.0, 20.0):
         sim = _sim("taylor_green_ac", 1 / 16, 1.0, frames=10, physics={"beta": beta})
@@ -93,7 +94,7 @@ def test_acoustic_time_step_limit():
     sim = _sim("taylor_green_ac", 1 / 16, 0.1)
     lim, why = sim.dt_limit, sim.dt_limit_reason
     v = sim.model.diagnostics()["max_speed"]  # the velocity scale: max |U| of the initial lattice values
-    assert "acoustic" in why and lim == pytest.approx(0.25 / 16 / ((1 + 5.0) * v))
+    assert "acoustic" in why and lim == pytest.approx(sim.scene.time.cfl / 16 / ((1 + 5.0) * v))
     ok = _sim("taylor_green_ac", 1 / 16, 40 * 0.9 * lim, frames=1, time={"dt": 0.9 * lim})
     d = _run(ok)[-1]
     assert d["max_speed"] <= 1.0 and np.isfinite(d["kinetic_energy"])

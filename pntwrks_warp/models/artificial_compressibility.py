@@ -77,7 +77,8 @@ class ArtificialCompressibilityParams:
     force: Optional[list[float]] = spec(None, length=(2, 3), doc="body force per unit mass f [m/s^2], one value "  # noqa: UP045
                                         "per axis (default 0)")
     beta: float = spec(3.0, gt=0.0, max=1e4, doc="artificial sound speed factor beta: C = beta sqrt(max(|U|^2, "
-                       "V_ref^2 / 2)) [1]; div U errors fall as 1/beta^2, the time step as 1/(1 + beta)")
+                       "V_ref^2 / 2)) [1]; the compressibility errors fall as 1/beta^2 (div U between 1/beta and "
+                       "1/beta^2), the time step as 1/(1 + beta)")
     pressure_dissipation: float = spec(0.25, min=0.0, max=2.0, doc="eps of the pressure equation's isotropic "
                                        "upwind-biased dissipation eps C D(p) (0 = none: odd-even pressure modes "
                                        "undamped)")
@@ -271,8 +272,8 @@ class ModelArtificialCompressibility(ModelNavierStokes):
             out["real"] = (real, f"viscosity nu = {prm.nu:g} m^2/s + upwind alpha = {prm.upwind:g} + pressure "
                                  f"dissipation eps = {prm.pressure_dissipation:g}")
         src = "physics.velocity_scale" if prm.velocity_scale else "max |U| of the initial state"
-        out["speed"] = (self._vscale + self._sound_speed(), f"acoustic speed V + C = (1 + beta) V with beta = "
-                        f"{prm.beta:g} and V = {self._vscale:.4g} m/s ({src}):")
+        out["speed"] = (self._vscale + self._sound_speed(), f"acoustic speed |U| + C = (1 + beta) V_ref with beta "
+                        f"= {prm.beta:g} and V_ref = {self._vscale:.4g} m/s ({src}):")
         return out
 
     def graph_blockers(self):
