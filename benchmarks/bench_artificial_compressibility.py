@@ -6,7 +6,7 @@ max |U| as exp(-8 pi^2 nu t), Taylor & Green 1937), the built-in scene ``taylor_
 (lattice, beta 5, upwind 0.25) at 32^2, 64^2 and 100^2, with the error measure of
 benchmarks/bench_navier_stokes.py (the largest relative error of the decay of max |U| and of the
 kinetic energy over 20 frames), so the rows sit beside benchmarks/results/navier_stokes_cpu.json.
-A beta sweep at 32^2 (and 64^2) shows the O(1/beta^2) compressibility floor of the error and of
+Extra runs at other beta (``--sweep SIDE:BETA``) show the O(1/beta^2) compressibility floor of the error and of
 div U.
 
 The lid-driven cavity at Re 100 in pseudo-time (``cavity_ac``, physics.steady) at h = 1/32:
@@ -15,7 +15,7 @@ x = 0.5 and v on y = 0.5 from Ghia, Ghia & Shin (1982) Tables I and II, as a fra
 speed.
 
     python benchmarks/bench_artificial_compressibility.py [--quick] [--sides 32 64 100] [--no-cavity]
-        [--cavity-h 0.03125] [--cavity-tol 1e-4] [--name artificial_compressibility_cpu]
+        [--sweep 32:10 32:20 64:20] [--cavity-h 0.03125] [--cavity-tol 1e-4] [--name artificial_compressibility_cpu]
 
 Writes benchmarks/results/NAME.json.
 """
@@ -110,7 +110,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="coarse resolutions only")
     ap.add_argument("--sides", type=int, nargs="*", default=None, help="Taylor-Green sides (default 32 64 100)")
-    ap.add_argument("--betas", type=float, nargs="*", default=[10.0, 20.0], help="extra beta values at 32^2")
+    ap.add_argument("--sweep", nargs="*", default=["32:10", "32:20", "64:20"],
+                    help="extra Taylor-Green runs SIDE:BETA (the compressibility floor against beta)")
     ap.add_argument("--no-cavity", action="store_true")
     ap.add_argument("--cavity-h", type=float, default=1 / 32)
     ap.add_argument("--cavity-tol", type=float, default=1e-4)
@@ -126,10 +127,11 @@ def main():
               f"decay {100 * r['max_error_speed_decay']:.3f} %, KE {100 * r['max_error_kinetic_energy_decay']:.3f} %, "
               f"max div h/|U| {r['max_divergence_relative']:.3g}", flush=True)
     sweep = []
-    for beta in [] if args.quick else args.betas:
-        r = taylor_green(32, beta)
+    for item in [] if args.quick else args.sweep:
+        n, beta = int(item.split(":")[0]), float(item.split(":")[1])
+        r = taylor_green(n, beta)
         sweep.append(r)
-        print(f"taylor_green_ac  32^2 beta {beta:g}: {r['total_s']:7.1f} s, max error speed decay "
+        print(f"taylor_green_ac {n:3d}^2 beta {beta:g}: {r['total_s']:7.1f} s, {r['steps']} steps, max error speed decay "
               f"{100 * r['max_error_speed_decay']:.3f} %, max div h/|U| {r['max_divergence_relative']:.3g}", flush=True)
     cav = []
     if not args.no_cavity:
