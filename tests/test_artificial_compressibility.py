@@ -182,3 +182,32 @@ def test_restart_is_bit_exact(tmp_path):
         return s
 
     _assert_identical_runs(*_interrupted_and_restarted(make, tmp_path, "cpu", stop_frame=2))
+
+
+def test_channel_velocity_inflow_pressure_outflow():
+    """The projection test's channel (tests/test_navier_stokes.py CHANNEL): Poiseuille inflow
+    u = 4 y (1 - y) at x = 0, no-slip walls, pressure outflow p = 0 with du/dn = 0 at x = 2, whose
+    exact steady solution is the parabola with dp/dx = -8 nu (plane Poiseuille flow), solved in
+    pseudo-time (steady_tol 5e-3; the outflow's Dirichlet pressure reflects the acoustic waves, so
+    they decay slowly). Measured at h = 1/20: converged at step 3000 (t = 8.4), dp/dx = -0.3964
+    against -0.4 (-0.4014 at t = 10 with the residuals at 4.5e-3), interior |u - parabola| <=
+    5.8e-3 (the projection: 6.9e-3); bounds 2 % and 1.5e-2."""
+    from test_navier_stokes import CHANNEL
+
+    src = (CHANNEL.replace('model = "navier_stokes"', 'model = "artificial_compressibility"')
+           .replace("nu = 0.05", "nu = 0.05\nsteady = true\nsteady_tol = 5e-3")
+           .replace("t_end = 0.5", "t_end = 12.0").replace("frames = 1", "frames = 6"))
+    sim = Simulation(parse_scene(src), device="cpu", progress=False)
+    m = sim.model
+    assert m._drift is None  # the outflow's Dirichlet rows fix the constant
+    _run(sim)
+    assert m.converged_at is not None
+    x, p = m.particles.positions(), m.output(["pressure"])["pressure"]
+    u = m.output(["velocity"])["velocity"][:, 0]
+    tags = m.particles.get("tags")
+    inner = (x[:, 0] > 0.2) & (x[:, 0] < 1.8)
+    slope = np.polyfit(x[inner, 0], p[inner], 1)[0]
+    dev = np.abs(u - 4 * x[:, 1] * (1 - x[:, 1]))[tags == 0].max()
+    assert slope == pytest.approx(-8 * 0.05, rel=0.02)
+    assert dev < 1.5e-2
+    assert np.all(p[tags == m.particles.tag_names["xmax"]] == 0.0)
