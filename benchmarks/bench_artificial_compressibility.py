@@ -123,23 +123,25 @@ def main():
     for n in sides:
         r = taylor_green(n)
         runs.append(r)
-        print(f"taylor_green_ac {n:3d}^2 beta {r['beta']:g}: {r['total_s']:7.1f} s, {r['steps']} steps, max error speed "
-              f"decay {100 * r['max_error_speed_decay']:.3f} %, KE {100 * r['max_error_kinetic_energy_decay']:.3f} %, "
-              f"max div h/|U| {r['max_divergence_relative']:.3g}", flush=True)
+        print(f"taylor_green_ac {n:3d}^2 beta {r['beta']:g}: {r['total_s']:7.1f} s, {r['steps']} steps, max error "
+              f"speed decay {100 * r['max_error_speed_decay']:.3f} %, "
+              f"KE {100 * r['max_error_kinetic_energy_decay']:.3f} %, max div h/|U| {r['max_divergence_relative']:.3g}",
+              flush=True)
     sweep = []
     for item in [] if args.quick else args.sweep:
         n, beta = int(item.split(":")[0]), float(item.split(":")[1])
         r = taylor_green(n, beta)
         sweep.append(r)
-        print(f"taylor_green_ac {n:3d}^2 beta {beta:g}: {r['total_s']:7.1f} s, {r['steps']} steps, max error speed decay "
-              f"{100 * r['max_error_speed_decay']:.3f} %, max div h/|U| {r['max_divergence_relative']:.3g}", flush=True)
+        print(f"taylor_green_ac {n:3d}^2 beta {beta:g}: {r['total_s']:7.1f} s, {r['steps']} steps, max error speed "
+              f"decay {100 * r['max_error_speed_decay']:.3f} %, max div h/|U| {r['max_divergence_relative']:.3g}",
+              flush=True)
     cav = []
     if not args.no_cavity:
         c = cavity(args.cavity_h, args.cavity_tol, args.cavity_t)
         cav.append(c)
         print(f"cavity_ac Re 100 h = {c['h']:.4g}: converged at step {c['converged_step']} (t = {c['converged_t']}), "
-              f"{c['seconds']:.0f} s; max deviation from Ghia u {c['max_deviation_u']:.4f}, v {c['max_deviation_v']:.4f}",
-              flush=True)
+              f"{c['seconds']:.0f} s; max deviation from Ghia u {c['max_deviation_u']:.4f}, "
+              f"v {c['max_deviation_v']:.4f}", flush=True)
     record = {"benchmark": "artificial_compressibility", "machine": machine("cpu"), "taylor_green": runs,
               "taylor_green_beta_sweep": sweep, "cavity": cav,
               "notes": "Taylor-Green: errors are the largest over 20 frames of |X(t)/X(0) / exact decay - 1| for "

@@ -195,7 +195,8 @@ class ModelArtificialCompressibility(ModelNavierStokes):
         super().rhs(t, u, du)  # the momentum terms (the projection model's kernel)
         p, op, prm = self.particles, self.op, self.params
         self.gradient(u["pressure"], self._gp)
-        launch(KA.continuity_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], p.dim, p.x, p.x.dtype(*p.domain.period3()),
+        period = p.x.dtype(*p.domain.period3())
+        launch(KA.continuity_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], p.dim, p.x, period,
                                            *self._components(u), u["pressure"], self._gp, self._scalar(prm.beta),
                                            self._scalar(self._vscale**2), self._scalar(prm.pressure_dissipation),
                                            *self._components(du), du["pressure"]], p.device)
@@ -279,7 +280,8 @@ class ModelArtificialCompressibility(ModelNavierStokes):
     def graph_blockers(self):
         out = FieldModel.graph_blockers(self)
         if self.params.steady:
-            out.append("physics.steady: the residual check reads the state on the host every physics.steady_every steps")
+            out.append("physics.steady: the residual check reads the state on the host every physics.steady_every "
+                       "steps")
         return out
 
     # ------------------------------------------------------------------ outputs
