@@ -3,7 +3,8 @@
 
 Taylor-Green vortex at Re 100 on the periodic unit square to t = 2 (reference: the exact decay,
 max |U| as exp(-8 pi^2 nu t), Taylor & Green 1937), the built-in scene ``taylor_green_ac``
-(lattice, beta 5, upwind 0.25) at 32^2, 64^2 and 100^2, with the error measure of
+(lattice, beta 5, upwind 0.25) at 32^2, 64^2 and 100^2 (and jittered points, jitter 0.1 h, up to
+64^2), with the error measure of
 benchmarks/bench_navier_stokes.py (the largest relative error of the decay of max |U| and of the
 kinetic energy over 20 frames), so the rows sit beside benchmarks/results/navier_stokes_cpu.json.
 Extra runs at other beta (``--sweep SIDE:BETA``) show the O(1/beta^2) compressibility floor of the error and of
@@ -112,6 +113,7 @@ def main():
     ap.add_argument("--sides", type=int, nargs="*", default=None, help="Taylor-Green sides (default 32 64 100)")
     ap.add_argument("--sweep", nargs="*", default=["32:10", "32:20", "64:20"],
                     help="extra Taylor-Green runs SIDE:BETA (the compressibility floor against beta)")
+    ap.add_argument("--jittered-max", type=int, default=64, help="also jittered points (0.1 h) up to this side")
     ap.add_argument("--no-cavity", action="store_true")
     ap.add_argument("--cavity-h", type=float, default=1 / 32)
     ap.add_argument("--cavity-tol", type=float, default=1e-4)
@@ -120,11 +122,11 @@ def main():
     args = ap.parse_args()
     sides = args.sides if args.sides is not None else [16, 32] if args.quick else [32, 64, 100]
     runs = []
-    for n in sides:
-        r = taylor_green(n)
+    for n, method in [(n, "lattice") for n in sides] + [(n, "jittered") for n in sides if n <= args.jittered_max]:
+        r = taylor_green(n, method=method)
         runs.append(r)
-        print(f"taylor_green_ac {n:3d}^2 beta {r['beta']:g}: {r['total_s']:7.1f} s, {r['steps']} steps, max error "
-              f"speed decay {100 * r['max_error_speed_decay']:.3f} %, "
+        print(f"taylor_green_ac {method} {n:3d}^2 beta {r['beta']:g}: {r['total_s']:7.1f} s, {r['steps']} steps, "
+              f"max error speed decay {100 * r['max_error_speed_decay']:.3f} %, "
               f"KE {100 * r['max_error_kinetic_energy_decay']:.3f} %, max div h/|U| {r['max_divergence_relative']:.3g}",
               flush=True)
     sweep = []
