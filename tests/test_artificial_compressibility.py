@@ -211,3 +211,18 @@ def test_channel_velocity_inflow_pressure_outflow():
     assert slope == pytest.approx(-8 * 0.05, rel=0.02)
     assert dev < 1.5e-2
     assert np.all(p[tags == m.particles.tag_names["xmax"]] == 0.0)
+
+
+def test_graph_replay_is_identical():
+    """The transient step has no host work (no linear solve, the drift removal a device
+    reduction): replayed as recorded graphs (Warp records CPU graphs too) it gives the direct
+    steps' state bit for bit. The steady mode's residual check blocks replay, and says so."""
+    a = _sim("taylor_green_ac", 1 / 16, 0.1, frames=1)
+    b = _sim("taylor_green_ac", 1 / 16, 0.1, frames=1, time={"graph": "on"})
+    for _ in range(a.steps_per_frame):
+        a.model.step(a.dt)
+    b.graph.run(b.steps_per_frame)
+    assert b.graph.replays > 0 and b.graph.blocked is None
+    assert np.array_equal(a.model.integrator.y.numpy(), b.model.integrator.y.numpy())
+    with pytest.raises(InvalidSceneError, match="physics.steady"):
+        _sim("cavity_ac", 1 / 8, 0.1, frames=1, time={"graph": "on"})
