@@ -17,8 +17,9 @@ divergence and gradient leave the odd-even pressure modes undamped.
 
 The velocity is divergence free only up to the compressibility: ``div U = -(dp/dt) / C^2``. In a
 transient flow the part driven by the evolving pressure is O((V/C)^2) V/L (a floor of the error
-of a time-accurate run that falls as 1/beta^2: Taylor-Green h = 1/32, t = 0.5, about 0.094 /
-beta^2 in the decay of max |U|), while the acoustic waves that the discrete initial imbalance
+of a time-accurate run that falls as 1/beta^2: Taylor-Green 32^2 to t = 2, the largest error in
+the decay of max |U| fits 1.353 % + 0.217 / beta^2 over beta = 5, 10, 20, the 1.353 % being the
+projection's 1.375 % at that h, benchmarks/bench_artificial_compressibility.py), while the acoustic waves that the discrete initial imbalance
 radiates carry a divergence ~ 1/beta (measured Taylor-Green h = 1/16: max |div U| halves per
 doubling of beta; h = 1/32: falls 3.7x from beta 5 to 10). At a steady state ``dp/dt = 0`` and
 ``div U = eps D(p) / C``, which makes the steady solution depend on eps / beta at truncation
@@ -29,7 +30,9 @@ size (Re 100 cavity, h = 1/16, beta 3, largest deviation from Ghia et al. of u /
 Boundary conditions: the velocity's as in the projection model (``[[boundary]]`` per component,
 every boundary point needs one on every component); the pressure takes Dirichlet conditions
 (outflow), and every other boundary point gets ``dp/dn = 0`` (a wall's: the normal momentum
-balance with the viscous term dropped).
+balance with the viscous term dropped). Without a pressure Dirichlet row (walls only, periodic)
+nothing fixes the constant pressure mode, and the volume-weighted mean of dp/dt is removed at
+every evaluation (:meth:`ModelArtificialCompressibility._remove_drift`).
 
 Time step: the CFL number on the acoustic speed ``V_ref + C`` = (1 + beta) V_ref (``time.cfl``),
 and the real-axis rate ``nu rho(L) + upwind + 3 eps C max_i sum_k |a_k|``.
@@ -38,8 +41,9 @@ Steady mode (``physics.steady``): the same equations in pseudo-time. Every
 ``physics.steady_every`` steps the residuals of the discrete equations are measured (one host
 read), ``r_U = max |dU/dt| L / V_ref^2`` and ``r_p = max |dp/dt| / C^2 L / V_ref`` (``L`` the
 largest extent of the domain); once both are below ``physics.steady_tol`` the state is kept and
-the remaining steps only advance the clock (the run ends cheaply; the summary says at which
-step it converged and gives the residual history).
+the remaining steps only advance the clock (:class:`~pntwrks_warp.simulation.Simulation` has no
+early stop for a model; the run ends cheaply, the diagnostics give the residuals per frame and
+the summary the step it converged at and the residual history).
 """
 
 from __future__ import annotations
