@@ -20,8 +20,9 @@ transient flow the part driven by the evolving pressure is O((V/C)^2) V/L (a flo
 of a time-accurate run that falls as 1/beta^2: Taylor-Green 32^2 to t = 2, the largest error in
 the decay of max |U| fits 1.353 % + 0.217 / beta^2 over beta = 5, 10, 20, the 1.353 % being the
 projection's 1.375 % at that h, benchmarks/bench_artificial_compressibility.py), while the
-acoustic waves that the discrete initial imbalance radiates carry a divergence ~ 1/beta (measured Taylor-Green h = 1/16: max |div U| halves per
-doubling of beta; h = 1/32: falls 3.7x from beta 5 to 10). At a steady state ``dp/dt = 0`` and
+acoustic waves that the discrete initial imbalance radiates carry a divergence ~ 1/beta
+(measured Taylor-Green h = 1/16: max |div U| halves per doubling of beta; h = 1/32: falls 3.7x
+from beta 5 to 10). At a steady state ``dp/dt = 0`` and
 ``div U = eps D(p) / C``, which makes the steady solution depend on eps / beta at truncation
 size (Re 100 cavity, h = 1/16, beta 3, largest deviation from Ghia et al. of u / v: eps 0.1:
 0.0156 / 0.0166, 0.25: 0.0183 / 0.0204, 0.5: 0.0212 / 0.0244, 1.0: 0.0244 / 0.0281; eps 0 and
