@@ -124,6 +124,8 @@ class ModelArtificialCompressibility(ModelNavierStokes):
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._alpha = self._alpha_np = None
         self.upwind_raised = 0
+        self._ke_check = None  # the projection model's kinetic-energy watch of unforced flows (check())
+        self.projection = None  # (no pressure correction: read by the projection model's messages)
         self._check_boundaries()
         self._pressure_walls()
         self._drift = None  # pure-Neumann (or periodic) pressure: the mean of dp/dt is removed (_remove_drift)
@@ -281,6 +283,13 @@ class ModelArtificialCompressibility(ModelNavierStokes):
         out["speed"] = (self._vscale + self._sound_speed(), f"acoustic speed |U| + C = (1 + beta) V_ref with beta "
                         f"= {prm.beta:g} and V_ref = {self._vscale:.4g} m/s ({src}):")
         return out
+
+    def _unstable_cause(self) -> str:
+        lim = getattr(self, "_step_limit", None)
+        if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
+            return super()._unstable_cause()
+        return ("dt is within the stability limit: the advection needs more physics.upwind, or the pressure more "
+                "physics.pressure_dissipation (odd-even modes), on these points")
 
     def graph_blockers(self):
         out = FieldModel.graph_blockers(self)
