@@ -15,5 +15,6 @@ MODEL_PATHS = {
     "wcsph": "pntwrks_warp.models.wcsph:ModelWCSPH",
     "navier_stokes": "pntwrks_warp.models.navier_stokes:ModelNavierStokes",
     "lagrangian_ns": "pntwrks_warp.models.lagrangian_ns:ModelLagrangianNS",
+    "artificial_compressibility": "pntwrks_warp.models.artificial_compressibility:ModelArtificialCompressibility",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)
