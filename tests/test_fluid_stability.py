@@ -174,8 +174,9 @@ def _taylor_green_jittered(k, t_end, projection="auto", h=H, frames=8):
 
 
 def test_incremental_projection_on_jittered_points_is_stopped_not_silent():
-    """A finding of this stress test: the shipped taylor_green scene (jittered points, 'auto' ->
-    the incremental projection) is stable only at large steps. Below the limit the pressure
+    """A finding of this stress test: the taylor_green scene (jittered points) with the
+    incremental projection (the 'auto' choice then; now 'auto' is standard) is stable only at
+    large steps. Below the limit the pressure
     iteration p += phi amplifies (per step, so the smaller dt, the sooner): measured at h = 1/16
     to t = 2, KE decay error 7.3 % at 0.9x the limit, 8.2 % at 0.7x, 36 % at 0.5x, and at 0.3x max
     |U| = 3.9 m/s by t = 1.6 (NaN by t = 5.6 unchecked); h = 1/32 at 0.3x grows from t = 1.2; the
@@ -184,7 +185,7 @@ def test_incremental_projection_on_jittered_points_is_stopped_not_silent():
     docstring, Almgren et al. 2000), not a time-step limit: the watch now names it (the kinetic
     energy of an unforced flow may not grow; the speed watch's message) instead of blaming dt."""
     with pytest.raises(StabilityError, match="incremental pressure correction") as e:
-        _taylor_green_jittered(0.3, 1.6)
+        _taylor_green_jittered(0.3, 1.6, projection="incremental")
     assert "within the stability limit" in str(e.value) and "projection = 'standard'" in str(e.value)
     sim = _taylor_green_jittered(0.3, 1.6, projection="standard")  # the same steps, bounded and decaying
     assert sim.model.diagnostics()["kinetic_energy"] < sim.model.initial["kinetic_energy"]
@@ -195,4 +196,4 @@ def test_incremental_projection_on_jittered_points_is_stopped_not_silent():
 def test_incremental_projection_on_jittered_points_stays_bounded_at_small_dt():
     """What should hold and does not yet: Taylor-Green on the scene's jittered points at 0.3x the
     limit to t = 2 (strict xfail: remove the mark once the projection is fixed)."""
-    _taylor_green_jittered(0.3, 2.0, frames=10)
+    _taylor_green_jittered(0.3, 2.0, frames=10, projection="incremental")

@@ -45,8 +45,8 @@ def test_particles_follow_the_streamlines():
     """The Taylor-Green velocity keeps its shape while it decays, so every particle path lies on
     a streamline: the stream function psi = sin(2 pi x) sin(2 pi y) / (2 pi) (max 0.16) is
     constant along it (exact, Taylor & Green 1937). No shifting, t = 0.1 (a particle moves up to
-    0.093): measured max |psi(x(t)) - psi(x(0))| 2.5e-4 at h = 1/16 and 4.0e-5 at h = 1/32 (slope
-    2.6), and the particles did move and wrap. (Unshifted, the lattice compresses into lines at
+    0.093): measured max |psi(x(t)) - psi(x(0))| 7.9e-4 at h = 1/16 and 8.3e-5 at h = 1/32 (slope
+    3.2; the incremental projection: 2.5e-4 and 4.0e-5), and the particles did move and wrap. (Unshifted, the lattice compresses into lines at
     the saddles and the run is stopped, with the cause named, by t ~ 0.16 at h = 1/32.)"""
     errs = []
     for n in (16, 32):
@@ -58,7 +58,7 @@ def test_particles_follow_the_streamlines():
         assert np.abs(moved - np.round(moved)).max() > 0.08
         assert np.all((x >= 0) & (x < 1))
         errs.append(np.abs(_psi(x) - _psi(x0)).max())
-    assert errs[0] < 5e-4 and errs[1] < 1e-4
+    assert errs[0] < 1.5e-3 and errs[1] < 2e-4
     assert math.log2(errs[0] / errs[1]) > 1.8
 
 

@@ -73,7 +73,8 @@ def test_taylor_green_incremental_projection_with_implicit_viscosity():
     max |U| measured 1.72e-4 for both at this coarse h)."""
     errs, div = {}, {}
     for visc in ("explicit", "implicit"):
-        sim = _sim("taylor_green", 1 / 16, 0.5, frames=2, physics={"viscosity": visc}, method="lattice")
+        sim = _sim("taylor_green", 1 / 16, 0.5, frames=2, physics={"viscosity": visc, "projection": "incremental"},
+                   method="lattice")
         assert sim.model.projection == "incremental"
         ke0 = sim.model.diagnostics()["kinetic_energy"]
         d = _run(sim)[-1]

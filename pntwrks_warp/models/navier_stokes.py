@@ -19,7 +19,13 @@ Comput. 7:870; Guermond, Minev & Shen 2006, Comput. Methods Appl. Mech. Eng. 195
    non-incremental form: no ``grad p^n`` in step 1 and ``p^{n+1} = phi``, first order in dt).
 
 ``auto`` (the default) takes the incremental form on a domain without boundary points (periodic)
-and the standard one with walls. Measured: with walls the increment forms are unstable here. The
+and the standard one with walls. The standard form is first order in time in the pressure: on
+Taylor-Green (upwind 0, t = 1, lattices h = 1/16, 1/24, 1/32) its kinetic-energy error falls
+2.7 %, 1.8 %, 1.3 % (slopes 0.9, 1.3) against the incremental form's 7.8 %, 3.4 %, 1.9 % (slopes
+2.0); smaller at these h, but not second order. On jittered points at small dt (0.3x the limit)
+the increment form grows (stopped by the kinetic-energy watch; tests/test_fluid_stability.py),
+where the standard form stays bounded: for such runs use ``projection = "standard"``.
+Measured: with walls the increment forms are unstable here. The
 pressure they carry obeys ``p^{n+1} = (I - A^{-1} D G) p^n + ...`` (A the compact meshfree
 Laplacian with its Neumann rows, D G the divergence of the gradient, the wall velocities not
 corrected), and near walls A and D G differ at O(1): on the Re 100 cavity (h = 1/16) the
