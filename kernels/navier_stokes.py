@@ -214,3 +214,92 @@ def update_pressure(start: int, p: wp.array(dtype=Any), phi: wp.array(dtype=wp.f
 
 for _s in SCALARS:
     wp.overload(update_pressure, [int, wp.array(dtype=_s), wp.array(dtype=wp.float64), _s, _s, wp.array(dtype=_s)])
+
+
+@wp.kernel
+def scalar_rhs(
+    start: int,
+    offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cg: int,
+    cl: int,
+    dim: int,
+    x: wp.array(dtype=Any),
+    period: Any,
+    advect: int,
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+    f: wp.array(dtype=Any),
+    gf: wp.array(dtype=Any),
+    kappa: Any,
+    alpha: wp.array(dtype=Any),
+    beta: wp.array(dtype=Any),
+    has_source: int,
+    source: wp.array(dtype=Any),
+    df: wp.array(dtype=Any),
+):
+    """Transport of a scalar by the flow (PntWrks eqs. 139-140):
+    ``df = kappa lap f + source [- U . grad f + upwind(f)]``, the advection and its upwind term
+    (the momentum's, :func:`momentum_rhs`, on one component) only with ``advect`` != 0 (a
+    Lagrangian model, whose points move with the flow, passes 0; ``gf`` is then not read); the
+    source array only with ``has_source`` != 0."""
+    i = wp.tid() + start
+    fi = f[i]
+    zero = fi - fi
+    half = type(zero)(0.5)
+    lap = zero
+    up = zero
+    rec = zero
+    wi = zero
+    if dim == 3:
+        wi = w[i]
+    Ui = wp.vector(u[i], v[i], wi)
+    xi = x[i]
+    gfi = Ui * zero
+    if advect != 0:
+        gfi = gf[i]
+    k, dk = row_start(i, offsets, slice_ptr)
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
+        j = indices[k]
+        d = f[j] - fi
+        lap += W[k, cl] * d
+        if advect != 0:
+            aw = upwind_weight(W, k, cg, dim, Ui)
+            up += aw * d
+            rec += aw * wp.dot(gfi + gf[j], min_image(x[j] - xi, period))
+        k += dk
+    out = kappa * lap
+    if advect != 0:
+        out += alpha[i] * up - half * beta[i] * rec - wp.dot(Ui, gfi)
+    if has_source != 0:
+        out += source[i]
+    df[i] = out
+
+
+overload_float(
+    scalar_rhs,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, int, wp.array(dtype=v), v, int,
+                  *[wp.array(dtype=s)] * 4, wp.array(dtype=v), s, wp.array(dtype=s), wp.array(dtype=s), int,
+                  wp.array(dtype=s), wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def add_buoyancy(start: int, dim: int, T: wp.array(dtype=Any), t_ref: Any, gb: Any, du: wp.array(dtype=Any),
+                 dv: wp.array(dtype=Any), dw: wp.array(dtype=Any)):
+    """Boussinesq buoyancy per unit mass ``dU -= (T - T_ref) g beta`` (``gb`` = g beta
+    [m/s^2/K]: warmer fluid rises against g)."""
+    i = wp.tid() + start
+    f = gb * (T[i] - t_ref)
+    du[i] = du[i] - f[0]
+    dv[i] = dv[i] - f[1]
+    if dim == 3:
+        dw[i] = dw[i] - f[2]
+
+
+overload_float(add_buoyancy, lambda s, v: [int, int, wp.array(dtype=s), s, v, *[wp.array(dtype=s)] * 3])

@@ -73,14 +73,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Union
 
 import numpy as np
 import warp as wp
 import warp.sparse as wsp
 
 from .. import linear
-from ..config import spec
+from ..config import from_dict, spec
 from ..errors import (ConvergenceError, InvalidInputError, InvalidSceneError, NonFiniteError, OutputError,
                       StabilityError)
 from ..integrators import AB_COEFFICIENTS
@@ -114,7 +114,26 @@ class NavierStokesParams:
                       "(or tol x V / (h dt) x sqrt(N) in absolute terms, whichever is looser: a divergence tol x V/h)")
     maxiter: Optional[int] = spec(None, min=1, doc="iteration limit of the pressure solve (default 5000)")  # noqa: UP045
     velocity_scale: Optional[float] = spec(None, gt=0.0, doc="V [m/s] of the CFL limit and the upwind rate; default "  # noqa: UP045
-                                           "the largest |U| of the initial state with its boundary values")
+                                           "the largest |U| of the initial state with its boundary values, or with "
+                                           "buoyancy and a fluid at rest the free-fall speed sqrt(|g beta| dT L)")
+    energy: bool = spec(False, doc="transport a temperature field T [K] by the flow: dT/dt + U . grad T = kappa lap T + "
+                        "heat_source (PntWrks eq. 139; every boundary point needs a [[boundary]] condition on T)")
+    kappa: float = spec(0.01, min=0.0, doc="thermal diffusivity kappa [m^2/s] of T (with energy = true)")
+    heat_source: Union[float, str] = spec(0.0, doc="volumetric heating q / (rho c_p) [K/s] of T: number or expression "  # noqa: UP007
+                                          "of x, y, z, r, t (with energy = true)")
+    species: Union[bool, list[str]] = spec(False, doc="passive species transported by the flow, dc/dt + U . grad c = "  # noqa: UP007
+                                           "D lap c (PntWrks eq. 140): true for one field 'c', or a list of field names")
+    diffusivity: Union[float, list[float]] = spec(0.01, min=0.0, doc="D [m^2/s] of the species: one number, or one "  # noqa: UP007
+                                                  "per species name")
+    buoyancy: Optional[list[float]] = spec(None, length=(2, 3), doc="g beta [m/s^2/K], one value per axis: the "  # noqa: UP045
+                                           "Boussinesq force f = -beta (T - T_ref) g per unit mass (needs energy; or "
+                                           "give gravity and expansion)")
+    gravity: Optional[list[float]] = spec(None, length=(2, 3), doc="g [m/s^2] of the Boussinesq buoyancy, one value "  # noqa: UP045
+                                          "per axis, with expansion (only the buoyancy is added: the hydrostatic "
+                                          "rho_0 g is part of the pressure; physics.force adds a body force)")
+    expansion: Optional[float] = spec(None, doc="thermal expansion coefficient beta [1/K] of the buoyancy, with "  # noqa: UP045
+                                      "gravity")
+    T_ref: float = spec(0.0, doc="reference temperature T_ref [K] of the Boussinesq buoyancy (no force where T = T_ref)")
 
 
 class ModelNavierStokes(FieldModel):
@@ -135,12 +154,18 @@ class ModelNavierStokes(FieldModel):
              "pressure": "m^2/s^2", "vorticity": "1/s", "divergence": "1/s"}
     assembles = True
     restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched")
+    #: transport by U in the scalar equations (the scalar kernel's ``advect``): a model whose
+    #: points move with the flow (Lagrangian) sets False and keeps diffusion and sources only
+    advect = True
 
     def __init__(self, scene, particles):
-        self.fields = ("u", "v", "pressure") if particles.dim == 2 else ("u", "v", "w", "pressure")
-        self.vel = self.fields[:-1]
+        # state layout: velocity components, the transported scalars (T, species), pressure last
+        self.vel = ("u", "v") if particles.dim == 2 else ("u", "v", "w")
+        prm = from_dict(self.Params, scene.physics or {}, "physics")
+        self.scalars = self._scalar_names(prm)
+        self.fields = (*self.vel, *self.scalars, "pressure")
         if scene.output.fields is None:
-            scene.output.fields = ["velocity", "pressure"]
+            scene.output.fields = ["velocity", "pressure", *self.scalars]
         super().__init__(scene, particles)
         p = self.particles
         self.h = p.spacing
@@ -160,13 +185,17 @@ class ModelNavierStokes(FieldModel):
         self._assemble_pressure()
         f = self.params.force or [0.0] * p.dim
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
+        self._setup_scalars()
         self._vscale = self.params.velocity_scale
         if self._vscale is None:
-            y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[:-1]
+            y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
             self._vscale = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
-            if self._vscale == 0.0 and any(f):
-                raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force: "
-                                        "give the largest speed expected [m/s] (it sets the CFL time step)")
+            if self._vscale == 0.0 and self._gb is not None:
+                self._vscale = self.free_fall_speed()
+            if self._vscale == 0.0 and (any(f) or self._gb is not None):
+                raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
+                                        "(or by buoyancy without a temperature difference): give the largest speed "
+                                        "expected [m/s] (it sets the CFL time step)")
         # the initial velocity projected onto the discretely divergence-free fields (Chorin)
         self._project(self.integrator.y, 1.0, 0.0, initial=True)
         self._phi.zero_()
@@ -183,6 +212,7 @@ class ModelNavierStokes(FieldModel):
         if self.params.projection == "rotational" and self.params.nu == 0:
             raise InvalidSceneError("physics.projection = 'rotational' with nu = 0 is the incremental form; use "
                                     "'incremental'")
+        self._check_scalar_params()
 
     def _check_boundaries(self):
         """Every boundary point has a condition on every velocity component; pressure conditions
@@ -195,14 +225,16 @@ class ModelNavierStokes(FieldModel):
         tags = p.tags.numpy()
         interior = tags == p.tag_names.get("interior", 0)
         names = {v: k for k, v in p.tag_names.items()}
-        for c in self.vel:
+        for c in (*self.vel, *self.scalars):
             free = ~interior
             free[self.bcs.rows(c)] = False
             if free.any():
                 left = ", ".join(f"{names.get(int(t), t)} ({int((tags[free] == t).sum())})" for t in np.unique(tags[free]))
+                hint = ("give every velocity component one (no-slip: type = 'dirichlet', value = 0)" if c in self.vel
+                        else "give every transported scalar one (a wall value: type = 'dirichlet'; adiabatic or no "
+                        "flux: type = 'neumann', value = 0)")
                 raise InvalidSceneError(f"navier_stokes: {int(free.sum())} boundary points have no [[boundary]] "
-                                        f"condition on {c!r} (tags and counts: {left}); give every velocity component "
-                                        "one (no-slip: type = 'dirichlet', value = 0)")
+                                        f"condition on {c!r} (tags and counts: {left}); {hint}")
         kind = np.where(interior, _INTERIOR, _NEUMANN).astype(np.int32)
         kind[self.bcs.rows("pressure")] = _DIRICHLET
         self._kind_np = kind
@@ -258,6 +290,10 @@ class ModelNavierStokes(FieldModel):
                                          self._scalar(prm.nu), *self.upwind_alphas(), self._force,
                                          *self._components(du)], p.device)
         du["pressure"].zero_()
+        if self.scalars:
+            self._scalar_rhs(t, u, du)
+        if self._gb is not None:
+            self._buoyancy(u, du)
 
     def _solve(self, dt: float):
         """Solve the pressure system for ``self._b``, warm-started from the last phi."""
@@ -353,6 +389,178 @@ class ModelNavierStokes(FieldModel):
         self.dt_used = dt
         self._watch()
 
+    # ------------------------------------------------------------------ energy and species
+    _SCALAR_KEYS = {"kappa": "energy", "heat_source": "energy", "buoyancy": "energy", "gravity": "energy",
+                    "expansion": "energy", "T_ref": "energy", "diffusivity": "species"}
+
+    @classmethod
+    def _scalar_names(cls, prm) -> tuple:
+        """The transported scalars' field names: ``T`` with ``physics.energy``, then the species."""
+        sp = prm.species
+        names = [] if sp is False else ["c"] if sp is True else list(sp)
+        taken = {"u", "v", "w", "pressure", "T", *cls.derived, "tags"}
+        for k, c in enumerate(names):
+            where = f"physics.species[{k}]" if isinstance(sp, list) else "physics.species"
+            if not c.isidentifier() or c in taken:
+                raise InvalidSceneError(f"{where}: {c!r} is not a free field name (an identifier other than "
+                                        f"{', '.join(sorted(taken))})")
+            taken.add(c)
+        return (("T",) if prm.energy else ()) + tuple(names)
+
+    def _check_scalar_params(self):
+        prm, dim, raw = self.params, self.particles.dim, self.scene.physics or {}
+        for key, switch in self._SCALAR_KEYS.items():
+            if key in raw and not getattr(prm, switch):
+                raise InvalidSceneError(f"physics.{key} is given but physics.{switch} is off: it would be ignored")
+        for key in ("buoyancy", "gravity"):
+            v = getattr(prm, key)
+            if v is not None and len(v) != dim:
+                raise InvalidSceneError(f"physics.{key}: {len(v)} values for a {dim}D scene")
+        if prm.buoyancy is not None and (prm.gravity is not None or prm.expansion is not None):
+            raise InvalidSceneError("physics.buoyancy (g beta) and physics.gravity/expansion both given: give one")
+        if (prm.gravity is None) != (prm.expansion is None):
+            raise InvalidSceneError("physics.gravity and physics.expansion go together (the buoyancy is "
+                                    "-expansion (T - T_ref) gravity)")
+        species = [c for c in self.scalars if c != "T"]
+        d = prm.diffusivity
+        if isinstance(d, list) and len(d) != len(species):
+            raise InvalidSceneError(f"physics.diffusivity: {len(d)} values for {len(species)} species "
+                                    f"({', '.join(species)})")
+
+    def _setup_scalars(self):
+        """Diffusivities per scalar, the buoyancy vector and the walls of the Nusselt diagnostics."""
+        prm, p = self.params, self.particles
+        species = [c for c in self.scalars if c != "T"]
+        d = prm.diffusivity if isinstance(prm.diffusivity, list) else [prm.diffusivity] * len(species)
+        self._diff = ({"T": prm.kappa} if prm.energy else {}) | dict(zip(species, d))
+        for c, v in self._diff.items():
+            self.coefficient(v, "physics.kappa" if c == "T" else f"physics.diffusivity of {c!r}")
+        gb = prm.buoyancy if prm.buoyancy is not None else (
+            [g * prm.expansion for g in prm.gravity] if prm.gravity is not None else None)
+        self._gb = None if gb is None or not any(gb) else p.x.dtype(*(list(gb) + [0.0] * (3 - p.dim)))
+        self._gs = wp.zeros(self.n, dtype=p.x.dtype, device=p.device) if self.scalars else None
+        self._walls = self._nusselt_walls() if prm.energy else None
+        self._midlines = None
+
+    def free_fall_speed(self) -> float:
+        """``sqrt(|g beta| dT L)`` [m/s]: the free-fall (buoyancy) velocity scale, dT the range of
+        T over the initial state with its boundary values, L the domain's extent along g. The
+        speed a parcel of temperature excess dT reaches when its buoyancy is balanced by inertia
+        alone; viscosity and the opposing wall keep the real flow below it (de Vahl Davis's cavity:
+        max |U| = 0.14, 0.23, 0.26 of it at Ra 1e3, 1e4, 1e5), so the CFL step taken with it is
+        safe, and the buoyancy frequency on the scale h, ``sqrt(|g beta| dT / h)``, then satisfies
+        ``N dt <= cfl sqrt(h / L)``: the coupling needs no limit of its own."""
+        k = self.fields.index("T")
+        T = self.integrator.y.numpy().astype(np.float64)[k * self.n:(k + 1) * self.n]
+        dT = float(T.max() - T.min()) if self.n else 0.0
+        gb = np.array(list(self._gb)[: self.particles.dim], dtype=np.float64)
+        d = self.scene.domain
+        ext = np.abs(np.asarray(d.hi, np.float64) - np.asarray(d.lo, np.float64))
+        L = float(np.abs(gb / np.linalg.norm(gb)) @ ext)
+        return math.sqrt(float(np.linalg.norm(gb)) * dT * L)
+
+    def _scalar_rhs(self, t, u, du):
+        """``du[c]`` of every transported scalar (:func:`pntwrks_warp.kernels.navier_stokes.scalar_rhs`),
+        the advection only with :attr:`advect`."""
+        p, op, prm = self.particles, self.op, self.params
+        adv = int(bool(self.advect))
+        head = [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x, p.x.dtype(*p.domain.period3()),
+                adv, *self._components(u)]
+        alpha, beta = self.upwind_alphas()
+        for c in self.scalars:
+            if adv:
+                self.gradient(u[c], self._gs)
+            src = None
+            if c == "T" and not (isinstance(prm.heat_source, float) and prm.heat_source == 0.0):
+                src = self.expression_field(prm.heat_source, "physics.heat_source", t)
+            launch(KN.scalar_rhs, self.n, [*head, u[c], self._gs, self._scalar(self._diff[c]), alpha, beta,
+                                           int(src is not None), u[c] if src is None else src, du[c]], p.device)
+
+    def _buoyancy(self, u, du):
+        """Add the Boussinesq force ``-(T - T_ref) g beta`` to the velocity derivatives ``du``."""
+        p = self.particles
+        launch(KN.add_buoyancy, self.n, [p.dim, u["T"], self._scalar(self.params.T_ref), self._gb,
+                                         *self._components(du)], p.device)
+
+    def _nusselt_walls(self):
+        """The hot and cold walls of the Nusselt numbers: the constant Dirichlet conditions on T
+        with the highest and the lowest value (None with fewer than two values). Per wall: its
+        rows, the unit outward normal of the wall (mean of its points' normals) and the quadrature
+        weights of the wall average (2D: trapezoidal rule along the wall; 3D: equal weights)."""
+        groups = [g for g in self.bcs.groups if g["field"] == "T" and not g["neumann"] and not g["expr"].uses_time]
+        vals = [(float(g["g"].numpy().astype(np.float64).mean()), g) for g in groups]
+        if len({v for v, _ in vals}) < 2:
+            return None
+        hi, lo = max(v for v, _ in vals), min(v for v, _ in vals)
+        walls = {}
+        for name, val in (("hot", hi), ("cold", lo)):
+            gs = [g for v, g in vals if v == val]
+            rows = np.concatenate([g["rows"].numpy() for g in gs])
+            pts = np.concatenate([g["points"] for g in gs])
+            n = np.concatenate([g["normals"] for g in gs]).mean(axis=0)[: self.particles.dim]
+            n /= max(np.linalg.norm(n), 1e-300)
+            w = np.ones(rows.size)
+            if self.particles.dim == 2 and rows.size > 1:
+                s = pts[:, :2] @ np.array([-n[1], n[0]])
+                o = np.argsort(s)
+                ss = s[o]
+                ww = np.zeros(rows.size)
+                ww[:-1] += 0.5 * np.diff(ss)
+                ww[1:] += 0.5 * np.diff(ss)
+                w[o] = ww
+            walls[name] = dict(rows=rows, n=n, w=w / w.sum(), x=pts[:, : self.particles.dim].mean(axis=0))
+        walls["dT"] = hi - lo
+        walls["L"] = abs(float((walls["hot"]["x"] - walls["cold"]["x"]) @ walls["hot"]["n"]))
+        return walls
+
+    def heat_diagnostics(self) -> dict:
+        """With physics.energy and two wall temperatures: the mean Nusselt numbers of the hot and
+        cold walls, ``Nu_hot = (L / dT) <grad T . n>`` and ``Nu_cold = -(L / dT) <grad T . n>``
+        with n each wall's outward normal (heat flowing into the fluid at the hot wall and out at
+        the cold one counts positive; at a steady state they agree), ``<.>`` the wall average, ``dT`` the difference of the wall values, ``L`` the
+        walls' distance along n (1 for conduction across a slab: the linear profile gives
+        Nu = 1). In 2D also the largest velocity components on the domain's midlines (u on the
+        vertical line through the centre, v on the horizontal one: de Vahl Davis 1983), by
+        quadratic interpolation to 2/h + 1 points on each line and a parabola through the largest
+        sample and its neighbours: ``midline_u_max``, ``midline_v_max`` [m/s] and ``_nd`` (in
+        units kappa / L)."""
+        W = self._walls
+        if W is None:
+            return {}
+        p, dim = self.particles, self.particles.dim
+        g = self.gradient(self.state["T"], self._gs).numpy().astype(np.float64)[:, :dim]
+        out = {}
+        for name, sign in (("hot", 1.0), ("cold", -1.0)):
+            w = W[name]
+            out[f"nusselt_{name}"] = sign * W["L"] / W["dT"] * float(w["w"] @ (g[w["rows"]] @ w["n"]))
+        if dim == 2:
+            if self._midlines is None:
+                from ..operators.interpolate import Interpolator
+
+                d = self.scene.domain
+                c = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+                lines = []
+                for a in range(2):  # a = 0: u on the vertical line x = c_x, sampled along y
+                    s = np.linspace(d.lo[1 - a], d.hi[1 - a], int(round((d.hi[1 - a] - d.lo[1 - a]) * 2 / self.h)) + 1)
+                    q = np.empty((s.size, 2))
+                    q[:, a], q[:, 1 - a] = c[a], s
+                    lines.append(Interpolator(self.neighbors, q, order=2))
+                self._midlines = lines
+            st = self.state
+            kL = self.params.kappa / W["L"]
+            for a, (c, itp) in enumerate(zip(("u", "v"), self._midlines)):
+                f = itp(st[c])
+                k = int(np.argmax(f))
+                top = float(f[k])
+                if 0 < k < f.size - 1:  # vertex of the parabola through the three samples
+                    den = f[k - 1] - 2 * f[k] + f[k + 1]
+                    if den < 0:
+                        top = float(f[k] - 0.125 * (f[k + 1] - f[k - 1]) ** 2 / den)
+                out[f"midline_{c}_max"] = top
+                if kL > 0:
+                    out[f"midline_{c}_max_nd"] = top / kL
+        return out
+
     # ------------------------------------------------------------------ time step
     def _gradient_weights(self):
         """``(rows, a)``: the row of each stored neighbour entry and its gradient weights a_k (N_pairs, dim)."""
@@ -411,10 +619,12 @@ class ModelNavierStokes(FieldModel):
 
     def rates(self):
         nu = self.params.nu
-        real = nu * self.laplacian_radius() + self.upwind_rate()
+        diff, what = max([(nu, f"viscosity nu = {nu:g} m^2/s")]
+                         + [(d, f"diffusivity of {c} = {d:g} m^2/s") for c, d in self._diff.items()], key=lambda e: e[0])
+        real = diff * self.laplacian_radius() + self.upwind_rate()
         out = {}
         if real > 0:
-            out["real"] = (real, f"viscosity nu = {nu:g} m^2/s + upwind alpha = {self.params.upwind:g}")
+            out["real"] = (real, f"{what} + upwind alpha = {self.params.upwind:g}")
         if self._vscale > 0:
             src = "physics.velocity_scale" if self.params.velocity_scale else "max |U| of the initial state"
             out["speed"] = (self._vscale, f"advection by {src}:")
@@ -436,7 +646,7 @@ class ModelNavierStokes(FieldModel):
     # ------------------------------------------------------------------ outputs
     def _velocity(self) -> np.ndarray:
         y = self.integrator.y.numpy().reshape(len(self.fields), self.n)
-        return y[:-1].T.copy()
+        return y[: len(self.vel)].T.copy()
 
     def speed(self) -> np.ndarray:
         return np.linalg.norm(self._velocity().astype(np.float64), axis=1)
@@ -499,6 +709,7 @@ class ModelNavierStokes(FieldModel):
                 d["pressure_compatibility"] = float(fr[-1][2])
         d["pressure_solves"] = self.solves
         self._frame = []
+        d.update(self.heat_diagnostics())
         return d
 
     def summary(self):
@@ -509,6 +720,9 @@ class ModelNavierStokes(FieldModel):
                                  "preconditioner": self.params.preconditioner, "bordered": self.bordered,
                                  "projection": self.projection}
         out["upwind_raised_points"] = self.upwind_raised
+        for k in ("nusselt_hot", "nusselt_cold"):
+            if k in out["final"]:
+                out[k] = out["final"][k]
         return out
 
     # ------------------------------------------------------------------ restart
@@ -529,7 +743,7 @@ class ModelNavierStokes(FieldModel):
                 fields.setdefault(c, vel[:, a])
         missing = [f for f in self.fields if f not in fields]
         if missing:
-            raise OutputError(f"the frame lacks {missing} (output.fields needs 'velocity' and 'pressure' for a "
-                              "navier_stokes run to be continued from it)")
+            raise OutputError(f"the frame lacks {missing} (output.fields needs 'velocity' and 'pressure', and the "
+                              "transported scalars, for a navier_stokes run to be continued from it)")
         super().load_state(fields, t, dt, steps)
         self._phi.zero_()
