@@ -86,7 +86,7 @@ class BoundarySet:
         gs = [g for g in self.groups if g["field"] == field]
         cat = lambda key: np.concatenate([g[key].numpy() for g in gs])  # noqa: E731
         n = sum(g["n"] for g in gs)
-        m = dict(field=field, n=n, rows=wp.array(cat("rows"), dtype=int, device=p.device),
+        m = dict(field=field, n=n, neumann=any(g["neumann"] for g in gs), rows=wp.array(cat("rows"), dtype=int, device=p.device),
                  new=wp.empty(n, dtype=p.dtype, device=p.device),
                  **{k: wp.array(cat(k), dtype=p.dtype, device=p.device) for k in ("a", "b", "g")})
         off = 0
@@ -161,12 +161,16 @@ class BoundarySet:
                 g["dx"](t, g["g"])
             elif g["expr"].uses_time:
                 g["g"].assign(g["eval"](t))
-        for sweep in range(self.sweeps if any(g["neumann"] for g in self.groups) else 1):
+        for sweep in range(self.sweeps if any(m["neumann"] for m in self._merged) else 1):
             for m in self._merged:
+                if sweep and not m["neumann"]:  # Dirichlet-only fields: the first sweep sets them
+                    continue
                 launch(KF.robin_values, m["n"], [m["rows"], m["a"], m["b"], m["g"], *op.rows(), *self._gcols(), p.dim,
                                                  p.normals if p.normals is not None else p.x, views[m["field"]],
                                                  m["new"]], p.device)
             for m in self._merged:
+                if sweep and not m["neumann"]:
+                    continue
                 launch(KF.scatter_rows, m["n"], [m["rows"], m["new"], views[m["field"]]], p.device)
 
     def zero_rows(self, views: dict) -> None:

@@ -187,11 +187,12 @@ class ModelNavierStokes(FieldModel):
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
         self._setup_scalars()
         self._vscale = self.params.velocity_scale
+        self._vscale_src = "physics.velocity_scale" if self._vscale else "max |U| of the initial state"
         if self._vscale is None:
             y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
             self._vscale = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
             if self._vscale == 0.0 and self._gb is not None:
-                self._vscale = self.free_fall_speed()
+                self._vscale, self._vscale_src = self.free_fall_speed(), "the free-fall speed sqrt(|g beta| dT L)"
             if self._vscale == 0.0 and (any(f) or self._gb is not None):
                 raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
                                         "(or by buoyancy without a temperature difference): give the largest speed "
@@ -626,8 +627,7 @@ class ModelNavierStokes(FieldModel):
         if real > 0:
             out["real"] = (real, f"{what} + upwind alpha = {self.params.upwind:g}")
         if self._vscale > 0:
-            src = "physics.velocity_scale" if self.params.velocity_scale else "max |U| of the initial state"
-            out["speed"] = (self._vscale, f"advection by {src}:")
+            out["speed"] = (self._vscale, f"advection by {self._vscale_src}:")
         return out
 
     def check(self) -> None:
