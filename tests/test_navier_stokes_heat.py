@@ -259,3 +259,77 @@ def test_scalar_advection_can_be_switched_off():
     x = m.particles.positions()
     exact = math.exp(-8 * math.pi**2 * 0.01 * m.t) * np.sin(2 * np.pi * (x[:, 0] + x[:, 1]))
     assert np.abs(c - exact).max() < 0.04
+
+
+SLOT = """
+[scene]
+model = "navier_stokes"
+dim = {dim}
+dtype = "float64"
+[domain]
+hi = {hi}
+periodic = {periodic}
+[particles]
+method = "lattice"
+spacing = {h}
+boundary = true
+[neighbors]
+support = {support}
+[physics]
+nu = 1.0
+energy = true
+kappa = 1.0
+buoyancy = {gb}
+[initial]
+T = "0.5 - x"
+[[boundary]]
+tags = ["boundary"]
+field = "u"
+[[boundary]]
+tags = ["boundary"]
+field = "v"
+{w}
+[[boundary]]
+tags = ["xmin"]
+field = "T"
+value = 0.5
+[[boundary]]
+tags = ["xmax"]
+field = "T"
+value = -0.5
+[time]
+t_end = 1.5
+[output]
+frames = 1
+hdf5 = false
+usd = false
+"""
+
+
+def _slot(dim, h):
+    """Largest |v - exact| / max |v|, |Nu_hot - 1|, |Nu_cold - 1| of the slot at t = 1.5."""
+    sc = parse_scene(SLOT.format(dim=dim, h=h, hi=[1.0, 2.0] + [1.0] * (dim - 2), periodic=["false"] + ["true"] * (dim - 1),
+                                 support=3.1 if dim == 2 else 2.5, gb=[0.0, -12.0] + [0.0] * (dim - 2),
+                                 w='[[boundary]]\ntags = ["boundary"]\nfield = "w"' if dim == 3 else "").replace("'", ""))
+    sim = Simulation(sc, device="cpu", progress=False)
+    d = _run(sim)
+    m = sim.model
+    x, vel = m.particles.positions(), m.output(["velocity"])["velocity"]
+    exact = x[:, 0] * (2 * x[:, 0] - 1) * (x[:, 0] - 1)
+    return np.abs(vel[:, 1] - exact).max() / np.abs(exact).max(), abs(d["nusselt_hot"] - 1), abs(d["nusselt_cold"] - 1)
+
+
+def test_vertical_slot_conduction_regime():
+    """The differentially heated vertical slot (walls x = 0, 1 at T = +-1/2, periodic along the
+    vertical y (length 2) and in 3D along z, g beta = 12 along -y, nu = kappa = 1, from rest):
+    the steady state of the conduction regime (Batchelor 1954, Q. Appl. Math. 12:209) is exact
+    for the Boussinesq equations, T = 1/2 - x (Nu = 1: U . grad T = 0) and the cubic
+    v = x (2x - 1)(x - 1) (g beta / 12 nu), u = w = 0: the buoyancy coupling, in 2D and 3D from
+    one code path. t = 1.5 (the slowest transient mode decayed to exp(-pi^2 t) = 4e-7): measured
+    largest |v - exact| / max |v| in 2D 5.2e-2 (h = 1/8) and 7.1e-3 (h = 1/16), slope 2.85 (GFDM
+    is exact on quadratics, not on the cubic), in 3D 1.04e-2 (h = 1/8, support 2.5 h; the bound
+    0.02 is 2x that); |Nu - 1| measured 3e-15 (T stays linear, on which GFDM is exact)."""
+    e8, e16, e3 = _slot(2, 1 / 8), _slot(2, 1 / 16), _slot(3, 1 / 8)
+    assert math.log2(e8[0] / e16[0]) > 1.8, (e8, e16)
+    assert e3[0] < 0.02, e3
+    assert max(e8[1:] + e16[1:] + e3[1:]) < 1e-10

@@ -63,10 +63,24 @@ expressions of x, t), free slip on an axis-aligned wall Dirichlet 0 on the norma
 Neumann 0 on the tangential ones, outflow Neumann 0 on the velocity with a pressure Dirichlet
 condition; periodic axes need none. Every boundary point needs a condition on every component.
 
+Energy and species (``physics.energy``, ``physics.species``; PntWrks eqs. 139-140): scalar
+fields ``T`` and the species (state order: velocity, scalars, pressure) transported by the
+flow, ``df/dt + U . grad f = D_f lap f (+ physics.heat_source for T)``, integrated with the
+velocity by the same Adams-Bashforth step (before the projection: the scalars see U^n), the
+advection with the momentum's upwind-biased dissipation (the same alpha per point) unless the
+class attribute ``advect`` is False (a model whose points move with the flow). Each takes
+Dirichlet (wall temperature) or Neumann (adiabatic, no flux) ``[[boundary]]`` conditions, one
+on every boundary point. Boussinesq buoyancy ``f = -beta (T - T_ref) g`` per unit mass
+(``physics.buoyancy`` = g beta, or ``gravity`` and ``expansion``) is added to the momentum's
+explicit terms. Diagnostics with two wall temperatures: the mean Nusselt numbers of the hot and
+cold walls and the midline velocity maxima (:meth:`ModelNavierStokes.heat_diagnostics`;
+verified against de Vahl Davis 1983 in tests/test_navier_stokes_heat.py).
+
 Time step: the real-axis rate ``nu rho(L) + 3 alpha V max_i sum_k |a_k|`` (the measured spectral
-radius of the Laplacian and a bound on the upwind term) and the CFL number with the velocity
-scale V (``physics.velocity_scale``, default the largest |U| of the initial state with its
-boundary values). A run whose speed grows past twice that scale is stopped (:meth:`check`).
+radius of the Laplacian and a bound on the upwind term; nu replaced by the largest of nu and
+the scalars' diffusivities) and the CFL number with the velocity scale V
+(``physics.velocity_scale``, default the largest |U| of the initial state with its boundary
+values, or for a buoyancy-driven flow at rest the free-fall speed, :meth:`ModelNavierStokes.free_fall_speed`). A run whose speed grows past twice that scale is stopped (:meth:`check`).
 """
 
 from __future__ import annotations
@@ -139,8 +153,9 @@ class NavierStokesParams:
 class ModelNavierStokes(FieldModel):
     """Incompressible Navier-Stokes by pressure correction (module docstring).
 
-    State: velocity components ``u``, ``v`` (``w`` in 3D) [m/s] and the kinematic pressure
-    ``pressure`` [m^2/s^2], each one value per point. Outputs: ``velocity`` ((N, dim) [m/s]),
+    State: velocity components ``u``, ``v`` (``w`` in 3D) [m/s], the transported scalars
+    (``T`` [K] with physics.energy, then the species) and the kinematic pressure ``pressure``
+    [m^2/s^2], each one value per point. Outputs: ``velocity`` ((N, dim) [m/s]),
     ``pressure``, ``speed``, ``vorticity`` (2D: a scalar [1/s]; 3D: a vector), ``divergence``
     [1/s]; only those ``output.fields`` asks for are computed.
     """
@@ -151,7 +166,7 @@ class ModelNavierStokes(FieldModel):
     Params = NavierStokesParams
     derived = ("velocity", "speed", "vorticity", "divergence")
     units = {**FieldModel.units, "u": "m/s", "v": "m/s", "w": "m/s", "velocity": "m/s", "speed": "m/s",
-             "pressure": "m^2/s^2", "vorticity": "1/s", "divergence": "1/s"}
+             "pressure": "m^2/s^2", "vorticity": "1/s", "divergence": "1/s", "T": "K"}
     assembles = True
     restart_attrs = ("solves", "solve_iterations", "solve_seconds", "solver", "solver_switched")
     #: transport by U in the scalar equations (the scalar kernel's ``advect``): a model whose
