@@ -7,7 +7,7 @@ Nusselt number may change by less than ``--tol`` (relative) and max |dT/dt| must
 ``--tol``, or ``--t-max`` is reached (recorded as not steady). Recorded per run: the mean Nusselt
 numbers of the hot and cold walls, the largest u on the vertical midline and v on the
 horizontal midline in units kappa / L (the model's diagnostics), their deviations from de Vahl
-Davis's benchmark solution (Int. J. Numer. Methods Fluids 3:249-264, 1983, Table 4 / the values
+Davis's benchmark solution (Int. J. Numer. Methods Fluids 3:249-264, 1983; the values
 below), steps, simulated time, set-up and stepping wall time, mean pressure iterations.
 
     python benchmarks/bench_natural_convection.py [--cases 1e3:16,32 1e4:16,32 1e5:32] [--name natural_convection_cpu]
