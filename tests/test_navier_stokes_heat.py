@@ -336,3 +336,27 @@ def test_vertical_slot_conduction_regime():
     assert math.log2(e8[0] / e16[0]) > 1.8, (e8, e16)
     assert e3[0] < 0.02, e3
     assert max(e8[1:] + e16[1:] + e3[1:]) < 1e-10
+
+
+@pytest.mark.parametrize("dtype,tol", [("float64", 1e-8), ("float32", 1e-6)])
+def test_heat_source_gives_the_parabolic_profile(dtype, tol):
+    """A uniform heat source q = 1 K/s in the slab with both walls at T = 0 (kappa = 1, U = 0):
+    the steady profile T = q x (1 - x) / (2 kappa) (exact; GFDM is exact on quadratics). h = 1/8,
+    t = 2.5 (transient decayed to exp(-pi^2 t) = 2e-11), float64 and float32: measured largest
+    error 4.5e-12 and 8.2e-8. With one wall temperature there is no Nusselt number to report."""
+    sc = load_scene("natural_convection")
+    sc.scene.dtype = dtype
+    sc.particles.spacing = 1 / 8
+    sc.time.t_end, sc.output.frames = 2.5, 1
+    sc.output.usd = sc.output.hdf5 = sc.output.png = False
+    sc.physics.update({"buoyancy": [0.0, 0.0], "kappa": 1.0, "heat_source": 1.0})
+    for b in sc.boundary:
+        if b.field == "T" and b.type == "dirichlet":
+            b.value = 0.0
+    sim = Simulation(sc, device="cpu", progress=False)
+    d = _run(sim)
+    m = sim.model
+    x, T = m.particles.positions(), m.output(["T"])["T"]
+    err = np.abs(T - 0.5 * x[:, 0] * (1 - x[:, 0])).max()
+    assert err < tol, err
+    assert "nusselt_hot" not in d

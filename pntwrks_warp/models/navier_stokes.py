@@ -636,7 +636,8 @@ class ModelNavierStokes(FieldModel):
     def rates(self):
         nu = self.params.nu
         diff, what = max([(nu, f"viscosity nu = {nu:g} m^2/s")]
-                         + [(d, f"diffusivity of {c} = {d:g} m^2/s") for c, d in self._diff.items()], key=lambda e: e[0])
+                         + [(d, f"diffusivity of {c} = {d:g} m^2/s") for c, d in getattr(self, "_diff", {}).items()],
+                         key=lambda e: e[0])
         real = diff * self.laplacian_radius() + self.upwind_rate()
         out = {}
         if real > 0:
