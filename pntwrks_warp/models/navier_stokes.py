@@ -80,7 +80,8 @@ Time step: the real-axis rate ``nu rho(L) + 3 alpha V max_i sum_k |a_k|`` (the m
 radius of the Laplacian and a bound on the upwind term; nu replaced by the largest of nu and
 the scalars' diffusivities) and the CFL number with the velocity scale V
 (``physics.velocity_scale``, default the largest |U| of the initial state with its boundary
-values, or for a buoyancy-driven flow at rest the free-fall speed, :meth:`ModelNavierStokes.free_fall_speed`). A run whose speed grows past twice that scale is stopped (:meth:`check`).
+values, with buoyancy at least the free-fall speed, :meth:`ModelNavierStokes.free_fall_speed`).
+A run whose speed grows past twice that scale is stopped (:meth:`check`).
 """
 
 from __future__ import annotations
@@ -128,8 +129,8 @@ class NavierStokesParams:
                       "(or tol x V / (h dt) x sqrt(N) in absolute terms, whichever is looser: a divergence tol x V/h)")
     maxiter: Optional[int] = spec(None, min=1, doc="iteration limit of the pressure solve (default 5000)")  # noqa: UP045
     velocity_scale: Optional[float] = spec(None, gt=0.0, doc="V [m/s] of the CFL limit and the upwind rate; default "  # noqa: UP045
-                                           "the largest |U| of the initial state with its boundary values, or with "
-                                           "buoyancy and a fluid at rest the free-fall speed sqrt(|g beta| dT L)")
+                                           "the largest |U| of the initial state with its boundary values, with "
+                                           "buoyancy at least the free-fall speed sqrt(|g beta| dT L)")
     energy: bool = spec(False, doc="transport a temperature field T [K] by the flow: dT/dt + U . grad T = kappa lap T + "
                         "heat_source (PntWrks eq. 139; every boundary point needs a [[boundary]] condition on T)")
     kappa: float = spec(0.01, min=0.0, doc="thermal diffusivity kappa [m^2/s] of T (with energy = true)")
@@ -206,7 +207,7 @@ class ModelNavierStokes(FieldModel):
         if self._vscale is None:
             y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
             self._vscale = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
-            if self._vscale == 0.0 and self._gb is not None:
+            if self._gb is not None and self.free_fall_speed() > self._vscale:
                 self._vscale, self._vscale_src = self.free_fall_speed(), "the free-fall speed sqrt(|g beta| dT L)"
             if self._vscale == 0.0 and (any(f) or self._gb is not None):
                 raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
