@@ -368,8 +368,11 @@ class ModelNavierStokes(FieldModel):
             launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
             self.bcs.apply(t1, views)
         coef = 1.0 if mode == "standard" and not initial else 0.0
-        launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._div,
-                                    self._b[:n]], dev)
+        # wall rows: d phi/dn = f . n where phi is the pressure (standard form; U* lacks the force's
+        # normal part that the wall's velocity condition takes away), 0 for an increment
+        flux = self._force * self._scalar(coef)
+        launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._normals(),
+                                    flux, self._div, self._b[:n]], dev)
         self._solve(dt)
         phi = self._phi[:n]
         launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
@@ -388,6 +391,7 @@ class ModelNavierStokes(FieldModel):
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
         self._y_prev = integ.y
+        self._before_step(dt)
         if dt != integ._dt:
             integ._nhist, integ._dt = 0, dt
         if not integ._nhist:
@@ -397,6 +401,7 @@ class ModelNavierStokes(FieldModel):
         t1 = integ._at(dt)
         self._constrain(t1, out)
         self._project(out, dt, t1)
+        self._after_projection(dt, out)
         integ._cur = 1 - integ._cur
         integ.steps += 1
         integ._t += dt
@@ -405,6 +410,22 @@ class ModelNavierStokes(FieldModel):
         self.steps += 1
         self.dt_used = dt
         self._watch()
+
+    def _normals(self) -> wp.array:
+        """The points' outward normals (zeros where the set has none: no wall rows then)."""
+        p = self.particles
+        if p.normals is None:
+            if getattr(self, "_no_normals", None) is None:
+                self._no_normals = wp.zeros(self.n, dtype=p.x.dtype, device=p.device)
+            return self._no_normals
+        return p.normals
+
+    def _before_step(self, dt: float) -> None:
+        """Hook before the explicit terms (the Lagrangian model's position predictor)."""
+
+    def _after_projection(self, dt: float, y) -> None:
+        """Hook between the projection and the history push (the Lagrangian model moves its
+        points here, so the next explicit terms are taken where the particles are)."""
 
     # ------------------------------------------------------------------ energy and species
     _SCALAR_KEYS = {"kappa": "energy", "heat_source": "energy", "buoyancy": "energy", "gravity": "energy",

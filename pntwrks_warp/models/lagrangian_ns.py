@@ -1,0 +1,324 @@
+"""Incompressible Navier-Stokes on particles that move with the fluid (model ``lagrangian_ns``):
+the projection of :mod:`pntwrks_warp.models.navier_stokes` in the Lagrangian frame, with GFDM
+operators rebuilt where the particles are (the meshfree-Lagrangian ISPH of Cummins & Rudman 1999,
+J. Comput. Phys. 152:584, and Lind et al. 2012, J. Comput. Phys. 231:1499, on GFDM stencils
+rather than SPH sums).
+
+Along a particle path ``dU/dt = -grad p + nu lap U + f`` with ``div U = 0``: the convective
+term is the motion itself, so there is no advection term and no upwinding. One step of dt, in
+Cummins & Rudman's order (predicted positions first):
+
+1. the particles move to ``x* = x^n + dt U^n``; the neighbour lists are kept with the skin
+   (``neighbors.skin``, rebuilt after skin/2 moves), every stencil whose point or a neighbour
+   moved is rebuilt (:meth:`Operator.update`) and the pressure matrix is assembled there;
+2. ``U* = U^n + dt sum_m b_m (nu lap U + f)^{n-m}`` (Adams-Bashforth on the particle values,
+   material derivatives, ``time.order``), ``- dt grad p^n`` in the incremental form;
+3. the pressure Poisson system on x*, solved warm-started from the last phi; ``U^{n+1} = U* -
+   dt grad phi`` is divergence-free on the stencils of x*;
+4. the corrector ``x^{n+1} = x* + dt/2 (U^{n+1} - U^n)`` (trapezoidal in all), plus the Fickian
+   shift ``d = -A h V dt grad C`` (``physics.shift`` = A, V the velocity scale, ``grad C = sum_j
+   V_j grad W_ij``; Lind et al. 2012) with the velocity and pressure carried to the shifted
+   position by ``f += d . grad f`` (gradients on the stencils of ``x^n``). V, not the local
+   speed as in Skillen et al. 2013's form: the particles cluster fastest at stagnation points,
+   where the local speed is 0 (measured on the Taylor-Green saddles: stencils degenerate by
+   t = 0.15 with the local speed); the stencils stay those of x* (O(dt^2) away) until the next
+   predictor.
+
+Projecting on the points where the velocity will be matters: projected on x^n and moved after
+(the order tried first), U^{n+1} is divergence-free where the particles were, the pressure lags
+the motion by a step, and the first step loses the pressure gradient altogether (measured: an
+O(dt) velocity error in one step, 3.6 % at h = 1/16, and first-order convergence).
+
+Points tagged ``interior`` move; boundary points (walls, with their ``[[boundary]]`` conditions
+as in ``navier_stokes``) stay where they are. Without shifting a Lagrangian lattice lines up
+along the stagnation lines of a vortex flow and the stencils degenerate; with A = 1-10 the
+points stay quasi-uniform.
+
+The particles are never reordered (the state and its Adams-Bashforth history are kept in the
+order of the start), and their volumes stay ``h^dim`` (incompressible).
+
+Time step: as ``navier_stokes`` (viscous rate from the Laplacian's spectral radius measured at the
+start, CFL from the velocity scale: here it bounds how far a particle moves in a step, 
+``time.cfl`` of the spacing, which keeps the skin test and the Taylor corrections small).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import warp as wp
+
+from ..config import from_dict, spec
+from ..geometry import Box, generate
+from ..particles import Domain, ParticleSet
+from ..errors import InvalidSceneError, OutputError, StabilityError, TooFewNeighborsError
+from ..kernels import navier_stokes as KN
+from ..kernels import stencil as KS
+from ..runtime import launch
+from .navier_stokes import _DIRICHLET, ModelNavierStokes, NavierStokesParams
+
+__all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
+
+
+SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
+WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]  # div r below which a point is on the free surface (Lee et al. 2008)
+
+
+@dataclass
+class LagrangianNSParams(NavierStokesParams):
+    upwind: float = spec(0.0, min=0.0, max=0.0, doc="must be 0: on moving particles there is no advection term to "
+                         "stabilise")
+    fluid_lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner of the fluid block in the tank "  # noqa: UP045
+                                           "(domain) [m]; with fluid_lo/fluid_hi the particles are that block and the "
+                                           "tank's wall points, and the fluid has a free surface")
+    fluid_hi: Optional[list[float]] = spec(None, length=(2, 3), doc="upper corner of the fluid block [m]")  # noqa: UP045
+    walls: Optional[list[str]] = spec(None, doc="tank sides with wall points (xmin, xmax, ymin, ymax, zmin, zmax); "  # noqa: UP045
+                                      "default every non-periodic side but the top, the one physics.force points away "
+                                      "from")
+    surface_threshold: Optional[float] = spec(None, gt=0.0, doc="free surface where div r = -sum_j V_j r_ij W'(r_ij) "  # noqa: UP045
+                                              "(about dim inside the fluid, wall images included) is below it; default "
+                                              "1.5 in 2D, 2.4 in 3D (Lee et al. 2008)")
+    shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
+                        "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
+
+
+def _params(scene) -> LagrangianNSParams:
+    return from_dict(LagrangianNSParams, scene.physics or {}, "physics")
+
+
+def _walled_sides(scene, prm) -> list[str]:
+    d = scene.scene.dim
+    per = scene.domain.periodic or [False] * d
+    valid = SIDES[: 2 * d]
+    if prm.walls is not None:
+        for k, side in enumerate(prm.walls):
+            if side not in valid:
+                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is not one of {', '.join(valid)}")
+            if per[valid.index(side) // 2]:
+                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is a side of a periodic axis")
+        return list(prm.walls)
+    f = np.asarray(prm.force or [0.0] * d, dtype=np.float64)
+    top = None
+    if np.any(f != 0):
+        a = int(np.argmax(np.abs(f)))
+        top = valid[2 * a + (1 if f[a] < 0 else 0)]
+    return [s for k, s in enumerate(valid) if not per[k // 2] and s != top]
+
+
+def make_particles(scene, device, dtype) -> ParticleSet:
+    """With ``physics.fluid_lo``/``fluid_hi``: the lattice of the tank (the domain, spacing h)
+    inside the fluid block (tag ``interior``) and the boundary points of the walled sides (tags
+    ``xmin`` ... with outward normals); otherwise the scene's ``[particles]``."""
+    from ..simulation import scene_particles
+
+    prm = _params(scene)
+    if prm.fluid_lo is None and prm.fluid_hi is None:
+        return scene_particles(scene, device, dtype)
+    d, h, dom = scene.scene.dim, scene.particles.spacing, scene.domain
+    if any(dom.periodic or []):
+        raise InvalidSceneError("physics.fluid_lo/fluid_hi: a tank with a fluid block needs a domain without periodic axes")
+    lo = np.asarray(prm.fluid_lo if prm.fluid_lo is not None else dom.lo, dtype=np.float64)
+    hi = np.asarray(prm.fluid_hi if prm.fluid_hi is not None else dom.hi, dtype=np.float64)
+    for key, v in (("fluid_lo", lo), ("fluid_hi", hi)):
+        if v.size != d:
+            raise InvalidSceneError(f"physics.{key}: expected {d} entries for a {d}D scene, got {v.size}")
+    if np.any(hi <= lo) or np.any(lo < np.asarray(dom.lo) - 1e-9 * h) or np.any(hi > np.asarray(dom.hi) + 1e-9 * h):
+        raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the block [{lo.tolist()}, {hi.tolist()}] must be non-empty "
+                                f"and inside the domain [{list(dom.lo)}, {list(dom.hi)}]")
+    cloud = generate(Box(dom.lo, dom.hi), h, method="lattice", boundary=True, seed=scene.scene.seed)
+    x, tags, names = cloud.points, cloud.tags, cloud.tag_names
+    inner = tags == names["interior"]
+    tol = 1e-9 * h
+    fluid = inner & np.all((x >= lo - tol) & (x <= hi + tol), axis=1)
+    walled = [names[s] for s in _walled_sides(scene, prm)]
+    keep = fluid | np.isin(tags, walled)
+    if not fluid.any():
+        raise InvalidSceneError(f"physics.fluid_lo/fluid_hi: the block holds no lattice point at particles.spacing = {h:g}")
+    return ParticleSet.from_numpy(x[keep], normals=cloud.normals[keep], tags=tags[keep], tag_names=names,
+                                  volume=h**d, density=scene.particles.density, spacing=h, domain=Domain(tuple(dom.lo), tuple(dom.hi),
+                                  tuple(dom.periodic or [False] * d)), device=device, dtype=dtype)
+
+
+class ModelLagrangianNS(ModelNavierStokes):
+    """Pressure-correction Navier-Stokes on moving particles (module docstring). State and
+    outputs as :class:`ModelNavierStokes`; the positions change every step."""
+
+    name = "lagrangian_ns"
+    Params = LagrangianNSParams
+    static_outputs = ("tags",)
+    moves_points = True
+    restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
+
+    make_particles = staticmethod(make_particles)
+
+    def __init__(self, scene, particles):
+        self.rebuilds = self.stencils_rebuilt = 0
+        prm = _params(scene)
+        self.free_surface = prm.fluid_lo is not None or prm.fluid_hi is not None
+        self.isolated_points = self.free_surface
+        self.surface_points = 0
+        super().__init__(scene, particles)
+        p = self.particles
+        v3 = p.x.dtype
+        self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
+        self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
+        self._zero_g = wp.zeros(self.n, dtype=v3, device=p.device)
+        self._lo = v3(*p.domain.lo3())
+        self._period = v3(*p.domain.period3())
+
+    def check_params(self):
+        super().check_params()
+        if self.particles.dim not in (2, 3):
+            raise InvalidSceneError("lagrangian_ns needs scene.dim = 2 or 3")
+        if self.scalars:  # rhs and the shift's Taylor correction do not carry them yet
+            raise InvalidSceneError("lagrangian_ns: physics.energy and physics.species are not carried on moving "
+                                    "particles yet (use navier_stokes)")
+
+    def _check_boundaries(self):
+        """The base checks, the moving points (tag ``interior``) and, with a free surface, the
+        first classification of the pressure rows."""
+        p = self.particles
+        moving = p.tags.numpy() == p.tag_names.get("interior", 0)
+        self._moving = wp.array(moving.astype(np.int32), dtype=wp.int32, device=p.device)
+        super()._check_boundaries()
+        v3 = p.x.dtype
+        self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
+        if self.free_surface:
+            if np.any(self._kind_np == _DIRICHLET):
+                raise InvalidSceneError("lagrangian_ns: a free-surface tank (physics.fluid_lo/fluid_hi) takes no pressure "
+                                        "boundary condition (p = 0 on the free surface)")
+            prm, sc = self.params, self.scene
+            d = p.dim
+            sides = _walled_sides(sc, prm)
+            mask = [[1.0 if SIDES[2 * a + e] in sides else 0.0 for a in range(d)] + [0.0] * (3 - d) for e in (0, 1)]
+            self._walls = (v3(*p.domain.lo3()), v3(*(list(sc.domain.hi) + [0.0] * (3 - d))), v3(*mask[0]), v3(*mask[1]))
+            self._threshold = prm.surface_threshold or SURFACE_THRESHOLD[d]
+            self._div_r = wp.zeros(self.n, dtype=p.dtype, device=p.device)
+            self._classify(self.integrator.y)
+
+    def _classify(self, y) -> None:
+        """Pressure rows for the current positions: Dirichlet p = 0 on the free surface and on
+        points whose stencil failed, Neumann on the other wall points (kernel ``free_surface``)."""
+        p, nl = self.particles, self.neighbors
+        pr = self.views(y)["pressure"]
+        launch(KN.free_surface, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()), p.volume,
+                                         self._moving, self.op.status, p.dim, self._scalar(nl.radius), *self._walls,
+                                         self._scalar(self._threshold), self._kind, pr, self._div_r], p.device)
+        self._kind_np = self._kind.numpy().copy()
+        self.surface_points = int((self._kind_np == _DIRICHLET).sum())
+
+    def rhs(self, t, u, du):
+        """``nu lap U + f`` (the momentum kernel with zero gradients and no upwinding: its advection
+        and upwind terms vanish, what is left is the viscous term and the force)."""
+        p, op, prm = self.particles, self.op, self.params
+        zero = self._zero_g
+        alpha = self.upwind_alphas()
+        launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
+                                         p.x.dtype(*p.domain.period3()), *self._components(u), zero, zero, zero,
+                                         self._scalar(prm.nu), *alpha, self._force, *self._components(du)], p.device)
+        du["pressure"].zero_()
+
+    def _move(self, c0: float, c1: float, y, shift: bool) -> None:
+        """``x += c0 U^n + c1 U(y)`` on the moving points, with the shift and its Taylor
+        corrections of ``y``'s velocity and pressure when ``shift``."""
+        p, prm, n, dev = self.particles, self.params, self.n, self.particles.device
+        views = self.views(y)
+        U, U0 = self._components(views), self._components(self.views(self._y_prev))
+        grads, gp = [self._zero_g] * 3, self._zero_g
+        if shift:
+            for c, g in zip(self.vel, self._g):
+                self.gradient(views[c], g)
+            self.gradient(views["pressure"], self._gp)
+            grads, gp = self._gradients(), self._gp
+            nl = self.neighbors
+            launch(KN.shift_displacement, n, [nl.offsets, nl.indices, p.x, self._period, p.volume, self._moving,
+                                              p.dim, self._scalar(nl.radius),
+                                              self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
+                                              self._scalar(0.2 * self.h), self._shift], dev)
+        else:
+            self._shift.zero_()
+        launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(c0),
+                                       self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift,
+                                       *self._walls, self._scalar(WALL_GAP * self.h)], dev)
+
+    def _before_step(self, dt: float) -> None:
+        """The predictor ``x* = x^n + dt U^n``, and lists, stencils and matrix there."""
+        self._dt_shift = dt
+        self._move(dt, 0.0, self._y_prev, False)
+        self._moved()
+
+    def _after_projection(self, dt: float, y) -> None:
+        """The corrector ``x^{n+1} = x* + dt/2 (U^{n+1} - U^n)`` and the shift (the stencils stay
+        those of x*: the next predictor moves the points again)."""
+        self._move(-0.5 * dt, 0.5 * dt, y, self.params.shift > 0)
+
+    def _moved(self) -> None:
+        """Lists, stencils and the pressure matrix for the current positions."""
+        self.rebuilds += int(self.neighbors.update())
+        try:
+            self.op.update()
+        except TooFewNeighborsError as e:
+            s = float(self.speed().max())
+            why = (f"the velocity blew up (max |U| = {s:.4g} m/s, velocity scale {self._vscale:.4g})"
+                   if not s <= 2 * self._vscale else "the particles clustered")
+            raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) {why}: the stencils of "
+                                 f"{len(e.particles)} moving particles degenerated ({e}); raise physics.shift (now "
+                                 f"{self.params.shift:g}) or neighbors.support, or lower time.dt") from None
+        self.stencils_rebuilt += self.op.rows_rebuilt
+        if self.free_surface:
+            self._classify(self._y_prev)
+        phi = self._phi
+        self._assemble_pressure()
+        if phi.shape == self._phi.shape:  # the warm start (unless the system gained or lost its border)
+            self._phi = phi
+
+    # ------------------------------------------------------------------ outputs
+    def diagnostics(self):
+        d = super().diagnostics()
+        if hasattr(self, "_moving"):
+            d["neighbor_builds"] = self.neighbors.n_builds
+        return d
+
+    def summary(self):
+        out = super().summary()
+        out["neighbor_builds"] = self.neighbors.n_builds
+        out["stencils_rebuilt"] = self.stencils_rebuilt
+        return out
+
+    # ------------------------------------------------------------------ restart
+    def restart_state(self):
+        arrays, attrs = super().restart_state()
+        nl = self.neighbors
+        nnz = int(nl.offsets.numpy()[-1])
+        arrays.update({"x": self.particles.x.numpy().copy(), "x_build": nl._x_build.numpy().copy(),
+                       "offsets": nl.offsets.numpy().copy(), "indices": nl.indices.numpy()[:nnz].copy()})
+        attrs["neighbor_builds"] = nl.n_builds
+        return arrays, attrs
+
+    def load_restart(self, arrays, attrs):
+        """The saved positions and lists (rows as saved: float sums in another order would differ
+        in the last bits), the stencils and matrix rebuilt on them, then the state."""
+        p, nl = self.particles, self.neighbors
+        if "x" not in arrays:
+            raise OutputError("the restart state lacks the particle positions of a lagrangian_ns run")
+        p.x.assign(arrays["x_build"])
+        nl.build()
+        nl.n_builds = int(attrs["neighbor_builds"])
+        offsets = np.asarray(arrays["offsets"], dtype=np.int32)
+        nl.offsets = wp.array(offsets, dtype=wp.int32, device=p.device)
+        nl.indices = wp.array(np.asarray(arrays["indices"], dtype=np.int32), dtype=wp.int32, device=p.device)
+        nl.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
+        p.x.assign(arrays["x"])
+        self.op.build()
+        if self.free_surface:
+            self._classify(self.integrator.y)
+        self._assemble_pressure()
+        super().load_restart(arrays, attrs)
+
+    def load_state(self, fields, t, dt, steps):
+        raise OutputError("the lagrangian_ns model restarts only from frames that keep the restart state (the newest "
+                          "frames of a run with output.restart_data = true)")
