@@ -311,9 +311,10 @@ usd = false
 
 def _slot(dim, h):
     """Largest |v - exact| / max |v|, |Nu_hot - 1|, |Nu_cold - 1| of the slot at t = 1.5."""
-    sc = parse_scene(SLOT.format(dim=dim, h=h, hi=[1.0, 2.0] + [1.0] * (dim - 2), periodic=["false"] + ["true"] * (dim - 1),
-                                 support=3.1 if dim == 2 else 2.5, gb=[0.0, -12.0] + [0.0] * (dim - 2),
-                                 w='[[boundary]]\ntags = ["boundary"]\nfield = "w"' if dim == 3 else "").replace("'", ""))
+    periodic = "[" + ", ".join(["false"] + ["true"] * (dim - 1)) + "]"
+    w = '[[boundary]]\ntags = ["boundary"]\nfield = "w"' if dim == 3 else ""
+    sc = parse_scene(SLOT.format(dim=dim, h=h, hi=[1.0, 2.0] + [1.0] * (dim - 2), periodic=periodic,
+                                 support=3.1 if dim == 2 else 2.5, gb=[0.0, -12.0] + [0.0] * (dim - 2), w=w))
     sim = Simulation(sc, device="cpu", progress=False)
     d = _run(sim)
     m = sim.model

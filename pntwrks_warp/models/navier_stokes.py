@@ -554,18 +554,18 @@ class ModelNavierStokes(FieldModel):
     def heat_diagnostics(self) -> dict:
         """With physics.energy and two wall temperatures: the mean Nusselt numbers of the hot and
         cold walls, ``Nu_hot = (L / dT) <grad T . n>`` and ``Nu_cold = -(L / dT) <grad T . n>``
-        with n each wall's outward normal (heat flowing into the fluid at the hot wall and out at
-        the cold one counts positive; at a steady state they agree), ``<.>`` the wall average, ``dT`` the difference of the wall values, ``L`` the
-        walls' distance along n (1 for conduction across a slab: the linear profile gives
-        Nu = 1). In 2D also the largest velocity components on the domain's midlines (u on the
-        vertical line through the centre, v on the horizontal one: de Vahl Davis 1983), by
-        quadratic interpolation to 2/h + 1 points on each line and a parabola through the largest
+        with n each (flat) wall's outward normal (heat flowing into the fluid at the hot wall and
+        out at the cold one counts positive; at a steady state they agree), ``<.>`` the wall
+        average, ``dT`` the difference of the wall values, ``L`` the walls' distance along n (1
+        for conduction across a slab: the linear profile gives Nu = 1). In 2D also the largest
+        velocity components on the domain's midlines (u on the vertical line through the centre,
+        v on the horizontal one: de Vahl Davis 1983), by quadratic interpolation to 2/h + 1 points on each line and a parabola through the largest
         sample and its neighbours: ``midline_u_max``, ``midline_v_max`` [m/s] and ``_nd`` (in
         units kappa / L)."""
         W = self._walls
         if W is None:
             return {}
-        p, dim = self.particles, self.particles.dim
+        dim = self.particles.dim
         g = self.gradient(self.state["T"], self._gs).numpy().astype(np.float64)[:, :dim]
         out = {}
         for name, sign in (("hot", 1.0), ("cold", -1.0)):
@@ -586,7 +586,7 @@ class ModelNavierStokes(FieldModel):
                 self._midlines = lines
             st = self.state
             kL = self.params.kappa / W["L"]
-            for a, (c, itp) in enumerate(zip(("u", "v"), self._midlines)):
+            for c, itp in zip(("u", "v"), self._midlines):
                 f = itp(st[c])
                 k = int(np.argmax(f))
                 top = float(f[k])
