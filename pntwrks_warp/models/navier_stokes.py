@@ -477,7 +477,7 @@ class ModelNavierStokes(FieldModel):
             [g * prm.expansion for g in prm.gravity] if prm.gravity is not None else None)
         self._gb = None if gb is None or not any(gb) else p.x.dtype(*(list(gb) + [0.0] * (3 - p.dim)))
         self._gs = wp.zeros(self.n, dtype=p.x.dtype, device=p.device) if self.scalars else None
-        self._walls = self._nusselt_walls() if prm.energy else None
+        self._nu_walls = self._nusselt_walls() if prm.energy else None
         self._midlines = None
 
     def free_fall_speed(self) -> float:
@@ -562,7 +562,7 @@ class ModelNavierStokes(FieldModel):
         v on the horizontal one: de Vahl Davis 1983), by quadratic interpolation to 2/h + 1 points on each line and a parabola through the largest
         sample and its neighbours: ``midline_u_max``, ``midline_v_max`` [m/s] and ``_nd`` (in
         units kappa / L)."""
-        W = self._walls
+        W = self._nu_walls
         if W is None:
             return {}
         dim = self.particles.dim
