@@ -141,8 +141,8 @@ def test_natural_convection_ra1e3_against_de_vahl_davis():
     (289 points) to t = 10 (Nu steady to 1e-4): measured Nu 1.1275 on both walls (+0.85 %),
     u_max 3.663 (+0.38 %), v_max 3.728 (+0.84 %). At h = 1/32 the benchmark
     (benchmarks/bench_natural_convection.py) measured Nu 1.1195 (+0.13 %), u_max 3.651
-    (+0.04 %), v_max 3.699 (+0.06 %): the deviation falls by 6.5x, 9x, 14x per halving of h
-    (de Vahl Davis's own values are given to 0.1 %), so at h = 1/16 it is the discretisation
+    (+0.04 %), v_max 3.699 (+0.06 %), at h = 1/64 1.1181, 3.649, 3.696 (within 0.02 %): the
+    deviation falls by 6.5x, 9x, 14x from h = 1/16 to 1/32, so at h = 1/16 it is the discretisation
     error, and the bounds 1.5 % / 1 % / 1.5 % are those measured deviations with margins of
     1.8x, 2.6x, 1.8x (run-to-run the result is deterministic; the margin is for changes of the
     scheme that keep its accuracy), not the tolerance the method reaches on finer points.
