@@ -19,7 +19,7 @@ import warp as wp
 
 from .common import SCALARS, min_image, overload_float, wrap_periodic
 from .levelset import upwind_weight
-from .smoothing import wendland_c2_dr
+from .smoothing import wendland_c2, wendland_c2_dr
 from .stencil import row_start
 
 
@@ -118,15 +118,12 @@ def pressure_rhs(
     p: wp.array(dtype=Any),
     p_coef: wp.float64,
     inv_dt: wp.float64,
-    normals: wp.array(dtype=Any),
-    flux: Any,
     div: wp.array(dtype=Any),
     b: wp.array(dtype=wp.float64),
 ):
     """``div_i = (div U)_i``; right-hand side of the pressure system: ``div_i / dt`` on interior
-    rows (kind 0), ``flux . n_i`` on Neumann rows (kind 1: d phi / dn = f . n, the body force's
-    normal part where phi is the pressure itself, 0 for an increment), ``p_coef p_i`` on
-    Dirichlet rows (kind 2)."""
+    rows (kind 0), 0 on Neumann rows (kind 1: d phi / dn = 0), ``p_coef p_i`` on Dirichlet rows
+    (kind 2)."""
     i = wp.tid() + start
     ui = u[i]
     vi = v[i]
@@ -148,7 +145,7 @@ def pressure_rhs(
     if kd == 0:
         b[i] = wp.float64(d) * inv_dt
     elif kd == 1:
-        b[i] = wp.float64(wp.dot(flux, normals[i]))
+        b[i] = wp.float64(0.0)
     else:
         b[i] = p_coef * wp.float64(p[i])
 
@@ -156,8 +153,8 @@ def pressure_rhs(
 overload_float(
     pressure_rhs,
     lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, *[wp.array(dtype=s)] * 3,
-                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=v), v,
-                  wp.array(dtype=s), wp.array(dtype=wp.float64)],
+                  wp.array(dtype=int), wp.array(dtype=s), wp.float64, wp.float64, wp.array(dtype=s),
+                  wp.array(dtype=wp.float64)],
 )
 
 
@@ -230,29 +227,41 @@ def shift_displacement(
     period: Any,
     volume: wp.array(dtype=Any),
     moving: wp.array(dtype=int),
+    kind: wp.array(dtype=int),
     dim: int,
     support: Any,
     coef: Any,
+    r_min: Any,
     max_shift: Any,
     d: wp.array(dtype=Any),
 ):
     """Fickian shift of a moving particle (Lind et al. 2012, J. Comput. Phys. 231:1499):
     ``d_i = -coef grad C_i``, ``grad C_i = sum_j V_j grad_i W_ij`` (Wendland C2 on the stencil
     radius, every neighbour, fixed wall points included so particles are pushed off walls), at
-    most ``max_shift`` long; 0 on fixed points."""
+    most ``max_shift`` long; the Fickian part is 0 on free-surface points (kind 2: there grad C
+    is the surface's normal, and the shift would spread the surface out). Every moving point
+    closer than ``r_min`` to another point also moves half the overlap away from it (a collision
+    correction of the positions, as in MPS codes, Lee et al. 2011, Comput. Methods Appl. Mech.
+    Eng. 200:1113: without it surface particles, which are not shifted, can meet). 0 on fixed
+    points."""
     i = wp.tid() + start
     xi = x[i]
     out = xi - xi
     if moving[i] != 0:
         zero = support - support
         gc = out
+        push = out
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
             x_ij = min_image(xi - x[j], period)
             r = wp.length(x_ij)
             if r < support and r > zero:
                 gc += (volume[j] * wendland_c2_dr(r, support, dim) / r) * x_ij
-        out = -coef * gc
+                if r < r_min:
+                    push += (type(r)(0.5) * (r_min - r) / r) * x_ij
+        if kind[i] != 2:
+            out = -coef * gc
+        out = out + push
         ld = wp.length(out)
         if ld > max_shift:
             out = out * (max_shift / ld)
@@ -262,7 +271,7 @@ def shift_displacement(
 overload_float(
     shift_displacement,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
-                  wp.array(dtype=int), int, s, s, s, wp.array(dtype=v)],
+                  wp.array(dtype=int), wp.array(dtype=int), int, s, s, s, s, wp.array(dtype=v)],
 )
 
 
@@ -398,17 +407,22 @@ def free_surface(
     walled_lo: Any,
     walled_hi: Any,
     threshold: Any,
+    f_surface: Any,
+    kind_prev: wp.array(dtype=int),
     kind: wp.array(dtype=int),
     p: wp.array(dtype=Any),
     div_r: wp.array(dtype=Any),
 ):
     """Free-surface points of a moving fluid: ``div r_i = -sum_j V_j r_ij dW/dr`` (about dim
-    inside a fluid; Lee et al. 2008, J. Comput. Phys. 227:8417) over every neighbour, plus the
-    images of the moving neighbours (and of i itself) in the tank's planar walls, which fill the
-    space behind a wall as fluid would; below ``threshold``, or where the point's stencil could
+    inside a fluid; Lee et al. 2008, J. Comput. Phys. 227:8417) over the moving neighbours and
+    the wall points the last classification found wetted (``kind_prev != 2``: dry wall above a
+    surface would make a surface point by the wall look covered), plus the images of the moving
+    neighbours (and of i itself) in the tank's planar walls, which fill the space behind a wall
+    as fluid would; below ``threshold``, or where the point's stencil could
     not be solved (``failed``: a splash), the point gets a Dirichlet pressure row (kind 2) and
-    p = 0: fluid on the free surface, and wall points the fluid does not cover (dry, or at the
-    contact line). Other points keep kind 0 (moving) or 1 (wetted walls: Neumann)."""
+    the value of a zero pressure, ``p = -f_surface . x`` (the model's pressure less the body
+    force's potential): fluid on the free surface, and wall points the fluid does not cover (dry,
+    or at the contact line). Other points keep kind 0 (moving) or 1 (wetted walls: Neumann)."""
     i = wp.tid() + start
     xi = x[i]
     zero = support - support
@@ -418,7 +432,8 @@ def free_surface(
         images = images * 3
     for k in range(offsets[i], offsets[i + 1]):
         j = indices[k]
-        s += _position_divergence_term(min_image(xi - x[j], period), support, volume[j], dim)
+        if moving[j] != 0 or kind_prev[j] != 2:
+            s += _position_divergence_term(min_image(xi - x[j], period), support, volume[j], dim)
         if moving[j] != 0:
             for c in range(1, images):
                 s += _position_divergence_term(_mirrored(xi, x[j], c, dim, lo, hi, walled_lo, walled_hi, period),
@@ -435,15 +450,106 @@ def free_surface(
         kd = 2
     kind[i] = kd
     if kd == 2:
-        p[i] = zero
+        p[i] = -wp.dot(f_surface, xi)
 
 
 overload_float(
     free_surface,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
-                  wp.array(dtype=int), wp.array(dtype=int), int, s, v, v, v, v, s, wp.array(dtype=int),
-                  wp.array(dtype=s), wp.array(dtype=s)],
+                  wp.array(dtype=int), wp.array(dtype=int), int, s, v, v, v, v, s, v, wp.array(dtype=int),
+                  wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)],
 )
+
+
+@wp.kernel
+def dry_wall_pressure(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    x: wp.array(dtype=Any),
+    period: Any,
+    moving: wp.array(dtype=int),
+    kind: wp.array(dtype=int),
+    dim: int,
+    support: Any,
+    p: wp.array(dtype=Any),
+):
+    """A wall point with a Dirichlet pressure row (dry, or at the contact line) takes the Shepard
+    average of the moving neighbours' pressures (the model's pressure less the body force's
+    potential: constant in a fluid at rest, so a dry wall above a surface continues the
+    hydrostatic field instead of putting a kink into the stencils of the fluid beside it); with
+    no moving neighbour it keeps its value."""
+    i = wp.tid() + start
+    if moving[i] == 0 and kind[i] == 2:
+        xi = x[i]
+        zero = support - support
+        sw = zero
+        sp = zero
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if moving[j] != 0:
+                r = wp.length(min_image(xi - x[j], period))
+                if r < support:
+                    w = wendland_c2(r, support, dim)
+                    sw += w
+                    sp += w * p[j]
+        if sw > zero:
+            p[i] = sp / sw
+
+
+overload_float(
+    dry_wall_pressure,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=int),
+                  wp.array(dtype=int), int, s, wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def free_fall(start: int, moving: wp.array(dtype=int), failed: wp.array(dtype=int), dim: int, force: Any,
+              du: wp.array(dtype=Any), dv: wp.array(dtype=Any), dw: wp.array(dtype=Any)):
+    """``dU += f`` on moving points without a stencil (a drop in the air: the body force that the
+    model's pressure carries elsewhere acts on it directly)."""
+    i = wp.tid() + start
+    if moving[i] != 0 and failed[i] != 0:
+        du[i] = du[i] + force[0]
+        dv[i] = dv[i] + force[1]
+        if dim == 3:
+            dw[i] = dw[i] + force[2]
+
+
+overload_float(
+    free_fall,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), int, v, *[wp.array(dtype=s)] * 3],
+)
+@wp.kernel
+def viscous_rhs(start: int, u: wp.array(dtype=Any), lap: wp.array(dtype=Any), c: wp.float64,
+                b: wp.array(dtype=wp.float64)):
+    """``b_i = u_i + c lap_i`` in float64: the right-hand side ``U' + (1 - theta) dt nu L U^n`` of the
+    implicit viscous system (``c = 0``: a float64 copy of ``u``, the warm start)."""
+    i = wp.tid() + start
+    b[i] = wp.float64(u[i]) + c * wp.float64(lap[i])
+
+
+@wp.kernel
+def scatter_rows64(start: int, rows: wp.array(dtype=int), values: wp.array(dtype=Any), b: wp.array(dtype=wp.float64)):
+    """``b[rows[k]] = values[k]`` in float64: the boundary rows' values g of the viscous system."""
+    k = wp.tid() + start
+    b[rows[k]] = wp.float64(values[k])
+
+
+@wp.kernel
+def copy_from64(start: int, x: wp.array(dtype=wp.float64), u: wp.array(dtype=Any)):
+    """``u_i = x_i`` rounded to the field precision (the viscous solve's result)."""
+    i = wp.tid() + start
+    zero = u[i] - u[i]
+    u[i] = type(zero)(x[i])
+
+
+for _s in SCALARS:
+    _a = wp.array(dtype=_s)
+    wp.overload(viscous_rhs, [int, _a, _a, wp.float64, wp.array(dtype=wp.float64)])
+    wp.overload(scatter_rows64, [int, wp.array(dtype=int), _a, wp.array(dtype=wp.float64)])
+    wp.overload(copy_from64, [int, wp.array(dtype=wp.float64), _a])
 
 
 # ---------------------------------------------------------------- transported scalars and buoyancy

@@ -86,7 +86,8 @@ class BoundarySet:
         gs = [g for g in self.groups if g["field"] == field]
         cat = lambda key: np.concatenate([g[key].numpy() for g in gs])  # noqa: E731
         n = sum(g["n"] for g in gs)
-        m = dict(field=field, n=n, neumann=any(g["neumann"] for g in gs), rows=wp.array(cat("rows"), dtype=int, device=p.device),
+        m = dict(field=field, n=n, neumann=any(g["neumann"] for g in gs),
+                 rows=wp.array(cat("rows"), dtype=int, device=p.device),
                  new=wp.empty(n, dtype=p.dtype, device=p.device),
                  **{k: wp.array(cat(k), dtype=p.dtype, device=p.device) for k in ("a", "b", "g")})
         off = 0
@@ -178,6 +179,12 @@ class BoundarySet:
         :meth:`apply`, not integrated."""
         for m in self._merged:
             launch(KF.zero_rows, m["n"], [m["rows"], views[m["field"]]], self.particles.device)
+
+    def merged(self, field: str) -> dict | None:
+        """Every condition on ``field`` in one set of device arrays: ``rows`` (internal indices),
+        ``a``, ``b`` and ``g`` (the values at the time of the last :meth:`apply`), or None where
+        ``field`` has none (a model assembling these rows into a matrix reads them)."""
+        return next((m for m in self._merged if m["field"] == field), None)
 
     def rows(self, field: str) -> np.ndarray:
         """Internal indices of the points with a condition on ``field``."""

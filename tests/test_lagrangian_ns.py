@@ -74,14 +74,16 @@ def _taylor_green_error(n):
 
 def test_taylor_green_on_moving_particles_converges():
     """Taylor-Green Re 100 to t = 2 on moving, shifted particles (taylor_green_lagrangian, A =
-    physics.shift default): the largest error of the max-|U| decay against exp(-8 pi^2 nu t)
-    over 10 frames, measured 3.2e-2 at h = 1/20 and 1.7e-2 at h = 1/40 (slope 0.9: the particles
-    are no lattice after t ~ 0.3, and the GFDM Laplacian of irregular points is first order);
-    the particles move (neighbour lists rebuilt), the velocity stays divergence-free."""
+    physics.shift default, standard projection): the largest error of the max-|U| decay against
+    exp(-8 pi^2 nu t) over 10 frames, measured 4.4e-2 at h = 1/20 and 2.3e-2 at h = 1/40 (slope
+    0.96: the particles are no lattice after t ~ 0.3, and on irregular points the GFDM Laplacian
+    is first order); the particles move (neighbour lists rebuilt), the velocity stays
+    divergence-free."""
     e1, _, _ = _taylor_green_error(20)
     e2, d, m = _taylor_green_error(40)
-    assert e1 < 5e-2 and e2 < 2.5e-2
-    assert math.log2(e1 / e2) > 0.6
+    assert e1 < 6e-2 and e2 < 3e-2
+    assert math.log2(e1 / e2) > 0.7
+    assert m.projection == "standard"
     assert d["divergence_relative"] < 1e-2
     assert m.neighbors.n_builds > 50 and m.summary()["stencils_rebuilt"] > 100 * m.n
 
@@ -130,3 +132,111 @@ def test_bad_input_is_refused():
         _sim(1 / 16, 0.1, 1, upwind=0.25)
     with pytest.raises(InvalidSceneError, match="physics.shift"):
         _sim(1 / 16, 0.1, 1, shift=-1.0)
+
+
+STILL_WATER = """
+[scene]
+model = "lagrangian_ns"
+dim = 2
+dtype = "float64"
+[domain]
+hi = [0.2, 0.15]
+[particles]
+spacing = {h}
+[neighbors]
+support = 3.1
+[physics]
+fluid_hi = [0.2, 0.1]
+nu = 1e-6
+force = [0.0, -9.81]
+velocity_scale = 0.5
+shift = 0.0
+[[boundary]]
+tags = ["boundary"]
+field = "u"
+[[boundary]]
+tags = ["boundary"]
+field = "v"
+[time]
+t_end = 0.5
+[output]
+frames = 5
+hdf5 = false
+usd = false
+"""
+
+
+@pytest.mark.parametrize("n", [10, 20])
+def test_still_water_in_a_tank_stays_hydrostatic(n):
+    """A free-surface tank (physics.fluid_hi: water H = 0.1 m deep in a 0.2 m wide tank, wall
+    points on the bottom and sides, p = 0 on the detected surface, dry walls above it) at rest
+    under gravity: the analytic state is p = g (H - y), U = 0. Measured over 0.5 s (about
+    one period of the tank's first sloshing mode, 0.53 s): max |p - g (H - y)| / (g H) below 2
+    spacings from the surface 8.4e-4 (h = H/10) and 2.8e-4 (H/20), max |U| 4.5e-3 and 1.9e-3 m/s
+    (sqrt(g H) = 0.99), the surface stays at y = H within 9.3e-4 H and 2.0e-4 H, and the surface
+    points are the top row and the dry walls."""
+    from pntwrks_warp.scene import parse_scene
+
+    G, H, h = 9.81, 0.1, 0.1 / n
+    sim = Simulation(parse_scene(STILL_WATER.format(h=h)), device="cpu", progress=False)
+    m = sim.model
+    fluid = m.particles.get("tags") == 0
+    top = np.isclose(m.particles.positions()[:, 1], H)
+    assert m.surface_points >= int((fluid & top).sum())
+    err = speed = 0.0
+    for _ in _frames(sim):
+        out = m.output(["pressure", "velocity"])
+        x = m.particles.positions()
+        deep = fluid & (x[:, 1] < H - 2 * h)
+        err = max(err, np.abs(out["pressure"][deep] - G * (H - x[deep, 1])).max() / (G * H))
+        speed = max(speed, np.linalg.norm(out["velocity"][fluid], axis=1).max())
+        assert abs(x[fluid, 1].max() - H) < 1e-3 * H
+    assert err < (2e-3 if n == 10 else 1e-3), err
+    assert speed < (1e-2 if n == 10 else 5e-3), speed
+
+
+def _taylor_green_periodic(dim, dtype):
+    from pntwrks_warp.scene import parse_scene
+
+    box = "hi = [1.0, 1.0, 0.625]\nperiodic = [true, true, true]" if dim == 3 else "hi = [1.0, 1.0]\nperiodic = [true, true]"
+    sim = Simulation(parse_scene(f"""
+[scene]
+model = "lagrangian_ns"
+dim = {dim}
+dtype = "{dtype}"
+[domain]
+{box}
+[particles]
+method = "lattice"
+spacing = 0.0625
+[neighbors]
+support = 2.5
+[physics]
+nu = 0.01
+[initial]
+u = "sin(2*pi*x)*cos(2*pi*y)"
+v = "-cos(2*pi*x)*sin(2*pi*y)"
+pressure = "0.25*(cos(4*pi*x) + cos(4*pi*y))"
+[time]
+t_end = 0.5
+[output]
+frames = 2
+hdf5 = false
+usd = false
+"""), device="cpu", progress=False)
+    ke0 = sim.model.diagnostics()["kinetic_energy"]
+    d = list(_frames(sim))[-1]
+    return d["kinetic_energy"] / ke0 / math.exp(-16 * math.pi**2 * NU * sim.model.t) - 1, sim.model
+
+
+def test_3d_and_float32_on_moving_particles():
+    """The same code in 3D and in float32: the 2D Taylor-Green vortex extruded along z is an exact
+    3D solution (w = 0). Coarse h = 1/16 to t = 0.5 (2560 particles in 3D): measured KE decay
+    error -0.117 in 3D against -0.107 in 2D (the same flow on the same xy lattice: the 3D stencils
+    differ), w below 1e-13 (float64) and 1e-5 (float32), float32 within 1e-5 of float64."""
+    e2, _ = _taylor_green_periodic(2, "float64")
+    e3, m3 = _taylor_green_periodic(3, "float64")
+    e3f, m3f = _taylor_green_periodic(3, "float32")
+    assert abs(e2) < 0.15 and abs(e3) < 0.15 and abs(e3 - e2) < 0.03
+    assert abs(e3f - e3) < 1e-3
+    assert np.abs(m3.state["w"].numpy()).max() < 1e-10 and np.abs(m3f.state["w"].numpy()).max() < 1e-4

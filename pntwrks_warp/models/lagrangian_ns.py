@@ -34,6 +34,27 @@ as in ``navier_stokes``) stay where they are. Without shifting a Lagrangian latt
 along the stagnation lines of a vortex flow and the stencils degenerate; with A = 1-10 the
 points stay quasi-uniform.
 
+Free-surface tanks (``physics.fluid_lo``/``fluid_hi``): the particles are the lattice of the
+tank (the domain) inside the fluid block and the boundary points of the walled sides
+(``physics.walls``), which take the velocity conditions of ``[[boundary]]``. Before each
+pressure solve every point is classified (kernel ``free_surface``): the position divergence
+``div r = -sum_j V_j r_ij W'(r_ij)`` (about dim inside a fluid) is summed over the moving
+neighbours, the wetted wall points and the images of the moving neighbours in the planar walls
+(which fill the space behind a wall as fluid would); below ``physics.surface_threshold`` (1.5
+in 2D, 2.4 in 3D; Lee et al. 2008, J. Comput. Phys. 227:8417), or where a stencil could not be
+solved (a drop, a dry wall: the operator flags it instead of refusing), the point gets a
+Dirichlet row p = 0. A constant body force f is carried by the pressure: the model solves for
+``p - f . x`` (so a wall's Neumann row stays homogeneous and a fluid at rest is exactly
+hydrostatic; measured 8e-4 of g H at h = H/10), outputs ``p``, and applies f directly to
+points without a stencil. Dry wall points continue the fluid's pressure (a Shepard average),
+so the stencils of the fluid beside them see no kink. A moving particle stops 0.5 h from a
+planar wall, with its velocity into the wall removed, and particles closer than 0.5 h are moved
+apart (the pressure keeps particles off walls and each other only where the stencils are
+full). Status: still water is verified (tests); the 2D dam break runs ahead of Martin & Moyce
+by about as much as the WCSPH model until T ~ 2, but its thin surge front is not yet stable
+(velocity spikes there stop the run between T = 1.5 and 3 depending on dt), so no dam-break
+scene ships yet.
+
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
@@ -65,7 +86,8 @@ __all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
 
 SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
-WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]  # div r below which a point is on the free surface (Lee et al. 2008)
+WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
+COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart  # div r below which a point is on the free surface (Lee et al. 2008)
 
 
 @dataclass
@@ -164,6 +186,12 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().__init__(scene, particles)
         p = self.particles
         v3 = p.x.dtype
+        if self.free_surface:  # the body force goes into the pressure (module docstring)
+            self._force = v3()
+            pr = self.views(self.integrator.y)["pressure"]
+            pr.assign(pr.numpy() - self._potential())
+            self._classify(self.integrator.y)
+            self.integrator.reset_history()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
         self._zero_g = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -172,8 +200,9 @@ class ModelLagrangianNS(ModelNavierStokes):
 
     def check_params(self):
         super().check_params()
-        if self.particles.dim not in (2, 3):
-            raise InvalidSceneError("lagrangian_ns needs scene.dim = 2 or 3")
+        if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
+            raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
+                                    "explicitly only")
         if self.scalars:  # rhs and the shift's Taylor correction do not carry them yet
             raise InvalidSceneError("lagrangian_ns: physics.energy and physics.species are not carried on moving "
                                     "particles yet (use navier_stokes)")
@@ -187,6 +216,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         super()._check_boundaries()
         v3 = p.x.dtype
         self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
+        f = list(self.params.force or [0.0] * p.dim)
+        self._gforce = v3(*(f + [0.0] * (3 - p.dim))) if self.free_surface else v3()
         if self.free_surface:
             if np.any(self._kind_np == _DIRICHLET):
                 raise InvalidSceneError("lagrangian_ns: a free-surface tank (physics.fluid_lo/fluid_hi) takes no pressure "
@@ -198,16 +229,31 @@ class ModelLagrangianNS(ModelNavierStokes):
             self._walls = (v3(*p.domain.lo3()), v3(*(list(sc.domain.hi) + [0.0] * (3 - d))), v3(*mask[0]), v3(*mask[1]))
             self._threshold = prm.surface_threshold or SURFACE_THRESHOLD[d]
             self._div_r = wp.zeros(self.n, dtype=p.dtype, device=p.device)
-            self._classify(self.integrator.y)
+            self._kind_prev = wp.empty_like(self._kind)
+            for _ in range(2):  # the second pass counts only the walls the first found wetted
+                self._classify(self.integrator.y)
+
+    def _auto_projection(self) -> str:
+        """Standard everywhere: on the irregular points a Lagrangian flow makes, the increment
+        form's pressure drifts (measured on Taylor-Green, h = 1/40, t = 2: max-|U| decay error
+        1.7 % with shift A = 4 but 5.9 % with A = 2 and a blow-up with A = 6, against 2.3 % and
+        2.4 % with the standard form; the Eulerian model's jittered Taylor-Green shows the same
+        growth at small dt)."""
+        return "standard"
 
     def _classify(self, y) -> None:
         """Pressure rows for the current positions: Dirichlet p = 0 on the free surface and on
         points whose stencil failed, Neumann on the other wall points (kernel ``free_surface``)."""
         p, nl = self.particles, self.neighbors
         pr = self.views(y)["pressure"]
+        wp.copy(self._kind_prev, self._kind)
         launch(KN.free_surface, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()), p.volume,
                                          self._moving, self.op.status, p.dim, self._scalar(nl.radius), *self._walls,
-                                         self._scalar(self._threshold), self._kind, pr, self._div_r], p.device)
+                                         self._scalar(self._threshold), self._gforce, self._kind_prev, self._kind, pr,
+                                         self._div_r],
+               p.device)
+        launch(KN.dry_wall_pressure, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()),
+                                              self._moving, self._kind, p.dim, self._scalar(nl.radius), pr], p.device)
         self._kind_np = self._kind.numpy().copy()
         self.surface_points = int((self._kind_np == _DIRICHLET).sum())
 
@@ -220,6 +266,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), zero, zero, zero,
                                          self._scalar(prm.nu), *alpha, self._force, *self._components(du)], p.device)
+        if self.free_surface:
+            launch(KN.free_fall, self.n, [self._moving, op.status, p.dim, self._gforce, *self._components(du)], p.device)
         du["pressure"].zero_()
 
     def _move(self, c0: float, c1: float, y, shift: bool) -> None:
@@ -236,8 +284,9 @@ class ModelLagrangianNS(ModelNavierStokes):
             grads, gp = self._gradients(), self._gp
             nl = self.neighbors
             launch(KN.shift_displacement, n, [nl.offsets, nl.indices, p.x, self._period, p.volume, self._moving,
-                                              p.dim, self._scalar(nl.radius),
+                                              self._kind, p.dim, self._scalar(nl.radius),
                                               self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
+                                              self._scalar(COLLISION * self.h if self.free_surface else 0.0),
                                               self._scalar(0.2 * self.h), self._shift], dev)
         else:
             self._shift.zero_()
@@ -254,7 +303,7 @@ class ModelLagrangianNS(ModelNavierStokes):
     def _after_projection(self, dt: float, y) -> None:
         """The corrector ``x^{n+1} = x* + dt/2 (U^{n+1} - U^n)`` and the shift (the stencils stay
         those of x*: the next predictor moves the points again)."""
-        self._move(-0.5 * dt, 0.5 * dt, y, self.params.shift > 0)
+        self._move(-0.5 * dt, 0.5 * dt, y, self.params.shift > 0 or self.free_surface)
 
     def _moved(self) -> None:
         """Lists, stencils and the pressure matrix for the current positions."""
@@ -276,7 +325,21 @@ class ModelLagrangianNS(ModelNavierStokes):
         if phi.shape == self._phi.shape:  # the warm start (unless the system gained or lost its border)
             self._phi = phi
 
+    def _potential(self) -> np.ndarray:
+        """``f . x`` at the points (internal order): the model's pressure plus it is the pressure."""
+        p = self.particles
+        x = p.x.numpy().astype(np.float64)
+        f = np.array([self._gforce[a] for a in range(3)], dtype=np.float64)
+        return x @ f
+
     # ------------------------------------------------------------------ outputs
+    def output(self, names) -> dict:
+        out = super().output(names)
+        if self.free_surface and "pressure" in out:
+            p = self.particles
+            out["pressure"] = out["pressure"] + p.to_original(self._potential()).astype(out["pressure"].dtype)
+        return out
+
     def diagnostics(self):
         d = super().diagnostics()
         if hasattr(self, "_moving"):
