@@ -209,6 +209,9 @@ class ModelNavierStokes(FieldModel):
     #: transport by U in the scalar equations (the scalar kernel's ``advect``): a model whose
     #: points move with the flow (Lagrangian) sets False and keeps diffusion and sources only
     advect = True
+    scalars: tuple = ()  # per instance: the transported scalars' field names (subclasses without them keep ())
+    _gb = None  # g beta of the Boussinesq buoyancy (vec3), None without
+    _nu_walls = None  # hot and cold walls of the Nusselt diagnostics
 
     def __init__(self, scene, particles):
         # state layout: velocity components, the transported scalars (T, species), pressure last
@@ -293,7 +296,7 @@ class ModelNavierStokes(FieldModel):
                 hint = ("give every velocity component one (no-slip: type = 'dirichlet', value = 0)" if c in self.vel
                         else "give every transported scalar one (a wall value: type = 'dirichlet'; adiabatic or no "
                         "flux: type = 'neumann', value = 0)")
-                raise InvalidSceneError(f"navier_stokes: {int(free.sum())} boundary points have no [[boundary]] "
+                raise InvalidSceneError(f"{self.name}: {int(free.sum())} boundary points have no [[boundary]] "
                                         f"condition on {c!r} (tags and counts: {left}); {hint}")
         kind = np.where(interior, _INTERIOR, _NEUMANN).astype(np.int32)
         kind[self.bcs.rows("pressure")] = _DIRICHLET
@@ -818,7 +821,7 @@ class ModelNavierStokes(FieldModel):
         super().check()
         s = float(self.speed().max()) if self.n else 0.0
         if self._vscale > 0 and s > 2.0 * self._vscale:
-            raise StabilityError(f"navier_stokes: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
+            raise StabilityError(f"{self.name}: max |U| = {s:.4g} m/s at step {self.steps} (t = {self.t:.6g} s) is "
                                  f"more than twice the velocity scale {self._vscale:.4g} m/s the time step was chosen "
                                  f"for; set physics.velocity_scale to the speed the flow reaches, or, if it should "
                                  f"not, likely cause: {self._unstable_cause()}")
