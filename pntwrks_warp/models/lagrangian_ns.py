@@ -203,6 +203,9 @@ class ModelLagrangianNS(ModelNavierStokes):
         if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
             raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
                                     "explicitly only")
+        if self.scalars:  # rhs and the shift's Taylor correction do not carry them yet
+            raise InvalidSceneError("lagrangian_ns: physics.energy and physics.species are not carried on moving "
+                                    "particles yet (use navier_stokes)")
 
     def _check_boundaries(self):
         """The base checks, the moving points (tag ``interior``) and, with a free surface, the
