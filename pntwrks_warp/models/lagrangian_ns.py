@@ -241,6 +241,14 @@ class ModelLagrangianNS(ModelNavierStokes):
         growth at small dt)."""
         return "standard"
 
+    def _unstable_cause(self) -> str:
+        """Why the velocity grew (no advection term here: the particles' stencils are the suspect)."""
+        lim = getattr(self, "_step_limit", None)
+        if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
+            return super()._unstable_cause()
+        return ("dt is within the stability limit: the moving particles' stencils degenerated (clustering, or a thin "
+                "free-surface layer); raise physics.shift or neighbors.support")
+
     def _classify(self, y) -> None:
         """Pressure rows for the current positions: Dirichlet p = 0 on the free surface and on
         points whose stencil failed, Neumann on the other wall points (kernel ``free_surface``)."""
