@@ -640,3 +640,16 @@ def add_buoyancy(start: int, dim: int, T: wp.array(dtype=Any), t_ref: Any, gb: A
 
 
 overload_float(add_buoyancy, lambda s, v: [int, int, wp.array(dtype=s), s, v, *[wp.array(dtype=s)] * 3])
+
+
+@wp.kernel
+def taylor_correct(start: int, moving: wp.array(dtype=int), d: wp.array(dtype=Any), g: wp.array(dtype=Any),
+                   f: wp.array(dtype=Any)):
+    """``f += d . grad f`` on moving points: a value carried to the shifted position."""
+    i = wp.tid() + start
+    if moving[i] != 0:
+        f[i] = f[i] + wp.dot(d[i], g[i])
+
+
+overload_float(taylor_correct, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=v), wp.array(dtype=v),
+                                             wp.array(dtype=s)])

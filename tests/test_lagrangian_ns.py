@@ -240,3 +240,28 @@ def test_3d_and_float32_on_moving_particles():
     assert abs(e2) < 0.15 and abs(e3) < 0.15 and abs(e3 - e2) < 0.03
     assert abs(e3f - e3) < 1e-3
     assert np.abs(m3.state["w"].numpy()).max() < 1e-10 and np.abs(m3f.state["w"].numpy()).max() < 1e-4
+
+
+def test_a_species_carried_by_the_particles_decays_exactly():
+    """A passive species c (physics.species, diffusivity D = 0.01) started as the Taylor-Green
+    stream function sin(2 pi x) sin(2 pi y): U . grad c = 0, so along every path c decays as
+    exp(-8 pi^2 D t) whatever the particles do (exact). On moving, shifted particles (the species
+    carried by them, Taylor-corrected at each shift) to t = 1: max |c - exact| at the particles
+    measured 2.5e-2 at h = 1/16 and 5.3e-3 at 1/32 (slope 2.2)."""
+    errs = []
+    for n in (16, 32):
+        sc = load_scene("taylor_green_lagrangian")
+        sc.particles.spacing = 1 / n
+        sc.physics.update({"species": True, "diffusivity": 0.01})
+        sc.initial["c"] = "sin(2*pi*x)*sin(2*pi*y)"
+        sc.time.t_end, sc.output.frames = 1.0, 5
+        sc.output.usd = sc.output.hdf5 = sc.output.png = False
+        sim = Simulation(sc, device="cpu", progress=False)
+        m, err = sim.model, 0.0
+        for _ in _frames(sim):
+            x, c = m.particles.positions(), m.output(["c"])["c"]
+            exact = _psi(x) * 2 * np.pi * math.exp(-8 * math.pi**2 * 0.01 * m.t)
+            err = max(err, np.abs(c - exact).max())
+        errs.append(err)
+    assert errs[0] < 4e-2 and errs[1] < 1e-2
+    assert math.log2(errs[0] / errs[1]) > 1.6

@@ -55,6 +55,12 @@ by about as much as the WCSPH model until T ~ 2, but its thin surge front is not
 (velocity spikes there stop the run between T = 1.5 and 3 depending on dt), so no dam-break
 scene ships yet.
 
+Temperature and species (``physics.energy``, ``physics.species``, as in ``navier_stokes``) are
+carried by the particles: their equations keep the diffusion and the sources only (``advect =
+False``), the shift Taylor-corrects them like the velocity, and Boussinesq buoyancy acts as in the
+Eulerian model. Measured: a species started as the Taylor-Green stream function decays exactly
+as exp(-8 pi^2 D t) along the paths; error 2.5e-2 at h = 1/16 and 5.3e-3 at 1/32 to t = 1.
+
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
@@ -176,6 +182,7 @@ class ModelLagrangianNS(ModelNavierStokes):
     restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
 
     make_particles = staticmethod(make_particles)
+    advect = False  # the scalars move with the particles: no transport term
 
     def __init__(self, scene, particles):
         self.rebuilds = self.stencils_rebuilt = 0
@@ -203,9 +210,6 @@ class ModelLagrangianNS(ModelNavierStokes):
         if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
             raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
                                     "explicitly only")
-        if self.scalars:  # rhs and the shift's Taylor correction do not carry them yet
-            raise InvalidSceneError("lagrangian_ns: physics.energy and physics.species are not carried on moving "
-                                    "particles yet (use navier_stokes)")
 
     def _check_boundaries(self):
         """The base checks, the moving points (tag ``interior``) and, with a free surface, the
@@ -277,6 +281,10 @@ class ModelLagrangianNS(ModelNavierStokes):
         if self.free_surface:
             launch(KN.free_fall, self.n, [self._moving, op.status, p.dim, self._gforce, *self._components(du)], p.device)
         du["pressure"].zero_()
+        if self.scalars:  # temperature and species: diffusion and sources only (advect = False)
+            self._scalar_rhs(t, u, du)
+        if self._gb is not None:
+            self._buoyancy(u, du)
 
     def _move(self, c0: float, c1: float, y, shift: bool) -> None:
         """``x += c0 U^n + c1 U(y)`` on the moving points, with the shift and its Taylor
@@ -298,9 +306,17 @@ class ModelLagrangianNS(ModelNavierStokes):
                                               self._scalar(0.2 * self.h), self._shift], dev)
         else:
             self._shift.zero_()
+        scalar_grads = []
+        if shift and self.scalars:  # the scalars' gradients where the points are, before they move
+            for c in self.scalars:
+                g = wp.empty(n, dtype=p.x.dtype, device=dev)
+                self.gradient(views[c], g)
+                scalar_grads.append((views[c], g))
         launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(c0),
                                        self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift,
                                        *self._walls, self._scalar(WALL_GAP * self.h)], dev)
+        for f, g in scalar_grads:
+            launch(KN.taylor_correct, n, [self._moving, self._shift, g, f], dev)
 
     def _before_step(self, dt: float) -> None:
         """The predictor ``x* = x^n + dt U^n``, and lists, stencils and matrix there."""
@@ -349,6 +365,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         return out
 
     def diagnostics(self):
+        self._midlines = None  # the midline interpolators of the Nusselt diagnostics follow the points
         d = super().diagnostics()
         if hasattr(self, "_moving"):
             d["neighbor_builds"] = self.neighbors.n_builds
