@@ -119,22 +119,12 @@ def _params(scene) -> LagrangianNSParams:
 
 
 def _walled_sides(scene, prm) -> list[str]:
+    """``physics.walls``, checked, or every non-periodic side but the top (the one the force
+    points away from), as the WCSPH model's tanks."""
+    from .wcsph import _walled_sides as tank_sides
+
     d = scene.scene.dim
-    per = scene.domain.periodic or [False] * d
-    valid = SIDES[: 2 * d]
-    if prm.walls is not None:
-        for k, side in enumerate(prm.walls):
-            if side not in valid:
-                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is not one of {', '.join(valid)}")
-            if per[valid.index(side) // 2]:
-                raise InvalidSceneError(f"physics.walls[{k}]: {side!r} is a side of a periodic axis")
-        return list(prm.walls)
-    f = np.asarray(prm.force or [0.0] * d, dtype=np.float64)
-    top = None
-    if np.any(f != 0):
-        a = int(np.argmax(np.abs(f)))
-        top = valid[2 * a + (1 if f[a] < 0 else 0)]
-    return [s for k, s in enumerate(valid) if not per[k // 2] and s != top]
+    return tank_sides(scene, prm, np.asarray(prm.force or [0.0] * d, dtype=np.float64))
 
 
 def make_particles(scene, device, dtype) -> ParticleSet:
