@@ -265,3 +265,17 @@ def test_a_species_carried_by_the_particles_decays_exactly():
         errs.append(err)
     assert errs[0] < 4e-2 and errs[1] < 1e-2
     assert math.log2(errs[0] / errs[1]) > 1.6
+
+
+@pytest.mark.parametrize("change,match", [
+    (("fluid_hi = [0.2, 0.1]", "fluid_hi = [0.3, 0.1]"), "fluid_lo/fluid_hi"),
+    (("fluid_hi = [0.2, 0.1]", "fluid_hi = [0.2, 0.1]\nwalls = [\"xmin\", \"top\"]"), r"physics.walls\[1\]"),
+    (("[neighbors]", "[operator]\nmethod = \"mls\"\n[neighbors]"), "operator.method"),
+    (("shift = 0.0", "shift = 0.0\nviscosity = \"implicit\""), "physics.viscosity"),
+    (("[time]", "[[boundary]]\ntags = [\"ymin\"]\nfield = \"pressure\"\n[time]"), "pressure boundary condition"),
+])
+def test_bad_tank_input_is_refused(change, match):
+    from pntwrks_warp.scene import parse_scene
+
+    with pytest.raises(InvalidSceneError, match=match):
+        Simulation(parse_scene(STILL_WATER.format(h=0.02).replace(*change)), device="cpu", progress=False)
