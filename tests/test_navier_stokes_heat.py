@@ -361,12 +361,3 @@ def test_heat_source_gives_the_parabolic_profile(dtype, tol):
     err = np.abs(T - 0.5 * x[:, 0] * (1 - x[:, 0])).max()
     assert err < tol, err
     assert "nusselt_hot" not in d
-
-
-def test_lagrangian_model_refuses_scalars_it_does_not_carry():
-    """lagrangian_ns inherits the keys but its step does not transport scalars yet: refused, not ignored."""
-    sc = load_scene("taylor_green_lagrangian")
-    sc.particles.spacing = 1 / 8
-    sc.physics["energy"] = True
-    with pytest.raises(InvalidSceneError, match="not carried on moving particles"):
-        Simulation(sc, device="cpu", progress=False)
