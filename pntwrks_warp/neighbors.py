@@ -810,6 +810,29 @@ class NeighborList:
         kth = max(float(np.partition(dist[off[i] : off[i + 1]], kk - 1)[kk - 1]) for i in range(rows.size))
         return kth * (1.0 + 1e-6)
 
+    # ------------------------------------------------------------------ restart
+    def restart_rows(self) -> dict:
+        """The lists as they stand, for a bit-exact restart of moving particles: the positions of
+        the last build (``x_build``, the skin test's reference) and the rows (``offsets``,
+        ``indices``), copies in the internal order."""
+        nnz = int(self.offsets.numpy()[-1])
+        return {"x_build": self._x_build.numpy().copy(), "offsets": self.offsets.numpy().copy(),
+                "indices": self.indices.numpy()[:nnz].copy()}
+
+    def restore_rows(self, arrays: dict, n_builds: int) -> None:
+        """Undo :meth:`restart_rows` on the set in its saved order: build from ``x_build`` (the
+        grid and buffers; with ``reorder`` the caller checks that the order stood), then the saved
+        rows themselves, since a build may order a row's neighbours differently and sums in another
+        order differ in the last bits. The particles are left at ``x_build``."""
+        p = self.particles
+        p.x.assign(arrays["x_build"])
+        self.build()
+        self.n_builds = int(n_builds)
+        offsets = np.asarray(arrays["offsets"], dtype=np.int32)
+        self.offsets = wp.array(offsets, dtype=wp.int32, device=p.device)
+        self.indices = wp.array(np.asarray(arrays["indices"], dtype=np.int32), dtype=wp.int32, device=p.device)
+        self.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
+
     # ------------------------------------------------------------------ export
     def to_numpy(self, original: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """``(offsets, indices)``; with ``original`` rows and indices use the caller's order."""

@@ -284,10 +284,7 @@ class ModelArtificialCompressibility(ModelNavierStokes):
                         f"= {prm.beta:g} and V_ref = {self._vscale:.4g} m/s ({src}):")
         return out
 
-    def _unstable_cause(self) -> str:
-        lim = getattr(self, "_step_limit", None)
-        if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
-            return super()._unstable_cause()
+    def _within_limit_cause(self) -> str:
         return ("dt is within the stability limit: the advection needs more physics.upwind, or the pressure more "
                 "physics.pressure_dissipation (odd-even modes), on these points")
 

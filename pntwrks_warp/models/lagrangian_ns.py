@@ -71,7 +71,6 @@ start, CFL from the velocity scale: here it bounds how far a particle moves in a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -83,7 +82,6 @@ from ..geometry import Box, generate
 from ..particles import Domain, ParticleSet
 from ..errors import InvalidSceneError, OutputError, StabilityError, TooFewNeighborsError
 from ..kernels import navier_stokes as KN
-from ..kernels import stencil as KS
 from ..runtime import launch
 from .navier_stokes import _DIRICHLET, ModelNavierStokes, NavierStokesParams
 
@@ -91,9 +89,9 @@ __all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
 
 
 SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
-SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
+SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}  # div r below which a point is on the free surface (Lee et al. 2008)
 WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
-COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart  # div r below which a point is on the free surface (Lee et al. 2008)
+COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart
 
 
 @dataclass
@@ -235,11 +233,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         growth at small dt)."""
         return "standard"
 
-    def _unstable_cause(self) -> str:
-        """Why the velocity grew (no advection term here: the particles' stencils are the suspect)."""
-        lim = getattr(self, "_step_limit", None)
-        if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
-            return super()._unstable_cause()
+    def _within_limit_cause(self) -> str:
+        """No advection term here: the particles' stencils are the suspect."""
         return ("dt is within the stability limit: the moving particles' stencils degenerated (clustering, or a thin "
                 "free-surface layer); raise physics.shift or neighbors.support")
 
@@ -259,22 +254,19 @@ class ModelLagrangianNS(ModelNavierStokes):
         self._kind_np = self._kind.numpy().copy()
         self.surface_points = int((self._kind_np == _DIRICHLET).sum())
 
+    def _transport_gradients(self, u) -> list:
+        """Zeros: with them (and no upwinding) the momentum kernel's advection and upwind terms
+        vanish, leaving the viscous term and the force; the scalars skip theirs (``advect``)."""
+        return [self._zero_g] * 3
+
     def rhs(self, t, u, du):
-        """``nu lap U + f`` (the momentum kernel with zero gradients and no upwinding: its advection
-        and upwind terms vanish, what is left is the viscous term and the force)."""
-        p, op, prm = self.particles, self.op, self.params
-        zero = self._zero_g
-        alpha = self.upwind_alphas()
-        launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
-                                         p.x.dtype(*p.domain.period3()), *self._components(u), zero, zero, zero,
-                                         self._scalar(prm.nu), *alpha, self._force, *self._components(du)], p.device)
+        """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
+        transport), and the body force on points without a stencil."""
+        super().rhs(t, u, du)
         if self.free_surface:
-            launch(KN.free_fall, self.n, [self._moving, op.status, p.dim, self._gforce, *self._components(du)], p.device)
-        du["pressure"].zero_()
-        if self.scalars:  # temperature and species: diffusion and sources only (advect = False)
-            self._scalar_rhs(t, u, du)
-        if self._gb is not None:
-            self._buoyancy(u, du)
+            p = self.particles
+            launch(KN.free_fall, self.n, [self._moving, self.op.status, p.dim, self._gforce, *self._components(du)],
+                   p.device)
 
     def _move(self, c0: float, c1: float, y, shift: bool) -> None:
         """``x += c0 U^n + c1 U(y)`` on the moving points, with the shift and its Taylor
@@ -298,10 +290,11 @@ class ModelLagrangianNS(ModelNavierStokes):
             self._shift.zero_()
         scalar_grads = []
         if shift and self.scalars:  # the scalars' gradients where the points are, before they move
+            if getattr(self, "_scalar_g", None) is None:
+                self._scalar_g = {c: wp.empty(n, dtype=p.x.dtype, device=dev) for c in self.scalars}
             for c in self.scalars:
-                g = wp.empty(n, dtype=p.x.dtype, device=dev)
-                self.gradient(views[c], g)
-                scalar_grads.append((views[c], g))
+                self.gradient(views[c], self._scalar_g[c])
+                scalar_grads.append((views[c], self._scalar_g[c]))
         launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(c0),
                                        self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift,
                                        *self._walls, self._scalar(WALL_GAP * self.h)], dev)
@@ -334,10 +327,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         self.stencils_rebuilt += self.op.rows_rebuilt
         if self.free_surface:
             self._classify(self._y_prev)
-        phi = self._phi
         self._assemble_pressure()
-        if phi.shape == self._phi.shape:  # the warm start (unless the system gained or lost its border)
-            self._phi = phi
 
     def _potential(self) -> np.ndarray:
         """``f . x`` at the points (internal order): the model's pressure plus it is the pressure."""
@@ -370,26 +360,17 @@ class ModelLagrangianNS(ModelNavierStokes):
     # ------------------------------------------------------------------ restart
     def restart_state(self):
         arrays, attrs = super().restart_state()
-        nl = self.neighbors
-        nnz = int(nl.offsets.numpy()[-1])
-        arrays.update({"x": self.particles.x.numpy().copy(), "x_build": nl._x_build.numpy().copy(),
-                       "offsets": nl.offsets.numpy().copy(), "indices": nl.indices.numpy()[:nnz].copy()})
-        attrs["neighbor_builds"] = nl.n_builds
+        arrays.update({"x": self.particles.x.numpy().copy(), **self.neighbors.restart_rows()})
+        attrs["neighbor_builds"] = self.neighbors.n_builds
         return arrays, attrs
 
     def load_restart(self, arrays, attrs):
         """The saved positions and lists (rows as saved: float sums in another order would differ
         in the last bits), the stencils and matrix rebuilt on them, then the state."""
-        p, nl = self.particles, self.neighbors
+        p = self.particles
         if "x" not in arrays:
             raise OutputError("the restart state lacks the particle positions of a lagrangian_ns run")
-        p.x.assign(arrays["x_build"])
-        nl.build()
-        nl.n_builds = int(attrs["neighbor_builds"])
-        offsets = np.asarray(arrays["offsets"], dtype=np.int32)
-        nl.offsets = wp.array(offsets, dtype=wp.int32, device=p.device)
-        nl.indices = wp.array(np.asarray(arrays["indices"], dtype=np.int32), dtype=wp.int32, device=p.device)
-        nl.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
+        self.neighbors.restore_rows(arrays, attrs["neighbor_builds"])
         p.x.assign(arrays["x"])
         self.op.build()
         if self.free_surface:

@@ -310,8 +310,9 @@ class ModelNavierStokes(FieldModel):
         self._kind = wp.array(kind, dtype=wp.int32, device=p.device)
 
     def _assemble_pressure(self):
-        """The pressure system (module docstring), once: fixed points, fixed matrix."""
-        p, n, kind = self.particles, self.n, self._kind_np
+        """The pressure system (module docstring): once on fixed points; every step where the
+        points move (the right-hand side and the warm start kept while the size stays)."""
+        p, kind = self.particles, self._kind_np
         rows = np.flatnonzero(kind != _INTERIOR)
         A = linear.assemble(self.op, bc_rows=rows, bc_a=(kind[rows] == _DIRICHLET).astype(np.float64),
                             bc_b=(kind[rows] == _NEUMANN).astype(np.float64))
@@ -320,8 +321,9 @@ class ModelNavierStokes(FieldModel):
             A = self._bordered(A)
         self._A = A
         m = A.nrow
-        self._b = wp.zeros(m, dtype=wp.float64, device=p.device)
-        self._phi = wp.zeros(m, dtype=wp.float64, device=p.device)
+        if getattr(self, "_phi", None) is None or self._phi.shape[0] != m:  # else kept: phi is the warm start
+            self._b = wp.zeros(m, dtype=wp.float64, device=p.device)
+            self._phi = wp.zeros(m, dtype=wp.float64, device=p.device)
 
     def _auto_projection(self) -> str:
         """``physics.projection = 'auto'``: incremental without boundary points (periodic),
@@ -355,12 +357,17 @@ class ModelNavierStokes(FieldModel):
     def _gradients(self):
         return self._g + [self._g[0]] * (3 - len(self._g))
 
-    def rhs(self, t, u, du):
-        p, op, prm = self.particles, self.op, self.params
+    def _transport_gradients(self, u) -> list:
+        """The velocity gradients of the advection term (and its upwinding): computed here."""
         for c, g in zip(self.vel, self._g):
             self.gradient(u[c], g)
+        return self._gradients()
+
+    def rhs(self, t, u, du):
+        p, op, prm = self.particles, self.op, self.params
+        grads = self._transport_gradients(u)
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
-                                         p.x.dtype(*p.domain.period3()), *self._components(u), *self._gradients(),
+                                         p.x.dtype(*p.domain.period3()), *self._components(u), *grads,
                                          self._scalar(0.0 if self.implicit else prm.nu), *self.upwind_alphas(), self._force,
                                          *self._components(du)], p.device)
         du["pressure"].zero_()
@@ -805,6 +812,10 @@ class ModelNavierStokes(FieldModel):
         if lim is not None and lim[0] > lim[1] * (1 + 1e-9):
             return (f"dt = {lim[0]:.4g} s is {lim[0] / lim[1]:.3g}x the stability limit {lim[1]:.4g} s ({lim[2]}), run "
                     "with time.force_dt = true")
+        return self._within_limit_cause()
+
+    def _within_limit_cause(self) -> str:
+        """:meth:`_unstable_cause` where dt was within its limit (the models' suspects differ)."""
         if self.projection in ("incremental", "rotational"):
             return (f"dt is within the stability limit, and the {self.projection} pressure correction can be unstable "
                     "on irregular points or at walls at any dt (its pressure iteration p += phi amplifies where the "

@@ -580,9 +580,7 @@ class ModelWCSPH:
         positions), the watch and the clock: the continuation is bit for bit the uninterrupted
         run's."""
         p, nl = self.particles, self.neighbors
-        nnz = int(nl.offsets.numpy()[-1])
-        arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), "x_build": nl._x_build.numpy(),
-                  "offsets": nl.offsets.numpy(), "indices": nl.indices.numpy()[:nnz],
+        arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), **nl.restart_rows(),
                   "first": self._first.numpy(), "clock": self._clock.numpy()}
         arrays.update({name: self._f(name).numpy().copy() for name in self._STATE})
         attrs = {"t0": self.t0, "n_steps": self.n_steps, "steps": self.steps, "dt_used": self.dt_used,
@@ -595,17 +593,9 @@ class ModelWCSPH:
         p, nl = self.particles, self.neighbors
         saved = np.asarray(arrays["perm"], dtype=np.int64)
         p.restore_order(saved)
-        p.x.assign(arrays["x_build"])
-        nl.build()
+        nl.restore_rows(arrays, attrs["neighbor_builds"])
         if not np.array_equal(p.perm, saved):
             raise OutputError("rebuilding the neighbour lists of the restart changed the particle order")
-        nl.n_builds = int(attrs["neighbor_builds"])
-        # the saved rows themselves: a build from the sorted points may order a row's neighbours
-        # differently, and float32 sums in another order differ in the last bits
-        offsets = np.asarray(arrays["offsets"], dtype=np.int32)
-        nl.offsets = wp.array(offsets, dtype=wp.int32, device=p.device)
-        nl.indices = wp.array(np.asarray(arrays["indices"], dtype=np.int32), dtype=wp.int32, device=p.device)
-        nl.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
         p.x.assign(arrays["x"])
         for name in self._STATE:
             self._f(name).assign(arrays[name])
