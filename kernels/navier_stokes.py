@@ -234,6 +234,7 @@ def shift_displacement(
     r_min: Any,
     max_shift: Any,
     d: wp.array(dtype=Any),
+    dc: wp.array(dtype=Any),
 ):
     """Fickian shift of a moving particle (Lind et al. 2012, J. Comput. Phys. 231:1499):
     ``d_i = -coef grad C_i``, ``grad C_i = sum_j V_j grad_i W_ij`` (Wendland C2 on the stencil
@@ -251,6 +252,7 @@ def shift_displacement(
         zero = support - support
         gc = out
         push = out
+        fick = out
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
             x_ij = min_image(xi - x[j], period)
@@ -260,18 +262,20 @@ def shift_displacement(
                 if r < r_min:
                     push += (type(r)(0.5) * (r_min - r) / r) * x_ij
         if kind[i] != 2:
-            out = -coef * gc
-        out = out + push
+            fick = -coef * gc
+        out = fick + push
         ld = wp.length(out)
         if ld > max_shift:
             out = out * (max_shift / ld)
+            fick = fick * (max_shift / ld)
     d[i] = out
+    dc[i] = fick
 
 
 overload_float(
     shift_displacement,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
-                  wp.array(dtype=int), wp.array(dtype=int), int, s, s, s, s, wp.array(dtype=v)],
+                  wp.array(dtype=int), wp.array(dtype=int), int, s, s, s, s, wp.array(dtype=v), wp.array(dtype=v)],
 )
 
 
@@ -297,6 +301,7 @@ def lagrangian_move(
     gw: wp.array(dtype=Any),
     gp: wp.array(dtype=Any),
     d: wp.array(dtype=Any),
+    dc: wp.array(dtype=Any),
     wall_lo: Any,
     wall_hi: Any,
     walled_lo: Any,
@@ -313,18 +318,17 @@ def lagrangian_move(
     i = wp.tid() + start
     if moving[i] != 0:
         di = d[i]
+        ci = dc[i]
         z = u[i] - u[i]
-        dw = z
         wa = z
         if dim == 3:
             wa = c0 * w0[i] + c1 * w[i]
-            dw = wp.dot(di, gw[i])
-            w[i] = w[i] + dw
+            w[i] = w[i] + wp.dot(ci, gw[i])
         step = type(di)(c0 * u0[i] + c1 * u[i], c0 * v0[i] + c1 * v[i], wa)
         xn = wrap_periodic(x[i] + step + di, lo, period)
-        u[i] = u[i] + wp.dot(di, gu[i])
-        v[i] = v[i] + wp.dot(di, gv[i])
-        p[i] = p[i] + wp.dot(di, gp[i])
+        u[i] = u[i] + wp.dot(ci, gu[i])
+        v[i] = v[i] + wp.dot(ci, gv[i])
+        p[i] = p[i] + wp.dot(ci, gp[i])
         zero = gap - gap
         for a in range(dim):
             into = int(0)
@@ -347,7 +351,7 @@ def lagrangian_move(
 overload_float(
     lagrangian_move,
     lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), v, v, s, s, *[wp.array(dtype=s)] * 7,
-                  *[wp.array(dtype=v)] * 5, v, v, v, v, s],
+                  *[wp.array(dtype=v)] * 6, v, v, v, v, s],
 )
 
 
@@ -501,6 +505,50 @@ overload_float(
     dry_wall_pressure,
     lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=int),
                   wp.array(dtype=int), int, s, wp.array(dtype=s)],
+)
+
+
+@wp.kernel
+def sph_laplacian_weights(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    x: wp.array(dtype=Any),
+    period: Any,
+    volume: wp.array(dtype=Any),
+    moving: wp.array(dtype=int),
+    dim: int,
+    support: Any,
+    col: int,
+    W: wp.array2d(dtype=wp.float64),
+    Ws: wp.array2d(dtype=wp.float64),
+):
+    """Column ``col`` of the float64 stencil weights of a moving point replaced by the SPH
+    Laplacian ``(lap f)_i = sum_j 2 V_j (f_j - f_i) |W'(r_ij)| / r_ij`` (Wendland C2 on the
+    stencil radius; Morris et al. 1997, Cummins & Rudman 1999): every weight positive, so the
+    pressure rows of the moving points form an M-matrix whatever the neighbourhood (a GFDM
+    Laplacian on the lopsided stencils of a thin surge front is not, and its pressure
+    amplified noise there). Other points keep theirs."""
+    i = wp.tid() + start
+    if moving[i] != 0:
+        xi = x[i]
+        zero = wp.float64(0.0)
+        s = zero
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            r = wp.length(min_image(xi - x[j], period))
+            w = zero
+            if r < support and r > support - support:
+                w = wp.float64(type(r)(-2.0) * volume[j] * wendland_c2_dr(r, support, dim) / r)
+            W[k, col] = w
+            s += w
+        Ws[i, col] = -s
+
+
+overload_float(
+    sph_laplacian_weights,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, wp.array(dtype=s),
+                  wp.array(dtype=int), int, s, int, wp.array2d(dtype=wp.float64), wp.array2d(dtype=wp.float64)],
 )
 
 

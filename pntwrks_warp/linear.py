@@ -303,7 +303,7 @@ def _normals64(normals, p, device) -> wp.array:
 
 
 def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=None, bc_b=None,
-             normals=None, _via: str = "csr") -> wsp.BsrMatrix:
+             normals=None, weights=None, _via: str = "csr") -> wsp.BsrMatrix:
     """The sparse matrix of ``laplacian * L + diagonal * I`` with boundary rows replaced.
 
     Interior row ``i``: ``laplacian * (Ws[i] e_i + sum_k W[k] e_{j_k}) + diagonal_i e_i`` with the
@@ -320,6 +320,8 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
         bc_a, bc_b: numbers or arrays of one value per entry of ``bc_rows`` (default 1 and 0).
         normals: unit normals used by rows with ``b != 0``: per particle, internal order, as
             ``wp.array(vec3, N)`` or ``(N, dim)`` NumPy; default ``op.particles.normals``.
+        weights: ``(W, Ws)`` float64 arrays laid out as ``op.weights64()`` to use instead of
+            them (another Laplacian in the same columns, e.g. the Lagrangian model's SPH form).
 
     Returns:
         ``warp.sparse.BsrMatrix`` of float64 1x1 blocks, N x N, compact, columns sorted in each
@@ -381,7 +383,7 @@ def assemble(op, *, laplacian: float = 1.0, diagonal=0.0, bc_rows=None, bc_a=Non
     launch(KSP.offsets_with_diagonal, n + 1, [nl.offsets, offsets], dev)
     columns = wp.empty(nnz, dtype=wp.int32, device=dev)
     values = wp.empty(nnz, dtype=wp.float64, device=dev)
-    W64, Ws64 = op.weights64()
+    W64, Ws64 = op.weights64() if weights is None else weights
     launch(KSP.assemble_rows, n,
            [nl.offsets, nl.indices, W64, Ws64, op.columns[KS.LAPLACIAN], cg[0], cg[1], cg[2], dim,
             wp.float64(lap), wp.float64(diag_const), diag_rows, is_bc, row_a, row_b, nrm, columns, values], dev)

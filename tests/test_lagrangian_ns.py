@@ -279,3 +279,4 @@ def test_bad_tank_input_is_refused(change, match):
 
     with pytest.raises(InvalidSceneError, match=match):
         Simulation(parse_scene(STILL_WATER.format(h=0.02).replace(*change)), device="cpu", progress=False)
+

@@ -49,11 +49,16 @@ hydrostatic; measured 8e-4 of g H at h = H/10), outputs ``p``, and applies f dir
 points without a stencil. Dry wall points continue the fluid's pressure (a Shepard average),
 so the stencils of the fluid beside them see no kink. A moving particle stops 0.5 h from a
 planar wall, with its velocity into the wall removed, and particles closer than 0.5 h are moved
-apart (the pressure keeps particles off walls and each other only where the stencils are
-full). Status: still water is verified (tests); the 2D dam break runs ahead of Martin & Moyce
-by about as much as the WCSPH model until T ~ 2, but its thin surge front is not yet stable
-(velocity spikes there stop the run between T = 1.5 and 3 depending on dt), so no dam-break
-scene ships yet.
+apart; the values are Taylor-corrected for the Fickian part of the shift only (that collision
+correction repairs positions, it carries no field: corrected too, a colliding pair at the thin
+surge front fed its own velocity gradient and blew up). The pressure rows of the moving points
+take the SPH Laplacian with a free surface (``physics.pressure_laplacian``, kernel
+``sph_laplacian_weights``): positive weights make them an M-matrix on the lopsided stencils near
+the surface. Status: still water is verified (tests); the 2D dam break
+(``benchmarks/bench_lagrangian_dam_break.py``) now reaches the far wall at a = 10 h and 20 h,
+its front 0.3-0.56 a ahead of Martin & Moyce (the WCSPH model: 0.26 a), but the fluid gains
+3-8 % energy on the way (the GFDM gradient and divergence are not adjoint, so the pressure does
+work) and the impact at the far wall still blows up, so no dam-break scene ships yet.
 
 Temperature and species (``physics.energy``, ``physics.species``, as in ``navier_stokes``) are
 carried by the particles: their equations keep the diffusion and the sources only (``advect =
@@ -108,6 +113,11 @@ class LagrangianNSParams(NavierStokesParams):
     surface_threshold: Optional[float] = spec(None, gt=0.0, doc="free surface where div r = -sum_j V_j r_ij W'(r_ij) "  # noqa: UP045
                                               "(about dim inside the fluid, wall images included) is below it; default "
                                               "1.5 in 2D, 2.4 in 3D (Lee et al. 2008)")
+    pressure_laplacian: str = spec("auto", choices=("auto", "gfdm", "sph"), doc="Laplacian of the pressure "
+                                   "system on the moving points: 'gfdm' (the operator's, second order), 'sph' (the "
+                                   "SPH form of Morris et al. 1997: positive weights, an M-matrix on any "
+                                   "neighbourhood, first order on disordered points); 'auto': sph with a free "
+                                   "surface, gfdm otherwise")
     shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
 
@@ -189,6 +199,7 @@ class ModelLagrangianNS(ModelNavierStokes):
             self.integrator.reset_history()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
+        self._shift_fick = wp.zeros(self.n, dtype=v3, device=p.device)
         self._zero_g = wp.zeros(self.n, dtype=v3, device=p.device)
         self._lo = v3(*p.domain.lo3())
         self._period = v3(*p.domain.period3())
@@ -224,6 +235,27 @@ class ModelLagrangianNS(ModelNavierStokes):
             self._kind_prev = wp.empty_like(self._kind)
             for _ in range(2):  # the second pass counts only the walls the first found wetted
                 self._classify(self.integrator.y)
+
+    def _poisson_weights(self):
+        """With ``physics.pressure_laplacian = 'sph'`` the operator's float64 weights with the
+        Laplacian column of the moving points replaced by the SPH form (kernel
+        ``sph_laplacian_weights``); else None."""
+        mode = self.params.pressure_laplacian
+        if mode == "gfdm" or (mode == "auto" and not self.free_surface):
+            return None
+        from ..kernels.stencil import LAPLACIAN
+
+        p, nl = self.particles, self.neighbors
+        W, Ws = self.op.weights64()
+        if getattr(self, "_Wp", None) is None or self._Wp.shape != W.shape:
+            self._Wp, self._Wsp = wp.empty_like(W), wp.empty_like(Ws)
+        wp.copy(self._Wp, W)
+        wp.copy(self._Wsp, Ws)
+        launch(KN.sph_laplacian_weights, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()),
+                                                  p.volume, self._moving,
+                                                  p.dim, self._scalar(nl.radius), self.op.columns[LAPLACIAN],
+                                                  self._Wp, self._Wsp], p.device)
+        return self._Wp, self._Wsp
 
     def _auto_projection(self) -> str:
         """Standard everywhere: on the irregular points a Lagrangian flow makes, the increment
@@ -285,9 +317,10 @@ class ModelLagrangianNS(ModelNavierStokes):
                                               self._kind, p.dim, self._scalar(nl.radius),
                                               self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
                                               self._scalar(COLLISION * self.h if self.free_surface else 0.0),
-                                              self._scalar(0.2 * self.h), self._shift], dev)
+                                              self._scalar(0.2 * self.h), self._shift, self._shift_fick], dev)
         else:
             self._shift.zero_()
+            self._shift_fick.zero_()
         scalar_grads = []
         if shift and self.scalars:  # the scalars' gradients where the points are, before they move
             if getattr(self, "_scalar_g", None) is None:
@@ -296,10 +329,10 @@ class ModelLagrangianNS(ModelNavierStokes):
                 self.gradient(views[c], self._scalar_g[c])
                 scalar_grads.append((views[c], self._scalar_g[c]))
         launch(KN.lagrangian_move, n, [self._moving, p.dim, p.x, self._lo, self._period, self._scalar(c0),
-                                       self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift,
+                                       self._scalar(c1), *U0, *U, views["pressure"], *grads, gp, self._shift, self._shift_fick,
                                        *self._walls, self._scalar(WALL_GAP * self.h)], dev)
         for f, g in scalar_grads:
-            launch(KN.taylor_correct, n, [self._moving, self._shift, g, f], dev)
+            launch(KN.taylor_correct, n, [self._moving, self._shift_fick, g, f], dev)
 
     def _before_step(self, dt: float) -> None:
         """The predictor ``x* = x^n + dt U^n``, and lists, stencils and matrix there."""

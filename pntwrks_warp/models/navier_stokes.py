@@ -315,7 +315,7 @@ class ModelNavierStokes(FieldModel):
         p, kind = self.particles, self._kind_np
         rows = np.flatnonzero(kind != _INTERIOR)
         A = linear.assemble(self.op, bc_rows=rows, bc_a=(kind[rows] == _DIRICHLET).astype(np.float64),
-                            bc_b=(kind[rows] == _NEUMANN).astype(np.float64))
+                            bc_b=(kind[rows] == _NEUMANN).astype(np.float64), weights=self._poisson_weights())
         self.bordered = not np.any(kind == _DIRICHLET)
         if self.bordered:
             A = self._bordered(A)
@@ -324,6 +324,10 @@ class ModelNavierStokes(FieldModel):
         if getattr(self, "_phi", None) is None or self._phi.shape[0] != m:  # else kept: phi is the warm start
             self._b = wp.zeros(m, dtype=wp.float64, device=p.device)
             self._phi = wp.zeros(m, dtype=wp.float64, device=p.device)
+
+    def _poisson_weights(self):
+        """Laplacian weights of the pressure system: None, the operator's own."""
+        return None
 
     def _auto_projection(self) -> str:
         """``physics.projection = 'auto'``: incremental without boundary points (periodic),
