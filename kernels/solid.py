@@ -47,7 +47,7 @@ MATERIALS = {"svk": 0, "neo_hookean": 1}
 @functools.cache
 def make_solid_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
     """The solid's kernels for one (dim, dtype, smoothing kernel): ``correction``, ``deformation``,
-    ``forces``, ``kick``, ``drift``, ``watch``, and the funcs ``stress`` and ``energy``."""
+    ``forces``, ``kick_drift``, ``kick_watch``, and the funcs ``stress`` and ``energy``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported solid configuration {(dim, dtype, kernel)}")
     s = dtype
@@ -187,35 +187,36 @@ def make_solid_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
         accel[i] = (f + load * f_ext[i]) / mass[i] + gravity
 
     @wp.kernel(module=module)
-    def kick(start: int, tags: wp.array(dtype=int), clamp: int, v: wp.array(dtype=vec), accel: wp.array(dtype=vec),
-             half_dt: s, decay: s):
-        """v <- decay v + dt/2 a on the free particles (decay = exp(-zeta dt/2))."""
-        i = wp.tid() + start
-        if tags[i] != clamp:
-            v[i] = decay * v[i] + half_dt * accel[i]
-
-    @wp.kernel(module=module)
-    def drift(start: int, tags: wp.array(dtype=int), clamp: int, X: wp.array(dtype=vec), x: wp.array(dtype=vec),
-              v: wp.array(dtype=vec), dt: s, u_c: vec, v_c: vec):
-        """x <- x + dt v; clamped particles at X + u_c with velocity v_c."""
+    def kick_drift(start: int, tags: wp.array(dtype=int), clamp: int, X: wp.array(dtype=vec), x: wp.array(dtype=vec),
+                   v: wp.array(dtype=vec), accel: wp.array(dtype=vec), half_dt: s, decay: s, dt: s, u_c: vec,
+                   v_c: vec):
+        """Free particles: v <- decay v + dt/2 a, then x <- x + dt v (decay = exp(-zeta dt/2));
+        clamped ones: x = X + u_c, v = v_c."""
         i = wp.tid() + start
         if tags[i] == clamp:
             x[i] = X[i] + u_c
             v[i] = v_c
         else:
-            x[i] = x[i] + dt * v[i]
+            vi = decay * v[i] + half_dt * accel[i]
+            v[i] = vi
+            x[i] = x[i] + dt * vi
 
     @wp.kernel(module=module)
-    def watch(start: int, v: wp.array(dtype=vec), J: wp.array(dtype=s), step: int, first: wp.array(dtype=int)):
-        """First step at which a velocity or J became NaN/infinite (first[0]) or a particle was
-        inverted, J <= 0 (first[1])."""
+    def kick_watch(start: int, tags: wp.array(dtype=int), clamp: int, v: wp.array(dtype=vec),
+                   accel: wp.array(dtype=vec), half_dt: s, decay: s, J: wp.array(dtype=s), step: int,
+                   first: wp.array(dtype=int)):
+        """The closing half kick of the free particles, and the watch: the first step at which a
+        velocity or J became NaN/infinite (first[0]) or a particle was inverted, J <= 0 (first[1])."""
         i = wp.tid() + start
         vi = v[i]
+        if tags[i] != clamp:
+            vi = decay * vi + half_dt * accel[i]
+            v[i] = vi
         Ji = J[i]
         if not (wp.isfinite(vi) and wp.isfinite(Ji)):
             wp.atomic_min(first, WATCH_NONFINITE, step)
         elif Ji <= s(0.0):
             wp.atomic_min(first, WATCH_INVERTED, step)
 
-    return types.SimpleNamespace(correction=correction, deformation=deformation, forces=forces, kick=kick,
-                                 drift=drift, watch=watch, stress=stress, energy=energy, mat=mat, vec=vec)
+    return types.SimpleNamespace(correction=correction, deformation=deformation, forces=forces,
+                                 kick_drift=kick_drift, kick_watch=kick_watch, stress=stress, energy=energy, mat=mat, vec=vec)

@@ -325,11 +325,12 @@ class ModelSolid:
         return t / r, 1.0 / r
 
     def _place_clamp(self, t: float) -> None:
-        """Clamped particles to X + u_c(t) with velocity du_c/dt (a zero drift)."""
-        p = self.particles
+        """Clamped particles to X + u_c(t) with velocity du_c/dt (the free ones stay)."""
+        p, s = self.particles, self._s
         f, rate = self._ramp(t)
-        launch(self.K.drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, self._f("velocity"), self._s(0.0),
-                                   self._v3(*(f * self._u_c)), self._v3(*(rate * self._u_c))], p.device)
+        launch(self.K.kick_drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, self._f("velocity"), self._f("_accel"),
+                                        s(0.0), s(1.0), s(0.0), self._v3(*(f * self._u_c)),
+                                        self._v3(*(rate * self._u_c))], p.device)
 
     def _forces(self, t: float) -> None:
         """F, P, Psi, J and the accelerations at the current positions (load factor of time t)."""
@@ -353,13 +354,12 @@ class ModelSolid:
         t1 = self.t + dt
         decay = s(math.exp(-0.5 * self.params.damping * dt))
         v, a = self._f("velocity"), self._f("_accel")
-        launch(k.kick, p.n, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay], p.device)
         f, rate = self._ramp(t1)
-        launch(k.drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, v, s(dt), self._v3(*(f * self._u_c)),
-                              self._v3(*(rate * self._u_c))], p.device)
+        launch(k.kick_drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, v, a, s(0.5 * dt), decay, s(dt),
+                                   self._v3(*(f * self._u_c)), self._v3(*(rate * self._u_c))], p.device)
         self._forces(t1)
-        launch(k.kick, p.n, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay], p.device)
-        launch(k.watch, p.n, [v, self._f("_J"), self.steps + 1, self._first], p.device)
+        launch(k.kick_watch, p.n, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay, self._f("_J"), self.steps + 1,
+                                   self._first], p.device)
         if self.dt_used != dt:
             self.t0, self.n_steps = self.t, 0
         self.dt_used = dt
@@ -424,6 +424,21 @@ class ModelSolid:
                 "potential_energy": pe, "energy": ke + se + pe,
                 "max_displacement": float(np.sqrt((u * u).sum(axis=1)).max()),
                 "max_von_mises": float(vm.max()), "min_J": float(self._f("_J").numpy().min())}
+
+    def nonaffine_residual(self) -> float:
+        """RMS over the reference pairs of |x_ij - (F_i + F_j)/2 X_ij| / |X_ij| [-]: the part of
+        the motion the deformation gradients do not see (zero for any affine motion; the
+        particle-scale zigzag of the zero-energy modes that ``physics.hourglass`` resists)."""
+        off, idx = self.neighbors.to_numpy(original=False)
+        rows = np.repeat(np.arange(len(off) - 1), np.diff(off))
+        X = self._f("_X").numpy().astype(np.float64)
+        x = self.particles.x.numpy().astype(np.float64)
+        F = self._f("_F").numpy().astype(np.float64)
+        X_ij, x_ij = X[rows] - X[idx], x[rows] - x[idx]
+        r = np.linalg.norm(X_ij, axis=1)
+        keep = (r < self.R) & (r > 0)
+        eps = 0.5 * np.einsum("nab,nb->na", F[rows] + F[idx], X_ij) - x_ij
+        return float(np.sqrt(np.mean((np.linalg.norm(eps, axis=1)[keep] / r[keep]) ** 2)))
 
     def output(self, names) -> dict:
         """Requested fields as NumPy arrays in the original particle order."""
