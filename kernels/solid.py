@@ -149,12 +149,16 @@ def make_solid_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
                x: wp.array(dtype=vec), v: wp.array(dtype=vec), vol: wp.array(dtype=s), mass: wp.array(dtype=s),
                L: wp.array(dtype=mat), F: wp.array(dtype=mat), P: wp.array(dtype=mat), tags: wp.array(dtype=int),
                clamp: int, support: s, hg: s, visc: s, eps_h2: s, rho0: s, gravity: vec, load: s,
-               f_ext: wp.array(dtype=vec), accel: wp.array(dtype=vec)):
+               f_ext: wp.array(dtype=vec), accel: wp.array(dtype=vec), e_hg: wp.array(dtype=s)):
         """dv_i/dt = (f_i + f_i^HG + f_i^AV + load f_ext_i) / m_i + g (0 on clamped particles);
-        ``hg`` = alpha_HG E_Y, ``visc`` = alpha c h."""
+        ``hg`` = alpha_HG E_Y, ``visc`` = alpha c h. ``e_hg``: the particle's half of its pairs'
+        penalty energy 1/4 sum_j alpha_HG E_Y V_i V_j W_ij / |X_ij|^2 (eps_ij . x^_ij)^2 [J] (the
+        potential of f^HG where F is held fixed: the energy the penalty stores)."""
         i = wp.tid() + start
+        ehg = s(0.0)
         if tags[i] == clamp:
             accel[i] = vec()
+            e_hg[i] = ehg
             return
         Xi = X[i]
         xi = x[i]
@@ -178,13 +182,17 @@ def make_solid_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
                     n = x_ij / r
                     if hg > s(0.0):
                         eps = s(0.5) * ((Fi + F[j]) * X_ij) - x_ij
-                        f += (hg * Vi * Vj * wfun(R, support, dim) / (R * R) * wp.dot(eps, n)) * n
+                        en = wp.dot(eps, n)
+                        kij = hg * Vi * Vj * wfun(R, support, dim) / (R * R)
+                        f += (kij * en) * n
+                        ehg += s(0.25) * kij * en * en
                     if visc > s(0.0):
                         vx = wp.dot(vi - v[j], x_ij)
                         if vx < s(0.0):
                             pi_ij = -visc * vx / ((r2 + eps_h2) * rho0)
                             f -= (mass[i] * mass[j] * pi_ij * dwdr(R, support, dim)) * n
         accel[i] = (f + load * f_ext[i]) / mass[i] + gravity
+        e_hg[i] = ehg
 
     @wp.kernel(module=module)
     def kick_drift(start: int, tags: wp.array(dtype=int), clamp: int, X: wp.array(dtype=vec), x: wp.array(dtype=vec),

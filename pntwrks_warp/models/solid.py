@@ -78,8 +78,9 @@ class SolidParams:
                        "neighbors.support x dx, h = R/2")
     correction: bool = spec(True, doc="Bonet & Lok (1999) kernel-gradient correction L_i (false: plain SPH gradients, "
                             "F not exact at free surfaces)")
-    hourglass: float = spec(1.0, min=0.0, doc="hourglass (zero-energy mode) control alpha_HG of Ganzenmueller (2015) "
-                            "[-] (0: off)")
+    hourglass: float = spec(0.1, min=0.0, doc="hourglass (zero-energy mode) control alpha_HG of Ganzenmueller (2015) "
+                            "[-] (0: off; it is not derived from a potential: larger values stiffen bending and let "
+                            "the energy wander, benchmarks/bench_solid.py)")
     viscosity: float = spec(0.0, min=0.0, doc="Monaghan artificial viscosity alpha [-] (Pi_ij with alpha c h; 0: off)")
     damping: float = spec(0.0, min=0.0, doc="mass-proportional damping zeta [1/s] (dv/dt = ... - zeta v; for quasi-"
                           "static solves by dynamic relaxation; 0: off)")
@@ -257,7 +258,7 @@ class ModelSolid:
         for name, init, dt in (("_X", X, None), ("velocity", v0.astype(npf), None), ("_accel", zero3, None),
                                ("_f_ext", f_ext.astype(npf), None), ("_L", eye, mat), ("_F", eye, mat),
                                ("_P", np.zeros_like(eye), mat), ("_psi", np.zeros(p.n, npf), None),
-                               ("_J", np.ones(p.n, npf), None)):
+                               ("_J", np.ones(p.n, npf), None), ("_e_hg", np.zeros(p.n, npf), None)):
             a = wp.array(init, dtype=dt, device=p.device) if dt is not None else p.internal_array(init)
             p.add_field(name, p.internal_array(a))
         self._s = lambda v: scalar(p.dtype, v)
@@ -342,7 +343,7 @@ class ModelSolid:
         launch(k.forces, p.n, [*csr, self._f("_X"), p.x, self._f("velocity"), p.volume, p.mass, self._f("_L"),
                                self._f("_F"), self._f("_P"), p.tags, CLAMP_TAG, s(self.R), s(prm.hourglass * prm.E),
                                s(prm.viscosity * self.c * self.h), s(0.01 * self.h**2), s(prm.rho0), self._g,
-                               s(self._ramp(t)[0]), self._f("_f_ext"), self._f("_accel")], p.device)
+                               s(self._ramp(t)[0]), self._f("_f_ext"), self._f("_accel"), self._f("_e_hg")], p.device)
 
     # ------------------------------------------------------------------ the step
     def step(self, dt: float) -> None:
@@ -405,7 +406,8 @@ class ModelSolid:
         return cauchy_stress(self._f("_F").numpy().astype(np.float64), self._f("_P").numpy().astype(np.float64))
 
     def diagnostics(self) -> dict:
-        """Kinetic, strain and load-potential energy and their sum [J (2D: J/m)], max displacement
+        """Kinetic, strain, hourglass-penalty (:mod:`~pntwrks_warp.kernels.solid`) and
+        load-potential energy and their sum [J (2D: J/m)], max displacement
         [m], max von Mises stress [Pa], min J, dt."""
         p = self.particles
         m = p.mass.numpy().astype(np.float64)
@@ -415,13 +417,14 @@ class ModelSolid:
         u = x - self._f("_X").numpy().astype(np.float64)
         ke = 0.5 * float((m * (v * v).sum(axis=1)).sum())
         se = float((vol * self._f("_psi").numpy().astype(np.float64)).sum())
+        hg = float(self._f("_e_hg").numpy().astype(np.float64).sum())
         g3 = np.zeros(3)
         g3[: self.dim] = self.gravity
         load = self._ramp(self.t)[0]
         pe = -float((m * (x @ g3)).sum()) - load * float((self._f("_f_ext").numpy().astype(np.float64) * x).sum())
         vm = von_mises(self._stress())
         return {"t": self.t, "step": self.steps, "dt": self.dt_used, "kinetic_energy": ke, "strain_energy": se,
-                "potential_energy": pe, "energy": ke + se + pe,
+                "hourglass_energy": hg, "potential_energy": pe, "energy": ke + se + hg + pe,
                 "max_displacement": float(np.sqrt((u * u).sum(axis=1)).max()),
                 "max_von_mises": float(vm.max()), "min_J": float(self._f("_J").numpy().min())}
 
