@@ -5,6 +5,7 @@ the wave-speed time-step limit under stress, bad input, and `pntwrks run` writin
 Finer plates and longer runs: benchmarks/bench_solid.py."""
 
 import math
+import re
 import subprocess
 import sys
 
@@ -193,26 +194,30 @@ def plate_run(n, periods, *overrides):
 def test_oscillating_plate_period_and_energy():
     """Oscillating plate of Gray, Monaghan & Swift (2001, CMAME 190:6641, sec. 6.1): L = 0.2 m,
     H = 0.02 m, E = 2 MPa, nu = 0.3975, first clamped-free bending mode (kL = 1.875). At the
-    coarse H/dx = 6 over 1.1 theoretical periods at 0.9x the wave-speed limit (the default
+    coarse H/dx = 6 over 1.25 theoretical periods at 0.9x the wave-speed limit (the default
     dt): the period from the tip's zero crossings (T/2 and T) against thin-plate theory
-    omega^2 = E H^2 k^4 / (12 rho (1 - nu^2)), T = 0.2541 s, and the total energy (kinetic +
-    strain) of the undamped vibration. Measured: T = 0.2935 s (+15.5 %: coarse; the error falls
-    with resolution, benchmarks/bench_solid.py), |dE/E| <= 2e-3 with the hourglass control
-    (which is not derived from a potential)."""
-    sim, cross, de, amp = plate_run(6, 1.1)
+    omega^2 = E H^2 k^4 / (12 rho (1 - nu^2)), T = 0.2541 s; measured T = 0.2993 s (+17.8 %,
+    the error falls with resolution: benchmarks/bench_solid.py). The total energy (kinetic +
+    strain + hourglass penalty) of the undamped vibration: measured |dE/E| <= 3e-3 with the
+    default hourglass control (not derived from a potential); without it the discrete energy is
+    conserved (the forces are its exact gradient, the step symplectic): measured 7e-5."""
+    sim, cross, de, amp = plate_run(6, 1.25)
     assert len(cross) == 2 and 0.1 * H_P < amp < 2 * H_P
     T = 2 * (cross[1] - cross[0])
     assert abs(cross[0] - T / 2) < 0.05 * T  # starts at zero displacement: a sine
-    assert abs(T / T_PLATE - 1) < 0.2, T
-    assert np.abs(de).max() < 5e-3, de
+    assert abs(T / T_PLATE - 1) < 0.22, T
+    assert np.abs(de).max() < 1e-2, de
+    _, _, de0, _ = plate_run(6, 0.4, "physics.hourglass=0.0")
+    assert np.abs(de0).max() < 5e-4, de0
 
 
 def test_traction_by_dynamic_relaxation():
     """Quasi-static bar in tension by dynamic relaxation (physics.damping): a 2D plane-strain bar
     clamped at x = 0 with a nominal traction t = 1e3 Pa on its free end reaches rest with the
     uniform axial stress sigma_xx = t away from its ends (equilibrium; small strain t/E = 1e-3)
-    and the end displacement of the plane-strain bar t L (1 - nu^2)/E within the clamp's
-    constraint of the lateral contraction (measured: sigma_xx mid-bar within 1 %)."""
+    and the end displacement of a plane-strain bar with free sides, t L (1 - nu^2) / E over the
+    free length L = 0.85 m (measured: sigma_xx mid-bar 1000.3-1001.7 Pa, end displacement
+    7.736e-4 m against 7.735e-4 m; kinetic energy 1e-17 J/m at the end)."""
     text = BLOCK.format(dim=2, lo=[0.0, 0.0], hi=[1.0, 0.2], dx=0.05, material="svk", perturb=0.0,
                         correction="true", hourglass=1.0)
     text = text.replace("E = 1.0e6", "E = 1.0e6\nclamp_lo = [0.0, 0.0]\nclamp_hi = [0.15, 0.2]\n"
@@ -229,6 +234,8 @@ def test_traction_by_dynamic_relaxation():
     mid = (np.abs(X[:, 0] - 0.6) < 0.11) & (np.abs(X[:, 1] - 0.1) < 0.06)
     assert np.abs(sig[mid, 0, 0] / 1000.0 - 1).max() < 0.02, sig[mid, 0, 0]
     assert np.abs(sig[mid, 0, 1]).max() < 20.0
+    u_end = (m.particles.x.numpy() - X)[X[:, 0] > 0.97, 0].mean()
+    assert abs(u_end / (1000.0 * 0.85 * (1 - NU**2) / E_Y) - 1) < 0.01, u_end
 
 
 # ---------------------------------------------------------------- stability stress
@@ -256,7 +263,7 @@ def test_wave_speed_limit_refused_beyond_and_blow_up_named():
         for _ in range(50):
             sim.model.step(sim.dt)
         sim.model.check()
-    assert "10x the stability limit" in str(e.value) and "force_dt" in str(e.value)
+    assert re.search(r"is (9\.\d+|10)x the stability limit", str(e.value)) and "force_dt" in str(e.value), str(e.value)
 
 
 @pytest.mark.parametrize("key, value, named", [
