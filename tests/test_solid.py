@@ -238,6 +238,41 @@ def test_traction_by_dynamic_relaxation():
     assert abs(u_end / (1000.0 * 0.85 * (1 - NU**2) / E_Y) - 1) < 0.01, u_end
 
 
+def test_prescribed_clamp_displacement_moves_the_free_body_rigidly():
+    """A clamp displaced by u_c = (0.02, -0.01) m over physics.ramp, with damping: the rest of
+    the (otherwise free) bar follows as a rigid body, ending displaced by u_c everywhere with no
+    stress, after the slowest (bending) mode of the cantilever, omega = 6.4 rad/s, has decayed
+    (damping 15 1/s ~ 2 omega; measured after 2.7 s: displacement error 3.5e-6 m, von Mises
+    0.84 Pa, E = 1 MPa)."""
+    text = BLOCK.format(dim=2, lo=[0.0, 0.0], hi=[1.0, 0.2], dx=0.05, material="neo_hookean", perturb=0.0,
+                        correction="true", hourglass=0.1)
+    text = text.replace("E = 1.0e6", "E = 1.0e6\nclamp_lo = [0.0, 0.0]\nclamp_hi = [0.15, 0.2]\n"
+                        "clamp_displacement = [0.02, -0.01]\nramp = 0.02\ndamping = 15.0")
+    sim = Simulation(parse_scene(text), device="cpu", progress=False)
+    m = sim.model
+    for _ in range(6000):
+        m.step(sim.dt)
+    m.check()
+    u = m.output(["displacement", "von_mises"])
+    assert np.abs(u["displacement"] - [0.02, -0.01]).max() < 2e-5
+    assert u["von_mises"].max() < 5.0
+
+
+def test_twisting_column_3d_conserves_energy():
+    """The 3D scene (twisting_column, coarse: 4 x 4 x 25 particles) through large rotations:
+    the clamp does no work, so kinetic + strain (+ hourglass penalty) energy stays put
+    (measured |dE/E| 1.3e-3 over 0.1 s, 180 steps, largest displacement 0.92 m)."""
+    sim = Simulation(load_scene("twisting_column", ["particles.spacing=0.25", "output.usd=false",
+                                                    "output.hdf5=false"]), device="cpu", progress=False)
+    m = sim.model
+    e0 = m.diagnostics()["energy"]
+    for _ in range(int(0.1 / sim.dt)):
+        m.step(sim.dt)
+    m.check()
+    d = m.diagnostics()
+    assert d["max_displacement"] > 0.2 and abs(d["energy"] / e0 - 1) < 5e-3, d
+
+
 # ---------------------------------------------------------------- stability stress
 def _plate(*extra):
     return Simulation(load_scene("oscillating_plate", [f"particles.spacing={H_P / 6!r}", "output.usd=false",
@@ -283,6 +318,24 @@ def test_bad_input_names_the_key(key, value, named):
         _plate(f"{key}={value}")
 
 
+def test_restart_is_bit_exact(tmp_path):
+    """A plate run stopped at frame 2 and restarted from its HDF5 file ends bit for bit like the
+    uninterrupted run (the reference lists and corrections rebuilt from the stored start)."""
+    args = [f"particles.spacing={H_P / 4!r}", "time.t_end=0.004", "output.frames=4", "output.usd=false"]
+    full = Simulation(load_scene("oscillating_plate", args), device="cpu", progress=False, out=tmp_path / "a")
+    full.run()
+    part = Simulation(load_scene("oscillating_plate", args + ["time.max_steps=" + str(2 * full.steps_per_frame)]),
+                      device="cpu", progress=False, out=tmp_path / "b")
+    part.run()
+    again = Simulation.restart(tmp_path / "b" / "run.h5", progress=False)
+    again.resume()
+    names = ["velocity", "displacement", "stress"]
+    a, b = full.model.output(names), again.model.output(names)
+    np.testing.assert_array_equal(full.particles.positions(), again.particles.positions())
+    for n in names:
+        np.testing.assert_array_equal(a[n], b[n])
+
+
 @pytest.mark.usd
 def test_pntwrks_run_writes_a_usd_animation_of_the_deforming_body(tmp_path):
     """`pntwrks run oscillating_plate` (shortened) writes run.h5 and a run.usd that opens: an
@@ -310,3 +363,18 @@ def test_pntwrks_run_writes_a_usd_animation_of_the_deforming_body(tmp_path):
     np.testing.assert_allclose(x2, x0 + u2, atol=1e-6)
     p2 = np.array(pts.GetPointsAttr().Get(Usd.TimeCode(stage.GetEndTimeCode())))[:, :2]
     np.testing.assert_allclose(p2, x2, atol=1e-6)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_kernels_compile_for_cuda(dim, dtype):
+    """One code path for CPU and CUDA: the module compiles to sm_90 PTX (NVRTC) without a GPU."""
+    import tempfile
+
+    import warp as wp
+
+    from pntwrks_warp.kernels.solid import make_solid_kernels
+
+    k = make_solid_kernels(dim, getattr(wp, dtype))
+    with tempfile.TemporaryDirectory() as d:
+        assert wp.compile_aot_module(k.forces.module, arch=90, use_ptx=True, module_dir=d)

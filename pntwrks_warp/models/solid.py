@@ -279,8 +279,7 @@ class ModelSolid:
             raise NeighborError(f"the kernel-gradient correction is singular for some particles (fewest neighbours "
                                 f"within the support: {int(counts.min())}): use a larger neighbors.support (now "
                                 f"{nb.support:g} h)")
-        self._place_clamp(0.0)
-        self._forces(0.0)
+        self._forces(0.0)  # at x = X: the clamp moves to X + u_c from the first step on
         self.initial = self.diagnostics()
 
     # ------------------------------------------------------------------ helpers
@@ -324,14 +323,6 @@ class ModelSolid:
         if r <= 0 or t >= r:
             return 1.0, 0.0
         return t / r, 1.0 / r
-
-    def _place_clamp(self, t: float) -> None:
-        """Clamped particles to X + u_c(t) with velocity du_c/dt (the free ones stay)."""
-        p, s = self.particles, self._s
-        f, rate = self._ramp(t)
-        launch(self.K.kick_drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, self._f("velocity"), self._f("_accel"),
-                                        s(0.0), s(1.0), s(0.0), self._v3(*(f * self._u_c)),
-                                        self._v3(*(rate * self._u_c))], p.device)
 
     def _forces(self, t: float) -> None:
         """F, P, Psi, J and the accelerations at the current positions (load factor of time t)."""
