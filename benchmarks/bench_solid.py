@@ -8,13 +8,14 @@ the plate runs ``--periods`` theoretical periods; the period is the least-square
 tip's zero crossings (t_k = t_0 + k T/2), the reference T = 2 pi / omega with
 omega^2 = E H^2 k^4 / (12 rho0 (1 - nu^2)) (T = 0.2541 s). The time is the wall time of the steps
 (kernels compiled by a warm-up). Energy: (E(t) - E(0)) / E(0) of kinetic + strain energy, largest
-over the run and at its end. ``--hourglass-compare`` repeats the coarsest plate with
+over the run and at its end (``--energy-periods`` at H/dx = ``--energy-resolution``). ``--hourglass-compare`` repeats the coarsest plate with
 physics.hourglass = 0 and reports the non-affine residual (model.nonaffine_residual) of both.
 ``--particles N`` times steps of a 3D cantilever block of about N particles (ms per step).
 Records, does not assert.
 
     PYTHONPATH=$PWD python3 benchmarks/bench_solid.py [--device cpu] [--resolutions 6 8 10]
-        [--periods 2] [--hourglass-compare] [--energy-periods 10] [--particles 100000]
+        [--periods 2] [--hourglass-compare] [--energy-periods 10 --energy-resolution 4]
+        [--particles 100000]
 
 Writes benchmarks/results/solid_<device>.json.
 """
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -126,13 +128,15 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--resolutions", type=int, nargs="+", default=[6, 8, 10])
     ap.add_argument("--periods", type=float, default=2.0)
-    ap.add_argument("--energy-periods", type=float, default=0.0, help="also run the coarsest plate this many periods")
+    ap.add_argument("--energy-periods", type=float, default=0.0, help="also run a plate this many periods")
+    ap.add_argument("--energy-resolution", type=int, default=4, help="H / dx of that plate")
     ap.add_argument("--hourglass-compare", action="store_true")
     ap.add_argument("--particles", type=int, nargs="*", default=[])
     args = ap.parse_args(argv)
     init()
     plate(4, args.device, 0.02)  # compile
     rec = {"benchmark": "solid", "machine": machine(args.device), "cpu_threads": cpu_threads(),
+           "load_average_start": list(os.getloadavg()),
            "period_theory": T_THEORY, "plate": []}
     for n in args.resolutions:
         r = plate(n, args.device, args.periods)
@@ -143,9 +147,9 @@ def main(argv=None):
               flush=True)
     n0 = min(args.resolutions)
     if args.energy_periods > 0:
-        r = plate(n0, args.device, args.energy_periods)
+        r = plate(args.energy_resolution, args.device, args.energy_periods)
         rec["energy"] = r
-        print(f"energy over {args.energy_periods} periods (H/dx = {n0}): max |dE/E| = {r['energy_drift_max']:.2e}, "
+        print(f"energy over {args.energy_periods} periods (H/dx = {args.energy_resolution}): max |dE/E| = {r['energy_drift_max']:.2e}, "
               f"end {r['energy_drift_end']:+.2e}, period error {100 * r['period_error']:+.2f} %", flush=True)
     if args.hourglass_compare:
         rec["hourglass_compare"] = []
@@ -160,6 +164,7 @@ def main(argv=None):
         r = throughput(n, args.device)
         rec["throughput"].append(r)
         print(f"3D cantilever, {r['particles']} particles: {r['ms_per_step']:.3f} ms/step", flush=True)
+    rec["load_average_end"] = list(os.getloadavg())  # a shared machine: timings under load are slower
     dev = args.device.replace(":", "")
     print(write_json(f"solid_{dev}", rec))
 

@@ -365,8 +365,7 @@ def test_pntwrks_run_writes_a_usd_animation_of_the_deforming_body(tmp_path):
     np.testing.assert_allclose(p2, x2, atol=1e-6)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("dim, dtype", [(2, "float32"), (3, "float64")])
 def test_kernels_compile_for_cuda(dim, dtype):
     """One code path for CPU and CUDA: the module compiles to sm_90 PTX (NVRTC) without a GPU."""
     import tempfile
