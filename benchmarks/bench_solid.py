@@ -8,7 +8,8 @@ the plate runs ``--periods`` theoretical periods; the period is the least-square
 tip's zero crossings (t_k = t_0 + k T/2), the reference T = 2 pi / omega with
 omega^2 = E H^2 k^4 / (12 rho0 (1 - nu^2)) (T = 0.2541 s). The time is the wall time of the steps
 (kernels compiled by a warm-up). Energy: (E(t) - E(0)) / E(0) of kinetic + strain energy, largest
-over the run and at its end (``--energy-periods`` at H/dx = ``--energy-resolution``). ``--hourglass-compare`` repeats the coarsest plate with
+over the run and at its end (``--energy-periods`` at H/dx = ``--energy-resolution``).
+``--hourglass-compare`` repeats the coarsest plate with
 physics.hourglass = 0 and reports the non-affine residual (model.nonaffine_residual) of both.
 ``--particles N`` times steps of a 3D cantilever block of about N particles (ms per step).
 Records, does not assert.
@@ -142,14 +143,16 @@ def main(argv=None):
         r = plate(n, args.device, args.periods)
         r.pop("energy_series")
         rec["plate"].append(r)
-        print(f"H/dx = {n}: {r['particles']} particles, T = {r['period']:.5f} s (error {100 * r['period_error']:+.2f} %), "
+        print(f"H/dx = {n}: {r['particles']} particles, T = {r['period']:.5f} s "
+              f"(error {100 * r['period_error']:+.2f} %), "
               f"{r['wall_s']:.1f} s, {r['ms_per_step']:.3f} ms/step, energy drift max {r['energy_drift_max']:.2e}",
               flush=True)
     n0 = min(args.resolutions)
     if args.energy_periods > 0:
         r = plate(args.energy_resolution, args.device, args.energy_periods)
         rec["energy"] = r
-        print(f"energy over {args.energy_periods} periods (H/dx = {args.energy_resolution}): max |dE/E| = {r['energy_drift_max']:.2e}, "
+        print(f"energy over {args.energy_periods} periods (H/dx = {args.energy_resolution}): "
+              f"max |dE/E| = {r['energy_drift_max']:.2e}, "
               f"end {r['energy_drift_end']:+.2e}, period error {100 * r['period_error']:+.2f} %", flush=True)
     if args.hourglass_compare:
         rec["hourglass_compare"] = []

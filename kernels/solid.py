@@ -227,4 +227,5 @@ def make_solid_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
             wp.atomic_min(first, WATCH_INVERTED, step)
 
     return types.SimpleNamespace(correction=correction, deformation=deformation, forces=forces,
-                                 kick_drift=kick_drift, kick_watch=kick_watch, stress=stress, energy=energy, mat=mat, vec=vec)
+                                 kick_drift=kick_drift, kick_watch=kick_watch, stress=stress, energy=energy, mat=mat,
+                                 vec=vec)

@@ -358,7 +358,7 @@ def test_pntwrks_run_writes_a_usd_animation_of_the_deforming_body(tmp_path):
     with h5py.File(out / "run.h5", "r") as f:
         frames = sorted(f["frames"])
         g0, g2 = f["frames"][frames[0]], f["frames"][frames[-1]]
-        x0, x2, u2, t2 = g0["positions"][()], g2["positions"][()], g2["displacement"][()], g2.attrs["time"]
+        x0, x2, u2 = g0["positions"][()], g2["positions"][()], g2["displacement"][()]
     assert np.abs(u2).max() > 1e-4
     np.testing.assert_allclose(x2, x0 + u2, atol=1e-6)
     p2 = np.array(pts.GetPointsAttr().Get(Usd.TimeCode(stage.GetEndTimeCode())))[:, :2]

@@ -70,7 +70,8 @@ _NO_STEP = 2**31 - 1
 @dataclass
 class SolidParams:
     material: str = spec("neo_hookean", choices=tuple(K.MATERIALS), doc="hyperelastic material: 'svk' (St Venant-"
-                         "Kirchhoff) or 'neo_hookean' (compressible, Psi = mu/2 (tr C - 3) - mu ln J + lambda/2 (ln J)^2)")
+                         "Kirchhoff) or 'neo_hookean' (compressible, Psi = mu/2 (tr C - 3) - mu ln J + lambda/2 "
+                         "(ln J)^2)")
     E: float = spec(1.0e6, gt=0.0, doc="Young's modulus E [Pa]")
     poisson_ratio: float = spec(0.3, gt=-1.0, max=0.49, doc="Poisson's ratio nu [-] (2D: plane strain)")
     rho0: float = spec(1000.0, gt=0.0, doc="reference density rho0 [kg/m^3]")
@@ -133,7 +134,7 @@ def _vector(scene, params, key: str) -> Optional[np.ndarray]:
 
 def _layout(scene):
     params = _params(scene)
-    d, dx = scene.scene.dim, scene.particles.spacing
+    dx = scene.particles.spacing
     if any(scene.domain.periodic or ()):
         raise InvalidSceneError("domain.periodic: the solid model's body is the domain box; it has no periodic axes")
     lo = np.asarray(scene.domain.lo, dtype=np.float64)
@@ -174,8 +175,8 @@ def make_particles(scene, device, dtype) -> ParticleSet:
     if c_lo is not None:
         for a in range(d):
             if not c_hi[a] > c_lo[a]:
-                raise InvalidSceneError(f"physics.clamp_hi[{a}] = {c_hi[a]:g} must be greater than physics.clamp_lo[{a}] "
-                                        f"= {c_lo[a]:g}")
+                raise InvalidSceneError(f"physics.clamp_hi[{a}] = {c_hi[a]:g} must be greater than "
+                                        f"physics.clamp_lo[{a}] = {c_lo[a]:g}")
         inside = np.all((x >= c_lo) & (x <= c_hi), axis=1)
         if not inside.any():
             raise InvalidSceneError(f"physics.clamp_lo/clamp_hi: the clamp box holds no particle centre at "
