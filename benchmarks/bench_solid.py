@@ -11,7 +11,8 @@ omega^2 = E H^2 k^4 / (12 rho0 (1 - nu^2)) (T = 0.2541 s). The time is the wall 
 over the run and at its end (``--energy-periods`` at H/dx = ``--energy-resolution``).
 ``--hourglass-compare`` repeats the coarsest plate with
 physics.hourglass = 0 and reports the non-affine residual (model.nonaffine_residual) of both.
-``--particles N`` times steps of a 3D cantilever block of about N particles (ms per step).
+``--supports`` runs the coarsest plate at other neighbors.support values (the period error is
+set by R / H, the support radius over the thickness). ``--particles N`` times steps of a 3D cantilever block of about N particles (ms per step).
 Records, does not assert.
 
     PYTHONPATH=$PWD python3 benchmarks/bench_solid.py [--device cpu] [--resolutions 6 8 10]
@@ -46,10 +47,12 @@ T_THEORY = 2 * math.pi / math.sqrt(E * H**2 * K_MODE**4 / (12 * RHO * (1 - NU**2
 
 
 def plate(n: int, device: str, periods: float, hourglass: float | None = None, dtype: str = "float32",
-          samples_per_period: int = 400, energy_every: int = 16) -> dict:
+          samples_per_period: int = 400, energy_every: int = 16, support: float | None = None) -> dict:
     over = [f"particles.spacing={H / n!r}", f"scene.dtype='{dtype}'", "output.hdf5=false", "output.usd=false"]
     if hourglass is not None:
         over.append(f"physics.hourglass={hourglass!r}")
+    if support is not None:
+        over.append(f"neighbors.support={support!r}")
     sim = Simulation(load_scene("oscillating_plate", over), device=device, progress=False)
     m, p = sim.model, sim.particles
     X = m._f("_X").numpy().astype(np.float64)
@@ -79,7 +82,8 @@ def plate(n: int, device: str, periods: float, hourglass: float | None = None, d
             "period_error": T / T_THEORY - 1, "zero_crossings": cross.tolist(),
             "tip_amplitude": float(np.abs(ys).max()), "energy_drift_max": float(np.abs(de).max()),
             "energy_drift_end": float(de[-1]), "energy_series": energy, "nonaffine_residual": m.nonaffine_residual(),
-            "hourglass": m.params.hourglass}
+            "hourglass": m.params.hourglass, "support": sim.scene.neighbors.support,
+            "support_over_thickness": m.R / H}
 
 
 CANTILEVER = """
@@ -92,7 +96,7 @@ hi = [1.0, 1.0, 6.0]
 [particles]
 spacing = {dx!r}
 [neighbors]
-support = 3.0
+support = 2.6
 [physics]
 E = 1.7e7
 poisson_ratio = 0.3
@@ -133,6 +137,8 @@ def main(argv=None):
     ap.add_argument("--energy-resolution", type=int, default=4, help="H / dx of that plate")
     ap.add_argument("--hourglass-compare", action="store_true")
     ap.add_argument("--particles", type=int, nargs="*", default=[])
+    ap.add_argument("--supports", type=float, nargs="*", default=[], help="also run the coarsest plate at these "
+                    "neighbors.support values (the error against R / H)")
     args = ap.parse_args(argv)
     init()
     plate(4, args.device, 0.02)  # compile
@@ -162,6 +168,13 @@ def main(argv=None):
             rec["hourglass_compare"].append(r)
             print(f"hourglass {a}: non-affine residual {r['nonaffine_residual']:.3e}, period error "
                   f"{100 * r['period_error']:+.2f} %, energy drift max {r['energy_drift_max']:.2e}", flush=True)
+    rec["supports"] = []
+    for sup in args.supports:
+        r = plate(n0, args.device, args.periods, support=sup)
+        r.pop("energy_series")
+        rec["supports"].append(r)
+        print(f"support {sup} (R/H = {r['support_over_thickness']:.3f}): period error {100 * r['period_error']:+.2f} %",
+              flush=True)
     rec["throughput"] = []
     for n in args.particles:
         r = throughput(n, args.device)

@@ -289,7 +289,7 @@ def test_wave_speed_limit_refused_beyond_and_blow_up_named():
     lim, why = sim.dt_limit, sim.dt_limit_reason
     assert why.startswith("wave speed") and abs(sim.dt / lim - 0.9) < 0.05
     c = math.sqrt((sim.model.lam + 2 * sim.model.mu) / 1000.0)
-    assert abs(lim - 0.25 * 1.5 * H_P / 6 / c) < 1e-12
+    assert abs(lim - 0.25 * 0.5 * sim.model.R / c) < 1e-12 and sim.model.R == 2.6 * H_P / 6
     with pytest.raises(StabilityError, match="exceeds the stability limit") as e:
         _plate(f"time.dt={1.1 * lim!r}")
     assert "wave speed" in str(e.value)
