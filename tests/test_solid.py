@@ -196,16 +196,17 @@ def test_oscillating_plate_period_and_energy():
     H = 0.02 m, E = 2 MPa, nu = 0.3975, first clamped-free bending mode (kL = 1.875). At the
     coarse H/dx = 6 over 1.25 theoretical periods at 0.9x the wave-speed limit (the default
     dt): the period from the tip's zero crossings (T/2 and T) against thin-plate theory
-    omega^2 = E H^2 k^4 / (12 rho (1 - nu^2)), T = 0.2541 s; measured T = 0.2993 s (+17.8 %,
-    the error falls with resolution: benchmarks/bench_solid.py). The total energy (kinetic +
-    strain + hourglass penalty) of the undamped vibration: measured |dE/E| <= 3e-3 with the
-    default hourglass control (not derived from a potential); without it the discrete energy is
-    conserved (the forces are its exact gradient, the step symplectic): measured 7e-5."""
+    omega^2 = E H^2 k^4 / (12 rho (1 - nu^2)), T = 0.2541 s; measured T = 0.2892 s (+13.8 %
+    with the scene's support R = 2.6 dx = 0.43 H: the error is set by R / H and falls with
+    resolution, benchmarks/bench_solid.py). The total energy (kinetic + strain + hourglass
+    penalty) of the undamped vibration: measured |dE/E| <= 2.0e-3 with the default hourglass
+    control (not derived from a potential); without it the discrete energy is conserved (the
+    forces are its exact gradient, the step symplectic): measured 7.2e-5 over 0.4 periods."""
     sim, cross, de, amp = plate_run(6, 1.25)
     assert len(cross) == 2 and 0.1 * H_P < amp < 2 * H_P
     T = 2 * (cross[1] - cross[0])
     assert abs(cross[0] - T / 2) < 0.05 * T  # starts at zero displacement: a sine
-    assert abs(T / T_PLATE - 1) < 0.22, T
+    assert abs(T / T_PLATE - 1) < 0.18, T
     assert np.abs(de).max() < 1e-2, de
     _, _, de0, _ = plate_run(6, 0.4, "physics.hourglass=0.0")
     assert np.abs(de0).max() < 5e-4, de0
@@ -283,8 +284,8 @@ def test_wave_speed_limit_refused_beyond_and_blow_up_named():
     """dt <= cfl h / c, c = sqrt((lambda + 2 mu) / rho0) (the default run takes 0.9x of it and
     stays bounded: test_oscillating_plate_period_and_energy): time.dt = 1.1x is refused naming
     the wave-speed limit; with time.force_dt at 10x the watch stops the run within 50 steps
-    naming the multiple and force_dt (measured: inverted at step 6-7 at 6x and 8x; 2x runs on
-    bounded, 4x is stopped at step 28)."""
+    naming the multiple and force_dt (measured over 0.05 s: 2x and 3x bounded, 4x inverted at
+    step 45, 6x at step 7, 10x at step 5)."""
     sim = _plate()
     lim, why = sim.dt_limit, sim.dt_limit_reason
     assert why.startswith("wave speed") and abs(sim.dt / lim - 0.9) < 0.05
