@@ -262,7 +262,7 @@ def test_prescribed_clamp_displacement_moves_the_free_body_rigidly():
 def test_twisting_column_3d_conserves_energy():
     """The 3D scene (twisting_column, coarse: 4 x 4 x 25 particles) through large rotations:
     the clamp does no work, so kinetic + strain (+ hourglass penalty) energy stays put
-    (measured |dE/E| 1.3e-3 over 0.1 s, 180 steps, largest displacement 0.92 m)."""
+    (measured |dE/E| 1.1e-3 over 0.1 s, 200 steps, largest displacement 0.90 m)."""
     sim = Simulation(load_scene("twisting_column", ["particles.spacing=0.25", "output.usd=false",
                                                     "output.hdf5=false"]), device="cpu", progress=False)
     m = sim.model

@@ -15,6 +15,11 @@ Zero-energy modes: F_i from neighbour differences does not see a particle-scale 
 lattice it leaves F = I exactly), so nothing resists it. ``physics.hourglass`` = alpha_HG adds
 Ganzenmueller's (2015) pair penalty against the part of each pair's separation that the mean
 F of the pair does not predict (0: off; tests/test_solid.py shows the mode without and with it).
+The penalty is not the gradient of a potential: the diagnostics count the energy it stores with
+F held fixed, and the total still wanders (oscillates, without a secular drift) by about
+alpha_HG x 2 % of the vibration energy on the oscillating plate; larger alpha_HG also stiffens
+bending (alpha_HG = 1 shortened the plate's period by 2.5 %, 10 by 15 %), so the default is 0.1,
+which still cuts the non-affine (zigzag) residual 2-3x (benchmarks/bench_solid.py).
 ``physics.viscosity`` = alpha adds Monaghan's artificial viscosity (default 0: off);
 ``physics.damping`` = zeta [1/s] a mass-proportional damping -zeta v for quasi-static solves
 (dynamic relaxation), applied exactly over each half kick.
@@ -36,6 +41,11 @@ takes ``time.safety`` (0.9) of it, and a ``time.dt`` beyond it is refused unless
 ``time.force_dt``. The watch (every step, read at frames by :meth:`ModelSolid.check`) stops a run
 whose velocities turn NaN or whose particles invert (J = det F <= 0) with a StabilityError or
 NonFiniteError naming the step, and, where the run was forced past its limit, the multiple.
+
+Accuracy: on bending (the oscillating plate) the error is set by the support radius over the
+thickness, R / H (first-order corrected gradients near the free surfaces, where bending strains
+peak), and falls about as (R / H)^1.7 (benchmarks/bench_solid.py). The lists hold no skin
+(``neighbors.skin`` is not used: they never change).
 
 Outputs: ``displacement`` x - X and ``velocity`` (vectors), ``stress`` (the Cauchy stress
 sigma = P F^T / J in Voigt order: 2D xx, yy, zz, xy; 3D xx, yy, zz, xy, yz, zx) [Pa],
