@@ -211,11 +211,13 @@ def make_solid_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
 
     @wp.kernel(module=module)
     def kick_watch(start: int, tags: wp.array(dtype=int), clamp: int, v: wp.array(dtype=vec),
-                   accel: wp.array(dtype=vec), half_dt: s, decay: s, J: wp.array(dtype=s), step: int,
-                   first: wp.array(dtype=int)):
-        """The closing half kick of the free particles, and the watch: the first step at which a
-        velocity or J became NaN/infinite (first[0]) or a particle was inverted, J <= 0 (first[1])."""
+                   accel: wp.array(dtype=vec), half_dt: s, decay: s, J: wp.array(dtype=s),
+                   clock: wp.array(dtype=int), first: wp.array(dtype=int)):
+        """The closing half kick of the free particles, and the watch: the first step (clock[0] + 1,
+        the steps done before this one kept on the device) at which a velocity or J became
+        NaN/infinite (first[0]) or a particle was inverted, J <= 0 (first[1])."""
         i = wp.tid() + start
+        step = clock[0] + 1
         vi = v[i]
         if tags[i] != clamp:
             vi = decay * vi + half_dt * accel[i]

@@ -337,6 +337,22 @@ def test_restart_is_bit_exact(tmp_path):
         np.testing.assert_array_equal(a[n], b[n])
 
 
+def test_graph_steps_match_direct_steps():
+    """time.graph = 'on': the recorded step (a CUDA graph on a GPU; on the CPU the same sync-free
+    launches) gives the particles of the direct steps bit for bit; physics.ramp refuses it."""
+    args = [f"particles.spacing={H_P / 4!r}", "time.max_steps=60", "output.frames=3", "output.usd=false",
+            "output.hdf5=false"]
+    a = Simulation(load_scene("oscillating_plate", args), device="cpu", progress=False)
+    b = Simulation(load_scene("oscillating_plate", args + ["time.graph='on'"]), device="cpu", progress=False)
+    a.run()
+    b.run()
+    assert b.model.steps == a.model.steps == 60
+    np.testing.assert_array_equal(a.particles.positions(), b.particles.positions())
+    with pytest.raises(InvalidSceneError, match="physics.ramp"):
+        Simulation(load_scene("oscillating_plate", args + ["time.graph='on'", "physics.ramp=0.1"]), device="cpu",
+                   progress=False)
+
+
 @pytest.mark.usd
 def test_pntwrks_run_writes_a_usd_animation_of_the_deforming_body(tmp_path):
     """`pntwrks run oscillating_plate` (shortened) writes run.h5 and a run.usd that opens: an

@@ -65,12 +65,13 @@ import warp as wp
 from ..config import from_dict, spec
 from ..errors import InvalidInputError, InvalidSceneError, NeighborError, NonFiniteError, OutputError, StabilityError
 from ..expressions import Expression
+from ..kernels import neighbors as KN
 from ..kernels import solid as K
 from ..neighbors import NeighborList
 from ..particles import Domain, ParticleSet
 from ..runtime import launch, scalar
 
-__all__ = ["ModelSolid", "SolidParams", "cauchy_stress", "lame", "make_particles", "von_mises"]
+__all__ = ["ModelSolid", "SolidGraph", "SolidParams", "cauchy_stress", "lame", "make_particles", "von_mises"]
 
 SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 CLAMP_TAG, LOAD_TAG = 1, 2
@@ -280,6 +281,7 @@ class ModelSolid:
         self._v3 = v3
         self._material = K.MATERIALS[prm.material]
         self._first = wp.array([_NO_STEP] * 2, dtype=wp.int32, device=p.device)
+        self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)  # steps done (the watch's step numbers)
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
         self._step_limit = None
         flags = wp.zeros(1, dtype=wp.int32, device=p.device)
@@ -348,26 +350,44 @@ class ModelSolid:
                                s(self._ramp(t)[0]), self._f("_f_ext"), self._f("_accel"), self._f("_e_hg")], p.device)
 
     # ------------------------------------------------------------------ the step
-    def step(self, dt: float) -> None:
-        """Advance one kick-drift-kick step of ``dt`` [s] (module docstring)."""
-        dt = float(dt)
-        if not (math.isfinite(dt) and dt > 0):
-            raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
+    def _launch(self, dt: float, t1: float) -> None:
+        """One kick-drift-kick step's device work, ending at t1 (what a graph records: no host
+        reads; with physics.ramp the clamp and load of t1 are host numbers, so no graph then)."""
         p, k, s = self.particles, self.K, self._s
-        t1 = self.t + dt
         decay = s(math.exp(-0.5 * self.params.damping * dt))
         v, a = self._f("velocity"), self._f("_accel")
         f, rate = self._ramp(t1)
         launch(k.kick_drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, v, a, s(0.5 * dt), decay, s(dt),
                                    self._v3(*(f * self._u_c)), self._v3(*(rate * self._u_c))], p.device)
         self._forces(t1)
-        launch(k.kick_watch, p.n, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay, self._f("_J"), self.steps + 1,
+        launch(k.kick_watch, p.n, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay, self._f("_J"), self._clock,
                                    self._first], p.device)
+        wp.launch(KN.tick, dim=1, inputs=[self._clock], device=p.device)
+
+    def _advance(self, dt: float, k: int) -> None:
         if self.dt_used != dt:
             self.t0, self.n_steps = self.t, 0
         self.dt_used = dt
-        self.n_steps += 1
-        self.steps += 1
+        self.n_steps += k
+        self.steps += k
+
+    def step(self, dt: float) -> None:
+        """Advance one kick-drift-kick step of ``dt`` [s] (module docstring)."""
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
+        self._launch(dt, self.t + dt)
+        self._advance(dt, 1)
+
+    def capture(self, dt: float, *, strict: bool = True):
+        """Steps of ``dt`` replayed as a CUDA graph (:class:`SolidGraph`), or None where
+        ``physics.ramp`` makes each step's clamp and load differ (``strict``: InvalidInputError)."""
+        if self.params.ramp > 0:
+            if strict:
+                raise InvalidInputError("the solid model's steps cannot be replayed as a graph while physics.ramp > 0 "
+                                        "(each step's clamp displacement and load differ)")
+            return None
+        return SolidGraph(self, dt)
 
     # ------------------------------------------------------------------ time step
     def dt_limit(self) -> tuple[float, str]:
@@ -492,7 +512,8 @@ class ModelSolid:
         """Particle order, positions, velocities, accelerations and the watch: the continuation
         is bit for bit the uninterrupted run's (the reference lists are rebuilt as at the start)."""
         p = self.particles
-        arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), "first": self._first.numpy()}
+        arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), "first": self._first.numpy(),
+                  "clock": self._clock.numpy()}
         arrays.update({name: self._f(name).numpy().copy() for name in self._STATE})
         attrs = {"t0": self.t0, "n_steps": self.n_steps, "steps": self.steps, "dt_used": self.dt_used}
         return arrays, attrs
@@ -505,8 +526,42 @@ class ModelSolid:
         for name in self._STATE:
             self._f(name).assign(arrays[name])
         self._first.assign(arrays["first"])
+        self._clock.assign(arrays["clock"])
         self.t0, self.n_steps, self.steps = float(attrs["t0"]), int(attrs["n_steps"]), int(attrs["steps"])
         self.dt_used = None if attrs["dt_used"] is None else float(attrs["dt_used"])
         accel = self._f("_accel").numpy().copy()
         self._forces(self.t)  # F, P, Psi of the saved positions
         self._f("_accel").assign(accel)
+
+
+class SolidGraph:
+    """The solid's steps replayed from one recorded step (a CUDA graph: the step has no host
+    work). On the CPU, or where capture fails, the same launches run one by one. Same interface
+    as :class:`~pntwrks_warp.models.field.ModelGraph`."""
+
+    blocked = None
+
+    def __init__(self, model: ModelSolid, dt: float):
+        self.model, self.dt = model, float(dt)
+        self.graph, self.error, self.replays = None, None, 0
+
+    def run(self, steps: int) -> None:
+        """Advance ``steps`` steps of ``dt``; :meth:`ModelSolid.check` reads the watch at frames."""
+        m, dev, dt = self.model, self.model.particles.device, self.dt
+        k = int(steps)
+        while k > 0:
+            if dev.is_cuda and self.graph is None and self.error is None and m.steps > 0:
+                try:  # (a step before this one loaded the kernels outside the capture)
+                    with wp.ScopedCapture(device=dev) as cap:
+                        m._launch(dt, m.t + dt)
+                    self.graph = cap.graph
+                except Exception as e:  # a driver or build that cannot capture: launch directly
+                    self.error = f"{type(e).__name__}: {e}"
+                continue  # recorded, not run: the next pass replays it
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+                self.replays += 1
+            else:
+                m._launch(dt, m.t + dt)
+            m._advance(dt, 1)
+            k -= 1
