@@ -42,6 +42,10 @@ takes ``time.safety`` (0.9) of it, and a ``time.dt`` beyond it is refused unless
 whose velocities turn NaN or whose particles invert (J = det F <= 0) with a StabilityError or
 NonFiniteError naming the step, and, where the run was forced past its limit, the multiple.
 
+A step does no host work (the watch's step numbers come from a device clock), so with
+``time.graph`` it replays as one CUDA graph (:class:`SolidGraph`), except while ``physics.ramp``
+changes the clamp and load from step to step.
+
 Accuracy: on bending (the oscillating plate) the error is set by the support radius over the
 thickness, R / H (first-order corrected gradients near the free surfaces, where bending strains
 peak), and falls about as (R / H)^1.7 (benchmarks/bench_solid.py). The lists hold no skin
