@@ -517,7 +517,8 @@ class Simulation:
         check = getattr(self.model, "check", None)
         if check is not None:
             check()
-        x = self.particles.positions()
+        # the points written: the model's (elasticity: deformed, x0 + u), else the particles'
+        x = getattr(self.model, "output_positions", self.particles.positions)()
         if not np.all(np.isfinite(x)):
             bad = int((~np.all(np.isfinite(x), axis=1)).sum())
             raise NonFiniteError(

@@ -16,5 +16,6 @@ MODEL_PATHS = {
     "navier_stokes": "pntwrks_warp.models.navier_stokes:ModelNavierStokes",
     "lagrangian_ns": "pntwrks_warp.models.lagrangian_ns:ModelLagrangianNS",
     "artificial_compressibility": "pntwrks_warp.models.artificial_compressibility:ModelArtificialCompressibility",
+    "elasticity": "pntwrks_warp.models.elasticity:ModelElasticity",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)
