@@ -255,6 +255,13 @@ def verlet_drift(start: int, m: int, y: wp.array(dtype=Any), a: wp.array(dtype=A
 
 
 @wp.kernel
+def shifted_displacement(start: int, m: int, y: wp.array(dtype=Any), beta: Any, out: wp.array(dtype=Any)):
+    """``out = u + beta v`` of the packed state (the argument of the Rayleigh-damped acceleration)."""
+    k = wp.tid() + start
+    out[k] = y[k] + beta * y[m + k]
+
+
+@wp.kernel
 def verlet_kick(start: int, m: int, a: wp.array(dtype=Any), dt: Any, damping: Any, out: wp.array(dtype=Any)):
     """The closing kick ``v = (v' + dt/2 a) / (1 + c dt/2)`` (damping taken implicitly: stable for any c)."""
     k = wp.tid() + start
@@ -265,6 +272,7 @@ def verlet_kick(start: int, m: int, a: wp.array(dtype=Any), dt: Any, damping: An
 for _s in (wp.float32, wp.float64):
     wp.overload(verlet_drift, [int, int, wp.array(dtype=_s), wp.array(dtype=_s), _s, _s, wp.array(dtype=_s)])
     wp.overload(verlet_kick, [int, int, wp.array(dtype=_s), _s, _s, wp.array(dtype=_s)])
+    wp.overload(shifted_displacement, [int, int, wp.array(dtype=_s), _s, wp.array(dtype=_s)])
 
 
 @wp.kernel

@@ -93,11 +93,17 @@ class ElasticityParams:
                       "(s_zz = 0, lam* = 2 lam mu / (lam + 2 mu)); 3D scenes must leave it out")
     damping: float = spec(0.0, min=0.0, doc="damping rate c [1/s] of the term -rho c u_t (dynamic relaxation to a "
                           "quasi-static state; 0: undamped, energy-conserving)")
+    rayleigh_beta: Optional[float] = spec(None, min=0.0, doc="stiffness-proportional (Rayleigh) damping beta [s]: the "  # noqa: UP045
+                                          "acceleration is taken of u + beta u_t, damping a mode of frequency omega at "
+                                          "the rate beta omega^2 / 2; default 0.1 x (2 / omega_max), which damps the "
+                                          "collocation operator's spurious growing modes (module docstring); 0: off")
     body_force: Optional[list[float]] = spec(None, length=(2, 3), doc="body force b [N/m^3], one value per axis "  # noqa: UP045
                                              "(gravity: rho g); default 0")
     solver: str = spec("dynamic", choices=("dynamic", "static"), doc="'dynamic': velocity Verlet in time; 'static': "
                        "one float64 sparse solve of the equilibrium (lam + mu) grad div u + mu lap u = -b")
     sweeps: int = spec(8, min=1, max=1000, doc="Jacobi sweeps per step of the traction (Neumann) rows' point solves")
+    preconditioner: str = spec("diag", choices=("diag", "amg", "none"), doc="solver = 'static': Krylov "
+                               "preconditioner (Jacobi, smoothed-aggregation multigrid, or none)")
     tol: float = spec(1e-10, gt=0.0, max=0.1, doc="solver = 'static': relative tolerance on the true residual")
     maxiter: Optional[int] = spec(None, min=1, doc="solver = 'static': iteration limit (default 20000)")  # noqa: UP045
     hole_radius: Optional[float] = spec(None, gt=0.0, doc="radius [m] of a circular hole cut from the domain box "  # noqa: UP045
@@ -132,7 +138,7 @@ def make_particles(scene, device, dtype) -> ParticleSet:
     box = generate(Box(lo, hi), h, method="lattice", boundary=True)
     keep = (box.tags != 0) & (np.linalg.norm(box.points - c, axis=1) >= a + 0.5 * h)
     bp, bn, bt = box.points[keep], box.normals[keep], box.tags[keep]
-    m = max(8, int(math.ceil(2 * math.pi * a / h)))
+    m = 4 * max(2, int(math.ceil(0.5 * math.pi * a / h)))  # a multiple of 4: points at 0, 90, 180, 270 degrees
     th = 2 * math.pi * np.arange(m) / m
     circ = c + a * np.stack([np.cos(th), np.sin(th)], axis=1)
     # arc points on a face (the hole's centre on a symmetry face) count as inside: tolerance 1e-12
@@ -191,7 +197,12 @@ class ModelElasticity(FieldModel):
         self._omega2 = None
         self._setup_boundary()
         self._constrain(0.0, self.integrator.y)
-        self._accel(self.integrator.y, self._acc)
+        self.beta = 0.0
+        if prm.solver == "dynamic":
+            w = math.sqrt(self.omega2())
+            self.beta = prm.rayleigh_beta if prm.rayleigh_beta is not None else (0.1 * VERLET_LIMIT / w if w > 0 else 0.0)
+        self._ub = wp.zeros(self.m, dtype=p.dtype, device=p.device) if self.beta > 0 else None
+        self._damped_accel(self.integrator.y)
         self._y_prev = wp.clone(self.integrator.y)
         self.initial = self.diagnostics()
 
@@ -212,7 +223,7 @@ class ModelElasticity(FieldModel):
                                     "(its Hessian weights give the mixed derivatives of grad div u)")
         d = ElasticityParams()
         if prm.solver == "dynamic":
-            for key in ("tol", "maxiter"):
+            for key in ("tol", "maxiter", "preconditioner"):
                 if getattr(prm, key) != getattr(d, key):
                     raise InvalidSceneError(f"physics.{key} is used by solver = 'static' only")
         elif prm.damping != 0.0:
@@ -285,6 +296,13 @@ class ModelElasticity(FieldModel):
                 *self._comps(acc)], p.device)
         return acc
 
+    def _damped_accel(self, y):
+        """``self._acc`` = a(u + beta v) of the state ``y`` (Rayleigh stiffness damping, beta > 0)."""
+        if self.beta > 0:
+            launch(KEL.shifted_displacement, self.m, [self.m, y, self._scalar(self.beta), self._ub], self.particles.device)
+            return self._accel(self._ub, self._acc)
+        return self._accel(y, self._acc)
+
     def _sweep(self, y, target, sweeps: int) -> None:
         """Impose the boundary rows on the displacement in ``y`` (targets ``target``)."""
         if not self._rows_np.size:
@@ -341,11 +359,13 @@ class ModelElasticity(FieldModel):
         if self.params.solver == "static":
             return math.inf, "solver = 'static': one solve, no time step limit"
         w = math.sqrt(self.omega2())
-        lim = VERLET_LIMIT / w if w > 0 else math.inf
+        z = 0.5 * self.beta * w  # damping ratio of the fastest mode: explicit stiffness damping shrinks the limit
+        lim = VERLET_LIMIT / w * (math.sqrt(1.0 + z * z) - z) if w > 0 else math.inf
         h = self.particles.spacing
-        return lim, (f"velocity Verlet is stable for omega dt <= 2, omega_max = {w:.4g} 1/s (power iteration on the "
-                     f"discrete elastic operator), i.e. dt <= {lim * self.c_p / h:.3g} h / c_p with the P-wave speed "
-                     f"c_p = {self.c_p:.4g} m/s and h = {h:.4g} m")
+        return lim, (f"velocity Verlet is stable for omega dt <= 2 (sqrt(1 + z^2) - z), omega_max = {w:.4g} 1/s (power "
+                     f"iteration on the discrete elastic operator), z = beta omega_max / 2 = {z:.3g} (Rayleigh beta = "
+                     f"{self.beta:.3g} s), i.e. dt <= {lim * self.c_p / h:.3g} h / c_p with the P-wave speed c_p = "
+                     f"{self.c_p:.4g} m/s and h = {h:.4g} m")
 
     def step(self, dt: float) -> None:
         integ, p = self.integrator, self.particles
@@ -359,11 +379,13 @@ class ModelElasticity(FieldModel):
             wp.copy(out, y)
         else:
             s, c = self._scalar, self._scalar(self.params.damping)
+            bv = [self._rows, self.n, p.dim, y, out, s(1.0 / dt)]
             launch(KEL.verlet_drift, self.m, [self.m, y, self._acc, s(dt), c, out], dev)
             self._constrain(integ._at(dt), out)
-            self._accel(out, self._acc)
+            launch(KEL.boundary_velocity, self._rows_np.size, bv, dev)
+            self._damped_accel(out)
             launch(KEL.verlet_kick, self.m, [self.m, self._acc, s(dt), c, out], dev)
-            launch(KEL.boundary_velocity, self._rows_np.size, [self._rows, self.n, p.dim, y, out, s(1.0 / dt)], dev)
+            launch(KEL.boundary_velocity, self._rows_np.size, bv, dev)
         integ._cur = 1 - integ._cur
         integ.steps += 1
         integ._t += dt
@@ -411,7 +433,7 @@ class ModelElasticity(FieldModel):
         info = None
         for method in ("bicgstab", "gmres"):
             try:
-                x, info = linear.solve(A, b, x0, method=method, preconditioner="diag", tol=prm.tol,
+                x, info = linear.solve(A, b, x0, method=method, preconditioner=prm.preconditioner if prm.preconditioner != "none" else None, tol=prm.tol,
                                        maxiter=prm.maxiter or 20000, check=False)
             except (NonFiniteError, ConvergenceError):
                 info = None
@@ -532,7 +554,7 @@ class ModelElasticity(FieldModel):
     # ------------------------------------------------------------------ restart
     def load_restart(self, arrays, attrs):
         super().load_restart(arrays, attrs)
-        self._accel(self.integrator.y, self._acc)  # a function of the state: the same values as the saved run's
+        self._damped_accel(self.integrator.y)  # a function of the state: the same values as the saved run's
 
     def load_state(self, fields, t, dt, steps):
         fields = dict(fields)
@@ -543,4 +565,4 @@ class ModelElasticity(FieldModel):
                     fields.setdefault(c, v[:, a])
         super().load_state(fields, t, dt, steps)
         self._constrain(t, self.integrator.y)
-        self._accel(self.integrator.y, self._acc)
+        self._damped_accel(self.integrator.y)
