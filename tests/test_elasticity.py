@@ -250,6 +250,7 @@ def test_bad_boundary(bc, key):
         Simulation(parse_scene(src), out=None, progress=False)
 
 
+@pytest.mark.usd
 def test_outputs_deformed_points(tmp_path):
     """HDF5 and USD frames hold the deformed points x0 + u and the stress fields: a static
     uniform stretch u = (eps x, 0) moves the xmax face by eps."""
@@ -266,10 +267,10 @@ def test_outputs_deformed_points(tmp_path):
     assert np.allclose(f.positions, x0 + u, atol=1e-12)
     assert np.allclose(u[:, 0], x0 @ G[0] + 1e-4, atol=1e-9)
     assert f.fields["stress"].shape == (len(x0), 3) and f.fields["von_mises"].shape == (len(x0),)
-    from pxr import Usd, UsdGeom
+    from test_usd_output import open_points
 
-    stage = Usd.Stage.Open(str(tmp_path / "run.usd"))
-    prim = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Points))
-    pts = np.array(UsdGeom.Points(prim).GetPointsAttr().Get(f.time))
-    assert np.allclose(pts[:, :2], f.positions, atol=1e-5)
-    assert UsdGeom.PrimvarsAPI(prim).GetPrimvar("von_mises")
+    _, pts = open_points(tmp_path / "run.usd")
+    attr = pts.GetPointsAttr()
+    last = np.array(attr.Get(max(attr.GetTimeSamples())))
+    assert np.allclose(last[:, :2], f.positions, atol=1e-6)
+    assert pts.GetPrim().GetAttribute("primvars:von_mises")
