@@ -164,6 +164,7 @@ class ModelElasticity(FieldModel):
     """Linear elasticity on fixed points (module docstring)."""
 
     name = "elasticity"
+    fields = ("ux", "uy", "vx", "vy")  # per instance: ("ux", "uy", "uz", "vx", "vy", "vz") in 3D
     needs = ("gradient", "hessian")
     Params = ElasticityParams
     derived = ("displacement", "velocity", "stress", "von_mises", "strain_energy")
