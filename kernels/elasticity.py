@@ -164,6 +164,7 @@ def traction_rows(
     target: wp.array(dtype=Any),
     lam: Any,
     mu: Any,
+    relax: Any,
     out: wp.array(dtype=Any),
     residual: wp.array(dtype=Any),
 ):
@@ -172,7 +173,8 @@ def traction_rows(
     ``(sigma(u) n)_a = target[i][a]`` for u_i with the neighbours held. The traction is affine
     in u_i with ``d t / d u_i = M = -lam n s^T - mu (n . s) I - mu s n^T`` (s = sum of the gradient
     weights), so ``u_i += M'^{-1} r`` with M' = M on traction rows, identity rows on displacement
-    ones, r the rows' residuals. ``residual[t]`` = max |r_a| before the update."""
+    ones, r the rows' residuals; the traction components' change is scaled by ``relax`` (damped
+    Jacobi: plain Jacobi stagnated on 3D boxes). ``residual[t]`` = max |r_a| before the update."""
     t = wp.tid() + start
     i = rows[t]
     G, s = displacement_gradient(i, offsets, slice_ptr, indices, W, cg, dim, ux, uy, uz)
@@ -200,14 +202,18 @@ def traction_rows(
         else:
             r[a] = g[a] - tr[a]
         worst = wp.max(worst, wp.abs(r[a]))
-    out[t] = ui + wp.inverse(M) * r
+    d = wp.inverse(M) * r
+    for a in range(3):
+        if a < dim and (m & (1 << a)) == 0:
+            d[a] = relax * d[a]  # traction components under-relaxed (displacement ones exact)
+    out[t] = ui + d
     residual[t] = worst
 
 
 overload_float(
     traction_rows,
     lambda s, v: [int, *[wp.array(dtype=int)] * 4, wp.array2d(dtype=s), int, int, *[wp.array(dtype=s)] * 3,
-                  wp.array(dtype=v), wp.array(dtype=int), wp.array(dtype=v), s, s, wp.array(dtype=v),
+                  wp.array(dtype=v), wp.array(dtype=int), wp.array(dtype=v), s, s, s, wp.array(dtype=v),
                   wp.array(dtype=s)],
 )
 

@@ -185,7 +185,7 @@ def test_no_stiffness_damping_is_unstable():
     within its limit, not a silent wrong answer."""
     sim = Simulation(plate_scene(4, periods=1.0, extra="rayleigh_beta = 0.0"), out=None, progress=False)
     m = sim.model
-    with pytest.raises((NonFiniteError, StabilityError), match="within the linear stability limit|stability"):
+    with pytest.raises((NonFiniteError, StabilityError), match="rayleigh_beta"):
         for k in range(int(round(sim.scene.time.t_end / sim.dt))):
             m.step(sim.dt)
             if k % 100 == 99:
@@ -274,3 +274,57 @@ def test_outputs_deformed_points(tmp_path):
     last = np.array(attr.Get(max(attr.GetTimeSamples())))
     assert np.allclose(last[:, :2], f.positions, atol=1e-6)
     assert pts.GetPrim().GetAttribute("primvars:von_mises")
+
+
+def test_dynamic_relaxation_reaches_the_static_solve_3d():
+    """3D cantilever block (1 x 0.4 x 0.4 m, E = 10 kPa, nu = 0.3, clamped at x = 0, body force
+    -10 N/m^3 along z, traction-free elsewhere): velocity Verlet with physics.damping = 20 1/s
+    (about 0.25 of critical for the first mode, omega ~ 40 1/s) relaxes to the static solve of the
+    same discrete equations (float64 warp.sparse + BiCGSTAB). Measured at t = 1 s: static tip
+    deflection 1.021e-2 m (Euler-Bernoulli q L^4 / (8 E I) = 9.4e-3 m, without shear: a short
+    block), the dynamic and static displacements agree to 3.4e-5 of it (asserted: 1e-3)."""
+    src = """
+[scene]
+model = "elasticity"
+dim = 3
+dtype = "float64"
+device = "cpu"
+[domain]
+lo = [0.0, 0.0, 0.0]
+hi = [1.0, 0.4, 0.4]
+[particles]
+method = "lattice"
+spacing = 0.1
+boundary = true
+[physics]
+E = 1.0e4
+nu = 0.3
+rho = 1.0
+body_force = [0.0, 0.0, -10.0]
+{extra}
+[[boundary]]
+tags = ["xmin"]
+field = "ux"
+[[boundary]]
+tags = ["xmin"]
+field = "uy"
+[[boundary]]
+tags = ["xmin"]
+field = "uz"
+[time]
+t_end = 1.0
+[output]
+frames = 1
+hdf5 = false
+usd = false
+"""
+    dyn = Simulation(parse_scene(src.format(extra="damping = 20.0")), out=None, progress=False)
+    for _ in range(int(round(1.0 / dyn.dt))):
+        dyn.model.step(dyn.dt)
+    dyn.model.check()
+    st = Simulation(parse_scene(src.format(extra='solver = "static"')), out=None, progress=False)
+    st.model.step(1.0)
+    ud, us = dyn.model.derived_field("displacement"), st.model.derived_field("displacement")
+    tip = np.abs(us[:, 2]).max()
+    assert 8e-3 < tip < 1.2e-2
+    assert np.abs(ud - us).max() < 1e-3 * tip

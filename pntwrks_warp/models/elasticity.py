@@ -43,6 +43,19 @@ the equilibrium system ``(lam + mu) grad div u + mu lap u = -b`` with its bounda
 (``warp.sparse``) and solves it once with :func:`pntwrks_warp.linear.solve` (BiCGSTAB, GMRES if
 it fails), like the poisson model; the run then writes that solution.
 
+Stiffness-proportional (Rayleigh) damping, ``physics.rayleigh_beta`` = beta: the acceleration
+is taken of ``u + beta u_t``, which damps a mode of frequency omega at the rate beta omega^2 / 2.
+It is on by default because the collocated operator with its traction rows is not symmetric: on
+the Gray-Monaghan-Swift plate at H/h = 4 a dense eigen-decomposition of u -> a(u) (boundary rows
+eliminated) has no eigenvalue of positive real part but complex pairs (e.g. -1.29e8 +- 1.49e6 i
+1/s^2) whose modes grow at Re sqrt(lambda) = 65 1/s in undamped Verlet: with beta = 0 the run
+blows up within a period. The default beta = 0.1 x 2 / omega_max (about 0.1 dt) damps those
+modes ~10x faster than they grow there, while the first bending mode (omega = 24.7 1/s) loses
+4 pi zeta = 0.23 % of its energy a period at H/4 (zeta = beta omega / 2; beta shrinks with h).
+The explicit damping term shrinks the Verlet limit to 2 (sqrt(1 + z^2) - z) / omega_max,
+z = beta omega_max / 2. An unforced run whose total energy exceeds 1.5x its start is stopped
+(:meth:`ModelElasticity.check`).
+
 Plate with a hole (``physics.hole_radius``, ``hole_center``): the points are made by
 :func:`make_particles`: the domain box minus a disc, the box faces' lattice points outside the
 disc, the circle's points (tag ``hole``, normals into the hole) at arc spacing about h, interior
@@ -61,7 +74,7 @@ import warp.sparse as wsp
 
 from .. import linear
 from ..config import from_dict, spec
-from ..errors import ConvergenceError, InvalidSceneError, NonFiniteError
+from ..errors import ConvergenceError, InvalidSceneError, NonFiniteError, StabilityError
 from ..geometry import Box, SDFShape, generate
 from ..kernels import elasticity as KEL
 from ..kernels import expr as KE
@@ -72,6 +85,7 @@ from .field import FieldModel, spectral_radius
 
 __all__ = ["ElasticityParams", "ModelElasticity", "make_particles", "lame"]
 
+ENERGY_GROWTH = 1.5  # an unforced run whose energy exceeds this x its start is stopped (measured: +1 % swings)
 VERLET_LIMIT = 2.0  # velocity Verlet / leapfrog on u'' = -omega^2 u is stable for omega dt <= 2
 
 
@@ -101,6 +115,9 @@ class ElasticityParams:
                                              "(gravity: rho g); default 0")
     solver: str = spec("dynamic", choices=("dynamic", "static"), doc="'dynamic': velocity Verlet in time; 'static': "
                        "one float64 sparse solve of the equilibrium (lam + mu) grad div u + mu lap u = -b")
+    relax: Optional[float] = spec(None, gt=0.0, max=1.0, doc="relaxation factor of the traction rows' Jacobi "  # noqa: UP045
+                                  "sweeps; default 1 (plain Jacobi) in 2D, 0.6 in 3D (measured: plain Jacobi stagnated on "
+                                  "a 3D box's faces, 0.5-0.7 converged)")
     sweeps: int = spec(8, min=1, max=1000, doc="Jacobi sweeps per step of the traction (Neumann) rows' point solves")
     preconditioner: str = spec("diag", choices=("diag", "amg", "none"), doc="solver = 'static': Krylov "
                                "preconditioner (Jacobi, smoothed-aggregation multigrid, or none)")
@@ -194,6 +211,7 @@ class ModelElasticity(FieldModel):
         b = list(prm.body_force or [0.0] * dim)
         self._body = p.x.dtype(*(b + [0.0] * (3 - dim)))
         self.m = dim * self.n
+        self.relax = prm.relax if prm.relax is not None else (1.0 if dim == 2 else 0.6)
         self._acc = wp.zeros(self.m, dtype=p.dtype, device=p.device)
         self._omega2 = None
         self._setup_boundary()
@@ -314,7 +332,7 @@ class ModelElasticity(FieldModel):
         for _ in range(sweeps if self.has_traction else 1):
             launch(KEL.traction_rows, self._rows_np.size,
                    [*head, *u, self._normals, self._dmask, target, self._scalar(self.lam), self._scalar(self.mu),
-                    self._new, self._res], p.device)
+                    self._scalar(self.relax), self._new, self._res], p.device)
             launch(KEL.scatter_displacement, self._rows_np.size, [self._rows, p.dim, self._new, *u], p.device)
 
     def _constrain(self, t, y):
@@ -395,6 +413,36 @@ class ModelElasticity(FieldModel):
         self.steps += 1
         self.dt_used = dt
         self._watch()
+
+    def _unforced(self) -> bool:
+        """No body force and every boundary value constant in time: the energy cannot grow (it is
+        conserved without damping, decays with it)."""
+        return not any(self.params.body_force or []) and not any(g["expr"].uses_time for g, _ in self._groups)
+
+    def check(self) -> None:
+        """The base checks (NaN, blow-up, the growth watch beyond the limit), and: an unforced run's
+        total energy stays below ``ENERGY_GROWTH`` x its initial value."""
+        try:
+            super().check()
+        except NonFiniteError as e:
+            if self.beta == 0 and self.params.solver == "dynamic":
+                raise NonFiniteError(f"{e}. With physics.rayleigh_beta = 0 the collocated operator's complex "
+                                     "eigenvalue pairs grow at any dt (module docstring): leave rayleigh_beta at its "
+                                     "default") from None
+            raise
+        e0 = self.initial.get("energy") or 0.0
+        if self.params.solver == "dynamic" and e0 > 0 and self._unforced():
+            e = self.energy()
+            if not e <= ENERGY_GROWTH * e0:
+                lim, what = self.dt_limit()
+                dt = self.dt_used or 0.0
+                cause = (f"dt = {dt:.4g} s is {dt / lim:.3g}x the stability limit {lim:.4g} s ({what}), run with "
+                         "time.force_dt = true" if dt > lim * (1 + 1e-9) else
+                         f"dt is within the stability limit, so the operator has growing modes (physics.rayleigh_beta "
+                         f"= {self.beta:.3g} s is too small for these points)")
+                raise StabilityError(f"elasticity: the total energy grew from {e0:.4g} J to {e:.4g} J by step "
+                                     f"{self.steps} (t = {self.t:.6g} s) without forcing, where it can only stay or "
+                                     f"decay; likely cause: {cause}")
 
     def graph_blockers(self):
         out = super().graph_blockers()
@@ -526,7 +574,8 @@ class ModelElasticity(FieldModel):
         y = wp.clone(self.integrator.y)
         launch(KEL.traction_rows, self._rows_np.size,
                [self._rows, *self.op.rows(), self.op.columns[KS.GRAD_X], p.dim, *self._comps(y), self._normals,
-                self._dmask, self._target, self._scalar(self.lam), self._scalar(self.mu), self._new, self._res],
+                self._dmask, self._target, self._scalar(self.lam), self._scalar(self.mu), self._scalar(0.0), self._new,
+                self._res],
                p.device)
         return float(np.abs(self._res.numpy()[: self._rows_np.size]).max())
 
