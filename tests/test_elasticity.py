@@ -151,9 +151,10 @@ def test_oscillating_plate_period():
     strain, clamped at x = 0, first-mode velocity, tip deflection ~2 mm = 1 % L), thin-plate
     periods at H/h = 4 and 5 (1.1 periods: the zero crossings at T/2 and T). Reference: Euler-Bernoulli thin-plate period 2 pi / omega, omega^2 =
     E H^2 k^4 / (12 rho (1 - nu^2)), kL = 1.875 (0.2541 s; it neglects shear and rotary inertia,
-    which lengthen the true period by ~1 % at H/L = 0.1). Measured period / theory: 0.925 (H/4),
-    0.989 (H/6; benchmarks/bench_elasticity.py has the finer ones); asserted within 10 %, the
-    finer closer to the theory."""
+    which lengthen the true period: a first-order Timoshenko estimate gives 1 + (kH)^2 (1 + E'/(kappa
+    G)) / 24 = 1.007 at H/L = 0.1). Measured period / theory: 0.925 (H/4), 0.970 (H/5); the
+    benchmark (benchmarks/bench_elasticity.py) gives 0.990, 1.003, 1.007 at H/6, H/8, H/10.
+    Asserted: within 10 %, the finer closer to the theory."""
     ratios = []
     for cells in (4, 5):
         sim = Simulation(plate_scene(cells, periods=1.1), out=None, progress=False)
@@ -169,8 +170,9 @@ def test_energy_free_vibration():
     total energy (kinetic + strain, 1/2 sum rho V |v|^2 + sum V sigma:eps/2) stays within 6 % of
     its start and drifts down by the default stiffness damping (beta = 0.1 x 2/omega_max, needed:
     the collocated operator has complex eigenvalue pairs whose modes grow without it, module
-    docstring). Measured: max - min = 3.3 % of E0 over 2 periods, final -2.4 %; with beta = 0 the
-    run blows up within a period (tested below)."""
+    docstring). Measured: the energy sampled every 50 steps never exceeds E0 and ends at -3.6 % of
+    it after 3 periods (the benchmark: -5.0 % after 10 periods); with beta = 0 the run blows up
+    within a period (tested below)."""
     sim = Simulation(plate_scene(4, periods=3.0), out=None, progress=False)
     _, es, _ = _tip_period(sim, 3.0)
     rel = (es - es[0]) / es[0]
