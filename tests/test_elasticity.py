@@ -330,3 +330,19 @@ usd = false
     tip = np.abs(us[:, 2]).max()
     assert 8e-3 < tip < 1.2e-2
     assert np.abs(ud - us).max() < 1e-3 * tip
+
+
+def _plate_run(graph="auto"):
+    s = plate_scene(4, periods=0.2)
+    s.output.hdf5, s.output.frames, s.time.graph = True, 4, graph
+    return s
+
+
+@pytest.mark.parametrize("graph", ["auto", "on"])
+def test_restart_is_bit_exact(tmp_path, graph):
+    """A run stopped at frame 2 and restarted from its HDF5 file gives the uninterrupted run's
+    frames (deformed points, fields), diagnostics and summary bit for bit, stepping directly
+    and replaying recorded steps (time.graph = 'on', ModelGraph: CPU graphs too)."""
+    from test_restart import _assert_identical_runs, _interrupted_and_restarted
+
+    _assert_identical_runs(*_interrupted_and_restarted(lambda: _plate_run(graph), tmp_path, "cpu", stop_frame=2))

@@ -602,9 +602,14 @@ class ModelElasticity(FieldModel):
         return out
 
     # ------------------------------------------------------------------ restart
+    def restart_state(self):
+        arrays, attrs = super().restart_state()
+        arrays["acceleration"] = self._acc.numpy()  # a(u + beta v') of the last step: not a function of the state
+        return arrays, attrs
+
     def load_restart(self, arrays, attrs):
         super().load_restart(arrays, attrs)
-        self._damped_accel(self.integrator.y)  # a function of the state: the same values as the saved run's
+        self._acc.assign(arrays["acceleration"])  # a function of the state: the same values as the saved run's
 
     def load_state(self, fields, t, dt, steps):
         fields = dict(fields)
