@@ -346,3 +346,15 @@ def test_restart_is_bit_exact(tmp_path, graph):
     from test_restart import _assert_identical_runs, _interrupted_and_restarted
 
     _assert_identical_runs(*_interrupted_and_restarted(lambda: _plate_run(graph), tmp_path, "cpu", stop_frame=2))
+
+
+def test_static_restart_is_bit_exact(tmp_path):
+    """The static solve (Kirsch, a/h = 4) is solved once; a restart keeps it and its record."""
+    from test_restart import _assert_identical_runs, _interrupted_and_restarted
+
+    def make():
+        s = kirsch_scene(4, width=3.0)
+        s.output.hdf5, s.output.frames, s.time.t_end = True, 3, 3.0
+        return s
+
+    _assert_identical_runs(*_interrupted_and_restarted(make, tmp_path, "cpu", stop_frame=1))

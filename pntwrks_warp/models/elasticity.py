@@ -64,6 +64,7 @@ points by ``particles.method`` (lattice or jittered).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -605,11 +606,14 @@ class ModelElasticity(FieldModel):
     def restart_state(self):
         arrays, attrs = super().restart_state()
         arrays["acceleration"] = self._acc.numpy()  # a(u + beta v') of the last step: not a function of the state
+        attrs["solve_info"] = None if self.info is None else dataclasses.asdict(self.info)
         return arrays, attrs
 
     def load_restart(self, arrays, attrs):
         super().load_restart(arrays, attrs)
-        self._acc.assign(arrays["acceleration"])  # a function of the state: the same values as the saved run's
+        self._acc.assign(arrays["acceleration"])
+        info = attrs.get("solve_info")
+        self.info = None if info is None else linear.SolveInfo(**info)  # solved: not solved again  # a function of the state: the same values as the saved run's
 
     def load_state(self, fields, t, dt, steps):
         fields = dict(fields)
