@@ -8,10 +8,12 @@
 - the Kirsch plate with a hole (static solve, quarter plate [0, 4a]^2, exact Kirsch traction
   outside): the stress concentration factor sigma_xx(0, a) / S against 3 and the rms stress
   error, at a/h = per-radius;
-- optionally (--energy-periods) a long undamped free vibration at H/4: the energy drift.
+- optionally (--energy-periods) a long undamped free vibration at H/4: the energy drift;
+- optionally (--modes) the dense eigen-analysis of the semi-discrete plate: the growth rate of
+  its fastest-growing mode without and with the Rayleigh stiffness damping.
 
     python benchmarks/bench_elasticity.py [--cells 4 6 8 10] [--per-radius 8 16 32] [--device cpu]
-        [--energy-periods 10] [--name elasticity_cpu]
+        [--energy-periods 10] [--modes 4 6 8] [--name elasticity_cpu]
 
 Writes benchmarks/results/NAME.json (records, no assertions).
 """
@@ -94,6 +96,34 @@ def kirsch(per_radius: int, device: str) -> dict:
             "residual": m.info.residual, "setup_s": t1 - t0, "solve_s": solve, "total_s": time.perf_counter() - t0}
 
 
+def modes(cells: int) -> dict:
+    """The semi-discrete plate's eigenvalues (dense: the static matrix, boundary rows eliminated
+    exactly, divided by rho), and the largest growth rate Re s of u'' = lam (u + beta u'), s^2 -
+    lam beta s - lam = 0, for beta = 0, the default and fractions of it: > 0 means a growing mode."""
+    from pntwrks_warp import linear
+
+    sim = Simulation(plate_scene(cells), device="cpu", out=None, progress=False)
+    m = sim.model
+    A, _ = m.assemble()
+    K = linear.to_scipy(A).toarray()
+    bc = np.zeros(m.m, bool)
+    for a in range(m.particles.dim):
+        bc[a * m.n + m._rows_np] = True
+    i, b = np.flatnonzero(~bc), np.flatnonzero(bc)
+    lam = np.linalg.eigvals((K[np.ix_(i, i)] - K[np.ix_(i, b)] @ np.linalg.solve(K[np.ix_(b, b)], K[np.ix_(b, i)]))
+                            / m.params.rho)
+
+    def growth(beta):
+        d = np.sqrt((lam * beta) ** 2 + 4 * lam + 0j)
+        return float(max(((lam * beta + d) / 2).real.max(), ((lam * beta - d) / 2).real.max()))
+
+    return {"cells_across_H": cells, "unknowns": int(i.size), "lam_abs_max": float(np.abs(lam).max()),
+            "omega2_power_iteration": m.omega2(), "lam_real_max": float(lam.real.max()),
+            "lam_imag_abs_max": float(np.abs(lam.imag).max()), "beta_default_s": m.beta,
+            "growth_rate": {"0": growth(0.0), "default": growth(m.beta), "default/4": growth(m.beta / 4),
+                            "default/10": growth(m.beta / 10)}}
+
+
 def slopes(rows, key, h_key, inverse=True):
     out = []
     for a, b in zip(rows, rows[1:]):
@@ -108,6 +138,7 @@ def main():
     ap.add_argument("--per-radius", type=int, nargs="*", default=[8, 16, 32])
     ap.add_argument("--periods", type=float, default=1.1)
     ap.add_argument("--energy-periods", type=float, default=0.0)
+    ap.add_argument("--modes", type=int, nargs="*", default=[], help="cells across H of the dense eigen-analysis")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--name", default=None)
     a = ap.parse_args()
@@ -132,6 +163,13 @@ def main():
         rec["energy_long_run"] = r
         print(f"energy over {a.energy_periods:g} periods at H/4: final {r['energy_change_final']:+.3e}, range "
               f"{r['energy_range']:.3e}", flush=True)
+    rec["modes"] = []
+    for c in a.modes:
+        r = modes(c)
+        rec["modes"].append(r)
+        print(f"modes H/{c}: growth rate beta = 0: {r['growth_rate']['0']:.3g} 1/s, default beta: "
+              f"{r['growth_rate']['default']:.3g}, /4: {r['growth_rate']['default/4']:.3g}, /10: "
+              f"{r['growth_rate']['default/10']:.3g}", flush=True)
     print(write_json(name, rec))
 
 

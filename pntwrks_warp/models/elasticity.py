@@ -49,9 +49,12 @@ It is on by default because the collocated operator with its traction rows is no
 the Gray-Monaghan-Swift plate at H/h = 4 a dense eigen-decomposition of u -> a(u) (boundary rows
 eliminated) has no eigenvalue of positive real part but complex pairs (e.g. -1.29e8 +- 1.49e6 i
 1/s^2) whose modes grow at Re sqrt(lambda) = 65 1/s in undamped Verlet: with beta = 0 the run
-blows up within a period. The default beta = 0.1 x 2 / omega_max (about 0.1 dt) damps those
-modes ~10x faster than they grow there, while the first bending mode (omega = 24.7 1/s) loses
-4 pi zeta = 0.23 % of its energy a period at H/4 (zeta = beta omega / 2; beta shrinks with h).
+blows up within a period. With beta the modes solve s^2 - lam beta s - lam = 0; the exact
+semi-discrete growth rate max Re s (``benchmarks/bench_elasticity.py --modes``) is 65, 177, 179
+1/s at H/h = 4, 6, 8 without it, and negative (every mode decays) with the default beta = 0.1 x
+2 / omega_max (about 0.1 dt) and with a quarter of it; a tenth of it leaves a growing mode at
+H/6. The first bending mode (omega = 24.7 1/s) then loses 4 pi zeta = 0.23 % of its energy a
+period at H/4 (zeta = beta omega / 2; beta shrinks with h).
 The explicit damping term shrinks the Verlet limit to 2 (sqrt(1 + z^2) - z) / omega_max,
 z = beta omega_max / 2. An unforced run whose total energy exceeds 1.5x its start is stopped
 (:meth:`ModelElasticity.check`).
