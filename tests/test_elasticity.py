@@ -21,11 +21,13 @@ from pntwrks_warp.simulation import Simulation
 E_, NU_ = 1.0e3, 0.3
 
 
-def _patch_scene(method, solver, traction=True, dim=2):
+def _patch_scene(method, solver, traction=True, dim=2, plane="strain"):
     """Unit square/cube, displacement u = G x + c on some faces, the matching traction sigma . n on
     xmax (constant stress), the same field as the initial state for the dynamic run."""
     mu = E_ / (2 * (1 + NU_))
     lam = E_ * NU_ / ((1 + NU_) * (1 - 2 * NU_))
+    if plane == "stress":  # lam* = 2 lam mu / (lam + 2 mu)
+        lam = 2 * lam * mu / (lam + 2 * mu)
     G = np.array([[1.0, 2.0, -0.5], [-0.5, 3.0, 1.0], [0.7, -1.2, 2.0]])[:dim, :dim] * 1e-3
     eps = 0.5 * (G + G.T)
     sig = lam * np.trace(eps) * np.eye(dim) + 2 * mu * eps
@@ -61,6 +63,7 @@ E = {E_}
 nu = {NU_}
 rho = 1.0
 solver = "{solver}"
+{'plane = "stress"' if plane == "stress" else ""}
 [initial]
 {init}
 {bc}
@@ -74,16 +77,18 @@ usd = false
     return parse_scene(src), G, expr
 
 
-@pytest.mark.parametrize("method,solver,traction,dim", [
-    ("scattered", "static", True, 2), ("jittered", "static", False, 2), ("scattered", "dynamic", True, 2),
-    ("jittered", "static", True, 3)])
-def test_patch_test(method, solver, traction, dim):
+@pytest.mark.parametrize("method,solver,traction,dim,plane", [
+    ("scattered", "static", True, 2, "strain"), ("jittered", "static", False, 2, "strain"),
+    ("scattered", "dynamic", True, 2, "strain"), ("scattered", "static", True, 2, "stress"),
+    ("jittered", "static", True, 3, "strain")])
+def test_patch_test(method, solver, traction, dim, plane):
     """Patch test: a uniform strain field (u = G x + c) with its own displacement data and
     (with ``traction``) the matching constant traction sigma . n on one face is reproduced to
     round-off in float64 on irregular points: the static solve from u = 0 to the solver's
     tolerance (1e-10 relative), the dynamic run (started on the field) keeps it for 20 steps
-    with accelerations at round-off (the GFDM Hessian is exact on linear fields)."""
-    sc, G, _ = _patch_scene(method, solver, traction, dim)
+    with accelerations at round-off (the GFDM Hessian is exact on linear fields). Plane stress:
+    the traction of the same strain with lam* = 2 lam mu / (lam + 2 mu)."""
+    sc, G, _ = _patch_scene(method, solver, traction, dim, plane)
     sim = Simulation(sc, out=None, progress=False)
     m = sim.model
     x = m.particles.x.numpy().astype(np.float64)[:, :dim]
