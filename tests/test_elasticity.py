@@ -363,3 +363,11 @@ def test_static_restart_is_bit_exact(tmp_path):
         return s
 
     _assert_identical_runs(*_interrupted_and_restarted(make, tmp_path, "cpu", stop_frame=1))
+
+
+def test_kernels_compile_for_cuda():
+    """kernels/elasticity.py compiles for CUDA (sm_90 PTX through NVRTC) without a GPU."""
+    import pntwrks_warp.kernels.elasticity as KEL
+    from test_cuda_codegen import _compile
+
+    assert _compile(KEL)
