@@ -25,7 +25,9 @@ components without a condition are traction-free. Traction rows are collocated: 
 point's displacement solves ``sigma(u) n = t`` with the stress from the GFDM gradient rows and
 the neighbours held (a dim x dim solve per point, ``d t / d u_i`` known in closed form), swept
 ``physics.sweeps`` times per step (Jacobi, as :mod:`pntwrks_warp.boundary` does for scalar
-Neumann rows); the diagnostics report the traction residual left (``traction_residual``).
+Neumann rows; damped by ``physics.relax`` in 3D); the diagnostics report the traction residual
+left (``traction_residual``). The sweeps are most of a step's launches: on the plate at H/6, 8
+sweeps change the period by 4e-4 from 16, 4 by 1.5 %, and 2 blow up.
 
 Time integration (``physics.solver = "dynamic"``): velocity Verlet (kick-drift-kick, symplectic
 without damping; the damping term is explicit in the first kick, implicit in the second)::
@@ -122,7 +124,9 @@ class ElasticityParams:
     relax: Optional[float] = spec(None, gt=0.0, max=1.0, doc="relaxation factor of the traction rows' Jacobi "  # noqa: UP045
                                   "sweeps; default 1 (plain Jacobi) in 2D, 0.6 in 3D (measured: plain Jacobi stagnated on "
                                   "a 3D box's faces, 0.5-0.7 converged)")
-    sweeps: int = spec(8, min=1, max=1000, doc="Jacobi sweeps per step of the traction (Neumann) rows' point solves")
+    sweeps: int = spec(8, min=1, max=1000, doc="Jacobi sweeps per step of the traction (Neumann) rows' point solves "
+                       "(measured on the plate at H/6: period 0.9895 x theory with 8, 0.9899 with 16, 1.004 with 4; "
+                       "2 blew up)")
     preconditioner: str = spec("diag", choices=("diag", "amg", "none"), doc="solver = 'static': Krylov "
                                "preconditioner (Jacobi, smoothed-aggregation multigrid, or none)")
     tol: float = spec(1e-10, gt=0.0, max=0.1, doc="solver = 'static': relative tolerance on the true residual")
