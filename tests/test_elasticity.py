@@ -371,3 +371,16 @@ def test_kernels_compile_for_cuda():
     from test_cuda_codegen import _compile
 
     assert _compile(KEL)
+
+
+def test_float32_follows_float64():
+    """A float32 run (weights built in float64, stored in float32) follows the float64 one: the
+    plate at H/4 over 0.3 periods, tip deflections agree to 1e-3 of their amplitude (measured on
+    the period at H/6 over 1.1 periods: 0.98942 against 0.98948 x theory)."""
+    tips = []
+    for dtype in ("float64", "float32"):
+        sim = Simulation(plate_scene(4, periods=0.3, dtype=dtype), out=None, progress=False)
+        for _ in range(int(round(sim.scene.time.t_end / sim.dt))):
+            sim.model.step(sim.dt)
+        tips.append(sim.model.derived_field("displacement").astype(np.float64))
+    assert np.abs(tips[1] - tips[0]).max() < 1e-3 * np.abs(tips[0]).max()
