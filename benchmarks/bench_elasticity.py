@@ -10,10 +10,12 @@
   error, at a/h = per-radius;
 - optionally (--energy-periods) a long undamped free vibration at H/4: the energy drift;
 - optionally (--modes) the dense eigen-analysis of the semi-discrete plate: the growth rate of
-  its fastest-growing mode without and with the Rayleigh stiffness damping.
+  its fastest-growing mode without and with the Rayleigh stiffness damping;
+- optionally (--throughput) ms per step of a float32 plate of about N points (the issue asks for
+  1e6 on an H100: ``--device cuda:0 --cells --per-radius --throughput 1000000``).
 
     python benchmarks/bench_elasticity.py [--cells 4 6 8 10] [--per-radius 8 16 32] [--device cpu]
-        [--energy-periods 10] [--modes 4 6 8] [--name elasticity_cpu]
+        [--energy-periods 10] [--modes 4 6 8] [--throughput 100000 1000000] [--name elasticity_cpu]
 
 Writes benchmarks/results/NAME.json (records, no assertions).
 """
@@ -96,6 +98,34 @@ def kirsch(per_radius: int, device: str) -> dict:
             "residual": m.info.residual, "setup_s": t1 - t0, "solve_s": solve, "total_s": time.perf_counter() - t0}
 
 
+def throughput(points: int, device: str, steps: int = 40) -> dict:
+    """ms per step of the plate with about ``points`` points (H/h = sqrt(points / 10): the
+    plate is 10 H long), float32, replayed as graphs on CUDA; set-up (lists, weights, the
+    power iteration of the dt limit) timed apart."""
+    cells = max(4, int(round((points / 10) ** 0.5)))
+    t0 = time.perf_counter()
+    sim = Simulation(plate_scene(cells, periods=1.0, dtype="float32"), device=device, out=None, progress=False)
+    m = sim.model
+    setup = time.perf_counter() - t0
+    graph = m.capture(sim.dt, strict=False) if wp.get_device(device).is_cuda else None
+
+    def run(k):
+        if graph is not None:
+            graph.run(k)
+        else:
+            for _ in range(k):
+                m.step(sim.dt)
+        wp.synchronize_device(device)
+
+    run(4)
+    t1 = time.perf_counter()
+    run(steps)
+    dt = time.perf_counter() - t1
+    m.check()
+    return {"points": m.n, "cells_across_H": cells, "setup_s": setup, "steps": steps, "ms_per_step": 1e3 * dt / steps,
+            "graph": graph is not None, "sweeps": m.params.sweeps}
+
+
 def modes(cells: int) -> dict:
     """The semi-discrete plate's eigenvalues (dense: the static matrix, boundary rows eliminated
     exactly, divided by rho), and the largest growth rate Re s of u'' = lam (u + beta u'), s^2 -
@@ -139,6 +169,7 @@ def main():
     ap.add_argument("--periods", type=float, default=1.1)
     ap.add_argument("--energy-periods", type=float, default=0.0)
     ap.add_argument("--modes", type=int, nargs="*", default=[], help="cells across H of the dense eigen-analysis")
+    ap.add_argument("--throughput", type=int, nargs="*", default=[], help="point counts of the ms-per-step runs")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--name", default=None)
     a = ap.parse_args()
@@ -170,6 +201,11 @@ def main():
         print(f"modes H/{c}: growth rate beta = 0: {r['growth_rate']['0']:.3g} 1/s, default beta: "
               f"{r['growth_rate']['default']:.3g}, /4: {r['growth_rate']['default/4']:.3g}, /10: "
               f"{r['growth_rate']['default/10']:.3g}", flush=True)
+    rec["throughput"] = []
+    for n in a.throughput:
+        r = throughput(n, a.device)
+        rec["throughput"].append(r)
+        print(f"throughput: {r['points']} points, {r['ms_per_step']:.3f} ms/step (set-up {r['setup_s']:.1f} s)", flush=True)
     print(write_json(name, rec))
 
 
