@@ -27,7 +27,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 from common import machine, write_json  # noqa: E402
 from test_models_wcsph import MM_A225, MM_A1125, A, G  # noqa: E402
 
-from pntwrks_warp.errors import StabilityError  # noqa: E402
+from pntwrks_warp.errors import NonFiniteError, StabilityError  # noqa: E402
 from pntwrks_warp.scene import parse_scene  # noqa: E402
 from pntwrks_warp.simulation import Simulation  # noqa: E402
 
@@ -57,7 +57,7 @@ def run(nper: int, laplacian: str, t_end: float, device: str) -> dict:
             T.append(m.t * fac)
             Z.append((m.particles.positions()[mv, 0].max() + 0.5 * A / nper) / A)
             E.append(energy() / e0 - 1.0)
-    except StabilityError as e:
+    except (StabilityError, NonFiniteError) as e:
         stop = f"T = {m.t * fac:.3f}: {str(e)[:200]}"
     pts = np.concatenate([MM_A1125, MM_A225])
     pts = pts[pts[:, 0] <= T[-1]]

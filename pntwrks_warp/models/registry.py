@@ -17,5 +17,6 @@ MODEL_PATHS = {
     "lagrangian_ns": "pntwrks_warp.models.lagrangian_ns:ModelLagrangianNS",
     "artificial_compressibility": "pntwrks_warp.models.artificial_compressibility:ModelArtificialCompressibility",
     "solid": "pntwrks_warp.models.solid:ModelSolid",
+    "elasticity": "pntwrks_warp.models.elasticity:ModelElasticity",
 }
 MODEL_NAMES = tuple(MODEL_PATHS)
