@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One GPU visit for the fluid models (issue 23): the CUDA tests, then the WCSPH step at scale, the
+# One GPU visit for the fluid models (issue 23) and the solids (issue 25): the CUDA tests, then the WCSPH step at scale, the
 # AMG pressure solve, the Navier-Stokes projection and the Lagrangian projection on the GPU. Logs and JSON are packed into
 # $OUT/results.tgz after every step (the device tool returns few files). Each step gets
 # min(its timeout, what is left of SUITE_BUDGET seconds). Needs warp-lang on PYTHONPATH (/tmp/site);
@@ -32,8 +32,12 @@ step pressure 100 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1
     step navier_stokes 100 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 200 --name navier_stokes_cuda0
 [[ -f benchmarks/bench_lagrangian_ns.py ]] && \
     step lagrangian 120 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 50 100 200 --name lagrangian_ns_cuda0
+[[ -f benchmarks/bench_solid.py ]] && \
+    step solid 90 python3 benchmarks/bench_solid.py --device cuda:0 --resolutions 6 --periods 1.25 --particles 100000 1000000
+[[ -f benchmarks/bench_elasticity.py ]] && \
+    step elasticity 90 python3 benchmarks/bench_elasticity.py --device cuda:0 --cells 6 --per-radius 8 --throughput 100000 1000000 --name elasticity_cuda0
 step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
     -k cuda -m "not slow" tests
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d pressure navier_stokes lagrangian; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d pressure navier_stokes lagrangian solid elasticity; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
