@@ -73,6 +73,7 @@ from ..kernels import neighbors as KN
 from ..kernels import solid as K
 from ..neighbors import NeighborList
 from ..particles import Domain, ParticleSet
+from .particle_base import ParticleModelBase
 from ..runtime import launch, scalar
 
 __all__ = ["ModelSolid", "SolidGraph", "SolidParams", "cauchy_stress", "lame", "make_particles", "von_mises"]
@@ -209,7 +210,7 @@ def make_particles(scene, device, dtype) -> ParticleSet:
                                   device=device, dtype=dtype)
 
 
-class ModelSolid:
+class ModelSolid(ParticleModelBase):
     """Total-Lagrangian SPH elastic solid (module docstring).
 
     Attributes:
@@ -320,19 +321,6 @@ class ModelSolid:
                 self._fits(max(float(np.abs(v[:, a]).max()), 1.0), f"initial.{key}")
         v[tags == CLAMP_TAG] = 0.0
         return v
-
-    def _fits(self, value: float, what: str) -> None:
-        fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
-        if not (math.isfinite(value) and float(fi.tiny) <= abs(value) <= float(fi.max)):
-            raise InvalidSceneError(f"{what} = {value:g} is outside the range of {fi.dtype} (the precision of the "
-                                    "scene's fields, scene.dtype)")
-
-    @property
-    def t(self) -> float:
-        return self.t0 + self.n_steps * (self.dt_used or 0.0)
-
-    def _f(self, name):
-        return self.particles.fields[name]
 
     def _ramp(self, t: float) -> tuple[float, float]:
         """Load factor in [0, 1] at t and its rate [1/s]."""

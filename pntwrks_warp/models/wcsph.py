@@ -62,6 +62,7 @@ from ..kernels import neighbors as KN
 from ..kernels import wcsph_model as K
 from ..neighbors import NeighborList
 from ..particles import Domain, ParticleSet
+from .particle_base import ParticleModelBase
 from ..runtime import launch, scalar
 
 __all__ = ["DENSITY_BLOWUP", "ModelWCSPH", "WCSPHGraph", "WCSPHParams", "make_particles"]
@@ -214,7 +215,7 @@ def make_particles(scene, device, dtype) -> ParticleSet:
                                   spacing=dx, domain=particle_domain(scene), device=device, dtype=dtype)
 
 
-class ModelWCSPH:
+class ModelWCSPH(ParticleModelBase):
     """WCSPH on moving particles (see the module docstring). Outputs ``velocity`` [m/s],
     ``pressure`` [Pa], ``density`` [kg/m^3], ``speed`` [m/s], ``tags``; walls carry their
     extrapolated pressure and density and zero velocity.
@@ -354,19 +355,6 @@ class ModelWCSPH:
         if "pressure" in init:
             p0 = Expression(init["pressure"], "initial.pressure")(pts, 0.0, center=center, rng=rng)
         return v, p0
-
-    def _fits(self, value: float, what: str) -> None:
-        fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
-        if not (math.isfinite(value) and float(fi.tiny) <= abs(value) <= float(fi.max)):
-            raise InvalidSceneError(f"{what} = {value:g} is outside the range of {fi.dtype} (the precision of the "
-                                    "scene's fields, scene.dtype)")
-
-    @property
-    def t(self) -> float:
-        return self.t0 + self.n_steps * (self.dt_used or 0.0)
-
-    def _f(self, name):
-        return self.particles.fields[name]
 
     def _fluid_mask(self) -> np.ndarray:
         return self.particles.tags.numpy() != WALL_TAG
