@@ -3,6 +3,7 @@ check that refuses a user's dt beyond them (with the numbers) unless explicitly 
 
     diffusion number   dt * sum(beta) / h^2 <= D_max   (D_max = 1/2 for forward Euler)
     CFL                dt * V_max / h        <= C_max
+    capillary          dt <= sqrt(rho_avg h^3 / (2 pi sigma))   (Brackbill, Kothe & Zemach 1992)
 
 The diffusion-number limit is scheme dependent: the stability interval of Adams-Bashforth on the
 negative real axis shrinks with its order (Euler 2, AB2 1, AB3 6/11, AB4 3/10), so
@@ -15,7 +16,7 @@ import math
 
 from .errors import InvalidInputError, StabilityError
 
-__all__ = ["REAL_AXIS_INTERVAL", "diffusion_number_limit", "stable_dt", "check_dt"]
+__all__ = ["REAL_AXIS_INTERVAL", "diffusion_number_limit", "stable_dt", "capillary_dt", "check_dt"]
 
 # |lambda dt| limit on the negative real axis (Hairer & Wanner, Solving ODEs II, V.1)
 REAL_AXIS_INTERVAL = {1: 2.0, 2: 1.0, 3: 6.0 / 11.0, 4: 3.0 / 10.0}
@@ -44,6 +45,32 @@ def stable_dt(*, spacing: float, diffusivities=(), velocity: float = 0.0, order:
     if velocity > 0:
         dt = min(dt, cfl * spacing / velocity)
     return safety * dt
+
+
+def capillary_dt(*, spacing: float, sigma: float, densities, safety: float = 1.0) -> float:
+    """Capillary time-step limit [s] of explicit surface tension (Brackbill, Kothe & Zemach 1992,
+    J. Comput. Phys. 100:335, eq. 61): ``dt <= sqrt(rho_avg h^3 / (2 pi sigma))``, the period of
+    the shortest capillary wave the spacing resolves, times ``safety``.
+
+    Args:
+        spacing: particle spacing h [m].
+        sigma: surface tension coefficient [N/m], >= 0 (0: no limit, ``inf``).
+        densities: the phases' densities [kg/m^3] (a number, or one per phase);
+            ``rho_avg = (rho_1 + rho_2) / 2`` of the two lightest (the pair with the smallest limit).
+    """
+    if not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):
+        raise InvalidInputError(f"spacing must be > 0, got {spacing!r}")
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not math.isfinite(sigma) or sigma < 0:
+        raise InvalidInputError(f"sigma (surface tension) must be a finite number >= 0 [N/m], got {sigma!r}")
+    if not 0 < safety <= 1:
+        raise InvalidInputError(f"safety must be in (0, 1], got {safety!r}")
+    rho = sorted([densities] if isinstance(densities, (int, float)) else list(densities))
+    if not rho or not all(isinstance(r, (int, float)) and math.isfinite(r) and r > 0 for r in rho):
+        raise InvalidInputError(f"densities must be finite numbers > 0 [kg/m^3], got {densities!r}")
+    if sigma == 0:
+        return math.inf
+    rho_avg = 0.5 * (rho[0] + rho[1]) if len(rho) > 1 else rho[0]
+    return safety * math.sqrt(rho_avg * spacing**3 / (2.0 * math.pi * sigma))
 
 
 def check_dt(dt: float, limit: float, *, what: str, force: bool = False) -> float:

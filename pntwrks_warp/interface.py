@@ -1,0 +1,252 @@
+"""Interface geometry and surface tension of particles carrying a ``phase``: colour function,
+normals, curvature, continuum surface force (formulas in :mod:`pntwrks_warp.kernels.interface`).
+
+For phase k (any number of phases: the interface of phase k against all the others):
+
+- colour ``C_i = 1`` in phase k, else 0, optionally Shepard-smoothed
+  (``C~_i = sum_j V_j W_ij C_j / sum_j V_j W_ij``, :class:`OperatorSPH` value weights);
+- its gradient from the given operator's gradient weights (GFDM, or the renormalised SPH
+  gradient of Bonet & Lok 1999: both exact for linear fields), or Adami et al. 2010's pair sum
+  (``method="adami"``);
+- normals ``n = grad C / |grad C|`` where ``|grad C| h > threshold`` (h the particle spacing),
+  pointing into phase k; elsewhere ``n = 0``, "not valid";
+- the interface band: the particles with both phase k and another phase within the support;
+- curvature ``kappa = -div n`` on band particles with a valid normal (0 elsewhere), the divergence
+  summed over the neighbours with a valid normal only (Morris 2000, Int. J. Numer. Meth. Fluids
+  33:333) and renormalised for that truncated support: with the operator's weights by the
+  first-order correction ``grad n = B^-1 G`` (``B = sum_j w_ij (x) x_ji`` over those neighbours:
+  exact for linear n), with ``method="adami"`` by Adami, Hu & Adams 2010's reproducing divergence.
+  Positive for a convex blob of phase k: 1/R for a circle, 2/R for a sphere;
+- CSF ``F = sigma kappa grad C`` [N/m^3] (Brackbill, Kothe & Zemach 1992, J. Comput. Phys.
+  100:335); across the interface it integrates to the Laplace jump ``p_k - p_other = sigma kappa``.
+
+Public methods take and return NumPy in the caller's order (the order contract of
+:mod:`pntwrks_warp.particles`); models call :meth:`InterfaceGeometry._compute` /
+:meth:`InterfaceGeometry._csf` on the internal-order buffers without a host sync, and
+:meth:`InterfaceGeometry.check` at their sync points. The capillary time-step limit is
+:func:`pntwrks_warp.stability.capillary_dt`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .errors import InvalidInputError, TooFewNeighborsError
+from .kernels import interface as KI
+from .kernels import stencil as KS
+from .neighbors import NeighborList
+from .operators.base import Operator
+from .operators.gfdm import OperatorGFDM
+from .operators.sph import SPH_KERNELS, OperatorSPH
+from .runtime import launch, scalar
+
+__all__ = ["InterfaceGeometry", "METHODS"]
+
+METHODS = ("operator", "adami")
+
+
+class InterfaceGeometry:
+    """Colour, normals, band, curvature and CSF of phase ``phase`` on a particle set.
+
+    Args:
+        neighbors: the :class:`NeighborList`; its radius is the support of every sum.
+        operator: an :class:`Operator` on ``neighbors`` built with ``"gradient"`` (method
+            ``"operator"``); default a first-order (linear basis) :class:`OperatorGFDM` gradient.
+        phase: the phase id k whose colour is used; default the largest id present. The set must
+            carry at least two phases.
+        method: ``"operator"`` or ``"adami"`` (see the module docstring).
+        smooth: Shepard-smooth the colour before its gradient.
+        threshold: normals are valid where ``|grad C| h > threshold`` [-] (h: the set's spacing).
+        kernel: SPH kernel of the smoothing and of ``"adami"``: ``"wendland"``, ``"cubic"``, ``"gaussian"``.
+        density: ``"adami"`` only: ``{phase id: rho}`` [kg/m^3] for the density-weighted pair colour
+            ``Ct_ij``; default equal densities (``Ct_ij = (C_i + C_j) / 2``).
+
+    Buffers (internal order, after :meth:`_compute`): ``c`` (colour, smoothed if asked),
+    ``grad`` (``vec3``, [1/m]), ``n`` (``vec3``), ``valid``, ``band`` (int32 0/1), ``kappa`` [1/m],
+    ``status`` (1 where the curvature could not be solved), ``flags``.
+    """
+
+    def __init__(self, neighbors: NeighborList, operator: Operator | None = None, *, phase: int | None = None,
+                 method: str = "operator", smooth: bool = False, threshold: float = 0.01, kernel: str = "wendland",
+                 density: dict | None = None):
+        if not isinstance(neighbors, NeighborList):
+            raise InvalidInputError(f"neighbors must be a NeighborList, got {type(neighbors).__name__}")
+        if method not in METHODS:
+            raise InvalidInputError(f"interface method must be one of {', '.join(METHODS)}, got {method!r}")
+        if kernel not in SPH_KERNELS:
+            raise InvalidInputError(f"interface kernel must be one of {', '.join(SPH_KERNELS)}, got {kernel!r}")
+        if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < 1:
+            raise InvalidInputError(f"interface threshold (|grad C| h) must be a number in (0, 1), got {threshold!r}")
+        self.neighbors, self.particles = neighbors, neighbors.particles
+        p = self.particles
+        self.dim, self.method, self.smooth, self.threshold = p.dim, method, bool(smooth), float(threshold)
+        self.kernel = kernel
+        present = np.unique(p.phase.numpy())
+        if present.size < 2:
+            raise InvalidInputError(f"phase: the particles carry one phase ({present.tolist()}); an interface needs "
+                                    "at least two phases")
+        self.phase = int(present[-1]) if phase is None else phase
+        if isinstance(self.phase, bool) or not isinstance(self.phase, (int, np.integer)) or self.phase not in present:
+            raise InvalidInputError(f"phase = {phase!r} is not among the particles' phases {present.tolist()}")
+        self.phase = int(self.phase)
+        if method == "operator":
+            if operator is None:
+                # linear basis: a quadratic fit of the colour's step overshoots at the band's edge
+                # (measured: reversed normals there at a support of 4 h)
+                operator = OperatorGFDM(neighbors, ("gradient",), order=1)
+            if not isinstance(operator, Operator) or operator.neighbors is not neighbors:
+                raise InvalidInputError("operator must be an Operator built on the same NeighborList")
+            operator._col(KS.GRAD_X, "gradient")  # raises if it was built without gradients
+        self.operator = operator
+        self._smoother = OperatorSPH(neighbors, ("value",), kernel=kernel) if self.smooth else None
+        self._rho, self._rho_order = None, None
+        if density is not None:
+            if method != "adami":
+                raise InvalidInputError("density is used by method='adami' only")
+            if not isinstance(density, dict) or any(k not in density for k in present.tolist()):
+                raise InvalidInputError(f"density must map every phase id {present.tolist()} to a density, got {density!r}")
+            for k, v in density.items():
+                if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                    raise InvalidInputError(f"density[{k}] must be a finite number > 0, got {v!r}")
+            self._density = {int(k): float(v) for k, v in density.items()}
+        else:
+            self._density = None
+        dev, s, v3 = p.device, p.dtype, p.x.dtype
+        n = p.n
+        self.c = wp.zeros(n, dtype=s, device=dev)
+        self._c_raw = wp.zeros(n, dtype=s, device=dev)
+        self.grad = wp.zeros(n, dtype=v3, device=dev)
+        self.n = wp.zeros(n, dtype=v3, device=dev)
+        self.valid = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.band = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.kappa = wp.zeros(n, dtype=s, device=dev)
+        self.status = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.flags = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.force = None
+
+    # ------------------------------------------------------------------ internal order (models)
+    def _period(self):
+        return wp.types.vector(3, self.particles.dtype)(*self.particles.domain.period3())
+
+    def _densities(self) -> wp.array:
+        p = self.particles
+        if self._rho is None or self._rho.shape[0] != p.n or self._rho_order != p.order:
+            ph = p.phase.numpy()
+            rho = np.ones(p.n) if self._density is None else np.vectorize(self._density.get)(ph).astype(np.float64)
+            self._rho, self._rho_order = wp.array(rho, dtype=p.dtype, device=p.device), p.order
+        return self._rho
+
+    def _compute(self) -> None:
+        """Colour, gradient, normals, band and curvature into the buffers (internal order, no host
+        sync; the operators must be up to date: a moving model calls their ``update()`` first)."""
+        p, nl = self.particles, self.neighbors
+        dev, s = p.device, p.dtype
+        period, support = self._period(), scalar(s, nl.radius)
+        launch(KI.colour_of_phase, p.n, [p.phase, self.phase, self._c_raw], dev)
+        c = self._c_raw
+        if self._smoother is not None:
+            c = self._smoother._apply(self._c_raw, KS.VALUE, self.c)
+        else:
+            wp.copy(self.c, self._c_raw)
+        kid = SPH_KERNELS[self.kernel]
+        if self.method == "operator":
+            self.operator._gradient(c, self.grad)
+        else:
+            launch(KI.colour_gradient_adami, p.n, [nl.offsets, nl.indices, p.x, period, support, kid, self.dim, c,
+                                                   p.volume, self._densities(), self.grad], dev)
+        launch(KI.normals_from_gradient, p.n, [self.grad, scalar(s, self.threshold / p.spacing), self.n, self.valid],
+               dev)
+        launch(KI.interface_band, p.n, [nl.offsets, nl.indices, p.x, period, support, p.phase, self.phase, self.band],
+               dev)
+        self._curvature()
+
+    def _curvature(self) -> None:
+        """``kappa = -div n`` on the band from the normals in ``n`` / ``valid`` (internal order)."""
+        p, nl = self.particles, self.neighbors
+        dev, period, support = p.device, self._period(), scalar(p.dtype, nl.radius)
+        if self.method == "operator":
+            op = self.operator
+            offsets, slice_ptr, indices, W = op.rows()
+            launch(KI.curvature_operator, p.n, [offsets, slice_ptr, indices, W, op._col(KS.GRAD_X, "gradient"),
+                                                self.dim, p.x, period, self.n, self.valid, self.band, self.kappa,
+                                                self.status, self.flags], dev)
+        else:
+            launch(KI.curvature_adami, p.n, [nl.offsets, nl.indices, p.x, period, support, SPH_KERNELS[self.kernel],
+                                             self.dim, p.volume,
+                                             self.n, self.valid, self.band, self.kappa, self.status, self.flags], dev)
+
+    def _csf(self, sigma: float, out: wp.array | None = None) -> wp.array:
+        """CSF ``sigma kappa grad C`` [N/m^3] from the last :meth:`_compute` (``vec3``, internal order)."""
+        p = self.particles
+        sigma = _sigma(sigma)
+        if out is None:
+            if self.force is None or self.force.shape[0] != p.n:
+                self.force = wp.zeros(p.n, dtype=p.x.dtype, device=p.device)
+            out = self.force
+        launch(KI.csf_force, p.n, [scalar(p.dtype, sigma), self.kappa, self.grad, out], p.device)
+        return out
+
+    def check(self) -> None:
+        """Read the flags (one host sync): :class:`TooFewNeighborsError` naming the band particles
+        whose curvature could not be solved (fewer than ``dim`` neighbours with a valid normal, or
+        all of them on one line/plane)."""
+        if not int(self.flags.numpy()[0]):
+            return
+        p = self.particles
+        bad = np.flatnonzero(self.status.numpy())
+        orig = np.sort(p.perm[bad])
+        raise TooFewNeighborsError(
+            f"interface curvature of {bad.size} band particles cannot be solved: too few neighbours with a valid "
+            f"normal (|grad C| h > {self.threshold:g}) within the support radius {self.neighbors.radius:.6g}, or all "
+            f"on one line/plane; original indices: {', '.join(map(str, orig[:20]))}{' ...' if bad.size > 20 else ''}; "
+            "use a larger support radius or a smaller threshold",
+            particles=orig, required=self.dim)
+
+    # ------------------------------------------------------------------ public (caller's order)
+    def _refresh(self) -> None:
+        for op in (self.operator, self._smoother):
+            if op is not None:
+                op.update()
+        self.flags.zero_()
+        self._compute()
+        self.check()
+
+    def compute(self, sigma: float | None = None) -> dict:
+        """Every interface quantity as NumPy in the caller's order: ``colour`` (N,), ``gradient``
+        (N, dim) [1/m], ``normals`` (N, dim), ``valid`` and ``band`` (N,) bool, ``curvature`` (N,)
+        [1/m], and with ``sigma`` [N/m] the CSF ``force`` (N, dim) [N/m^3]."""
+        if sigma is not None:
+            sigma = _sigma(sigma)
+        self._refresh()
+        p = self.particles
+        out = {"colour": p.to_user(self.c, True), "gradient": p.to_user(self.grad, True),
+               "normals": p.to_user(self.n, True), "valid": p.to_user(self.valid, True).astype(bool),
+               "band": p.to_user(self.band, True).astype(bool), "curvature": p.to_user(self.kappa, True)}
+        if sigma is not None:
+            out["force"] = p.to_user(self._csf(sigma), True)
+        return out
+
+    def curvature(self) -> np.ndarray:
+        """Curvature ``-div n`` [1/m], (N,) NumPy in the caller's order (0 off the band)."""
+        self._refresh()
+        return self.particles.to_user(self.kappa, True)
+
+    def normals(self) -> np.ndarray:
+        """Unit normals into phase k, (N, dim) NumPy in the caller's order (0 where not valid)."""
+        self._refresh()
+        return self.particles.to_user(self.n, True)
+
+    def csf(self, sigma: float) -> np.ndarray:
+        """CSF force per unit volume ``sigma kappa grad C`` [N/m^3], (N, dim) NumPy, caller's order."""
+        sigma = _sigma(sigma)
+        self._refresh()
+        return self.particles.to_user(self._csf(sigma), True)
+
+
+def _sigma(sigma) -> float:
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float, np.floating, np.integer)) \
+            or not np.isfinite(sigma) or sigma < 0:
+        raise InvalidInputError(f"sigma (surface tension coefficient) must be a finite number >= 0 [N/m], got {sigma!r}")
+    return float(sigma)
+
