@@ -76,7 +76,8 @@ class InterfaceGeometry:
             raise InvalidInputError(f"interface method must be one of {', '.join(METHODS)}, got {method!r}")
         if kernel not in SPH_KERNELS:
             raise InvalidInputError(f"interface kernel must be one of {', '.join(SPH_KERNELS)}, got {kernel!r}")
-        if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < 1:
+        if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.integer, np.floating)) \
+                or not 0 < threshold < 1:
             raise InvalidInputError(f"interface threshold (|grad C| h) must be a number in (0, 1), got {threshold!r}")
         self.neighbors, self.particles = neighbors, neighbors.particles
         p = self.particles

@@ -49,7 +49,7 @@ def stable_dt(*, spacing: float, diffusivities=(), velocity: float = 0.0, order:
 
 def capillary_dt(*, spacing: float, sigma: float, densities, safety: float = 1.0) -> float:
     """Capillary time-step limit [s] of explicit surface tension (Brackbill, Kothe & Zemach 1992,
-    J. Comput. Phys. 100:335, eq. 61): ``dt <= sqrt(rho_avg h^3 / (2 pi sigma))``, the period of
+    J. Comput. Phys. 100:335): ``dt <= sqrt(rho_avg h^3 / (2 pi sigma))``, the period of
     the shortest capillary wave the spacing resolves, times ``safety``.
 
     Args:

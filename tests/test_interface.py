@@ -1,0 +1,164 @@
+"""Interface geometry and surface tension (pntwrks_warp.interface): the curvature operator's
+exactness and convergence, curvature and normals of a circle and a sphere from the particles'
+phases, the CSF force against the Young-Laplace jump, the capillary time-step limit of Brackbill
+et al. (1992), and the refusals. Point sets and error measures: ``interface_cases.py``; the
+resolution study is ``benchmarks/bench_interface.py``."""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from interface_cases import R, curvature_errors, droplet, droplet_points, laplace_jump, normal_errors
+from pntwrks_warp.errors import InvalidInputError, TooFewNeighborsError
+from pntwrks_warp.interface import InterfaceGeometry
+from pntwrks_warp.neighbors import NeighborList
+from pntwrks_warp.particles import ParticleSet
+from pntwrks_warp.stability import capillary_dt
+
+
+def _set_normals(geo, fn):
+    """Replace the valid normals by ``fn(x)`` (internal order) and recompute the curvature only."""
+    p = geo.particles
+    x = p.x.numpy().astype(np.float64)
+    n = fn(x) * geo.valid.numpy()[:, None]
+    geo.n.assign(wp.array(n, dtype=p.x.dtype, device=p.device))
+    geo._curvature()
+    geo.check()
+    return x
+
+
+@pytest.mark.parametrize("method", ["gfdm", "sph"])
+def test_curvature_exact_for_linear_normal_fields(device, dim, dtype, method):
+    """The band divergence with the first-order correction ``grad n = B^-1 G`` over the neighbours
+    with a valid normal is exact for a linear field n = A x + b, truncated support or not:
+    kappa = -tr(A) on every band particle (reference: the linear field's divergence)."""
+    geo, _, _ = droplet(dim, 5, jitter=0.25, support=3.0, method=method, dtype=dtype, device=device)
+    geo._compute()
+    A = np.array([[0.3, -0.7, 0.2], [0.5, 1.1, -0.4], [0.1, 0.6, -0.9]])
+    if dim == 2:
+        A[2, :], A[:, 2] = 0.0, 0.0
+    _set_normals(geo, lambda x: x @ A.T + np.array([0.2, -0.1, 0.3 if dim == 3 else 0.0]))
+    sel = (geo.band.numpy() > 0) & (geo.valid.numpy() > 0)
+    assert sel.sum() > 50
+    tol = 1e-9 if dtype == "float64" else 2e-4
+    np.testing.assert_allclose(geo.kappa.numpy()[sel], -np.trace(A), atol=tol)
+
+
+def test_curvature_of_exact_normals_converges_first_order():
+    """Exact normals ``-x/|x|`` on the band of a circle: kappa against 1/R (analytic). At a fixed
+    support/h the band is a few h wide and there div n = 1/r, so the error against 1/R is O(h/R):
+    measured slope of the band RMS error against R/h (2D lattice, R/h = 8, 16, 32)."""
+    rms = []
+    for r_h in (8, 16, 32):
+        geo, _, _ = droplet(2, r_h, support=3.0)
+        geo._compute()
+        _set_normals(geo, lambda x: -x / np.linalg.norm(x, axis=1, keepdims=True))
+        sel = (geo.band.numpy() > 0) & (geo.valid.numpy() > 0)
+        rms.append(np.sqrt(np.mean((geo.kappa.numpy()[sel] * R - 1.0) ** 2)))
+    slope = -np.polyfit(np.log([8, 16, 32]), np.log(rms), 1)[0]
+    assert slope > 0.8, (rms, slope)
+
+
+CASES = [(2, 8, 0.0), (2, 16, 0.0), (2, 8, 0.25), (2, 16, 0.25), (3, 6, 0.0), (3, 6, 0.25)]
+
+
+@pytest.mark.parametrize("dim,r_h,jitter", CASES)
+def test_curvature_and_normals_from_phases(dim, r_h, jitter):
+    """Circle (kappa = 1/R) and sphere (kappa = 2/R) of phase 1 set by the particle position, on
+    lattices and jittered lattices, smoothed colour, first-order GFDM gradient, support 4 h:
+    the |grad C|-weighted band mean of kappa (what the CSF integrates) within 5 % of the exact
+    curvature; the local error near the interface (within h) below 60 % RMS -- the local
+    curvature of a colour step does not converge at a fixed support/h (the phase locates the
+    interface to O(h) only; see bench_interface.py for the slope); normals within 4 degrees of the
+    exact radial normal on average near the interface and 12 degrees at most."""
+    geo, x, h = droplet(dim, r_h, jitter=jitter, support=4.0)
+    out = geo.compute()
+    ce, ne = curvature_errors(out, x, h, dim), normal_errors(out, x, h)
+    assert abs(ce["weighted_mean_rel"]) < 0.05, ce
+    assert ce["near_rms"] < 0.6, ce
+    assert ne["near_mean_deg"] < 4.0 and ne["near_max_deg"] < 12.0, ne
+    assert not np.any(out["curvature"][~out["band"]]), "curvature off the band"
+
+
+def test_adami_form_curvature():
+    """Adami, Hu & Adams (2010): their colour gradient and reproducing divergence on the circle
+    (R/h = 16, lattice): the band mean curvature within 8 % of 1/R."""
+    geo, x, h = droplet(2, 16, support=4.0, method="adami")
+    ce = curvature_errors(geo.compute(), x, h, 2)
+    assert abs(ce["weighted_mean_rel"]) < 0.08, ce
+
+
+@pytest.mark.parametrize("dim,r_h,support,tol", [(2, 16, 4.0, 0.03), (3, 8, 3.5, 0.06)])
+def test_csf_integrates_to_the_laplace_jump(dim, r_h, support, tol):
+    """Static droplet, sigma = 0.07 N/m: the CSF force F = sigma kappa grad C integrated along
+    radial lines across the interface (averaged over the directions by the particle quadrature,
+    ``interface_cases.laplace_jump``) against the Young-Laplace jump sigma/R (2D) and 2 sigma/R
+    (3D)."""
+    sigma = 0.07
+    geo, x, h = droplet(dim, r_h, jitter=0.25, support=support)
+    out = geo.compute(sigma=sigma)
+    jump, spread = laplace_jump(out["force"], x, h, dim)
+    assert jump == pytest.approx(sigma * (dim - 1) / R, rel=tol), (jump, spread)
+    np.testing.assert_allclose(geo.csf(sigma), out["force"])
+
+
+def test_results_in_the_callers_order():
+    """The public entry points answer in the caller's order (the lists reorder the set
+    internally): a permuted input gives the permuted output."""
+    x, phase, h = droplet_points(2, 6)
+    perm = np.random.default_rng(1).permutation(len(x))
+    outs = []
+    for idx in (np.arange(len(x)), perm):
+        ps = ParticleSet.from_numpy(x[idx], phase=phase[idx], volume=h * h, spacing=h, dtype="float64")
+        outs.append(InterfaceGeometry(NeighborList(ps, 3.0 * h)).compute(sigma=1.0))
+    for k in ("curvature", "normals", "force", "band"):
+        np.testing.assert_allclose(outs[1][k], outs[0][k][perm], atol=1e-10)
+
+
+def test_capillary_dt_against_brackbill():
+    """dt <= sqrt(rho_avg h^3 / (2 pi sigma)) (Brackbill, Kothe & Zemach 1992), rho_avg the
+    mean of the two phases' densities (of the two lightest with more)."""
+    h, sigma = 0.01, 0.0728
+    expect = math.sqrt(0.5 * (1000.0 + 1.2) * h**3 / (2 * math.pi * sigma))
+    assert capillary_dt(spacing=h, sigma=sigma, densities=(1000.0, 1.2)) == pytest.approx(expect, rel=1e-14)
+    assert capillary_dt(spacing=h, sigma=sigma, densities=(1000.0, 1.2, 5000.0)) == pytest.approx(expect, rel=1e-14)
+    assert capillary_dt(spacing=h, sigma=sigma, densities=(1000.0, 1.2), safety=0.9) == pytest.approx(0.9 * expect)
+    assert capillary_dt(spacing=h, sigma=sigma, densities=1.0) == pytest.approx(
+        math.sqrt(h**3 / (2 * math.pi * sigma)))
+    assert capillary_dt(spacing=h, sigma=0.0, densities=(1.0, 1.0)) == math.inf
+    # halving h divides the limit by 2^1.5
+    assert capillary_dt(spacing=h / 2, sigma=sigma, densities=1.0) == pytest.approx(
+        capillary_dt(spacing=h, sigma=sigma, densities=1.0) / 2**1.5)
+
+
+@pytest.mark.parametrize("kw,word", [(dict(sigma=-1.0), "sigma"), (dict(sigma=float("nan")), "sigma"),
+                                     (dict(densities=(1.0, -2.0)), "densities"), (dict(spacing=0.0), "spacing")])
+def test_capillary_dt_refuses_bad_input(kw, word):
+    args = dict(spacing=0.01, sigma=0.07, densities=(1.0, 1.0)) | kw
+    with pytest.raises(InvalidInputError, match=word):
+        capillary_dt(**args)
+
+
+def test_refusals():
+    """One phase, an absent phase id, sigma < 0, too few neighbours: clear errors naming them."""
+    x, phase, h = droplet_points(2, 4)
+    one = ParticleSet.from_numpy(x, phase=np.zeros(len(x), dtype=np.int32), spacing=h, volume=h * h)
+    with pytest.raises(InvalidInputError, match="phase: the particles carry one phase"):
+        InterfaceGeometry(NeighborList(one, 3 * h))
+
+    def lists(radius):  # a fresh set per list: a list reorders its set
+        return NeighborList(ParticleSet.from_numpy(x, phase=phase, spacing=h, volume=h * h), radius * h)
+
+    with pytest.raises(InvalidInputError, match="phase = 7"):
+        InterfaceGeometry(lists(3), phase=7)
+    geo = InterfaceGeometry(lists(3))
+    with pytest.raises(InvalidInputError, match="sigma"):
+        geo.csf(-0.1)
+    with pytest.raises(TooFewNeighborsError, match="GFDM"):  # the gradient's stencils: 4 neighbours at most
+        InterfaceGeometry(lists(0.9))
+    # a threshold just below the largest |grad C| h: the few valid normals have no valid neighbours
+    top = np.linalg.norm(geo.compute()["gradient"], axis=1).max() * h
+    with pytest.raises(TooFewNeighborsError, match="interface curvature of .* band particles"):
+        InterfaceGeometry(lists(3), threshold=0.98 * top).compute()
