@@ -3,7 +3,7 @@ normals, curvature, continuum surface force (formulas in :mod:`pntwrks_warp.kern
 
 For phase k (any number of phases: the interface of phase k against all the others):
 
-- colour ``C_i = 1`` in phase k, else 0, optionally Shepard-smoothed
+- colour ``C_i = 1`` in phase k, else 0, optionally Shepard-smoothed ``smooth`` times
   (``C~_i = sum_j V_j W_ij C_j / sum_j V_j W_ij``, :class:`OperatorSPH` value weights);
 - its gradient from the given operator's gradient weights (GFDM, or the renormalised SPH
   gradient of Bonet & Lok 1999: both exact for linear fields), or Adami et al. 2010's pair sum
@@ -56,7 +56,8 @@ class InterfaceGeometry:
         phase: the phase id k whose colour is used; default the largest id present. The set must
             carry at least two phases.
         method: ``"operator"`` or ``"adami"`` (see the module docstring).
-        smooth: Shepard-smooth the colour before its gradient.
+        smooth: how many times to Shepard-smooth the colour before its gradient (0: the sharp
+            colour; True counts as 1).
         threshold: normals are valid where ``|grad C| h > threshold`` [-] (h: the set's spacing).
         kernel: SPH kernel of the smoothing and of ``"adami"``: ``"wendland"``, ``"cubic"``, ``"gaussian"``.
         density: ``"adami"`` only: ``{phase id: rho}`` [kg/m^3] for the density-weighted pair colour
@@ -68,7 +69,7 @@ class InterfaceGeometry:
     """
 
     def __init__(self, neighbors: NeighborList, operator: Operator | None = None, *, phase: int | None = None,
-                 method: str = "operator", smooth: bool = False, threshold: float = 0.01, kernel: str = "wendland",
+                 method: str = "operator", smooth: int = 0, threshold: float = 0.01, kernel: str = "wendland",
                  density: dict | None = None):
         if not isinstance(neighbors, NeighborList):
             raise InvalidInputError(f"neighbors must be a NeighborList, got {type(neighbors).__name__}")
@@ -81,7 +82,11 @@ class InterfaceGeometry:
             raise InvalidInputError(f"interface threshold (|grad C| h) must be a number in (0, 1), got {threshold!r}")
         self.neighbors, self.particles = neighbors, neighbors.particles
         p = self.particles
-        self.dim, self.method, self.smooth, self.threshold = p.dim, method, bool(smooth), float(threshold)
+        if isinstance(smooth, (bool, np.bool_)):
+            smooth = int(smooth)
+        if not isinstance(smooth, (int, np.integer)) or not 0 <= smooth <= 8:
+            raise InvalidInputError(f"interface smooth (Shepard passes) must be an integer 0-8, got {smooth!r}")
+        self.dim, self.method, self.smooth, self.threshold = p.dim, method, int(smooth), float(threshold)
         self.kernel = kernel
         present = np.unique(p.phase.numpy())
         if present.size < 2:
@@ -145,11 +150,14 @@ class InterfaceGeometry:
         dev, s = p.device, p.dtype
         period, support = self._period(), scalar(s, nl.radius)
         launch(KI.colour_of_phase, p.n, [p.phase, self.phase, self._c_raw], dev)
-        c = self._c_raw
-        if self._smoother is not None:
-            c = self._smoother._apply(self._c_raw, KS.VALUE, self.c)
-        else:
+        src, dst = self._c_raw, self.c  # ping-pong: the last pass writes self.c
+        if self.smooth % 2 == 0:
+            src, dst = self.c, self._c_raw
             wp.copy(self.c, self._c_raw)
+        for _ in range(self.smooth):
+            self._smoother._apply(src, KS.VALUE, dst)
+            src, dst = dst, src
+        c = self.c
         kid = SPH_KERNELS[self.kernel]
         if self.method == "operator":
             self.operator._gradient(c, self.grad)

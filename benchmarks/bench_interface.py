@@ -1,0 +1,107 @@
+"""Curvature error of a circle (2D, kappa = 1/R) and a sphere (3D, kappa = 2/R) from the
+particles' phases against the resolution R/h, with the normals' angle error, the CSF's Laplace
+jump (against sigma (dim - 1)/R) and the time of one evaluation (colour, smoothing, gradient,
+normals, band, curvature, CSF; operators built outside the timing).
+
+Point sets and measures: ``tests/interface_cases.py`` (lattice off the centre, or jittered by
++-0.25 h). Series: method ``gfdm`` (first-order GFDM gradient weights, B^-1 G corrected band
+divergence), ``sph`` (renormalised SPH gradient, same divergence), ``adami`` (Adami, Hu & Adams
+2010: pair colour gradient, reproducing divergence); support 3 h and 4 h fixed, and for gfdm a
+support growing as 4 h sqrt(R/h / 8) (2D only). Slopes: -d log(error) / d log(R/h) over the
+series (positive: the error falls under refinement).
+
+    PYTHONPATH=$PWD python3 benchmarks/bench_interface.py [--device cpu] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests"))
+from common import RESULTS, machine, write_json  # noqa: E402
+
+import warp as wp  # noqa: E402
+from interface_cases import curvature_errors, droplet, laplace_jump, normal_errors  # noqa: E402
+
+from pntwrks_warp.runtime import init  # noqa: E402
+
+
+def one(dim, r_h, jitter, method, support, smooth, device, dtype):
+    geo, x, h = droplet(dim, r_h, jitter=jitter, support=support, method=method, smooth=smooth, device=device,
+                        dtype=dtype)
+    out = geo.compute(sigma=1.0)
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    for _ in range(3):
+        geo._compute()
+        geo._csf(1.0)
+    wp.synchronize_device(device)
+    wall = (time.perf_counter() - t0) / 3
+    jump, spread = laplace_jump(out["force"], x, h, dim)
+    return {"dim": dim, "R_over_h": r_h, "jitter": jitter, "method": method, "support_h": support, "smooth": smooth,
+            "particles": len(x), "neighbors_per_particle": geo.neighbors.nnz / len(x) if hasattr(geo.neighbors, "nnz")
+            else None, "curvature": curvature_errors(out, x, h, dim), "normals": normal_errors(out, x, h),
+            "laplace_jump_rel": jump / (dim - 1) - 1.0, "laplace_jump_direction_spread": spread,
+            "evaluate_s": wall}
+
+
+def slope(rows, key):
+    r = np.array([row["R_over_h"] for row in rows], float)
+    e = np.array([row["curvature"][key] for row in rows], float)
+    return float(-np.polyfit(np.log(r), np.log(e), 1)[0]) if len(r) > 1 else None
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--dtype", default="float64")
+    ap.add_argument("--quick", action="store_true", help="two resolutions per series")
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args()
+    init()
+    res = {2: [8, 16, 32, 64], 3: [6, 8, 12, 16]}
+    if args.quick:
+        res = {2: [8, 16], 3: [6, 8]}
+    series = []
+    for dim in (2, 3):
+        for jitter in (0.0, 0.25):
+            for method in ("gfdm", "sph", "adami"):
+                for support in (3.0, 4.0):
+                    series.append((dim, jitter, method, support, [(r, support) for r in res[dim]]))
+            series.append((dim, jitter, "gfdm", "growing", [(r, 4.0 * math.sqrt(r / 8.0)) for r in res[dim]
+                                                             if dim == 2 or 4.0 * math.sqrt(r / 8.0) <= 5.0]))
+    record = {"benchmark": "interface curvature of a circle / sphere from phases",
+              "reference": "kappa = (dim - 1)/R; normal -x/|x|; Young-Laplace jump sigma (dim - 1)/R",
+              "machine": machine(args.device), "dtype": args.dtype, "smooth_passes": 1, "series": []}
+    for dim, jitter, method, support, points in series:
+        rows = []
+        for r_h, sup in points:
+            row = one(dim, r_h, jitter, method, sup, 1, args.device, args.dtype)
+            rows.append(row)
+            c = row["curvature"]
+            print(f"{dim}D {'jittered' if jitter else 'lattice '} {method:5s} support {sup:5.2f} h R/h {r_h:3d}: "
+                  f"kappa err band max {c['max']:.3f} rms {c['rms']:.3f} | near max {c['near_max']:.3f} "
+                  f"rms {c['near_rms']:.3f} | weighted mean {c['weighted_mean_rel']:+.4f} | normal near mean "
+                  f"{row['normals']['near_mean_deg']:.2f} deg | Laplace {row['laplace_jump_rel']:+.4f} | "
+                  f"{row['evaluate_s'] * 1e3:.1f} ms", flush=True)
+        record["series"].append({"dim": dim, "jitter": jitter, "method": method, "support_h": support, "rows": rows,
+                                 "slope_rms": slope(rows, "rms"), "slope_max": slope(rows, "max"),
+                                 "slope_near_rms": slope(rows, "near_rms")})
+        s = record["series"][-1]
+        print(f"   slopes (positive = converging): rms {s['slope_rms']:+.2f} max {s['slope_max']:+.2f} "
+              f"near rms {s['slope_near_rms']:+.2f}", flush=True)
+    dev = "cpu" if args.device == "cpu" else "cuda"
+    path = write_json(f"interface_{dev}", record, Path(args.out))
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
