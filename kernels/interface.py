@@ -2,7 +2,8 @@
 
 Colour of phase k: C_i = 1 where phase_i = k, else 0. With the gradient g = grad C (from an
 operator's gradient weights, or Adami's pair sum below):
-  band         band_i = 1 where phase k and another phase both lie within the support of i
+  band         band_i = 1 where C takes another value within the support of i (the sharp colour:
+               phase k and another phase both there; a smoothed one: one support wider per pass)
   normals      n_i = g_i / |g_i| where |g_i| > threshold (valid_i = 1), else n_i = 0 (valid_i = 0)
   curvature    kappa_i = -div n_i on band particles with a valid normal, 0 elsewhere
   CSF          F_i = sigma kappa_i g_i   (Brackbill, Kothe & Zemach 1992, per unit volume)
@@ -45,23 +46,25 @@ overload_float(colour_of_phase, lambda s, v: [int, wp.array(dtype=wp.int32), int
 
 @wp.kernel
 def interface_band(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=Any),
-                   period: Any, support: Any, phase: wp.array(dtype=wp.int32), k: int, band: wp.array(dtype=int)):
-    """``band_i = 1`` where a neighbour within ``support`` is on the other side of phase k's
-    interface (one of i, j in phase k, the other not)."""
+                   period: Any, support: Any, c: wp.array(dtype=Any), band: wp.array(dtype=int)):
+    """``band_i = 1`` where the colour ``c`` takes another value within ``support`` of i: for the
+    sharp colour, where phase k and another phase are both in the support; a smoothed colour
+    varies one support further per pass (so the band holds every particle where grad C may be
+    non-zero, and the CSF loses none of its integral)."""
     i = wp.tid() + start
     xi = x[i]
-    ink = phase[i] == k
+    ci = c[i]
     b = int(0)
     for q in range(offsets[i], offsets[i + 1]):
         j = indices[q]
-        if (phase[j] == k) != ink:
+        if c[j] != ci:
             if wp.length(min_image(x[j] - xi, period)) < support:
                 b = 1
     band[i] = b
 
 
 overload_float(interface_band, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, s,
-                                             wp.array(dtype=wp.int32), int, wp.array(dtype=int)])
+                                             wp.array(dtype=s), wp.array(dtype=int)])
 
 
 @wp.kernel

@@ -10,7 +10,9 @@ For phase k (any number of phases: the interface of phase k against all the othe
   (``method="adami"``);
 - normals ``n = grad C / |grad C|`` where ``|grad C| h > threshold`` (h the particle spacing),
   pointing into phase k; elsewhere ``n = 0``, "not valid";
-- the interface band: the particles with both phase k and another phase within the support;
+- the interface band: the particles where the colour takes another value within the support
+  (for the sharp colour: both phase k and another phase there; each smoothing pass widens it by
+  one support, so that it holds every particle where grad C can be non-zero);
 - curvature ``kappa = -div n`` on band particles with a valid normal (0 elsewhere), the divergence
   summed over the neighbours with a valid normal only (Morris 2000, Int. J. Numer. Meth. Fluids
   33:333) and renormalised for that truncated support: with the operator's weights by the
@@ -166,8 +168,7 @@ class InterfaceGeometry:
                                                    p.volume, self._densities(), self.grad], dev)
         launch(KI.normals_from_gradient, p.n, [self.grad, scalar(s, self.threshold / p.spacing), self.n, self.valid],
                dev)
-        launch(KI.interface_band, p.n, [nl.offsets, nl.indices, p.x, period, support, p.phase, self.phase, self.band],
-               dev)
+        launch(KI.interface_band, p.n, [nl.offsets, nl.indices, p.x, period, support, c, self.band], dev)
         self._curvature()
 
     def _curvature(self) -> None:

@@ -34,9 +34,12 @@ def droplet_points(dim, r_h, jitter=0.0, seed=0):
 def droplet(dim, r_h, *, jitter=0.0, support=4.0, method="gfdm", smooth=True, dtype="float64", device="cpu",
             threshold=0.01, seed=0):
     """``(InterfaceGeometry, x, h)`` on the droplet. ``method``: ``"gfdm"`` (first-order GFDM
-    gradient weights), ``"sph"`` (renormalised SPH gradient, Wendland C2) or ``"adami"``."""
+    gradient weights), ``"sph"`` (renormalised SPH gradient, Wendland C2) or ``"adami"``. Particle
+    volumes h^dim on the lattice, the set's Voronoi estimate on jittered points (the SPH sums of
+    the smoothing and of ``"adami"`` use them)."""
     x, phase, h = droplet_points(dim, r_h, jitter, seed)
-    ps = ParticleSet.from_numpy(x, phase=phase, volume=h**dim, spacing=h, dtype=dtype, device=device)
+    ps = ParticleSet.from_numpy(x, phase=phase, volume=None if jitter else h**dim, spacing=h, dtype=dtype,
+                                device=device)
     nl = NeighborList(ps, support * h)
     op = {"gfdm": lambda: OperatorGFDM(nl, ("gradient",), order=1), "sph": lambda: OperatorSPH(nl, ("gradient",)),
           "adami": lambda: None}[method]()

@@ -162,3 +162,14 @@ def test_refusals():
     top = np.linalg.norm(geo.compute()["gradient"], axis=1).max() * h
     with pytest.raises(TooFewNeighborsError, match="interface curvature of .* band particles"):
         InterfaceGeometry(lists(3), threshold=0.98 * top).compute()
+
+
+def test_interface_kernels_compile_for_cuda():
+    """kernels.interface compiles for CUDA (sm_90 PTX through NVRTC), also on a machine without a
+    GPU (as tests/test_cuda_codegen.py does for the other kernel modules)."""
+    import tempfile
+
+    import pntwrks_warp.kernels.interface as KI
+
+    with tempfile.TemporaryDirectory() as d:
+        assert wp.compile_aot_module(KI, arch=90, use_ptx=True, module_dir=d)
