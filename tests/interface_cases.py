@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from pntwrks_warp.interface import InterfaceGeometry
+from pntwrks_warp.linear import assemble, rhs, solve
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.operators.gfdm import OperatorGFDM
 from pntwrks_warp.operators.sph import OperatorSPH
@@ -21,10 +22,12 @@ from pntwrks_warp.particles import ParticleSet
 R = 1.0
 
 
-def droplet_points(dim, r_h, jitter=0.0, seed=0):
-    """``(x (N, dim), phase (N,), h)``: the droplet of the module docstring at R/h = ``r_h``."""
+def droplet_points(dim, r_h, jitter=0.0, seed=0, margin=None):
+    """``(x (N, dim), phase (N,), h)``: the droplet of the module docstring at R/h = ``r_h``
+    (the box reaching ``margin`` past the droplet, default 4 h)."""
     h = R / r_h
-    ax = np.arange(-(R + 4 * h), R + 4 * h + 1e-12, h)
+    m = 4 * h if margin is None else margin
+    ax = np.arange(-(R + m), R + m + 1e-12, h)
     x = np.stack(np.meshgrid(*[ax] * dim, indexing="ij"), -1).reshape(-1, dim) + 0.1234 * h
     if jitter:
         x = x + np.random.default_rng(seed).uniform(-jitter * h, jitter * h, x.shape)
@@ -92,3 +95,28 @@ def laplace_jump(force, x, h, dim):
         ax = np.argmax(np.abs(x), axis=1) * 2 + (np.take_along_axis(x, np.argmax(np.abs(x), axis=1)[:, None], 1)[:, 0] > 0)
         per = np.array([np.sum(w[ax == s]) / (4 * math.pi / 6) for s in range(6)])
     return jump, float(np.sqrt(np.mean((per / jump - 1.0) ** 2)))
+
+
+def poisson_jump(dim, r_h, *, jitter=0.0, support=4.0, sigma=1.0, margin=0.6, seed=0):
+    """The Laplace jump from a pressure Poisson solve ``lap p = div F`` of the CSF force: p = 0 on
+    the outermost layer of a box reaching ``margin`` R past the droplet; the Laplacian and the
+    divergence from a second-order GFDM operator on the same lists (the interface from the
+    first-order gradient, one smoothing pass). Returns ``(p_in - p_out, rms of p inside / p_in - 1,
+    solve info)`` with p_in the mean over r < R/2 and p_out over r > R + (margin R) / 2."""
+    x, phase, h = droplet_points(dim, r_h, jitter, seed, margin=margin * R)
+    ps = ParticleSet.from_numpy(x, phase=phase, volume=None if jitter else h**dim, spacing=h, dtype="float64")
+    nl = NeighborList(ps, support * h)
+    geo = InterfaceGeometry(nl, OperatorGFDM(nl, ("gradient",), order=1), smooth=1)
+    lap = OperatorGFDM(nl, ("gradient", "laplacian"), order=2)
+    geo._compute()
+    geo.check()
+    div_f = lap._divergence(geo._csf(sigma))
+    xi = ps.x.numpy()[:, :dim].astype(np.float64)
+    bc = np.flatnonzero(np.any(np.abs(xi) > R + margin * R - 0.5 * h, axis=1))
+    p, info = solve(assemble(lap, bc_rows=bc), rhs(div_f, bc, 0.0))
+    p = p.numpy()
+    r = np.linalg.norm(xi, axis=1)
+    inside, outside = r < 0.5 * R, r > R + 0.5 * margin * R
+    p_in = float(p[inside].mean())
+    jump = p_in - float(p[outside].mean())
+    return jump, float(np.sqrt(np.mean((p[inside] / p_in - 1.0) ** 2))), info

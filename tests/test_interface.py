@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from interface_cases import R, curvature_errors, droplet, droplet_points, laplace_jump, normal_errors
+from interface_cases import R, curvature_errors, droplet, droplet_points, laplace_jump, normal_errors, poisson_jump
 from pntwrks_warp.errors import InvalidInputError, TooFewNeighborsError
 from pntwrks_warp.interface import InterfaceGeometry
 from pntwrks_warp.neighbors import NeighborList
@@ -102,6 +102,19 @@ def test_csf_integrates_to_the_laplace_jump(dim, r_h, support, tol):
     jump, spread = laplace_jump(out["force"], x, h, dim)
     assert jump == pytest.approx(sigma * (dim - 1) / R, rel=tol), (jump, spread)
     np.testing.assert_allclose(geo.csf(sigma), out["force"])
+
+
+@pytest.mark.parametrize("dim,r_h,jitter,support,tol", [(2, 16, 0.25, 4.0, 0.03), (3, 8, 0.0, 3.0, 0.06)])
+def test_csf_pressure_poisson_gives_the_laplace_jump(dim, r_h, jitter, support, tol):
+    """Static droplet: the pressure of ``lap p = div F`` (second-order GFDM Laplacian and
+    divergence, assembled and solved with pntwrks_warp.linear, p = 0 on the box's outer layer)
+    jumps by sigma/R (2D) and 2 sigma/R (3D) across the interface (Young-Laplace), and is flat
+    inside (RMS within 1 % of its mean). Measured in 2D: +5.5 % at R/h = 8 (lattice), +0.1 % at 16,
+    +1.5 % at 32 (jittered); the study is bench_interface.py."""
+    sigma = 0.07
+    jump, spread, _ = poisson_jump(dim, r_h, jitter=jitter, support=support, sigma=sigma)
+    assert jump == pytest.approx(sigma * (dim - 1) / R, rel=tol)
+    assert spread < 0.01
 
 
 def test_results_in_the_callers_order():
