@@ -8,7 +8,8 @@ Point sets and measures: ``tests/interface_cases.py`` (lattice off the centre, o
 divergence), ``sph`` (renormalised SPH gradient, same divergence), ``adami`` (Adami, Hu & Adams
 2010: pair colour gradient, reproducing divergence); support 3 h and 4 h fixed, and for gfdm a
 support growing as 4 h sqrt(R/h / 8) (2D only). Slopes: -d log(error) / d log(R/h) over the
-series (positive: the error falls under refinement).
+series (positive: the error falls under refinement). Also: the band divergence alone (exact
+normals), and the Laplace jump from a pressure Poisson solve lap p = div F.
 
     PYTHONPATH=$PWD python3 benchmarks/bench_interface.py [--device cpu] [--quick]
 """
@@ -29,7 +30,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 from common import RESULTS, machine, write_json  # noqa: E402
 
 import warp as wp  # noqa: E402
-from interface_cases import curvature_errors, droplet, laplace_jump, normal_errors  # noqa: E402
+from interface_cases import curvature_errors, droplet, laplace_jump, normal_errors, poisson_jump  # noqa: E402
 
 from pntwrks_warp.runtime import init  # noqa: E402
 
@@ -53,9 +54,26 @@ def one(dim, r_h, jitter, method, support, smooth, device, dtype):
             "evaluate_s": wall}
 
 
-def slope(rows, key):
+def exact_normals(dim, r_h, jitter, support, device, dtype):
+    """The band divergence alone: curvature from the exact normals -x/|x| on the band (its error
+    against (dim - 1)/R is the operator's and the band's, O(h/R) at a fixed support/h)."""
+    geo, x, h = droplet(dim, r_h, jitter=jitter, support=support, device=device, dtype=dtype)
+    geo._compute()
+    p = geo.particles
+    xi = p.x.numpy().astype(np.float64)
+    n = -xi / np.linalg.norm(xi, axis=1, keepdims=True) * geo.valid.numpy()[:, None]
+    geo.n.assign(wp.array(n, dtype=p.x.dtype, device=p.device))
+    geo._curvature()
+    geo.check()
+    sel = (geo.band.numpy() > 0) & (geo.valid.numpy() > 0)
+    e = geo.kappa.numpy()[sel] / (dim - 1) - 1.0
+    return {"dim": dim, "R_over_h": r_h, "jitter": jitter, "support_h": support,
+            "curvature": {"max": float(np.abs(e).max()), "rms": float(np.sqrt(np.mean(e**2)))}}
+
+
+def slope(rows, key, group="curvature"):
     r = np.array([row["R_over_h"] for row in rows], float)
-    e = np.array([row["curvature"][key] for row in rows], float)
+    e = np.array([abs(row[group][key]) for row in rows], float)
     return float(-np.polyfit(np.log(r), np.log(e), 1)[0]) if len(r) > 1 else None
 
 
@@ -98,6 +116,28 @@ def main():
         s = record["series"][-1]
         print(f"   slopes (positive = converging): rms {s['slope_rms']:+.2f} max {s['slope_max']:+.2f} "
               f"near rms {s['slope_near_rms']:+.2f}", flush=True)
+    record["exact_normals"] = []
+    for dim in (2, 3):
+        for jitter in (0.0, 0.25):
+            rows = [exact_normals(dim, r, jitter, 4.0, args.device, args.dtype) for r in res[dim]]
+            record["exact_normals"].append({"dim": dim, "jitter": jitter, "support_h": 4.0, "rows": rows,
+                                            "slope_rms": slope(rows, "rms"), "slope_max": slope(rows, "max")})
+            print(f"exact normals {dim}D jitter {jitter}: rms " + ", ".join(f"{r['curvature']['rms']:.4f}" for r in rows)
+                  + f" slope {record['exact_normals'][-1]['slope_rms']:+.2f}", flush=True)
+    record["poisson_jump"] = []
+    pres = {2: [8, 16, 32, 64], 3: [6, 8, 12]} if not args.quick else {2: [8, 16], 3: [6]}
+    for dim in (2, 3):
+        for jitter in (0.0, 0.25):
+            rows = []
+            for r_h in pres[dim]:
+                t0 = time.perf_counter()
+                jump, spread, info = poisson_jump(dim, r_h, jitter=jitter, support=4.0 if dim == 2 else 3.0)
+                rows.append({"R_over_h": r_h, "jump_rel": jump / (dim - 1) - 1.0, "inside_rms_rel": spread,
+                             "iterations": getattr(info, "iterations", None), "wall_s": time.perf_counter() - t0})
+                print(f"Poisson jump {dim}D jitter {jitter} R/h {r_h}: p_in - p_out = sigma kappa x "
+                      f"{1 + rows[-1]['jump_rel']:.4f}, p inside rms {spread:.4f}", flush=True)
+            record["poisson_jump"].append({"dim": dim, "jitter": jitter, "support_h": 4.0 if dim == 2 else 3.0,
+                                           "rows": rows})
     dev = "cpu" if args.device == "cpu" else "cuda"
     path = write_json(f"interface_{dev}", record, Path(args.out))
     print("wrote", path)
