@@ -14,11 +14,14 @@ restriction: the normals are undefined off the band), renormalised for that trun
                B_i = sum_j w_ij (x) x_ji and G_i = sum_j w_ij (x) (n_j - n_i), grad n = B^-1 G
                (exact for linear n whatever neighbours are left; B = I on a full stencil of a
                first-order-consistent operator), kappa = -tr(B^-1 G)
-  "adami"      the reproducing divergence of Adami, Hu & Adams 2010 (J. Comput. Phys. 229:5011):
+  "adami"      the reproducing divergence of Adami, Hu & Adams 2010 (J. Comput. Phys. 229:5011,
+               eq. 20), over the valid neighbours in both sums:
                div n_i = d sum_j (n_j - n_i) . grad_i W_ij V_j / sum_j |x_ij| |grad_i W_ij| V_j,
-               with their colour gradient
+               with their colour gradient (eqs. 14-15)
                g_i = 1/V_i sum_j (V_i^2 + V_j^2) Ct_ij grad_i W_ij,
                Ct_ij = (rho_j C_i + rho_i C_j) / (rho_i + rho_j)
+               (equation numbers as PySPH's pysph/sph/surface_tension.py labels them; there the
+               divergence sums run over all neighbours)
 x_ji = x_j - x_i (minimum image); grad_i W_ij = W'(r) x_ij / r.
 """
 

@@ -60,7 +60,9 @@ class InterfaceGeometry:
         method: ``"operator"`` or ``"adami"`` (see the module docstring).
         smooth: how many times to Shepard-smooth the colour before its gradient (0: the sharp
             colour; True counts as 1).
-        threshold: normals are valid where ``|grad C| h > threshold`` [-] (h: the set's spacing).
+        threshold: normals are valid where ``|grad C| h > threshold`` [-] (h: the set's spacing;
+            0.01 is the value of PySPH's ``AdamiColorGradient``, after Morris 2000's reliable-normal
+            test).
         kernel: SPH kernel of the smoothing and of ``"adami"``: ``"wendland"``, ``"cubic"``, ``"gaussian"``.
         density: ``"adami"`` only: ``{phase id: rho}`` [kg/m^3] for the density-weighted pair colour
             ``Ct_ij``; default equal densities (``Ct_ij = (C_i + C_j) / 2``).
