@@ -34,6 +34,8 @@ from .flags import FLAG_SINGULAR
 from .smoothing import grad_w, weight_dr
 from .stencil import row_start
 
+COLOUR_TOL = wp.constant(1.0e-4)  # colour differences below this are round-off (band test)
+
 
 @wp.kernel
 def colour_of_phase(start: int, phase: wp.array(dtype=wp.int32), k: int, c: wp.array(dtype=Any)):
@@ -53,14 +55,16 @@ def interface_band(start: int, offsets: wp.array(dtype=int), indices: wp.array(d
     """``band_i = 1`` where the colour ``c`` takes another value within ``support`` of i: for the
     sharp colour, where phase k and another phase are both in the support; a smoothed colour
     varies one support further per pass (so the band holds every particle where grad C may be
-    non-zero, and the CSF loses none of its integral)."""
+    non-zero, and the CSF loses none of its integral). Differences below ``COLOUR_TOL`` do not
+    count: the Shepard sums of a uniform colour are 1 only to round-off."""
     i = wp.tid() + start
     xi = x[i]
     ci = c[i]
+    tol = type(ci)(COLOUR_TOL)
     b = int(0)
     for q in range(offsets[i], offsets[i + 1]):
         j = indices[q]
-        if c[j] != ci:
+        if wp.abs(c[j] - ci) > tol:
             if wp.length(min_image(x[j] - xi, period)) < support:
                 b = 1
     band[i] = b

@@ -186,3 +186,13 @@ def test_interface_kernels_compile_for_cuda():
 
     with tempfile.TemporaryDirectory() as d:
         assert wp.compile_aot_module(KI, arch=90, use_ptx=True, module_dir=d)
+
+
+def test_float32_agrees_with_float64():
+    """One code path for both precisions: the float32 curvature, normals and band of the circle
+    (R/h = 12, jittered) match the float64 ones (band identical; curvature within 1e-3 of 1/R)."""
+    outs = [droplet(2, 12, jitter=0.25, support=4.0, dtype=dt)[0].compute(sigma=1.0) for dt in ("float64", "float32")]
+    np.testing.assert_array_equal(outs[0]["band"], outs[1]["band"])
+    np.testing.assert_array_equal(outs[0]["valid"], outs[1]["valid"])
+    np.testing.assert_allclose(outs[1]["curvature"], outs[0]["curvature"], atol=1e-3 / R)
+    np.testing.assert_allclose(outs[1]["normals"], outs[0]["normals"], atol=1e-4)
