@@ -196,3 +196,26 @@ def test_float32_agrees_with_float64():
     np.testing.assert_array_equal(outs[0]["valid"], outs[1]["valid"])
     np.testing.assert_allclose(outs[1]["curvature"], outs[0]["curvature"], atol=1e-3 / R)
     np.testing.assert_allclose(outs[1]["normals"], outs[0]["normals"], atol=1e-4)
+
+
+def test_periodic_droplet_across_the_boundary():
+    """Minimum image in every sum: a droplet centred on the corner of a periodic box (split over
+    four images) has the same curvature, to round-off, as the same droplet centred in the box
+    (the particles' positions relative to the centre are the same lattice)."""
+    from pntwrks_warp.particles import Domain
+
+    h, m = R / 8, 14  # box of 2 m h = 3.5 R: the droplet is 12 h from its images
+    period = 2 * m * h
+    ax = -period / 2 + (np.arange(2 * m) + 0.6234) * h
+    x = np.stack(np.meshgrid(ax, ax, indexing="ij"), -1).reshape(-1, 2)
+    dom = Domain((-period / 2,) * 2, (period / 2,) * 2, (True, True))
+    kappas = []
+    for c in (np.zeros(2), np.full(2, period / 2)):
+        d = x - c
+        d -= period * np.round(d / period)
+        phase = (np.linalg.norm(d, axis=1) < R).astype(np.int32)
+        ps = ParticleSet.from_numpy(x, phase=phase, volume=h * h, spacing=h, domain=dom, dtype="float64")
+        out = InterfaceGeometry(NeighborList(ps, 4 * h), smooth=1).compute()
+        kappas.append(np.sort(out["curvature"][out["band"] & out["valid"]]))
+    assert kappas[0].size > 100
+    np.testing.assert_allclose(kappas[1], kappas[0], atol=1e-9)
