@@ -5,7 +5,8 @@ operator's gradient weights, or Adami's pair sum below):
   band         band_i = 1 where C takes another value within the support of i (the sharp colour:
                phase k and another phase both there; a smoothed one: one support wider per pass)
   normals      n_i = g_i / |g_i| where |g_i| > threshold (valid_i = 1), else n_i = 0 (valid_i = 0)
-  curvature    kappa_i = -div n_i on band particles with a valid normal, 0 elsewhere
+  curvature    kappa_i = -div n_i on band particles with a valid normal, 0 elsewhere; optionally
+               averaged over them, weighted by W_ij |g_j| (smooth_curvature)
   CSF          F_i = sigma kappa_i g_i   (Brackbill, Kothe & Zemach 1992, per unit volume)
 
 Divergence of the normals, sums over the neighbours j with a valid normal only (Morris 2000's
@@ -31,7 +32,7 @@ import warp as wp
 
 from .common import min_image, overload_float
 from .flags import FLAG_SINGULAR
-from .smoothing import grad_w, weight_dr
+from .smoothing import grad_w, weight, weight_dr
 from .stencil import row_start
 
 COLOUR_TOL = wp.constant(1.0e-4)  # colour differences below this are round-off (band test)
@@ -218,6 +219,39 @@ overload_float(curvature_adami, lambda s, v: [
     int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, s, int, int, wp.array(dtype=s),
     wp.array(dtype=v), wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=int),
     wp.array(dtype=int)])
+
+
+@wp.kernel
+def smooth_curvature(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=Any),
+                     period: Any, support: Any, kernel: int, dim: int, g: wp.array(dtype=Any),
+                     valid: wp.array(dtype=int), band: wp.array(dtype=int), kappa: wp.array(dtype=Any),
+                     out: wp.array(dtype=Any)):
+    """kappa~_i = sum_j W_ij |g_j| kappa_j / sum_j W_ij |g_j| over i and its neighbours with a
+    curvature (band, valid normal): the |grad C|-weighted Shepard mean, on those particles only."""
+    i = wp.tid() + start
+    zero = type(support)(0.0)
+    out[i] = kappa[i]
+    if band[i] == 0 or valid[i] == 0:
+        return
+    xi = x[i]
+    w0 = weight(kernel, zero, support, dim, zero) * wp.length(g[i])
+    num = w0 * kappa[i]
+    den = w0
+    for q in range(offsets[i], offsets[i + 1]):
+        j = indices[q]
+        if band[j] != 0 and valid[j] != 0:
+            r = wp.length(min_image(x[j] - xi, period))
+            if r < support:
+                w = weight(kernel, r, support, dim, zero) * wp.length(g[j])
+                num += w * kappa[j]
+                den += w
+    if den > zero:
+        out[i] = num / den
+
+
+overload_float(smooth_curvature, lambda s, v: [
+    int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=v), v, s, int, int, wp.array(dtype=v),
+    wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s)])
 
 
 @wp.kernel

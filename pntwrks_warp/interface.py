@@ -59,7 +59,10 @@ class InterfaceGeometry:
             carry at least two phases.
         method: ``"operator"`` or ``"adami"`` (see the module docstring).
         smooth: how many times to Shepard-smooth the colour before its gradient (0: the sharp
-            colour; True counts as 1).
+            colour; True counts as 1). Default 1 (measured on the circle at support 3 h, R/h = 10:
+            band RMS curvature error 0.67 against 1.03 with the sharp colour).
+        smooth_curvature: passes of the ``W_ij |grad C_j|``-weighted average of the curvature over
+            the particles that have one (0: none).
         threshold: normals are valid where ``|grad C| h > threshold`` [-] (h: the set's spacing;
             0.01 is the value of PySPH's ``AdamiColorGradient``, after Morris 2000's reliable-normal
             test).
@@ -73,8 +76,8 @@ class InterfaceGeometry:
     """
 
     def __init__(self, neighbors: NeighborList, operator: Operator | None = None, *, phase: int | None = None,
-                 method: str = "operator", smooth: int = 0, threshold: float = 0.01, kernel: str = "wendland",
-                 density: dict | None = None):
+                 method: str = "operator", smooth: int = 1, threshold: float = 0.01, kernel: str = "wendland",
+                 density: dict | None = None, smooth_curvature: int = 0):
         if not isinstance(neighbors, NeighborList):
             raise InvalidInputError(f"neighbors must be a NeighborList, got {type(neighbors).__name__}")
         if method not in METHODS:
@@ -90,6 +93,10 @@ class InterfaceGeometry:
             smooth = int(smooth)
         if not isinstance(smooth, (int, np.integer)) or not 0 <= smooth <= 8:
             raise InvalidInputError(f"interface smooth (Shepard passes) must be an integer 0-8, got {smooth!r}")
+        if isinstance(smooth_curvature, bool) or not isinstance(smooth_curvature, (int, np.integer)) \
+                or not 0 <= smooth_curvature <= 8:
+            raise InvalidInputError(f"interface smooth_curvature (passes) must be an integer 0-8, got {smooth_curvature!r}")
+        self.smooth_curvature = int(smooth_curvature)
         self.dim, self.method, self.smooth, self.threshold = p.dim, method, int(smooth), float(threshold)
         self.kernel = kernel
         present = np.unique(p.phase.numpy())
@@ -131,6 +138,7 @@ class InterfaceGeometry:
         self.valid = wp.zeros(n, dtype=wp.int32, device=dev)
         self.band = wp.zeros(n, dtype=wp.int32, device=dev)
         self.kappa = wp.zeros(n, dtype=s, device=dev)
+        self._kappa_tmp = wp.zeros(n, dtype=s, device=dev) if self.smooth_curvature else None
         self.status = wp.zeros(n, dtype=wp.int32, device=dev)
         self.flags = wp.zeros(1, dtype=wp.int32, device=dev)
         self.force = None
@@ -187,6 +195,11 @@ class InterfaceGeometry:
             launch(KI.curvature_adami, p.n, [nl.offsets, nl.indices, p.x, period, support, SPH_KERNELS[self.kernel],
                                              self.dim, p.volume,
                                              self.n, self.valid, self.band, self.kappa, self.status, self.flags], dev)
+        for _ in range(self.smooth_curvature):
+            launch(KI.smooth_curvature, p.n, [nl.offsets, nl.indices, p.x, period, support, SPH_KERNELS[self.kernel],
+                                              self.dim, self.grad, self.valid, self.band, self.kappa, self._kappa_tmp],
+                   dev)
+            wp.copy(self.kappa, self._kappa_tmp)
 
     def _csf(self, sigma: float, out: wp.array | None = None) -> wp.array:
         """CSF ``sigma kappa grad C`` [N/m^3] from the last :meth:`_compute` (``vec3``, internal order)."""

@@ -35,7 +35,7 @@ def droplet_points(dim, r_h, jitter=0.0, seed=0, margin=None):
 
 
 def droplet(dim, r_h, *, jitter=0.0, support=4.0, method="gfdm", smooth=True, dtype="float64", device="cpu",
-            threshold=0.01, seed=0):
+            threshold=0.01, seed=0, smooth_curvature=0):
     """``(InterfaceGeometry, x, h)`` on the droplet. ``method``: ``"gfdm"`` (first-order GFDM
     gradient weights), ``"sph"`` (renormalised SPH gradient, Wendland C2) or ``"adami"``. Particle
     volumes h^dim on the lattice, the set's Voronoi estimate on jittered points (the SPH sums of
@@ -47,7 +47,7 @@ def droplet(dim, r_h, *, jitter=0.0, support=4.0, method="gfdm", smooth=True, dt
     op = {"gfdm": lambda: OperatorGFDM(nl, ("gradient",), order=1), "sph": lambda: OperatorSPH(nl, ("gradient",)),
           "adami": lambda: None}[method]()
     geo = InterfaceGeometry(nl, op, method="adami" if method == "adami" else "operator", smooth=smooth,
-                            threshold=threshold)
+                            threshold=threshold, smooth_curvature=smooth_curvature)
     return geo, x, h
 
 

@@ -219,3 +219,16 @@ def test_periodic_droplet_across_the_boundary():
         kappas.append(np.sort(out["curvature"][out["band"] & out["valid"]]))
     assert kappas[0].size > 100
     np.testing.assert_allclose(kappas[1], kappas[0], atol=1e-9)
+
+
+def test_curvature_smoothing_reduces_the_local_error():
+    """The W_ij |grad C_j|-weighted averaging of kappa over the band (4 passes) on the circle
+    (R/h = 16, jittered, kappa = 1/R): the near-interface RMS error falls to under half (measured
+    0.45 -> 0.17) and the band mean stays within 2 % of 1/R. (A circle's curvature is constant,
+    so averaging cannot bias it here; on a general shape it smears kappa over about 2 supports.)"""
+    errs = []
+    for passes in (0, 4):
+        geo, x, h = droplet(2, 16, jitter=0.25, support=4.0, smooth_curvature=passes)
+        errs.append(curvature_errors(geo.compute(), x, h, 2))
+    assert errs[1]["near_rms"] < 0.5 * errs[0]["near_rms"], errs
+    assert abs(errs[1]["weighted_mean_rel"]) < 0.02, errs
