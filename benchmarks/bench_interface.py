@@ -7,7 +7,8 @@ Point sets and measures: ``tests/interface_cases.py`` (lattice off the centre, o
 +-0.25 h). Series: method ``gfdm`` (first-order GFDM gradient weights, B^-1 G corrected band
 divergence), ``sph`` (renormalised SPH gradient, same divergence), ``adami`` (Adami, Hu & Adams
 2010: pair colour gradient, reproducing divergence); support 3 h and 4 h fixed, and for gfdm a
-support growing as 4 h sqrt(R/h / 8) (2D only). Slopes: -d log(error) / d log(R/h) over the
+support growing as 4 h sqrt(R/h / 8) (3D: up to 5 h), and gfdm at 4 h with 4 passes of the
+curvature averaging (``smooth_curvature``). Slopes: -d log(error) / d log(R/h) over the
 series (positive: the error falls under refinement). Also: the band divergence alone (exact
 normals), and the Laplace jump from a pressure Poisson solve lap p = div F.
 
@@ -35,9 +36,9 @@ from interface_cases import curvature_errors, droplet, laplace_jump, normal_erro
 from pntwrks_warp.runtime import init  # noqa: E402
 
 
-def one(dim, r_h, jitter, method, support, smooth, device, dtype):
+def one(dim, r_h, jitter, method, support, smooth, device, dtype, smooth_curvature=0):
     geo, x, h = droplet(dim, r_h, jitter=jitter, support=support, method=method, smooth=smooth, device=device,
-                        dtype=dtype)
+                        dtype=dtype, smooth_curvature=smooth_curvature)
     out = geo.compute(sigma=1.0)
     wp.synchronize_device(device)
     t0 = time.perf_counter()
@@ -48,6 +49,7 @@ def one(dim, r_h, jitter, method, support, smooth, device, dtype):
     wall = (time.perf_counter() - t0) / 3
     jump, spread = laplace_jump(out["force"], x, h, dim)
     return {"dim": dim, "R_over_h": r_h, "jitter": jitter, "method": method, "support_h": support, "smooth": smooth,
+            "smooth_curvature": smooth_curvature,
             "particles": len(x), "neighbors_per_particle": geo.neighbors.nnz / len(x) if hasattr(geo.neighbors, "nnz")
             else None, "curvature": curvature_errors(out, x, h, dim), "normals": normal_errors(out, x, h),
             "laplace_jump_rel": jump / (dim - 1) - 1.0, "laplace_jump_direction_spread": spread,
@@ -93,24 +95,27 @@ def main():
         for jitter in (0.0, 0.25):
             for method in ("gfdm", "sph", "adami"):
                 for support in (3.0, 4.0):
-                    series.append((dim, jitter, method, support, [(r, support) for r in res[dim]]))
+                    series.append((dim, jitter, method, support, [(r, support) for r in res[dim]], 0))
+            series.append((dim, jitter, "gfdm", 4.0, [(r, 4.0) for r in res[dim]], 4))
             series.append((dim, jitter, "gfdm", "growing", [(r, 4.0 * math.sqrt(r / 8.0)) for r in res[dim]
-                                                             if dim == 2 or 4.0 * math.sqrt(r / 8.0) <= 5.0]))
+                                                             if dim == 2 or 4.0 * math.sqrt(r / 8.0) <= 5.0], 0))
     record = {"benchmark": "interface curvature of a circle / sphere from phases",
               "reference": "kappa = (dim - 1)/R; normal -x/|x|; Young-Laplace jump sigma (dim - 1)/R",
               "machine": machine(args.device), "dtype": args.dtype, "smooth_passes": 1, "series": []}
-    for dim, jitter, method, support, points in series:
+    for dim, jitter, method, support, points, passes in series:
         rows = []
         for r_h, sup in points:
-            row = one(dim, r_h, jitter, method, sup, 1, args.device, args.dtype)
+            row = one(dim, r_h, jitter, method, sup, 1, args.device, args.dtype, passes)
             rows.append(row)
             c = row["curvature"]
-            print(f"{dim}D {'jittered' if jitter else 'lattice '} {method:5s} support {sup:5.2f} h R/h {r_h:3d}: "
+            print(f"{dim}D {'jittered' if jitter else 'lattice '} {method:5s}{'+kappa x%d' % passes if passes else ''} "
+                  f"support {sup:5.2f} h R/h {r_h:3d}: "
                   f"kappa err band max {c['max']:.3f} rms {c['rms']:.3f} | near max {c['near_max']:.3f} "
                   f"rms {c['near_rms']:.3f} | weighted mean {c['weighted_mean_rel']:+.4f} | normal near mean "
                   f"{row['normals']['near_mean_deg']:.2f} deg | Laplace {row['laplace_jump_rel']:+.4f} | "
                   f"{row['evaluate_s'] * 1e3:.1f} ms", flush=True)
-        record["series"].append({"dim": dim, "jitter": jitter, "method": method, "support_h": support, "rows": rows,
+        record["series"].append({"dim": dim, "jitter": jitter, "method": method, "support_h": support,
+                                 "smooth_curvature": passes, "rows": rows,
                                  "slope_rms": slope(rows, "rms"), "slope_max": slope(rows, "max"),
                                  "slope_near_rms": slope(rows, "near_rms")})
         s = record["series"][-1]
