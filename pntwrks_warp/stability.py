@@ -13,6 +13,7 @@ negative real axis shrinks with its order (Euler 2, AB2 1, AB3 6/11, AB4 3/10), 
 from __future__ import annotations
 
 import math
+import numbers
 
 from .errors import InvalidInputError, StabilityError
 
@@ -49,8 +50,9 @@ def stable_dt(*, spacing: float, diffusivities=(), velocity: float = 0.0, order:
 
 def capillary_dt(*, spacing: float, sigma: float, densities, safety: float = 1.0) -> float:
     """Capillary time-step limit [s] of explicit surface tension (Brackbill, Kothe & Zemach 1992,
-    J. Comput. Phys. 100:335): ``dt <= sqrt(rho_avg h^3 / (2 pi sigma))``, the period of
-    the shortest capillary wave the spacing resolves, times ``safety``.
+    J. Comput. Phys. 100:335): ``dt <= sqrt(rho_avg h^3 / (2 pi sigma))``, so that a step
+    resolves the fastest capillary wave the spacing carries; times ``safety``. A model refuses a
+    larger dt with :func:`check_dt`.
 
     Args:
         spacing: particle spacing h [m].
@@ -58,15 +60,20 @@ def capillary_dt(*, spacing: float, sigma: float, densities, safety: float = 1.0
         densities: the phases' densities [kg/m^3] (a number, or one per phase);
             ``rho_avg = (rho_1 + rho_2) / 2`` of the two lightest (the pair with the smallest limit).
     """
-    if not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):
-        raise InvalidInputError(f"spacing must be > 0, got {spacing!r}")
-    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not math.isfinite(sigma) or sigma < 0:
+    def real(v):
+        return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+    if not (real(spacing) and spacing > 0):
+        raise InvalidInputError(f"spacing must be a finite number > 0 [m], got {spacing!r}")
+    if not (real(sigma) and sigma >= 0):
         raise InvalidInputError(f"sigma (surface tension) must be a finite number >= 0 [N/m], got {sigma!r}")
-    if not 0 < safety <= 1:
+    if not (real(safety) and 0 < safety <= 1):
         raise InvalidInputError(f"safety must be in (0, 1], got {safety!r}")
-    rho = sorted([densities] if isinstance(densities, (int, float)) else list(densities))
-    if not rho or not all(isinstance(r, (int, float)) and math.isfinite(r) and r > 0 for r in rho):
-        raise InvalidInputError(f"densities must be finite numbers > 0 [kg/m^3], got {densities!r}")
+    rho = [densities] if real(densities) else list(densities) if isinstance(densities, (list, tuple)) else None
+    if not rho or not all(real(r) and r > 0 for r in rho):
+        raise InvalidInputError(f"densities must be finite numbers > 0 [kg/m^3] (one, or one per phase), "
+                                f"got {densities!r}")
+    rho = sorted(float(r) for r in rho)
     if sigma == 0:
         return math.inf
     rho_avg = 0.5 * (rho[0] + rho[1]) if len(rho) > 1 else rho[0]

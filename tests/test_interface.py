@@ -11,11 +11,11 @@ import pytest
 import warp as wp
 
 from interface_cases import R, curvature_errors, droplet, droplet_points, laplace_jump, normal_errors, poisson_jump
-from pntwrks_warp.errors import InvalidInputError, TooFewNeighborsError
+from pntwrks_warp.errors import InvalidInputError, StabilityError, TooFewNeighborsError
 from pntwrks_warp.interface import InterfaceGeometry
 from pntwrks_warp.neighbors import NeighborList
 from pntwrks_warp.particles import ParticleSet
-from pntwrks_warp.stability import capillary_dt
+from pntwrks_warp.stability import capillary_dt, check_dt
 
 
 def _set_normals(geo, fn):
@@ -141,6 +141,13 @@ def test_capillary_dt_against_brackbill():
     assert capillary_dt(spacing=h, sigma=sigma, densities=1.0) == pytest.approx(
         math.sqrt(h**3 / (2 * math.pi * sigma)))
     assert capillary_dt(spacing=h, sigma=0.0, densities=(1.0, 1.0)) == math.inf
+    assert capillary_dt(spacing=np.float32(h), sigma=np.float64(sigma), densities=[1000.0, 1.2]) == \
+        pytest.approx(expect, rel=1e-6)
+    # a model refuses a step beyond it, naming the limit
+    lim = capillary_dt(spacing=h, sigma=sigma, densities=(1000.0, 1.2))
+    assert check_dt(0.9 * lim, lim, what="capillary") == 0.9 * lim
+    with pytest.raises(StabilityError, match="capillary"):
+        check_dt(1.1 * lim, lim, what="capillary")
     # halving h divides the limit by 2^1.5
     assert capillary_dt(spacing=h / 2, sigma=sigma, densities=1.0) == pytest.approx(
         capillary_dt(spacing=h, sigma=sigma, densities=1.0) / 2**1.5)
