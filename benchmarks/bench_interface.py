@@ -33,6 +33,7 @@ from common import RESULTS, machine, write_json  # noqa: E402
 import warp as wp  # noqa: E402
 from interface_cases import curvature_errors, droplet, laplace_jump, normal_errors, poisson_jump  # noqa: E402
 
+from pntwrks_warp.errors import ConvergenceError  # noqa: E402
 from pntwrks_warp.runtime import init  # noqa: E402
 
 
@@ -121,6 +122,8 @@ def main():
         s = record["series"][-1]
         print(f"   slopes (positive = converging): rms {s['slope_rms']:+.2f} max {s['slope_max']:+.2f} "
               f"near rms {s['slope_near_rms']:+.2f}", flush=True)
+    dev = "cpu" if args.device == "cpu" else "cuda"
+    write_json(f"interface_{dev}", record, Path(args.out))  # kept if a later part fails
     record["exact_normals"] = []
     for dim in (2, 3):
         for jitter in (0.0, 0.25):
@@ -136,14 +139,18 @@ def main():
             rows = []
             for r_h in pres[dim]:
                 t0 = time.perf_counter()
-                jump, spread, info = poisson_jump(dim, r_h, jitter=jitter, support=4.0 if dim == 2 else 3.0)
+                try:
+                    jump, spread, info = poisson_jump(dim, r_h, jitter=jitter, support=4.0 if dim == 2 else 3.0)
+                except ConvergenceError as e:  # recorded, not fatal
+                    rows.append({"R_over_h": r_h, "error": str(e)})
+                    print(f"Poisson jump {dim}D jitter {jitter} R/h {r_h}: {e}", flush=True)
+                    continue
                 rows.append({"R_over_h": r_h, "jump_rel": jump / (dim - 1) - 1.0, "inside_rms_rel": spread,
                              "iterations": getattr(info, "iterations", None), "wall_s": time.perf_counter() - t0})
                 print(f"Poisson jump {dim}D jitter {jitter} R/h {r_h}: p_in - p_out = sigma kappa x "
                       f"{1 + rows[-1]['jump_rel']:.4f}, p inside rms {spread:.4f}", flush=True)
             record["poisson_jump"].append({"dim": dim, "jitter": jitter, "support_h": 4.0 if dim == 2 else 3.0,
                                            "rows": rows})
-    dev = "cpu" if args.device == "cpu" else "cuda"
     path = write_json(f"interface_{dev}", record, Path(args.out))
     print("wrote", path)
 

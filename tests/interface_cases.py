@@ -101,7 +101,7 @@ def poisson_jump(dim, r_h, *, jitter=0.0, support=4.0, sigma=1.0, margin=0.6, se
     """The Laplace jump from a pressure Poisson solve ``lap p = div F`` of the CSF force: p = 0 on
     the outermost layer of a box reaching ``margin`` R past the droplet; the Laplacian and the
     divergence from a second-order GFDM operator on the same lists (the interface from the
-    first-order gradient, one smoothing pass). Returns ``(p_in - p_out, rms of p inside / p_in - 1,
+    first-order gradient, one smoothing pass); Jacobi-BiCGSTAB. Returns ``(p_in - p_out, rms of p inside / p_in - 1,
     solve info)`` with p_in the mean over r < R/2 and p_out over r > R + (margin R) / 2."""
     x, phase, h = droplet_points(dim, r_h, jitter, seed, margin=margin * R)
     ps = ParticleSet.from_numpy(x, phase=phase, volume=None if jitter else h**dim, spacing=h, dtype="float64")
@@ -112,7 +112,8 @@ def poisson_jump(dim, r_h, *, jitter=0.0, support=4.0, sigma=1.0, margin=0.6, se
     geo.check()
     div_f = lap._divergence(geo._csf(sigma))
     xi = ps.x.numpy()[:, :dim].astype(np.float64)
-    bc = np.flatnonzero(np.any(np.abs(xi) > R + margin * R - 0.5 * h, axis=1))
+    lo, hi = x.min(axis=0), x.max(axis=0)  # the outermost layer on every side
+    bc = np.flatnonzero(np.any((xi < lo + 0.5 * h) | (xi > hi - 0.5 * h), axis=1))
     p, info = solve(assemble(lap, bc_rows=bc), rhs(div_f, bc, 0.0))
     p = p.numpy()
     r = np.linalg.norm(xi, axis=1)
