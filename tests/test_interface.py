@@ -239,3 +239,22 @@ def test_curvature_smoothing_reduces_the_local_error():
         errs.append(curvature_errors(geo.compute(), x, h, 2))
     assert errs[1]["near_rms"] < 0.5 * errs[0]["near_rms"], errs
     assert abs(errs[1]["weighted_mean_rel"]) < 0.02, errs
+
+
+def test_adami_density_weighting():
+    """Adami et al. 2010's density-weighted pair colour: equal densities give the unweighted
+    result exactly; a density map must name every phase."""
+    x, phase, h = droplet_points(2, 8)
+
+    def geo(**kw):
+        ps = ParticleSet.from_numpy(x, phase=phase, volume=h * h, spacing=h, dtype="float64")
+        return InterfaceGeometry(NeighborList(ps, 4 * h), method="adami", **kw)
+
+    a, b = geo().compute(sigma=1.0), geo(density={0: 3.0, 1: 3.0}).compute(sigma=1.0)
+    np.testing.assert_array_equal(a["curvature"], b["curvature"])
+    c = geo(density={0: 1.0, 1: 1000.0}).compute(sigma=1.0)
+    assert np.all(np.isfinite(c["force"])) and not np.allclose(c["gradient"], a["gradient"])
+    with pytest.raises(InvalidInputError, match="density must map every phase"):
+        geo(density={1: 1000.0})
+    with pytest.raises(InvalidInputError, match="method='adami' only"):
+        InterfaceGeometry(NeighborList(ParticleSet.from_numpy(x, phase=phase, spacing=h), 4 * h), density={0: 1, 1: 2})
