@@ -243,7 +243,7 @@ def test_curvature_smoothing_reduces_the_local_error():
 
 def test_adami_density_weighting():
     """Adami et al. 2010's density-weighted pair colour: equal densities give the unweighted
-    result exactly; a density map must name every phase."""
+    result (to round-off); a density map must name every phase."""
     x, phase, h = droplet_points(2, 8)
 
     def geo(**kw):
@@ -251,7 +251,7 @@ def test_adami_density_weighting():
         return InterfaceGeometry(NeighborList(ps, 4 * h), method="adami", **kw)
 
     a, b = geo().compute(sigma=1.0), geo(density={0: 3.0, 1: 3.0}).compute(sigma=1.0)
-    np.testing.assert_array_equal(a["curvature"], b["curvature"])
+    np.testing.assert_allclose(a["curvature"], b["curvature"], rtol=1e-12, atol=1e-12)
     c = geo(density={0: 1.0, 1: 1000.0}).compute(sigma=1.0)
     assert np.all(np.isfinite(c["force"])) and not np.allclose(c["gradient"], a["gradient"])
     with pytest.raises(InvalidInputError, match="density must map every phase"):
