@@ -134,23 +134,23 @@ def main():
                   + f" slope {record['exact_normals'][-1]['slope_rms']:+.2f}", flush=True)
     record["poisson_jump"] = []
     pres = {2: [8, 16, 32, 64], 3: [6, 8, 12]} if not args.quick else {2: [8, 16], 3: [6]}
-    for dim in (2, 3):
-        for jitter in (0.0, 0.25):
-            rows = []
-            for r_h in pres[dim]:
-                t0 = time.perf_counter()
-                try:
-                    jump, spread, info = poisson_jump(dim, r_h, jitter=jitter, support=4.0 if dim == 2 else 3.0)
-                except ConvergenceError as e:  # recorded, not fatal
-                    rows.append({"R_over_h": r_h, "error": str(e)})
-                    print(f"Poisson jump {dim}D jitter {jitter} R/h {r_h}: {e}", flush=True)
-                    continue
-                rows.append({"R_over_h": r_h, "jump_rel": jump / (dim - 1) - 1.0, "inside_rms_rel": spread,
-                             "iterations": getattr(info, "iterations", None), "wall_s": time.perf_counter() - t0})
-                print(f"Poisson jump {dim}D jitter {jitter} R/h {r_h}: p_in - p_out = sigma kappa x "
-                      f"{1 + rows[-1]['jump_rel']:.4f}, p inside rms {spread:.4f}", flush=True)
-            record["poisson_jump"].append({"dim": dim, "jitter": jitter, "support_h": 4.0 if dim == 2 else 3.0,
-                                           "rows": rows})
+    for dim, jitter, passes in [(d, j, k) for d in (2, 3) for j in (0.0, 0.25) for k in (0, 4)]:
+        rows = []
+        for r_h in pres[dim]:
+            t0 = time.perf_counter()
+            try:
+                jump, spread, info = poisson_jump(dim, r_h, jitter=jitter, support=4.0 if dim == 2 else 3.0,
+                                                  smooth_curvature=passes)
+            except ConvergenceError as e:  # recorded, not fatal
+                rows.append({"R_over_h": r_h, "error": str(e)})
+                print(f"Poisson jump {dim}D jitter {jitter} kappa passes {passes} R/h {r_h}: {e}", flush=True)
+                continue
+            rows.append({"R_over_h": r_h, "jump_rel": jump / (dim - 1) - 1.0, "inside_rms_rel": spread,
+                         "iterations": getattr(info, "iterations", None), "wall_s": time.perf_counter() - t0})
+            print(f"Poisson jump {dim}D jitter {jitter} kappa passes {passes} R/h {r_h}: p_in - p_out = sigma kappa x "
+                  f"{1 + rows[-1]['jump_rel']:.4f}, p inside rms {spread:.4f}", flush=True)
+        record["poisson_jump"].append({"dim": dim, "jitter": jitter, "support_h": 4.0 if dim == 2 else 3.0,
+                                       "smooth_curvature": passes, "rows": rows})
     path = write_json(f"interface_{dev}", record, Path(args.out))
     print("wrote", path)
 

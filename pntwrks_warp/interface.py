@@ -22,6 +22,19 @@ For phase k (any number of phases: the interface of phase k against all the othe
 - CSF ``F = sigma kappa grad C`` [N/m^3] (Brackbill, Kothe & Zemach 1992, J. Comput. Phys.
   100:335); across the interface it integrates to the Laplace jump ``p_k - p_other = sigma kappa``.
 
+Measured (``benchmarks/bench_interface.py``, circle and sphere of R from the particles' phases,
+``benchmarks/results/interface_cpu.json``): at a fixed support/h the local curvature error does
+NOT converge -- it grows about linearly with R/h (2D, support 4 h, one smoothing pass: band RMS
+0.32, 0.45, 0.89, 1.5 at R/h = 8, 16, 32, 64), with GFDM and SPH gradients alike: the phases
+locate the interface to O(h) only, the normals then carry a few degrees of noise at every
+resolution, and kappa is their derivative. The divergence itself is first order (exact normals:
+slope 1.05). What the CSF integrates converges: the |grad C|-weighted band mean of kappa is
+within 0.5 % of the exact value from R/h = 16, and the Laplace jump within 1 % (the Adami form
+keeps a +4 % bias in 2D). ``smooth_curvature`` (4 passes) divides the local error by 2.5-5.
+``method="adami"`` needs ordered particles: its colour gradient is a sum, not a difference, so on
+jittered points ``sum_j V_j grad W_ij != 0`` gives a spurious gradient inside each phase (valid
+"normals" at 93 % of the particles deep inside at R/h = 32) and its curvature is wrong by far.
+
 Public methods take and return NumPy in the caller's order (the order contract of
 :mod:`pntwrks_warp.particles`); models call :meth:`InterfaceGeometry._compute` /
 :meth:`InterfaceGeometry._csf` on the internal-order buffers without a host sync, and

@@ -97,7 +97,7 @@ def laplace_jump(force, x, h, dim):
     return jump, float(np.sqrt(np.mean((per / jump - 1.0) ** 2)))
 
 
-def poisson_jump(dim, r_h, *, jitter=0.0, support=4.0, sigma=1.0, margin=0.6, seed=0):
+def poisson_jump(dim, r_h, *, jitter=0.0, support=4.0, sigma=1.0, margin=0.6, seed=0, smooth_curvature=0):
     """The Laplace jump from a pressure Poisson solve ``lap p = div F`` of the CSF force: p = 0 on
     the outermost layer of a box reaching ``margin`` R past the droplet; the Laplacian and the
     divergence from a second-order GFDM operator on the same lists (the interface from the
@@ -106,7 +106,7 @@ def poisson_jump(dim, r_h, *, jitter=0.0, support=4.0, sigma=1.0, margin=0.6, se
     x, phase, h = droplet_points(dim, r_h, jitter, seed, margin=margin * R)
     ps = ParticleSet.from_numpy(x, phase=phase, volume=None if jitter else h**dim, spacing=h, dtype="float64")
     nl = NeighborList(ps, support * h)
-    geo = InterfaceGeometry(nl, OperatorGFDM(nl, ("gradient",), order=1), smooth=1)
+    geo = InterfaceGeometry(nl, OperatorGFDM(nl, ("gradient",), order=1), smooth=1, smooth_curvature=smooth_curvature)
     lap = OperatorGFDM(nl, ("gradient", "laplacian"), order=2)
     geo._compute()
     geo.check()
