@@ -29,8 +29,9 @@ NOT converge -- it grows about linearly with R/h (2D, support 4 h, one smoothing
 locate the interface to O(h) only, the normals then carry a few degrees of noise at every
 resolution, and kappa is their derivative. The divergence itself is first order (exact normals:
 slope 1.05). What the CSF integrates converges: the |grad C|-weighted band mean of kappa is
-within 0.5 % of the exact value from R/h = 16, and the Laplace jump within 1 % (the Adami form
-keeps a +4 % bias in 2D). ``smooth_curvature`` (4 passes) divides the local error by 2.5-5.
+within 0.5 % of the exact value from R/h = 16, and the Laplace jump within 1 % from R/h = 16 in
+2D and 3D (the Adami form keeps a +4 % bias in 2D, +2.6 % in 3D). ``smooth_curvature`` (4 passes)
+divides the local error by 2.4-4.8 (band RMS 0.17 at R/h = 16 in 2D, 0.04 in 3D).
 ``method="adami"`` needs ordered particles: its colour gradient is a sum, not a difference, so on
 jittered points ``sum_j V_j grad W_ij != 0`` gives a spurious gradient inside each phase (valid
 "normals" at 93 % of the particles deep inside at R/h = 32) and its curvature is wrong by far.

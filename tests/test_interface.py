@@ -109,8 +109,8 @@ def test_csf_pressure_poisson_gives_the_laplace_jump(dim, r_h, jitter, support, 
     """Static droplet: the pressure of ``lap p = div F`` (second-order GFDM Laplacian and
     divergence, assembled and solved with pntwrks_warp.linear, p = 0 on the box's outer layer)
     jumps by sigma/R (2D) and 2 sigma/R (3D) across the interface (Young-Laplace), and is flat
-    inside (RMS within 1 % of its mean). Measured in 2D: +5.5 % at R/h = 8 (lattice), +0.1 % at 16,
-    +1.5 % at 32 (jittered); the study is bench_interface.py."""
+    inside (RMS within 1 % of its mean). Measured in 2D, jittered: +5.9 % at R/h = 8, +0.1 % at 16,
+    +1.5 % at 32, +6.9 % at 64 (-0.6 % with smooth_curvature = 4): bench_interface.py."""
     sigma = 0.07
     jump, spread, _ = poisson_jump(dim, r_h, jitter=jitter, support=support, sigma=sigma)
     assert jump == pytest.approx(sigma * (dim - 1) / R, rel=tol)
