@@ -701,3 +701,114 @@ def taylor_correct(start: int, moving: wp.array(dtype=int), d: wp.array(dtype=An
 
 overload_float(taylor_correct, lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=v), wp.array(dtype=v),
                                              wp.array(dtype=s)])
+
+
+# ---------------------------------------------------------------- several phases (lagrangian_ns)
+@wp.kernel
+def pairwise_density_weights(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    moving: wp.array(dtype=int),
+    rho: wp.array(dtype=Any),
+    col: int,
+    W: wp.array2d(dtype=wp.float64),
+    Ws: wp.array2d(dtype=wp.float64),
+):
+    """Column ``col`` of a moving point's float64 weights (the SPH Laplacian of
+    ``sph_laplacian_weights``) times ``beta_ij = 2 / (rho_i + rho_j)``, the diagonal set to minus
+    their sum: ``sum_j 2 V_j beta_ij (p_j - p_i) |W'_ij| / r_ij``, the pairwise form of
+    ``div(grad p / rho)`` (Cummins & Rudman 1999, Shao 2012); still an M-matrix row."""
+    i = wp.tid() + start
+    if moving[i] != 0:
+        ri = wp.float64(rho[i])
+        s = wp.float64(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            w = W[k, col] * wp.float64(2.0) / (ri + wp.float64(rho[indices[k]]))
+            W[k, col] = w
+            s += w
+        Ws[i, col] = -s
+
+
+overload_float(
+    pairwise_density_weights,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), int,
+                  wp.array2d(dtype=wp.float64), wp.array2d(dtype=wp.float64)],
+)
+
+
+@wp.kernel
+def subtract_gradient_rho(
+    start: int,
+    offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cg: int,
+    dim: int,
+    phi: wp.array(dtype=Any),
+    c: Any,
+    rho: wp.array(dtype=Any),
+    pairwise: int,
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+):
+    """``U_i -= c sum_k a_k (phi_j - phi_i) b_ij`` with ``b_ij = 1 / rho_i`` (``pairwise = 0``: the
+    operator's gradient over the point's density) or ``2 / (rho_i + rho_j)`` (``pairwise = 1``:
+    the pair coefficient of the pressure system, ``pairwise_density_weights``)."""
+    i = wp.tid() + start
+    zero = c - c
+    one = type(zero)(1.0)
+    gx = zero
+    gy = zero
+    gz = zero
+    pi = phi[i]
+    ri = rho[i]
+    k, dk = row_start(i, offsets, slice_ptr)
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
+        j = indices[k]
+        b = one / ri
+        if pairwise != 0:
+            b = type(zero)(2.0) / (ri + rho[j])
+        df = type(zero)(phi[j] - pi) * b
+        gx += W[k, cg] * df
+        gy += W[k, cg + 1] * df
+        if dim == 3:
+            gz += W[k, cg + 2] * df
+        k += dk
+    u[i] = u[i] - c * gx
+    v[i] = v[i] - c * gy
+    if dim == 3:
+        w[i] = w[i] - c * gz
+
+
+for _s in SCALARS:
+    for _ph in {_s, wp.float64}:
+        _a = wp.array(dtype=_s)
+        wp.overload(subtract_gradient_rho, [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=_s), int, int,
+                                            wp.array(dtype=_ph), _s, _a, int, _a, _a, _a])
+
+
+@wp.kernel
+def add_force_over_rho(start: int, moving: wp.array(dtype=int), dim: int, f: wp.array(dtype=Any),
+                       rho: wp.array(dtype=Any), du: wp.array(dtype=Any), dv: wp.array(dtype=Any),
+                       dw: wp.array(dtype=Any)):
+    """``dU += F_i / rho_i`` on the moving points (a force per unit volume, the CSF, as an
+    acceleration)."""
+    i = wp.tid() + start
+    if moving[i] != 0:
+        fi = f[i]
+        r = rho[i]
+        du[i] = du[i] + fi[0] / r
+        dv[i] = dv[i] + fi[1] / r
+        if dim == 3:
+            dw[i] = dw[i] + fi[2] / r
+
+
+overload_float(
+    add_force_over_rho,
+    lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), wp.array(dtype=s), *[wp.array(dtype=s)] * 3],
+)

@@ -120,6 +120,18 @@ class LagrangianNSParams(NavierStokesParams):
                                    "surface, gfdm otherwise")
     shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
+    densities: Optional[list[float]] = spec(None, gt=0.0, doc="density rho_k [kg/m^3] of each phase k = 0, 1, ... "  # noqa: UP045
+                                            "(the particles' phase ids, [[phases]]); with it the projection is "
+                                            "variable-density, div(grad p / rho) = div U* / dt with the pair "
+                                            "coefficient 2 / (rho_i + rho_j), and pressure is in Pa (module docstring); "
+                                            "default: one fluid, kinematic pressure [m^2/s^2]")
+    pressure_gradient: str = spec("local", choices=("local", "pairwise"), doc="velocity correction with "
+                                  "physics.densities: 'local' U -= dt (grad p)_i / rho_i (the operator's gradient), "
+                                  "'pairwise' U -= dt sum_j a_ij (p_j - p_i) 2 / (rho_i + rho_j) (the pressure "
+                                  "system's pair coefficient)")
+    sigma: float = spec(0.0, min=0.0, doc="surface tension coefficient sigma [N/m] of the interface of the highest "
+                        "phase id against the others (needs physics.densities): the CSF force sigma kappa grad C / rho_i "
+                        "(Brackbill et al. 1992) in the momentum equation, and the capillary time-step limit")
 
 
 def _params(scene) -> LagrangianNSParams:
@@ -175,7 +187,9 @@ class ModelLagrangianNS(ModelNavierStokes):
 
     name = "lagrangian_ns"
     Params = LagrangianNSParams
-    static_outputs = ("tags",)
+    static_outputs = ("tags", "phase")
+    derived = (*ModelNavierStokes.derived, "phase")
+    units = {**ModelNavierStokes.units, "phase": "1"}
     moves_points = True
     restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
 
@@ -204,8 +218,35 @@ class ModelLagrangianNS(ModelNavierStokes):
         self._lo = v3(*p.domain.lo3())
         self._period = v3(*p.domain.period3())
 
+    def tables_read(self) -> set:
+        """``[[phases]]`` with ``physics.densities`` (the phases it gives densities to)."""
+        out = super().tables_read()
+        if self.params.densities is not None:
+            out.add("phases")
+        return out
+
     def check_params(self):
         super().check_params()
+        prm = self.params
+        if prm.densities is None:
+            for key, default in (("sigma", 0.0), ("pressure_gradient", "local")):
+                if getattr(prm, key) != default:
+                    raise InvalidSceneError(f"physics.{key} needs physics.densities (one density per phase)")
+        else:
+            ph = self.particles.phase.numpy()
+            top = int(ph.max()) if ph.size else 0
+            if len(prm.densities) <= top:
+                raise InvalidSceneError(f"physics.densities: {len(prm.densities)} values, but the particles carry phase "
+                                        f"ids up to {top} (one density per phase id 0..{top})")
+            if self.free_surface:
+                raise InvalidSceneError("physics.densities: several phases with a free surface (physics.fluid_lo/"
+                                        "fluid_hi) are not supported; fill the box with the phases instead")
+            if prm.pressure_laplacian == "gfdm":
+                raise InvalidSceneError("physics.pressure_laplacian = 'gfdm' with physics.densities: the "
+                                        "variable-density system uses the pairwise SPH form ('sph' or 'auto')")
+            if prm.sigma > 0 and np.unique(ph).size < 2:
+                raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
+                                        "(give [[phases]] regions)")
         if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
             raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
                                     "explicitly only")
@@ -217,6 +258,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         moving = p.tags.numpy() == p.tag_names.get("interior", 0)
         self._moving = wp.array(moving.astype(np.int32), dtype=wp.int32, device=p.device)
         super()._check_boundaries()
+        self._setup_phases()
         v3 = p.x.dtype
         self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
         f = list(self.params.force or [0.0] * p.dim)
@@ -236,12 +278,54 @@ class ModelLagrangianNS(ModelNavierStokes):
             for _ in range(2):  # the second pass counts only the walls the first found wetted
                 self._classify(self.integrator.y)
 
+    def _setup_phases(self) -> None:
+        """With ``physics.densities``: rho per particle (from its phase) and, with ``physics.sigma``,
+        the interface geometry of the highest phase id (:class:`~pntwrks_warp.interface.InterfaceGeometry`,
+        its default linear GFDM gradient and one Shepard pass of the colour)."""
+        p, prm = self.particles, self.params
+        self._rho = self._iface = None
+        if prm.densities is None:
+            return
+        rho = np.asarray(prm.densities, dtype=np.float64)[p.phase.numpy()]
+        self._rho = wp.array(rho, dtype=p.dtype, device=p.device)
+        self.units = {**self.units, "pressure": "Pa"}
+        if prm.sigma > 0:
+            from ..interface import InterfaceGeometry
+
+            self._iface = InterfaceGeometry(self.neighbors)
+
+    def _subtract_pressure_gradient(self, head, phi, dt, U) -> None:
+        """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``)."""
+        if self._rho is None:
+            return super()._subtract_pressure_gradient(head, phi, dt, U)
+        pair = int(self.params.pressure_gradient == "pairwise")
+        launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, *U], self.particles.device)
+
+    def dt_limit(self):
+        """The base limits and, with ``physics.sigma``, the capillary one
+        (:func:`pntwrks_warp.stability.capillary_dt`, without safety factor: the run takes 0.9 of it)."""
+        best, what = super().dt_limit()
+        if getattr(self, "_iface", None) is not None:
+            from ..stability import capillary_dt
+
+            prm = self.params
+            present = np.unique(self.particles.phase.numpy())
+            rho = [prm.densities[k] for k in present]
+            cap = capillary_dt(spacing=self.h, sigma=prm.sigma, densities=rho)
+            if cap < best:
+                best, what = cap, (f"capillary: sqrt(rho_avg h^3 / (2 pi sigma)), sigma = {prm.sigma:g} N/m, densities "
+                                   f"{rho}, spacing h = {self.h:.4g} m (Brackbill et al. 1992)")
+        return best, what
+
+    def _unforced(self) -> bool:
+        return self._iface is None and super()._unforced()
+
     def _poisson_weights(self):
         """With ``physics.pressure_laplacian = 'sph'`` the operator's float64 weights with the
         Laplacian column of the moving points replaced by the SPH form (kernel
         ``sph_laplacian_weights``); else None."""
         mode = self.params.pressure_laplacian
-        if mode == "gfdm" or (mode == "auto" and not self.free_surface):
+        if self._rho is None and (mode == "gfdm" or (mode == "auto" and not self.free_surface)):
             return None
         from ..kernels.stencil import LAPLACIAN
 
@@ -255,6 +339,9 @@ class ModelLagrangianNS(ModelNavierStokes):
                                                   p.volume, self._moving,
                                                   p.dim, self._scalar(nl.radius), self.op.columns[LAPLACIAN],
                                                   self._Wp, self._Wsp], p.device)
+        if self._rho is not None:
+            launch(KN.pairwise_density_weights, self.n, [nl.offsets, nl.indices, self._moving, self._rho,
+                                                         self.op.columns[LAPLACIAN], self._Wp, self._Wsp], p.device)
         return self._Wp, self._Wsp
 
     def _auto_projection(self) -> str:
@@ -295,6 +382,11 @@ class ModelLagrangianNS(ModelNavierStokes):
         """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
         transport), and the body force on points without a stencil."""
         super().rhs(t, u, du)
+        if self._iface is not None:  # the CSF force per unit volume, over rho_i
+            p = self.particles
+            self._iface._refresh()
+            launch(KN.add_force_over_rho, self.n, [self._moving, p.dim, self._iface._csf(self.params.sigma), self._rho,
+                                                   *self._components(du)], p.device)
         if self.free_surface:
             p = self.particles
             launch(KN.free_fall, self.n, [self._moving, self.op.status, p.dim, self._gforce, *self._components(du)],
@@ -376,6 +468,11 @@ class ModelLagrangianNS(ModelNavierStokes):
             p = self.particles
             out["pressure"] = out["pressure"] + p.to_original(self._potential()).astype(out["pressure"].dtype)
         return out
+
+    def derived_field(self, name):
+        if name == "phase":  # the particles' phase ids (never change)
+            return self.particles.phase
+        return super().derived_field(name)
 
     def diagnostics(self):
         self._midlines = None  # the midline interpolators of the Nusselt diagnostics follow the points

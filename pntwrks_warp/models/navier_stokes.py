@@ -432,19 +432,24 @@ class ModelNavierStokes(FieldModel):
         head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
         mode = self.projection
         if mode != "standard" and not initial and gradient:
-            launch(KN.subtract_gradient, n, [*head, pr, self._scalar(dt), *U], dev)
+            self._subtract_pressure_gradient(head, pr, dt, U)
             self.bcs.apply(t1, views)
         coef = 1.0 if mode == "standard" and not initial else 0.0
         launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._div,
                                     self._b[:n]], dev)
         self._solve(dt)
         phi = self._phi[:n]
-        launch(KN.subtract_gradient, n, [*head, phi, self._scalar(dt), *U], dev)
+        self._subtract_pressure_gradient(head, phi, dt, U)
         if not initial:
             keep = 0.0 if mode == "standard" else 1.0
             rot = prm.nu * (prm.viscous_theta if self.implicit else 1.0) if mode == "rotational" else 0.0
             launch(KN.update_pressure, n, [pr, phi, self._scalar(keep), self._scalar(rot), self._div], dev)
         self.bcs.apply(t1, views)
+
+    def _subtract_pressure_gradient(self, head, phi, dt: float, U) -> None:
+        """``U -= dt grad phi`` (``head``: the operator's rows, gradient column and dim); a model
+        with several densities divides by rho here."""
+        launch(KN.subtract_gradient, self.n, [*head, phi, self._scalar(dt), *U], self.particles.device)
 
     def step(self, dt: float) -> None:
         """One pressure-correction step (module docstring); Adams-Bashforth on the explicit terms,
