@@ -737,6 +737,22 @@ overload_float(
 )
 
 
+@wp.func
+def surface_jump(i: int, j: int, c: wp.array(dtype=Any), kappa: wp.array(dtype=Any), valid: wp.array(dtype=int),
+                 sigma: Any):
+    """``s_ij = sigma kappa_ij (C_j - C_i)``: the Laplace pressure difference the surface tension
+    carries between i and j (``kappa_ij`` the mean of the curvatures of the two where both have one
+    (``valid``), else the one that has; 0 where neither)."""
+    k = sigma - sigma
+    if valid[i] != 0 and valid[j] != 0:
+        k = type(sigma)(0.5) * (kappa[i] + kappa[j])
+    elif valid[i] != 0:
+        k = kappa[i]
+    elif valid[j] != 0:
+        k = kappa[j]
+    return sigma * k * (c[j] - c[i])
+
+
 @wp.kernel
 def subtract_gradient_rho(
     start: int,
@@ -750,13 +766,18 @@ def subtract_gradient_rho(
     c: Any,
     rho: wp.array(dtype=Any),
     pairwise: int,
+    colour: wp.array(dtype=Any),
+    kappa: wp.array(dtype=Any),
+    valid: wp.array(dtype=int),
+    sigma: Any,
     u: wp.array(dtype=Any),
     v: wp.array(dtype=Any),
     w: wp.array(dtype=Any),
 ):
-    """``U_i -= c sum_k a_k (phi_j - phi_i) b_ij`` with ``b_ij = 1 / rho_i`` (``pairwise = 0``: the
-    operator's gradient over the point's density) or ``2 / (rho_i + rho_j)`` (``pairwise = 1``:
-    the pair coefficient of the pressure system, ``pairwise_density_weights``)."""
+    """``U_i -= c sum_k a_k b_ij (phi_j - phi_i - s_ij)`` with ``b_ij = 1 / rho_i`` (``pairwise = 0``:
+    the operator's gradient over the point's density) or ``2 / (rho_i + rho_j)`` (``pairwise = 1``:
+    the pressure system's pair coefficient, ``pairwise_density_weights``), and ``s_ij`` the
+    surface tension's pressure difference (``surface_jump``; ``sigma = 0``: none)."""
     i = wp.tid() + start
     zero = c - c
     one = type(zero)(1.0)
@@ -773,7 +794,10 @@ def subtract_gradient_rho(
         b = one / ri
         if pairwise != 0:
             b = type(zero)(2.0) / (ri + rho[j])
-        df = type(zero)(phi[j] - pi) * b
+        df = type(zero)(phi[j] - pi)
+        if sigma > zero:
+            df -= surface_jump(i, j, colour, kappa, valid, sigma)
+        df *= b
         gx += W[k, cg] * df
         gy += W[k, cg + 1] * df
         if dim == 3:
@@ -789,7 +813,41 @@ for _s in SCALARS:
     for _ph in {_s, wp.float64}:
         _a = wp.array(dtype=_s)
         wp.overload(subtract_gradient_rho, [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=_s), int, int,
-                                            wp.array(dtype=_ph), _s, _a, int, _a, _a, _a])
+                                            wp.array(dtype=_ph), _s, _a, int, _a, _a, wp.array(dtype=int), _s,
+                                            _a, _a, _a])
+
+
+@wp.kernel
+def surface_pressure_source(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    moving: wp.array(dtype=int),
+    kind: wp.array(dtype=int),
+    col: int,
+    W: wp.array2d(dtype=wp.float64),
+    colour: wp.array(dtype=Any),
+    kappa: wp.array(dtype=Any),
+    valid: wp.array(dtype=int),
+    sigma: Any,
+    b: wp.array(dtype=wp.float64),
+):
+    """``b_i += sum_j W_ij s_ij`` on the moving interior rows: the pressure system's pairwise
+    Laplacian (column ``col``, with its pair coefficients) applied to the surface tension's
+    pressure differences, so that ``sum_j W_ij (p_j - p_i - s_ij) = div U* / dt``."""
+    i = wp.tid() + start
+    if moving[i] != 0 and kind[i] == 0:
+        acc = wp.float64(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            acc += W[k, col] * wp.float64(surface_jump(i, indices[k], colour, kappa, valid, sigma))
+        b[i] = b[i] + acc
+
+
+overload_float(
+    surface_pressure_source,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 4, int, wp.array2d(dtype=wp.float64), wp.array(dtype=s),
+                  wp.array(dtype=s), wp.array(dtype=int), s, wp.array(dtype=wp.float64)],
+)
 
 
 @wp.kernel

@@ -125,13 +125,18 @@ class LagrangianNSParams(NavierStokesParams):
                                             "variable-density, div(grad p / rho) = div U* / dt with the pair "
                                             "coefficient 2 / (rho_i + rho_j), and pressure is in Pa (module docstring); "
                                             "default: one fluid, kinematic pressure [m^2/s^2]")
-    pressure_gradient: str = spec("local", choices=("local", "pairwise"), doc="velocity correction with "
+    pressure_gradient: str = spec("pairwise", choices=("pairwise", "local"), doc="velocity correction with "
                                   "physics.densities: 'local' U -= dt (grad p)_i / rho_i (the operator's gradient), "
                                   "'pairwise' U -= dt sum_j a_ij (p_j - p_i) 2 / (rho_i + rho_j) (the pressure "
                                   "system's pair coefficient)")
     sigma: float = spec(0.0, min=0.0, doc="surface tension coefficient sigma [N/m] of the interface of the highest "
                         "phase id against the others (needs physics.densities): the CSF force sigma kappa grad C / rho_i "
-                        "(Brackbill et al. 1992) in the momentum equation, and the capillary time-step limit")
+                        "(Brackbill et al. 1992), and the capillary time-step limit")
+    surface_force: str = spec("balanced", choices=("balanced", "csf"), doc="discrete form of the surface tension: "
+                              "'balanced' the pressure difference sigma kappa_ij (C_j - C_i) of each pair inside the "
+                              "projection (the balanced-force form of Francois et al. 2006: a circle's Laplace "
+                              "pressure is an exact rest state), 'csf' the force sigma kappa grad C / rho_i in the "
+                              "momentum equation (module docstring)")
 
 
 def _params(scene) -> LagrangianNSParams:
@@ -229,7 +234,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().check_params()
         prm = self.params
         if prm.densities is None:
-            for key, default in (("sigma", 0.0), ("pressure_gradient", "local")):
+            for key, default in (("sigma", 0.0), ("pressure_gradient", "pairwise"), ("surface_force", "balanced")):
                 if getattr(prm, key) != default:
                     raise InvalidSceneError(f"physics.{key} needs physics.densities (one density per phase)")
         else:
@@ -244,6 +249,9 @@ class ModelLagrangianNS(ModelNavierStokes):
             if prm.pressure_laplacian == "gfdm":
                 raise InvalidSceneError("physics.pressure_laplacian = 'gfdm' with physics.densities: the "
                                         "variable-density system uses the pairwise SPH form ('sph' or 'auto')")
+            if prm.sigma > 0 and prm.projection not in ("auto", "standard"):
+                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.sigma: surface tension "
+                                        "takes the standard projection ('auto' or 'standard')")
             if prm.sigma > 0 and np.unique(ph).size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
                                         "(give [[phases]] regions)")
@@ -284,6 +292,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         its default linear GFDM gradient and one Shepard pass of the colour)."""
         p, prm = self.particles, self.params
         self._rho = self._iface = None
+        self._surface_now = False
         if prm.densities is None:
             return
         rho = np.asarray(prm.densities, dtype=np.float64)[p.phase.numpy()]
@@ -299,7 +308,28 @@ class ModelLagrangianNS(ModelNavierStokes):
         if self._rho is None:
             return super()._subtract_pressure_gradient(head, phi, dt, U)
         pair = int(self.params.pressure_gradient == "pairwise")
-        launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, *U], self.particles.device)
+        ifc, sigma = self._iface, 0.0
+        if self._surface_now:  # once: the correction by phi of this projection
+            sigma, self._surface_now = self.params.sigma, False
+        c, kappa, valid = (ifc.c, ifc.kappa, ifc.valid) if ifc is not None else (self._rho, self._rho, self._moving)
+        launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, c, kappa, valid,
+                                                  self._scalar(sigma), *U], self.particles.device)
+
+    def _pressure_source(self, initial: bool) -> None:
+        """The balanced surface tension (``physics.surface_force``): the interface geometry on the
+        current positions and ``sum_j W_ij s_ij`` into the pressure system's right-hand side (the
+        correction that follows subtracts the same ``s_ij``)."""
+        self._surface_now = False
+        if self._iface is None or initial or self.params.surface_force != "balanced":
+            return
+        from ..kernels.stencil import LAPLACIAN
+
+        p, nl, ifc = self.particles, self.neighbors, self._iface
+        ifc._refresh()
+        launch(KN.surface_pressure_source, self.n, [nl.offsets, nl.indices, self._moving, self._kind,
+                                                    self.op.columns[LAPLACIAN], self._Wp, ifc.c, ifc.kappa, ifc.valid,
+                                                    self._scalar(self.params.sigma), self._b], p.device)
+        self._surface_now = True
 
     def dt_limit(self):
         """The base limits and, with ``physics.sigma``, the capillary one
@@ -382,7 +412,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
         transport), and the body force on points without a stencil."""
         super().rhs(t, u, du)
-        if self._iface is not None:  # the CSF force per unit volume, over rho_i
+        if self._iface is not None and self.params.surface_force == "csf":  # force per unit volume, over rho_i
             p = self.particles
             self._iface._refresh()
             launch(KN.add_force_over_rho, self.n, [self._moving, p.dim, self._iface._csf(self.params.sigma), self._rho,

@@ -437,6 +437,7 @@ class ModelNavierStokes(FieldModel):
         coef = 1.0 if mode == "standard" and not initial else 0.0
         launch(KN.pressure_rhs, n, [*head, *U, self._kind, pr, wp.float64(coef), wp.float64(1.0 / dt), self._div,
                                     self._b[:n]], dev)
+        self._pressure_source(initial)
         self._solve(dt)
         phi = self._phi[:n]
         self._subtract_pressure_gradient(head, phi, dt, U)
@@ -445,6 +446,10 @@ class ModelNavierStokes(FieldModel):
             rot = prm.nu * (prm.viscous_theta if self.implicit else 1.0) if mode == "rotational" else 0.0
             launch(KN.update_pressure, n, [pr, phi, self._scalar(keep), self._scalar(rot), self._div], dev)
         self.bcs.apply(t1, views)
+
+    def _pressure_source(self, initial: bool) -> None:
+        """Hook: add to the pressure system's right-hand side ``self._b`` (the Lagrangian model's
+        surface tension); ``initial``: the projection of the initial velocity."""
 
     def _subtract_pressure_gradient(self, head, phi, dt: float, U) -> None:
         """``U -= dt grad phi`` (``head``: the operator's rows, gradient column and dim); a model
