@@ -1,0 +1,97 @@
+"""Two phases in the Lagrangian projection (pntwrks_warp.models.lagrangian_ns with
+physics.densities and physics.sigma): the static droplet against Young-Laplace, its spurious
+current as a capillary number, the capillary time-step limit, bad input.
+
+Reference: Young-Laplace, p_in - p_out = sigma / R for a circular droplet in 2D (e.g. Brackbill,
+Kothe & Zemach 1992, J. Comput. Phys. 100:335, their static-drop test). The case and its
+measures: tests/static_droplet.py; finer resolutions: benchmarks/bench_static_droplet.py."""
+
+import math
+
+import pytest
+
+from pntwrks_warp.errors import InvalidSceneError, StabilityError
+from pntwrks_warp.scene import load_scene
+from pntwrks_warp.simulation import Simulation
+from pntwrks_warp.stability import capillary_dt
+
+from static_droplet import run_droplet
+
+T_END = 0.1  # 0.8 capillary times sqrt(rho R^3 / sigma) of the unit-density droplet
+
+
+@pytest.mark.parametrize("ratio", [1.0, 10.0])
+def test_static_droplet_laplace_jump_converges(ratio):
+    """Density ratio 1 and 10 (droplet heavier), R/h = 5 and 10, t = 0.1: the pressure jump
+    against sigma / R. Measured (balanced surface force, pairwise correction): +7.5 % at R/h = 5
+    and +1.5 % at R/h = 10 for both ratios (the band-mean curvature of the lattice circle is
+    high at R/h = 5; interface module docstring); max |U| 0.05-0.09 (Ca = mu_0 max|U| / sigma
+    about 1e-3: a spurious current of 3-5 % of the capillary velocity sqrt(sigma / (rho R))),
+    and the particles moved less than 0.5 h."""
+    res = [run_droplet(h, [1.0, ratio], T_END) for h in (1 / 20, 1 / 40)]
+    errs = [abs(r["jump_rel_error"]) for r in res]
+    assert errs[1] < 0.03, res[1]
+    assert errs[1] < 0.5 * errs[0], errs
+    for r in res:
+        assert r["capillary_number"] < 3e-3, r
+        assert r["max_displacement_h"] < 1.0, r
+        assert "capillary" in r["dt_limit_reason"]
+
+
+def test_static_droplet_density_ratio_1000_stays_at_rest():
+    """Density ratio 1000 (a water-like droplet in air-like surroundings), R/h = 5, t = 0.1: the
+    run stays at rest (particles within 0.5 h) and the jump within 10 % of sigma / R (measured
+    +0.9 % at t = 0.25; at R/h = 10 it is +30 %, benchmarks/bench_static_droplet.py: not
+    converged at this ratio)."""
+    r = run_droplet(1 / 20, [1.0, 1000.0], T_END)
+    assert abs(r["jump_rel_error"]) < 0.1, r
+    assert r["max_displacement_h"] < 0.5, r
+    assert r["capillary_number"] < 3e-3, r
+
+
+def _scene(**physics):
+    sc = load_scene("static_droplet")
+    sc.particles.spacing = 1 / 20
+    sc.output.usd = sc.output.hdf5 = sc.output.png = False
+    sc.time.t_end, sc.output.frames = 0.02, 1
+    sc.physics.update(physics)
+    return sc
+
+
+def test_capillary_time_step_limit():
+    """The run's dt is 0.9 x the capillary limit sqrt(rho_avg h^3 / (2 pi sigma)) (Brackbill et
+    al. 1992) where it is the smallest, named in the reason; a time.dt beyond it is refused."""
+    sc = _scene()
+    sim = Simulation(sc, device="cpu", progress=False)
+    lim = capillary_dt(spacing=1 / 20, sigma=1.0, densities=[1.0, 10.0])
+    assert math.isclose(sim.dt_limit, lim, rel_tol=1e-12)
+    assert "capillary" in sim.dt_limit_reason
+    assert sim.dt <= 0.9 * lim * (1 + 1e-12)
+    sc = _scene()
+    sc.time.dt = 1.5 * lim
+    with pytest.raises(StabilityError, match="capillary"):
+        Simulation(sc, device="cpu", progress=False)
+
+
+@pytest.mark.parametrize("physics, match", [
+    ({"densities": [1.0]}, "physics.densities: 1 values"),
+    ({"densities": None, "sigma": 1.0}, "physics.sigma needs physics.densities"),
+    ({"densities": None, "sigma": 0.0, "pressure_gradient": "local"}, "physics.pressure_gradient needs"),
+    ({"pressure_laplacian": "gfdm"}, "pressure_laplacian = 'gfdm'"),
+    ({"projection": "incremental"}, "physics.projection = 'incremental' with physics.sigma"),
+    ({"densities": [1.0, -1.0]}, "densities"),
+])
+def test_bad_two_phase_input_is_refused(physics, match):
+    sc = _scene(**physics)
+    if physics.get("densities", 0) is None:
+        del sc.physics["densities"]
+        sc.phases, sc.given = [], None  # (else refused first: [[phases]] is read with densities only)
+    with pytest.raises(InvalidSceneError, match=match):
+        Simulation(sc, device="cpu", progress=False)
+
+
+def test_sigma_needs_two_phases():
+    sc = _scene()
+    sc.phases = []
+    with pytest.raises(InvalidSceneError, match="physics.sigma: the particles carry one phase"):
+        Simulation(sc, device="cpu", progress=False)
