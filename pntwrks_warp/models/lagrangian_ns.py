@@ -66,6 +66,41 @@ False``), the shift Taylor-corrects them like the velocity, and Boussinesq buoya
 Eulerian model. Measured: a species started as the Taylor-Green stream function decays exactly
 as exp(-8 pi^2 D t) along the paths; error 2.5e-2 at h = 1/16 and 5.3e-3 at 1/32 to t = 1.
 
+Several phases (``physics.densities``, one density per phase id, the particles' ``phase`` from
+``[[phases]]``; issue 24). The pressure is then the pressure [Pa], the projection
+variable-density, ``div(grad p / rho) = div U* / dt``, and its rows on the moving points are the
+pairwise SPH form ``sum_j 2 V_j beta_ij (p_j - p_i) |W'_ij| / r_ij`` (kernels
+``sph_laplacian_weights`` then ``pairwise_density_weights``; Cummins & Rudman 1999, Shao 2012)
+with ``beta_ij = 2 / (rho_i + rho_j)``: the inverse of the pair's arithmetic mean density (which
+is the harmonic mean of ``1/rho_i`` and ``1/rho_j``), the choice that keeps the heavy phase's
+small ``1/rho`` from being swamped by the light one's across the interface, as in the
+flux-continuous discretisations of ``div(grad p / rho)``. The velocity correction
+(``physics.pressure_gradient``) is ``U_i -= dt sum_j a_ij beta_ij (p_j - p_i)`` with the
+operator's gradient weights a_ij and the same beta_ij ('pairwise', default), or ``dt (grad
+p)_i / rho_i`` ('local'). With one density both are the single-fluid correction over rho; a scene
+without ``physics.densities`` takes none of this (its runs are bit-identical to before).
+Viscosity: one kinematic ``nu`` for all phases (the dynamic viscosity is ``rho_k nu``; per-phase
+viscosities are not done).
+
+Surface tension (``physics.sigma``, the interface of the highest phase id against the others,
+:class:`~pntwrks_warp.interface.InterfaceGeometry`: smoothed colour C, GFDM normals, curvature
+kappa). ``physics.surface_force = 'balanced'`` (default) puts it in the projection as the pair
+pressure difference ``s_ij = sigma kappa_ij (C_j - C_i)`` (kappa_ij the pair's mean curvature):
+the rows become ``sum_j W_ij (p_j - p_i - s_ij) = div U* / dt`` and the correction subtracts
+``a_ij beta_ij (p_j - p_i - s_ij)`` (kernels ``surface_pressure_source``,
+``subtract_gradient_rho``), the balanced-force idea of Francois et al. 2006 (J. Comput. Phys.
+213:141): where kappa is constant, ``p = sigma kappa C`` makes every pair term vanish, so a
+circle's Laplace pressure is an exact rest state and only the curvature's noise drives a current.
+``'csf'`` adds ``sigma kappa grad C / rho_i`` (Brackbill et al. 1992) to the momentum right-hand
+side instead. Measured on the static droplet (``benchmarks/bench_static_droplet.py``, R/h = 10,
+t = 0.25, ratio 10): the balanced form with the pairwise correction +1.6 % jump error and Ca
+7e-4; ratio 1000 runs only with balanced + pairwise (the local correction and the CSF form blow
+up in the first steps: their correction is not the pressure system's). The time step is limited
+by :func:`pntwrks_warp.stability.capillary_dt` (``rho_avg`` of the two lightest phases present;
+0.9 of it by default; a ``time.dt`` beyond is refused, naming it). Not done: a free surface with
+several phases, per-phase viscosity, interface-preserving shifting (the shift here is the
+single-phase one, 0 in a flow at rest).
+
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
@@ -130,8 +165,9 @@ class LagrangianNSParams(NavierStokesParams):
                                   "'pairwise' U -= dt sum_j a_ij (p_j - p_i) 2 / (rho_i + rho_j) (the pressure "
                                   "system's pair coefficient)")
     sigma: float = spec(0.0, min=0.0, doc="surface tension coefficient sigma [N/m] of the interface of the highest "
-                        "phase id against the others (needs physics.densities): the CSF force sigma kappa grad C / rho_i "
-                        "(Brackbill et al. 1992), and the capillary time-step limit")
+                        "phase id against the others (needs physics.densities and two phases): the force of "
+                        "physics.surface_force, and the capillary time-step limit sqrt(rho_avg h^3 / (2 pi sigma)) "
+                        "(Brackbill et al. 1992); 0: none")
     surface_force: str = spec("balanced", choices=("balanced", "csf"), doc="discrete form of the surface tension: "
                               "'balanced' the pressure difference sigma kappa_ij (C_j - C_i) of each pair inside the "
                               "projection (the balanced-force form of Francois et al. 2006: a circle's Laplace "
