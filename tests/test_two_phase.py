@@ -96,3 +96,12 @@ def test_sigma_needs_two_phases():
     sc.phases = []
     with pytest.raises(InvalidSceneError, match="physics.sigma: the particles carry one phase"):
         Simulation(sc, device="cpu", progress=False)
+
+
+def test_csf_form_at_density_ratio_1000_is_stopped_and_named():
+    """The CSF form (force over rho_i in the momentum equation) is not balanced by the
+    variable-density projection at ratio 1000: measured, the light phase reaches 17 m/s by step
+    3 and the interface particles scatter; the run stops with a StabilityError naming the
+    interface (the balanced form runs: test above)."""
+    with pytest.raises(StabilityError, match="interface geometry failed"):
+        run_droplet(1 / 20, [1.0, 1000.0], 0.5, surface_force="csf")

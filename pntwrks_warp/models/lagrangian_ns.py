@@ -351,6 +351,17 @@ class ModelLagrangianNS(ModelNavierStokes):
         launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, c, kappa, valid,
                                                   self._scalar(sigma), *U], self.particles.device)
 
+    def _interface(self) -> None:
+        """The interface geometry on the current positions; its stencils failing (the interface
+        particles scattered) is a :class:`StabilityError` with the step and the speed."""
+        try:
+            self._iface._refresh()
+        except TooFewNeighborsError as e:
+            raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s, max |U| = "
+                                 f"{float(self.speed().max()):.4g} m/s) the interface geometry failed ({e}): the "
+                                 "interface particles scattered; lower time.dt, or use physics.surface_force = "
+                                 "'balanced' with physics.pressure_gradient = 'pairwise'") from None
+
     def _pressure_source(self, initial: bool) -> None:
         """The balanced surface tension (``physics.surface_force``): the interface geometry on the
         current positions and ``sum_j W_ij s_ij`` into the pressure system's right-hand side (the
@@ -361,7 +372,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         from ..kernels.stencil import LAPLACIAN
 
         p, nl, ifc = self.particles, self.neighbors, self._iface
-        ifc._refresh()
+        self._interface()
         launch(KN.surface_pressure_source, self.n, [nl.offsets, nl.indices, self._moving, self._kind,
                                                     self.op.columns[LAPLACIAN], self._Wp, ifc.c, ifc.kappa, ifc.valid,
                                                     self._scalar(self.params.sigma), self._b], p.device)
@@ -450,7 +461,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().rhs(t, u, du)
         if self._iface is not None and self.params.surface_force == "csf":  # force per unit volume, over rho_i
             p = self.particles
-            self._iface._refresh()
+            self._interface()
             launch(KN.add_force_over_rho, self.n, [self._moving, p.dim, self._iface._csf(self.params.sigma), self._rho,
                                                    *self._components(du)], p.device)
         if self.free_surface:
