@@ -92,10 +92,16 @@ the rows become ``sum_j W_ij (p_j - p_i - s_ij) = div U* / dt`` and the correcti
 213:141): where kappa is constant, ``p = sigma kappa C`` makes every pair term vanish, so a
 circle's Laplace pressure is an exact rest state and only the curvature's noise drives a current.
 ``'csf'`` adds ``sigma kappa grad C / rho_i`` (Brackbill et al. 1992) to the momentum right-hand
-side instead. Measured on the static droplet (``benchmarks/bench_static_droplet.py``, R/h = 10,
-t = 0.25, ratio 10): the balanced form with the pairwise correction +1.6 % jump error and Ca
-7e-4; ratio 1000 runs only with balanced + pairwise (the local correction and the CSF form blow
-up in the first steps: their correction is not the pressure system's). The time step is limited
+side instead. Measured on the static droplet (``benchmarks/bench_static_droplet.py``,
+``benchmarks/results/static_droplet_cpu.json``; R = 0.25, sigma = 1, nu = 0.01, t = 0.25, lattice):
+jump error against sigma / R with balanced + pairwise at R/h = 5, 10, 20: ratio 1 +7.6, +1.5,
++0.8 %; ratio 10 +7.5, +1.6, +0.3 %; Ca = mu_0 max|U| / sigma 6e-4 to 1.3e-3 throughout, the
+particles within 1.5 h of their start. Ratio 1000 runs but does not converge: +0.9, +30, -11 %,
+the particles 2.6 h away at R/h = 20. At ratio 10 the 'local' correction gives +1.2 % at R/h
+= 10 but moves the particles twice as far (1.0 h against 0.47 h, Ca 8.4e-4 against 6.9e-4) and
+blows up at ratio 1000 by step 3; the CSF form fails at R/h = 10 already at ratio 10 (with either
+correction the interface particles scatter: its force is not the projection's discrete
+gradient), hence the defaults. The time step is limited
 by :func:`pntwrks_warp.stability.capillary_dt` (``rho_avg`` of the two lightest phases present;
 0.9 of it by default; a ``time.dt`` beyond is refused, naming it). Not done: a free surface with
 several phases, per-phase viscosity, interface-preserving shifting (the shift here is the
