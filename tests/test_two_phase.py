@@ -41,7 +41,8 @@ def test_static_droplet_laplace_jump_converges(ratio):
 def test_static_droplet_density_ratio_1000_stays_at_rest():
     """Density ratio 1000 (a water-like droplet in air-like surroundings), R/h = 5, t = 0.5 (6
     steps at the capillary limit of rho_avg = 500): the jump within 10 % of sigma / R and the
-    particles within one h of their start. Measured: +4.4 %, Ca 8e-4, 0.76 h. Not converged at this ratio: R/h = 10 gives +2.6 %
+    particles within one h of their start. Measured: +4.4 %, Ca 8e-4, 0.76 h. Not converged at
+    this ratio: R/h = 10 gives +2.6 %
     at t = 0.5 but +30 % at t = 0.25 and +7.3 % (1.6 h) at t = 1; R/h = 20 -11 % and 2.6 h at t = 0.25
     (benchmarks/bench_static_droplet.py)."""
     r = run_droplet(1 / 20, [1.0, 1000.0], 0.5)
