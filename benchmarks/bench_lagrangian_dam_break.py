@@ -1,12 +1,13 @@
-"""The 2D dam break on moving particles (pntwrks_warp.models.lagrangian_ns), recorded, not yet a
-validated scene: benchmarks/dam_break_lagrangian.toml (the WCSPH scene dam_break's column and
-tank) to T = t sqrt(2 g / a) = 2.6, before the front meets the far wall. Records, per resolution
+"""The 2D dam break on moving particles (pntwrks_warp.models.lagrangian_ns) at finer resolutions
+than tests/test_lagrangian_ns.py: the scene dam_break_lagrangian (the WCSPH scene dam_break's
+column and tank) to T = t sqrt(2 g / a) (default 3.2: through the front's arrival at the far
+wall). Records, per resolution
 and pressure Laplacian, the surge front Z/a against Martin & Moyce (1952) Fig. 3 (the largest
-deviation over their 8 points with T <= 2.6; the front is the foremost particle's far edge, as
+deviation over their points with T within the run; the front is the foremost particle's far edge, as
 in tests/test_models_wcsph.py), the fluid's energy sum V (|U|^2/2 + g y) relative to the start
 (it should not grow), the run time, and where a run stopped.
 
-    python benchmarks/bench_lagrangian_dam_break.py [--nper 10 20] [--laplacian sph gfdm] [--t-end 2.6]
+    python benchmarks/bench_lagrangian_dam_break.py [--nper 10 20] [--laplacian sph gfdm] [--thresholds 1.7 1.5] [--t-end 3.2]
 
 Writes benchmarks/results/lagrangian_dam_break_cpu.json.
 """
@@ -28,16 +29,16 @@ from common import machine, write_json  # noqa: E402
 from test_models_wcsph import MM_A225, MM_A1125, A, G  # noqa: E402
 
 from pntwrks_warp.errors import NonFiniteError, StabilityError  # noqa: E402
-from pntwrks_warp.scene import parse_scene  # noqa: E402
+from pntwrks_warp.scene import load_scene  # noqa: E402
 from pntwrks_warp.simulation import Simulation  # noqa: E402
 
 
-def run(nper: int, laplacian: str, t_end: float, device: str) -> dict:
+def run(nper: int, laplacian: str, t_end: float, device: str, threshold: float = 1.7) -> dict:
     fac = math.sqrt(2 * G / A)
-    sc = parse_scene((HERE / "dam_break_lagrangian.toml").read_text(), "dam_break_lagrangian",
-                     ["output.hdf5=false", "output.usd=false", f"particles.spacing={A / nper!r}",
-                      f"physics.pressure_laplacian={laplacian!r}", f"time.t_end={t_end / fac!r}",
-                      f"output.frames={round(10 * t_end)}"])
+    sc = load_scene("dam_break_lagrangian",
+                    ["output.hdf5=false", "output.usd=false", f"particles.spacing={A / nper!r}",
+                     f"physics.pressure_laplacian={laplacian!r}", f"time.t_end={t_end / fac!r}",
+                     f"output.frames={round(10 * t_end)}", f"physics.surface_threshold={threshold!r}"])
     t0 = time.perf_counter()
     sim = Simulation(sc, device=device, progress=False)
     m = sim.model
@@ -62,7 +63,8 @@ def run(nper: int, laplacian: str, t_end: float, device: str) -> dict:
     pts = np.concatenate([MM_A1125, MM_A225])
     pts = pts[pts[:, 0] <= T[-1]]
     dev = float(np.abs(np.interp(pts[:, 0], T, Z) - pts[:, 1]).max()) if len(pts) else None
-    return {"nper": nper, "particles": int(mv.sum()), "pressure_laplacian": laplacian, "reached_T": T[-1],
+    return {"nper": nper, "particles": int(mv.sum()), "pressure_laplacian": laplacian, "surface_threshold": threshold,
+            "reached_T": T[-1],
             "stopped": stop, "front_max_deviation_a": dev, "mm_points": int(len(pts)),
             "energy_gain_max": float(max(E)), "energy_gain_end": E[-1], "seconds": time.perf_counter() - t0,
             "T": T, "Z": Z, "energy_gain": E}
@@ -72,16 +74,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nper", type=int, nargs="+", default=[10, 20])
     ap.add_argument("--laplacian", nargs="+", default=["sph", "gfdm"])
-    ap.add_argument("--t-end", type=float, default=2.6)
+    ap.add_argument("--t-end", type=float, default=3.2)
+    ap.add_argument("--thresholds", type=float, nargs="+", default=[1.7, 1.5],
+                    help="physics.surface_threshold values (the scene's 1.7, the model's default 1.5)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--name", default="lagrangian_dam_break_cpu")
     a = ap.parse_args()
     rows = []
     for n in a.nper:
-        for lap in a.laplacian:
-            r = run(n, lap, a.t_end, a.device)
+        for lap, thr in [(lap, thr) for thr in a.thresholds for lap in a.laplacian]:
+            r = run(n, lap, a.t_end, a.device, thr)
             rows.append(r)
-            print(f"a = {n:3d} h  {lap:4s}  reached T = {r['reached_T']:.2f}  front dev {r['front_max_deviation_a']}  "
+            print(f"a = {n:3d} h  {lap:4s}  threshold {thr:g}  reached T = {r['reached_T']:.2f}  front dev {r['front_max_deviation_a']}  "
                   f"energy gain max {r['energy_gain_max']:+.3f}  {r['seconds']:.0f} s  {r['stopped'] or ''}", flush=True)
     write_json(a.name, {"benchmark": "lagrangian_dam_break", "reference": "Martin & Moyce (1952) Fig. 3",
                         "machine": machine(a.device), "runs": rows})

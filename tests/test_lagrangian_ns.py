@@ -280,3 +280,50 @@ def test_bad_tank_input_is_refused(change, match):
     with pytest.raises(InvalidSceneError, match=match):
         Simulation(parse_scene(STILL_WATER.format(h=0.02).replace(*change)), device="cpu", progress=False)
 
+
+
+def _dam_break_front(nper):
+    """Front Z/a (the foremost particle's far edge) at the frame times T = t sqrt(2 g / a) of the
+    scene dam_break_lagrangian (to T = 3) at a = nper spacings, and the fluid's energy per unit
+    density sum V (|U|^2 / 2 + g y) at the start and its largest value at the frames."""
+    from test_models_wcsph import A, G
+
+    sc = load_scene("dam_break_lagrangian", ["output.hdf5=false", "output.usd=false", f"particles.spacing={A / nper!r}"])
+    sim = Simulation(sc, device="cpu", progress=False)
+    m, fac = sim.model, math.sqrt(2 * G / A)
+    moving = m.particles.to_original(m._moving.numpy()) == 1
+
+    def energy():
+        o, x = m.output(["u", "v"]), m.particles.positions()
+        return float((0.5 * (o["u"] ** 2 + o["v"] ** 2) + G * x[:, 1])[moving].sum() * (A / nper) ** 2)
+
+    e0, e_max = energy(), -math.inf
+    T, Z = [0.0], [1.0]
+    for _ in _frames(sim):
+        T.append(m.t * fac)
+        Z.append((m.particles.positions()[moving, 0].max() + 0.5 * A / nper) / A)
+        e_max = max(e_max, energy())
+    return np.array(T), np.array(Z), e0, e_max
+
+
+@pytest.mark.parametrize("nper", [10, pytest.param(20, marks=pytest.mark.slow)])
+def test_dam_break_front_against_martin_moyce(nper):
+    """The scene dam_break_lagrangian (2D, n^2 = 2: an a x 2a column in a 4a tank, the WCSPH
+    scene's set-up) to T = t sqrt(2 g / a) = 3, when the front reaches the far wall, against
+    Martin & Moyce (1952) Fig. 3 (both column sizes, 9 points with T <= 3). Measured (CPU,
+    float64): largest |Z/a - Z_exp/a| = 0.15 at a = 10 h and 0.10 at 20 h, but the runs are
+    sensitive to dt (the front is one particle): at 10 h with 32 frames instead of 30 (dt 2 %
+    different) 0.36, the front behind the measured one late; one run at 30 h gave 0.47 (the WCSPH
+    model: 0.26 and 0.29, ahead at every point). The fluid's energy sum V (|U|^2/2 + g y) rises
+    at most 0.3 % above its start (it must not rise). With the model's default surface threshold
+    (Lee et al.'s 1.5) instead of the scene's 1.7 the energy rose 3-8 % (this test's energy check
+    fails) and the front ran 0.3-0.6 a ahead (benchmarks/bench_lagrangian_dam_break.py).
+    """
+    from test_models_wcsph import front_deviation
+
+    T, Z, e0, e_max = _dam_break_front(nper)
+    dev, npts = front_deviation(T, Z)
+    assert npts == 9
+    assert dev < 0.5, dev
+    assert 3.5 < Z[-1] <= 4.0 + 1e-9  # moved, and not through the wall at 4a
+    assert e_max < 1.02 * e0

@@ -41,7 +41,7 @@ pressure solve every point is classified (kernel ``free_surface``): the position
 ``div r = -sum_j V_j r_ij W'(r_ij)`` (about dim inside a fluid) is summed over the moving
 neighbours, the wetted wall points and the images of the moving neighbours in the planar walls
 (which fill the space behind a wall as fluid would); below ``physics.surface_threshold`` (1.5
-in 2D, 2.4 in 3D; Lee et al. 2008, J. Comput. Phys. 227:8417), or where a stencil could not be
+in 2D, 2.4 in 3D; Lee et al. 2008, J. Comput. Phys. 227:8417; 1.7 in the dam break scene), or where a stencil could not be
 solved (a drop, a dry wall: the operator flags it instead of refusing), the point gets a
 Dirichlet row p = 0. A constant body force f is carried by the pressure: the model solves for
 ``p - f . x`` (so a wall's Neumann row stays homogeneous and a fluid at rest is exactly
@@ -135,7 +135,12 @@ __all__ = ["LagrangianNSParams", "ModelLagrangianNS"]
 
 
 SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
-SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}  # div r below which a point is on the free surface (Lee et al. 2008)
+# div r below which a point is on the free surface (Lee et al. 2008). On the 2D lattice (support
+# 3.1 h) the top row has 1.23, the second 1.80, the bulk 1.99. A violent flow wants more (the dam
+# break scene takes 1.7: the partly exposed points of its disordered surface, as interior rows,
+# made it gain 3-8 % energy and run 0.3-0.5 a ahead), a fluid at rest less (still water blows up at
+# 1.65 and 1.7: second-row points flip between the two kinds).
+SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
 WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
 COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart
 
@@ -153,7 +158,8 @@ class LagrangianNSParams(NavierStokesParams):
                                       "from")
     surface_threshold: Optional[float] = spec(None, gt=0.0, doc="free surface where div r = -sum_j V_j r_ij W'(r_ij) "  # noqa: UP045
                                               "(about dim inside the fluid, wall images included) is below it; default "
-                                              "1.5 in 2D, 2.4 in 3D (Lee et al. 2008)")
+                                              "1.5 in 2D, 2.4 in 3D (Lee et al. 2008); violent 2D flows want 1.7 (the "
+                                              "dam break scene), a fluid at rest not (its second row flips)")
     pressure_laplacian: str = spec("auto", choices=("auto", "gfdm", "sph"), doc="Laplacian of the pressure "
                                    "system on the moving points: 'gfdm' (the operator's, second order), 'sph' (the "
                                    "SPH form of Morris et al. 1997: positive weights, an M-matrix on any "
