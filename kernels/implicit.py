@@ -11,7 +11,7 @@ point (``nearest``), so the sign is right everywhere for a closed, consistently 
 
 import warp as wp
 
-from .smoothing import grad_w, weight, weight_dr
+from .smoothing import cubic_spline, grad_w, weight, weight_dr
 
 
 @wp.kernel
@@ -84,3 +84,35 @@ def nearest_in_rows(
             dmin = d
         k += 1
     out[i] = best
+
+
+@wp.kernel
+def phase_colour(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    q: wp.array(dtype=wp.vec3d),
+    p: wp.array(dtype=wp.vec3d),
+    phase: wp.array(dtype=wp.int32),
+    phase_id: int,
+    support: wp.float64,
+    dim: int,
+    volume: wp.float64,
+    out: wp.array(dtype=wp.float32),
+):
+    """``out_i = 0.5 - c(q_i)``, c the colour of phase ``phase_id``: the cubic-spline sum
+    ``sum_j V W_ij chi_j`` divided by ``max(sum_j V W_ij, 1)`` (Shepard where the particles
+    fill the support, the plain sum at the edge of the cloud); negative inside the phase."""
+    i = wp.tid() + start
+    num = wp.float64(0.0)
+    den = wp.float64(0.0)
+    k = offsets[i]
+    k_end = offsets[i + 1]
+    while k < k_end:
+        j = indices[k]
+        w = volume * cubic_spline(wp.length(p[j] - q[i]), support, dim)
+        den += w
+        if phase[j] == phase_id:
+            num += w
+        k += 1
+    out[i] = wp.float32(wp.float64(0.5) - num / wp.max(den, wp.float64(1.0)))

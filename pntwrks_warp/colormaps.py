@@ -8,6 +8,8 @@ dependencies.
 References:
     viridis: S. van der Walt and N. Smith, matplotlib ``_cm_listed.py`` (2015).
     coolwarm: K. Moreland, "Diverging Color Maps for Scientific Visualization", ISVC 2009.
+    tab10: the Tableau 10 palette (M. Stone, Tableau Software, 2016) as matplotlib's ``tab10``;
+        a categorical map for integer labels such as the phase id: label k gets entry k mod 10.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["COLORMAPS", "NAN_COLOR", "colormap"]
+__all__ = ["CATEGORICAL", "COLORMAPS", "NAN_COLOR", "colormap"]
 
 # Control points at t = 0, 1/8, ..., 1 (matplotlib viridis entries 0, 32, ..., 224, 255).
 _VIRIDIS = (
@@ -49,10 +51,35 @@ _COOLWARM = tuple(
 
 _GRAY = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
 
-_TABLES = {"viridis": _VIRIDIS, "coolwarm": _COOLWARM, "gray": _GRAY}
+# matplotlib tab10 (0-255): blue, orange, green, red, purple, brown, pink, grey, olive, cyan.
+_TAB10 = tuple(
+    (r / 255.0, g / 255.0, b / 255.0)
+    for r, g, b in (
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (127, 127, 127),
+        (188, 189, 34),
+        (23, 190, 207),
+    )
+)
+
+_TABLES = {"viridis": _VIRIDIS, "coolwarm": _COOLWARM, "gray": _GRAY, "tab10": _TAB10}
 
 #: Names accepted by :func:`colormap`.
 COLORMAPS = tuple(_TABLES)
+
+#: Categorical maps: a value is a label (rounded to the nearest integer), not a position in a range.
+CATEGORICAL = ("tab10",)
+
+
+def categorical_table(name: str) -> np.ndarray:
+    """The colours of categorical map ``name``, float32 (K, 3); label k gets row k mod K."""
+    return np.asarray(_TABLES[name], dtype=np.float32)
 
 #: Colour given to NaN values (mid grey, outside every map's hue path except "gray").
 NAN_COLOR = (0.5, 0.5, 0.5)
@@ -72,7 +99,9 @@ def colormap(name: str, values, vmin: float | None = None, vmax: float | None = 
 
     Returns:
         float32 array of shape (N, 3), RGB in [0, 1]. NaN maps to :data:`NAN_COLOR`; a constant
-        field (``vmin == vmax``) maps to the low colour; +/-inf clip to the ends.
+        field (``vmin == vmax``) maps to the low colour; +/-inf clip to the ends. A categorical
+        map (:data:`CATEGORICAL`) ignores the range: value v gets entry ``rint(v) mod K`` of its K
+        colours (negative labels wrap too), NaN and +/-inf get :data:`NAN_COLOR`.
 
     Raises:
         InvalidInputError: unknown name, values not 1-D and real, or ``vmin > vmax``.
@@ -80,6 +109,9 @@ def colormap(name: str, values, vmin: float | None = None, vmax: float | None = 
     Example:
         >>> colormap("gray", [0.0, 0.5, 1.0])[:, 0].tolist()
         [0.0, 0.5, 1.0]
+        >>> c = colormap("tab10", [0, 1, 10])  # labels 0 and 10 share a colour, 1 has its own
+        >>> bool((c[0] == c[2]).all()), bool((c[0] == c[1]).all())
+        (True, False)
     """
     table = _TABLES.get(name)
     if table is None:
@@ -89,6 +121,11 @@ def colormap(name: str, values, vmin: float | None = None, vmax: float | None = 
         raise InvalidInputError(f"colormap values must be a real 1-D array, got shape {v.shape} dtype {v.dtype}")
     v = v.astype(np.float64)
     finite = np.isfinite(v)
+    if name in CATEGORICAL:
+        stops = categorical_table(name)
+        rgb = np.tile(np.asarray(NAN_COLOR, dtype=np.float32), (len(v), 1))
+        rgb[finite] = stops[np.mod(np.rint(v[finite]), len(stops)).astype(np.int64)]
+        return rgb
     lo = float(v[finite].min()) if finite.any() else 0.0
     hi = float(v[finite].max()) if finite.any() else 0.0
     # A single given bound still yields vmin <= vmax (the data may lie entirely beyond it).

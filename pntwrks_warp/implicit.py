@@ -1,5 +1,6 @@
 """Implicit surfaces from scattered oriented points: evaluate the function and its normal
-anywhere, extract the zero level set as a triangle mesh, write it to USD.
+anywhere, extract the zero level set as a triangle mesh, write it to USD; and the interface of
+one phase of a particle set as a mesh (:func:`phase_surface`).
 
 The function is the IMLS signed distance of :mod:`pntwrks_warp.kernels.implicit`; the mesh comes
 from ``warp.geometry.IsoSurfaceMarchingCubes`` on a regular grid (it runs on the CPU backend and
@@ -21,7 +22,7 @@ from .neighbors import NeighborList
 from .particles import Domain, ParticleSet
 from .runtime import launch, resolve_device, scalar
 
-__all__ = ["ImplicitSurface", "write_mesh_usd"]
+__all__ = ["ImplicitSurface", "phase_surface", "write_mesh_usd"]
 
 
 class ImplicitSurface:
@@ -116,6 +117,72 @@ class ImplicitSurface:
         field = wp.array(f.reshape(n, n, n).astype(np.float32), dtype=wp.float32, device=self.points.device)
         verts, tris = IsoSurfaceMarchingCubes.extract(field, 0.0, lower=tuple(lo), upper=tuple(hi))
         return verts.numpy().astype(np.float64), tris.numpy().reshape(-1, 3)
+
+
+_CHUNK = 1 << 17  # grid nodes per neighbour query: bounds the lists' memory (~75 entries a node in 3D)
+
+
+def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution: int = 64,
+                  support: float = 2.6, device=None) -> tuple[np.ndarray, np.ndarray]:
+    """The interface of phase ``phase_id`` of a particle set as a closed triangle mesh.
+
+    The level 0.5 of the phase's colour function c (the cubic-spline average of the indicator of
+    the phase, :func:`pntwrks_warp.kernels.implicit.phase_colour`, volume ``spacing^3`` a particle),
+    by marching cubes (``warp.geometry.IsoSurfaceMarchingCubes``) on a grid of cubic cells over
+    the phase's particles plus a margin of one support and one cell, where c = 0: the surface
+    is closed (a watertight droplet), wound right-handed with outward normals. A colour function,
+    not :class:`ImplicitSurface`, because the phase is a filled region with no surface points or
+    normals to fit; at a flat interface between uniformly spaced particles c = 0.5 halfway
+    between the last particle of the phase and the first of the other. Periodic images are not
+    searched: a phase cut by a periodic boundary gives a surface closed at the cut.
+
+    Args:
+        positions: ``(N, 3)`` particle positions [m].
+        phase: ``(N,)`` integer phase ids.
+        phase_id: the phase whose surface is built.
+        spacing: mean particle spacing h [m].
+        resolution: grid nodes along the longest side of the grid box (>= 4).
+        support: kernel support radius, in units of h (2.6: h_SPH = 1.3 h).
+
+    Returns:
+        ``(vertices (V, 3) float64 [m], triangles (T, 3) int32)``; both empty when no particle has
+        the phase.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    ph = np.asarray(phase)
+    if x.ndim != 2 or x.shape[1] != 3 or ph.shape != (len(x),):
+        raise InvalidInputError(f"phase_surface needs positions (N, 3) and phase (N,), got {x.shape} and {ph.shape}")
+    n = int(resolution)
+    if n < 4:
+        raise InvalidInputError(f"resolution must be >= 4, got {resolution}")
+    if not (spacing > 0 and support > 0):
+        raise InvalidInputError(f"spacing and support must be > 0, got {spacing} and {support}")
+    mine = x[ph == phase_id]
+    if len(mine) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int32)
+    radius = support * spacing
+    ext = mine.max(axis=0) - mine.min(axis=0) + 2 * radius
+    cell = float(ext.max()) / (n - 3)  # n - 1 cells: the box plus one cell of margin each side
+    lo = mine.min(axis=0) - radius - cell
+    shape = np.ceil((ext + 2 * cell) / cell).astype(int) + 1
+    dev = resolve_device(device)
+    plo, phi = np.minimum(x.min(axis=0), lo) - radius, np.maximum(x.max(axis=0), lo + shape * cell) + radius
+    ps = ParticleSet.from_numpy(x, phase=ph.astype(np.int32), spacing=spacing, device=dev, dtype="float64",
+                                domain=Domain(tuple(plo), tuple(phi), (False,) * 3))
+    nl = NeighborList(ps, radius, reorder=False)  # internal order = the given order
+    axes = [lo[a] + cell * np.arange(shape[a]) for a in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    field = wp.empty(len(grid), dtype=wp.float32, device=dev)
+    for s in range(0, len(grid), _CHUNK):
+        q = wp.array(grid[s: s + _CHUNK], dtype=wp.vec3d, device=dev)
+        offsets, indices = nl.query(q)
+        part = field[s: s + q.shape[0]]
+        launch(KI.phase_colour, q.shape[0], [offsets, indices, q, ps.x, ps.phase, int(phase_id),
+               scalar(wp.float64, radius), 3, scalar(wp.float64, spacing ** 3), part], dev)
+    top = lo + (shape - 1) * cell
+    verts, tris = IsoSurfaceMarchingCubes.extract(field.reshape(tuple(int(k) for k in shape)), 0.0,
+                                                  lower=tuple(lo), upper=tuple(top))
+    return verts.numpy().astype(np.float64), tris.numpy().reshape(-1, 3).astype(np.int32)
 
 
 def _nearest(ps: ParticleSet, q: np.ndarray, offsets, indices, radius: float) -> np.ndarray:
