@@ -201,8 +201,17 @@ class OutputSpec:
     frames: int = spec(50, min=1, doc="frames written after the initial one, evenly spaced in time")
     fields: Optional[list[str]] = spec(None, doc="per-particle fields to write; default the model's state fields "
                                        "(tracers: phase)")
-    color_by: Optional[str] = spec(None, doc="field coloured into USD displayColor")
-    colormap: str = spec("viridis", choices=("viridis", "coolwarm", "gray"), doc="colormap of color_by")
+    color_by: Optional[str] = spec(None, doc="field coloured into USD displayColor (and the PNG snapshots); "
+                                   "'phase' colours each phase id with its own colour")
+    colormap: Optional[str] = spec(None, choices=("viridis", "coolwarm", "gray", "tab10"),
+                                   doc="colormap of color_by; 'tab10' is categorical (integer label k gets the k mod "
+                                   "10-th colour); default tab10 for color_by = 'phase', else viridis")
+    interface_phase: Optional[int] = spec(
+        None, min=0, max=_INT32_MAX, doc="3D, USD: also write the interface of this phase as an animated "
+        "UsdGeom.Mesh /World/interface (marching cubes of the phase's colour function at 0.5, each frame); "
+        "needs 'phase' in fields and particles of at least two phases")
+    interface_resolution: int = spec(64, min=4, max=1024, doc="interface_phase: grid nodes of the marching cubes "
+                                     "along the longest side of the phase's bounding box")
     width: Optional[float] = spec(None, gt=0.0, doc="USD point width [m]; default the spacing")
     png: bool = spec(False, doc="also write png/frame_XXXX.png of color_by (2D, or the mid z plane in 3D)")
     png_pixels: int = spec(512, min=16, max=8192, doc="PNG pixels along the longer side")
@@ -312,6 +321,19 @@ class Scene:
             raise InvalidSceneError(f"output.fields names {', '.join(map(repr, twice))} more than once")
         if self.output.fields is None and self.scene.model == "tracers":  # field models: their state, once made
             self.output.fields = ["phase"]
+        o = self.output
+        if o.colormap is None:
+            o.colormap = "tab10" if o.color_by == "phase" else "viridis"
+        if o.interface_phase is not None:
+            if d != 3:
+                raise InvalidSceneError("output.interface_phase: the interface mesh is built in 3D only (marching "
+                                        "cubes); a 2D run shows the phases by the phase primvar (color_by = 'phase')")
+            if not o.usd:
+                raise InvalidSceneError("output.interface_phase: the interface mesh is written to the USD output; "
+                                        "set output.usd = true")
+            if o.fields is not None and "phase" not in o.fields:
+                raise InvalidSceneError(f"output.interface_phase needs 'phase' in output.fields (the phase ids the "
+                                        f"mesh is built from, and rebuilt from on restart), got {o.fields}")
         if self.output.color_by is not None and self.output.fields is not None and \
                 self.output.color_by not in self.output.fields:
             raise InvalidSceneError(

@@ -28,7 +28,9 @@ from . import __version__
 from .config import from_dict, to_dict
 from .errors import (InvalidInputError, InvalidSceneError, NonFiniteError, OutputError, PntwrksError, StabilityError,
                      TooFewNeighborsError)
+from .colormaps import colormap
 from .geometry import Ball, Box, generate
+from .implicit import phase_surface
 from .models import MODELS
 from .neighbors import NeighborList
 from .particles import Domain, ParticleSet
@@ -378,7 +380,8 @@ class Simulation:
         self.frame_index = 0
         self._writers = []
         self._dt = self._choose_dt()
-        has = tuple(self.model.output_fields)
+        # every particle carries a phase id: any model can write it (a model's own output wins)
+        has = tuple(self.model.output_fields) + (() if "phase" in self.model.output_fields else ("phase",))
         for name in scene.output.fields:  # a field model would only find out when writing the first frame
             if name not in has:
                 raise InvalidSceneError(f"output.fields: the {scene.scene.model} model has no field {name!r}; it has "
@@ -386,9 +389,39 @@ class Simulation:
         o = scene.output
         if o.color_by is not None and (o.usd or o.png) and o.color_by not in o.fields:  # fields: maybe the model's state
             raise InvalidSceneError(f"output.color_by = {o.color_by!r} must be one of output.fields {o.fields}")
+        self._check_interface()
         self._tell_model_dt()
         if scene.time.graph == "on":  # what run() checks before its first step
             self._graph()
+
+    def _check_interface(self) -> None:
+        """``output.interface_phase`` against the particles: the phase exists, and is not the only one."""
+        o = self.scene.output
+        if o.interface_phase is None:
+            return
+        if "phase" not in o.fields:  # field models' default fields are known only now
+            raise InvalidSceneError(f"output.interface_phase needs 'phase' in output.fields, got {o.fields}")
+        present = np.unique(self.particles.get("phase"))
+        if len(present) < 2:
+            raise InvalidSceneError(f"output.interface_phase = {o.interface_phase}: every particle has phase "
+                                    f"{present[0]}, so there is no interface; give a second phase ([[phases]])")
+        if o.interface_phase not in present:
+            raise InvalidSceneError(f"output.interface_phase = {o.interface_phase}: no particle has that phase (the "
+                                    f"phases present: {', '.join(map(str, present))})")
+
+    def _interface_mesh(self, positions, phase):
+        """The frame's interface mesh for the USD writer, or None without ``output.interface_phase``."""
+        o = self.scene.output
+        if o.interface_phase is None:
+            return None
+        return phase_surface(positions, phase, o.interface_phase, spacing=self.particles.spacing,
+                             resolution=o.interface_resolution, device=self.device)
+
+    def _usd_static(self) -> tuple:
+        """Outputs the USD writer stores once: the model's, and the particles' phase where the
+        model does not write it (no model changes ParticleSet.phase unless it outputs it)."""
+        static = tuple(getattr(self.model, "static_outputs", ()))
+        return static if "phase" in self.model.output_fields else static + ("phase",)
 
     def _tell_model_dt(self) -> None:
         """The model's blow-up watch needs the dt and the limit it was checked against."""
@@ -484,7 +517,10 @@ class Simulation:
                 usd_path, dim=self.particles.dim, fields=list(o.fields), color_by=o.color_by,
                 colormap=o.colormap, width=o.width or self.particles.spacing,
                 time_codes_per_second=1.0 / frame_dt, metadata={"scene": self.scene.scene.name},
-                save_every=o.usd_save_every, static=getattr(self.model, "static_outputs", ()))))
+                save_every=o.usd_save_every, static=self._usd_static(),
+                mesh_prim_path=None if o.interface_phase is None else "/World/interface",
+                mesh_color=None if o.interface_phase is None else
+                tuple(colormap("tab10", [o.interface_phase])[0].tolist()))))
             if restart is not None:  # rebuild the USD animation from the kept HDF5 frames
                 path, last, _, damaged = restart
                 usd = self._writers[-1][1]
@@ -492,7 +528,8 @@ class Simulation:
                     if k in damaged:
                         continue
                     f = read_frame(path, k)
-                    usd.write_frame(f.step, f.time, f.positions, {n: f.fields[n] for n in o.fields})
+                    usd.write_frame(f.step, f.time, f.positions, {n: f.fields[n] for n in o.fields},
+                                    mesh=self._interface_mesh(f.positions, f.fields.get("phase")))
 
     def _open_png(self):
         o, d = self.scene.output, self.scene.domain
@@ -529,7 +566,10 @@ class Simulation:
         for kind, w in self._writers:
             if kind == "hdf5":  # a restarted file of the first layout also lists _x0, _velocity_prev
                 names |= set(w.fields)
-        fields = self.model.output(sorted(names))
+        own = "phase" in self.model.output_fields
+        fields = self.model.output(sorted(names if own else names - {"phase"}))
+        if not own and "phase" in names:
+            fields["phase"] = self.particles.get("phase")
         for name, v in fields.items():
             if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
                 raise NonFiniteError(f"field {name!r} has NaN or infinite values at step {self.step_index}")
@@ -552,7 +592,8 @@ class Simulation:
                 w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in w.fields},
                               restart=self._restart_payload())
             else:
-                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self.scene.output.fields})
+                w.write_frame(self.step_index, self.model.t, x, {k: fields[k] for k in self.scene.output.fields},
+                              mesh=self._interface_mesh(x, fields.get("phase")))
         self.frame_index += 1
 
     def _close_writers(self, failing: bool = False):

@@ -8,6 +8,10 @@ Layout (``run.usd`` and the folder ``run_frames/`` beside it; keep them together
     run_frames/frame_000000.usdc  frame 0: the time samples of everything that changes
     run_frames/manifest.usda      the attributes the clips carry
 
+With ``mesh_prim_path`` the stage also holds a ``UsdGeom.Mesh`` (e.g. a phase interface) whose
+points and topology change every frame: its values go into the same per-frame clips (a second
+prim in each clip layer, a second clip set on the mesh prim), so it keeps the same guarantees.
+
 Each frame's clip is written once, to a temporary name renamed into place, and the small root
 layer is then rewritten the same way, so a frame costs its own bytes (the whole-stage saves this
 replaces grew quadratically with the run) and an interrupted run keeps a playable animation of
@@ -27,7 +31,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .colormaps import COLORMAPS, NAN_COLOR
+from .colormaps import CATEGORICAL, COLORMAPS, NAN_COLOR, categorical_table
 from .colormaps import colormap as apply_colormap
 from .errors import InvalidInputError, OutputError
 from .writers import _check_dim, _check_fields, _check_names, _check_positions, _check_step_time
@@ -56,7 +60,9 @@ class WriterUSD:
         color_by: field that colours the points; one of the requested fields or any other field
             passed to every :meth:`write_frame` (e.g. ``"phase"``); (N, k) fields are coloured by
             their Euclidean norm. None writes no ``displayColor``.
-        colormap: one of :data:`pntwrks_warp.colormaps.COLORMAPS`.
+        colormap: one of :data:`pntwrks_warp.colormaps.COLORMAPS`. A categorical map (``tab10``)
+            colours an integer label (a phase id) k with its colour k mod 10: the palette is the
+            map's colours, ``color_range`` is not used, and ``color_by`` must be a 1-D field.
         color_range: ``(vmin, vmax)``; None takes the finite range of the first frame, so colours
             mean the same at every frame.
         width: particle width used when :meth:`write_frame` gets no ``widths`` [m].
@@ -69,6 +75,11 @@ class WriterUSD:
         metadata: run metadata (str, bool, int, float values) stored as the layer's customLayerData.
         static: names that never change during the run, stored once: ``"positions"`` (fixed
             points), field names; ``widths`` are static unless the first frame passes them.
+        mesh_prim_path: absolute path of a ``UsdGeom.Mesh`` written every frame (points,
+            faceVertexCounts, faceVertexIndices, extent all time-varying; ``subdivisionScheme``
+            none, right-handed winding); every :meth:`write_frame` then passes ``mesh``. None: no
+            mesh. It must not be the points prim, nor its ancestor or descendant.
+        mesh_color: RGB in [0, 1] of the mesh's constant ``displayColor``, or None for none.
 
     Raises:
         InvalidInputError: a bad argument (named in the message).
@@ -79,7 +90,8 @@ class WriterUSD:
                  colormap: str = "viridis", color_range: tuple[float, float] | None = None,
                  width: float = 0.01, time_codes_per_second: float = 24.0,
                  prim_path: str = "/World/particles", save_every: int = 1,
-                 metadata: Mapping[str, Any] | None = None, static: Sequence[str] = ()):
+                 metadata: Mapping[str, Any] | None = None, static: Sequence[str] = (),
+                 mesh_prim_path: str | None = None, mesh_color: Sequence[float] | None = None):
         try:
             from pxr import Sdf, Tf  # imported here so HDF5-only runs don't load USD
         except ImportError as e:
@@ -117,6 +129,20 @@ class WriterUSD:
                 and Sdf.Path(prim_path).IsAbsolutePath() and Sdf.Path(prim_path).IsPrimPath()):
             raise InvalidInputError(
                 f"prim_path must be an absolute prim path such as '/World/particles', got {prim_path!r}")
+        if mesh_prim_path is not None:
+            if not (isinstance(mesh_prim_path, str) and Sdf.Path.IsValidPathString(mesh_prim_path)
+                    and Sdf.Path(mesh_prim_path).IsAbsolutePath() and Sdf.Path(mesh_prim_path).IsPrimPath()):
+                raise InvalidInputError(f"mesh_prim_path must be an absolute prim path such as '/World/interface', "
+                                        f"got {mesh_prim_path!r}")
+            a, b = Sdf.Path(prim_path), Sdf.Path(mesh_prim_path)
+            if a.HasPrefix(b) or b.HasPrefix(a):  # clips of a prim apply to its descendants too
+                raise InvalidInputError(f"mesh_prim_path {mesh_prim_path!r} must not be prim_path {prim_path!r}, "
+                                        "nor its ancestor or descendant")
+        if mesh_color is not None:
+            c = np.asarray(mesh_color, dtype=np.float64) if np.ndim(mesh_color) == 1 else np.zeros(0)
+            if c.shape != (3,) or not np.all((c >= 0) & (c <= 1)):
+                raise InvalidInputError(f"mesh_color must be 3 numbers in [0, 1], got {mesh_color!r}")
+            mesh_color = tuple(float(v) for v in c)
         custom = {}
         for key, value in (metadata or {}).items():
             if not isinstance(key, str) or not isinstance(value, (str, bool, int, float)):
@@ -128,6 +154,7 @@ class WriterUSD:
         self.time_codes_per_second = float(time_codes_per_second)
         self.save_every = save_every
         self.prim_path = prim_path
+        self.mesh_prim_path, self.mesh_color = mesh_prim_path, mesh_color
         self.static_names = frozenset(static)
         self.custom = custom
         self.frames_dir = self.path.with_name(self.path.stem + "_frames")
@@ -135,6 +162,7 @@ class WriterUSD:
         self._codes: list[float] = []  # time code of each frame whose clip is on disk
         self._static: dict[str, np.ndarray] | None = None  # attribute -> the value stored once
         self._kinds: dict[str, Any] = {}  # attribute the clips carry -> (value type name, element size)
+        self._mesh_kinds: dict[str, Any] = {}  # the same for the mesh prim
         self._static_kinds: dict[str, Any] = {}
         self._open = True
         try:
@@ -181,6 +209,19 @@ class WriterUSD:
             if c.ndim not in (1, 2) or c.shape[0] != n or c.dtype.kind not in "biuf":
                 raise InvalidInputError(
                     f"color_by field {self.color_by!r} must have shape ({n},) or ({n}, k), got {c.shape}")
+            if self.colormap in CATEGORICAL:
+                if c.ndim != 1:
+                    raise InvalidInputError(f"color_by field {self.color_by!r} has shape {c.shape}: the "
+                                            f"categorical colormap {self.colormap!r} colours labels, shape ({n},)")
+                table = categorical_table(self.colormap)
+                c = c.astype(np.float64)
+                ok = np.isfinite(c)
+                idx = np.full(n, len(table), dtype=np.int32)  # NaN, inf: the last (grey) entry
+                idx[ok] = np.mod(np.rint(c[ok]), len(table)).astype(np.int32)
+                out["primvars:displayColor"] = (np.concatenate([table, [NAN_COLOR]]).astype(np.float32),
+                                                t.Color3fArray, 1)
+                out["primvars:displayColor:indices"] = (idx, t.IntArray, 1)
+                return out
             c = np.linalg.norm(c.astype(np.float64), axis=1) if c.ndim == 2 else c.astype(np.float64)
             if self.color_range is None:
                 finite = c[np.isfinite(c)]
@@ -212,8 +253,29 @@ class WriterUSD:
                 names.add("primvars:displayColor:indices")
         return names
 
+    def _mesh_values(self, mesh) -> dict[str, tuple]:
+        """Attribute name -> (numpy value, Sdf type name, element size) of the mesh of one frame."""
+        from pxr import Sdf
+
+        t = Sdf.ValueTypeNames
+        try:
+            v, tri = (np.asarray(a) for a in mesh)
+        except (TypeError, ValueError):
+            raise InvalidInputError("mesh must be (vertices (V, 3), triangles (T, 3))") from None
+        if v.ndim != 2 or v.shape[1] != 3 or tri.ndim != 2 or tri.shape[1] != 3 or tri.dtype.kind not in "iu":
+            raise InvalidInputError(f"mesh must be vertices (V, 3) and integer triangles (T, 3), got {v.shape} and "
+                                    f"{tri.shape} {tri.dtype}")
+        if tri.size and (tri.min() < 0 or tri.max() >= len(v)):
+            raise InvalidInputError("mesh triangle indices out of range of its vertices")
+        if not np.all(np.isfinite(v)):
+            raise InvalidInputError("mesh vertices must be finite")
+        v = v.astype(np.float32)
+        box = np.stack([v.min(axis=0), v.max(axis=0)]) if len(v) else np.zeros((2, 3), dtype=np.float32)
+        return {"points": (v, t.Point3fArray, 1), "faceVertexCounts": (np.full(len(tri), 3, np.int32), t.IntArray, 1),
+                "faceVertexIndices": (tri.astype(np.int32).ravel(), t.IntArray, 1), "extent": (box, t.Float3Array, 1)}
+
     def write_frame(self, step: int, time: float, positions, fields: Mapping[str, Any] | None = None,
-                    widths=None) -> None:
+                    widths=None, mesh=None) -> None:
         """Add one frame at time code ``time * time_codes_per_second``.
 
         Args:
@@ -223,6 +285,8 @@ class WriterUSD:
             fields: dict name -> array of shape (N,) or (N, k); every requested field (and
                 ``color_by``) must be present, other entries are ignored.
             widths: None (use ``width``), a scalar, or an array of shape (N,).
+            mesh: with ``mesh_prim_path``: ``(vertices (V, 3) [m], triangles (T, 3))`` of this
+                frame (may be empty); without it: None.
 
         Raises:
             InvalidInputError: wrong shapes, a missing field, non-increasing time, a static
@@ -238,18 +302,23 @@ class WriterUSD:
             raise InvalidInputError(f"time must increase between frames: got {time} after {last}")
         pos = _check_positions(positions, self.dim)
         values = self._values(pos, _check_fields(fields, self.fields, pos.shape[0]), widths, fields)
+        if (mesh is None) != (self.mesh_prim_path is None):
+            raise InvalidInputError("write_frame needs mesh exactly when the writer has a mesh_prim_path "
+                                    f"({self.mesh_prim_path!r})")
+        mesh_values = None if mesh is None else self._mesh_values(mesh)
         if self._static is None:  # the first frame fixes what is stored once
             self._static = {k: values[k][0] for k in self._static_set(widths is not None)}
             self._static_kinds = {k: values[k][1:] for k in self._static}
             self._kinds = {k: v[1:] for k, v in values.items() if k not in self._static}
             self._kinds["pntwrks:step"] = None
+            self._mesh_kinds = {k: v[1:] for k, v in (mesh_values or {}).items()}
             self._write_manifest()
         for k, v in self._static.items():
             if not np.array_equal(values[k][0], v):
                 what = "positions" if k == "points" else k.removeprefix("primvars:")
                 raise InvalidInputError(f"USD attribute {k} is stored once ({what} was declared static) but "
                                         f"changed at step {step}")
-        self._write_clip(len(self._codes), code, step, values)
+        self._write_clip(len(self._codes), code, step, values, mesh_values)
         self._codes.append(code)
         self.frames_written += 1
         if self.frames_written % self.save_every == 0 or self.frames_written == 1:
@@ -304,9 +373,13 @@ class WriterUSD:
         prim = self._over(layer)
         for name, kind in self._kinds.items():
             self._attr_spec(prim, name, kind)
+        if self.mesh_prim_path is not None:
+            mesh = Sdf.CreatePrimInLayer(layer, self.mesh_prim_path)
+            for name, kind in self._mesh_kinds.items():
+                self._attr_spec(mesh, name, kind)
         self._export(layer, self.frames_dir / "manifest.usda", "the USD clip manifest")
 
-    def _write_clip(self, index: int, code: float, step: int, values: dict) -> None:
+    def _write_clip(self, index: int, code: float, step: int, values: dict, mesh_values) -> None:
         from pxr import Sdf
 
         layer = Sdf.Layer.CreateAnonymous(".usdc")
@@ -314,6 +387,11 @@ class WriterUSD:
         for name, kind in self._kinds.items():
             spec = self._attr_spec(prim, name, kind)
             layer.SetTimeSample(spec.path, code, step if kind is None else _vt(values[name][0], kind[0]))
+        if mesh_values is not None:
+            mesh = Sdf.CreatePrimInLayer(layer, self.mesh_prim_path)
+            for name, kind in self._mesh_kinds.items():
+                spec = self._attr_spec(mesh, name, kind)
+                layer.SetTimeSample(spec.path, code, _vt(mesh_values[name][0], kind[0]))
         self._export(layer, self.frames_dir / self._clip_name(index), f"USD frame {index}")
 
     def _save(self) -> None:
@@ -337,15 +415,31 @@ class WriterUSD:
         for name, value in (self._static or {}).items():  # stored once, as plain values
             kind = self._static_kinds[name]
             self._attr_spec(parent, name, kind).default = _vt(value, kind[0])
+        mesh = None
+        if self.mesh_prim_path is not None:
+            mesh = _define(layer, self.mesh_prim_path, "Mesh")
+            for name, kind in self._mesh_kinds.items():
+                self._attr_spec(mesh, name, kind)
+            t = Sdf.ValueTypeNames
+            # marching-cubes triangles are the surface itself: a renderer must not subdivide them
+            Sdf.AttributeSpec(mesh, "subdivisionScheme", t.Token, Sdf.VariabilityUniform).default = "none"
+            Sdf.AttributeSpec(mesh, "orientation", t.Token, Sdf.VariabilityUniform).default = "rightHanded"
+            if self.mesh_color is not None:
+                color = Sdf.AttributeSpec(mesh, "primvars:displayColor", t.Color3fArray)
+                color.SetInfo("interpolation", "constant")
+                color.default = Vt.Vec3fArray([self.mesh_color])
         if self._codes:
             frames = os.path.relpath(self.frames_dir, self.path.parent)
-            parent.SetInfo("clips", {"default": {
-                "assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(f"./{frames}/{self._clip_name(k)}")
-                                                  for k in range(len(self._codes))]),
-                "primPath": self.prim_path,
-                "active": Vt.Vec2dArray([(c, k) for k, c in enumerate(self._codes)]),
-                "times": Vt.Vec2dArray([(c, c) for c in self._codes]),
-                "manifestAssetPath": Sdf.AssetPath(f"./{frames}/manifest.usda")}})
+            for spec, path in ((parent, self.prim_path), (mesh, self.mesh_prim_path)):
+                if spec is None:
+                    continue
+                spec.SetInfo("clips", {"default": {
+                    "assetPaths": Sdf.AssetPathArray([Sdf.AssetPath(f"./{frames}/{self._clip_name(k)}")
+                                                      for k in range(len(self._codes))]),
+                    "primPath": path,
+                    "active": Vt.Vec2dArray([(c, k) for k, c in enumerate(self._codes)]),
+                    "times": Vt.Vec2dArray([(c, c) for c in self._codes]),
+                    "manifestAssetPath": Sdf.AssetPath(f"./{frames}/manifest.usda")}})
             layer.startTimeCode, layer.endTimeCode = self._codes[0], self._codes[-1]
         self._export(layer, self.path, "the USD root layer")
 
@@ -361,6 +455,21 @@ class WriterUSD:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _define(layer, path: str, type_name: str):
+    """A ``def`` prim spec of ``type_name`` at ``path``, with ``def Xform`` ancestors where the layer
+    has none yet."""
+    from pxr import Sdf
+
+    parent = layer.pseudoRoot
+    names = Sdf.Path(path).GetPrefixes()
+    for k, p in enumerate(names):
+        spec = layer.GetPrimAtPath(p)
+        if spec is None:
+            spec = Sdf.PrimSpec(parent, p.name, Sdf.SpecifierDef, type_name if k == len(names) - 1 else "Xform")
+        parent = spec
+    return parent
 
 
 def _vt(a: np.ndarray, type_name):

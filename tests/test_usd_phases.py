@@ -1,0 +1,150 @@
+"""Multiphase particle runs as a USD animation: the phase as an int primvar coloured by a
+categorical map, and the interface of one phase as an animated UsdGeom.Mesh (marching cubes of
+the phase's colour function each frame), in the stage usdview opens.
+
+Reference for the mesh: a ball of phase-1 particles of radius R carried by the uniform velocity
+v is, at time t, the sphere |x - c - v t| = R (exact: a translation keeps every particle's
+offset); the mesh vertices are compared with it, in units of the particle spacing h."""
+
+import numpy as np
+import pytest
+
+from pntwrks_warp.errors import InvalidSceneError
+from pntwrks_warp.scene import parse_scene
+from pntwrks_warp.simulation import Simulation
+
+pytestmark = pytest.mark.usd
+
+H, R, C, V = 0.05, 0.25, np.array([0.4, 0.5, 0.5]), np.array([0.2, 0.0, 0.0])
+DROPLET = f"""
+[scene]
+model = "tracers"
+dim = 3
+device = "cpu"
+[particles]
+spacing = {H}
+[[phases]]
+center = {C.tolist()}
+radius = {R}
+[motion]
+velocity = "uniform"
+value = {V.tolist()}
+[time]
+t_end = 0.5
+[output]
+frames = 2
+fields = ["phase"]
+color_by = "phase"
+hdf5 = true
+usd = true
+interface_phase = 1
+interface_resolution = 32
+"""
+
+
+def droplet(*overrides):
+    return parse_scene(DROPLET, "droplet", overrides)
+
+
+def open_stage(path):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path))
+    return (stage, UsdGeom.Points(stage.GetPrimAtPath("/World/particles")),
+            UsdGeom.Mesh(stage.GetPrimAtPath("/World/interface")))
+
+
+def radial_error(mesh, code, t):
+    """max and mean of (|x - c(t)| - R) / h over the mesh's vertices at time code ``code``."""
+    v = np.asarray(mesh.GetPointsAttr().Get(code), dtype=np.float64)
+    e = (np.linalg.norm(v - (C + V * t), axis=1) - R) / H
+    return float(np.abs(e).max()), float(e.mean())
+
+
+def closed_surface(mesh, code) -> bool:
+    """Every edge of the triangles is shared by exactly two of them (a watertight surface)."""
+    tri = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(code)).reshape(-1, 3)
+    edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return bool(len(tri)) and bool(np.all(counts == 2))
+
+
+def test_phase_primvar_colours_and_interface_mesh_every_frame(tmp_path):
+    import h5py
+    from pxr import UsdGeom
+
+    Simulation(droplet(), out=tmp_path, progress=False).run()
+    stage, pts, mesh = open_stage(tmp_path / "run.usd")
+    codes = pts.GetPointsAttr().GetTimeSamples()
+    assert len(codes) == 3
+    with h5py.File(tmp_path / "run.h5", "r") as f:
+        x0 = f["frames"][sorted(f["frames"])[0]]["positions"][()]
+    inside = np.linalg.norm(x0 - C, axis=1) < R  # the [[phases]] ball at t = 0
+    phase = np.asarray(UsdGeom.PrimvarsAPI(pts).GetPrimvar("phase").Get(codes[-1]))
+    assert phase.dtype == np.int32 and np.array_equal(phase, inside.astype(np.int32))
+    colors = np.asarray(pts.GetDisplayColorPrimvar().ComputeFlattened(codes[0]))
+    assert len(np.unique(colors[phase == 0], axis=0)) == 1 and len(np.unique(colors[phase == 1], axis=0)) == 1
+    assert not np.array_equal(colors[phase == 0][0], colors[phase == 1][0])
+    # the mesh: one sample per frame, at the particles' time codes, a closed surface on the sphere
+    assert mesh.GetPointsAttr().GetTimeSamples() == codes
+    assert mesh.GetFaceVertexIndicesAttr().GetTimeSamples() == codes
+    assert mesh.GetSubdivisionSchemeAttr().Get() == "none"
+    tcps = stage.GetTimeCodesPerSecond()
+    for code in codes:
+        assert closed_surface(mesh, code)
+        worst, mean = radial_error(mesh, code, code / tcps)
+        assert worst < 1.0, f"t = {code / tcps}: a vertex {worst:.2f} h off the sphere"
+        assert abs(mean) < 0.25, f"t = {code / tcps}: mean radial offset {mean:.2f} h"
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(codes[1]))
+    assert counts.size and np.all(counts == 3)
+
+
+def test_an_interrupted_run_keeps_its_frames_readable(tmp_path):
+    """Frames written before a kill (no close, no root rewrite at the end) still play, mesh and all."""
+    sim = Simulation(droplet(), out=tmp_path, progress=False)
+    sim._open_writers()
+    sim._write_frame()
+    sim.model.step(sim.dt)
+    sim._write_frame()
+    # the process dies here: nothing is closed
+    _, pts, mesh = open_stage(tmp_path / "run.usd")
+    codes = pts.GetPointsAttr().GetTimeSamples()
+    assert len(codes) == 2 and mesh.GetPointsAttr().GetTimeSamples() == codes
+    assert all(closed_surface(mesh, c) for c in codes)
+    for _, w in sim._writers:
+        w.close()
+
+
+def test_categorical_colours_are_one_per_label(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from pntwrks_warp.colormaps import colormap
+    from pntwrks_warp.usd import WriterUSD
+
+    labels = np.array([0, 1, 2, 12, 1, 0])
+    with WriterUSD(tmp_path / "run.usd", dim=2, fields=["phase"], color_by="phase", colormap="tab10") as w:
+        w.write_frame(0, 0.0, np.zeros((6, 2)), {"phase": labels})
+    stage = Usd.Stage.Open(str(tmp_path / "run.usd"))
+    pts = UsdGeom.Points(stage.GetPrimAtPath("/World/particles"))
+    got = np.asarray(pts.GetDisplayColorPrimvar().ComputeFlattened(0.0))
+    np.testing.assert_allclose(got, colormap("tab10", labels), atol=1e-7)
+    assert len(np.unique(got[:3], axis=0)) == 3 and np.array_equal(got[2], got[3])  # 12 wraps onto 2
+
+
+@pytest.mark.parametrize("overrides, key", [
+    (("output.interface_phase=5",), "output.interface_phase = 5: no particle has that phase"),
+    (("output.interface_resolution=3",), "output.interface_resolution"),
+    (("phases=[]",), "output.interface_phase = 1: every particle has phase 0, so there is no interface"),
+    (('output.fields=["speed"]', "output.color_by=\"speed\""), "output.interface_phase needs 'phase'"),
+    (("output.usd=false",), "output.interface_phase: .*output.usd = true"),
+])
+def test_bad_interface_input_names_the_key(tmp_path, overrides, key):
+    with pytest.raises(InvalidSceneError, match=key):
+        Simulation(droplet(*overrides), out=tmp_path, progress=False)
+
+
+def test_interface_mesh_in_2d_is_refused():
+    text = DROPLET.replace("dim = 3", "dim = 2").replace(str(C.tolist()), "[0.4, 0.5]")
+    text = text.replace(str(V.tolist()), "[0.2, 0.0]")
+    with pytest.raises(InvalidSceneError, match="output.interface_phase: the interface mesh is built in 3D only"):
+        parse_scene(text, "droplet2d")
