@@ -166,7 +166,10 @@ def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution
     lo = mine.min(axis=0) - radius - cell
     shape = np.ceil((ext + 2 * cell) / cell).astype(int) + 1
     dev = resolve_device(device)
-    plo, phi = np.minimum(x.min(axis=0), lo) - radius, np.maximum(x.max(axis=0), lo + shape * cell) + radius
+    top = lo + (shape - 1) * cell
+    near = np.all((x >= lo - radius) & (x <= top + radius), axis=1)  # the only particles the grid sees
+    x, ph = x[near], ph[near]
+    plo, phi = np.minimum(x.min(axis=0), lo) - radius, np.maximum(x.max(axis=0), top) + radius
     ps = ParticleSet.from_numpy(x, phase=ph.astype(np.int32), spacing=spacing, device=dev, dtype="float64",
                                 domain=Domain(tuple(plo), tuple(phi), (False,) * 3))
     nl = NeighborList(ps, radius, reorder=False)  # internal order = the given order
@@ -179,7 +182,6 @@ def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution
         part = field[s: s + q.shape[0]]
         launch(KI.phase_colour, q.shape[0], [offsets, indices, q, ps.x, ps.phase, int(phase_id),
                scalar(wp.float64, radius), 3, scalar(wp.float64, spacing ** 3), part], dev)
-    top = lo + (shape - 1) * cell
     verts, tris = IsoSurfaceMarchingCubes.extract(field.reshape(tuple(int(k) for k in shape)), 0.0,
                                                   lower=tuple(lo), upper=tuple(top))
     return verts.numpy().astype(np.float64), tris.numpy().reshape(-1, 3).astype(np.int32)
