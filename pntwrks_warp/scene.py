@@ -209,7 +209,7 @@ class OutputSpec:
     interface_phase: Optional[int] = spec(
         None, min=0, max=_INT32_MAX, doc="3D, USD: also write the interface of this phase as an animated "
         "UsdGeom.Mesh /World/interface (marching cubes of the phase's colour function at 0.5, each frame); "
-        "needs 'phase' in fields and particles of at least two phases")
+        "needs 'phase' in fields and particles of at least two phases; nothing with usd = false")
     interface_resolution: int = spec(64, min=4, max=1024, doc="interface_phase: grid nodes of the marching cubes "
                                      "along the longest side of the phase's bounding box")
     width: Optional[float] = spec(None, gt=0.0, doc="USD point width [m]; default the spacing")
@@ -324,14 +324,11 @@ class Scene:
         o = self.output
         if o.colormap is None:
             o.colormap = "tab10" if o.color_by == "phase" else "viridis"
-        if o.interface_phase is not None:
+        if o.interface_phase is not None:  # like every USD option, it does nothing when usd = false
             if d != 3:
                 raise InvalidSceneError("output.interface_phase: the interface mesh is built in 3D only (marching "
                                         "cubes); a 2D run shows the phases by the phase primvar (color_by = 'phase')")
-            if not o.usd:
-                raise InvalidSceneError("output.interface_phase: the interface mesh is written to the USD output; "
-                                        "set output.usd = true")
-            if o.fields is not None and "phase" not in o.fields:
+            if o.usd and o.fields is not None and "phase" not in o.fields:
                 raise InvalidSceneError(f"output.interface_phase needs 'phase' in output.fields (the phase ids the "
                                         f"mesh is built from, and rebuilt from on restart), got {o.fields}")
         if self.output.color_by is not None and self.output.fields is not None and \

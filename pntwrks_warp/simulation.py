@@ -397,7 +397,7 @@ class Simulation:
     def _check_interface(self) -> None:
         """``output.interface_phase`` against the particles: the phase exists, and is not the only one."""
         o = self.scene.output
-        if o.interface_phase is None:
+        if o.interface_phase is None or not o.usd:
             return
         if "phase" not in o.fields:  # field models' default fields are known only now
             raise InvalidSceneError(f"output.interface_phase needs 'phase' in output.fields, got {o.fields}")
@@ -412,7 +412,7 @@ class Simulation:
     def _interface_mesh(self, positions, phase):
         """The frame's interface mesh for the USD writer, or None without ``output.interface_phase``."""
         o = self.scene.output
-        if o.interface_phase is None:
+        if o.interface_phase is None or not o.usd:
             return None
         return phase_surface(positions, phase, o.interface_phase, spacing=self.particles.spacing,
                              resolution=o.interface_resolution, device=self.device)

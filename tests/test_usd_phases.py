@@ -136,7 +136,6 @@ def test_categorical_colours_are_one_per_label(tmp_path):
     (("output.interface_resolution=3",), "output.interface_resolution"),
     (("phases=[]",), "output.interface_phase = 1: every particle has phase 0, so there is no interface"),
     (('output.fields=["speed"]', "output.color_by=\"speed\""), "output.interface_phase needs 'phase'"),
-    (("output.usd=false",), "output.interface_phase: .*output.usd = true"),
 ])
 def test_bad_interface_input_names_the_key(tmp_path, overrides, key):
     with pytest.raises(InvalidSceneError, match=key):
