@@ -147,3 +147,21 @@ def test_interface_mesh_in_2d_is_refused():
     text = text.replace(str(V.tolist()), "[0.2, 0.0]")
     with pytest.raises(InvalidSceneError, match="output.interface_phase: the interface mesh is built in 3D only"):
         parse_scene(text, "droplet2d")
+
+
+def test_a_restarted_run_rebuilds_the_same_interface_mesh(tmp_path):
+    """``pntwrks run --restart`` rebuilds run.usd from the HDF5 frames: the mesh of every frame
+    is the uninterrupted run's, point for point."""
+    full, part = tmp_path / "full", tmp_path / "part"
+    Simulation(droplet(), out=full, progress=False).run()
+    scene = droplet()
+    sim = Simulation(scene, out=part, progress=False)
+    scene.time.max_steps = sim.steps_per_frame  # stop after frame 1
+    assert sim.run()["truncated"]
+    Simulation.restart(part / "run.h5", progress=False).resume()
+    (sa, _, ma), (sb, _, mb) = open_stage(full / "run.usd"), open_stage(part / "run.usd")  # keep the stages
+    codes = ma.GetPointsAttr().GetTimeSamples()
+    assert len(codes) == 3 and mb.GetPointsAttr().GetTimeSamples() == codes
+    for c in codes:
+        np.testing.assert_array_equal(np.asarray(ma.GetPointsAttr().Get(c)), np.asarray(mb.GetPointsAttr().Get(c)))
+        assert list(ma.GetFaceVertexIndicesAttr().Get(c)) == list(mb.GetFaceVertexIndicesAttr().Get(c))
