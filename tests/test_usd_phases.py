@@ -165,3 +165,18 @@ def test_a_restarted_run_rebuilds_the_same_interface_mesh(tmp_path):
     for c in codes:
         np.testing.assert_array_equal(np.asarray(ma.GetPointsAttr().Get(c)), np.asarray(mb.GetPointsAttr().Get(c)))
         assert list(ma.GetFaceVertexIndicesAttr().Get(c)) == list(mb.GetFaceVertexIndicesAttr().Get(c))
+
+
+def test_any_model_writes_the_particles_phase(tmp_path):
+    """A model that keeps no phase of its own (heat) still writes the phase its particles carry."""
+    from pxr import UsdGeom
+
+    from small_scenes import HEAT, scene
+
+    Simulation(scene(HEAT, 'output.fields=["u", "phase"]', 'output.color_by="phase"', "output.usd=true"),
+               out=tmp_path, progress=False).run()
+    stage, pts, _ = open_stage(tmp_path / "run.usd")
+    phase = UsdGeom.PrimvarsAPI(pts).GetPrimvar("phase")
+    assert phase.GetTypeName() == "int[]" and phase.GetAttr().GetNumTimeSamples() == 0  # stored once
+    assert not np.asarray(phase.Get(0.0)).any()
+    assert len(np.unique(np.asarray(pts.GetDisplayColorPrimvar().ComputeFlattened(0.0)), axis=0)) == 1
