@@ -124,20 +124,24 @@ _CHUNK = 1 << 17  # grid nodes per neighbour query: bounds the lists' memory (~7
 
 def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution: int = 64,
                   support: float = 2.6, device=None) -> tuple[np.ndarray, np.ndarray]:
-    """The interface of phase ``phase_id`` of a particle set as a closed triangle mesh.
+    """The interface of phase ``phase_id`` of a particle set: a closed triangle mesh in 3D,
+    closed polylines in 2D.
 
     The level 0.5 of the phase's colour function c (the cubic-spline average of the indicator of
-    the phase, :func:`pntwrks_warp.kernels.implicit.phase_colour`, volume ``spacing^3`` a particle),
-    by marching cubes (``warp.geometry.IsoSurfaceMarchingCubes``) on a grid of cubic cells over
-    the phase's particles plus a margin of one support and one cell, where c = 0: the surface
-    is closed (a watertight droplet), wound right-handed with outward normals. A colour function,
-    not :class:`ImplicitSurface`, because the phase is a filled region with no surface points or
+    the phase, :func:`pntwrks_warp.kernels.implicit.phase_colour`, volume ``spacing^dim`` a
+    particle), by marching cubes (``warp.geometry.IsoSurfaceMarchingCubes``) on a grid of square
+    cells over the phase's particles plus a margin of one support and one cell, where c = 0: the
+    surface is closed (a watertight droplet), wound right-handed with outward normals. In 2D the
+    grid is two identical layers (z = 0 and 1): marching cubes then gives a vertical ribbon whose
+    edges in the layer z = 0 are the contour c = 0.5 (the same linear interpolation along the
+    cell edges as marching squares), chained into polylines. A colour function, not
+    :class:`ImplicitSurface`, because the phase is a filled region with no surface points or
     normals to fit; at a flat interface between uniformly spaced particles c = 0.5 halfway
     between the last particle of the phase and the first of the other. Periodic images are not
     searched: a phase cut by a periodic boundary gives a surface closed at the cut.
 
     Args:
-        positions: ``(N, 3)`` particle positions [m].
+        positions: ``(N, dim)`` particle positions [m], dim 2 or 3.
         phase: ``(N,)`` integer phase ids.
         phase_id: the phase whose surface is built.
         spacing: mean particle spacing h [m].
@@ -145,13 +149,15 @@ def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution
         support: kernel support radius, in units of h (2.6: h_SPH = 1.3 h).
 
     Returns:
-        ``(vertices (V, 3) float64 [m], triangles (T, 3) int32)``; both empty when no particle has
-        the phase.
+        3D: ``(vertices (V, 3) float64 [m], triangles (T, 3) int32)``; 2D: ``(points (P, 2)
+        float64 [m], counts (C,) int32)``, polyline k the next ``counts[k]`` points, each closed
+        (its last point repeats its first). Empty arrays when no particle has the phase.
     """
     x = np.asarray(positions, dtype=np.float64)
     ph = np.asarray(phase)
-    if x.ndim != 2 or x.shape[1] != 3 or ph.shape != (len(x),):
-        raise InvalidInputError(f"phase_surface needs positions (N, 3) and phase (N,), got {x.shape} and {ph.shape}")
+    if x.ndim != 2 or x.shape[1] not in (2, 3) or ph.shape != (len(x),):
+        raise InvalidInputError(f"phase_surface needs positions (N, 2|3) and phase (N,), got {x.shape} and {ph.shape}")
+    dim = x.shape[1]
     n = int(resolution)
     if n < 4:
         raise InvalidInputError(f"resolution must be >= 4, got {resolution}")
@@ -159,7 +165,7 @@ def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution
         raise InvalidInputError(f"spacing and support must be > 0, got {spacing} and {support}")
     mine = x[ph == phase_id]
     if len(mine) == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int32)
+        return np.zeros((0, dim)), np.zeros((0, 3) if dim == 3 else 0, dtype=np.int32)
     radius = support * spacing
     ext = mine.max(axis=0) - mine.min(axis=0) + 2 * radius
     cell = float(ext.max()) / (n - 3)  # n - 1 cells: the box plus one cell of margin each side
@@ -171,20 +177,59 @@ def phase_surface(positions, phase, phase_id: int, *, spacing: float, resolution
     x, ph = x[near], ph[near]
     plo, phi = np.minimum(x.min(axis=0), lo) - radius, np.maximum(x.max(axis=0), top) + radius
     ps = ParticleSet.from_numpy(x, phase=ph.astype(np.int32), spacing=spacing, device=dev, dtype="float64",
-                                domain=Domain(tuple(plo), tuple(phi), (False,) * 3))
+                                domain=Domain(tuple(plo), tuple(phi), (False,) * dim))
     nl = NeighborList(ps, radius, reorder=False)  # internal order = the given order
-    axes = [lo[a] + cell * np.arange(shape[a]) for a in range(3)]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    axes = [lo[a] + cell * np.arange(shape[a]) for a in range(dim)]
+    grid = np.zeros((int(np.prod(shape)), 3))
+    grid[:, :dim] = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
     field = wp.empty(len(grid), dtype=wp.float32, device=dev)
     for s in range(0, len(grid), _CHUNK):
         q = wp.array(grid[s: s + _CHUNK], dtype=wp.vec3d, device=dev)
         offsets, indices = nl.query(q)
         part = field[s: s + q.shape[0]]
         launch(KI.phase_colour, q.shape[0], [offsets, indices, q, ps.x, ps.phase, int(phase_id),
-               scalar(wp.float64, radius), 3, scalar(wp.float64, spacing ** 3), part], dev)
-    verts, tris = IsoSurfaceMarchingCubes.extract(field.reshape(tuple(int(k) for k in shape)), 0.0,
-                                                  lower=tuple(lo), upper=tuple(top))
-    return verts.numpy().astype(np.float64), tris.numpy().reshape(-1, 3).astype(np.int32)
+               scalar(wp.float64, radius), dim, scalar(wp.float64, spacing ** dim), part], dev)
+    if dim == 3:
+        verts, tris = IsoSurfaceMarchingCubes.extract(field.reshape(tuple(int(k) for k in shape)), 0.0,
+                                                      lower=tuple(lo), upper=tuple(top))
+        return verts.numpy().astype(np.float64), tris.numpy().reshape(-1, 3).astype(np.int32)
+    layers = np.repeat(field.numpy().reshape(int(shape[0]), int(shape[1]), 1), 2, axis=2)
+    verts, tris = IsoSurfaceMarchingCubes.extract(wp.array(layers, dtype=wp.float32, device=dev), 0.0,
+                                                  lower=(lo[0], lo[1], 0.0), upper=(top[0], top[1], 1.0))
+    v, t = verts.numpy().astype(np.float64), tris.numpy().reshape(-1, 3)
+    bottom = v[:, 2] < 0.5
+    pairs = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    segments = np.unique(np.sort(pairs[bottom[pairs].all(axis=1)], axis=1), axis=0)
+    order, counts = _chain(segments)
+    return v[order, :2], counts
+
+
+def _chain(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex order and lengths of the closed polylines made by ``segments`` (S, 2), each vertex
+    in two segments (a contour of a field that is positive on the grid's border)."""
+    nbr: dict[int, list[int]] = {}
+    for a, b in segments.tolist():
+        nbr.setdefault(a, []).append(b)
+        nbr.setdefault(b, []).append(a)
+    seen: set[int] = set()
+    order, counts = [], []
+    for start in nbr:
+        if start in seen:
+            continue
+        loop, prev, cur = [start], -1, start
+        seen.add(start)
+        while True:
+            nxt = [w for w in nbr[cur] if w != prev and (w not in seen or (w == start and len(loop) > 2))]
+            if not nxt:
+                break
+            prev, cur = cur, nxt[0]
+            loop.append(cur)
+            if cur == start:
+                break
+            seen.add(cur)
+        order += loop
+        counts.append(len(loop))
+    return np.asarray(order, dtype=np.int64), np.asarray(counts, dtype=np.int32)
 
 
 def _nearest(ps: ParticleSet, q: np.ndarray, offsets, indices, radius: float) -> np.ndarray:
