@@ -207,8 +207,9 @@ class OutputSpec:
                                    doc="colormap of color_by (default tab10 for color_by = 'phase', else viridis; tab10 is "
                                    "categorical: integer label k gets its colour k mod 10)")
     interface_phase: Optional[int] = spec(
-        None, min=0, max=_INT32_MAX, doc="3D, USD: also write the interface of this phase as an animated "
-        "UsdGeom.Mesh /World/interface (marching cubes of the phase's colour function at 0.5, each frame); "
+        None, min=0, max=_INT32_MAX, doc="USD: also write the interface of this phase, each frame, as the animated "
+        "UsdGeom.Mesh /World/interface (2D: UsdGeom.BasisCurves, closed polylines), by marching cubes of the "
+        "phase's colour function at 0.5; "
         "needs 'phase' in fields and particles of at least two phases; nothing with usd = false")
     interface_resolution: int = spec(64, min=4, max=1024, doc="interface_phase: grid nodes of the marching cubes "
                                      "along the longest side of the phase's bounding box")
@@ -325,9 +326,6 @@ class Scene:
         if o.colormap is None:
             o.colormap = "tab10" if o.color_by == "phase" else "viridis"
         if o.interface_phase is not None:  # like every USD option, it does nothing when usd = false
-            if d != 3:
-                raise InvalidSceneError("output.interface_phase: the interface mesh is built in 3D only (marching "
-                                        "cubes); a 2D run shows the phases by the phase primvar (color_by = 'phase')")
             if o.usd and o.fields is not None and "phase" not in o.fields:
                 raise InvalidSceneError(f"output.interface_phase needs 'phase' in output.fields (the phase ids the "
                                         f"mesh is built from, and rebuilt from on restart), got {o.fields}")

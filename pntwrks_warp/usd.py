@@ -8,8 +8,8 @@ Layout (``run.usd`` and the folder ``run_frames/`` beside it; keep them together
     run_frames/frame_000000.usdc  frame 0: the time samples of everything that changes
     run_frames/manifest.usda      the attributes the clips carry
 
-With ``mesh_prim_path`` the stage also holds a ``UsdGeom.Mesh`` (e.g. a phase interface) whose
-points and topology change every frame: its values go into the same per-frame clips (a second
+With ``mesh_prim_path`` the stage also holds a ``UsdGeom.Mesh`` (3D; a ``UsdGeom.BasisCurves``
+of linear polylines in 2D), e.g. a phase interface, whose points and topology change every frame: its values go into the same per-frame clips (a second
 prim in each clip layer, a second clip set on the mesh prim), so it keeps the same guarantees.
 
 Each frame's clip is written once, to a temporary name renamed into place, and the small root
@@ -77,8 +77,10 @@ class WriterUSD:
             points), field names; ``widths`` are static unless the first frame passes them.
         mesh_prim_path: absolute path of a ``UsdGeom.Mesh`` written every frame (points,
             faceVertexCounts, faceVertexIndices, extent all time-varying; ``subdivisionScheme``
-            none, right-handed winding); every :meth:`write_frame` then passes ``mesh``. None: no
-            mesh. It must not be the points prim, nor its ancestor or descendant.
+            none, right-handed winding); in 2D a ``UsdGeom.BasisCurves`` (linear, non-periodic;
+            points, curveVertexCounts, extent time-varying; constant ``widths`` = ``width``);
+            every :meth:`write_frame` then passes ``mesh``. None: no mesh. It must not be the
+            points prim, nor its ancestor or descendant.
         mesh_color: RGB in [0, 1] of the mesh's constant ``displayColor``, or None for none.
 
     Raises:
@@ -261,7 +263,18 @@ class WriterUSD:
         try:
             v, tri = (np.asarray(a) for a in mesh)
         except (TypeError, ValueError):
-            raise InvalidInputError("mesh must be (vertices (V, 3), triangles (T, 3))") from None
+            raise InvalidInputError("mesh must be (vertices (V, 3), triangles (T, 3)), in 2D (points (P, 2), "
+                                    "counts (C,))") from None
+        if self.dim == 2:  # polylines
+            if v.ndim != 2 or v.shape[1] != 2 or tri.ndim != 1 or tri.dtype.kind not in "iu" or \
+                    (tri.size and tri.min() < 2) or int(tri.sum()) != len(v) or not np.all(np.isfinite(v)):
+                raise InvalidInputError(f"2D mesh must be finite points (P, 2) and integer counts (C,) >= 2 summing "
+                                        f"to P, got {v.shape} and {tri.shape} {tri.dtype}")
+            p3 = np.zeros((len(v), 3), dtype=np.float32)
+            p3[:, :2] = v
+            box = np.stack([p3.min(axis=0), p3.max(axis=0)]) if len(v) else np.zeros((2, 3), dtype=np.float32)
+            return {"points": (p3, t.Point3fArray, 1), "curveVertexCounts": (tri.astype(np.int32), t.IntArray, 1),
+                    "extent": (box, t.Float3Array, 1)}
         if v.ndim != 2 or v.shape[1] != 3 or tri.ndim != 2 or tri.shape[1] != 3 or tri.dtype.kind not in "iu":
             raise InvalidInputError(f"mesh must be vertices (V, 3) and integer triangles (T, 3), got {v.shape} and "
                                     f"{tri.shape} {tri.dtype}")
@@ -417,13 +430,19 @@ class WriterUSD:
             self._attr_spec(parent, name, kind).default = _vt(value, kind[0])
         mesh = None
         if self.mesh_prim_path is not None:
-            mesh = _define(layer, self.mesh_prim_path, "Mesh")
+            mesh = _define(layer, self.mesh_prim_path, "Mesh" if self.dim == 3 else "BasisCurves")
             for name, kind in self._mesh_kinds.items():
                 self._attr_spec(mesh, name, kind)
             t = Sdf.ValueTypeNames
-            # marching-cubes triangles are the surface itself: a renderer must not subdivide them
-            Sdf.AttributeSpec(mesh, "subdivisionScheme", t.Token, Sdf.VariabilityUniform).default = "none"
-            Sdf.AttributeSpec(mesh, "orientation", t.Token, Sdf.VariabilityUniform).default = "rightHanded"
+            if self.dim == 3:  # marching-cubes triangles are the surface itself: a renderer must not subdivide them
+                Sdf.AttributeSpec(mesh, "subdivisionScheme", t.Token, Sdf.VariabilityUniform).default = "none"
+                Sdf.AttributeSpec(mesh, "orientation", t.Token, Sdf.VariabilityUniform).default = "rightHanded"
+            else:
+                Sdf.AttributeSpec(mesh, "type", t.Token, Sdf.VariabilityUniform).default = "linear"
+                Sdf.AttributeSpec(mesh, "wrap", t.Token, Sdf.VariabilityUniform).default = "nonperiodic"
+                widths = Sdf.AttributeSpec(mesh, "widths", t.FloatArray)
+                widths.SetInfo("interpolation", "constant")
+                widths.default = Vt.FloatArray([self.width])
             if self.mesh_color is not None:
                 color = Sdf.AttributeSpec(mesh, "primvars:displayColor", t.Color3fArray)
                 color.SetInfo("interpolation", "constant")

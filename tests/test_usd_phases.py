@@ -1,10 +1,10 @@
 """Multiphase particle runs as a USD animation: the phase as an int primvar coloured by a
-categorical map, and the interface of one phase as an animated UsdGeom.Mesh (marching cubes of
-the phase's colour function each frame), in the stage usdview opens.
+categorical map, and the interface of one phase as an animated UsdGeom.Mesh (2D: BasisCurves;
+marching cubes of the phase's colour function each frame), in the stage usdview opens.
 
-Reference for the mesh: a ball of phase-1 particles of radius R carried by the uniform velocity
-v is, at time t, the sphere |x - c - v t| = R (exact: a translation keeps every particle's
-offset); the mesh vertices are compared with it, in units of the particle spacing h."""
+Reference for the mesh: a ball (disc) of phase-1 particles of radius R carried by the uniform
+velocity v is, at time t, the sphere (circle) |x - c - v t| = R (exact: a translation keeps every
+particle's offset); the mesh vertices are compared with it, in units of the particle spacing h."""
 
 import numpy as np
 import pytest
@@ -142,11 +142,25 @@ def test_bad_interface_input_names_the_key(tmp_path, overrides, key):
         Simulation(droplet(*overrides), out=tmp_path, progress=False)
 
 
-def test_interface_mesh_in_2d_is_refused():
-    text = DROPLET.replace("dim = 3", "dim = 2").replace(str(C.tolist()), "[0.4, 0.5]")
-    text = text.replace(str(V.tolist()), "[0.2, 0.0]")
-    with pytest.raises(InvalidSceneError, match="output.interface_phase: the interface mesh is built in 3D only"):
-        parse_scene(text, "droplet2d")
+def test_interface_in_2d_is_closed_curves_on_the_circle(tmp_path):
+    """2D: the interface is a UsdGeom.BasisCurves of closed polylines, on the translated circle."""
+    from pxr import UsdGeom
+
+    text = DROPLET.replace("dim = 3", "dim = 2").replace(str(C.tolist()), str(C[:2].tolist()))
+    text = text.replace(str(V.tolist()), str(V[:2].tolist()))
+    Simulation(parse_scene(text, "droplet2d"), out=tmp_path, progress=False).run()
+    stage, pts, _ = open_stage(tmp_path / "run.usd")
+    curves = UsdGeom.BasisCurves(stage.GetPrimAtPath("/World/interface"))
+    codes = pts.GetPointsAttr().GetTimeSamples()
+    assert curves and curves.GetTypeAttr().Get() == "linear"
+    assert curves.GetPointsAttr().GetTimeSamples() == codes and len(codes) == 3
+    for code in codes:
+        p = np.asarray(curves.GetPointsAttr().Get(code), dtype=np.float64)
+        counts = list(curves.GetCurveVertexCountsAttr().Get(code))
+        assert len(counts) == 1 and counts[0] == len(p) and np.array_equal(p[0], p[-1])  # one closed loop
+        assert np.all(p[:, 2] == 0)
+        e = (np.linalg.norm(p[:, :2] - (C[:2] + V[:2] * code / stage.GetTimeCodesPerSecond()), axis=1) - R) / H
+        assert np.abs(e).max() < 1.0 and abs(e.mean()) < 0.25, (np.abs(e).max(), e.mean())
 
 
 def test_a_restarted_run_rebuilds_the_same_interface_mesh(tmp_path):
