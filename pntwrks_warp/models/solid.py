@@ -220,10 +220,10 @@ class ModelSolid(ParticleModelBase):
     """
 
     name = "solid"
-    output_fields = ("displacement", "velocity", "stress", "von_mises", "speed", "J", "tags")
+    output_fields = ("displacement", "velocity", "stress", "von_mises", "speed", "J", "tags", "phase")
     units = {"displacement": "m", "velocity": "m/s", "stress": "Pa", "von_mises": "Pa", "speed": "m/s", "J": "1",
-             "tags": "1"}
-    static_outputs = ("tags",)
+             "tags": "1", "phase": "1"}
+    static_outputs = ("tags", "phase")  # carried by the particles, never changed
     fixed_points = False
     uses_safety = True
     moving_neighbors = True  # (for the memory estimate: the lists are built once, in the reference configuration)
@@ -463,8 +463,8 @@ class ModelSolid(ParticleModelBase):
         out = {}
         sig = None
         for name in names:
-            if name == "tags":
-                out[name] = p.get("tags")
+            if name in ("tags", "phase"):
+                out[name] = p.get(name)
             elif name in ("velocity", "speed"):
                 v = p.to_original(self._f("velocity"))[:, : self.dim]
                 out[name] = v if name == "velocity" else np.linalg.norm(v, axis=1)

@@ -227,9 +227,9 @@ class ModelWCSPH(ParticleModelBase):
     """
 
     name = "wcsph"
-    output_fields = ("velocity", "pressure", "density", "speed", "tags")
-    units = {"velocity": "m/s", "pressure": "Pa", "density": "kg/m^3", "speed": "m/s", "tags": "1"}
-    static_outputs = ("tags",)
+    output_fields = ("velocity", "pressure", "density", "speed", "tags", "phase")
+    units = {"velocity": "m/s", "pressure": "Pa", "density": "kg/m^3", "speed": "m/s", "tags": "1", "phase": "1"}
+    static_outputs = ("tags", "phase")  # carried by the particles, never changed
     fixed_points = False
     uses_safety = True  # dt = time.safety x the limit: the speed check then has room for the flow's peaks
     moving_neighbors = True
@@ -534,8 +534,8 @@ class ModelWCSPH(ParticleModelBase):
         p = self.particles
         out = {}
         for name in names:
-            if name == "tags":
-                out[name] = p.get("tags")
+            if name in ("tags", "phase"):
+                out[name] = p.get(name)
             elif name in ("velocity", "speed"):
                 v = p.to_original(self._f("velocity"))[:, : self.dim]
                 out[name] = v if name == "velocity" else np.linalg.norm(v, axis=1)
