@@ -25,10 +25,10 @@ import numpy as np
 import warp as wp
 
 from . import __version__
+from .colormaps import colormap
 from .config import from_dict, to_dict
 from .errors import (InvalidInputError, InvalidSceneError, NonFiniteError, OutputError, PntwrksError, StabilityError,
                      TooFewNeighborsError)
-from .colormaps import colormap
 from .geometry import Ball, Box, generate
 from .implicit import phase_surface
 from .models import MODELS
