@@ -41,7 +41,8 @@ def measure(h: float, resolution: int, dim: int, device: str) -> dict:
     seconds = time.perf_counter() - t0
     e = (np.linalg.norm(v - 0.5, axis=1) - R) / h
     if dim == 3:
-        volume = np.einsum("ij,ij->i", v[tri[:, 0]], np.cross(v[tri[:, 1]], v[tri[:, 2]])).sum() / 6 / (4 / 3 * np.pi * R**3)
+        volume = np.einsum("ij,ij->i", v[tri[:, 0]], np.cross(v[tri[:, 1]], v[tri[:, 2]])).sum() / 6
+        volume /= 4 / 3 * np.pi * R**3
         edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
         closed = bool(np.all(np.unique(edges, axis=0, return_counts=True)[1] == 2))
     else:  # polylines: shoelace area, each closed

@@ -204,8 +204,8 @@ class OutputSpec:
     color_by: Optional[str] = spec(None, doc="field coloured into USD displayColor (and the PNG snapshots); "
                                    "'phase' colours each phase id with its own colour")
     colormap: Optional[str] = spec(None, choices=("viridis", "coolwarm", "gray", "tab10"),
-                                   doc="colormap of color_by (default tab10 for color_by = 'phase', else viridis; tab10 is "
-                                   "categorical: integer label k gets its colour k mod 10)")
+                                   doc="colormap of color_by (default tab10 for color_by = 'phase', else viridis; "
+                                   "tab10 is categorical: integer label k gets its colour k mod 10)")
     interface_phase: Optional[int] = spec(
         None, min=0, max=_INT32_MAX, doc="USD: also write the interface of this phase, each frame, as the animated "
         "UsdGeom.Mesh /World/interface (2D: UsdGeom.BasisCurves, closed polylines), by marching cubes of the "
