@@ -100,19 +100,33 @@ def test_phase_primvar_colours_and_interface_mesh_every_frame(tmp_path):
 
 
 def test_an_interrupted_run_keeps_its_frames_readable(tmp_path):
-    """Frames written before a kill (no close, no root rewrite at the end) still play, mesh and all."""
-    sim = Simulation(droplet(), out=tmp_path, progress=False)
-    sim._open_writers()
-    sim._write_frame()
-    sim.model.step(sim.dt)
-    sim._write_frame()
-    # the process dies here: nothing is closed
-    _, pts, mesh = open_stage(tmp_path / "run.usd")
+    """A run killed while writing its third frame (os._exit: nothing is closed or flushed after)
+    leaves a stage whose first two frames play, interface mesh included."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    code = ("import os\n"
+            "from pntwrks_warp.scene import parse_scene\n"
+            "from pntwrks_warp.simulation import Simulation\n"
+            "write = Simulation._write_frame\n"
+            "def killed(self):\n"
+            "    if self.frame_index == 2:\n"
+            "        os._exit(3)\n"
+            "    write(self)\n"
+            "Simulation._write_frame = killed\n"
+            f"Simulation(parse_scene({DROPLET!r}, 'droplet'), out={str(tmp_path)!r}, progress=False).run()\n")
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 3, r.stderr[-2000:]
+    stage, pts, mesh = open_stage(tmp_path / "run.usd")
     codes = pts.GetPointsAttr().GetTimeSamples()
     assert len(codes) == 2 and mesh.GetPointsAttr().GetTimeSamples() == codes
-    assert all(closed_surface(mesh, c) for c in codes)
-    for _, w in sim._writers:
-        w.close()
+    for code in codes:
+        assert closed_surface(mesh, code)
+        assert radial_error(mesh, code, code / stage.GetTimeCodesPerSecond())[0] < 1.0
 
 
 def test_categorical_colours_are_one_per_label(tmp_path):
