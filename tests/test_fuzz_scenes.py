@@ -156,8 +156,29 @@ def _assert_no_failures(results):
         f"{json.dumps(c)}\n{F.findings(results)}")
 
 
+def _warm_kernel_cache():
+    """Compile the kernel modules in this process first, so that the mutants' subprocesses find
+    them in the kernel cache: on a cold cache a module's first compile (up to 10-25 s for a
+    model's first scene, measured) inside a mutant's 30 s timeout would read as a hang. About
+    60 s on a cold cache, paid once (the later tests use the same cache); nothing on a warm one."""
+    import importlib
+    import pkgutil
+
+    import warp as wp
+
+    import pntwrks_warp.kernels as K
+
+    for m in pkgutil.iter_modules(K.__path__):
+        mod = importlib.import_module(f"pntwrks_warp.kernels.{m.name}")
+        try:
+            wp.load_module(mod, device="cpu")
+        except RuntimeError:  # no kernels of its own (constants), or only kernel factories
+            pass
+
+
 def test_fuzz_subset():
-    # ~65 mutants (the 27 scaled scenes and every 40th mutant), 2 side by side: ~90 s on 2 cores
+    # ~70 mutants (the scaled built-in scenes and every 40th mutant), 2 side by side: ~90-190 s on 2 cores
+    _warm_kernel_cache()
     _assert_no_failures(F.campaign(F.subset(F.mutants()), jobs=2, timeout=30))
 
 
