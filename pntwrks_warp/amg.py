@@ -49,6 +49,9 @@ from .runtime import launch
 __all__ = ["AMG"]
 
 
+MAX_DENSE_COARSE = 2000  # largest coarsest level inverted densely (2500 unknowns took 7 s on this CPU)
+
+
 @dataclass
 class _Level:
     A: wsp.BsrMatrix
@@ -142,6 +145,14 @@ class AMG:
             t1 = time.perf_counter()
             Al = _pruned(wsp.bsr_mm(lvl.R, _pruned(wsp.bsr_mm(Al, P))))
             self._tick("galerkin_s", t1)
+        nc = self.levels[-1].A.nrow
+        if nc > max(4 * self.max_coarse, MAX_DENSE_COARSE):
+            # a 3D GFDM Laplacian of 17,576 points (support 3 h) did not coarsen at all: the dense
+            # inverse of the whole matrix ran for minutes
+            raise InvalidInputError(f"AMG: the coarsening stopped at {nc} unknowns on level {len(self.levels) - 1} "
+                                    f"(no aggregates form at theta = {self.theta:g}: too few strong couplings, as "
+                                    "in a diagonal matrix), and its dense coarse solve would cost O(N^3): use the "
+                                    "'diag' preconditioner")
         self.coarse_inverse = self._coarse_inverse(self.levels[-1].A)
         for lvl in self.levels:
             n = lvl.A.nrow

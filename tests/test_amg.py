@@ -178,6 +178,22 @@ def test_options_and_errors():
         L.solve(A2, b2, preconditioner=L.make_preconditioner(A, "amg"))
 
 
+def test_a_matrix_that_does_not_coarsen_is_refused():
+    """No aggregates form (here: a diagonal matrix, no couplings; measured on a 3D GFDM Laplacian of
+    17,576 points with support 3 h, whose level 0 did not coarsen either): the dense coarse solve of
+    the whole matrix would run for minutes, so AMG refuses it, naming the fix."""
+    import warp.sparse as wsp
+
+    n = 2100
+    idx = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32)
+    A = wsp.bsr_from_triplets(n, n, idx, idx, wp.array(np.full(n, 2.0), dtype=wp.float64))
+    with pytest.raises(InvalidInputError, match="coarsening stopped at 2100 unknowns.*'diag'"):
+        L.make_preconditioner(A, "amg")
+    b = wp.array(np.ones(n), dtype=wp.float64)
+    with pytest.raises(InvalidInputError, match="coarsening stopped"):
+        L.solve(A, b, preconditioner="amg")
+
+
 def test_amg_kernels_compile_for_cuda():
     """The V-cycle and set-up kernels compile for CUDA (sm_90 PTX via NVRTC) without a GPU, as
     tests/test_cuda_codegen.py does for the other kernel modules."""
