@@ -16,6 +16,16 @@ class ParticleModelBase:
     """The clock, field access and the range check of initial values (each subclass sets
     ``particles``, ``t0``, ``n_steps`` and ``dt_used``)."""
 
+    def _check_output_fields(self, default) -> None:
+        """``output.fields`` (``default`` where the scene gives none), each a field of the model."""
+        out = self.scene.output
+        if out.fields is None:
+            out.fields = list(default)
+        for name in out.fields:
+            if name not in self.output_fields:
+                raise InvalidSceneError(f"output.fields: the {self.name} model has no field {name!r}; it has "
+                                        f"{', '.join(self.output_fields)}")
+
     def _fits(self, value: float, what: str) -> None:
         fi = np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32)
         if not (math.isfinite(value) and float(fi.tiny) <= abs(value) <= float(fi.max)):

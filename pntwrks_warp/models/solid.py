@@ -238,12 +238,7 @@ class ModelSolid(ParticleModelBase):
         p = particles
         scene.check_tables({"physics", "neighbors", "initial"}, "solid")
         self.params = prm = _params(scene)
-        if scene.output.fields is None:
-            scene.output.fields = ["displacement", "velocity", "von_mises"]
-        for name in scene.output.fields:
-            if name not in self.output_fields:
-                raise InvalidSceneError(f"output.fields: the solid model has no field {name!r}; it has "
-                                        f"{', '.join(self.output_fields)}")
+        self._check_output_fields(["displacement", "velocity", "von_mises"])
         self.dim, dx = p.dim, p.spacing
         self.R = scene.neighbors.support * dx
         self.h = 0.5 * self.R

@@ -243,12 +243,7 @@ class ModelWCSPH(ParticleModelBase):
         p = particles
         scene.check_tables({"physics", "neighbors", "initial"}, "wcsph")
         self.params = prm = _params(scene)
-        if scene.output.fields is None:
-            scene.output.fields = ["velocity", "pressure", "density"]
-        for name in scene.output.fields:
-            if name not in self.output_fields:
-                raise InvalidSceneError(f"output.fields: the wcsph model has no field {name!r}; it has "
-                                        f"{', '.join(self.output_fields)}")
+        self._check_output_fields(["velocity", "pressure", "density"])
         if "wall" in p.tag_names and p.tag_names["wall"] != WALL_TAG:
             raise InvalidInputError(f"the wall tag must have code {WALL_TAG}, got {p.tag_names['wall']}")
         self.dim, dx = p.dim, p.spacing
