@@ -3,6 +3,7 @@
     pntwrks run [SCENE] [--device cpu|cuda:0] [--out DIR] [--dtype float32|float64] [--max-steps N]
                 [--set KEY=VALUE ...]
     pntwrks run --restart OUT/run.h5 [--frame K] [--max-steps N]
+    mpiexec -n R pntwrks run SCENE [...]    (one rank per process: pntwrks_warp.decomposition)
     pntwrks validate SCENE [--device cpu|cuda:0] [--dtype float32|float64] [--set KEY=VALUE ...]
     pntwrks plot OUT
     pntwrks scenes
@@ -32,7 +33,10 @@ __all__ = ["main"]
 def _cmd_run(args) -> int:
     from .scene import load_scene
     from .simulation import Simulation
+    from .transport import under_mpi
 
+    if under_mpi():
+        return _cmd_run_mpi(args)
     if args.restart:
         if args.scene is not None or args.set:
             what = f"a scene ({args.scene!r})" if args.scene is not None else "--set"
@@ -66,6 +70,70 @@ def _cmd_run(args) -> int:
         signal.signal(signal.SIGINT, previous)
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _cmd_run_mpi(args) -> int:
+    """``mpiexec -n R pntwrks run SCENE``: one rank per process (DecomposedSimulation over MPI);
+    rank 0 prints and writes, the others step and take part in the exchanges and gathers."""
+    from .decomposition import DecomposedSimulation, _all_ranks, _check_supported
+    from .scene import load_scene
+
+    if args.restart:
+        if args.scene is not None or args.set:
+            what = f"a scene ({args.scene!r})" if args.scene is not None else "--set"
+            raise _all_ranks(InvalidInputError(f"give either {what} or --restart, not both: a restart continues the "
+                                               "run's own scene"))
+        sim = DecomposedSimulation.restart(args.restart, frame=-1 if args.frame is None else args.frame,
+                                           devices=args.device, progress=not args.quiet, max_steps=args.max_steps,
+                                           transport="mpi")
+        if sim.model.transport.is_root:
+            for note in sim.notes:
+                print(f"pntwrks: note: {note}", file=sys.stderr)
+    else:
+        if args.frame is not None:
+            raise _all_ranks(InvalidInputError("--frame picks the frame a --restart continues from: it needs "
+                                               "--restart"))
+        try:  # the same on every rank: each ends with the message, no abort
+            scene = load_scene(args.scene, args.set)
+            _check_supported(scene)
+        except PntwrksError as e:
+            raise _all_ranks(e) from None
+        if args.max_steps is not None:
+            scene.time.max_steps = args.max_steps
+        sim = DecomposedSimulation(scene, devices=args.device, dtype=args.dtype, out=args.out,
+                                   progress=not args.quiet, transport="mpi")
+    root = sim.model.transport.is_root
+    if root:
+        p = sim.particles
+        print(f"pntwrks {__version__}: scene {sim.scene.scene.name!r}, {p.n} particles ({p.dim}D, "
+              f"{sim.scene.scene.dtype}) on {sim.model.transport.size} MPI ranks "
+              f"({', '.join(sim.model.rank_devices)}), "
+              f"dt = {sim.dt:.4g} s, output in {sim.out_dir}", file=sys.stderr)
+    summary = sim.run()
+    if root:
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _main_mpi(args) -> int:
+    """A command under an MPI launcher with several processes: an error that every rank raised
+    at the same point (a scene refused the same way, a blow-up found by the collective check)
+    ends every rank with its message and status 2; an error of one rank alone (or Ctrl-C)
+    prints its message and aborts the whole job, so no rank waits forever for it."""
+    from .transport import mpi_comm
+
+    comm = mpi_comm()
+    who = f"rank {comm.Get_rank()} of {comm.Get_size()}"
+    try:
+        return args.func(args)
+    except BaseException as e:  # noqa: BLE001 - every error ends the job; reported below
+        message = " ".join(str(e).split()) or repr(e)
+        print(f"pntwrks: error ({who}): {type(e).__name__}: {message}", file=sys.stderr, flush=True)
+        if getattr(e, "all_ranks", False):
+            return 2
+        sys.stdout.flush()
+        comm.Abort(130 if isinstance(e, KeyboardInterrupt) else 2)
+        return 2  # pragma: no cover - Abort does not return
 
 
 class _CtrlC:
@@ -203,6 +271,10 @@ def main(argv=None) -> int:
     except SystemExit as e:  # usage errors (one line, see _Parser), --help, --version
         return e.code if isinstance(e.code, int) else 2
     warnings.showwarning = _show_warning  # one line, not the source location
+    from .transport import under_mpi
+
+    if args.command == "run" and under_mpi():
+        return _main_mpi(args)
     try:
         return args.func(args)
     except KeyboardInterrupt:  # Ctrl-C before a run started (compiling, building)

@@ -1,16 +1,18 @@
-"""Domain decomposition of field models on fixed points across the devices of one host.
+"""Domain decomposition of field models on fixed points, and of tracers, over ranks: threads of
+one process or MPI processes.
 
 Each rank owns a slab of points along the domain's longest axis (equal point counts: cuts at
 quantiles of that coordinate) and holds, besides them, halo points: every point within the
 neighbour support radius of an owned point (minimum image on periodic axes). A rank builds the
 scene's model on its owned + halo points with the same support radius, so every owned stencil
 holds exactly the neighbours of the single-domain run (in another order: agreement to
-round-off).
+round-off). Every rank computes the whole decomposition from the global point set (generated
+from the scene on each rank; a checksum confirms they agree), and from it its own sends and
+receives.
 
-Ranks run in one Python thread each (Warp launches release the GIL), a rank per device or
-several on one device; halo values travel as array copies (``wp.copy`` of gathered rows; a peer
-copy between two CUDA devices) with a ``threading.Barrier`` between the phases: the pattern of
-one MPI process per GPU, so the transport can later be swapped.
+The ranks talk through a transport (:mod:`pntwrks_warp.transport`): one Python thread per rank
+(Warp launches release the GIL; halo values as device array copies between barriers), or one
+MPI process per rank through mpi4py (host-staged messages; ``mpiexec -n R pntwrks run SCENE``).
 
 Halo points are not integrated: their time derivatives are zeroed after every right-hand side,
 and after every new state (each step and Runge-Kutta stage: the integrator's ``constrain``
@@ -18,30 +20,42 @@ hook) their values are overwritten from their owners, before and after every Jac
 the boundary conditions, which act on owned points only. The time step is the smallest
 ``dt_limit()`` of all ranks (each its own power iteration, halo rows held at zero), then the
 frame logic of :class:`~pntwrks_warp.simulation.Simulation`, which also writes the outputs: the
-gathered model looks like a single-domain model to it.
+gathered model looks like a single-domain model to it (under MPI the fields are gathered to
+rank 0, which alone writes). Poisson is solved by a distributed BiCGSTAB
+(:meth:`DecomposedModel.solve`: the ranks' own matrix rows, halo exchange before each product,
+dot products reduced across ranks).
 
 Moving tracer particles (:class:`DecomposedTracers`) keep the slab cuts and change owner at
-each frame. Not supported yet (clear errors): models with global reductions (Cahn-Hilliard,
-Allen-Cahn with conservation, the conservative level set) and global solves (poisson). Initial or boundary expressions with ``rand()``/``randn()`` draw per rank, so such
-fields differ from the single-domain draw (same distribution).
+each frame. Not supported (clear errors): models with global reductions every evaluation
+(Cahn-Hilliard, Allen-Cahn with conservation, the conservative level set), Poisson with another
+solver than BiCGSTAB/Jacobi, and the other models (not verified under decomposition). Initial or
+boundary expressions with ``rand()``/``randn()`` draw per rank, so such fields differ from the
+single-domain draw (same distribution).
 """
 
 from __future__ import annotations
 
 import copy
-import threading
-from concurrent.futures import ThreadPoolExecutor
+import hashlib
+import json
+import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
+import warp.sparse as wsp
 from scipy.spatial import cKDTree
 
 from .errors import (
+    ConvergenceError,
     InvalidInputError,
     InvalidSceneError,
     NonFiniteError,
+    OutputError,
+    StabilityError,
     TooFewNeighborsError,
 )
 from .kernels import fields as KF
@@ -51,11 +65,12 @@ from .particles import ParticleSet
 from .runtime import launch, resolve_device
 from .scene import Scene, load_scene
 from .simulation import Simulation, build_particles
+from .transport import MPITransport, ThreadTransport
 
 __all__ = ["SUPPORTED_MODELS", "DecomposedModel", "DecomposedSimulation", "DecomposedTracers", "SlabDecomposition",
            "decompose"]
 
-SUPPORTED_MODELS = ("heat", "advection_diffusion", "reaction_diffusion", "burgers")
+SUPPORTED_MODELS = ("heat", "advection_diffusion", "reaction_diffusion", "burgers", "poisson")
 
 
 # ---------------------------------------------------------------------------------- decomposition
@@ -144,8 +159,11 @@ def _check_supported(scene: Scene) -> None:
                "not verified under decomposition yet")
     elif name == "level_set" and phys.get("form", "standard") == "conservative":
         why = "the conservative form removes the global mass defect every evaluation (a global reduction)"
-    elif name == "poisson":
-        why = "it solves a global linear system"
+    elif name == "poisson" and (phys.get("solver", "bicgstab") != "bicgstab"
+                                or phys.get("preconditioner", "diag") not in ("diag", "none")):
+        why = (f"its distributed solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
+               f"{phys.get('solver', 'bicgstab')!r}, physics.preconditioner = {phys.get('preconditioner', 'diag')!r} "
+               "are not distributed")
     elif name not in SUPPORTED_MODELS and name != "tracers":
         why = "it is not verified under decomposition yet"
     if why:
@@ -191,7 +209,10 @@ class _Rank:
             if codes is None or codes & local_tags:
                 self.kept.append(k)
         sc.boundary = [scene.boundary[k] for k in self.kept]
-        self.model = MODELS[scene.scene.model](sc, self.particles)
+        cls = MODELS[scene.scene.model]
+        if getattr(cls, "check_fixed", False):  # poisson: a slab may hold no Dirichlet row (checked over all ranks)
+            cls = type(cls.__name__, (cls,), {"check_fixed": False})
+        self.model = cls(sc, self.particles)
         p = self.particles
         self.perm = p.perm  # internal row -> local index
         self.inv = np.empty_like(self.perm)
@@ -233,52 +254,122 @@ class _Rank:
         return y_internal[self.own_rows]
 
 
+# ---------------------------------------------------------------------------------- helpers
+def _transport(transport, ranks, staged: bool = False):
+    """A transport object from ``'thread'`` (default) or ``'mpi'``, or the object given."""
+    if transport is None or transport == "thread":
+        return ThreadTransport(2 if ranks is None else int(ranks), staged=staged)
+    if transport == "mpi":
+        tr = MPITransport()
+        if ranks is not None and int(ranks) != tr.size:
+            raise InvalidInputError(f"ranks = {ranks} but the MPI job has {tr.size} processes: one rank per process")
+        return tr
+    if isinstance(transport, str):
+        raise InvalidInputError(f"transport = {transport!r}: use 'thread' or 'mpi'")
+    return transport
+
+
+def _devices(scene: Scene, devices, tr) -> dict:
+    """Device of each local rank: ``devices`` (list, cycled over the ranks, or one for all), else
+    the scene's; under MPI an unset or plain 'cuda' device is ``cuda:<rank on this host>`` (cycled
+    over the host's GPUs) when CUDA is present, else the CPU."""
+    if devices is None:
+        devices = [None if scene.scene.device == "auto" else scene.scene.device]
+    if isinstance(devices, (str, wp.Device)):
+        devices = [devices]
+    out = {}
+    for q in tr.local_ranks():
+        d = devices[q % len(devices)]
+        if tr.kind == "mpi" and (d is None or d == "cuda"):
+            n = wp.get_cuda_device_count()
+            d = f"cuda:{tr.local_rank % n}" if n else "cpu"
+        out[q] = resolve_device(d)
+    return out
+
+
+def _all_ranks(err: BaseException) -> BaseException:
+    """Mark an error that every rank raises at the same point (the CLI ends such a run
+    normally on every rank; an error of one rank alone aborts the MPI job)."""
+    err.all_ranks = True
+    return err
+
+
+def _collective_check(tr, items, check) -> None:
+    """``check(item)`` on each local rank; the first NonFiniteError/StabilityError of any rank
+    is raised on every rank, naming the rank."""
+    local = []
+    for q, item in items:
+        try:
+            check(item)
+            local.append(None)
+        except (NonFiniteError, StabilityError) as e:
+            local.append((q, type(e).__name__, str(e)))
+    bad = [e for e in tr.allgather(local) if e is not None]
+    if bad:
+        q, kind, msg = bad[0]
+        cls = NonFiniteError if kind == "NonFiniteError" else StabilityError
+        raise _all_ranks(cls(f"rank {q} of {tr.size}: {msg}"))
+
+
+def _assemble(n: int, parts) -> np.ndarray | None:
+    """Global array (N, ...) from ``[(global indices, values), ...]``; None off the root."""
+    if parts is None:
+        return None
+    first = np.asarray(parts[0][1])
+    out = np.empty((n, *first.shape[1:]), dtype=first.dtype)
+    for idx, v in parts:
+        out[idx] = v
+    return out
+
+
 # ---------------------------------------------------------------------------------- all ranks
 class DecomposedModel:
     """The ranks' models behind the interface :class:`Simulation` uses of one model (``step``,
     ``t``, ``dt_limit``, ``check``, ``output``, ``diagnostics``, ``summary``): outputs are the
-    owned values of every rank gathered in the global (original) order.
+    owned values of every rank gathered in the global (original) order (on rank 0 under MPI;
+    the other processes get None and take part in the gathers).
 
     Args:
         scene: the scene (model on fixed points, one of ``SUPPORTED_MODELS``).
         particles: the global point set (from ``build_particles``; not reordered).
-        ranks: number of ranks R.
+        ranks: number of ranks R (threads; under MPI the job's size).
         devices: per rank device (list, cycled) or one device for all; default the scene's.
         staged: copy halo values through a receive buffer on the holder's device even when
-            owner and holder share a device (the path of two devices; for tests).
+            owner and holder share a device (the path of two devices; for tests; threads).
+        transport: 'thread' (default), 'mpi' or a transport object (:mod:`pntwrks_warp.transport`).
     """
 
     fixed_points = True
 
-    def __init__(self, scene: Scene, particles: ParticleSet, ranks: int, devices=None, *, staged: bool = False):
+    def __init__(self, scene: Scene, particles: ParticleSet, ranks: int | None = None, devices=None, *,
+                 staged: bool = False, transport=None):
         _check_supported(scene)
         if scene.scene.model == "tracers":
             raise InvalidInputError("tracers move: decompose them with DecomposedTracers (DecomposedSimulation picks it)")
-        self.staged = bool(staged)
         self.scene, self.glob = scene, particles
         if getattr(MODELS[scene.scene.model], "fixed_points", False) is not True:  # pragma: no cover - guarded above
             raise InvalidSceneError(f"scene.model = {scene.scene.model!r} is not a model on fixed points")
-        if devices is None:
-            devices = [None if scene.scene.device == "auto" else scene.scene.device]
-        if isinstance(devices, (str, wp.Device)):
-            devices = [devices]
-        devs = [resolve_device(devices[q % len(devices)]) for q in range(int(ranks))]
+        self.transport = tr = _transport(transport, ranks, staged)
+        devs = _devices(scene, devices, tr)
         h = particles.spacing
-        self.dec = decompose(particles.positions(), particles.domain, ranks, scene.neighbors.support * h)
-        self.ranks = [_Rank(q, devs[q], scene, particles, self.dec) for q in range(self.dec.ranks)]
+        self.dec = decompose(particles.positions(), particles.domain, tr.size, scene.neighbors.support * h)
+        self.ranks = [_Rank(q, devs[q], scene, particles, self.dec) for q in tr.local_ranks()]
         self.name = self.ranks[0].model.name
         self.fields = self.ranks[0].model.fields
         # A condition held by no rank has no points at all: the single-domain error.
-        held = set().union(*(r.kept for r in self.ranks))
+        held = set().union(*tr.allgather([set(r.kept) for r in self.ranks]))
         for k, bc in enumerate(scene.boundary):
             if k not in held:
-                raise InvalidSceneError(f"boundary[{k}].tags {list(bc.tags)}: no points carry these tags")
-        neumann = any(g["b"].numpy().any() for r in self.ranks for g in r.model.bcs.groups)
-        any_bc = any(r.model.bcs.groups for r in self.ranks)
+                raise _all_ranks(InvalidSceneError(f"boundary[{k}].tags {list(bc.tags)}: no points carry these tags"))
+        if self.name == "poisson" and not tr.allreduce([r.model.fixed() for r in self.ranks], "or"):
+            raise _all_ranks(InvalidSceneError(
+                "poisson: no Dirichlet or Robin condition (a != 0) and shift = 0: u is fixed only up to a constant; "
+                "add a Dirichlet condition on some boundary points"))
+        neumann = tr.allreduce([any(g["b"].numpy().any() for g in r.model.bcs.groups) for r in self.ranks], "or")
+        any_bc = tr.allreduce([bool(r.model.bcs.groups) for r in self.ranks], "or")
         self.sweeps = (self.ranks[0].model.bcs.sweeps if neumann else 1) if any_bc else 0
         self._plan_exchange()
-        self.barrier = threading.Barrier(len(self.ranks))
-        self.pool = ThreadPoolExecutor(max_workers=len(self.ranks), thread_name_prefix="pntwrks-rank")
+        tr.plan(self.ranks)
         for r in self.ranks:  # compile/load every kernel module on this thread: first launches would race
             m = r.model
             tmp = wp.empty_like(m.integrator.y)
@@ -297,78 +388,44 @@ class DecomposedModel:
             m._rho_lap = spectral_radius(lambda x, m=m: m.laplacian(x, wp.empty_like(x)), m.n, p.device, p.dtype,
                                          mask_rows=mask, seed=scene.scene.seed)
         if self.name == "burgers":  # its shock-viscosity cap uses max |U| of the initial state: the global one
-            umax = max(r.model._umax for r in self.ranks)
+            umax = tr.allreduce([r.model._umax for r in self.ranks], "max")
             for r in self.ranks:
                 r.model._umax = umax
+        self.rank_devices = tr.allgather([str(r.device) for r in self.ranks])
+        self.info = None  # poisson: the distributed solve's SolveInfo
         self.initial = self.diagnostics()
 
-    # ------------------------------------------------------------------ threads
     def _run_all(self, fn) -> list:
-        """Run ``fn(rank)`` on every rank, one thread each; the first error (not the broken
-        barriers it causes in the others) is raised."""
-        def guarded(r):
-            try:
-                return fn(r)
-            except BaseException:
-                self.barrier.abort()
-                raise
-
-        futures = [self.pool.submit(guarded, r) for r in self.ranks]
-        errors, out = [], []
-        for f in futures:
-            try:
-                out.append(f.result())
-            except BaseException as e:  # noqa: BLE001 - re-raised below
-                errors.append(e)
-        if errors:
-            self.barrier.reset()
-            first = next((e for e in errors if not isinstance(e, threading.BrokenBarrierError)), errors[0])
-            raise first
-        return out
+        return self.transport.run_all(fn, self.ranks)
 
     # ------------------------------------------------------------------ halo exchange
     def _plan_exchange(self):
-        """For each (owner r -> holder q): rows of r's state to send, rows of q's state to fill,
-        over all fields; a send buffer on r's device and, across devices, a receive buffer on q's."""
+        """Each local rank's ``recv_plan`` {owner: rows of its state to fill} and ``send_plan``
+        {holder: rows of its state to send}, over all fields; both sides list the points in the
+        holder's (sorted) halo order, so each side plans from the decomposition alone."""
         dec = self.dec
         pos_in_owned = np.empty(len(dec.owner), dtype=np.int64)
         for q in range(dec.ranks):
             pos_in_owned[dec.owned[q]] = np.arange(len(dec.owned[q]))
+        nf = len(self.fields)
         for r in self.ranks:
-            r.sends, r.recvs = {}, []
-        for q, rq in enumerate(self.ranks):
-            halo = dec.halo[q]
+            n = r.particles.n
+            halo = dec.halo[r.q]
             own = dec.owner[halo]
-            nf, nq = len(rq.model.fields), rq.particles.n
+            r.recv_plan = {}
             for src in np.unique(own):
-                rs = self.ranks[src]
-                sel = np.flatnonzero(own == src)
-                src_rows = rs.own_rows[pos_in_owned[halo[sel]]]
-                dst_rows = rq.halo_local_rows[sel]
-                ns = rs.particles.n
-                s_idx = rs._wp_rows(np.concatenate([f * ns + src_rows for f in range(nf)]))
-                d_idx = rq._wp_rows(np.concatenate([f * nq + dst_rows for f in range(nf)]))
-                dt = rs.particles.dtype
-                send = wp.empty(s_idx.shape[0], dtype=dt, device=rs.device)
-                rs.sends[q] = (s_idx, send)
-                recv = None if rs.device == rq.device and not self.staged else wp.empty(d_idx.shape[0], dtype=dt, device=rq.device)
-                rq.recvs.append((send, recv, d_idx))
+                rows = r.halo_local_rows[own == src]
+                r.recv_plan[int(src)] = r._wp_rows(np.concatenate([f * n + rows for f in range(nf)]))
+            r.send_plan = {}
+            for dst in range(dec.ranks):
+                h = dec.halo[dst]
+                h = h[dec.owner[h] == r.q]
+                if dst != r.q and h.size:
+                    rows = r.own_rows[pos_in_owned[h]]
+                    r.send_plan[dst] = r._wp_rows(np.concatenate([f * n + rows for f in range(nf)]))
 
     def _exchange(self, r: _Rank, y: wp.array) -> None:
-        """Halo rows of ``y`` (rank r's state) from their owners: pack, barrier, copy + scatter,
-        barrier (the send buffers are reused by the next exchange)."""
-        for s_idx, send in r.sends.values():
-            wp.copy(send, y[s_idx])
-        if r.device.is_cuda:
-            wp.synchronize_device(r.device)
-        self.barrier.wait()
-        for send, recv, d_idx in r.recvs:
-            if recv is not None:
-                wp.copy(recv, send)  # a peer copy between two CUDA devices
-            launch(KF.scatter_rows, d_idx.shape[0], [d_idx, send if recv is None else recv, y], r.device)
-        if r.device.is_cuda:
-            wp.synchronize_device(r.device)
-        self.barrier.wait()
+        self.transport.exchange(r, y)
 
     def _constrain_of(self, r: _Rank):
         m, p = r.model, r.particles
@@ -421,46 +478,157 @@ class DecomposedModel:
         return self.ranks[0].model.output_fields
 
     def step(self, dt: float) -> None:
+        if self.name == "poisson":  # steady: one distributed solve, then the clock
+            if self.info is None:
+                self.solve()
+            for r in self.ranks:
+                m = r.model
+                m.integrator.t += dt
+                m.steps += 1
+                m.dt_used = dt
+            return
         self._run_all(lambda r: r.model.step(dt))
 
+    # ------------------------------------------------------------------ the distributed solve (poisson)
+    def solve(self):
+        """Assemble each rank's rows (owned + halo points, float64, ``linear.assemble``) and solve
+        the global system by BiCGSTAB (right Jacobi preconditioner, as ``linear.solve``'s
+        default): the halo of every vector the matrix multiplies is refreshed from its owners,
+        halo rows of the products are zeroed, dot products are sums over owned rows reduced
+        across ranks. Vector updates are NumPy on the host (device products). Returns and keeps
+        the :class:`~pntwrks_warp.linear.SolveInfo` (``residual``: the true relative residual)."""
+        from . import linear
+
+        tr = self.transport
+        p = self.ranks[0].model.params
+        t0 = time.perf_counter()
+        if not hasattr(self, "_vec"):  # one float64 field: the state's plan with its own buffers
+            self._vec = [SimpleNamespace(q=r.q, device=r.device, particles=SimpleNamespace(dtype=wp.float64),
+                                         send_plan=r.send_plan, recv_plan=r.recv_plan) for r in self.ranks]
+            tr.plan(self._vec)
+        sys_ = []
+        for r in self.ranks:
+            kw, b = r.model._system()
+            A = linear.assemble(r.model.op, **kw)
+            own = np.zeros(r.particles.n, bool)
+            own[r.own_rows] = True
+            d = np.zeros(r.particles.n)  # the diagonal of the owned rows (Jacobi)
+            rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
+            cols, vals = A.columns.numpy()[: A.nnz], A.values.numpy()[: A.nnz].reshape(-1)
+            on = rows == cols
+            d[rows[on]] = vals[on]
+            minv = np.where(own & (d != 0), 1.0 / np.where(d != 0, d, 1.0), 0.0) if p.preconditioner == "diag" \
+                else own.astype(float)
+            sys_.append({"A": A, "b": np.where(own, b.numpy(), 0.0), "own": own, "minv": minv,
+                         "xw": wp.zeros(A.nrow, dtype=wp.float64, device=r.device),
+                         "yw": wp.zeros(A.nrow, dtype=wp.float64, device=r.device),
+                         "x0": np.where(own, r.model.state["u"].numpy().astype(np.float64), 0.0)})
+
+        def matvec(vs):
+            def one(k):
+                s, v = sys_[k], vs[k]
+                s["xw"].assign(v)
+                tr.exchange(self._vec[k], s["xw"])
+                wsp.bsr_mv(s["A"], s["xw"], s["yw"], alpha=1.0, beta=0.0)
+                return np.where(s["own"], s["yw"].numpy(), 0.0)
+            return tr.run_all(one, list(range(len(sys_))))
+
+        def dots(pairs):  # [(a, b), ...] -> global sums of a*b over owned rows, one reduction
+            local = [np.array([float(a[k] @ b[k]) for a, b in pairs]) for k in range(len(sys_))]
+            return tr.allreduce(local, "sum")
+
+        x = [s["x0"] for s in sys_]
+        b = [s["b"] for s in sys_]
+        minv = [s["minv"] for s in sys_]
+        n_glob = self.glob.n
+        maxiter = p.maxiter or n_glob
+        ax = matvec(x)
+        res = [bk - ak for bk, ak in zip(b, ax)]
+        bn2, rn2 = dots([(b, b), (res, res)])
+        bnorm = math.sqrt(bn2) if bn2 > 0 else 1.0
+        r0 = [v.copy() for v in res]
+        rho = alpha = omega = 1.0
+        v = [np.zeros_like(q) for q in x]
+        pv = [np.zeros_like(q) for q in x]
+        it, rnorm = 0, math.sqrt(rn2)
+        while rnorm > p.tol * bnorm and it < maxiter:
+            it += 1
+            (rho_new,) = dots([(r0, res)])
+            if rho_new == 0 or omega == 0:
+                break  # breakdown: the true residual below says how far it got
+            beta = (rho_new / rho) * (alpha / omega)
+            pv = [rk + beta * (pk - omega * vk) for rk, pk, vk in zip(res, pv, v)]
+            ph = [m * pk for m, pk in zip(minv, pv)]
+            v = matvec(ph)
+            (r0v,) = dots([(r0, v)])
+            alpha = rho_new / r0v if r0v != 0 else 0.0
+            sv = [rk - alpha * vk for rk, vk in zip(res, v)]
+            sh = [m * sk for m, sk in zip(minv, sv)]
+            tv = matvec(sh)
+            ts, tt, ss = dots([(tv, sv), (tv, tv), (sv, sv)])
+            omega = ts / tt if tt > 0 else 0.0
+            x = [xk + alpha * pk + omega * sk for xk, pk, sk in zip(x, ph, sh)]
+            res = [sk - omega * tk for sk, tk in zip(sv, tv)]
+            (rn2,) = dots([(res, res)])
+            rnorm = math.sqrt(rn2)
+            if not math.isfinite(rnorm):
+                raise _all_ranks(NonFiniteError(f"poisson: the distributed BiCGSTAB residual became NaN or infinite "
+                                                f"at iteration {it}"))
+            rho = rho_new
+        ax = matvec(x)
+        (true2,) = dots([([bk - ak for bk, ak in zip(b, ax)],) * 2])
+        rel = math.sqrt(true2) / bnorm
+        info = linear.SolveInfo("bicgstab", "diag" if p.preconditioner == "diag" else None, it, maxiter, rnorm,
+                                rel, math.sqrt(true2), math.sqrt(bn2), p.tol, bool(rel <= 10 * p.tol),
+                                time.perf_counter() - t0, {"distributed": True})
+        if not info.converged:
+            raise _all_ranks(ConvergenceError(
+                f"poisson: the distributed BiCGSTAB reached a true relative residual of {rel:.3g} after {it} "
+                f"iterations (physics.tol = {p.tol:g}, maxiter {maxiter})", info))
+        for r, s, xk in zip(self.ranks, sys_, x):  # owned values; the halo from the owners
+            s["xw"].assign(xk)
+        self._run_all(lambda r: tr.exchange(self._vec[self.ranks.index(r)], sys_[self.ranks.index(r)]["xw"]))
+        for r, s in zip(self.ranks, sys_):
+            r.model.state["u"].assign(s["xw"].numpy().astype(np.float64))
+            r.model.info = info
+        self.info = info
+        return info
+
     def dt_limit(self) -> tuple[float, str]:
-        lims = [r.model.dt_limit() for r in self.ranks]
+        lims = self.transport.allgather([r.model.dt_limit() for r in self.ranks])
         k = int(np.argmin([lim for lim, _ in lims]))
         return lims[k][0], f"{lims[k][1]} (rank {k} of {len(lims)})"
 
     def check(self) -> None:
-        for r in self.ranks:
-            try:
-                r.model.check()
-            except NonFiniteError as e:  # the rank's own limit in the text; the global one is dt_limit()
-                raise NonFiniteError(f"rank {r.q} of {len(self.ranks)}: {e}") from e
+        """Every rank's blow-up check; a failure of any rank is raised on every rank."""
+        _collective_check(self.transport, [(r.q, r) for r in self.ranks], lambda r: r.model.check())
 
-    def _gather(self, per_rank) -> np.ndarray:
-        """Global (original order) array from each rank's values in its local original order."""
-        first = np.asarray(per_rank[0])
-        out = np.empty((self.glob.n, *first.shape[1:]), dtype=first.dtype)
-        for r, v in zip(self.ranks, per_rank):
-            out[self.dec.owned[r.q]] = np.asarray(v)[: r.n_own]
-        return out
-
-    def output(self, names) -> dict:
+    def output(self, names) -> dict | None:
+        """``{name: (N, ...) array}`` in the original order (one gather); None off the root."""
         names = list(names)
-        per = [r.model.output(names) for r in self.ranks]
-        return {k: self._gather([o[k] for o in per]) for k in names}
+        parts = self.transport.gather([(self.dec.owned[r.q], {k: np.asarray(v)[: r.n_own] for k, v in
+                                                              r.model.output(names).items()}) for r in self.ranks])
+        if parts is None:
+            return None
+        return {k: _assemble(self.glob.n, [(idx, o[k]) for idx, o in parts]) for k in names}
 
-    def state(self, which: str = "y") -> np.ndarray:
-        """The packed state ``(fields, N)`` in global order (``which`` 'y' or '_y_prev')."""
-        out = np.empty((len(self.fields), self.glob.n))
+    def state(self, which: str = "y") -> np.ndarray | None:
+        """The packed state ``(fields, N)`` in global order (``which`` 'y' or '_y_prev'); None off the root."""
+        local = []
         for r in self.ranks:
             m = r.model
             a = (m.integrator.y if which == "y" else m._y_prev).numpy().astype(np.float64).reshape(len(m.fields), m.n)
-            out[:, self.dec.owned[r.q]] = a[:, r.own_rows]
-        return out
+            local.append((self.dec.owned[r.q], a[:, r.own_rows].T))
+        out = _assemble(self.glob.n, self.transport.gather(local))
+        return None if out is None else out.T
 
-    def diagnostics(self) -> dict:
-        """Global mass, min, max and max change per field, as FieldModel.diagnostics (no energy)."""
-        vol = self.glob.get("volume").astype(np.float64)
+    def diagnostics(self) -> dict | None:
+        """Global mass, min, max and max change per field, as FieldModel.diagnostics (no energy);
+        None off the root."""
         y, y0 = self.state("y"), self.state("_y_prev")
+        if y is None:
+            return None
+        vol = self.glob.get("volume").astype(np.float64)
         m = self.ranks[0].model
         out = {"t": self.t, "step": m.steps, "dt": m.dt_used}
         for k, f in enumerate(self.fields):
@@ -470,74 +638,98 @@ class DecomposedModel:
             out[f"max_change_{f}"] = float(np.abs(y[k] - y0[k]).max())
         return out
 
-    def summary(self) -> dict:
+    def summary(self) -> dict | None:
         d = self.diagnostics()
         lim, what = self.dt_limit()
+        tr = self.transport
+        exact = self.name == "poisson" and self.ranks[0].model.params.exact is not None
+        err = self.output(["error"]) if exact else None  # (a gather: on every rank)
+        if d is None:
+            return None
         out = {"final": d, "initial": self.initial, "points": self.glob.n, "stable_dt": lim, "stability": what,
-               "ranks": len(self.ranks), "rank_devices": [str(r.device) for r in self.ranks],
-               "owned": [int(r.n_own) for r in self.ranks],
-               "halo": [len(h) for h in self.dec.halo], "cut_axis": "xyz"[self.dec.axis]}
+               "ranks": tr.size, "transport": tr.kind, "processes": tr.processes, "rank_devices": self.rank_devices,
+               "owned": [len(o) for o in self.dec.owned], "halo": [len(h) for h in self.dec.halo],
+               "cut_axis": "xyz"[self.dec.axis]}
+        if tr.kind == "mpi":
+            out["cuda_aware_mpi"] = tr.cuda_aware
         for f in self.fields:
             out[f"mass_change_{f}"] = d[f"mass_{f}"] - self.initial[f"mass_{f}"]
+        if self.info is not None:
+            i = self.info
+            out["solve"] = {"method": i.method, "iterations": i.iterations, "residual": i.residual,
+                            "time_s": i.time_s, "distributed": True}
+        if err is not None:
+            e = err["error"]
+            out["error_max"] = float(np.abs(e).max())
+            out["error_rms"] = float(np.sqrt(np.mean(e * e)))
         return out
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True)
-
+        self.transport.close()
 
 
 # ---------------------------------------------------------------------------------- moving particles
+_CARRIED = ("_velocity_prev", "_x0")  # ModelTracers state that travels with a particle (besides x, phase, tags)
+
+
 class DecomposedTracers:
     """Tracer particles split into slabs that keep their cuts while the particles move: at each
-    frame (:meth:`migrate`) every particle goes to the rank whose slab holds it now, carrying its
-    state (phase, start position, the AB2 velocity history) through ``ModelTracers.load_state``,
-    and the gathered positions go into the global set for the writers. Tracers need no halo
-    (each moves by the prescribed velocity alone); the ``color`` output, the only part using
-    neighbours, is computed on the gathered global set at frames, as the single-domain model
-    does. Interface as :class:`DecomposedModel`."""
+    frame (:meth:`migrate`) every particle goes to the rank whose slab holds it now (an
+    ``alltoall`` of the leaving particles' index, position, phase, tags, start position and AB2
+    velocity history); a rank whose set changed rebuilds its model from what it holds
+    (``ModelTracers.load_state`` and the shared clock). Load balance: when the largest slab
+    would hold more than ``1 + imbalance`` times the mean count (default 10 %), the slabs are cut
+    again at the quantiles of the particles' positions (an ``allgather`` of one coordinate) before
+    the particles move (``recuts`` counts it). Tracers need no halo (each moves by the
+    prescribed velocity alone); the ``color`` output, the only part using neighbours, is
+    computed on rank 0 on the gathered global set at frames, as the single-domain model does.
+    Interface as :class:`DecomposedModel`."""
 
     fixed_points = False
 
-    def __init__(self, scene: Scene, particles: ParticleSet, ranks: int, devices=None):
+    def __init__(self, scene: Scene, particles: ParticleSet, ranks: int | None = None, devices=None, *,
+                 transport=None, imbalance: float = 0.1):
         from .models.tracers import ModelTracers
+
+        if not imbalance >= 0:
+            raise InvalidInputError(f"imbalance must be >= 0, got {imbalance!r}")
+        self.imbalance, self.recuts = float(imbalance), 0
 
         self._cls = ModelTracers
         self.scene, self.glob = scene, particles
-        if devices is None:
-            devices = [None if scene.scene.device == "auto" else scene.scene.device]
-        if isinstance(devices, (str, wp.Device)):
-            devices = [devices]
-        self.devices = [resolve_device(devices[q % len(devices)]) for q in range(int(ranks))]
-        dec = decompose(particles.positions(), particles.domain, ranks, 1e-9 * particles.spacing)
+        self.transport = tr = _transport(transport, ranks)
+        self.devices = _devices(scene, devices, tr)
+        dec = decompose(particles.positions(), particles.domain, tr.size, 1e-9 * particles.spacing)
         self.axis, self.cuts = dec.axis, dec.cuts
         self.migrations = 0
-        self.color_model = ModelTracers(scene, particles) if "color" in scene.output.fields else None
-        x = particles.positions()
-        self._build(x, self._owners(x), None)
-        self.pool = ThreadPoolExecutor(max_workers=len(self.models), thread_name_prefix="pntwrks-rank")
+        self.color_model = ModelTracers(scene, particles) if "color" in scene.output.fields and tr.is_root else None
+        g = particles
+        x = g.positions()
+        self.owner = self._owners(x)
+        self.models = {}  # local rank -> (global indices, model or None)
+        for q in tr.local_ranks():
+            idx = np.flatnonzero(self.owner == q)
+            self.models[q] = (idx, self._make(q, {"x": x[idx], "phase": g.get("phase")[idx],
+                                                  "tags": g.get("tags")[idx]}, None))
+        self._idle_t = 0.0
+        self.rank_devices = tr.allgather([str(d) for d in self.devices.values()])
 
     def _owners(self, x):
         return np.searchsorted(self.cuts, x[:, self.axis], side="right")
 
-    def _build(self, x, owner, state):
-        """Rank sets and models for the owners ``owner`` (state: gathered fields, t, dt, steps, t0, n)."""
+    def _make(self, q, data, clock):
+        """Rank q's model on its particles (data: x, phase, tags and, with a clock, the carried state)."""
+        if len(data["x"]) == 0:
+            return None
         g = self.glob
-        tags, phase = g.get("tags"), g.get("phase")
-        self.owner, self.gidx, self.models = owner, [], []
-        for q, dev in enumerate(self.devices):
-            idx = np.flatnonzero(owner == q)
-            self.gidx.append(idx)
-            if idx.size == 0:
-                self.models.append(None)
-                continue
-            ps = ParticleSet.from_numpy(x[idx], tags=tags[idx], tag_names=g.tag_names, phase=phase[idx],
-                                        spacing=g.spacing, domain=g.domain, device=dev, dtype=g.dtype)
-            m = self._cls(self._rank_scene(), ps)
-            if state is not None:
-                fields, t, dt, steps, t0, n = state
-                m.load_state({k: v[idx] for k, v in fields.items()}, t, dt, steps)
-                m.advection.set_clock(t0, n)  # the same t = t0 + n dt as never split
-            self.models.append(m)
+        ps = ParticleSet.from_numpy(data["x"], tags=data["tags"], tag_names=g.tag_names, phase=data["phase"],
+                                    spacing=g.spacing, domain=g.domain, device=self.devices[q], dtype=g.dtype)
+        m = self._cls(self._rank_scene(), ps)
+        if clock is not None:
+            t, dt, steps, t0, n = clock
+            m.load_state({k: data[k] for k in _CARRIED}, t, dt, steps)
+            m.advection.set_clock(t0, n)  # the same t = t0 + n dt as never split
+        return m
 
     def _rank_scene(self):
         sc = copy.copy(self.scene)
@@ -547,14 +739,15 @@ class DecomposedTracers:
 
     @property
     def _live(self):
-        return [m for m in self.models if m is not None]
+        return [m for _, m in self.models.values() if m is not None]
 
     def _run_all(self, fn):
-        return list(self.pool.map(fn, self._live))
+        return self.transport.run_all(fn, self._live)
 
     @property
     def t(self) -> float:
-        return self._live[0].t
+        live = self._live
+        return live[0].t if live else self._idle_t
 
     @property
     def state_fields(self) -> tuple:
@@ -565,81 +758,131 @@ class DecomposedTracers:
         return self._cls.output_fields
 
     def step(self, dt: float) -> None:
+        if not self._live:
+            self._idle_t += dt  # a rank without particles keeps the clock for the frames
         self._run_all(lambda m: m.step(dt))
 
     def dt_limit(self):
-        lims = [m.dt_limit() for m in self._live]
-        return min(lims, key=lambda v: v[0])
+        lims = self.transport.allgather([m.dt_limit() for m in self._live])
+        return min(lims, key=lambda v: v[0]) if lims else (float("inf"), "no particles")
 
     def check(self) -> None:
-        for m in self._live:
-            m.check()
+        _collective_check(self.transport, [(q, m) for q, (_, m) in self.models.items() if m is not None],
+                          lambda m: m.check())
 
-    def _gather(self, name, per):
-        first = next(v for v in per if v is not None)
-        out = np.empty((self.glob.n, *np.asarray(first).shape[1:]), dtype=np.asarray(first).dtype)
-        for idx, v in zip(self.gidx, per):
-            if v is not None:
-                out[idx] = v
-        return out
+    def _gather(self, per: dict) -> np.ndarray | None:
+        """Global array on the root from each local rank's values in its global-index order."""
+        parts = self.transport.gather([(self.models[q][0], v) for q, v in per.items() if v is not None])
+        return _assemble(self.glob.n, parts) if parts else None
 
-    def positions(self) -> np.ndarray:
-        return self._gather("x", [None if m is None else m.particles.positions() for m in self.models])
+    def positions(self) -> np.ndarray | None:
+        return self._gather({q: None if m is None else m.particles.positions() for q, (_, m) in self.models.items()})
 
-    def output(self, names) -> dict:
+    def output(self, names) -> dict | None:
         names = list(names)
         local = [n for n in names if n != "color"]
-        per = [None if m is None else m.output(local) for m in self.models]
-        out = {k: self._gather(k, [None if o is None else o[k] for o in per]) for k in local}
+        per = {q: None if m is None else m.output(local) for q, (_, m) in self.models.items()}
+        parts = self.transport.gather([(self.models[q][0], o) for q, o in per.items() if o is not None])
+        if parts is None:
+            return None
+        out = {k: _assemble(self.glob.n, [(idx, o[k]) for idx, o in parts]) for k in local}
         if "color" in names:
             out["color"] = self.color_model.output(["color"])["color"]
         return out
 
     def migrate(self) -> None:
-        """Send every particle to the rank whose slab holds it; positions into the global set."""
+        """Send every particle to the rank whose slab holds it; positions into the global set (root)."""
+        tr = self.transport
+        clocks = tr.allgather([(m.advection.t, m.advection._last_dt, m.advection.steps, m.advection._t0,
+                                m.advection._n) for m in self._live[:1]])
+        clock = clocks[0]
+        xs = {q: m.particles.positions() for q, (_, m) in self.models.items() if m is not None}
+        counts = tr.allreduce([np.bincount(self._owners(x), minlength=tr.size) for x in xs.values()]
+                              or [np.zeros(tr.size, np.int64)], "sum")
+        if counts.max() > (1 + self.imbalance) * counts.mean():  # re-cut: equal counts at the positions now
+            c = np.sort(np.concatenate(tr.allgather([x[:, self.axis] for x in xs.values()])))
+            ends = np.cumsum([len(ch) for ch in np.array_split(c, tr.size)])[:-1]
+            self.cuts = 0.5 * (c[ends - 1] + c[ends])
+            self.recuts += 1
+        packets, left = [], {}
+        for q, (idx, m) in self.models.items():
+            left[q] = False
+            if m is None:
+                packets.append([None] * tr.size)
+                continue
+            p = m.particles
+            data = {"gidx": idx, "x": xs[q], "phase": p.get("phase"), "tags": p.get("tags"),
+                    **m.output(list(_CARRIED))}
+            new = self._owners(data["x"])
+            left[q] = bool((new != q).any())
+            packets.append([{k: v[new == d] for k, v in data.items()} if (new == d).any() else None
+                            for d in range(tr.size)])
+        for q, got in zip(list(self.models), tr.alltoall(packets)):
+            came = any(g is not None for s, g in enumerate(got) if s != q)
+            if not (came or left[q]):
+                continue  # the same particles: the model goes on as it is
+            got = [g for g in got if g is not None]
+            if not got:
+                self.models[q] = (np.empty(0, np.int64), None)
+                self._idle_t = clock[0]  # no particles left here: the clock goes on without them
+                continue
+            data = {k: np.concatenate([g[k] for g in got]) for k in got[0]}
+            order = np.argsort(data["gidx"], kind="stable")  # the set in global order, as a fresh split
+            data = {k: v[order] for k, v in data.items()}
+            self.models[q] = (data["gidx"], self._make(q, data, clock))
+        if tr.allreduce(list(left.values()), "or"):
+            self.migrations += 1
         x = self.positions()
-        g = self.glob
-        pad = np.zeros((g.n, 3))
-        pad[:, : g.dim] = x
-        g.x.assign(pad[g.perm].astype(np.float64 if g.dtype == wp.float64 else np.float32))
-        owner = self._owners(x)
-        if np.array_equal(owner, self.owner):
-            return
-        fields = self.output([f for f in self.state_fields if f != "phase"])
-        a = self._live[0].advection
-        self._build(x, owner, (fields, a.t, a._last_dt, a.steps, a._t0, a._n))
-        self.migrations += 1
+        if x is not None:
+            g = self.glob
+            pad = np.zeros((g.n, 3))
+            pad[:, : g.dim] = x
+            g.x.assign(pad[g.perm].astype(np.float64 if g.dtype == wp.float64 else np.float32))
+            self.owner = self._owners(x)
 
-    def summary(self) -> dict:
-        d = self.output(["displacement"])["displacement"]
+    def summary(self) -> dict | None:
+        out = self.output(["displacement"])
+        owned = self.transport.allgather([len(idx) for idx, _ in self.models.values()])
+        if out is None:
+            return None
+        d = out["displacement"]
         h = self.glob.spacing
         phase = self.glob.get("phase")
+        tr = self.transport
         return {
             "return_error_max": float(d.max()), "return_error_mean": float(d.mean()),
             "return_error_rms": float(np.sqrt((d * d).mean())), "return_error_max_over_spacing": float(d.max() / h),
             "particles": int(d.size),
             "phase_counts": {int(k): int(v) for k, v in zip(*np.unique(phase, return_counts=True))},
-            "ranks": len(self.models), "migrations": self.migrations,
-            "owned": [len(i) for i in self.gidx],
+            "ranks": tr.size, "transport": tr.kind, "processes": tr.processes, "migrations": self.migrations,
+            "recuts": self.recuts, "owned": owned, "rank_devices": self.rank_devices,
         }
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True)
+        self.transport.close()
+
 
 # ---------------------------------------------------------------------------------- runner
 class DecomposedSimulation(Simulation):
     """:class:`Simulation` of a field model split into ``ranks`` slabs: same time step logic
     and the same outputs (HDF5, XDMF, USD, PNG, diagnostics.jsonl, summary.json), written from
-    the gathered global arrays in the original point order.
+    the gathered global arrays in the original point order. Under MPI (``transport='mpi'``, one
+    process per rank) rank 0 writes every output from arrays gathered to it; the other ranks
+    step and take part in the gathers (:meth:`run` returns None there).
 
     Args:
         scene: a :class:`Scene`, a path or a built-in name.
-        ranks: number of ranks (slabs).
-        devices: device per rank (list, cycled) or one for all (default the scene's device).
+        ranks: number of ranks (slabs); threads: default 2; MPI: the job's size.
+        devices: device per rank (list, cycled) or one for all (default the scene's device;
+            under MPI ``cuda:<rank on the host>`` when CUDA is present).
         dtype, out, progress: as for :class:`Simulation`.
+        transport: 'thread' (default) or 'mpi'.
+        imbalance: tracers: re-cut the slabs when the largest would hold more than
+            ``1 + imbalance`` times the mean count (:class:`DecomposedTracers`).
     """
 
-    def __init__(self, scene, *, ranks: int = 2, devices=None, dtype=None, out=None, progress: bool = True):
+    def __init__(self, scene, *, ranks: int | None = None, devices=None, dtype=None, out=None,
+                 progress: bool = True, transport=None, imbalance: float = 0.1):
         if not isinstance(scene, Scene):
             scene = load_scene(scene)
         self.scene = scene
@@ -649,12 +892,20 @@ class DecomposedSimulation(Simulation):
             raise InvalidSceneError(f"scene.dtype: {scene.scene.dtype!r} is not 'float32' or 'float64'")
         _check_supported(scene)
         self.out_dir = Path(out if out is not None else scene.output.dir)
-        self.progress_enabled = progress
-        # The global set lives on the host: it is generated once, split, and used for the outputs.
+        # The global set lives on the host: it is generated once (on every rank, from the scene's
+        # seed), split, and used for the outputs.
         self.particles = build_particles(scene, "cpu", scene.scene.dtype)
+        tr = _transport(transport, ranks)
+        self.progress_enabled = progress and tr.is_root
+        digest = hashlib.sha1(self.particles.positions().tobytes()).hexdigest()
+        if len(set(tr.allgather([digest]))) > 1:
+            raise _all_ranks(InvalidInputError("the ranks generated different point sets from the scene: run them "
+                                               "with the same scene, package version and environment"))
         cls = DecomposedTracers if scene.scene.model == "tracers" else DecomposedModel
-        self.model = cls(scene, self.particles, ranks, devices)
-        self.device = resolve_device(self.model.devices[0] if cls is DecomposedTracers else self.model.ranks[0].device)
+        extra = {"imbalance": imbalance} if cls is DecomposedTracers else {}
+        self.model = cls(scene, self.particles, devices=devices, transport=tr, **extra)
+        first = next(iter(self.model.devices.values())) if cls is DecomposedTracers else self.model.ranks[0].device
+        self.device = resolve_device(first)
         self.step_index = 0
         self.frame_index = 0
         self._writers = []
@@ -666,21 +917,87 @@ class DecomposedSimulation(Simulation):
             sync()
         super()._write_frame()
 
+    def _follow_frame(self):
+        """What :meth:`_write_frame` does on rank 0, on the other ranks: the same collective calls
+        in the same order (migrate, check, output, diagnostics), nothing written."""
+        sync = getattr(self.model, "migrate", None)
+        if sync is not None:
+            sync()
+        self.model.check()
+        o = self.scene.output
+        names = set(o.fields)
+        self.model.output(sorted(names if "phase" in self.model.output_fields else names - {"phase"}))
+        if getattr(self.model, "diagnostics", None) is not None and (o.hdf5 or o.usd):  # root: only with writers
+            self.model.diagnostics()
+        self.frame_index += 1
+
     def _metadata(self) -> dict:
         md = super()._metadata()
-        devs = self.model.devices if isinstance(self.model, DecomposedTracers) else [r.device for r in self.model.ranks]
-        md["device"] = ",".join(map(str, devs))
-        md["ranks"] = len(devs)
+        md["device"] = ",".join(self.model.rank_devices)
+        md["ranks"] = len(self.model.rank_devices)
+        md["transport"] = self.model.transport.kind
         return md
 
-    def run(self, _restart_writer=None, _replay=None) -> dict:
-        if _restart_writer is not None:
-            raise InvalidInputError("a decomposed run cannot restart yet: restart it with Simulation.restart")
-        summary = super().run()
-        summary["device"] = self._metadata()["device"]
-        return summary
+    def run(self) -> dict | None:
+        """Run to ``t_end`` (or ``max_steps``); rank 0 returns the summary (written to
+        summary.json), the other MPI ranks None."""
+        if self.model.transport.is_root:
+            summary = super().run()
+            summary["device"] = self._metadata()["device"]
+            return summary
+        s = self.scene
+        full = s.output.frames * self.steps_per_frame
+        total = full if s.time.max_steps is None else min(full, s.time.max_steps)
+        if getattr(self, "_restart", None) is None:  # rank 0 writes the first frame of a fresh run only
+            self._follow_frame()
+        while self.step_index < total:
+            self.model.step(self._dt)
+            self.step_index += 1
+            if self.step_index % self.steps_per_frame == 0 or self.step_index == total:
+                self._follow_frame()
+        self.model.summary()
+        return None
 
     @classmethod
-    def restart(cls, *args, **kwargs):
-        raise InvalidInputError("DecomposedSimulation.restart is not implemented: use Simulation.restart")
+    def restart(cls, path, *, frame: int = -1, ranks: int | None = None, devices=None, progress: bool = True,
+                max_steps: int | None = None, transport=None) -> "DecomposedSimulation":
+        """Continue the run in HDF5 file ``path`` (a one-process or a decomposed run, any rank
+        count) from ``frame`` (default the last) on ``ranks`` ranks, in the same folder: each rank
+        takes its owned and halo values from the frame's fields and the time integration starts
+        again from them (as :meth:`Simulation.restart` from a frame without restart state: the
+        Adams-Bashforth history restarts, so the continuation matches an uninterrupted run to the
+        scheme's truncation error). Field models only (tracers: not yet). Call :meth:`resume`."""
+        from .writers import find_restart
 
+        path = Path(path)
+        point = find_restart(path, frame)
+        first = point.frame
+        md = first.metadata
+        if "scene_json" not in md:
+            raise InvalidSceneError(f"{path} holds no pntwrks scene metadata: it cannot be restarted")
+        from .simulation import scene_from_dict
+
+        scene = scene_from_dict(json.loads(md["scene_json"]), str(md.get("scene_toml", "")))
+        if scene.scene.model == "tracers":
+            raise _all_ranks(InvalidInputError("a decomposed restart of the tracers is not implemented: restart them "
+                                               "with one process (Simulation.restart)"))
+        scene.time.max_steps = None
+        if max_steps is not None:
+            if int(max_steps) <= first.step:
+                raise _all_ranks(InvalidInputError(f"max_steps = {max_steps} must be beyond the step {first.step} of "
+                                                   f"the frame the restart continues from (frame {first.index})"))
+            scene.time.max_steps = int(max_steps)
+        sim = cls(scene, ranks=ranks, devices=devices, out=path.parent, progress=progress, transport=transport)
+        missing = [f for f in sim.model.fields if f not in first.fields]
+        if missing:
+            raise _all_ranks(OutputError(f"frame {first.index} of {path} lacks the state field(s) {missing} (not in "
+                                         "output.fields): it cannot be continued from"))
+        for r in sim.model.ranks:
+            r.model.load_state({f: np.asarray(first.fields[f])[r.gidx] for f in sim.model.fields}, first.time,
+                               sim._dt, first.step)
+        sim.notes = list(point.notes) + [f"continued on {sim.model.transport.size} ranks from the fields of frame "
+                                         f"{first.index} (the time integration restarts there)"]
+        sim.step_index = first.step
+        sim.frame_index = first.index + 1
+        sim._restart = (path, first.index, point.salvage, set(point.damaged))
+        return sim

@@ -172,7 +172,8 @@ def test_hdf5_output_has_the_single_domain_layout(tmp_path):
     ("cahn_hilliard", "", "global reduction"),
     ("allen_cahn", '[physics]\nconservation = "lagrange"', "global reduction"),
     ("level_set", '[physics]\nform = "conservative"', "global reduction"),
-    ("poisson", "", "global linear system"),
+    ("poisson", '[physics]\nsolver = "gmres"', "not distributed"),
+    ("poisson", '[physics]\npreconditioner = "amg"', "not distributed"),
 ])
 def test_models_with_global_reductions_are_refused(model, physics, why, tmp_path):
     text = BASE.format(model=model, L=1.0, per="true", bnd="false").replace('fields = ["u"]', "fields = []") + physics
@@ -238,3 +239,86 @@ def test_tracers_migrate_between_slabs_and_match_single_domain(ranks, tmp_path):
         assert sorted(fa.fields) == sorted(fb.fields)
         assert np.abs(fa.positions - fb.positions).max() < 1e-14  # measured 0
         assert np.abs(fa.fields["color"] - fb.fields["color"]).max() < 1e-12  # measured 0
+
+
+POISSON_SETS = ["particles.spacing=0.04", "output.png=false", "output.usd=false"]
+
+
+# Dirichlet on the x = 0 wall alone, the exact normal derivative on the others: of 3 slabs only
+# the first holds a Dirichlet row
+ONE_WALL = ['boundary[0].tags=["xmin"]', 'boundary[1].tags=["xmax", "ymin", "ymax"]',
+            'boundary[1].value="nx*(pi*cos(pi*x)*sin(2*pi*y) + 2*x) + ny*2*pi*sin(pi*x)*cos(2*pi*y)"']
+
+
+@pytest.mark.parametrize("extra, ranks", [([], 2), ([], 4), (ONE_WALL, 3)], ids=["2", "4", "one-dirichlet-wall-3"])
+def test_poisson_distributed_solve_matches_single_domain(extra, ranks, tmp_path):
+    """The built-in poisson scene (manufactured solution, Dirichlet + Neumann) by the distributed
+    BiCGSTAB: its solution satisfies the single-domain matrix to the solver tolerance (the true
+    residual of the gathered u with the globally assembled matrix) and equals the single-domain
+    solve to what that tolerance allows."""
+    import warp as wp
+
+    from pntwrks_warp import linear
+    from pntwrks_warp.scene import load_scene
+
+    sets = POISSON_SETS + extra
+    ref = Simulation(load_scene("poisson", sets), out=tmp_path / "single", progress=False)
+    s_ref = ref.run()
+    sim = DecomposedSimulation(load_scene("poisson", sets), ranks=ranks, out=tmp_path / "dec", progress=False)
+    s = sim.run()
+    assert s["solve"]["distributed"] and s["solve"]["iterations"] > 10
+    u0, u = ref.model.output(["u"])["u"], sim.model.output(["u"])["u"]
+    kw, b = ref.model._system()
+    A = linear.assemble(ref.model.op, **kw)
+    rn, bn = linear.true_residual(A, wp.array(u[ref.particles.perm].astype(np.float64), dtype=wp.float64), b)
+    tol = ref.model.params.tol
+    assert rn / bn < 10 * tol, rn / bn  # measured 6.9e-11 (2 ranks), 7.8e-11 (4), 3.0e-11 (one wall): tol 1e-10
+    assert abs(rn / bn - s["solve"]["residual"]) < 1e-3 * tol  # the distributed residual is the global one
+    assert np.abs(u - u0).max() / np.abs(u0).max() < 1e-8  # measured 5e-11, 8e-11, 7.7e-10
+    assert abs(s["error_max"] - s_ref["error_max"]) < 1e-8  # against the exact solution: 0.0183 both
+
+
+def test_restart_on_another_rank_count_matches_the_single_domain_restart(tmp_path):
+    """A 2-rank run stopped after frame 1 continues on 3 ranks from that frame's fields, as the
+    single-domain Simulation.restart does from the same file (both restart the AB history)."""
+    import shutil
+
+    sc = parse_scene(HEAT)
+    sc.time.max_steps = 6  # frames 0 and 1 (6 steps a frame)
+    DecomposedSimulation(sc, ranks=2, out=tmp_path / "a", progress=False).run()
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    Simulation.restart(tmp_path / "a" / "run.h5", frame=1, progress=False).resume()
+    sim = DecomposedSimulation.restart(tmp_path / "b" / "run.h5", frame=1, ranks=3, progress=False)
+    assert any("continued on 3 ranks" in n for n in sim.notes)
+    sim.resume()
+    a, b = tmp_path / "a" / "run.h5", tmp_path / "b" / "run.h5"
+    assert list_frames(a) == list_frames(b) and len(list_frames(b)) == 3
+    ua, ub = read_frame(a).fields["u"], read_frame(b).fields["u"]
+    assert np.abs(ua - read_frame(a, 1).fields["u"]).max() > 1e-3  # the continuation changed the field
+    assert np.abs(ua - ub).max() / np.abs(ua).max() < 1e-13  # measured 1.5e-16
+    assert read_frame(b).metadata["ranks"] == 2  # the file keeps its first run's metadata
+
+
+def test_poisson_without_any_dirichlet_row_is_refused_across_ranks(tmp_path):
+    # each slab is checked together with the others: the first error is the one of the whole scene
+    from pntwrks_warp.scene import load_scene
+
+    sc = load_scene("poisson", POISSON_SETS + ['boundary[0].type="neumann"', "boundary[0].value=0.0"])
+    with pytest.raises(InvalidSceneError, match="no Dirichlet or Robin condition"):
+        DecomposedSimulation(sc, ranks=3, out=tmp_path, progress=False)
+
+
+def test_tracers_slabs_are_cut_again_beyond_the_imbalance(tmp_path):
+    # imbalance = 0: any unequal count re-cuts the slabs at the particles' quantiles; the result
+    # is still the single-domain run's, and the slabs hold equal counts after each re-cut
+    ref = _single(TRACERS, tmp_path)
+    sim = DecomposedSimulation(parse_scene(TRACERS), ranks=3, out=tmp_path / "r3", progress=False, imbalance=0.0)
+    s = sim.run()
+    assert s["recuts"] >= 1  # measured 4: at every frame
+    assert max(s["owned"]) - min(s["owned"]) <= 1
+    for k in range(len(list_frames(tmp_path / "single" / "run.h5"))):
+        fa, fb = read_frame(tmp_path / "single" / "run.h5", k), read_frame(tmp_path / "r3" / "run.h5", k)
+        assert np.abs(fa.positions - fb.positions).max() < 1e-14
+        assert np.abs(fa.fields["color"] - fb.fields["color"]).max() < 1e-12
+    default = DecomposedSimulation(parse_scene(TRACERS), ranks=3, out=tmp_path / "d3", progress=False)
+    assert default.run()["recuts"] == 0  # the incompressible vortex keeps the counts within 10 %

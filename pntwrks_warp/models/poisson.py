@@ -71,6 +71,9 @@ class ModelPoisson(FieldModel):
     Params = PoissonParams
     derived = ("error",)
     assembles = True
+    #: refuse a system without a Dirichlet/Robin row; a decomposed rank's slab may hold none, so
+    #: the decomposition checks it over all ranks instead
+    check_fixed = True
 
     def check_params(self):
         if self.params.exact is not None:
@@ -78,11 +81,15 @@ class ModelPoisson(FieldModel):
 
     def __init__(self, scene, particles):
         super().__init__(scene, particles)
-        if not any(g["a"].numpy().any() for g in self.bcs.groups) and self.params.shift == 0:
+        if self.check_fixed and not self.fixed():
             raise InvalidSceneError("poisson: no Dirichlet or Robin condition (a != 0) and shift = 0: u is fixed only "
                                     "up to a constant; add a Dirichlet condition on some boundary points")
         self._check_boundary_covered()
         self.info = None
+
+    def fixed(self) -> bool:
+        """Whether u is fixed, not only up to a constant: some Dirichlet/Robin row, or shift != 0."""
+        return any(g["a"].numpy().any() for g in self.bcs.groups) or self.params.shift != 0
 
     def _check_boundary_covered(self):
         """Refuse boundary points (any tag but interior) without a [[boundary]] condition: their

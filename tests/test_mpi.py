@@ -1,0 +1,205 @@
+"""One process per rank through MPI (``mpiexec -n 2 pntwrks run SCENE``, the MPI transport of
+pntwrks_warp.decomposition): heat, a transport model (advection-diffusion) and the tracers
+equal the single-process run to round-off, rank 0 writes the single-process layout, and a
+failing rank ends the job on every rank with its message instead of a hang.
+
+Reference: the single-process Simulation itself (the decomposition changes only the order in
+which stencil terms are summed: the thread-rank tests of test_decomposition.py measure
+differences of 1e-16 relative, the tolerance here is theirs, 1e-13).
+
+The mpiexec runs are time-limited (a hang fails the test); mpi4py and an MPI library come with
+the ``test`` extra (mpi4py, mpich from the registry)."""
+
+import importlib.util
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pntwrks_warp.scene import load_scene, parse_scene
+from pntwrks_warp.simulation import Simulation
+from pntwrks_warp.transport import mpi_world_size
+from pntwrks_warp.writers import list_frames, read_frame
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from test_decomposition import HEAT, TRACERS  # noqa: E402
+
+
+def _mpiexec():
+    here = Path(sys.executable).parent / "mpiexec"  # the launcher of the MPI that mpi4py was built for
+    return str(here) if here.exists() else shutil.which("mpiexec")
+
+
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("mpi4py") is None or _mpiexec() is None,
+                                reason="mpi4py or mpiexec is not installed (pip install -e '.[test]' brings both)")
+
+TIMEOUT = 120  # s: a 2-rank run here takes 2-5 s; past this it hangs
+
+
+def _mpirun(n, argv, cwd):
+    """``mpiexec -n n python3 argv...``: (returncode, stdout, stderr); a run past TIMEOUT is
+    killed with its whole process group and fails the test."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([_mpiexec(), "-n", str(n), sys.executable, *argv], cwd=cwd, env=env,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail(f"mpiexec -n {n} {' '.join(argv)} did not end within {TIMEOUT} s (a hang)")
+    return proc.returncode, out, err
+
+
+def _compare(a, b, tol, fields=None):
+    """Frames of two run.h5 files: same frames and fields, positions and values within tol
+    (relative to the largest value of each field); returns the largest relative difference."""
+    assert list_frames(a) == list_frames(b)
+    worst = 0.0
+    for k in range(len(list_frames(a))):
+        fa, fb = read_frame(a, k), read_frame(b, k)
+        assert sorted(fa.fields) == sorted(fb.fields)
+        assert np.abs(fa.positions - fb.positions).max() <= tol
+        for name in fields or fa.fields:
+            va, vb = fa.fields[name].astype(float), fb.fields[name].astype(float)
+            assert va.shape == vb.shape
+            worst = max(worst, float(np.abs(va - vb).max() / max(np.abs(va).max(), 1e-300)))
+    assert worst < tol, worst
+    return worst
+
+
+def test_heat_on_two_processes_matches_single_process(tmp_path):
+    (tmp_path / "heat.toml").write_text(HEAT)
+    Simulation(parse_scene(HEAT), out=tmp_path / "single", progress=False).run()
+    rc, out, err = _mpirun(2, ["-m", "pntwrks_warp", "run", "heat.toml", "--out", "mpi", "--quiet"], tmp_path)
+    assert rc == 0, err
+    assert "2 MPI ranks" in err
+    a, b = tmp_path / "single" / "run.h5", tmp_path / "mpi" / "run.h5"
+    init, last = read_frame(a, 0).fields["u"], read_frame(a).fields["u"]
+    assert np.abs(last - init).max() > 1e-2  # the run changed the field: the comparison can fail
+    _compare(a, b, 1e-13)  # measured 1.5e-16
+    md = read_frame(b).metadata
+    assert md["ranks"] == 2 and md["transport"] == "mpi"
+    names = [sorted(p.name for p in (tmp_path / d).iterdir()) for d in ("mpi", "single")]
+    assert names[0] == names[1]  # the same files
+
+
+def test_advection_diffusion_on_two_processes_matches_single_process(tmp_path):
+    sets = ["particles.spacing=0.03125", "time.t_end=0.05", "output.frames=2", "output.png=false", "output.dir=single"]
+    sc = load_scene("advection_diffusion", sets)
+    Simulation(sc, out=tmp_path / "single", progress=False).run()
+    argv = ["-m", "pntwrks_warp", "run", "advection_diffusion", "--out", "mpi", "--quiet"]
+    rc, out, err = _mpirun(2, argv + [a for s in sets for a in ("--set", s)], tmp_path)
+    assert rc == 0, err
+    a = tmp_path / "single" / "run.h5"
+    assert np.abs(read_frame(a).fields["u"] - read_frame(a, 0).fields["u"]).max() > 1e-2
+    _compare(a, tmp_path / "mpi" / "run.h5", 1e-13)  # measured 1.3e-16
+
+
+def test_tracers_migrate_between_processes_and_match_single_process(tmp_path):
+    (tmp_path / "tracers.toml").write_text(TRACERS)
+    Simulation(parse_scene(TRACERS), out=tmp_path / "single", progress=False).run()
+    rc, out, err = _mpirun(2, ["-m", "pntwrks_warp", "run", "tracers.toml", "--out", "mpi", "--quiet"], tmp_path)
+    assert rc == 0, err
+    summary = __import__("json").loads(out)
+    assert summary["transport"] == "mpi" and summary["migrations"] >= 1  # measured 4: particles change rank
+    _compare(tmp_path / "single" / "run.h5", tmp_path / "mpi" / "run.h5", 1e-12)  # measured 0
+
+
+def test_a_blow_up_ends_every_rank_with_the_message(tmp_path):
+    text = HEAT.replace("t_end = 0.05", "t_end = 0.5\ndt = 0.02\nforce_dt = true")  # 3.6x the stability limit
+    (tmp_path / "blow.toml").write_text(text)
+    rc, out, err = _mpirun(2, ["-m", "pntwrks_warp", "run", "blow.toml", "--out", "mpi", "--quiet"], tmp_path)
+    assert rc == 2, err
+    for q in (0, 1):  # both ranks stop at the same frame with the rank that found it named
+        assert f"pntwrks: error (rank {q} of 2): NonFiniteError: rank " in err
+
+
+FAULT = """
+import sys
+from mpi4py import MPI
+from pntwrks_warp.models import MODELS
+
+if MPI.COMM_WORLD.Get_rank() == 1:  # rank 1 alone fails in its ninth step (after frame 1, at step 6)
+    cls = MODELS["heat"]
+    step = cls.step
+
+    def failing(self, dt):
+        if self.steps == 8:
+            raise RuntimeError("injected fault")
+        step(self, dt)
+
+    cls.step = failing
+from pntwrks_warp.cli import main
+
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_one_failing_rank_aborts_the_job_and_the_last_frame_restarts(tmp_path):
+    (tmp_path / "heat.toml").write_text(HEAT)
+    (tmp_path / "fault.py").write_text(FAULT)
+    rc, out, err = _mpirun(2, ["fault.py", "run", "heat.toml", "--out", "mpi", "--quiet"], tmp_path)
+    assert rc != 0
+    assert "pntwrks: error (rank 1 of 2): RuntimeError: injected fault" in err
+    h5 = tmp_path / "mpi" / "run.h5"
+    assert [k for k, _, _ in list_frames(h5)] == [0, 1]  # the frames before the fault are intact
+    shutil.copytree(tmp_path / "mpi", tmp_path / "one")
+    # the last complete frame continues on 2 processes, and on 1 from the same file
+    rc, out, err = _mpirun(2, ["-m", "pntwrks_warp", "run", "--restart", str(h5), "--quiet"], tmp_path)
+    assert rc == 0, err
+    assert "continued on 2 ranks from the fields of frame 1" in err
+    with pytest.warns(RuntimeWarning, match="took over the lock"):
+        Simulation.restart(tmp_path / "one" / "run.h5", progress=False).resume()
+    assert [k for k, _, _ in list_frames(h5)] == [0, 1, 2]
+    _compare(tmp_path / "one" / "run.h5", h5, 1e-13)  # measured 2.2e-16
+
+
+def test_models_with_a_global_reduction_are_refused_on_every_rank(tmp_path):
+    rc, out, err = _mpirun(2, ["-m", "pntwrks_warp", "run", "spinodal", "--out", "mpi", "--quiet"], tmp_path)
+    assert rc == 2
+    for q in (0, 1):
+        assert f"(rank {q} of 2): InvalidSceneError: scene.model = 'cahn_hilliard' cannot run decomposed" in err
+    assert not (tmp_path / "mpi").exists()
+
+
+def test_poisson_distributed_solve_on_two_processes(tmp_path):
+    """The distributed BiCGSTAB (dot products by allreduce) gives the single-process solution to
+    what the solver tolerance allows (tol 1e-10: measured 7e-11 relative)."""
+    sets = ["particles.spacing=0.04", "output.png=false", "output.usd=false"]
+    s_ref = Simulation(load_scene("poisson", sets), out=tmp_path / "single", progress=False).run()
+    argv = ["-m", "pntwrks_warp", "run", "poisson", "--out", "mpi", "--quiet"] + [a for s in sets for a in ("--set", s)]
+    rc, out, err = _mpirun(2, argv, tmp_path)
+    assert rc == 0, err
+    s = __import__("json").loads(out)
+    assert s["solve"]["distributed"] and s["solve"]["residual"] < 1e-9  # measured 6.9e-11
+    a, b = read_frame(tmp_path / "single" / "run.h5"), read_frame(tmp_path / "mpi" / "run.h5")
+    assert sorted(a.fields) == sorted(b.fields)
+    assert np.abs(a.fields["u"] - b.fields["u"]).max() / np.abs(a.fields["u"]).max() < 1e-8  # measured 5e-11
+    assert abs(s["error_max"] - s_ref["error_max"]) < 1e-8
+
+
+def test_mpi_is_detected_from_the_launcher_environment_only(monkeypatch):
+    for var in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"):
+        monkeypatch.delenv(var, raising=False)
+    assert mpi_world_size() == 1
+    monkeypatch.setenv("PMI_SIZE", "4")
+    assert mpi_world_size() == 4
+
+
+def test_a_single_process_run_does_not_import_mpi4py(tmp_path):
+    (tmp_path / "heat.toml").write_text(HEAT)
+    code = ("import sys; from pntwrks_warp.cli import main; rc = main(['run', 'heat.toml', '--out', 'o', '--quiet']); "
+            "assert rc == 0, rc; assert 'mpi4py' not in sys.modules, 'mpi4py imported'")
+    env = {k: v for k, v in os.environ.items() if k not in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE")}
+    env["PYTHONPATH"] = str(ROOT)
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=TIMEOUT)
+    assert r.returncode == 0, r.stderr
