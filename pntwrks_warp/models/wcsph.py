@@ -49,6 +49,7 @@ leaves rho0 by more than :data:`DENSITY_BLOWUP`.
 from __future__ import annotations
 
 import math
+import types
 from dataclasses import dataclass
 from typing import Optional
 
@@ -60,6 +61,7 @@ from ..errors import InvalidInputError, InvalidSceneError, NonFiniteError, Outpu
 from ..expressions import Expression
 from ..kernels import neighbors as KN
 from ..kernels import wcsph_model as K
+from ..kernels import wcsph_multiphase as KM
 from ..neighbors import NeighborList
 from ..particles import Domain, ParticleSet
 from .particle_base import ParticleModelBase
@@ -105,10 +107,71 @@ class WCSPHParams:
                          "without a free surface (grad C is large there) [-]")
     perturb: float = spec(0.0, min=0.0, max=0.5, doc="random displacement of each fluid particle off the lattice, "
                           "uniform in [0, perturb dx) per axis (seeded by scene.seed; as PySPH's --perturb) [-]")
+    densities: Optional[list[float]] = spec(None, doc="several fluids: rest density rho0_k [kg/m^3] of each phase id "
+                                            "k = 0, 1, ... (the particles' phase from [[phases]]; fluid outside every "
+                                            "region is phase 0); replaces rho0. Multiphase form of Hu & Adams (2006) "
+                                            "(module docstring)")
+    viscosities: Optional[list[float]] = spec(None, doc="several fluids: kinematic viscosity nu_k [m^2/s] of each phase "
+                                              "(default physics.nu for every phase); pairs take the harmonic mean of "
+                                              "the dynamic viscosities rho0_k nu_k")
+    sound_speeds: Optional[list[float]] = spec(None, doc="several fluids: sound speed c_k [m/s] of each phase; default "
+                                               "one Tait B for all phases, B = c0^2 rho0_max / gamma of the densest, "
+                                               "c_k = sqrt(gamma_k B / rho0_k), so a pressure disturbance compresses "
+                                               "every phase by the same small fraction")
+    gammas: Optional[list[float]] = spec(None, doc="several fluids: Tait exponent gamma_k [-] of each phase (default 7; "
+                                         "1.4 is usual for air)")
+    background_pressure: float = spec(0.0, min=0.0, doc="several fluids: background pressure p_b [Pa] added to every "
+                                      "phase's Tait pressure, so that the pressure stays positive near the interface "
+                                      "(tensile instability); needs a closed tank filled with fluid")
 
 
 def _params(scene) -> WCSPHParams:
     return from_dict(WCSPHParams, scene.physics or {}, "physics")
+
+
+MULTIPHASE_KEYS = ("viscosities", "sound_speeds", "gammas", "background_pressure")
+
+
+def _check_phases(scene, params) -> None:
+    """The multiphase keys (``physics.densities`` and those that need it), host-side."""
+    given = scene.physics or {}
+    if params.densities is None:
+        for key in MULTIPHASE_KEYS:
+            if key in given:
+                raise InvalidSceneError(f"physics.{key} needs physics.densities (one rest density per phase id)")
+        if scene.phases:
+            raise InvalidSceneError("[[phases]]: the wcsph model reads phase regions only with physics.densities "
+                                    "(one rest density per phase id)")
+        return
+    n = len(params.densities)
+    if n == 0:
+        raise InvalidSceneError("physics.densities: give one rest density per phase id (at least one)")
+    if "rho0" in given:
+        raise InvalidSceneError("physics.rho0 with physics.densities: give the rest densities per phase in "
+                                "physics.densities only")
+    for k, r in enumerate(params.densities):
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise InvalidSceneError(f"physics.densities[{k}] = {r!r}: a rest density must be a finite number > 0 "
+                                    "[kg/m^3]")
+    top = max((r.phase for r in scene.phases), default=0)
+    if top >= n:
+        raise InvalidSceneError(f"physics.densities: {n} value(s), but [[phases]] gives phase id {top}: a phase "
+                                f"without a density (one density per phase id 0..{top})")
+    for key, low, strict in (("viscosities", 0.0, False), ("sound_speeds", 0.0, True), ("gammas", 1.0, False)):
+        vals = getattr(params, key)
+        if vals is None:
+            continue
+        if len(vals) != n:
+            raise InvalidSceneError(f"physics.{key}: {len(vals)} value(s) for the {n} phase(s) of physics.densities "
+                                    "(one per phase id)")
+        for k, val in enumerate(vals):
+            ok = isinstance(val, (int, float)) and math.isfinite(val) and (val > low if strict else val >= low)
+            if not ok:
+                raise InvalidSceneError(f"physics.{key}[{k}] = {val!r} must be a finite number "
+                                        f"{'>' if strict else '>='} {low:g}")
+    if params.shift > 0:
+        raise InvalidSceneError("physics.shift with physics.densities: particle shifting would move particles across "
+                                "the interface; the multiphase form runs without it")
 
 
 def _gravity(scene, params) -> np.ndarray:
@@ -210,9 +273,24 @@ def make_particles(scene, device, dtype) -> ParticleSet:
         per = np.asarray(scene.domain.periodic or [False] * d, dtype=bool)
         x[:, per] = lo[per] + np.mod(x[:, per] - lo[per], (n * dx)[per])
     tags = np.where(fluid, 0, WALL_TAG).astype(np.int32)
-    m = params.rho0 * dx**d
+    m, phase = params.rho0 * dx**d, None
+    if params.densities is not None:  # phase ids from [[phases]] (fluid only), mass rho0_k dx^d
+        from ..simulation import _phase_of
+
+        _check_phases(scene, params)
+        if params.background_pressure > 0:
+            per = scene.domain.periodic or [False] * d
+            open_sides = [SIDES[2 * a + e] for a in range(d) for e in (0, 1)
+                          if not per[a] and SIDES[2 * a + e] not in _walled_sides(scene, params, _gravity(scene, params))]
+            if open_sides or int(fluid.sum()) != int(inside.sum()):
+                raise InvalidSceneError("physics.background_pressure > 0 needs a closed tank filled with fluid (a free "
+                                        "surface at p = 0 would be pushed by p_b): "
+                                        + (f"the sides {', '.join(open_sides)} are open (physics.walls)" if open_sides
+                                           else "physics.fluid_lo/fluid_hi leave part of the tank empty"))
+        phase = np.where(fluid, _phase_of(x, scene), 0).astype(np.int32)
+        m = np.asarray(params.densities, dtype=np.float64)[phase] * dx**d
     return ParticleSet.from_numpy(x, tags=tags, tag_names={"interior": 0, "wall": WALL_TAG}, volume=dx**d, mass=m,
-                                  spacing=dx, domain=particle_domain(scene), device=device, dtype=dtype)
+                                  phase=phase, spacing=dx, domain=particle_domain(scene), device=device, dtype=dtype)
 
 
 class ModelWCSPH(ParticleModelBase):
@@ -241,8 +319,10 @@ class ModelWCSPH(ParticleModelBase):
     def __init__(self, scene, particles: ParticleSet):
         self.scene, self.particles = scene, particles
         p = particles
-        scene.check_tables({"physics", "neighbors", "initial"}, "wcsph")
         self.params = prm = _params(scene)
+        _check_phases(scene, prm)
+        scene.check_tables({"physics", "neighbors", "initial"} | ({"phases"} if prm.densities is not None else set()),
+                           "wcsph")
         self._check_output_fields(["velocity", "pressure", "density"])
         if "wall" in p.tag_names and p.tag_names["wall"] != WALL_TAG:
             raise InvalidInputError(f"the wall tag must have code {WALL_TAG}, got {p.tag_names['wall']}")
@@ -269,21 +349,35 @@ class ModelWCSPH(ParticleModelBase):
             self.c0 = 10.0 * math.sqrt(g_abs * self.H)
         else:
             self.c0 = float(prm.c0)
-        self.rho0 = prm.rho0
-        self.B = self.c0**2 * self.rho0 / 7.0
+        self.multiphase = prm.densities is not None
         self.v_ref = 2.0 * math.sqrt(g_abs * self.H)  # Ritter (1892): dam-break front speed
-        for what, v in (("B = c0^2 rho0 / 7", self.B), ("physics.rho0", self.rho0), ("physics.c0", self.c0)):
-            self._fits(v, what)
-        # state: velocity, density (hydrostatic start), rates (FSAL), wall velocity, pressure, grad rho
         npf = np.float64 if p.dtype == wp.float64 else np.float32
-        rho = np.full(p.n, self.rho0)
-        if up is not None:
-            depth = (x @ up).astype(np.float64)
-            top = float(depth[fluid].max()) + 0.5 * dx
-            ph = self.rho0 * g_abs * np.maximum(top - depth, 0.0)
-            rho[fluid] = self.rho0 * (1.0 + ph[fluid] / self.B) ** (1.0 / 7.0)
+        if self.multiphase:
+            _check_phases(scene, prm)
+            self._setup_phases(prm)
+            rho = self._initial_density_phases(x, fluid, up, g_abs, dx)
+        else:
+            self.rho0 = prm.rho0
+            self.B = self.c0**2 * self.rho0 / 7.0
+            self.c_max = self.c0
+            for what, v in (("B = c0^2 rho0 / 7", self.B), ("physics.rho0", self.rho0), ("physics.c0", self.c0)):
+                self._fits(v, what)
+            # state: velocity, density (hydrostatic start), rates (FSAL), wall velocity, pressure, grad rho
+            rho = np.full(p.n, self.rho0)
+            if up is not None:
+                depth = (x @ up).astype(np.float64)
+                top = float(depth[fluid].max()) + 0.5 * dx
+                ph = self.rho0 * g_abs * np.maximum(top - depth, 0.0)
+                rho[fluid] = self.rho0 * (1.0 + ph[fluid] / self.B) ** (1.0 / 7.0)
         v0, p0 = self._initial(x, fluid)
-        if p0 is not None:  # the density of the given pressure (inverse Tait EOS): a consistent start
+        if p0 is not None and self.multiphase:  # per phase: the inverse of its Tait EOS (p given with p_b)
+            k = p.phase.numpy()[fluid]
+            q = (p0 - prm.background_pressure) / self.Bs[k] + 1.0
+            if np.any(q <= 0):
+                raise InvalidSceneError("initial.pressure: values below p_b - B_k (physics.background_pressure less "
+                                        "the phase's Tait B) have no Tait density")
+            rho[fluid] = self.rho0s[k] * q ** (1.0 / self.gammas[k])
+        elif p0 is not None:  # the density of the given pressure (inverse Tait EOS): a consistent start
             q = p0 / self.B + 1.0
             if np.any(q <= 0):
                 raise InvalidSceneError(f"initial.pressure: values below -B = {-self.B:.4g} Pa (B = c0^2 rho0 / 7) "
@@ -315,6 +409,13 @@ class ModelWCSPH(ParticleModelBase):
             if v != 0:
                 self._fits(v, what)  # what the kernels receive: an overflow would be a NaN at the first step
         self._coef = [self._s(v) for _, v in coef]
+        if self.multiphase:
+            self.KM = KM.make_wcsph_multiphase_kernels(self.dim, p.dtype, prm.kernel)
+            arr = lambda a: wp.array(np.asarray(a, dtype=npf), dtype=s, device=p.device)  # noqa: E731
+            self._ph = types.SimpleNamespace(rho0=arr(self.rho0s), B=arr(self.Bs), gamma=arr(self.gammas),
+                                             eta=arr(self.rho0s * self.nus), c_visc=arr(prm.alpha * self.cs * self.h),
+                                             delta_hc=arr(prm.delta * self.h * self.cs),
+                                             p_b=self._s(prm.background_pressure), p_wall=None, w_wall=None)
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
         self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
@@ -351,6 +452,56 @@ class ModelWCSPH(ParticleModelBase):
             p0 = Expression(init["pressure"], "initial.pressure")(pts, 0.0, center=center, rng=rng)
         return v, p0
 
+    def _setup_phases(self, prm) -> None:
+        """Per-phase constants (host arrays indexed by phase id): rho0s, gammas, cs (sound speeds),
+        Bs = cs^2 rho0s / gammas, nus; ``rho0`` and ``B`` become the densest phase's, ``c_max``
+        the largest sound speed (the acoustic limit's)."""
+        n = len(prm.densities)
+        self.rho0s = np.asarray(prm.densities, dtype=np.float64)
+        self.gammas = np.asarray(prm.gammas if prm.gammas is not None else [7.0] * n, dtype=np.float64)
+        self.nus = np.asarray(prm.viscosities if prm.viscosities is not None else [prm.nu] * n, dtype=np.float64)
+        heavy = int(np.argmax(self.rho0s))
+        if prm.sound_speeds is not None:
+            self.cs = np.asarray(prm.sound_speeds, dtype=np.float64)
+        else:  # one B for all: B = c0^2 rho0_max / gamma_max, c_k = sqrt(gamma_k B / rho0_k)
+            b = self.c0**2 * self.rho0s[heavy] / self.gammas[heavy]
+            self.cs = np.sqrt(self.gammas * b / self.rho0s)
+        self.Bs = self.cs**2 * self.rho0s / self.gammas
+        self.rho0, self.B = float(self.rho0s[heavy]), float(self.Bs[heavy])
+        self.c_max = float(self.cs.max())
+        present = np.unique(self.particles.phase.numpy()[self.particles.tags.numpy() != WALL_TAG])
+        self.phases_present = [int(k) for k in present]
+        for k in range(n):
+            for what, v in ((f"physics.densities[{k}]", self.rho0s[k]), (f"the Tait B of phase {k}", self.Bs[k]),
+                            (f"the sound speed of phase {k}", self.cs[k])):
+                self._fits(v, what)
+
+    def _initial_density_phases(self, x, fluid, up, g_abs, dx) -> np.ndarray:
+        """Hydrostatic start of several phases: in each lattice column (cells of dx across gravity),
+        p of a particle = g x (the weight per area of the particles above it + half its own), the
+        density from its phase's inverse Tait EOS (p_b cancels)."""
+        p = self.particles
+        k = p.phase.numpy()
+        rho = self.rho0s[k].copy()
+        if up is None:
+            return rho
+        idx = np.flatnonzero(fluid)
+        z = x[idx] @ up
+        across = x[idx] - np.outer(z, up)  # position across gravity
+        col = np.floor((across - across.min(axis=0)) / dx + 1e-6).astype(np.int64)
+        key = np.ravel_multi_index(col.T, col.max(axis=0) + 1)
+        w = self.rho0s[k[idx]] * g_abs * dx  # weight per area of one particle's layer
+        order = np.lexsort((-z, key))  # per column, from the top down
+        ks, ws = key[order], w[order]
+        csum = np.cumsum(ws)
+        start = np.r_[0, np.flatnonzero(np.diff(ks)) + 1]
+        base = np.repeat(csum[start] - ws[start], np.diff(np.r_[start, len(ks)]))
+        ph = np.empty(len(idx))
+        ph[order] = csum - base - 0.5 * ws
+        kk = k[idx]
+        rho[idx] = self.rho0s[kk] * (1.0 + ph / self.Bs[kk]) ** (1.0 / self.gammas[kk])
+        return rho
+
     def _fluid_mask(self) -> np.ndarray:
         return self.particles.tags.numpy() != WALL_TAG
 
@@ -360,6 +511,15 @@ class ModelWCSPH(ParticleModelBase):
         p, nl, k, s = self.particles, self.neighbors, self.K, self._s
         dev, n = p.device, p.n
         csr, rho, grad = [nl.offsets, nl.indices], self._f("density"), self._f("_grad_rho")
+        if self.multiphase:
+            km, ph = self.KM, self._ph
+            if self._diffusion == K.DIFFUSION["antuono"]:
+                launch(km.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, p.phase, self._period,
+                                                s(self.R), grad], dev)
+            launch(km.continuity, n, [*csr, p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, p.phase, grad,
+                                      self._period, s(self.R), ph.delta_hc, self._diffusion, self._g, ph.rho0, ph.B,
+                                      ph.gamma, self._f("_drho")], dev)
+            return
         if self._diffusion == K.DIFFUSION["antuono"]:
             launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
                    dev)
@@ -373,6 +533,19 @@ class ModelWCSPH(ParticleModelBase):
         dev, n = p.device, p.n
         rho, v, pr, vw = self._f("density"), self._f("velocity"), self._f("pressure"), self._f("_v_wall")
         csr = [nl.offsets, nl.indices]
+        if self.multiphase:
+            km, ph = self.KM, self._ph
+            launch(km.eos, n, [p.tags, WALL_TAG, p.phase, rho, ph.rho0, ph.B, ph.gamma, ph.p_b, self._clamp, pr], dev)
+            npk = len(self.rho0s)
+            if ph.p_wall is None or ph.p_wall.shape[0] != n * npk:
+                ph.p_wall = wp.zeros(n * npk, dtype=p.dtype, device=dev)
+                ph.w_wall = wp.zeros(n * npk, dtype=p.dtype, device=dev)
+            launch(km.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, p.phase, npk, self._period, s(self.R),
+                                      self._g, ph.p_b, self._clamp, vw, ph.p_wall, ph.w_wall], dev)
+            launch(km.momentum, n, [*csr, p.x, v, vw, rho, pr, p.mass, p.tags, WALL_TAG, p.phase, self._period,
+                                    s(self.R), ph.c_visc, self._coef[1], ph.eta, self._wall_visc, ph.rho0, ph.B,
+                                    ph.gamma, ph.p_b, npk, ph.p_wall, self._g, self._f("_accel")], dev)
+            return
         launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
         launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R), self._g,
                                  s(self.rho0), s(self.B), self._clamp, vw], dev)
@@ -385,7 +558,7 @@ class ModelWCSPH(ParticleModelBase):
         beyond = self._step_limit is not None and self._step_limit[0] > self._step_limit[1] * (1 + 1e-9)
         if beyond:
             return math.inf, math.inf
-        v = max(self.scene.time.cfl * self.h / dt - self.c0, 0.0)
+        v = max(self.scene.time.cfl * self.h / dt - self.c_max, 0.0)
         a = self.h * (0.25 / dt) ** 2
         big = float(np.finfo(np.float64 if self.particles.dtype == wp.float64 else np.float32).max)
         return min(v * v, big), min(a * a, big)
@@ -419,9 +592,14 @@ class ModelWCSPH(ParticleModelBase):
         else:
             self.neighbors.update(sync=False)
         self._momentum()
-        launch(k.kick_watch, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("density"), self._f("_accel"),
-                                 s(0.5 * dt), s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock,
-                                 self._first], dev)
+        if self.multiphase:
+            launch(self.KM.kick_watch, n, [p.tags, WALL_TAG, p.phase, self._f("velocity"), self._f("density"),
+                                           self._f("_accel"), s(0.5 * dt), s(v2), s(a2), self._ph.rho0,
+                                           s(DENSITY_BLOWUP), self._clock, self._first], dev)
+        else:
+            launch(k.kick_watch, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("density"), self._f("_accel"),
+                                     s(0.5 * dt), s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock,
+                                     self._first], dev)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
 
     def _advance(self, dt: float, k: int) -> None:
@@ -454,9 +632,12 @@ class ModelWCSPH(ParticleModelBase):
     def dt_limit(self) -> tuple[float, str]:
         """Largest dt [s] and what sets it: acoustic, viscous or force limit (module docstring)."""
         h, cfl, nu = self.h, self.scene.time.cfl, self.params.nu
+        if self.multiphase:
+            nu = float(self.nus.max())
         v_now, a_now = self.max_speed(), self._max_norm("_accel")
         v, a = max(v_now, self.v_ref), max(a_now, float(np.linalg.norm(self.gravity)))
-        out = [(cfl * h / (self.c0 + v), f"acoustic: {cfl:g} h / (c0 + |v|max) with h = {h:.4g} m, c0 = {self.c0:.4g} "
+        c, cname = self.c_max, ("max_k c_k" if self.multiphase else "c0")
+        out = [(cfl * h / (c + v), f"acoustic: {cfl:g} h / ({cname} + |v|max) with h = {h:.4g} m, {cname} = {c:.4g} "
                 f"m/s, |v|max = {v:.4g} m/s (max of now {v_now:.4g} and 2 sqrt(|g| H) = {self.v_ref:.4g})")]
         if nu > 0:
             out.append((0.125 * h * h / nu, f"viscous: 0.125 h^2 / nu with h = {h:.4g} m, nu = {nu:.4g} m^2/s"))
@@ -496,7 +677,8 @@ class ModelWCSPH(ParticleModelBase):
         if kind == K.WATCH_DENSITY:
             why = cause or ("the flow is faster than the weakly-compressible assumption allows: raise physics.c0 "
                             "(at least 10 x the largest speed)")
-            raise StabilityError(f"wcsph: a fluid particle's density left rho0 = {self.rho0:g} kg/m^3 by more than "
+            ref = "its phase's rest density" if self.multiphase else f"rho0 = {self.rho0:g} kg/m^3"
+            raise StabilityError(f"wcsph: a fluid particle's density left {ref} by more than "
                                  f"{DENSITY_BLOWUP:.0%} {when}: the run blew up; likely cause: {why}")
         what = "speed" if kind == K.WATCH_SPEED else "acceleration"
         limit = ("the acoustic limit time.cfl h / (c0 + |v|)" if kind == K.WATCH_SPEED
@@ -519,10 +701,17 @@ class ModelWCSPH(ParticleModelBase):
         rho = self._f("density").numpy().astype(np.float64)[f]
         ke = 0.5 * float((m * (v * v).sum(axis=1)).sum())
         pe = -float((m * (x @ self.gravity)).sum())
+        rho0, extra = self.rho0, {}
+        if self.multiphase:  # each phase's rest density; mass and volume sum(m / rho) per phase
+            k = p.phase.numpy()[f]
+            rho0 = self.rho0s[k]
+            extra = {"phase_mass": {int(q): float(m[k == q].sum()) for q in self.phases_present},
+                     "phase_volume": {int(q): float((m / rho)[k == q].sum()) for q in self.phases_present}}
         return {"t": self.t, "step": self.steps, "dt": self.dt_used, "kinetic_energy": ke, "potential_energy": pe,
                 "energy": ke + pe, "mass": float(m.sum()),
-                "max_density_deviation": float(np.abs(rho / self.rho0 - 1.0).max()),
-                "max_speed": float(np.sqrt((v * v).sum(axis=1)).max()), "neighbor_builds": self.neighbors.n_builds}
+                "max_density_deviation": float(np.abs(rho / rho0 - 1.0).max()),
+                "max_speed": float(np.sqrt((v * v).sum(axis=1)).max()), "neighbor_builds": self.neighbors.n_builds,
+                **extra}
 
     def output(self, names) -> dict:
         """Requested fields as NumPy arrays in the original particle order."""
@@ -547,6 +736,7 @@ class ModelWCSPH(ParticleModelBase):
         lim = self.dt_limit()
         return {"final": d, "initial": self.initial, "particles": self.particles.n, "fluid_particles": self.n_fluid,
                 "wall_particles": self.particles.n - self.n_fluid, "c0": self.c0, "h": self.h,
+                **({"sound_speeds": self.cs.tolist()} if self.multiphase else {}),
                 "mass_change": d["mass"] - self.initial["mass"], "energy_change": d["energy"] - self.initial["energy"],
                 "max_density_deviation": d["max_density_deviation"], "neighbor_builds": self.neighbors.n_builds,
                 "stable_dt": lim[0], "stability": lim[1]}
