@@ -120,6 +120,9 @@ class WCSPHParams:
                                                "every phase by the same small fraction")
     gammas: Optional[list[float]] = spec(None, doc="several fluids: Tait exponent gamma_k [-] of each phase (default 7; "
                                          "1.4 is usual for air)")
+    phase_expression: Optional[str] = spec(None, doc="several fluids: the phase id of each fluid particle as an "
+                                           "expression of x, y, z (rounded to the nearest integer), e.g. "
+                                           "'where(y > 1 - 0.15*sin(2*pi*x), 1, 0)'; replaces [[phases]]")
     background_pressure: float = spec(0.0, min=0.0, doc="several fluids: background pressure p_b [Pa] added to every "
                                       "phase's Tait pressure, so that the pressure stays positive near the interface "
                                       "(tensile instability); needs a closed tank filled with fluid")
@@ -129,7 +132,7 @@ def _params(scene) -> WCSPHParams:
     return from_dict(WCSPHParams, scene.physics or {}, "physics")
 
 
-MULTIPHASE_KEYS = ("viscosities", "sound_speeds", "gammas", "background_pressure")
+MULTIPHASE_KEYS = ("viscosities", "sound_speeds", "gammas", "background_pressure", "phase_expression")
 
 
 def _check_phases(scene, params) -> None:
@@ -153,6 +156,8 @@ def _check_phases(scene, params) -> None:
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise InvalidSceneError(f"physics.densities[{k}] = {r!r}: a rest density must be a finite number > 0 "
                                     "[kg/m^3]")
+    if params.phase_expression is not None and scene.phases:
+        raise InvalidSceneError("physics.phase_expression and [[phases]] both give the phases: give one of them")
     top = max((r.phase for r in scene.phases), default=0)
     if top >= n:
         raise InvalidSceneError(f"physics.densities: {n} value(s), but [[phases]] gives phase id {top}: a phase "
@@ -287,7 +292,20 @@ def make_particles(scene, device, dtype) -> ParticleSet:
                                         "surface at p = 0 would be pushed by p_b): "
                                         + (f"the sides {', '.join(open_sides)} are open (physics.walls)" if open_sides
                                            else "physics.fluid_lo/fluid_hi leave part of the tank empty"))
-        phase = np.where(fluid, _phase_of(x, scene), 0).astype(np.int32)
+        if params.phase_expression is not None:
+            pts = np.zeros((len(x), 3))
+            pts[:, :d] = x
+            center = [0.5 * (a + b) for a, b in zip(scene.domain.lo, scene.domain.hi)]
+            val = Expression(params.phase_expression, "physics.phase_expression")(
+                pts, 0.0, center=center, rng=np.random.default_rng(scene.scene.seed))
+            ids = np.rint(np.broadcast_to(np.asarray(val, dtype=np.float64), (len(x),)))[fluid]
+            if ids.size and (ids.min() < 0 or ids.max() >= len(params.densities)):
+                raise InvalidSceneError(f"physics.phase_expression gives phase ids {int(ids.min())}..{int(ids.max())}; "
+                                        f"physics.densities has {len(params.densities)} (ids 0..{len(params.densities) - 1})")
+            phase = np.zeros(len(x), dtype=np.int32)
+            phase[fluid] = ids.astype(np.int32)
+        else:
+            phase = np.where(fluid, _phase_of(x, scene), 0).astype(np.int32)
         m = np.asarray(params.densities, dtype=np.float64)[phase] * dx**d
     return ParticleSet.from_numpy(x, tags=tags, tag_names={"interior": 0, "wall": WALL_TAG}, volume=dx**d, mass=m,
                                   phase=phase, spacing=dx, domain=particle_domain(scene), device=device, dtype=dtype)

@@ -1,0 +1,229 @@
+"""The multiphase form of the wcsph model (``physics.densities``; kernels.wcsph_multiphase): scene
+validation, the two-layer tank at rest against each layer's hydrostatic pressure (density ratios
+1000 and 10), the two-phase dam break's surge front against Martin & Moyce (1952), and the
+Rayleigh-Taylor instability's early growth against linear theory. The single-phase path is the
+unchanged single-phase kernels (its numbers: tests/test_models_wcsph.py).
+
+Coarse resolutions (about a minute in all on 2 CPU cores with a warm kernel cache); finer runs:
+benchmarks/bench_wcsph_multiphase.py and the ``slow`` tests."""
+
+import numpy as np
+import pytest
+
+from pntwrks_warp.errors import InvalidSceneError
+from pntwrks_warp.scene import load_scene
+from pntwrks_warp.simulation import Simulation
+
+from test_models_wcsph import MM_A225, MM_A1125
+
+G = 9.81
+A = 0.05715
+
+
+def sim_of(name, *overrides):
+    sc = load_scene(name, ["output.hdf5=false", "output.usd=false", *overrides])
+    return Simulation(sc, device="cpu", progress=False)
+
+
+def frames(sim, n):
+    """Run ``n`` frames, yield after each (the model checked)."""
+    m = sim.model
+    for _ in range(n):
+        for _ in range(sim.steps_per_frame):
+            m.step(sim.dt)
+        m.check()
+        yield m
+
+
+# ---------------------------------------------------------------- validation
+@pytest.mark.parametrize("overrides, match", [
+    (["physics.densities=[1000.0]"], "phase without a density"),
+    (["physics.viscosities=[1e-6]"], "physics.viscosities: 1 value"),
+    (["physics.sound_speeds=[10.0, -1.0]"], r"physics.sound_speeds\[1\]"),
+    (["physics.gammas=[7.0, 0.5]"], r"physics.gammas\[1\]"),
+    (["physics.shift=1.0"], "physics.shift with physics.densities"),
+    (["physics.rho0=1000.0"], "physics.rho0 with physics.densities"),
+    (['physics.walls=["xmin", "xmax", "ymin"]'], "physics.background_pressure > 0 needs a closed tank"),
+    (["physics.densities=[1000.0, 0.0]"], r"physics.densities\[1\]"),
+    (['physics.phase_expression="where(y > 0.5, 2, 0)"'], "physics.phase_expression and \\[\\[phases\\]\\]"),
+])
+def test_multiphase_scene_errors(overrides, match):
+    """Bad multiphase input is refused naming the key."""
+    with pytest.raises(InvalidSceneError, match=match):
+        sim_of("two_layer_tank", "particles.spacing=0.1", *overrides)
+
+
+def test_multiphase_keys_need_densities():
+    """Multiphase keys and [[phases]] on a single-phase scene are refused, not ignored."""
+    with pytest.raises(InvalidSceneError, match="physics.background_pressure needs physics.densities"):
+        sim_of("hydrostatic", "particles.spacing=0.1", "physics.background_pressure=10.0")
+    sc = load_scene("two_layer_tank", ["output.hdf5=false", "output.usd=false", "particles.spacing=0.1"])
+    del sc.physics["densities"], sc.physics["gammas"], sc.physics["background_pressure"]
+    with pytest.raises(InvalidSceneError, match=r"\[\[phases\]\]: the wcsph model reads phase regions only"):
+        Simulation(sc, device="cpu", progress=False)
+
+
+def test_single_phase_pays_nothing():
+    """One fluid (no physics.densities) takes the single-phase kernels: no multiphase module
+    built, no per-phase arrays."""
+    sim = sim_of("hydrostatic", "particles.spacing=0.1", "time.t_end=0.01")
+    assert sim.model.multiphase is False and not hasattr(sim.model, "KM")
+
+
+# ---------------------------------------------------------------- two-layer tank at rest
+def two_layer(ratio, t_end, frames_n, *extra):
+    """Run the tank (dx = 0.05 m: 20 x 20 fluid particles) and return the largest hydrostatic
+    pressure error of the water layer and of the air layer (each against its own head), the
+    largest speed / sqrt(g H), and the largest interface drift of either phase [dx]."""
+    sim = sim_of("two_layer_tank", "particles.spacing=0.05", f"time.t_end={t_end}", f"output.frames={frames_n}",
+                 f"physics.densities=[1000.0, {1000.0 / ratio}]", *extra)
+    rw, ra = 1000.0, 1000.0 / ratio
+    y0 = sim.particles.positions()[:, 1]
+    ph = sim.model.output(["phase"])["phase"]
+    speed = 0.0
+    for m in frames(sim, frames_n):
+        out = m.output(["pressure", "velocity", "tags"])
+        f = out["tags"] == 0
+        speed = max(speed, float(np.linalg.norm(out["velocity"][f], axis=1).max()))
+    y = sim.particles.positions()[:, 1]
+    exact = np.where(y > 0.5, ra * G * (1.0 - y), ra * G * 0.5 + rw * G * (0.5 - y))
+    d = (out["pressure"] - exact)[f]
+    air = ph[f] == 1
+    d -= d[air].mean()  # a closed tank's pressure level is set by its fluid's total volume, not by the EOS
+    err_w = float(np.abs(d[~air]).max() / (rw * G * 0.5))
+    err_a = float(np.abs(d[air]).max() / (rw * G * 0.5))
+    drift = max(abs(y[f & (ph == 0)].max() - y0[f & (ph == 0)].max()),
+                abs(y[f & (ph == 1)].min() - y0[f & (ph == 1)].min())) / 0.05
+    return err_w, err_a, speed / np.sqrt(G * 1.0), drift, sim.model
+
+
+def test_two_layer_tank_ratio_1000():
+    """Water under air (1000 : 1, air gamma 1.4, one Tait B), closed 1 m tank, 0.4 s (1.3 sqrt(H/g)):
+    against p = p_0 + rho_a g (1 - y) in the air and p_0 + rho_a g 0.5 + rho_w g (0.5 - y) in the
+    water (p_0 the level), and at rest. Measured (CPU, float32): water error 1.9 % of rho_w g 0.5,
+    the air's pressure within 0.5 % of rho_w g 0.5 (its own head rho_a g 0.5 is 0.1 % of that),
+    max |u| = 0.014 sqrt(g H) (the air's), interface drift 0.03 dx; each phase's mass exact."""
+    err_w, err_a, u, drift, m = two_layer(1000.0, 0.4, 2)
+    assert err_w < 0.04, err_w
+    assert err_a < 0.01, err_a
+    assert u < 0.03, u
+    assert drift < 0.25, drift
+    d = m.diagnostics()
+    assert d["phase_mass"] == m.initial["phase_mass"]
+
+
+def test_two_layer_tank_ratio_10():
+    """The same at density ratio 10 (both phases gamma 7), 1 s. Measured (CPU, float32): water
+    error 4.6 %, air 1.7 % of rho_w g 0.5, max |u| = 0.003 sqrt(g H), drift 0.03 dx. (With the air's
+    gamma 1.4 this ratio-10 tank overturns after about 0.8 s: a known weakness, see the module
+    docstring of pntwrks_warp.models.wcsph.)"""
+    err_w, err_a, u, drift, _ = two_layer(10.0, 1.0, 2, "physics.gammas=[7.0, 7.0]")
+    assert err_w < 0.08, err_w
+    assert err_a < 0.04, err_a
+    assert u < 0.02, u
+    assert drift < 0.25, drift
+
+
+# ---------------------------------------------------------------- two-phase dam break
+def two_phase_front(nper, t_T, n_frames):
+    fac = float(np.sqrt(2 * G / A))
+    sim = sim_of("dam_break_two_phase", f"particles.spacing={A / nper!r}", f"time.t_end={t_T / fac!r}",
+                 f"output.frames={n_frames}")
+    T, Z = [0.0], [1.0]
+    for m in frames(sim, n_frames):
+        out = m.output(["tags", "phase"])
+        water = (out["tags"] == 0) & (out["phase"] == 0)
+        T.append(m.t * fac)
+        Z.append((sim.particles.positions()[water, 0].max() + 0.5 * A / nper) / A)
+    pts = np.concatenate([MM_A1125, MM_A225])
+    pts = pts[pts[:, 0] <= T[-1]]
+    return float(np.abs(np.interp(pts[:, 0], T, Z) - pts[:, 1]).max()), len(pts), np.array(T), np.array(Z), sim
+
+
+def test_two_phase_dam_break_front():
+    """Water column (a = 8 dx) collapsing in an air-filled closed tank (Colagrossi & Landrini 2003,
+    density ratio 1000), to T = t sqrt(2 g / a) = 2.5, against Martin & Moyce (1952) Fig. 3 (8
+    points with T <= 2.5). Measured (CPU, float32): largest |Z/a - Z_exp/a| = 0.23 (a = 10 dx, T <= 3:
+    0.27; the single-phase model at a = 20 dx: 0.26); each phase's mass exact."""
+    dev, npts, T, Z, sim = two_phase_front(8, 2.0, 4)
+    assert npts == 6
+    assert dev < 0.4, dev
+    assert np.all(np.diff(Z) >= -0.05)  # the front advances
+    d = sim.model.diagnostics()
+    assert d["phase_mass"] == sim.model.initial["phase_mass"]
+    assert d["max_density_deviation"] < 0.05
+
+
+@pytest.mark.slow
+def test_two_phase_dam_break_front_fine():
+    """The same at a = 15 dx to T = 3 (9 points)."""
+    dev, npts, _, _, _ = two_phase_front(15, 3.0, 6)
+    assert npts == 9 and dev < 0.4, dev
+
+
+# ---------------------------------------------------------------- Rayleigh-Taylor
+RT_A = 0.8 / 2.8  # Atwood number (1.8 - 1) / (1.8 + 1)
+RT_K = 2.0 * np.pi  # one wavelength across the unit-wide box
+RT_NU = 8.418e-4  # Re = sqrt((L/2)^3 g) / nu = 420, L = 1, g = 1
+
+
+def rt_linear_rate(nu=RT_NU, atwood=RT_A, k=RT_K, g=1.0):
+    """Linear growth rate of a viscous Rayleigh-Taylor mode with equal kinematic viscosities, the
+    usual approximation sigma = sqrt(A g k + nu^2 k^4) - nu k^2 (Chandrasekhar 1961, ch. X; as
+    used by Mikaelian 1993, Phys. Rev. E 47:375): 1.307 /s here (inviscid sqrt(A g k) = 1.340)."""
+    return float(np.sqrt(atwood * g * k + nu**2 * k**4) - nu * k**2)
+
+
+def rt_amplitude(sim):
+    """Interface amplitude: per column of width dx, the midpoint between the lowest heavy and the
+    highest light particle, projected on the mode -sin(2 pi x) (the initial y = 1 - eta sin(2 pi x))."""
+    m = sim.model
+    x = sim.particles.positions()
+    out = m.output(["tags", "phase"])
+    f = out["tags"] == 0
+    heavy, light = f & (out["phase"] == 1), f & (out["phase"] == 0)
+    dx = sim.particles.spacing
+    nb = int(round(1.0 / dx))
+    col = np.clip((x[:, 0] / dx).astype(int), 0, nb - 1)
+    h = np.array([0.5 * (x[heavy & (col == c), 1].min() + x[light & (col == c), 1].max()) for c in range(nb)])
+    xc = (np.arange(nb) + 0.5) * dx
+    return float(-2.0 * np.mean((h - h.mean()) * np.sin(2 * np.pi * xc)))
+
+
+def rt_growth(dx, eta0, t_end, n_frames):
+    """Amplitudes eta(t) at the frames of a run from eta(0)."""
+    sim = sim_of("rayleigh_taylor", f"particles.spacing={dx!r}", f"time.t_end={t_end!r}", f"output.frames={n_frames}",
+                 f'physics.phase_expression="where(y > 1 - {eta0!r}*sin(2*pi*x), 1, 0)"')
+    T, E = [0.0], [rt_amplitude(sim)]
+    for m in frames(sim, n_frames):
+        T.append(m.t)
+        E.append(rt_amplitude(sim))
+    return np.array(T), np.array(E), sim
+
+
+def rt_rate(dx, t_fit=1.0):
+    """Growth rate fitted to eta(t) = eta0 cosh(sigma t) (linear theory from rest) at t = t_fit,
+    from eta0 = 0.05 (k eta0 = 0.31: the early, nearly linear phase)."""
+    T, E, _ = rt_growth(dx, 0.05, t_fit, 2)
+    return float(np.arccosh(E[-1] / E[0]) / T[-1])
+
+
+def test_rayleigh_taylor_early_growth():
+    """Rayleigh-Taylor (rayleigh_taylor scene, density ratio 1.8, Re 420, no-slip walls) from a
+    small mode eta0 = 0.05 at dx = 1/30: the amplitude grows as eta0 cosh(sigma t) with sigma
+    against linear theory sigma = sqrt(A g k + nu^2 k^4) - nu k^2 = 1.307 /s. Measured (CPU,
+    float32): sigma = 0.89 /s at t = 1 (32 % low: the interface is smeared over the kernel's
+    support R = 2.6 dx = 0.087, comparable to eta0 and to 1/k = 0.16, which lowers the effective
+    Atwood number; the finer run is the slow test and the benchmark)."""
+    s_lin = rt_linear_rate()
+    assert abs(s_lin - 1.307) < 1e-3
+    s = rt_rate(1.0 / 30.0)
+    assert 0.5 * s_lin < s < 1.05 * s_lin, (s, s_lin)
+
+
+@pytest.mark.slow
+def test_rayleigh_taylor_growth_converges():
+    """The fitted rate moves towards linear theory as dx shrinks (1/30 -> 1/45)."""
+    s_lin = rt_linear_rate()
+    coarse, fine = rt_rate(1.0 / 30.0), rt_rate(1.0 / 45.0)
+    assert abs(fine - s_lin) < abs(coarse - s_lin), (coarse, fine, s_lin)
