@@ -9,7 +9,7 @@ Cases (the references of tests/test_models_wcsph_multiphase.py):
          against linear theory 1.307 /s; --rt 1/dx values.
 Records wall time, particles, steps and the error of each run; does not assert.
 
-    PYTHONPATH=$PWD python3 benchmarks/bench_wcsph_multiphase.py [--tank 0.05 0.025] [--dam 8 12] [--rt 30 45]
+    PYTHONPATH=$PWD python3 benchmarks/bench_wcsph_multiphase.py [--tank 0.05 0.0333] [--dam 8 10] [--rt 30 40]
 
 Writes benchmarks/results/wcsph_multiphase_<device>.json.
 """
@@ -30,9 +30,9 @@ from common import machine, write_json
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--tank", type=float, nargs="*", default=[0.05, 0.025])
-    ap.add_argument("--dam", type=int, nargs="*", default=[8, 12])
-    ap.add_argument("--rt", type=int, nargs="*", default=[30, 45])
+    ap.add_argument("--tank", type=float, nargs="*", default=[0.05, 0.0333])
+    ap.add_argument("--dam", type=int, nargs="*", default=[8, 10])
+    ap.add_argument("--rt", type=int, nargs="*", default=[30, 40])
     args = ap.parse_args(argv)
     import test_models_wcsph_multiphase as T
 

@@ -101,11 +101,11 @@ def test_two_layer_tank_ratio_1000():
     """Water under air (1000 : 1, air gamma 1.4, one Tait B), closed 1 m tank, 0.4 s (1.3 sqrt(H/g)):
     against p = p_0 + rho_a g (1 - y) in the air and p_0 + rho_a g 0.5 + rho_w g (0.5 - y) in the
     water (p_0 the level), and at rest. Measured (CPU, float32): water error 1.9 % of rho_w g 0.5,
-    the air's pressure within 0.5 % of rho_w g 0.5 (its own head rho_a g 0.5 is 0.1 % of that),
-    max |u| = 0.014 sqrt(g H) (the air's), interface drift 0.03 dx; each phase's mass exact."""
+    the air's 0.05 % of rho_w g 0.5 (its own head rho_a g 0.5 is 0.1 % of that), max |u| = 0.014
+    sqrt(g H), interface drift 0.03 dx; each phase's mass exact."""
     err_w, err_a, u, drift, m = two_layer(1000.0, 0.4, 2)
     assert err_w < 0.04, err_w
-    assert err_a < 0.01, err_a
+    assert err_a < 0.002, err_a
     assert u < 0.03, u
     assert drift < 0.25, drift
     d = m.diagnostics()
@@ -114,12 +114,13 @@ def test_two_layer_tank_ratio_1000():
 
 def test_two_layer_tank_ratio_10():
     """The same at density ratio 10 (both phases gamma 7), 1 s. Measured (CPU, float32): water
-    error 4.6 %, air 1.7 % of rho_w g 0.5, max |u| = 0.003 sqrt(g H), drift 0.03 dx. (With the air's
+    error 4.6 %, air 0.17 % of rho_w g 0.5 (1.7 % of its own head), max |u| = 0.003 sqrt(g H), drift
+    0.03 dx. (With the air's
     gamma 1.4 this ratio-10 tank overturns after about 0.8 s: a known weakness, see the module
     docstring of pntwrks_warp.models.wcsph.)"""
     err_w, err_a, u, drift, _ = two_layer(10.0, 1.0, 2, "physics.gammas=[7.0, 7.0]")
     assert err_w < 0.08, err_w
-    assert err_a < 0.04, err_a
+    assert err_a < 0.01, err_a
     assert u < 0.02, u
     assert drift < 0.25, drift
 
@@ -142,9 +143,10 @@ def two_phase_front(nper, t_T, n_frames):
 
 def test_two_phase_dam_break_front():
     """Water column (a = 8 dx) collapsing in an air-filled closed tank (Colagrossi & Landrini 2003,
-    density ratio 1000), to T = t sqrt(2 g / a) = 2.5, against Martin & Moyce (1952) Fig. 3 (8
-    points with T <= 2.5). Measured (CPU, float32): largest |Z/a - Z_exp/a| = 0.23 (a = 10 dx, T <= 3:
-    0.27; the single-phase model at a = 20 dx: 0.26); each phase's mass exact."""
+    density ratio 1000), to T = t sqrt(2 g / a) = 2, against Martin & Moyce (1952) Fig. 3 (6 points
+    with T <= 2). Measured (CPU, float32): largest |Z/a - Z_exp/a| = 0.17, max |rho/rho0_k - 1| =
+    1.0 % (a = 10 dx to T = 3: 0.27 over 9 points; the single-phase model at a = 20 dx: 0.26);
+    each phase's mass exact."""
     dev, npts, T, Z, sim = two_phase_front(8, 2.0, 4)
     assert npts == 6
     assert dev < 0.4, dev

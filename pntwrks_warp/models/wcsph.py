@@ -34,8 +34,32 @@ Tait pressure is used as it is, negative values included (``physics.clamp_pressu
 clips p < 0 to 0 in the fluid and on the walls, against particles sticking to walls or to each
 other in splashes).
 
+Several fluids (``physics.densities``, one rest density rho0_k per phase id k; the fluid
+particles' phase from ``[[phases]]`` regions or ``physics.phase_expression``, phase 0 elsewhere;
+mass rho0_k dx^dim): the multiphase form of :mod:`pntwrks_warp.kernels.wcsph_multiphase` -- the
+inter-particle-averaged momentum of Hu & Adams (2006, J. Comput. Phys. 213:844), -(1/m_i) sum_j
+(V_i^2 + V_j^2) p~_ij grad W_ij with the density-weighted pair pressure p~_ij = (rho_j p_i + rho_i
+p_j) / (rho_i + rho_j) (Hu & Adams 2007; Adami, Hu & Adams 2013), which is stable across the
+density jump (the light phase sees the interface pressure, not the heavy phase's mass), harmonic
+mean dynamic viscosities; the continuity in Hu & Adams' number-density form d rho_i/dt = m_i sum_j
+v_ij . grad W_ij (valid across the interface); delta-SPH density diffusion within a phase only
+(never across the interface); the Tait EOS of each phase, p = B_k ((rho/rho0_k)^gamma_k - 1) + p_b
+with ``physics.gammas`` (default 7), ``physics.sound_speeds`` (default one B for all phases, B =
+c0^2 rho0_max / gamma: the light phase is compressed by the same small fraction as the heavy one,
+and its sound speed is sqrt(gamma_k B / rho0_k): 14 c0 for air with gamma 1.4 at ratio 1000, which
+sets dt) and the background pressure p_b (``physics.background_pressure``, only in a closed tank
+filled with fluid); Adami's wall pressure is extrapolated per phase (a wall beside the interface
+hands each phase its own pressure). The start is hydrostatic column by column through the layers.
+Shifting is refused with several phases. Measured weaknesses (tests/test_models_wcsph_multiphase.py):
+a closed two-layer tank at ratio 10 with the air's gamma 1.4 overturned after about 0.8 s (stable
+with gamma 7); at ratio 1000 a background pressure of 1000 Pa let the air's spurious velocities
+grow while 100 Pa stayed still and 0 blew up at 0.6 s -- the scenes use 100 Pa; the interface is
+smeared over the kernel support, so Rayleigh-Taylor growth at coarse resolution runs ~30 % below
+linear theory.
+
 Time step (:meth:`ModelWCSPH.dt_limit`), h = R/2 (R the support radius):
-acoustic ``cfl h / (c0 + |v|max)`` (``time.cfl``, 0.25 by default), viscous ``0.125 h^2 / nu``,
+acoustic ``cfl h / (c0 + |v|max)`` (``time.cfl``, 0.25 by default; with several phases the
+largest c_k), viscous ``0.125 h^2 / nu`` (the largest nu_k),
 force ``0.25 sqrt(h / |a|max)``. Speeds are taken as at least Ritter's dam-break front speed
 2 sqrt(|g| H) (H the fluid's height along gravity: the fastest a gravity-driven collapse gets)
 and accelerations as at least |g|, so the limit set before the first step holds for the run.
