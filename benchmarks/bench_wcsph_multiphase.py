@@ -5,11 +5,11 @@ Cases (the references of tests/test_models_wcsph_multiphase.py):
          layer [fraction of rho_w g 0.5] and max |u| / sqrt(g H); --tank dx values [m].
   dam    dam_break_two_phase (ratio 1000) to T = 2: largest surge-front deviation |Z - Z_exp| / a
          from Martin & Moyce (1952); --dam a/dx values.
-  rt     rayleigh_taylor from eta0 = 0.05 to t = 1: the growth rate fitted to eta0 cosh(sigma t)
-         against linear theory 1.307 /s; --rt 1/dx values.
+  rt     rayleigh_taylor (periodic in x) from eta0 = 0.05 to t = 1: the growth rate fitted to
+         eta0 cosh(sigma t) against linear theory 1.307 /s; --rt 1/dx values.
 Records wall time, particles, steps and the error of each run; does not assert.
 
-    PYTHONPATH=$PWD python3 benchmarks/bench_wcsph_multiphase.py [--tank 0.05 0.0333] [--dam 8 10] [--rt 30 40]
+    PYTHONPATH=$PWD python3 benchmarks/bench_wcsph_multiphase.py [--tank 0.05 0.0333] [--dam 8 10] [--rt 30 45]
 
 Writes benchmarks/results/wcsph_multiphase_<device>.json.
 """
@@ -32,7 +32,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tank", type=float, nargs="*", default=[0.05, 0.0333])
     ap.add_argument("--dam", type=int, nargs="*", default=[8, 10])
-    ap.add_argument("--rt", type=int, nargs="*", default=[30, 40])
+    ap.add_argument("--rt", type=int, nargs="*", default=[30, 45])
     args = ap.parse_args(argv)
     import test_models_wcsph_multiphase as T
 
@@ -71,7 +71,7 @@ def main(argv=None):
         record("dam_break_two_phase", f"a/dx={nper}", dam)
     for inv in args.rt:
         def rt(inv=inv):
-            Tt, E, sim = T.rt_growth(1.0 / inv, 0.05, 1.0, 2)
+            Tt, E, sim = T.rt_growth(1.0 / inv, 0.05, 1.0, 2, *T.RT_PERIODIC)
             s = float(np.arccosh(E[-1] / E[0]) / Tt[-1])
             lin = T.rt_linear_rate()
             return {"particles": sim.particles.n, "steps": sim.model.steps, "sigma_fit": s, "sigma_linear": lin,

@@ -192,10 +192,10 @@ def rt_amplitude(sim):
     return float(-2.0 * np.mean((h - h.mean()) * np.sin(2 * np.pi * xc)))
 
 
-def rt_growth(dx, eta0, t_end, n_frames):
+def rt_growth(dx, eta0, t_end, n_frames, *extra):
     """Amplitudes eta(t) at the frames of a run from eta(0)."""
     sim = sim_of("rayleigh_taylor", f"particles.spacing={dx!r}", f"time.t_end={t_end!r}", f"output.frames={n_frames}",
-                 f'physics.phase_expression="where(y > 1 - {eta0!r}*sin(2*pi*x), 1, 0)"')
+                 f'physics.phase_expression="where(y > 1 - {eta0!r}*sin(2*pi*x), 1, 0)"', *extra)
     T, E = [0.0], [rt_amplitude(sim)]
     for m in frames(sim, n_frames):
         T.append(m.t)
@@ -203,24 +203,30 @@ def rt_growth(dx, eta0, t_end, n_frames):
     return np.array(T), np.array(E), sim
 
 
+RT_PERIODIC = ("domain.periodic=[true, false]", 'physics.walls=["ymin", "ymax"]')
+"""The scene made periodic in x: a single mode sin(2 pi x) is then an eigenmode of linear theory (in
+the walled box of the standard set-up it is not: the side walls stop the mode's horizontal flow
+u ~ cos(2 pi x) at x = 0, 1, and the box's own modes are cos(n pi x))."""
+
+
 def rt_rate(dx, t_fit=1.0):
     """Growth rate fitted to eta(t) = eta0 cosh(sigma t) (linear theory from rest) at t = t_fit,
-    from eta0 = 0.05 (k eta0 = 0.31: the early, nearly linear phase)."""
-    T, E, _ = rt_growth(dx, 0.05, t_fit, 2)
+    from eta0 = 0.05 (k eta0 = 0.31: the early, nearly linear phase), periodic in x."""
+    T, E, _ = rt_growth(dx, 0.05, t_fit, 2, *RT_PERIODIC)
     return float(np.arccosh(E[-1] / E[0]) / T[-1])
 
 
 def test_rayleigh_taylor_early_growth():
-    """Rayleigh-Taylor (rayleigh_taylor scene, density ratio 1.8, Re 420, no-slip walls) from a
-    small mode eta0 = 0.05 at dx = 1/30: the amplitude grows as eta0 cosh(sigma t) with sigma
-    against linear theory sigma = sqrt(A g k + nu^2 k^4) - nu k^2 = 1.307 /s. Measured (CPU,
-    float32): sigma = 0.89 /s at t = 1 (32 % low: the interface is smeared over the kernel's
-    support R = 2.6 dx = 0.087, comparable to eta0 and to 1/k = 0.16, which lowers the effective
-    Atwood number; the finer run is the slow test and the benchmark)."""
+    """Rayleigh-Taylor (rayleigh_taylor scene: density ratio 1.8, Re 420; periodic in x, walls at
+    y = 0, 2) from a small mode eta0 = 0.05 at dx = 1/30: the amplitude grows as eta0 cosh(sigma t)
+    with sigma against linear theory sqrt(A g k + nu^2 k^4) - nu k^2 = 1.307 /s. Measured (CPU,
+    float32): sigma = 0.97 /s at t = 1 (26 % low), 1.03 /s at dx = 1/45 (21 % low, the slow test):
+    approaching linear theory slowly as the interface, smeared over the kernel's support R =
+    2.6 dx (kR = 0.55 at dx = 1/30), sharpens."""
     s_lin = rt_linear_rate()
     assert abs(s_lin - 1.307) < 1e-3
     s = rt_rate(1.0 / 30.0)
-    assert 0.5 * s_lin < s < 1.05 * s_lin, (s, s_lin)
+    assert 0.6 * s_lin < s < 1.05 * s_lin, (s, s_lin)
 
 
 @pytest.mark.slow
