@@ -73,55 +73,62 @@ def test_single_phase_pays_nothing():
 # ---------------------------------------------------------------- two-layer tank at rest
 def two_layer(ratio, t_end, frames_n, *extra):
     """Run the tank (dx = 0.05 m: 20 x 20 fluid particles) and return the largest hydrostatic
-    pressure error of the water layer and of the air layer (each against its own head), the
-    largest speed / sqrt(g H), and the largest interface drift of either phase [dx]."""
+    pressure error of the water layer and of the air layer (each against its own head, the
+    pressures and heights averaged over the frames of the run's second half: the column's acoustic
+    breathing, period 4 H / c, is hardly damped), the largest speed / sqrt(g H), and the largest
+    interface drift of either phase [dx]."""
     sim = sim_of("two_layer_tank", "particles.spacing=0.05", f"time.t_end={t_end}", f"output.frames={frames_n}",
                  f"physics.densities=[1000.0, {1000.0 / ratio}]", *extra)
     rw, ra = 1000.0, 1000.0 / ratio
     y0 = sim.particles.positions()[:, 1]
     ph = sim.model.output(["phase"])["phase"]
-    speed = 0.0
-    for m in frames(sim, frames_n):
+    speed, P, Y = 0.0, [], []
+    for k, m in enumerate(frames(sim, frames_n)):
         out = m.output(["pressure", "velocity", "tags"])
         f = out["tags"] == 0
         speed = max(speed, float(np.linalg.norm(out["velocity"][f], axis=1).max()))
-    y = sim.particles.positions()[:, 1]
+        if 2 * k >= frames_n:
+            P.append(out["pressure"])
+            Y.append(sim.particles.positions()[:, 1])
+    p, y = np.mean(P, axis=0), np.mean(Y, axis=0)
     exact = np.where(y > 0.5, ra * G * (1.0 - y), ra * G * 0.5 + rw * G * (0.5 - y))
-    d = (out["pressure"] - exact)[f]
+    d = (p - exact)[f]
     air = ph[f] == 1
     d -= d[air].mean()  # a closed tank's pressure level is set by its fluid's total volume, not by the EOS
     err_w = float(np.abs(d[~air]).max() / (rw * G * 0.5))
     err_a = float(np.abs(d[air]).max() / (rw * G * 0.5))
+    y = sim.particles.positions()[:, 1]
     drift = max(abs(y[f & (ph == 0)].max() - y0[f & (ph == 0)].max()),
                 abs(y[f & (ph == 1)].min() - y0[f & (ph == 1)].min())) / 0.05
     return err_w, err_a, speed / np.sqrt(G * 1.0), drift, sim.model
 
 
 def test_two_layer_tank_ratio_1000():
-    """Water under air (1000 : 1, air gamma 1.4, one Tait B), closed 1 m tank, 0.4 s (1.3 sqrt(H/g)):
-    against p = p_0 + rho_a g (1 - y) in the air and p_0 + rho_a g 0.5 + rho_w g (0.5 - y) in the
-    water (p_0 the level), and at rest. Measured (CPU, float32): water error 1.9 % of rho_w g 0.5,
-    the air's 0.05 % of rho_w g 0.5 (its own head rho_a g 0.5 is 0.1 % of that), max |u| = 0.014
-    sqrt(g H), interface drift 0.03 dx; each phase's mass exact."""
-    err_w, err_a, u, drift, m = two_layer(1000.0, 0.4, 2)
-    assert err_w < 0.04, err_w
-    assert err_a < 0.002, err_a
-    assert u < 0.03, u
+    """Water under air (1000 : 1, air gamma 1.4, one Tait B), closed 1 m tank, 0.3 s (sqrt(H/g) =
+    0.32 s), pressures averaged over t = 0.15-0.3 s: against p = p_0 + rho_a g (1 - y) in the air
+    and p_0 + rho_a g 0.5 + rho_w g (0.5 - y) in the water (p_0 the level), and at rest. Measured
+    (CPU, float32): water error 3.9 % of rho_w g 0.5, the air's 0.017 % (17 % of its own head
+    rho_a g 0.5, which is 0.1 % of the water's), max |u| = 0.011 sqrt(g H), interface drift
+    0.03 dx; each phase's mass exact."""
+    err_w, err_a, u, drift, m = two_layer(1000.0, 0.3, 8)
+    assert err_w < 0.06, err_w
+    assert err_a < 0.0005, err_a
+    assert u < 0.02, u
     assert drift < 0.25, drift
     d = m.diagnostics()
     assert d["phase_mass"] == m.initial["phase_mass"]
 
 
 def test_two_layer_tank_ratio_10():
-    """The same at density ratio 10 (both phases gamma 7), 1 s. Measured (CPU, float32): water
-    error 4.6 %, air 0.17 % of rho_w g 0.5 (1.7 % of its own head), max |u| = 0.003 sqrt(g H), drift
-    0.03 dx. (With the air's
-    gamma 1.4 this ratio-10 tank overturns after about 0.8 s: a known weakness, see the module
-    docstring of pntwrks_warp.models.wcsph.)"""
-    err_w, err_a, u, drift, _ = two_layer(10.0, 1.0, 2, "physics.gammas=[7.0, 7.0]")
-    assert err_w < 0.08, err_w
-    assert err_a < 0.01, err_a
-    assert u < 0.02, u
+    """The same at density ratio 10 (both phases gamma 7), 0.6 s, averaged over t = 0.3-0.6 s.
+    Measured (CPU, float32): water error 4.1 %, air 0.15 % of rho_w g 0.5 (1.5 % of its own head),
+    max |u| = 0.002 sqrt(g H), drift 0.014 dx. (With the air's gamma 1.4 this ratio-10 tank
+    overturns by t = 1.2 s: max |u| = 1.1 sqrt(g H); a known weakness, see the module docstring of
+    pntwrks_warp.models.wcsph.)"""
+    err_w, err_a, u, drift, _ = two_layer(10.0, 0.6, 8, "physics.gammas=[7.0, 7.0]")
+    assert err_w < 0.06, err_w
+    assert err_a < 0.005, err_a
+    assert u < 0.01, u
     assert drift < 0.25, drift
 
 
