@@ -104,29 +104,28 @@ def two_layer(ratio, t_end, frames_n, *extra):
 
 
 def test_two_layer_tank_ratio_1000():
-    """Water under air (1000 : 1, air gamma 1.4, one Tait B), closed 1 m tank, 0.3 s (sqrt(H/g) =
-    0.32 s), pressures averaged over t = 0.15-0.3 s: against p = p_0 + rho_a g (1 - y) in the air
-    and p_0 + rho_a g 0.5 + rho_w g (0.5 - y) in the water (p_0 the level), and at rest. Measured
-    (CPU, float32): water error 3.9 % of rho_w g 0.5, the air's 0.017 % (17 % of its own head
-    rho_a g 0.5, which is 0.1 % of the water's), max |u| = 0.011 sqrt(g H), interface drift
-    0.03 dx; each phase's mass exact."""
+    """Water under air (1000 : 1, air gamma 1.4, one Tait B; the scene's alpha = 0.1), closed 1 m
+    tank, 0.3 s (sqrt(H/g) = 0.32 s), pressures averaged over t = 0.15-0.3 s: against p = p_0 +
+    rho_a g (1 - y) in the air and p_0 + rho_a g 0.5 + rho_w g (0.5 - y) in the water (p_0 the
+    level), and at rest. Measured (CPU, float32): water error 3.8 % of rho_w g 0.5, the air's
+    0.005 % (5 % of its own head rho_a g 0.5, which is 0.1 % of the water's), max |u| = 0.0026
+    sqrt(g H), interface drift 0.02 dx; each phase's mass exact. (To t = 1 s: 4.0 %, 0.0044.)"""
     err_w, err_a, u, drift, m = two_layer(1000.0, 0.3, 8)
     assert err_w < 0.06, err_w
-    assert err_a < 0.0005, err_a
-    assert u < 0.02, u
+    assert err_a < 0.0003, err_a
+    assert u < 0.01, u
     assert drift < 0.25, drift
     d = m.diagnostics()
     assert d["phase_mass"] == m.initial["phase_mass"]
 
 
 def test_two_layer_tank_ratio_10():
-    """The same at density ratio 10 (both phases gamma 7), 0.6 s, averaged over t = 0.3-0.6 s.
-    Measured (CPU, float32): water error 4.1 %, air 0.15 % of rho_w g 0.5 (1.5 % of its own head),
-    max |u| = 0.002 sqrt(g H), drift 0.014 dx. (With the air's gamma 1.4 this ratio-10 tank
-    overturns by t = 1.2 s: max |u| = 1.1 sqrt(g H); a known weakness, see the module docstring of
-    pntwrks_warp.models.wcsph.)"""
-    err_w, err_a, u, drift, _ = two_layer(10.0, 0.6, 8, "physics.gammas=[7.0, 7.0]")
-    assert err_w < 0.06, err_w
+    """The same at density ratio 10, 0.6 s, averaged over t = 0.3-0.6 s. Measured (CPU, float32):
+    water error 4.8 %, air 0.18 % of rho_w g 0.5 (1.8 % of its own head), max |u| = 0.0019
+    sqrt(g H), drift 0.011 dx (to t = 2 s: 4.2 %, 0.0047). With alpha = 0.02 instead this tank
+    overturned by t = 1.2 s (max |u| = 1.1 sqrt(g H)); with both gammas 7 it stayed still."""
+    err_w, err_a, u, drift, _ = two_layer(10.0, 0.6, 8)
+    assert err_w < 0.07, err_w
     assert err_a < 0.005, err_a
     assert u < 0.01, u
     assert drift < 0.25, drift

@@ -51,8 +51,8 @@ sets dt) and the background pressure p_b (``physics.background_pressure``, only 
 filled with fluid); Adami's wall pressure is extrapolated per phase (a wall beside the interface
 hands each phase its own pressure). The start is hydrostatic column by column through the layers.
 Shifting is refused with several phases. Measured weaknesses (tests/test_models_wcsph_multiphase.py):
-a closed two-layer tank at ratio 10 with the air's gamma 1.4 overturned after about 0.8 s (stable
-with gamma 7); at ratio 1000 a background pressure of 1000 Pa let the air's spurious velocities
+a closed two-layer tank at ratio 10 with the air's gamma 1.4 and alpha = 0.02 overturned after
+about 1 s (stable with gamma 7, or with alpha = 0.1, which the scene uses); at ratio 1000 a background pressure of 1000 Pa let the air's spurious velocities
 grow while 100 Pa stayed still and 0 blew up at 0.6 s -- the scenes use 100 Pa; the interface is
 smeared over the kernel support, so Rayleigh-Taylor growth at coarse resolution runs ~30 % below
 linear theory.
