@@ -1,8 +1,9 @@
 """Multiphase WCSPH (``physics.densities``): run time against error at two or more resolutions.
 
 Cases (the references of tests/test_models_wcsph_multiphase.py):
-  tank   two_layer_tank, density ratio 1000, 0.4 s: largest hydrostatic pressure error of the water
-         layer [fraction of rho_w g 0.5] and max |u| / sqrt(g H); --tank dx values [m].
+  tank   two_layer_tank, density ratio 1000, 0.3 s: largest hydrostatic pressure error of each
+         layer [fraction of rho_w g 0.5] (averaged over t = 0.15-0.3 s), max |u| / sqrt(g H) and the
+         interface drift [dx]; --tank dx values [m].
   dam    dam_break_two_phase (ratio 1000) to T = 2: largest surge-front deviation |Z - Z_exp| / a
          from Martin & Moyce (1952); --dam a/dx values.
   rt     rayleigh_taylor (periodic in x) from eta0 = 0.05 to t = 1: the growth rate fitted to
@@ -47,21 +48,9 @@ def main(argv=None):
 
     for dx in args.tank:
         def tank(dx=dx):
-            sim = T.sim_of("two_layer_tank", f"particles.spacing={dx!r}", "time.t_end=0.4", "output.frames=2",
-                           "physics.densities=[1000.0, 1.0]")
-            n = sim.particles.n
-            rw, ra = 1000.0, 1.0
-            for m in T.frames(sim, 2):
-                pass
-            out = m.output(["pressure", "velocity", "tags", "phase"])
-            f = out["tags"] == 0
-            y = sim.particles.positions()[:, 1]
-            exact = np.where(y > 0.5, ra * T.G * (1.0 - y), ra * T.G * 0.5 + rw * T.G * (0.5 - y))
-            d = (out["pressure"] - exact)[f]
-            air = out["phase"][f] == 1
-            d -= d[air].mean()
-            return {"particles": n, "steps": m.steps, "water_pressure_error": float(np.abs(d[~air]).max() / (rw * T.G * 0.5)),
-                    "max_speed_over_sqrt_gH": float(np.linalg.norm(out["velocity"][f], axis=1).max() / np.sqrt(T.G))}
+            err_w, err_a, u, drift, m = T.two_layer(1000.0, 0.3, 8, dx=dx)
+            return {"particles": m.particles.n, "steps": m.steps, "water_pressure_error": err_w,
+                    "air_pressure_error": err_a, "max_speed_over_sqrt_gH": u, "interface_drift_dx": drift}
         record("tank_ratio_1000", f"dx={dx:g} m", tank)
     for nper in args.dam:
         def dam(nper=nper):

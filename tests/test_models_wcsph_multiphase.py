@@ -71,13 +71,13 @@ def test_single_phase_pays_nothing():
 
 
 # ---------------------------------------------------------------- two-layer tank at rest
-def two_layer(ratio, t_end, frames_n, *extra):
+def two_layer(ratio, t_end, frames_n, *extra, dx=0.05):
     """Run the tank (dx = 0.05 m: 20 x 20 fluid particles) and return the largest hydrostatic
     pressure error of the water layer and of the air layer (each against its own head, the
     pressures and heights averaged over the frames of the run's second half: the column's acoustic
     breathing, period 4 H / c, is hardly damped), the largest speed / sqrt(g H), and the largest
     interface drift of either phase [dx]."""
-    sim = sim_of("two_layer_tank", "particles.spacing=0.05", f"time.t_end={t_end}", f"output.frames={frames_n}",
+    sim = sim_of("two_layer_tank", f"particles.spacing={dx!r}", f"time.t_end={t_end}", f"output.frames={frames_n}",
                  f"physics.densities=[1000.0, {1000.0 / ratio}]", *extra)
     rw, ra = 1000.0, 1000.0 / ratio
     y0 = sim.particles.positions()[:, 1]
@@ -99,7 +99,7 @@ def two_layer(ratio, t_end, frames_n, *extra):
     err_a = float(np.abs(d[air]).max() / (rw * G * 0.5))
     y = sim.particles.positions()[:, 1]
     drift = max(abs(y[f & (ph == 0)].max() - y0[f & (ph == 0)].max()),
-                abs(y[f & (ph == 1)].min() - y0[f & (ph == 1)].min())) / 0.05
+                abs(y[f & (ph == 1)].min() - y0[f & (ph == 1)].min())) / dx
     return err_w, err_a, speed / np.sqrt(G * 1.0), drift, sim.model
 
 
