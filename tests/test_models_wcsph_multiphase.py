@@ -7,10 +7,14 @@ unchanged single-phase kernels (its numbers: tests/test_models_wcsph.py).
 Coarse resolutions (about a minute in all on 2 CPU cores with a warm kernel cache); finer runs:
 benchmarks/bench_wcsph_multiphase.py and the ``slow`` tests."""
 
+import tempfile
+
 import numpy as np
 import pytest
+import warp as wp
 
 from pntwrks_warp.errors import InvalidSceneError
+from pntwrks_warp.kernels.wcsph_multiphase import make_wcsph_multiphase_kernels
 from pntwrks_warp.scene import load_scene
 from pntwrks_warp.simulation import Simulation
 
@@ -241,3 +245,37 @@ def test_rayleigh_taylor_growth_converges():
     s_lin = rt_linear_rate()
     coarse, fine = rt_rate(1.0 / 30.0), rt_rate(1.0 / 45.0)
     assert abs(fine - s_lin) < abs(coarse - s_lin), (coarse, fine, s_lin)
+
+
+# ---------------------------------------------------------------- CUDA code generation
+@pytest.mark.parametrize("dim, dtype", [(2, wp.float32), (3, wp.float64)])
+def test_multiphase_kernels_compile_for_cuda(dim, dtype):
+    """CUDA code generation (sm_90 PTX through NVRTC) without a GPU, as tests/test_cuda_codegen.py."""
+    module = make_wcsph_multiphase_kernels(dim, dtype, "wendland_c2").module
+    with tempfile.TemporaryDirectory() as d:
+        assert wp.compile_aot_module(module, arch=90, use_ptx=True, module_dir=d)
+
+
+def test_multiphase_3d_builds_and_steps():
+    """The one code path in 3D: a coarse two-layer box builds, starts hydrostatic per layer and steps."""
+    sim = sim_of("two_layer_tank", "scene.dim=3", "domain.lo=[0.0, 0.0, 0.0]", "domain.hi=[0.4, 0.4, 0.4]",
+                 "particles.spacing=0.1", "time.t_end=0.002", "output.frames=1",
+                 'physics.walls=["xmin", "xmax", "ymin", "ymax", "zmin", "zmax"]', "physics.gravity=[0.0, 0.0, -9.81]",
+                 "phases[0].lo=[0.0, 0.0, 0.2]", "phases[0].hi=[0.4, 0.4, 0.4]")
+    ph = sim.model.output(["phase", "tags"])
+    assert set(np.unique(ph["phase"][ph["tags"] == 0])) == {0, 1}
+    for _ in frames(sim, 1):
+        pass
+    d = sim.model.diagnostics()
+    assert d["phase_mass"] == sim.model.initial["phase_mass"] and np.isfinite(d["energy"])
+
+
+def test_multiphase_graph_steps_match():
+    """time.graph = 'on' (sync-free steps; on the CPU launched one by one) gives the plain run's
+    numbers bit for bit with several phases."""
+    ov = ("particles.spacing=0.1", "time.max_steps=100", "output.frames=2")
+    a, b = sim_of("two_layer_tank", *ov), sim_of("two_layer_tank", *ov, "time.graph='on'")
+    a.run()
+    b.run()
+    np.testing.assert_array_equal(a.particles.positions(), b.particles.positions())
+    np.testing.assert_array_equal(a.model.output(["pressure"])["pressure"], b.model.output(["pressure"])["pressure"])
