@@ -10,10 +10,12 @@ largest deviation of the surge front Z/a from Martin & Moyce's Fig. 3 data (as
 tests/test_models_wcsph.py measures it). Records, does not assert.
 
     python benchmarks/bench_wcsph_model.py [--device cpu] [--sizes 20 40 80] [--steps 300] [--front]
-        [--scene dam_break_3d] [--graph]
+        [--scene dam_break_3d | dam_break_two_phase_3d] [--graph]
 
 (--sizes: a / dx.) On a GPU: ``--device cuda:0 --scene dam_break_3d --sizes 20 48 --graph``
-(48: about 1M particles). Writes benchmarks/results/wcsph_model[_3d]_<device>.json.
+(48: about 1M particles); the two-phase tank (water and air, ratio 1000: the air's sound speed
+sets dt, 14x the water's) with ``--scene dam_break_two_phase_3d --sizes 20 44 --warm 0.05`` (44:
+about 1M fluid particles). Writes benchmarks/results/wcsph_model[_3d|_two_phase_3d]_<device>.json.
 """
 
 from __future__ import annotations
@@ -114,14 +116,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--warm", type=float, default=1.0, help="T = t sqrt(2 g / a) at which timing starts")
     ap.add_argument("--front", action="store_true", help="run on to T = 3 and record the front deviation")
-    ap.add_argument("--scene", default="dam_break", choices=("dam_break", "dam_break_3d"))
+    ap.add_argument("--scene", default="dam_break", choices=("dam_break", "dam_break_3d", "dam_break_two_phase_3d"))
     ap.add_argument("--graph", action="store_true", help="time replayed sync-free steps (CUDA graphs)")
     args = ap.parse_args()
     init()
     rows = [run_size(n, args.device, args.steps, args.warm, args.front, args.scene, args.graph) for n in args.sizes]
     record = {"benchmark": "wcsph_model", "scene": args.scene, "device": args.device,
               "cpu_threads": cpu_threads(), "machine": machine(args.device), "rows": rows}
-    name = ("wcsph_model" if args.scene == "dam_break" else "wcsph_model_3d") + "_" + args.device.replace(":", "")
+    suffix = {"dam_break": "", "dam_break_3d": "_3d", "dam_break_two_phase_3d": "_two_phase_3d"}[args.scene]
+    name = "wcsph_model" + suffix + "_" + args.device.replace(":", "")
     write_json(name, record)
 
 
