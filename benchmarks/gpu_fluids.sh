@@ -13,9 +13,10 @@ mkdir -p "$OUT" "$RES"
 BUDGET=${SUITE_BUDGET:-540}
 T0=$SECONDS
 
-step() {  # step NAME TIMEOUT CMD...
+step() {  # step NAME TIMEOUT CMD...   (ONLY="name ..." runs just those steps: a visit split over calls)
     local name=$1 t=$2 s rc l
     shift 2
+    [[ -n "${ONLY:-}" && " $ONLY " != *" $name "* ]] && return 0
     l=$(( BUDGET - (SECONDS - T0) )); (( l < t )) && t=$l; (( t < 5 )) && t=5
     s=$SECONDS
     timeout "$t" "$@" > "$RES/$name.log" 2>&1
