@@ -870,3 +870,90 @@ overload_float(
     add_force_over_rho,
     lambda s, v: [int, wp.array(dtype=int), int, wp.array(dtype=v), wp.array(dtype=s), *[wp.array(dtype=s)] * 3],
 )
+
+
+@wp.kernel
+def viscous_pairwise(
+    start: int,
+    offsets: wp.array(dtype=int),
+    slice_ptr: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    W: wp.array2d(dtype=Any),
+    cl: int,
+    dim: int,
+    mu: wp.array(dtype=Any),
+    rho: wp.array(dtype=Any),
+    u: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
+    du: wp.array(dtype=Any),
+    dv: wp.array(dtype=Any),
+    dw: wp.array(dtype=Any),
+):
+    """``dU_i += (1 / rho_i) sum_k L_k mu_ij (U_j - U_i)`` with the operator's Laplacian weights
+    ``L_k`` (column ``cl``) and the harmonic mean ``mu_ij = 2 mu_i mu_j / (mu_i + mu_j)`` of the
+    dynamic viscosities [Pa s]: ``nu lap U`` inside a phase, ``div(mu grad U) / rho`` across the
+    interface (the second moments of L are 2 I), without the transpose term of the stress."""
+    i = wp.tid() + start
+    zero = u[i] - u[i]
+    wi = zero
+    if dim == 3:
+        wi = w[i]
+    Ui = wp.vector(u[i], v[i], wi)
+    mi = mu[i]
+    acc = Ui * zero
+    k, dk = row_start(i, offsets, slice_ptr)
+    left = offsets[i + 1] - offsets[i]
+    while left > 0:
+        left -= 1
+        j = indices[k]
+        wj = zero
+        if dim == 3:
+            wj = w[j]
+        mj = mu[j]
+        m = zero
+        if mi + mj > zero:
+            m = type(zero)(2.0) * mi * mj / (mi + mj)
+        acc += (W[k, cl] * m) * (wp.vector(u[j], v[j], wj) - Ui)
+        k += dk
+    acc = acc / rho[i]
+    du[i] = du[i] + acc[0]
+    dv[i] = dv[i] + acc[1]
+    if dim == 3:
+        dw[i] = dw[i] + acc[2]
+
+
+overload_float(
+    viscous_pairwise,
+    lambda s, v: [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=s), int, int, *[wp.array(dtype=s)] * 8],
+)
+
+
+@wp.kernel
+def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(dtype=Any), n: wp.array(dtype=Any),
+                     valid: wp.array(dtype=int), d: wp.array(dtype=Any), dc: wp.array(dtype=Any)):
+    """Interface-preserving shift: on a moving particle whose smoothed colour is mixed
+    (``0 < C < 1``: a particle of the other phase within the support) the Fickian shift ``dc``
+    loses its component along the interface normal ``n`` (removed from the total ``d`` too), so
+    the shift slides particles along the interface but not across it; where the normal is not
+    valid there the Fickian shift is dropped."""
+    i = wp.tid() + start
+    if moving[i] != 0:
+        c = colour[i]
+        zero = c - c
+        eps = type(c)(1.0e-6)
+        if c > zero + eps and c < type(c)(1.0) - eps:
+            f = dc[i]
+            cut = f
+            if valid[i] != 0:
+                ni = n[i]
+                cut = wp.dot(f, ni) * ni
+            d[i] = d[i] - cut
+            dc[i] = f - cut
+
+
+overload_float(
+    tangential_shift,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=int),
+                  wp.array(dtype=v), wp.array(dtype=v)],
+)

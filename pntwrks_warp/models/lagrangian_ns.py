@@ -167,6 +167,11 @@ class LagrangianNSParams(NavierStokesParams):
                                    "surface, gfdm otherwise")
     shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
+    shift_interface: str = spec("tangential", choices=("tangential", "full"), doc="with several phases "
+                                "(physics.densities, two phase ids present): 'tangential' removes the shift's "
+                                "component along the interface normal where a particle's smoothed colour is mixed "
+                                "(another phase within the support), so the shift does not carry particles across "
+                                "the interface and the phases do not mix; 'full' shifts them as one fluid")
     densities: Optional[list[float]] = spec(None, gt=0.0, doc="density rho_k [kg/m^3] of each phase k = 0, 1, ... "  # noqa: UP045
                                             "(the particles' phase ids, [[phases]]); with it the projection is "
                                             "variable-density, div(grad p / rho) = div U* / dt with the pair "
@@ -176,6 +181,13 @@ class LagrangianNSParams(NavierStokesParams):
                                   "physics.densities: 'local' U -= dt (grad p)_i / rho_i (the operator's gradient), "
                                   "'pairwise' U -= dt sum_j a_ij (p_j - p_i) 2 / (rho_i + rho_j) (the pressure "
                                   "system's pair coefficient)")
+    viscosities: Optional[list[float]] = spec(None, min=0.0, doc="dynamic viscosity mu_k [Pa s] of each phase k = "  # noqa: UP045
+                                              "0, 1, ... (needs physics.densities; replaces nu, which must then stay "
+                                              "at its default): the viscous term (1 / rho_i) sum_j L_ij mu_ij (U_j - "
+                                              "U_i) with the operator's Laplacian weights L_ij and the harmonic mean "
+                                              "mu_ij = 2 mu_i mu_j / (mu_i + mu_j) of the pair (the flux-continuous "
+                                              "choice, as the pressure's pair coefficient; inside a phase nu_k lap U); "
+                                              "default: one kinematic nu for all phases")
     sigma: float = spec(0.0, min=0.0, doc="surface tension coefficient sigma [N/m] of the interface of the highest "
                         "phase id against the others (needs physics.densities and two phases): the force of "
                         "physics.surface_force, and the capillary time-step limit sqrt(rho_avg h^3 / (2 pi sigma)) "
@@ -247,6 +259,7 @@ class ModelLagrangianNS(ModelNavierStokes):
     restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
 
     make_particles = staticmethod(make_particles)
+    _mu = _buoy = _shift_ifc = None  # per-phase viscosities, the reduced body force (physics.viscosities, densities + force)
     advect = False  # the scalars move with the particles: no transport term
 
     def __init__(self, scene, particles):
@@ -264,6 +277,14 @@ class ModelLagrangianNS(ModelNavierStokes):
             pr.assign(pr.numpy() - self._potential())
             self._classify(self.integrator.y)
             self.integrator.reset_history()
+        self._buoy = None
+        if self._rho is not None and any(self.params.force or []):  # phase 0's hydrostatic in the pressure
+            f = np.zeros((self.n, 3))
+            f[:, : p.dim] = self.params.force
+            rho = self._rho.numpy().astype(np.float64)
+            self._rho_ref = float(self.params.densities[int(p.phase.numpy().min())])
+            self._buoy = wp.array((rho - self._rho_ref)[:, None] * f, dtype=v3, device=p.device)
+            self._force = v3()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift_fick = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -282,7 +303,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().check_params()
         prm = self.params
         if prm.densities is None:
-            for key, default in (("sigma", 0.0), ("pressure_gradient", "pairwise"), ("surface_force", "balanced")):
+            for key, default in (("sigma", 0.0), ("pressure_gradient", "pairwise"), ("surface_force", "balanced"),
+                                 ("viscosities", None)):
                 if getattr(prm, key) != default:
                     raise InvalidSceneError(f"physics.{key} needs physics.densities (one density per phase)")
         else:
@@ -291,6 +313,13 @@ class ModelLagrangianNS(ModelNavierStokes):
             if len(prm.densities) <= top:
                 raise InvalidSceneError(f"physics.densities: {len(prm.densities)} values, but the particles carry phase "
                                         f"ids up to {top} (one density per phase id 0..{top})")
+            if prm.viscosities is not None:
+                if len(prm.viscosities) <= top:
+                    raise InvalidSceneError(f"physics.viscosities: {len(prm.viscosities)} values, but the particles "
+                                            f"carry phase ids up to {top} (one viscosity per phase id 0..{top})")
+                if prm.nu != LagrangianNSParams().nu:
+                    raise InvalidSceneError("physics.nu with physics.viscosities: the per-phase dynamic viscosities "
+                                            "replace the kinematic nu; leave nu out")
             if self.free_surface:
                 raise InvalidSceneError("physics.densities: several phases with a free surface (physics.fluid_lo/"
                                         "fluid_hi) are not supported; fill the box with the phases instead")
@@ -339,17 +368,41 @@ class ModelLagrangianNS(ModelNavierStokes):
         the interface geometry of the highest phase id (:class:`~pntwrks_warp.interface.InterfaceGeometry`,
         its default linear GFDM gradient and one Shepard pass of the colour)."""
         p, prm = self.particles, self.params
-        self._rho = self._iface = None
+        self._rho = self._iface = self._mu = self._shift_ifc = None
         self._surface_now = False
         if prm.densities is None:
             return
         rho = np.asarray(prm.densities, dtype=np.float64)[p.phase.numpy()]
         self._rho = wp.array(rho, dtype=p.dtype, device=p.device)
+        if prm.viscosities is not None:
+            mu = np.asarray(prm.viscosities, dtype=np.float64)[p.phase.numpy()]
+            self._mu = wp.array(mu, dtype=p.dtype, device=p.device)
         self.units = {**self.units, "pressure": "Pa"}
-        if prm.sigma > 0:
-            from ..interface import InterfaceGeometry
+        from ..interface import InterfaceGeometry
 
+        if prm.sigma > 0:
             self._iface = InterfaceGeometry(self.neighbors)
+        if prm.shift_interface == "tangential" and prm.shift > 0 and np.unique(p.phase.numpy()).size > 1:
+            self._shift_ifc = self._iface if self._iface is not None else InterfaceGeometry(self.neighbors)
+
+    def _momentum_nu(self) -> float:
+        """0 with ``physics.viscosities`` (their pairwise term is added in :meth:`rhs`)."""
+        return 0.0 if self._mu is not None else super()._momentum_nu()
+
+    def _viscous_rate_nu(self):
+        """With ``physics.viscosities``: the largest ``mu_kl / rho_k`` over the phases k, l
+        present (the pair coefficient of the viscous term; up to 2 nu_k across an interface)."""
+        if getattr(self, "_mu", None) is None:
+            return super()._viscous_rate_nu()
+        prm = self.params
+        present = np.unique(self.particles.phase.numpy())
+        mu, rho = np.asarray(prm.viscosities, dtype=np.float64), np.asarray(prm.densities, dtype=np.float64)
+        best = 0.0
+        for k in present:
+            for m in present:
+                s = mu[k] + mu[m]
+                best = max(best, (2 * mu[k] * mu[m] / s if s > 0 else 0.0) / rho[k])
+        return best, f"viscosities {list(prm.viscosities)} Pa s (largest mu_kl / rho_k = {best:g} m^2/s)"
 
     def _subtract_pressure_gradient(self, head, phi, dt, U) -> None:
         """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``)."""
@@ -363,11 +416,12 @@ class ModelLagrangianNS(ModelNavierStokes):
         launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, c, kappa, valid,
                                                   self._scalar(sigma), *U], self.particles.device)
 
-    def _interface(self) -> None:
-        """The interface geometry on the current positions; its stencils failing (the interface
-        particles scattered) is a :class:`StabilityError` with the step and the speed."""
+    def _interface(self, ifc=None) -> None:
+        """The interface geometry (default the surface tension's) on the current positions; its
+        stencils failing (the interface particles scattered) is a :class:`StabilityError` with the
+        step and the speed."""
         try:
-            self._iface._refresh()
+            (ifc or self._iface)._refresh()
         except TooFewNeighborsError as e:
             raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s, max |U| = "
                                  f"{float(self.speed().max()):.4g} m/s) the interface geometry failed ({e}): the "
@@ -471,6 +525,16 @@ class ModelLagrangianNS(ModelNavierStokes):
         """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
         transport), and the body force on points without a stencil."""
         super().rhs(t, u, du)
+        if self._mu is not None:
+            from ..kernels.stencil import LAPLACIAN
+
+            p, op = self.particles, self.op
+            launch(KN.viscous_pairwise, self.n, [*op.rows(), op.columns[LAPLACIAN], p.dim, self._mu, self._rho,
+                                                 *self._components(u), *self._components(du)], p.device)
+        if self._buoy is not None:  # (rho_i - rho_ref) f / rho_i: the force the reduced pressure leaves
+            p = self.particles
+            launch(KN.add_force_over_rho, self.n, [self._moving, p.dim, self._buoy, self._rho, *self._components(du)],
+                   p.device)
         if self._iface is not None and self.params.surface_force == "csf":  # force per unit volume, over rho_i
             p = self.particles
             self._interface()
@@ -499,6 +563,12 @@ class ModelLagrangianNS(ModelNavierStokes):
                                               self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
                                               self._scalar(COLLISION * self.h if self.free_surface else 0.0),
                                               self._scalar(0.2 * self.h), self._shift, self._shift_fick], dev)
+            ifc = self._shift_ifc
+            if ifc is not None:  # interface-preserving: tangential shift in the interface band
+                if ifc is not self._iface or prm.surface_force != "balanced":  # (balanced: computed on x* this step)
+                    self._interface(ifc)
+                launch(KN.tangential_shift, n, [self._moving, ifc.c, ifc.n, ifc.valid, self._shift, self._shift_fick],
+                       dev)
         else:
             self._shift.zero_()
             self._shift_fick.zero_()
@@ -544,18 +614,24 @@ class ModelLagrangianNS(ModelNavierStokes):
         self._assemble_pressure()
 
     def _potential(self) -> np.ndarray:
-        """``f . x`` at the points (internal order): the model's pressure plus it is the pressure."""
+        """``f . x`` at the points (internal order): the model's pressure plus it (times rho_ref
+        with several densities) is the pressure."""
         p = self.particles
         x = p.x.numpy().astype(np.float64)
-        f = np.array([self._gforce[a] for a in range(3)], dtype=np.float64)
+        if self.free_surface:
+            f = np.array([self._gforce[a] for a in range(3)], dtype=np.float64)
+        else:
+            f = np.zeros(3)
+            f[: p.dim] = self.params.force or [0.0] * p.dim
         return x @ f
 
     # ------------------------------------------------------------------ outputs
     def output(self, names) -> dict:
         out = super().output(names)
-        if self.free_surface and "pressure" in out:
+        if (self.free_surface or self._buoy is not None) and "pressure" in out:
             p = self.particles
-            out["pressure"] = out["pressure"] + p.to_original(self._potential()).astype(out["pressure"].dtype)
+            rho = self._rho_ref if self._buoy is not None else 1.0
+            out["pressure"] = out["pressure"] + p.to_original(rho * self._potential()).astype(out["pressure"].dtype)
         return out
 
     def derived_field(self, name):

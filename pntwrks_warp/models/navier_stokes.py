@@ -372,13 +372,23 @@ class ModelNavierStokes(FieldModel):
         grads = self._transport_gradients(u)
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), *grads,
-                                         self._scalar(0.0 if self.implicit else prm.nu), *self.upwind_alphas(), self._force,
+                                         self._scalar(self._momentum_nu()), *self.upwind_alphas(), self._force,
                                          *self._components(du)], p.device)
         du["pressure"].zero_()
         if self.scalars:
             self._scalar_rhs(t, u, du)
         if self._gb is not None:
             self._buoyancy(u, du)
+
+    def _momentum_nu(self) -> float:
+        """The nu of the explicit ``nu lap U`` term (0 with the implicit viscous step; a model with
+        several viscosities adds its own term)."""
+        return 0.0 if self.implicit else self.params.nu
+
+    def _viscous_rate_nu(self) -> tuple[float, str]:
+        """The kinematic viscosity [m^2/s] that bounds the viscous rate ``nu rho(L)``, in words."""
+        nu = self.params.nu
+        return nu, f"viscosity nu = {nu:g} m^2/s"
 
     def _solve(self, dt: float):
         """Solve the pressure system for ``self._b``, warm-started from the last phi."""
@@ -804,12 +814,12 @@ class ModelNavierStokes(FieldModel):
         return 3.0 * self._vscale * float((self._alpha_np * sa)[free].max()) if free.any() else 0.0
 
     def rates(self):
-        nu = self.params.nu
+        nu, nu_what = self._viscous_rate_nu()
         scal = [(d, f"diffusivity of {c} = {d:g} m^2/s") for c, d in getattr(self, "_diff", {}).items()]
         if self.implicit:  # Crank-Nicolson viscosity: the scalars' diffusion and the upwind term stay explicit
             terms, tail = scal, f"upwind alpha = {self.params.upwind:g} (viscosity implicit)"
         else:
-            terms, tail = [(nu, f"viscosity nu = {nu:g} m^2/s"), *scal], f"upwind alpha = {self.params.upwind:g}"
+            terms, tail = [(nu, nu_what), *scal], f"upwind alpha = {self.params.upwind:g}"
         diff, what = max(terms, key=lambda e: e[0]) if terms else (0.0, "")
         real = diff * self.laplacian_radius() + self.upwind_rate()
         what = f"{what} + {tail}" if terms else tail
