@@ -17,7 +17,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import SCALARS, min_image, overload_float, wrap_periodic
+from .common import SCALARS, VEC3, min_image, overload_float, wrap_periodic
 from .levelset import upwind_weight
 from .smoothing import wendland_c2, wendland_c2_dr
 from .stencil import row_start
@@ -753,6 +753,16 @@ def surface_jump(i: int, j: int, c: wp.array(dtype=Any), kappa: wp.array(dtype=A
     return sigma * k * (c[j] - c[i])
 
 
+@wp.func
+def gravity_jump(i: int, j: int, x: wp.array(dtype=Any), period: Any, rho: wp.array(dtype=Any), rho_ref: Any,
+                 force: Any):
+    """``g_ij = (rho_ij - rho_ref) f . x_ji``: the hydrostatic pressure difference the body force f
+    [m/s^2] carries between i and j beyond that of the reference density, with the pair density
+    ``rho_ij = (rho_i + rho_j) / 2`` (the inverse of the pressure's pair coefficient)."""
+    half = type(rho_ref)(0.5)
+    return (half * (rho[i] + rho[j]) - rho_ref) * wp.dot(force, min_image(x[j] - x[i], period))
+
+
 @wp.kernel
 def subtract_gradient_rho(
     start: int,
@@ -770,14 +780,20 @@ def subtract_gradient_rho(
     kappa: wp.array(dtype=Any),
     valid: wp.array(dtype=int),
     sigma: Any,
+    gravity: int,
+    x: wp.array(dtype=Any),
+    period: Any,
+    rho_ref: Any,
+    force: Any,
     u: wp.array(dtype=Any),
     v: wp.array(dtype=Any),
     w: wp.array(dtype=Any),
 ):
-    """``U_i -= c sum_k a_k b_ij (phi_j - phi_i - s_ij)`` with ``b_ij = 1 / rho_i`` (``pairwise = 0``:
-    the operator's gradient over the point's density) or ``2 / (rho_i + rho_j)`` (``pairwise = 1``:
-    the pressure system's pair coefficient, ``pairwise_density_weights``), and ``s_ij`` the
-    surface tension's pressure difference (``surface_jump``; ``sigma = 0``: none)."""
+    """``U_i -= c sum_k a_k b_ij (phi_j - phi_i - s_ij - g_ij)`` with ``b_ij = 1 / rho_i``
+    (``pairwise = 0``: the operator's gradient over the point's density) or ``2 / (rho_i + rho_j)``
+    (``pairwise = 1``: the pressure system's pair coefficient, ``pairwise_density_weights``),
+    ``s_ij`` the surface tension's pressure difference (``surface_jump``; ``sigma = 0``: none) and
+    ``g_ij`` the body force's (``gravity_jump``; ``gravity = 0``: none)."""
     i = wp.tid() + start
     zero = c - c
     one = type(zero)(1.0)
@@ -797,6 +813,8 @@ def subtract_gradient_rho(
         df = type(zero)(phi[j] - pi)
         if sigma > zero:
             df -= surface_jump(i, j, colour, kappa, valid, sigma)
+        if gravity != 0:
+            df -= gravity_jump(i, j, x, period, rho, rho_ref, force)
         df *= b
         gx += W[k, cg] * df
         gy += W[k, cg + 1] * df
@@ -812,9 +830,10 @@ def subtract_gradient_rho(
 for _s in SCALARS:
     for _ph in {_s, wp.float64}:
         _a = wp.array(dtype=_s)
+        _v = VEC3[_s]
         wp.overload(subtract_gradient_rho, [int, *[wp.array(dtype=int)] * 3, wp.array2d(dtype=_s), int, int,
                                             wp.array(dtype=_ph), _s, _a, int, _a, _a, wp.array(dtype=int), _s,
-                                            _a, _a, _a])
+                                            int, wp.array(dtype=_v), _v, _s, _v, _a, _a, _a])
 
 
 @wp.kernel
@@ -830,23 +849,38 @@ def surface_pressure_source(
     kappa: wp.array(dtype=Any),
     valid: wp.array(dtype=int),
     sigma: Any,
+    gravity: int,
+    x: wp.array(dtype=Any),
+    period: Any,
+    rho: wp.array(dtype=Any),
+    rho_ref: Any,
+    force: Any,
     b: wp.array(dtype=wp.float64),
 ):
-    """``b_i += sum_j W_ij s_ij`` on the moving interior rows: the pressure system's pairwise
-    Laplacian (column ``col``, with its pair coefficients) applied to the surface tension's
-    pressure differences, so that ``sum_j W_ij (p_j - p_i - s_ij) = div U* / dt``."""
+    """``b_i += sum_j W_ij (s_ij + g_ij)`` on the moving interior rows: the pressure system's
+    pairwise Laplacian (column ``col``, with its pair coefficients) applied to the surface
+    tension's and the body force's pressure differences (``sigma = 0`` / ``gravity = 0``: that one
+    left out), so that ``sum_j W_ij (p_j - p_i - s_ij - g_ij) = div U* / dt``."""
     i = wp.tid() + start
     if moving[i] != 0 and kind[i] == 0:
         acc = wp.float64(0.0)
+        zero = sigma - sigma
         for k in range(offsets[i], offsets[i + 1]):
-            acc += W[k, col] * wp.float64(surface_jump(i, indices[k], colour, kappa, valid, sigma))
+            j = indices[k]
+            jump = zero
+            if sigma > zero:
+                jump += surface_jump(i, j, colour, kappa, valid, sigma)
+            if gravity != 0:
+                jump += gravity_jump(i, j, x, period, rho, rho_ref, force)
+            acc += W[k, col] * wp.float64(jump)
         b[i] = b[i] + acc
 
 
 overload_float(
     surface_pressure_source,
     lambda s, v: [int, *[wp.array(dtype=int)] * 4, int, wp.array2d(dtype=wp.float64), wp.array(dtype=s),
-                  wp.array(dtype=s), wp.array(dtype=int), s, wp.array(dtype=wp.float64)],
+                  wp.array(dtype=s), wp.array(dtype=int), s, int, wp.array(dtype=v), v, wp.array(dtype=s), s, v,
+                  wp.array(dtype=wp.float64)],
 )
 
 

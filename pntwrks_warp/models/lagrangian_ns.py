@@ -259,7 +259,7 @@ class ModelLagrangianNS(ModelNavierStokes):
     restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
 
     make_particles = staticmethod(make_particles)
-    _mu = _buoy = _shift_ifc = None  # per-phase viscosities, the reduced body force (physics.viscosities, densities + force)
+    _mu = _buoy = _shift_ifc = None  # per-phase viscosities (physics.viscosities), balanced body force, shift's interface
     advect = False  # the scalars move with the particles: no transport term
 
     def __init__(self, scene, particles):
@@ -279,11 +279,8 @@ class ModelLagrangianNS(ModelNavierStokes):
             self.integrator.reset_history()
         self._buoy = None
         if self._rho is not None and any(self.params.force or []):  # phase 0's hydrostatic in the pressure
-            f = np.zeros((self.n, 3))
-            f[:, : p.dim] = self.params.force
-            rho = self._rho.numpy().astype(np.float64)
             self._rho_ref = float(self.params.densities[int(p.phase.numpy().min())])
-            self._buoy = wp.array((rho - self._rho_ref)[:, None] * f, dtype=v3, device=p.device)
+            self._buoy = True  # the body force goes into the projection as pair jumps (gravity_jump)
             self._force = v3()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -326,9 +323,10 @@ class ModelLagrangianNS(ModelNavierStokes):
             if prm.pressure_laplacian == "gfdm":
                 raise InvalidSceneError("physics.pressure_laplacian = 'gfdm' with physics.densities: the "
                                         "variable-density system uses the pairwise SPH form ('sph' or 'auto')")
-            if prm.sigma > 0 and prm.projection not in ("auto", "standard"):
-                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.sigma: surface tension "
-                                        "takes the standard projection ('auto' or 'standard')")
+            if (prm.sigma > 0 or any(prm.force or [])) and prm.projection not in ("auto", "standard"):
+                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.densities and "
+                                        "physics.sigma or physics.force: their pair jumps take the standard "
+                                        "projection ('auto' or 'standard')")
             if prm.sigma > 0 and np.unique(ph).size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
                                         "(give [[phases]] regions)")
@@ -369,7 +367,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         its default linear GFDM gradient and one Shepard pass of the colour)."""
         p, prm = self.particles, self.params
         self._rho = self._iface = self._mu = self._shift_ifc = None
-        self._surface_now = False
+        self._jump_now = (0.0, 0)
         if prm.densities is None:
             return
         rho = np.asarray(prm.densities, dtype=np.float64)[p.phase.numpy()]
@@ -405,16 +403,23 @@ class ModelLagrangianNS(ModelNavierStokes):
         return best, f"viscosities {list(prm.viscosities)} Pa s (largest mu_kl / rho_k = {best:g} m^2/s)"
 
     def _subtract_pressure_gradient(self, head, phi, dt, U) -> None:
-        """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``)."""
+        """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``), less
+        the pair jumps the pressure source put in (surface tension, body force), once."""
         if self._rho is None:
             return super()._subtract_pressure_gradient(head, phi, dt, U)
+        p = self.particles
         pair = int(self.params.pressure_gradient == "pairwise")
-        ifc, sigma = self._iface, 0.0
-        if self._surface_now:  # once: the correction by phi of this projection
-            sigma, self._surface_now = self.params.sigma, False
+        ifc, (sigma, gravity) = self._iface, self._jump_now
+        self._jump_now = (0.0, 0)  # once: the correction by phi of this projection
         c, kappa, valid = (ifc.c, ifc.kappa, ifc.valid) if ifc is not None else (self._rho, self._rho, self._moving)
         launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, c, kappa, valid,
-                                                  self._scalar(sigma), *U], self.particles.device)
+                                                  self._scalar(sigma), gravity, *self._gravity_args(), *U], p.device)
+
+    def _gravity_args(self) -> list:
+        """x, period, rho_ref and f of the body force's pair jump (``gravity_jump``)."""
+        p = self.particles
+        f = list(self.params.force or [0.0] * p.dim)
+        return [p.x, p.x.dtype(*p.domain.period3()), self._scalar(getattr(self, "_rho_ref", 0.0)), p.x.dtype(*(f + [0.0] * (3 - p.dim)))]
 
     def _interface(self, ifc=None) -> None:
         """The interface geometry (default the surface tension's) on the current positions; its
@@ -429,20 +434,28 @@ class ModelLagrangianNS(ModelNavierStokes):
                                  "'balanced' with physics.pressure_gradient = 'pairwise'") from None
 
     def _pressure_source(self, initial: bool) -> None:
-        """The balanced surface tension (``physics.surface_force``): the interface geometry on the
-        current positions and ``sum_j W_ij s_ij`` into the pressure system's right-hand side (the
-        correction that follows subtracts the same ``s_ij``)."""
-        self._surface_now = False
-        if self._iface is None or initial or self.params.surface_force != "balanced":
+        """The balanced surface tension (``physics.surface_force``) and, with several densities,
+        the balanced body force: ``sum_j W_ij (s_ij + g_ij)`` into the pressure system's
+        right-hand side (the correction that follows subtracts the same jumps; module docstring)."""
+        self._jump_now = (0.0, 0)
+        if initial:
+            return
+        sigma = self.params.sigma if self._iface is not None and self.params.surface_force == "balanced" else 0.0
+        gravity = int(self._buoy is not None)
+        if sigma == 0 and not gravity:
             return
         from ..kernels.stencil import LAPLACIAN
 
-        p, nl, ifc = self.particles, self.neighbors, self._iface
-        self._interface()
+        p, nl = self.particles, self.neighbors
+        if sigma > 0:
+            self._interface()
+        ifc = self._iface
+        c, kappa, valid = (ifc.c, ifc.kappa, ifc.valid) if ifc is not None else (self._rho, self._rho, self._moving)
         launch(KN.surface_pressure_source, self.n, [nl.offsets, nl.indices, self._moving, self._kind,
-                                                    self.op.columns[LAPLACIAN], self._Wp, ifc.c, ifc.kappa, ifc.valid,
-                                                    self._scalar(self.params.sigma), self._b], p.device)
-        self._surface_now = True
+                                                    self.op.columns[LAPLACIAN], self._Wp, c, kappa, valid,
+                                                    self._scalar(sigma), gravity, p.x, p.x.dtype(*p.domain.period3()), self._rho,
+                                                    *self._gravity_args()[2:], self._b], p.device)
+        self._jump_now = (sigma, gravity)
 
     def dt_limit(self):
         """The base limits and, with ``physics.sigma``, the capillary one
@@ -531,10 +544,6 @@ class ModelLagrangianNS(ModelNavierStokes):
             p, op = self.particles, self.op
             launch(KN.viscous_pairwise, self.n, [*op.rows(), op.columns[LAPLACIAN], p.dim, self._mu, self._rho,
                                                  *self._components(u), *self._components(du)], p.device)
-        if self._buoy is not None:  # (rho_i - rho_ref) f / rho_i: the force the reduced pressure leaves
-            p = self.particles
-            launch(KN.add_force_over_rho, self.n, [self._moving, p.dim, self._buoy, self._rho, *self._components(du)],
-                   p.device)
         if self._iface is not None and self.params.surface_force == "csf":  # force per unit volume, over rho_i
             p = self.particles
             self._interface()
@@ -644,7 +653,37 @@ class ModelLagrangianNS(ModelNavierStokes):
         d = super().diagnostics()
         if hasattr(self, "_moving"):
             d["neighbor_builds"] = self.neighbors.n_builds
+        if getattr(self, "_rho", None) is not None and hasattr(self, "_frame"):
+            d.update(self.phase_diagnostics())
         return d
+
+    def phase_diagnostics(self) -> dict:
+        """The benchmark quantities of the highest phase id k (the bubble of Hysing et al. 2009):
+        ``phase_centroid`` [m] and ``phase_velocity`` [m/s] (volume-weighted means over its
+        particles: y_c and V_c are their last entries), ``phase_area`` [m^dim] (its particles'
+        volumes) and, in 2D, ``perimeter`` [m] and ``circularity`` ``2 sqrt(pi A) / P`` of the 0.5
+        contour of its colour Shepard-smoothed over 4 h onto a grid of spacing h
+        (:func:`~pntwrks_warp.interface.phase_contour_2d`; A the contour's own area). With one
+        phase id present: empty."""
+        p = self.particles
+        ph = p.phase.numpy()
+        top = int(ph.max())
+        if top == int(ph.min()):
+            return {}
+        sel = ph == top
+        vol = p.volume.numpy().astype(np.float64)[sel]
+        x = p.x.numpy().astype(np.float64)[sel, : p.dim]
+        u = self._velocity().astype(np.float64)[sel]
+        out = {"interface_phase": top, "phase_area": float(vol.sum()),
+               "phase_centroid": (vol @ x / vol.sum()).tolist(), "phase_velocity": (vol @ u / vol.sum()).tolist()}
+        if p.dim == 2:
+            from ..interface import phase_contour_2d
+
+            dom = p.domain
+            per, area = phase_contour_2d(p.x.numpy(), sel, dom.lo, dom.hi, self.h, 4.0 * self.h)
+            out["perimeter"] = per
+            out["circularity"] = 2.0 * float(np.sqrt(np.pi * area)) / per if per > 0 else 0.0
+        return out
 
     def summary(self):
         out = super().summary()
