@@ -344,6 +344,17 @@ class ModelLagrangianNS(ModelNavierStokes):
         self._setup_phases()
         v3 = p.x.dtype
         self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
+        if self._rho is not None and not self.free_surface:
+            # several phases in a walled box: the moving particles stop 0.5 h from the walls as in a
+            # tank (the shift, whose grad C sees no fluid behind the one layer of wall points, pushed
+            # a corner particle through the corner of the rising bubble's column by t = 0.22)
+            d, per = p.dim, p.domain.periodic
+            sides = [SIDES[2 * a + e] for a in range(d) for e in (0, 1) if not per[a] and SIDES[2 * a + e] in p.tag_names
+                     and np.any(p.tags.numpy() == p.tag_names[SIDES[2 * a + e]])]
+            if sides:
+                mask = [[1.0 if SIDES[2 * a + e] in sides else 0.0 for a in range(d)] + [0.0] * (3 - d) for e in (0, 1)]
+                self._walls = (v3(*p.domain.lo3()), v3(*(list(p.domain.hi) + [0.0] * (3 - d))), v3(*mask[0]),
+                               v3(*mask[1]))
         f = list(self.params.force or [0.0] * p.dim)
         self._gforce = v3(*(f + [0.0] * (3 - p.dim))) if self.free_surface else v3()
         if self.free_surface:
