@@ -107,3 +107,42 @@ def test_csf_form_at_density_ratio_1000_is_stopped_and_named():
     interface (the balanced form runs: test above)."""
     with pytest.raises(StabilityError, match="interface geometry failed"):
         run_droplet(1 / 20, [1.0, 1000.0], 0.5, surface_force="csf")
+
+
+def test_per_phase_viscosity_keeps_a_two_layer_couette_profile():
+    """Two layers of dynamic viscosity mu_0 = 0.02 and mu_1 = 0.1 Pa s (equal densities) between
+    a wall at rest (y = 0) and one moving at U (y = 1): the steady profile is piecewise linear,
+    continuous in u and in the shear stress mu du/dy (the exact solution of the two-layer
+    Couette problem). On it the viscous term must vanish: exact away from the interface (machine
+    zero), and at the interface rows the harmonic pair mean leaves 0.107 of one row's flux mu_0
+    a_0 / h (h = 1/20, measured), where the arithmetic mean leaves 0.74 (measured with the kernel
+    switched): the test bounds it at 0.2."""
+    import numpy as np
+    import warp as wp
+
+    from pntwrks_warp.scene import PhaseRegion
+
+    h, mu0, mu1, U = 0.05, 0.02, 0.1, 1.0
+    sc = load_scene("couette")
+    sc.scene.model = "lagrangian_ns"
+    sc.particles.spacing, sc.domain.hi = h, [1.0, 1.0]
+    yi = 0.5 + h / 2  # between two particle rows
+    a0 = U / (yi + (mu0 / mu1) * (1 - yi))
+    a1, ui = a0 * mu0 / mu1, a0 * yi
+    sc.phases = [PhaseRegion(phase=1, shape="box", lo=[0.0, yi], hi=[1.0, 1.0])]
+    sc.physics = {"densities": [1.0, 1.0], "viscosities": [mu0, mu1], "velocity_scale": 1.0}
+    sc.initial = {"u": f"minimum({a0} * y, {ui} + {a1} * (y - {yi}))"}
+    sc.output.usd = sc.output.hdf5 = sc.output.png = False
+    m = Simulation(sc, device="cpu", progress=False).model
+    out = wp.zeros_like(m.integrator.y)
+    m.rhs(0.0, m.views(m.integrator.y), m.views(out))
+    du = m.views(out)["u"].numpy()
+    y = m.particles.x.numpy()[:, 1]
+    mov = m._moving.numpy() == 1
+    band = mov & (np.abs(y - yi) < 3.1 * h)
+    scale = mu0 * a0 / h
+    assert np.abs(du[mov & ~band]).max() < 1e-9 * scale
+    assert np.abs(du[band]).max() < 0.2 * scale
+    sc.physics["nu"] = 0.05
+    with pytest.raises(InvalidSceneError, match="physics.nu with physics.viscosities"):
+        Simulation(sc, device="cpu", progress=False)

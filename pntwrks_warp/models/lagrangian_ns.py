@@ -324,8 +324,8 @@ class ModelLagrangianNS(ModelNavierStokes):
                 raise InvalidSceneError("physics.pressure_laplacian = 'gfdm' with physics.densities: the "
                                         "variable-density system uses the pairwise SPH form ('sph' or 'auto')")
             if (prm.sigma > 0 or any(prm.force or [])) and prm.projection not in ("auto", "standard"):
-                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.densities and "
-                                        "physics.sigma or physics.force: their pair jumps take the standard "
+                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.sigma or, with "
+                                        "physics.densities, physics.force: their pair jumps take the standard "
                                         "projection ('auto' or 'standard')")
             if prm.sigma > 0 and np.unique(ph).size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "

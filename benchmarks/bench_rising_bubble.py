@@ -1,0 +1,44 @@
+"""Rising bubble, Hysing et al. (2009) case 1, on moving particles (scene ``rising_bubble``,
+model lagrangian_ns): run time against the relative error of max V_c, y_c(3) and min
+circularity (reference TP2D 1/h = 320, ``tests/two_phase_references.py``) at several
+resolutions. Records, does not assert; a run that fails is recorded with its error. The case
+and its sampling: ``tests/rising_bubble.py``.
+
+    PYTHONPATH=$PWD python3 benchmarks/bench_rising_bubble.py [--inv-h 20 40 80]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests"))
+
+from common import RESULTS, machine, write_json  # noqa: E402
+from rising_bubble import run_bubble  # noqa: E402
+from two_phase_references import HYSING_2009  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--inv-h", type=int, nargs="+", default=[20, 40, 80])
+    ap.add_argument("--t-end", type=float, default=3.0)
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args()
+    record = {"machine": machine("cpu"), "reference": HYSING_2009, "runs": []}
+    for n in args.inv_h:
+        try:
+            r = run_bubble(1.0 / n, args.t_end)
+        except Exception as e:  # what fails at which resolution is a result
+            r = {"h": 1.0 / n, "inv_h": n, "error": f"{type(e).__name__}: {e}"[:600]}
+        print({k: v for k, v in r.items() if k != "series"}, flush=True)
+        record["runs"].append(r)
+        path = write_json("rising_bubble_cpu", record, Path(args.out))  # kept if a later run is stopped
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
