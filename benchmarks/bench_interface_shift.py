@@ -1,17 +1,19 @@
 """Interface-preserving particle shifting (lagrangian_ns ``physics.shift_interface``): the
-interface thickness of the static droplet (scene ``static_droplet``, R = 0.25, sigma = 1, density
-ratio 10) over a long run with the shift's normal component removed near the interface
-('tangential') and without ('full'). The shift needs a velocity scale (``physics.velocity_scale``
-V; at rest it is 0 and nothing shifts), here V = 0.1 m/s (about the spurious current's peak).
-Measures, at the end:
+interface thickness over a long run with the shift's normal component removed near the
+interface ('tangential') and without ('full'), on the static droplet (scene ``static_droplet``,
+R = 0.25, sigma = 1, density ratio 10, to t = 2 s; the shift needs a velocity scale, here
+``physics.velocity_scale`` = 0.1 m/s, about the spurious current's peak: at rest it is 0 and
+nothing shifts) and on the rising bubble (scene ``rising_bubble``, to t = 3 s: shear along the
+interface). Measures, at the end and on the way:
 
 - ``mixed_width_h``: the width of the band where the colour, Shepard-smoothed over the support,
-  is in (0.05, 0.95): (particles there) h^2 / (2 pi R) / h; a sharp lattice interface has about
-  4 h at support 3 h (the smoothing alone);
-- ``misplaced``: particles of one phase on the other's side of the circle of the droplet's area
-  (centre: its centroid) and ``misplaced_depth_h``: the largest such distance from that circle, in h.
+  is in (0.05, 0.95): (particles there) h^2 / P / h, P the 0.5 contour's perimeter
+  (:func:`pntwrks_warp.interface.phase_contour_2d`); a sharp lattice interface has about 2.5 h
+  at support 3 h (the smoothing alone);
+- ``stray``: particles on the other phase's side of the 0.5 contour of the smoothed colour (a
+  phase-1 particle with C < 0.5, or a phase-0 one with C > 0.5): particles carried across.
 
-    PYTHONPATH=$PWD python3 benchmarks/bench_interface_shift.py [--inv-h 20 40] [--t-end 2]
+    PYTHONPATH=$PWD python3 benchmarks/bench_interface_shift.py [--inv-h 20 40]
 """
 
 from __future__ import annotations
@@ -20,8 +22,6 @@ import argparse
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -32,29 +32,25 @@ def thickness(m) -> dict:
     from pntwrks_warp.interface import InterfaceGeometry
 
     p = m.particles
-    ifc = InterfaceGeometry(m.neighbors)
-    c = ifc.compute()["colour"]
-    x = p.positions()[:, :2]
+    c = InterfaceGeometry(m.neighbors).compute()["colour"]
     ph = p.get("phase")
-    h = m.h
-    inside = ph == 1
-    xc = x[inside].mean(axis=0)
-    R = np.sqrt(inside.sum() * h * h / np.pi)
-    r = np.linalg.norm(x - xc, axis=1)
-    wrong = (inside & (r > R)) | (~inside & (r < R))
-    return {"mixed_width_h": float(((c > 0.05) & (c < 0.95)).sum() * h * h / (2 * np.pi * R) / h),
-            "misplaced": int(wrong.sum()), "misplaced_depth_h": float(np.abs(r - R)[wrong].max() / h) if wrong.any() else 0.0}
+    top = ph == ph.max()
+    per = m.phase_diagnostics()["perimeter"]
+    return {"mixed_width_h": float(((c > 0.05) & (c < 0.95)).sum() * m.h**2 / per / m.h),
+            "stray": int(((top & (c < 0.5)) | (~top & (c > 0.5))).sum()), "perimeter": per}
 
 
-def run(h, t_end, mode, v=0.1):
+def run(scene, h, t_end, mode, v=0.1):
     from pntwrks_warp.scene import load_scene
     from pntwrks_warp.simulation import Simulation
 
-    sc = load_scene("static_droplet")
+    sc = load_scene(scene)
     sc.particles.spacing = h
     sc.time.t_end, sc.output.frames = t_end, 1
     sc.output.usd = sc.output.hdf5 = sc.output.png = False
-    sc.physics.update(velocity_scale=v, shift_interface=mode)
+    sc.physics.update(shift_interface=mode)
+    if scene == "static_droplet":
+        sc.physics["velocity_scale"] = v
     sim = Simulation(sc, device="cpu", progress=False)
     m = sim.model
     start = thickness(m)
@@ -66,26 +62,26 @@ def run(h, t_end, mode, v=0.1):
         if k % max(1, steps // 10) == 0:
             m.check()
             series.append({"t": m.t, **thickness(m), "max_speed": float(m.speed().max())})
-    return {"h": h, "R_over_h": 0.25 / h, "mode": mode, "velocity_scale": v, "steps": steps, "dt": sim.dt,
+    return {"scene": scene, "h": h, "R_over_h": 0.25 / h, "mode": mode, "velocity_scale": m._vscale, "steps": steps, "dt": sim.dt,
             "t_end": m.t, "wall_s": time.perf_counter() - t0, "start": start, "end": series[-1], "series": series}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--inv-h", type=int, nargs="+", default=[20, 40])
-    ap.add_argument("--t-end", type=float, default=2.0)
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     rec = {"machine": machine("cpu"), "runs": []}
-    for n in args.inv_h:
-        for mode in ("tangential", "full"):
-            try:
-                r = run(1.0 / n, args.t_end, mode)
-            except Exception as e:
-                r = {"h": 1.0 / n, "mode": mode, "error": f"{type(e).__name__}: {e}"[:500]}
-            print({k: v for k, v in r.items() if k != "series"}, flush=True)
-            rec["runs"].append(r)
-            path = write_json("interface_shift_cpu", rec, Path(args.out))
+    for scene, t_end in (("static_droplet", 2.0), ("rising_bubble", 3.0)):
+        for n in args.inv_h:
+            for mode in ("tangential", "full"):
+                try:
+                    r = run(scene, 1.0 / n, t_end, mode)
+                except Exception as e:
+                    r = {"scene": scene, "h": 1.0 / n, "mode": mode, "error": f"{type(e).__name__}: {e}"[:500]}
+                print({k: v for k, v in r.items() if k != "series"}, flush=True)
+                rec["runs"].append(r)
+                path = write_json("interface_shift_cpu", rec, Path(args.out))
     print(f"wrote {path}")
 
 

@@ -79,8 +79,35 @@ flux-continuous discretisations of ``div(grad p / rho)``. The velocity correctio
 operator's gradient weights a_ij and the same beta_ij ('pairwise', default), or ``dt (grad
 p)_i / rho_i`` ('local'). With one density both are the single-fluid correction over rho; a scene
 without ``physics.densities`` takes none of this (its runs are bit-identical to before).
-Viscosity: one kinematic ``nu`` for all phases (the dynamic viscosity is ``rho_k nu``; per-phase
-viscosities are not done).
+Viscosity: one kinematic ``nu`` for all phases (the dynamic viscosity is ``rho_k nu``), or
+``physics.viscosities``, a dynamic viscosity mu_k [Pa s] per phase: the term ``(1 / rho_i) sum_j
+L_ij mu_ij (U_j - U_i)`` (kernel ``viscous_pairwise``, the operator's Laplacian weights L) with the
+harmonic pair mean ``mu_ij = 2 mu_i mu_j / (mu_i + mu_j)``, which is ``nu_k lap U`` inside a phase
+and ``div(mu grad U) / rho`` across the interface (the transpose part of the stress is left out).
+Harmonic, as the pressure's pair coefficient, because it keeps the shear stress continuous:
+measured on the exact two-layer Couette profile (mu 0.02 / 0.1, h = 1/20), the interface rows'
+residual is 0.107 of one row's flux with the harmonic mean and 0.74 with the arithmetic one
+(``tests/test_two_phase.py``). The viscous rate of the time step takes the largest ``mu_kl /
+rho_k`` over the phases present. A body force ``physics.force`` with several densities goes into
+the projection like the surface tension: the model's pressure is ``p - rho_0 f . x`` (phase 0's
+hydrostatic taken out, added back in the output) and each pair carries ``g_ij = (rho_ij - rho_0)
+f . x_ji`` (``rho_ij = (rho_i + rho_j) / 2``, kernel ``gravity_jump``) in the right-hand side and
+the correction, as ``s_ij`` (balanced); applied as an explicit force instead, its jump at the
+interface entered only through div U*, whose GFDM divergence does not match the pairwise
+pressure Laplacian, and the rising bubble accelerated at nearly the free buoyancy (6 m/s^2
+instead of about 0.5). With several phases in a walled box the moving particles stop 0.5 h from
+the walls, as in the free-surface tanks.
+
+Interface-preserving shift (``physics.shift_interface = 'tangential'``, default where two phase
+ids are present): where a particle's smoothed colour is mixed (0 < C < 1: another phase within
+the support) the Fickian shift loses its component along the interface normal (kernel
+``tangential_shift``; the interface geometry of the surface tension, or one of its own), so the
+shift does not carry particles across the interface (``benchmarks/bench_interface_shift.py``).
+
+Benchmark quantities of the highest phase id (centroid, mean velocity, area, 2D circularity from
+the marching-squares contour of its smoothed colour) are in the diagnostics of every frame
+(:meth:`ModelLagrangianNS.phase_diagnostics`); the rising bubble of Hysing et al. 2009 case 1 is
+the scene ``rising_bubble`` (``benchmarks/bench_rising_bubble.py``).
 
 Surface tension (``physics.sigma``, the interface of the highest phase id against the others,
 :class:`~pntwrks_warp.interface.InterfaceGeometry`: smoothed colour C, GFDM normals, curvature
@@ -104,8 +131,8 @@ correction the interface particles scatter: its force is not the projection's di
 gradient), hence the defaults. The time step is limited
 by :func:`pntwrks_warp.stability.capillary_dt` (``rho_avg`` of the two lightest phases present;
 0.9 of it by default; a ``time.dt`` beyond is refused, naming it). Not done: a free surface with
-several phases, per-phase viscosity, interface-preserving shifting (the shift here is the
-single-phase one, 0 in a flow at rest).
+several phases. The shift is proportional to the velocity scale, so it is 0 in a flow at rest
+without ``physics.velocity_scale``.
 
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
