@@ -965,18 +965,16 @@ overload_float(
 
 @wp.kernel
 def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(dtype=Any), n: wp.array(dtype=Any),
-                     valid: wp.array(dtype=int), d: wp.array(dtype=Any), dc: wp.array(dtype=Any)):
-    """Interface-preserving shift: on a moving particle whose smoothed colour is mixed
-    (``0 < C < 1``: a particle of the other phase within the support) the Fickian shift ``dc``
+                     valid: wp.array(dtype=int), band: Any, d: wp.array(dtype=Any), dc: wp.array(dtype=Any)):
+    """Interface-preserving shift: on a moving particle whose smoothed colour is in ``(band, 1 -
+    band)`` (near the interface) the Fickian shift ``dc``
     loses its component along the interface normal ``n`` (removed from the total ``d`` too), so
     the shift slides particles along the interface but not across it; where the normal is not
     valid there the Fickian shift is dropped."""
     i = wp.tid() + start
     if moving[i] != 0:
         c = colour[i]
-        zero = c - c
-        eps = type(c)(1.0e-6)
-        if c > zero + eps and c < type(c)(1.0) - eps:
+        if c > band and c < type(c)(1.0) - band:
             f = dc[i]
             cut = f
             if valid[i] != 0:
@@ -988,6 +986,6 @@ def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(d
 
 overload_float(
     tangential_shift,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=int),
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=int), s,
                   wp.array(dtype=v), wp.array(dtype=v)],
 )

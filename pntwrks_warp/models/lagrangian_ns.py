@@ -99,8 +99,8 @@ instead of about 0.5). With several phases in a walled box the moving particles 
 the walls, as in the free-surface tanks.
 
 Interface-preserving shift (``physics.shift_interface = 'tangential'``, default where two phase
-ids are present): where a particle's smoothed colour is mixed (0 < C < 1: another phase within
-the support) the Fickian shift loses its component along the interface normal (kernel
+ids are present): where a particle's smoothed colour is in (0.2, 0.8) (about 1 h from the
+interface; ``SHIFT_BAND``) the Fickian shift loses its component along the interface normal (kernel
 ``tangential_shift``; the interface geometry of the surface tension, or one of its own), so the
 shift does not carry particles across the interface (``benchmarks/bench_interface_shift.py``).
 
@@ -170,6 +170,11 @@ SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
 WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
 COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart
+# the tangential shift acts where the smoothed colour is in (SHIFT_BAND, 1 - SHIFT_BAND), about 1 h
+# either side of the interface. Over the whole mixed band (0, 1), 3 h either side, the rising
+# bubble at h = 1/30 and 1/40 blew up by t = 1: its rear's particles, not shifted along the
+# normal, were squeezed to 0.5 h apart; with 0.2 and 0.35 it ran on (measured to t = 1.2)
+SHIFT_BAND = 0.2
 
 
 @dataclass
@@ -196,8 +201,8 @@ class LagrangianNSParams(NavierStokesParams):
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
     shift_interface: str = spec("tangential", choices=("tangential", "full"), doc="with several phases "
                                 "(physics.densities, two phase ids present): 'tangential' removes the shift's "
-                                "component along the interface normal where a particle's smoothed colour is mixed "
-                                "(another phase within the support), so the shift does not carry particles across "
+                                "component along the interface normal where a particle's smoothed colour is in "
+                                "(0.2, 0.8) (about 1 h from the interface), so the shift does not carry particles across "
                                 "the interface and the phases do not mix; 'full' shifts them as one fluid")
     densities: Optional[list[float]] = spec(None, gt=0.0, doc="density rho_k [kg/m^3] of each phase k = 0, 1, ... "  # noqa: UP045
                                             "(the particles' phase ids, [[phases]]); with it the projection is "
@@ -614,8 +619,8 @@ class ModelLagrangianNS(ModelNavierStokes):
             if ifc is not None:  # interface-preserving: tangential shift in the interface band
                 if ifc is not self._iface or prm.surface_force != "balanced":  # (balanced: computed on x* this step)
                     self._interface(ifc)
-                launch(KN.tangential_shift, n, [self._moving, ifc.c, ifc.n, ifc.valid, self._shift, self._shift_fick],
-                       dev)
+                launch(KN.tangential_shift, n, [self._moving, ifc.c, ifc.n, ifc.valid, self._scalar(SHIFT_BAND),
+                                                self._shift, self._shift_fick], dev)
         else:
             self._shift.zero_()
             self._shift_fick.zero_()
