@@ -69,12 +69,16 @@ def run(scene, h, t_end, mode, v=0.1):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--inv-h", type=int, nargs="+", default=[20, 40])
+    ap.add_argument("--scenes", nargs="+", default=["static_droplet", "rising_bubble"])
+    ap.add_argument("--modes", nargs="+", default=["tangential", "full"])
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     rec = {"machine": machine("cpu"), "runs": []}
     for scene, t_end in (("static_droplet", 2.0), ("rising_bubble", 3.0)):
+        if scene not in args.scenes:
+            continue
         for n in args.inv_h:
-            for mode in ("tangential", "full"):
+            for mode in args.modes:
                 try:
                     r = run(scene, 1.0 / n, t_end, mode)
                 except Exception as e:

@@ -5,9 +5,14 @@ centroid y_c(3) and minimum circularity against the published values (TP2D, 1/h 
 run time against error at several resolutions: ``benchmarks/bench_rising_bubble.py``
 (``benchmarks/results/rising_bubble_cpu.json``).
 
-Tolerances come from that benchmark's measured errors, not tuned to pass: TOL_COARSE is about
-1.5 x the error measured at h = 1/20 (R/h = 5), TOL_FINE about 1.5 x that at 1/40 (numbers in
-the constants' comments)."""
+Tolerances come from that benchmark's measured errors, not tuned to pass: about 1.25 x the error
+measured at the resolution (the runs are deterministic on the CPU; the margin is for another
+platform's float ordering and small changes). Measured relative errors (max V_c, y_c(3), min
+circularity): h = 1/20 (R/h = 5, 861 particles, 158 steps): +19.9 %, +8.0 %, -6.8 %; 1/30:
++6.8 %, +4.0 %, -3.1 %; 1/40 (3321 particles, 447 steps): +5.4 %, +2.0 %, -3.3 %. The coarse
+case is far from the reference but converging: it fails if the balance of buoyancy, drag and
+surface tension breaks (with the body force applied explicitly the bubble reached 0.8 m/s by
+t = 0.13), and a tolerance tight enough to mean something at R/h = 5 cannot be one for V_c."""
 
 import pytest
 
@@ -15,8 +20,8 @@ from rising_bubble import run_bubble
 from two_phase_references import HYSING_2009
 
 REF = HYSING_2009["case1"]
-TOL_COARSE = {}  # filled from the benchmark (below)
-TOL_FINE = {}
+TOL_COARSE = {"max_rise_velocity": 0.25, "centroid_y_at_t3": 0.10, "min_circularity": 0.085}  # h = 1/20
+TOL_FINE = {"max_rise_velocity": 0.07, "centroid_y_at_t3": 0.025, "min_circularity": 0.042}  # h = 1/40
 
 
 def _check(r, tol):
@@ -26,7 +31,10 @@ def _check(r, tol):
 
 
 def test_rising_bubble_case1_coarse():
-    _check(run_bubble(1 / 20), TOL_COARSE)
+    r = run_bubble(1 / 20)
+    _check(r, TOL_COARSE)
+    assert r["t_max_rise_velocity"] == pytest.approx(REF["t_max_rise_velocity"], abs=0.15)  # measured 0.96 (ref 0.92)
+    assert r["t_min_circularity"] == pytest.approx(REF["t_min_circularity"], abs=0.3)  # measured 1.80 (ref 1.90)
 
 
 @pytest.mark.slow
