@@ -83,6 +83,9 @@ def test_capillary_time_step_limit():
     ({"pressure_laplacian": "gfdm"}, "pressure_laplacian = 'gfdm'"),
     ({"projection": "incremental"}, "physics.projection = 'incremental' with physics.sigma"),
     ({"densities": [1.0, -1.0]}, "densities"),
+    ({"viscosities": [0.01]}, "physics.viscosities: 1 values"),
+    ({"densities": None, "sigma": 0.0, "viscosities": [0.01, 0.01]}, "physics.viscosities needs physics.densities"),
+    ({"viscosities": [0.01, -1.0]}, "viscosities"),
 ])
 def test_bad_two_phase_input_is_refused(physics, match):
     sc = _scene(**physics)
