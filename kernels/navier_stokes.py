@@ -964,13 +964,15 @@ overload_float(
 
 
 @wp.kernel
-def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(dtype=Any), n: wp.array(dtype=Any),
-                     valid: wp.array(dtype=int), band: Any, d: wp.array(dtype=Any), dc: wp.array(dtype=Any)):
+def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(dtype=Any), own: wp.array(dtype=Any),
+                     n: wp.array(dtype=Any), valid: wp.array(dtype=int), band: Any, one_sided: int,
+                     d: wp.array(dtype=Any), dc: wp.array(dtype=Any)):
     """Interface-preserving shift: on a moving particle whose smoothed colour is in ``(band, 1 -
-    band)`` (near the interface) the Fickian shift ``dc``
-    loses its component along the interface normal ``n`` (removed from the total ``d`` too), so
-    the shift slides particles along the interface but not across it; where the normal is not
-    valid there the Fickian shift is dropped."""
+    band)`` (near the interface) the Fickian shift ``dc`` loses its component along the interface
+    normal ``n`` (removed from the total ``d`` too): with ``one_sided`` only where it points
+    towards the interface (``own`` = 1 in the colour's phase, into which n points), else both
+    ways; so the shift moves particles along the interface or into their own phase, not across.
+    Where the normal is not valid there the Fickian shift is dropped."""
     i = wp.tid() + start
     if moving[i] != 0:
         c = colour[i]
@@ -979,13 +981,19 @@ def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(d
             cut = f
             if valid[i] != 0:
                 ni = n[i]
-                cut = wp.dot(f, ni) * ni
+                fn = wp.dot(f, ni)
+                cut = fn * ni
+                if one_sided != 0:
+                    # n points into the colour's phase: towards the interface is -n there, +n outside
+                    side = type(c)(2.0) * own[i] - type(c)(1.0)
+                    if fn * side > c - c:
+                        cut = f - f
             d[i] = d[i] - cut
             dc[i] = f - cut
 
 
 overload_float(
     tangential_shift,
-    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=v), wp.array(dtype=int), s,
-                  wp.array(dtype=v), wp.array(dtype=v)],
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s), wp.array(dtype=v),
+                  wp.array(dtype=int), s, int, wp.array(dtype=v), wp.array(dtype=v)],
 )

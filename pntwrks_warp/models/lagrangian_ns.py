@@ -199,11 +199,13 @@ class LagrangianNSParams(NavierStokesParams):
                                    "surface, gfdm otherwise")
     shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
-    shift_interface: str = spec("tangential", choices=("tangential", "full"), doc="with several phases "
-                                "(physics.densities, two phase ids present): 'tangential' removes the shift's "
-                                "component along the interface normal where a particle's smoothed colour is in "
-                                "(0.2, 0.8) (about 1 h from the interface), so the shift does not carry particles across "
-                                "the interface and the phases do not mix; 'full' shifts them as one fluid")
+    shift_interface: str = spec("away", choices=("away", "tangential", "full"), doc="the shift near the "
+                                "interface with several phases (physics.densities, two phase ids present), where a "
+                                "particle's smoothed colour is in (0.2, 0.8) (about 1 h from it): 'away' drops the "
+                                "shift's component along the interface normal where it points towards the interface "
+                                "(particles slide along it or move into their own phase, never across), 'tangential' "
+                                "drops the normal component both ways, 'full' shifts as one fluid (measured mixing of "
+                                "the three: module docstring)")
     densities: Optional[list[float]] = spec(None, gt=0.0, doc="density rho_k [kg/m^3] of each phase k = 0, 1, ... "  # noqa: UP045
                                             "(the particles' phase ids, [[phases]]); with it the projection is "
                                             "variable-density, div(grad p / rho) = div U* / dt with the pair "
@@ -423,8 +425,10 @@ class ModelLagrangianNS(ModelNavierStokes):
 
         if prm.sigma > 0:
             self._iface = InterfaceGeometry(self.neighbors)
-        if prm.shift_interface == "tangential" and prm.shift > 0 and np.unique(p.phase.numpy()).size > 1:
+        if prm.shift_interface != "full" and prm.shift > 0 and np.unique(p.phase.numpy()).size > 1:
             self._shift_ifc = self._iface if self._iface is not None else InterfaceGeometry(self.neighbors)
+            self._own = wp.array((p.phase.numpy() == self._shift_ifc.phase).astype(np.float64), dtype=p.dtype,
+                                 device=p.device)  # 1 in the colour's phase
 
     def _momentum_nu(self) -> float:
         """0 with ``physics.viscosities`` (their pairwise term is added in :meth:`rhs`)."""
@@ -619,7 +623,8 @@ class ModelLagrangianNS(ModelNavierStokes):
             if ifc is not None:  # interface-preserving: tangential shift in the interface band
                 if ifc is not self._iface or prm.surface_force != "balanced":  # (balanced: computed on x* this step)
                     self._interface(ifc)
-                launch(KN.tangential_shift, n, [self._moving, ifc.c, ifc.n, ifc.valid, self._scalar(SHIFT_BAND),
+                launch(KN.tangential_shift, n, [self._moving, ifc.c, self._own, ifc.n, ifc.valid,
+                                                self._scalar(SHIFT_BAND), int(prm.shift_interface == "away"),
                                                 self._shift, self._shift_fick], dev)
         else:
             self._shift.zero_()
