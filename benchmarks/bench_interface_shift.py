@@ -1,6 +1,6 @@
 """Interface-preserving particle shifting (lagrangian_ns ``physics.shift_interface``): the
 interface thickness over a long run with the shift's normal component removed near the
-interface ('tangential') and without ('full'), on the static droplet (scene ``static_droplet``,
+interface where it points towards it ('away'), both ways ('tangential'), or not ('full'), on the static droplet (scene ``static_droplet``,
 R = 0.25, sigma = 1, density ratio 10, to t = 2 s; the shift needs a velocity scale, here
 ``physics.velocity_scale`` = 0.1 m/s, about the spurious current's peak: at rest it is 0 and
 nothing shifts) and on the rising bubble (scene ``rising_bubble``, to t = 3 s: shear along the
@@ -13,7 +13,7 @@ interface). Measures, at the end and on the way:
 - ``stray``: particles on the other phase's side of the 0.5 contour of the smoothed colour (a
   phase-1 particle with C < 0.5, or a phase-0 one with C > 0.5): particles carried across.
 
-    PYTHONPATH=$PWD python3 benchmarks/bench_interface_shift.py [--inv-h 20 40]
+    PYTHONPATH=$PWD python3 benchmarks/bench_interface_shift.py [--inv-h 20 30] [--scenes ...] [--modes ...]
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--inv-h", type=int, nargs="+", default=[20, 40])
     ap.add_argument("--scenes", nargs="+", default=["static_droplet", "rising_bubble"])
-    ap.add_argument("--modes", nargs="+", default=["tangential", "full"])
+    ap.add_argument("--modes", nargs="+", default=["away", "tangential", "full"])
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     rec = {"machine": machine("cpu"), "runs": []}

@@ -98,11 +98,21 @@ pressure Laplacian, and the rising bubble accelerated at nearly the free buoyanc
 instead of about 0.5). With several phases in a walled box the moving particles stop 0.5 h from
 the walls, as in the free-surface tanks.
 
-Interface-preserving shift (``physics.shift_interface = 'tangential'``, default where two phase
-ids are present): where a particle's smoothed colour is in (0.2, 0.8) (about 1 h from the
-interface; ``SHIFT_BAND``) the Fickian shift loses its component along the interface normal (kernel
-``tangential_shift``; the interface geometry of the surface tension, or one of its own), so the
-shift does not carry particles across the interface (``benchmarks/bench_interface_shift.py``).
+Interface-preserving shift (``physics.shift_interface``, where two phase ids are present): where
+a particle's smoothed colour is in (0.2, 0.8) (about 1 h from the interface; ``SHIFT_BAND``) the
+Fickian shift loses its component along the interface normal where that points towards the
+interface ('away', default), or both ways ('tangential'); kernel ``tangential_shift``, on the
+interface geometry of the surface tension (or one of its own). Measured
+(``benchmarks/bench_interface_shift.py``, ``benchmarks/results/interface_shift_cpu.json``): the
+width of the band where the smoothed colour is in (0.05, 0.95), over the 0.5 contour's perimeter,
+and the stray particles (on the other phase's side of that contour), rising bubble at t = 3:
+h = 1/30 'away' 2.61 h and 4 strays, 'full' 2.85 h and 4, 'tangential' 3.46 h and 16 (2.57 h
+and 0 at the start); h = 1/20 'away' 3.13 h and 8, 'full' 3.16 h and 12, 'tangential' 3.59 h
+and 16 (2.72 h, 4 at the start). 'tangential' is worse than no restriction: without any normal
+shift the normal compression at the bubble's top and rear builds up and squeezes particles
+across (strays from t = 0.6 at 1/30, against t = 1.5 with 'full'); over the whole mixed band (3 h
+either side) it blew up at h = 1/30 and 1/40 (rear particles 0.5 h apart). The static droplet
+(R/h = 5, t = 2, V = 0.1 m/s) does not mix in any mode (no strays, width 2.58-2.59 h).
 
 Benchmark quantities of the highest phase id (centroid, mean velocity, area, 2D circularity from
 the marching-squares contour of its smoothed colour) are in the diagnostics of every frame
@@ -170,10 +180,10 @@ SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
 WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
 COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart
-# the tangential shift acts where the smoothed colour is in (SHIFT_BAND, 1 - SHIFT_BAND), about 1 h
-# either side of the interface. Over the whole mixed band (0, 1), 3 h either side, the rising
-# bubble at h = 1/30 and 1/40 blew up by t = 1: its rear's particles, not shifted along the
-# normal, were squeezed to 0.5 h apart; with 0.2 and 0.35 it ran on (measured to t = 1.2)
+# the interface-preserving shift acts where the smoothed colour is in (SHIFT_BAND, 1 - SHIFT_BAND),
+# about 1 h either side of the interface. 'tangential' over the whole mixed band (0, 1), 3 h either
+# side, blew the rising bubble up at h = 1/30 and 1/40 by t = 1: its rear's particles, not shifted
+# along the normal, were squeezed to 0.5 h apart; with 0.2 and 0.35 it ran on (measured to t = 1.2)
 SHIFT_BAND = 0.2
 
 
@@ -620,7 +630,7 @@ class ModelLagrangianNS(ModelNavierStokes):
                                               self._scalar(COLLISION * self.h if self.free_surface else 0.0),
                                               self._scalar(0.2 * self.h), self._shift, self._shift_fick], dev)
             ifc = self._shift_ifc
-            if ifc is not None:  # interface-preserving: tangential shift in the interface band
+            if ifc is not None:  # interface-preserving: no normal shift (towards the interface) in its band
                 if ifc is not self._iface or prm.surface_force != "balanced":  # (balanced: computed on x* this step)
                     self._interface(ifc)
                 launch(KN.tangential_shift, n, [self._moving, ifc.c, self._own, ifc.n, ifc.valid,
