@@ -105,8 +105,8 @@ interface ('away', default), or both ways ('tangential'); kernel ``tangential_sh
 interface geometry of the surface tension (or one of its own). Measured
 (``benchmarks/bench_interface_shift.py``, ``benchmarks/results/interface_shift_cpu.json``): the
 width of the band where the smoothed colour is in (0.05, 0.95), over the 0.5 contour's perimeter,
-and the stray particles (on the other phase's side of that contour), rising bubble at t = 3:
-h = 1/30 'away' 2.61 h and 4 strays, 'full' 2.85 h and 4, 'tangential' 3.46 h and 16 (2.57 h
+and the stray particles (on the other phase's side of that contour), rising bubble near t = 3
+(the last sample): h = 1/30 'away' 2.61 h and 4 strays, 'full' 2.85 h and 4, 'tangential' 3.46 h and 16 (2.57 h
 and 0 at the start); h = 1/20 'away' 3.13 h and 8, 'full' 3.16 h and 12, 'tangential' 3.59 h
 and 16 (2.72 h, 4 at the start). 'tangential' is worse than no restriction: without any normal
 shift the normal compression at the bubble's top and rear builds up and squeezes particles
@@ -117,7 +117,13 @@ either side) it blew up at h = 1/30 and 1/40 (rear particles 0.5 h apart). The s
 Benchmark quantities of the highest phase id (centroid, mean velocity, area, 2D circularity from
 the marching-squares contour of its smoothed colour) are in the diagnostics of every frame
 (:meth:`ModelLagrangianNS.phase_diagnostics`); the rising bubble of Hysing et al. 2009 case 1 is
-the scene ``rising_bubble`` (``benchmarks/bench_rising_bubble.py``).
+the scene ``rising_bubble`` (``benchmarks/bench_rising_bubble.py``,
+``benchmarks/results/rising_bubble_cpu.json``): relative errors of max V_c, y_c(3) and min
+circularity against TP2D (1/h = 320) at h = 1/20, 1/30, 1/40: +13.6, +6.9, -3.6 %; +5.6, +3.5,
+-2.2 %; +5.0, +1.7, -3.1 % (81 s, 73 s, 241 s on the 2-core CPU, shared). The rise velocity and the
+centroid converge; the circularity's error stays near 3 % (its contour measure alone reads 0.35 %
+low on a lattice disc at support 4 h). The lattice disc of the start is 0.0044 off-centre (the
+lattice points at r = R on one side), so the bubble drifts 0.005 in x by t = 0.3.
 
 Surface tension (``physics.sigma``, the interface of the highest phase id against the others,
 :class:`~pntwrks_warp.interface.InterfaceGeometry`: smoothed colour C, GFDM normals, curvature
