@@ -368,7 +368,7 @@ class ModelNavierStokes(FieldModel):
         return self._gradients()
 
     def rhs(self, t, u, du):
-        p, op, prm = self.particles, self.op, self.params
+        p, op = self.particles, self.op
         grads = self._transport_gradients(u)
         launch(KN.momentum_rhs, self.n, [*op.rows(), op.columns[KS.GRAD_X], op.columns[KS.LAPLACIAN], p.dim, p.x,
                                          p.x.dtype(*p.domain.period3()), *self._components(u), *grads,
