@@ -4,7 +4,7 @@ circularity (reference TP2D 1/h = 320, ``tests/two_phase_references.py``) at sev
 resolutions. Records, does not assert; a run that fails is recorded with its error. The case
 and its sampling: ``tests/rising_bubble.py``.
 
-    PYTHONPATH=$PWD python3 benchmarks/bench_rising_bubble.py [--inv-h 20 40 80]
+    PYTHONPATH=$PWD python3 benchmarks/bench_rising_bubble.py [--inv-h 20 30 40 60]
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from two_phase_references import HYSING_2009  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--inv-h", type=int, nargs="+", default=[20, 40, 80])
+    ap.add_argument("--inv-h", type=int, nargs="+", default=[20, 30, 40])
     ap.add_argument("--t-end", type=float, default=3.0)
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
