@@ -9,7 +9,8 @@ Tolerances come from that benchmark's measured errors, not tuned to pass: about 
 measured at the resolution (the runs are deterministic on the CPU; the margin is for another
 platform's float ordering and small changes). Measured relative errors (max V_c, y_c(3), min
 circularity): h = 1/20 (R/h = 5, 861 particles, 158 steps): +13.6 %, +6.9 %, -3.6 %; 1/30:
-+5.6 %, +3.5 %, -2.2 %; 1/40 (3321 particles, 447 steps): +5.0 %, +1.7 %, -3.1 %. The coarse
++5.6 %, +3.5 %, -2.2 %; 1/40 (3321 particles, 447 steps): +5.0 %, +1.7 %, -3.1 %; 1/60: +4.3 %,
++0.4 %, -4.2 % (the circularity error grows: the bubble deforms more than the reference). The coarse
 case is far from the reference but converging: it fails if the balance of buoyancy, drag and
 surface tension breaks (with the body force applied explicitly the bubble reached 0.8 m/s by
 t = 0.13; with the shift's normal component dropped both ways, 'tangential', the errors at 1/20

@@ -119,10 +119,11 @@ the marching-squares contour of its smoothed colour) are in the diagnostics of e
 (:meth:`ModelLagrangianNS.phase_diagnostics`); the rising bubble of Hysing et al. 2009 case 1 is
 the scene ``rising_bubble`` (``benchmarks/bench_rising_bubble.py``,
 ``benchmarks/results/rising_bubble_cpu.json``): relative errors of max V_c, y_c(3) and min
-circularity against TP2D (1/h = 320) at h = 1/20, 1/30, 1/40: +13.6, +6.9, -3.6 %; +5.6, +3.5,
--2.2 %; +5.0, +1.7, -3.1 % (81 s, 73 s, 241 s on the 2-core CPU, shared). The rise velocity and the
-centroid converge; the circularity's error stays near 3 % (its contour measure alone reads 0.35 %
-low on a lattice disc at support 4 h). The lattice disc of the start is 0.0044 off-centre (the
+circularity against TP2D (1/h = 320) at h = 1/20, 1/30, 1/40, 1/60: +13.6, +6.9, -3.6 %; +5.6,
++3.5, -2.2 %; +5.0, +1.7, -3.1 %; +4.3, +0.4, -4.2 % (81 s, 73 s, 241 s, 1195 s on the 2-core CPU,
+shared). The centroid converges, the rise velocity slowly; the circularity does not: the bubble
+deforms more than the reference's as h falls (its contour measure alone reads 0.35 % low on a
+lattice disc at support 4 h; the viscous term's missing transpose part is a suspect, not checked). The lattice disc of the start is 0.0044 off-centre (the
 lattice points at r = R on one side), so the bubble drifts 0.005 in x by t = 0.3.
 
 Surface tension (``physics.sigma``, the interface of the highest phase id against the others,
