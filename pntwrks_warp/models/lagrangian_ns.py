@@ -79,8 +79,52 @@ flux-continuous discretisations of ``div(grad p / rho)``. The velocity correctio
 operator's gradient weights a_ij and the same beta_ij ('pairwise', default), or ``dt (grad
 p)_i / rho_i`` ('local'). With one density both are the single-fluid correction over rho; a scene
 without ``physics.densities`` takes none of this (its runs are bit-identical to before).
-Viscosity: one kinematic ``nu`` for all phases (the dynamic viscosity is ``rho_k nu``; per-phase
-viscosities are not done).
+Viscosity: one kinematic ``nu`` for all phases (the dynamic viscosity is ``rho_k nu``), or
+``physics.viscosities``, a dynamic viscosity mu_k [Pa s] per phase: the term ``(1 / rho_i) sum_j
+L_ij mu_ij (U_j - U_i)`` (kernel ``viscous_pairwise``, the operator's Laplacian weights L) with the
+harmonic pair mean ``mu_ij = 2 mu_i mu_j / (mu_i + mu_j)``, which is ``nu_k lap U`` inside a phase
+and ``div(mu grad U) / rho`` across the interface (the transpose part of the stress is left out).
+Harmonic, as the pressure's pair coefficient, because it keeps the shear stress continuous:
+measured on the exact two-layer Couette profile (mu 0.02 / 0.1, h = 1/20), the interface rows'
+residual is 0.107 of one row's flux with the harmonic mean and 0.74 with the arithmetic one
+(``tests/test_two_phase.py``). The viscous rate of the time step takes the largest ``mu_kl /
+rho_k`` over the phases present. A body force ``physics.force`` with several densities goes into
+the projection like the surface tension: the model's pressure is ``p - rho_0 f . x`` (phase 0's
+hydrostatic taken out, added back in the output) and each pair carries ``g_ij = (rho_ij - rho_0)
+f . x_ji`` (``rho_ij = (rho_i + rho_j) / 2``, kernel ``gravity_jump``) in the right-hand side and
+the correction, as ``s_ij`` (balanced); applied as an explicit force instead, its jump at the
+interface entered only through div U*, whose GFDM divergence does not match the pairwise
+pressure Laplacian, and the rising bubble accelerated at nearly the free buoyancy (6 m/s^2
+instead of about 0.5). With several phases in a walled box the moving particles stop 0.5 h from
+the walls, as in the free-surface tanks.
+
+Interface-preserving shift (``physics.shift_interface``, where two phase ids are present): where
+a particle's smoothed colour is in (0.2, 0.8) (about 1 h from the interface; ``SHIFT_BAND``) the
+Fickian shift loses its component along the interface normal where that points towards the
+interface ('away', default), or both ways ('tangential'); kernel ``tangential_shift``, on the
+interface geometry of the surface tension (or one of its own). Measured
+(``benchmarks/bench_interface_shift.py``, ``benchmarks/results/interface_shift_cpu.json``): the
+width of the band where the smoothed colour is in (0.05, 0.95), over the 0.5 contour's perimeter,
+and the stray particles (on the other phase's side of that contour), rising bubble near t = 3
+(the last sample): h = 1/30 'away' 2.61 h and 4 strays, 'full' 2.85 h and 4, 'tangential' 3.46 h and 16 (2.57 h
+and 0 at the start); h = 1/20 'away' 3.13 h and 8, 'full' 3.16 h and 12, 'tangential' 3.59 h
+and 16 (2.72 h, 4 at the start). 'tangential' is worse than no restriction: without any normal
+shift the normal compression at the bubble's top and rear builds up and squeezes particles
+across (strays from t = 0.6 at 1/30, against t = 1.5 with 'full'); over the whole mixed band (3 h
+either side) it blew up at h = 1/30 and 1/40 (rear particles 0.5 h apart). The static droplet
+(R/h = 5, t = 2, V = 0.1 m/s) does not mix in any mode (no strays, width 2.58-2.59 h).
+
+Benchmark quantities of the highest phase id (centroid, mean velocity, area, 2D circularity from
+the marching-squares contour of its smoothed colour) are in the diagnostics of every frame
+(:meth:`ModelLagrangianNS.phase_diagnostics`); the rising bubble of Hysing et al. 2009 case 1 is
+the scene ``rising_bubble`` (``benchmarks/bench_rising_bubble.py``,
+``benchmarks/results/rising_bubble_cpu.json``): relative errors of max V_c, y_c(3) and min
+circularity against TP2D (1/h = 320) at h = 1/20, 1/30, 1/40, 1/60: +13.6, +6.9, -3.6 %; +5.6,
++3.5, -2.2 %; +5.0, +1.7, -3.1 %; +4.3, +0.4, -4.2 % (81 s, 73 s, 241 s, 1195 s on the 2-core CPU,
+shared). The centroid converges, the rise velocity slowly; the circularity does not: the bubble
+deforms more than the reference's as h falls (its contour measure alone reads 0.35 % low on a
+lattice disc at support 4 h; the viscous term's missing transpose part is a suspect, not checked). The lattice disc of the start is 0.0044 off-centre (the
+lattice points at r = R on one side), so the bubble drifts 0.005 in x by t = 0.3.
 
 Surface tension (``physics.sigma``, the interface of the highest phase id against the others,
 :class:`~pntwrks_warp.interface.InterfaceGeometry`: smoothed colour C, GFDM normals, curvature
@@ -104,8 +148,8 @@ correction the interface particles scatter: its force is not the projection's di
 gradient), hence the defaults. The time step is limited
 by :func:`pntwrks_warp.stability.capillary_dt` (``rho_avg`` of the two lightest phases present;
 0.9 of it by default; a ``time.dt`` beyond is refused, naming it). Not done: a free surface with
-several phases, per-phase viscosity, interface-preserving shifting (the shift here is the
-single-phase one, 0 in a flow at rest).
+several phases. The shift is proportional to the velocity scale, so it is 0 in a flow at rest
+without ``physics.velocity_scale``.
 
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
@@ -143,6 +187,11 @@ SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 SURFACE_THRESHOLD = {2: 1.5, 3: 2.4}
 WALL_GAP = 0.5  # closest a moving particle comes to a planar tank wall [h]
 COLLISION = 0.5  # with a free surface, particles closer than this [h] are moved apart
+# the interface-preserving shift acts where the smoothed colour is in (SHIFT_BAND, 1 - SHIFT_BAND),
+# about 1 h either side of the interface. 'tangential' over the whole mixed band (0, 1), 3 h either
+# side, blew the rising bubble up at h = 1/30 and 1/40 by t = 1: its rear's particles, not shifted
+# along the normal, were squeezed to 0.5 h apart; with 0.2 and 0.35 it ran on (measured to t = 1.2)
+SHIFT_BAND = 0.2
 
 
 @dataclass
@@ -167,6 +216,13 @@ class LagrangianNSParams(NavierStokesParams):
                                    "surface, gfdm otherwise")
     shift: float = spec(4.0, min=0.0, max=20.0, doc="A of the Fickian particle shift d = -A h V dt grad C (Lind et "
                         "al. 2012; V the velocity scale), at most 0.2 h a step; 0: off [-]")
+    shift_interface: str = spec("away", choices=("away", "tangential", "full"), doc="the shift near the "
+                                "interface with several phases (physics.densities, two phase ids present), where a "
+                                "particle's smoothed colour is in (0.2, 0.8) (about 1 h from it): 'away' drops the "
+                                "shift's component along the interface normal where it points towards the interface "
+                                "(particles slide along it or move into their own phase, never across), 'tangential' "
+                                "drops the normal component both ways, 'full' shifts as one fluid (measured mixing of "
+                                "the three: module docstring)")
     densities: Optional[list[float]] = spec(None, gt=0.0, doc="density rho_k [kg/m^3] of each phase k = 0, 1, ... "  # noqa: UP045
                                             "(the particles' phase ids, [[phases]]); with it the projection is "
                                             "variable-density, div(grad p / rho) = div U* / dt with the pair "
@@ -176,6 +232,13 @@ class LagrangianNSParams(NavierStokesParams):
                                   "physics.densities: 'local' U -= dt (grad p)_i / rho_i (the operator's gradient), "
                                   "'pairwise' U -= dt sum_j a_ij (p_j - p_i) 2 / (rho_i + rho_j) (the pressure "
                                   "system's pair coefficient)")
+    viscosities: Optional[list[float]] = spec(None, min=0.0, doc="dynamic viscosity mu_k [Pa s] of each phase k = "  # noqa: UP045
+                                              "0, 1, ... (needs physics.densities; replaces nu, which must then stay "
+                                              "at its default): the viscous term (1 / rho_i) sum_j L_ij mu_ij (U_j - "
+                                              "U_i) with the operator's Laplacian weights L_ij and the harmonic mean "
+                                              "mu_ij = 2 mu_i mu_j / (mu_i + mu_j) of the pair (the flux-continuous "
+                                              "choice, as the pressure's pair coefficient; inside a phase nu_k lap U); "
+                                              "default: one kinematic nu for all phases")
     sigma: float = spec(0.0, min=0.0, doc="surface tension coefficient sigma [N/m] of the interface of the highest "
                         "phase id against the others (needs physics.densities and two phases): the force of "
                         "physics.surface_force, and the capillary time-step limit sqrt(rho_avg h^3 / (2 pi sigma)) "
@@ -247,6 +310,7 @@ class ModelLagrangianNS(ModelNavierStokes):
     restart_attrs = (*ModelNavierStokes.restart_attrs, "rebuilds", "stencils_rebuilt")
 
     make_particles = staticmethod(make_particles)
+    _mu = _buoy = _shift_ifc = None  # per-phase viscosities (physics.viscosities), balanced body force, shift's interface
     advect = False  # the scalars move with the particles: no transport term
 
     def __init__(self, scene, particles):
@@ -264,6 +328,11 @@ class ModelLagrangianNS(ModelNavierStokes):
             pr.assign(pr.numpy() - self._potential())
             self._classify(self.integrator.y)
             self.integrator.reset_history()
+        self._buoy = None
+        if self._rho is not None and any(self.params.force or []):  # phase 0's hydrostatic in the pressure
+            self._rho_ref = float(self.params.densities[int(p.phase.numpy().min())])
+            self._buoy = True  # the body force goes into the projection as pair jumps (gravity_jump)
+            self._force = v3()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift = wp.zeros(self.n, dtype=v3, device=p.device)
         self._shift_fick = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -282,7 +351,8 @@ class ModelLagrangianNS(ModelNavierStokes):
         super().check_params()
         prm = self.params
         if prm.densities is None:
-            for key, default in (("sigma", 0.0), ("pressure_gradient", "pairwise"), ("surface_force", "balanced")):
+            for key, default in (("sigma", 0.0), ("pressure_gradient", "pairwise"), ("surface_force", "balanced"),
+                                 ("viscosities", None)):
                 if getattr(prm, key) != default:
                     raise InvalidSceneError(f"physics.{key} needs physics.densities (one density per phase)")
         else:
@@ -291,15 +361,23 @@ class ModelLagrangianNS(ModelNavierStokes):
             if len(prm.densities) <= top:
                 raise InvalidSceneError(f"physics.densities: {len(prm.densities)} values, but the particles carry phase "
                                         f"ids up to {top} (one density per phase id 0..{top})")
+            if prm.viscosities is not None:
+                if len(prm.viscosities) <= top:
+                    raise InvalidSceneError(f"physics.viscosities: {len(prm.viscosities)} values, but the particles "
+                                            f"carry phase ids up to {top} (one viscosity per phase id 0..{top})")
+                if prm.nu != LagrangianNSParams().nu:
+                    raise InvalidSceneError("physics.nu with physics.viscosities: the per-phase dynamic viscosities "
+                                            "replace the kinematic nu; leave nu out")
             if self.free_surface:
                 raise InvalidSceneError("physics.densities: several phases with a free surface (physics.fluid_lo/"
                                         "fluid_hi) are not supported; fill the box with the phases instead")
             if prm.pressure_laplacian == "gfdm":
                 raise InvalidSceneError("physics.pressure_laplacian = 'gfdm' with physics.densities: the "
                                         "variable-density system uses the pairwise SPH form ('sph' or 'auto')")
-            if prm.sigma > 0 and prm.projection not in ("auto", "standard"):
-                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.sigma: surface tension "
-                                        "takes the standard projection ('auto' or 'standard')")
+            if (prm.sigma > 0 or any(prm.force or [])) and prm.projection not in ("auto", "standard"):
+                raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.sigma or, with "
+                                        "physics.densities, physics.force: their pair jumps take the standard "
+                                        "projection ('auto' or 'standard')")
             if prm.sigma > 0 and np.unique(ph).size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
                                         "(give [[phases]] regions)")
@@ -317,6 +395,17 @@ class ModelLagrangianNS(ModelNavierStokes):
         self._setup_phases()
         v3 = p.x.dtype
         self._walls = (v3(), v3(), v3(), v3())  # no planar tank walls (only free-surface tanks have them)
+        if self._rho is not None and not self.free_surface:
+            # several phases in a walled box: the moving particles stop 0.5 h from the walls as in a
+            # tank (the shift, whose grad C sees no fluid behind the one layer of wall points, pushed
+            # a corner particle through the corner of the rising bubble's column by t = 0.22)
+            d, per = p.dim, p.domain.periodic
+            sides = [SIDES[2 * a + e] for a in range(d) for e in (0, 1) if not per[a] and SIDES[2 * a + e] in p.tag_names
+                     and np.any(p.tags.numpy() == p.tag_names[SIDES[2 * a + e]])]
+            if sides:
+                mask = [[1.0 if SIDES[2 * a + e] in sides else 0.0 for a in range(d)] + [0.0] * (3 - d) for e in (0, 1)]
+                self._walls = (v3(*p.domain.lo3()), v3(*(list(p.domain.hi) + [0.0] * (3 - d))), v3(*mask[0]),
+                               v3(*mask[1]))
         f = list(self.params.force or [0.0] * p.dim)
         self._gforce = v3(*(f + [0.0] * (3 - p.dim))) if self.free_surface else v3()
         if self.free_surface:
@@ -339,35 +428,69 @@ class ModelLagrangianNS(ModelNavierStokes):
         the interface geometry of the highest phase id (:class:`~pntwrks_warp.interface.InterfaceGeometry`,
         its default linear GFDM gradient and one Shepard pass of the colour)."""
         p, prm = self.particles, self.params
-        self._rho = self._iface = None
-        self._surface_now = False
+        self._rho = self._iface = self._mu = self._shift_ifc = None
+        self._jump_now = (0.0, 0)
         if prm.densities is None:
             return
         rho = np.asarray(prm.densities, dtype=np.float64)[p.phase.numpy()]
         self._rho = wp.array(rho, dtype=p.dtype, device=p.device)
+        if prm.viscosities is not None:
+            mu = np.asarray(prm.viscosities, dtype=np.float64)[p.phase.numpy()]
+            self._mu = wp.array(mu, dtype=p.dtype, device=p.device)
         self.units = {**self.units, "pressure": "Pa"}
-        if prm.sigma > 0:
-            from ..interface import InterfaceGeometry
+        from ..interface import InterfaceGeometry
 
+        if prm.sigma > 0:
             self._iface = InterfaceGeometry(self.neighbors)
+        if prm.shift_interface != "full" and prm.shift > 0 and np.unique(p.phase.numpy()).size > 1:
+            self._shift_ifc = self._iface if self._iface is not None else InterfaceGeometry(self.neighbors)
+            self._own = wp.array((p.phase.numpy() == self._shift_ifc.phase).astype(np.float64), dtype=p.dtype,
+                                 device=p.device)  # 1 in the colour's phase
+
+    def _momentum_nu(self) -> float:
+        """0 with ``physics.viscosities`` (their pairwise term is added in :meth:`rhs`)."""
+        return 0.0 if self._mu is not None else super()._momentum_nu()
+
+    def _viscous_rate_nu(self):
+        """With ``physics.viscosities``: the largest ``mu_kl / rho_k`` over the phases k, l
+        present (the pair coefficient of the viscous term; up to 2 nu_k across an interface)."""
+        if getattr(self, "_mu", None) is None:
+            return super()._viscous_rate_nu()
+        prm = self.params
+        present = np.unique(self.particles.phase.numpy())
+        mu, rho = np.asarray(prm.viscosities, dtype=np.float64), np.asarray(prm.densities, dtype=np.float64)
+        best = 0.0
+        for k in present:
+            for m in present:
+                s = mu[k] + mu[m]
+                best = max(best, (2 * mu[k] * mu[m] / s if s > 0 else 0.0) / rho[k])
+        return best, f"viscosities {list(prm.viscosities)} Pa s (largest mu_kl / rho_k = {best:g} m^2/s)"
 
     def _subtract_pressure_gradient(self, head, phi, dt, U) -> None:
-        """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``)."""
+        """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``), less
+        the pair jumps the pressure source put in (surface tension, body force), once."""
         if self._rho is None:
             return super()._subtract_pressure_gradient(head, phi, dt, U)
+        p = self.particles
         pair = int(self.params.pressure_gradient == "pairwise")
-        ifc, sigma = self._iface, 0.0
-        if self._surface_now:  # once: the correction by phi of this projection
-            sigma, self._surface_now = self.params.sigma, False
+        ifc, (sigma, gravity) = self._iface, self._jump_now
+        self._jump_now = (0.0, 0)  # once: the correction by phi of this projection
         c, kappa, valid = (ifc.c, ifc.kappa, ifc.valid) if ifc is not None else (self._rho, self._rho, self._moving)
         launch(KN.subtract_gradient_rho, self.n, [*head, phi, self._scalar(dt), self._rho, pair, c, kappa, valid,
-                                                  self._scalar(sigma), *U], self.particles.device)
+                                                  self._scalar(sigma), gravity, *self._gravity_args(), *U], p.device)
 
-    def _interface(self) -> None:
-        """The interface geometry on the current positions; its stencils failing (the interface
-        particles scattered) is a :class:`StabilityError` with the step and the speed."""
+    def _gravity_args(self) -> list:
+        """x, period, rho_ref and f of the body force's pair jump (``gravity_jump``)."""
+        p = self.particles
+        f = list(self.params.force or [0.0] * p.dim)
+        return [p.x, p.x.dtype(*p.domain.period3()), self._scalar(getattr(self, "_rho_ref", 0.0)), p.x.dtype(*(f + [0.0] * (3 - p.dim)))]
+
+    def _interface(self, ifc=None) -> None:
+        """The interface geometry (default the surface tension's) on the current positions; its
+        stencils failing (the interface particles scattered) is a :class:`StabilityError` with the
+        step and the speed."""
         try:
-            self._iface._refresh()
+            (ifc or self._iface)._refresh()
         except TooFewNeighborsError as e:
             raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s, max |U| = "
                                  f"{float(self.speed().max()):.4g} m/s) the interface geometry failed ({e}): the "
@@ -375,20 +498,28 @@ class ModelLagrangianNS(ModelNavierStokes):
                                  "'balanced' with physics.pressure_gradient = 'pairwise'") from None
 
     def _pressure_source(self, initial: bool) -> None:
-        """The balanced surface tension (``physics.surface_force``): the interface geometry on the
-        current positions and ``sum_j W_ij s_ij`` into the pressure system's right-hand side (the
-        correction that follows subtracts the same ``s_ij``)."""
-        self._surface_now = False
-        if self._iface is None or initial or self.params.surface_force != "balanced":
+        """The balanced surface tension (``physics.surface_force``) and, with several densities,
+        the balanced body force: ``sum_j W_ij (s_ij + g_ij)`` into the pressure system's
+        right-hand side (the correction that follows subtracts the same jumps; module docstring)."""
+        self._jump_now = (0.0, 0)
+        if initial:
+            return
+        sigma = self.params.sigma if self._iface is not None and self.params.surface_force == "balanced" else 0.0
+        gravity = int(self._buoy is not None)
+        if sigma == 0 and not gravity:
             return
         from ..kernels.stencil import LAPLACIAN
 
-        p, nl, ifc = self.particles, self.neighbors, self._iface
-        self._interface()
+        p, nl = self.particles, self.neighbors
+        if sigma > 0:
+            self._interface()
+        ifc = self._iface
+        c, kappa, valid = (ifc.c, ifc.kappa, ifc.valid) if ifc is not None else (self._rho, self._rho, self._moving)
         launch(KN.surface_pressure_source, self.n, [nl.offsets, nl.indices, self._moving, self._kind,
-                                                    self.op.columns[LAPLACIAN], self._Wp, ifc.c, ifc.kappa, ifc.valid,
-                                                    self._scalar(self.params.sigma), self._b], p.device)
-        self._surface_now = True
+                                                    self.op.columns[LAPLACIAN], self._Wp, c, kappa, valid,
+                                                    self._scalar(sigma), gravity, p.x, p.x.dtype(*p.domain.period3()), self._rho,
+                                                    *self._gravity_args()[2:], self._b], p.device)
+        self._jump_now = (sigma, gravity)
 
     def dt_limit(self):
         """The base limits and, with ``physics.sigma``, the capillary one
@@ -471,6 +602,12 @@ class ModelLagrangianNS(ModelNavierStokes):
         """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
         transport), and the body force on points without a stencil."""
         super().rhs(t, u, du)
+        if self._mu is not None:
+            from ..kernels.stencil import LAPLACIAN
+
+            p, op = self.particles, self.op
+            launch(KN.viscous_pairwise, self.n, [*op.rows(), op.columns[LAPLACIAN], p.dim, self._mu, self._rho,
+                                                 *self._components(u), *self._components(du)], p.device)
         if self._iface is not None and self.params.surface_force == "csf":  # force per unit volume, over rho_i
             p = self.particles
             self._interface()
@@ -499,6 +636,13 @@ class ModelLagrangianNS(ModelNavierStokes):
                                               self._scalar(prm.shift * self.h * self._vscale * self._dt_shift),
                                               self._scalar(COLLISION * self.h if self.free_surface else 0.0),
                                               self._scalar(0.2 * self.h), self._shift, self._shift_fick], dev)
+            ifc = self._shift_ifc
+            if ifc is not None:  # interface-preserving: no normal shift (towards the interface) in its band
+                if ifc is not self._iface or prm.surface_force != "balanced":  # (balanced: computed on x* this step)
+                    self._interface(ifc)
+                launch(KN.tangential_shift, n, [self._moving, ifc.c, self._own, ifc.n, ifc.valid,
+                                                self._scalar(SHIFT_BAND), int(prm.shift_interface == "away"),
+                                                self._shift, self._shift_fick], dev)
         else:
             self._shift.zero_()
             self._shift_fick.zero_()
@@ -544,18 +688,24 @@ class ModelLagrangianNS(ModelNavierStokes):
         self._assemble_pressure()
 
     def _potential(self) -> np.ndarray:
-        """``f . x`` at the points (internal order): the model's pressure plus it is the pressure."""
+        """``f . x`` at the points (internal order): the model's pressure plus it (times rho_ref
+        with several densities) is the pressure."""
         p = self.particles
         x = p.x.numpy().astype(np.float64)
-        f = np.array([self._gforce[a] for a in range(3)], dtype=np.float64)
+        if self.free_surface:
+            f = np.array([self._gforce[a] for a in range(3)], dtype=np.float64)
+        else:
+            f = np.zeros(3)
+            f[: p.dim] = self.params.force or [0.0] * p.dim
         return x @ f
 
     # ------------------------------------------------------------------ outputs
     def output(self, names) -> dict:
         out = super().output(names)
-        if self.free_surface and "pressure" in out:
+        if (self.free_surface or self._buoy is not None) and "pressure" in out:
             p = self.particles
-            out["pressure"] = out["pressure"] + p.to_original(self._potential()).astype(out["pressure"].dtype)
+            rho = self._rho_ref if self._buoy is not None else 1.0
+            out["pressure"] = out["pressure"] + p.to_original(rho * self._potential()).astype(out["pressure"].dtype)
         return out
 
     def derived_field(self, name):
@@ -568,7 +718,37 @@ class ModelLagrangianNS(ModelNavierStokes):
         d = super().diagnostics()
         if hasattr(self, "_moving"):
             d["neighbor_builds"] = self.neighbors.n_builds
+        if getattr(self, "_rho", None) is not None and hasattr(self, "_frame"):
+            d.update(self.phase_diagnostics())
         return d
+
+    def phase_diagnostics(self) -> dict:
+        """The benchmark quantities of the highest phase id k (the bubble of Hysing et al. 2009):
+        ``phase_centroid`` [m] and ``phase_velocity`` [m/s] (volume-weighted means over its
+        particles: y_c and V_c are their last entries), ``phase_area`` [m^dim] (its particles'
+        volumes) and, in 2D, ``perimeter`` [m] and ``circularity`` ``2 sqrt(pi A) / P`` of the 0.5
+        contour of its colour Shepard-smoothed over 4 h onto a grid of spacing h
+        (:func:`~pntwrks_warp.interface.phase_contour_2d`; A the contour's own area). With one
+        phase id present: empty."""
+        p = self.particles
+        ph = p.phase.numpy()
+        top = int(ph.max())
+        if top == int(ph.min()):
+            return {}
+        sel = ph == top
+        vol = p.volume.numpy().astype(np.float64)[sel]
+        x = p.x.numpy().astype(np.float64)[sel, : p.dim]
+        u = self._velocity().astype(np.float64)[sel]
+        out = {"interface_phase": top, "phase_area": float(vol.sum()),
+               "phase_centroid": (vol @ x / vol.sum()).tolist(), "phase_velocity": (vol @ u / vol.sum()).tolist()}
+        if p.dim == 2:
+            from ..interface import phase_contour_2d
+
+            dom = p.domain
+            per, area = phase_contour_2d(p.x.numpy(), sel, dom.lo, dom.hi, self.h, 4.0 * self.h)
+            out["perimeter"] = per
+            out["circularity"] = 2.0 * float(np.sqrt(np.pi * area)) / per if per > 0 else 0.0
+        return out
 
     def summary(self):
         out = super().summary()
