@@ -164,6 +164,10 @@ def _check_supported(scene: Scene) -> None:
         why = (f"its distributed solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
                f"{phys.get('solver', 'bicgstab')!r}, physics.preconditioner = {phys.get('preconditioner', 'diag')!r} "
                "are not distributed")
+    elif name == "wcsph":
+        from .decomposed_wcsph import check_wcsph
+
+        why = check_wcsph(scene)
     elif name not in SUPPORTED_MODELS and name != "tracers":
         why = "it is not verified under decomposition yet"
     if why:
@@ -901,10 +905,12 @@ class DecomposedSimulation(Simulation):
         if len(set(tr.allgather([digest]))) > 1:
             raise _all_ranks(InvalidInputError("the ranks generated different point sets from the scene: run them "
                                                "with the same scene, package version and environment"))
-        cls = DecomposedTracers if scene.scene.model == "tracers" else DecomposedModel
-        extra = {"imbalance": imbalance} if cls is DecomposedTracers else {}
+        from .decomposed_wcsph import DecomposedWCSPH
+
+        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH}.get(scene.scene.model, DecomposedModel)
+        extra = {"imbalance": imbalance} if cls is not DecomposedModel else {}
         self.model = cls(scene, self.particles, devices=devices, transport=tr, **extra)
-        first = next(iter(self.model.devices.values())) if cls is DecomposedTracers else self.model.ranks[0].device
+        first = next(iter(self.model.devices.values())) if cls is not DecomposedModel else self.model.ranks[0].device
         self.device = resolve_device(first)
         self.step_index = 0
         self.frame_index = 0
@@ -978,9 +984,9 @@ class DecomposedSimulation(Simulation):
         from .simulation import scene_from_dict
 
         scene = scene_from_dict(json.loads(md["scene_json"]), str(md.get("scene_toml", "")))
-        if scene.scene.model == "tracers":
-            raise _all_ranks(InvalidInputError("a decomposed restart of the tracers is not implemented: restart them "
-                                               "with one process (Simulation.restart)"))
+        if scene.scene.model in ("tracers", "wcsph"):
+            raise _all_ranks(InvalidInputError(f"a decomposed restart of {scene.scene.model} is not implemented: "
+                                               "restart it with one process (Simulation.restart)"))
         scene.time.max_steps = None
         if max_steps is not None:
             if int(max_steps) <= first.step:

@@ -353,6 +353,7 @@ class ModelWCSPH(ParticleModelBase):
     fixed_points = False
     uses_safety = True  # dt = time.safety x the limit: the speed check then has room for the flow's peaks
     moving_neighbors = True
+    halo = None  # decomposed runs: halo(names) refreshes those fields' halo rows from their owners
     Params = WCSPHParams
     state_fields = ("velocity", "density")
     make_particles = staticmethod(make_particles)
@@ -565,6 +566,7 @@ class ModelWCSPH(ParticleModelBase):
         if self._diffusion == K.DIFFUSION["antuono"]:
             launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
                    dev)
+            self._halo("_grad_rho")
         launch(k.continuity, n, [*csr, p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, grad, self._period,
                                  s(self.R), self._coef[3], self._diffusion, self._g, s(self.rho0), s(self.B),
                                  self._f("_drho")], dev)
@@ -591,8 +593,15 @@ class ModelWCSPH(ParticleModelBase):
         launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
         launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R), self._g,
                                  s(self.rho0), s(self.B), self._clamp, vw], dev)
+        self._halo("density", "pressure", "_v_wall")
         launch(k.momentum, n, [*csr, p.x, v, vw, rho, pr, p.mass, p.tags, WALL_TAG, self._period, s(self.R),
                                *self._coef[:3], self._wall_visc, self._g, self._f("_accel")], dev)
+
+    def _halo(self, *names) -> None:
+        """Decomposed runs (:class:`~pntwrks_warp.decomposed_wcsph.DecomposedWCSPH`): the halo rows
+        of ``names`` from their owners, where the next launch reads neighbours' values."""
+        if self.halo is not None:
+            self.halo(names)
 
     def _watch_limits(self, dt: float) -> tuple:
         """Speed^2 and acceleration^2 [SI] at which ``dt`` reaches the acoustic and force limits
@@ -615,6 +624,7 @@ class ModelWCSPH(ParticleModelBase):
         _, v2, a2 = self._watch_args
         # (fields are looked up at each launch: a host rebuild reorders them into new arrays)
         launch(k.kick, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("_accel"), s(0.5 * dt)], dev)
+        self._halo("velocity")
         self._continuity()
         if self.params.shift > 0:  # Fickian shifting at x^n (lists valid), before the drift wraps
             nl, sh = self.neighbors, [self._f("_shift_x"), self._f("_shift_v"), self._f("_shift_rho")]
@@ -624,6 +634,7 @@ class ModelWCSPH(ParticleModelBase):
             launch(k.shift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), *sh], dev)
         launch(k.drift, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_drho"), s(dt),
                             self._lo, self._period], dev)
+        self._halo("x", "density")
         if sync:
             try:
                 self.rebuilds += int(self.neighbors.update())

@@ -1,0 +1,312 @@
+"""The moving-particle fluid ``wcsph`` (single phase) split into slabs over ranks (threads of one
+process or MPI processes, :mod:`pntwrks_warp.transport`).
+
+Each rank owns the particles (fluid and wall) whose coordinate along the cut axis lies in its
+slab when the split is made, and holds besides them every particle within ``W = R + 2 delta`` of
+the slab (R the support radius, delta = dx/2): while no particle has moved more than delta since
+the split, every particle within R of an owned particle is held. The slabs are cut at quantiles
+of the fluid particles' coordinate (each rank gets a share of the fluid) along the longest
+non-periodic axis of the set.
+
+Every rank steps its own :class:`~pntwrks_warp.models.wcsph.ModelWCSPH` on what it holds, with
+the single-domain run's constants (c0 and the reference speed of the whole fluid). Inside the
+step the halo rows are refreshed from their owners exactly where a neighbour pass reads them
+(:meth:`ModelWCSPH._halo`): the velocity after the first half kick, the density gradient before
+the continuity, positions and densities after the drift, and the walls' extrapolated density,
+pressure and velocity before the momentum. So every owned particle sees the single-domain
+neighbours with the single-domain values; the sums run in another neighbour order, so the
+agreement is to round-off. Halo rows past the first neighbour pass are not exact between
+refreshes (their own neighbours are missing) and are never read by an owned particle.
+
+When a particle has moved more than delta since the split (a max reduced over the ranks after
+each step) the split is made again from the current state: the owned rows of every rank are
+gathered on all ranks (an ``allgather``: particles change owner), the slabs re-cut when the
+largest would hold more than ``1 + imbalance`` times the mean fluid count, and each rank builds
+its model again on its new set with the carried state and clock.
+
+Outputs: at frames the owned rows are gathered to rank 0 into a host copy of the single-domain
+model (built once from the scene on every rank for the constants and the initial state), which
+writes and reports (diagnostics, summary) as a one-process run does.
+
+Refused: several phases (``physics.densities``), particle shifting (``physics.shift``), and a
+periodic cut axis (all axes periodic).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import warp as wp
+
+from .errors import InvalidSceneError
+from .models.wcsph import WALL_TAG, ModelWCSPH
+from .particles import ParticleSet
+
+__all__ = ["DecomposedWCSPH", "check_wcsph"]
+
+
+def check_wcsph(scene) -> str | None:
+    """Why this wcsph scene cannot run decomposed (None: it can)."""
+    phys = scene.physics or {}
+    if phys.get("densities") is not None:
+        return "several phases (physics.densities) are not decomposed yet (per-phase wall state)"
+    if phys.get("shift", 0) > 0:
+        return "particle shifting (physics.shift) reads neighbours once more per step and is not decomposed yet"
+    if all(scene.domain.periodic or [False]):
+        return "every axis is periodic: the slabs need a non-periodic axis to cut along"
+    return None
+
+
+class DecomposedWCSPH:
+    """``wcsph`` over ranks (see the module docstring); interface as
+    :class:`~pntwrks_warp.decomposition.DecomposedTracers`.
+
+    Args:
+        scene, particles: the scene and its global particle set (host).
+        ranks, devices, transport: as for :class:`~pntwrks_warp.decomposition.DecomposedModel`.
+        imbalance: re-cut the slabs at a new split when the largest holds more than
+            ``1 + imbalance`` times the mean fluid count.
+    """
+
+    fixed_points = False
+    uses_safety = True
+
+    def __init__(self, scene, particles: ParticleSet, ranks=None, devices=None, *, transport=None,
+                 imbalance: float = 0.1):
+        from .decomposition import _devices, _transport
+
+        why = check_wcsph(scene)
+        if why:
+            raise InvalidSceneError(f"scene.model = 'wcsph' cannot run decomposed across ranks: {why}")
+        self.scene, self.glob = scene, particles
+        self.transport = tr = _transport(transport, ranks)
+        self.devices = _devices(scene, devices, tr)
+        self.imbalance = float(imbalance)
+        # the single-domain model on the host: its constants and start; on rank 0 the frames' state
+        self.ref = ModelWCSPH(scene, particles)
+        g = particles
+        self.delta = 0.5 * g.spacing
+        self.width = self.ref.R + 2.0 * self.delta
+        per = list(g.domain.periodic) if g.domain.periodic else [False] * g.dim
+        ext = np.asarray(g.domain.extent3()[: g.dim], dtype=np.float64)
+        ext[np.asarray(per[: g.dim], dtype=bool)] = -1.0
+        self.axis = int(np.argmax(ext))
+        self.tags, self.mass, self.phase = g.get("tags"), g.get("mass"), g.get("phase")
+        self.fields = sorted(self.ref.particles.fields)
+        self.cuts, self.splits, self.recuts, self._step = None, 0, 0, None
+        self._split(self._ref_state(), None)
+        self.rank_devices = tr.allgather([str(d) for d in self.devices.values()])
+
+    # ------------------------------------------------------------------ the split
+    def _ref_state(self) -> dict:
+        """x (N, 3) and every field of the host model, in the original order."""
+        p = self.ref.particles
+        return {"x": p.to_original(p.x), **{k: p.to_original(p.fields[k]) for k in self.fields}}
+
+    def _owned_state(self, q) -> tuple:
+        m, n = self.models[q], self.n_owned[q]
+        p = m.particles  # internal order = this rank's order (its lists do not reorder)
+        return self.gidx[q][:n], {"x": p.x.numpy()[:n], **{k: p.fields[k].numpy()[:n] for k in self.fields}}
+
+    def _gathered(self, parts) -> dict:
+        out = {}
+        for idx, st in parts:
+            for k, v in st.items():
+                if k not in out:
+                    out[k] = np.empty((self.glob.n, *v.shape[1:]), dtype=v.dtype)
+                out[k][idx] = v
+        return out
+
+    def _split(self, state: dict, clock) -> None:
+        """Owners, held sets, halo plans and the ranks' models from the global state (every rank)."""
+        tr, g = self.transport, self.glob
+        c = state["x"][:, self.axis].astype(np.float64)
+        fluid = self.tags != WALL_TAG
+        if self.cuts is not None:
+            counts = np.bincount(np.searchsorted(self.cuts, c[fluid], side="right"), minlength=tr.size)
+            if counts.max() > (1 + self.imbalance) * counts.mean():
+                self.cuts = None
+                self.recuts += 1
+        if self.cuts is None:  # equal fluid counts
+            cf = np.sort(c[fluid])
+            ends = np.cumsum([len(ch) for ch in np.array_split(cf, tr.size)])[:-1]
+            self.cuts = 0.5 * (cf[ends - 1] + cf[ends])
+        owner = np.searchsorted(self.cuts, c, side="right")
+        lo, hi = np.r_[-np.inf, self.cuts], np.r_[self.cuts, np.inf]
+        held = {}
+        for q in range(tr.size):
+            own = np.flatnonzero(owner == q)
+            halo = np.flatnonzero((owner != q) & (c >= lo[q] - self.width) & (c <= hi[q] + self.width))
+            held[q] = (own, halo)
+        self.gidx, self.n_owned, self.models, self._x0 = {}, {}, {}, {}
+        scalar, vector = [], []
+        for q in tr.local_ranks():
+            own, halo = held[q]
+            idx = np.r_[own, halo]  # owned first, then the halo, each in global order
+            if not fluid[own].any():
+                raise InvalidSceneError(f"rank {q} of {tr.size} would own no fluid particle: use fewer ranks")
+            self.gidx[q], self.n_owned[q] = idx, len(own)
+            m = self._make(q, idx, state, clock)
+            self.models[q] = m
+            self._x0[q] = m.particles.x.numpy()[: len(own)].copy()
+            rs, rv = self._plan(q, held, owner, m)
+            scalar.append(rs)
+            vector.append(rv)
+            m.halo = lambda names, q=q, rs=rs, rv=rv: self._exchange(q, rs, rv, names)
+        tr.plan(scalar)
+        tr.plan(vector)
+        self.splits += 1
+
+    def _plan(self, q, held, owner, m):
+        """Rank q's send rows {holder: rows} and receive rows {owner: rows}, scalar and vec3 (flat)."""
+        dev = m.particles.device
+        local = {r: np.r_[held[r][0], held[r][1]] for r in held}
+        sorter = {r: np.argsort(local[r], kind="stable") for r in held}
+
+        def rows(r, gi):  # rows of the global indices gi in rank r's set
+            return sorter[r][np.searchsorted(local[r], gi, sorter=sorter[r])]
+
+        send, recv = {}, {}
+        for d in held:
+            if d == q:
+                continue
+            gi = held[d][1][owner[held[d][1]] == q]  # d's halo that q owns
+            if len(gi):
+                send[d] = rows(q, gi)
+            gi = held[q][1][owner[held[q][1]] == d]  # q's halo that d owns
+            if len(gi):
+                recv[d] = rows(q, gi)
+
+        def ns(plan3):
+            def arr(r):
+                return wp.array(r.astype(np.int32), dtype=int, device=dev)
+
+            s = {k: arr(v) for k, v in send.items()} if not plan3 else \
+                {k: arr((3 * v[:, None] + np.arange(3)).ravel()) for k, v in send.items()}
+            rc = {k: arr(v) for k, v in recv.items()} if not plan3 else \
+                {k: arr((3 * v[:, None] + np.arange(3)).ravel()) for k, v in recv.items()}
+            return _RankPlan(q, dev, m.particles, s, rc)
+
+        return ns(False), ns(True)
+
+    def _make(self, q, idx, state, clock) -> ModelWCSPH:
+        """Rank q's model on the particles idx (global indices) with their state and the clock."""
+        g, ref = self.glob, self.ref
+        sc = copy.copy(self.scene)
+        sc.physics = dict(self.scene.physics or {}, c0=ref.c0)  # the whole fluid's c0, not this part's
+        sc.neighbors = copy.copy(self.scene.neighbors)
+        sc.neighbors.reorder = False  # fixed rows for the halo plans
+        sc.output = copy.copy(self.scene.output)
+        ps = ParticleSet.from_numpy(state["x"][idx, : g.dim], tags=self.tags[idx], tag_names=g.tag_names,
+                                    phase=self.phase[idx], volume=g.spacing**g.dim, mass=self.mass[idx],
+                                    spacing=g.spacing, domain=g.domain, device=self.devices[q], dtype=g.dtype)
+        m = ModelWCSPH(sc, ps)
+        assert np.array_equal(ps.perm, np.arange(ps.n))
+        m.v_ref, m.H = ref.v_ref, ref.H  # the whole fluid's reference speed (dt limit and watch)
+        ps.x.assign(state["x"][idx])
+        for k in self.fields:
+            ps.fields[k].assign(state[k][idx])
+        if clock is not None:
+            m.t0, m.n_steps, m.steps, m.dt_used, m.rebuilds = clock
+            m._clock.assign(np.array([m.steps], dtype=np.int32))
+        if self._step is not None:
+            m.set_step(*self._step)
+        return m
+
+    def _exchange(self, q, rs, rv, names) -> None:
+        """Halo rows of the fields ``names`` of rank q's model from their owners (inside the step)."""
+        m = self.models[q]
+        p = m.particles
+        for name in names:
+            a = p.x if name == "x" else p.fields[name]
+            if a.dtype == p.dtype:
+                self.transport.exchange(rs, a)
+            else:  # vec3 rows as a flat scalar view of the same memory
+                self.transport.exchange(rv, wp.array(ptr=a.ptr, dtype=p.dtype, shape=(3 * a.shape[0],),
+                                                     device=a.device))
+
+    def _resplit(self) -> None:
+        tr = self.transport
+        m0 = self.models[tr.local_ranks()[0]]
+        clock = tr.allgather([(m0.t0, m0.n_steps, m0.steps, m0.dt_used, 0)])[0]
+        state = self._gathered(tr.allgather([self._owned_state(q) for q in tr.local_ranks()]))
+        self._split(state, clock)
+
+    # ------------------------------------------------------------------ driving
+    @property
+    def t(self) -> float:
+        return self.models[self.transport.local_ranks()[0]].t
+
+    @property
+    def state_fields(self) -> tuple:
+        return ModelWCSPH.state_fields
+
+    @property
+    def output_fields(self) -> tuple:
+        return ModelWCSPH.output_fields
+
+    static_outputs = ModelWCSPH.static_outputs
+
+    def step(self, dt: float) -> None:
+        tr = self.transport
+        tr.run_all(lambda q: self.models[q].step(dt), tr.local_ranks())
+        moved = [float(np.abs(self.models[q].particles.x.numpy()[: self.n_owned[q]] - self._x0[q]).max(initial=0.0))
+                 for q in tr.local_ranks()]
+        # a component past delta / (2 sqrt 3): some |dx| may pass delta within the next step; split again
+        if tr.allreduce(moved, "max") > 0.5 * self.delta / np.sqrt(3.0):
+            self._resplit()
+
+    def dt_limit(self):
+        lims = self.transport.allgather([m.dt_limit() for m in self.models.values()])
+        return min(lims, key=lambda v: v[0])
+
+    def set_step(self, dt, limit, what) -> None:
+        self._step = (dt, limit, what)
+        for m in self.models.values():
+            m.set_step(dt, limit, what)
+        self.ref.set_step(dt, limit, what)
+
+    def check(self) -> None:
+        from .decomposition import _collective_check
+
+        _collective_check(self.transport, list(self.models.items()), lambda m: m.check())
+
+    def migrate(self) -> None:
+        """At frames: the owned rows to rank 0, into the host model and the global set's positions."""
+        tr = self.transport
+        parts = tr.gather([self._owned_state(q) for q in tr.local_ranks()])
+        m0 = self.models[tr.local_ranks()[0]]
+        if parts is None:
+            return
+        state = self._gathered(parts)
+        ref, p = self.ref, self.ref.particles
+        p.x.assign(state["x"][p.perm])
+        for k in self.fields:
+            p.fields[k].assign(state[k][p.perm])
+        ref.t0, ref.n_steps, ref.steps, ref.dt_used = m0.t0, m0.n_steps, m0.steps, m0.dt_used
+
+    def output(self, names):
+        return self.ref.output(names) if self.transport.is_root else None
+
+    def diagnostics(self):
+        return self.ref.diagnostics() if self.transport.is_root else None
+
+    def summary(self):
+        owned = self.transport.allgather([int(self.n_owned[q]) for q in self.transport.local_ranks()])
+        if not self.transport.is_root:
+            return None
+        tr = self.transport
+        return {**self.ref.summary(), "ranks": tr.size, "transport": tr.kind, "processes": tr.processes,
+                "splits": self.splits, "recuts": self.recuts, "owned": owned, "rank_devices": self.rank_devices}
+
+    def close(self) -> None:
+        self.transport.close()
+
+
+class _RankPlan:
+    """What a transport's ``plan``/``exchange`` need of one rank."""
+
+    def __init__(self, q, device, particles, send, recv):
+        self.q, self.device, self.particles = q, device, particles
+        self.send_plan, self.recv_plan = send, recv
