@@ -95,6 +95,7 @@ class DecomposedWCSPH:
         self.tags, self.mass, self.phase = g.get("tags"), g.get("mass"), g.get("phase")
         self.fields = sorted(self.ref.particles.fields)
         self.cuts, self.splits, self.recuts, self._step = None, 0, 0, None
+        self.owner, self.migrated = None, 0
         self._split(self._ref_state(), None)
         self.rank_devices = tr.allgather([str(d) for d in self.devices.values()])
 
@@ -133,6 +134,9 @@ class DecomposedWCSPH:
             ends = np.cumsum([len(ch) for ch in np.array_split(cf, tr.size)])[:-1]
             self.cuts = 0.5 * (cf[ends - 1] + cf[ends])
         owner = np.searchsorted(self.cuts, c, side="right")
+        if self.owner is not None:
+            self.migrated += int((owner != self.owner).sum())  # particles that changed rank
+        self.owner = owner
         lo, hi = np.r_[-np.inf, self.cuts], np.r_[self.cuts, np.inf]
         held = {}
         for q in range(tr.size):
@@ -298,7 +302,7 @@ class DecomposedWCSPH:
             return None
         tr = self.transport
         return {**self.ref.summary(), "ranks": tr.size, "transport": tr.kind, "processes": tr.processes,
-                "splits": self.splits, "recuts": self.recuts, "owned": owned, "rank_devices": self.rank_devices}
+                "splits": self.splits, "recuts": self.recuts, "migrated": self.migrated, "owned": owned, "rank_devices": self.rank_devices}
 
     def close(self) -> None:
         self.transport.close()

@@ -6,6 +6,8 @@ slabs and still equal the single-domain run.
 Reference: the single-domain run itself (the decomposition changes only the order in which
 stencil terms are summed, so the results differ by float64 rounding, not by discretisation)."""
 
+import faulthandler
+
 import numpy as np
 import pytest
 
@@ -16,7 +18,7 @@ from pntwrks_warp.decomposition import (
     decompose,
 )
 from pntwrks_warp.errors import InvalidSceneError
-from pntwrks_warp.scene import parse_scene
+from pntwrks_warp.scene import load_scene, parse_scene
 from pntwrks_warp.simulation import Simulation, build_particles
 from pntwrks_warp.writers import list_frames, read_frame
 
@@ -322,3 +324,44 @@ def test_tracers_slabs_are_cut_again_beyond_the_imbalance(tmp_path):
         assert np.abs(fa.fields["color"] - fb.fields["color"]).max() < 1e-12
     default = DecomposedSimulation(parse_scene(TRACERS), ranks=3, out=tmp_path / "d3", progress=False)
     assert default.run()["recuts"] == 0  # the incompressible vortex keeps the counts within 10 %
+
+
+WCSPH_SETS = ["particles.spacing=0.004572", "time.t_end=0.1", "output.frames=2", "time.max_steps=450",
+              "output.png=false", "output.usd=false", "scene.dtype=float64"]
+
+
+def _wcsph_compare(a, b):
+    """Largest relative difference of the last frames of two wcsph runs (positions: absolute [m])."""
+    fa, fb = read_frame(a), read_frame(b)
+    assert fa.step == fb.step == 450 and sorted(fa.fields) == sorted(fb.fields)
+    rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / np.abs(fa.fields[k]).max()) for k in fa.fields}
+    print("wcsph decomposed vs single:", float(np.abs(fa.positions - fb.positions).max()), rel)
+    return float(np.abs(fa.positions - fb.positions).max()), rel
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_wcsph_dam_break_matches_single_domain(ranks, tmp_path):
+    """The coarsened dam break (the Martin & Moyce scene at 2 x its spacing, 793 particles) for 450
+    steps on 2 and 4 thread ranks against the single-process run (the reference: only the order
+    of the neighbour sums differs). float64, measured: positions 7e-17 / 1e-16 m, velocity 5e-15 /
+    7e-15 and pressure 6e-14 / 5e-14 relative (2 / 4 ranks). The particles move more than dx/2, so
+    the ranks split again (2 ranks: 30 splits, 2 particles changed rank)."""
+    single = Simulation(load_scene("dam_break", WCSPH_SETS), out=tmp_path / "single", progress=False).run()
+    faulthandler.dump_traceback_later(120, exit=True)  # a rank thread stuck at a barrier ends the run, with stacks
+    try:
+        s = DecomposedSimulation(load_scene("dam_break", WCSPH_SETS), ranks=ranks, out=tmp_path / "dec",
+                                 progress=False).run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    assert s["splits"] >= 2 and s["migrated"] >= 1  # measured 4 splits, particles changed rank
+    a = tmp_path / "single" / "run.h5"
+    assert np.abs(read_frame(a).positions - read_frame(a, 0).positions).max() > 0.5 * 0.004572  # it moved
+    dx, rel = _wcsph_compare(a, tmp_path / "dec" / "run.h5")
+    assert dx < 1e-14 and max(rel.values()) < 1e-12, (dx, rel)
+    assert abs(s["final"]["energy"] - single["final"]["energy"]) <= 1e-12 * abs(single["final"]["energy"])
+
+
+def test_wcsph_multiphase_is_refused_across_ranks(tmp_path):
+    with pytest.raises(InvalidSceneError, match="wcsph.*several phases"):
+        DecomposedSimulation(load_scene("dam_break", ["physics.densities=[1000.0]"]), ranks=2, out=tmp_path,
+                             progress=False)
