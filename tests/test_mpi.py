@@ -1,6 +1,6 @@
 """One process per rank through MPI (``mpiexec -n 2 pntwrks run SCENE``, the MPI transport of
-pntwrks_warp.decomposition): heat, a transport model (advection-diffusion) and the tracers
-equal the single-process run to round-off, rank 0 writes the single-process layout, and a
+pntwrks_warp.decomposition): heat, a transport model (advection-diffusion), the tracers and
+the moving-particle fluid wcsph (the dam break) equal the single-process run to round-off, rank 0 writes the single-process layout, and a
 failing rank ends the job on every rank with its message instead of a hang.
 
 Reference: the single-process Simulation itself (the decomposition changes only the order in
@@ -203,3 +203,20 @@ def test_a_single_process_run_does_not_import_mpi4py(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=TIMEOUT)
     assert r.returncode == 0, r.stderr
+
+
+def test_wcsph_dam_break_on_two_processes_matches_single_process(tmp_path):
+    """The moving-particle fluid: the coarsened dam break (450 steps, float64) on 2 MPI processes
+    against the single-process run (halo rows refreshed inside the step, particles changing
+    rank at the re-splits). Measured as on 2 thread ranks (test_decomposition.py): positions
+    7e-17 m, velocity 5e-15 and pressure 6e-14 relative."""
+    from test_decomposition import WCSPH_SETS, _wcsph_compare
+
+    Simulation(load_scene("dam_break", WCSPH_SETS), out=tmp_path / "single", progress=False).run()
+    argv = ["-m", "pntwrks_warp", "run", "dam_break", "--out", "mpi", "--quiet"]
+    rc, out, err = _mpirun(2, argv + [a for s in WCSPH_SETS for a in ("--set", s)], tmp_path)
+    assert rc == 0, err
+    s = __import__("json").loads(out)
+    assert s["transport"] == "mpi" and s["processes"] == 2 and s["migrated"] >= 1  # measured 2
+    dx, rel = _wcsph_compare(tmp_path / "single" / "run.h5", tmp_path / "mpi" / "run.h5")
+    assert dx < 1e-14 and max(rel.values()) < 1e-12, (dx, rel)
