@@ -95,7 +95,7 @@ class DecomposedWCSPH:
         self.tags, self.mass, self.phase = g.get("tags"), g.get("mass"), g.get("phase")
         self.fields = sorted(self.ref.particles.fields)
         self.cuts, self.splits, self.recuts, self._step = None, 0, 0, None
-        self.owner, self.migrated = None, 0
+        self.owner, self.migrated, self.halo_bytes = None, 0, 0
         self._split(self._ref_state(), None)
         self.rank_devices = tr.allgather([str(d) for d in self.devices.values()])
 
@@ -143,7 +143,8 @@ class DecomposedWCSPH:
             own = np.flatnonzero(owner == q)
             halo = np.flatnonzero((owner != q) & (c >= lo[q] - self.width) & (c <= hi[q] + self.width))
             held[q] = (own, halo)
-        self.gidx, self.n_owned, self.models, self._x0 = {}, {}, {}, {}
+        self.halo_bytes += sum(r.bytes_sent for r in getattr(self, "_plans", ()))  # the old plans' count
+        self.gidx, self.n_owned, self.models, self._x0, self._plans = {}, {}, {}, {}, []
         scalar, vector = [], []
         for q in tr.local_ranks():
             own, halo = held[q]
@@ -160,16 +161,17 @@ class DecomposedWCSPH:
             m.halo = lambda names, q=q, rs=rs, rv=rv: self._exchange(q, rs, rv, names)
         tr.plan(scalar)
         tr.plan(vector)
+        self._plans = scalar + vector
         self.splits += 1
 
     def _plan(self, q, held, owner, m):
         """Rank q's send rows {holder: rows} and receive rows {owner: rows}, scalar and vec3 (flat)."""
         dev = m.particles.device
-        local = {r: np.r_[held[r][0], held[r][1]] for r in held}
-        sorter = {r: np.argsort(local[r], kind="stable") for r in held}
+        local = np.r_[held[q][0], held[q][1]]
+        sorter = np.argsort(local, kind="stable")
 
-        def rows(r, gi):  # rows of the global indices gi in rank r's set
-            return sorter[r][np.searchsorted(local[r], gi, sorter=sorter[r])]
+        def rows(gi):  # rows of the global indices gi in q's set
+            return sorter[np.searchsorted(local, gi, sorter=sorter)]
 
         send, recv = {}, {}
         for d in held:
@@ -177,22 +179,19 @@ class DecomposedWCSPH:
                 continue
             gi = held[d][1][owner[held[d][1]] == q]  # d's halo that q owns
             if len(gi):
-                send[d] = rows(q, gi)
+                send[d] = rows(gi)
             gi = held[q][1][owner[held[q][1]] == d]  # q's halo that d owns
             if len(gi):
-                recv[d] = rows(q, gi)
+                recv[d] = rows(gi)
 
-        def ns(plan3):
-            def arr(r):
-                return wp.array(r.astype(np.int32), dtype=int, device=dev)
+        def plan(width):  # width 1: scalar rows; 3: the rows of a vec3 array seen as flat scalars
+            def arr(v):
+                return wp.array((width * v[:, None] + np.arange(width)).ravel().astype(np.int32), dtype=int, device=dev)
 
-            s = {k: arr(v) for k, v in send.items()} if not plan3 else \
-                {k: arr((3 * v[:, None] + np.arange(3)).ravel()) for k, v in send.items()}
-            rc = {k: arr(v) for k, v in recv.items()} if not plan3 else \
-                {k: arr((3 * v[:, None] + np.arange(3)).ravel()) for k, v in recv.items()}
-            return _RankPlan(q, dev, m.particles, s, rc)
+            return _RankPlan(q, dev, m.particles, {k: arr(v) for k, v in send.items()},
+                             {k: arr(v) for k, v in recv.items()})
 
-        return ns(False), ns(True)
+        return plan(1), plan(3)
 
     def _make(self, q, idx, state, clock) -> ModelWCSPH:
         """Rank q's model on the particles idx (global indices) with their state and the clock."""
@@ -298,11 +297,13 @@ class DecomposedWCSPH:
 
     def summary(self):
         owned = self.transport.allgather([int(self.n_owned[q]) for q in self.transport.local_ranks()])
+        sent = self.transport.allreduce([self.halo_bytes + sum(r.bytes_sent for r in self._plans)], "sum")
         if not self.transport.is_root:
             return None
         tr = self.transport
         return {**self.ref.summary(), "ranks": tr.size, "transport": tr.kind, "processes": tr.processes,
-                "splits": self.splits, "recuts": self.recuts, "migrated": self.migrated, "owned": owned, "rank_devices": self.rank_devices}
+                "splits": self.splits, "recuts": self.recuts, "migrated": self.migrated,
+                "halo_bytes_per_step": sent / max(1, self.ref.steps), "owned": owned, "rank_devices": self.rank_devices}
 
     def close(self) -> None:
         self.transport.close()
