@@ -60,6 +60,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from pntwrks_warp.scene import ParticlesSpec
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = sorted((ROOT / "pntwrks_warp" / "scenes").glob("*.toml"))
 OUTCOMES = ("clean_error", "ran", "crash", "hang", "silent")
@@ -285,9 +287,23 @@ def _set(d: dict, path: tuple, value) -> dict:
     return d
 
 
+MAX_DEFAULT_POINTS = 20_000  # a deletion that falls back to the default spacing may not make more points than this
+
+
 def _delete(d: dict, path: tuple) -> dict:
+    """``d`` without ``path``. A deletion that removes ``particles.spacing`` (the key or its table)
+    only makes the run bigger where the default spacing is finer than the scaled one (a 6 m column
+    at 0.01 m: 6e6 points, a valid minute-long build, not a hang): the scaled spacing then stays,
+    capped like the counts of work per step (module docstring)."""
+    spacing = d.get("particles", {}).get("spacing")
     d = json.loads(json.dumps(d))
     del _get_parent(d, path)[path[-1]]
+    part, dom = d.get("particles"), d.get("domain", {})
+    if spacing is not None and (part is None or isinstance(part, dict)) and "spacing" not in (part or {}):
+        ext = [b - a for a, b in zip(dom.get("lo", []), dom.get("hi", []))]
+        default = ParticlesSpec().spacing
+        if ext and math.prod(e / default for e in ext) > MAX_DEFAULT_POINTS:
+            d.setdefault("particles", {})["spacing"] = spacing
     return d
 
 
