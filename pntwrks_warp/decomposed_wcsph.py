@@ -90,6 +90,11 @@ class DecomposedWCSPH:
 
     fixed_points = False
     uses_safety = True
+    _point_keys = _POINT  # per-particle data that travels with the rows (a subclass may carry more)
+
+    def _fluid(self, tags) -> np.ndarray:
+        """Which rows (by their tags) count for the slabs' shares: the fluid particles."""
+        return tags != WALL_TAG
 
     def __init__(self, scene, particles: ParticleSet | None, ranks=None, devices=None, *, transport=None,
                  imbalance: float = 0.1):
@@ -127,7 +132,8 @@ class DecomposedWCSPH:
         self.migrated, self.halo_bytes = 0, 0
         # rank 0 sends each rank its rows (with the particles' tags, masses and phases: they travel
         # with the rows at every split, so no rank keeps them for the whole set)
-        start = (np.arange(g.n), {**self._ref_state(), **{k: g.get(k) for k in _POINT}}) if ref is not None else None
+        start = (np.arange(g.n), {**self._ref_state(), **{k: g.get(k) for k in self._point_keys}}) if ref is not None \
+            else None
         self._split({q: start if q == 0 else None for q in tr.local_ranks()}, None)
         self.rank_devices = tr.allgather([str(d) for d in self.devices.values()])
 
@@ -180,7 +186,7 @@ class DecomposedWCSPH:
         tr, g = self.transport, self.glob
         src = {q: s for q, s in sources.items() if s is not None}
         cs = {q: np.asarray(st["x"][:, self.axis], dtype=np.float64) for q, (_, st) in src.items()}
-        fluid = {q: st["tags"] != WALL_TAG for q, (_, st) in src.items()}
+        fluid = {q: self._fluid(st["tags"]) for q, (_, st) in src.items()}
         if self.cuts is not None:
             counts = tr.allreduce([sum((np.bincount(np.searchsorted(self.cuts, cs[q][fluid[q]], side="right"),
                                                     minlength=tr.size) for q in src), np.zeros(tr.size, np.int64))],
@@ -228,7 +234,7 @@ class DecomposedWCSPH:
                           np.flatnonzero(~own)[np.argsort(gi[~own], kind="stable")]]
             got[q] = (gi[order], int(own.sum()), owner[order], {k: v[order] for k, v in rows.items()})
             del rows, gi, own, order, owner
-            if not (got[q][3]["tags"][: got[q][1]] != WALL_TAG).any():
+            if not self._fluid(got[q][3]["tags"][: got[q][1]]).any():
                 no_fluid.append(q)
         no_fluid = [q for q in tr.allgather(no_fluid) for q in q]
         if no_fluid:
@@ -240,7 +246,7 @@ class DecomposedWCSPH:
         for q in tr.local_ranks():
             idx, n_own, holder_owner, rows = got.pop(q)
             self.gidx[q], self.n_owned[q] = idx, n_own
-            self._point[q] = {k: rows.pop(k) for k in _POINT}
+            self._point[q] = {k: rows.pop(k) for k in self._point_keys}
             c_own = np.asarray(rows["x"][:n_own, self.axis], dtype=np.float64)  # as the sources saw it
             m = self._make(q, rows, self._point[q], clock)
             del rows
@@ -442,7 +448,7 @@ class DecomposedWCSPH:
             state = {"x": orig(arrays["x"])}
             for k in self.fields:
                 state[k] = orig(arrays[k]) if k in ModelWCSPH._STATE else np.zeros_like(p.fields[k].numpy())
-            src = (np.arange(self.glob.n), {**state, **{k: self.glob.get(k) for k in _POINT}})
+            src = (np.arange(self.glob.n), {**state, **{k: self.glob.get(k) for k in self._point_keys}})
         clock = (float(attrs["t0"]), int(attrs["n_steps"]), int(attrs["steps"]),
                  None if attrs["dt_used"] is None else float(attrs["dt_used"]), int(attrs["rebuilds"]))
         self.cuts = None  # slabs of the saved positions (another rank count may read them)

@@ -225,8 +225,9 @@ def _check_supported(scene: Scene) -> None:
         why = ("it is a particle model with its own kick-drift-kick step on reference-configuration neighbour lists, "
                "and no decomposed driver")
     elif name == "lagrangian_ns":
-        why = ("its points move with the flow (neighbour lists rebuilt as they go) and every step solves a pressure "
-               "Poisson equation over all of them; it has no decomposed driver")
+        from .decomposed_lagrangian import check_lagrangian
+
+        why = check_lagrangian(scene)
     elif name == "poisson" and (phys.get("solver", "bicgstab") != "bicgstab"
                                 or phys.get("preconditioner", "diag") not in ("diag", "none")):
         why = (f"its distributed solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
@@ -241,7 +242,7 @@ def _check_supported(scene: Scene) -> None:
     if why:
         raise InvalidSceneError(
             f"scene.model = {name!r} cannot run decomposed across ranks: {why}; supported: "
-            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph (run it with ranks = 1 through Simulation)")
+            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph, lagrangian_ns (run it with ranks = 1 through Simulation)")
 
 
 def _check_navier_stokes(scene: Scene) -> str | None:
@@ -1188,9 +1189,11 @@ class DecomposedSimulation(Simulation):
         # The global set lives on the host of rank 0 alone: generated there (from the scene's seed),
         # split, each rank sent its rows, and used for the outputs (rank 0 holds O(N), the others their share).
         self.particles = _from_root(tr, lambda: build_particles(scene, "cpu", scene.scene.dtype))
+        from .decomposed_lagrangian import DecomposedLagrangianNS
         from .decomposed_wcsph import DecomposedWCSPH
 
-        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH}.get(scene.scene.model, DecomposedModel)
+        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH,
+               "lagrangian_ns": DecomposedLagrangianNS}.get(scene.scene.model, DecomposedModel)
         extra = {"imbalance": imbalance} if cls is not DecomposedModel else {}
         self.model = cls(scene, self.particles, devices=devices, transport=tr, **extra)
         if not tr.is_root:
@@ -1300,10 +1303,10 @@ class DecomposedSimulation(Simulation):
                 raise _all_ranks(InvalidInputError(f"max_steps = {max_steps} must be beyond the step {step} of the "
                                                    f"frame the restart continues from (frame {index})"))
             scene.time.max_steps = int(max_steps)
-        moving = name in ("tracers", "wcsph")
+        moving = name in ("tracers", "wcsph", "lagrangian_ns")
         state = info["state"]
-        if name == "wcsph" and state is None:
-            raise _all_ranks(OutputError(f"frame {index} of {path}: the wcsph model restarts only from frames that keep "
+        if name in ("wcsph", "lagrangian_ns") and state is None:
+            raise _all_ranks(OutputError(f"frame {index} of {path}: the {name} model restarts only from frames that keep "
                                          "the restart state (the newest frames of a run with output.restart_data = "
                                          "true)"))
         sim = cls(scene, ranks=ranks, devices=devices, out=path.parent, progress=progress, transport=tr)

@@ -1,0 +1,547 @@
+"""The moving-particle incompressible model ``lagrangian_ns`` split into slabs over ranks (threads
+of one process or MPI processes, :mod:`pntwrks_warp.transport`), on the split machinery of
+:class:`~pntwrks_warp.decomposed_wcsph.DecomposedWCSPH` (slabs of equal moving-particle counts,
+one ``alltoall`` of rows at every split, re-cut beyond the imbalance, outputs gathered to rank 0).
+
+Each rank owns the particles (moving and wall points) of its slab when the split is made and
+holds every particle within ``W = R + 2 delta`` of it (R the support radius, delta one particle
+spacing). A particle moves up to ``dt |U|`` in the predictor and about as much in the corrector,
+so the split is made again *before* a step in which some particle (any rank: a max reduced over
+the ranks) would be more than delta from where the split saw it: ``|x^n - x_split| + dt max|U^n|
+> delta`` (the predicted positions are where every neighbour pass of the step reads positions:
+stencils, pressure matrix, the shift's grad C). So every owned particle has the single-domain
+neighbours at every stencil update.
+
+Every rank steps its own :class:`~pntwrks_warp.models.lagrangian_ns.ModelLagrangianNS` on what it
+holds, with the single-domain run's constants (the velocity scale, the walls of the whole box for
+the shift's wall images and the wall stop, the dt limit: all from a one-process model built on
+rank 0). Inside the step the halo rows are refreshed from their owners where a neighbour pass
+reads them: the predicted positions before the stencils and the pressure matrix are rebuilt;
+the new state (velocity, pressure) after the explicit update and after every Jacobi sweep of the
+boundary rows (owned rows only, as :class:`~pntwrks_warp.decomposition.DecomposedModel`), before
+the divergence and the gradients read it; phi after the distributed pressure solve (the
+inherited :meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes._solve_split`: BiCGSTAB
+over the owned rows, halo refresh before every product, dot products and the bordered
+pure-Neumann row reduced; its Jacobi preconditioner follows the matrix, rebuilt every step); and
+after the corrector and the shift (whose grad C and Taylor corrections are right on owned rows
+only) the positions, velocity and pressure again, before the Adams-Bashforth right-hand side is
+stored. A stencil of an owned particle that cannot be solved stops every rank, as one process
+stops. The initial projection is the one-process model's on rank 0 (the ranks start from its
+state); the pressure solves are then distributed, so a run equals the one process to the solver
+tolerance (physics.tol), not to round-off.
+
+A split carries each particle's state, Adams-Bashforth history and phi (the warm start), and the
+clock, the solve counters and the kinetic-energy watch. Outputs: at frames the owned rows (state,
+previous state, history, phi, velocity gradients) are gathered to rank 0 into the one-process
+model there, which writes and reports in the one-process layout (divergence and vorticity from
+the gathered gradients, the solver's iterations and residuals from the ranks' global solves).
+Restart state is written in the one-process layout; :meth:`DecomposedLagrangianNS.load_restart`
+continues a one-process or decomposed file on any rank count.
+
+Refused (:func:`check_lagrangian`): free-surface tanks (``physics.fluid_lo``/``fluid_hi``: the
+free-surface classification, dry-wall pressure and collision correction read neighbours in passes
+not covered), several phases (``physics.densities``: the interface geometry and the pair jumps),
+the transported scalars (``physics.energy``/``species``) and what ``navier_stokes`` refuses
+(solvers other than BiCGSTAB with Jacobi or none).
+"""
+
+from __future__ import annotations
+
+import copy
+from types import SimpleNamespace
+
+import numpy as np
+import warp as wp
+
+from .decomposed_wcsph import DecomposedWCSPH, _RankPlan
+from .errors import InvalidSceneError, StabilityError
+from .kernels import fields as KF
+from .kernels import neighbors as KNB
+from .models.lagrangian_ns import SIDES, ModelLagrangianNS
+from .particles import ParticleSet
+from .runtime import launch, launch_tiled
+
+__all__ = ["DecomposedLagrangianNS", "check_lagrangian"]
+
+_CLOCK = ("steps", "dt_used", "solves", "solve_iterations", "solve_seconds", "solver", "solver_switched", "_ke_check")
+
+
+def check_lagrangian(scene) -> str | None:
+    """Why this lagrangian_ns scene cannot run decomposed (None: it can)."""
+    from .decomposition import _check_navier_stokes
+
+    phys = scene.physics or {}
+    if phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None:
+        return ("physics.fluid_lo/fluid_hi: a free-surface tank's classification of the pressure rows, dry-wall "
+                "pressure and collision correction read the neighbours in passes the decomposed step does not "
+                "refresh for; fill the box (walls or periodic axes) instead")
+    if phys.get("densities") is not None:
+        return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
+                "the interface-preserving shift) are not decomposed")
+    return _check_navier_stokes(scene)
+
+
+def _jacobi(A, own, diag: bool, bordered: bool) -> np.ndarray:
+    """The Jacobi preconditioner of :meth:`ModelNavierStokes.start_split` for the matrix ``A``
+    (n rows, unbordered): 1 / diagonal on the owned rows (1 where it is 0), 0 on the halo rows,
+    1 on the bordered row."""
+    n = len(own)
+    nnz = A.nnz_sync()
+    rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
+    cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
+    d = np.zeros(n)
+    on = rows == cols
+    d[rows[on]] = vals[on]
+    minv = np.ones(n + int(bordered))
+    minv[:n] = np.where(own, 1.0 / np.where(diag & (d != 0), d, 1.0), 0.0)
+    return minv
+
+
+class _RankLNS(ModelLagrangianNS):
+    """One rank's model (the driver sets ``halo``, ``_carry``, ``_sides`` and ``_n_own``)."""
+
+    rank_part = True  # start_split starts it
+    stencils_may_fail = True  # the rim halo rows' stencils are truncated; owned failures are checked
+    halo = None  # halo(arrays): their halo rows from the owners (collective over the ranks)
+    _carry = None  # (rows, clock) the model starts from (start_split calls _start)
+    _sides = ()  # the planar walls of the whole box
+    _n_own = 0
+
+    def _check_boundaries(self):
+        super()._check_boundaries()
+        # the walls of the whole set (a slab may hold none of a side's points); as the one process
+        p, v3 = self.particles, self.particles.x.dtype
+        self._walls = self._planar_walls(self._sides, p.domain.hi) if self._sides else (v3(), v3(), v3(), v3())
+        self._images = 3 ** p.dim if self._sides else 1
+
+    def _start(self):
+        """The carried state instead of the initial projection (rank 0's one-process model made it)."""
+        rows, clock = self._carry
+        self._carry = None
+        n, nf, integ = self.n, len(self.fields), self.integrator
+        ia = dict(clock["integ"])
+        y = rows["y"].T.reshape(-1)
+        arrays = {"y": y, "y_other": y}
+        nh = int(ia["nhist"])
+        if nh:
+            arrays["history"] = rows["hist"][:, :nh, :].transpose(1, 2, 0).reshape(nh, nf * n)
+        integ.set_state(arrays, ia)
+        self._y_prev = wp.clone(integ.y)
+        phi = np.zeros(self._phi.shape[0])
+        phi[:n] = rows["phi"]
+        if self.bordered:
+            phi[n] = clock["lam"]
+        self._phi.assign(phi)
+        for k in _CLOCK:
+            setattr(self, k, clock[k])
+        self._frame = []
+        self._ke0 = clock["ke0"]  # the run's initial kinetic energy (check(); start_split sets the present one)
+        self.initial = {"kinetic_energy": self._ke0}
+
+    def _assemble_pressure(self):
+        """The base assembly, keeping the distributed system's phi/b (bordered size) and
+        Jacobi preconditioner in step with the new matrix."""
+        S = self._split_sys
+        if S is None:
+            return super()._assemble_pressure()
+        keep = (self._phi, self._b, self.bordered)
+        super()._assemble_pressure()
+        self._phi, self._b, self.bordered = keep
+        S["minv"] = _jacobi(self._A, S["own"], self.params.preconditioner == "diag", self.bordered)
+
+    def _before_step(self, dt: float) -> None:
+        """The predictor, the halo's predicted positions from their owners, then lists, stencils
+        and matrix there."""
+        self._dt_shift = dt
+        self._move(dt, 0.0, self._y_prev, False)
+        self.halo([self.particles.x])
+        self._moved()
+
+    def _moved(self) -> None:
+        super()._moved()
+        st = self.op.status
+        bad = self._reduce(int(st.numpy()[: self._n_own].sum()) if st is not None else 0, "sum")
+        if bad:  # an owned stencil failed somewhere: every rank stops, as one process
+            raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the stencils of "
+                                 f"{bad} moving particles degenerated (the particles clustered); "
+                                 f"raise physics.shift (now {self.params.shift:g}) or neighbors.support, or lower "
+                                 "time.dt")
+
+    def _after_projection(self, dt: float, y) -> None:
+        """The corrector and shift, then the halo's positions, velocity and pressure from their
+        owners (the shift's grad C and Taylor corrections are right on owned rows only)."""
+        super()._after_projection(dt, y)
+        self.halo([self.particles.x, *self.views(y).values()])
+
+
+def _owned_groups(m, n_own: int) -> list:
+    """The boundary conditions of model ``m`` (its merged rows per field) restricted to its owned
+    rows (the first ``n_own``), with index arrays into the merged values for the time updates."""
+    out, dev = [], m.particles.device
+    for g in m.bcs._merged:
+        idx = np.flatnonzero(g["rows"].numpy() < n_own).astype(np.int32)
+        if not idx.size:
+            continue
+        iw = wp.array(idx, dtype=wp.int32, device=dev)
+        out.append({"field": g["field"], "neumann": g["neumann"], "n": int(idx.size), "idx": iw, "src": g,
+                    "rows": wp.array(g["rows"].numpy()[idx], dtype=int, device=dev),
+                    **{k: wp.array(g[k].numpy()[idx], dtype=g[k].dtype, device=dev) for k in ("a", "b", "g", "new")}})
+    return out
+
+
+def _apply_owned(m, groups, t, views, sweeps: int, refresh) -> None:
+    """:meth:`BoundarySet.apply` on the owned rows: the values at ``t``, then ``sweeps`` Jacobi
+    sweeps (Dirichlet-only fields once), the halo refreshed (``refresh()``) after each."""
+    bcs, p, op = m.bcs, m.particles, m.op
+    for g in bcs.groups:
+        if g["dx"] is not None:
+            g["dx"](t, g["g"])
+        elif g["expr"].uses_time:
+            g["g"].assign(g["eval"](t))
+    for og in groups:
+        wp.copy(og["g"], og["src"]["g"][og["idx"]])
+    for sweep in range(sweeps):
+        for og in groups:
+            if sweep and not og["neumann"]:
+                continue
+            launch(KF.robin_values, og["n"], [og["rows"], og["a"], og["b"], og["g"], *op.rows(), *bcs._gcols(), p.dim,
+                                              p.normals if p.normals is not None else p.x, views[og["field"]],
+                                              og["new"]], p.device)
+        for og in groups:
+            if sweep and not og["neumann"]:
+                continue
+            launch(KF.scatter_rows, og["n"], [og["rows"], og["new"], views[og["field"]]], p.device)
+        refresh()
+
+
+class DecomposedLagrangianNS(DecomposedWCSPH):
+    """``lagrangian_ns`` over ranks (module docstring); interface as
+    :class:`~pntwrks_warp.decomposed_wcsph.DecomposedWCSPH`.
+
+    Args:
+        scene, particles: the scene and its global particle set (host).
+        ranks, devices, transport: as for :class:`~pntwrks_warp.decomposition.DecomposedModel`.
+        imbalance: re-cut the slabs at a new split when the largest holds more than
+            ``1 + imbalance`` times the mean count of moving particles.
+        delta: how far [spacings] a particle may move from where a split saw it (the halo is
+            ``R + 2 delta`` wide).
+    """
+
+    static_outputs = ModelLagrangianNS.static_outputs
+
+    def __init__(self, scene, particles: ParticleSet | None, ranks=None, devices=None, *, transport=None,
+                 imbalance: float = 0.1, delta: float = 1.0):
+        from .decomposition import _devices, _from_root, _global_info, _transport
+
+        why = check_lagrangian(scene)
+        if why:
+            raise InvalidSceneError(f"scene.model = 'lagrangian_ns' cannot run decomposed across ranks: {why}")
+        self.scene = scene
+        self.transport = tr = _transport(transport, ranks)
+        self.devices = _devices(scene, devices, tr)
+        self.imbalance = float(imbalance)
+        # the one-process model on rank 0: the initial projection, the constants (velocity scale, dt
+        # limit, walls) and the frames' state for the outputs
+        self.ref = ref = _from_root(tr, lambda: ModelLagrangianNS(scene, particles))
+        mine = None
+        if ref is not None:
+            p = ref.particles
+            tags, per = p.get("tags"), p.domain.periodic
+            sides = [s for a in range(p.dim) for s in SIDES[2 * a: 2 * a + 2]
+                     if not per[a] and s in p.tag_names and np.any(tags == p.tag_names[s])]
+            keys = ("tags", "volume", *(("normals",) if p.normals is not None else ()))
+            mine = dict(vscale=ref._vscale, R=ref.neighbors.radius, sides=sides, keys=keys,
+                        info=_global_info(particles), fields=ref.fields)
+        self.consts = c = tr.allgather([mine for _ in tr.local_ranks()])[0]
+        self.glob = g = particles if ref is not None else c["info"]
+        self._point_keys = c["keys"]
+        self.delta = float(delta) * g.spacing
+        self.width = c["R"] + 2.0 * self.delta
+        per = np.asarray((list(g.domain.periodic) if g.domain.periodic else [False] * g.dim)[: g.dim], dtype=bool)
+        ext = np.asarray(g.domain.extent3()[: g.dim], dtype=np.float64)
+        # the longest non-periodic axis; with every axis periodic the longest (the slabs wrap)
+        self.axis = int(np.argmax(np.where(per, -1.0, ext))) if not per.all() else int(np.argmax(ext))
+        self._period3 = g.domain.period3()
+        self.period = float(self._period3[self.axis])
+        self.cuts, self.splits, self.recuts, self._step = None, 0, 0, None
+        self.migrated, self.halo_bytes = 0, 0
+        self._counts = (0, 0)  # neighbour builds (largest of the ranks), stencils rebuilt (sum): at frames
+        start = None
+        if ref is not None:
+            start = (np.arange(g.n), {**self._ref_state(), **{k: g.get(k) for k in self._point_keys}})
+        self._split({q: start if q == 0 else None for q in tr.local_ranks()},
+                    self._clock_of(ref) if ref is not None else None)
+        self.rank_devices = tr.allgather([str(d) for d in self.devices.values()])
+
+    # ------------------------------------------------------------------ rows and clock
+    def _fluid(self, tags) -> np.ndarray:
+        """The moving particles (tag ``interior``) count for the slabs' shares."""
+        return tags == self.glob.tag_names.get("interior", 0)
+
+    @staticmethod
+    def _rows_of(m, n=None) -> dict:
+        """x, the state (n, fields), the AB history (n, order, fields; newest first, zeros past
+        the stored ones) and phi of the first ``n`` rows of a model (internal order)."""
+        n = m.n if n is None else n
+        nf, integ = len(m.fields), m.integrator
+        y = integ.y.numpy().reshape(nf, m.n)[:, :n].T
+        hist = np.zeros((n, integ.order, nf), dtype=y.dtype)
+        for k, h in enumerate(integ._history()):
+            hist[:, k, :] = h.numpy().reshape(nf, m.n)[:, :n].T
+        return {"x": m.particles.x.numpy()[:n], "y": y, "hist": hist, "phi": m._phi.numpy()[:n]}
+
+    @staticmethod
+    def _clock_of(m) -> dict:
+        """What a split carries besides the rows: the integrator's clock, lambda of the bordered
+        system, the initial kinetic energy, the step and solve counters."""
+        lam = float(m._phi.numpy()[m.n]) if m._phi.shape[0] > m.n else 0.0
+        return {"integ": m.integrator.get_state()[1], "lam": lam, "ke0": m.initial["kinetic_energy"],
+                **{k: getattr(m, k) for k in _CLOCK}}
+
+    def _ref_state(self) -> dict:
+        p = self.ref.particles
+        return {k: p.to_original(v) for k, v in self._rows_of(self.ref).items()}
+
+    def _owned_state(self, q, point: bool = False) -> tuple:
+        m, n = self.models[q], self.n_owned[q]
+        st = self._rows_of(m, n)
+        if point:
+            st.update({k: v[:n] for k, v in self._point[q].items()})
+        return self.gidx[q][:n], st
+
+    # ------------------------------------------------------------------ the split
+    def _split(self, sources: dict, clock) -> None:
+        """The split of :class:`DecomposedWCSPH` (rows, plans, models), then every rank's model
+        started at once on its thread (the distributed solve's set-up is collective)."""
+        tr = self.transport
+        clock = tr.allgather([clock] + [None] * (len(tr.local_ranks()) - 1))[0]  # rank 0's, on every rank
+        super()._split(sources, clock)
+        tr.run_all(self._start_rank, tr.local_ranks())
+
+    def _resplit(self) -> None:
+        tr = self.transport
+        clock = self._clock_of(self.models[tr.local_ranks()[0]])  # the same on every rank
+        self._split({q: self._owned_state(q, point=True) for q in tr.local_ranks()}, clock)
+
+    def _make(self, q, state, point, clock):
+        """Rank q's model on its rows (state: x, y, hist, phi; point: tags, volume, normals); it
+        starts from them in :meth:`_start_rank`."""
+        from .decomposition import _tag_codes
+
+        g, c = self.glob, self.consts
+        sc = copy.deepcopy(self.scene)
+        sc.physics = dict(self.scene.physics or {}, velocity_scale=c["vscale"])  # the whole flow's
+        sc.neighbors.reorder = False  # fixed rows for the halo plans
+        sc.neighbors.min_neighbors = 0  # the rim halo rows have short lists (owned stencils are checked)
+        here = set(np.unique(point["tags"]).tolist())  # conditions with points here (BoundarySet refuses the others)
+        codes = [_tag_codes(bc.tags, g.tag_names) for bc in self.scene.boundary]
+        sc.boundary = [bc for bc, k in zip(self.scene.boundary, codes) if k is None or k & here]
+        ps = ParticleSet.from_numpy(state["x"][:, : g.dim], normals=point.get("normals"), tags=point["tags"],
+                                    tag_names=g.tag_names, volume=point["volume"], spacing=g.spacing, domain=g.domain,
+                                    device=self.devices[q], dtype=g.dtype)
+        m = type("RankLagrangianNS", (_RankLNS,), {"_sides": tuple(c["sides"])})(sc, ps)
+        assert np.array_equal(ps.perm, np.arange(ps.n))
+        ps.x.assign(state["x"])
+        m._carry = (state, clock)
+        if self._step is not None:
+            m.set_step(*self._step)
+        return m
+
+    def _plan(self, q, c_own, halo_owner, m) -> dict:
+        """Rank q's plans, as :meth:`DecomposedWCSPH._plan`: width 1 (a field of the state), 3
+        (positions) and a float64 one (the pressure solve's vectors)."""
+        dev = m.particles.device
+        n_own = len(c_own)
+        m._n_own = n_own
+        send, recv = {}, {}
+        for d in range(self.transport.size):
+            if d == q:
+                continue
+            rows = np.flatnonzero(self._near(c_own, d))  # owned rows are in global order, so are the halo rows
+            if len(rows):
+                send[d] = rows
+            rows = n_own + np.flatnonzero(halo_owner == d)
+            if len(rows):
+                recv[d] = rows
+
+        def plan(width, dtype):
+            def arr(v):
+                return wp.array((width * v[:, None] + np.arange(width)).ravel().astype(np.int32), dtype=int, device=dev)
+
+            return _RankPlan(q, dev, SimpleNamespace(dtype=dtype), {k: arr(v) for k, v in send.items()},
+                             {k: arr(v) for k, v in recv.items()})
+
+        return {1: plan(1, m.particles.dtype), 3: plan(3, m.particles.dtype), 64: plan(1, wp.float64)}
+
+    def _exchange(self, q, plans, arrays) -> None:
+        """Halo rows of ``arrays`` (rank q's: fields of its state, its positions, float64 vectors
+        of the pressure solve) from their owners."""
+        p = self.models[q].particles
+        for a in arrays:
+            if a.dtype == p.dtype:
+                self.transport.exchange(plans[1], a)
+            elif a.dtype == wp.float64:
+                self.transport.exchange(plans[64], a)
+            else:  # vec3 rows as a flat scalar view of the same memory
+                self.transport.exchange(plans[3], wp.array(ptr=a.ptr, dtype=p.dtype, shape=(3 * p.n,), device=a.device))
+
+    def _start_rank(self, q) -> None:
+        """On rank q's thread: the integrator's hooks (halo rows not integrated, copied from their
+        owners with the conditions on owned rows), the split (halo rows, reductions) and the
+        start from the carried rows (:meth:`ModelNavierStokes.start_split`)."""
+        tr, m = self.transport, self.models[q]
+        n_own, n, dev = m._n_own, m.n, m.particles.device
+        halo_rows = np.concatenate([f * n + np.arange(n_own, n) for f in range(len(m.fields))]).astype(np.int32)
+        halo_wp = wp.array(halo_rows, dtype=wp.int32, device=dev)
+        groups = _owned_groups(m, n_own)
+        # the sweeps of BoundarySet.apply, the same count on every rank (each sweep refreshes the halo)
+        sweeps = m.bcs.sweeps if tr.rank_allreduce(q, any(g["neumann"] for g in m.bcs._merged), "or") else 1
+        has_bc = tr.rank_allreduce(q, bool(m.bcs.groups), "or")
+
+        def rhs(t, y, out):
+            m._rhs(t, y, out)
+            if halo_rows.size:
+                launch(KF.zero_rows, halo_rows.size, [halo_wp, out], dev)
+
+        def constrain(t, y):
+            views = m.views(y)
+            m.halo(list(views.values()))
+            if has_bc:
+                _apply_owned(m, groups, t, views, sweeps, lambda: m.halo(list(views.values())))
+
+        m.integrator.rhs, m.integrator.constrain = rhs, constrain
+        m.split_here(np.arange(n_own, n), lambda v, op: tr.rank_allreduce(q, v, op),
+                     lambda: m.halo(list(m.views(m.integrator.y).values())))
+        m.start_split(lambda x: m.halo([x]), q == 0)
+        m.initial["kinetic_energy"] = m._ke0
+
+    # ------------------------------------------------------------------ driving
+    @property
+    def state_fields(self) -> tuple:
+        return self.consts["fields"]
+
+    @property
+    def output_fields(self) -> tuple:
+        m = self.models[self.transport.local_ranks()[0]]
+        return m.output_fields
+
+    def step(self, dt: float) -> None:
+        """A new split first where some particle could end this step more than delta from where
+        the last split saw it (``|x - x_split| + dt max |U|``, reduced over the ranks), then the
+        step on every rank."""
+        tr = self.transport
+        reach = []
+        for q in tr.local_ranks():  # max |x - x0| of the owned rows on the device (minimum image)
+            m, n, out = self.models[q], self.n_owned[q], self._dmax[q]
+            out.zero_()
+            launch_tiled(KNB.displacement_max, -(-n // KNB.DISP_BLOCK), [m.particles.x[:n], self._x0[q], m._period, out],
+                         m.particles.device)
+            reach.append(float(np.sqrt(out.numpy()[0])) + dt * float(m.speed()[:n].max(initial=0.0)))
+        if tr.allreduce(reach, "max") > self.delta:
+            self._resplit()
+        tr.run_all(lambda q: self.models[q].step(dt), tr.local_ranks())
+
+    def dt_limit(self):
+        """The one-process model's (rank 0): its spectral estimate over the whole set."""
+        from .decomposition import _from_root
+
+        return _from_root(self.transport, lambda: self.ref.dt_limit(), share=True)
+
+    def migrate(self) -> None:
+        """At frames: the owned rows (state, previous state, history, phi, velocity gradients) to
+        rank 0, into its one-process model (which writes and reports), with the clock and the
+        solves since the last frame."""
+        tr = self.transport
+        local = []
+        for q in tr.local_ranks():
+            m, n = self.models[q], self.n_owned[q]
+            st = self._rows_of(m, n)
+            st["yp"] = m._y_prev.numpy().reshape(len(m.fields), m.n)[:, :n].T
+            st["grad"] = np.stack([gr[:n] for gr in m._velocity_gradients()], axis=1)  # (n, vel, dim)
+            local.append((self.gidx[q][:n], st, self._clock_of(m), list(m._frame),
+                          (m.neighbors.n_builds, m.stencils_rebuilt, m.rebuilds)))
+            m._frame = []
+        parts = tr.gather(local)
+        if parts is None:
+            return
+        state = self._gathered([(idx, st) for idx, st, *_ in parts])
+        clock, frames = parts[0][2], parts[0][3]
+        ref, p = self.ref, self.ref.particles
+        perm, nf, n = p.perm, len(ref.fields), p.n
+        ia = clock["integ"]
+        arrays = {"y": state["y"][perm].T.reshape(-1), "y_other": state["yp"][perm].T.reshape(-1)}
+        nh = int(ia["nhist"])
+        if nh:
+            arrays["history"] = state["hist"][perm][:, :nh, :].transpose(1, 2, 0).reshape(nh, nf * n)
+        ref.integrator.set_state(arrays, ia)
+        ref._y_prev = ref.integrator._ys[1 - ref.integrator._cur]
+        p.x.assign(state["x"][perm])
+        phi = np.zeros(ref._phi.shape[0])
+        phi[:n] = state["phi"][perm]
+        if phi.size > n:
+            phi[n] = clock["lam"]
+        ref._phi.assign(phi)
+        for k in _CLOCK:
+            setattr(ref, k, clock[k])
+        ref._frame = frames
+        grad = state["grad"][perm]
+        ref._velocity_gradients = lambda: [grad[:, a, :] for a in range(grad.shape[1])]  # the ranks' stencils
+        self._counts = (max(c[4][0] for c in parts), sum(c[4][1] for c in parts))
+        ref.rebuilds = max(c[4][2] for c in parts)
+        ref.stencils_rebuilt = self._counts[1]
+
+    def diagnostics(self):
+        if not self.transport.is_root:
+            return None
+        d = self.ref.diagnostics()
+        if self.splits and "neighbor_builds" in d and self.ref.steps:
+            d["neighbor_builds"] = self._counts[0]  # the largest of the ranks
+        return d
+
+    def summary(self):
+        out = super().summary()
+        if out is not None and self.ref.steps:
+            out["neighbor_builds"] = self._counts[0]
+        return out
+
+    # ------------------------------------------------------------------ restart
+    def restart_state(self) -> tuple[dict, dict]:
+        """Rank 0, after :meth:`migrate`: :meth:`ModelLagrangianNS.restart_state` of the gathered
+        one-process model (its neighbour lists built at the gathered positions), so one process or
+        any rank count continues from it."""
+        self.ref.neighbors.build()
+        return self.ref.restart_state()
+
+    def load_restart(self, arrays: dict | None, attrs: dict) -> None:
+        """Continue from :meth:`ModelLagrangianNS.restart_state` (a one-process run's or
+        :meth:`restart_state`'s): ``arrays`` on rank 0 only, ``attrs`` on every rank. Rank 0 puts
+        the saved positions, state, history and phi in the original order; a new split at the
+        saved positions sends each rank its rows, with the saved clock and counters."""
+        tr = self.transport
+        src, clock = None, None
+        if arrays is not None:
+            ref = self.ref
+            perm = np.asarray(arrays["perm"], dtype=np.int64)
+            nf, n = len(ref.fields), len(perm)
+            ia = dict(attrs["integrator"])
+
+            def orig(a):  # internal (saved) order -> original order
+                out = np.empty_like(a)
+                out[perm] = a
+                return out
+
+            y = np.asarray(arrays["integrator.y"]).reshape(nf, n).T
+            hist = np.zeros((n, ia["order"], nf), dtype=y.dtype)
+            nh = int(ia["nhist"])
+            if nh:
+                hist[:, :nh, :] = np.asarray(arrays["integrator.history"]).reshape(nh, nf, n).transpose(2, 0, 1)
+            phi = np.asarray(arrays["phi"], dtype=np.float64)
+            rows = {"x": orig(np.asarray(arrays["x"])), "y": orig(y), "hist": orig(hist), "phi": orig(phi[:n])}
+            src = (np.arange(n), {**rows, **{k: self.glob.get(k) for k in self._point_keys}})
+            clock = {"integ": ia, "lam": float(phi[n]) if phi.size > n else 0.0, "ke0": ref.initial["kinetic_energy"],
+                     "_ke_check": None, **{k: attrs[k] for k in _CLOCK if k != "_ke_check"}}
+        self.cuts = None  # slabs of the saved positions (another rank count may read them)
+        first = tr.local_ranks()[0]
+        migrated = self.migrated
+        self._split({q: src if q == first else None for q in tr.local_ranks()}, clock)
+        self.migrated = migrated
