@@ -168,10 +168,11 @@ class _RankLNS(ModelLagrangianNS):
                                  "time.dt")
 
     def _after_projection(self, dt: float, y) -> None:
-        """The corrector and shift, then the halo's positions, velocity and pressure from their
-        owners (the shift's grad C and Taylor corrections are right on owned rows only)."""
+        """The corrector and shift, then the halo's velocity and pressure from their owners (the
+        shift's grad C and Taylor corrections are right on owned rows only). The halo's positions
+        are wrong there too, but no pass reads them before the next predictor's refresh."""
         super()._after_projection(dt, y)
-        self.halo([self.particles.x, *self.views(y).values()])
+        self.halo(list(self.views(y).values()))
 
 
 def _owned_groups(m, n_own: int) -> list:
