@@ -1318,7 +1318,8 @@ class DecomposedSimulation(Simulation):
                 sim.dt_limit, sim.dt_limit_reason = float(run["dt_limit"]), run["dt_limit_reason"]
                 sim._tell_model_dt()
                 arrays, attrs = (None if point is None else point.state.arrays), state["model"]
-                how = f"the restart state of frame {index} (the uninterrupted run's to round-off)"
+                how = (f"the restart state of frame {index} (the uninterrupted run's to "
+                       f"{'the pressure solver tolerance' if name == 'lagrangian_ns' else 'round-off'})")
             else:  # tracers: the frame's positions, AB2 restarts
                 attrs = {"advection": {"t": info["time"], "t0": info["time"], "n": None, "last_dt": None,
                                        "steps": step}}
