@@ -1,0 +1,182 @@
+"""The moving-particle incompressible model ``lagrangian_ns`` decomposed over ranks
+(pntwrks_warp.decomposed_lagrangian): thread ranks and 2 MPI processes against the one-process
+run, restarts across rank counts, and what is refused.
+
+Reference: the one-process run itself. The ranks start from its initial projection and take its
+dt; their pressure solves are distributed (BiCGSTAB over the ranks, the one process's Warp
+BiCGSTAB), which stop at other iterates within physics.tol, so the runs agree to what the solver
+tolerance allows, not to round-off: the differences scale with the tolerance (measured below at
+tol 1e-10 and 1e-12) and the bounds are tied to it. Missing one halo refresh is far outside them
+(test_a_missing_halo_refresh_is_seen)."""
+
+import faulthandler
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pntwrks_warp.decomposition import DecomposedSimulation
+from pntwrks_warp.errors import InvalidSceneError
+from pntwrks_warp.scene import load_scene, parse_scene
+from pntwrks_warp.simulation import Simulation
+from pntwrks_warp.writers import read_frame
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+STEPS = 20
+# the periodic Taylor-Green vortex on moving, shifted particles (20 x 20), 20 steps of dt = 0.01:
+# a particle moves up to 3 spacings, the vortex cells' particles cross the cuts at 1/3 and 2/3
+TG = ["particles.spacing=0.05", "time.t_end=1.0", "output.frames=2", f"time.max_steps={STEPS}", "time.dt=0.01",
+      "output.png=false", "output.usd=false", "scene.dtype=float64"]
+
+# the lid-driven box (the cavity scene on moving particles, 26 x 26 points) with a free-slip floor
+# (du/dn = 0, v = 0: Neumann rows, swept with a halo refresh after each sweep) and no-slip side walls
+BOX = (Path(__file__).resolve().parents[1] / "pntwrks_warp" / "scenes" / "cavity.toml").read_text().replace(
+    'model = "navier_stokes"', 'model = "lagrangian_ns"').replace(
+    'tags = ["xmin", "xmax", "ymin"]', 'tags = ["xmin", "xmax"]') + """
+[[boundary]]
+tags = ["ymin"]
+field = "u"
+type = "neumann"
+value = 0.0
+"""
+BOX_SETS = ["particles.spacing=0.04", "time.t_end=1.0", "output.frames=2", f"time.max_steps={STEPS}",
+            "time.dt=0.01", "output.png=false", "output.usd=false", "physics.tol=1e-10"]
+
+
+def _scene(name, sets):
+    return parse_scene(BOX, "box.toml", sets) if name == "box" else load_scene(name, sets)
+
+
+def _rel(a, b):
+    """Positions [m] and the largest difference of each field relative to its largest value, of
+    the last frames of two run.h5 files."""
+    fa, fb = read_frame(a), read_frame(b)
+    assert fa.step == fb.step == STEPS and sorted(fa.fields) == sorted(fb.fields)
+    rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / max(np.abs(fa.fields[k]).max(), 1e-300))
+           for k in fa.fields if k != "tags"}
+    return float(np.abs(fa.positions - fb.positions).max()), rel
+
+
+@pytest.fixture(scope="module")
+def single(tmp_path_factory):
+    """One-process runs, cached by (scene, sets)."""
+    root, runs = tmp_path_factory.mktemp("lagrangian_single"), {}
+
+    def run(name, sets):
+        key = (name, tuple(sets))
+        if key not in runs:
+            out = root / f"run{len(runs)}"
+            runs[key] = (out / "run.h5", Simulation(_scene(name, sets), out=out, progress=False).run())
+        return runs[key]
+
+    return run
+
+
+def _decomposed(name, sets, ranks, out):
+    faulthandler.dump_traceback_later(120, exit=True)  # a rank thread stuck at a barrier ends the run, with stacks
+    try:
+        return DecomposedSimulation(_scene(name, sets), ranks=ranks, out=out, progress=False).run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+
+
+@pytest.mark.parametrize("ranks, tol", [(2, 1e-10), (3, 1e-10), (3, 1e-12)])
+def test_taylor_green_on_thread_ranks_matches_one_process(ranks, tol, single, tmp_path):
+    """Every axis periodic (slabs along x, the end slabs meeting through the seam), shifting on:
+    20 steps on 2 and 3 thread ranks against one process. Measured at tol 1e-10 (2 / 3 ranks):
+    positions 1.0e-11 / 5.7e-12 m, velocity 5.9e-11 / 3.5e-11, pressure 4.4e-10 / 1.3e-9, vorticity
+    2.8e-11 / 2.4e-11 relative; at tol 1e-12 (3 ranks) 1.9e-13 m, 1.2e-12, 2.7e-11, 4.4e-13: the
+    differences follow the tolerance. 3 ranks: 4 splits, 64 particles changed rank."""
+    sets = TG + [f"physics.tol={tol}"]
+    a, s1 = single("taylor_green_lagrangian", sets)
+    s = _decomposed("taylor_green_lagrangian", sets, ranks, tmp_path)
+    assert np.abs(read_frame(a).positions - read_frame(a, 0).positions).max() > 2 * 0.05  # the particles moved
+    assert s["splits"] >= 2 and (ranks == 2 or s["migrated"] >= 1)  # (2 ranks: the cuts are the cells' walls)
+    dx, rel = _rel(a, tmp_path / "run.h5")
+    print(f"taylor_green_lagrangian {ranks} ranks, tol {tol:g}:", dx, rel)
+    assert dx < 100 * tol and max(rel.values()) < 100 * tol, (dx, rel)
+    assert abs(s["final"]["kinetic_energy"] / s1["final"]["kinetic_energy"] - 1) < 100 * tol
+    assert s["pressure_solve"]["solves"] == s1["pressure_solve"]["solves"] == STEPS + 1  # and the initial projection
+
+
+def test_walled_box_with_a_free_slip_floor_on_three_ranks(single, tmp_path):
+    """Walls on every side (the lid-driven box: no-slip sides, moving lid, a free-slip floor whose
+    Neumann rows are swept with a halo refresh after each sweep), 3 thread ranks (the middle one
+    holds no side wall: the wall stop and the shift's wall images come from the whole box) against
+    one process, tol 1e-10. Measured: positions 5.2e-11 m, velocity 8.0e-10, pressure 1.2e-7 (the
+    lid corners' singular pressure: 2.8e-10 at tol 1e-12), vorticity 7.9e-10 relative; without the
+    refresh after each sweep 4.6e-6 in the velocity."""
+    a, _ = single("box", BOX_SETS)
+    s = _decomposed("box", BOX_SETS, 3, tmp_path)
+    assert s["splits"] >= 2
+    dx, rel = _rel(a, tmp_path / "run.h5")
+    print("walled box, 3 ranks:", dx, rel)
+    assert dx < 1e-9 and rel["velocity"] < 1e-8 and rel["pressure"] < 1e-6, (dx, rel)
+
+
+def test_a_missing_halo_refresh_is_seen(single, tmp_path, monkeypatch):
+    """The bounds above can fail: without the refresh of the halo's velocity and pressure after
+    the corrector and shift (their Taylor corrections are wrong where grad C misses neighbours) the
+    3-rank Taylor-Green run is off by 3.5e-5 in the velocity (measured), 3500 x the bound."""
+    from pntwrks_warp.decomposed_lagrangian import _RankLNS
+    from pntwrks_warp.models.lagrangian_ns import ModelLagrangianNS
+
+    monkeypatch.setattr(_RankLNS, "_after_projection", ModelLagrangianNS._after_projection)
+    sets = TG + ["physics.tol=1e-10"]
+    a, _ = single("taylor_green_lagrangian", sets)
+    _decomposed("taylor_green_lagrangian", sets, 3, tmp_path)
+    dx, rel = _rel(a, tmp_path / "run.h5")
+    assert rel["velocity"] > 1e-6, rel
+
+
+def test_restart_across_rank_counts(single, tmp_path):
+    """Written on 2 thread ranks, continued at step 10 on 3; written by one process, continued on
+    2: the last frame (step 20) against the uninterrupted runs, tol 1e-10. Measured: 2 -> 3 ranks
+    against the uninterrupted 2-rank run positions 7.5e-13 m, velocity 9.8e-11, pressure 3.2e-9;
+    1 -> 2 against the one-process run 5.0e-13 m, 2.5e-11, 1.1e-9 relative."""
+    sets = TG + ["physics.tol=1e-10"]
+    half = [s for s in sets if not s.startswith("time.max_steps")] + [f"time.max_steps={STEPS // 2}"]
+    full, _ = single("taylor_green_lagrangian", sets)
+    _decomposed("taylor_green_lagrangian", sets, 2, tmp_path / "full2")
+    _decomposed("taylor_green_lagrangian", half, 2, tmp_path / "half2")
+    Simulation(load_scene("taylor_green_lagrangian", half), out=tmp_path / "half1", progress=False).run()
+    for src, ranks, ref in (("half2", 3, tmp_path / "full2" / "run.h5"), ("half1", 2, full)):
+        sim = DecomposedSimulation.restart(tmp_path / src / "run.h5", ranks=ranks, max_steps=STEPS, progress=False)
+        assert any(f"continued on {ranks} ranks from the restart state of frame 1" in n for n in sim.notes)
+        sim.resume()
+        dx, rel = _rel(ref, tmp_path / src / "run.h5")
+        print(f"restart {src} -> {ranks} ranks:", dx, rel)
+        assert dx < 1e-8 and max(rel.values()) < 1e-8, (src, dx, rel)
+
+
+@pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.fluid_lo/fluid_hi"),
+                                       ("rising_bubble", "physics.densities")])
+def test_free_surface_and_several_phases_are_refused(name, key, tmp_path):
+    with pytest.raises(InvalidSceneError, match=f"'lagrangian_ns' cannot run decomposed.*{key}"):
+        DecomposedSimulation(load_scene(name), ranks=2, out=tmp_path, progress=False)
+
+
+def test_taylor_green_on_two_mpi_processes(single, tmp_path):
+    """``mpiexec -n 2 pntwrks run taylor_green_lagrangian`` (its dt from the one-process model on
+    rank 0: the same as one process chooses) against one process, tol 1e-10. Measured: positions
+    2.0e-11 m, velocity 5.8e-11, pressure 8.6e-10 relative."""
+    pytest.importorskip("mpi4py")
+    from test_mpi import _mpiexec, _mpirun
+
+    if _mpiexec() is None:
+        pytest.skip("mpiexec is not installed")
+    sets = [s for s in TG if not s.startswith("time.dt")] + ["physics.tol=1e-10"]
+    a, _ = single("taylor_green_lagrangian", sets)
+    argv = ["-m", "pntwrks_warp", "run", "taylor_green_lagrangian", "--out", "mpi", "--quiet"]
+    rc, _, err = _mpirun(2, argv + [a for s in sets for a in ("--set", s)], tmp_path)
+    assert rc == 0, err
+    b = tmp_path / "mpi" / "run.h5"
+    assert read_frame(b).metadata["ranks"] == 2 and read_frame(b).metadata["transport"] == "mpi"
+    assert read_frame(b).time == read_frame(a).time  # the same dt
+    dx, rel = _rel(a, b)
+    print("taylor_green_lagrangian, 2 MPI processes:", dx, rel)
+    assert dx < 1e-8 and max(rel.values()) < 1e-8, (dx, rel)
+    shutil.rmtree(tmp_path / "mpi")
