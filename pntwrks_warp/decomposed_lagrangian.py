@@ -162,10 +162,12 @@ class _RankLNS(ModelLagrangianNS):
         st = self.op.status
         bad = self._reduce(int(st.numpy()[: self._n_own].sum()) if st is not None else 0, "sum")
         if bad:  # an owned stencil failed somewhere: every rank stops, as one process
-            raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the stencils of "
+            from .decomposition import _all_ranks
+
+            raise _all_ranks(StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the stencils of "
                                  f"{bad} moving particles degenerated (the particles clustered); "
                                  f"raise physics.shift (now {self.params.shift:g}) or neighbors.support, or lower "
-                                 "time.dt")
+                                 "time.dt"))
 
     def _after_projection(self, dt: float, y) -> None:
         """The corrector and shift, then the halo's velocity and pressure from their owners (the

@@ -62,8 +62,8 @@ where a neighbour pass reads them, a new split once a particle has moved dx/2.
 
 :meth:`DecomposedSimulation.restart` continues a run written by one process or by any number of
 ranks on any rank count: rank 0 alone reads the file and sends each rank the rows it holds. Field
-models restart from the frame's fields (the Adams-Bashforth history restarts); wcsph and the
-tracers from the frame's restart state (positions, velocities, densities and the first half
+models restart from the frame's fields (the Adams-Bashforth history restarts); wcsph, lagrangian_ns
+and the tracers from the frame's restart state (positions, velocities, densities and the first half
 kick's accelerations, or the AB2 history; the clock and the run's dt), which the decomposed runs
 write in the one-process layout: the continuation is the uninterrupted run's to round-off.
 
@@ -76,12 +76,22 @@ the start-up projection runs once the ranks can talk. It equals the single proce
 tolerance (tests/test_decomposition.py: Taylor-Green 9e-8 relative at tol 1e-8, 2e-11 at 1e-11;
 the cavity 9e-7 at 1e-8).
 
+The projection on moving particles ``lagrangian_ns`` is split by
+:class:`~pntwrks_warp.decomposed_lagrangian.DecomposedLagrangianNS` (the wcsph split, a halo of
+R + 2 spacings, a new split before a step that could carry a particle a spacing from where the
+split saw it; halo refreshes after the predictor, the explicit update and every boundary sweep,
+the pressure solve and the corrector; the initial projection and the dt of a one-process model on
+rank 0): equal to the single process to the solver tolerance (tests/test_decomposed_lagrangian.py:
+Taylor-Green 1.3e-9 relative at tol 1e-10, 2.7e-11 at 1e-12; a walled box 1.2e-7 in the pressure at
+1e-10), restarts too.
+
 Not supported (clear errors naming the reason, :func:`_check_supported`): ``navier_stokes`` with
 the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or
 transported scalars (energy, species: not verified decomposed), ``elasticity`` with
 ``physics.solver = 'static'`` (one solve of the global stiffness system, dim x N unknowns, not distributed: the dynamic solver with damping relaxes to
-the same state decomposed), ``solid`` and ``lagrangian_ns`` (moving points without a decomposed driver),
-and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
+the same state decomposed), ``solid`` (moving points without a decomposed driver), ``lagrangian_ns``
+with what ``navier_stokes`` refuses, with a free surface (``physics.fluid_lo``/``fluid_hi``) or
+several phases (``physics.densities``), and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
 ``rand()``/``randn()`` draw per rank, so such fields differ from the single-domain draw (same
 distribution; the built-in spinodal scene's noise is one).
 """
