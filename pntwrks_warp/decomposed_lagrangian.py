@@ -164,10 +164,10 @@ class _RankLNS(ModelLagrangianNS):
         if bad:  # an owned stencil failed somewhere: every rank stops, as one process
             from .decomposition import _all_ranks
 
-            raise _all_ranks(StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the stencils of "
-                                 f"{bad} moving particles degenerated (the particles clustered); "
-                                 f"raise physics.shift (now {self.params.shift:g}) or neighbors.support, or lower "
-                                 "time.dt"))
+            raise _all_ranks(StabilityError(
+                f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the stencils of {bad} moving particles "
+                f"degenerated (the particles clustered); raise physics.shift (now {self.params.shift:g}) or "
+                "neighbors.support, or lower time.dt"))
 
     def _after_projection(self, dt: float, y) -> None:
         """The corrector and shift, then the halo's velocity and pressure from their owners (the
@@ -437,8 +437,8 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         for q in tr.local_ranks():  # max |x - x0| of the owned rows on the device (minimum image)
             m, n, out = self.models[q], self.n_owned[q], self._dmax[q]
             out.zero_()
-            launch_tiled(KNB.displacement_max, -(-n // KNB.DISP_BLOCK), [m.particles.x[:n], self._x0[q], m._period, out],
-                         m.particles.device)
+            launch_tiled(KNB.displacement_max, -(-n // KNB.DISP_BLOCK),
+                         [m.particles.x[:n], self._x0[q], m._period, out], m.particles.device)
             reach.append(float(np.sqrt(out.numpy()[0])) + dt * float(m.speed()[:n].max(initial=0.0)))
         if tr.allreduce(reach, "max") > self.delta:
             self._resplit()
