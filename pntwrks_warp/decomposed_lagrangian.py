@@ -24,11 +24,18 @@ inherited :meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes._solve_spl
 over the owned rows, halo refresh before every product, dot products and the bordered
 pure-Neumann row reduced; its Jacobi preconditioner follows the matrix, rebuilt every step); and
 after the corrector and the shift (whose grad C and Taylor corrections are right on owned rows
-only) the positions, velocity and pressure again, before the Adams-Bashforth right-hand side is
-stored. A stencil of an owned particle that cannot be solved stops every rank, as one process
-stops. The initial projection is the one-process model's on rank 0 (the ranks start from its
-state); the pressure solves are then distributed, so a run equals the one process to the solver
-tolerance (physics.tol), not to round-off.
+only) the velocity and pressure again, before the Adams-Bashforth right-hand side is stored. The
+halo's corrected positions are wrong too, but nothing reads them before the next predictor, whose
+positions are refreshed (measured, Taylor-Green on 3 ranks: without both position refreshes 7e-2
+relative in the velocity after 20 steps, without the velocity/pressure one after the corrector
+3.5e-5, without the refresh after each boundary sweep 4.6e-6 on a free-slip floor; 3.5e-11 and
+8e-10 with them). A stencil of an owned particle that cannot be solved stops every rank, as one
+process stops. The initial projection and the time step are the one-process model's on rank 0
+(the ranks start from its state; its spectral estimate over the whole set); the pressure solves
+are then distributed, so a run equals the one process to the solver tolerance (physics.tol), not
+to round-off (tests/test_decomposed_lagrangian.py: Taylor-Green 1.3e-9 relative in the pressure at
+tol 1e-10 and 2.7e-11 at 1e-12, a walled box 1.2e-7; float32, 4 ranks, tol 1e-6: 2.7e-4 in the
+velocity, where the one process itself moves 3.7e-4 from tol 1e-6 to 1e-7).
 
 A split carries each particle's state, Adams-Bashforth history and phi (the warm start), and the
 clock, the solve counters and the kinetic-energy watch. Outputs: at frames the owned rows (state,
@@ -37,6 +44,11 @@ model there, which writes and reports in the one-process layout (divergence and 
 the gathered gradients, the solver's iterations and residuals from the ranks' global solves).
 Restart state is written in the one-process layout; :meth:`DecomposedLagrangianNS.load_restart`
 continues a one-process or decomposed file on any rank count.
+
+Costs beyond the one process's: a host read of the owned speeds and one reduction before each
+step (the split test), the Jacobi diagonal read back after each matrix assembly, one reduction
+after each stencil update (owned failures), the halo exchanges above, and a re-split (models
+rebuilt) every few steps as the particles move a spacing. Not run on CUDA yet.
 
 Refused (:func:`check_lagrangian`): free-surface tanks (``physics.fluid_lo``/``fluid_hi``: the
 free-surface classification, dry-wall pressure and collision correction read neighbours in passes
