@@ -68,8 +68,10 @@ import warp as wp
 from .decomposed_wcsph import DecomposedWCSPH, _RankPlan
 from .errors import InvalidSceneError, StabilityError
 from .kernels import fields as KF
+from .kernels import navier_stokes as KN
 from .kernels import neighbors as KNB
 from .models.lagrangian_ns import SIDES, ModelLagrangianNS
+from .models.navier_stokes import _DIRICHLET
 from .particles import ParticleSet
 from .runtime import launch, launch_tiled
 
@@ -83,10 +85,13 @@ def check_lagrangian(scene) -> str | None:
     from .decomposition import _check_navier_stokes
 
     phys = scene.physics or {}
-    if phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None:
-        return ("physics.fluid_lo/fluid_hi: a free-surface tank's classification of the pressure rows, dry-wall "
-                "pressure and collision correction read the neighbours in passes the decomposed step does not "
-                "refresh for; fill the box (walls or periodic axes) instead")
+    tank = phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None
+    if tank and phys.get("preconditioner", "diag") != "none":
+        return ("physics.fluid_lo/fluid_hi (a free-surface tank) with physics.preconditioner = "
+                f"{phys.get('preconditioner', 'diag')!r}: BiCGSTAB breaks down on its pressure system and the "
+                "distributed GMRES, stopping on the Jacobi-scaled residual, ends far from the solution (measured on the "
+                "dam break at 2 x its spacing, even on one rank: true residual 6.5e2 x |b|); set physics.preconditioner "
+                "= 'none' (GMRES then converges, as one process's)")
     if phys.get("densities") is not None:
         return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
                 "the interface-preserving shift) are not decomposed")
@@ -121,10 +126,31 @@ class _RankLNS(ModelLagrangianNS):
 
     def _check_boundaries(self):
         super()._check_boundaries()
+        if self.free_surface:  # (a tank's walls come from the scene)
+            return
         # the walls of the whole set (a slab may hold none of a side's points); as the one process
         p, v3 = self.particles, self.particles.x.dtype
         self._walls = self._planar_walls(self._sides, p.domain.hi) if self._sides else (v3(), v3(), v3(), v3())
         self._images = 3 ** p.dim if self._sides else 1
+
+    def _classify(self, y) -> None:
+        """The base classification, then the halo's kinds and pressures from their owners and
+        the dry walls' pressure again (it reads the moving neighbours' kinds and pressures, right
+        on the halo only once refreshed; it depends on nothing it wrote), the halo refreshed once
+        more. The constructor's classification (no halo yet) is replaced by the carried kinds."""
+        super()._classify(y)
+        if self.halo is None:
+            return
+        p, nl = self.particles, self.neighbors
+        pr = self.views(y)["pressure"]
+        kind = wp.array(self._kind.numpy().astype(np.float64), dtype=p.dtype, device=p.device)
+        self.halo([kind, pr])
+        self._kind.assign(np.rint(kind.numpy()).astype(np.int32))
+        launch(KN.dry_wall_pressure, self.n, [nl.offsets, nl.indices, p.x, p.x.dtype(*p.domain.period3()),
+                                              self._moving, self._kind, p.dim, self._scalar(nl.radius), pr], p.device)
+        self.halo([pr])
+        self._kind_np = self._kind.numpy().copy()
+        self.surface_points = int((self._kind_np[: self._n_own] == _DIRICHLET).sum())
 
     def _start(self):
         """The carried state instead of the initial projection (rank 0's one-process model made it)."""
@@ -171,6 +197,8 @@ class _RankLNS(ModelLagrangianNS):
 
     def _moved(self) -> None:
         super()._moved()
+        if self.isolated_points:  # a free surface: failed stencils are splashes (Dirichlet rows), as one process
+            return
         st = self.op.status
         bad = self._reduce(int(st.numpy()[: self._n_own].sum()) if st is not None else 0, "sum")
         if bad:  # an owned stencil failed somewhere: every rank stops, as one process
@@ -303,7 +331,8 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         hist = np.zeros((n, integ.order, nf), dtype=y.dtype)
         for k, h in enumerate(integ._history()):
             hist[:, k, :] = h.numpy().reshape(nf, m.n)[:, :n].T
-        return {"x": m.particles.x.numpy()[:n], "y": y, "hist": hist, "phi": m._phi.numpy()[:n]}
+        return {"x": m.particles.x.numpy()[:n], "y": y, "hist": hist, "phi": m._phi.numpy()[:n],
+                "kind": m._kind.numpy()[:n]}
 
     @staticmethod
     def _clock_of(m) -> dict:
@@ -357,6 +386,8 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         m = type("RankLagrangianNS", (_RankLNS,), {"_sides": tuple(c["sides"])})(sc, ps)
         assert np.array_equal(ps.perm, np.arange(ps.n))
         ps.x.assign(state["x"])
+        m._kind.assign(state["kind"])  # the pressure rows' kinds (a free surface's classification) as carried
+        m._kind_np = state["kind"].astype(np.int32)
         m._carry = (state, clock)
         if self._step is not None:
             m.set_step(*self._step)

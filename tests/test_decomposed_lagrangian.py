@@ -152,9 +152,30 @@ def test_restart_across_rank_counts(single, tmp_path):
         assert dx < 1e-8 and max(rel.values()) < 1e-8, (src, dx, rel)
 
 
-@pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.fluid_lo/fluid_hi"),
+def test_free_surface_tank_on_two_ranks(single, tmp_path):
+    """The dam break (dam_break_lagrangian at 2 x its spacing, 200 fluid particles: the free
+    surface classified every step, its kinds and pressures and the dry walls' pressure refreshed
+    in the halo) for 10 steps on 2 thread ranks, unpreconditioned (see the refusal below), tol
+    1e-11. The solve stops at the floor ``tol V / (h dt) sqrt(N)`` relative to |b| (about 1e-4
+    here: the surface rows' values dominate b), which sets the agreement. Measured: positions
+    3.7e-9 m, velocity 2.4e-5, pressure 9.8e-6 relative; 20 steps at tol 1e-10 / 1e-12: velocity
+    4.5e-4 / 2.1e-6 (the tolerance, not the decomposition)."""
+    sets = ["particles.spacing=0.005715", "time.dt=0.0005", "time.t_end=0.162", "output.frames=2",
+            "time.max_steps=10", "output.png=false", "output.usd=false", "physics.preconditioner=none",
+            "physics.tol=1e-11"]
+    a, _ = single("dam_break_lagrangian", sets)
+    _decomposed("dam_break_lagrangian", sets, 2, tmp_path)
+    fa, fb = read_frame(a), read_frame(tmp_path / "run.h5")
+    assert fa.step == fb.step == 10
+    rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / np.abs(fa.fields[k]).max()) for k in fa.fields}
+    dx = float(np.abs(fa.positions - fb.positions).max())
+    print("dam break, 2 ranks:", dx, rel)
+    assert dx < 1e-7 and max(rel.values()) < 1e-3, (dx, rel)
+
+
+@pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.preconditioner = 'diag'"),
                                        ("rising_bubble", "physics.densities")])
-def test_free_surface_and_several_phases_are_refused(name, key, tmp_path):
+def test_jacobi_in_a_tank_and_several_phases_are_refused(name, key, tmp_path):
     with pytest.raises(InvalidSceneError, match=f"'lagrangian_ns' cannot run decomposed.*{key}"):
         DecomposedSimulation(load_scene(name), ranks=2, out=tmp_path, progress=False)
 
