@@ -50,11 +50,23 @@ step (the split test), the Jacobi diagonal read back after each matrix assembly,
 after each stencil update (owned failures), the halo exchanges above, and a re-split (models
 rebuilt) every few steps as the particles move a spacing. Not run on CUDA yet.
 
-Refused (:func:`check_lagrangian`): free-surface tanks (``physics.fluid_lo``/``fluid_hi``: the
-free-surface classification, dry-wall pressure and collision correction read neighbours in passes
-not covered), several phases (``physics.densities``: the interface geometry and the pair jumps),
-the transported scalars (``physics.energy``/``species``) and what ``navier_stokes`` refuses
-(solvers other than BiCGSTAB with Jacobi or none).
+Free-surface tanks (``physics.fluid_lo``/``fluid_hi``): after each classification of the
+pressure rows (the kernel ``free_surface``: div r over the neighbours) the halo's kinds and
+pressures come from their owners and the dry walls' Shepard pressure is taken again on the
+refreshed values; the kinds travel with the rows at a split. (In the runs tried the truncated
+halo rim never flipped a kind an owned row reads: without these refreshes the results were the
+same; they are there because a marginal div r near a cut would flip.) Only with
+``physics.preconditioner = 'none'``: on the tank's system BiCGSTAB breaks down and the distributed
+GMRES with Jacobi stops on the Jacobi-scaled residual far from the solution (measured on the dam
+break at 2 x its spacing, 1 and 2 ranks: true residual 6.5e2 and 4 x |b| at step 1), and without a
+preconditioner GMRES does not converge in 5000 iterations at the dam break's own spacing even on
+one process, so the built-in dam break runs decomposed only coarsened (tests: a shallow tank).
+
+Refused (:func:`check_lagrangian`): free-surface tanks with the Jacobi preconditioner (above),
+several phases (``physics.densities``: the interface geometry's three neighbour passes, its
+stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
+shift), the transported scalars (``physics.energy``/``species``) and what ``navier_stokes``
+refuses (solvers other than BiCGSTAB with Jacobi or none).
 """
 
 from __future__ import annotations
@@ -91,7 +103,7 @@ def check_lagrangian(scene) -> str | None:
                 f"{phys.get('preconditioner', 'diag')!r}: BiCGSTAB breaks down on its pressure system and the "
                 "distributed GMRES, stopping on the Jacobi-scaled residual, ends far from the solution (measured on the "
                 "dam break at 2 x its spacing, even on one rank: true residual 6.5e2 x |b|); set physics.preconditioner "
-                "= 'none' (GMRES then converges, as one process's)")
+                "= 'none' (then GMRES converges on coarse tanks, as one process's)")
     if phys.get("densities") is not None:
         return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
                 "the interface-preserving shift) are not decomposed")

@@ -83,15 +83,16 @@ split saw it; halo refreshes after the predictor, the explicit update and every 
 the pressure solve and the corrector; the initial projection and the dt of a one-process model on
 rank 0): equal to the single process to the solver tolerance (tests/test_decomposed_lagrangian.py:
 Taylor-Green 1.3e-9 relative at tol 1e-10, 2.7e-11 at 1e-12; a walled box 1.2e-7 in the pressure at
-1e-10), restarts too.
+1e-10; a free-surface tank, unpreconditioned, 3.2e-8 at 1e-11), restarts too.
 
 Not supported (clear errors naming the reason, :func:`_check_supported`): ``navier_stokes`` with
 the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or
 transported scalars (energy, species: not verified decomposed), ``elasticity`` with
 ``physics.solver = 'static'`` (one solve of the global stiffness system, dim x N unknowns, not distributed: the dynamic solver with damping relaxes to
 the same state decomposed), ``solid`` (moving points without a decomposed driver), ``lagrangian_ns``
-with what ``navier_stokes`` refuses, with a free surface (``physics.fluid_lo``/``fluid_hi``) or
-several phases (``physics.densities``), and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
+with what ``navier_stokes`` refuses, with several phases (``physics.densities``) or with a free
+surface and the Jacobi preconditioner (the distributed GMRES does not converge on that system),
+and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
 ``rand()``/``randn()`` draw per rank, so such fields differ from the single-domain draw (same
 distribution; the built-in spinodal scene's noise is one).
 """

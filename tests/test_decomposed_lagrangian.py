@@ -152,25 +152,65 @@ def test_restart_across_rank_counts(single, tmp_path):
         assert dx < 1e-8 and max(rel.values()) < 1e-8, (src, dx, rel)
 
 
-def test_free_surface_tank_on_two_ranks(single, tmp_path):
-    """The dam break (dam_break_lagrangian at 2 x its spacing, 200 fluid particles: the free
-    surface classified every step, its kinds and pressures and the dry walls' pressure refreshed
-    in the halo) for 10 steps on 2 thread ranks, unpreconditioned (see the refusal below), tol
-    1e-11. The solve stops at the floor ``tol V / (h dt) sqrt(N)`` relative to |b| (about 1e-4
-    here: the surface rows' values dominate b), which sets the agreement. Measured: positions
-    3.7e-9 m, velocity 2.4e-5, pressure 9.8e-6 relative; 20 steps at tol 1e-10 / 1e-12: velocity
-    4.5e-4 / 2.1e-6 (the tolerance, not the decomposition)."""
-    sets = ["particles.spacing=0.005715", "time.dt=0.0005", "time.t_end=0.162", "output.frames=2",
-            "time.max_steps=10", "output.png=false", "output.usd=false", "physics.preconditioner=none",
-            "physics.tol=1e-11"]
-    a, _ = single("dam_break_lagrangian", sets)
-    _decomposed("dam_break_lagrangian", sets, 2, tmp_path)
-    fa, fb = read_frame(a), read_frame(tmp_path / "run.h5")
-    assert fa.step == fb.step == 10
-    rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / np.abs(fa.fields[k]).max()) for k in fa.fields}
-    dx = float(np.abs(fa.positions - fb.positions).max())
-    print("dam break, 2 ranks:", dx, rel)
-    assert dx < 1e-7 and max(rel.values()) < 1e-3, (dx, rel)
+# a shallow free-surface tank (wall points on the sides and the floor, 40 x 6 fluid particles) with a
+# sloshing start: slabs along x, each rank holds only part of the fluid
+TANK = """
+[scene]
+name = "shallow tank"
+model = "lagrangian_ns"
+dim = 2
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0]
+hi = [1.0, 0.3]
+[particles]
+spacing = 0.025
+[neighbors]
+support = 3.1
+[physics]
+fluid_hi = [1.0, 0.15]
+nu = 1e-3
+force = [0.0, -9.81]
+velocity_scale = 0.5
+preconditioner = "none"
+tol = 1e-11
+[initial]
+u = "0.2*sin(pi*x)"
+[[boundary]]
+tags = ["boundary"]
+field = "u"
+[[boundary]]
+tags = ["boundary"]
+field = "v"
+[time]
+t_end = 1.0
+dt = 0.002
+max_steps = 20
+[output]
+frames = 2
+fields = ["velocity", "pressure", "speed"]
+png = false
+usd = false
+"""
+
+
+def test_free_surface_tank_on_two_ranks(tmp_path):
+    """A free-surface tank (the surface classified every step; the kinds, the surface and dry-wall
+    pressures refreshed in the halo after each classification) for 20 steps on 2 thread ranks,
+    unpreconditioned (see the refusal below), tol 1e-11, against one process. Measured: positions
+    7.8e-12 m, velocity 2.9e-9, pressure 3.2e-8 relative. (The built-in dam break at 2 x its spacing,
+    10 steps, dt 5e-4, tol 1e-11: velocity 2.4e-5, pressure 9.8e-6; there the solve stops at its floor
+    ``tol V / (h dt) sqrt(N)``, about 1e-4 of |b|, and 20 steps at tol 1e-10 / 1e-12 give 4.5e-4 /
+    2.1e-6: the tolerance, not the decomposition.)"""
+    Simulation(parse_scene(TANK, "tank.toml"), out=tmp_path / "single", progress=False).run()
+    faulthandler.dump_traceback_later(120, exit=True)
+    try:
+        DecomposedSimulation(parse_scene(TANK, "tank.toml"), ranks=2, out=tmp_path / "dec", progress=False).run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    dx, rel = _rel(tmp_path / "single" / "run.h5", tmp_path / "dec" / "run.h5")
+    print("free-surface tank, 2 ranks:", dx, rel)
+    assert dx < 1e-9 and rel["velocity"] < 1e-7 and rel["pressure"] < 1e-6, (dx, rel)
 
 
 @pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.preconditioner = 'diag'"),
