@@ -58,9 +58,11 @@ halo rim never flipped a kind an owned row reads: without these refreshes the re
 same; they are there because a marginal div r near a cut would flip.) Only with
 ``physics.preconditioner = 'none'``: on the tank's system BiCGSTAB breaks down and the distributed
 GMRES with Jacobi stops on the Jacobi-scaled residual far from the solution (measured on the dam
-break at 2 x its spacing, 1 and 2 ranks: true residual 6.5e2 and 4 x |b| at step 1), and without a
-preconditioner GMRES does not converge in 5000 iterations at the dam break's own spacing even on
-one process, so the built-in dam break runs decomposed only coarsened (tests: a shallow tank).
+break at 2 x its spacing, 1 and 2 ranks: true residual 6.5e2 and 4 x |b| at step 1). Without a
+preconditioner GMRES is slow: at the dam break's own spacing (tol 1e-8) 500 iterations a solve on
+one process, none converged in 5000 at tol 1e-11, dt 3e-4; the dam break there on 2 ranks, 5 steps,
+tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 relative to one process (the solve's floor ``tol V /
+(h dt) sqrt(N)`` is large against |b| in a tank). Tests: a shallow tank.
 
 Refused (:func:`check_lagrangian`): free-surface tanks with the Jacobi preconditioner (above),
 several phases (``physics.densities``: the interface geometry's three neighbour passes, its
@@ -103,7 +105,7 @@ def check_lagrangian(scene) -> str | None:
                 f"{phys.get('preconditioner', 'diag')!r}: BiCGSTAB breaks down on its pressure system and the "
                 "distributed GMRES, stopping on the Jacobi-scaled residual, ends far from the solution (measured on the "
                 "dam break at 2 x its spacing, even on one rank: true residual 6.5e2 x |b|); set physics.preconditioner "
-                "= 'none' (then GMRES converges on coarse tanks, as one process's)")
+                "= 'none' (then GMRES converges, slowly: 500 iterations a solve on the dam break)")
     if phys.get("densities") is not None:
         return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
                 "the interface-preserving shift) are not decomposed")
