@@ -99,17 +99,20 @@ def check_lagrangian(scene) -> str | None:
     from .decomposition import _check_navier_stokes
 
     phys = scene.physics or {}
-    tank = phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None
-    if tank and phys.get("preconditioner", "diag") != "none":
-        return ("physics.fluid_lo/fluid_hi (a free-surface tank) with physics.preconditioner = "
-                f"{phys.get('preconditioner', 'diag')!r}: BiCGSTAB breaks down on its pressure system and the "
-                "distributed GMRES, stopping on the Jacobi-scaled residual, ends far from the solution (measured on the "
-                "dam break at 2 x its spacing, even on one rank: true residual 6.5e2 x |b|); set physics.preconditioner "
-                "= 'none' (then GMRES converges, slowly: 500 iterations a solve on the dam break)")
+    why = _check_navier_stokes(scene)
+    if why:
+        return why
     if phys.get("densities") is not None:
         return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
                 "the interface-preserving shift) are not decomposed")
-    return _check_navier_stokes(scene)
+    tank = phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None
+    if tank and phys.get("preconditioner", "diag") == "diag":
+        return ("physics.fluid_lo/fluid_hi (a free-surface tank) with physics.preconditioner = 'diag': BiCGSTAB "
+                "breaks down on its pressure system and the distributed GMRES, stopping on the Jacobi-scaled "
+                "residual, ends far from the solution (measured on the dam break at 2 x its spacing, even on one "
+                "rank: true residual 6.5e2 x |b|); set physics.preconditioner = 'none' (then GMRES converges, "
+                "slowly: 500 iterations a solve on the dam break)")
+    return None
 
 
 def _jacobi(A, own, diag: bool, bordered: bool) -> np.ndarray:
