@@ -577,32 +577,17 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
 
     def load_restart(self, arrays: dict | None, attrs: dict) -> None:
         """Continue from :meth:`ModelLagrangianNS.restart_state` (a one-process run's or
-        :meth:`restart_state`'s): ``arrays`` on rank 0 only, ``attrs`` on every rank. Rank 0 puts
-        the saved positions, state, history and phi in the original order; a new split at the
-        saved positions sends each rank its rows, with the saved clock and counters."""
+        :meth:`restart_state`'s): ``arrays`` on rank 0 only, ``attrs`` on every rank. Rank 0's
+        one-process model loads it (positions, lists, stencils, the free surface's classification,
+        state, history, phi, counters) and a new split at the saved positions sends each rank its
+        rows, with the saved clock."""
         tr = self.transport
-        src, clock = None, None
+        src = clock = None
         if arrays is not None:
-            ref = self.ref
-            perm = np.asarray(arrays["perm"], dtype=np.int64)
-            nf, n = len(ref.fields), len(perm)
-            ia = dict(attrs["integrator"])
-
-            def orig(a):  # internal (saved) order -> original order
-                out = np.empty_like(a)
-                out[perm] = a
-                return out
-
-            y = np.asarray(arrays["integrator.y"]).reshape(nf, n).T
-            hist = np.zeros((n, ia["order"], nf), dtype=y.dtype)
-            nh = int(ia["nhist"])
-            if nh:
-                hist[:, :nh, :] = np.asarray(arrays["integrator.history"]).reshape(nh, nf, n).transpose(2, 0, 1)
-            phi = np.asarray(arrays["phi"], dtype=np.float64)
-            rows = {"x": orig(np.asarray(arrays["x"])), "y": orig(y), "hist": orig(hist), "phi": orig(phi[:n])}
-            src = (np.arange(n), {**rows, **{k: self.glob.get(k) for k in self._point_keys}})
-            clock = {"integ": ia, "lam": float(phi[n]) if phi.size > n else 0.0, "ke0": ref.initial["kinetic_energy"],
-                     "_ke_check": None, **{k: attrs[k] for k in _CLOCK if k != "_ke_check"}}
+            self.ref.load_restart(arrays, attrs)
+            g = self.glob
+            src = (np.arange(g.n), {**self._ref_state(), **{k: g.get(k) for k in self._point_keys}})
+            clock = self._clock_of(self.ref)
         self.cuts = None  # slabs of the saved positions (another rank count may read them)
         first = tr.local_ranks()[0]
         migrated = self.migrated

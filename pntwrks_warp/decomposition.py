@@ -83,7 +83,7 @@ split saw it; halo refreshes after the predictor, the explicit update and every 
 the pressure solve and the corrector; the initial projection and the dt of a one-process model on
 rank 0): equal to the single process to the solver tolerance (tests/test_decomposed_lagrangian.py:
 Taylor-Green 1.3e-9 relative at tol 1e-10, 2.7e-11 at 1e-12; a walled box 1.2e-7 in the pressure at
-1e-10; a free-surface tank, unpreconditioned, 3.2e-8 at 1e-11), restarts too.
+1e-10; a free-surface tank, unpreconditioned, 1.8e-8 at 1e-11), restarts too.
 
 Not supported (clear errors naming the reason, :func:`_check_supported`): ``navier_stokes`` with
 the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or

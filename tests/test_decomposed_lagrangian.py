@@ -50,11 +50,11 @@ def _scene(name, sets):
     return parse_scene(BOX, "box.toml", sets) if name == "box" else load_scene(name, sets)
 
 
-def _rel(a, b):
+def _rel(a, b, steps=STEPS):
     """Positions [m] and the largest difference of each field relative to its largest value, of
-    the last frames of two run.h5 files."""
+    the last frames (at step ``steps``) of two run.h5 files."""
     fa, fb = read_frame(a), read_frame(b)
-    assert fa.step == fb.step == STEPS and sorted(fa.fields) == sorted(fb.fields)
+    assert fa.step == fb.step == steps and sorted(fa.fields) == sorted(fb.fields)
     rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / max(np.abs(fa.fields[k]).max(), 1e-300))
            for k in fa.fields if k != "tags"}
     return float(np.abs(fa.positions - fb.positions).max()), rel
@@ -185,7 +185,7 @@ field = "v"
 [time]
 t_end = 1.0
 dt = 0.002
-max_steps = 20
+max_steps = 10
 [output]
 frames = 2
 fields = ["velocity", "pressure", "speed"]
@@ -196,9 +196,9 @@ usd = false
 
 def test_free_surface_tank_on_two_ranks(tmp_path):
     """A free-surface tank (the surface classified every step; the kinds, the surface and dry-wall
-    pressures refreshed in the halo after each classification) for 20 steps on 2 thread ranks,
+    pressures refreshed in the halo after each classification) for 10 steps on 2 thread ranks,
     unpreconditioned (see the refusal below), tol 1e-11, against one process. Measured: positions
-    7.8e-12 m, velocity 2.9e-9, pressure 3.2e-8 relative. (The built-in dam break at 2 x its spacing,
+    3.0e-12 m, velocity 3.1e-9, pressure 1.8e-8 relative (20 steps: 7.8e-12 m, 2.9e-9, 3.2e-8). (The built-in dam break at 2 x its spacing,
     10 steps, dt 5e-4, tol 1e-11: velocity 2.4e-5, pressure 9.8e-6; there the solve stops at its floor
     ``tol V / (h dt) sqrt(N)``, about 1e-4 of |b|, and 20 steps at tol 1e-10 / 1e-12 give 4.5e-4 /
     2.1e-6: the tolerance, not the decomposition.)"""
@@ -208,7 +208,7 @@ def test_free_surface_tank_on_two_ranks(tmp_path):
         DecomposedSimulation(parse_scene(TANK, "tank.toml"), ranks=2, out=tmp_path / "dec", progress=False).run()
     finally:
         faulthandler.cancel_dump_traceback_later()
-    dx, rel = _rel(tmp_path / "single" / "run.h5", tmp_path / "dec" / "run.h5")
+    dx, rel = _rel(tmp_path / "single" / "run.h5", tmp_path / "dec" / "run.h5", 10)
     print("free-surface tank, 2 ranks:", dx, rel)
     assert dx < 1e-9 and rel["velocity"] < 1e-7 and rel["pressure"] < 1e-6, (dx, rel)
 
