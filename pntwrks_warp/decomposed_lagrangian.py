@@ -539,6 +539,8 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         ref.integrator.set_state(arrays, ia)
         ref._y_prev = ref.integrator._ys[1 - ref.integrator._cur]
         p.x.assign(state["x"][perm])
+        ref._kind.assign(state["kind"][perm])  # (a free surface's classification)
+        ref._kind_np = state["kind"][perm].astype(np.int32)
         phi = np.zeros(ref._phi.shape[0])
         phi[:n] = state["phi"][perm]
         if phi.size > n:

@@ -210,7 +210,7 @@ def test_free_surface_tank_on_two_ranks(tmp_path):
         faulthandler.cancel_dump_traceback_later()
     dx, rel = _rel(tmp_path / "single" / "run.h5", tmp_path / "dec" / "run.h5", 10)
     print("free-surface tank, 2 ranks:", dx, rel)
-    assert dx < 1e-9 and rel["velocity"] < 1e-7 and rel["pressure"] < 1e-6, (dx, rel)
+    assert dx < 1e-10 and rel["velocity"] < 3e-8 and rel["pressure"] < 3e-7, (dx, rel)
 
 
 @pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.preconditioner = 'diag'"),
