@@ -10,7 +10,7 @@ tol 1e-10 and 1e-12) and the bounds are tied to it. Missing one halo refresh is 
 (test_a_missing_halo_refresh_is_seen)."""
 
 import faulthandler
-import shutil
+import json
 import sys
 from pathlib import Path
 
@@ -237,7 +237,9 @@ def test_taylor_green_on_two_mpi_processes(single, tmp_path):
     b = tmp_path / "mpi" / "run.h5"
     assert read_frame(b).metadata["ranks"] == 2 and read_frame(b).metadata["transport"] == "mpi"
     assert read_frame(b).time == read_frame(a).time  # the same dt
+    assert sorted(f.name for f in b.parent.iterdir()) == sorted(f.name for f in a.parent.iterdir())  # the same files
+    keys = [set(json.loads(line)) for line in (b.parent / "diagnostics.jsonl").read_text().splitlines()]
+    assert keys == [set(json.loads(line)) for line in (a.parent / "diagnostics.jsonl").read_text().splitlines()]
     dx, rel = _rel(a, b)
     print("taylor_green_lagrangian, 2 MPI processes:", dx, rel)
     assert dx < 1e-8 and max(rel.values()) < 1e-8, (dx, rel)
-    shutil.rmtree(tmp_path / "mpi")
