@@ -489,9 +489,9 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         return m.output_fields
 
     def step(self, dt: float) -> None:
-        """A new split first where some particle could end this step more than delta from where
-        the last split saw it (``|x - x_split| + dt max |U|``, reduced over the ranks), then the
-        step on every rank."""
+        """A new split first where some particle could end this step's predictor more than delta
+        from where the last split saw it (``|x - x_split| + dt max |U|``, reduced over the ranks),
+        then the step on every rank; refused where ``dt max |U|`` alone passes delta."""
         tr = self.transport
         reach = []
         for q in tr.local_ranks():  # max |x - x0| of the owned rows on the device (minimum image)
@@ -499,8 +499,16 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
             out.zero_()
             launch_tiled(KNB.displacement_max, -(-n // KNB.DISP_BLOCK),
                          [m.particles.x[:n], self._x0[q], m._period, out], m.particles.device)
-            reach.append(float(np.sqrt(out.numpy()[0])) + dt * float(m.speed()[:n].max(initial=0.0)))
-        if tr.allreduce(reach, "max") > self.delta:
+            reach.append((float(np.sqrt(out.numpy()[0])), dt * float(m.speed()[:n].max(initial=0.0))))
+        moved, step = (tr.allreduce([r[k] for r in reach], "max") for k in (0, 1))  # (scalars: MPI's max)
+        if step > self.delta:  # even from a fresh split a particle could leave the halo's reach in this step
+            from .decomposition import _all_ranks
+
+            raise _all_ranks(StabilityError(
+                f"lagrangian_ns decomposed: dt max|U| = {step:.4g} m exceeds the split margin delta = "
+                f"{self.delta:.4g} m (one spacing): a particle could move beyond the halo within a step; lower "
+                "time.dt"))
+        if moved + step > self.delta:
             self._resplit()
         tr.run_all(lambda q: self.models[q].step(dt), tr.local_ranks())
 

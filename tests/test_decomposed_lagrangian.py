@@ -117,6 +117,58 @@ def test_walled_box_with_a_free_slip_floor_on_three_ranks(single, tmp_path):
     assert dx < 1e-9 and rel["velocity"] < 1e-8 and rel["pressure"] < 1e-6, (dx, rel)
 
 
+# a 3D vortex on the periodic unit cube (10 x 10 x 10 particles): the Taylor-Green field times cos(2 pi z)
+TG3 = """
+[scene]
+name = "Taylor-Green 3D"
+model = "lagrangian_ns"
+dim = 3
+dtype = "float64"
+[domain]
+lo = [0.0, 0.0, 0.0]
+hi = [1.0, 1.0, 1.0]
+periodic = [true, true, true]
+[particles]
+method = "lattice"
+spacing = 0.1
+[neighbors]
+support = 2.5
+skin = 0.5
+[physics]
+nu = 0.01
+tol = 1e-10
+[initial]
+u = "sin(2*pi*x)*cos(2*pi*y)*cos(2*pi*z)"
+v = "-cos(2*pi*x)*sin(2*pi*y)*cos(2*pi*z)"
+w = "0"
+[time]
+t_end = 1.0
+dt = 0.01
+max_steps = 20
+[output]
+frames = 2
+fields = ["velocity", "pressure", "vorticity"]
+png = false
+usd = false
+"""
+
+
+def test_three_dimensions_on_three_ranks(tmp_path):
+    """The same code path in 3D: 20 steps on 3 thread ranks against one process, tol 1e-10.
+    Measured: positions 7.6e-13 m, velocity 2.7e-11, pressure 1.3e-9, vorticity 1.3e-11 relative;
+    109 particles changed rank and the slabs were re-cut once (beyond the 10 % imbalance)."""
+    Simulation(parse_scene(TG3, "tg3.toml"), out=tmp_path / "single", progress=False).run()
+    faulthandler.dump_traceback_later(120, exit=True)
+    try:
+        s = DecomposedSimulation(parse_scene(TG3, "tg3.toml"), ranks=3, out=tmp_path / "dec", progress=False).run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    assert s["migrated"] >= 1 and s["recuts"] >= 1
+    dx, rel = _rel(tmp_path / "single" / "run.h5", tmp_path / "dec" / "run.h5")
+    print("3D Taylor-Green, 3 ranks:", dx, rel)
+    assert dx < 1e-8 and max(rel.values()) < 1e-8, (dx, rel)
+
+
 def test_a_missing_halo_refresh_is_seen(single, tmp_path, monkeypatch):
     """The bounds above can fail: without the refresh of the halo's velocity and pressure after
     the corrector and shift (their Taylor corrections are wrong where grad C misses neighbours) the
