@@ -697,7 +697,7 @@ class DecomposedModel:
         halo rows of the products are zeroed, dot products are sums over owned rows reduced
         across ranks. Vector updates are NumPy on the host (device products). Returns and keeps
         the :class:`~pntwrks_warp.linear.SolveInfo` (``residual``: the true relative residual)."""
-        from . import linear
+        from . import distributed, linear
 
         tr = self.transport
         p = self.ranks[0].model.params
@@ -722,70 +722,35 @@ class DecomposedModel:
                          "yw": wp.zeros(A.nrow, dtype=wp.float64, device=r.device),
                          "x0": np.where(own, r.model.state["u"].numpy().astype(np.float64), 0.0)})
 
-        def matvec(vs):
-            def one(k):
-                s, v = sys_[k], vs[k]
+        maxiter = p.maxiter or self.glob.n
+        pre = "diag" if p.preconditioner == "diag" else None
+
+        def one(r):  # on the rank's thread: every rank runs the same iterations (global dot products)
+            k = self.ranks.index(r)
+            s, vec = sys_[k], self._vec[k]
+
+            def matvec(v):
                 s["xw"].assign(v)
-                tr.exchange(self._vec[k], s["xw"])
+                tr.exchange(vec, s["xw"])
                 wsp.bsr_mv(s["A"], s["xw"], s["yw"], alpha=1.0, beta=0.0)
                 return np.where(s["own"], s["yw"].numpy(), 0.0)
-            return tr.run_all(one, list(range(len(sys_))))
 
-        def dots(pairs):  # [(a, b), ...] -> global sums of a*b over owned rows, one reduction
-            local = [np.array([float(a[k] @ b[k]) for a, b in pairs]) for k in range(len(sys_))]
-            return tr.allreduce(local, "sum")
+            x, info = distributed.solve(matvec, lambda v: tr.rank_allreduce(r.q, v, "sum"), s["own"].astype(float),
+                                        s["b"], s["x0"], s["minv"], methods=(p.solver,), tol=p.tol, maxiter=maxiter,
+                                        preconditioner=pre)
+            s["xw"].assign(x)  # owned values; the halo from the owners
+            tr.exchange(vec, s["xw"])
+            return info
 
-        x = [s["x0"] for s in sys_]
-        b = [s["b"] for s in sys_]
-        minv = [s["minv"] for s in sys_]
-        n_glob = self.glob.n
-        maxiter = p.maxiter or n_glob
-        ax = matvec(x)
-        res = [bk - ak for bk, ak in zip(b, ax)]
-        bn2, rn2 = dots([(b, b), (res, res)])
-        bnorm = math.sqrt(bn2) if bn2 > 0 else 1.0
-        r0 = [v.copy() for v in res]
-        rho = alpha = omega = 1.0
-        v = [np.zeros_like(q) for q in x]
-        pv = [np.zeros_like(q) for q in x]
-        it, rnorm = 0, math.sqrt(rn2)
-        while rnorm > p.tol * bnorm and it < maxiter:
-            it += 1
-            (rho_new,) = dots([(r0, res)])
-            if rho_new == 0 or omega == 0:
-                break  # breakdown: the true residual below says how far it got
-            beta = (rho_new / rho) * (alpha / omega)
-            pv = [rk + beta * (pk - omega * vk) for rk, pk, vk in zip(res, pv, v)]
-            ph = [m * pk for m, pk in zip(minv, pv)]
-            v = matvec(ph)
-            (r0v,) = dots([(r0, v)])
-            alpha = rho_new / r0v if r0v != 0 else 0.0
-            sv = [rk - alpha * vk for rk, vk in zip(res, v)]
-            sh = [m * sk for m, sk in zip(minv, sv)]
-            tv = matvec(sh)
-            ts, tt, ss = dots([(tv, sv), (tv, tv), (sv, sv)])
-            omega = ts / tt if tt > 0 else 0.0
-            x = [xk + alpha * pk + omega * sk for xk, pk, sk in zip(x, ph, sh)]
-            res = [sk - omega * tk for sk, tk in zip(sv, tv)]
-            (rn2,) = dots([(res, res)])
-            rnorm = math.sqrt(rn2)
-            if not math.isfinite(rnorm):
-                raise _all_ranks(NonFiniteError(f"poisson: the distributed BiCGSTAB residual became NaN or infinite "
-                                                f"at iteration {it}"))
-            rho = rho_new
-        ax = matvec(x)
-        (true2,) = dots([([bk - ak for bk, ak in zip(b, ax)],) * 2])
-        rel = math.sqrt(true2) / bnorm
-        info = linear.SolveInfo("bicgstab", "diag" if p.preconditioner == "diag" else None, it, maxiter, rnorm,
-                                rel, math.sqrt(true2), math.sqrt(bn2), p.tol, bool(rel <= 10 * p.tol),
-                                time.perf_counter() - t0, {"distributed": True})
+        info = self._run_all(one)[0]
+        info.time_s = time.perf_counter() - t0
+        if not math.isfinite(info.residual):
+            raise _all_ranks(NonFiniteError(f"poisson: the distributed {info.method} residual became NaN or infinite "
+                                            f"after {info.iterations} iterations"))
         if not info.converged:
             raise _all_ranks(ConvergenceError(
-                f"poisson: the distributed BiCGSTAB reached a true relative residual of {rel:.3g} after {it} "
-                f"iterations (physics.tol = {p.tol:g}, maxiter {maxiter})", info))
-        for r, s, xk in zip(self.ranks, sys_, x):  # owned values; the halo from the owners
-            s["xw"].assign(xk)
-        self._run_all(lambda r: tr.exchange(self._vec[self.ranks.index(r)], sys_[self.ranks.index(r)]["xw"]))
+                f"poisson: the distributed {info.method} reached a true relative residual of {info.residual:.3g} after "
+                f"{info.iterations} iterations (physics.tol = {p.tol:g}, maxiter {maxiter})", info))
         for r, s in zip(self.ranks, sys_):
             r.model.state["u"].assign(s["xw"].numpy().astype(np.float64))
             r.model.info = info

@@ -130,7 +130,7 @@ import numpy as np
 import warp as wp
 import warp.sparse as wsp
 
-from .. import linear
+from .. import distributed, linear
 from ..config import from_dict, spec
 from ..errors import (ConvergenceError, InvalidInputError, InvalidSceneError, NonFiniteError, OutputError,
                       StabilityError)
@@ -503,20 +503,14 @@ class ModelNavierStokes(FieldModel):
         preconditioning (or none), the same tolerance and floor; the halo of every vector the matrix
         multiplies is refreshed from its owners, the halo rows of products are zeroed and the dot
         products are sums over owned rows reduced across ranks (host NumPy vector updates, device
-        products); where BiCGSTAB fails, GMRES from the same warm start for the rest of the run, as
-        :meth:`_solve` (every rank decides alike: the residuals are global)."""
+        products: :func:`pntwrks_warp.distributed.solve`); where BiCGSTAB fails, GMRES from the same
+        warm start for the rest of the run, as :meth:`_solve` (every rank decides alike: the
+        residuals are global). ``physics.solver = 'gmres'``: GMRES from the start."""
         S, prm, n, red = self._split_sys, self.params, self.n, self._reduce
-        bord, w, minv, own = self.bordered, S["w"], S["minv"], S["own"]
-
-        def dots(pairs):
-            return red(np.array([float((a * w) @ b) for a, b in pairs]), "sum")
+        bord, w, own = self.bordered, S["w"], S["own"]
 
         def matvec(x):
-            S["xw"].assign(x[:n])
-            S["exchange"](S["xw"])
-            wsp.bsr_mv(self._A, S["xw"], S["yw"], alpha=1.0, beta=0.0)
-            y = np.zeros_like(x)
-            y[:n] = np.where(own, S["yw"].numpy(), 0.0)
+            y = self._split_product(self._A, x)
             if bord:
                 y[:n] += x[n] * S["e"]
                 y[n] = red(float(S["c"] @ x[:n]), "sum")
@@ -524,7 +518,7 @@ class ModelNavierStokes(FieldModel):
 
         b = self._b.numpy()
         b[:n] = np.where(own, b[:n], 0.0)
-        (bn2,) = dots([(b, b)])
+        (bn2,) = red(np.array([float((b * w) @ b)]), "sum")
         bn = math.sqrt(max(bn2, 0.0))
         if not math.isfinite(bn):
             raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the pressure solve of step "
@@ -537,119 +531,45 @@ class ModelNavierStokes(FieldModel):
             return
         tol = min(max(prm.tol, floor / bn), 0.1)
         maxiter = prm.maxiter or 5000
-        t0 = time.perf_counter()
         x0 = self._phi.numpy().copy()
         x0[:n] = np.where(own, x0[:n], 0.0)
-        for method in dict.fromkeys((self.solver, "gmres")):  # as _solve: GMRES where BiCGSTAB breaks down
-            solve = self._bicgstab_split if method == "bicgstab" else self._gmres_split
-            x, it, rnorm = solve(b, x0.copy(), bn, tol, maxiter, dots, matvec)
-            tr = b - matvec(x)
-            (t2,) = dots([(tr, tr)])
-            rel = math.sqrt(t2) / bn
-            info = linear.SolveInfo(method, "diag" if prm.preconditioner == "diag" else None, it, maxiter, rnorm, rel,
-                                    math.sqrt(t2), bn, tol, bool(rel <= 10 * tol), time.perf_counter() - t0,
-                                    {"distributed": True})
-            if info.converged:
-                break
-            if method != "gmres":  # every rank decides alike (global residuals)
-                self.solver, self.solver_switched = "gmres", f"step {self.steps + 1}"
+        # as _solve: GMRES where BiCGSTAB breaks down (every rank decides alike: the residuals are global)
+        x, info = distributed.solve(matvec, lambda v: red(v, "sum"), w, b, x0, S["minv"],
+                                    methods=tuple(dict.fromkeys((self.solver, "gmres"))), tol=tol, maxiter=maxiter,
+                                    b_norm=bn, preconditioner="diag" if prm.preconditioner == "diag" else None)
+        if info.method != self.solver:
+            self.solver, self.solver_switched = info.method, f"step {self.steps + 1}"
         if not info.converged:
             raise ConvergenceError(f"navier_stokes: the distributed pressure solve failed at step {self.steps + 1} "
                                    f"(t = {self.t:.6g} s): {linear._failure_message(info)}; raise physics.maxiter or "
                                    "physics.tol", info)
-        S["xw"].assign(x[:n])  # owned values; the halo from the owners
-        S["exchange"](S["xw"])
-        x[:n] = S["xw"].numpy()
+        x[:n] = self._split_refresh(x[:n])
         self._phi.assign(x)
         lam = float(x[n]) if bord else 0.0
-        self._frame.append((it, rel, lam))
+        it = info.iterations
+        self._frame.append((it, info.residual, lam))
         self.solves += 1
         self.solve_iterations += it
         self.solve_seconds += info.time_s
 
-    def _bicgstab_split(self, b, x, bn, tol, maxiter, dots, matvec):
-        """Right-Jacobi-preconditioned BiCGSTAB over the ranks (:meth:`_solve_split`): ``(x,
-        iterations, recursive residual norm)``."""
-        minv = self._split_sys["minv"]
-        res = b - matvec(x)
-        (rn2,) = dots([(res, res)])
-        r0, rnorm = res.copy(), math.sqrt(rn2)
-        rho = alpha = omega = 1.0
-        v, pv = np.zeros_like(x), np.zeros_like(x)
-        it = 0
-        while rnorm > tol * bn and it < maxiter:
-            it += 1
-            (rho_new,) = dots([(r0, res)])
-            if rho_new == 0 or omega == 0:
-                break  # breakdown: the true residual says how far it got
-            beta = (rho_new / rho) * (alpha / omega)
-            pv = res + beta * (pv - omega * v)
-            ph = minv * pv
-            v = matvec(ph)
-            (r0v,) = dots([(r0, v)])
-            alpha = rho_new / r0v if r0v != 0 else 0.0
-            sv = res - alpha * v
-            sh = minv * sv
-            tv = matvec(sh)
-            ts, tt = dots([(tv, sv), (tv, tv)])
-            omega = ts / tt if tt > 0 else 0.0
-            x = x + alpha * ph + omega * sh
-            res = sv - omega * tv
-            (rn2,) = dots([(res, res)])
-            rnorm = math.sqrt(rn2)
-            if not math.isfinite(rnorm):
-                break
-            rho = rho_new
-        return x, it, rnorm
+    def _split_product(self, A, x):
+        """A rank's rows of ``A x`` (decomposed runs): the first n values of ``x`` to the device,
+        their halo refreshed from the owners, the product, zeros in the halo rows (host NumPy of
+        the length of ``x``)."""
+        S, n = self._split_sys, self.n
+        S["xw"].assign(x[:n])
+        S["exchange"](S["xw"])
+        wsp.bsr_mv(A, S["xw"], S["yw"], alpha=1.0, beta=0.0)
+        y = np.zeros_like(x)
+        y[:n] = np.where(S["own"], S["yw"].numpy(), 0.0)
+        return y
 
-    def _gmres_split(self, b, x, bn, tol, maxiter, dots, matvec, restart: int = 50):
-        """Left-Jacobi-preconditioned GMRES(restart) over the ranks (linear.solve's fallback; classical
-        Gram-Schmidt applied twice, one reduction per pass), stopping on the preconditioned residual
-        ``|M^-1 (b - A x)| <= tol |M^-1 b|`` as Warp's: ``(x, iterations, that residual norm)``."""
-        minv = self._split_sys["minv"]
-        zb = minv * b
-        (zb2,) = dots([(zb, zb)])
-        target = tol * math.sqrt(zb2)
-        it, est = 0, math.inf
-        while it < maxiter:
-            r = minv * (b - matvec(x))
-            (beta2,) = dots([(r, r)])
-            beta = math.sqrt(beta2)
-            est = beta
-            if beta <= target or not math.isfinite(beta):
-                break
-            m = min(restart, maxiter - it)
-            V, H = [r / beta], np.zeros((m + 1, m))
-            cs, sn, g = np.zeros(m), np.zeros(m), np.zeros(m + 1)
-            g[0] = beta
-            k = 0
-            for j in range(m):
-                it += 1
-                wv = minv * matvec(V[j])
-                for _ in range(2):
-                    h = dots([(vi, wv) for vi in V])
-                    wv = wv - sum(hi * vi for hi, vi in zip(h, V))
-                    H[: j + 1, j] += h
-                (hn2,) = dots([(wv, wv)])
-                H[j + 1, j] = hn = math.sqrt(max(hn2, 0.0))
-                for i in range(j):  # the earlier Givens rotations
-                    H[i, j], H[i + 1, j] = cs[i] * H[i, j] + sn[i] * H[i + 1, j], -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
-                den = math.hypot(H[j, j], H[j + 1, j])
-                cs[j], sn[j] = (H[j, j] / den, H[j + 1, j] / den) if den > 0 else (1.0, 0.0)
-                H[j, j], H[j + 1, j] = den, 0.0
-                g[j], g[j + 1] = cs[j] * g[j], -sn[j] * g[j]
-                k = j + 1
-                est = abs(g[j + 1])
-                if est <= target or hn == 0:
-                    break
-                V.append(wv / hn)
-            y = np.zeros(k)
-            for i in range(k - 1, -1, -1):  # back substitution
-                y[i] = (g[i] - H[i, i + 1:k] @ y[i + 1:]) / H[i, i] if H[i, i] != 0 else 0.0
-            x = x + sum(yi * vi for yi, vi in zip(y, V))
-            if est <= target:
-                break
-        return x, it, est
+    def _split_refresh(self, x):
+        """``x`` (n owned values, host) with its halo rows from their owners."""
+        S = self._split_sys
+        S["xw"].assign(x)
+        S["exchange"](S["xw"])
+        return S["xw"].numpy()
 
     def _project(self, y, dt: float, t1, initial: bool = False, gradient: bool = True):
         """Steps 1 (its pressure gradient) to 3 of the module docstring on the state ``y`` (the
