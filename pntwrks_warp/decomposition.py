@@ -227,11 +227,13 @@ def _check_supported(scene: Scene) -> None:
     elif name == "lagrangian_ns":
         why = ("its points move with the flow (neighbour lists rebuilt as they go) and every step solves a pressure "
                "Poisson equation over all of them; it has no decomposed driver")
-    elif name == "poisson" and (phys.get("solver", "bicgstab") != "bicgstab"
-                                or phys.get("preconditioner", "diag") not in ("diag", "none")):
-        why = (f"its distributed solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
-               f"{phys.get('solver', 'bicgstab')!r}, physics.preconditioner = {phys.get('preconditioner', 'diag')!r} "
-               "are not distributed")
+    elif name == "poisson" and phys.get("solver", "bicgstab") not in ("bicgstab", "gmres"):
+        why = (f"physics.solver = {phys.get('solver')!r}: its distributed solve is BiCGSTAB or GMRES (cg and cr "
+               "assume a symmetric matrix, the meshfree Laplacian is not; the relaxation solver's sweeps are not "
+               "distributed)")
+    elif name == "poisson" and phys.get("preconditioner", "diag") not in ("diag", "none"):
+        why = (f"physics.preconditioner = {phys.get('preconditioner')!r}: its distributed solve takes the Jacobi "
+               f"preconditioner ('diag') or none; {AMG_REFUSED}")
     elif name == "wcsph":
         from .decomposed_wcsph import check_wcsph
 
@@ -245,22 +247,22 @@ def _check_supported(scene: Scene) -> None:
 
 
 def _check_navier_stokes(scene: Scene) -> str | None:
-    """Why a navier_stokes scene cannot run decomposed (None: it can). Its pressure solve runs
-    distributed inside every step (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes._solve_split`:
-    BiCGSTAB with Jacobi or no preconditioner); what that does not cover is refused."""
+    """Why a navier_stokes scene cannot run decomposed (None: it can). Its pressure solve and the
+    implicit viscous (Helmholtz) solves run distributed inside every step
+    (:func:`pntwrks_warp.distributed.solve`: BiCGSTAB or GMRES with Jacobi or no preconditioner);
+    the AMG preconditioner is refused (:data:`AMG_REFUSED`)."""
     phys = scene.physics or {}
-    pre, solver = phys.get("preconditioner", "diag"), phys.get("solver", "bicgstab")
-    visc = phys.get("viscosity", "explicit")
-    if solver != "bicgstab" or pre not in ("diag", "none"):
-        return (f"its distributed pressure solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
-                f"{solver!r}, physics.preconditioner = {pre!r} (AMG, GMRES) are not distributed")
-    if visc != "explicit":
-        return (f"physics.viscosity = {visc!r}: the implicit viscous (Helmholtz) solves are not distributed; "
-                "viscosity = 'explicit' runs decomposed")
-    if phys.get("energy") or phys.get("species"):
-        return ("the transported scalars (physics.energy, physics.species: the buoyancy's free-fall speed, the Nusselt "
-                "diagnostics) are not verified decomposed yet")
+    pre = phys.get("preconditioner", "diag")
+    if pre not in ("diag", "none"):
+        return (f"physics.preconditioner = {pre!r}: its distributed pressure solve (BiCGSTAB or GMRES) takes the "
+                f"Jacobi preconditioner ('diag') or none; {AMG_REFUSED}")
     return None
+
+
+#: why the AMG preconditioner is not distributed (the message of every refusal naming it)
+AMG_REFUSED = ("the AMG hierarchy (smoothed aggregation, warp.optim.linear) is built from the whole assembled "
+               "matrix on one process, and a distributed AMG (aggregates and coarse levels across ranks) is not "
+               "implemented: use preconditioner = 'diag' (Jacobi) decomposed, or run AMG with ranks = 1")
 
 
 def _global_info(p) -> SimpleNamespace:

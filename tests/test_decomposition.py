@@ -172,13 +172,10 @@ def test_hdf5_output_has_the_single_domain_layout(tmp_path):
 
 
 @pytest.mark.parametrize("model, physics, why", [
-    ("navier_stokes", '[physics]\npreconditioner = "amg"', "not distributed"),
-    ("navier_stokes", '[physics]\nsolver = "gmres"', "not distributed"),
-    ("navier_stokes", '[physics]\nviscosity = "implicit"', "viscous .Helmholtz. solves are not distributed"),
-    ("navier_stokes", '[physics]\nenergy = true', "not verified decomposed"),
+    ("navier_stokes", '[physics]\npreconditioner = "amg"', "AMG hierarchy .* built from the whole assembled matrix"),
     ("elasticity", '[physics]\nsolver = "static"', "global stiffness system"),
-    ("poisson", '[physics]\nsolver = "gmres"', "not distributed"),
-    ("poisson", '[physics]\npreconditioner = "amg"', "not distributed"),
+    ("poisson", '[physics]\nsolver = "cg"', "symmetric"),
+    ("poisson", '[physics]\npreconditioner = "amg"', "a distributed AMG .* is not implemented"),
 ])
 def test_models_that_need_an_undistributed_solve_are_refused(model, physics, why, tmp_path):
     text = BASE.format(model=model, L=1.0, per="true", bnd="false").replace('fields = ["u"]', "fields = []") + physics

@@ -464,16 +464,15 @@ class ModelNavierStokes(FieldModel):
         vol = self.particles.volume.numpy().astype(np.float64)
         n_glob = int(red(int(own.sum()), "sum"))
         self.bordered = not red(bool(np.any(self._kind_np == _DIRICHLET)), "or")  # the same system on every rank
-        A = self._A
-        nnz = A.nnz_sync()
-        rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
-        cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
-        d = np.zeros(n)
-        d[rows[rows == cols]] = vals[rows == cols]
-        pre = self.params.preconditioner == "diag"
+        if self.params.viscosity == "auto":  # each rank decided from its own spectrum estimate: all must agree
+            n_impl, ranks = red(int(self.implicit), "sum"), red(1, "sum")
+            if 0 < n_impl < ranks:
+                raise InvalidSceneError(f"physics.viscosity = 'auto' chose the implicit step on {n_impl} of {ranks} "
+                                        "ranks (the explicit limit is near 1/10 of the implicit one): set "
+                                        "physics.viscosity = 'implicit' or 'explicit'")
         m = n + int(self.bordered)
-        minv = np.ones(m)  # Jacobi (linear.solve's 'diag'; 1 where the diagonal is 0: the bordered row)
-        minv[:n] = np.where(own, 1.0 / np.where(pre & (d != 0), d, 1.0), 0.0)
+        minv = np.ones(m)  # Jacobi (linear.solve's 'diag'; 1 on the bordered row)
+        minv[:n] = self._owned_jacobi(self._A, own, self.params.preconditioner == "diag")
         w = np.zeros(m)  # weights of the dot products: the owned rows, lambda once
         w[:n] = own
         if self.bordered:
@@ -489,6 +488,18 @@ class ModelNavierStokes(FieldModel):
             self._phi = wp.zeros(m, dtype=wp.float64, device=dev)
         self._start()
         self.initial["kinetic_energy"] = red(self.energy(), "sum")  # the global energy of the start (check())
+
+    def _owned_jacobi(self, A, own, pre: bool = True) -> np.ndarray:
+        """``(n,)`` 1 / diag(A) on the owned rows ``own`` (1 where the diagonal is 0, or everywhere
+        without ``pre``), 0 on halo rows: the Jacobi preconditioner of a rank's rows of ``A``."""
+        n = self.n
+        nnz = A.nnz_sync()
+        rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
+        cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
+        d = np.zeros(A.nrow)
+        d[rows[rows == cols]] = vals[rows == cols]
+        d = d[:n]
+        return np.where(own, 1.0 / np.where(pre & (d != 0), d, 1.0), 0.0)
 
     def _constrain(self, t, y):
         if self._split_sys is not None:  # decomposed: the halo rows from the owners, the conditions on owned rows
@@ -851,7 +862,10 @@ class ModelNavierStokes(FieldModel):
             A = linear.assemble(self.op, laplacian=-self.params.viscous_theta * dt * self.params.nu, diagonal=1.0,
                                 bc_rows=rows,
                                 bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64))
-            self._visc_A[key] = (A, linear.make_preconditioner(A, "diag"))  # Jacobi, built once with it
+            # Jacobi, built once with it (a rank of a decomposed run: 1 / diag on its owned rows)
+            M = (linear.make_preconditioner(A, "diag") if self._split_sys is None
+                 else self._owned_jacobi(A, self._split_sys["own"]))
+            self._visc_A[key] = (A, M)
         return (*self._visc_A[key], m)
 
     def _viscous_solve(self, y0, y, dt: float, t1):
@@ -873,14 +887,27 @@ class ModelNavierStokes(FieldModel):
             launch(KN.viscous_rhs, n, [views[comp], self._lap_u, c, self._visc_b], dev)
             if m is not None:
                 launch(KN.scatter_rows64, m["n"], [m["rows"], m["g"], self._visc_b], dev)
-            bn = float(wp.utils.array_inner(self._visc_b, self._visc_b))
+            S = self._split_sys
+            if S is None:
+                bn = float(wp.utils.array_inner(self._visc_b, self._visc_b))
+            else:  # a rank of a decomposed run: its owned rows, |b| over all ranks
+                b_own = np.where(S["own"], self._visc_b.numpy(), 0.0)
+                bn = float(self._reduce(np.array([b_own @ b_own]), "sum")[0])
             if not math.isfinite(bn):
                 raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the viscous solve of step "
                                      f"{self.steps + 1} (t = {self.t:.6g} s): the explicit advection was unstable (dt "
                                      "beyond its limit with time.force_dt, or it needs more physics.upwind)")
             launch(KN.viscous_rhs, n, [old[comp], old[comp], wp.float64(0.0), self._visc_x0], dev)
             x = info = None
-            for method in ("bicgstab", "gmres"):
+            if S is not None:  # the distributed Krylov solve over the ranks' rows, GMRES where BiCGSTAB fails
+                xs, info = distributed.solve(lambda v, A=A: self._split_product(A, v), lambda v: self._reduce(v, "sum"),
+                                             S["own"].astype(np.float64), b_own,
+                                             np.where(S["own"], self._visc_x0.numpy(), 0.0), M,
+                                             methods=("bicgstab", "gmres"), tol=prm.viscous_tol,
+                                             maxiter=prm.maxiter or 5000, b_norm=math.sqrt(bn))
+                if info.converged:
+                    x = wp.array(self._split_refresh(xs), dtype=wp.float64, device=dev)
+            for method in ("bicgstab", "gmres") if S is None else ():
                 try:
                     x, info = linear.solve(A, self._visc_b, self._visc_x0, method=method, preconditioner=M,
                                            tol=prm.viscous_tol, maxiter=prm.maxiter or 5000, check=False, check_every=2)
