@@ -584,7 +584,7 @@ class DecomposedModel:
         if self.name == "navier_stokes":  # its pressure solve inside each step: halo refreshes of one float64 vector
             vec = self._vec_plan()
             self._run_all(lambda r: r.model.start_split(
-                lambda x, v=vec[self.ranks.index(r)]: tr.exchange(v, x), r.q == 0))
+                lambda x, v=vec[self.ranks.index(r)]: tr.exchange(v, x), r.q == 0, conditions=r.kept))
         self.rank_devices = tr.allgather([str(r.device) for r in self.ranks])
         self.info = None  # poisson: the distributed solve's SolveInfo
         if hasattr(self.ranks[0].model, "output_positions"):  # elasticity writes the deformed points
@@ -801,8 +801,11 @@ class DecomposedModel:
         extra = {}
         if own[0] is not None:
             parts = [f() for f in own]
-            extra = {k: float(self.transport.allreduce([p[k][0] for p in parts], op))
-                     for k, (_, op) in parts[0].items()}
+            extra = {k: self.transport.allreduce([p[k][0] for p in parts], op) for k, (_, op) in parts[0].items()}
+            extra = {k: float(v) if np.ndim(v) == 0 else np.asarray(v) for k, v in extra.items()}
+            finish = getattr(self.ranks[0].model, "finish_owned_diagnostics", None)  # arrays -> numbers
+            if finish is not None:
+                extra = finish(extra)
         y, y0 = self.state("y"), self.state("_y_prev")
         if y is None:
             return None
@@ -837,6 +840,7 @@ class DecomposedModel:
             out["energy_change_relative"] = (d["energy"] - self.initial["energy"]) / self.initial["energy"]
         if self.name == "navier_stokes":  # the same on every rank (global residuals)
             m = self.ranks[0].model
+            out.update({k: d[k] for k in ("nusselt_hot", "nusselt_cold") if k in d})
             out["pressure_solve"] = {"solves": m.solves, "iterations": m.solve_iterations, "method": m.solver,
                                      "switched_to_gmres": m.solver_switched, "bordered": m.bordered, "distributed": True}
         if self.info is not None:

@@ -69,3 +69,105 @@ def test_implicit_viscosity_cavity_matches_single_domain(tmp_path):
     assert max(err.values()) < 1e-5, err
     assert max(fine.values()) < 1e-2 * max(err.values()), (err, fine)
     assert dec.ranks[0].model.viscous_solves == ref.viscous_solves == 20
+
+
+HEAT_KEYS = ("nusselt_hot", "nusselt_cold", "midline_u_max_nd", "midline_v_max_nd")
+
+
+@pytest.mark.parametrize("name, ranks", [("natural_convection", 2), ("natural_convection", 3),
+                                         ("natural_convection_ra1e5", 2)])
+def test_natural_convection_matches_single_domain(name, ranks, tmp_path):
+    """The built-in natural convection cavity (de Vahl Davis, Ra 1e3: temperature transported by
+    the flow, Boussinesq buoyancy, the free-fall velocity scale from the global T range; hot and
+    cold walls on different slabs, the middle slab of 3 without either) from rest, 20 steps, against
+    the single process: the fields, and the Nusselt numbers (sums over the ranks' owned wall points
+    with the single process's trapezoidal weights) and midline maxima (samples interpolated on the
+    rank owning their nearest point) of the diagnostics, relative differences. Measured at tol 1e-8
+    (Ra 1e3, 2 ranks; 3 alike): u, v, T, pressure 9.3e-6 / 4.7e-6 / 1.6e-9 / 3.1e-5 (the velocity is
+    small, 0.008, at this early time), Nu 3.6e-9 (of 5.78), the midline maxima 1.5e-5 / 4.9e-6; at
+    tol 1e-11: 6.9e-9 / 1.9e-9 / 1.0e-12 / 6.1e-9, Nu 3.7e-13. Ra 1e5 (coarsened to the same points):
+    1.5e-5 / 7.3e-6 / 5.0e-9 / 2.4e-4, Nu 3.7e-9 (of 18.6), midlines 6.8e-5 / 5.9e-6 (at tol 1e-11:
+    2.9e-8 / 1.8e-8 / 1.2e-11 / 6.9e-7)."""
+    def run(phys, out):
+        err, ref, dec = _compare(name, 20, phys, ranks, out)
+        d1, d2 = ref.diagnostics(), dec.diagnostics()
+        err.update({k: abs(d1[k] - d2[k]) / abs(d1[k]) for k in HEAT_KEYS})
+        return err, ref, dec
+
+    err, ref, dec = run({}, tmp_path)
+    print(f"{name}, {ranks} ranks vs one process, tol 1e-8: {err}")
+    assert dec.ranks[0].model._vscale == ref._vscale == 1.0  # the free-fall speed of the global dT = 1
+    assert max(err[f] for f in ("u", "v")) < 1e-4 and err["pressure"] < 1e-3 and err["T"] < 2e-8, err
+    assert max(err[k] for k in HEAT_KEYS[:2]) < 5e-8 and max(err[k] for k in HEAT_KEYS[2:]) < 3e-4, err
+    assert ref.diagnostics()["nusselt_hot"] > 1  # a real wall flux (5.78, Ra 1e5 18.6: early thin layers)
+    if (name, ranks) == ("natural_convection", 2):  # the difference is the solver's: it falls with the tolerance
+        fine, _, _ = run({"tol": 1e-11}, tmp_path / "fine")
+        print(f"natural_convection, 2 ranks, tol 1e-11: {fine}")
+        assert all(fine[k] < 1e-2 * err[k] for k in err), (err, fine)
+
+
+TG_SPECIES = {"u": "sin(2*pi*x)*cos(2*pi*y)", "v": "-cos(2*pi*x)*sin(2*pi*y)",
+              "pressure": "0.25*(cos(4*pi*x) + cos(4*pi*y))", "c1": "exp(-20*((x-0.5)**2+(y-0.3)**2))",
+              "c2": "sin(2*pi*x)"}
+
+
+def test_species_and_gmres_match_single_domain(tmp_path):
+    """Two passive species carried by the periodic Taylor-Green vortex (BiCGSTAB), and the
+    Taylor-Green vortex with physics.solver = 'gmres' (the distributed left-Jacobi GMRES(50) from
+    the first step), 20 steps on 2 thread ranks against the single process. Measured (tol 1e-8):
+    species 9.0e-10 / 1.8e-9 relative (the velocity 9.0e-8, as without them); GMRES: velocity
+    5.2e-8, pressure 1.1e-5, falling to 4.1e-11 / 1.2e-9 at tol 1e-11."""
+    phys = {"species": ["c1", "c2"], "diffusivity": [0.01, 0.001]}
+    ref = Simulation(_coarse("taylor_green", 1, phys, TG_SPECIES), progress=False, out=tmp_path / "limit")
+    dt = 0.5 * ref.dt
+    ref = Simulation(_coarse("taylor_green", 20, phys, TG_SPECIES, dt), progress=False, out=tmp_path / "single")
+    init = ref.model.output(["c1", "c2"])
+    ref.run()
+    sim = DecomposedSimulation(_coarse("taylor_green", 20, phys, TG_SPECIES, dt), ranks=2, out=tmp_path / "dec",
+                               progress=False)
+    sim.run()
+    a, b = ref.model.output(["c1", "c2", "u"]), sim.model.output(["c1", "c2", "u"])
+    assert min(np.abs(a[c] - init[c]).max() for c in ("c1", "c2")) > 0.1  # carried and diffused
+    sp = {c: float(np.abs(a[c] - b[c]).max() / np.abs(a[c]).max()) for c in a}
+    g, ref_g, dec_g = _compare("taylor_green", 20, {"solver": "gmres"}, 2, tmp_path / "gmres")
+    g_fine, _, _ = _compare("taylor_green", 20, {"solver": "gmres", "tol": 1e-11}, 2, tmp_path / "gmres_fine")
+    print(f"taylor_green species, 2 ranks vs one process: {sp}; gmres tol 1e-8 {g}, 1e-11 {g_fine}; pressure "
+          f"iterations {ref_g.solve_iterations} (one process, Warp's count), {dec_g.ranks[0].model.solve_iterations}")
+    assert max(sp[c] for c in ("c1", "c2")) < 1e-8 and sp["u"] < 5e-7, sp
+    assert max(g[f] for f in ("u", "v")) < 5e-7 and g["pressure"] < 1e-4, g
+    assert all(g_fine[f] < 1e-2 * g[f] for f in g), (g, g_fine)
+    assert ref_g.solver == "gmres" and all(r.model.solver == "gmres" for r in dec_g.ranks)
+
+
+POISSON_SETS = ["particles.spacing=0.04", "output.png=false", "output.usd=false"]
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_poisson_gmres_matches_single_domain(ranks, tmp_path):
+    """The built-in poisson scene (manufactured solution) with physics.solver = 'gmres': the
+    distributed left-Jacobi GMRES(50) against linear.solve's GMRES on one process. Its solution
+    satisfies the globally assembled matrix to the tolerance (tol 1e-10; GMRES stops on the
+    preconditioned residual: measured true residual 3.3e-10 in 78 iterations, Warp's GMRES on one
+    process 100 by its count; a 4.1e-10 relative difference to the one-process solution, 2 and 3
+    ranks alike) and has the one-process error against the exact solution."""
+    import warp as wp
+
+    from pntwrks_warp import linear
+    from pntwrks_warp.scene import load_scene
+
+    sets = POISSON_SETS + ["physics.solver=gmres"]
+    ref = Simulation(load_scene("poisson", sets), out=tmp_path / "single", progress=False)
+    s_ref = ref.run()
+    sim = DecomposedSimulation(load_scene("poisson", sets), ranks=ranks, out=tmp_path / "dec", progress=False)
+    s = sim.run()
+    u0, u = ref.model.output(["u"])["u"], sim.model.output(["u"])["u"]
+    kw, b = ref.model._system()
+    rn, bn = linear.true_residual(linear.assemble(ref.model.op, **kw),
+                                  wp.array(u[ref.particles.perm].astype(np.float64), dtype=wp.float64), b)
+    diff = float(np.abs(u - u0).max() / np.abs(u0).max())
+    print(f"poisson gmres, {ranks} ranks: true residual {rn / bn:.3g}, difference {diff:.3g}, iterations "
+          f"{s['solve']['iterations']} (one process {s_ref['solve']['iterations']}), error_max {s['error_max']:.6g}")
+    assert s["solve"]["method"] == "gmres" and s["solve"]["distributed"]
+    assert rn / bn < 10 * ref.model.params.tol and abs(rn / bn - s["solve"]["residual"]) < 1e-3 * ref.model.params.tol
+    assert diff < 2e-9, diff
+    assert abs(s["error_max"] - s_ref["error_max"]) < 1e-8

@@ -259,16 +259,9 @@ class ModelNavierStokes(FieldModel):
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
         self._setup_scalars()
         self._vscale = self.params.velocity_scale
-        self._vscale_src = "physics.velocity_scale" if self._vscale else "max |U| of the initial state"
-        if self._vscale is None:
-            y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
-            self._vscale = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
-            if self._gb is not None and self.free_fall_speed() > self._vscale:
-                self._vscale, self._vscale_src = self.free_fall_speed(), "the free-fall speed sqrt(|g beta| dT L)"
-            if self._vscale == 0.0 and (any(f) or self._gb is not None):
-                raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
-                                        "(or by buoyancy without a temperature difference): give the largest speed "
-                                        "expected [m/s] (it sets the CFL time step)")
+        self._vscale_src = "physics.velocity_scale"
+        if self._vscale is None:  # a rank's part: provisional (its own rows), made global in start_split
+            self._vscale, self._vscale_src = self._default_velocity_scale(check=not self.rank_part)
         self._init_viscosity()
         if not self.rank_part:
             self._start()
@@ -451,15 +444,19 @@ class ModelNavierStokes(FieldModel):
         self.solve_seconds += info.time_s
 
     # ------------------------------------------------------------------ decomposed runs
-    def start_split(self, exchange, first: bool) -> None:
+    def start_split(self, exchange, first: bool, conditions=None) -> None:
         """Start one rank's model of a decomposed run (after :meth:`split_here`; every rank at
         once): ``exchange(x)`` refreshes the halo rows of a float64 vector of n values from
         their owners, ``first``: this is rank 0 (it counts the bordered system's lambda in the
-        dot products). Sets up the rank's share of the pressure solve (:meth:`_solve_split`),
-        the global velocity scale, and projects the initial velocity as the single process does."""
+        dot products), ``conditions``: the scene's index of each of this rank's ``[[boundary]]``
+        conditions (default: all of them, in order; the Nusselt walls need it). Sets up the rank's
+        share of the pressure solve (:meth:`_solve_split`), the global velocity scale and Nusselt
+        walls, and projects the initial velocity as the single process does."""
         red, n = self._reduce, self.n
-        if self.params.velocity_scale is None:  # max |U| of the initial state: halo values are owned elsewhere
-            self._vscale = red(self._vscale, "max")
+        if self.params.velocity_scale is None:  # max |U| (and the free-fall speed) over all ranks
+            self._vscale, self._vscale_src = self._default_velocity_scale()
+        if self.params.energy:  # the Nusselt walls of the whole domain (each rank's share)
+            self._nu_walls = self._nusselt_walls_split(conditions)
         own = self.integrated()
         vol = self.particles.volume.numpy().astype(np.float64)
         n_glob = int(red(int(own.sum()), "sum"))
@@ -709,6 +706,26 @@ class ModelNavierStokes(FieldModel):
         self._nu_walls = self._nusselt_walls() if prm.energy else None
         self._midlines = None
 
+    def _default_velocity_scale(self, check: bool = True) -> tuple[float, str]:
+        """V without physics.velocity_scale and its source in words: the largest |U| of the initial
+        state with its boundary values, with buoyancy at least :meth:`free_fall_speed` (a rank of a
+        decomposed run: over all ranks, once :meth:`split_here` gave it the reduction); ``check``:
+        refuse a flow at rest that a force or buoyancy drives (no scale for the CFL step)."""
+        y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
+        v = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
+        if self._reduce is not None:
+            v = float(self._reduce(v, "max"))
+        src = "max |U| of the initial state"
+        if self._gb is not None:
+            ff = self.free_fall_speed()
+            if ff > v:
+                v, src = ff, "the free-fall speed sqrt(|g beta| dT L)"
+        if check and v == 0.0 and (any(self.params.force or []) or self._gb is not None):
+            raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
+                                    "(or by buoyancy without a temperature difference): give the largest speed "
+                                    "expected [m/s] (it sets the CFL time step)")
+        return v, src
+
     def free_fall_speed(self) -> float:
         """``sqrt(|g beta| dT L)`` [m/s]: the free-fall (buoyancy) velocity scale, dT the range of
         T over the initial state with its boundary values, L the domain's extent along g. The
@@ -719,7 +736,10 @@ class ModelNavierStokes(FieldModel):
         ``N dt <= cfl sqrt(h / L)``: the coupling needs no limit of its own."""
         k = self.fields.index("T")
         T = self.integrator.y.numpy().astype(np.float64)[k * self.n:(k + 1) * self.n]
-        dT = float(T.max() - T.min()) if self.n else 0.0
+        lo, hi = (float(T.min()), float(T.max())) if self.n else (math.inf, -math.inf)
+        if self._reduce is not None:  # a rank of a decomposed run: the range over all ranks
+            lo, hi = float(self._reduce(lo, "min")), float(self._reduce(hi, "max"))
+        dT = hi - lo if hi >= lo else 0.0
         gb = np.array(list(self._gb)[: self.particles.dim], dtype=np.float64)
         d = self.scene.domain
         ext = np.abs(np.asarray(d.hi, np.float64) - np.asarray(d.lo, np.float64))
@@ -780,6 +800,133 @@ class ModelNavierStokes(FieldModel):
         walls["L"] = abs(float((walls["hot"]["x"] - walls["cold"]["x"]) @ walls["hot"]["n"]))
         return walls
 
+    def _nusselt_walls_split(self, conditions=None):
+        """:meth:`_nusselt_walls` on one rank of a decomposed run (collective): the hot and cold
+        walls of the whole domain (the values of the scene's conditions averaged over all ranks),
+        each wall's normal and centre from all its points, and the trapezoidal weights of this
+        rank's owned wall points (from their neighbours along the wall, which are in its halo),
+        normalised by the wall's global sum: the Nusselt numbers are sums over the ranks'
+        owned wall points (:meth:`owned_diagnostics`)."""
+        red, dim, own = self._reduce, self.particles.dim, self.integrated()
+        groups = self.bcs.groups
+        conditions = list(range(len(groups))) if conditions is None else list(conditions)
+        m = int(red(max(conditions, default=-1) + 1, "max"))
+        tot, cnt, ok = np.zeros(m), np.zeros(m), np.zeros(m)
+        for k, g in zip(conditions, groups):
+            if g["field"] == "T" and not g["neumann"] and not g["expr"].uses_time:
+                v = g["g"].numpy().astype(np.float64)
+                tot[k], cnt[k], ok[k] = v.sum(), v.size, 1.0
+        tot, cnt, ok = red(tot, "sum"), red(cnt, "sum"), red(ok, "max")
+        means = {k: tot[k] / cnt[k] for k in range(m) if ok[k] and cnt[k]}
+        if len(set(means.values())) < 2:
+            return None
+        hi, lo = max(means.values()), min(means.values())
+        walls = {}
+        for name, val in (("hot", hi), ("cold", lo)):
+            gs = [g for k, g in zip(conditions, groups) if means.get(k) == val]
+            rows = np.concatenate([g["rows"].numpy() for g in gs] or [np.zeros(0, np.int32)]).astype(np.int64)
+            pts = np.concatenate([g["points"] for g in gs] or [np.zeros((0, 3))])[:, :dim]
+            nrm = np.concatenate([g["normals"] for g in gs] or [np.zeros((0, 3))])[:, :dim]
+            mine = own[rows]
+            tot = red(np.concatenate([nrm[mine].sum(axis=0), pts[mine].sum(axis=0), [mine.sum()]]), "sum")
+            n = tot[:dim] / max(tot[-1], 1.0)
+            n /= max(np.linalg.norm(n), 1e-300)
+            w = np.ones(rows.size)
+            if dim == 2 and rows.size > 1:  # as _nusselt_walls, over the wall points this rank holds
+                sv = pts @ np.array([-n[1], n[0]])
+                o = np.argsort(sv)
+                ss = sv[o]
+                ww = np.zeros(rows.size)
+                ww[:-1] += 0.5 * np.diff(ss)
+                ww[1:] += 0.5 * np.diff(ss)
+                w[o] = ww
+            w, rows = w[mine], rows[mine]
+            wsum = float(red(float(w.sum()), "sum"))
+            walls[name] = dict(rows=rows, n=n, w=w / wsum, x=tot[dim:2 * dim] / max(tot[-1], 1.0))
+        walls["dT"] = hi - lo
+        walls["L"] = abs(float((walls["hot"]["x"] - walls["cold"]["x"]) @ walls["hot"]["n"]))
+        return walls
+
+    def owned_diagnostics(self) -> dict:
+        """A rank's share of the heat diagnostics in a decomposed run, ``{name: (value, op)}``
+        reduced over the ranks by :class:`~pntwrks_warp.decomposition.DecomposedModel` (then
+        :meth:`finish_owned_diagnostics`): the Nusselt sums over its owned wall points, and the
+        midline samples whose nearest point is one of its owned points (values and counts, summed:
+        every sample once)."""
+        W = self._nu_walls
+        if self._split_sys is None or W is None:
+            return {}
+        dim = self.particles.dim
+        g = self.gradient(self.state["T"], self._gs).numpy().astype(np.float64)[:, :dim]
+        out = {}
+        for name, sign in (("hot", 1.0), ("cold", -1.0)):
+            w = W[name]
+            out[f"nusselt_{name}"] = (sign * W["L"] / W["dT"] * float(w["w"] @ (g[w["rows"]] @ w["n"])), "sum")
+        if dim == 2:
+            if self._midlines is None:
+                self._midlines = self._split_midlines()
+            st = self.state
+            for c, (q, itp) in zip(("u", "v"), self._midlines):
+                f = np.zeros(q.size)
+                if itp is not None:
+                    f[q] = itp(st[c])
+                out[f"midline_{c}_samples"], out[f"midline_{c}_counts"] = (f, "sum"), (q.astype(np.float64), "sum")
+        return out
+
+    def finish_owned_diagnostics(self, d: dict) -> dict:
+        """The reduced :meth:`owned_diagnostics` into the single process's keys: the midline
+        maxima from the samples of all ranks (as :meth:`heat_diagnostics`)."""
+        kL = self.params.kappa / self._nu_walls["L"] if self._nu_walls else 0.0
+        for c in ("u", "v"):
+            if f"midline_{c}_samples" not in d:
+                continue
+            f = d.pop(f"midline_{c}_samples") / np.maximum(d.pop(f"midline_{c}_counts"), 1.0)
+            d[f"midline_{c}_max"] = top = self._parabola_top(f)
+            if kL > 0:
+                d[f"midline_{c}_max_nd"] = top / kL
+        return d
+
+    def _midline_points(self) -> list:
+        """The two midlines of :meth:`heat_diagnostics`: ``(M, 2)`` sample points each (a = 0: u on
+        the vertical line through the centre, sampled along y)."""
+        d = self.scene.domain
+        c = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+        lines = []
+        for a in range(2):
+            s = np.linspace(d.lo[1 - a], d.hi[1 - a], int(round((d.hi[1 - a] - d.lo[1 - a]) * 2 / self.h)) + 1)
+            q = np.empty((s.size, 2))
+            q[:, a], q[:, 1 - a] = c[a], s
+            lines.append(q)
+        return lines
+
+    def _split_midlines(self) -> list:
+        """Per midline ``(mask of the samples this rank interpolates, Interpolator or None)``: the
+        samples whose nearest point (within the support) is owned here; their whole support lies
+        in the rank's owned + halo points, so the interpolation is the single process's."""
+        from ..operators.interpolate import Interpolator
+
+        x, own, out = self.particles.x.numpy().astype(np.float64)[:, :2], self.integrated(), []
+        for q in self._midline_points():
+            off, idx = (a.numpy() for a in self.neighbors.query(q))
+            mine = np.zeros(len(q), bool)
+            for j in range(len(q)):
+                cand = idx[off[j]:off[j + 1]]
+                if cand.size:
+                    mine[j] = own[cand[np.argmin(((x[cand] - q[j]) ** 2).sum(axis=1))]]
+            out.append((mine, Interpolator(self.neighbors, q[mine], order=2) if mine.any() else None))
+        return out
+
+    @staticmethod
+    def _parabola_top(f) -> float:
+        """The largest sample of ``f``, or the vertex of the parabola through it and its neighbours."""
+        k = int(np.argmax(f))
+        top = float(f[k])
+        if 0 < k < f.size - 1:
+            den = f[k - 1] - 2 * f[k] + f[k + 1]
+            if den < 0:
+                top = float(f[k] - 0.125 * (f[k + 1] - f[k - 1]) ** 2 / den)
+        return top
+
     def heat_diagnostics(self) -> dict:
         """With physics.energy and two wall temperatures: the mean Nusselt numbers of the hot and
         cold walls, ``Nu_hot = (L / dT) <grad T . n>`` and ``Nu_cold = -(L / dT) <grad T . n>``
@@ -792,7 +939,7 @@ class ModelNavierStokes(FieldModel):
         sample and its neighbours: ``midline_u_max``, ``midline_v_max`` [m/s] and ``_nd`` (in
         units kappa / L)."""
         W = self._nu_walls
-        if W is None:
+        if W is None or self._split_sys is not None:  # a rank of a decomposed run: owned_diagnostics
             return {}
         dim = self.particles.dim
         g = self.gradient(self.state["T"], self._gs).numpy().astype(np.float64)[:, :dim]
@@ -804,26 +951,11 @@ class ModelNavierStokes(FieldModel):
             if self._midlines is None:
                 from ..operators.interpolate import Interpolator
 
-                d = self.scene.domain
-                c = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
-                lines = []
-                for a in range(2):  # a = 0: u on the vertical line x = c_x, sampled along y
-                    s = np.linspace(d.lo[1 - a], d.hi[1 - a], int(round((d.hi[1 - a] - d.lo[1 - a]) * 2 / self.h)) + 1)
-                    q = np.empty((s.size, 2))
-                    q[:, a], q[:, 1 - a] = c[a], s
-                    lines.append(Interpolator(self.neighbors, q, order=2))
-                self._midlines = lines
+                self._midlines = [Interpolator(self.neighbors, q, order=2) for q in self._midline_points()]
             st = self.state
             kL = self.params.kappa / W["L"]
             for c, itp in zip(("u", "v"), self._midlines):
-                f = itp(st[c])
-                k = int(np.argmax(f))
-                top = float(f[k])
-                if 0 < k < f.size - 1:  # vertex of the parabola through the three samples
-                    den = f[k - 1] - 2 * f[k] + f[k + 1]
-                    if den < 0:
-                        top = float(f[k] - 0.125 * (f[k + 1] - f[k - 1]) ** 2 / den)
-                out[f"midline_{c}_max"] = top
+                out[f"midline_{c}_max"] = top = self._parabola_top(itp(st[c]))
                 if kL > 0:
                     out[f"midline_{c}_max_nd"] = top / kL
         return out
