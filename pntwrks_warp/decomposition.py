@@ -216,11 +216,12 @@ def _check_supported(scene: Scene) -> None:
     why = None
     if name == "navier_stokes":
         why = _check_navier_stokes(scene)
-    elif name == "elasticity" and phys.get("solver", "dynamic") == "static":
-        why = ("physics.solver = 'static' solves the global stiffness system once (dim x N unknowns, BiCGSTAB or "
-               "GMRES with the Jacobi or AMG preconditioner, linear.solve) on one process; the distributed Krylov "
-               "solve (DecomposedModel.solve) serves the poisson model's one field only. physics.solver = 'dynamic' "
-               "(velocity Verlet, with physics.damping for dynamic relaxation to the static state) runs decomposed")
+    elif (name == "elasticity" and phys.get("solver", "dynamic") == "static"
+          and phys.get("preconditioner", "diag") not in ("diag", "none")):
+        why = (f"physics.solver = 'static' with physics.preconditioner = {phys.get('preconditioner')!r}: its "
+               "distributed solve of the global stiffness system takes the Jacobi preconditioner ('diag') or none "
+               "(--set physics.preconditioner=diag: more iterations, the same solution to the tolerance); "
+               f"{AMG_REFUSED}")
     elif name == "solid":
         why = ("it is a particle model with its own kick-drift-kick step on reference-configuration neighbour lists, "
                "and no decomposed driver")
@@ -585,6 +586,10 @@ class DecomposedModel:
             vec = self._vec_plan()
             self._run_all(lambda r: r.model.start_split(
                 lambda x, v=vec[self.ranks.index(r)]: tr.exchange(v, x), r.q == 0, conditions=r.kept))
+        if self.name == "elasticity" and self.ranks[0].model.params.solver == "static":  # its distributed solve
+            vec = self._vec_plan(self.ranks[0].particles.dim)  # halo refreshes of the dim x n displacement unknowns
+            for r, v in zip(self.ranks, vec):
+                r.model.split_vector_exchange = lambda x, v=v: tr.exchange(v, x)
         self.rank_devices = tr.allgather([str(r.device) for r in self.ranks])
         self.info = None  # poisson: the distributed solve's SolveInfo
         if hasattr(self.ranks[0].model, "output_positions"):  # elasticity writes the deformed points
@@ -677,14 +682,15 @@ class DecomposedModel:
             return
         self._run_all(lambda r: r.model.step(dt))
 
-    def _vec_plan(self) -> list:
-        """Per local rank, the exchange plan of one float64 field (the state's first field's rows)
-        with its own buffers: ``transport.exchange(plan, x)`` refreshes the halo rows of ``x``."""
+    def _vec_plan(self, fields: int = 1) -> list:
+        """Per local rank, the exchange plan of a float64 vector of ``fields`` x n values (the rows
+        of the state's first ``fields`` fields) with its own buffers: ``transport.exchange(plan, x)``
+        refreshes the halo rows of ``x``."""
         nf = len(self.fields)
 
-        def first(plan):
-            return {k: v if nf == 1 else wp.array(v.numpy()[: v.shape[0] // nf], dtype=wp.int32, device=v.device)
-                    for k, v in plan.items()}
+        def first(plan):  # a plan lists the rows field by field, the same count for each
+            return {k: v if nf == fields else wp.array(v.numpy()[: v.shape[0] // nf * fields], dtype=wp.int32,
+                                                       device=v.device) for k, v in plan.items()}
 
         vec = [SimpleNamespace(q=r.q, device=r.device, particles=SimpleNamespace(dtype=wp.float64),
                                send_plan=first(r.send_plan), recv_plan=first(r.recv_plan)) for r in self.ranks]
@@ -843,8 +849,8 @@ class DecomposedModel:
             out.update({k: d[k] for k in ("nusselt_hot", "nusselt_cold") if k in d})
             out["pressure_solve"] = {"solves": m.solves, "iterations": m.solve_iterations, "method": m.solver,
                                      "switched_to_gmres": m.solver_switched, "bordered": m.bordered, "distributed": True}
-        if self.info is not None:
-            i = self.info
+        i = self.info if self.info is not None or self.name != "elasticity" else self.ranks[0].model.info
+        if i is not None:  # poisson; elasticity's static solve
             out["solve"] = {"method": i.method, "iterations": i.iterations, "residual": i.residual,
                             "time_s": i.time_s, "distributed": True}
         if err is not None:

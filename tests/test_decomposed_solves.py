@@ -171,3 +171,53 @@ def test_poisson_gmres_matches_single_domain(ranks, tmp_path):
     assert rn / bn < 10 * ref.model.params.tol and abs(rn / bn - s["solve"]["residual"]) < 1e-3 * ref.model.params.tol
     assert diff < 2e-9, diff
     assert abs(s["error_max"] - s_ref["error_max"]) < 1e-8
+
+
+def _plate_hole(phys):
+    from pntwrks_warp.scene import load_scene
+
+    sc = load_scene("plate_hole")
+    sc.physics = {**sc.physics, **phys}
+    sc.particles.spacing = 0.125  # 1038 points
+    sc.output.usd = sc.output.png = False
+    return sc
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_static_elasticity_matches_single_domain(ranks, tmp_path):
+    """The Kirsch plate (built-in plate_hole, static: one solve of the global stiffness system,
+    2 x N unknowns, traction rows on the hole, the outer faces and the symmetry faces crossing the
+    cuts), coarsened to h = 1/8, with physics.preconditioner = 'diag' on both (the scene's AMG is
+    refused decomposed: test_static_elasticity_with_amg_is_refused), against the single process.
+    Measured at tol 1e-10: displacement 3.4e-11, stress 3.0e-11 relative (2 ranks; 3 ranks 4.3e-11 /
+    3.3e-11), BiCGSTAB + Jacobi 250 iterations on one process (Warp's count, checked every 10)
+    and 250 (258 on 3 ranks) distributed; with the scene's AMG one process needs 100. At tol 1e-12:
+    5.1e-13 / 4.6e-13."""
+    def run(phys, out):
+        ref = Simulation(_plate_hole(phys), progress=False, out=out / "single")
+        s_ref = ref.run()
+        sim = DecomposedSimulation(_plate_hole(phys), ranks=ranks, out=out / "dec", progress=False)
+        s = sim.run()
+        f = ["displacement", "stress"]
+        a, b = ref.model.output(f), sim.model.output(f)
+        return {k: float(np.abs(a[k] - b[k]).max() / np.abs(a[k]).max()) for k in f}, s_ref, s, a
+
+    err, s_ref, s, a = run({"preconditioner": "diag"}, tmp_path)
+    print(f"plate_hole static, {ranks} ranks vs one process, tol 1e-10: {err}; iterations {s_ref['solve']} (one "
+          f"process), {s['solve']} (ranks)")
+    assert s["solve"]["distributed"] and s["solve"]["residual"] < 1e-9
+    assert np.abs(a["displacement"]).max() > 1e-3  # a real deformation (0.03 m)
+    assert max(err.values()) < 2e-10, err
+    if ranks == 2:
+        fine, _, _, _ = run({"preconditioner": "diag", "tol": 1e-12}, tmp_path / "fine")
+        print(f"plate_hole static, 2 ranks, tol 1e-12: {fine}")
+        assert all(fine[k] < 0.1 * err[k] for k in err), (err, fine)
+
+
+def test_static_elasticity_with_amg_is_refused(tmp_path):
+    """The built-in plate_hole's default AMG preconditioner: refused decomposed with the reason
+    (the hierarchy is built from the whole matrix on one process), not silently replaced."""
+    from pntwrks_warp.errors import InvalidSceneError
+
+    with pytest.raises(InvalidSceneError, match="preconditioner = 'amg'.*Jacobi.*AMG hierarchy"):
+        DecomposedSimulation(_plate_hole({}), ranks=2, out=tmp_path, progress=False)

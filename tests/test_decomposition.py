@@ -173,7 +173,7 @@ def test_hdf5_output_has_the_single_domain_layout(tmp_path):
 
 @pytest.mark.parametrize("model, physics, why", [
     ("navier_stokes", '[physics]\npreconditioner = "amg"', "AMG hierarchy .* built from the whole assembled matrix"),
-    ("elasticity", '[physics]\nsolver = "static"', "global stiffness system"),
+    ("elasticity", '[physics]\nsolver = "static"\npreconditioner = "amg"', "global stiffness system .* AMG"),
     ("poisson", '[physics]\nsolver = "cg"', "symmetric"),
     ("poisson", '[physics]\npreconditioner = "amg"', "a distributed AMG .* is not implemented"),
 ])

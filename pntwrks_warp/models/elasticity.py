@@ -518,7 +518,9 @@ class ModelElasticity(FieldModel):
         prm = self.params
         x0 = self.integrator.y.numpy()[: self.m].astype(np.float64)
         info = None
-        for method in ("bicgstab", "gmres"):
+        if self._sync is not None:  # a rank of a decomposed run: the distributed solve over the ranks' rows
+            x, info = self._solve_split(A, b.numpy(), x0)
+        for method in ("bicgstab", "gmres") if self._sync is None else ():
             try:
                 x, info = linear.solve(A, b, x0, method=method, preconditioner=prm.preconditioner if prm.preconditioner != "none" else None, tol=prm.tol,
                                        maxiter=prm.maxiter or 20000, check=False)
@@ -538,6 +540,44 @@ class ModelElasticity(FieldModel):
         self._accel(self.integrator.y, self._acc)
         self.info, self.solved = info, True
         return info
+
+    #: decomposed static runs: ``exchange(x)`` refreshes the halo rows of a float64 vector of the
+    #: dim x n displacement unknowns from their owners (set by pntwrks_warp.decomposition)
+    split_vector_exchange = None
+
+    def _solve_split(self, A, b, x0):
+        """:meth:`solve` on one rank of a decomposed run (every rank at once): the rank's rows of
+        the global stiffness system (its owned points' dim rows each; halo rows zeroed) by
+        :func:`pntwrks_warp.distributed.solve`, BiCGSTAB then GMRES where it fails, the Jacobi
+        preconditioner (1 / diag on the owned rows) or none, the halo of every vector the matrix
+        multiplies refreshed by ``split_vector_exchange`` and dot products reduced across ranks.
+        Returns ``(x, info)``: x as a device array with the halo rows from their owners."""
+        from .. import distributed
+
+        dim, n, dev = self.particles.dim, self.n, self.particles.device
+        own = np.tile(self.integrated(), dim)
+        nnz = A.nnz_sync()
+        rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
+        cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
+        d = np.zeros(A.nrow)
+        d[rows[rows == cols]] = vals[rows == cols]
+        pre = self.params.preconditioner == "diag"
+        minv = np.where(own, 1.0 / np.where(pre & (d != 0), d, 1.0), 0.0)
+        xw, yw = wp.zeros(A.nrow, dtype=wp.float64, device=dev), wp.zeros(A.nrow, dtype=wp.float64, device=dev)
+
+        def matvec(v):
+            xw.assign(v)
+            self.split_vector_exchange(xw)
+            wsp.bsr_mv(A, xw, yw, alpha=1.0, beta=0.0)
+            return np.where(own, yw.numpy(), 0.0)
+
+        x, info = distributed.solve(matvec, lambda v: self._reduce(v, "sum"), own.astype(np.float64),
+                                    np.where(own, b, 0.0), np.where(own, x0, 0.0), minv, methods=("bicgstab", "gmres"),
+                                    tol=self.params.tol, maxiter=self.params.maxiter or 20000,
+                                    preconditioner="diag" if pre else None)
+        xw.assign(x)
+        self.split_vector_exchange(xw)
+        return xw, info
 
     # ------------------------------------------------------------------ outputs
     def _stress_arrays(self):
