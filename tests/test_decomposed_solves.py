@@ -221,3 +221,27 @@ def test_static_elasticity_with_amg_is_refused(tmp_path):
 
     with pytest.raises(InvalidSceneError, match="preconditioner = 'amg'.*Jacobi.*AMG hierarchy"):
         DecomposedSimulation(_plate_hole({}), ranks=2, out=tmp_path, progress=False)
+
+
+def test_natural_convection_on_two_mpi_processes(tmp_path):
+    """``mpiexec -n 2 pntwrks run natural_convection`` (the buoyant cavity, Ra 1e3, 20 steps of
+    the same dt, tol 1e-11) against the single process: the fields of the written frames and the
+    Nusselt numbers of summary.json (reductions by MPI allgather). Measured: 1.6e-10 relative, the
+    worst field of the frames; Nu 1.3e-12 absolute (of 5.43)."""
+    import json
+
+    mpi = pytest.importorskip("test_mpi")
+    if mpi._mpiexec() is None or __import__("importlib").util.find_spec("mpi4py") is None:
+        pytest.skip("mpi4py or mpiexec is not installed")
+    sets = ["time.max_steps=20", "time.dt=0.00390625", "physics.tol=1e-11", "output.frames=1", "output.png=false",
+            "output.usd=false"]
+    s_ref = Simulation(__import__("pntwrks_warp.scene", fromlist=["load_scene"]).load_scene("natural_convection", sets),
+                       out=tmp_path / "single", progress=False).run()
+    argv = ["-m", "pntwrks_warp", "run", "natural_convection", "--out", "mpi", "--quiet"]
+    rc, out, err = mpi._mpirun(2, argv + [a for s in sets for a in ("--set", s)], tmp_path)
+    assert rc == 0, err
+    s = json.loads(out)
+    worst = mpi._compare(tmp_path / "single" / "run.h5", tmp_path / "mpi" / "run.h5", 1e-9)
+    print(f"natural_convection, 2 MPI processes: {worst:.3g}; Nu {s_ref['nusselt_hot']!r} {s['nusselt_hot']!r}")
+    assert s["ranks"] == 2 and s["transport"] == "mpi"
+    assert abs(s["nusselt_hot"] - s_ref["nusselt_hot"]) < 1e-11 and abs(s["nusselt_cold"] - s_ref["nusselt_cold"]) < 1e-11
