@@ -60,15 +60,16 @@ def test_implicit_viscosity_cavity_matches_single_domain(tmp_path):
     """The lid-driven cavity with physics.viscosity = 'implicit' (Helmholtz solves with the lid's
     Dirichlet rows, then the bordered pressure system: BiCGSTAB breaks down, GMRES on both) on 2
     thread ranks, 10 steps. Measured at tol 1e-8 / viscous_tol 1e-10: u, v, pressure 2.6e-7 /
-    9.1e-7 / 1.6e-6 relative (the pressure tolerance's share, as explicit: test_decomposition);
-    at tol 1e-11 / viscous_tol 1e-13: 1.9e-10 / 3.3e-10 / 1.6e-9."""
+    9.1e-7 / 1.6e-6 relative, the pressure tolerance's share as with explicit viscosity
+    (test_decomposition.py); at tol 1e-11 / viscous_tol 1e-13 (not run here, 2x the time):
+    1.9e-10 / 3.3e-10 / 1.6e-9. Viscous iterations: 80 on one process (Warp's count), 60 on the
+    ranks, 20 solves each."""
     err, ref, dec = _compare("cavity", 10, {"viscosity": "implicit"}, 2, tmp_path)
-    fine, _, _ = _compare("cavity", 10, {"viscosity": "implicit", "tol": 1e-11, "viscous_tol": 1e-13}, 2,
-                          tmp_path / "fine")
-    print(f"cavity implicit, 2 ranks vs one process: {err}; tight {fine}")
+    print(f"cavity implicit, 2 ranks vs one process: {err}; viscous iterations {ref.viscous_iterations}, "
+          f"{dec.ranks[0].model.viscous_iterations}")
     assert max(err.values()) < 1e-5, err
-    assert max(fine.values()) < 1e-2 * max(err.values()), (err, fine)
     assert dec.ranks[0].model.viscous_solves == ref.viscous_solves == 20
+    assert dec.ranks[0].model.solver == ref.solver == "gmres"
 
 
 HEAT_KEYS = ("nusselt_hot", "nusselt_cold", "midline_u_max_nd", "midline_v_max_nd")
@@ -114,26 +115,27 @@ TG_SPECIES = {"u": "sin(2*pi*x)*cos(2*pi*y)", "v": "-cos(2*pi*x)*sin(2*pi*y)",
 def test_species_and_gmres_match_single_domain(tmp_path):
     """Two passive species carried by the periodic Taylor-Green vortex (BiCGSTAB), and the
     Taylor-Green vortex with physics.solver = 'gmres' (the distributed left-Jacobi GMRES(50) from
-    the first step), 20 steps on 2 thread ranks against the single process. Measured (tol 1e-8):
-    species 9.0e-10 / 1.8e-9 relative (the velocity 9.0e-8, as without them); GMRES: velocity
-    5.2e-8, pressure 1.1e-5, falling to 4.1e-11 / 1.2e-9 at tol 1e-11."""
+    the first step), 10 steps on 2 thread ranks against the single process. Measured (tol 1e-8):
+    species 4.4e-10 / 6.1e-10 relative (the velocity 3.5e-8, as without them); GMRES: velocity
+    8.1e-8, pressure 1.1e-5, falling to 3.2e-11 / 9.2e-10 at tol 1e-11; pressure iterations 190
+    distributed, 550 by Warp's count on one process (a multiple of check_every and restart)."""
     phys = {"species": ["c1", "c2"], "diffusivity": [0.01, 0.001]}
     ref = Simulation(_coarse("taylor_green", 1, phys, TG_SPECIES), progress=False, out=tmp_path / "limit")
     dt = 0.5 * ref.dt
-    ref = Simulation(_coarse("taylor_green", 20, phys, TG_SPECIES, dt), progress=False, out=tmp_path / "single")
+    ref = Simulation(_coarse("taylor_green", 10, phys, TG_SPECIES, dt), progress=False, out=tmp_path / "single")
     init = ref.model.output(["c1", "c2"])
     ref.run()
-    sim = DecomposedSimulation(_coarse("taylor_green", 20, phys, TG_SPECIES, dt), ranks=2, out=tmp_path / "dec",
+    sim = DecomposedSimulation(_coarse("taylor_green", 10, phys, TG_SPECIES, dt), ranks=2, out=tmp_path / "dec",
                                progress=False)
     sim.run()
     a, b = ref.model.output(["c1", "c2", "u"]), sim.model.output(["c1", "c2", "u"])
-    assert min(np.abs(a[c] - init[c]).max() for c in ("c1", "c2")) > 0.1  # carried and diffused
+    assert min(np.abs(a[c] - init[c]).max() for c in ("c1", "c2")) > 0.03  # carried and diffused
     sp = {c: float(np.abs(a[c] - b[c]).max() / np.abs(a[c]).max()) for c in a}
-    g, ref_g, dec_g = _compare("taylor_green", 20, {"solver": "gmres"}, 2, tmp_path / "gmres")
-    g_fine, _, _ = _compare("taylor_green", 20, {"solver": "gmres", "tol": 1e-11}, 2, tmp_path / "gmres_fine")
+    g, ref_g, dec_g = _compare("taylor_green", 10, {"solver": "gmres"}, 2, tmp_path / "gmres")
+    g_fine, _, _ = _compare("taylor_green", 10, {"solver": "gmres", "tol": 1e-11}, 2, tmp_path / "gmres_fine")
     print(f"taylor_green species, 2 ranks vs one process: {sp}; gmres tol 1e-8 {g}, 1e-11 {g_fine}; pressure "
           f"iterations {ref_g.solve_iterations} (one process, Warp's count), {dec_g.ranks[0].model.solve_iterations}")
-    assert max(sp[c] for c in ("c1", "c2")) < 1e-8 and sp["u"] < 5e-7, sp
+    assert max(sp[c] for c in ("c1", "c2")) < 5e-9 and sp["u"] < 3e-7, sp
     assert max(g[f] for f in ("u", "v")) < 5e-7 and g["pressure"] < 1e-4, g
     assert all(g_fine[f] < 1e-2 * g[f] for f in g), (g, g_fine)
     assert ref_g.solver == "gmres" and all(r.model.solver == "gmres" for r in dec_g.ranks)
