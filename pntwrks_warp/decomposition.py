@@ -557,6 +557,7 @@ class DecomposedModel:
         self.sweeps = (self.ranks[0].model.bcs.sweeps if neumann else 1) if any_bc else 0
         self._plan_exchange()
         tr.plan(self.ranks)
+        self._random_initial(particles)
         # a model with its own step (elasticity's velocity Verlet) refreshes its halo rows itself, through
         # split_here's sync, and starts again from its initial state there; the others through the integrator's hooks
         own_step = getattr(self.ranks[0].model, "own_step", False)
@@ -598,6 +599,42 @@ class DecomposedModel:
 
     def _run_all(self, fn) -> list:
         return self.transport.run_all(fn, self.ranks)
+
+    def _random_initial(self, particles) -> None:
+        """Initial expressions that draw ``rand()``/``randn()``: rank 0 evaluates them as the
+        single-domain model does (the scene's seeded generator, one draw per point in the internal
+        order of that model's first neighbour build, field after field) on the global set, and
+        sends each rank the values of its rows (``initial_rows`` of its model: its
+        ``_initial_state`` uses them), so the decomposed start equals the single domain's draw."""
+        from .expressions import Expression
+        from .neighbors import NeighborList
+
+        m0, sc, tr = self.ranks[0].model, self.scene, self.transport
+        initial = sc.initial or {}
+        exprs = {f: Expression(initial.get(f, m0.defaults.get(f, 0.0)), f"initial.{f}") for f in m0.fields}
+        drawn = [f for f, e in exprs.items() if e.uses_random]
+        if not drawn:
+            return
+        held = tr.gather([r.gidx for r in self.ranks])
+        send = [[None] * tr.size for _ in tr.local_ranks()]
+        if held is not None:  # rank 0: the single-domain internal order from the same neighbour build (O(N))
+            g = ParticleSet.from_numpy(particles.positions(), spacing=particles.spacing, domain=particles.domain,
+                                       device=self.ranks[0].device, dtype=particles.dtype)
+            nb = sc.neighbors
+            NeighborList(g, nb.support * g.spacing, reorder=nb.reorder and not m0.moves_points, grid=nb.grid,
+                         cell_split=nb.cell_split)
+            perm, x = g.perm, g.x.numpy().astype(np.float64)
+            rng = np.random.default_rng(sc.scene.seed)
+            center = [0.5 * (lo + hi) for lo, hi in zip(sc.domain.lo, sc.domain.hi)]
+            values = {}
+            for f, e in exprs.items():  # every field in order: the draws of one follow those of the last
+                v = e(x, 0.0, center=center, rng=rng)
+                if f in drawn:
+                    values[f] = np.empty(len(perm))
+                    values[f][perm] = v
+            send[0] = [{f: v[idx] for f, v in values.items()} for idx in held]
+        for r, parts in zip(self.ranks, tr.alltoall(send)):
+            r.model.initial_rows = parts[0]
 
     # ------------------------------------------------------------------ halo exchange
     def _plan_exchange(self):

@@ -247,3 +247,24 @@ def test_natural_convection_on_two_mpi_processes(tmp_path):
     print(f"natural_convection, 2 MPI processes: {worst:.3g}; Nu {s_ref['nusselt_hot']!r} {s['nusselt_hot']!r}")
     assert s["ranks"] == 2 and s["transport"] == "mpi"
     assert abs(s["nusselt_hot"] - s_ref["nusselt_hot"]) < 1e-11 and abs(s["nusselt_cold"] - s_ref["nusselt_cold"]) < 1e-11
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_random_initial_field_is_the_single_domain_draw(ranks, tmp_path):
+    """The built-in spinodal decomposition (Cahn-Hilliard) starts from rand() noise: rank 0 draws
+    it as the single-domain model does (the scene's seed, one draw per point in the internal order
+    of the same neighbour build) and sends each rank its rows, so the decomposed start is the
+    single domain's bit for bit (measured difference 0.0) and 30 steps later the fields agree to
+    round-off (measured 2.4e-16 relative, 2 ranks), where a draw per rank would differ at O(1)."""
+    ref = Simulation(_coarse("spinodal", 30), progress=False, out=tmp_path / "limit")
+    dt = 0.2 * ref.dt
+    ref = Simulation(_coarse("spinodal", 30, dt=dt), progress=False, out=tmp_path / "single")
+    sim = DecomposedSimulation(_coarse("spinodal", 30, dt=dt), ranks=ranks, out=tmp_path / "dec", progress=False)
+    a0, b0 = ref.model.output(["psi"])["psi"], sim.model.output(["psi"])["psi"]
+    assert np.array_equal(a0, b0) and a0.std() > 1e-3  # noise, the same noise
+    ref.run()
+    sim.run()
+    a, b = ref.model.output(["psi"])["psi"], sim.model.output(["psi"])["psi"]
+    err = float(np.abs(a - b).max() / np.abs(a).max())
+    print(f"spinodal rand() start, {ranks} ranks vs one process after 30 steps: {err:.3g}")
+    assert np.abs(a - a0).max() > 1e-2 and err < 1e-13, err

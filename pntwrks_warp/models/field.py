@@ -130,6 +130,9 @@ class FieldModel:
     halo_supports = 1
     estimates: tuple = ("_rho_lap",)
     stencils_may_fail = False  # a rank's model: rim halo GFDM/MLS stencils may fail (owned rows are checked)
+    #: a rank's model: {field: (n,) initial values in the set's original order} that replace the
+    #: initial expression (those drawing rand()/randn(): the single domain's draw, from rank 0)
+    initial_rows = None
 
     def __init__(self, scene, particles):
         self.scene, self.particles = scene, particles
@@ -265,7 +268,11 @@ class FieldModel:
             if key not in self.fields:
                 raise InvalidSceneError(f"initial.{key}: not a field of the {self.name} model ({', '.join(self.fields)})")
         y0 = np.zeros(len(self.fields) * self.n)
+        given = self.initial_rows or {}
         for k, f in enumerate(self.fields):
+            if f in given:  # a rank of a decomposed run: the single domain's random draw, sent by rank 0
+                y0[k * self.n:(k + 1) * self.n] = np.asarray(given[f], np.float64)[p.perm]
+                continue
             expr = Expression(initial.get(f, self.defaults.get(f, 0.0)), f"initial.{f}")
             y0[k * self.n:(k + 1) * self.n] = self._fits(expr(x, 0.0, center=center, rng=rng), f"initial.{f}")
         return wp.array(y0, dtype=p.dtype, device=p.device)
