@@ -40,9 +40,12 @@ drift (owned rows only; a host round trip each). The time step is the smallest
 % of the single domain's, not equal), then the
 frame logic of :class:`~pntwrks_warp.simulation.Simulation`, which also writes the outputs: the
 gathered model looks like a single-domain model to it (under MPI the fields are gathered to
-rank 0, which alone writes). Poisson is solved by a distributed BiCGSTAB
-(:meth:`DecomposedModel.solve`: the ranks' own matrix rows, halo exchange before each product,
-dot products reduced across ranks). Linear elasticity (``physics.solver = 'dynamic'``) steps by
+rank 0, which alone writes). Global linear systems are solved by :func:`pntwrks_warp.distributed.solve`
+(BiCGSTAB with right Jacobi preconditioning or restarted GMRES with left Jacobi, over the ranks'
+own matrix rows, a halo exchange before each product, dot products reduced across ranks): Poisson
+(:meth:`DecomposedModel.solve`, BiCGSTAB or GMRES), static elasticity (the dim x N stiffness
+system, :meth:`~pntwrks_warp.models.elasticity.ModelElasticity._solve_split`) and navier_stokes
+(below). Linear elasticity (``physics.solver = 'dynamic'``) steps by
 its own velocity Verlet, not the integrator's hooks (``own_step``): each rank's model refreshes
 the halo rows of the new state itself (the ``sync`` of ``split_here``) after the drift, after
 every Jacobi sweep of the traction rows (owned boundary rows only; the same number of sweeps on
@@ -69,21 +72,37 @@ write in the one-process layout: the continuation is the uninterrupted run's to 
 
 The projection model ``navier_stokes`` solves its pressure system inside every step of each
 rank (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.start_split`, ``_solve_split``):
-BiCGSTAB with Jacobi (GMRES where it breaks down, as on one process) over the ranks' own rows,
-halo refreshes of a float64 vector before each product, dot products by ``rank_allreduce``, the
-pure-Neumann bordered system's lambda held by every rank alike and its mean-value row reduced;
-the start-up projection runs once the ranks can talk. It equals the single process to the solver
-tolerance (tests/test_decomposition.py: Taylor-Green 9e-8 relative at tol 1e-8, 2e-11 at 1e-11;
-the cavity 9e-7 at 1e-8).
+BiCGSTAB with Jacobi (GMRES where it breaks down, as on one process, or from the start with
+``physics.solver = 'gmres'``) over the ranks' own rows, halo refreshes of a float64 vector before
+each product, dot products by ``rank_allreduce``, the pure-Neumann bordered system's lambda held
+by every rank alike and its mean-value row reduced; with ``physics.viscosity = 'implicit'`` its
+Helmholtz solves the same way (``'auto'`` is refused where the ranks' own spectrum estimates
+decide differently). Transported scalars (energy, species) need no more than the halo; the
+free-fall velocity scale takes the global temperature range, and the heat diagnostics are reduced
+(``owned_diagnostics``): the Nusselt numbers as sums over the owned wall points with the single
+process's trapezoidal weights, the midline maxima from samples interpolated by the rank that owns
+each sample's nearest point. The start-up projection runs once the ranks can talk. A run equals
+the single process to the solver tolerance (tests/test_decomposition.py: Taylor-Green 9e-8
+relative at tol 1e-8, 2e-11 at 1e-11; the cavity 9e-7 at 1e-8; tests/test_decomposed_solves.py:
+Poiseuille with implicit viscosity 4e-11 at viscous_tol 1e-10, natural convection 3e-5 in the
+pressure and 4e-9 in the Nusselt number at tol 1e-8, static elasticity 3e-11 at tol 1e-10).
 
-Not supported (clear errors naming the reason, :func:`_check_supported`): ``navier_stokes`` with
-the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or
-transported scalars (energy, species: not verified decomposed), ``elasticity`` with
-``physics.solver = 'static'`` (one solve of the global stiffness system, dim x N unknowns, not distributed: the dynamic solver with damping relaxes to
-the same state decomposed), ``solid`` and ``lagrangian_ns`` (moving points without a decomposed driver),
-and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
-``rand()``/``randn()`` draw per rank, so such fields differ from the single-domain draw (same
-distribution; the built-in spinodal scene's noise is one).
+Initial expressions that draw ``rand()``/``randn()`` are evaluated by rank 0 on the global set as
+the single-domain model does (the scene's seed, in the internal order of the same neighbour build)
+and each rank gets its rows (:meth:`DecomposedModel._random_initial`): the start is the
+single-domain draw bit for bit (the built-in spinodal scene). Boundary values and physics
+expressions with ``rand()`` are still drawn per rank at each evaluation (same distribution, other
+numbers): their draws follow the order of each rank's rows and evaluations, which a decomposed
+run cannot reproduce without sending every evaluation from rank 0.
+
+Not supported (clear errors naming the reason, :func:`_check_supported`): the AMG preconditioner
+(``navier_stokes``, ``poisson``, ``elasticity`` static; the default of the built-in plate_hole
+scene): its hierarchy (smoothed aggregation, ``warp.optim.linear``) is built from the whole
+assembled matrix on one process and a distributed AMG is not implemented: the decomposed solve
+takes Jacobi ('diag') or none, which the scene must ask for (it is not swapped in silently:
+plate_hole at h = 1/8 takes 100 AMG iterations on one process, 250 Jacobi ones); Poisson's ``cg``
+and ``cr`` (symmetric matrices only) and ``relaxation`` solvers; ``solid`` and ``lagrangian_ns``
+(moving points without a decomposed driver).
 """
 
 from __future__ import annotations
