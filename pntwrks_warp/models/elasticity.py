@@ -43,7 +43,8 @@ power iteration; of order (c_p / h)^2 times the Laplacian stencil's radius, c_p 
 :class:`~pntwrks_warp.models.field.FieldModel`). ``physics.solver = "static"`` instead assembles
 the equilibrium system ``(lam + mu) grad div u + mu lap u = -b`` with its boundary rows in float64
 (``warp.sparse``) and solves it once with :func:`pntwrks_warp.linear.solve` (BiCGSTAB, GMRES if
-it fails), like the poisson model; the run then writes that solution.
+it fails), like the poisson model; the run then writes that solution (decomposed: by the
+distributed Krylov solve, :meth:`ModelElasticity._solve_split`, Jacobi or no preconditioner).
 
 Stiffness-proportional (Rayleigh) damping, ``physics.rayleigh_beta`` = beta: the acceleration
 is taken of ``u + beta u_t``, which damps a mode of frequency omega at the rate beta omega^2 / 2.

@@ -89,11 +89,13 @@ the scalars' diffusivities) and the CFL number with the velocity scale V
 values, with buoyancy at least the free-fall speed, :meth:`ModelNavierStokes.free_fall_speed`).
 A run whose speed grows past twice that scale is stopped (:meth:`check`).
 
-Decomposed runs (:mod:`pntwrks_warp.decomposition`; explicit viscosity, no transported scalars,
-the Jacobi preconditioner or none): each rank's step solves its share of the same pressure system
-(:meth:`ModelNavierStokes._solve_split`: BiCGSTAB, GMRES where it breaks down, dot products and
-the bordered row reduced across ranks, halo refreshes before each product), so a run equals the
-single process's to the solver tolerance, not to round-off (tests/test_decomposition.py).
+Decomposed runs (:mod:`pntwrks_warp.decomposition`; the Jacobi preconditioner or none): each
+rank's step solves its share of the same pressure system (:meth:`ModelNavierStokes._solve_split`
+through :func:`pntwrks_warp.distributed.solve`: BiCGSTAB, GMRES where it breaks down or when chosen,
+dot products and the bordered row reduced across ranks, halo refreshes before each product) and of
+the implicit viscous systems; the free-fall scale and the heat diagnostics are reduced across ranks
+(:meth:`ModelNavierStokes.owned_diagnostics`), so a run equals the single process's to the solver
+tolerance, not to round-off (tests/test_decomposition.py, tests/test_decomposed_solves.py).
 
 Semi-implicit viscosity (``physics.viscosity = "implicit"``): at low Re the explicit diffusion
 limit ``dt <= 1/(nu rho(L))`` (AB2), ~h^2/(8 nu), is far below the CFL limit. Then the viscous
