@@ -233,9 +233,14 @@ class ModelSolid(ParticleModelBase):
     particle_domain = staticmethod(particle_domain)
     INITIAL = ("u", "v", "w")
 
-    def __init__(self, scene, particles: ParticleSet):
+    def __init__(self, scene, particles: ParticleSet, owned: int | None = None):
         self.scene, self.particles = scene, particles
         p = particles
+        # A rank of a decomposed run (pntwrks_warp.decomposed_solid) holds its owned rows first, then
+        # its halo (``owned`` of them; its lists do not reorder): only the owned rows are checked,
+        # integrated and summed; ``_halo(names)`` refreshes the halo rows of fields inside the step.
+        self.n_own = p.n if owned is None else int(owned)
+        self._halo = None
         scene.check_tables({"physics", "neighbors", "initial"}, "solid")
         self.params = prm = _params(scene)
         self._check_output_fields(["displacement", "velocity", "von_mises"])
@@ -255,7 +260,10 @@ class ModelSolid(ParticleModelBase):
         self.K = K.make_solid_kernels(self.dim, p.dtype, prm.kernel)
         npf = np.float64 if p.dtype == wp.float64 else np.float32
         tags = p.tags.numpy()
-        self.n_clamped = int((tags == CLAMP_TAG).sum())
+        self.n_clamped = int((tags[: self.n_own] == CLAMP_TAG).sum())
+        if owned is not None and not np.array_equal(p.perm, np.arange(p.n)):
+            raise InvalidInputError("a rank's part of a decomposed solid needs neighbors.reorder = false (owned rows "
+                                    "first)")
         X = p.x.numpy().copy()
         self._u_c = np.zeros(3)
         if prm.clamp_displacement is not None:
@@ -284,9 +292,10 @@ class ModelSolid(ParticleModelBase):
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)  # steps done (the watch's step numbers)
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
         self._step_limit = None
-        flags = wp.zeros(1, dtype=wp.int32, device=p.device)
-        launch(self.K.correction, p.n, [self.neighbors.offsets, self.neighbors.indices, self._f("_X"), p.volume,
-                                        self._s(self.R), int(prm.correction), self._f("_L"), flags], p.device)
+        flags, rim = wp.zeros(1, dtype=wp.int32, device=p.device), wp.zeros(1, dtype=wp.int32, device=p.device)
+        for n, base, fl in ((self.n_own, 0, flags), (p.n - self.n_own, self.n_own, rim)):  # halo rows: not checked
+            launch(self.K.correction, n, [self.neighbors.offsets, self.neighbors.indices, self._f("_X"), p.volume,
+                                          self._s(self.R), int(prm.correction), self._f("_L"), fl], p.device, base=base)
         if flags.numpy()[0]:
             counts = self.neighbors.counts_within().numpy()
             raise NeighborError(f"the kernel-gradient correction is singular for some particles (fewest neighbours "
@@ -331,7 +340,7 @@ class ModelSolid(ParticleModelBase):
         launch(k.deformation, p.n, [*csr, self._f("_X"), p.x, p.volume, self._f("_L"), s(self.R), s(self.lam),
                                     s(self.mu), self._material, self._f("_F"), self._f("_P"), self._f("_psi"),
                                     self._f("_J")], p.device)
-        launch(k.forces, p.n, [*csr, self._f("_X"), p.x, self._f("velocity"), p.volume, p.mass, self._f("_L"),
+        launch(k.forces, self.n_own, [*csr, self._f("_X"), p.x, self._f("velocity"), p.volume, p.mass, self._f("_L"),
                                self._f("_F"), self._f("_P"), p.tags, CLAMP_TAG, s(self.R), s(prm.hourglass * prm.E),
                                s(prm.viscosity * self.c * self.h), s(0.01 * self.h**2), s(prm.rho0), self._g,
                                s(self._ramp(t)[0]), self._f("_f_ext"), self._f("_accel"), self._f("_e_hg")], p.device)
@@ -344,10 +353,12 @@ class ModelSolid(ParticleModelBase):
         decay = s(math.exp(-0.5 * self.params.damping * dt))
         v, a = self._f("velocity"), self._f("_accel")
         f, rate = self._ramp(t1)
-        launch(k.kick_drift, p.n, [p.tags, CLAMP_TAG, self._f("_X"), p.x, v, a, s(0.5 * dt), decay, s(dt),
-                                   self._v3(*(f * self._u_c)), self._v3(*(rate * self._u_c))], p.device)
+        launch(k.kick_drift, self.n_own, [p.tags, CLAMP_TAG, self._f("_X"), p.x, v, a, s(0.5 * dt), decay, s(dt),
+                                          self._v3(*(f * self._u_c)), self._v3(*(rate * self._u_c))], p.device)
+        if self._halo is not None:  # a rank: the neighbours' new positions (and velocities, which the viscosity reads)
+            self._halo(("x", "velocity") if self.params.viscosity > 0 else ("x",))
         self._forces(t1)
-        launch(k.kick_watch, p.n, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay, self._f("_J"), self._clock,
+        launch(k.kick_watch, self.n_own, [p.tags, CLAMP_TAG, v, a, s(0.5 * dt), decay, self._f("_J"), self._clock,
                                    self._first], p.device)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=p.device)
 
@@ -411,31 +422,44 @@ class ModelSolid(ParticleModelBase):
 
     # ------------------------------------------------------------------ output
     def _stress(self) -> np.ndarray:
-        """Cauchy stress (N, 3, 3) [Pa], internal order."""
-        return cauchy_stress(self._f("_F").numpy().astype(np.float64), self._f("_P").numpy().astype(np.float64))
+        """Cauchy stress (N, 3, 3) [Pa], internal order (a rank's halo rows: zero, their F is not computed
+        from all their neighbours)."""
+        F, P = self._f("_F").numpy().astype(np.float64), self._f("_P").numpy().astype(np.float64)
+        F[self.n_own:], P[self.n_own:] = np.eye(3), 0.0
+        return cauchy_stress(F, P)
 
-    def diagnostics(self) -> dict:
-        """Kinetic, strain, hourglass-penalty (:mod:`~pntwrks_warp.kernels.solid`) and
-        load-potential energy and their sum [J (2D: J/m)], max displacement
-        [m], max von Mises stress [Pa], min J, dt."""
-        p = self.particles
-        m = p.mass.numpy().astype(np.float64)
-        vol = p.volume.numpy().astype(np.float64)
-        v = self._f("velocity").numpy().astype(np.float64)
-        x = p.x.numpy().astype(np.float64)
-        u = x - self._f("_X").numpy().astype(np.float64)
-        ke = 0.5 * float((m * (v * v).sum(axis=1)).sum())
-        se = float((vol * self._f("_psi").numpy().astype(np.float64)).sum())
-        hg = float(self._f("_e_hg").numpy().astype(np.float64).sum())
+    def partial_diagnostics(self) -> dict:
+        """``{name: (value, op)}`` over the owned rows (all of them on one process): the kinetic,
+        strain, hourglass and load-potential energy ('sum'), max displacement and von Mises
+        stress ('max'), min J ('min'); a decomposed run reduces them across ranks by ``op``."""
+        p, n = self.particles, self.n_own
+        m = p.mass.numpy()[:n].astype(np.float64)
+        vol = p.volume.numpy()[:n].astype(np.float64)
+        v = self._f("velocity").numpy()[:n].astype(np.float64)
+        x = p.x.numpy()[:n].astype(np.float64)
+        u = x - self._f("_X").numpy()[:n].astype(np.float64)
         g3 = np.zeros(3)
         g3[: self.dim] = self.gravity
         load = self._ramp(self.t)[0]
-        pe = -float((m * (x @ g3)).sum()) - load * float((self._f("_f_ext").numpy().astype(np.float64) * x).sum())
-        vm = von_mises(self._stress())
-        return {"t": self.t, "step": self.steps, "dt": self.dt_used, "kinetic_energy": ke, "strain_energy": se,
-                "hourglass_energy": hg, "potential_energy": pe, "energy": ke + se + hg + pe,
-                "max_displacement": float(np.sqrt((u * u).sum(axis=1)).max()),
-                "max_von_mises": float(vm.max()), "min_J": float(self._f("_J").numpy().min())}
+        f_ext = self._f("_f_ext").numpy()[:n].astype(np.float64)
+        return {"kinetic_energy": (0.5 * float((m * (v * v).sum(axis=1)).sum()), "sum"),
+                "strain_energy": (float((vol * self._f("_psi").numpy()[:n].astype(np.float64)).sum()), "sum"),
+                "hourglass_energy": (float(self._f("_e_hg").numpy()[:n].astype(np.float64).sum()), "sum"),
+                "potential_energy": (-float((m * (x @ g3)).sum()) - load * float((f_ext * x).sum()), "sum"),
+                "max_displacement": (float(np.sqrt((u * u).sum(axis=1)).max()), "max"),
+                "max_von_mises": (float(von_mises(self._stress()[:n]).max()), "max"),
+                "min_J": (float(self._f("_J").numpy()[:n].min()), "min")}
+
+    def diagnostics(self, parts: dict | None = None) -> dict:
+        """Kinetic, strain, hourglass-penalty (:mod:`~pntwrks_warp.kernels.solid`) and
+        load-potential energy and their sum [J (2D: J/m)], max displacement
+        [m], max von Mises stress [Pa], min J, dt (``parts``: :meth:`partial_diagnostics` reduced
+        over the ranks of a decomposed run; default this model's)."""
+        d = {k: v for k, (v, _) in (parts or self.partial_diagnostics()).items()}
+        e = d["kinetic_energy"] + d["strain_energy"] + d["hourglass_energy"] + d["potential_energy"]
+        return {"t": self.t, "step": self.steps, "dt": self.dt_used, **{k: d[k] for k in (
+                    "kinetic_energy", "strain_energy", "hourglass_energy", "potential_energy")}, "energy": e,
+                **{k: d[k] for k in ("max_displacement", "max_von_mises", "min_J")}}
 
     def nonaffine_residual(self) -> float:
         """RMS over the reference pairs of |x_ij - (F_i + F_j)/2 X_ij| / |X_ij| [-]: the part of
@@ -509,6 +533,13 @@ class ModelSolid(ParticleModelBase):
         p = self.particles
         if not np.array_equal(p.perm, np.asarray(arrays["perm"], dtype=np.int64)):
             raise OutputError("the restart's particle order differs from the rebuilt reference lists' order")
+        self.set_state(arrays, attrs)
+
+    def set_state(self, arrays: dict, attrs: dict) -> None:
+        """Positions, velocities, accelerations (``arrays`` in internal order: a rank's owned and
+        halo rows), the watch and the clock (``attrs``) of :meth:`restart_state`; F, P, Psi from
+        the positions, the saved accelerations kept (they come from the step that saved them)."""
+        p = self.particles
         p.x.assign(arrays["x"])
         for name in self._STATE:
             self._f(name).assign(arrays[name])
