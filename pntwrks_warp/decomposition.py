@@ -222,8 +222,9 @@ def _check_supported(scene: Scene) -> None:
                "solve (DecomposedModel.solve) serves the poisson model's one field only. physics.solver = 'dynamic' "
                "(velocity Verlet, with physics.damping for dynamic relaxation to the static state) runs decomposed")
     elif name == "solid":
-        why = ("it is a particle model with its own kick-drift-kick step on reference-configuration neighbour lists, "
-               "and no decomposed driver")
+        from .decomposed_solid import check_solid
+
+        why = check_solid(scene)
     elif name == "lagrangian_ns":
         why = ("its points move with the flow (neighbour lists rebuilt as they go) and every step solves a pressure "
                "Poisson equation over all of them; it has no decomposed driver")
@@ -236,12 +237,12 @@ def _check_supported(scene: Scene) -> None:
         from .decomposed_wcsph import check_wcsph
 
         why = check_wcsph(scene)
-    elif name not in SUPPORTED_MODELS and name != "tracers":
+    elif name not in SUPPORTED_MODELS and name not in ("tracers", "solid"):
         why = "it is not verified under decomposition yet"
     if why:
         raise InvalidSceneError(
             f"scene.model = {name!r} cannot run decomposed across ranks: {why}; supported: "
-            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph (run it with ranks = 1 through Simulation)")
+            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph, solid (run it with ranks = 1 through Simulation)")
 
 
 def _check_navier_stokes(scene: Scene) -> str | None:
@@ -1188,9 +1189,11 @@ class DecomposedSimulation(Simulation):
         # The global set lives on the host of rank 0 alone: generated there (from the scene's seed),
         # split, each rank sent its rows, and used for the outputs (rank 0 holds O(N), the others their share).
         self.particles = _from_root(tr, lambda: build_particles(scene, "cpu", scene.scene.dtype))
+        from .decomposed_solid import DecomposedSolid
         from .decomposed_wcsph import DecomposedWCSPH
 
-        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH}.get(scene.scene.model, DecomposedModel)
+        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH, "solid": DecomposedSolid}.get(
+            scene.scene.model, DecomposedModel)
         extra = {"imbalance": imbalance} if cls is not DecomposedModel else {}
         self.model = cls(scene, self.particles, devices=devices, transport=tr, **extra)
         if not tr.is_root:
@@ -1300,10 +1303,10 @@ class DecomposedSimulation(Simulation):
                 raise _all_ranks(InvalidInputError(f"max_steps = {max_steps} must be beyond the step {step} of the "
                                                    f"frame the restart continues from (frame {index})"))
             scene.time.max_steps = int(max_steps)
-        moving = name in ("tracers", "wcsph")
+        moving = name in ("tracers", "wcsph", "solid")
         state = info["state"]
-        if name == "wcsph" and state is None:
-            raise _all_ranks(OutputError(f"frame {index} of {path}: the wcsph model restarts only from frames that keep "
+        if name in ("wcsph", "solid") and state is None:
+            raise _all_ranks(OutputError(f"frame {index} of {path}: the {name} model restarts only from frames that keep "
                                          "the restart state (the newest frames of a run with output.restart_data = "
                                          "true)"))
         sim = cls(scene, ranks=ranks, devices=devices, out=path.parent, progress=progress, transport=tr)
