@@ -67,6 +67,16 @@ tracers from the frame's restart state (positions, velocities, densities and the
 kick's accelerations, or the AB2 history; the clock and the run's dt), which the decomposed runs
 write in the one-process layout: the continuation is the uninterrupted run's to round-off.
 
+The total-Lagrangian SPH solid ``solid`` is split by
+:class:`~pntwrks_warp.decomposed_solid.DecomposedSolid`: its lists, corrected gradients L_i and
+volumes are made once in the reference configuration, so the slabs are cut once, there, and
+kept (no migration); the halo is 2 supports wide (the force reads F_j and L_j, sums over the
+neighbours' neighbours), so one refresh of the halo positions after the drift (and velocities,
+which the artificial viscosity reads) gives every owned particle the single domain's force; the
+watch, energies and maxima are reduced, the deformed points and outputs gathered to rank 0; it
+restarts from its restart state in the one-process layout (tests/test_decomposed_solid.py:
+round-off, 3e-11 relative in the stress, 2e-12 in the velocity after 200 steps of the plate).
+
 The projection model ``navier_stokes`` solves its pressure system inside every step of each
 rank (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.start_split`, ``_solve_split``):
 BiCGSTAB with Jacobi (GMRES where it breaks down, as on one process) over the ranks' own rows,
@@ -80,7 +90,8 @@ Not supported (clear errors naming the reason, :func:`_check_supported`): ``navi
 the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or
 transported scalars (energy, species: not verified decomposed), ``elasticity`` with
 ``physics.solver = 'static'`` (one solve of the global stiffness system, dim x N unknowns, not distributed: the dynamic solver with damping relaxes to
-the same state decomposed), ``solid`` and ``lagrangian_ns`` (moving points without a decomposed driver),
+the same state decomposed), ``solid`` with ``time.graph = 'on'`` (its CUDA-graph replay is
+one-process only; ``'auto'`` steps directly), ``lagrangian_ns`` (moving points without a decomposed driver),
 and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
 ``rand()``/``randn()`` draw per rank, so such fields differ from the single-domain draw (same
 distribution; the built-in spinodal scene's noise is one).
@@ -1267,11 +1278,11 @@ class DecomposedSimulation(Simulation):
         Field models take their owned and halo values from the frame's fields and the time
         integration starts again from them (as :meth:`Simulation.restart` from a frame without
         restart state: the Adams-Bashforth history restarts, so the continuation matches an
-        uninterrupted run to the scheme's truncation error). ``wcsph`` and the tracers continue
+        uninterrupted run to the scheme's truncation error). ``wcsph``, ``solid`` and the tracers continue
         from the frame's restart state (``output.restart_data``: the newest frames of a run keep
         one; positions, velocities, densities, the first half kick's accelerations or the AB2
         history, the clock and the run's dt): the continuation is the uninterrupted run's to
-        round-off (the neighbour sums run in another order). ``wcsph`` is refused from a frame
+        round-off (the neighbour sums run in another order). ``wcsph`` and ``solid`` are refused from a frame
         without it, as by :meth:`Simulation.restart`; tracers then restart AB2 from the frame's
         positions (``notes`` says so). Call :meth:`resume`."""
         from .simulation import scene_from_dict
