@@ -88,21 +88,23 @@ def test_plate_matches_single_process(ranks, bound, plate_single, tmp_path):
         assert np.abs(fa.fields[k] - fb.fields[k]).max() <= 2e-10 * np.abs(fa.fields[k]).max(), k
 
 
-def test_column_3d_matches_single_process(tmp_path):
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_column_3d_matches_single_process(ranks, tmp_path):
     """The twisting column (3D, neo-Hookean, large rotations) at 4 x 4 x 25 particles, 100 steps on
-    2 thread ranks (cut along z) against one process. Measured: displacement 5.3e-15, velocity
-    1.6e-13, stress 2.5e-13, von Mises 7.0e-14, J 9.2e-15 relative."""
+    2 and 3 thread ranks (cut along z) against one process. Measured (2 / 3 ranks): displacement
+    5.3e-15 / 5.3e-15, velocity 1.6e-13 / 1.4e-13, stress 2.5e-13 / 1.8e-13, von Mises 7.0e-14 /
+    8.0e-14, J 9.2e-15 / 7.7e-15 relative."""
     ref = Simulation(_scene("twisting_column", COLUMN, 100, hdf5=False), out=tmp_path / "a", progress=False)
     init = ref.model.output(NAMES)
     ref.run()
-    sim = DecomposedSimulation(_scene("twisting_column", COLUMN, 100, hdf5=False), ranks=2, out=tmp_path / "b",
+    sim = DecomposedSimulation(_scene("twisting_column", COLUMN, 100, hdf5=False), ranks=ranks, out=tmp_path / "b",
                                progress=False)
     s = sim.run()
     assert s["cut_axis"] == "z"
     a, b = ref.model.output(NAMES), sim.model.output(NAMES)
     assert np.abs(a["displacement"] - init["displacement"]).max() > 0.05  # m: it twisted (spacing 0.25)
     err = _rel(a, b)
-    print(f"column on 2 ranks vs one process: {err}")
+    print(f"column on {ranks} ranks vs one process: {err}")
     bound = {"displacement": 5e-14, "velocity": 1e-12, "stress": 2e-12, "von_mises": 1e-12, "J": 1e-13}
     assert all(err[k] < bound[k] for k in NAMES), err
     assert s["final"]["energy"] == pytest.approx(ref.model.diagnostics()["energy"], rel=1e-12)
