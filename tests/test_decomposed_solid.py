@@ -88,6 +88,32 @@ def test_plate_matches_single_process(ranks, bound, plate_single, tmp_path):
         assert np.abs(fa.fields[k] - fb.fields[k]).max() <= 2e-10 * np.abs(fa.fields[k]).max(), k
 
 
+LOADED = ["physics.traction=[0.0,-2000.0]", "physics.traction_side=xmax", "physics.ramp=0.0005",
+          "physics.damping=50.0", "physics.gravity=[0.0,-9.81]", "physics.clamp_displacement=[0.0,0.0001]",
+          "physics.material=neo_hookean", "physics.perturb=0.1"]
+
+
+def test_loaded_plate_matches_single_process(tmp_path):
+    """The per-particle terms: a dead load on the free end (held by the last rank alone) and a
+    clamp displacement, both ramped over 0.5 ms, gravity, damping, neo-Hookean; 150 steps on 2
+    thread ranks against one process. Measured: displacement 1.3e-13, velocity 2.7e-12, stress
+    9.7e-12, von Mises 3.5e-12, J 2.0e-14 relative; the total energy (with the load potential)
+    6.6e-14, the strain energy 2.0e-12."""
+    ref = Simulation(_scene("oscillating_plate", LOADED, 150, hdf5=False), out=tmp_path / "a", progress=False)
+    s_ref = ref.run()
+    sim = DecomposedSimulation(_scene("oscillating_plate", LOADED, 150, hdf5=False), ranks=2, out=tmp_path / "b",
+                               progress=False)
+    s = sim.run()
+    a, b = ref.model.output(NAMES), sim.model.output(NAMES)
+    assert s_ref["final"]["potential_energy"] != 0.0 and np.abs(a["displacement"]).max() > 1e-5
+    err = _rel(a, b)
+    print(f"loaded plate on 2 ranks vs one process: {err}")
+    bound = {"displacement": 5e-13, "velocity": 1e-11, "stress": 5e-11, "von_mises": 2e-11, "J": 1e-13}
+    assert all(err[k] < bound[k] for k in NAMES), err
+    for k in ("energy", "kinetic_energy", "strain_energy", "potential_energy", "hourglass_energy"):
+        assert s["final"][k] == pytest.approx(s_ref["final"][k], rel=1e-11), k
+
+
 @pytest.mark.parametrize("ranks", [2, 3])
 def test_column_3d_matches_single_process(ranks, tmp_path):
     """The twisting column (3D, neo-Hookean, large rotations) at 4 x 4 x 25 particles, 100 steps on
