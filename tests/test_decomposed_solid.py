@@ -21,7 +21,7 @@ import pytest
 
 from pntwrks_warp import decomposed_solid as DS
 from pntwrks_warp.decomposition import DecomposedSimulation
-from pntwrks_warp.errors import InvalidSceneError, OutputError
+from pntwrks_warp.errors import InvalidSceneError, OutputError, TooFewNeighborsError
 from pntwrks_warp.scene import load_scene
 from pntwrks_warp.simulation import Simulation
 from pntwrks_warp.writers import list_frames, read_frame
@@ -188,7 +188,8 @@ def test_restarts_cross_between_one_process_and_rank_counts(tmp_path):
 
 def test_frames_without_restart_state_and_graph_replay_are_refused(tmp_path):
     """As on one process, the solid continues only from frames that keep the restart state; the
-    CUDA-graph replay is one-process only (time.graph = 'on' is refused before anything runs)."""
+    CUDA-graph replay is one-process only (time.graph = 'on' is refused before anything runs); too
+    few neighbours of owned particles are refused as on one process, naming the rank."""
     sc = _restart_scene(10)
     sc.output.restart_data = False
     DecomposedSimulation(sc, ranks=2, out=tmp_path, progress=False).run()
@@ -198,6 +199,10 @@ def test_frames_without_restart_state_and_graph_replay_are_refused(tmp_path):
     sc.time.graph = "on"
     with pytest.raises(InvalidSceneError, match="SolidGraph"):
         DecomposedSimulation(sc, ranks=2, out=tmp_path / "g", progress=False)
+    sc = _restart_scene(10)  # the owned rows are checked (the outer halo rows' lists are truncated)
+    sc.neighbors.min_neighbors = 25
+    with pytest.raises(TooFewNeighborsError, match="rank 0 of 2: 525 particles have fewer than"):
+        DecomposedSimulation(sc, ranks=2, out=tmp_path / "n", progress=False)
 
 
 sys.path.insert(0, str(Path(__file__).parent))
