@@ -67,6 +67,16 @@ tracers from the frame's restart state (positions, velocities, densities and the
 kick's accelerations, or the AB2 history; the clock and the run's dt), which the decomposed runs
 write in the one-process layout: the continuation is the uninterrupted run's to round-off.
 
+The total-Lagrangian SPH solid ``solid`` is split by
+:class:`~pntwrks_warp.decomposed_solid.DecomposedSolid`: its lists, corrected gradients L_i and
+volumes are made once in the reference configuration, so the slabs are cut once, there, and
+kept (no migration); the halo is 2 supports wide (the force reads F_j and L_j, sums over the
+neighbours' neighbours), so one refresh of the halo positions after the drift (and velocities,
+which the artificial viscosity reads) gives every owned particle the single domain's force; the
+watch, energies and maxima are reduced, the deformed points and outputs gathered to rank 0; it
+restarts from its restart state in the one-process layout (tests/test_decomposed_solid.py:
+round-off, 3e-11 relative in the stress, 2e-12 in the velocity after 200 steps of the plate).
+
 The projection model ``navier_stokes`` solves its pressure system inside every step of each
 rank (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.start_split`, ``_solve_split``):
 BiCGSTAB with Jacobi (GMRES where it breaks down, as on one process) over the ranks' own rows,
@@ -80,7 +90,8 @@ Not supported (clear errors naming the reason, :func:`_check_supported`): ``navi
 the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or
 transported scalars (energy, species: not verified decomposed), ``elasticity`` with
 ``physics.solver = 'static'`` (one solve of the global stiffness system, dim x N unknowns, not distributed: the dynamic solver with damping relaxes to
-the same state decomposed), ``solid`` and ``lagrangian_ns`` (moving points without a decomposed driver),
+the same state decomposed), ``solid`` with ``time.graph = 'on'`` (its CUDA-graph replay is
+one-process only; ``'auto'`` steps directly), ``lagrangian_ns`` (moving points without a decomposed driver),
 and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
 ``rand()``/``randn()`` draw per rank, so such fields differ from the single-domain draw (same
 distribution; the built-in spinodal scene's noise is one).
@@ -222,8 +233,9 @@ def _check_supported(scene: Scene) -> None:
                "solve (DecomposedModel.solve) serves the poisson model's one field only. physics.solver = 'dynamic' "
                "(velocity Verlet, with physics.damping for dynamic relaxation to the static state) runs decomposed")
     elif name == "solid":
-        why = ("it is a particle model with its own kick-drift-kick step on reference-configuration neighbour lists, "
-               "and no decomposed driver")
+        from .decomposed_solid import check_solid
+
+        why = check_solid(scene)
     elif name == "lagrangian_ns":
         why = ("its points move with the flow (neighbour lists rebuilt as they go) and every step solves a pressure "
                "Poisson equation over all of them; it has no decomposed driver")
@@ -236,12 +248,12 @@ def _check_supported(scene: Scene) -> None:
         from .decomposed_wcsph import check_wcsph
 
         why = check_wcsph(scene)
-    elif name not in SUPPORTED_MODELS and name != "tracers":
+    elif name not in SUPPORTED_MODELS and name not in ("tracers", "solid"):
         why = "it is not verified under decomposition yet"
     if why:
         raise InvalidSceneError(
             f"scene.model = {name!r} cannot run decomposed across ranks: {why}; supported: "
-            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph (run it with ranks = 1 through Simulation)")
+            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph, solid (run it with ranks = 1 through Simulation)")
 
 
 def _check_navier_stokes(scene: Scene) -> str | None:
@@ -1188,9 +1200,11 @@ class DecomposedSimulation(Simulation):
         # The global set lives on the host of rank 0 alone: generated there (from the scene's seed),
         # split, each rank sent its rows, and used for the outputs (rank 0 holds O(N), the others their share).
         self.particles = _from_root(tr, lambda: build_particles(scene, "cpu", scene.scene.dtype))
+        from .decomposed_solid import DecomposedSolid
         from .decomposed_wcsph import DecomposedWCSPH
 
-        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH}.get(scene.scene.model, DecomposedModel)
+        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH, "solid": DecomposedSolid}.get(
+            scene.scene.model, DecomposedModel)
         extra = {"imbalance": imbalance} if cls is not DecomposedModel else {}
         self.model = cls(scene, self.particles, devices=devices, transport=tr, **extra)
         if not tr.is_root:
@@ -1264,11 +1278,11 @@ class DecomposedSimulation(Simulation):
         Field models take their owned and halo values from the frame's fields and the time
         integration starts again from them (as :meth:`Simulation.restart` from a frame without
         restart state: the Adams-Bashforth history restarts, so the continuation matches an
-        uninterrupted run to the scheme's truncation error). ``wcsph`` and the tracers continue
+        uninterrupted run to the scheme's truncation error). ``wcsph``, ``solid`` and the tracers continue
         from the frame's restart state (``output.restart_data``: the newest frames of a run keep
         one; positions, velocities, densities, the first half kick's accelerations or the AB2
         history, the clock and the run's dt): the continuation is the uninterrupted run's to
-        round-off (the neighbour sums run in another order). ``wcsph`` is refused from a frame
+        round-off (the neighbour sums run in another order). ``wcsph`` and ``solid`` are refused from a frame
         without it, as by :meth:`Simulation.restart`; tracers then restart AB2 from the frame's
         positions (``notes`` says so). Call :meth:`resume`."""
         from .simulation import scene_from_dict
@@ -1300,10 +1314,10 @@ class DecomposedSimulation(Simulation):
                 raise _all_ranks(InvalidInputError(f"max_steps = {max_steps} must be beyond the step {step} of the "
                                                    f"frame the restart continues from (frame {index})"))
             scene.time.max_steps = int(max_steps)
-        moving = name in ("tracers", "wcsph")
+        moving = name in ("tracers", "wcsph", "solid")
         state = info["state"]
-        if name == "wcsph" and state is None:
-            raise _all_ranks(OutputError(f"frame {index} of {path}: the wcsph model restarts only from frames that keep "
+        if name in ("wcsph", "solid") and state is None:
+            raise _all_ranks(OutputError(f"frame {index} of {path}: the {name} model restarts only from frames that keep "
                                          "the restart state (the newest frames of a run with output.restart_data = "
                                          "true)"))
         sim = cls(scene, ranks=ranks, devices=devices, out=path.parent, progress=progress, transport=tr)
