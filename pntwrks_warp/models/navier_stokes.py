@@ -455,8 +455,12 @@ class ModelNavierStokes(FieldModel):
         share of the pressure solve (:meth:`_solve_split`), the global velocity scale and Nusselt
         walls, and projects the initial velocity as the single process does."""
         red, n = self._reduce, self.n
-        if self.params.velocity_scale is None:  # max |U| (and the free-fall speed) over all ranks
+        if self.params.velocity_scale is None and self._gb is not None:  # the free-fall speed of the global dT
             self._vscale, self._vscale_src = self._default_velocity_scale()
+        elif self.params.velocity_scale is None:  # max |U| of the initial state: halo values are owned elsewhere
+            self._vscale = red(self._vscale, "max")
+            if self._vscale == 0.0 and any(self.params.force or []):
+                self._default_velocity_scale()  # the one-process error
         if self.params.energy:  # the Nusselt walls of the whole domain (each rank's share)
             self._nu_walls = self._nusselt_walls_split(conditions)
         own = self.integrated()
