@@ -40,9 +40,12 @@ drift (owned rows only; a host round trip each). The time step is the smallest
 % of the single domain's, not equal), then the
 frame logic of :class:`~pntwrks_warp.simulation.Simulation`, which also writes the outputs: the
 gathered model looks like a single-domain model to it (under MPI the fields are gathered to
-rank 0, which alone writes). Poisson is solved by a distributed BiCGSTAB
-(:meth:`DecomposedModel.solve`: the ranks' own matrix rows, halo exchange before each product,
-dot products reduced across ranks). Linear elasticity (``physics.solver = 'dynamic'``) steps by
+rank 0, which alone writes). Global linear systems are solved by :func:`pntwrks_warp.distributed.solve`
+(BiCGSTAB with right Jacobi preconditioning or restarted GMRES with left Jacobi, over the ranks'
+own matrix rows, a halo exchange before each product, dot products reduced across ranks): Poisson
+(:meth:`DecomposedModel.solve`, BiCGSTAB or GMRES), static elasticity (the dim x N stiffness
+system, :meth:`~pntwrks_warp.models.elasticity.ModelElasticity._solve_split`) and navier_stokes
+(below). Linear elasticity (``physics.solver = 'dynamic'``) steps by
 its own velocity Verlet, not the integrator's hooks (``own_step``): each rank's model refreshes
 the halo rows of the new state itself (the ``sync`` of ``split_here``) after the drift, after
 every Jacobi sweep of the traction rows (owned boundary rows only; the same number of sweeps on
@@ -79,22 +82,38 @@ round-off, 3e-11 relative in the stress, 2e-12 in the velocity after 200 steps o
 
 The projection model ``navier_stokes`` solves its pressure system inside every step of each
 rank (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.start_split`, ``_solve_split``):
-BiCGSTAB with Jacobi (GMRES where it breaks down, as on one process) over the ranks' own rows,
-halo refreshes of a float64 vector before each product, dot products by ``rank_allreduce``, the
-pure-Neumann bordered system's lambda held by every rank alike and its mean-value row reduced;
-the start-up projection runs once the ranks can talk. It equals the single process to the solver
-tolerance (tests/test_decomposition.py: Taylor-Green 9e-8 relative at tol 1e-8, 2e-11 at 1e-11;
-the cavity 9e-7 at 1e-8).
+BiCGSTAB with Jacobi (GMRES where it breaks down, as on one process, or from the start with
+``physics.solver = 'gmres'``) over the ranks' own rows, halo refreshes of a float64 vector before
+each product, dot products by ``rank_allreduce``, the pure-Neumann bordered system's lambda held
+by every rank alike and its mean-value row reduced; with ``physics.viscosity = 'implicit'`` its
+Helmholtz solves the same way (``'auto'`` is refused where the ranks' own spectrum estimates
+decide differently). Transported scalars (energy, species) need no more than the halo; the
+free-fall velocity scale takes the global temperature range, and the heat diagnostics are reduced
+(``owned_diagnostics``): the Nusselt numbers as sums over the owned wall points with the single
+process's trapezoidal weights, the midline maxima from samples interpolated by the rank that owns
+each sample's nearest point. The start-up projection runs once the ranks can talk. A run equals
+the single process to the solver tolerance (tests/test_decomposition.py: Taylor-Green 9e-8
+relative at tol 1e-8, 2e-11 at 1e-11; the cavity 9e-7 at 1e-8; tests/test_decomposed_solves.py:
+Poiseuille with implicit viscosity 4e-11 at viscous_tol 1e-10, natural convection 3e-5 in the
+pressure and 4e-9 in the Nusselt number at tol 1e-8, static elasticity 3e-11 at tol 1e-10).
 
-Not supported (clear errors naming the reason, :func:`_check_supported`): ``navier_stokes`` with
-the AMG preconditioner, GMRES chosen as the solver, implicit viscosity (its Helmholtz solves) or
-transported scalars (energy, species: not verified decomposed), ``elasticity`` with
-``physics.solver = 'static'`` (one solve of the global stiffness system, dim x N unknowns, not distributed: the dynamic solver with damping relaxes to
-the same state decomposed), ``solid`` with ``time.graph = 'on'`` (its CUDA-graph replay is
-one-process only; ``'auto'`` steps directly), ``lagrangian_ns`` (moving points without a decomposed driver),
-and Poisson with another solver than BiCGSTAB/Jacobi. Initial or boundary expressions with
-``rand()``/``randn()`` draw per rank, so such fields differ from the single-domain draw (same
-distribution; the built-in spinodal scene's noise is one).
+Initial expressions that draw ``rand()``/``randn()`` are evaluated by rank 0 on the global set as
+the single-domain model does (the scene's seed, in the internal order of the same neighbour build)
+and each rank gets its rows (:meth:`DecomposedModel._random_initial`): the start is the
+single-domain draw bit for bit (the built-in spinodal scene). Boundary values and physics
+expressions with ``rand()`` are still drawn per rank at each evaluation (same distribution, other
+numbers): their draws follow the order of each rank's rows and evaluations, which a decomposed
+run cannot reproduce without sending every evaluation from rank 0.
+
+Not supported (clear errors naming the reason, :func:`_check_supported`): the AMG preconditioner
+(``navier_stokes``, ``poisson``, ``elasticity`` static; the default of the built-in plate_hole
+scene): its hierarchy (smoothed aggregation, ``warp.optim.linear``) is built from the whole
+assembled matrix on one process and a distributed AMG is not implemented: the decomposed solve
+takes Jacobi ('diag') or none, which the scene must ask for (it is not swapped in silently:
+plate_hole at h = 1/8 takes 100 AMG iterations on one process, 250 Jacobi ones); Poisson's ``cg``
+and ``cr`` (symmetric matrices only) and ``relaxation`` solvers; ``solid`` with ``time.graph =
+'on'`` (its CUDA-graph replay is one-process only; ``'auto'`` steps directly); ``lagrangian_ns``
+(moving points without a decomposed driver).
 """
 
 from __future__ import annotations
@@ -227,11 +246,12 @@ def _check_supported(scene: Scene) -> None:
     why = None
     if name == "navier_stokes":
         why = _check_navier_stokes(scene)
-    elif name == "elasticity" and phys.get("solver", "dynamic") == "static":
-        why = ("physics.solver = 'static' solves the global stiffness system once (dim x N unknowns, BiCGSTAB or "
-               "GMRES with the Jacobi or AMG preconditioner, linear.solve) on one process; the distributed Krylov "
-               "solve (DecomposedModel.solve) serves the poisson model's one field only. physics.solver = 'dynamic' "
-               "(velocity Verlet, with physics.damping for dynamic relaxation to the static state) runs decomposed")
+    elif (name == "elasticity" and phys.get("solver", "dynamic") == "static"
+          and phys.get("preconditioner", "diag") not in ("diag", "none")):
+        why = (f"physics.solver = 'static' with physics.preconditioner = {phys.get('preconditioner')!r}: its "
+               "distributed solve of the global stiffness system takes the Jacobi preconditioner ('diag') or none "
+               "(--set physics.preconditioner=diag: more iterations, the same solution to the tolerance); "
+               f"{AMG_REFUSED}")
     elif name == "solid":
         from .decomposed_solid import check_solid
 
@@ -239,11 +259,13 @@ def _check_supported(scene: Scene) -> None:
     elif name == "lagrangian_ns":
         why = ("its points move with the flow (neighbour lists rebuilt as they go) and every step solves a pressure "
                "Poisson equation over all of them; it has no decomposed driver")
-    elif name == "poisson" and (phys.get("solver", "bicgstab") != "bicgstab"
-                                or phys.get("preconditioner", "diag") not in ("diag", "none")):
-        why = (f"its distributed solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
-               f"{phys.get('solver', 'bicgstab')!r}, physics.preconditioner = {phys.get('preconditioner', 'diag')!r} "
-               "are not distributed")
+    elif name == "poisson" and phys.get("solver", "bicgstab") not in ("bicgstab", "gmres"):
+        why = (f"physics.solver = {phys.get('solver')!r}: its distributed solve is BiCGSTAB or GMRES (cg and cr "
+               "assume a symmetric matrix, the meshfree Laplacian is not; the relaxation solver's sweeps are not "
+               "distributed)")
+    elif name == "poisson" and phys.get("preconditioner", "diag") not in ("diag", "none"):
+        why = (f"physics.preconditioner = {phys.get('preconditioner')!r}: its distributed solve takes the Jacobi "
+               f"preconditioner ('diag') or none; {AMG_REFUSED}")
     elif name == "wcsph":
         from .decomposed_wcsph import check_wcsph
 
@@ -257,22 +279,22 @@ def _check_supported(scene: Scene) -> None:
 
 
 def _check_navier_stokes(scene: Scene) -> str | None:
-    """Why a navier_stokes scene cannot run decomposed (None: it can). Its pressure solve runs
-    distributed inside every step (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes._solve_split`:
-    BiCGSTAB with Jacobi or no preconditioner); what that does not cover is refused."""
+    """Why a navier_stokes scene cannot run decomposed (None: it can). Its pressure solve and the
+    implicit viscous (Helmholtz) solves run distributed inside every step
+    (:func:`pntwrks_warp.distributed.solve`: BiCGSTAB or GMRES with Jacobi or no preconditioner);
+    the AMG preconditioner is refused (:data:`AMG_REFUSED`)."""
     phys = scene.physics or {}
-    pre, solver = phys.get("preconditioner", "diag"), phys.get("solver", "bicgstab")
-    visc = phys.get("viscosity", "explicit")
-    if solver != "bicgstab" or pre not in ("diag", "none"):
-        return (f"its distributed pressure solve is BiCGSTAB with the Jacobi preconditioner or none; physics.solver = "
-                f"{solver!r}, physics.preconditioner = {pre!r} (AMG, GMRES) are not distributed")
-    if visc != "explicit":
-        return (f"physics.viscosity = {visc!r}: the implicit viscous (Helmholtz) solves are not distributed; "
-                "viscosity = 'explicit' runs decomposed")
-    if phys.get("energy") or phys.get("species"):
-        return ("the transported scalars (physics.energy, physics.species: the buoyancy's free-fall speed, the Nusselt "
-                "diagnostics) are not verified decomposed yet")
+    pre = phys.get("preconditioner", "diag")
+    if pre not in ("diag", "none"):
+        return (f"physics.preconditioner = {pre!r}: its distributed pressure solve (BiCGSTAB or GMRES) takes the "
+                f"Jacobi preconditioner ('diag') or none; {AMG_REFUSED}")
     return None
+
+
+#: why the AMG preconditioner is not distributed (the message of every refusal naming it)
+AMG_REFUSED = ("the AMG hierarchy (smoothed aggregation, warp.optim.linear) is built from the whole assembled "
+               "matrix on one process, and a distributed AMG (aggregates and coarse levels across ranks) is not "
+               "implemented: use preconditioner = 'diag' (Jacobi) decomposed, or run AMG with ranks = 1")
 
 
 def _global_info(p) -> SimpleNamespace:
@@ -566,6 +588,7 @@ class DecomposedModel:
         self.sweeps = (self.ranks[0].model.bcs.sweeps if neumann else 1) if any_bc else 0
         self._plan_exchange()
         tr.plan(self.ranks)
+        self._random_initial(particles)
         # a model with its own step (elasticity's velocity Verlet) refreshes its halo rows itself, through
         # split_here's sync, and starts again from its initial state there; the others through the integrator's hooks
         own_step = getattr(self.ranks[0].model, "own_step", False)
@@ -594,7 +617,11 @@ class DecomposedModel:
         if self.name == "navier_stokes":  # its pressure solve inside each step: halo refreshes of one float64 vector
             vec = self._vec_plan()
             self._run_all(lambda r: r.model.start_split(
-                lambda x, v=vec[self.ranks.index(r)]: tr.exchange(v, x), r.q == 0))
+                lambda x, v=vec[self.ranks.index(r)]: tr.exchange(v, x), r.q == 0, conditions=r.kept))
+        if self.name == "elasticity" and self.ranks[0].model.params.solver == "static":  # its distributed solve
+            vec = self._vec_plan(self.ranks[0].particles.dim)  # halo refreshes of the dim x n displacement unknowns
+            for r, v in zip(self.ranks, vec):
+                r.model.split_vector_exchange = lambda x, v=v: tr.exchange(v, x)
         self.rank_devices = tr.allgather([str(r.device) for r in self.ranks])
         self.info = None  # poisson: the distributed solve's SolveInfo
         if hasattr(self.ranks[0].model, "output_positions"):  # elasticity writes the deformed points
@@ -603,6 +630,42 @@ class DecomposedModel:
 
     def _run_all(self, fn) -> list:
         return self.transport.run_all(fn, self.ranks)
+
+    def _random_initial(self, particles) -> None:
+        """Initial expressions that draw ``rand()``/``randn()``: rank 0 evaluates them as the
+        single-domain model does (the scene's seeded generator, one draw per point in the internal
+        order of that model's first neighbour build, field after field) on the global set, and
+        sends each rank the values of its rows (``initial_rows`` of its model: its
+        ``_initial_state`` uses them), so the decomposed start equals the single domain's draw."""
+        from .expressions import Expression
+        from .neighbors import NeighborList
+
+        m0, sc, tr = self.ranks[0].model, self.scene, self.transport
+        initial = sc.initial or {}
+        exprs = {f: Expression(initial.get(f, m0.defaults.get(f, 0.0)), f"initial.{f}") for f in m0.fields}
+        drawn = [f for f, e in exprs.items() if e.uses_random]
+        if not drawn:
+            return
+        held = tr.gather([r.gidx for r in self.ranks])
+        send = [[None] * tr.size for _ in tr.local_ranks()]
+        if held is not None:  # rank 0: the single-domain internal order from the same neighbour build (O(N))
+            g = ParticleSet.from_numpy(particles.positions(), spacing=particles.spacing, domain=particles.domain,
+                                       device=self.ranks[0].device, dtype=particles.dtype)
+            nb = sc.neighbors
+            NeighborList(g, nb.support * g.spacing, reorder=nb.reorder and not m0.moves_points, grid=nb.grid,
+                         cell_split=nb.cell_split)
+            perm, x = g.perm, g.x.numpy().astype(np.float64)
+            rng = np.random.default_rng(sc.scene.seed)
+            center = [0.5 * (lo + hi) for lo, hi in zip(sc.domain.lo, sc.domain.hi)]
+            values = {}
+            for f, e in exprs.items():  # every field in order: the draws of one follow those of the last
+                v = e(x, 0.0, center=center, rng=rng)
+                if f in drawn:
+                    values[f] = np.empty(len(perm))
+                    values[f][perm] = v
+            send[0] = [{f: v[idx] for f, v in values.items()} for idx in held]
+        for r, parts in zip(self.ranks, tr.alltoall(send)):
+            r.model.initial_rows = parts[0]
 
     # ------------------------------------------------------------------ halo exchange
     def _plan_exchange(self):
@@ -687,14 +750,15 @@ class DecomposedModel:
             return
         self._run_all(lambda r: r.model.step(dt))
 
-    def _vec_plan(self) -> list:
-        """Per local rank, the exchange plan of one float64 field (the state's first field's rows)
-        with its own buffers: ``transport.exchange(plan, x)`` refreshes the halo rows of ``x``."""
+    def _vec_plan(self, fields: int = 1) -> list:
+        """Per local rank, the exchange plan of a float64 vector of ``fields`` x n values (the rows
+        of the state's first ``fields`` fields) with its own buffers: ``transport.exchange(plan, x)``
+        refreshes the halo rows of ``x``."""
         nf = len(self.fields)
 
-        def first(plan):
-            return {k: v if nf == 1 else wp.array(v.numpy()[: v.shape[0] // nf], dtype=wp.int32, device=v.device)
-                    for k, v in plan.items()}
+        def first(plan):  # a plan lists the rows field by field, the same count for each
+            return {k: v if nf == fields else wp.array(v.numpy()[: v.shape[0] // nf * fields], dtype=wp.int32,
+                                                       device=v.device) for k, v in plan.items()}
 
         vec = [SimpleNamespace(q=r.q, device=r.device, particles=SimpleNamespace(dtype=wp.float64),
                                send_plan=first(r.send_plan), recv_plan=first(r.recv_plan)) for r in self.ranks]
@@ -709,7 +773,7 @@ class DecomposedModel:
         halo rows of the products are zeroed, dot products are sums over owned rows reduced
         across ranks. Vector updates are NumPy on the host (device products). Returns and keeps
         the :class:`~pntwrks_warp.linear.SolveInfo` (``residual``: the true relative residual)."""
-        from . import linear
+        from . import distributed, linear
 
         tr = self.transport
         p = self.ranks[0].model.params
@@ -734,70 +798,35 @@ class DecomposedModel:
                          "yw": wp.zeros(A.nrow, dtype=wp.float64, device=r.device),
                          "x0": np.where(own, r.model.state["u"].numpy().astype(np.float64), 0.0)})
 
-        def matvec(vs):
-            def one(k):
-                s, v = sys_[k], vs[k]
+        maxiter = p.maxiter or self.glob.n
+        pre = "diag" if p.preconditioner == "diag" else None
+
+        def one(r):  # on the rank's thread: every rank runs the same iterations (global dot products)
+            k = self.ranks.index(r)
+            s, vec = sys_[k], self._vec[k]
+
+            def matvec(v):
                 s["xw"].assign(v)
-                tr.exchange(self._vec[k], s["xw"])
+                tr.exchange(vec, s["xw"])
                 wsp.bsr_mv(s["A"], s["xw"], s["yw"], alpha=1.0, beta=0.0)
                 return np.where(s["own"], s["yw"].numpy(), 0.0)
-            return tr.run_all(one, list(range(len(sys_))))
 
-        def dots(pairs):  # [(a, b), ...] -> global sums of a*b over owned rows, one reduction
-            local = [np.array([float(a[k] @ b[k]) for a, b in pairs]) for k in range(len(sys_))]
-            return tr.allreduce(local, "sum")
+            x, info = distributed.solve(matvec, lambda v: tr.rank_allreduce(r.q, v, "sum"), s["own"].astype(float),
+                                        s["b"], s["x0"], s["minv"], methods=(p.solver,), tol=p.tol, maxiter=maxiter,
+                                        preconditioner=pre)
+            s["xw"].assign(x)  # owned values; the halo from the owners
+            tr.exchange(vec, s["xw"])
+            return info
 
-        x = [s["x0"] for s in sys_]
-        b = [s["b"] for s in sys_]
-        minv = [s["minv"] for s in sys_]
-        n_glob = self.glob.n
-        maxiter = p.maxiter or n_glob
-        ax = matvec(x)
-        res = [bk - ak for bk, ak in zip(b, ax)]
-        bn2, rn2 = dots([(b, b), (res, res)])
-        bnorm = math.sqrt(bn2) if bn2 > 0 else 1.0
-        r0 = [v.copy() for v in res]
-        rho = alpha = omega = 1.0
-        v = [np.zeros_like(q) for q in x]
-        pv = [np.zeros_like(q) for q in x]
-        it, rnorm = 0, math.sqrt(rn2)
-        while rnorm > p.tol * bnorm and it < maxiter:
-            it += 1
-            (rho_new,) = dots([(r0, res)])
-            if rho_new == 0 or omega == 0:
-                break  # breakdown: the true residual below says how far it got
-            beta = (rho_new / rho) * (alpha / omega)
-            pv = [rk + beta * (pk - omega * vk) for rk, pk, vk in zip(res, pv, v)]
-            ph = [m * pk for m, pk in zip(minv, pv)]
-            v = matvec(ph)
-            (r0v,) = dots([(r0, v)])
-            alpha = rho_new / r0v if r0v != 0 else 0.0
-            sv = [rk - alpha * vk for rk, vk in zip(res, v)]
-            sh = [m * sk for m, sk in zip(minv, sv)]
-            tv = matvec(sh)
-            ts, tt, ss = dots([(tv, sv), (tv, tv), (sv, sv)])
-            omega = ts / tt if tt > 0 else 0.0
-            x = [xk + alpha * pk + omega * sk for xk, pk, sk in zip(x, ph, sh)]
-            res = [sk - omega * tk for sk, tk in zip(sv, tv)]
-            (rn2,) = dots([(res, res)])
-            rnorm = math.sqrt(rn2)
-            if not math.isfinite(rnorm):
-                raise _all_ranks(NonFiniteError(f"poisson: the distributed BiCGSTAB residual became NaN or infinite "
-                                                f"at iteration {it}"))
-            rho = rho_new
-        ax = matvec(x)
-        (true2,) = dots([([bk - ak for bk, ak in zip(b, ax)],) * 2])
-        rel = math.sqrt(true2) / bnorm
-        info = linear.SolveInfo("bicgstab", "diag" if p.preconditioner == "diag" else None, it, maxiter, rnorm,
-                                rel, math.sqrt(true2), math.sqrt(bn2), p.tol, bool(rel <= 10 * p.tol),
-                                time.perf_counter() - t0, {"distributed": True})
+        info = self._run_all(one)[0]
+        info.time_s = time.perf_counter() - t0
+        if not math.isfinite(info.residual):
+            raise _all_ranks(NonFiniteError(f"poisson: the distributed {info.method} residual became NaN or infinite "
+                                            f"after {info.iterations} iterations"))
         if not info.converged:
             raise _all_ranks(ConvergenceError(
-                f"poisson: the distributed BiCGSTAB reached a true relative residual of {rel:.3g} after {it} "
-                f"iterations (physics.tol = {p.tol:g}, maxiter {maxiter})", info))
-        for r, s, xk in zip(self.ranks, sys_, x):  # owned values; the halo from the owners
-            s["xw"].assign(xk)
-        self._run_all(lambda r: tr.exchange(self._vec[self.ranks.index(r)], sys_[self.ranks.index(r)]["xw"]))
+                f"poisson: the distributed {info.method} reached a true relative residual of {info.residual:.3g} after "
+                f"{info.iterations} iterations (physics.tol = {p.tol:g}, maxiter {maxiter})", info))
         for r, s in zip(self.ranks, sys_):
             r.model.state["u"].assign(s["xw"].numpy().astype(np.float64))
             r.model.info = info
@@ -846,8 +875,11 @@ class DecomposedModel:
         extra = {}
         if own[0] is not None:
             parts = [f() for f in own]
-            extra = {k: float(self.transport.allreduce([p[k][0] for p in parts], op))
-                     for k, (_, op) in parts[0].items()}
+            extra = {k: self.transport.allreduce([p[k][0] for p in parts], op) for k, (_, op) in parts[0].items()}
+            extra = {k: float(v) if np.ndim(v) == 0 else np.asarray(v) for k, v in extra.items()}
+            finish = getattr(self.ranks[0].model, "finish_owned_diagnostics", None)  # arrays -> numbers
+            if finish is not None:
+                extra = finish(extra)
         y, y0 = self.state("y"), self.state("_y_prev")
         if y is None:
             return None
@@ -882,10 +914,11 @@ class DecomposedModel:
             out["energy_change_relative"] = (d["energy"] - self.initial["energy"]) / self.initial["energy"]
         if self.name == "navier_stokes":  # the same on every rank (global residuals)
             m = self.ranks[0].model
+            out.update({k: d[k] for k in ("nusselt_hot", "nusselt_cold") if k in d})
             out["pressure_solve"] = {"solves": m.solves, "iterations": m.solve_iterations, "method": m.solver,
                                      "switched_to_gmres": m.solver_switched, "bordered": m.bordered, "distributed": True}
-        if self.info is not None:
-            i = self.info
+        i = self.info if self.info is not None or self.name != "elasticity" else self.ranks[0].model.info
+        if i is not None:  # poisson; elasticity's static solve
             out["solve"] = {"method": i.method, "iterations": i.iterations, "residual": i.residual,
                             "time_s": i.time_s, "distributed": True}
         if err is not None:

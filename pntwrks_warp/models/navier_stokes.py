@@ -89,11 +89,13 @@ the scalars' diffusivities) and the CFL number with the velocity scale V
 values, with buoyancy at least the free-fall speed, :meth:`ModelNavierStokes.free_fall_speed`).
 A run whose speed grows past twice that scale is stopped (:meth:`check`).
 
-Decomposed runs (:mod:`pntwrks_warp.decomposition`; explicit viscosity, no transported scalars,
-the Jacobi preconditioner or none): each rank's step solves its share of the same pressure system
-(:meth:`ModelNavierStokes._solve_split`: BiCGSTAB, GMRES where it breaks down, dot products and
-the bordered row reduced across ranks, halo refreshes before each product), so a run equals the
-single process's to the solver tolerance, not to round-off (tests/test_decomposition.py).
+Decomposed runs (:mod:`pntwrks_warp.decomposition`; the Jacobi preconditioner or none): each
+rank's step solves its share of the same pressure system (:meth:`ModelNavierStokes._solve_split`
+through :func:`pntwrks_warp.distributed.solve`: BiCGSTAB, GMRES where it breaks down or when chosen,
+dot products and the bordered row reduced across ranks, halo refreshes before each product) and of
+the implicit viscous systems; the free-fall scale and the heat diagnostics are reduced across ranks
+(:meth:`ModelNavierStokes.owned_diagnostics`), so a run equals the single process's to the solver
+tolerance, not to round-off (tests/test_decomposition.py, tests/test_decomposed_solves.py).
 
 Semi-implicit viscosity (``physics.viscosity = "implicit"``): at low Re the explicit diffusion
 limit ``dt <= 1/(nu rho(L))`` (AB2), ~h^2/(8 nu), is far below the CFL limit. Then the viscous
@@ -130,7 +132,7 @@ import numpy as np
 import warp as wp
 import warp.sparse as wsp
 
-from .. import linear
+from .. import distributed, linear
 from ..config import from_dict, spec
 from ..errors import (ConvergenceError, InvalidInputError, InvalidSceneError, NonFiniteError, OutputError,
                       StabilityError)
@@ -259,16 +261,9 @@ class ModelNavierStokes(FieldModel):
         self._force = v3(*(list(f) + [0.0] * (3 - p.dim)))
         self._setup_scalars()
         self._vscale = self.params.velocity_scale
-        self._vscale_src = "physics.velocity_scale" if self._vscale else "max |U| of the initial state"
-        if self._vscale is None:
-            y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
-            self._vscale = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
-            if self._gb is not None and self.free_fall_speed() > self._vscale:
-                self._vscale, self._vscale_src = self.free_fall_speed(), "the free-fall speed sqrt(|g beta| dT L)"
-            if self._vscale == 0.0 and (any(f) or self._gb is not None):
-                raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
-                                        "(or by buoyancy without a temperature difference): give the largest speed "
-                                        "expected [m/s] (it sets the CFL time step)")
+        self._vscale_src = "physics.velocity_scale"
+        if self._vscale is None:  # a rank's part: provisional (its own rows), made global in start_split
+            self._vscale, self._vscale_src = self._default_velocity_scale(check=not self.rank_part)
         self._init_viscosity()
         if not self.rank_part:
             self._start()
@@ -451,29 +446,36 @@ class ModelNavierStokes(FieldModel):
         self.solve_seconds += info.time_s
 
     # ------------------------------------------------------------------ decomposed runs
-    def start_split(self, exchange, first: bool) -> None:
+    def start_split(self, exchange, first: bool, conditions=None) -> None:
         """Start one rank's model of a decomposed run (after :meth:`split_here`; every rank at
         once): ``exchange(x)`` refreshes the halo rows of a float64 vector of n values from
         their owners, ``first``: this is rank 0 (it counts the bordered system's lambda in the
-        dot products). Sets up the rank's share of the pressure solve (:meth:`_solve_split`),
-        the global velocity scale, and projects the initial velocity as the single process does."""
+        dot products), ``conditions``: the scene's index of each of this rank's ``[[boundary]]``
+        conditions (default: all of them, in order; the Nusselt walls need it). Sets up the rank's
+        share of the pressure solve (:meth:`_solve_split`), the global velocity scale and Nusselt
+        walls, and projects the initial velocity as the single process does."""
         red, n = self._reduce, self.n
-        if self.params.velocity_scale is None:  # max |U| of the initial state: halo values are owned elsewhere
+        if self.params.velocity_scale is None and self._gb is not None:  # the free-fall speed of the global dT
+            self._vscale, self._vscale_src = self._default_velocity_scale()
+        elif self.params.velocity_scale is None:  # max |U| of the initial state: halo values are owned elsewhere
             self._vscale = red(self._vscale, "max")
+            if self._vscale == 0.0 and any(self.params.force or []):
+                self._default_velocity_scale()  # the one-process error
+        if self.params.energy:  # the Nusselt walls of the whole domain (each rank's share)
+            self._nu_walls = self._nusselt_walls_split(conditions)
         own = self.integrated()
         vol = self.particles.volume.numpy().astype(np.float64)
         n_glob = int(red(int(own.sum()), "sum"))
         self.bordered = not red(bool(np.any(self._kind_np == _DIRICHLET)), "or")  # the same system on every rank
-        A = self._A
-        nnz = A.nnz_sync()
-        rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
-        cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
-        d = np.zeros(n)
-        d[rows[rows == cols]] = vals[rows == cols]
-        pre = self.params.preconditioner == "diag"
+        if self.params.viscosity == "auto":  # each rank decided from its own spectrum estimate: all must agree
+            n_impl, ranks = red(int(self.implicit), "sum"), red(1, "sum")
+            if 0 < n_impl < ranks:
+                raise InvalidSceneError(f"physics.viscosity = 'auto' chose the implicit step on {n_impl} of {ranks} "
+                                        "ranks (the explicit limit is near 1/10 of the implicit one): set "
+                                        "physics.viscosity = 'implicit' or 'explicit'")
         m = n + int(self.bordered)
-        minv = np.ones(m)  # Jacobi (linear.solve's 'diag'; 1 where the diagonal is 0: the bordered row)
-        minv[:n] = np.where(own, 1.0 / np.where(pre & (d != 0), d, 1.0), 0.0)
+        minv = np.ones(m)  # Jacobi (linear.solve's 'diag'; 1 on the bordered row)
+        minv[:n] = self._owned_jacobi(self._A, own, self.params.preconditioner == "diag")
         w = np.zeros(m)  # weights of the dot products: the owned rows, lambda once
         w[:n] = own
         if self.bordered:
@@ -490,6 +492,18 @@ class ModelNavierStokes(FieldModel):
         self._start()
         self.initial["kinetic_energy"] = red(self.energy(), "sum")  # the global energy of the start (check())
 
+    def _owned_jacobi(self, A, own, pre: bool = True) -> np.ndarray:
+        """``(n,)`` 1 / diag(A) on the owned rows ``own`` (1 where the diagonal is 0, or everywhere
+        without ``pre``), 0 on halo rows: the Jacobi preconditioner of a rank's rows of ``A``."""
+        n = self.n
+        nnz = A.nnz_sync()
+        rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
+        cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
+        d = np.zeros(A.nrow)
+        d[rows[rows == cols]] = vals[rows == cols]
+        d = d[:n]
+        return np.where(own, 1.0 / np.where(pre & (d != 0), d, 1.0), 0.0)
+
     def _constrain(self, t, y):
         if self._split_sys is not None:  # decomposed: the halo rows from the owners, the conditions on owned rows
             self.integrator.constrain(t, y)
@@ -503,20 +517,14 @@ class ModelNavierStokes(FieldModel):
         preconditioning (or none), the same tolerance and floor; the halo of every vector the matrix
         multiplies is refreshed from its owners, the halo rows of products are zeroed and the dot
         products are sums over owned rows reduced across ranks (host NumPy vector updates, device
-        products); where BiCGSTAB fails, GMRES from the same warm start for the rest of the run, as
-        :meth:`_solve` (every rank decides alike: the residuals are global)."""
+        products: :func:`pntwrks_warp.distributed.solve`); where BiCGSTAB fails, GMRES from the same
+        warm start for the rest of the run, as :meth:`_solve` (every rank decides alike: the
+        residuals are global). ``physics.solver = 'gmres'``: GMRES from the start."""
         S, prm, n, red = self._split_sys, self.params, self.n, self._reduce
-        bord, w, minv, own = self.bordered, S["w"], S["minv"], S["own"]
-
-        def dots(pairs):
-            return red(np.array([float((a * w) @ b) for a, b in pairs]), "sum")
+        bord, w, own = self.bordered, S["w"], S["own"]
 
         def matvec(x):
-            S["xw"].assign(x[:n])
-            S["exchange"](S["xw"])
-            wsp.bsr_mv(self._A, S["xw"], S["yw"], alpha=1.0, beta=0.0)
-            y = np.zeros_like(x)
-            y[:n] = np.where(own, S["yw"].numpy(), 0.0)
+            y = self._split_product(self._A, x)
             if bord:
                 y[:n] += x[n] * S["e"]
                 y[n] = red(float(S["c"] @ x[:n]), "sum")
@@ -524,7 +532,7 @@ class ModelNavierStokes(FieldModel):
 
         b = self._b.numpy()
         b[:n] = np.where(own, b[:n], 0.0)
-        (bn2,) = dots([(b, b)])
+        (bn2,) = red(np.array([float((b * w) @ b)]), "sum")
         bn = math.sqrt(max(bn2, 0.0))
         if not math.isfinite(bn):
             raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the pressure solve of step "
@@ -537,119 +545,45 @@ class ModelNavierStokes(FieldModel):
             return
         tol = min(max(prm.tol, floor / bn), 0.1)
         maxiter = prm.maxiter or 5000
-        t0 = time.perf_counter()
         x0 = self._phi.numpy().copy()
         x0[:n] = np.where(own, x0[:n], 0.0)
-        for method in dict.fromkeys((self.solver, "gmres")):  # as _solve: GMRES where BiCGSTAB breaks down
-            solve = self._bicgstab_split if method == "bicgstab" else self._gmres_split
-            x, it, rnorm = solve(b, x0.copy(), bn, tol, maxiter, dots, matvec)
-            tr = b - matvec(x)
-            (t2,) = dots([(tr, tr)])
-            rel = math.sqrt(t2) / bn
-            info = linear.SolveInfo(method, "diag" if prm.preconditioner == "diag" else None, it, maxiter, rnorm, rel,
-                                    math.sqrt(t2), bn, tol, bool(rel <= 10 * tol), time.perf_counter() - t0,
-                                    {"distributed": True})
-            if info.converged:
-                break
-            if method != "gmres":  # every rank decides alike (global residuals)
-                self.solver, self.solver_switched = "gmres", f"step {self.steps + 1}"
+        # as _solve: GMRES where BiCGSTAB breaks down (every rank decides alike: the residuals are global)
+        x, info = distributed.solve(matvec, lambda v: red(v, "sum"), w, b, x0, S["minv"],
+                                    methods=tuple(dict.fromkeys((self.solver, "gmres"))), tol=tol, maxiter=maxiter,
+                                    b_norm=bn, preconditioner="diag" if prm.preconditioner == "diag" else None)
+        if info.method != self.solver:
+            self.solver, self.solver_switched = info.method, f"step {self.steps + 1}"
         if not info.converged:
             raise ConvergenceError(f"navier_stokes: the distributed pressure solve failed at step {self.steps + 1} "
                                    f"(t = {self.t:.6g} s): {linear._failure_message(info)}; raise physics.maxiter or "
                                    "physics.tol", info)
-        S["xw"].assign(x[:n])  # owned values; the halo from the owners
-        S["exchange"](S["xw"])
-        x[:n] = S["xw"].numpy()
+        x[:n] = self._split_refresh(x[:n])
         self._phi.assign(x)
         lam = float(x[n]) if bord else 0.0
-        self._frame.append((it, rel, lam))
+        it = info.iterations
+        self._frame.append((it, info.residual, lam))
         self.solves += 1
         self.solve_iterations += it
         self.solve_seconds += info.time_s
 
-    def _bicgstab_split(self, b, x, bn, tol, maxiter, dots, matvec):
-        """Right-Jacobi-preconditioned BiCGSTAB over the ranks (:meth:`_solve_split`): ``(x,
-        iterations, recursive residual norm)``."""
-        minv = self._split_sys["minv"]
-        res = b - matvec(x)
-        (rn2,) = dots([(res, res)])
-        r0, rnorm = res.copy(), math.sqrt(rn2)
-        rho = alpha = omega = 1.0
-        v, pv = np.zeros_like(x), np.zeros_like(x)
-        it = 0
-        while rnorm > tol * bn and it < maxiter:
-            it += 1
-            (rho_new,) = dots([(r0, res)])
-            if rho_new == 0 or omega == 0:
-                break  # breakdown: the true residual says how far it got
-            beta = (rho_new / rho) * (alpha / omega)
-            pv = res + beta * (pv - omega * v)
-            ph = minv * pv
-            v = matvec(ph)
-            (r0v,) = dots([(r0, v)])
-            alpha = rho_new / r0v if r0v != 0 else 0.0
-            sv = res - alpha * v
-            sh = minv * sv
-            tv = matvec(sh)
-            ts, tt = dots([(tv, sv), (tv, tv)])
-            omega = ts / tt if tt > 0 else 0.0
-            x = x + alpha * ph + omega * sh
-            res = sv - omega * tv
-            (rn2,) = dots([(res, res)])
-            rnorm = math.sqrt(rn2)
-            if not math.isfinite(rnorm):
-                break
-            rho = rho_new
-        return x, it, rnorm
+    def _split_product(self, A, x):
+        """A rank's rows of ``A x`` (decomposed runs): the first n values of ``x`` to the device,
+        their halo refreshed from the owners, the product, zeros in the halo rows (host NumPy of
+        the length of ``x``)."""
+        S, n = self._split_sys, self.n
+        S["xw"].assign(x[:n])
+        S["exchange"](S["xw"])
+        wsp.bsr_mv(A, S["xw"], S["yw"], alpha=1.0, beta=0.0)
+        y = np.zeros_like(x)
+        y[:n] = np.where(S["own"], S["yw"].numpy(), 0.0)
+        return y
 
-    def _gmres_split(self, b, x, bn, tol, maxiter, dots, matvec, restart: int = 50):
-        """Left-Jacobi-preconditioned GMRES(restart) over the ranks (linear.solve's fallback; classical
-        Gram-Schmidt applied twice, one reduction per pass), stopping on the preconditioned residual
-        ``|M^-1 (b - A x)| <= tol |M^-1 b|`` as Warp's: ``(x, iterations, that residual norm)``."""
-        minv = self._split_sys["minv"]
-        zb = minv * b
-        (zb2,) = dots([(zb, zb)])
-        target = tol * math.sqrt(zb2)
-        it, est = 0, math.inf
-        while it < maxiter:
-            r = minv * (b - matvec(x))
-            (beta2,) = dots([(r, r)])
-            beta = math.sqrt(beta2)
-            est = beta
-            if beta <= target or not math.isfinite(beta):
-                break
-            m = min(restart, maxiter - it)
-            V, H = [r / beta], np.zeros((m + 1, m))
-            cs, sn, g = np.zeros(m), np.zeros(m), np.zeros(m + 1)
-            g[0] = beta
-            k = 0
-            for j in range(m):
-                it += 1
-                wv = minv * matvec(V[j])
-                for _ in range(2):
-                    h = dots([(vi, wv) for vi in V])
-                    wv = wv - sum(hi * vi for hi, vi in zip(h, V))
-                    H[: j + 1, j] += h
-                (hn2,) = dots([(wv, wv)])
-                H[j + 1, j] = hn = math.sqrt(max(hn2, 0.0))
-                for i in range(j):  # the earlier Givens rotations
-                    H[i, j], H[i + 1, j] = cs[i] * H[i, j] + sn[i] * H[i + 1, j], -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
-                den = math.hypot(H[j, j], H[j + 1, j])
-                cs[j], sn[j] = (H[j, j] / den, H[j + 1, j] / den) if den > 0 else (1.0, 0.0)
-                H[j, j], H[j + 1, j] = den, 0.0
-                g[j], g[j + 1] = cs[j] * g[j], -sn[j] * g[j]
-                k = j + 1
-                est = abs(g[j + 1])
-                if est <= target or hn == 0:
-                    break
-                V.append(wv / hn)
-            y = np.zeros(k)
-            for i in range(k - 1, -1, -1):  # back substitution
-                y[i] = (g[i] - H[i, i + 1:k] @ y[i + 1:]) / H[i, i] if H[i, i] != 0 else 0.0
-            x = x + sum(yi * vi for yi, vi in zip(y, V))
-            if est <= target:
-                break
-        return x, it, est
+    def _split_refresh(self, x):
+        """``x`` (n owned values, host) with its halo rows from their owners."""
+        S = self._split_sys
+        S["xw"].assign(x)
+        S["exchange"](S["xw"])
+        return S["xw"].numpy()
 
     def _project(self, y, dt: float, t1, initial: bool = False, gradient: bool = True):
         """Steps 1 (its pressure gradient) to 3 of the module docstring on the state ``y`` (the
@@ -778,6 +712,26 @@ class ModelNavierStokes(FieldModel):
         self._nu_walls = self._nusselt_walls() if prm.energy else None
         self._midlines = None
 
+    def _default_velocity_scale(self, check: bool = True) -> tuple[float, str]:
+        """V without physics.velocity_scale and its source in words: the largest |U| of the initial
+        state with its boundary values, with buoyancy at least :meth:`free_fall_speed` (a rank of a
+        decomposed run: over all ranks, once :meth:`split_here` gave it the reduction); ``check``:
+        refuse a flow at rest that a force or buoyancy drives (no scale for the CFL step)."""
+        y = self.integrator.y.numpy().astype(np.float64).reshape(len(self.fields), self.n)[: len(self.vel)]
+        v = float(np.linalg.norm(y, axis=0).max()) if self.n else 0.0
+        if self._reduce is not None:
+            v = float(self._reduce(v, "max"))
+        src = "max |U| of the initial state"
+        if self._gb is not None:
+            ff = self.free_fall_speed()
+            if ff > v:
+                v, src = ff, "the free-fall speed sqrt(|g beta| dT L)"
+        if check and v == 0.0 and (any(self.params.force or []) or self._gb is not None):
+            raise InvalidSceneError("physics.velocity_scale: the flow starts at rest and is driven by physics.force "
+                                    "(or by buoyancy without a temperature difference): give the largest speed "
+                                    "expected [m/s] (it sets the CFL time step)")
+        return v, src
+
     def free_fall_speed(self) -> float:
         """``sqrt(|g beta| dT L)`` [m/s]: the free-fall (buoyancy) velocity scale, dT the range of
         T over the initial state with its boundary values, L the domain's extent along g. The
@@ -788,7 +742,10 @@ class ModelNavierStokes(FieldModel):
         ``N dt <= cfl sqrt(h / L)``: the coupling needs no limit of its own."""
         k = self.fields.index("T")
         T = self.integrator.y.numpy().astype(np.float64)[k * self.n:(k + 1) * self.n]
-        dT = float(T.max() - T.min()) if self.n else 0.0
+        lo, hi = (float(T.min()), float(T.max())) if self.n else (math.inf, -math.inf)
+        if self._reduce is not None:  # a rank of a decomposed run: the range over all ranks
+            lo, hi = float(self._reduce(lo, "min")), float(self._reduce(hi, "max"))
+        dT = hi - lo if hi >= lo else 0.0
         gb = np.array(list(self._gb)[: self.particles.dim], dtype=np.float64)
         d = self.scene.domain
         ext = np.abs(np.asarray(d.hi, np.float64) - np.asarray(d.lo, np.float64))
@@ -849,6 +806,133 @@ class ModelNavierStokes(FieldModel):
         walls["L"] = abs(float((walls["hot"]["x"] - walls["cold"]["x"]) @ walls["hot"]["n"]))
         return walls
 
+    def _nusselt_walls_split(self, conditions=None):
+        """:meth:`_nusselt_walls` on one rank of a decomposed run (collective): the hot and cold
+        walls of the whole domain (the values of the scene's conditions averaged over all ranks),
+        each wall's normal and centre from all its points, and the trapezoidal weights of this
+        rank's owned wall points (from their neighbours along the wall, which are in its halo),
+        normalised by the wall's global sum: the Nusselt numbers are sums over the ranks'
+        owned wall points (:meth:`owned_diagnostics`)."""
+        red, dim, own = self._reduce, self.particles.dim, self.integrated()
+        groups = self.bcs.groups
+        conditions = list(range(len(groups))) if conditions is None else list(conditions)
+        m = int(red(max(conditions, default=-1) + 1, "max"))
+        tot, cnt, ok = np.zeros(m), np.zeros(m), np.zeros(m)
+        for k, g in zip(conditions, groups):
+            if g["field"] == "T" and not g["neumann"] and not g["expr"].uses_time:
+                v = g["g"].numpy().astype(np.float64)
+                tot[k], cnt[k], ok[k] = v.sum(), v.size, 1.0
+        tot, cnt, ok = red(tot, "sum"), red(cnt, "sum"), red(ok, "max")
+        means = {k: tot[k] / cnt[k] for k in range(m) if ok[k] and cnt[k]}
+        if len(set(means.values())) < 2:
+            return None
+        hi, lo = max(means.values()), min(means.values())
+        walls = {}
+        for name, val in (("hot", hi), ("cold", lo)):
+            gs = [g for k, g in zip(conditions, groups) if means.get(k) == val]
+            rows = np.concatenate([g["rows"].numpy() for g in gs] or [np.zeros(0, np.int32)]).astype(np.int64)
+            pts = np.concatenate([g["points"] for g in gs] or [np.zeros((0, 3))])[:, :dim]
+            nrm = np.concatenate([g["normals"] for g in gs] or [np.zeros((0, 3))])[:, :dim]
+            mine = own[rows]
+            tot = red(np.concatenate([nrm[mine].sum(axis=0), pts[mine].sum(axis=0), [mine.sum()]]), "sum")
+            n = tot[:dim] / max(tot[-1], 1.0)
+            n /= max(np.linalg.norm(n), 1e-300)
+            w = np.ones(rows.size)
+            if dim == 2 and rows.size > 1:  # as _nusselt_walls, over the wall points this rank holds
+                sv = pts @ np.array([-n[1], n[0]])
+                o = np.argsort(sv)
+                ss = sv[o]
+                ww = np.zeros(rows.size)
+                ww[:-1] += 0.5 * np.diff(ss)
+                ww[1:] += 0.5 * np.diff(ss)
+                w[o] = ww
+            w, rows = w[mine], rows[mine]
+            wsum = float(red(float(w.sum()), "sum"))
+            walls[name] = dict(rows=rows, n=n, w=w / wsum, x=tot[dim:2 * dim] / max(tot[-1], 1.0))
+        walls["dT"] = hi - lo
+        walls["L"] = abs(float((walls["hot"]["x"] - walls["cold"]["x"]) @ walls["hot"]["n"]))
+        return walls
+
+    def owned_diagnostics(self) -> dict:
+        """A rank's share of the heat diagnostics in a decomposed run, ``{name: (value, op)}``
+        reduced over the ranks by :class:`~pntwrks_warp.decomposition.DecomposedModel` (then
+        :meth:`finish_owned_diagnostics`): the Nusselt sums over its owned wall points, and the
+        midline samples whose nearest point is one of its owned points (values and counts, summed:
+        every sample once)."""
+        W = self._nu_walls
+        if self._split_sys is None or W is None:
+            return {}
+        dim = self.particles.dim
+        g = self.gradient(self.state["T"], self._gs).numpy().astype(np.float64)[:, :dim]
+        out = {}
+        for name, sign in (("hot", 1.0), ("cold", -1.0)):
+            w = W[name]
+            out[f"nusselt_{name}"] = (sign * W["L"] / W["dT"] * float(w["w"] @ (g[w["rows"]] @ w["n"])), "sum")
+        if dim == 2:
+            if self._midlines is None:
+                self._midlines = self._split_midlines()
+            st = self.state
+            for c, (q, itp) in zip(("u", "v"), self._midlines):
+                f = np.zeros(q.size)
+                if itp is not None:
+                    f[q] = itp(st[c])
+                out[f"midline_{c}_samples"], out[f"midline_{c}_counts"] = (f, "sum"), (q.astype(np.float64), "sum")
+        return out
+
+    def finish_owned_diagnostics(self, d: dict) -> dict:
+        """The reduced :meth:`owned_diagnostics` into the single process's keys: the midline
+        maxima from the samples of all ranks (as :meth:`heat_diagnostics`)."""
+        kL = self.params.kappa / self._nu_walls["L"] if self._nu_walls else 0.0
+        for c in ("u", "v"):
+            if f"midline_{c}_samples" not in d:
+                continue
+            f = d.pop(f"midline_{c}_samples") / np.maximum(d.pop(f"midline_{c}_counts"), 1.0)
+            d[f"midline_{c}_max"] = top = self._parabola_top(f)
+            if kL > 0:
+                d[f"midline_{c}_max_nd"] = top / kL
+        return d
+
+    def _midline_points(self) -> list:
+        """The two midlines of :meth:`heat_diagnostics`: ``(M, 2)`` sample points each (a = 0: u on
+        the vertical line through the centre, sampled along y)."""
+        d = self.scene.domain
+        c = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
+        lines = []
+        for a in range(2):
+            s = np.linspace(d.lo[1 - a], d.hi[1 - a], int(round((d.hi[1 - a] - d.lo[1 - a]) * 2 / self.h)) + 1)
+            q = np.empty((s.size, 2))
+            q[:, a], q[:, 1 - a] = c[a], s
+            lines.append(q)
+        return lines
+
+    def _split_midlines(self) -> list:
+        """Per midline ``(mask of the samples this rank interpolates, Interpolator or None)``: the
+        samples whose nearest point (within the support) is owned here; their whole support lies
+        in the rank's owned + halo points, so the interpolation is the single process's."""
+        from ..operators.interpolate import Interpolator
+
+        x, own, out = self.particles.x.numpy().astype(np.float64)[:, :2], self.integrated(), []
+        for q in self._midline_points():
+            off, idx = (a.numpy() for a in self.neighbors.query(q))
+            mine = np.zeros(len(q), bool)
+            for j in range(len(q)):
+                cand = idx[off[j]:off[j + 1]]
+                if cand.size:
+                    mine[j] = own[cand[np.argmin(((x[cand] - q[j]) ** 2).sum(axis=1))]]
+            out.append((mine, Interpolator(self.neighbors, q[mine], order=2) if mine.any() else None))
+        return out
+
+    @staticmethod
+    def _parabola_top(f) -> float:
+        """The largest sample of ``f``, or the vertex of the parabola through it and its neighbours."""
+        k = int(np.argmax(f))
+        top = float(f[k])
+        if 0 < k < f.size - 1:
+            den = f[k - 1] - 2 * f[k] + f[k + 1]
+            if den < 0:
+                top = float(f[k] - 0.125 * (f[k + 1] - f[k - 1]) ** 2 / den)
+        return top
+
     def heat_diagnostics(self) -> dict:
         """With physics.energy and two wall temperatures: the mean Nusselt numbers of the hot and
         cold walls, ``Nu_hot = (L / dT) <grad T . n>`` and ``Nu_cold = -(L / dT) <grad T . n>``
@@ -861,7 +945,7 @@ class ModelNavierStokes(FieldModel):
         sample and its neighbours: ``midline_u_max``, ``midline_v_max`` [m/s] and ``_nd`` (in
         units kappa / L)."""
         W = self._nu_walls
-        if W is None:
+        if W is None or self._split_sys is not None:  # a rank of a decomposed run: owned_diagnostics
             return {}
         dim = self.particles.dim
         g = self.gradient(self.state["T"], self._gs).numpy().astype(np.float64)[:, :dim]
@@ -873,26 +957,11 @@ class ModelNavierStokes(FieldModel):
             if self._midlines is None:
                 from ..operators.interpolate import Interpolator
 
-                d = self.scene.domain
-                c = [0.5 * (lo + hi) for lo, hi in zip(d.lo, d.hi)]
-                lines = []
-                for a in range(2):  # a = 0: u on the vertical line x = c_x, sampled along y
-                    s = np.linspace(d.lo[1 - a], d.hi[1 - a], int(round((d.hi[1 - a] - d.lo[1 - a]) * 2 / self.h)) + 1)
-                    q = np.empty((s.size, 2))
-                    q[:, a], q[:, 1 - a] = c[a], s
-                    lines.append(Interpolator(self.neighbors, q, order=2))
-                self._midlines = lines
+                self._midlines = [Interpolator(self.neighbors, q, order=2) for q in self._midline_points()]
             st = self.state
             kL = self.params.kappa / W["L"]
             for c, itp in zip(("u", "v"), self._midlines):
-                f = itp(st[c])
-                k = int(np.argmax(f))
-                top = float(f[k])
-                if 0 < k < f.size - 1:  # vertex of the parabola through the three samples
-                    den = f[k - 1] - 2 * f[k] + f[k + 1]
-                    if den < 0:
-                        top = float(f[k] - 0.125 * (f[k + 1] - f[k - 1]) ** 2 / den)
-                out[f"midline_{c}_max"] = top
+                out[f"midline_{c}_max"] = top = self._parabola_top(itp(st[c]))
                 if kL > 0:
                     out[f"midline_{c}_max_nd"] = top / kL
         return out
@@ -931,7 +1000,10 @@ class ModelNavierStokes(FieldModel):
             A = linear.assemble(self.op, laplacian=-self.params.viscous_theta * dt * self.params.nu, diagonal=1.0,
                                 bc_rows=rows,
                                 bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64))
-            self._visc_A[key] = (A, linear.make_preconditioner(A, "diag"))  # Jacobi, built once with it
+            # Jacobi, built once with it (a rank of a decomposed run: 1 / diag on its owned rows)
+            M = (linear.make_preconditioner(A, "diag") if self._split_sys is None
+                 else self._owned_jacobi(A, self._split_sys["own"]))
+            self._visc_A[key] = (A, M)
         return (*self._visc_A[key], m)
 
     def _viscous_solve(self, y0, y, dt: float, t1):
@@ -953,14 +1025,27 @@ class ModelNavierStokes(FieldModel):
             launch(KN.viscous_rhs, n, [views[comp], self._lap_u, c, self._visc_b], dev)
             if m is not None:
                 launch(KN.scatter_rows64, m["n"], [m["rows"], m["g"], self._visc_b], dev)
-            bn = float(wp.utils.array_inner(self._visc_b, self._visc_b))
+            S = self._split_sys
+            if S is None:
+                bn = float(wp.utils.array_inner(self._visc_b, self._visc_b))
+            else:  # a rank of a decomposed run: its owned rows, |b| over all ranks
+                b_own = np.where(S["own"], self._visc_b.numpy(), 0.0)
+                bn = float(self._reduce(np.array([b_own @ b_own]), "sum")[0])
             if not math.isfinite(bn):
                 raise NonFiniteError(f"navier_stokes: the velocity became NaN or infinite by the viscous solve of step "
                                      f"{self.steps + 1} (t = {self.t:.6g} s): the explicit advection was unstable (dt "
                                      "beyond its limit with time.force_dt, or it needs more physics.upwind)")
             launch(KN.viscous_rhs, n, [old[comp], old[comp], wp.float64(0.0), self._visc_x0], dev)
             x = info = None
-            for method in ("bicgstab", "gmres"):
+            if S is not None:  # the distributed Krylov solve over the ranks' rows, GMRES where BiCGSTAB fails
+                xs, info = distributed.solve(lambda v, A=A: self._split_product(A, v), lambda v: self._reduce(v, "sum"),
+                                             S["own"].astype(np.float64), b_own,
+                                             np.where(S["own"], self._visc_x0.numpy(), 0.0), M,
+                                             methods=("bicgstab", "gmres"), tol=prm.viscous_tol,
+                                             maxiter=prm.maxiter or 5000, b_norm=math.sqrt(bn))
+                if info.converged:
+                    x = wp.array(self._split_refresh(xs), dtype=wp.float64, device=dev)
+            for method in ("bicgstab", "gmres") if S is None else ():
                 try:
                     x, info = linear.solve(A, self._visc_b, self._visc_x0, method=method, preconditioner=M,
                                            tol=prm.viscous_tol, maxiter=prm.maxiter or 5000, check=False, check_every=2)
