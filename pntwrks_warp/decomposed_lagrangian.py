@@ -102,6 +102,10 @@ def check_lagrangian(scene) -> str | None:
     why = _check_navier_stokes(scene)
     if why:
         return why
+    if phys.get("energy") or phys.get("species"):
+        return ("physics.energy/species: the transported scalars on moving particles (their Taylor corrections, "
+                "the buoyancy's velocity scale, the Nusselt diagnostics of the gathered model) are not verified "
+                "decomposed")
     if phys.get("densities") is not None:
         return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
                 "the interface-preserving shift) are not decomposed")
@@ -113,22 +117,6 @@ def check_lagrangian(scene) -> str | None:
                 "rank: true residual 6.5e2 x |b|); set physics.preconditioner = 'none' (then GMRES converges, "
                 "slowly: 500 iterations a solve on the dam break)")
     return None
-
-
-def _jacobi(A, own, diag: bool, bordered: bool) -> np.ndarray:
-    """The Jacobi preconditioner of :meth:`ModelNavierStokes.start_split` for the matrix ``A``
-    (n rows, unbordered): 1 / diagonal on the owned rows (1 where it is 0), 0 on the halo rows,
-    1 on the bordered row."""
-    n = len(own)
-    nnz = A.nnz_sync()
-    rows = np.repeat(np.arange(A.nrow), np.diff(A.offsets.numpy()[: A.nrow + 1]))
-    cols, vals = A.columns.numpy()[:nnz], A.values.numpy()[:nnz].reshape(-1)
-    d = np.zeros(n)
-    on = rows == cols
-    d[rows[on]] = vals[on]
-    minv = np.ones(n + int(bordered))
-    minv[:n] = np.where(own, 1.0 / np.where(diag & (d != 0), d, 1.0), 0.0)
-    return minv
 
 
 class _RankLNS(ModelLagrangianNS):
@@ -202,7 +190,7 @@ class _RankLNS(ModelLagrangianNS):
         keep = (self._phi, self._b, self.bordered)
         super()._assemble_pressure()
         self._phi, self._b, self.bordered = keep
-        S["minv"] = _jacobi(self._A, S["own"], self.params.preconditioner == "diag", self.bordered)
+        S["minv"][: self.n] = self._owned_jacobi(self._A, S["own"], self.params.preconditioner == "diag")
 
     def _before_step(self, dt: float) -> None:
         """The predictor, the halo's predicted positions from their owners, then lists, stencils
