@@ -67,8 +67,9 @@ tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 relative to one process (the solve's 
 Refused (:func:`check_lagrangian`): free-surface tanks with the Jacobi preconditioner (above),
 several phases (``physics.densities``: the interface geometry's three neighbour passes, its
 stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
-shift), the transported scalars (``physics.energy``/``species``) and what ``navier_stokes``
-refuses (solvers other than BiCGSTAB with Jacobi or none).
+shift), the transported scalars (``physics.energy``/``species``: their Taylor corrections and the
+gathered model's heat diagnostics are not verified decomposed) and what ``navier_stokes`` refuses
+(the AMG preconditioner).
 """
 
 from __future__ import annotations
