@@ -65,8 +65,8 @@ where a neighbour pass reads them, a new split once a particle has moved dx/2.
 
 :meth:`DecomposedSimulation.restart` continues a run written by one process or by any number of
 ranks on any rank count: rank 0 alone reads the file and sends each rank the rows it holds. Field
-models restart from the frame's fields (the Adams-Bashforth history restarts); wcsph and the
-tracers from the frame's restart state (positions, velocities, densities and the first half
+models restart from the frame's fields (the Adams-Bashforth history restarts); wcsph, lagrangian_ns
+and the tracers from the frame's restart state (positions, velocities, densities and the first half
 kick's accelerations, or the AB2 history; the clock and the run's dt), which the decomposed runs
 write in the one-process layout: the continuation is the uninterrupted run's to round-off.
 
@@ -97,6 +97,15 @@ relative at tol 1e-8, 2e-11 at 1e-11; the cavity 9e-7 at 1e-8; tests/test_decomp
 Poiseuille with implicit viscosity 4e-11 at viscous_tol 1e-10, natural convection 3e-5 in the
 pressure and 4e-9 in the Nusselt number at tol 1e-8, static elasticity 3e-11 at tol 1e-10).
 
+The projection on moving particles ``lagrangian_ns`` is split by
+:class:`~pntwrks_warp.decomposed_lagrangian.DecomposedLagrangianNS` (the wcsph split, a halo of
+R + 2 spacings, a new split before a step that could carry a particle a spacing from where the
+split saw it; halo refreshes after the predictor, the explicit update and every boundary sweep,
+the pressure solve and the corrector; the initial projection and the dt of a one-process model on
+rank 0): equal to the single process to the solver tolerance (tests/test_decomposed_lagrangian.py:
+Taylor-Green 1.3e-9 relative at tol 1e-10, 2.7e-11 at 1e-12; a walled box 1.2e-7 in the pressure at
+1e-10; a free-surface tank, unpreconditioned, 1.8e-8 at 1e-11), restarts too.
+
 Initial expressions that draw ``rand()``/``randn()`` are evaluated by rank 0 on the global set as
 the single-domain model does (the scene's seed, in the internal order of the same neighbour build)
 and each rank gets its rows (:meth:`DecomposedModel._random_initial`): the start is the
@@ -113,7 +122,9 @@ takes Jacobi ('diag') or none, which the scene must ask for (it is not swapped i
 plate_hole at h = 1/8 takes 100 AMG iterations on one process, 250 Jacobi ones); Poisson's ``cg``
 and ``cr`` (symmetric matrices only) and ``relaxation`` solvers; ``solid`` with ``time.graph =
 'on'`` (its CUDA-graph replay is one-process only; ``'auto'`` steps directly); ``lagrangian_ns``
-(moving points without a decomposed driver).
+with several phases (``physics.densities``: the interface geometry's neighbour passes and rim
+stencils) or with a free surface and the Jacobi preconditioner (the distributed GMRES stops far
+from the solution on that system).
 """
 
 from __future__ import annotations
@@ -257,8 +268,9 @@ def _check_supported(scene: Scene) -> None:
 
         why = check_solid(scene)
     elif name == "lagrangian_ns":
-        why = ("its points move with the flow (neighbour lists rebuilt as they go) and every step solves a pressure "
-               "Poisson equation over all of them; it has no decomposed driver")
+        from .decomposed_lagrangian import check_lagrangian
+
+        why = check_lagrangian(scene)
     elif name == "poisson" and phys.get("solver", "bicgstab") not in ("bicgstab", "gmres"):
         why = (f"physics.solver = {phys.get('solver')!r}: its distributed solve is BiCGSTAB or GMRES (cg and cr "
                "assume a symmetric matrix, the meshfree Laplacian is not; the relaxation solver's sweeps are not "
@@ -275,7 +287,8 @@ def _check_supported(scene: Scene) -> None:
     if why:
         raise InvalidSceneError(
             f"scene.model = {name!r} cannot run decomposed across ranks: {why}; supported: "
-            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph, solid (run it with ranks = 1 through Simulation)")
+            f"{', '.join(SUPPORTED_MODELS)}, tracers, wcsph, solid, lagrangian_ns (run it with ranks = 1 through "
+            "Simulation)")
 
 
 def _check_navier_stokes(scene: Scene) -> str | None:
@@ -1233,11 +1246,12 @@ class DecomposedSimulation(Simulation):
         # The global set lives on the host of rank 0 alone: generated there (from the scene's seed),
         # split, each rank sent its rows, and used for the outputs (rank 0 holds O(N), the others their share).
         self.particles = _from_root(tr, lambda: build_particles(scene, "cpu", scene.scene.dtype))
+        from .decomposed_lagrangian import DecomposedLagrangianNS
         from .decomposed_solid import DecomposedSolid
         from .decomposed_wcsph import DecomposedWCSPH
 
-        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH, "solid": DecomposedSolid}.get(
-            scene.scene.model, DecomposedModel)
+        cls = {"tracers": DecomposedTracers, "wcsph": DecomposedWCSPH, "solid": DecomposedSolid,
+               "lagrangian_ns": DecomposedLagrangianNS}.get(scene.scene.model, DecomposedModel)
         extra = {"imbalance": imbalance} if cls is not DecomposedModel else {}
         self.model = cls(scene, self.particles, devices=devices, transport=tr, **extra)
         if not tr.is_root:
@@ -1347,9 +1361,9 @@ class DecomposedSimulation(Simulation):
                 raise _all_ranks(InvalidInputError(f"max_steps = {max_steps} must be beyond the step {step} of the "
                                                    f"frame the restart continues from (frame {index})"))
             scene.time.max_steps = int(max_steps)
-        moving = name in ("tracers", "wcsph", "solid")
+        moving = name in ("tracers", "wcsph", "solid", "lagrangian_ns")
         state = info["state"]
-        if name in ("wcsph", "solid") and state is None:
+        if name in ("wcsph", "solid", "lagrangian_ns") and state is None:
             raise _all_ranks(OutputError(f"frame {index} of {path}: the {name} model restarts only from frames that keep "
                                          "the restart state (the newest frames of a run with output.restart_data = "
                                          "true)"))
@@ -1362,7 +1376,8 @@ class DecomposedSimulation(Simulation):
                 sim.dt_limit, sim.dt_limit_reason = float(run["dt_limit"]), run["dt_limit_reason"]
                 sim._tell_model_dt()
                 arrays, attrs = (None if point is None else point.state.arrays), state["model"]
-                how = f"the restart state of frame {index} (the uninterrupted run's to round-off)"
+                how = (f"the restart state of frame {index} (the uninterrupted run's to "
+                       f"{'the pressure solver tolerance' if name == 'lagrangian_ns' else 'round-off'})")
             else:  # tracers: the frame's positions, AB2 restarts
                 attrs = {"advection": {"t": info["time"], "t0": info["time"], "n": None, "last_dt": None,
                                        "steps": step}}
