@@ -107,9 +107,6 @@ def check_lagrangian(scene) -> str | None:
         return ("physics.energy/species: the transported scalars on moving particles (their Taylor corrections, "
                 "the buoyancy's velocity scale, the Nusselt diagnostics of the gathered model) are not verified "
                 "decomposed")
-    if phys.get("densities") is not None:
-        return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
-                "the interface-preserving shift) are not decomposed")
     tank = phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None
     if tank and phys.get("preconditioner", "diag") == "diag":
         return ("physics.fluid_lo/fluid_hi (a free-surface tank) with physics.preconditioner = 'diag': BiCGSTAB "
@@ -128,7 +125,48 @@ class _RankLNS(ModelLagrangianNS):
     halo = None  # halo(arrays): their halo rows from the owners (collective over the ranks)
     _carry = None  # (rows, clock) the model starts from (start_split calls _start)
     _sides = ()  # the planar walls of the whole box
+    _phases = ()  # the phase ids of the whole set (a slab may hold one of them)
     _n_own = 0
+
+    def _phases_present(self) -> np.ndarray:
+        """The whole set's phase ids: whether the interface shift exists, the reference density
+        and the surface-tension check are the one process's decisions, not this slab's."""
+        return np.asarray(self._phases, dtype=np.int64)
+
+    def _interface_geometry(self):
+        """The one process's geometry (the highest phase id of the whole set), its GFDM gradient
+        stencils allowed to fail (the rim halo rows'; owned failures are checked in
+        :meth:`_interface`), the halo refreshed after each of its neighbour passes."""
+        from .interface import InterfaceGeometry
+        from .operators.gfdm import OperatorGFDM
+
+        op = OperatorGFDM(self.neighbors, ("gradient",), order=1, build=False)
+        op.allow_failed = True
+        op.build()
+        g = InterfaceGeometry(self.neighbors, op, present=self._phases)
+        g.halo = lambda arrays: self.halo(arrays)  # (set by the driver after the model is built)
+        return g
+
+    def _interface(self, ifc=None) -> None:
+        """The interface geometry on the current positions with a halo refresh after each neighbour
+        pass (:meth:`InterfaceGeometry._compute`); a gradient or curvature stencil of an owned row
+        that cannot be solved stops every rank, as one process stops (the rim halo rows' may fail)."""
+        ifc = ifc or self._iface
+        for op in (ifc.operator, ifc._smoother):
+            if op is not None:
+                op.update()
+        ifc.flags.zero_()
+        ifc._compute()
+        n = self._n_own
+        st = ifc.operator.status
+        bad = int(ifc.status.numpy()[:n].sum()) + (int(st.numpy()[:n].sum()) if st is not None else 0)
+        bad = self._reduce(bad, "sum")
+        if bad:
+            from .decomposition import _all_ranks
+
+            raise _all_ranks(StabilityError(
+                f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the interface geometry of {bad} "
+                "particles could not be solved: the interface particles scattered; lower time.dt"))
 
     def _check_boundaries(self):
         super()._check_boundaries()
@@ -137,7 +175,7 @@ class _RankLNS(ModelLagrangianNS):
         # the walls of the whole set (a slab may hold none of a side's points); as the one process
         p, v3 = self.particles, self.particles.x.dtype
         self._walls = self._planar_walls(self._sides, p.domain.hi) if self._sides else (v3(), v3(), v3(), v3())
-        self._images = 3 ** p.dim if self._sides else 1
+        self._images = 3 ** p.dim if self._sides and self._rho is None else 1  # (several phases: none, as one process)
 
     def _classify(self, y) -> None:
         """The base classification, then the halo's kinds and pressures from their owners and
@@ -298,9 +336,10 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
             tags, per = p.get("tags"), p.domain.periodic
             sides = [s for a in range(p.dim) for s in SIDES[2 * a: 2 * a + 2]
                      if not per[a] and s in p.tag_names and np.any(tags == p.tag_names[s])]
-            keys = ("tags", "volume", *(("normals",) if p.normals is not None else ()))
+            keys = ("tags", "volume", *(("normals",) if p.normals is not None else ()),
+                    *(("phase",) if ref._rho is not None else ()))
             mine = dict(vscale=ref._vscale, R=ref.neighbors.radius, sides=sides, keys=keys,
-                        info=_global_info(particles), fields=ref.fields)
+                        info=_global_info(particles), fields=ref.fields, phases=ref._phases_present().tolist())
         self.consts = c = tr.allgather([mine for _ in tr.local_ranks()])[0]
         self.glob = g = particles if ref is not None else c["info"]
         self._point_keys = c["keys"]
@@ -387,9 +426,10 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         codes = [_tag_codes(bc.tags, g.tag_names) for bc in self.scene.boundary]
         sc.boundary = [bc for bc, k in zip(self.scene.boundary, codes) if k is None or k & here]
         ps = ParticleSet.from_numpy(state["x"][:, : g.dim], normals=point.get("normals"), tags=point["tags"],
+                                    phase=point.get("phase"),
                                     tag_names=g.tag_names, volume=point["volume"], spacing=g.spacing, domain=g.domain,
                                     device=self.devices[q], dtype=g.dtype)
-        m = type("RankLagrangianNS", (_RankLNS,), {"_sides": tuple(c["sides"])})(sc, ps)
+        m = type("RankLagrangianNS", (_RankLNS,), {"_sides": tuple(c["sides"]), "_phases": tuple(c["phases"])})(sc, ps)
         assert np.array_equal(ps.perm, np.arange(ps.n))
         ps.x.assign(state["x"])
         m._kind.assign(state["kind"])  # the pressure rows' kinds (a free surface's classification) as carried

@@ -83,6 +83,13 @@ class InterfaceGeometry:
         kernel: SPH kernel of the smoothing and of ``"adami"``: ``"wendland"``, ``"cubic"``, ``"gaussian"``.
         density: ``"adami"`` only: ``{phase id: rho}`` [kg/m^3] for the density-weighted pair colour
             ``Ct_ij``; default equal densities (``Ct_ij = (C_i + C_j) / 2``).
+        present: the phase ids of the whole set (a decomposed rank's part may carry one of them);
+            default those the particles carry.
+
+    ``halo`` (attribute, default None): ``halo(arrays)`` refreshes the halo rows of ``arrays`` from
+    their owners (a decomposed rank's model sets it); :meth:`_compute` calls it after each
+    neighbour pass whose result a later pass reads at the neighbours (each smoothing of the
+    colour, its gradient, the curvature), so every owned row sees the single-domain values.
 
     Buffers (internal order, after :meth:`_compute`): ``c`` (colour, smoothed if asked),
     ``grad`` (``vec3``, [1/m]), ``n`` (``vec3``), ``valid``, ``band`` (int32 0/1), ``kappa`` [1/m],
@@ -91,7 +98,7 @@ class InterfaceGeometry:
 
     def __init__(self, neighbors: NeighborList, operator: Operator | None = None, *, phase: int | None = None,
                  method: str = "operator", smooth: int = 1, threshold: float = 0.01, kernel: str = "wendland",
-                 density: dict | None = None, smooth_curvature: int = 0):
+                 density: dict | None = None, smooth_curvature: int = 0, present=None):
         if not isinstance(neighbors, NeighborList):
             raise InvalidInputError(f"neighbors must be a NeighborList, got {type(neighbors).__name__}")
         if method not in METHODS:
@@ -113,7 +120,7 @@ class InterfaceGeometry:
         self.smooth_curvature = int(smooth_curvature)
         self.dim, self.method, self.smooth, self.threshold = p.dim, method, int(smooth), float(threshold)
         self.kernel = kernel
-        present = np.unique(p.phase.numpy())
+        present = np.unique(p.phase.numpy() if present is None else np.asarray(present, dtype=np.int64))
         if present.size < 2:
             raise InvalidInputError(f"phase: the particles carry one phase ({present.tolist()}); an interface needs "
                                     "at least two phases")
@@ -156,6 +163,7 @@ class InterfaceGeometry:
         self.status = wp.zeros(n, dtype=wp.int32, device=dev)
         self.flags = wp.zeros(1, dtype=wp.int32, device=dev)
         self.force = None
+        self.halo = None
 
     # ------------------------------------------------------------------ internal order (models)
     def _period(self):
@@ -180,8 +188,10 @@ class InterfaceGeometry:
         if self.smooth % 2 == 0:
             src, dst = self.c, self._c_raw
             wp.copy(self.c, self._c_raw)
+        halo = self.halo or (lambda arrays: None)
         for _ in range(self.smooth):
             self._smoother._apply(src, KS.VALUE, dst)
+            halo([dst])
             src, dst = dst, src
         c = self.c
         kid = SPH_KERNELS[self.kernel]
@@ -190,6 +200,7 @@ class InterfaceGeometry:
         else:
             launch(KI.colour_gradient_adami, p.n, [nl.offsets, nl.indices, p.x, period, support, kid, self.dim, c,
                                                    p.volume, self._densities(), self.grad], dev)
+        halo([self.grad])  # (the normals are pointwise: right on the halo once grad is)
         launch(KI.normals_from_gradient, p.n, [self.grad, scalar(s, self.threshold / p.spacing), self.n, self.valid],
                dev)
         launch(KI.interface_band, p.n, [nl.offsets, nl.indices, p.x, period, support, c, self.band], dev)
@@ -209,6 +220,10 @@ class InterfaceGeometry:
             launch(KI.curvature_adami, p.n, [nl.offsets, nl.indices, p.x, period, support, SPH_KERNELS[self.kernel],
                                              self.dim, p.volume,
                                              self.n, self.valid, self.band, self.kappa, self.status, self.flags], dev)
+        if self.halo is not None:
+            if self.smooth_curvature:  # (its pass reads the neighbours' band, not refreshed)
+                raise InvalidInputError("interface smooth_curvature with a halo (a decomposed set) is not supported")
+            self.halo([self.kappa])
         for _ in range(self.smooth_curvature):
             launch(KI.smooth_curvature, p.n, [nl.offsets, nl.indices, p.x, period, support, SPH_KERNELS[self.kernel],
                                               self.dim, self.grad, self.valid, self.band, self.kappa, self._kappa_tmp],

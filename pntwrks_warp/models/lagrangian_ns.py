@@ -403,7 +403,7 @@ class ModelLagrangianNS(ModelNavierStokes):
             self.integrator.reset_history()
         self._buoy = None
         if self._rho is not None and any(self.params.force or []):  # phase 0's hydrostatic in the pressure
-            self._rho_ref = float(self.params.densities[int(p.phase.numpy().min())])
+            self._rho_ref = float(self.params.densities[int(self._phases_present().min())])
             self._buoy = True  # the body force goes into the projection as pair jumps (gravity_jump)
             self._force = v3()
         self._gp = wp.zeros(self.n, dtype=v3, device=p.device)
@@ -451,7 +451,7 @@ class ModelLagrangianNS(ModelNavierStokes):
                 raise InvalidSceneError(f"physics.projection = {prm.projection!r} with physics.sigma or, with "
                                         "physics.densities, physics.force: their pair jumps take the standard "
                                         "projection ('auto' or 'standard')")
-            if prm.sigma > 0 and np.unique(ph).size < 2:
+            if prm.sigma > 0 and self._phases_present().size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
                                         "(give [[phases]] regions)")
         if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
@@ -514,14 +514,23 @@ class ModelLagrangianNS(ModelNavierStokes):
             mu = np.asarray(prm.viscosities, dtype=np.float64)[p.phase.numpy()]
             self._mu = wp.array(mu, dtype=p.dtype, device=p.device)
         self.units = {**self.units, "pressure": "Pa"}
-        from ..interface import InterfaceGeometry
-
         if prm.sigma > 0:
-            self._iface = InterfaceGeometry(self.neighbors)
-        if prm.shift_interface != "full" and prm.shift > 0 and np.unique(p.phase.numpy()).size > 1:
-            self._shift_ifc = self._iface if self._iface is not None else InterfaceGeometry(self.neighbors)
+            self._iface = self._interface_geometry()
+        if prm.shift_interface != "full" and prm.shift > 0 and self._phases_present().size > 1:
+            self._shift_ifc = self._iface if self._iface is not None else self._interface_geometry()
             self._own = wp.array((p.phase.numpy() == self._shift_ifc.phase).astype(np.float64), dtype=p.dtype,
                                  device=p.device)  # 1 in the colour's phase
+
+    def _phases_present(self) -> np.ndarray:
+        """The phase ids the particles carry (sorted; a decomposed rank's model: those of the whole set)."""
+        return np.unique(self.particles.phase.numpy())
+
+    def _interface_geometry(self):
+        """The interface geometry of the highest phase id (its default linear GFDM gradient, one
+        Shepard pass of the colour)."""
+        from ..interface import InterfaceGeometry
+
+        return InterfaceGeometry(self.neighbors)
 
     def _momentum_nu(self) -> float:
         """0 with ``physics.viscosities`` (their pairwise term is added in :meth:`rhs`)."""
@@ -533,7 +542,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         if getattr(self, "_mu", None) is None:
             return super()._viscous_rate_nu()
         prm = self.params
-        present = np.unique(self.particles.phase.numpy())
+        present = self._phases_present()
         mu, rho = np.asarray(prm.viscosities, dtype=np.float64), np.asarray(prm.densities, dtype=np.float64)
         best = 0.0
         for k in present:
@@ -605,7 +614,7 @@ class ModelLagrangianNS(ModelNavierStokes):
             from ..stability import capillary_dt
 
             prm = self.params
-            present = np.unique(self.particles.phase.numpy())
+            present = self._phases_present()
             rho = [prm.densities[k] for k in present]
             cap = capillary_dt(spacing=self.h, sigma=prm.sigma, densities=rho)
             if cap < best:
