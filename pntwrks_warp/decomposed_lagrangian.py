@@ -419,7 +419,9 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
 
         g, c = self.glob, self.consts
         sc = copy.deepcopy(self.scene)
-        sc.physics = dict(self.scene.physics or {}, velocity_scale=c["vscale"])  # the whole flow's
+        sc.physics = dict(self.scene.physics or {})
+        if c["vscale"] > 0:  # the whole flow's (0: a flow at rest, no physics.velocity_scale; no shift, as one process)
+            sc.physics["velocity_scale"] = c["vscale"]
         sc.neighbors.reorder = False  # fixed rows for the halo plans
         sc.neighbors.min_neighbors = 0  # the rim halo rows have short lists (owned stencils are checked)
         here = set(np.unique(point["tags"]).tolist())  # conditions with points here (BoundarySet refuses the others)
