@@ -265,9 +265,9 @@ def test_free_surface_tank_on_two_ranks(tmp_path):
     assert dx < 1e-10 and rel["velocity"] < 3e-8 and rel["pressure"] < 3e-7, (dx, rel)
 
 
-@pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.preconditioner = 'diag'"),
-                                       ("rising_bubble", "physics.densities")])
-def test_jacobi_in_a_tank_and_several_phases_are_refused(name, key, tmp_path):
+@pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.preconditioner = 'diag'")])
+def test_jacobi_in_a_tank_is_refused(name, key, tmp_path):
+    """(Several phases run decomposed: tests/test_decomposed_multiphase_lagrangian.py.)"""
     with pytest.raises(InvalidSceneError, match=f"'lagrangian_ns' cannot run decomposed.*{key}"):
         DecomposedSimulation(load_scene(name), ranks=2, out=tmp_path, progress=False)
 
