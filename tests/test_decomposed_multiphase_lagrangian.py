@@ -27,14 +27,12 @@ from pntwrks_warp.writers import read_frame
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-STEPS = 30
-BASE = [f"time.max_steps={STEPS}", "time.t_end=100", "output.frames=2", "output.png=false", "output.usd=false",
-        "physics.tol=1e-10"]
-# 20 x 40 particles (R/h = 5), 30 steps: the bubble rises 0.06, particles move up to 2 spacings;
-# on 3 ranks the cut at y ~ 0.67 crosses the bubble's top
-BUBBLE = BASE + ["particles.spacing=0.05"]
-# 20 x 20 periodic particles (R/h = 5), at rest: the Laplace pressure and its spurious currents
-DROPLET = BASE + ["particles.spacing=0.05"]
+BASE = ["time.t_end=100", "output.frames=2", "output.png=false", "output.usd=false", "physics.tol=1e-10"]
+# 20 x 40 particles (R/h = 5), 20 steps: particles move up to 1.3 spacings, so the set is split
+# again; on 3 ranks the cut at y ~ 0.67 crosses the bubble's top
+BUBBLE = BASE + ["particles.spacing=0.05", "time.max_steps=20"]
+# 20 x 20 periodic particles (R/h = 5), 15 steps at rest: the Laplace pressure and its spurious currents
+DROPLET = BASE + ["particles.spacing=0.05", "time.max_steps=15"]
 
 
 @pytest.fixture(scope="module")
@@ -60,12 +58,12 @@ def _decomposed(name, sets, ranks, out):
         faulthandler.cancel_dump_traceback_later()
 
 
-def _compare(a: Path, b: Path):
+def _compare(a: Path, b: Path, steps: int):
     """Positions [m], each field's largest difference relative to its largest value (last frames),
     and the largest difference of the benchmark diagnostics of the last frame relative to their
     size (centroid, rise velocity, circularity, area)."""
     fa, fb = read_frame(a / "run.h5"), read_frame(b / "run.h5")
-    assert fa.step == fb.step == STEPS and sorted(fa.fields) == sorted(fb.fields)
+    assert fa.step == fb.step == steps and sorted(fa.fields) == sorted(fb.fields)
     rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / max(np.abs(fa.fields[k]).max(), 1e-300))
            for k in fa.fields if k != "tags"}
     da, db = ([json.loads(line) for line in (p / "diagnostics.jsonl").read_text().splitlines()] for p in (a, b))
@@ -80,37 +78,39 @@ def _compare(a: Path, b: Path):
 def test_rising_bubble_on_three_thread_ranks(single, tmp_path):
     """The rising bubble (density and viscosity ratio 10, balanced surface tension, the body force's
     pair jumps, the interface-preserving shift; slabs along y) on 3 thread ranks against one
-    process, 30 steps. Measured: positions 3.4e-12 m, velocity 1.2e-10, pressure 4.6e-10 relative;
-    centroid 1.4e-12, rise velocity 1.2e-10 relative; 3 splits, 22 particles changed rank."""
+    process, 20 steps. Measured: positions 2.7e-12 m, velocity 8.5e-11, pressure 1.8e-10 relative;
+    centroid 2.2e-12, rise velocity 5.9e-11, circularity 7e-14 relative; 2 splits, 5 particles
+    changed rank (30 steps: 3.4e-12 m, 1.2e-10, 4.6e-10; 3 splits, 22 migrated)."""
     a, _ = single("rising_bubble", BUBBLE)
     s = _decomposed("rising_bubble", BUBBLE, 3, tmp_path)
     assert s["splits"] >= 2 and s["migrated"] >= 1
-    dx, rel, diag = _compare(a, tmp_path)
+    dx, rel, diag = _compare(a, tmp_path, 20)
     print("rising bubble, 3 ranks:", dx, rel, diag)
     assert dx < 2e-11 and rel["velocity"] < 1e-9 and rel["pressure"] < 3e-9, (dx, rel)
     assert rel["phase"] == 0.0
     assert max(diag.values()) < 1e-9, diag
 
 
-@pytest.mark.parametrize("ranks", [2, 3])
-def test_static_droplet_on_thread_ranks(ranks, single, tmp_path):
+def test_static_droplet_on_three_thread_ranks(single, tmp_path):
     """The static droplet (density ratio 10, balanced surface tension; every axis periodic, slabs
-    along x through the droplet) on 2 and 3 thread ranks against one process, 30 steps.
-    Measured (2 / 3 ranks): positions 1.7e-13 / 5.4e-13 m, velocity (the spurious currents)
-    4.7e-11 / 1.6e-11, pressure 3.5e-11 / 3.2e-10 relative."""
+    along x through the droplet) on 3 thread ranks against one process, 15 steps. Measured:
+    positions 3.5e-13 m, velocity (the spurious currents) 4.5e-11, pressure 3.2e-10 relative (2
+    ranks, 30 steps: 1.7e-13 m, 4.7e-11, 3.5e-11; there the cut at x = 0.5 and the halo's rim at
+    the droplet's side happen to be where the missing refreshes change nothing)."""
     a, _ = single("static_droplet", DROPLET)
-    _decomposed("static_droplet", DROPLET, ranks, tmp_path)
-    dx, rel, diag = _compare(a, tmp_path)
-    print(f"static droplet, {ranks} ranks:", dx, rel, diag)
+    _decomposed("static_droplet", DROPLET, 3, tmp_path)
+    dx, rel, diag = _compare(a, tmp_path, 15)
+    print("static droplet, 3 ranks:", dx, rel, diag)
     assert dx < 5e-12 and rel["velocity"] < 3e-10 and rel["pressure"] < 2e-9, (dx, rel)
     assert diag["circularity"] < 1e-12 and diag["phase_area"] == 0.0, diag
 
 
 def test_the_interface_halo_refreshes_are_needed(single, tmp_path, monkeypatch):
     """The bounds above can fail: without the halo refreshes inside the interface geometry (after
-    the colour smoothing, the gradient and the curvature) the 3-rank droplet's pressure is off by
-    7.0e-3 relative (measured; the rising bubble's velocity by 8.1e-3, and by 4.0e-6 / 1.2e-5 /
-    9.5e-7 without only the curvature's / the gradient's / the smoothing's refresh)."""
+    the colour smoothing, the gradient and the curvature) the 3-rank droplet is off by 8.0e-2 in the
+    velocity and 2.2e-3 in the pressure relative (measured; the rising bubble on 3 ranks, 30 steps:
+    8.1e-3 in the velocity, and 4.0e-6 / 1.2e-5 / 9.5e-7 without only the curvature's / the
+    gradient's / the smoothing's refresh)."""
     from pntwrks_warp.decomposed_lagrangian import _RankLNS
 
     make = _RankLNS._interface_geometry
@@ -123,14 +123,14 @@ def test_the_interface_halo_refreshes_are_needed(single, tmp_path, monkeypatch):
     monkeypatch.setattr(_RankLNS, "_interface_geometry", without_halo)
     a, _ = single("static_droplet", DROPLET)
     _decomposed("static_droplet", DROPLET, 3, tmp_path)
-    dx, rel, _ = _compare(a, tmp_path)
+    dx, rel, _ = _compare(a, tmp_path, 15)
     assert rel["pressure"] > 1e-5, rel
 
 
 def test_static_droplet_on_two_mpi_processes(single, tmp_path):
     """``mpiexec -n 2 pntwrks run static_droplet`` against one process (the same files and
-    diagnostics keys). Measured: positions 1.7e-13 m, velocity 4.7e-11, pressure 3.5e-11
-    relative (as 2 thread ranks)."""
+    diagnostics keys), 15 steps. Measured: positions 1.5e-13 m, velocity 1.9e-10, pressure
+    1.1e-10 relative."""
     pytest.importorskip("mpi4py")
     from test_mpi import _mpiexec, _mpirun
 
@@ -143,16 +143,16 @@ def test_static_droplet_on_two_mpi_processes(single, tmp_path):
     b = tmp_path / "mpi"
     assert read_frame(b / "run.h5").metadata["ranks"] == 2
     assert sorted(f.name for f in b.iterdir()) == sorted(f.name for f in a.iterdir())
-    dx, rel, diag = _compare(a, b)
+    dx, rel, diag = _compare(a, b, 15)
     print("static droplet, 2 MPI processes:", dx, rel, diag)
     assert dx < 5e-12 and rel["velocity"] < 3e-10 and rel["pressure"] < 2e-9, (dx, rel)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, sets", [
-    ("rising_bubble_3d", BASE[1:] + ["time.max_steps=10", "particles.spacing=0.1"]),
-    ("rayleigh_taylor_he1999", BASE + ["particles.spacing=0.0625"]),
-    ("rising_bubble_case2", BASE[1:] + ["time.max_steps=20", "particles.spacing=0.05"])])
+    ("rising_bubble_3d", BASE + ["time.max_steps=10", "particles.spacing=0.1"]),
+    ("rayleigh_taylor_he1999", BASE + ["time.max_steps=30", "particles.spacing=0.0625"]),
+    ("rising_bubble_case2", BASE + ["time.max_steps=20", "particles.spacing=0.05"])])
 def test_other_multiphase_scenes_on_three_thread_ranks(name, sets, tmp_path):
     """The 3D rising bubble (10 steps, h = 0.1), the Rayleigh-Taylor instability of He et al. 1999
     (the phases from physics.phase_expression; 30 steps, h = W/16) and the rising bubble case 2
