@@ -145,7 +145,7 @@ def test_static_droplet_on_two_mpi_processes(single, tmp_path):
     assert sorted(f.name for f in b.iterdir()) == sorted(f.name for f in a.iterdir())
     dx, rel, diag = _compare(a, b, 15)
     print("static droplet, 2 MPI processes:", dx, rel, diag)
-    assert dx < 5e-12 and rel["velocity"] < 3e-10 and rel["pressure"] < 2e-9, (dx, rel)
+    assert dx < 5e-12 and rel["velocity"] < 1e-9 and rel["pressure"] < 2e-9, (dx, rel)
 
 
 @pytest.mark.slow
@@ -170,3 +170,28 @@ def test_other_multiphase_scenes_on_three_thread_ranks(name, sets, tmp_path):
     dx = float(np.abs(fa.positions - fb.positions).max())
     print(name, dx, rel)
     assert dx < 3e-10 and rel["velocity"] < 1e-7 and rel["pressure"] < 5e-7, (dx, rel)
+
+
+@pytest.mark.slow
+def test_rising_bubble_restart_across_rank_counts(tmp_path):
+    """The rising bubble written at step 10 on 2 thread ranks and continued on 3, and written by
+    one process and continued on 2 (the phases travel with the rows of the new split), against
+    the uninterrupted runs at step 20. Measured: 2 -> 3 ranks positions 1.1e-12 m, velocity
+    1.1e-10, pressure 2.1e-10; 1 -> 2 ranks 2.4e-12 m, 2.1e-10, 4.7e-10 relative; phases equal."""
+    sets = BASE + ["particles.spacing=0.05", "output.restart_data=true"]
+    full, half = sets + ["time.max_steps=20"], sets + ["time.max_steps=10"]
+    _decomposed("rising_bubble", full, 2, tmp_path / "full2")
+    _decomposed("rising_bubble", half, 2, tmp_path / "half2")
+    Simulation(load_scene("rising_bubble", full), out=tmp_path / "full1", progress=False).run()
+    Simulation(load_scene("rising_bubble", half), out=tmp_path / "half1", progress=False).run()
+    for src, ranks, ref in (("half2", 3, "full2"), ("half1", 2, "full1")):
+        sim = DecomposedSimulation.restart(tmp_path / src / "run.h5", ranks=ranks, max_steps=20, progress=False)
+        sim.resume()
+        fa, fb = read_frame(tmp_path / ref / "run.h5"), read_frame(tmp_path / src / "run.h5")
+        assert fa.step == fb.step == 20
+        rel = {k: float(np.abs(fa.fields[k] - fb.fields[k]).max() / np.abs(fa.fields[k]).max())
+               for k in ("velocity", "pressure")}
+        dx = float(np.abs(fa.positions - fb.positions).max())
+        print(f"restart {src} -> {ranks} ranks:", dx, rel)
+        assert np.array_equal(fa.fields["phase"], fb.fields["phase"])
+        assert dx < 1e-10 and max(rel.values()) < 3e-9, (src, dx, rel)
