@@ -64,10 +64,31 @@ one process, none converged in 5000 at tol 1e-11, dt 3e-4; the dam break there o
 tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 relative to one process (the solve's floor ``tol V /
 (h dt) sqrt(N)`` is large against |b| in a tank). Tests: a shallow tank.
 
+Several phases (``physics.densities``): the phase ids travel with the rows at every split (the
+per-particle densities and viscosities follow from them). The interface geometry
+(:class:`~pntwrks_warp.interface.InterfaceGeometry`: colour, one Shepard smoothing, GFDM gradient,
+normals, band, curvature) chains neighbour passes, each reading the last one's result at the
+neighbours; its ``halo`` hook refreshes the halo rows after the smoothing, the gradient (the
+normals are pointwise from it) and the curvature (which the balanced surface tension's pair
+jumps and the pairwise correction read at the neighbours), three messages per geometry, once a
+step. (A halo wide enough for the chain instead, R + 2 delta + 3 R, would hold about three times
+the rows, and every other pass of the step, the stencils, the matrix and each solve's products,
+would pay for them; a refresh after each pass keeps the one-phase halo.) Its gradient stencils
+may fail on the rim halo rows; a failed gradient or curvature of an owned row (summed over the
+ranks) stops every rank. The decisions a one-process run takes from the whole set are the whole
+set's: the phase ids present (the interface's phase, whether the interface-preserving shift
+exists, the reference density of the body force's hydrostatic, the surface-tension check), the
+dt with its capillary limit (rank 0's model), and the benchmark diagnostics (centroid, rise
+velocity, area, circularity or sphericity) from the gathered set. Measured
+(tests/test_decomposed_multiphase_lagrangian.py, tol 1e-10, 3 ranks): the rising bubble 8.5e-11
+relative in the velocity and 1.8e-10 in the pressure after 20 steps, the static droplet 4.5e-11 and
+3.2e-10, the 3D rising bubble, Rayleigh-Taylor (He et al. 1999) and case 2 likewise (Rayleigh-Taylor
+2.4e-8 in the velocity, 4.9e-11 at tol 1e-12); without the interface's refreshes the droplet is off
+by 8e-2 in the velocity, the bubble by 8e-3 (without the curvature's alone 4e-6). The
+geometry's ``smooth_curvature`` passes (not used by the model) are refused with a halo.
+
 Refused (:func:`check_lagrangian`): free-surface tanks with the Jacobi preconditioner (above),
-several phases (``physics.densities``: the interface geometry's three neighbour passes, its
-stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
-shift), the transported scalars (``physics.energy``/``species``: their Taylor corrections and the
+the transported scalars (``physics.energy``/``species``: their Taylor corrections and the
 gathered model's heat diagnostics are not verified decomposed) and what ``navier_stokes`` refuses
 (the AMG preconditioner).
 """
