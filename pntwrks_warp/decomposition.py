@@ -122,8 +122,7 @@ takes Jacobi ('diag') or none, which the scene must ask for (it is not swapped i
 plate_hole at h = 1/8 takes 100 AMG iterations on one process, 250 Jacobi ones); Poisson's ``cg``
 and ``cr`` (symmetric matrices only) and ``relaxation`` solvers; ``solid`` with ``time.graph =
 'on'`` (its CUDA-graph replay is one-process only; ``'auto'`` steps directly); ``lagrangian_ns``
-with several phases (``physics.densities``: the interface geometry's neighbour passes and rim
-stencils) or with a free surface and the Jacobi preconditioner (the distributed GMRES stops far
+with energy/species or with a free surface and the Jacobi preconditioner (the distributed GMRES stops far
 from the solution on that system).
 """
 
