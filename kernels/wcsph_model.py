@@ -59,6 +59,124 @@ DIFFUSION = {"none": 0, "molteni": 1, "antuono": 2, "fourtakas": 3}
 
 
 @functools.cache
+def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
+    """The neighbour walks that the one-phase model and the multiphase model
+    (:mod:`~pntwrks_warp.kernels.wcsph_multiphase`) share, one body each. ``phases`` is a
+    compile-time switch: with it the density gradient and the diffusion take the neighbours of
+    i's own phase only (``phase[j] == phase[i]``) and the continuity sums v_ij . grad_i W_ij
+    without m_j (the number-density form); without it no phase is read (the one-phase kernels
+    pass any int array for ``phase``), so one fluid pays nothing for the multiphase form.
+    ``density_gradient``, ``continuity`` and ``kick_watch`` as in the kernels of the same names."""
+    s = dtype
+    vec = VEC3[dtype]
+    mat = wp.types.matrix(shape=(3, 3), dtype=dtype)
+    F = pair_funcs(dim, dtype, kernel)
+
+    @wp.func
+    def own_phase(i: int, phase: wp.array(dtype=wp.int32)):
+        """Phase id of particle i (0 without ``phases``: not read)."""
+        if wp.static(phases):
+            return phase[i]
+        return wp.int32(0)
+
+    @wp.func
+    def diffusing(j: int, tags: wp.array(dtype=int), wall: int, phase: wp.array(dtype=wp.int32), ki: wp.int32):
+        """Whether neighbour j enters the density gradient and the diffusion: a fluid particle (of phase ki)."""
+        if wp.static(phases):
+            return tags[j] != wall and phase[j] == ki
+        return tags[j] != wall
+
+    @wp.func
+    def density_gradient(i: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
+                         rho: wp.array(dtype=s), mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int,
+                         phase: wp.array(dtype=wp.int32), period: vec, support: s):
+        """Renormalised density gradient <grad rho>^L_i of fluid particle i (0 where singular)."""
+        xi = x[i]
+        rho_i = rho[i]
+        ki = own_phase(i, phase)
+        r_max2 = support * support
+        m = mat()
+        g = vec()
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if diffusing(j, tags, wall, phase, ki):
+                x_ij = min_image(xi - x[j], period)
+                r2 = wp.dot(x_ij, x_ij)
+                if r2 < r_max2 and r2 > s(0.0):
+                    gw = F.grad_kernel(x_ij, r2, support)
+                    vj = mass[j] / rho[j]
+                    m -= vj * wp.outer(x_ij, gw)  # x_ji (x) grad_i W_ij
+                    g += (vj * (rho[j] - rho_i)) * gw
+        if wp.static(dim == 2):
+            m[2, 2] = s(1.0)
+        out = vec()
+        # ~1 in the bulk; a particle with too few fluid neighbours keeps the plain form
+        if wp.abs(wp.determinant(m)) > s(1e-2):
+            out = wp.inverse(wp.transpose(m)) * g
+        return out
+
+    @wp.func
+    def continuity(i: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
+                   v: wp.array(dtype=vec), rho: wp.array(dtype=s), mass: wp.array(dtype=s), tags: wp.array(dtype=int),
+                   wall: int, phase: wp.array(dtype=wp.int32), grad: wp.array(dtype=vec), period: vec, support: s,
+                   diffusion: int, gravity: vec, rho0: s, B: s, inv_gamma: s):
+        """The continuity's two sums over fluid particle i's neighbours: sum_j m_j v_ij . grad_i W_ij
+        (with ``phases`` without m_j) and the diffusion's D_i (``diffusion`` as ``DIFFUSION``;
+        rho0, B, 1/gamma of i's phase)."""
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        g_i = grad[i]
+        ki = own_phase(i, phase)
+        r_max2 = support * support
+        d = s(0.0)
+        dd = s(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                gw = F.grad_kernel(x_ij, r2, support)
+                m_j = mass[j]
+                if wp.static(phases):
+                    d += wp.dot(vi - v[j], gw)
+                else:
+                    d += m_j * wp.dot(vi - v[j], gw)
+                if diffusion != 0 and diffusing(j, tags, wall, phase, ki):
+                    rho_j = rho[j]
+                    diff = rho_j - rho_i
+                    if diffusion == 2:
+                        diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
+                    elif diffusion == 3:  # less the hydrostatic rho_j - rho_i (p_j - p_i = -rho0 g . x_ij)
+                        diff -= rho0 * (wp.pow(s(1.0) - rho0 * wp.dot(gravity, x_ij) / B, inv_gamma) - s(1.0))
+                    dd -= (m_j / rho_j) * s(2.0) * diff * wp.dot(x_ij, gw) / r2
+        return d, dd
+
+    @wp.func
+    def kick_watch(i: int, v: wp.array(dtype=vec), rho: wp.array(dtype=s), a: wp.array(dtype=vec), half_dt: s,
+                   v2_limit: s, a2_limit: s, rho0: s, dev_limit: s, clock: wp.array(dtype=int),
+                   first: wp.array(dtype=int)):
+        """Second half kick of fluid particle i and the watch (rho0: of i's phase)."""
+        ai = a[i]
+        vn = v[i] + half_dt * ai
+        v[i] = vn
+        r = rho[i]
+        step = clock[0] + 1
+        v2 = wp.dot(vn, vn)
+        a2 = wp.dot(ai, ai)
+        if not (wp.isfinite(v2) and wp.isfinite(a2) and wp.isfinite(r)):
+            wp.atomic_min(first, 0, step)
+        if v2 > v2_limit:
+            wp.atomic_min(first, 1, step)
+        if a2 > a2_limit:
+            wp.atomic_min(first, 2, step)
+        if wp.abs(r / rho0 - s(1.0)) > dev_limit:
+            wp.atomic_min(first, 3, step)
+
+    return types.SimpleNamespace(density_gradient=density_gradient, continuity=continuity, kick_watch=kick_watch)
+
+
+@functools.cache
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
     ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
@@ -67,8 +185,8 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
     s = dtype
     vec = VEC3[dtype]
-    mat = wp.types.matrix(shape=(3, 3), dtype=dtype)
     F = pair_funcs(dim, dtype, kernel)
+    M = model_pair_funcs(dim, dtype, kernel, False)
     module = f"pntwrks_wcsph_model_{dim}d_{dtype.__name__}_{kernel}" + ("_fastmath" if fast_math else "")
     wp.get_module(module).options["fast_math"] = bool(fast_math)
 
@@ -129,26 +247,7 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         i = wp.tid() + start
         out = vec()
         if tags[i] != wall:
-            xi = x[i]
-            rho_i = rho[i]
-            r_max2 = support * support
-            m = mat()
-            g = vec()
-            for k in range(offsets[i], offsets[i + 1]):
-                j = indices[k]
-                if tags[j] != wall:
-                    x_ij = min_image(xi - x[j], period)
-                    r2 = wp.dot(x_ij, x_ij)
-                    if r2 < r_max2 and r2 > s(0.0):
-                        gw = F.grad_kernel(x_ij, r2, support)
-                        vj = mass[j] / rho[j]
-                        m -= vj * wp.outer(x_ij, gw)  # x_ji (x) grad_i W_ij
-                        g += (vj * (rho[j] - rho_i)) * gw
-            if wp.static(dim == 2):
-                m[2, 2] = s(1.0)
-            # ~1 in the bulk; a particle with too few fluid neighbours keeps the plain form
-            if wp.abs(wp.determinant(m)) > s(1e-2):
-                out = wp.inverse(wp.transpose(m)) * g
+            out = M.density_gradient(i, offsets, indices, x, rho, mass, tags, wall, tags, period, support)
         grad[i] = out
 
     @wp.kernel(module=module)
@@ -161,29 +260,8 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         if tags[i] == wall:
             drho[i] = s(0.0)
             return
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
-        g_i = grad[i]
-        r_max2 = support * support
-        d = s(0.0)
-        dd = s(0.0)
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                gw = F.grad_kernel(x_ij, r2, support)
-                m_j = mass[j]
-                d += m_j * wp.dot(vi - v[j], gw)
-                if diffusion != 0 and tags[j] != wall:
-                    rho_j = rho[j]
-                    diff = rho_j - rho_i
-                    if diffusion == 2:
-                        diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
-                    elif diffusion == 3:  # less the hydrostatic rho_j - rho_i (p_j - p_i = -rho0 g . x_ij)
-                        diff -= rho0 * (wp.pow(s(1.0) - rho0 * wp.dot(gravity, x_ij) / B, s(1.0 / 7.0)) - s(1.0))
-                    dd -= (m_j / rho_j) * s(2.0) * diff * wp.dot(x_ij, gw) / r2
+        d, dd = M.continuity(i, offsets, indices, x, v, rho, mass, tags, wall, tags, grad, period, support, diffusion,
+                             gravity, rho0, B, s(1.0 / 7.0))
         drho[i] = d + delta_hc * dd
 
     @wp.kernel(module=module)
@@ -301,23 +379,8 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         first step (``clock[0] + 1``) at which kind k (NaN/inf, speed, acceleration, density
         deviation) was seen."""
         i = wp.tid() + start
-        if tags[i] == wall:
-            return
-        ai = a[i]
-        vn = v[i] + half_dt * ai
-        v[i] = vn
-        r = rho[i]
-        step = clock[0] + 1
-        v2 = wp.dot(vn, vn)
-        a2 = wp.dot(ai, ai)
-        if not (wp.isfinite(v2) and wp.isfinite(a2) and wp.isfinite(r)):
-            wp.atomic_min(first, 0, step)
-        if v2 > v2_limit:
-            wp.atomic_min(first, 1, step)
-        if a2 > a2_limit:
-            wp.atomic_min(first, 2, step)
-        if wp.abs(r / rho0 - s(1.0)) > dev_limit:
-            wp.atomic_min(first, 3, step)
+        if tags[i] != wall:
+            M.kick_watch(i, v, rho, a, half_dt, v2_limit, a2_limit, rho0, dev_limit, clock, first)
 
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,

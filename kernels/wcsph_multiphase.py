@@ -44,6 +44,7 @@ import warp as wp
 
 from .common import VEC3, min_image
 from .wcsph import KERNEL_DR, pair_funcs
+from .wcsph_model import model_pair_funcs
 
 
 @functools.cache
@@ -54,8 +55,8 @@ def make_wcsph_multiphase_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
         raise ValueError(f"unsupported multiphase WCSPH configuration {(dim, dtype, kernel)}")
     s = dtype
     vec = VEC3[dtype]
-    mat = wp.types.matrix(shape=(3, 3), dtype=dtype)
     F = pair_funcs(dim, dtype, kernel)
+    M = model_pair_funcs(dim, dtype, kernel, True)
     module = f"pntwrks_wcsph_multiphase_{dim}d_{dtype.__name__}_{kernel}"
 
     @wp.func
@@ -144,26 +145,7 @@ def make_wcsph_multiphase_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
         i = wp.tid() + start
         out = vec()
         if tags[i] != wall:
-            xi = x[i]
-            rho_i = rho[i]
-            ki = phase[i]
-            r_max2 = support * support
-            m = mat()
-            g = vec()
-            for k in range(offsets[i], offsets[i + 1]):
-                j = indices[k]
-                if tags[j] != wall and phase[j] == ki:
-                    x_ij = min_image(xi - x[j], period)
-                    r2 = wp.dot(x_ij, x_ij)
-                    if r2 < r_max2 and r2 > s(0.0):
-                        gw = F.grad_kernel(x_ij, r2, support)
-                        vj = mass[j] / rho[j]
-                        m -= vj * wp.outer(x_ij, gw)
-                        g += (vj * (rho[j] - rho_i)) * gw
-            if wp.static(dim == 2):
-                m[2, 2] = s(1.0)
-            if wp.abs(wp.determinant(m)) > s(1e-2):
-                out = wp.inverse(wp.transpose(m)) * g
+            out = M.density_gradient(i, offsets, indices, x, rho, mass, tags, wall, phase, period, support)
         grad[i] = out
 
     @wp.kernel(module=module)
@@ -178,31 +160,9 @@ def make_wcsph_multiphase_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
         if tags[i] == wall:
             drho[i] = s(0.0)
             return
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
-        g_i = grad[i]
         ki = phase[i]
-        r0 = rho0[ki]
-        r_max2 = support * support
-        d = s(0.0)
-        dd = s(0.0)
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                gw = F.grad_kernel(x_ij, r2, support)
-                d += wp.dot(vi - v[j], gw)
-                if diffusion != 0 and tags[j] != wall and phase[j] == ki:
-                    rho_j = rho[j]
-                    diff = rho_j - rho_i
-                    if diffusion == 2:
-                        diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
-                    elif diffusion == 3:
-                        diff -= r0 * (wp.pow(s(1.0) - r0 * wp.dot(gravity, x_ij) / B[ki], s(1.0) / gamma[ki])
-                                      - s(1.0))
-                    dd -= (mass[j] / rho_j) * s(2.0) * diff * wp.dot(x_ij, gw) / r2
+        d, dd = M.continuity(i, offsets, indices, x, v, rho, mass, tags, wall, phase, grad, period, support, diffusion,
+                             gravity, rho0[ki], B[ki], s(1.0) / gamma[ki])
         drho[i] = mass[i] * d + delta_hc[ki] * dd
 
     @wp.kernel(module=module)
@@ -274,23 +234,8 @@ def make_wcsph_multiphase_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
         """The single-phase ``kick_watch`` with each particle's density deviation taken from its
         phase's rho0_k."""
         i = wp.tid() + start
-        if tags[i] == wall:
-            return
-        ai = a[i]
-        vn = v[i] + half_dt * ai
-        v[i] = vn
-        r = rho[i]
-        step = clock[0] + 1
-        v2 = wp.dot(vn, vn)
-        a2 = wp.dot(ai, ai)
-        if not (wp.isfinite(v2) and wp.isfinite(a2) and wp.isfinite(r)):
-            wp.atomic_min(first, 0, step)
-        if v2 > v2_limit:
-            wp.atomic_min(first, 1, step)
-        if a2 > a2_limit:
-            wp.atomic_min(first, 2, step)
-        if wp.abs(r / rho0[phase[i]] - s(1.0)) > dev_limit:
-            wp.atomic_min(first, 3, step)
+        if tags[i] != wall:
+            M.kick_watch(i, v, rho, a, half_dt, v2_limit, a2_limit, rho0[phase[i]], dev_limit, clock, first)
 
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,
