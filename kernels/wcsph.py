@@ -112,6 +112,62 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         i = wp.tid() + start
         p[i] = tait(rho[i], rho0, B)
 
+    # ---------------------------------------------------------------- one body per pair term
+    # The CSR and hash-grid kernels differ only in how they walk i's neighbours j; what they do
+    # with i and with each pair is here once.
+    @wp.func
+    def own_state(i: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s),
+                  p: wp.array(dtype=s), rho0: s, B: s):
+        """x_i, v_i, rho_i and a_i = p_i / rho_i^2."""
+        rho_i = rho[i]
+        return x[i], v[i], rho_i, pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
+
+    @wp.func
+    def fused_terms(d: s, acc: vec, x_ij: vec, r2: s, v_ij: vec, m_j: s, rho_j: s, p_j: s, rho_i: s, a_i: s,
+                    support: s, c_visc: s, eps_h2: s):
+        """d + m_j v_ij . grad_i W_ij and acc - m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij."""
+        gw = grad_kernel(x_ij, r2, support)
+        d += m_j * wp.dot(v_ij, gw)
+        c = momentum_coeff(a_i, rho_i, p_j, rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
+        acc -= (m_j * c) * gw
+        return d, acc
+
+    @wp.func
+    def fused_pair(j: int, xi: vec, vi: vec, rho_i: s, a_i: s, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+                   rho: wp.array(dtype=s), p: wp.array(dtype=s), mass: wp.array(dtype=s), period: vec, support: s,
+                   r_max2: s, c_visc: s, eps_h2: s, rho0: s, B: s, d: s, acc: vec):
+        """Neighbour j's continuity and momentum terms added to d and acc (none beyond R)."""
+        x_ij = min_image(xi - x[j], period)
+        r2 = wp.dot(x_ij, x_ij)
+        if r2 < r_max2 and r2 > s(0.0):
+            rho_j = rho[j]
+            d, acc = fused_terms(d, acc, x_ij, r2, vi - v[j], mass[j], rho_j, pressure(p, j, rho_j, rho0, B), rho_i,
+                                 a_i, support, c_visc, eps_h2)
+        return d, acc
+
+    @wp.func
+    def continuity_pair(j: int, xi: vec, vi: vec, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+                        mass: wp.array(dtype=s), period: vec, support: s, r_max2: s, d: s):
+        """d + m_j v_ij . grad_i W_ij (d beyond R)."""
+        x_ij = min_image(xi - x[j], period)
+        r2 = wp.dot(x_ij, x_ij)
+        if r2 < r_max2 and r2 > s(0.0):
+            d += mass[j] * wp.dot(vi - v[j], grad_kernel(x_ij, r2, support))
+        return d
+
+    @wp.func
+    def momentum_pair(j: int, xi: vec, vi: vec, rho_i: s, a_i: s, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+                      rho: wp.array(dtype=s), p: wp.array(dtype=s), mass: wp.array(dtype=s), period: vec,
+                      support: s, r_max2: s, c_visc: s, eps_h2: s, rho0: s, B: s, acc: vec):
+        """acc - m_j (p_i/rho_i^2 + p_j/rho_j^2 + Pi_ij) grad_i W_ij (acc beyond R)."""
+        x_ij = min_image(xi - x[j], period)
+        r2 = wp.dot(x_ij, x_ij)
+        if r2 < r_max2 and r2 > s(0.0):
+            rho_j = rho[j]
+            c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, vi - v[j], x_ij, r2, c_visc, eps_h2)
+            acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
+        return acc
+
     # ---------------------------------------------------------------- stored CSR lists
     @wp.kernel(module=module)
     def csr_fused(
@@ -121,27 +177,15 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         gravity: vec, drho: wp.array(dtype=s), dv: wp.array(dtype=vec),
     ):
         i = wp.tid() + start
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
-        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
+        xi, vi, rho_i, a_i = own_state(i, x, v, rho, p, rho0, B)
         r_max2 = support * support
         d = s(0.0)
         acc = vec()
         k = offsets[i]
         k_end = offsets[i + 1]
         while k < k_end:
-            j = indices[k]
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                gw = grad_kernel(x_ij, r2, support)
-                v_ij = vi - v[j]
-                m_j = mass[j]
-                d += m_j * wp.dot(v_ij, gw)
-                rho_j = rho[j]
-                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
-                acc -= (m_j * c) * gw
+            d, acc = fused_pair(indices[k], xi, vi, rho_i, a_i, x, v, rho, p, mass, period, support, r_max2, c_visc,
+                                eps_h2, rho0, B, d, acc)
             k += 1
         drho[i] = d
         dv[i] = acc + gravity
@@ -179,14 +223,11 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
             aj = xm[j]
             x_ij = min_image(xi - vec(aj[0], aj[1], aj[2]), period)
             r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
+            if r2 < r_max2 and r2 > s(0.0):  # the second record only for a neighbour within R
                 bj = vr[j]
                 rho_j = bj[3]
-                gw = grad_kernel(x_ij, r2, support)
-                v_ij = vi - vec(bj[0], bj[1], bj[2])
-                d += aj[3] * wp.dot(v_ij, gw)
-                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
-                acc -= (aj[3] * c) * gw
+                d, acc = fused_terms(d, acc, x_ij, r2, vi - vec(bj[0], bj[1], bj[2]), aj[3], rho_j,
+                                     pressure(p, j, rho_j, rho0, B), rho_i, a_i, support, c_visc, eps_h2)
             k += 1
         drho[i] = d
         dv[i] = acc + gravity
@@ -205,11 +246,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         k = offsets[i]
         k_end = offsets[i + 1]
         while k < k_end:
-            j = indices[k]
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                d += mass[j] * wp.dot(vi - v[j], grad_kernel(x_ij, r2, support))
+            d = continuity_pair(indices[k], xi, vi, x, v, mass, period, support, r_max2, d)
             k += 1
         drho[i] = d
 
@@ -221,23 +258,14 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         gravity: vec, dv: wp.array(dtype=vec),
     ):
         i = wp.tid() + start
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
-        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
+        xi, vi, rho_i, a_i = own_state(i, x, v, rho, p, rho0, B)
         r_max2 = support * support
         acc = vec()
         k = offsets[i]
         k_end = offsets[i + 1]
         while k < k_end:
-            j = indices[k]
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                rho_j = rho[j]
-                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, vi - v[j], x_ij, r2,
-                                   c_visc, eps_h2)
-                acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
+            acc = momentum_pair(indices[k], xi, vi, rho_i, a_i, x, v, rho, p, mass, period, support, r_max2, c_visc,
+                                eps_h2, rho0, B, acc)
             k += 1
         dv[i] = acc + gravity
 
@@ -250,24 +278,13 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         gravity: vec, drho: wp.array(dtype=s), dv: wp.array(dtype=vec),
     ):
         i = wp.hash_grid_point_id(grid, wp.tid() + start)
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
-        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
+        xi, vi, rho_i, a_i = own_state(i, x, v, rho, p, rho0, B)
         r_max2 = support * support
         d = s(0.0)
         acc = vec()
         for j in wp.hash_grid_query(grid, xi, support):
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                gw = grad_kernel(x_ij, r2, support)
-                v_ij = vi - v[j]
-                m_j = mass[j]
-                d += m_j * wp.dot(v_ij, gw)
-                rho_j = rho[j]
-                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
-                acc -= (m_j * c) * gw
+            d, acc = fused_pair(j, xi, vi, rho_i, a_i, x, v, rho, p, mass, period, support, r_max2, c_visc, eps_h2,
+                                rho0, B, d, acc)
         drho[i] = d
         dv[i] = acc + gravity
 
@@ -283,10 +300,7 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         r_max2 = support * support
         d = s(0.0)
         for j in wp.hash_grid_query(grid, xi, support):
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                d += mass[j] * wp.dot(vi - v[j], grad_kernel(x_ij, r2, support))
+            d = continuity_pair(j, xi, vi, x, v, mass, period, support, r_max2, d)
         drho[i] = d
 
     @wp.kernel(module=module)
@@ -297,20 +311,12 @@ def make_wcsph_kernels(dim: int, dtype, kernel: str = "cubic_spline", eos: str =
         gravity: vec, dv: wp.array(dtype=vec),
     ):
         i = wp.hash_grid_point_id(grid, wp.tid() + start)
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
-        a_i = pressure(p, i, rho_i, rho0, B) / (rho_i * rho_i)
+        xi, vi, rho_i, a_i = own_state(i, x, v, rho, p, rho0, B)
         r_max2 = support * support
         acc = vec()
         for j in wp.hash_grid_query(grid, xi, support):
-            x_ij = min_image(xi - x[j], period)
-            r2 = wp.dot(x_ij, x_ij)
-            if r2 < r_max2 and r2 > s(0.0):
-                rho_j = rho[j]
-                c = momentum_coeff(a_i, rho_i, pressure(p, j, rho_j, rho0, B), rho_j, vi - v[j], x_ij, r2,
-                                   c_visc, eps_h2)
-                acc -= (mass[j] * c) * grad_kernel(x_ij, r2, support)
+            acc = momentum_pair(j, xi, vi, rho_i, a_i, x, v, rho, p, mass, period, support, r_max2, c_visc, eps_h2,
+                                rho0, B, acc)
         dv[i] = acc + gravity
 
     return types.SimpleNamespace(
