@@ -158,6 +158,27 @@ overload_float(
 )
 
 
+@wp.func
+def gradient_entry(g: Any, W: wp.array2d(dtype=Any), k: int, cg: int, dim: int, df: Any):
+    """``g + (W[k, cg], W[k, cg + 1], W[k, cg + 2]) df``: stencil entry k's term of a row's gradient
+    of a difference ``df`` (the z column only in 3D). One body for the row-gradient walks."""
+    g[0] = g[0] + W[k, cg] * df
+    g[1] = g[1] + W[k, cg + 1] * df
+    if dim == 3:
+        g[2] = g[2] + W[k, cg + 2] * df
+    return g
+
+
+@wp.func
+def subtract_scaled(i: int, dim: int, c: Any, g: Any, u: wp.array(dtype=Any), v: wp.array(dtype=Any),
+                    w: wp.array(dtype=Any)):
+    """``U_i -= c g`` on the component arrays (``w`` only in 3D)."""
+    u[i] = u[i] - c * g[0]
+    v[i] = v[i] - c * g[1]
+    if dim == 3:
+        w[i] = w[i] - c * g[2]
+
+
 @wp.kernel
 def subtract_gradient(
     start: int,
@@ -177,24 +198,15 @@ def subtract_gradient(
     rounded to the field precision before it meets the weights)."""
     i = wp.tid() + start
     zero = c - c
-    gx = zero
-    gy = zero
-    gz = zero
+    g = wp.vector(zero, zero, zero)
     pi = phi[i]
     k, dk = row_start(i, offsets, slice_ptr)
     left = offsets[i + 1] - offsets[i]
     while left > 0:
         left -= 1
-        df = type(zero)(phi[indices[k]] - pi)
-        gx += W[k, cg] * df
-        gy += W[k, cg + 1] * df
-        if dim == 3:
-            gz += W[k, cg + 2] * df
+        g = gradient_entry(g, W, k, cg, dim, type(zero)(phi[indices[k]] - pi))
         k += dk
-    u[i] = u[i] - c * gx
-    v[i] = v[i] - c * gy
-    if dim == 3:
-        w[i] = w[i] - c * gz
+    subtract_scaled(i, dim, c, g, u, v, w)
 
 
 for _s in SCALARS:
@@ -850,9 +862,7 @@ def subtract_gradient_rho(
     i = wp.tid() + start
     zero = c - c
     one = type(zero)(1.0)
-    gx = zero
-    gy = zero
-    gz = zero
+    g = wp.vector(zero, zero, zero)
     pi = phi[i]
     ri = rho[i]
     k, dk = row_start(i, offsets, slice_ptr)
@@ -871,15 +881,9 @@ def subtract_gradient_rho(
         if gravity != 0:
             df -= gravity_jump(i, j, x, period, rho, rho_ref, force, gravity)
         df *= b
-        gx += W[k, cg] * df
-        gy += W[k, cg + 1] * df
-        if dim == 3:
-            gz += W[k, cg + 2] * df
+        g = gradient_entry(g, W, k, cg, dim, df)
         k += dk
-    u[i] = u[i] - c * gx
-    v[i] = v[i] - c * gy
-    if dim == 3:
-        w[i] = w[i] - c * gz
+    subtract_scaled(i, dim, c, g, u, v, w)
 
 
 for _s in SCALARS:
