@@ -3,7 +3,9 @@ several fluids told apart by the particles' ``phase`` id k, each with its rest d
 Tait constants B_k = c_k^2 rho0_k / gamma_k, gamma_k, dynamic viscosity eta_k = rho0_k nu_k, and a
 common background pressure p_b. Per-phase constants come as small arrays indexed by phase id.
 The single-phase model keeps its own kernels (:mod:`pntwrks_warp.kernels.wcsph_model`): one fluid
-pays nothing for these. With V_i = m_i / rho_i (the particle's volume, 1 / sum_j W_ij in the
+pays nothing for these. The density gradient, the continuity's walk and the watch are one body
+with the single-phase kernels (:func:`~pntwrks_warp.kernels.wcsph_model.model_pair_funcs`, the
+phase filter a compile-time switch); EOS, wall state and momentum differ in their formulas. With V_i = m_i / rho_i (the particle's volume, 1 / sum_j W_ij in the
 number-density view), x_ij = x_i - x_j, r = |x_ij| < R, grad_i W_ij = W'(r) x_ij / r:
 
   EOS          p_i = B_k ((rho_i / rho0_k)^gamma_k - 1) + p_b
