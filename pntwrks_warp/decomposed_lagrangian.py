@@ -110,13 +110,6 @@ def check_lagrangian(scene) -> str | None:
     if phys.get("densities") is not None:
         return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
                 "the interface-preserving shift) are not decomposed")
-    tank = phys.get("fluid_lo") is not None or phys.get("fluid_hi") is not None
-    if tank and phys.get("preconditioner", "diag") == "diag":
-        return ("physics.fluid_lo/fluid_hi (a free-surface tank) with physics.preconditioner = 'diag': BiCGSTAB "
-                "breaks down on its pressure system and the distributed GMRES, stopping on the Jacobi-scaled "
-                "residual, ends far from the solution (measured on the dam break at 2 x its spacing, even on one "
-                "rank: true residual 6.5e2 x |b|); set physics.preconditioner = 'none' (then GMRES converges, "
-                "slowly: 500 iterations a solve on the dam break)")
     return None
 
 

@@ -75,29 +75,36 @@ def bicgstab(b, x, matvec, dots, minv, tol: float, bnorm: float, maxiter: int):
     return x, it, rnorm
 
 
-def gmres(b, x, matvec, dots, minv, tol: float, maxiter: int, restart: int = 50):
-    """Left-Jacobi-preconditioned GMRES(restart): ``(x, iterations, preconditioned residual
-    norm)``; stops at ``|M^-1 (b - A x)| <= tol |M^-1 b|`` or at ``maxiter`` inner iterations."""
-    zb = minv * b
-    (zb2,) = dots([(zb, zb)])
-    target = tol * math.sqrt(zb2)
-    it, est = 0, math.inf
-    while it < maxiter:
-        r = minv * (b - matvec(x))
-        (beta2,) = dots([(r, r)])
-        beta = math.sqrt(beta2)
-        est = beta
-        if beta <= target or not math.isfinite(beta):
+def gmres(b, x, matvec, dots, minv, tol: float, bnorm: float, maxiter: int, restart: int = 50):
+    """Left-Jacobi-preconditioned GMRES(restart): ``(x, iterations, true residual norm)``; stops
+    once the true residual ``|b - A x| <= tol bnorm`` (as Warp's GMRES, which tests it at every
+    restart), at ``maxiter`` inner iterations or at a non-finite residual.
+
+    The Arnoldi process minimises the preconditioned residual ``|M^-1 (b - A x)|``; its estimate
+    stands in for the true residual between checks. Each cycle aims the estimate at ``tol bnorm``
+    times the ratio ``|M^-1 r| / |r|`` measured at the cycle's start; when the estimate reaches
+    that target, x and its true residual are formed (one product): done if the true residual is
+    at most ``tol bnorm``, else the target is scaled down by the ratio just measured and the same
+    cycle goes on (its Krylov space kept). The end of a cycle forms x and the residual alike."""
+    goal = tol * bnorm
+    r = b - matvec(x)
+    (rn2,) = dots([(r, r)])
+    rn, it = math.sqrt(max(rn2, 0.0)), 0
+    while rn > goal and math.isfinite(rn) and it < maxiter:
+        z = minv * r
+        (beta2,) = dots([(z, z)])
+        beta = math.sqrt(max(beta2, 0.0))
+        if not (beta > 0 and math.isfinite(beta)):
             break
+        target = beta * goal / rn
         m = min(restart, maxiter - it)
-        V, H = [r / beta], np.zeros((m + 1, m))
+        V, H = [z / beta], np.zeros((m + 1, m))
         cs, sn, g = np.zeros(m), np.zeros(m), np.zeros(m + 1)
         g[0] = beta
-        k = 0
         for j in range(m):
             it += 1
             wv = minv * matvec(V[j])
-            for _ in range(2):
+            for _ in range(2):  # classical Gram-Schmidt, twice
                 h = dots([(vi, wv) for vi in V])
                 wv = wv - sum(hi * vi for hi, vi in zip(h, V))
                 H[: j + 1, j] += h
@@ -109,18 +116,23 @@ def gmres(b, x, matvec, dots, minv, tol: float, maxiter: int, restart: int = 50)
             cs[j], sn[j] = (H[j, j] / den, H[j + 1, j] / den) if den > 0 else (1.0, 0.0)
             H[j, j], H[j + 1, j] = den, 0.0
             g[j], g[j + 1] = cs[j] * g[j], -sn[j] * g[j]
-            k = j + 1
             est = abs(g[j + 1])
-            if est <= target or hn == 0:
-                break
+            last = hn == 0 or j == m - 1
+            if est <= target or last:
+                k = j + 1
+                y = np.zeros(k)
+                for i in range(k - 1, -1, -1):  # back substitution
+                    y[i] = (g[i] - H[i, i + 1:k] @ y[i + 1:]) / H[i, i] if H[i, i] != 0 else 0.0
+                xc = x + sum(yi * vi for yi, vi in zip(y, V))
+                rc = b - matvec(xc)
+                (rc2,) = dots([(rc, rc)])
+                rcn = math.sqrt(max(rc2, 0.0))
+                if rcn <= goal or last or not math.isfinite(rcn):
+                    x, r, rn = xc, rc, rcn
+                    break
+                target = est * goal / rcn  # the true residual is rcn / est x the estimate here
             V.append(wv / hn)
-        y = np.zeros(k)
-        for i in range(k - 1, -1, -1):  # back substitution
-            y[i] = (g[i] - H[i, i + 1:k] @ y[i + 1:]) / H[i, i] if H[i, i] != 0 else 0.0
-        x = x + sum(yi * vi for yi, vi in zip(y, V))
-        if est <= target:
-            break
-    return x, it, est
+    return x, it, rn
 
 
 def solve(matvec, reduce, w, b, x0, minv, *, methods=("bicgstab",), tol: float, maxiter: int, restart: int = 50,
@@ -156,7 +168,7 @@ def solve(matvec, reduce, w, b, x0, minv, *, methods=("bicgstab",), tol: float, 
         if method == "bicgstab":
             x, it, rnorm = bicgstab(b, x0.copy(), matvec, dots, minv, tol, bn, maxiter)
         elif method == "gmres":
-            x, it, rnorm = gmres(b, x0.copy(), matvec, dots, minv, tol, maxiter, restart)
+            x, it, rnorm = gmres(b, x0.copy(), matvec, dots, minv, tol, bn, maxiter, restart)
         else:
             raise ValueError(f"method {method!r}: the distributed solve has 'bicgstab' and 'gmres'")
         tr = b - matvec(x)
