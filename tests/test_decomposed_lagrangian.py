@@ -265,11 +265,63 @@ def test_free_surface_tank_on_two_ranks(tmp_path):
     assert dx < 1e-10 and rel["velocity"] < 3e-8 and rel["pressure"] < 3e-7, (dx, rel)
 
 
-@pytest.mark.parametrize("name, key", [("dam_break_lagrangian", "physics.preconditioner = 'diag'"),
-                                       ("rising_bubble", "physics.densities")])
-def test_jacobi_in_a_tank_and_several_phases_are_refused(name, key, tmp_path):
-    with pytest.raises(InvalidSceneError, match=f"'lagrangian_ns' cannot run decomposed.*{key}"):
-        DecomposedSimulation(load_scene(name), ranks=2, out=tmp_path, progress=False)
+# the built-in dam break at 2 x its spacing (10 x 20 fluid particles, 321 pressure rows), the default
+# Jacobi preconditioner
+DAM = ["particles.spacing=0.005715", "time.max_steps=20", "output.frames=1", "output.png=false", "output.usd=false"]
+
+
+def test_jacobi_gmres_on_a_tank_system_stops_on_the_true_residual(monkeypatch):
+    """The pressure system of the dam break's first step (captured from the one-process run: its
+    BiCGSTAB breaks down, Warp's GMRES converges) solved by pntwrks_warp.distributed on one rank
+    (all rows owned). Its Jacobi diagonal spans 1 (free-surface rows) to 1.8e2 (wall rows) and
+    -6.6e4 (interior rows): when the left-preconditioned GMRES stopped on ``|M^-1 r| <= tol |M^-1 b|`` it stopped
+    after 9 iterations with a true residual of 5.4e2 x |b| (measured); stopping on the true
+    residual it reaches 3.96e-3 at tol 8.8e-3 (the model's floor) in 37 iterations (Warp's GMRES:
+    7.0e-8 after its full 50-iteration cycle)."""
+    from pntwrks_warp import distributed, linear
+
+    caps, orig = [], linear.solve
+
+    def capture(A, b, x0=None, **kw):
+        if kw.get("method") == "gmres" and not caps:
+            caps.append((linear.to_scipy(A).tocsr(), b.numpy().copy(), x0.numpy().copy(), kw["tol"]))
+        return orig(A, b, x0, **kw)
+
+    monkeypatch.setattr(linear, "solve", capture)
+    sim = Simulation(load_scene("dam_break_lagrangian", [s for s in DAM if "max_steps" not in s] + ["time.max_steps=1"]),
+                     out=None, progress=False)
+    sim.run()
+    assert sim.model.solver_switched == "step 1"  # Warp's BiCGSTAB broke down on it
+    A, b, x0, tol = caps[0]
+    d = A.diagonal()
+    assert np.abs(d).max() / np.abs(d).min() > 1e4
+    x, info = distributed.solve(lambda v: A @ v, lambda v: v, np.ones(len(b)), b, x0, 1.0 / d,
+                                methods=("bicgstab", "gmres"), tol=tol, maxiter=5000)
+    assert info.method == "gmres" and info.extra["tried"] == ["bicgstab", "gmres"]  # BiCGSTAB breaks down here too
+    assert info.converged and info.residual <= tol, info
+    assert np.linalg.norm(b - A @ x) <= tol * np.linalg.norm(b)
+
+
+def test_dam_break_with_jacobi_on_two_ranks(single, tmp_path):
+    """The built-in dam break (free surface, walls, the default Jacobi preconditioner: BiCGSTAB
+    breaks down at step 1 on both runs, both go on with GMRES) at 2 x its spacing, 20 steps on 2
+    thread ranks against one process, physics.tol 1e-10 (the solves' own tolerance, from the floor
+    ``tol V / (h dt) sqrt(N)``, is 5e-7 to 9e-5 of |b|). Measured: positions 4.5e-12 m, velocity
+    4.0e-9, pressure 4.4e-8 relative (tol 1e-12: 5.6e-14 m, 4.0e-11, 1.7e-10: the differences follow
+    the tolerance); GMRES iterations 787 on the ranks, 1000 on one process (Warp's full cycles)."""
+    sets = DAM + ["physics.tol=1e-10"]
+    a, s1 = single("dam_break_lagrangian", sets)
+    s = _decomposed("dam_break_lagrangian", sets, 2, tmp_path)
+    assert s1["pressure_solve"]["method"] == s["pressure_solve"]["method"] == "gmres"
+    assert s["pressure_solve"]["solves"] == s1["pressure_solve"]["solves"] == 21
+    dx, rel = _rel(a, tmp_path / "run.h5")
+    print("dam break with Jacobi, 2 ranks:", dx, rel, s["pressure_solve"]["iterations"], s1["pressure_solve"]["iterations"])
+    assert dx < 3e-11 and rel["velocity"] < 2e-8 and rel["pressure"] < 2e-7, (dx, rel)
+
+
+def test_several_phases_are_refused(tmp_path):
+    with pytest.raises(InvalidSceneError, match="'lagrangian_ns' cannot run decomposed.*physics.densities"):
+        DecomposedSimulation(load_scene("rising_bubble"), ranks=2, out=tmp_path, progress=False)
 
 
 def test_taylor_green_on_two_mpi_processes(single, tmp_path):
