@@ -55,17 +55,21 @@ pressure rows (the kernel ``free_surface``: div r over the neighbours) the halo'
 pressures come from their owners and the dry walls' Shepard pressure is taken again on the
 refreshed values; the kinds travel with the rows at a split. (In the runs tried the truncated
 halo rim never flipped a kind an owned row reads: without these refreshes the results were the
-same; they are there because a marginal div r near a cut would flip.) Only with
-``physics.preconditioner = 'none'``: on the tank's system BiCGSTAB breaks down and the distributed
-GMRES with Jacobi stops on the Jacobi-scaled residual far from the solution (measured on the dam
-break at 2 x its spacing, 1 and 2 ranks: true residual 6.5e2 and 4 x |b| at step 1). Without a
-preconditioner GMRES is slow: at the dam break's own spacing (tol 1e-8) 500 iterations a solve on
-one process, none converged in 5000 at tol 1e-11, dt 3e-4; the dam break there on 2 ranks, 5 steps,
-tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 relative to one process (the solve's floor ``tol V /
-(h dt) sqrt(N)`` is large against |b| in a tank). Tests: a shallow tank.
+same; they are there because a marginal div r near a cut would flip.) With the Jacobi
+preconditioner (the default) BiCGSTAB breaks down on the tank's pressure system at step 1, on one
+process as on the ranks, and both go on with GMRES; the distributed GMRES stops on the true
+residual (:mod:`pntwrks_warp.distributed`; it used to stop on the Jacobi-scaled one, 5e2 x |b|
+from the solution, and tanks were refused with Jacobi). Measured, the dam break on 2 ranks against
+one process: at 2 x its spacing, 20 steps, tol 1e-10: velocity 4.0e-9, pressure 4.4e-8 relative
+(tol 1e-12: 4.0e-11, 1.7e-10; 787 GMRES iterations on the ranks, 1000 by Warp's count); at its own
+spacing, 5 steps, tol 1e-8: 9.6e-6 / 8.8e-5 (tol 1e-10: 1.7e-7 / 7.4e-7), 327 iterations for the 6
+solves. Without a preconditioner (``'none'``) GMRES is slow: at the dam break's own spacing (tol
+1e-8) 500 iterations a solve on one process, none converged in 5000 at tol 1e-11, dt 3e-4; the dam
+break there on 2 ranks, 5 steps, tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 relative to one
+process (the solve's floor ``tol V / (h dt) sqrt(N)`` is large against |b| in a tank). Tests: a
+shallow tank unpreconditioned, the dam break with Jacobi.
 
-Refused (:func:`check_lagrangian`): free-surface tanks with the Jacobi preconditioner (above),
-several phases (``physics.densities``: the interface geometry's three neighbour passes, its
+Refused (:func:`check_lagrangian`): several phases (``physics.densities``: the interface geometry's three neighbour passes, its
 stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
 shift), the transported scalars (``physics.energy``/``species``: their Taylor corrections and the
 gathered model's heat diagnostics are not verified decomposed) and what ``navier_stokes`` refuses

@@ -104,7 +104,8 @@ split saw it; halo refreshes after the predictor, the explicit update and every 
 the pressure solve and the corrector; the initial projection and the dt of a one-process model on
 rank 0): equal to the single process to the solver tolerance (tests/test_decomposed_lagrangian.py:
 Taylor-Green 1.3e-9 relative at tol 1e-10, 2.7e-11 at 1e-12; a walled box 1.2e-7 in the pressure at
-1e-10; a free-surface tank, unpreconditioned, 1.8e-8 at 1e-11), restarts too.
+1e-10; a free-surface tank, unpreconditioned, 1.8e-8 at 1e-11; the dam break with Jacobi 4.4e-8
+at 1e-10), restarts too.
 
 Initial expressions that draw ``rand()``/``randn()`` are evaluated by rank 0 on the global set as
 the single-domain model does (the scene's seed, in the internal order of the same neighbour build)
@@ -123,8 +124,9 @@ plate_hole at h = 1/8 takes 100 AMG iterations on one process, 250 Jacobi ones);
 and ``cr`` (symmetric matrices only) and ``relaxation`` solvers; ``solid`` with ``time.graph =
 'on'`` (its CUDA-graph replay is one-process only; ``'auto'`` steps directly); ``lagrangian_ns``
 with several phases (``physics.densities``: the interface geometry's neighbour passes and rim
-stencils) or with a free surface and the Jacobi preconditioner (the distributed GMRES stops far
-from the solution on that system).
+stencils). (Free-surface tanks with the Jacobi preconditioner, refused before, run: the
+distributed GMRES now stops on the true residual, not on the Jacobi-scaled one, which ended far
+from the solution on their systems.)
 """
 
 from __future__ import annotations

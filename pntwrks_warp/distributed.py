@@ -14,9 +14,14 @@ on the rank's device.
 Methods (the Jacobi preconditioner ``minv`` = 1 / diag(A) on owned rows, 0 on halo rows, or 1
 without one): BiCGSTAB preconditioned on the right (``linear.solve``'s default; it stops on the
 recursive residual ``|r| <= tol |b|``) and GMRES(restart) preconditioned on the left as
-``linear.solve``'s GMRES (classical Gram-Schmidt applied twice, one reduction per pass; it stops
-on ``|M^-1 r| <= tol |M^-1 b|``: boundary rows (~1) and interior rows (~1/h^2) differ in scale by
-1e4 and more, where right-preconditioned GMRES stagnates, see :func:`pntwrks_warp.linear.solve`).
+``linear.solve``'s GMRES (classical Gram-Schmidt applied twice, one reduction per pass: boundary
+rows (~1) and interior rows (~1/h^2) differ in scale by 1e4 and more, where right-preconditioned
+GMRES stagnates, see :func:`pntwrks_warp.linear.solve`). GMRES stops, as Warp's, on the true
+residual ``|b - A x| <= tol |b|``, formed whenever the Arnoldi estimate of the preconditioned
+residual reaches the level that maps to it (:func:`gmres`); it stopped on ``|M^-1 r| <= tol
+|M^-1 b|`` before, which does not bound the true residual where the diagonal spans many orders: on
+the dam break's pressure system (diagonal 1 on free-surface rows, -6.6e4 inside) it stopped after 9
+iterations 5.4e2 x |b| from the solution (Warp's GMRES there: 7e-8 after its 50-iteration cycle).
 The returned :class:`~pntwrks_warp.linear.SolveInfo` holds the true relative residual
 ``|b - A x| / |b|``, recomputed after the solve.
 """

@@ -3,8 +3,8 @@
 run, restarts across rank counts, and what is refused.
 
 Reference: the one-process run itself. The ranks start from its initial projection and take its
-dt; their pressure solves are distributed (BiCGSTAB over the ranks, the one process's Warp
-BiCGSTAB), which stop at other iterates within physics.tol, so the runs agree to what the solver
+dt; their pressure solves are distributed (BiCGSTAB or GMRES over the ranks, the one process's
+Warp BiCGSTAB or GMRES), which stop at other iterates within physics.tol, so the runs agree to what the solver
 tolerance allows, not to round-off: the differences scale with the tolerance (measured below at
 tol 1e-10 and 1e-12) and the bounds are tied to it. Missing one halo refresh is far outside them
 (test_a_missing_halo_refresh_is_seen)."""
@@ -249,7 +249,8 @@ usd = false
 def test_free_surface_tank_on_two_ranks(tmp_path):
     """A free-surface tank (the surface classified every step; the kinds, the surface and dry-wall
     pressures refreshed in the halo after each classification) for 10 steps on 2 thread ranks,
-    unpreconditioned (see the refusal below), tol 1e-11, against one process. Measured: positions
+    unpreconditioned (physics.preconditioner = 'none'; Jacobi: the dam break below), tol 1e-11,
+    against one process. Measured: positions
     3.0e-12 m, velocity 3.1e-9, pressure 1.8e-8 relative (20 steps: 7.8e-12 m, 2.9e-9, 3.2e-8). (The built-in dam break at 2 x its spacing,
     10 steps, dt 5e-4, tol 1e-11: velocity 2.4e-5, pressure 9.8e-6; there the solve stops at its floor
     ``tol V / (h dt) sqrt(N)``, about 1e-4 of |b|, and 20 steps at tol 1e-10 / 1e-12 give 4.5e-4 /

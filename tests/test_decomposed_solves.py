@@ -59,8 +59,9 @@ def test_implicit_viscosity_poiseuille_matches_single_domain(ranks, tmp_path):
 def test_implicit_viscosity_cavity_matches_single_domain(tmp_path):
     """The lid-driven cavity with physics.viscosity = 'implicit' (Helmholtz solves with the lid's
     Dirichlet rows, then the bordered pressure system: BiCGSTAB breaks down, GMRES on both) on 2
-    thread ranks, 10 steps. Measured at tol 1e-8 / viscous_tol 1e-10: u, v, pressure 2.6e-7 /
-    9.1e-7 / 1.6e-6 relative, the pressure tolerance's share as with explicit viscosity
+    thread ranks, 10 steps. Measured at tol 1e-8 / viscous_tol 1e-10: u, v, pressure 3.0e-7 /
+    1.0e-6 / 1.3e-6 relative (2.6e-7 / 9.1e-7 / 1.6e-6 when GMRES stopped on the Jacobi-scaled
+    residual), the pressure tolerance's share as with explicit viscosity
     (test_decomposition.py); at tol 1e-11 / viscous_tol 1e-13 (not run here, 2x the time):
     1.9e-10 / 3.3e-10 / 1.6e-9. Viscous iterations: 80 on one process (Warp's count), 60 on the
     ranks, 20 solves each."""
@@ -148,10 +149,11 @@ POISSON_SETS = ["particles.spacing=0.04", "output.png=false", "output.usd=false"
 def test_poisson_gmres_matches_single_domain(ranks, tmp_path):
     """The built-in poisson scene (manufactured solution) with physics.solver = 'gmres': the
     distributed left-Jacobi GMRES(50) against linear.solve's GMRES on one process. Its solution
-    satisfies the globally assembled matrix to the tolerance (tol 1e-10; GMRES stops on the
-    preconditioned residual: measured true residual 3.3e-10 in 78 iterations, Warp's GMRES on one
-    process 100 by its count; a 4.1e-10 relative difference to the one-process solution, 2 and 3
-    ranks alike) and has the one-process error against the exact solution."""
+    satisfies the globally assembled matrix to the tolerance (tol 1e-10; GMRES stops on the true
+    residual: measured 7.4e-11 in 82 iterations, Warp's GMRES on one process 100 by its count; a
+    6.3e-11 relative difference to the one-process solution, 2 and 3 ranks alike. When it stopped
+    on the preconditioned residual: 3.3e-10 in 78, 4.1e-10) and has the one-process error against
+    the exact solution."""
     import warp as wp
 
     from pntwrks_warp import linear
@@ -170,8 +172,8 @@ def test_poisson_gmres_matches_single_domain(ranks, tmp_path):
     print(f"poisson gmres, {ranks} ranks: true residual {rn / bn:.3g}, difference {diff:.3g}, iterations "
           f"{s['solve']['iterations']} (one process {s_ref['solve']['iterations']}), error_max {s['error_max']:.6g}")
     assert s["solve"]["method"] == "gmres" and s["solve"]["distributed"]
-    assert rn / bn < 10 * ref.model.params.tol and abs(rn / bn - s["solve"]["residual"]) < 1e-3 * ref.model.params.tol
-    assert diff < 2e-9, diff
+    assert rn / bn <= ref.model.params.tol and abs(rn / bn - s["solve"]["residual"]) < 1e-3 * ref.model.params.tol
+    assert diff < 5e-10, diff
     assert abs(s["error_max"] - s_ref["error_max"]) < 1e-8
 
 

@@ -224,7 +224,9 @@ def test_navier_stokes_cavity_runs_decomposed(tmp_path):
     refreshes; pure-Neumann pressure, bordered) on 2 thread ranks against the single process, 10
     steps of the same dt, tol 1e-8: BiCGSTAB breaks down on the bordered cavity system on both
     (measured at step 1), and both continue with GMRES. Reference: the single process (measured
-    u, v, pressure 2.6e-7 / 8.9e-7 / 1.7e-6 relative)."""
+    u, v, pressure 3.0e-7 / 1.0e-6 / 1.4e-6 relative; 2.6e-7 / 8.9e-7 / 1.7e-6 when the distributed
+    GMRES stopped on the Jacobi-scaled residual: now on the true one, 1187 iterations for the 11
+    solves instead of 1211, true residual 0.86-0.95 x tol instead of 0.58-0.74)."""
     err, ref, dec = _ns_errors("cavity", 10, 1e-8, 2, tmp_path)
     print(f"cavity, 2 ranks vs one process: {err}")
     assert max(err.values()) < 1e-5, err
