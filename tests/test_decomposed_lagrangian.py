@@ -309,7 +309,8 @@ def test_dam_break_with_jacobi_on_two_ranks(single, tmp_path):
     thread ranks against one process, physics.tol 1e-10 (the solves' own tolerance, from the floor
     ``tol V / (h dt) sqrt(N)``, is 5e-7 to 9e-5 of |b|). Measured: positions 4.5e-12 m, velocity
     4.0e-9, pressure 4.4e-8 relative (tol 1e-12: 5.6e-14 m, 4.0e-11, 1.7e-10: the differences follow
-    the tolerance); GMRES iterations 787 on the ranks, 1000 on one process (Warp's full cycles)."""
+    the tolerance; 2 MPI processes, ``mpiexec -n 2 pntwrks run``, alike: not run here); GMRES
+    iterations 787 on the ranks, 1000 on one process (Warp's full cycles)."""
     sets = DAM + ["physics.tol=1e-10"]
     a, s1 = single("dam_break_lagrangian", sets)
     s = _decomposed("dam_break_lagrangian", sets, 2, tmp_path)
