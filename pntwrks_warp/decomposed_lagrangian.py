@@ -69,8 +69,8 @@ break there on 2 ranks, 5 steps, tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 rela
 process (the solve's floor ``tol V / (h dt) sqrt(N)`` is large against |b| in a tank). Tests: a
 shallow tank unpreconditioned, the dam break with Jacobi.
 
-Refused (:func:`check_lagrangian`): several phases (``physics.densities``: the interface geometry's three neighbour passes, its
-stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
+Refused (:func:`check_lagrangian`): several phases (``physics.densities``: the interface
+geometry's three neighbour passes, its stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
 shift), the transported scalars (``physics.energy``/``species``: their Taylor corrections and the
 gathered model's heat diagnostics are not verified decomposed) and what ``navier_stokes`` refuses
 (the AMG preconditioner).

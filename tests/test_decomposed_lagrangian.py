@@ -289,8 +289,8 @@ def test_jacobi_gmres_on_a_tank_system_stops_on_the_true_residual(monkeypatch):
         return orig(A, b, x0, **kw)
 
     monkeypatch.setattr(linear, "solve", capture)
-    sim = Simulation(load_scene("dam_break_lagrangian", [s for s in DAM if "max_steps" not in s] + ["time.max_steps=1"]),
-                     out=None, progress=False)
+    sets = [s for s in DAM if "max_steps" not in s] + ["time.max_steps=1"]
+    sim = Simulation(load_scene("dam_break_lagrangian", sets), out=None, progress=False)
     sim.run()
     assert sim.model.solver_switched == "step 1"  # Warp's BiCGSTAB broke down on it
     A, b, x0, tol = caps[0]
@@ -317,7 +317,8 @@ def test_dam_break_with_jacobi_on_two_ranks(single, tmp_path):
     assert s1["pressure_solve"]["method"] == s["pressure_solve"]["method"] == "gmres"
     assert s["pressure_solve"]["solves"] == s1["pressure_solve"]["solves"] == 21
     dx, rel = _rel(a, tmp_path / "run.h5")
-    print("dam break with Jacobi, 2 ranks:", dx, rel, s["pressure_solve"]["iterations"], s1["pressure_solve"]["iterations"])
+    print("dam break with Jacobi, 2 ranks:", dx, rel, "iterations", s["pressure_solve"]["iterations"],
+          s1["pressure_solve"]["iterations"])
     assert dx < 3e-11 and rel["velocity"] < 2e-8 and rel["pressure"] < 2e-7, (dx, rel)
 
 
