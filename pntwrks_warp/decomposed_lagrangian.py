@@ -80,7 +80,8 @@ step. (A halo wide enough for the chain instead, R + 2 delta + 3 R, would hold a
 the rows, and every other pass of the step, the stencils, the matrix and each solve's products,
 would pay for them; a refresh after each pass keeps the one-phase halo.) Its gradient stencils
 may fail on the rim halo rows; a failed gradient or curvature of an owned row (summed over the
-ranks) stops every rank. The decisions a one-process run takes from the whole set are the whole
+ranks) stops every rank (one host read of the two status arrays and one reduction a geometry,
+where one process reads its flags once). The decisions a one-process run takes from the whole set are the whole
 set's: the phase ids present (the interface's phase, whether the interface-preserving shift
 exists, the reference density of the body force's hydrostatic, the surface-tension check), the
 dt with its capillary limit (rank 0's model), and the benchmark diagnostics (centroid, rise

@@ -80,7 +80,9 @@ def test_rising_bubble_on_three_thread_ranks(single, tmp_path):
     pair jumps, the interface-preserving shift; slabs along y) on 3 thread ranks against one
     process, 20 steps. Measured: positions 2.7e-12 m, velocity 8.5e-11, pressure 1.8e-10 relative;
     centroid 2.2e-12, rise velocity 5.9e-11, circularity 7e-14 relative; 2 splits, 5 particles
-    changed rank (30 steps: 3.4e-12 m, 1.2e-10, 4.6e-10; 3 splits, 22 migrated)."""
+    changed rank (30 steps: 3.4e-12 m, 1.2e-10, 4.6e-10; 3 splits, 22 migrated). The top rank
+    holds particles of phase 0 only: its interface geometry, interface shift and reference density
+    are the whole set's (its own phases would build none, and InterfaceGeometry refuses one phase)."""
     a, _ = single("rising_bubble", BUBBLE)
     s = _decomposed("rising_bubble", BUBBLE, 3, tmp_path)
     assert s["splits"] >= 2 and s["migrated"] >= 1
@@ -159,7 +161,11 @@ def test_other_multiphase_scenes_on_three_thread_ranks(name, sets, tmp_path):
     (density ratio 1000; 20 steps) on 3 thread ranks against one process. Measured: positions
     3.2e-12 / 5.8e-11 / 1.8e-12 m, velocity 1.4e-11 / 2.4e-8 / 4.3e-10, pressure 7.7e-12 /
     1.4e-7 / 6.8e-10 relative (Rayleigh-Taylor at tol 1e-12: 4.9e-11 and 6.8e-10, so the
-    tolerance)."""
+    tolerance). Rayleigh-Taylor's interface (y = 2 +- 0.1) crosses no cut on 3 ranks, and its
+    bottom and top ranks hold one phase each (the reference density of the body force's
+    hydrostatic is the whole set's lightest, not theirs); on 4 ranks (a cut at y = 2) 7.4e-9 and
+    1.8e-8, and there dropping the interface's halo refreshes changed nothing in 30 steps (the
+    colour is uniform near the halo's rim)."""
     steps = int(next(s for s in sets if s.startswith("time.max_steps")).split("=")[1])
     Simulation(load_scene(name, sets), out=tmp_path / "single", progress=False).run()
     _decomposed(name, sets, 3, tmp_path / "dec")
