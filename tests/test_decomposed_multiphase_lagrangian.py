@@ -163,9 +163,9 @@ def test_other_multiphase_scenes_on_three_thread_ranks(name, sets, tmp_path):
     1.4e-7 / 6.8e-10 relative (Rayleigh-Taylor at tol 1e-12: 4.9e-11 and 6.8e-10, so the
     tolerance). Rayleigh-Taylor's interface (y = 2 +- 0.1) crosses no cut on 3 ranks, and its
     bottom and top ranks hold one phase each (the reference density of the body force's
-    hydrostatic is the whole set's lightest, not theirs); on 4 ranks (a cut at y = 2) 7.4e-9 and
-    1.8e-8, and there dropping the interface's halo refreshes changed nothing in 30 steps (the
-    colour is uniform near the halo's rim)."""
+    hydrostatic is that of the whole set's lowest phase id, not theirs); on 4 ranks (a cut at
+    y = 2) 7.4e-9 and 1.8e-8, and there dropping the interface's halo refreshes changed nothing in
+    30 steps (the colour is uniform near the halo's rim)."""
     steps = int(next(s for s in sets if s.startswith("time.max_steps")).split("=")[1])
     Simulation(load_scene(name, sets), out=tmp_path / "single", progress=False).run()
     _decomposed(name, sets, 3, tmp_path / "dec")
