@@ -69,11 +69,33 @@ break there on 2 ranks, 5 steps, tol 1e-8: velocity 1.5e-3, pressure 2.2e-3 rela
 process (the solve's floor ``tol V / (h dt) sqrt(N)`` is large against |b| in a tank). Tests: a
 shallow tank unpreconditioned, the dam break with Jacobi.
 
-Refused (:func:`check_lagrangian`): several phases (``physics.densities``: the interface
-geometry's three neighbour passes, its stencils on the halo rim, surface tension and body-force pair jumps, the interface-preserving
-shift), the transported scalars (``physics.energy``/``species``: their Taylor corrections and the
-gathered model's heat diagnostics are not verified decomposed) and what ``navier_stokes`` refuses
-(the AMG preconditioner).
+Several phases (``physics.densities``): the phase ids travel with the rows at every split (the
+per-particle densities and viscosities follow from them). The interface geometry
+(:class:`~pntwrks_warp.interface.InterfaceGeometry`: colour, one Shepard smoothing, GFDM gradient,
+normals, band, curvature) chains neighbour passes, each reading the last one's result at the
+neighbours; its ``halo`` hook refreshes the halo rows after the smoothing, the gradient (the
+normals are pointwise from it) and the curvature (which the balanced surface tension's pair
+jumps and the pairwise correction read at the neighbours), three messages per geometry, once a
+step. (A halo wide enough for the chain instead, R + 2 delta + 3 R, would hold about three times
+the rows, and every other pass of the step, the stencils, the matrix and each solve's products,
+would pay for them; a refresh after each pass keeps the one-phase halo.) Its gradient stencils
+may fail on the rim halo rows; a failed gradient or curvature of an owned row (summed over the
+ranks) stops every rank (one host read of the two status arrays and one reduction a geometry,
+where one process reads its flags once). The decisions a one-process run takes from the whole set are the whole
+set's: the phase ids present (the interface's phase, whether the interface-preserving shift
+exists, the reference density of the body force's hydrostatic, the surface-tension check), the
+dt with its capillary limit (rank 0's model), and the benchmark diagnostics (centroid, rise
+velocity, area, circularity or sphericity) from the gathered set. Measured
+(tests/test_decomposed_multiphase_lagrangian.py, tol 1e-10, 3 ranks): the rising bubble 8.5e-11
+relative in the velocity and 1.8e-10 in the pressure after 20 steps, the static droplet 4.5e-11 and
+3.2e-10, the 3D rising bubble, Rayleigh-Taylor (He et al. 1999) and case 2 likewise (Rayleigh-Taylor
+2.4e-8 in the velocity, 4.9e-11 at tol 1e-12); without the interface's refreshes the droplet is off
+by 8e-2 in the velocity, the bubble by 8e-3 (without the curvature's alone 4e-6). The
+geometry's ``smooth_curvature`` passes (not used by the model) are refused with a halo.
+
+Refused (:func:`check_lagrangian`): the transported scalars (``physics.energy``/``species``:
+their Taylor corrections and the gathered model's heat diagnostics are not verified decomposed)
+and what ``navier_stokes`` refuses (the AMG preconditioner).
 """
 
 from __future__ import annotations
@@ -111,9 +133,6 @@ def check_lagrangian(scene) -> str | None:
         return ("physics.energy/species: the transported scalars on moving particles (their Taylor corrections, "
                 "the buoyancy's velocity scale, the Nusselt diagnostics of the gathered model) are not verified "
                 "decomposed")
-    if phys.get("densities") is not None:
-        return ("physics.densities: several phases (interface geometry, surface tension and body-force pair jumps, "
-                "the interface-preserving shift) are not decomposed")
     return None
 
 
@@ -125,7 +144,48 @@ class _RankLNS(ModelLagrangianNS):
     halo = None  # halo(arrays): their halo rows from the owners (collective over the ranks)
     _carry = None  # (rows, clock) the model starts from (start_split calls _start)
     _sides = ()  # the planar walls of the whole box
+    _phases = ()  # the phase ids of the whole set (a slab may hold one of them)
     _n_own = 0
+
+    def _phases_present(self) -> np.ndarray:
+        """The whole set's phase ids: whether the interface shift exists, the reference density
+        and the surface-tension check are the one process's decisions, not this slab's."""
+        return np.asarray(self._phases, dtype=np.int64)
+
+    def _interface_geometry(self):
+        """The one process's geometry (the highest phase id of the whole set), its GFDM gradient
+        stencils allowed to fail (the rim halo rows'; owned failures are checked in
+        :meth:`_interface`), the halo refreshed after each of its neighbour passes."""
+        from .interface import InterfaceGeometry
+        from .operators.gfdm import OperatorGFDM
+
+        op = OperatorGFDM(self.neighbors, ("gradient",), order=1, build=False)
+        op.allow_failed = True
+        op.build()
+        g = InterfaceGeometry(self.neighbors, op, present=self._phases)
+        g.halo = lambda arrays: self.halo(arrays)  # (set by the driver after the model is built)
+        return g
+
+    def _interface(self, ifc=None) -> None:
+        """The interface geometry on the current positions with a halo refresh after each neighbour
+        pass (:meth:`InterfaceGeometry._compute`); a gradient or curvature stencil of an owned row
+        that cannot be solved stops every rank, as one process stops (the rim halo rows' may fail)."""
+        ifc = ifc or self._iface
+        for op in (ifc.operator, ifc._smoother):
+            if op is not None:
+                op.update()
+        ifc.flags.zero_()
+        ifc._compute()
+        n = self._n_own
+        st = ifc.operator.status
+        bad = int(ifc.status.numpy()[:n].sum()) + (int(st.numpy()[:n].sum()) if st is not None else 0)
+        bad = self._reduce(bad, "sum")
+        if bad:
+            from .decomposition import _all_ranks
+
+            raise _all_ranks(StabilityError(
+                f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) the interface geometry of {bad} "
+                "particles could not be solved: the interface particles scattered; lower time.dt"))
 
     def _check_boundaries(self):
         super()._check_boundaries()
@@ -134,7 +194,7 @@ class _RankLNS(ModelLagrangianNS):
         # the walls of the whole set (a slab may hold none of a side's points); as the one process
         p, v3 = self.particles, self.particles.x.dtype
         self._walls = self._planar_walls(self._sides, p.domain.hi) if self._sides else (v3(), v3(), v3(), v3())
-        self._images = 3 ** p.dim if self._sides else 1
+        self._images = 3 ** p.dim if self._sides and self._rho is None else 1  # (several phases: none, as one process)
 
     def _classify(self, y) -> None:
         """The base classification, then the halo's kinds and pressures from their owners and
@@ -295,9 +355,10 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
             tags, per = p.get("tags"), p.domain.periodic
             sides = [s for a in range(p.dim) for s in SIDES[2 * a: 2 * a + 2]
                      if not per[a] and s in p.tag_names and np.any(tags == p.tag_names[s])]
-            keys = ("tags", "volume", *(("normals",) if p.normals is not None else ()))
+            keys = ("tags", "volume", *(("normals",) if p.normals is not None else ()),
+                    *(("phase",) if ref._rho is not None else ()))
             mine = dict(vscale=ref._vscale, R=ref.neighbors.radius, sides=sides, keys=keys,
-                        info=_global_info(particles), fields=ref.fields)
+                        info=_global_info(particles), fields=ref.fields, phases=ref._phases_present().tolist())
         self.consts = c = tr.allgather([mine for _ in tr.local_ranks()])[0]
         self.glob = g = particles if ref is not None else c["info"]
         self._point_keys = c["keys"]
@@ -377,16 +438,19 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
 
         g, c = self.glob, self.consts
         sc = copy.deepcopy(self.scene)
-        sc.physics = dict(self.scene.physics or {}, velocity_scale=c["vscale"])  # the whole flow's
+        sc.physics = dict(self.scene.physics or {})
+        if c["vscale"] > 0:  # the whole flow's (0: a flow at rest, no physics.velocity_scale; no shift, as one process)
+            sc.physics["velocity_scale"] = c["vscale"]
         sc.neighbors.reorder = False  # fixed rows for the halo plans
         sc.neighbors.min_neighbors = 0  # the rim halo rows have short lists (owned stencils are checked)
         here = set(np.unique(point["tags"]).tolist())  # conditions with points here (BoundarySet refuses the others)
         codes = [_tag_codes(bc.tags, g.tag_names) for bc in self.scene.boundary]
         sc.boundary = [bc for bc, k in zip(self.scene.boundary, codes) if k is None or k & here]
         ps = ParticleSet.from_numpy(state["x"][:, : g.dim], normals=point.get("normals"), tags=point["tags"],
+                                    phase=point.get("phase"),
                                     tag_names=g.tag_names, volume=point["volume"], spacing=g.spacing, domain=g.domain,
                                     device=self.devices[q], dtype=g.dtype)
-        m = type("RankLagrangianNS", (_RankLNS,), {"_sides": tuple(c["sides"])})(sc, ps)
+        m = type("RankLagrangianNS", (_RankLNS,), {"_sides": tuple(c["sides"]), "_phases": tuple(c["phases"])})(sc, ps)
         assert np.array_equal(ps.perm, np.arange(ps.n))
         ps.x.assign(state["x"])
         m._kind.assign(state["kind"])  # the pressure rows' kinds (a free surface's classification) as carried

@@ -322,10 +322,6 @@ def test_dam_break_with_jacobi_on_two_ranks(single, tmp_path):
     assert dx < 3e-11 and rel["velocity"] < 2e-8 and rel["pressure"] < 2e-7, (dx, rel)
 
 
-def test_several_phases_are_refused(tmp_path):
-    with pytest.raises(InvalidSceneError, match="'lagrangian_ns' cannot run decomposed.*physics.densities"):
-        DecomposedSimulation(load_scene("rising_bubble"), ranks=2, out=tmp_path, progress=False)
-
 
 def test_taylor_green_on_two_mpi_processes(single, tmp_path):
     """``mpiexec -n 2 pntwrks run taylor_green_lagrangian`` (its dt from the one-process model on
