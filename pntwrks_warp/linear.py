@@ -638,8 +638,11 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     if stall_its < 1:
         raise InvalidInputError(f"stall must be >= 1, got {stall!r}")
     watch = _Watch(_norm(b), float(diverge), stall_its, progress)
+    # Warp records the iteration loop as a CUDA graph; two thread ranks of a decomposition
+    # recording at once on one device broke it ("Warp error: unknown stream", H100): off the main
+    # thread the loop runs its launches directly.
     kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
-          "callback": watch}
+          "callback": watch, "use_cuda_graph": threading.current_thread() is threading.main_thread()}
     stopped = None
     try:
         if method == "cg":

@@ -236,6 +236,7 @@ class StepGraph:
     Attributes:
         graph: the ``wp.Graph``, or None where the launches run directly.
         error: why capture failed (str), or None.
+        records: how many times the step was recorded (again after the arrays moved).
     """
 
     def __init__(self, advection: Advection, dt: float):
@@ -243,7 +244,25 @@ class StepGraph:
         self.dt = float(dt)
         self.graph = None
         self.error = None
-        dev = advection.particles.device
+        self.records = 0  # recordings made (one, plus one after each reorder outside the steps)
+        self._record()
+
+    def _arrays(self) -> tuple:
+        """The addresses of the arrays a recorded step reads and writes."""
+        adv, p = self.advection, self.advection.particles
+        nl = adv.neighbors
+        lists = () if nl is None else (nl.offsets.ptr, nl.indices.ptr)
+        return (p.x.ptr, *(a.ptr for a in p.fields.values()), *lists)
+
+    def _record(self) -> None:
+        # A reorder outside the step (another list's host build, e.g. the tracers' colour at a
+        # frame) puts the positions and fields in new arrays; a record of the old ones would go on
+        # moving them (measured on an H100: vortex tracers 0.23 m off their exact paths, direct
+        # launches 3.7e-4 m), so run() records again when the addresses differ.
+        self.graph, self._key = None, self._arrays()
+        self.records += 1
+        dev = self.advection.particles.device
+        advection = self.advection
         if dev.is_cuda:
             try:
                 with wp.ScopedCapture(device=dev) as cap:
@@ -257,6 +276,8 @@ class StepGraph:
         adv = self.advection
         if adv._last_dt != self.dt:
             raise InvalidInputError(f"this graph steps dt = {self.dt:g}; the advection last stepped {adv._last_dt}")
+        if self._arrays() != self._key:
+            self._record()
         for _ in range(int(steps)):
             if self.graph is not None:
                 self._replay()

@@ -70,6 +70,25 @@ def test_example_scene_writes_usd(tmp_path, device):
     assert len(pts.GetPointsAttr().GetTimeSamples()) == 2
 
 
+def test_recorded_tracer_steps_follow_the_frames_reorders(tmp_path, device):
+    """The colour written at each frame rebuilds the tracers' list on the host, which reorders
+    the set into new arrays; a recorded step must be recorded again there (a record of the old
+    arrays moved the H100's vortex tracers 0.23 m off their exact paths). Reference: the direct
+    launches (time.graph = 'off'), equal bit for bit; on the CPU the replay is those launches, so
+    there the test checks that every reorder is followed by a new recording."""
+    runs = {}
+    for mode in ("off", "on"):
+        scene = parse_scene(SMALL)
+        scene.time.graph = mode
+        sim = Simulation(scene, device=device, out=tmp_path / mode, progress=False)
+        sim.run()
+        runs[mode] = sim
+    assert np.array_equal(runs["on"].particles.positions(), runs["off"].particles.positions())
+    step = runs["on"].graph.graph
+    reorders = runs["on"].particles.n_reorders
+    assert reorders > 2 and step.records >= reorders - 1, (step.records, reorders)
+
+
 def test_vortex_returns_particles_home(tmp_path, device):
     # Reference: Rider & Kothe's field is time-reversed, so x(T) = x(0) exactly.
     sim = Simulation(parse_scene(SMALL), device=device, out=tmp_path, progress=False)

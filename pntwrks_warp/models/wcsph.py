@@ -858,6 +858,9 @@ class WCSPHGraph:
         m = self.model
         if not m.neighbors.sync_free:  # buffers reserved and kernels loaded outside the capture
             m.step(self.dt, sync=False)
+            # a host build (the first step, or one since the record) put the particle arrays and
+            # lists in new arrays: a record made before points at the old ones
+            self.graph = None
             return True
         dev = m.particles.device
         if dev.is_cuda and self.graph is None and self.error is None:
