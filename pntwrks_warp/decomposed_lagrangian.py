@@ -129,10 +129,6 @@ def check_lagrangian(scene) -> str | None:
     why = _check_navier_stokes(scene)
     if why:
         return why
-    if phys.get("energy") or phys.get("species"):
-        return ("physics.energy/species: the transported scalars on moving particles (their Taylor corrections, "
-                "the buoyancy's velocity scale, the Nusselt diagnostics of the gathered model) are not verified "
-                "decomposed")
     return None
 
 
@@ -445,7 +441,8 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         sc.neighbors.min_neighbors = 0  # the rim halo rows have short lists (owned stencils are checked)
         here = set(np.unique(point["tags"]).tolist())  # conditions with points here (BoundarySet refuses the others)
         codes = [_tag_codes(bc.tags, g.tag_names) for bc in self.scene.boundary]
-        sc.boundary = [bc for bc, k in zip(self.scene.boundary, codes) if k is None or k & here]
+        kept = [i for i, k in enumerate(codes) if k is None or k & here]
+        sc.boundary = [self.scene.boundary[i] for i in kept]
         ps = ParticleSet.from_numpy(state["x"][:, : g.dim], normals=point.get("normals"), tags=point["tags"],
                                     phase=point.get("phase"),
                                     tag_names=g.tag_names, volume=point["volume"], spacing=g.spacing, domain=g.domain,
@@ -456,6 +453,7 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         m._kind.assign(state["kind"])  # the pressure rows' kinds (a free surface's classification) as carried
         m._kind_np = state["kind"].astype(np.int32)
         m._carry = (state, clock)
+        m._kept = kept  # the scene's index of each of its conditions (the Nusselt walls of start_split)
         if self._step is not None:
             m.set_step(*self._step)
         return m
@@ -525,7 +523,7 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         m.integrator.rhs, m.integrator.constrain = rhs, constrain
         m.split_here(np.arange(n_own, n), lambda v, op: tr.rank_allreduce(q, v, op),
                      lambda: m.halo(list(m.views(m.integrator.y).values())))
-        m.start_split(lambda x: m.halo([x]), q == 0)
+        m.start_split(lambda x: m.halo([x]), q == 0, conditions=m._kept)
         m.initial["kinetic_energy"] = m._ke0
 
     # ------------------------------------------------------------------ driving
@@ -573,6 +571,7 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         rank 0, into its one-process model (which writes and reports), with the clock and the
         solves since the last frame."""
         tr = self.transport
+        self._heat = self._owned_heat()
         local = []
         for q in tr.local_ranks():
             m, n = self.models[q], self.n_owned[q]
@@ -613,10 +612,36 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         ref.rebuilds = max(c[4][2] for c in parts)
         ref.stencils_rebuilt = self._counts[1]
 
+    def _owned_heat(self) -> dict:
+        """The heat diagnostics (Nusselt numbers, midline maxima) from the ranks' owned shares
+        (:meth:`ModelNavierStokes.owned_diagnostics`, reduced over the ranks): their stencils are
+        the one process's (of x*), the gathered model's are not rebuilt. The halo's positions are
+        refreshed first (the corrector left them wrong; the midline samples read them; the next
+        predictor computes the same values again). Empty without two wall temperatures."""
+        tr = self.transport
+        if self.models[tr.local_ranks()[0]]._nu_walls is None:  # (the same on every rank)
+            return {}
+
+        def share(q):
+            m = self.models[q]
+            m.halo([m.particles.x])
+            m._midlines = None  # they follow the points
+            return m.owned_diagnostics()
+
+        parts = tr.run_all(share, tr.local_ranks())
+        d = {k: tr.allreduce([p[k][0] for p in parts], op) for k, (_, op) in parts[0].items()}
+        d = {k: float(v) if np.ndim(v) == 0 else np.asarray(v) for k, v in d.items()}
+        return self.models[tr.local_ranks()[0]].finish_owned_diagnostics(d)
+
     def diagnostics(self):
         if not self.transport.is_root:
             return None
-        d = self.ref.diagnostics()
+        nu_walls, self.ref._nu_walls = self.ref._nu_walls, None  # (its stencils are stale: the ranks' shares)
+        try:
+            d = self.ref.diagnostics()
+        finally:
+            self.ref._nu_walls = nu_walls
+        d.update(getattr(self, "_heat", {}))
         if self.splits and "neighbor_builds" in d and self.ref.steps:
             d["neighbor_builds"] = self._counts[0]  # the largest of the ranks
         return d

@@ -47,6 +47,8 @@ BOX_SETS = ["particles.spacing=0.04", "time.t_end=1.0", "output.frames=2", f"tim
 
 
 def _scene(name, sets):
+    if name == "species":
+        return _species_scene(sets)
     return parse_scene(BOX, "box.toml", sets) if name == "box" else load_scene(name, sets)
 
 
@@ -346,3 +348,46 @@ def test_taylor_green_on_two_mpi_processes(single, tmp_path):
     dx, rel = _rel(a, b)
     print("taylor_green_lagrangian, 2 MPI processes:", dx, rel)
     assert dx < 1e-8 and max(rel.values()) < 1e-8, (dx, rel)
+
+
+def _species_scene(sets):
+    """The Taylor-Green vortex (TG) carrying two passive species (physics.species, diffusivities
+    0.01 and 0.03): c = sin(2 pi x) sin(2 pi y) (the stream function: U . grad c = 0) and d =
+    cos(2 pi x) cos(4 pi y), carried by the particles, diffused and Taylor-corrected at each shift."""
+    sc = load_scene("taylor_green_lagrangian", sets)
+    sc.physics.update({"species": ["c", "d"], "diffusivity": [0.01, 0.03]})
+    sc.initial.update({"c": "sin(2*pi*x)*sin(2*pi*y)", "d": "cos(2*pi*x)*cos(4*pi*y)"})
+    sc.output.fields = ["velocity", "pressure", "c", "d"]
+    return sc
+
+
+@pytest.mark.parametrize("drop", [False, True])
+def test_species_on_three_thread_ranks_match_one_process(drop, single, tmp_path, monkeypatch):
+    """Two species on the moving particles, 20 steps on 3 thread ranks against one process, tol
+    1e-10: the species travel with the rows at every split (4 splits, 64 particles changed rank) and
+    their halo rows are refreshed wherever a neighbour pass reads them (after the explicit update
+    and each boundary sweep, and after the shift's Taylor correction). Measured: velocity 3.5e-11,
+    pressure 1.3e-9, c 2.1e-11, d 2.9e-11 relative, positions 5.7e-12 m (2 ranks: c 3.1e-11, d
+    3.7e-11). ``drop``: without the species' halo refresh after the shift (velocity and pressure
+    still refreshed) c is off by 6.0e-6 and d by 3.4e-5 (the velocity is untouched: passive)."""
+    from pntwrks_warp.decomposed_lagrangian import _RankLNS
+    from pntwrks_warp.models.lagrangian_ns import ModelLagrangianNS
+
+    if drop:
+        def after_projection(self, dt, y):
+            ModelLagrangianNS._after_projection(self, dt, y)
+            v = self.views(y)
+            self.halo([v[k] for k in (*self.vel, "pressure")])
+
+        monkeypatch.setattr(_RankLNS, "_after_projection", after_projection)
+    sets = TG + ["physics.tol=1e-10"]
+    a, _ = single("species", sets)
+    s = _decomposed("species", sets, 3, tmp_path)
+    dx, rel = _rel(a, tmp_path / "run.h5")
+    print(f"species on 3 ranks (drop {drop}):", dx, rel)
+    assert s["splits"] >= 2 and s["migrated"] >= 1
+    assert dx < 100 * 1e-10 and max(rel[k] for k in ("velocity", "pressure")) < 100 * 1e-10, (dx, rel)
+    if drop:
+        assert min(rel["c"], rel["d"]) > 1e-7, rel
+    else:
+        assert max(rel["c"], rel["d"]) < 100 * 1e-10, rel
