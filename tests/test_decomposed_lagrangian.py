@@ -391,3 +391,43 @@ def test_species_on_three_thread_ranks_match_one_process(drop, single, tmp_path,
         assert min(rel["c"], rel["d"]) > 1e-7, rel
     else:
         assert max(rel["c"], rel["d"]) < 100 * 1e-10, rel
+
+
+HEAT_KEYS = ("nusselt_hot", "nusselt_cold", "midline_u_max", "midline_v_max")
+
+
+def test_heated_cavity_on_two_thread_ranks_matches_one_process(tmp_path):
+    """The natural convection cavity (de Vahl Davis, Ra 1e3: T carried by the particles,
+    Boussinesq buoyancy, the free-fall velocity scale of the global dT) on moving particles at h =
+    1/16 from rest, 20 steps on 2 thread ranks (the hot and cold walls on different slabs) against
+    one process, tol 1e-10: the fields and the heat diagnostics (Nusselt sums over the ranks' owned
+    wall points on their stencils of x*; midline samples on the rank owning their nearest point).
+    Measured: velocity 7.6e-9, pressure 6.1e-8, T 9.9e-11 relative, positions 1.7e-11 m, Nu
+    4.1e-11 (of 2.88), midline maxima 1.3e-9 / 9.9e-10 (3 ranks: 4.6e-9, 3.0e-8, 3.9e-11, Nu
+    5.0e-11); at tol 1e-12: 4.8e-11, 2.1e-9, 4.0e-13, Nu 1.2e-12: the solver's. (The gathered
+    one-process model's own Nusselt numbers, on its stale stencils, were 15 % and 3 % off.) The
+    flow is slow this early (max |U| 0.027): the particles move 0.01 h, no particle changes rank."""
+    sets = ["particles.spacing=0.0625", f"time.max_steps={STEPS}", "time.t_end=100", "output.frames=2",
+            "output.png=false", "output.usd=false", "physics.tol=1e-10"]
+
+    def scene():
+        sc = load_scene("natural_convection", sets)
+        sc.scene.model = "lagrangian_ns"
+        return sc
+
+    one = Simulation(scene(), out=tmp_path / "one", progress=False)
+    one.run()
+    faulthandler.dump_traceback_later(120, exit=True)
+    try:
+        dec = DecomposedSimulation(scene(), ranks=2, out=tmp_path / "dec", progress=False)
+        dec.run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    dx, rel = _rel(tmp_path / "one" / "run.h5", tmp_path / "dec" / "run.h5")
+    d1, d2 = one.model.diagnostics(), dec.model.diagnostics()
+    heat = {k: abs(d1[k] - d2[k]) / abs(d1[k]) for k in HEAT_KEYS}
+    print("heated cavity, 2 ranks:", dx, rel, heat)
+    assert dec.model.models[0]._vscale == one.model._vscale == 1.0  # the free-fall speed of dT = 1
+    assert d1["nusselt_hot"] > 1  # a real wall flux
+    assert dx < 1e-9 and rel["velocity"] < 5e-8 and rel["pressure"] < 3e-7 and rel["T"] < 1e-9, (dx, rel)
+    assert max(heat[k] for k in HEAT_KEYS[:2]) < 1e-9 and max(heat[k] for k in HEAT_KEYS[2:]) < 1e-8, heat
