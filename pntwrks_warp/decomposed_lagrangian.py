@@ -38,7 +38,8 @@ tol 1e-10 and 2.7e-11 at 1e-12, a walled box 1.2e-7; float32, 4 ranks, tol 1e-6:
 velocity, where the one process itself moves 3.7e-4 from tol 1e-6 to 1e-7).
 
 A split carries each particle's state, Adams-Bashforth history and phi (the warm start), and the
-clock, the solve counters and the kinetic-energy watch. Outputs: at frames the owned rows (state,
+clock, the solve counters and the kinetic-energy watch (the transported scalars are fields of the
+state). Outputs: at frames the owned rows (state,
 previous state, history, phi, velocity gradients) are gathered to rank 0 into the one-process
 model there, which writes and reports in the one-process layout (divergence and vorticity from
 the gathered gradients, the solver's iterations and residuals from the ranks' global solves).
@@ -93,9 +94,28 @@ relative in the velocity and 1.8e-10 in the pressure after 20 steps, the static 
 by 8e-2 in the velocity, the bubble by 8e-3 (without the curvature's alone 4e-6). The
 geometry's ``smooth_curvature`` passes (not used by the model) are refused with a halo.
 
-Refused (:func:`check_lagrangian`): the transported scalars (``physics.energy``/``species``:
-their Taylor corrections and the gathered model's heat diagnostics are not verified decomposed)
-and what ``navier_stokes`` refuses (the AMG preconditioner).
+Transported scalars (``physics.energy``, ``physics.species``): they are fields of the state, so
+they travel with the rows at every split (with their Adams-Bashforth history) and their halo
+rows are refreshed with the velocity wherever a neighbour pass reads them: after the explicit
+update and each boundary sweep (diffusion, Neumann rows on T) and after the shift, whose Taylor
+correction ``c += d . grad c`` is right on owned rows only (the gradient itself reads values
+refreshed after the update; the projection does not touch them). The buoyancy's free-fall
+velocity scale (``sqrt(|g beta| dT L)`` of the global temperature range) is rank 0's one-process
+model's, given to every rank as ``physics.velocity_scale``. The heat diagnostics (Nusselt numbers,
+midline maxima) come from the ranks, not from the gathered model, whose stencils are those of the
+start (measured: its Nusselt numbers 15 % and 3 % off after 20 steps): at each frame every rank
+refreshes its halo's positions (left wrong by the corrector) and gives its owned share
+(:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.owned_diagnostics`: the wall sums on
+its stencils of x*, the midline samples whose nearest point it owns; its ``[[boundary]]`` indices
+in the scene name the hot and cold walls), reduced over the ranks. Measured
+(tests/test_decomposed_lagrangian.py, tol 1e-10): two species on the Taylor-Green flow, 3 ranks,
+20 steps: 2.1e-11 and 2.9e-11 relative (velocity 3.5e-11, as without them); without the species'
+refresh after the shift 6.0e-6 and 3.4e-5. The heated cavity (de Vahl Davis, Ra 1e3, h = 1/16) on 2
+ranks: velocity 7.6e-9, T 9.9e-11, Nusselt 4.1e-11, midline maxima 1.3e-9 (tol 1e-12: 4.8e-11,
+4.0e-13, 1.2e-12); its early flow is slow, no particle changed rank there. Not tried: scalars
+with a free surface or several phases (the same refreshes apply).
+
+Refused (:func:`check_lagrangian`): what ``navier_stokes`` refuses (the AMG preconditioner).
 """
 
 from __future__ import annotations

@@ -122,10 +122,12 @@ assembled matrix on one process and a distributed AMG is not implemented: the de
 takes Jacobi ('diag') or none, which the scene must ask for (it is not swapped in silently:
 plate_hole at h = 1/8 takes 100 AMG iterations on one process, 250 Jacobi ones); Poisson's ``cg``
 and ``cr`` (symmetric matrices only) and ``relaxation`` solvers; ``solid`` with ``time.graph =
-'on'`` (its CUDA-graph replay is one-process only; ``'auto'`` steps directly); ``lagrangian_ns``
-with energy/species. (Free-surface tanks with the Jacobi preconditioner, refused before, run: the
-distributed GMRES now stops on the true residual, not on the Jacobi-scaled one, which ended far
-from the solution on their systems.)
+'on'`` (its CUDA-graph replay is one-process only; ``'auto'`` steps directly). (``lagrangian_ns``
+with energy/species, refused before, runs: the scalars travel with the rows and are refreshed in
+the halo with the velocity, the heat diagnostics are the ranks' owned shares reduced.
+Free-surface tanks with the Jacobi preconditioner, refused before, run: the distributed GMRES now
+stops on the true residual, not on the Jacobi-scaled one, which ended far from the solution on
+their systems.)
 """
 
 from __future__ import annotations

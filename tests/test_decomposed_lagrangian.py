@@ -406,7 +406,7 @@ def test_heated_cavity_on_two_thread_ranks_matches_one_process(tmp_path):
     4.1e-11 (of 2.88), midline maxima 1.3e-9 / 9.9e-10 (3 ranks: 4.6e-9, 3.0e-8, 3.9e-11, Nu
     5.0e-11); at tol 1e-12: 4.8e-11, 2.1e-9, 4.0e-13, Nu 1.2e-12: the solver's. (The gathered
     one-process model's own Nusselt numbers, on its stale stencils, were 15 % and 3 % off.) The
-    flow is slow this early (max |U| 0.027): the particles move 0.01 h, no particle changes rank."""
+    flow is slow this early (max |U| 0.027): the particles move up to 0.13 h, none changes rank."""
     sets = ["particles.spacing=0.0625", f"time.max_steps={STEPS}", "time.t_end=100", "output.frames=2",
             "output.png=false", "output.usd=false", "physics.tol=1e-10"]
 
