@@ -108,9 +108,11 @@ refreshes its halo's positions (left wrong by the corrector) and gives its owned
 (:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.owned_diagnostics`: the wall sums on
 its stencils of x*, the midline samples whose nearest point it owns; its ``[[boundary]]`` indices
 in the scene name the hot and cold walls), reduced over the ranks. Measured
-(tests/test_decomposed_lagrangian.py, tol 1e-10): two species on the Taylor-Green flow, 3 ranks,
-20 steps: 2.1e-11 and 2.9e-11 relative (velocity 3.5e-11, as without them); without the species'
-refresh after the shift 6.0e-6 and 3.4e-5. The heated cavity (de Vahl Davis, Ra 1e3, h = 1/16) on 2
+(tests/test_decomposed_lagrangian.py, tol 1e-10): two species and a buoyant T on the Taylor-Green
+flow, 3 ranks, 20 steps, 60 particles changing rank: T 9.0e-11, the species 8.4e-11 and 1.1e-10
+relative, velocity 2.9e-10; without the scalars' refresh after the shift T 2.1e-5, the species
+1.1e-5 and 5.9e-5 (passive species alone: 2.1e-11 and 2.9e-11, 6.0e-6 and 3.4e-5 without the
+refresh). The heated cavity (de Vahl Davis, Ra 1e3, h = 1/16) on 2
 ranks: velocity 7.6e-9, T 9.9e-11, Nusselt 4.1e-11, midline maxima 1.3e-9 (tol 1e-12: 4.8e-11,
 4.0e-13, 1.2e-12); its early flow is slow, no particle changed rank there. Not tried: scalars
 with a free surface or several phases (the same refreshes apply).

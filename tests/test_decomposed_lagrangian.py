@@ -351,25 +351,31 @@ def test_taylor_green_on_two_mpi_processes(single, tmp_path):
 
 
 def _species_scene(sets):
-    """The Taylor-Green vortex (TG) carrying two passive species (physics.species, diffusivities
-    0.01 and 0.03): c = sin(2 pi x) sin(2 pi y) (the stream function: U . grad c = 0) and d =
-    cos(2 pi x) cos(4 pi y), carried by the particles, diffused and Taylor-corrected at each shift."""
+    """The Taylor-Green vortex (TG) carrying two species (physics.species, diffusivities 0.01 and
+    0.03): c = sin(2 pi x) sin(2 pi y) (the stream function: U . grad c = 0) and d = cos(2 pi x)
+    cos(4 pi y), and a buoyant temperature T = sin(2 pi x) sin(4 pi y) (kappa 0.01, g beta = (0,
+    -1): the free-fall velocity scale 1.41 m/s of the global T range sets the CFL dt limit, 8.9e-3
+    s), all carried by the particles, diffused and Taylor-corrected at each shift."""
     sc = load_scene("taylor_green_lagrangian", sets)
-    sc.physics.update({"species": ["c", "d"], "diffusivity": [0.01, 0.03]})
-    sc.initial.update({"c": "sin(2*pi*x)*sin(2*pi*y)", "d": "cos(2*pi*x)*cos(4*pi*y)"})
-    sc.output.fields = ["velocity", "pressure", "c", "d"]
+    sc.physics.update({"species": ["c", "d"], "diffusivity": [0.01, 0.03], "energy": True, "kappa": 0.01,
+                       "buoyancy": [0.0, -1.0], "T_ref": 0.0})
+    sc.initial.update({"c": "sin(2*pi*x)*sin(2*pi*y)", "d": "cos(2*pi*x)*cos(4*pi*y)", "T": "sin(2*pi*x)*sin(4*pi*y)"})
+    sc.output.fields = ["velocity", "pressure", "T", "c", "d"]
     return sc
 
 
 @pytest.mark.parametrize("drop", [False, True])
 def test_species_on_three_thread_ranks_match_one_process(drop, single, tmp_path, monkeypatch):
-    """Two species on the moving particles, 20 steps on 3 thread ranks against one process, tol
-    1e-10: the species travel with the rows at every split (4 splits, 64 particles changed rank) and
-    their halo rows are refreshed wherever a neighbour pass reads them (after the explicit update
-    and each boundary sweep, and after the shift's Taylor correction). Measured: velocity 3.5e-11,
-    pressure 1.3e-9, c 2.1e-11, d 2.9e-11 relative, positions 5.7e-12 m (2 ranks: c 3.1e-11, d
-    3.7e-11). ``drop``: without the species' halo refresh after the shift (velocity and pressure
-    still refreshed) c is off by 6.0e-6 and d by 3.4e-5 (the velocity is untouched: passive)."""
+    """Two species and a buoyant temperature on the moving particles (:func:`_species_scene`), 20
+    steps of dt = 8e-3 on 3 thread ranks against one process, tol 1e-10: the scalars travel with
+    the rows at every split (4 splits, 60 particles changed rank) and their halo rows are refreshed
+    wherever a neighbour pass reads them (after the explicit update and after the shift's Taylor
+    correction); every rank takes rank 0's free-fall velocity scale. Measured: velocity 2.9e-10,
+    pressure 8.8e-9, T 9.0e-11, c 8.4e-11, d 1.1e-10 relative, positions 4.9e-11 m (2 ranks: 2.4e-10,
+    1.8e-8, T 9.7e-11). Without T (passive species only): velocity 3.5e-11, c 2.1e-11, d 2.9e-11.
+    ``drop``: without the scalars' halo refresh after the shift (velocity and pressure still
+    refreshed) T is off by 2.1e-5, c by 1.1e-5, d by 5.9e-5, and through the buoyancy the velocity
+    by 1.1e-6 (passive species alone: c 6.0e-6, d 3.4e-5, the velocity untouched)."""
     from pntwrks_warp.decomposed_lagrangian import _RankLNS
     from pntwrks_warp.models.lagrangian_ns import ModelLagrangianNS
 
@@ -380,17 +386,17 @@ def test_species_on_three_thread_ranks_match_one_process(drop, single, tmp_path,
             self.halo([v[k] for k in (*self.vel, "pressure")])
 
         monkeypatch.setattr(_RankLNS, "_after_projection", after_projection)
-    sets = TG + ["physics.tol=1e-10"]
+    sets = TG + ["physics.tol=1e-10", "time.dt=0.008"]
     a, _ = single("species", sets)
     s = _decomposed("species", sets, 3, tmp_path)
     dx, rel = _rel(a, tmp_path / "run.h5")
     print(f"species on 3 ranks (drop {drop}):", dx, rel)
     assert s["splits"] >= 2 and s["migrated"] >= 1
-    assert dx < 100 * 1e-10 and max(rel[k] for k in ("velocity", "pressure")) < 100 * 1e-10, (dx, rel)
-    if drop:
-        assert min(rel["c"], rel["d"]) > 1e-7, rel
+    if drop:  # (the buoyancy carries T's error into the velocity)
+        assert min(rel[k] for k in ("T", "c", "d")) > 1e-7, rel
     else:
-        assert max(rel["c"], rel["d"]) < 100 * 1e-10, rel
+        assert dx < 5e-10 and rel["velocity"] < 2e-9 and rel["pressure"] < 4e-8, (dx, rel)
+        assert max(rel[k] for k in ("T", "c", "d")) < 1e-9, rel
 
 
 HEAT_KEYS = ("nusselt_hot", "nusselt_cold", "midline_u_max", "midline_v_max")
