@@ -658,18 +658,28 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
     def diagnostics(self):
         if not self.transport.is_root:
             return None
-        nu_walls, self.ref._nu_walls = self.ref._nu_walls, None  # (its stencils are stale: the ranks' shares)
-        try:
-            d = self.ref.diagnostics()
-        finally:
-            self.ref._nu_walls = nu_walls
-        d.update(getattr(self, "_heat", {}))
+        d = self._without_heat(self.ref.diagnostics)
         if self.splits and "neighbor_builds" in d and self.ref.steps:
             d["neighbor_builds"] = self._counts[0]  # the largest of the ranks
         return d
 
+    def _without_heat(self, fn):
+        """``fn()`` with the gathered model's own heat diagnostics off (its stencils are stale)
+        and the ranks' (:meth:`_owned_heat`, at the last frame) put into the result's diagnostics."""
+        ref = self.ref
+        if ref is None:
+            return fn()
+        nu_walls, ref._nu_walls = ref._nu_walls, None
+        try:
+            out = fn()
+        finally:
+            ref._nu_walls = nu_walls
+        if out is not None:
+            (out["final"] if "final" in out else out).update(getattr(self, "_heat", {}))
+        return out
+
     def summary(self):
-        out = super().summary()
+        out = self._without_heat(super().summary)
         if out is not None and self.ref.steps:
             out["neighbor_builds"] = self._counts[0]
         return out

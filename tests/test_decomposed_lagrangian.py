@@ -422,11 +422,11 @@ def test_heated_cavity_on_two_thread_ranks_matches_one_process(tmp_path):
         return sc
 
     one = Simulation(scene(), out=tmp_path / "one", progress=False)
-    one.run()
+    s1 = one.run()
     faulthandler.dump_traceback_later(120, exit=True)
     try:
         dec = DecomposedSimulation(scene(), ranks=2, out=tmp_path / "dec", progress=False)
-        dec.run()
+        s = dec.run()
     finally:
         faulthandler.cancel_dump_traceback_later()
     dx, rel = _rel(tmp_path / "one" / "run.h5", tmp_path / "dec" / "run.h5")
@@ -437,3 +437,4 @@ def test_heated_cavity_on_two_thread_ranks_matches_one_process(tmp_path):
     assert d1["nusselt_hot"] > 1  # a real wall flux
     assert dx < 1e-9 and rel["velocity"] < 5e-8 and rel["pressure"] < 3e-7 and rel["T"] < 1e-9, (dx, rel)
     assert max(heat[k] for k in HEAT_KEYS[:2]) < 1e-9 and max(heat[k] for k in HEAT_KEYS[2:]) < 1e-8, heat
+    assert abs(s["final"]["nusselt_hot"] / s1["final"]["nusselt_hot"] - 1) < 1e-9  # the summary's too
