@@ -38,7 +38,8 @@ tol 1e-10 and 2.7e-11 at 1e-12, a walled box 1.2e-7; float32, 4 ranks, tol 1e-6:
 velocity, where the one process itself moves 3.7e-4 from tol 1e-6 to 1e-7).
 
 A split carries each particle's state, Adams-Bashforth history and phi (the warm start), and the
-clock, the solve counters and the kinetic-energy watch. Outputs: at frames the owned rows (state,
+clock, the solve counters and the kinetic-energy watch (the transported scalars are fields of the
+state). Outputs: at frames the owned rows (state,
 previous state, history, phi, velocity gradients) are gathered to rank 0 into the one-process
 model there, which writes and reports in the one-process layout (divergence and vorticity from
 the gathered gradients, the solver's iterations and residuals from the ranks' global solves).
@@ -93,9 +94,30 @@ relative in the velocity and 1.8e-10 in the pressure after 20 steps, the static 
 by 8e-2 in the velocity, the bubble by 8e-3 (without the curvature's alone 4e-6). The
 geometry's ``smooth_curvature`` passes (not used by the model) are refused with a halo.
 
-Refused (:func:`check_lagrangian`): the transported scalars (``physics.energy``/``species``:
-their Taylor corrections and the gathered model's heat diagnostics are not verified decomposed)
-and what ``navier_stokes`` refuses (the AMG preconditioner).
+Transported scalars (``physics.energy``, ``physics.species``): they are fields of the state, so
+they travel with the rows at every split (with their Adams-Bashforth history) and their halo
+rows are refreshed with the velocity wherever a neighbour pass reads them: after the explicit
+update and each boundary sweep (diffusion, Neumann rows on T) and after the shift, whose Taylor
+correction ``c += d . grad c`` is right on owned rows only (the gradient itself reads values
+refreshed after the update; the projection does not touch them). The buoyancy's free-fall
+velocity scale (``sqrt(|g beta| dT L)`` of the global temperature range) is rank 0's one-process
+model's, given to every rank as ``physics.velocity_scale``. The heat diagnostics (Nusselt numbers,
+midline maxima) come from the ranks, not from the gathered model, whose stencils are those of the
+start (measured: its Nusselt numbers 15 % and 3 % off after 20 steps): at each frame every rank
+refreshes its halo's positions (left wrong by the corrector) and gives its owned share
+(:meth:`~pntwrks_warp.models.navier_stokes.ModelNavierStokes.owned_diagnostics`: the wall sums on
+its stencils of x*, the midline samples whose nearest point it owns; its ``[[boundary]]`` indices
+in the scene name the hot and cold walls), reduced over the ranks. Measured
+(tests/test_decomposed_lagrangian.py, tol 1e-10): two species and a buoyant T on the Taylor-Green
+flow, 3 ranks, 20 steps, 60 particles changing rank: T 9.0e-11, the species 8.4e-11 and 1.1e-10
+relative, velocity 2.9e-10; without the scalars' refresh after the shift T 2.1e-5, the species
+1.1e-5 and 5.9e-5 (passive species alone: 2.1e-11 and 2.9e-11, 6.0e-6 and 3.4e-5 without the
+refresh). The heated cavity (de Vahl Davis, Ra 1e3, h = 1/16) on 2
+ranks: velocity 7.6e-9, T 9.9e-11, Nusselt 4.1e-11, midline maxima 1.3e-9 (tol 1e-12: 4.8e-11,
+4.0e-13, 1.2e-12); its early flow is slow, no particle changed rank there. Not tried: scalars
+with a free surface or several phases (the same refreshes apply).
+
+Refused (:func:`check_lagrangian`): what ``navier_stokes`` refuses (the AMG preconditioner).
 """
 
 from __future__ import annotations
@@ -129,10 +151,6 @@ def check_lagrangian(scene) -> str | None:
     why = _check_navier_stokes(scene)
     if why:
         return why
-    if phys.get("energy") or phys.get("species"):
-        return ("physics.energy/species: the transported scalars on moving particles (their Taylor corrections, "
-                "the buoyancy's velocity scale, the Nusselt diagnostics of the gathered model) are not verified "
-                "decomposed")
     return None
 
 
@@ -445,7 +463,8 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         sc.neighbors.min_neighbors = 0  # the rim halo rows have short lists (owned stencils are checked)
         here = set(np.unique(point["tags"]).tolist())  # conditions with points here (BoundarySet refuses the others)
         codes = [_tag_codes(bc.tags, g.tag_names) for bc in self.scene.boundary]
-        sc.boundary = [bc for bc, k in zip(self.scene.boundary, codes) if k is None or k & here]
+        kept = [i for i, k in enumerate(codes) if k is None or k & here]
+        sc.boundary = [self.scene.boundary[i] for i in kept]
         ps = ParticleSet.from_numpy(state["x"][:, : g.dim], normals=point.get("normals"), tags=point["tags"],
                                     phase=point.get("phase"),
                                     tag_names=g.tag_names, volume=point["volume"], spacing=g.spacing, domain=g.domain,
@@ -456,6 +475,7 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         m._kind.assign(state["kind"])  # the pressure rows' kinds (a free surface's classification) as carried
         m._kind_np = state["kind"].astype(np.int32)
         m._carry = (state, clock)
+        m._kept = kept  # the scene's index of each of its conditions (the Nusselt walls of start_split)
         if self._step is not None:
             m.set_step(*self._step)
         return m
@@ -525,7 +545,7 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         m.integrator.rhs, m.integrator.constrain = rhs, constrain
         m.split_here(np.arange(n_own, n), lambda v, op: tr.rank_allreduce(q, v, op),
                      lambda: m.halo(list(m.views(m.integrator.y).values())))
-        m.start_split(lambda x: m.halo([x]), q == 0)
+        m.start_split(lambda x: m.halo([x]), q == 0, conditions=m._kept)
         m.initial["kinetic_energy"] = m._ke0
 
     # ------------------------------------------------------------------ driving
@@ -573,6 +593,7 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         rank 0, into its one-process model (which writes and reports), with the clock and the
         solves since the last frame."""
         tr = self.transport
+        self._heat = self._owned_heat()
         local = []
         for q in tr.local_ranks():
             m, n = self.models[q], self.n_owned[q]
@@ -613,16 +634,52 @@ class DecomposedLagrangianNS(DecomposedWCSPH):
         ref.rebuilds = max(c[4][2] for c in parts)
         ref.stencils_rebuilt = self._counts[1]
 
+    def _owned_heat(self) -> dict:
+        """The heat diagnostics (Nusselt numbers, midline maxima) from the ranks' owned shares
+        (:meth:`ModelNavierStokes.owned_diagnostics`, reduced over the ranks): their stencils are
+        the one process's (of x*), the gathered model's are not rebuilt. The halo's positions are
+        refreshed first (the corrector left them wrong; the midline samples read them; the next
+        predictor computes the same values again). Empty without two wall temperatures."""
+        tr = self.transport
+        if self.models[tr.local_ranks()[0]]._nu_walls is None:  # (the same on every rank)
+            return {}
+
+        def share(q):
+            m = self.models[q]
+            m.halo([m.particles.x])
+            m._midlines = None  # they follow the points
+            return m.owned_diagnostics()
+
+        parts = tr.run_all(share, tr.local_ranks())
+        d = {k: tr.allreduce([p[k][0] for p in parts], op) for k, (_, op) in parts[0].items()}
+        d = {k: float(v) if np.ndim(v) == 0 else np.asarray(v) for k, v in d.items()}
+        return self.models[tr.local_ranks()[0]].finish_owned_diagnostics(d)
+
     def diagnostics(self):
         if not self.transport.is_root:
             return None
-        d = self.ref.diagnostics()
+        d = self._without_heat(self.ref.diagnostics)
         if self.splits and "neighbor_builds" in d and self.ref.steps:
             d["neighbor_builds"] = self._counts[0]  # the largest of the ranks
         return d
 
+    def _without_heat(self, fn):
+        """``fn()`` with the gathered model's own heat diagnostics off (its stencils are stale)
+        and the ranks' (:meth:`_owned_heat`, at the last frame) put into the result's diagnostics."""
+        ref = self.ref
+        if ref is None:
+            return fn()
+        nu_walls, ref._nu_walls = ref._nu_walls, None
+        try:
+            out = fn()
+        finally:
+            ref._nu_walls = nu_walls
+        if out is not None:
+            (out["final"] if "final" in out else out).update(getattr(self, "_heat", {}))
+        return out
+
     def summary(self):
-        out = super().summary()
+        out = self._without_heat(super().summary)
         if out is not None and self.ref.steps:
             out["neighbor_builds"] = self._counts[0]
         return out

@@ -47,6 +47,8 @@ BOX_SETS = ["particles.spacing=0.04", "time.t_end=1.0", "output.frames=2", f"tim
 
 
 def _scene(name, sets):
+    if name == "species":
+        return _species_scene(sets)
     return parse_scene(BOX, "box.toml", sets) if name == "box" else load_scene(name, sets)
 
 
@@ -346,3 +348,93 @@ def test_taylor_green_on_two_mpi_processes(single, tmp_path):
     dx, rel = _rel(a, b)
     print("taylor_green_lagrangian, 2 MPI processes:", dx, rel)
     assert dx < 1e-8 and max(rel.values()) < 1e-8, (dx, rel)
+
+
+def _species_scene(sets):
+    """The Taylor-Green vortex (TG) carrying two species (physics.species, diffusivities 0.01 and
+    0.03): c = sin(2 pi x) sin(2 pi y) (the stream function: U . grad c = 0) and d = cos(2 pi x)
+    cos(4 pi y), and a buoyant temperature T = sin(2 pi x) sin(4 pi y) (kappa 0.01, g beta = (0,
+    -1): the free-fall velocity scale 1.41 m/s of the global T range sets the CFL dt limit, 8.9e-3
+    s), all carried by the particles, diffused and Taylor-corrected at each shift."""
+    sc = load_scene("taylor_green_lagrangian", sets)
+    sc.physics.update({"species": ["c", "d"], "diffusivity": [0.01, 0.03], "energy": True, "kappa": 0.01,
+                       "buoyancy": [0.0, -1.0], "T_ref": 0.0})
+    sc.initial.update({"c": "sin(2*pi*x)*sin(2*pi*y)", "d": "cos(2*pi*x)*cos(4*pi*y)", "T": "sin(2*pi*x)*sin(4*pi*y)"})
+    sc.output.fields = ["velocity", "pressure", "T", "c", "d"]
+    return sc
+
+
+@pytest.mark.parametrize("drop", [False, True])
+def test_species_on_three_thread_ranks_match_one_process(drop, single, tmp_path, monkeypatch):
+    """Two species and a buoyant temperature on the moving particles (:func:`_species_scene`), 20
+    steps of dt = 8e-3 on 3 thread ranks against one process, tol 1e-10: the scalars travel with
+    the rows at every split (4 splits, 60 particles changed rank) and their halo rows are refreshed
+    wherever a neighbour pass reads them (after the explicit update and after the shift's Taylor
+    correction); every rank takes rank 0's free-fall velocity scale. Measured: velocity 2.9e-10,
+    pressure 8.8e-9, T 9.0e-11, c 8.4e-11, d 1.1e-10 relative, positions 4.9e-11 m (2 ranks: 2.4e-10,
+    1.8e-8, T 9.7e-11). Without T (passive species only): velocity 3.5e-11, c 2.1e-11, d 2.9e-11.
+    ``drop``: without the scalars' halo refresh after the shift (velocity and pressure still
+    refreshed) T is off by 2.1e-5, c by 1.1e-5, d by 5.9e-5, and through the buoyancy the velocity
+    by 1.1e-6 (passive species alone: c 6.0e-6, d 3.4e-5, the velocity untouched)."""
+    from pntwrks_warp.decomposed_lagrangian import _RankLNS
+    from pntwrks_warp.models.lagrangian_ns import ModelLagrangianNS
+
+    if drop:
+        def after_projection(self, dt, y):
+            ModelLagrangianNS._after_projection(self, dt, y)
+            v = self.views(y)
+            self.halo([v[k] for k in (*self.vel, "pressure")])
+
+        monkeypatch.setattr(_RankLNS, "_after_projection", after_projection)
+    sets = TG + ["physics.tol=1e-10", "time.dt=0.008"]
+    a, _ = single("species", sets)
+    s = _decomposed("species", sets, 3, tmp_path)
+    dx, rel = _rel(a, tmp_path / "run.h5")
+    print(f"species on 3 ranks (drop {drop}):", dx, rel)
+    assert s["splits"] >= 2 and s["migrated"] >= 1
+    if drop:  # (the buoyancy carries T's error into the velocity)
+        assert min(rel[k] for k in ("T", "c", "d")) > 1e-7, rel
+    else:
+        assert dx < 5e-10 and rel["velocity"] < 2e-9 and rel["pressure"] < 4e-8, (dx, rel)
+        assert max(rel[k] for k in ("T", "c", "d")) < 1e-9, rel
+
+
+HEAT_KEYS = ("nusselt_hot", "nusselt_cold", "midline_u_max", "midline_v_max")
+
+
+def test_heated_cavity_on_two_thread_ranks_matches_one_process(tmp_path):
+    """The natural convection cavity (de Vahl Davis, Ra 1e3: T carried by the particles,
+    Boussinesq buoyancy, the free-fall velocity scale of the global dT) on moving particles at h =
+    1/16 from rest, 20 steps on 2 thread ranks (the hot and cold walls on different slabs) against
+    one process, tol 1e-10: the fields and the heat diagnostics (Nusselt sums over the ranks' owned
+    wall points on their stencils of x*; midline samples on the rank owning their nearest point).
+    Measured: velocity 7.6e-9, pressure 6.1e-8, T 9.9e-11 relative, positions 1.7e-11 m, Nu
+    4.1e-11 (of 2.88), midline maxima 1.3e-9 / 9.9e-10 (3 ranks: 4.6e-9, 3.0e-8, 3.9e-11, Nu
+    5.0e-11); at tol 1e-12: 4.8e-11, 2.1e-9, 4.0e-13, Nu 1.2e-12: the solver's. (The gathered
+    one-process model's own Nusselt numbers, on its stale stencils, were 15 % and 3 % off.) The
+    flow is slow this early (max |U| 0.027): the particles move up to 0.13 h, none changes rank."""
+    sets = ["particles.spacing=0.0625", f"time.max_steps={STEPS}", "time.t_end=100", "output.frames=2",
+            "output.png=false", "output.usd=false", "physics.tol=1e-10"]
+
+    def scene():
+        sc = load_scene("natural_convection", sets)
+        sc.scene.model = "lagrangian_ns"
+        return sc
+
+    one = Simulation(scene(), out=tmp_path / "one", progress=False)
+    s1 = one.run()
+    faulthandler.dump_traceback_later(120, exit=True)
+    try:
+        dec = DecomposedSimulation(scene(), ranks=2, out=tmp_path / "dec", progress=False)
+        s = dec.run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    dx, rel = _rel(tmp_path / "one" / "run.h5", tmp_path / "dec" / "run.h5")
+    d1, d2 = one.model.diagnostics(), dec.model.diagnostics()
+    heat = {k: abs(d1[k] - d2[k]) / abs(d1[k]) for k in HEAT_KEYS}
+    print("heated cavity, 2 ranks:", dx, rel, heat)
+    assert dec.model.models[0]._vscale == one.model._vscale == 1.0  # the free-fall speed of dT = 1
+    assert d1["nusselt_hot"] > 1  # a real wall flux
+    assert dx < 1e-9 and rel["velocity"] < 5e-8 and rel["pressure"] < 3e-7 and rel["T"] < 1e-9, (dx, rel)
+    assert max(heat[k] for k in HEAT_KEYS[:2]) < 1e-9 and max(heat[k] for k in HEAT_KEYS[2:]) < 1e-8, heat
+    assert abs(s["final"]["nusselt_hot"] / s1["final"]["nusselt_hot"] - 1) < 1e-9  # the summary's too
