@@ -1023,6 +1023,43 @@ overload_float(
 
 
 @wp.kernel
+def pairwise_viscosity_weights(
+    start: int,
+    offsets: wp.array(dtype=int),
+    indices: wp.array(dtype=int),
+    mu: wp.array(dtype=Any),
+    rho: wp.array(dtype=Any),
+    col: int,
+    W: wp.array2d(dtype=wp.float64),
+    Ws: wp.array2d(dtype=wp.float64),
+):
+    """Column ``col`` (the Laplacian) of point i's float64 weights times ``mu_ij / rho_i`` (``mu_ij
+    = 2 mu_i mu_j / (mu_i + mu_j)``), the diagonal minus their sum: the matrix rows of
+    ``viscous_pairwise``'s ``(1 / rho_i) sum_j L_ij mu_ij (U_j - U_i)``, for the implicit viscous
+    step of several phases."""
+    i = wp.tid() + start
+    mi = wp.float64(mu[i])
+    ri = wp.float64(rho[i])
+    s = wp.float64(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        mj = wp.float64(mu[indices[k]])
+        m = wp.float64(0.0)
+        if mi + mj > wp.float64(0.0):
+            m = wp.float64(2.0) * mi * mj / (mi + mj)
+        w = W[k, col] * m / ri
+        W[k, col] = w
+        s += w
+    Ws[i, col] = -s
+
+
+overload_float(
+    pairwise_viscosity_weights,
+    lambda s, v: [int, wp.array(dtype=int), wp.array(dtype=int), wp.array(dtype=s), wp.array(dtype=s), int,
+                  wp.array2d(dtype=wp.float64), wp.array2d(dtype=wp.float64)],
+)
+
+
+@wp.kernel
 def tangential_shift(start: int, moving: wp.array(dtype=int), colour: wp.array(dtype=Any), own: wp.array(dtype=Any),
                      n: wp.array(dtype=Any), valid: wp.array(dtype=int), band: Any, one_sided: int,
                      d: wp.array(dtype=Any), dc: wp.array(dtype=Any)):

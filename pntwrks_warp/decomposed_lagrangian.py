@@ -107,6 +107,10 @@ def check_lagrangian(scene) -> str | None:
     why = _check_navier_stokes(scene)
     if why:
         return why
+    if phys.get("viscosity", "explicit") != "explicit":
+        return (f"physics.viscosity = {phys.get('viscosity')!r}: the implicit viscous step on moving particles (its "
+                "matrix assembled on every step's stencils, halo rows included) is not verified decomposed; use "
+                "physics.viscosity = 'explicit'")
     if phys.get("energy") or phys.get("species"):
         return ("physics.energy/species: the transported scalars on moving particles (their Taylor corrections, "
                 "the buoyancy's velocity scale, the Nusselt diagnostics of the gathered model) are not verified "

@@ -454,9 +454,9 @@ class ModelLagrangianNS(ModelNavierStokes):
             if prm.sigma > 0 and np.unique(ph).size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
                                         "(give [[phases]] regions)")
-        if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
-            raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
-                                    "explicitly only")
+        if self.params.viscosity != "explicit" and self.free_surface:  # (lopsided and failed stencils: not verified)
+            raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r} with a free surface (physics.fluid_lo/"
+                                    "fluid_hi): lagrangian_ns's free-surface tanks treat the viscosity explicitly only")
 
     def _check_boundaries(self):
         """The base checks, the moving points (tag ``interior``) and, with a free surface, the
@@ -541,6 +541,41 @@ class ModelLagrangianNS(ModelNavierStokes):
                 s = mu[k] + mu[m]
                 best = max(best, (2 * mu[k] * mu[m] / s if s > 0 else 0.0) / rho[k])
         return best, f"viscosities {list(prm.viscosities)} Pa s (largest mu_kl / rho_k = {best:g} m^2/s)"
+
+    def _viscous_weights(self):
+        """With ``physics.viscosities``: the float64 Laplacian weights times ``mu_ij / rho_i``
+        (kernel ``pairwise_viscosity_weights``), the matrix of ``viscous_pairwise``."""
+        if self._mu is None:
+            return super()._viscous_weights()
+        from ..kernels.stencil import LAPLACIAN
+
+        p, nl = self.particles, self.neighbors
+        W, Ws = self.op.weights64()
+        if getattr(self, "_Wv", None) is None or self._Wv.shape != W.shape:
+            self._Wv, self._Wsv = wp.empty_like(W), wp.empty_like(Ws)
+        wp.copy(self._Wv, W)
+        wp.copy(self._Wsv, Ws)
+        launch(KN.pairwise_viscosity_weights, self.n, [nl.offsets, nl.indices, self._mu, self._rho,
+                                                       self.op.columns[LAPLACIAN], self._Wv, self._Wsv], p.device)
+        return (self._Wv, self._Wsv), 1.0
+
+    def _viscous_explicit(self, y0, comp, out) -> float:
+        """With ``physics.viscosities``: ``out`` = component ``comp`` of ``viscous_pairwise`` on
+        ``y0`` (all components at the first, kept for the others), factor 1."""
+        if self._mu is None:
+            return super()._viscous_explicit(y0, comp, out)
+        from ..kernels.stencil import LAPLACIAN
+
+        p, op = self.particles, self.op
+        if comp == self.vel[0]:
+            if getattr(self, "_visc_vu", None) is None:
+                self._visc_vu = [wp.zeros(self.n, dtype=p.dtype, device=p.device) for _ in range(3)]
+            for a in self._visc_vu:
+                a.zero_()
+            launch(KN.viscous_pairwise, self.n, [*op.rows(), op.columns[LAPLACIAN], p.dim, self._mu, self._rho,
+                                                 *self._components(self.views(y0)), *self._visc_vu], p.device)
+        wp.copy(out, self._visc_vu[self.vel.index(comp)])
+        return 1.0
 
     def _subtract_pressure_gradient(self, head, phi, dt, U) -> None:
         """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``), less
@@ -680,7 +715,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
         transport), and the body force on points without a stencil."""
         super().rhs(t, u, du)
-        if self._mu is not None:
+        if self._mu is not None and not self.implicit:
             from ..kernels.stencil import LAPLACIAN
 
             p, op = self.particles, self.op
@@ -772,6 +807,7 @@ class ModelLagrangianNS(ModelNavierStokes):
             raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) {why}: the stencils of "
                                  f"{len(e.particles)} moving particles degenerated ({e}); {hint}") from None
         self.stencils_rebuilt += self.op.rows_rebuilt
+        self._visc_A = {}  # the implicit viscous matrices follow the stencils: assembled again this step
         if self.free_surface:
             self._classify(self._y_prev)
         self._assemble_pressure()
@@ -878,6 +914,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         self.neighbors.restore_rows(arrays, attrs["neighbor_builds"])
         p.x.assign(arrays["x"])
         self.op.build()
+        self._visc_A = {}
         if self.free_surface:
             self._classify(self.integrator.y)
         self._assemble_pressure()

@@ -997,14 +997,26 @@ class ModelNavierStokes(FieldModel):
         rows, a, b = ((m[k].numpy() for k in ("rows", "a", "b")) if m else (np.zeros(0, np.int32),) * 3)
         key = (rows.tobytes(), np.asarray(a, np.float64).tobytes(), np.asarray(b, np.float64).tobytes())
         if key not in self._visc_A:
-            A = linear.assemble(self.op, laplacian=-self.params.viscous_theta * dt * self.params.nu, diagonal=1.0,
-                                bc_rows=rows,
-                                bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64))
+            weights, nu = self._viscous_weights()
+            A = linear.assemble(self.op, laplacian=-self.params.viscous_theta * dt * nu, diagonal=1.0,
+                                bc_rows=rows, bc_a=np.asarray(a, np.float64), bc_b=np.asarray(b, np.float64),
+                                weights=weights)
             # Jacobi, built once with it (a rank of a decomposed run: 1 / diag on its owned rows)
             M = (linear.make_preconditioner(A, "diag") if self._split_sys is None
                  else self._owned_jacobi(A, self._split_sys["own"]))
             self._visc_A[key] = (A, M)
         return (*self._visc_A[key], m)
+
+    def _viscous_weights(self):
+        """``(weights, nu)`` of the viscous operator ``nu L``: the operator's own Laplacian (None)
+        and the kinematic viscosity (a model with several viscosities gives its pairwise rows)."""
+        return None, self.params.nu
+
+    def _viscous_explicit(self, y0, comp: str, out) -> float:
+        """``out = L U^n`` of component ``comp`` of the state ``y0``, and the factor nu of the
+        explicit part ``(1 - theta) dt nu L U^n`` (the same operator as :meth:`_viscous_weights`)."""
+        self.laplacian(self.views(y0)[comp], out)
+        return self.params.nu
 
     def _viscous_solve(self, y0, y, dt: float, t1):
         """The implicit viscous step, in place on ``y`` (``U^n + dt AB(N)`` without the viscous
@@ -1016,12 +1028,12 @@ class ModelNavierStokes(FieldModel):
         views, old = self.views(y), self.views(y0)
         if self.projection != "standard":
             head = [*op.rows(), op.columns[KS.GRAD_X], p.dim]
-            launch(KN.subtract_gradient, n, [*head, views["pressure"], self._scalar(dt), *self._components(views)], dev)
+            self._subtract_pressure_gradient(head, views["pressure"], dt, self._components(views))
         self.bcs.apply(t1, views)  # the boundary values g at t1
-        c = wp.float64((1.0 - prm.viscous_theta) * dt * prm.nu)
         for comp in self.vel:
             A, M, m = self._viscous_matrix(comp, dt)
-            self.laplacian(old[comp], self._lap_u)
+            nu = self._viscous_explicit(y0, comp, self._lap_u)
+            c = wp.float64((1.0 - prm.viscous_theta) * dt * nu)
             launch(KN.viscous_rhs, n, [views[comp], self._lap_u, c, self._visc_b], dev)
             if m is not None:
                 launch(KN.scatter_rows64, m["n"], [m["rows"], m["g"], self._visc_b], dev)
