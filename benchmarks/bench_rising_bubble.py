@@ -9,9 +9,12 @@ resolutions. Records, does not assert; a run that fails is recorded with its err
 its sampling: ``tests/rising_bubble.py``.
 
     PYTHONPATH=$PWD python3 benchmarks/bench_rising_bubble.py [--case 1|2|3d] [--inv-h 20 30 40 60]
+        [--viscosity explicit|implicit|auto] [--viscous-theta 0.5]
 
 Case 1 writes ``results/rising_bubble_cpu.json``, case 2 ``results/rising_bubble_case2_cpu.json``,
-3d ``results/rising_bubble_3d_cpu.json`` (default 1/h = 8, 12, 16).
+3d ``results/rising_bubble_3d_cpu.json`` (default 1/h = 8, 12, 16); with ``--viscosity`` other than
+explicit (``physics.viscosity``, the semi-implicit viscous step) the name takes ``_implicit`` (or
+``_auto``) and, with ``--viscous-theta`` other than 0.5, ``_theta<value>`` (and, with ``--dt``, ``_dt<value>``) before ``_cpu``.
 """
 
 from __future__ import annotations
@@ -35,19 +38,31 @@ def main():
     ap.add_argument("--inv-h", type=int, nargs="+", default=None, help="default 20 30 40 (3d: 8 12 16)")
     ap.add_argument("--t-end", type=float, default=3.0)
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--viscosity", choices=("explicit", "implicit", "auto"), default="explicit",
+                    help="physics.viscosity (implicit: no viscous dt limit; case 2's dt is that limit explicitly)")
+    ap.add_argument("--viscous-theta", type=float, default=0.5, help="physics.viscous_theta (with --viscosity)")
+    ap.add_argument("--dt", type=float, default=None, help="time.dt [s] (default from the stability limits)")
     args = ap.parse_args()
+    physics = {} if args.viscosity == "explicit" else {"viscosity": args.viscosity}
+    if args.viscous_theta != 0.5:
+        physics["viscous_theta"] = args.viscous_theta
     case = args.case if args.case == "3d" else int(args.case)
     inv_h = args.inv_h or ([8, 12, 16] if case == "3d" else [20, 30, 40])
     ref = ADELSBERGER_2014 if case == "3d" else HYSING_2009
-    record = {"machine": machine("cpu"), "case": case, "reference": ref, "runs": []}
+    record = {"machine": machine("cpu"), "case": case, "physics": physics, "reference": ref, "runs": []}
     for n in inv_h:
         try:
-            r = run_bubble(1.0 / n, args.t_end, case=case)
+            r = run_bubble(1.0 / n, args.t_end, case=case, dt=args.dt, **physics)
         except Exception as e:  # what fails at which resolution is a result
             r = {"h": 1.0 / n, "inv_h": n, "case": case, "error": f"{type(e).__name__}: {e}"[:600]}
         print({k: v for k, v in r.items() if k not in ("series", "curve_error")}, flush=True)
         record["runs"].append(r)
-        name = {1: "rising_bubble_cpu", 2: "rising_bubble_case2_cpu", "3d": "rising_bubble_3d_cpu"}[case]
+        name = {1: "rising_bubble", 2: "rising_bubble_case2", "3d": "rising_bubble_3d"}[case]
+        if args.viscosity != "explicit":
+            name += f"_{args.viscosity}" + (f"_theta{args.viscous_theta:g}" if args.viscous_theta != 0.5 else "")
+        if args.dt is not None:
+            name += f"_dt{args.dt:g}"
+        name += "_cpu"
         path = write_json(name, record, Path(args.out))  # kept if a later run is stopped
     print(f"wrote {path}")
 

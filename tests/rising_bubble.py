@@ -30,10 +30,13 @@ def _vertex(t, f, k):
 SCENES = {1: "rising_bubble", 2: "rising_bubble_case2", "3d": "rising_bubble_3d"}
 
 
-def run_bubble(h: float, t_end: float = 3.0, sample: float = 0.05, case: int = 1, **physics) -> dict:
+def run_bubble(h: float, t_end: float = 3.0, sample: float = 0.05, case: int = 1, dt: float | None = None,
+               **physics) -> dict:
     from pntwrks_warp.scene import load_scene
 
-    sim, rows, cost = sampled_run(load_scene(SCENES[case]), h, t_end, sample,
+    scene = load_scene(SCENES[case])
+    scene.time.dt = dt  # None: from the stability limits
+    sim, rows, cost = sampled_run(scene, h, t_end, sample,
                                   lambda s: (s.model.t, s.model.phase_diagnostics()), **physics)
     m, d = sim.model, rows[-1][1]
     ts = [t for t, _ in rows]
@@ -51,6 +54,8 @@ def run_bubble(h: float, t_end: float = 3.0, sample: float = 0.05, case: int = 1
            "centroid_y_end": yc[-1], "case": case, "phase_area": d["phase_area"],
            "series": {"t": ts, "y_c": yc, "V_c": vc, shape: circ, "area": area,
                       "top": [r["phase_hi"][-1] for _, r in rows], "rear": [r["phase_lo"][-1] for _, r in rows]}}
+    if m.implicit:  # the semi-implicit viscous step's solves (physics.viscosity)
+        out["viscous_solve"] = m.summary()["viscous_solve"]
     if abs(m.t - HYSING_2009["setup"]["t_end"]) < 1e-9:
         out["rel_error"] = {k: v / ref[k] - 1 for k, v in (("max_rise_velocity", vmax), (height, yc[-1]),
                                                            ("min_circularity", -cmin)) if k in ref}
