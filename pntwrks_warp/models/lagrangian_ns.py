@@ -186,6 +186,24 @@ by :func:`pntwrks_warp.stability.capillary_dt` (``rho_avg`` of the two lightest 
 several phases. The shift is proportional to the velocity scale, so it is 0 in a flow at rest
 without ``physics.velocity_scale``.
 
+Semi-implicit viscosity (``physics.viscosity = 'implicit'``, or ``'auto'``: implicit where the
+explicit limit is below 1/10 of the implicit one; as ``navier_stokes``): step 2 becomes, per velocity
+component, ``(I - theta dt V) U* = U^n + dt sum_m b_m f^{n-m} + (1 - theta) dt V U^n`` with the
+boundary rows of the velocity (no-slip, moving-lid and free-slip walls as on fixed points), then the
+projection of step 3 as before. V is the viscous operator on the stencils of x* (``nu L``, or with
+``physics.viscosities`` the pairwise rows ``(1 / rho_i) sum_j L_ij mu_ij (U_j - U_i)``, kernel
+``pairwise_viscosity_weights``), so its matrix is assembled every step (the pressure's is too),
+float64, solved by Jacobi-BiCGSTAB warm-started from U^n to ``physics.viscous_tol`` on the true
+residual (:meth:`ModelNavierStokes._viscous_solve`). The viscous rate leaves the time-step limit
+(the CFL and capillary limits remain). Measured (``tests/test_lagrangian_implicit_viscosity.py``):
+the Poiseuille start-up on moving particles (h = 1/30, t = 0.5) against the series 6.9e-4 at
+Crank-Nicolson's own dt and at 7.5x the explicit limit, as the explicit step's 6.7e-4; temporal
+slopes 2.03-2.08 (theta = 0.5) and 0.98-0.99 (theta = 1); the two-layer Couette profile (mu 0.02 /
+0.1) reached with theta = 1 at 67x the viscous rate's limit as the explicit operator's steady
+state. Not with a free surface (the viscous rows of lopsided and failed surface stencils are not
+verified) nor decomposed (:func:`~pntwrks_warp.decomposed_lagrangian.check_lagrangian`).
+CASE2_IMPLICIT
+
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
