@@ -49,7 +49,8 @@ def test_poiseuille_start_up_implicit_as_accurate_as_explicit():
     """h = 1/30 to t = 0.5, errors against the series every 0.1 s. Measured: explicit (dt 5.95e-3,
     below its viscous limit 6.64e-3) 6.68e-4; implicit Crank-Nicolson at its own limit (the CFL
     one, 8.33e-3: the viscous rate has left dt_limit) 6.86e-4; at dt = 0.05 = 7.5x the explicit
-    limit 6.9e-4 (the space error dominates); backward Euler at 0.05 5.9e-3 (first order)."""
+    limit 6.74e-4 (the space error dominates); backward Euler at 0.05 7.6e-3 (first order).
+    'auto' keeps the explicit step here (its limit 6.6e-3 is not below 1/10 of 8.3e-3)."""
     m_e, _, err_e = _poiseuille(None, 0.5, 5)
     m_i, _, err_i = _poiseuille(None, 0.5, 5, viscosity="implicit")
     explicit_limit = m_e.dt_limit()[0]
@@ -65,6 +66,7 @@ def test_poiseuille_start_up_implicit_as_accurate_as_explicit():
     assert err_e < 1.5e-3 and err_i < 1.1 * err_e and err_b < 1.1 * err_e
     assert err_be > 3 * err_b  # first order: visibly worse at the large step
     assert m_b.neighbors.n_builds > 3  # the particles moved: the matrix followed them
+    assert not _sim(H, 0.5, 1, name="poiseuille", viscosity="auto").model.implicit  # limits 6.6e-3 vs 8.3e-3
 
 
 def test_temporal_convergence_of_the_theta_scheme():
@@ -118,6 +120,9 @@ def test_two_layer_couette_reaches_the_explicit_steady_state():
     err = np.abs(u - exact).max() / U
     print("residual / flux", resid, "error / U", err)
     assert resid < 1e-5 and err < 1e-2
+    sc.physics["viscosity"] = "auto"  # the explicit limit far below the CFL one: auto takes the implicit step
+    sc.physics.pop("viscous_theta")
+    assert Simulation(sc, device="cpu", progress=False).model.implicit
 
 
 def test_what_stays_refused(tmp_path):

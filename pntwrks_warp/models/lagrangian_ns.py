@@ -197,7 +197,7 @@ float64, solved by Jacobi-BiCGSTAB warm-started from U^n to ``physics.viscous_to
 residual (:meth:`ModelNavierStokes._viscous_solve`). The viscous rate leaves the time-step limit
 (the CFL and capillary limits remain). Measured (``tests/test_lagrangian_implicit_viscosity.py``):
 the Poiseuille start-up on moving particles (h = 1/30, t = 0.5) against the series 6.9e-4 at
-Crank-Nicolson's own dt and at 7.5x the explicit limit, as the explicit step's 6.7e-4; temporal
+Crank-Nicolson's own dt and 6.7e-4 at 7.5x the explicit limit, as the explicit step's 6.7e-4; temporal
 slopes 2.03-2.08 (theta = 0.5) and 0.98-0.99 (theta = 1); the two-layer Couette profile (mu 0.02 /
 0.1) reached with theta = 1 at 67x the viscous rate's limit as the explicit operator's steady
 state. Not with a free surface (the viscous rows of lopsided and failed surface stencils are not
