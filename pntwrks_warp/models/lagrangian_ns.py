@@ -142,7 +142,7 @@ at h = 1/20 +1.7, +32.5, +6.6 %; 1/30 -1.4, +20.2, -0.6 %; 1/40 -3.1, +14.5, -2.
 1299 s, loaded CPU). The early rise (t <= 1) is within 7 % at 1/20 and 1/30, y_c(t) within 2.4 % to
 t = 3 at 1/30 and 1/40; V_c after t = 1 is noisy (+-0.02 m/s oscillations) and its second maximum
 high. Its dt is the explicit viscous limit (largest mu_kl / rho_k =
-0.198 m^2/s: 6.3e-3 s at 1/20, 11x case 1's). The 3D counterpart of case 1 (Adelsberger et al.
+0.198 m^2/s: 6.3e-3 s at 1/20, 11x case 1's; the implicit viscous step lifts it: below). The 3D counterpart of case 1 (Adelsberger et al.
 2014, test case 1: a ball of R = 0.25 in a 1 x 1 x 2 box, no-slip walls) is the scene
 ``rising_bubble_3d``, on the same code path (the curvature, surface tension, body-force jumps and
 variable-density system are dimension-general; 3D sphericity from the marching-cubes surface),
@@ -202,13 +202,19 @@ slopes 2.03-2.08 (theta = 0.5) and 0.98-0.99 (theta = 1); the two-layer Couette 
 0.1) reached with theta = 1 at 67x the viscous rate's limit as the explicit operator's steady
 state. Not with a free surface (the viscous rows of lopsided and failed surface stencils are not
 verified) nor decomposed (:func:`~pntwrks_warp.decomposed_lagrangian.check_lagrangian`).
-CASE2_IMPLICIT
+On the rising bubble's case 2 at h = 1/20 (``benchmarks/NOTES.md``,
+``benchmarks/results/rising_bubble_case2_implicit_cpu.json``) the step then has the CFL limit,
+0.015 s (2.4x the explicit 6.3e-3): at the explicit dt the implicit run tracks the explicit one
+to t = 2 (V_c within 4.4 %, y_c within 0.006 m), errors +1.9, +45.3, +9.8 % (first V_c maximum,
+second, y_c(3); explicit +1.7, +32.5, +6.6 %); at dt 0.01 +6.7, +38.2, +10.3 %; from dt 0.0125 on
+(theta 0.5 and 1) the speed watch stops it in the thinning skirts at t = 2.0-2.6, so there the
+particle motion, not the viscous term, limits the step.
 
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
 Time step: as ``navier_stokes`` (viscous rate from the Laplacian's spectral radius measured at the
-start, CFL from the velocity scale: here it bounds how far a particle moves in a step, 
+start, none with the implicit viscous step; CFL from the velocity scale: here it bounds how far a particle moves in a step, 
 ``time.cfl`` of the spacing, which keeps the skin test and the Taylor corrections small).
 """
 
