@@ -14,7 +14,8 @@ its sampling: ``tests/rising_bubble.py``.
 Case 1 writes ``results/rising_bubble_cpu.json``, case 2 ``results/rising_bubble_case2_cpu.json``,
 3d ``results/rising_bubble_3d_cpu.json`` (default 1/h = 8, 12, 16); with ``--viscosity`` other than
 explicit (``physics.viscosity``, the semi-implicit viscous step) the name takes ``_implicit`` (or
-``_auto``) and, with ``--viscous-theta`` other than 0.5, ``_theta<value>`` (and, with ``--dt``, ``_dt<value>``) before ``_cpu``.
+``_auto``) and, with ``--viscous-theta`` other than 0.5, ``_theta<value>`` (and, with ``--dt``,
+``_dt<value>``) before ``_cpu``.
 """
 
 from __future__ import annotations

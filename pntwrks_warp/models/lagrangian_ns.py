@@ -214,8 +214,9 @@ The particles are never reordered (the state and its Adams-Bashforth history are
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
 Time step: as ``navier_stokes`` (viscous rate from the Laplacian's spectral radius measured at the
-start, none with the implicit viscous step; CFL from the velocity scale: here it bounds how far a particle moves in a step, 
-``time.cfl`` of the spacing, which keeps the skin test and the Taylor corrections small).
+start, none with the implicit viscous step; CFL from the velocity scale: here it bounds how far a
+particle moves in a step, ``time.cfl`` of the spacing, which keeps the skin test and the Taylor
+corrections small).
 """
 
 from __future__ import annotations
