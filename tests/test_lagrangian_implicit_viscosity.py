@@ -3,7 +3,7 @@ with physics.viscosity = 'implicit': one Helmholtz solve per velocity component 
 assembled on every step's stencils): the Poiseuille start-up against the series solution (as the
 explicit step, and at 7.5x the explicit viscous limit), the two-layer Couette profile of two
 viscosities reached as the explicit operator's steady state, the temporal convergence order of the
-theta scheme (measured slopes), and what stays refused.
+theta scheme (measured slopes), a bit-exact restart, and what stays refused.
 
 References: the start-up series of plane Poiseuille flow (Pozrikidis 2011, sec. 6.13;
 tests/test_navier_stokes.py ``_channel_exact``); the exact two-layer Couette profile (piecewise
@@ -140,3 +140,24 @@ def test_what_stays_refused(tmp_path):
     tank = parse_scene(STILL_WATER.format(h=0.02), "tank.toml", ["physics.viscosity=auto"])
     with pytest.raises(InvalidSceneError, match="physics.viscosity = 'auto' with a free surface"):
         Simulation(tank, device="cpu", progress=False)
+
+
+def test_restart_with_implicit_viscosity_is_bit_exact(tmp_path):
+    """A run with the implicit viscous step cut at frame 2 and restarted ends bit for bit as the
+    uninterrupted one (the viscous matrices are assembled again on the restored stencils)."""
+    from test_restart import _assert_identical_runs, _interrupted_and_restarted
+
+    def make():
+        s = load_scene("taylor_green_lagrangian")
+        s.particles.spacing = 1 / 16
+        s.time.t_end, s.output.frames = 0.3, 4
+        s.output.png = s.output.usd = False
+        s.physics["viscosity"] = "implicit"
+        return s
+
+    full, part, whole, again = _interrupted_and_restarted(make, tmp_path, "cpu", stop_frame=2)
+    for s in (whole, again):
+        s["pressure_solve"].pop("seconds")
+        s["viscous_solve"].pop("seconds")
+    assert whole["viscosity"] == "implicit" and whole["viscous_solve"]["solves"] > 0
+    _assert_identical_runs(full, part, whole, again)
