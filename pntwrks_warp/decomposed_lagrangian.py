@@ -117,7 +117,8 @@ ranks: velocity 7.6e-9, T 9.9e-11, Nusselt 4.1e-11, midline maxima 1.3e-9 (tol 1
 4.0e-13, 1.2e-12); its early flow is slow, no particle changed rank there. Not tried: scalars
 with a free surface or several phases (the same refreshes apply).
 
-Refused (:func:`check_lagrangian`): what ``navier_stokes`` refuses (the AMG preconditioner).
+Refused (:func:`check_lagrangian`): what ``navier_stokes`` refuses (the AMG preconditioner), and the
+implicit viscous step on moving particles (``physics.viscosity`` other than 'explicit': not verified decomposed).
 """
 
 from __future__ import annotations
@@ -151,6 +152,10 @@ def check_lagrangian(scene) -> str | None:
     why = _check_navier_stokes(scene)
     if why:
         return why
+    if phys.get("viscosity", "explicit") != "explicit":
+        return (f"physics.viscosity = {phys.get('viscosity')!r}: the implicit viscous step on moving particles (its "
+                "matrix assembled on every step's stencils, halo rows included) is not verified decomposed; use "
+                "physics.viscosity = 'explicit'")
     return None
 
 

@@ -142,7 +142,7 @@ at h = 1/20 +1.7, +32.5, +6.6 %; 1/30 -1.4, +20.2, -0.6 %; 1/40 -3.1, +14.5, -2.
 1299 s, loaded CPU). The early rise (t <= 1) is within 7 % at 1/20 and 1/30, y_c(t) within 2.4 % to
 t = 3 at 1/30 and 1/40; V_c after t = 1 is noisy (+-0.02 m/s oscillations) and its second maximum
 high. Its dt is the explicit viscous limit (largest mu_kl / rho_k =
-0.198 m^2/s: 6.3e-3 s at 1/20, 11x case 1's). The 3D counterpart of case 1 (Adelsberger et al.
+0.198 m^2/s: 6.3e-3 s at 1/20, 11x case 1's; the implicit viscous step lifts it: below). The 3D counterpart of case 1 (Adelsberger et al.
 2014, test case 1: a ball of R = 0.25 in a 1 x 1 x 2 box, no-slip walls) is the scene
 ``rising_bubble_3d``, on the same code path (the curvature, surface tension, body-force jumps and
 variable-density system are dimension-general; 3D sphericity from the marching-cubes surface),
@@ -186,12 +186,37 @@ by :func:`pntwrks_warp.stability.capillary_dt` (``rho_avg`` of the two lightest 
 several phases. The shift is proportional to the velocity scale, so it is 0 in a flow at rest
 without ``physics.velocity_scale``.
 
+Semi-implicit viscosity (``physics.viscosity = 'implicit'``, or ``'auto'``: implicit where the
+explicit limit is below 1/10 of the implicit one; as ``navier_stokes``): step 2 becomes, per velocity
+component, ``(I - theta dt V) U* = U^n + dt sum_m b_m f^{n-m} + (1 - theta) dt V U^n`` with the
+boundary rows of the velocity (no-slip, moving-lid and free-slip walls as on fixed points), then the
+projection of step 3 as before. V is the viscous operator on the stencils of x* (``nu L``, or with
+``physics.viscosities`` the pairwise rows ``(1 / rho_i) sum_j L_ij mu_ij (U_j - U_i)``, kernel
+``pairwise_viscosity_weights``), so its matrix is assembled every step (the pressure's is too),
+float64, solved by Jacobi-BiCGSTAB warm-started from U^n to ``physics.viscous_tol`` on the true
+residual (:meth:`ModelNavierStokes._viscous_solve`). The viscous rate leaves the time-step limit
+(the CFL and capillary limits remain). Measured (``tests/test_lagrangian_implicit_viscosity.py``):
+the Poiseuille start-up on moving particles (h = 1/30, t = 0.5) against the series 6.9e-4 at
+Crank-Nicolson's own dt and 6.7e-4 at 7.5x the explicit limit, as the explicit step's 6.7e-4; temporal
+slopes 2.03-2.08 (theta = 0.5) and 0.98-0.99 (theta = 1); the two-layer Couette profile (mu 0.02 /
+0.1) reached with theta = 1 at 67x the viscous rate's limit as the explicit operator's steady
+state. Not with a free surface (the viscous rows of lopsided and failed surface stencils are not
+verified) nor decomposed (:func:`~pntwrks_warp.decomposed_lagrangian.check_lagrangian`).
+On the rising bubble's case 2 at h = 1/20 (``benchmarks/NOTES.md``,
+``benchmarks/results/rising_bubble_case2_implicit_cpu.json``) the step then has the CFL limit,
+0.015 s (2.4x the explicit 6.3e-3): at the explicit dt the implicit run tracks the explicit one
+to t = 2 (V_c within 4.4 %, y_c within 0.006 m), errors +1.9, +45.3, +9.8 % (first V_c maximum,
+second, y_c(3); explicit +1.7, +32.5, +6.6 %); at dt 0.01 +6.7, +38.2, +10.3 %; from dt 0.0125 on
+(theta 0.5 and 1) the speed watch stops it in the thinning skirts at t = 2.0-2.6, so there the
+particle motion, not the viscous term, limits the step.
+
 The particles are never reordered (the state and its Adams-Bashforth history are kept in the
 order of the start), and their volumes stay ``h^dim`` (incompressible).
 
 Time step: as ``navier_stokes`` (viscous rate from the Laplacian's spectral radius measured at the
-start, CFL from the velocity scale: here it bounds how far a particle moves in a step, 
-``time.cfl`` of the spacing, which keeps the skin test and the Taylor corrections small).
+start, none with the implicit viscous step; CFL from the velocity scale: here it bounds how far a
+particle moves in a step, ``time.cfl`` of the spacing, which keeps the skin test and the Taylor
+corrections small).
 """
 
 from __future__ import annotations
@@ -454,9 +479,9 @@ class ModelLagrangianNS(ModelNavierStokes):
             if prm.sigma > 0 and self._phases_present().size < 2:
                 raise InvalidSceneError("physics.sigma: the particles carry one phase; surface tension needs two "
                                         "(give [[phases]] regions)")
-        if self.params.viscosity != "explicit":  # its matrix would have to follow the particles
-            raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r}: lagrangian_ns treats the viscosity "
-                                    "explicitly only")
+        if self.params.viscosity != "explicit" and self.free_surface:  # (lopsided and failed stencils: not verified)
+            raise InvalidSceneError(f"physics.viscosity = {self.params.viscosity!r} with a free surface (physics.fluid_lo/"
+                                    "fluid_hi): lagrangian_ns's free-surface tanks treat the viscosity explicitly only")
 
     def _check_boundaries(self):
         """The base checks, the moving points (tag ``interior``) and, with a free surface, the
@@ -550,6 +575,41 @@ class ModelLagrangianNS(ModelNavierStokes):
                 s = mu[k] + mu[m]
                 best = max(best, (2 * mu[k] * mu[m] / s if s > 0 else 0.0) / rho[k])
         return best, f"viscosities {list(prm.viscosities)} Pa s (largest mu_kl / rho_k = {best:g} m^2/s)"
+
+    def _viscous_weights(self):
+        """With ``physics.viscosities``: the float64 Laplacian weights times ``mu_ij / rho_i``
+        (kernel ``pairwise_viscosity_weights``), the matrix of ``viscous_pairwise``."""
+        if self._mu is None:
+            return super()._viscous_weights()
+        from ..kernels.stencil import LAPLACIAN
+
+        p, nl = self.particles, self.neighbors
+        W, Ws = self.op.weights64()
+        if getattr(self, "_Wv", None) is None or self._Wv.shape != W.shape:
+            self._Wv, self._Wsv = wp.empty_like(W), wp.empty_like(Ws)
+        wp.copy(self._Wv, W)
+        wp.copy(self._Wsv, Ws)
+        launch(KN.pairwise_viscosity_weights, self.n, [nl.offsets, nl.indices, self._mu, self._rho,
+                                                       self.op.columns[LAPLACIAN], self._Wv, self._Wsv], p.device)
+        return (self._Wv, self._Wsv), 1.0
+
+    def _viscous_explicit(self, y0, comp, out) -> float:
+        """With ``physics.viscosities``: ``out`` = component ``comp`` of ``viscous_pairwise`` on
+        ``y0`` (all components at the first, kept for the others), factor 1."""
+        if self._mu is None:
+            return super()._viscous_explicit(y0, comp, out)
+        from ..kernels.stencil import LAPLACIAN
+
+        p, op = self.particles, self.op
+        if comp == self.vel[0]:
+            if getattr(self, "_visc_vu", None) is None:
+                self._visc_vu = [wp.zeros(self.n, dtype=p.dtype, device=p.device) for _ in range(3)]
+            for a in self._visc_vu:
+                a.zero_()
+            launch(KN.viscous_pairwise, self.n, [*op.rows(), op.columns[LAPLACIAN], p.dim, self._mu, self._rho,
+                                                 *self._components(self.views(y0)), *self._visc_vu], p.device)
+        wp.copy(out, self._visc_vu[self.vel.index(comp)])
+        return 1.0
 
     def _subtract_pressure_gradient(self, head, phi, dt, U) -> None:
         """``U -= dt grad phi / rho`` with several densities (``physics.pressure_gradient``), less
@@ -689,7 +749,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         """``nu lap U + f`` and the scalars' diffusion and sources (the Eulerian terms without
         transport), and the body force on points without a stencil."""
         super().rhs(t, u, du)
-        if self._mu is not None:
+        if self._mu is not None and not self.implicit:
             from ..kernels.stencil import LAPLACIAN
 
             p, op = self.particles, self.op
@@ -781,6 +841,7 @@ class ModelLagrangianNS(ModelNavierStokes):
             raise StabilityError(f"lagrangian_ns: at step {self.steps + 1} (t = {self.t:.6g} s) {why}: the stencils of "
                                  f"{len(e.particles)} moving particles degenerated ({e}); {hint}") from None
         self.stencils_rebuilt += self.op.rows_rebuilt
+        self._visc_A = {}  # the implicit viscous matrices follow the stencils: assembled again this step
         if self.free_surface:
             self._classify(self._y_prev)
         self._assemble_pressure()
@@ -887,6 +948,7 @@ class ModelLagrangianNS(ModelNavierStokes):
         self.neighbors.restore_rows(arrays, attrs["neighbor_builds"])
         p.x.assign(arrays["x"])
         self.op.build()
+        self._visc_A = {}
         if self.free_surface:
             self._classify(self.integrator.y)
         self._assemble_pressure()
