@@ -85,7 +85,7 @@ def _decomposed(name, sets, ranks, out):
         faulthandler.cancel_dump_traceback_later()
 
 
-@pytest.mark.parametrize("ranks, tol", [(2, 1e-10), (3, 1e-10), (3, 1e-12)])
+@pytest.mark.parametrize("ranks, tol", [(2, 1e-10), (3, 1e-10), pytest.param(3, 1e-12, marks=pytest.mark.slow)])
 def test_taylor_green_on_thread_ranks_matches_one_process(ranks, tol, single, tmp_path):
     """Every axis periodic (slabs along x, the end slabs meeting through the seam), shifting on:
     20 steps on 2 and 3 thread ranks against one process. Measured at tol 1e-10 (2 / 3 ranks):
@@ -155,6 +155,7 @@ usd = false
 """
 
 
+@pytest.mark.slow
 def test_three_dimensions_on_three_ranks(tmp_path):
     """The same code path in 3D: 20 steps on 3 thread ranks against one process, tol 1e-10.
     Measured: positions 7.6e-13 m, velocity 2.7e-11, pressure 1.3e-9, vorticity 1.3e-11 relative;
@@ -248,6 +249,7 @@ usd = false
 """
 
 
+@pytest.mark.slow
 def test_free_surface_tank_on_two_ranks(tmp_path):
     """A free-surface tank (the surface classified every step; the kinds, the surface and dry-wall
     pressures refreshed in the halo after each classification) for 10 steps on 2 thread ranks,
@@ -325,6 +327,7 @@ def test_dam_break_with_jacobi_on_two_ranks(single, tmp_path):
 
 
 
+@pytest.mark.slow
 def test_taylor_green_on_two_mpi_processes(single, tmp_path):
     """``mpiexec -n 2 pntwrks run taylor_green_lagrangian`` (its dt from the one-process model on
     rank 0: the same as one process chooses) against one process, tol 1e-10. Measured: positions

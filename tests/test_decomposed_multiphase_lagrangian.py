@@ -75,6 +75,7 @@ def _compare(a: Path, b: Path, steps: int):
     return float(np.abs(fa.positions - fb.positions).max()), rel, diag
 
 
+@pytest.mark.slow
 def test_rising_bubble_on_three_thread_ranks(single, tmp_path):
     """The rising bubble (density and viscosity ratio 10, balanced surface tension, the body force's
     pair jumps, the interface-preserving shift; slabs along y) on 3 thread ranks against one

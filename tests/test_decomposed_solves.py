@@ -41,7 +41,7 @@ def _compare(name, steps, phys, ranks, tmp_path, fields=None):
     return err, ref.model, sim.model
 
 
-@pytest.mark.parametrize("ranks", [2, 3])
+@pytest.mark.parametrize("ranks", [2, pytest.param(3, marks=pytest.mark.slow)])
 def test_implicit_viscosity_poiseuille_matches_single_domain(ranks, tmp_path):
     """The built-in low-Re Poiseuille start-up (periodic channel, Crank-Nicolson viscosity: one
     Helmholtz solve per component and step, distributed BiCGSTAB + Jacobi; the flow is parallel,
@@ -76,8 +76,9 @@ def test_implicit_viscosity_cavity_matches_single_domain(tmp_path):
 HEAT_KEYS = ("nusselt_hot", "nusselt_cold", "midline_u_max_nd", "midline_v_max_nd")
 
 
-@pytest.mark.parametrize("name, ranks", [("natural_convection", 2), ("natural_convection", 3),
-                                         ("natural_convection_ra1e5", 2)])
+@pytest.mark.parametrize("name, ranks", [("natural_convection", 2),
+                                         pytest.param("natural_convection", 3, marks=pytest.mark.slow),
+                                         pytest.param("natural_convection_ra1e5", 2, marks=pytest.mark.slow)])
 def test_natural_convection_matches_single_domain(name, ranks, tmp_path):
     """The built-in natural convection cavity (de Vahl Davis, Ra 1e3: temperature transported by
     the flow, Boussinesq buoyancy, the free-fall velocity scale from the global T range; hot and
