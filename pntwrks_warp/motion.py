@@ -276,14 +276,21 @@ class StepGraph:
         adv = self.advection
         if adv._last_dt != self.dt:
             raise InvalidInputError(f"this graph steps dt = {self.dt:g}; the advection last stepped {adv._last_dt}")
+        steps, nl = int(steps), adv.neighbors
+        if steps and nl is not None and not nl.sync_free:
+            # a host build since the record dropped the rebuild buffers a record needs: one direct
+            # sync-free step reserves them again (the new list arrays then call for a new record)
+            adv._launch(self.dt, 0, sync=False)
+            adv._advance(self.dt, 1)
+            steps -= 1
         if self._arrays() != self._key:
             self._record()
-        for _ in range(int(steps)):
+        for _ in range(steps):
             if self.graph is not None:
                 self._replay()
             else:
                 adv._launch(self.dt, 0, sync=False)
-        adv._advance(self.dt, int(steps))
+        adv._advance(self.dt, steps)
 
     def _replay(self) -> None:
         """One replay; the first one instantiates the graph, and if CUDA refuses (Warp 1.19 on an

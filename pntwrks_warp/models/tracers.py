@@ -277,16 +277,6 @@ class TracerGraph:
         while k > 0 and adv._last_dt != self.dt:
             adv.step(self.dt)
             k -= 1
-        nl = adv.neighbors
-        if k > 0 and nl is not None and not nl.sync_free:
-            # A host build since the record (the frame's colour update rebuilds the list when the skin
-            # is used up) put the positions, the history and the lists in new arrays: the record
-            # points at the old ones. One direct sync-free step reserves the buffers again, then a
-            # new record (replaying the old one moved the H100's vortex tracers 0.23 m off their
-            # exact paths; direct launches 3.7e-4 m).
-            adv.step(self.dt, sync=False)
-            k -= 1
-            self.graph = None
         if k > 0:
             self.graph = self.graph or StepGraph(adv, self.dt)
             self.graph.run(k)
