@@ -12,7 +12,6 @@ tension, and the benchmark diagnostics (centroid, rise velocity, circularity) co
 gathered set. Dropping the refreshes is far outside the bounds
 (test_the_interface_halo_refreshes_are_needed)."""
 
-import faulthandler
 import json
 import sys
 from pathlib import Path
@@ -26,6 +25,7 @@ from pntwrks_warp.simulation import Simulation
 from pntwrks_warp.writers import read_frame
 
 sys.path.insert(0, str(Path(__file__).parent))
+from test_decomposed_lagrangian import _decomposed  # noqa: E402  (built-in scenes: its _scene is load_scene)
 
 BASE = ["time.t_end=100", "output.frames=2", "output.png=false", "output.usd=false", "physics.tol=1e-10"]
 # 20 x 40 particles (R/h = 5), 20 steps: particles move up to 1.3 spacings, so the set is split
@@ -48,14 +48,6 @@ def single(tmp_path_factory):
         return runs[key]
 
     return run
-
-
-def _decomposed(name, sets, ranks, out):
-    faulthandler.dump_traceback_later(120, exit=True)  # a rank thread stuck at a barrier ends the run, with stacks
-    try:
-        return DecomposedSimulation(load_scene(name, sets), ranks=ranks, out=out, progress=False).run()
-    finally:
-        faulthandler.cancel_dump_traceback_later()
 
 
 def _compare(a: Path, b: Path, steps: int):
