@@ -15,7 +15,7 @@ Case 1 writes ``results/rising_bubble_cpu.json``, case 2 ``results/rising_bubble
 3d ``results/rising_bubble_3d_cpu.json`` (default 1/h = 8, 12, 16); with ``--viscosity`` other than
 explicit (``physics.viscosity``, the semi-implicit viscous step) the name takes ``_implicit`` (or
 ``_auto``) and, with ``--viscous-theta`` other than 0.5, ``_theta<value>`` (and, with ``--dt``,
-``_dt<value>``) before ``_cpu``.
+``_dt<value>``) before ``_cpu`` (``--device cuda:0``: ``_cuda0``).
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ def main():
                     help="physics.viscosity (implicit: no viscous dt limit; case 2's dt is that limit explicitly)")
     ap.add_argument("--viscous-theta", type=float, default=0.5, help="physics.viscous_theta (with --viscosity)")
     ap.add_argument("--dt", type=float, default=None, help="time.dt [s] (default from the stability limits)")
+    ap.add_argument("--device", default="cpu")
     args = ap.parse_args()
     physics = {} if args.viscosity == "explicit" else {"viscosity": args.viscosity}
     if args.viscous_theta != 0.5:
@@ -50,10 +51,10 @@ def main():
     case = args.case if args.case == "3d" else int(args.case)
     inv_h = args.inv_h or ([8, 12, 16] if case == "3d" else [20, 30, 40])
     ref = ADELSBERGER_2014 if case == "3d" else HYSING_2009
-    record = {"machine": machine("cpu"), "case": case, "physics": physics, "reference": ref, "runs": []}
+    record = {"machine": machine(args.device), "case": case, "physics": physics, "reference": ref, "runs": []}
     for n in inv_h:
         try:
-            r = run_bubble(1.0 / n, args.t_end, case=case, dt=args.dt, **physics)
+            r = run_bubble(1.0 / n, args.t_end, case=case, dt=args.dt, device=args.device, **physics)
         except Exception as e:  # what fails at which resolution is a result
             r = {"h": 1.0 / n, "inv_h": n, "case": case, "error": f"{type(e).__name__}: {e}"[:600]}
         print({k: v for k, v in r.items() if k not in ("series", "curve_error")}, flush=True)
@@ -63,7 +64,7 @@ def main():
             name += f"_{args.viscosity}" + (f"_theta{args.viscous_theta:g}" if args.viscous_theta != 0.5 else "")
         if args.dt is not None:
             name += f"_dt{args.dt:g}"
-        name += "_cpu"
+        name += "_" + args.device.replace(":", "")
         path = write_json(name, record, Path(args.out))  # kept if a later run is stopped
     print(f"wrote {path}")
 

@@ -40,8 +40,16 @@ step pressure 100 python3 benchmarks/bench_pressure.py --device cuda:0 --sizes 1
     step solid 90 python3 benchmarks/bench_solid.py --device cuda:0 --resolutions 6 --periods 1.25 --particles 100000 1000000
 [[ -f benchmarks/bench_elasticity.py ]] && \
     step elasticity 90 python3 benchmarks/bench_elasticity.py --device cuda:0 --cells 6 --per-radius 8 --throughput 100000 1000000 --name elasticity_cuda0
+# issue 23: the bordered pressure matrix's dense row in bsr_mv; issue 25: the plate period at 4 resolutions;
+# issue 24: the two-phase 1M step by kernel, the rising bubble's time against error; issue 23: the 1M one-phase step
+step long_rows 120 python3 benchmarks/probe_long_rows.py --device cuda:0 --sides 50 100 200
+step plate 150 python3 benchmarks/bench_solid.py --device cuda:0 --resolutions 6 8 10 14 --periods 2
+step wcsph_2ph_1m 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_two_phase_3d --sizes 44 \
+    --warm 0.05 --steps 200 --graph --kernels 10
+step wcsph_1m 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 59 --graph --kernels 10
+step bubble 300 python3 benchmarks/bench_rising_bubble.py --device cuda:0 --inv-h 20 30 40
 step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
     -k cuda -m "not slow" tests
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done

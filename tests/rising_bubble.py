@@ -31,13 +31,13 @@ SCENES = {1: "rising_bubble", 2: "rising_bubble_case2", "3d": "rising_bubble_3d"
 
 
 def run_bubble(h: float, t_end: float = 3.0, sample: float = 0.05, case: int = 1, dt: float | None = None,
-               **physics) -> dict:
+               device: str = "cpu", **physics) -> dict:
     from pntwrks_warp.scene import load_scene
 
     scene = load_scene(SCENES[case])
     scene.time.dt = dt  # None: from the stability limits
     sim, rows, cost = sampled_run(scene, h, t_end, sample,
-                                  lambda s: (s.model.t, s.model.phase_diagnostics()), **physics)
+                                  lambda s: (s.model.t, s.model.phase_diagnostics()), device=device, **physics)
     m, d = sim.model, rows[-1][1]
     ts = [t for t, _ in rows]
     yc, vc = [r["phase_centroid"][-1] for _, r in rows], [r["phase_velocity"][-1] for _, r in rows]

@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 
 
-def sampled_run(scene, h: float, t_end: float, every: float, sample, **physics):
+def sampled_run(scene, h: float, t_end: float, every: float, sample, device: str = "cpu", **physics):
     """``(sim, rows, cost)``: ``rows`` the samples ``sample(sim)`` at the start, every ``every`` s
     and at the end (the step watch read at each); ``cost`` the dt, its limit, the steps, and the
     set-up and stepping wall times [s]."""
@@ -18,7 +18,7 @@ def sampled_run(scene, h: float, t_end: float, every: float, sample, **physics):
     scene.output.usd = scene.output.hdf5 = scene.output.png = False
     scene.physics.update(physics)
     t0 = time.perf_counter()
-    sim = Simulation(scene, device="cpu", progress=False)
+    sim = Simulation(scene, device=device, progress=False)
     m = sim.model
     steps = int(round(t_end / sim.dt))
     per = max(1, int(round(every / sim.dt)))
