@@ -31,9 +31,14 @@ SCENES = ("heat", "level_set_rotation", "allen_cahn_circle", "cavity_ac", "taylo
           "dam_break_two_phase")
 
 
+GRAPH = None  # --graph: time.graph of every run (default: the scene's)
+
+
 def scene(name, device, steps, dt, beta=None):
     """The built-in scene at about 2000 points (as the tests coarsen it), float64, no outputs."""
     sc = _coarse(name)
+    if GRAPH is not None:
+        sc.time.graph = GRAPH
     sc.scene.dtype, sc.scene.device = "float64", device
     sc.time.max_steps, sc.output.frames = steps, 1
     if sc.scene.model == "navier_stokes":
@@ -51,7 +56,10 @@ def main():
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
+    ap.add_argument("--graph", choices=("auto", "on", "off"), default=None, help="time.graph of every run")
     a = ap.parse_args()
+    global GRAPH
+    GRAPH = a.graph
     rows = []
     for name in a.scenes:
         try:

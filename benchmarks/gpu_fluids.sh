@@ -48,8 +48,18 @@ step wcsph_2ph_1m 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --
     --warm 0.05 --steps 200 --graph --kernels 10
 step wcsph_1m 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 59 --graph --kernels 10
 step bubble 300 python3 benchmarks/bench_rising_bubble.py --device cuda:0 --inv-h 20 30 40
+# the long-row product (linear._LongRowProduct) against Warp's bsr_mv (PNTWRKS_LONG_ROW=0) on the same card, and the
+# "unknown stream" capture failure after thread ranks
+step lagrangian_bsrmv 120 env PNTWRKS_LONG_ROW=0 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 100 \
+    --name lagrangian_ns_bsrmv_cuda0
+step lagrangian_long 120 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 50 100 200 --name lagrangian_ns_cuda0
+step ns_bsrmv 100 env PNTWRKS_LONG_ROW=0 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 \
+    --name navier_stokes_bsrmv_cuda0
+step ns_long 100 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 --name navier_stokes_cuda0
+step bubble_long 200 python3 benchmarks/bench_rising_bubble.py --device cuda:0 --inv-h 20 30 40 60
+step streams 200 python3 benchmarks/probe_streams.py
 step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
-    -k cuda -m "not slow" tests
+    -k "${PYTEST_K:-cuda}" -m "not slow" tests
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done

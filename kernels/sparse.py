@@ -116,13 +116,15 @@ def csr_mv(
     beta: wp.float64,
     y: wp.array(dtype=wp.float64),
     z: wp.array(dtype=wp.float64),
+    skip_longer: int,
 ):
     """``z = alpha A x + beta y`` for a compact CSR matrix (``y`` may be ``z``, ``x`` may not).
 
     Four partial sums per row and ``while`` loops: on the CPU backend the single running sum of
     ``warp.sparse.bsr_mv`` is latency-bound; measured on a 2D GFDM matrix (2e6 non-zeros, one
     thread) 3.05 ms against 5.4 ms for the one-sum ``for`` loop (scipy's CSR product: 2.7 ms).
-    The summation order differs from ``bsr_mv`` by rounding only."""
+    The summation order differs from ``bsr_mv`` by rounding only. Rows with more than
+    ``skip_longer`` entries (``> 0``) are left to :func:`csr_mv_long_rows`."""
     i = wp.tid() + start
     s0 = wp.float64(0.0)
     s1 = wp.float64(0.0)
@@ -130,6 +132,8 @@ def csr_mv(
     s3 = wp.float64(0.0)
     k = offsets[i]
     k1 = offsets[i + 1]
+    if skip_longer > 0 and k1 - k > skip_longer:
+        return
     while k + 3 < k1:
         s0 += values[k] * x[columns[k]]
         s1 += values[k + 1] * x[columns[k + 1]]
@@ -143,6 +147,39 @@ def csr_mv(
     if beta != wp.float64(0.0):
         v += beta * y[i]
     z[i] = v
+
+
+@wp.kernel
+def csr_mv_long_rows(
+    rows: wp.array(dtype=int),
+    offsets: wp.array(dtype=int),
+    columns: wp.array(dtype=int),
+    values: wp.array(dtype=wp.float64),
+    x: wp.array(dtype=wp.float64),
+    alpha: wp.float64,
+    beta: wp.float64,
+    y: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=wp.float64),
+):
+    """Row ``rows[t]`` of ``z = alpha A x + beta y``, one block per row (``wp.launch_tiled``):
+    each thread sums a strided part, the block adds the parts (``wp.tile_sum``, a fixed order).
+    For the few long rows (a bordered system's dense row) that :func:`csr_mv` would walk in
+    one thread: on an H200 the one-thread-per-row product of a 10,001-row Taylor-Green matrix
+    took 0.79 ms with its dense row and 0.09 ms without (``benchmarks/probe_long_rows.py``)."""
+    t, lane = wp.tid()
+    i = rows[t]
+    s = wp.float64(0.0)
+    k = offsets[i] + lane
+    k1 = offsets[i + 1]
+    while k < k1:
+        s += values[k] * x[columns[k]]
+        k += wp.block_dim()
+    total = wp.tile_sum(wp.tile(s))
+    if lane == 0:
+        v = alpha * total[0]
+        if beta != wp.float64(0.0):
+            v += beta * y[i]
+        z[i] = v
 
 
 @wp.kernel

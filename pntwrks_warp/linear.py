@@ -56,6 +56,7 @@ import functools
 import inspect
 import itertools
 import math
+import os
 import threading
 import time
 import warnings
@@ -450,10 +451,66 @@ def _norm(v: wp.array) -> float:
 
 
 def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array) -> tuple[float, float]:
-    """``(||b - A x||, ||b||)`` with ``warp.sparse.bsr_mv``."""
+    """``(||b - A x||, ||b||)`` with ``warp.sparse.bsr_mv`` (:class:`_LongRowProduct` where ``A``
+    has long rows on a GPU)."""
     r = wp.clone(b)
-    wsp.bsr_mv(A, x, r, alpha=-1.0, beta=1.0)
+    op = _device_operator(A) if A.device.is_cuda else A
+    if op is A:
+        wsp.bsr_mv(A, x, r, alpha=-1.0, beta=1.0)
+    else:
+        op.matvec(x, r, r, -1.0, 1.0)
     return _norm(r), _norm(b)
+
+
+# entries: a row longer than this gets a block of threads on a GPU (_LongRowProduct); the environment's
+# PNTWRKS_LONG_ROW = 0 keeps Warp's bsr_mv for every matrix (the benchmarks' before/after switch)
+LONG_ROW = int(os.environ.get("PNTWRKS_LONG_ROW", "256"))
+
+
+class _LongRowProduct:
+    """``z = alpha A x + beta y`` for a matrix with a few rows longer than :data:`LONG_ROW`: the
+    others one thread each (:func:`kernels.sparse.csr_mv`, skipping the long ones), the long ones
+    one block each (:func:`kernels.sparse.csr_mv_long_rows`).
+
+    Why: the pure-Neumann pressure systems are bordered (a last row of the N volumes), and one
+    thread per row walks that dense row alone. On an H200 (``benchmarks/probe_long_rows.py``)
+    ``bsr_mv`` took 0.79 ms on a 10,001-row Taylor-Green matrix and 3.19 ms on 40,001 rows,
+    against 0.09 and 0.10 ms for the same matrices without the dense row: it was 85 % of each
+    BiCGSTAB iteration of the Lagrangian projection (1.8 ms an iteration at 100^2)."""
+
+    BLOCK = 256
+
+    def __init__(self, A: wsp.BsrMatrix, rows: np.ndarray):
+        self.A, self.n, self.dev = A, A.nrow, A.device
+        self.rows = wp.array(rows.astype(np.int32), dtype=int, device=self.dev)
+        self.work = None
+
+    def __call__(self, x, y, z, alpha, beta):
+        A = self.A
+        if x.ptr == z.ptr:  # the product reads x while it writes z
+            if self.work is None:
+                self.work = wp.empty_like(x)
+            wp.copy(self.work, x)
+            x = self.work
+        a, b = wp.float64(alpha), wp.float64(beta)
+        wp.launch(KSP.csr_mv, dim=self.n, inputs=[0, A.offsets, A.columns, A.values, x, a, b, y, z, LONG_ROW],
+                  device=self.dev)
+        wp.launch_tiled(KSP.csr_mv_long_rows, dim=[self.rows.shape[0]],
+                        inputs=[self.rows, A.offsets, A.columns, A.values, x, a, b, y, z],
+                        block_dim=self.BLOCK, device=self.dev)
+
+
+def _device_operator(A: wsp.BsrMatrix):
+    """``A`` itself (Warp's ``bsr_mv``), or a LinearOperator with :class:`_LongRowProduct` when a
+    row is longer than :data:`LONG_ROW` (the row lengths are read on the host: one copy of the
+    offsets a solve)."""
+    if LONG_ROW <= 0:
+        return A
+    lens = np.diff(A.offsets.numpy()[: A.nrow + 1])
+    rows = np.flatnonzero(lens > LONG_ROW)
+    if rows.size == 0:
+        return A
+    return wl.LinearOperator(A.shape, A.dtype, A.device, _LongRowProduct(A, rows))
 
 
 _THREAD_MIN_NNZ = 500_000  # below this the CPU product runs on one thread (measured hand-off cost)
@@ -481,7 +538,7 @@ class _CsrProduct:
     def _record(self, x, y, z, alpha, beta):
         A = self.A
         return [wp.launch(KSP.csr_mv, dim=b - a, inputs=[a, A.offsets, A.columns, A.values, x, wp.float64(alpha),
-                                                          wp.float64(beta), y, z], device=self.dev, record_cmd=True)
+                                                          wp.float64(beta), y, z, 0], device=self.dev, record_cmd=True)
                 for a, b in self.bounds]
 
     def __call__(self, x, y, z, alpha, beta):
@@ -585,7 +642,8 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
             5e5 non-zeros up, one thread below).
         product: CPU matrix product: ``"csr"`` (default: :func:`kernels.sparse.csr_mv`, four
             partial sums a row, rows split over ``threads``, replayed launches) or ``"bsr_mv"``
-            (``warp.sparse.bsr_mv``, one thread). CUDA always uses ``bsr_mv``.
+            (``warp.sparse.bsr_mv``, one thread). CUDA uses ``bsr_mv``, or where a row is longer
+            than :data:`LONG_ROW` (a bordered system) :class:`_LongRowProduct`.
         left_preconditioner: apply M on the left (GMRES default: True) or right (BiCGSTAB
             default). Boundary rows (~1) and interior rows (~1/h^2) differ in scale by 1e4 or
             more: right-preconditioned GMRES(20) stagnated at a residual of 0.8 on a 2D GFDM
@@ -630,7 +688,10 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     M, pre_name, extra = _preconditioner(A, preconditioner)
     if product not in ("csr", "bsr_mv"):
         raise InvalidInputError(f"product must be 'csr' or 'bsr_mv', got {product!r}")
-    op = _threaded_operator(A, nthreads) if (dev.is_cpu and product == "csr") else A
+    if dev.is_cpu:
+        op = _threaded_operator(A, nthreads) if product == "csr" else A
+    else:
+        op = _device_operator(A)
     lim = int(maxiter) if maxiter is not None else n
     if not (diverge > 1 and math.isfinite(diverge)):
         raise InvalidInputError(f"diverge must be a finite number > 1, got {diverge!r}")

@@ -318,3 +318,42 @@ def test_sparse_kernels_compile_for_cuda():
 
     with tempfile.TemporaryDirectory() as d:
         assert wp.compile_aot_module(KSP, arch=90, use_ptx=True, module_dir=d)
+
+
+def _with_dense_rows(n, device, rng):
+    """A random sparse n x n matrix (about 8 entries a row) whose rows 3 and n - 1 are dense
+    (a bordered system's structure, and one long row inside)."""
+    S = sp.random(n, n, density=8.0 / n, random_state=np.random.RandomState(1), format="lil") + sp.eye(n) * 10
+    S[n - 1, :] = rng.standard_normal(n)
+    S[3, : n // 2] = rng.standard_normal(n // 2)
+    S = S.tocoo()
+    A = wsp.bsr_from_triplets(n, n, wp.array(S.row.astype(np.int32), dtype=wp.int32, device=device),
+                              wp.array(S.col.astype(np.int32), dtype=wp.int32, device=device),
+                              wp.array(S.data, dtype=wp.float64, device=device))
+    return A, S.tocsr()
+
+
+def test_long_row_product_matches_scipy(device):
+    # the product that gives long rows a block of threads (used on GPUs) against scipy's CSR
+    # product, for the alpha/beta/aliasing combinations the Krylov solvers call it with
+    rng = np.random.default_rng(0)
+    A, S = _with_dense_rows(1500, device, rng)
+    op = L._device_operator(A)
+    assert op is not A and op.matvec.rows.numpy().tolist() == [3, 1499]  # the two rows over LONG_ROW
+    xn, yn = rng.standard_normal(1500), rng.standard_normal(1500)
+    for alpha, beta in ((1.0, 0.0), (-2.0, 0.5), (0.7, 1.0)):
+        x, y = wp.array(xn, dtype=wp.float64, device=device), wp.array(yn, dtype=wp.float64, device=device)
+        z = wp.zeros(1500, dtype=wp.float64, device=device)
+        ref = alpha * (S @ xn) + beta * yn
+        op.matvec(x, y, z, alpha, beta)
+        np.testing.assert_allclose(z.numpy(), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        op.matvec(x, y, y, alpha, beta)  # y is z
+        np.testing.assert_allclose(y.numpy(), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        op.matvec(x, x, x, alpha, beta)  # x is z
+        np.testing.assert_allclose(x.numpy(), alpha * (S @ xn) + beta * xn, rtol=1e-12,
+                                   atol=1e-12 * np.abs(S @ xn).max())
+    rn, bn = L.true_residual(A, wp.array(xn, dtype=wp.float64, device=device),
+                             wp.array(yn, dtype=wp.float64, device=device))
+    assert abs(rn - np.linalg.norm(yn - S @ xn)) < 1e-10 * rn and abs(bn - np.linalg.norm(yn)) < 1e-12 * bn
+    B, _ = _with_dense_rows(200, device, rng)  # no row over LONG_ROW: Warp's own product
+    assert L._device_operator(B) is B
