@@ -466,6 +466,15 @@ def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array) -> tuple[float, fl
 # PNTWRKS_LONG_ROW = 0 keeps Warp's bsr_mv for every matrix (the benchmarks' before/after switch)
 LONG_ROW = int(os.environ.get("PNTWRKS_LONG_ROW", "256"))
 
+_NO_SOLVER_GRAPH: dict = {}  # device alias -> why its solves run without a CUDA graph
+
+
+def _is_capture_error(exc: BaseException) -> bool:
+    """Warp's errors from beginning or ending a graph capture."""
+    msg = str(exc)
+    return "unknown stream" in msg or "capture" in msg.lower()
+
+
 
 class _LongRowProduct:
     """``z = alpha A x + beta y`` for a matrix with a few rows longer than :data:`LONG_ROW`: the
@@ -698,23 +707,39 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     stall_its = 1000 if stall is None else int(stall)
     if stall_its < 1:
         raise InvalidInputError(f"stall must be >= 1, got {stall!r}")
-    watch = _Watch(_norm(b), float(diverge), stall_its, progress)
     # Warp records the iteration loop as a CUDA graph; two thread ranks of a decomposition
     # recording at once on one device broke it ("Warp error: unknown stream", H100): off the main
-    # thread the loop runs its launches directly.
-    kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
-          "callback": watch, "use_cuda_graph": threading.current_thread() is threading.main_thread()}
-    stopped = None
-    try:
+    # thread the loop runs its launches directly, and where recording fails on the main thread too
+    # (seen after a decomposed artificial-compressibility run on thread ranks, H100) the solve goes
+    # on without a graph, and so do the device's later solves.
+    graph = threading.current_thread() is threading.main_thread() and dev.alias not in _NO_SOLVER_GRAPH
+
+    def krylov(use_graph: bool):
+        kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
+              "callback": watch, "use_cuda_graph": use_graph}
         if method == "cg":
-            it, res, _ = wl.cg(op, b, x, **kw)
-        elif method == "cr":
-            it, res, _ = wl.cr(op, b, x, **kw)
-        elif method == "bicgstab":
-            it, res, _ = wl.bicgstab(op, b, x, is_left_preconditioner=bool(left_preconditioner), **kw)
-        else:
-            left = True if left_preconditioner is None else bool(left_preconditioner)
-            it, res, _ = wl.gmres(op, b, x, restart=min(int(restart), lim), is_left_preconditioner=left, **kw)
+            return wl.cg(op, b, x, **kw)
+        if method == "cr":
+            return wl.cr(op, b, x, **kw)
+        if method == "bicgstab":
+            return wl.bicgstab(op, b, x, is_left_preconditioner=bool(left_preconditioner), **kw)
+        left = True if left_preconditioner is None else bool(left_preconditioner)
+        return wl.gmres(op, b, x, restart=min(int(restart), lim), is_left_preconditioner=left, **kw)
+
+    stopped = None
+    watch = _Watch(_norm(b), float(diverge), stall_its, progress)
+    try:
+        try:
+            it, res, _ = krylov(graph)
+        except RuntimeError as exc:
+            if not (graph and _is_capture_error(exc)):
+                raise
+            _NO_SOLVER_GRAPH[dev.alias] = str(exc)
+            warnings.warn(f"linear.solve: recording the solver loop as a CUDA graph failed on {dev.alias} ({exc}); this "
+                          "and later solves on the device run without a graph", RuntimeWarning, stacklevel=2)
+            wp.synchronize_device(dev)
+            watch = _Watch(_norm(b), float(diverge), stall_its, progress)  # on from the iterate reached
+            it, res, _ = krylov(False)
     except _Stopped as exc:
         stopped = str(exc.args[0])
         it, res = watch.history[-1]

@@ -357,3 +357,32 @@ def test_long_row_product_matches_scipy(device):
     assert abs(rn - np.linalg.norm(yn - S @ xn)) < 1e-10 * rn and abs(bn - np.linalg.norm(yn)) < 1e-12 * bn
     B, _ = _with_dense_rows(200, device, rng)  # no row over LONG_ROW: Warp's own product
     assert L._device_operator(B) is B
+
+
+def test_failed_graph_recording_falls_back_to_direct_launches(gfdm_2d, monkeypatch):
+    # a solver loop whose CUDA graph cannot be recorded (Warp raised "unknown stream" on an H100
+    # after thread ranks had run) solves without one, says so once, and later solves skip the graph
+    A, b, _ = gfdm_2d
+    x0, i0 = L.solve(A, b, tol=1e-10)
+    calls, real = [], L.wl.bicgstab
+
+    def bicgstab(*args, use_cuda_graph, **kw):
+        calls.append(use_cuda_graph)
+        if use_cuda_graph:
+            kw["maxiter"] = 3  # some iterations run, then the recording fails
+            real(*args, use_cuda_graph=False, **kw)
+            raise RuntimeError("Warp error: unknown stream")
+        return real(*args, use_cuda_graph=False, **kw)
+
+    monkeypatch.setattr(L.wl, "bicgstab", bicgstab)
+    monkeypatch.setattr(L, "_NO_SOLVER_GRAPH", {})
+    with pytest.warns(RuntimeWarning, match="without a graph"):
+        x1, i1 = L.solve(A, b, tol=1e-10)
+    assert calls == [True, False] and i1.converged and "cpu" in L._NO_SOLVER_GRAPH
+    assert np.abs(x1.numpy() - x0.numpy()).max() < 1e-7 * np.abs(x0.numpy()).max()
+    L.solve(A, b, tol=1e-10)
+    assert calls[2:] == [False]
+    monkeypatch.setattr(L.wl, "bicgstab", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("other failure")))
+    monkeypatch.setattr(L, "_NO_SOLVER_GRAPH", {})
+    with pytest.raises(RuntimeError, match="other failure"):  # not a capture error: raised as it is
+        L.solve(A, b, tol=1e-10)
