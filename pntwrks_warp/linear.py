@@ -466,7 +466,10 @@ def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array) -> tuple[float, fl
 # PNTWRKS_LONG_ROW = 0 keeps Warp's bsr_mv for every matrix (the benchmarks' before/after switch)
 LONG_ROW = int(os.environ.get("PNTWRKS_LONG_ROW", "256"))
 
-_NO_SOLVER_GRAPH: dict = {}  # device alias -> why its solves run without a CUDA graph
+# device alias -> why its solves run without a CUDA graph; PNTWRKS_SOLVER_GRAPH = 0 in the environment: none do
+# (a benchmark switch: Warp records a new graph for every solve, which a solve of a few iterations may not repay)
+_NO_SOLVER_GRAPH: dict = {}
+SOLVER_GRAPH = os.environ.get("PNTWRKS_SOLVER_GRAPH", "1") != "0"
 
 
 def _is_capture_error(exc: BaseException) -> bool:
@@ -712,7 +715,7 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     # thread the loop runs its launches directly, and where recording fails on the main thread too
     # (seen after a decomposed artificial-compressibility run on thread ranks, H100) the solve goes
     # on without a graph, and so do the device's later solves.
-    graph = threading.current_thread() is threading.main_thread() and dev.alias not in _NO_SOLVER_GRAPH
+    graph = SOLVER_GRAPH and threading.current_thread() is threading.main_thread() and dev.alias not in _NO_SOLVER_GRAPH
 
     def krylov(use_graph: bool):
         kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
