@@ -631,6 +631,20 @@ def headline() -> str:
                        f"incompressible projection on fixed points {runs} (`{_rel(path)}`){moving}. The peer, "
                        f"{peer['tool']} on {peer['particles']} particles: {peer['max_error_decay'] * 100:.2f} % in "
                        f"{peer['seconds']:.0f} s on this machine ({peer['source'].split(' (')[0]}, not re-run here).")
+    rec, path = _load("navier_stokes_cuda0.json")
+    lag, lpath = _load("lagrangian_ns_cuda0.json")
+    if rec and lag:
+        peer = rec["peer"]
+        fits = [r for r in rec["taylor_green"] if r["max_error_speed_decay"] <= peer["max_error_decay"]]
+        lfits = [r for r in lag["taylor_green"] if r["max_error_speed_decay"] <= peer["max_error_decay"]]
+        if fits and lfits:
+            r, q = min(fits, key=lambda r: r["total_s"]), min(lfits, key=lambda r: r["total_s"])
+            out.append(f"- The same Taylor-Green runs on an {rec['machine'].get('device_name')}: fixed points "
+                       f"{r['max_error_speed_decay'] * 100:.2f} % in {r['total_s']:.1f} s ({r['method']} "
+                       f"{r['n_side']}x{r['n_side']}, {peer['seconds'] / r['total_s']:.0f}x faster than the peer); "
+                       f"moving particles (`lagrangian_ns`, {q['n_side']}x{q['n_side']}): "
+                       f"{q['max_error_speed_decay'] * 100:.2f} % in {q['total_s']:.0f} s (`{_rel(path)}`, "
+                       f"`{_rel(lpath)}`).")
     rec, path = _load("pressure_cpu.json")
     if rec:
         row = max(rec["rows"], key=lambda r: r["n"])
