@@ -242,3 +242,50 @@ def row_of_slot(start: int, offsets: wp.array(dtype=int), rows: wp.array(dtype=i
     while k < k_end:
         rows[k] = i
         k += 1
+
+
+@wp.kernel
+def border_offsets(
+    start: int,
+    offsets: wp.array(dtype=int),
+    inner_before: wp.array(dtype=int),
+    n: int,
+    out_offsets: wp.array(dtype=int),
+):
+    """Offsets of the bordered matrix ``[[A, e], [c^T, 0]]`` for ``i = 0 .. n + 1``: row ``i < n``
+    holds A's row and, on an interior row, one more entry (column n); row ``n`` holds ``n``.
+    ``inner_before`` is the exclusive scan of the interior flags, length ``n + 1``."""
+    i = wp.tid() + start
+    if i <= n:
+        out_offsets[i] = offsets[i] + inner_before[i]
+    else:
+        out_offsets[i] = offsets[n] + inner_before[n] + n
+
+
+@wp.kernel
+def border_rows(
+    start: int,
+    offsets: wp.array(dtype=int),
+    columns: wp.array(dtype=int),
+    values: wp.array(dtype=wp.float64),
+    inner: wp.array(dtype=int),
+    weights: wp.array(dtype=wp.float64),
+    n: int,
+    out_offsets: wp.array(dtype=int),
+    out_columns: wp.array(dtype=int),
+    out_values: wp.array(dtype=wp.float64),
+):
+    """Row ``i`` of A copied (its columns are sorted and below n), then ``1`` in column ``n`` on an
+    interior row; and entry ``i`` of the last row, ``weights[i]`` in column ``i``."""
+    i = wp.tid() + start
+    k0 = offsets[i]
+    o = out_offsets[i]
+    for k in range(k0, offsets[i + 1]):
+        out_columns[o + k - k0] = columns[k]
+        out_values[o + k - k0] = values[k]
+    if inner[i] != 0:
+        last = out_offsets[i + 1] - 1
+        out_columns[last] = n
+        out_values[last] = wp.float64(1.0)
+    out_columns[out_offsets[n] + i] = i
+    out_values[out_offsets[n] + i] = weights[i]

@@ -312,3 +312,35 @@ def test_channel_velocity_inflow_pressure_outflow():
     assert slope == pytest.approx(-8 * 0.05, rel=0.01)
     assert np.abs(u - 4 * x[:, 1] * (1 - x[:, 1]))[tags == 0].max() < 1.5e-2
     assert np.all(p[tags == m.particles.tag_names["xmax"]] == 0.0)
+
+
+@pytest.mark.parametrize("scene", ["taylor_green", "taylor_green_lagrangian"])
+def test_bordered_system_is_the_matrix_with_its_border(scene):
+    # the pure-Neumann pressure system [[A, e], [c^T, 0]], built on the device, against scipy's
+    # block matrix of the same A: e = 1 on interior rows, c = the volumes over their mean
+    import scipy.sparse as sp
+    import warp as wp
+
+    from pntwrks_warp import linear
+
+    sim = Simulation(load_scene(scene, ["particles.spacing=0.05", "output.usd=false", "output.hdf5=false"]),
+                     device="cpu", progress=False)
+    m, seen = sim.model, {}
+    border = m._bordered
+
+    def spy(A):
+        seen["A"] = linear.to_scipy(A)
+        return border(A)
+
+    m._bordered = spy
+    m._assemble_pressure()
+    assert m.bordered and seen["A"].shape == (m.n, m.n)
+    vol = sim.particles.volume.numpy().astype(np.float64)
+    e = (m._kind_np == 0).astype(np.float64)[:, None]
+    ref = sp.bmat([[seen["A"], sp.csr_matrix(e)], [sp.csr_matrix(vol / vol.mean()), None]]).toarray()
+    got = linear.to_scipy(m._A).toarray()
+    assert got.shape == (m.n + 1, m.n + 1) and np.array_equal(got, ref)
+    x = np.random.default_rng(0).standard_normal(m.n + 1)  # the solvers' product agrees
+    y = wp.zeros(m.n + 1, dtype=wp.float64)
+    linear._threaded_operator(m._A, 1).matvec(wp.array(x, dtype=wp.float64), y, y, 1.0, 0.0)
+    np.testing.assert_allclose(y.numpy(), ref @ x, rtol=1e-12, atol=1e-12 * np.abs(ref @ x).max())

@@ -139,6 +139,7 @@ from ..errors import (ConvergenceError, InvalidInputError, InvalidSceneError, No
 from ..integrators import AB_COEFFICIENTS
 from ..kernels import expr as KE
 from ..kernels import navier_stokes as KN
+from ..kernels import sparse as KSP
 from ..kernels import stencil as KS
 from ..runtime import launch
 from .field import FieldModel
@@ -350,21 +351,26 @@ class ModelNavierStokes(FieldModel):
     def _bordered(self, A):
         """``[[A, e], [c^T, 0]]`` (module docstring) with ``e`` = 1 on interior rows and ``c``
         the volumes over their mean (unit scales: on the Taylor-Green and cavity matrices they
-        needed the fewest BiCGSTAB iterations of the scalings tried)."""
-        n, kind = self.n, self._kind_np
-        nnz = A.nnz_sync()
-        off = A.offsets.numpy()[: n + 1].astype(np.int64)
-        cols = A.columns.numpy()[:nnz].astype(np.int32)
-        vals = A.values.numpy()[:nnz].reshape(-1).astype(np.float64)
-        rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(off))
-        inner = np.flatnonzero(kind == _INTERIOR).astype(np.int32)
+        needed the fewest BiCGSTAB iterations of the scalings tried). Built on the device
+        (kernels ``border_offsets``, ``border_rows``): the host copy of the whole matrix it
+        replaced took about half of a 200^2 Lagrangian Taylor-Green step on an H100."""
+        n, dev = self.n, self.particles.device
+        inner = (self._kind_np == _INTERIOR).astype(np.int32)
+        flags = wp.array(np.append(inner, 0), dtype=int, device=dev)
+        before = wp.empty(n + 1, dtype=int, device=dev)
+        wp.utils.array_scan(flags, before, inclusive=False)
+        nnz = A.nnz_sync() + int(inner.sum()) + n
         vol = self.particles.volume.numpy().astype(np.float64)
-        r = np.concatenate([rows, inner, np.full(n, n, np.int32)])
-        k = np.concatenate([cols, np.full(inner.size, n, np.int32), np.arange(n, dtype=np.int32)])
-        v = np.concatenate([vals, np.ones(inner.size), vol / vol.mean()])
-        dev = self.particles.device
-        return wsp.bsr_from_triplets(n + 1, n + 1, wp.array(r, dtype=wp.int32, device=dev),
-                                     wp.array(k, dtype=wp.int32, device=dev), wp.array(v, dtype=wp.float64, device=dev))
+        offsets = wp.empty(n + 2, dtype=int, device=dev)
+        launch(KSP.border_offsets, n + 2, [A.offsets, before, n, offsets], dev)
+        columns = wp.empty(nnz, dtype=int, device=dev)
+        values = wp.empty(nnz, dtype=wp.float64, device=dev)
+        launch(KSP.border_rows, n, [A.offsets, A.columns, A.values, flags,
+                                    wp.array(vol / vol.mean(), dtype=wp.float64, device=dev), n, offsets, columns,
+                                    values], dev)
+        B = wsp.bsr_zeros(n + 1, n + 1, wp.float64, device=dev)
+        B.offsets, B.columns, B.values, B.nnz = offsets, columns, values, nnz
+        return B
 
     # ------------------------------------------------------------------ terms
     def _components(self, views):
