@@ -57,6 +57,7 @@ step ns_bsrmv 100 env PNTWRKS_LONG_ROW=0 python3 benchmarks/bench_navier_stokes.
     --name navier_stokes_bsrmv_cuda0
 step ns_long 100 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 --name navier_stokes_cuda0
 step bubble_long 200 python3 benchmarks/bench_rising_bubble.py --device cuda:0 --inv-h 20 30 40 60
+step lagrangian_200 100 python3 benchmarks/bench_lagrangian_ns.py --device cuda:0 --sides 200 --name lagrangian_ns_200_cuda0
 step ns_nograph 100 env PNTWRKS_SOLVER_GRAPH=0 python3 benchmarks/bench_navier_stokes.py --device cuda:0 --sides 32 64 100 \
     --name navier_stokes_nograph_cuda0
 step streams 200 python3 benchmarks/probe_streams.py
@@ -64,4 +65,4 @@ step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf 
     -k "${PYTEST_K:-cuda}" -m "not slow" tests
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long ns_nograph streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long lagrangian_200 ns_nograph streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
