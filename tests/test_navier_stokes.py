@@ -315,7 +315,7 @@ def test_channel_velocity_inflow_pressure_outflow():
 
 
 @pytest.mark.parametrize("scene", ["taylor_green", "taylor_green_lagrangian"])
-def test_bordered_system_is_the_matrix_with_its_border(scene):
+def test_bordered_system_is_the_matrix_with_its_border(scene, device):
     # the pure-Neumann pressure system [[A, e], [c^T, 0]], built on the device, against scipy's
     # block matrix of the same A: e = 1 on interior rows, c = the volumes over their mean
     import scipy.sparse as sp
@@ -324,7 +324,7 @@ def test_bordered_system_is_the_matrix_with_its_border(scene):
     from pntwrks_warp import linear
 
     sim = Simulation(load_scene(scene, ["particles.spacing=0.05", "output.usd=false", "output.hdf5=false"]),
-                     device="cpu", progress=False)
+                     device=device, progress=False)
     m, seen = sim.model, {}
     border = m._bordered
 
@@ -341,6 +341,7 @@ def test_bordered_system_is_the_matrix_with_its_border(scene):
     got = linear.to_scipy(m._A).toarray()
     assert got.shape == (m.n + 1, m.n + 1) and np.array_equal(got, ref)
     x = np.random.default_rng(0).standard_normal(m.n + 1)  # the solvers' product agrees
-    y = wp.zeros(m.n + 1, dtype=wp.float64)
-    linear._threaded_operator(m._A, 1).matvec(wp.array(x, dtype=wp.float64), y, y, 1.0, 0.0)
+    y = wp.zeros(m.n + 1, dtype=wp.float64, device=device)
+    op = linear._threaded_operator(m._A, 1) if device == "cpu" else linear._device_operator(m._A)
+    op.matvec(wp.array(x, dtype=wp.float64, device=device), y, y, 1.0, 0.0)
     np.testing.assert_allclose(y.numpy(), ref @ x, rtol=1e-12, atol=1e-12 * np.abs(ref @ x).max())
