@@ -159,6 +159,7 @@ def _get_pool(n: int) -> ThreadPoolExecutor:
 
 
 _serial: dict = {}
+_parse_lock = threading.Lock()
 
 
 def _uses_atomics(kernel) -> bool:
@@ -168,6 +169,13 @@ def _uses_atomics(kernel) -> bool:
     (a flag bit, the same in every thread) is safe: a lost update writes the same bit. Read from
     the kernel's syntax tree (docstrings and comments that name atomics do not count)."""
     key = id(kernel)
+    if key in _serial:
+        return _serial[key]
+    with _parse_lock:  # CPython 3.11's ast.parse is not thread-safe: two thread ranks parsing at once raised
+        return _atomics_from_source(kernel, key)  # "SystemError: AST constructor recursion depth mismatch" (CI)
+
+
+def _atomics_from_source(kernel, key) -> bool:
     if key not in _serial:
         source = getattr(getattr(kernel, "adj", None), "source", None)
         try:
@@ -197,7 +205,10 @@ def _concrete(kernel, args: list):
     key = (id(kernel), *((type(a), a.dtype, a.ndim) if wp.types.is_array(a) else type(a) for a in args))
     ovl = _overloads.get(key)
     if ovl is None:
-        ovl = _overloads[key] = wp.overload(kernel, kernel.infer_argument_types(args))
+        with _parse_lock:  # an overload parses the kernel's source again (ast.parse: see _uses_atomics)
+            ovl = _overloads.get(key)
+            if ovl is None:
+                ovl = _overloads[key] = wp.overload(kernel, kernel.infer_argument_types(args))
     return ovl
 
 
