@@ -6,6 +6,8 @@
 # the two-call staging is in benchmarks/prepare_device_warp.sh.
 set -uo pipefail
 python3 -c "import pntwrks_warp.kernels" 2>/dev/null || ln -sfn ../kernels pntwrks_warp/kernels
+[[ -d /tmp/w/wheels ]] && python3 -m pip install -q --no-index --no-deps --target /tmp/site /tmp/w/wheels/*.whl \
+    > /dev/null 2>&1  # pyamg, meshio (benchmarks/prepare_device_warp.sh)
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-}:$PWD
 OUT=${OUT:-/tmp/out}
 RES=${RES:-/tmp/fluids_results}

@@ -4,7 +4,7 @@
 # two halves of ~50.5 MB each fit one call's 64 MiB carry with the checkout. Writes .wc2/a and
 # .wc2/b (git-ignored via .git/info/exclude). Takes ~3 min of CPU here (xz -9e).
 # On the device, back to back:
-#   call 1, carry [".wc2/a"]:  mkdir -p /tmp/w && cp .wc2/a/* /tmp/w/
+#   call 1, carry [".wc2/a"]:  mkdir -p /tmp/w && cp -r .wc2/a/* /tmp/w/
 #   call 2, carry [".wc2/b"]:  bash .wc2/b/install.sh && export PYTHONPATH=/tmp/site:$PWD && ...
 set -euo pipefail
 root=$(git rev-parse --show-toplevel)
@@ -20,6 +20,11 @@ python3 -m pip install -q --no-index --no-deps --no-compile --target "$tmp/site"
 rm -rf .wc2 && mkdir -p .wc2/a .wc2/b
 split -n 2 -d "$tmp/site.tar.xz" "$tmp/part."
 mv "$tmp/part.00" .wc2/a/ && mv "$tmp/part.01" .wc2/b/
+# the tests' and benchmarks' extras the device lacks (pyamg for the AMG tests and the pressure step, meshio and
+# rich for the ParaView test), ~4 MB: benchmarks/gpu_fluids.sh installs them into /tmp/site from /tmp/w/wheels
+python3 -m pip download -q -d .wc2/a/wheels --no-deps --only-binary=:all: --python-version 3.12 \
+    --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform any \
+    pyamg meshio rich markdown-it-py mdurl pygments || echo "wheels not downloaded: the AMG and ParaView tests stay off"
 sha256sum "$tmp/site.tar.xz" | cut -d' ' -f1 > .wc2/b/SHA256
 cat > .wc2/b/install.sh <<'SH'
 #!/usr/bin/env bash
