@@ -478,7 +478,6 @@ def _is_capture_error(exc: BaseException) -> bool:
     return "unknown stream" in msg or "capture" in msg.lower()
 
 
-
 class _LongRowProduct:
     """``z = alpha A x + beta y`` for a matrix with a few rows longer than :data:`LONG_ROW`: the
     others one thread each (:func:`kernels.sparse.csr_mv`, skipping the long ones), the long ones
