@@ -450,11 +450,12 @@ def _norm(v: wp.array) -> float:
     return math.sqrt(max(float(wp.utils.array_inner(v, v)), 0.0))
 
 
-def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array) -> tuple[float, float]:
+def true_residual(A: wsp.BsrMatrix, x: wp.array, b: wp.array, op=None) -> tuple[float, float]:
     """``(||b - A x||, ||b||)`` with ``warp.sparse.bsr_mv`` (:class:`_LongRowProduct` where ``A``
-    has long rows on a GPU)."""
+    has long rows on a GPU), or with ``op``, the GPU operator of ``A`` a caller already has."""
     r = wp.clone(b)
-    op = _device_operator(A) if A.device.is_cuda else A
+    if op is None:
+        op = _device_operator(A) if A.device.is_cuda else A
     if op is A:
         wsp.bsr_mv(A, x, r, alpha=-1.0, beta=1.0)
     else:
@@ -752,7 +753,7 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
             "method='gmres')") from None
     wp.synchronize_device(dev)
     elapsed = time.perf_counter() - t0
-    rn, bn = true_residual(A, x, b)
+    rn, bn = true_residual(A, x, b, op=None if dev.is_cpu else op)  # (the CPU checks with bsr_mv)
     rel = rn / bn if bn > 0 else rn
     if stopped:
         extra["stopped"] = stopped

@@ -201,6 +201,22 @@ class NavierStokesParams:
                                 "order, damps the stiffest modes: for steps far beyond the explicit limit)")
 
 
+def _wall_weights(pts: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Quadrature weights of a wall average over the wall points ``pts`` (``(m, dim)``) with unit
+    normal ``n``: in 2D the trapezoidal rule along the wall (half the gaps to the neighbours each
+    side, in the order along the tangent), in 3D (or one point) equal weights; not normalised."""
+    w = np.ones(len(pts))
+    if pts.shape[1] == 2 and len(pts) > 1:
+        s = pts @ np.array([-n[1], n[0]])
+        o = np.argsort(s)
+        gaps = 0.5 * np.diff(s[o])
+        ww = np.zeros(len(pts))
+        ww[:-1] += gaps
+        ww[1:] += gaps
+        w[o] = ww
+    return w
+
+
 class ModelNavierStokes(FieldModel):
     """Incompressible Navier-Stokes by pressure correction (module docstring).
 
@@ -798,15 +814,7 @@ class ModelNavierStokes(FieldModel):
             pts = np.concatenate([g["points"] for g in gs])
             n = np.concatenate([g["normals"] for g in gs]).mean(axis=0)[: self.particles.dim]
             n /= max(np.linalg.norm(n), 1e-300)
-            w = np.ones(rows.size)
-            if self.particles.dim == 2 and rows.size > 1:
-                s = pts[:, :2] @ np.array([-n[1], n[0]])
-                o = np.argsort(s)
-                ss = s[o]
-                ww = np.zeros(rows.size)
-                ww[:-1] += 0.5 * np.diff(ss)
-                ww[1:] += 0.5 * np.diff(ss)
-                w[o] = ww
+            w = _wall_weights(pts[:, : self.particles.dim], n)
             walls[name] = dict(rows=rows, n=n, w=w / w.sum(), x=pts[:, : self.particles.dim].mean(axis=0))
         walls["dT"] = hi - lo
         walls["L"] = abs(float((walls["hot"]["x"] - walls["cold"]["x"]) @ walls["hot"]["n"]))
@@ -843,15 +851,7 @@ class ModelNavierStokes(FieldModel):
             tot = red(np.concatenate([nrm[mine].sum(axis=0), pts[mine].sum(axis=0), [mine.sum()]]), "sum")
             n = tot[:dim] / max(tot[-1], 1.0)
             n /= max(np.linalg.norm(n), 1e-300)
-            w = np.ones(rows.size)
-            if dim == 2 and rows.size > 1:  # as _nusselt_walls, over the wall points this rank holds
-                sv = pts @ np.array([-n[1], n[0]])
-                o = np.argsort(sv)
-                ss = sv[o]
-                ww = np.zeros(rows.size)
-                ww[:-1] += 0.5 * np.diff(ss)
-                ww[1:] += 0.5 * np.diff(ss)
-                w[o] = ww
+            w = _wall_weights(pts, n)  # over all the wall's points (this rank's owned ones and its halo)
             w, rows = w[mine], rows[mine]
             wsum = float(red(float(w.sum()), "sum"))
             walls[name] = dict(rows=rows, n=n, w=w / wsum, x=tot[dim:2 * dim] / max(tot[-1], 1.0))
