@@ -10,7 +10,8 @@ largest deviation of the surge front Z/a from Martin & Moyce's Fig. 3 data (as
 tests/test_models_wcsph.py measures it). Records, does not assert.
 
     python benchmarks/bench_wcsph_model.py [--device cpu] [--sizes 20 40 80] [--steps 300] [--front]
-        [--scene dam_break_3d | dam_break_two_phase_3d] [--graph] [--kernels 20]
+        [--scene dam_break_3d | dam_break_two_phase_3d] [--graph] [--kernels 20] [--set physics.diffusion=fourtakas]
+        [--name NAME]
 
 (--sizes: a / dx.) On a GPU: ``--device cuda:0 --scene dam_break_3d --sizes 20 48 --graph``
 (48: about 1M particles); the two-phase tank (water and air, ratio 1000: the air's sound speed
@@ -63,12 +64,12 @@ def kernel_split(m, dt: float, device: str, steps: int) -> dict:
 
 
 def run_size(nper: int, device: str, steps: int, warm: float, front: bool, scene: str = "dam_break",
-             graph: bool = False, kernels: int = 0) -> dict:
+             graph: bool = False, kernels: int = 0, sets: tuple = ()) -> dict:
     from test_models_wcsph import MM_A225, MM_A1125  # the reference data, one copy
 
     fac = float(np.sqrt(2 * G / A))
     sc = load_scene(scene, [f"particles.spacing={A / nper!r}", f"time.t_end={3.0 / fac!r}", "output.hdf5=false",
-                                  "output.usd=false", "output.frames=30"])
+                                  "output.usd=false", "output.frames=30", *sets])
     sim = Simulation(sc, device=device, progress=False)
     m, dt = sim.model, sim.dt
     sync = lambda: wp.synchronize_device(device)
@@ -112,7 +113,7 @@ def run_size(nper: int, device: str, steps: int, warm: float, front: bool, scene
            "particles": n, "fluid_particles": m.n_fluid, "dt_s": dt, "steps_timed": steps,
            "T_start": warm, "ms_per_step": 1e3 * wall / steps, "particles_per_s": n * steps / wall,
            "rebuilds_in_timed_steps": rebuilds, "ms_per_rebuild": 1e3 * build_s,
-           "pairs_per_particle": m.neighbors.nnz / n}
+           "pairs_per_particle": m.neighbors.nnz / n, "overrides": list(sets)}
     if split:
         out["kernel_split"] = split
     if front and scene == "dam_break":
@@ -149,14 +150,17 @@ def main() -> None:
     ap.add_argument("--scene", default="dam_break", choices=("dam_break", "dam_break_3d", "dam_break_two_phase_3d"))
     ap.add_argument("--graph", action="store_true", help="time replayed sync-free steps (CUDA graphs)")
     ap.add_argument("--kernels", type=int, default=0, help="CUDA: then time each kernel over this many direct steps")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="scene override, e.g. physics.diffusion=fourtakas (repeatable)")
+    ap.add_argument("--name", help="JSON name (default wcsph_model[_3d|_two_phase_3d]_<device>)")
     args = ap.parse_args()
     init()
-    rows = [run_size(n, args.device, args.steps, args.warm, args.front, args.scene, args.graph, args.kernels) for n in args.sizes]
+    rows = [run_size(n, args.device, args.steps, args.warm, args.front, args.scene, args.graph, args.kernels,
+                     tuple(args.sets)) for n in args.sizes]
     record = {"benchmark": "wcsph_model", "scene": args.scene, "device": args.device,
               "cpu_threads": cpu_threads(), "machine": machine(args.device), "rows": rows}
     suffix = {"dam_break": "", "dam_break_3d": "_3d", "dam_break_two_phase_3d": "_two_phase_3d"}[args.scene]
-    name = "wcsph_model" + suffix + "_" + args.device.replace(":", "")
-    write_json(name, record)
+    write_json(args.name or "wcsph_model" + suffix + "_" + args.device.replace(":", ""), record)
 
 
 if __name__ == "__main__":
