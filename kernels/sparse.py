@@ -289,3 +289,21 @@ def border_rows(
         out_values[last] = wp.float64(1.0)
     out_columns[out_offsets[n] + i] = i
     out_values[out_offsets[n] + i] = weights[i]
+
+
+@wp.kernel
+def add_squares(start: int, a: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64), slot: int):
+    """``out[slot] += a_i^2`` (a norm's square inside a recorded graph, where no host read may sit;
+    the sum's order is not fixed: for checks, not for the iteration)."""
+    i = wp.tid() + start
+    wp.atomic_add(out, slot, a[i] * a[i])
+
+
+@wp.kernel
+def solve_report(start: int, iterations: wp.array(dtype=int), r_norm_sq: wp.array(dtype=wp.float64),
+                 x: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+    """A recorded solve's report beside the two norms' squares ``out[0:2]``: its iterations
+    ``out[2]``, the solver's residual squared ``out[3]`` and the last unknown ``out[4]``."""
+    out[2] = wp.float64(iterations[0])
+    out[3] = r_norm_sq[0]
+    out[4] = x[x.shape[0] - 1]

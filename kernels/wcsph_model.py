@@ -40,6 +40,19 @@ velocity Verlet scheme itself, stable for omega dt < 2; updating rho from the sa
 (a one-pass scheme) would be forward Euler on that oscillator, which grows at every step. The
 continuity's geometry is taken at x^n (the lists are valid there), the viscous terms at v^{n+1/2}.
 
+The Verlet scheme (``physics.integrator = 'verlet'``; Verlet 1967, as DualSPHysics' default,
+Crespo et al. 2015, Comput. Phys. Commun. 187:204) takes both rates from one state in one
+neighbour walk (``rates``) and steps v and rho over 2 dt, central in time, which is neutral
+(not growing) on the acoustic oscillator for omega dt < 1::
+
+  a^n, Drho^n = rates(x^n, v^n, rho^n)
+  x^{n+1} = x^n + dt v^n + dt^2/2 a^n
+  v^{n+1} = v^{n-1} + 2 dt a^n,   rho^{n+1} = rho^{n-1} + 2 dt Drho^n
+
+Every N_s-th step (the first included) is the Euler step v^{n+1} = v^n + dt a^n, rho^{n+1} =
+rho^n + dt Drho^n instead: it joins the leapfrog's two interleaved sequences, which otherwise
+drift apart (and the viscous terms, unstable under a central step, are damped by it).
+
 The watch in ``kick_watch`` records, per kind, the first step at which a fluid particle's
 speed or acceleration passed what the step's dt allows, its density left rho0 by more than the
 blow-up bound, or a value became NaN/infinite (``first[k]``, 2**31 - 1 when never).
@@ -116,6 +129,26 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
         return out
 
     @wp.func
+    def continuity_terms(j: int, x_ij: vec, r2: s, gw: vec, vi: vec, v: wp.array(dtype=vec), rho_i: s,
+                         rho: wp.array(dtype=s), m_j: s, diffuses: bool, g_i: vec, grad: wp.array(dtype=vec),
+                         diffusion: int, gravity: vec, rho0: s, B: s, inv_gamma: s):
+        """Neighbour j's share of the continuity's two sums (see ``continuity``)."""
+        if wp.static(phases):
+            d = wp.dot(vi - v[j], gw)
+        else:
+            d = m_j * wp.dot(vi - v[j], gw)
+        dd = s(0.0)
+        if diffusion != 0 and diffuses:
+            rho_j = rho[j]
+            diff = rho_j - rho_i
+            if diffusion == 2:
+                diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
+            elif diffusion == 3:  # less the hydrostatic rho_j - rho_i (p_j - p_i = -rho0 g . x_ij)
+                diff -= rho0 * (wp.pow(s(1.0) - rho0 * wp.dot(gravity, x_ij) / B, inv_gamma) - s(1.0))
+            dd = -(m_j / rho_j) * s(2.0) * diff * wp.dot(x_ij, gw) / r2
+        return d, dd
+
+    @wp.func
     def continuity(i: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
                    v: wp.array(dtype=vec), rho: wp.array(dtype=s), mass: wp.array(dtype=s), tags: wp.array(dtype=int),
                    wall: int, phase: wp.array(dtype=wp.int32), grad: wp.array(dtype=vec), period: vec, support: s,
@@ -137,30 +170,17 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
                 gw = F.grad_kernel(x_ij, r2, support)
-                m_j = mass[j]
-                if wp.static(phases):
-                    d += wp.dot(vi - v[j], gw)
-                else:
-                    d += m_j * wp.dot(vi - v[j], gw)
-                if diffusion != 0 and diffusing(j, tags, wall, phase, ki):
-                    rho_j = rho[j]
-                    diff = rho_j - rho_i
-                    if diffusion == 2:
-                        diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
-                    elif diffusion == 3:  # less the hydrostatic rho_j - rho_i (p_j - p_i = -rho0 g . x_ij)
-                        diff -= rho0 * (wp.pow(s(1.0) - rho0 * wp.dot(gravity, x_ij) / B, inv_gamma) - s(1.0))
-                    dd -= (m_j / rho_j) * s(2.0) * diff * wp.dot(x_ij, gw) / r2
+                dj, ddj = continuity_terms(j, x_ij, r2, gw, vi, v, rho_i, rho, mass[j],
+                                           diffusing(j, tags, wall, phase, ki), g_i, grad, diffusion, gravity, rho0,
+                                           B, inv_gamma)
+                d += dj
+                dd += ddj
         return d, dd
 
     @wp.func
-    def kick_watch(i: int, v: wp.array(dtype=vec), rho: wp.array(dtype=s), a: wp.array(dtype=vec), half_dt: s,
-                   v2_limit: s, a2_limit: s, rho0: s, dev_limit: s, clock: wp.array(dtype=int),
-                   first: wp.array(dtype=int)):
-        """Second half kick of fluid particle i and the watch (rho0: of i's phase)."""
-        ai = a[i]
-        vn = v[i] + half_dt * ai
-        v[i] = vn
-        r = rho[i]
+    def watch(vn: vec, ai: vec, r: s, v2_limit: s, a2_limit: s, rho0: s, dev_limit: s, clock: wp.array(dtype=int),
+              first: wp.array(dtype=int)):
+        """The watch of a fluid particle's new velocity, its acceleration and density (rho0: of its phase)."""
         step = clock[0] + 1
         v2 = wp.dot(vn, vn)
         a2 = wp.dot(ai, ai)
@@ -173,14 +193,25 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
         if wp.abs(r / rho0 - s(1.0)) > dev_limit:
             wp.atomic_min(first, 3, step)
 
-    return types.SimpleNamespace(density_gradient=density_gradient, continuity=continuity, kick_watch=kick_watch)
+    @wp.func
+    def kick_watch(i: int, v: wp.array(dtype=vec), rho: wp.array(dtype=s), a: wp.array(dtype=vec), half_dt: s,
+                   v2_limit: s, a2_limit: s, rho0: s, dev_limit: s, clock: wp.array(dtype=int),
+                   first: wp.array(dtype=int)):
+        """Second half kick of fluid particle i and the watch (rho0: of i's phase)."""
+        ai = a[i]
+        vn = v[i] + half_dt * ai
+        v[i] = vn
+        watch(vn, ai, rho[i], v2_limit, a2_limit, rho0, dev_limit, clock, first)
+
+    return types.SimpleNamespace(density_gradient=density_gradient, continuity_terms=continuity_terms,
+                                 continuity=continuity, watch=watch, kick_watch=kick_watch)
 
 
 @functools.cache
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
     ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
-    ``shift``, ``kick``, ``drift``, ``kick_watch``."""
+    ``shift``, ``kick``, ``drift``, ``kick_watch``; the Verlet scheme's ``rates`` and ``verlet``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
     s = dtype
@@ -264,6 +295,23 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
                              gravity, rho0, B, s(1.0 / 7.0))
         drho[i] = d + delta_hc * dd
 
+    @wp.func
+    def momentum_terms(j: int, x_ij: vec, r2: s, gw: vec, vi: vec, a_i: s, rho_i: s, m_j: s, rho_j: s,
+                       v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), p: wp.array(dtype=s),
+                       tags: wp.array(dtype=int), wall: int, c_visc: s, eps_h2: s, nu: s, wall_visc: int):
+        """Neighbour j's share of dv_i/dt (a_i = p_i / rho_i^2; gravity not included)."""
+        v_ij = vi - v[j]
+        cv = c_visc
+        nu_ij = nu
+        if tags[j] == wall:
+            v_ij = vi - v_wall[j]
+            if wall_visc == 0:
+                cv = s(0.0)
+                nu_ij = s(0.0)
+        c = F.momentum_coeff(a_i, rho_i, p[j], rho_j, v_ij, x_ij, r2, cv, eps_h2)
+        lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
+        return lam * v_ij - (m_j * c) * gw
+
     @wp.kernel(module=module)
     def momentum(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
                  v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
@@ -286,20 +334,75 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
                 gw = F.grad_kernel(x_ij, r2, support)
+                acc += momentum_terms(j, x_ij, r2, gw, vi, a_i, rho_i, mass[j], rho[j], v, v_wall, p, tags, wall,
+                                      c_visc, eps_h2, nu, wall_visc)
+        dv[i] = acc + gravity
+
+    @wp.kernel(module=module)
+    def rates(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
+              v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
+              mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, grad: wp.array(dtype=vec), period: vec,
+              support: s, c_visc: s, eps_h2: s, nu: s, wall_visc: int, delta_hc: s, diffusion: int, gravity: vec,
+              rho0: s, B: s, dv: wp.array(dtype=vec), drho: wp.array(dtype=s)):
+        """``continuity`` and ``momentum`` in one neighbour walk, both at the same (x, v, rho): the
+        rates of the Verlet scheme (module docstring)."""
+        i = wp.tid() + start
+        if tags[i] == wall:
+            dv[i] = vec()
+            drho[i] = s(0.0)
+            return
+        xi = x[i]
+        vi = v[i]
+        rho_i = rho[i]
+        g_i = grad[i]
+        a_i = p[i] / (rho_i * rho_i)
+        r_max2 = support * support
+        acc = vec()
+        d = s(0.0)
+        dd = s(0.0)
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2 and r2 > s(0.0):
+                gw = F.grad_kernel(x_ij, r2, support)
                 m_j = mass[j]
                 rho_j = rho[j]
-                v_ij = vi - v[j]
-                cv = c_visc
-                nu_ij = nu
-                if tags[j] == wall:
-                    v_ij = vi - v_wall[j]
-                    if wall_visc == 0:
-                        cv = s(0.0)
-                        nu_ij = s(0.0)
-                c = F.momentum_coeff(a_i, rho_i, p[j], rho_j, v_ij, x_ij, r2, cv, eps_h2)
-                lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
-                acc += lam * v_ij - (m_j * c) * gw
+                fluid_j = tags[j] != wall
+                dj, ddj = M.continuity_terms(j, x_ij, r2, gw, vi, v, rho_i, rho, m_j, fluid_j, g_i, grad, diffusion,
+                                             gravity, rho0, B, s(1.0 / 7.0))
+                d += dj
+                dd += ddj
+                acc += momentum_terms(j, x_ij, r2, gw, vi, a_i, rho_i, m_j, rho_j, v, v_wall, p, tags, wall, c_visc,
+                                      eps_h2, nu, wall_visc)
         dv[i] = acc + gravity
+        drho[i] = d + delta_hc * dd
+
+    @wp.kernel(module=module)
+    def verlet(start: int, tags: wp.array(dtype=int), wall: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+               rho: wp.array(dtype=s), a: wp.array(dtype=vec), drho: wp.array(dtype=s), v_prev: wp.array(dtype=vec),
+               rho_prev: wp.array(dtype=s), dt: s, euler_every: int, lo: vec, period: vec, v2_limit: s, a2_limit: s,
+               rho0: s, dev_limit: s, clock: wp.array(dtype=int), first: wp.array(dtype=int)):
+        """One step of the Verlet scheme from the rates at step n (``rates``): x^{n+1}, and v, rho
+        over 2 dt from step n-1 (over dt from step n at every ``euler_every``-th step, the first
+        included); step n's v, rho become the previous ones; then the watch."""
+        i = wp.tid() + start
+        if tags[i] == wall:
+            return
+        ai = a[i]
+        vi = v[i]
+        ri = rho[i]
+        x[i] = wrap_periodic(x[i] + dt * vi + (s(0.5) * dt * dt) * ai, lo, period)
+        vn = vi + dt * ai
+        rn = ri + dt * drho[i]
+        if clock[0] % euler_every != 0:
+            vn = v_prev[i] + (s(2.0) * dt) * ai
+            rn = rho_prev[i] + (s(2.0) * dt) * drho[i]
+        v_prev[i] = vi
+        rho_prev[i] = ri
+        v[i] = vn
+        rho[i] = rn
+        M.watch(vn, ai, rn, v2_limit, a2_limit, rho0, dev_limit, clock, first)
 
     @wp.kernel(module=module)
     def shift_displacement(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
@@ -385,4 +488,4 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,
                                  shift_displacement=shift_displacement, shift=shift,
-                                 kick=kick, drift=drift, kick_watch=kick_watch)
+                                 kick=kick, drift=drift, kick_watch=kick_watch, rates=rates, verlet=verlet)

@@ -73,7 +73,10 @@ _POINT = ("tags", "mass", "phase")  # fixed per particle: they travel with its r
 
 
 def check_wcsph(scene) -> str | None:
-    """Why this wcsph scene cannot run decomposed (None: it can; every wcsph scene can)."""
+    """Why this wcsph scene cannot run decomposed (None: it can)."""
+    if (scene.physics or {}).get("integrator", "kdk") == "verlet":
+        return ("physics.integrator = 'verlet' runs on one process (the decomposed step exchanges halos between "
+                "the kick-drift-kick's walks): use 'kdk'")
     return None
 
 

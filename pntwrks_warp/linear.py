@@ -75,6 +75,7 @@ from .runtime import _get_pool, cpu_threads, init, launch, resolve_device
 __all__ = [
     "METHODS",
     "ConvergenceError",
+    "RepeatedSolve",
     "SolveInfo",
     "assemble",
     "cpu_dot_hook",
@@ -626,6 +627,104 @@ class _Watch:
                            f"iterations (best {self.best / scale:.3e} x its start, at iteration {self.best_it})")
 
 
+def _krylov(method: str, op, b, x, left_preconditioner, restart: int, **kw):
+    """Warp's solver ``method`` on ``A x = b`` (``kw``: its tolerance, limit, preconditioner,
+    checks and graph options; ``run=False``: its reusable state)."""
+    if method == "cg":
+        return wl.cg(op, b, x, **kw)
+    if method == "cr":
+        return wl.cr(op, b, x, **kw)
+    if method == "bicgstab":
+        return wl.bicgstab(op, b, x, is_left_preconditioner=bool(left_preconditioner), **kw)
+    left = True if left_preconditioner is None else bool(left_preconditioner)
+    return wl.gmres(op, b, x, restart=min(int(restart), int(kw["maxiter"])), is_left_preconditioner=left, **kw)
+
+
+class RepeatedSolve:
+    """Solves of one matrix ``A`` for right-hand sides written into one array ``b``, each
+    warm-started from the last solution in ``x`` (a fixed-point projection's pressure system at
+    every step), recorded once as a CUDA graph and replayed: Warp's Krylov loop with its
+    device-side stop (``check_every = 0``: ``wp.capture_while``), then the true residual
+    ``b - A x`` and the norms, so that a solve costs one graph launch and one host read.
+
+    Why: :func:`solve` records Warp's loop anew at every call, reads the residual every
+    ``check_every`` iterations and allocates the solver's buffers each time; on an H100 a
+    Taylor-Green step at 32^2 points spent 5.1 ms in its solve of ~6 iterations
+    (``benchmarks/profile_step.py``), the GPU idle. The loop has no host watch (a diverging or
+    NaN solve runs to ``maxiter`` and is then reported, not stopped early).
+
+    Stops at ``||r|| <= max(rtol ||b||, atol)`` (Warp's recursive residual); converged where the
+    true residual is within ``slack`` times that. :meth:`__call__` returns ``None`` where no graph
+    can serve (a CPU device, a thread other than the main one, a failed recording: the caller
+    then uses :func:`solve`)."""
+
+    def __init__(self, A: wsp.BsrMatrix, b: wp.array, x: wp.array, *, method: str = "bicgstab",
+                 preconditioner="diag", rtol: float, atol: float, maxiter: int, restart: int = 50,
+                 left_preconditioner: bool | None = None, slack: float = 10.0):
+        self.A, self.b, self.x, self.dev = A, b, x, A.device
+        self.method, self.rtol, self.atol, self.maxiter, self.slack = method, float(rtol), float(atol), int(maxiter), slack
+        self.graph, self.state, self.error, self.loaded = None, None, None, False
+        if not self.dev.is_cuda:
+            return
+        self.M, self.pre_name, self.extra = _preconditioner(A, preconditioner)
+        self.op = _device_operator(A)
+        self.r, self.x0 = wp.empty_like(b), wp.empty_like(x)
+        self.out = wp.zeros(5, dtype=wp.float64, device=self.dev)
+        self.state = _krylov(method, self.op, b, x, left_preconditioner, restart, tol=self.rtol, atol=self.atol,
+                             maxiter=self.maxiter, M=self.M, check_every=0, callback=None, use_cuda_graph=True,
+                             run=False)
+
+    def _launches(self) -> None:
+        """The solve and its report (recorded, or run directly the first time: loads the kernels)."""
+        wp.copy(self.x0, self.x)
+        it, r_norm_sq, _ = self.state()
+        wp.copy(self.r, self.b)
+        if self.op is self.A:
+            wsp.bsr_mv(self.A, self.x, self.r, alpha=-1.0, beta=1.0)
+        else:
+            self.op.matvec(self.x, self.r, self.r, -1.0, 1.0)
+        self.out.zero_()
+        n = self.b.shape[0]
+        wp.launch(KSP.add_squares, dim=n, inputs=[0, self.r, self.out, 0], device=self.dev)
+        wp.launch(KSP.add_squares, dim=n, inputs=[0, self.b, self.out, 1], device=self.dev)
+        wp.launch(KSP.solve_report, dim=1, inputs=[0, it, r_norm_sq, self.x, self.out], device=self.dev)
+
+    def restore(self) -> None:
+        """``x`` back to the warm start of the last solve (after one that did not converge)."""
+        wp.copy(self.x, self.x0)
+
+    def __call__(self) -> SolveInfo | None:
+        if (self.state is None or self.error is not None or not SOLVER_GRAPH or self.dev.alias in _NO_SOLVER_GRAPH
+                or threading.current_thread() is not threading.main_thread()):
+            return None
+        t0 = time.perf_counter()
+        try:
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            elif not self.loaded:  # the first solve runs directly (Warp records its own loop)
+                self._launches()
+                self.loaded = True
+            else:
+                with wp.ScopedCapture(device=self.dev) as cap:
+                    self._launches()
+                self.graph = cap.graph
+                wp.capture_launch(self.graph)
+        except RuntimeError as exc:  # e.g. "unknown stream" (see solve)
+            if not _is_capture_error(exc):
+                raise
+            self.error = str(exc)
+            wp.synchronize_device(self.dev)
+            return None
+        rn2, bn2, it, res2, last = (float(v) for v in self.out.numpy())
+        rn, bn = math.sqrt(max(rn2, 0.0)), math.sqrt(max(bn2, 0.0))
+        rel = rn / bn if bn > 0 else rn
+        goal = max(self.rtol * bn, self.atol)
+        tol = goal / bn if bn > 0 else self.rtol
+        extra = dict(self.extra, x_last=last, recorded=self.graph is not None)
+        return SolveInfo(self.method, self.pre_name, int(it), self.maxiter, math.sqrt(max(res2, 0.0)), rel, rn, bn,
+                         tol, bool(math.isfinite(rn) and rn <= self.slack * goal), time.perf_counter() - t0, extra)
+
+
 def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditioner: str | None = "diag",
           tol: float = 1e-10, maxiter: int | None = None, restart: int = 50, check_every: int = 10,
           slack: float = 10.0, check: bool = True, threads: int | None = None, product: str = "csr",
@@ -718,16 +817,8 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     graph = SOLVER_GRAPH and threading.current_thread() is threading.main_thread() and dev.alias not in _NO_SOLVER_GRAPH
 
     def krylov(use_graph: bool):
-        kw = {"tol": float(tol), "atol": 0.0, "maxiter": lim, "M": M, "check_every": int(check_every),
-              "callback": watch, "use_cuda_graph": use_graph}
-        if method == "cg":
-            return wl.cg(op, b, x, **kw)
-        if method == "cr":
-            return wl.cr(op, b, x, **kw)
-        if method == "bicgstab":
-            return wl.bicgstab(op, b, x, is_left_preconditioner=bool(left_preconditioner), **kw)
-        left = True if left_preconditioner is None else bool(left_preconditioner)
-        return wl.gmres(op, b, x, restart=min(int(restart), lim), is_left_preconditioner=left, **kw)
+        return _krylov(method, op, b, x, left_preconditioner, restart, tol=float(tol), atol=0.0, maxiter=lim, M=M,
+                       check_every=int(check_every), callback=watch, use_cuda_graph=use_graph)
 
     stopped = None
     watch = _Watch(_norm(b), float(diverge), stall_its, progress)

@@ -386,3 +386,33 @@ def test_failed_graph_recording_falls_back_to_direct_launches(gfdm_2d, monkeypat
     monkeypatch.setattr(L, "_NO_SOLVER_GRAPH", {})
     with pytest.raises(RuntimeError, match="other failure"):  # not a capture error: raised as it is
         L.solve(A, b, tol=1e-10)
+
+
+def test_repeated_solve_replays_one_recorded_solve(device):
+    # the pressure step's replayed solve (a GPU graph of Warp's loop with a device-side stop and
+    # the true residual) against scipy's direct solve for three right-hand sides written into the
+    # same array, each warm-started from the last solution; a CPU device gets None (linear.solve
+    # serves), and a solve that cannot converge reports it and restores its warm start
+    ps, op, x = setup(2, 0.02, "jittered", device)
+    A, b, _, _, _ = poisson(ps, op, x, neumann=("ymax",))
+    S, bn = L.to_scipy(A).tocsc(), b.numpy()
+    phi = wp.zeros(A.nrow, dtype=wp.float64, device=device)
+    rs = L.RepeatedSolve(A, b, phi, rtol=1e-11, atol=0.0, maxiter=5000)
+    if not wp.get_device(device).is_cuda:
+        assert rs() is None
+        return
+    for k, scale in enumerate((1.0, 1.3, -0.4)):
+        b.assign(scale * bn)
+        info = rs()
+        ref = spla.spsolve(S, scale * bn)
+        assert info.converged and info.iterations > 0 and info.extra["recorded"] == (k > 0), info
+        assert np.linalg.norm(phi.numpy() - ref) / np.linalg.norm(ref) < 1e-8, (k, info)
+        assert abs(info.b_norm - np.linalg.norm(scale * bn)) < 1e-12 * info.b_norm
+        assert abs(info.extra["x_last"] - phi.numpy()[-1]) <= 1e-15 * abs(phi.numpy()[-1])
+    short = L.RepeatedSolve(A, b, phi, rtol=1e-11, atol=0.0, maxiter=2)
+    before = phi.numpy().copy()
+    b.assign(2.0 * bn)
+    info = short()
+    assert not info.converged and info.iterations == 2 and info.residual > 1e-6
+    short.restore()
+    np.testing.assert_array_equal(phi.numpy(), before)

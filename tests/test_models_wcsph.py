@@ -39,15 +39,20 @@ def fluid(sim):
 
 
 # ---------------------------------------------------------------- hydrostatic tank
-def test_hydrostatic_tank_pressure_and_rest():
+INTEGRATORS = [[], ["physics.integrator='verlet'", "physics.diffusion='fourtakas'"]]  # KDK; Verlet as on GPUs
+
+
+@pytest.mark.parametrize("integrator", INTEGRATORS, ids=["kdk", "verlet"])
+def test_hydrostatic_tank_pressure_and_rest(integrator):
     """A 1 m deep tank at rest, 20 x 20 fluid particles, 1 s: against the hydrostatic pressure
     p = rho0 g (H - y) (H = 1 m, the free surface), averaged over the frames of t = 0.25-1 s (the
     column's acoustic breathing, period 4H/c0 = 0.13 s, and its first sloshing mode, 1.1 s, are
     excited by the free-surface layer's truncated kernel and hardly damped), and the particles stay
     put. Measured (CPU, float32): max |<p> - rho0 g (H - <y>)| = 5.3 % and mean 1.9 % of rho0 g H,
     max |v| = 0.022 sqrt(g H), largest displacement 0.30 dx, max |rho/rho0 - 1| = 1.0 % (the
-    hydrostatic compression itself)."""
-    sim = sim_of("hydrostatic", "particles.spacing=0.05", "time.t_end=1.0", "output.frames=20")
+    hydrostatic compression itself). The same bounds hold for the Verlet scheme (one neighbour walk
+    a step, an Euler step every 40) with Fourtakas' diffusion: 1300 steps without drifting."""
+    sim = sim_of("hydrostatic", "particles.spacing=0.05", "time.t_end=1.0", "output.frames=20", *integrator)
     m = sim.model
     x0 = sim.particles.positions()
     P, Y, speed = [], [], 0.0
@@ -125,15 +130,17 @@ def front_deviation(T, Z):
     return float(np.abs(np.interp(pts[:, 0], T, Z) - pts[:, 1]).max()), len(pts)
 
 
-def test_dam_break_front_against_martin_moyce():
+@pytest.mark.parametrize("integrator", INTEGRATORS, ids=["kdk", "verlet"])
+def test_dam_break_front_against_martin_moyce(integrator):
     """2D dam break, n^2 = 2 (a x 2a column, a = 20 dx), to T = t sqrt(2 g / a) = 3 (the front
     nears the far wall at Z = 4a), against Martin & Moyce (1952) Fig. 3 (both column sizes, 9
     points with T <= 3). The simulation runs ahead of the measured front at every point, as
     inviscid simulations of this experiment commonly do (the measured release was not
     instantaneous). Measured (CPU, float32): largest |Z/a - Z_exp/a| = 0.26 at a = 20 dx and 0.29
     at 40 dx (the slow test): converged in resolution, the offset is the model's against the
-    experiment. Mass exact, density within 1 % of rho0, energy not gained."""
-    T, Z, sim = dam_break_front(20)
+    experiment. Mass exact, density within 1 % of rho0, energy not gained. The Verlet scheme with
+    Fourtakas' diffusion (the GPU configuration): 0.28 at 20 dx (KDK with it: 0.28), 0.30 at 40 dx."""
+    T, Z, sim = dam_break_front(20, 3.0, *integrator)
     dev, npts = front_deviation(T, Z)
     assert npts == 9
     assert dev < 0.4, dev
@@ -352,10 +359,11 @@ def test_3d_dam_break_runs_bounded():
     assert x[:, 0].max() > x0[:, 0].max()
 
 
-def test_restart_is_bit_exact(tmp_path):
+@pytest.mark.parametrize("integrator", INTEGRATORS, ids=["kdk", "verlet"])
+def test_restart_is_bit_exact(tmp_path, integrator):
     """A run stopped at frame 2 and restarted from its HDF5 file ends bit for bit like the
-    uninterrupted run (positions, velocity, density, pressure)."""
-    args = ["particles.spacing=0.01143", "time.t_end=0.03", "output.frames=4", "output.usd=false"]
+    uninterrupted run (positions, velocity, density, pressure); Verlet: its previous step kept."""
+    args = ["particles.spacing=0.01143", "time.t_end=0.03", "output.frames=4", "output.usd=false", *integrator]
     full = Simulation(load_scene("dam_break", args), device="cpu", progress=False, out=tmp_path / "a")
     full.run()
     part = Simulation(load_scene("dam_break", args + ["time.max_steps=" + str(2 * full.steps_per_frame)]),
@@ -370,16 +378,47 @@ def test_restart_is_bit_exact(tmp_path):
         np.testing.assert_array_equal(a[n], b[n])
 
 
-def test_graph_steps_match_direct_steps():
+@pytest.mark.parametrize("integrator", INTEGRATORS, ids=["kdk", "verlet"])
+def test_graph_steps_match_direct_steps(integrator):
     """The sync-free steps of time.graph (a CUDA graph on a GPU; the same launches on the CPU)
     give the particles of the direct steps, rebuilds included."""
-    a = sim_of("dam_break", f"particles.spacing={A / 10!r}", "time.max_steps=200", "output.frames=2")
-    b = sim_of("dam_break", f"particles.spacing={A / 10!r}", "time.max_steps=200", "output.frames=2", "time.graph='on'")
+    a = sim_of("dam_break", f"particles.spacing={A / 10!r}", "time.max_steps=200", "output.frames=2", *integrator)
+    b = sim_of("dam_break", f"particles.spacing={A / 10!r}", "time.max_steps=200", "output.frames=2", "time.graph='on'",
+               *integrator)
     a.run()
     b.run()
     assert b.model.neighbors.n_builds > 1 and b.graph.replays == 0  # (CPU: launched directly)
     np.testing.assert_array_equal(a.particles.positions(), b.particles.positions())
     np.testing.assert_array_equal(a.model.output(["density"])["density"], b.model.output(["density"])["density"])
+
+
+@pytest.mark.parametrize("diffusion", ["antuono", "fourtakas"])
+def test_verlet_rates_are_the_two_walks_at_one_state(diffusion):
+    """The Verlet scheme's one walk (``rates``) gives the continuity's and the momentum's rates of
+    the same state, as the two walks of the kick-drift-kick compute them: a dam break mid-collapse."""
+    sim = sim_of("dam_break", f"particles.spacing={A / 10!r}", "output.frames=2", "physics.integrator='verlet'",
+                 f"physics.diffusion='{diffusion}'")
+    m = sim.model
+    for _ in range(150):
+        m.step(sim.dt)
+    m._continuity()
+    m._momentum()
+    a2, d2 = m._f("_accel").numpy().copy(), m._f("_drho").numpy().copy()
+    m._rates()
+    a1, d1 = m._f("_accel").numpy(), m._f("_drho").numpy()
+    assert np.abs(d2).max() > 1 and np.abs(a2 - a2.mean(axis=0)).max() > 1  # a flow, not rest
+    np.testing.assert_allclose(a1, a2, rtol=0, atol=1e-5 * np.abs(a2).max())
+    np.testing.assert_allclose(d1, d2, rtol=0, atol=1e-5 * np.abs(d2).max())
+
+
+@pytest.mark.parametrize("change", ["physics.shift=1.0", "physics.densities=[1000.0, 1.0]"])
+def test_verlet_refuses_what_it_does_not_cover(change):
+    from pntwrks_warp.decomposed_wcsph import check_wcsph
+
+    with pytest.raises(InvalidSceneError, match="physics.integrator = 'verlet'"):
+        hydro("physics.integrator='verlet'", change)
+    assert "one process" in check_wcsph(load_scene("hydrostatic", ["physics.integrator='verlet'"]))
+    assert check_wcsph(load_scene("hydrostatic")) is None
 
 
 @pytest.mark.parametrize("dim,dtype", [(3, wp.float32), (2, wp.float64)])

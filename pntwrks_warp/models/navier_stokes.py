@@ -442,6 +442,10 @@ class ModelNavierStokes(FieldModel):
             return
         tol = min(max(prm.tol, floor / bn), 0.1)
         pre = None if prm.preconditioner == "none" else prm.preconditioner
+        info = self._repeated_solve(floor, tol, pre)
+        if info is not None:
+            self._record_solve(info, info.extra["x_last"])
+            return
         x = info = None
         for method in dict.fromkeys((self.solver, "gmres")):
             try:
@@ -460,12 +464,33 @@ class ModelNavierStokes(FieldModel):
             raise ConvergenceError(f"navier_stokes: the pressure solve failed at step {self.steps + 1} (t = "
                                    f"{self.t:.6g} s)" + (f": {linear._failure_message(info)}" if info else "")
                                    + "; raise physics.maxiter or physics.tol", info)
-        self._phi = x
-        lam = float(x[self.n:].numpy()[0]) if self.bordered else 0.0  # lambda (bordered row)
+        self._phi.assign(x)  # (in place: a RepeatedSolve holds the array)
+        self._record_solve(info, float(x[self.n:].numpy()[0]) if self.bordered else 0.0)
+
+    def _record_solve(self, info, last: float) -> None:
+        lam = last if self.bordered else 0.0  # lambda (bordered row)
         self._frame.append((info.iterations, info.residual, lam))
         self.solves += 1
         self.solve_iterations += info.iterations
         self.solve_seconds += info.time_s
+
+    def _repeated_solve(self, floor: float, tol: float, pre):
+        """The pressure solve replayed from a recorded graph (:class:`linear.RepeatedSolve`: on a
+        GPU, fixed points, one matrix for the run), or None: then ``linear.solve`` serves (the CPU,
+        moving points, a recording that failed, a solve that did not converge: it is redone from
+        its warm start). Its stop max(tol ||b||, floor) is the ``tol`` that ``_solve`` computed."""
+        if not (self.advect and self.particles.device.is_cuda and tol < 0.1):
+            return None
+        prm, rs = self.params, getattr(self, "_rs", None)
+        if rs is None or rs.A is not self._A or rs.x is not self._phi or rs.b is not self._b \
+                or rs.method != self.solver or rs.atol != floor:
+            rs = self._rs = linear.RepeatedSolve(self._A, self._b, self._phi, method=self.solver, preconditioner=pre,
+                                                 rtol=prm.tol, atol=floor, maxiter=prm.maxiter or 5000)
+        info = rs()
+        if info is not None and not info.converged:
+            rs.restore()
+            return None
+        return info
 
     # ------------------------------------------------------------------ decomposed runs
     def start_split(self, exchange, first: bool, conditions=None) -> None:

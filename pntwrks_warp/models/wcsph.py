@@ -114,6 +114,11 @@ class WCSPHParams:
                           doc="density diffusion form (delta-SPH): Antuono et al. 2010 (renormalised density "
                               "gradient, one more neighbour pass), Fourtakas et al. 2019 (the hydrostatic part "
                               "removed instead) or Molteni & Colagrossi 2009 (diffuses the hydrostatic profile)")
+    integrator: str = spec("kdk", choices=("kdk", "verlet"), doc="time integrator: kick-drift-kick (symplectic, "
+                           "two neighbour walks a step) or Verlet (Crespo et al. 2015: one walk for both rates, v "
+                           "and rho stepped over 2 dt; one phase, no shifting; kernels.wcsph_model)")
+    verlet_euler_every: int = spec(40, min=1, doc="Verlet: every this many steps an Euler step (Crespo et al. 2015's "
+                                   "N_s) joins the leapfrog's two sequences [-]")
     kernel: str = spec("wendland_c2", choices=("wendland_c2", "cubic_spline"), doc="smoothing kernel, support R = "
                        "neighbors.support x dx, h = R/2")
     fluid_lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner of the fluid block [m]; default "
@@ -393,6 +398,11 @@ class ModelWCSPH(ParticleModelBase):
         else:
             self.c0 = float(prm.c0)
         self.multiphase = prm.densities is not None
+        self.verlet = prm.integrator == "verlet"
+        if self.verlet and (self.multiphase or prm.shift > 0):
+            raise InvalidSceneError("physics.integrator = 'verlet' is built for one fluid without shifting: use "
+                                    "the default 'kdk' with " + ("physics.densities" if self.multiphase
+                                                                 else "physics.shift > 0"))
         self.v_ref = 2.0 * math.sqrt(g_abs * self.H)  # Ritter (1892): dam-break front speed
         npf = np.float64 if p.dtype == wp.float64 else np.float32
         if self.multiphase:
@@ -427,10 +437,14 @@ class ModelWCSPH(ParticleModelBase):
                                         "have no Tait density")
             rho[fluid] = self.rho0 * q ** (1.0 / 7.0)
         zero3 = np.zeros((p.n, 3), dtype=npf)
-        for name, init in (("velocity", v0.astype(npf)), ("density", rho.astype(npf)), ("_accel", zero3),
-                           ("_drho", np.zeros(p.n, npf)), ("_v_wall", zero3), ("pressure", np.zeros(p.n, npf)),
-                           ("_grad_rho", zero3)) + ((("_shift_x", zero3), ("_shift_v", zero3),
-                                                     ("_shift_rho", np.zeros(p.n, npf))) if prm.shift > 0 else ()):
+        fields = (("velocity", v0.astype(npf)), ("density", rho.astype(npf)), ("_accel", zero3),
+                  ("_drho", np.zeros(p.n, npf)), ("_v_wall", zero3), ("pressure", np.zeros(p.n, npf)),
+                  ("_grad_rho", zero3))
+        if prm.shift > 0:
+            fields += (("_shift_x", zero3), ("_shift_v", zero3), ("_shift_rho", np.zeros(p.n, npf)))
+        if self.verlet:  # step n-1's velocity and density
+            fields += (("_v_prev", zero3), ("_rho_prev", np.zeros(p.n, npf)))
+        for name, init in fields:
             if name not in p.fields:
                 p.add_field(name, p.internal_array(init))
         nb = scene.neighbors
@@ -592,9 +606,7 @@ class ModelWCSPH(ParticleModelBase):
                                     s(self.R), ph.c_visc, self._coef[1], ph.eta, self._wall_visc, ph.rho0, ph.B,
                                     ph.gamma, ph.p_b, npk, ph.p_wall, self._g, self._f("_accel")], dev)
             return
-        launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
-        launch(k.wall_state, n, [*csr, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R), self._g,
-                                 s(self.rho0), s(self.B), self._clamp, vw], dev)
+        self._pressures()
         self._halo("density", "pressure", "_v_wall")
         launch(k.momentum, n, [*csr, p.x, v, vw, rho, pr, p.mass, p.tags, WALL_TAG, self._period, s(self.R),
                                *self._coef[:3], self._wall_visc, self._g, self._f("_accel")], dev)
@@ -624,6 +636,8 @@ class ModelWCSPH(ParticleModelBase):
         if self._watch_args is None or self._watch_args[0] != dt:
             self._watch_args = (dt, *self._watch_limits(dt))
         _, v2, a2 = self._watch_args
+        if self.verlet:
+            return self._launch_verlet(dt, sync, v2, a2)
         # (fields are looked up at each launch: a host rebuild reorders them into new arrays)
         launch(k.kick, n, [p.tags, WALL_TAG, self._f("velocity"), self._f("_accel"), s(0.5 * dt)], dev)
         self._halo("velocity")
@@ -638,15 +652,7 @@ class ModelWCSPH(ParticleModelBase):
                             self._lo, self._period], dev)
         # (with shifting the velocity too: the shift corrected it after its first refresh)
         self._halo("x", "density", *(("velocity",) if self.params.shift > 0 else ()))
-        if sync:
-            try:
-                self.rebuilds += int(self.neighbors.update())
-            except NonFiniteError:  # the skin test saw a NaN position: the watch names when and why
-                self.check()
-                raise NonFiniteError(f"wcsph: particle positions became NaN or infinite at step {self.steps + 1}; "
-                                     f"likely cause: {self._cause() or 'a time step too long for the flow'}") from None
-        else:
-            self.neighbors.update(sync=False)
+        self._update_lists(sync)
         self._momentum()
         if self.multiphase:
             launch(self.KM.kick_watch, n, [p.tags, WALL_TAG, p.phase, self._f("velocity"), self._f("density"),
@@ -657,6 +663,56 @@ class ModelWCSPH(ParticleModelBase):
                                      s(0.5 * dt), s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock,
                                      self._first], dev)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
+
+    def _update_lists(self, sync: bool) -> None:
+        """The neighbour skin test and rebuild after a drift (``sync=False``: on the device, no host read)."""
+        if not sync:
+            self.neighbors.update(sync=False)
+            return
+        try:
+            self.rebuilds += int(self.neighbors.update())
+        except NonFiniteError:  # the skin test saw a NaN position: the watch names when and why
+            self.check()
+            raise NonFiniteError(f"wcsph: particle positions became NaN or infinite at step {self.steps + 1}; "
+                                 f"likely cause: {self._cause() or 'a time step too long for the flow'}") from None
+
+    def _pressures(self) -> None:
+        """Tait pressure of the fluid and Adami's wall state at the current (x, v, rho)."""
+        p, k, s = self.particles, self.K, self._s
+        dev, n, nl = p.device, p.n, self.neighbors
+        rho, v, pr = self._f("density"), self._f("velocity"), self._f("pressure")
+        launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
+        launch(k.wall_state, n, [nl.offsets, nl.indices, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R),
+                                 self._g, s(self.rho0), s(self.B), self._clamp, self._f("_v_wall")], dev)
+
+    def _rates(self) -> None:
+        """a and d rho/dt at the current (x, v, rho) in one neighbour walk (the Verlet scheme's),
+        after the pressures, the wall state and (Antuono's form) the density gradient."""
+        p, nl, k, s = self.particles, self.neighbors, self.K, self._s
+        dev, n = p.device, p.n
+        self._pressures()
+        csr, rho, grad = [nl.offsets, nl.indices], self._f("density"), self._f("_grad_rho")
+        if self._diffusion == K.DIFFUSION["antuono"]:
+            launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
+                   dev)
+        launch(k.rates, n, [*csr, p.x, self._f("velocity"), self._f("_v_wall"), rho, self._f("pressure"), p.mass,
+                            p.tags, WALL_TAG, grad, self._period, s(self.R), *self._coef[:3], self._wall_visc,
+                            self._coef[3], self._diffusion, self._g, s(self.rho0), s(self.B), self._f("_accel"),
+                            self._f("_drho")], dev)
+
+    def _launch_verlet(self, dt: float, sync: bool, v2: float, a2: float) -> None:
+        """One Verlet step's device work (kernels.wcsph_model): pressures and wall state, the
+        density gradient (Antuono's form only), both rates in one walk, the update with the watch,
+        then the lists' skin test at the new positions."""
+        p, k, s = self.particles, self.K, self._s
+        dev, n = p.device, p.n
+        self._rates()
+        rho, accel, drho = self._f("density"), self._f("_accel"), self._f("_drho")
+        launch(k.verlet, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), rho, accel, drho, self._f("_v_prev"),
+                             self._f("_rho_prev"), s(dt), self.params.verlet_euler_every, self._lo, self._period,
+                             s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock, self._first], dev)
+        wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
+        self._update_lists(sync)
 
     def _advance(self, dt: float, k: int) -> None:
         if self.dt_used != dt:
@@ -776,6 +832,8 @@ class ModelWCSPH(ParticleModelBase):
         """Requested fields as NumPy arrays in the original particle order."""
         p = self.particles
         out = {}
+        if self.verlet and {"pressure", "density"} & set(names):
+            self._pressures()  # (the Verlet step's pressures are its start's)
         for name in names:
             if name in ("tags", "phase"):
                 out[name] = p.get(name)
@@ -803,6 +861,10 @@ class ModelWCSPH(ParticleModelBase):
     # ------------------------------------------------------------------ restart
     _STATE = ("velocity", "density", "_accel", "_drho")
 
+    def _state_names(self) -> tuple:
+        """What a restart keeps: ``_STATE``, and the Verlet scheme's previous step."""
+        return self._STATE + (("_v_prev", "_rho_prev") if self.verlet else ())
+
     def load_state(self, fields: dict, t: float, dt: float, steps: int) -> None:
         raise OutputError("the wcsph model restarts only from frames that keep the restart state (the newest frames "
                           "of a run with output.restart_data = true)")
@@ -814,7 +876,7 @@ class ModelWCSPH(ParticleModelBase):
         p, nl = self.particles, self.neighbors
         arrays = {"perm": p.perm_wp.numpy(), "x": p.x.numpy(), **nl.restart_rows(),
                   "first": self._first.numpy(), "clock": self._clock.numpy()}
-        arrays.update({name: self._f(name).numpy().copy() for name in self._STATE})
+        arrays.update({name: self._f(name).numpy().copy() for name in self._state_names()})
         attrs = {"t0": self.t0, "n_steps": self.n_steps, "steps": self.steps, "dt_used": self.dt_used,
                  "neighbor_builds": nl.n_builds, "rebuilds": self.rebuilds}
         return arrays, attrs
@@ -829,7 +891,7 @@ class ModelWCSPH(ParticleModelBase):
         if not np.array_equal(p.perm, saved):
             raise OutputError("rebuilding the neighbour lists of the restart changed the particle order")
         p.x.assign(arrays["x"])
-        for name in self._STATE:
+        for name in self._state_names():
             self._f(name).assign(arrays[name])
         self._first.assign(arrays["first"])
         self._clock.assign(arrays["clock"])
