@@ -129,17 +129,17 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
         return out
 
     @wp.func
-    def continuity_terms(j: int, x_ij: vec, r2: s, gw: vec, vi: vec, v: wp.array(dtype=vec), rho_i: s,
-                         rho: wp.array(dtype=s), m_j: s, diffuses: bool, g_i: vec, grad: wp.array(dtype=vec),
-                         diffusion: int, gravity: vec, rho0: s, B: s, inv_gamma: s):
-        """Neighbour j's share of the continuity's two sums (see ``continuity``)."""
+    def continuity_terms(x_ij: vec, r2: s, gw: vec, v_ij: vec, m_j: s, rho_i: s, rho_j: s, diffuses: bool, g_i: vec,
+                         grad: wp.array(dtype=vec), j: int, diffusion: int, gravity: vec, rho0: s, B: s,
+                         inv_gamma: s):
+        """Neighbour j's share of the continuity's two sums (see ``continuity``; v_ij = v_i - v_j,
+        ``grad`` read only for Antuono's form)."""
         if wp.static(phases):
-            d = wp.dot(vi - v[j], gw)
+            d = wp.dot(v_ij, gw)
         else:
-            d = m_j * wp.dot(vi - v[j], gw)
+            d = m_j * wp.dot(v_ij, gw)
         dd = s(0.0)
         if diffusion != 0 and diffuses:
-            rho_j = rho[j]
             diff = rho_j - rho_i
             if diffusion == 2:
                 diff += s(0.5) * wp.dot(g_i + grad[j], x_ij)
@@ -170,9 +170,9 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
                 gw = F.grad_kernel(x_ij, r2, support)
-                dj, ddj = continuity_terms(j, x_ij, r2, gw, vi, v, rho_i, rho, mass[j],
-                                           diffusing(j, tags, wall, phase, ki), g_i, grad, diffusion, gravity, rho0,
-                                           B, inv_gamma)
+                dj, ddj = continuity_terms(x_ij, r2, gw, vi - v[j], mass[j], rho_i, rho[j],
+                                           diffusing(j, tags, wall, phase, ki), g_i, grad, j, diffusion, gravity,
+                                           rho0, B, inv_gamma)
                 d += dj
                 dd += ddj
         return d, dd
@@ -211,11 +211,12 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
     ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
-    ``shift``, ``kick``, ``drift``, ``kick_watch``; the Verlet scheme's ``rates`` and ``verlet``."""
+    ``shift``, ``kick``, ``drift``, ``kick_watch``; the Verlet scheme's ``pack``, ``rates`` and ``verlet``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
     s = dtype
     vec = VEC3[dtype]
+    vec4 = wp.types.vector(length=4, dtype=dtype)
     F = pair_funcs(dim, dtype, kernel)
     M = model_pair_funcs(dim, dtype, kernel, False)
     module = f"pntwrks_wcsph_model_{dim}d_{dtype.__name__}_{kernel}" + ("_fastmath" if fast_math else "")
@@ -296,19 +297,16 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         drho[i] = d + delta_hc * dd
 
     @wp.func
-    def momentum_terms(j: int, x_ij: vec, r2: s, gw: vec, vi: vec, a_i: s, rho_i: s, m_j: s, rho_j: s,
-                       v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), p: wp.array(dtype=s),
-                       tags: wp.array(dtype=int), wall: int, c_visc: s, eps_h2: s, nu: s, wall_visc: int):
-        """Neighbour j's share of dv_i/dt (a_i = p_i / rho_i^2; gravity not included)."""
-        v_ij = vi - v[j]
+    def momentum_terms(x_ij: vec, r2: s, gw: vec, v_ij: vec, a_i: s, rho_i: s, m_j: s, rho_j: s, p_j: s,
+                       viscous: bool, c_visc: s, eps_h2: s, nu: s):
+        """Neighbour j's share of dv_i/dt (a_i = p_i / rho_i^2; v_ij with a wall's v~_w; no viscous
+        terms unless ``viscous``; gravity not included)."""
         cv = c_visc
         nu_ij = nu
-        if tags[j] == wall:
-            v_ij = vi - v_wall[j]
-            if wall_visc == 0:
-                cv = s(0.0)
-                nu_ij = s(0.0)
-        c = F.momentum_coeff(a_i, rho_i, p[j], rho_j, v_ij, x_ij, r2, cv, eps_h2)
+        if not viscous:
+            cv = s(0.0)
+            nu_ij = s(0.0)
+        c = F.momentum_coeff(a_i, rho_i, p_j, rho_j, v_ij, x_ij, r2, cv, eps_h2)
         lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
         return lam * v_ij - (m_j * c) * gw
 
@@ -334,26 +332,47 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
                 gw = F.grad_kernel(x_ij, r2, support)
-                acc += momentum_terms(j, x_ij, r2, gw, vi, a_i, rho_i, mass[j], rho[j], v, v_wall, p, tags, wall,
-                                      c_visc, eps_h2, nu, wall_visc)
+                v_ij = vi - v[j]
+                viscous = True
+                if tags[j] == wall:
+                    v_ij = vi - v_wall[j]
+                    viscous = wall_visc != 0
+                acc += momentum_terms(x_ij, r2, gw, v_ij, a_i, rho_i, mass[j], rho[j], p[j], viscous, c_visc, eps_h2,
+                                      nu)
         dv[i] = acc + gravity
 
     @wp.kernel(module=module)
-    def rates(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
-              v: wp.array(dtype=vec), v_wall: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s),
-              mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, grad: wp.array(dtype=vec), period: vec,
-              support: s, c_visc: s, eps_h2: s, nu: s, wall_visc: int, delta_hc: s, diffusion: int, gravity: vec,
-              rho0: s, B: s, dv: wp.array(dtype=vec), drho: wp.array(dtype=s)):
-        """``continuity`` and ``momentum`` in one neighbour walk, both at the same (x, v, rho): the
-        rates of the Verlet scheme (module docstring)."""
+    def pack(start: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=s),
+             mass: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, xm: wp.array(dtype=vec4),
+             vr: wp.array(dtype=vec4)):
+        """(x, m) and (v, rho) of each particle in one 16-byte word each for ``rates`` (m < 0: a wall)."""
         i = wp.tid() + start
+        xi = x[i]
+        vi = v[i]
+        m = mass[i]
         if tags[i] == wall:
+            m = -m
+        xm[i] = vec4(xi[0], xi[1], xi[2], m)
+        vr[i] = vec4(vi[0], vi[1], vi[2], rho[i])
+
+    @wp.kernel(module=module)
+    def rates(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), xm: wp.array(dtype=vec4),
+              vr: wp.array(dtype=vec4), v_wall: wp.array(dtype=vec), p: wp.array(dtype=s), grad: wp.array(dtype=vec),
+              period: vec, support: s, c_visc: s, eps_h2: s, nu: s, wall_visc: int, delta_hc: s, diffusion: int,
+              gravity: vec, rho0: s, B: s, dv: wp.array(dtype=vec), drho: wp.array(dtype=s)):
+        """``continuity`` and ``momentum`` in one neighbour walk, both at the same (x, v, rho): the
+        rates of the Verlet scheme (module docstring), from ``pack``'s words (two 16-byte loads a
+        neighbour where the separate arrays took six)."""
+        i = wp.tid() + start
+        qi = xm[i]
+        if qi[3] < s(0.0):
             dv[i] = vec()
             drho[i] = s(0.0)
             return
-        xi = x[i]
-        vi = v[i]
-        rho_i = rho[i]
+        xi = vec(qi[0], qi[1], qi[2])
+        wi = vr[i]
+        vi = vec(wi[0], wi[1], wi[2])
+        rho_i = wi[3]
         g_i = grad[i]
         a_i = p[i] / (rho_i * rho_i)
         r_max2 = support * support
@@ -362,19 +381,25 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         dd = s(0.0)
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
-            x_ij = min_image(xi - x[j], period)
+            qj = xm[j]
+            x_ij = min_image(xi - vec(qj[0], qj[1], qj[2]), period)
             r2 = wp.dot(x_ij, x_ij)
             if r2 < r_max2 and r2 > s(0.0):
                 gw = F.grad_kernel(x_ij, r2, support)
-                m_j = mass[j]
-                rho_j = rho[j]
-                fluid_j = tags[j] != wall
-                dj, ddj = M.continuity_terms(j, x_ij, r2, gw, vi, v, rho_i, rho, m_j, fluid_j, g_i, grad, diffusion,
+                wj = vr[j]
+                v_ij = vi - vec(wj[0], wj[1], wj[2])
+                rho_j = wj[3]
+                m_j = wp.abs(qj[3])
+                fluid_j = qj[3] > s(0.0)
+                dj, ddj = M.continuity_terms(x_ij, r2, gw, v_ij, m_j, rho_i, rho_j, fluid_j, g_i, grad, j, diffusion,
                                              gravity, rho0, B, s(1.0 / 7.0))
                 d += dj
                 dd += ddj
-                acc += momentum_terms(j, x_ij, r2, gw, vi, a_i, rho_i, m_j, rho_j, v, v_wall, p, tags, wall, c_visc,
-                                      eps_h2, nu, wall_visc)
+                viscous = True
+                if not fluid_j:
+                    v_ij = vi - v_wall[j]
+                    viscous = wall_visc != 0
+                acc += momentum_terms(x_ij, r2, gw, v_ij, a_i, rho_i, m_j, rho_j, p[j], viscous, c_visc, eps_h2, nu)
         dv[i] = acc + gravity
         drho[i] = d + delta_hc * dd
 
@@ -488,4 +513,4 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
     return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,
                                  shift_displacement=shift_displacement, shift=shift,
-                                 kick=kick, drift=drift, kick_watch=kick_watch, rates=rates, verlet=verlet)
+                                 kick=kick, drift=drift, kick_watch=kick_watch, pack=pack, rates=rates, verlet=verlet)

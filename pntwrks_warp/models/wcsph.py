@@ -442,8 +442,11 @@ class ModelWCSPH(ParticleModelBase):
                   ("_grad_rho", zero3))
         if prm.shift > 0:
             fields += (("_shift_x", zero3), ("_shift_v", zero3), ("_shift_rho", np.zeros(p.n, npf)))
-        if self.verlet:  # step n-1's velocity and density
+        if self.verlet:  # step n-1's velocity and density; the rates' packed (x, m), (v, rho): written
+            # every step, so not fields (a reorder need not carry them)
             fields += (("_v_prev", zero3), ("_rho_prev", np.zeros(p.n, npf)))
+            vec4 = wp.types.vector(length=4, dtype=p.dtype)
+            self._xm, self._vr = (wp.zeros(p.n, dtype=vec4, device=p.device) for _ in range(2))
         for name, init in fields:
             if name not in p.fields:
                 p.add_field(name, p.internal_array(init))
@@ -695,10 +698,11 @@ class ModelWCSPH(ParticleModelBase):
         if self._diffusion == K.DIFFUSION["antuono"]:
             launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
                    dev)
-        launch(k.rates, n, [*csr, p.x, self._f("velocity"), self._f("_v_wall"), rho, self._f("pressure"), p.mass,
-                            p.tags, WALL_TAG, grad, self._period, s(self.R), *self._coef[:3], self._wall_visc,
-                            self._coef[3], self._diffusion, self._g, s(self.rho0), s(self.B), self._f("_accel"),
-                            self._f("_drho")], dev)
+        xm, vr = self._xm, self._vr
+        launch(k.pack, n, [p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, xm, vr], dev)
+        launch(k.rates, n, [*csr, xm, vr, self._f("_v_wall"), self._f("pressure"), grad, self._period, s(self.R),
+                            *self._coef[:3], self._wall_visc, self._coef[3], self._diffusion, self._g, s(self.rho0),
+                            s(self.B), self._f("_accel"), self._f("_drho")], dev)
 
     def _launch_verlet(self, dt: float, sync: bool, v2: float, a2: float) -> None:
         """One Verlet step's device work (kernels.wcsph_model): pressures and wall state, the
