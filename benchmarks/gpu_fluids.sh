@@ -70,11 +70,23 @@ step wcsph_62 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scen
 step wcsph_62_fourtakas 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
     --graph --kernels 10 --set physics.diffusion=fourtakas --name wcsph_model_3d_62_fourtakas_cuda0
 step wcsph_62_verlet 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
-    --graph --kernels 10 --set physics.diffusion=fourtakas --set physics.integrator=verlet \
+    --graph --kernels 33 --set physics.diffusion=fourtakas --set physics.integrator=verlet \
     --name wcsph_model_3d_62_verlet_cuda0
+# the same with CUDA fast math (physics.fast_math), and the 2D dam-break front against Martin & Moyce on the GPU with
+# and without it (the accuracy check of fast math)
+step wcsph_62_verlet_fast 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
+    --graph --kernels 33 --set physics.diffusion=fourtakas --set physics.integrator=verlet --set physics.fast_math=true \
+    --name wcsph_model_3d_62_verlet_fast_cuda0
+step wcsph_62_fast 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
+    --graph --kernels 10 --set physics.fast_math=true --name wcsph_model_3d_62_fast_cuda0
+step front_verlet 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --sizes 20 40 --front --set \
+    physics.diffusion=fourtakas --set physics.integrator=verlet --name wcsph_model_front_verlet_cuda0
+step front_verlet_fast 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --sizes 20 40 --front --set \
+    physics.diffusion=fourtakas --set physics.integrator=verlet --set physics.fast_math=true \
+    --name wcsph_model_front_verlet_fast_cuda0
 step streams 200 python3 benchmarks/probe_streams.py
 step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
     -k "${PYTEST_K:-cuda}" -m "not slow" tests
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long lagrangian_200 ns_nograph ns_profile wcsph_62 wcsph_62_fourtakas wcsph_62_verlet streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long lagrangian_200 ns_nograph ns_profile wcsph_62 wcsph_62_fourtakas wcsph_62_verlet wcsph_62_verlet_fast wcsph_62_fast front_verlet front_verlet_fast streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done

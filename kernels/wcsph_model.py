@@ -210,7 +210,7 @@ def model_pair_funcs(dim: int, dtype, kernel: str, phases: bool):
 @functools.cache
 def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The model's kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
-    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
+    ``fluid_first``, ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``shift_displacement``,
     ``shift``, ``kick``, ``drift``, ``kick_watch``; the Verlet scheme's ``pack``, ``rates`` and ``verlet``."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported WCSPH model configuration {(dim, dtype, kernel)}")
@@ -234,12 +234,31 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
             p[i] = pi
 
     @wp.kernel(module=module)
-    def wall_state(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
-                   v: wp.array(dtype=vec), rho: wp.array(dtype=s), p: wp.array(dtype=s), tags: wp.array(dtype=int),
-                   wall: int, period: vec, support: s, gravity: vec, rho0: s, B: s, clamp: int,
-                   v_wall: wp.array(dtype=vec)):
+    def fluid_first(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+                    tags: wp.array(dtype=int), wall: int, n_fluid: wp.array(dtype=int)):
+        """After each list build: a wall particle's fluid neighbours moved to the front of its row
+        (in place) and counted in ``n_fluid[i]``, so that ``wall_state`` walks those alone (most
+        wall particles of a tank have none: a wall's row is mostly walls)."""
+        i = wp.tid() + start
+        a = offsets[i]
+        m = a
+        if tags[i] == wall:
+            for k in range(a, offsets[i + 1]):
+                j = indices[k]
+                if tags[j] != wall:
+                    indices[k] = indices[m]
+                    indices[m] = j
+                    m += 1
+        n_fluid[i] = m - a
+
+    @wp.kernel(module=module)
+    def wall_state(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),
+                   n_fluid: wp.array(dtype=int), x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+                   rho: wp.array(dtype=s), p: wp.array(dtype=s), tags: wp.array(dtype=int), wall: int, period: vec,
+                   support: s, gravity: vec, rho0: s, B: s, clamp: int, v_wall: wp.array(dtype=vec)):
         """Adami et al. (2012): a wall particle's pressure, density and no-slip velocity from the
-        fluid around it (Shepard sums); alone (no fluid within R): p = 0, rho = rho0, v~ = v_w."""
+        fluid around it (Shepard sums over the first ``n_fluid[i]`` entries of its row, its fluid
+        neighbours: ``fluid_first``); alone (no fluid within R): p = 0, rho = rho0, v~ = v_w."""
         i = wp.tid() + start
         if tags[i] != wall:
             return
@@ -249,17 +268,17 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         sp = s(0.0)
         srx = vec()
         sv = vec()
-        for k in range(offsets[i], offsets[i + 1]):
+        a = offsets[i]
+        for k in range(a, a + n_fluid[i]):
             j = indices[k]
-            if tags[j] != wall:
-                x_ij = min_image(xi - x[j], period)
-                r2 = wp.dot(x_ij, x_ij)
-                if r2 < r_max2:
-                    w = F.w(wp.sqrt(r2), support)
-                    sw += w
-                    sp += p[j] * w
-                    srx += (rho[j] * w) * x_ij
-                    sv += w * v[j]
+            x_ij = min_image(xi - x[j], period)
+            r2 = wp.dot(x_ij, x_ij)
+            if r2 < r_max2:
+                w = F.w(wp.sqrt(r2), support)
+                sw += w
+                sp += p[j] * w
+                srx += (rho[j] * w) * x_ij
+                sv += w * v[j]
         pw = s(0.0)
         vt = v[i]
         if sw > s(0.0):
@@ -510,7 +529,7 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         if tags[i] != wall:
             M.kick_watch(i, v, rho, a, half_dt, v2_limit, a2_limit, rho0, dev_limit, clock, first)
 
-    return types.SimpleNamespace(module=wp.get_module(module), eos=eos, wall_state=wall_state,
+    return types.SimpleNamespace(module=wp.get_module(module), eos=eos, fluid_first=fluid_first, wall_state=wall_state,
                                  density_gradient=density_gradient, continuity=continuity, momentum=momentum,
                                  shift_displacement=shift_displacement, shift=shift,
                                  kick=kick, drift=drift, kick_watch=kick_watch, pack=pack, rates=rates, verlet=verlet)

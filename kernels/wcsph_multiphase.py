@@ -50,16 +50,18 @@ from .wcsph_model import model_pair_funcs
 
 
 @functools.cache
-def make_wcsph_multiphase_kernels(dim: int, dtype, kernel: str = "wendland_c2"):
+def make_wcsph_multiphase_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_math: bool = False):
     """The multiphase kernels for one (dim, dtype, smoothing kernel), in one Warp module: ``eos``,
-    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``kick_watch``."""
+    ``wall_state``, ``density_gradient``, ``continuity``, ``momentum``, ``kick_watch`` (``fast_math``:
+    CUDA fast math, as :func:`~pntwrks_warp.kernels.wcsph_model.make_wcsph_model_kernels`)."""
     if dim not in (2, 3) or dtype not in VEC3 or kernel not in KERNEL_DR:
         raise ValueError(f"unsupported multiphase WCSPH configuration {(dim, dtype, kernel)}")
     s = dtype
     vec = VEC3[dtype]
     F = pair_funcs(dim, dtype, kernel)
     M = model_pair_funcs(dim, dtype, kernel, True)
-    module = f"pntwrks_wcsph_multiphase_{dim}d_{dtype.__name__}_{kernel}"
+    module = f"pntwrks_wcsph_multiphase_{dim}d_{dtype.__name__}_{kernel}" + ("_fastmath" if fast_math else "")
+    wp.get_module(module).options["fast_math"] = bool(fast_math)
 
     @wp.func
     def tait_density(p: s, rho0: s, B: s, inv_gamma: s, p_b: s):

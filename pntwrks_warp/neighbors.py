@@ -279,6 +279,9 @@ class NeighborList:
         self._fill_pending = False  # a two-pass fill's flag not read yet (_check_fill)
         self._disp = wp.zeros(1, dtype=self.dtype, device=self.device)  # the host-synced skin test's word
         self.flags = wp.zeros(1, dtype=wp.int32, device=self.device)
+        # callables run after every build (host, sync-free: inside a graph's rebuild node, and a
+        # restart's restored rows), e.g. a model's pass over the new rows; launches only, no host read
+        self.on_build: list = []
         self._setup_geometry()
         if build:
             self.build()
@@ -428,6 +431,7 @@ class NeighborList:
         # keep their own.
         self._padded = None
         self._x_build = wp.clone(p.x)
+        self._after_build()
         self._check_fill()  # the build's one host read with two_pass after the nnz (all launched)
         self.n_builds += 1
         if self.min_neighbors > 0:
@@ -668,7 +672,12 @@ class NeighborList:
         if renumber is not None:
             p.reorder(d["order"], in_place=True)
         wp.copy(self._x_build, p.x)
+        self._after_build()
         wp.launch(K.tick, dim=1, inputs=[d["builds"]], device=dev)
+
+    def _after_build(self) -> None:
+        for f in self.on_build:
+            f()
 
     def check(self) -> int:
         """After sync-free updates: raise on what the device flagged, bring ``n_builds`` and the
@@ -831,6 +840,7 @@ class NeighborList:
         self.offsets = wp.array(offsets, dtype=wp.int32, device=p.device)
         self.indices = wp.array(np.asarray(arrays["indices"], dtype=np.int32), dtype=wp.int32, device=p.device)
         self.counts = wp.array(np.diff(offsets).astype(np.int32), dtype=wp.int32, device=p.device)
+        self._after_build()
 
     # ------------------------------------------------------------------ export
     def to_numpy(self, original: bool = True) -> tuple[np.ndarray, np.ndarray]:

@@ -389,6 +389,16 @@ def test_graph_steps_match_direct_steps(integrator):
     b.run()
     assert b.model.neighbors.n_builds > 1 and b.graph.replays == 0  # (CPU: launched directly)
     np.testing.assert_array_equal(a.particles.positions(), b.particles.positions())
+    # after the sync-free rebuilds each wall row holds its fluid neighbours first, n_fluid of them
+    # (what wall_state walks), and every row the particles within the support radius
+    nl, tags = b.model.neighbors, b.particles.tags.numpy()
+    off, idx, nf = nl.offsets.numpy(), nl.indices.numpy(), b.model._n_fluid.numpy()
+    x = b.particles.x.numpy()
+    for i in np.flatnonzero(tags == 1)[::7]:
+        row = idx[off[i]:off[i + 1]]
+        assert np.all(tags[row[:nf[i]]] != 1) and np.all(tags[row[nf[i]:]] == 1), i
+        near = np.flatnonzero(np.linalg.norm(x - x[i], axis=1) < nl.radius)
+        assert set(near) - {i} <= set(row), i
     np.testing.assert_array_equal(a.model.output(["density"])["density"], b.model.output(["density"])["density"])
 
 

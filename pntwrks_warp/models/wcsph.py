@@ -119,6 +119,9 @@ class WCSPHParams:
                            "and rho stepped over 2 dt; one phase, no shifting; kernels.wcsph_model)")
     verlet_euler_every: int = spec(40, min=1, doc="Verlet: every this many steps an Euler step (Crespo et al. 2015's "
                                    "N_s) joins the leapfrog's two sequences [-]")
+    fast_math: bool = spec(False, doc="CUDA: compile the model's kernels with fast math (approximate division, "
+                           "square root and pow, denormals flushed; as DualSPHysics builds with -use_fast_math); no "
+                           "effect on the CPU")
     kernel: str = spec("wendland_c2", choices=("wendland_c2", "cubic_spline"), doc="smoothing kernel, support R = "
                        "neighbors.support x dx, h = R/2")
     fluid_lo: Optional[list[float]] = spec(None, length=(2, 3), doc="lower corner of the fluid block [m]; default "
@@ -453,7 +456,7 @@ class ModelWCSPH(ParticleModelBase):
         nb = scene.neighbors
         self.neighbors = NeighborList(p, self.R, skin=nb.skin * dx, min_neighbors=nb.min_neighbors,
                                       reorder=nb.reorder, grid=nb.grid, cell_split=nb.cell_split)
-        self.K = K.make_wcsph_model_kernels(self.dim, p.dtype, prm.kernel)
+        self.K = K.make_wcsph_model_kernels(self.dim, p.dtype, prm.kernel, prm.fast_math)
         s, v3 = p.dtype, p.x.dtype
         g3 = np.zeros(3)
         g3[: self.dim] = self.gravity
@@ -470,12 +473,16 @@ class ModelWCSPH(ParticleModelBase):
                 self._fits(v, what)  # what the kernels receive: an overflow would be a NaN at the first step
         self._coef = [self._s(v) for _, v in coef]
         if self.multiphase:
-            self.KM = KM.make_wcsph_multiphase_kernels(self.dim, p.dtype, prm.kernel)
+            self.KM = KM.make_wcsph_multiphase_kernels(self.dim, p.dtype, prm.kernel, prm.fast_math)
             arr = lambda a: wp.array(np.asarray(a, dtype=npf), dtype=s, device=p.device)  # noqa: E731
             self._ph = types.SimpleNamespace(rho0=arr(self.rho0s), B=arr(self.Bs), gamma=arr(self.gammas),
                                              eta=arr(self.rho0s * self.nus), c_visc=arr(prm.alpha * self.cs * self.h),
                                              delta_hc=arr(prm.delta * self.h * self.cs),
                                              p_b=self._s(prm.background_pressure), p_wall=None, w_wall=None)
+        if not self.multiphase:  # wall rows: their fluid neighbours first, counted (kernels.wcsph_model.fluid_first)
+            self._n_fluid = wp.zeros(p.n, dtype=wp.int32, device=p.device)
+            self.neighbors.on_build.append(self._fluid_first)
+            self._fluid_first()
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
         self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
@@ -679,14 +686,19 @@ class ModelWCSPH(ParticleModelBase):
             raise NonFiniteError(f"wcsph: particle positions became NaN or infinite at step {self.steps + 1}; "
                                  f"likely cause: {self._cause() or 'a time step too long for the flow'}") from None
 
+    def _fluid_first(self) -> None:
+        nl, p = self.neighbors, self.particles
+        launch(self.K.fluid_first, p.n, [nl.offsets, nl.indices, p.tags, WALL_TAG, self._n_fluid], p.device)
+
     def _pressures(self) -> None:
         """Tait pressure of the fluid and Adami's wall state at the current (x, v, rho)."""
         p, k, s = self.particles, self.K, self._s
         dev, n, nl = p.device, p.n, self.neighbors
         rho, v, pr = self._f("density"), self._f("velocity"), self._f("pressure")
         launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
-        launch(k.wall_state, n, [nl.offsets, nl.indices, p.x, v, rho, pr, p.tags, WALL_TAG, self._period, s(self.R),
-                                 self._g, s(self.rho0), s(self.B), self._clamp, self._f("_v_wall")], dev)
+        launch(k.wall_state, n, [nl.offsets, nl.indices, self._n_fluid, p.x, v, rho, pr, p.tags, WALL_TAG,
+                                 self._period, s(self.R), self._g, s(self.rho0), s(self.B), self._clamp,
+                                 self._f("_v_wall")], dev)
 
     def _rates(self) -> None:
         """a and d rho/dt at the current (x, v, rho) in one neighbour walk (the Verlet scheme's),
