@@ -2,7 +2,8 @@
 
 Taylor-Green vortex at Re 100 on the periodic unit square to t = 2 (reference: the exact decay,
 max |U| as exp(-8 pi^2 nu t) and the kinetic energy as exp(-16 pi^2 nu t); Taylor & Green 1937)
-at several resolutions, on lattices and on jittered points (jitter 0.1 h): the set-up time
+at several resolutions, on lattices and on jittered points (jitter 0.1 h), after a one-frame 8^2
+run that loads (or compiles) the kernels, timed apart (``kernel_load_s``): the set-up time
 (points, lists, weights, the pressure matrix, the stability limit), the stepping time, the step
 count, the pressure-solve iterations, and the largest relative error of the decay over the
 frames. The peer named in issue 23: PySPH's EDAC scheme at 100 x 100 particles, 248 s on this
@@ -109,6 +110,12 @@ def main():
     args = ap.parse_args()
     sides = [] if args.no_taylor_green else args.sides or ([16, 32] if args.quick else [20, 32, 50, 64, 100])
     runs = []
+    load_s = None
+    if sides:  # the kernels' compilation or loading, once per process, timed apart from the runs
+        t0 = time.perf_counter()
+        taylor_green(8, "lattice", frames=1, device=args.device)
+        load_s = time.perf_counter() - t0
+        print(f"kernels loaded by an 8^2 run of one frame: {load_s:.1f} s", flush=True)
     for method in ("lattice", "jittered"):
         for n in sides:
             r = taylor_green(n, method, device=args.device)
@@ -124,9 +131,11 @@ def main():
               f"v {c['max_deviation_v']:.4f} (of the lid speed), {c['seconds']:.0f} s", flush=True)
         cav.append(c)
     record = {"benchmark": "navier_stokes", "machine": machine(args.device), "peer": PEER, "taylor_green": runs,
-              "cavity": cav,
+              "cavity": cav, "kernel_load_s": load_s,
               "notes": "Taylor-Green: errors are the largest over 20 frames of |X(t)/X(0) / exact decay - 1| for "
-                       "X = max |U| and the kinetic energy; times on the shared CPU, single runs, warm kernel cache"}
+                       "X = max |U| and the kinetic energy; single runs with the kernels loaded (kernel_load_s: "
+                       "their loading from the cache, or compilation, once per process, by an 8^2 run of one frame "
+                       "before the timed runs)"}
     path = write_json(args.name, record)
     print("wrote", path)
     plt = pyplot()
@@ -137,7 +146,7 @@ def main():
             ax.loglog([r["total_s"] for r in rs], [100 * r["max_error_speed_decay"] for r in rs], mk,
                       label=f"pntwrks GFDM projection, {method}")
         ax.loglog([PEER["seconds"]], [100 * PEER["max_error_decay"]], "k*", ms=12, label="PySPH EDAC 100x100")
-        ax.set_xlabel("run time on the CPU [s]")
+        ax.set_xlabel(f"run time on {args.device} [s], kernels loaded")
         ax.set_ylabel("max error of the decay of max|U| [%]")
         ax.set_title("Taylor-Green Re 100 to t = 2")
         ax.grid(True, which="both", alpha=0.3)

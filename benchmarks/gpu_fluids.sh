@@ -66,11 +66,13 @@ step ns_profile 60 python3 benchmarks/profile_step.py --device cuda:0 --steps 10
 # issue 23: the 1M one-phase step at a/dx = 62 (about 1.0M particles) by density diffusion form (the Antuono form's
 # gradient pass against Fourtakas' hydrostatic correction, no extra pass)
 step wcsph_62 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 --graph \
-    --kernels 10 --name wcsph_model_3d_62_cuda0
+    --kernels 10 --set physics.integrator=kdk --set physics.diffusion=antuono --set physics.fast_math=false \
+    --name wcsph_model_3d_62_cuda0
 step wcsph_62_fourtakas 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
-    --graph --kernels 10 --set physics.diffusion=fourtakas --name wcsph_model_3d_62_fourtakas_cuda0
+    --graph --kernels 10 --set physics.integrator=kdk --set physics.diffusion=fourtakas --set physics.fast_math=false \
+    --name wcsph_model_3d_62_fourtakas_cuda0
 step wcsph_62_verlet 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
-    --graph --kernels 33 --set physics.diffusion=fourtakas --set physics.integrator=verlet \
+    --graph --kernels 33 --set physics.diffusion=fourtakas --set physics.integrator=verlet --set physics.fast_math=false \
     --name wcsph_model_3d_62_verlet_cuda0
 # the same with CUDA fast math (physics.fast_math), and the 2D dam-break front against Martin & Moyce on the GPU with
 # and without it (the accuracy check of fast math)
@@ -78,7 +80,8 @@ step wcsph_62_verlet_fast 120 python3 benchmarks/bench_wcsph_model.py --device c
     --graph --kernels 33 --set physics.diffusion=fourtakas --set physics.integrator=verlet --set physics.fast_math=true \
     --name wcsph_model_3d_62_verlet_fast_cuda0
 step wcsph_62_fast 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --scene dam_break_3d --sizes 62 \
-    --graph --kernels 10 --set physics.fast_math=true --name wcsph_model_3d_62_fast_cuda0
+    --graph --kernels 10 --set physics.integrator=kdk --set physics.diffusion=antuono --set physics.fast_math=true \
+    --name wcsph_model_3d_62_fast_cuda0
 step front_verlet 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --sizes 20 40 --front --set \
     physics.diffusion=fourtakas --set physics.integrator=verlet --name wcsph_model_front_verlet_cuda0
 step front_verlet_fast 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --sizes 20 40 --front --set \

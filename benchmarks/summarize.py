@@ -639,9 +639,12 @@ def headline() -> str:
         lfits = [r for r in lag["taylor_green"] if r["max_error_speed_decay"] <= peer["max_error_decay"]]
         if fits and lfits:
             r, q = min(fits, key=lambda r: r["total_s"]), min(lfits, key=lambda r: r["total_s"])
+            load = rec.get("kernel_load_s")  # once per process: counted in the comparison with the peer
+            total = r["total_s"] + (load or 0.0)
+            loaded = f" + {load:.1f} s to load the kernels" if load else ""
             out.append(f"- The same Taylor-Green runs on an {rec['machine'].get('device_name')}: fixed points "
-                       f"{r['max_error_speed_decay'] * 100:.2f} % in {r['total_s']:.1f} s ({r['method']} "
-                       f"{r['n_side']}x{r['n_side']}, {peer['seconds'] / r['total_s']:.0f}x faster than the peer); "
+                       f"{r['max_error_speed_decay'] * 100:.2f} % in {r['total_s']:.1f} s{loaded} ({r['method']} "
+                       f"{r['n_side']}x{r['n_side']}, {peer['seconds'] / total:.0f}x faster than the peer); "
                        f"moving particles (`lagrangian_ns`, {q['n_side']}x{q['n_side']}): "
                        f"{q['max_error_speed_decay'] * 100:.2f} % in {q['total_s']:.0f} s (`{_rel(path)}`, "
                        f"`{_rel(lpath)}`).")
