@@ -87,9 +87,10 @@ step front_verlet 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --
 step front_verlet_fast 120 python3 benchmarks/bench_wcsph_model.py --device cuda:0 --sizes 20 40 --front --set \
     physics.diffusion=fourtakas --set physics.integrator=verlet --set physics.fast_math=true \
     --name wcsph_model_front_verlet_fast_cuda0
+step rates_block 90 python3 benchmarks/probe_rates_block.py --size 62
 step streams 200 python3 benchmarks/probe_streams.py
 step pytest "${TEST_TIMEOUT:-240}" python3 -m pytest -q -p no:cacheprovider -rf --continue-on-collection-errors \
     -k "${PYTEST_K:-cuda}" -m "not slow" tests
 cat "$RES/gpu.txt" "$RES/steps.txt"
 tail -n 25 "$RES/pytest.log"
-for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long lagrangian_200 ns_nograph ns_profile wcsph_62 wcsph_62_fourtakas wcsph_62_verlet wcsph_62_verlet_fast wcsph_62_fast front_verlet front_verlet_fast streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done
+for f in wcsph_3d wcsph_2ph_3d decomposed pressure navier_stokes lagrangian solid elasticity long_rows plate wcsph_2ph_1m wcsph_1m bubble lagrangian_bsrmv lagrangian_long ns_bsrmv ns_long bubble_long lagrangian_200 ns_nograph ns_profile wcsph_62 wcsph_62_fourtakas wcsph_62_verlet wcsph_62_verlet_fast wcsph_62_fast front_verlet front_verlet_fast rates_block streams; do [[ -f "$RES/$f.log" ]] && { echo "== $f"; tail -n 12 "$RES/$f.log"; }; done

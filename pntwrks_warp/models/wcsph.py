@@ -710,11 +710,15 @@ class ModelWCSPH(ParticleModelBase):
         if self._diffusion == K.DIFFUSION["antuono"]:
             launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
                    dev)
-        xm, vr = self._xm, self._vr
-        launch(k.pack, n, [p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, xm, vr], dev)
-        launch(k.rates, n, [*csr, xm, vr, self._f("_v_wall"), self._f("pressure"), grad, self._period, s(self.R),
-                            *self._coef[:3], self._wall_visc, self._coef[3], self._diffusion, self._g, s(self.rho0),
-                            s(self.B), self._f("_accel"), self._f("_drho")], dev)
+        launch(k.pack, n, [p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, self._xm, self._vr], dev)
+        launch(k.rates, n, self._rates_inputs(), dev)
+
+    def _rates_inputs(self) -> list:
+        """``kernels.wcsph_model.rates``' inputs after ``start`` (also benchmarks/probe_rates_block.py's)."""
+        nl, s = self.neighbors, self._s
+        return [nl.offsets, nl.indices, self._xm, self._vr, self._f("_v_wall"), self._f("pressure"),
+                self._f("_grad_rho"), self._period, s(self.R), *self._coef[:3], self._wall_visc, self._coef[3],
+                self._diffusion, self._g, s(self.rho0), s(self.B), self._f("_accel"), self._f("_drho")]
 
     def _launch_verlet(self, dt: float, sync: bool, v2: float, a2: float) -> None:
         """One Verlet step's device work (kernels.wcsph_model): pressures and wall state, the
