@@ -632,22 +632,32 @@ def headline() -> str:
                        f"{peer['tool']} on {peer['particles']} particles: {peer['max_error_decay'] * 100:.2f} % in "
                        f"{peer['seconds']:.0f} s on this machine ({peer['source'].split(' (')[0]}, not re-run here).")
     rec, path = _load("navier_stokes_cuda0.json")
+    if rec is None or rec.get("kernel_load_s") is None:  # the newest run that timed the kernel loads apart
+        rec, path = _load("h200/navier_stokes_h200.json")
     lag, lpath = _load("lagrangian_ns_cuda0.json")
-    if rec and lag:
+    if rec and lag and rec.get("kernel_load_s") is not None:
         peer = rec["peer"]
         fits = [r for r in rec["taylor_green"] if r["max_error_speed_decay"] <= peer["max_error_decay"]]
         lfits = [r for r in lag["taylor_green"] if r["max_error_speed_decay"] <= peer["max_error_decay"]]
         if fits and lfits:
-            r, q = min(fits, key=lambda r: r["total_s"]), min(lfits, key=lambda r: r["total_s"])
-            load = rec.get("kernel_load_s")  # once per process: counted in the comparison with the peer
-            total = r["total_s"] + (load or 0.0)
-            loaded = f" + {load:.1f} s to load the kernels" if load else ""
-            out.append(f"- The same Taylor-Green runs on an {rec['machine'].get('device_name')}: fixed points "
-                       f"{r['max_error_speed_decay'] * 100:.2f} % in {r['total_s']:.1f} s{loaded} ({r['method']} "
-                       f"{r['n_side']}x{r['n_side']}, {peer['seconds'] / total:.0f}x faster than the peer); "
-                       f"moving particles (`lagrangian_ns`, {q['n_side']}x{q['n_side']}): "
-                       f"{q['max_error_speed_decay'] * 100:.2f} % in {q['total_s']:.0f} s (`{_rel(path)}`, "
-                       f"`{_rel(lpath)}`).")
+            load = rec["kernel_load_s"]  # once per process: counted in the comparison with the peer
+            r = min(fits, key=lambda r: r["total_s"])
+            q = min(lfits, key=lambda r: r["total_s"])
+            out.append(f"- The same Taylor-Green runs on a GPU: fixed points {r['max_error_speed_decay'] * 100:.2f} % in "
+                       f"{r['total_s']:.1f} s + {load:.1f} s to load the kernels ({r['method']} {r['n_side']}x{r['n_side']}, "
+                       f"{peer['seconds'] / (r['total_s'] + load):.0f}x faster than the peer, on an "
+                       f"{rec['machine'].get('device_name')}; `{_rel(path)}`); moving particles (`lagrangian_ns`, "
+                       f"{q['n_side']}x{q['n_side']}): {q['max_error_speed_decay'] * 100:.2f} % in {q['total_s']:.0f} s "
+                       f"on an {lag['machine'].get('device_name')} (`{_rel(lpath)}`).")
+    fast, fpath = _load("h200/wcsph_model_3d_62_verlet_fast_725291f_h200.json")
+    kdk, kpath = _load("h200/wcsph_model_3d_62_725291f_h200.json")
+    if fast and kdk:
+        f, k = fast["rows"][0], kdk["rows"][0]
+        out.append(f"- WCSPH 3D dam break, {f['particles']:,} particles ({f['fluid_particles']:,} fluid), a whole step "
+                   f"with the list rebuilds amortised, on an {fast['machine'].get('device_name')}: {f['ms_per_step']:.2f} ms "
+                   f"with the Verlet scheme, Fourtakas diffusion and fast math (the `dam_break_3d` scene), "
+                   f"{k['ms_per_step']:.2f} ms with the model's default kick-drift-kick and Antuono diffusion "
+                   f"(`{_rel(fpath)}`, `{_rel(kpath)}`).")
     rec, path = _load("pressure_cpu.json")
     if rec:
         row = max(rec["rows"], key=lambda r: r["n"])
