@@ -45,13 +45,17 @@ Crespo et al. 2015, Comput. Phys. Commun. 187:204) takes both rates from one sta
 neighbour walk (``rates``) and steps v and rho over 2 dt, central in time, which is neutral
 (not growing) on the acoustic oscillator for omega dt < 1::
 
-  a^n, Drho^n = rates(x^n, v^n, rho^n)
+  a^n = a_p^n + a_d^n, Drho^n = C^n + D^n = rates(x^n, v^n, rho^n)
   x^{n+1} = x^n + dt v^n + dt^2/2 a^n
-  v^{n+1} = v^{n-1} + 2 dt a^n,   rho^{n+1} = rho^{n-1} + 2 dt Drho^n
+  v^{n+1} = v^{n-1} + 2 dt (a_p^n + a_d^{n-1}),   rho^{n+1} = rho^{n-1} + 2 dt (C^n + D^{n-1})
 
-Every N_s-th step (the first included) is the Euler step v^{n+1} = v^n + dt a^n, rho^{n+1} =
-rho^n + dt Drho^n instead: it joins the leapfrog's two interleaved sequences, which otherwise
-drift apart (and the viscous terms, unstable under a central step, are damped by it).
+with a_p the pressure and gravity, a_d the viscous terms, C the continuity and D the density
+diffusion. The dissipative parts are lagged to step n-1 (kept from the last step's walk): a
+central step of a diffusion grows for any dt (measured: the hydrostatic tank with nu = 10 m^2/s
+blew up at 0.5x the viscous limit, with delta = 20 at 0.2x the diffusion limit), a lagged one is
+forward Euler over 2 dt. Every N_s-th step (the first included) is the Euler step v^{n+1} = v^n +
+dt a^n, rho^{n+1} = rho^n + dt Drho^n instead: it joins the leapfrog's two interleaved sequences,
+which otherwise drift apart.
 
 The watch in ``kick_watch`` records, per kind, the first step at which a fluid particle's
 speed or acceleration passed what the step's dt allows, its density left rho0 by more than the
@@ -319,15 +323,15 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
     def momentum_terms(x_ij: vec, r2: s, gw: vec, v_ij: vec, a_i: s, rho_i: s, m_j: s, rho_j: s, p_j: s,
                        viscous: bool, c_visc: s, eps_h2: s, nu: s):
         """Neighbour j's share of dv_i/dt (a_i = p_i / rho_i^2; v_ij with a wall's v~_w; no viscous
-        terms unless ``viscous``; gravity not included)."""
-        cv = c_visc
-        nu_ij = nu
-        if not viscous:
-            cv = s(0.0)
-            nu_ij = s(0.0)
-        c = F.momentum_coeff(a_i, rho_i, p_j, rho_j, v_ij, x_ij, r2, cv, eps_h2)
-        lam = m_j * nu_ij * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
-        return lam * v_ij - (m_j * c) * gw
+        terms unless ``viscous``; gravity not included), as its pressure part and its dissipative
+        part (Monaghan's Pi_ij and the laminar term)."""
+        pres = -(m_j * (a_i + p_j / (rho_j * rho_j))) * gw
+        diss = vec()
+        if viscous:
+            pi_ij = F.momentum_coeff(s(0.0), rho_i, s(0.0), rho_j, v_ij, x_ij, r2, c_visc, eps_h2)
+            lam = m_j * nu * (rho_i + rho_j) / (rho_i * rho_j) * wp.dot(x_ij, gw) / (r2 + eps_h2)
+            diss = lam * v_ij - (m_j * pi_ij) * gw
+        return pres, diss
 
     @wp.kernel(module=module)
     def momentum(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), x: wp.array(dtype=vec),
@@ -356,8 +360,9 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
                 if tags[j] == wall:
                     v_ij = vi - v_wall[j]
                     viscous = wall_visc != 0
-                acc += momentum_terms(x_ij, r2, gw, v_ij, a_i, rho_i, mass[j], rho[j], p[j], viscous, c_visc, eps_h2,
-                                      nu)
+                pres, diss = momentum_terms(x_ij, r2, gw, v_ij, a_i, rho_i, mass[j], rho[j], p[j], viscous, c_visc,
+                                            eps_h2, nu)
+                acc += pres + diss
         dv[i] = acc + gravity
 
     @wp.kernel(module=module)
@@ -378,15 +383,19 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
     def rates(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int), xm: wp.array(dtype=vec4),
               vr: wp.array(dtype=vec4), v_wall: wp.array(dtype=vec), p: wp.array(dtype=s), grad: wp.array(dtype=vec),
               period: vec, support: s, c_visc: s, eps_h2: s, nu: s, wall_visc: int, delta_hc: s, diffusion: int,
-              gravity: vec, rho0: s, B: s, dv: wp.array(dtype=vec), drho: wp.array(dtype=s)):
+              gravity: vec, rho0: s, B: s, dv: wp.array(dtype=vec), dv_diss: wp.array(dtype=vec),
+              drho: wp.array(dtype=s), drho_diss: wp.array(dtype=s)):
         """``continuity`` and ``momentum`` in one neighbour walk, both at the same (x, v, rho): the
         rates of the Verlet scheme (module docstring), from ``pack``'s words (two 16-byte loads a
-        neighbour where the separate arrays took six)."""
+        neighbour where the separate arrays took six). Each rate in two parts: dv = pressure and
+        gravity, dv_diss = the viscous terms; drho = the continuity, drho_diss = the diffusion."""
         i = wp.tid() + start
         qi = xm[i]
         if qi[3] < s(0.0):
             dv[i] = vec()
+            dv_diss[i] = vec()
             drho[i] = s(0.0)
+            drho_diss[i] = s(0.0)
             return
         xi = vec(qi[0], qi[1], qi[2])
         wi = vr[i]
@@ -396,6 +405,7 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
         a_i = p[i] / (rho_i * rho_i)
         r_max2 = support * support
         acc = vec()
+        acc_d = vec()
         d = s(0.0)
         dd = s(0.0)
         for k in range(offsets[i], offsets[i + 1]):
@@ -418,35 +428,47 @@ def make_wcsph_model_kernels(dim: int, dtype, kernel: str = "wendland_c2", fast_
                 if not fluid_j:
                     v_ij = vi - v_wall[j]
                     viscous = wall_visc != 0
-                acc += momentum_terms(x_ij, r2, gw, v_ij, a_i, rho_i, m_j, rho_j, p[j], viscous, c_visc, eps_h2, nu)
+                pres, diss = momentum_terms(x_ij, r2, gw, v_ij, a_i, rho_i, m_j, rho_j, p[j], viscous, c_visc,
+                                            eps_h2, nu)
+                acc += pres
+                acc_d += diss
         dv[i] = acc + gravity
-        drho[i] = d + delta_hc * dd
+        dv_diss[i] = acc_d
+        drho[i] = d
+        drho_diss[i] = delta_hc * dd
 
     @wp.kernel(module=module)
     def verlet(start: int, tags: wp.array(dtype=int), wall: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
-               rho: wp.array(dtype=s), a: wp.array(dtype=vec), drho: wp.array(dtype=s), v_prev: wp.array(dtype=vec),
-               rho_prev: wp.array(dtype=s), dt: s, euler_every: int, lo: vec, period: vec, v2_limit: s, a2_limit: s,
-               rho0: s, dev_limit: s, clock: wp.array(dtype=int), first: wp.array(dtype=int)):
-        """One step of the Verlet scheme from the rates at step n (``rates``): x^{n+1}, and v, rho
-        over 2 dt from step n-1 (over dt from step n at every ``euler_every``-th step, the first
-        included); step n's v, rho become the previous ones; then the watch."""
+               rho: wp.array(dtype=s), a: wp.array(dtype=vec), a_diss: wp.array(dtype=vec), drho: wp.array(dtype=s),
+               drho_diss: wp.array(dtype=s), v_prev: wp.array(dtype=vec), rho_prev: wp.array(dtype=s),
+               a_diss_prev: wp.array(dtype=vec), drho_diss_prev: wp.array(dtype=s), dt: s, euler_every: int, lo: vec,
+               period: vec, v2_limit: s, a2_limit: s, rho0: s, dev_limit: s, clock: wp.array(dtype=int),
+               first: wp.array(dtype=int)):
+        """One step of the Verlet scheme from the rates at step n (``rates``): x^{n+1}; v and rho
+        over 2 dt from step n-1, their dissipative parts those of step n-1 (module docstring);
+        over dt from step n at every ``euler_every``-th step, the first included; step n's v,
+        rho and dissipative rates become the previous ones; then the watch."""
         i = wp.tid() + start
         if tags[i] == wall:
             return
         ai = a[i]
+        adi = a_diss[i]
+        ddi = drho_diss[i]
         vi = v[i]
         ri = rho[i]
-        x[i] = wrap_periodic(x[i] + dt * vi + (s(0.5) * dt * dt) * ai, lo, period)
-        vn = vi + dt * ai
-        rn = ri + dt * drho[i]
+        x[i] = wrap_periodic(x[i] + dt * vi + (s(0.5) * dt * dt) * (ai + adi), lo, period)
+        vn = vi + dt * (ai + adi)
+        rn = ri + dt * (drho[i] + ddi)
         if clock[0] % euler_every != 0:
-            vn = v_prev[i] + (s(2.0) * dt) * ai
-            rn = rho_prev[i] + (s(2.0) * dt) * drho[i]
+            vn = v_prev[i] + (s(2.0) * dt) * (ai + a_diss_prev[i])
+            rn = rho_prev[i] + (s(2.0) * dt) * (drho[i] + drho_diss_prev[i])
         v_prev[i] = vi
         rho_prev[i] = ri
+        a_diss_prev[i] = adi
+        drho_diss_prev[i] = ddi
         v[i] = vn
         rho[i] = rn
-        M.watch(vn, ai, rn, v2_limit, a2_limit, rho0, dev_limit, clock, first)
+        M.watch(vn, ai + adi, rn, v2_limit, a2_limit, rho0, dev_limit, clock, first)
 
     @wp.kernel(module=module)
     def shift_displacement(start: int, offsets: wp.array(dtype=int), indices: wp.array(dtype=int),

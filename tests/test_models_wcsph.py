@@ -267,42 +267,51 @@ def hydro(*extra):
     return sim_of("hydrostatic", "particles.spacing=0.05", "time.t_end=0.2", "output.frames=2", *extra)
 
 
-def test_time_step_beyond_the_limit_is_refused_and_0_9x_stays_bounded():
+@pytest.mark.parametrize("integrator", INTEGRATORS, ids=["kdk", "verlet"])
+def test_time_step_beyond_the_limit_is_refused_and_0_9x_stays_bounded(integrator):
     """The acoustic limit time.cfl h / (c0 + |v|max) with |v|max >= 2 sqrt(g H): 1.1x is refused
     before any step; 0.9x runs with the density within the hydrostatic 1 % and no motion."""
-    limit = hydro().dt_limit
+    limit = hydro(*integrator).dt_limit
     with pytest.raises(StabilityError, match="exceeds the stability limit"):
-        hydro(f"time.dt={1.1 * limit!r}")
-    sim = hydro(f"time.dt={0.9 * limit!r}")
+        hydro(f"time.dt={1.1 * limit!r}", *integrator)
+    sim = hydro(f"time.dt={0.9 * limit!r}", *integrator)
     s = sim.run()
     assert s["max_density_deviation"] < 0.015 and s["final"]["max_speed"] < 0.05
 
 
-def test_force_dt_beyond_the_limit_is_stopped_by_the_blowup_watch_naming_the_cause():
-    """time.force_dt beyond the acoustic limit: at 6x (cfl 1.5) the run stays bounded (velocity
-    Verlet's own limit is omega dt < 2), at 10x it blows up and the watch stops it, naming the
-    dt, the limit and force_dt."""
-    limit = hydro().dt_limit
-    assert hydro(f"time.dt={6 * limit!r}", "time.force_dt=true").run()["max_density_deviation"] < 0.015
-    sim = hydro(f"time.dt={10 * limit!r}", "time.force_dt=true")
+@pytest.mark.parametrize("integrator, bounded, blows", [([], 6, 10), (INTEGRATORS[1], 3, 6)], ids=["kdk", "verlet"])
+def test_force_dt_beyond_the_limit_is_stopped_by_the_blowup_watch_naming_the_cause(integrator, bounded, blows):
+    """time.force_dt beyond the acoustic limit: the run stays bounded at 6x (cfl 1.5) with the
+    kick-drift-kick (velocity Verlet's own limit is omega dt < 2) and at 3x with the Verlet scheme
+    (a central step over 2 dt: omega dt < 1; measured: 3x bounded, 4x blows up), and blows up at
+    10x and 6x: the watch stops it, naming the dt, the limit and force_dt."""
+    limit = hydro(*integrator).dt_limit
+    assert hydro(f"time.dt={bounded * limit!r}", "time.force_dt=true", *integrator).run()["max_density_deviation"] < 0.015
+    sim = hydro(f"time.dt={blows * limit!r}", "time.force_dt=true", *integrator)
     with pytest.raises((StabilityError, NonFiniteError)) as e:
         sim.run()
     msg = str(e.value)
     assert "x the stability limit" in msg and "force_dt" in msg, msg
 
 
-def test_density_diffusion_limit_is_enforced_and_real():
-    """delta-SPH is a density diffusion with D = delta h c0, explicit in the step: a large delta makes
-    0.125 h / (delta c0) the limit (named); 0.9x stays within the hydrostatic 1 %, and with
-    time.force_dt at 4x it blows up (measured: 2x bounded, 4x blows up at step 24), so the limit
-    is the diffusion's and not a formality."""
-    base = hydro("physics.delta=20", "time.t_end=0.02")  # 1,500 steps at 0.9x
-    assert "density diffusion" in base.model.dt_limit()[1]
-    assert base.dt_limit < 0.1 * hydro().dt_limit
-    s = hydro("physics.delta=20", "time.t_end=0.02", f"time.dt={0.9 * base.dt_limit!r}").run()
+@pytest.mark.parametrize("integrator", INTEGRATORS, ids=["kdk", "verlet"])
+@pytest.mark.parametrize("change, what", [("physics.delta=20", "density diffusion"), ("physics.nu=10.0", "viscous")],
+                         ids=["diffusion", "viscous"])
+def test_dissipative_limits_are_enforced_and_real(change, what, integrator):
+    """delta-SPH is a density diffusion with D = delta h c0, and the laminar term a diffusion of
+    momentum, both explicit in the step: a large delta (or nu) makes 0.125 h / (delta c0) (or
+    0.125 h^2 / nu) the limit (named); 0.9x stays within the hydrostatic 1 %, and with
+    time.force_dt at 4x it blows up, so the limit is the diffusion's and not a formality.
+    Measured, kick-drift-kick: 2x bounded, 4x blows up (both); Verlet, whose dissipative parts are
+    lagged a step (forward Euler over 2 dt): 0.9x bounded, 2x blows up (both; without the lag it
+    blew up at 0.5x the viscous and 0.2x the diffusion limit)."""
+    base = hydro(change, "time.t_end=0.02", *integrator)  # 1,500 steps at 0.9x (diffusion)
+    assert what in base.model.dt_limit()[1]
+    assert base.dt_limit < 0.2 * hydro(*integrator).dt_limit
+    s = hydro(change, "time.t_end=0.02", f"time.dt={0.9 * base.dt_limit!r}", *integrator).run()
     assert s["max_density_deviation"] < 0.015 and s["final"]["max_speed"] < 0.05
-    with pytest.raises((StabilityError, NonFiniteError), match="density diffusion"):
-        hydro("physics.delta=20", "time.t_end=0.02", f"time.dt={4 * base.dt_limit!r}", "time.force_dt=true").run()
+    with pytest.raises((StabilityError, NonFiniteError), match=what):
+        hydro(change, "time.t_end=0.02", f"time.dt={4 * base.dt_limit!r}", "time.force_dt=true", *integrator).run()
 
 
 FALL = """
@@ -415,7 +424,7 @@ def test_verlet_rates_are_the_two_walks_at_one_state(diffusion):
     m._momentum()
     a2, d2 = m._f("_accel").numpy().copy(), m._f("_drho").numpy().copy()
     m._rates()
-    a1, d1 = m._f("_accel").numpy(), m._f("_drho").numpy()
+    a1, d1 = m._f("_accel").numpy() + m._accel_d.numpy(), m._f("_drho").numpy() + m._drho_d.numpy()
     assert np.abs(d2).max() > 1 and np.abs(a2 - a2.mean(axis=0)).max() > 1  # a flow, not rest
     np.testing.assert_allclose(a1, a2, rtol=0, atol=1e-5 * np.abs(a2).max())
     np.testing.assert_allclose(d1, d2, rtol=0, atol=1e-5 * np.abs(d2).max())

@@ -447,9 +447,13 @@ class ModelWCSPH(ParticleModelBase):
             fields += (("_shift_x", zero3), ("_shift_v", zero3), ("_shift_rho", np.zeros(p.n, npf)))
         if self.verlet:  # step n-1's velocity and density; the rates' packed (x, m), (v, rho): written
             # every step, so not fields (a reorder need not carry them)
-            fields += (("_v_prev", zero3), ("_rho_prev", np.zeros(p.n, npf)))
+            # and its dissipative rates (lagged: kernels.wcsph_model)
+            fields += (("_v_prev", zero3), ("_rho_prev", np.zeros(p.n, npf)), ("_accel_d_prev", zero3),
+                       ("_drho_d_prev", np.zeros(p.n, npf)))
             vec4 = wp.types.vector(length=4, dtype=p.dtype)
             self._xm, self._vr = (wp.zeros(p.n, dtype=vec4, device=p.device) for _ in range(2))
+            self._accel_d = wp.zeros(p.n, dtype=p.x.dtype, device=p.device)  # this step's, written each step
+            self._drho_d = wp.zeros(p.n, dtype=p.dtype, device=p.device)
         for name, init in fields:
             if name not in p.fields:
                 p.add_field(name, p.internal_array(init))
@@ -718,7 +722,8 @@ class ModelWCSPH(ParticleModelBase):
         nl, s = self.neighbors, self._s
         return [nl.offsets, nl.indices, self._xm, self._vr, self._f("_v_wall"), self._f("pressure"),
                 self._f("_grad_rho"), self._period, s(self.R), *self._coef[:3], self._wall_visc, self._coef[3],
-                self._diffusion, self._g, s(self.rho0), s(self.B), self._f("_accel"), self._f("_drho")]
+                self._diffusion, self._g, s(self.rho0), s(self.B), self._f("_accel"), self._accel_d, self._f("_drho"),
+                self._drho_d]
 
     def _launch_verlet(self, dt: float, sync: bool, v2: float, a2: float) -> None:
         """One Verlet step's device work (kernels.wcsph_model): pressures and wall state, the
@@ -727,9 +732,9 @@ class ModelWCSPH(ParticleModelBase):
         p, k, s = self.particles, self.K, self._s
         dev, n = p.device, p.n
         self._rates()
-        rho, accel, drho = self._f("density"), self._f("_accel"), self._f("_drho")
-        launch(k.verlet, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), rho, accel, drho, self._f("_v_prev"),
-                             self._f("_rho_prev"), s(dt), self.params.verlet_euler_every, self._lo, self._period,
+        launch(k.verlet, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_accel"),
+                             self._accel_d, self._f("_drho"), self._drho_d, self._f("_v_prev"), self._f("_rho_prev"),
+                             self._f("_accel_d_prev"), self._f("_drho_d_prev"), s(dt), self.params.verlet_euler_every, self._lo, self._period,
                              s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock, self._first], dev)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
         self._update_lists(sync)
@@ -755,7 +760,10 @@ class ModelWCSPH(ParticleModelBase):
 
     # ------------------------------------------------------------------ time step
     def _max_norm(self, name: str) -> float:
-        a = self._f(name).numpy().astype(np.float64)[self._fluid_mask()]
+        a = self._f(name).numpy().astype(np.float64)
+        if name == "_accel" and self.verlet and self.steps > 0:  # the Verlet rates keep the viscous part apart
+            a = a + self._accel_d.numpy()
+        a = a[self._fluid_mask()]
         return float(np.sqrt((a * a).sum(axis=1)).max()) if len(a) else 0.0
 
     def max_speed(self) -> float:
@@ -883,7 +891,7 @@ class ModelWCSPH(ParticleModelBase):
 
     def _state_names(self) -> tuple:
         """What a restart keeps: ``_STATE``, and the Verlet scheme's previous step."""
-        return self._STATE + (("_v_prev", "_rho_prev") if self.verlet else ())
+        return self._STATE + (("_v_prev", "_rho_prev", "_accel_d_prev", "_drho_d_prev") if self.verlet else ())
 
     def load_state(self, fields: dict, t: float, dt: float, steps: int) -> None:
         raise OutputError("the wcsph model restarts only from frames that keep the restart state (the newest frames "
