@@ -654,7 +654,8 @@ def headline() -> str:
     if fast and kdk:
         f, k = fast["rows"][0], kdk["rows"][0]
         out.append(f"- WCSPH 3D dam break, {f['particles']:,} particles ({f['fluid_particles']:,} fluid), a whole step "
-                   f"with the list rebuilds amortised, on an {fast['machine'].get('device_name')}: {f['ms_per_step']:.2f} ms "
+                   f"with the list rebuilds amortised, on an {fast['machine'].get('device_name')} (tree "
+                   f"{fast['machine'].get('commit')}): {f['ms_per_step']:.2f} ms "
                    f"with the Verlet scheme, Fourtakas diffusion and fast math (the `dam_break_3d` scene), "
                    f"{k['ms_per_step']:.2f} ms with the model's default kick-drift-kick and Antuono diffusion "
                    f"(`{_rel(fpath)}`, `{_rel(kpath)}`).")
