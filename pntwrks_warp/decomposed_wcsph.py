@@ -73,10 +73,7 @@ _POINT = ("tags", "mass", "phase")  # fixed per particle: they travel with its r
 
 
 def check_wcsph(scene) -> str | None:
-    """Why this wcsph scene cannot run decomposed (None: it can)."""
-    if (scene.physics or {}).get("integrator", "kdk") == "verlet":
-        return ("physics.integrator = 'verlet' runs on one process (the decomposed step exchanges halos between "
-                "the kick-drift-kick's walks): use 'kdk'")
+    """Why this wcsph scene cannot run decomposed (None: it can; every wcsph scene can)."""
     return None
 
 
@@ -393,6 +390,9 @@ class DecomposedWCSPH:
     def migrate(self) -> None:
         """At frames: the owned rows to rank 0, into the host model and the global set's positions."""
         tr = self.transport
+        for q in tr.local_ranks():  # the Verlet scheme's pressures and wall state are its step's start's (or,
+            if self.models[q].verlet:  # after a re-split, the last model's)
+                self.models[q]._pressures()
         parts = tr.gather([self._owned_state(q) for q in tr.local_ranks()])
         m0 = self.models[tr.local_ranks()[0]]
         if parts is None:
@@ -424,7 +424,7 @@ class DecomposedWCSPH:
         order = cp.perm  # the copy's internal order: internal row -> original index
         arrays = {"perm": cp.perm_wp.numpy(), "x": p.to_original(p.x)[order], **nl.restart_rows(),
                   "first": ref._first.numpy(), "clock": np.array([m0.steps], dtype=np.int32)}
-        arrays.update({k: p.to_original(p.fields[k])[order] for k in ModelWCSPH._STATE})
+        arrays.update({k: p.to_original(p.fields[k])[order] for k in ref._state_names()})
         attrs = {"t0": m0.t0, "n_steps": m0.n_steps, "steps": m0.steps, "dt_used": m0.dt_used,
                  "neighbor_builds": ref.neighbors.n_builds, "rebuilds": m0.rebuilds}
         return arrays, attrs
@@ -450,7 +450,7 @@ class DecomposedWCSPH:
             p = self.ref.particles
             state = {"x": orig(arrays["x"])}
             for k in self.fields:
-                state[k] = orig(arrays[k]) if k in ModelWCSPH._STATE else np.zeros_like(p.fields[k].numpy())
+                state[k] = orig(arrays[k]) if k in self.ref._state_names() else np.zeros_like(p.fields[k].numpy())
             src = (np.arange(self.glob.n), {**state, **{k: self.glob.get(k) for k in self._point_keys}})
         clock = (float(attrs["t0"]), int(attrs["n_steps"]), int(attrs["steps"]),
                  None if attrs["dt_used"] is None else float(attrs["dt_used"]), int(attrs["rebuilds"]))

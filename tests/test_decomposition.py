@@ -754,6 +754,28 @@ def test_wcsph_dam_break_matches_single_domain(ranks, tmp_path):
     assert abs(s["final"]["energy"] - single["final"]["energy"]) <= 1e-12 * abs(single["final"]["energy"])
 
 
+def test_wcsph_verlet_matches_single_domain_and_restarts_on_another_count(tmp_path):
+    """The Verlet scheme (one neighbour walk a step, the dissipative rates lagged a step: its
+    previous step travels with the rows) decomposed: the coarsened dam break for 450 steps on 2
+    thread ranks against the single process, and the 2-rank run's file of 225 steps restarted on
+    3 ranks against the uninterrupted 2-rank run (float64). Measured: positions 4e-17 m, velocity
+    3.6e-15 and pressure 3.8e-14 relative (2 ranks against one); the restart 2.8e-17 m, 3.7e-15,
+    4.1e-14."""
+    sets = WCSPH_SETS + ["physics.integrator='verlet'", "physics.diffusion='fourtakas'"]
+    Simulation(load_scene("dam_break", sets), out=tmp_path / "single", progress=False).run()
+    s = DecomposedSimulation(load_scene("dam_break", sets), ranks=2, out=tmp_path / "dec", progress=False).run()
+    assert s["splits"] >= 2 and s["migrated"] >= 1
+    dx, rel = _wcsph_compare(tmp_path / "single" / "run.h5", tmp_path / "dec" / "run.h5")
+    assert dx < 1e-14 and max(rel.values()) < 1e-12, (dx, rel)
+    half = [a for a in sets if not a.startswith("time.max_steps")] + ["time.max_steps=225"]
+    DecomposedSimulation(load_scene("dam_break", half), ranks=2, out=tmp_path / "half", progress=False).run()
+    sim = DecomposedSimulation.restart(tmp_path / "half" / "run.h5", ranks=3, max_steps=450, progress=False)
+    assert any("continued on 3 ranks" in n for n in sim.notes), sim.notes
+    sim.resume()
+    dx, rel = _wcsph_compare(tmp_path / "dec" / "run.h5", tmp_path / "half" / "run.h5")
+    assert dx < 1e-14 and max(rel.values()) < 1e-11, (dx, rel)
+
+
 @pytest.mark.parametrize("ranks", [2, 4])
 def test_wcsph_periodic_taylor_green_matches_single_domain(ranks, tmp_path):
     """Every axis periodic (the Taylor-Green scene, 20 x 20 particles, with shifting): the slabs

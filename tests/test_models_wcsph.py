@@ -432,12 +432,8 @@ def test_verlet_rates_are_the_two_walks_at_one_state(diffusion):
 
 @pytest.mark.parametrize("change", ["physics.shift=1.0", "physics.densities=[1000.0, 1.0]"])
 def test_verlet_refuses_what_it_does_not_cover(change):
-    from pntwrks_warp.decomposed_wcsph import check_wcsph
-
     with pytest.raises(InvalidSceneError, match="physics.integrator = 'verlet'"):
         hydro("physics.integrator='verlet'", change)
-    assert "one process" in check_wcsph(load_scene("hydrostatic", ["physics.integrator='verlet'"]))
-    assert check_wcsph(load_scene("hydrostatic")) is None
 
 
 @pytest.mark.parametrize("dim,dtype", [(3, wp.float32), (2, wp.float64)])

@@ -116,7 +116,8 @@ class WCSPHParams:
                               "removed instead) or Molteni & Colagrossi 2009 (diffuses the hydrostatic profile)")
     integrator: str = spec("kdk", choices=("kdk", "verlet"), doc="time integrator: kick-drift-kick (symplectic, "
                            "two neighbour walks a step) or Verlet (Crespo et al. 2015: one walk for both rates, v "
-                           "and rho stepped over 2 dt; one phase, no shifting; kernels.wcsph_model)")
+                           "and rho stepped over 2 dt, the dissipative rates lagged a step; one phase, no shifting; "
+                           "kernels.wcsph_model)")
     verlet_euler_every: int = spec(40, min=1, doc="Verlet: every this many steps an Euler step (Crespo et al. 2015's "
                                    "N_s) joins the leapfrog's two sequences [-]")
     fast_math: bool = spec(False, doc="CUDA: compile the model's kernels with fast math (approximate division, "
@@ -487,6 +488,7 @@ class ModelWCSPH(ParticleModelBase):
             self._n_fluid = wp.zeros(p.n, dtype=wp.int32, device=p.device)
             self.neighbors.on_build.append(self._fluid_first)
             self._fluid_first()
+        self._pressures_stale = False
         self._clock = wp.zeros(1, dtype=wp.int32, device=p.device)
         self._first = wp.array([_NO_STEP] * 4, dtype=wp.int32, device=p.device)  # per watch kind
         self.t0, self.n_steps, self.steps, self.dt_used = 0.0, 0, 0, None
@@ -699,6 +701,7 @@ class ModelWCSPH(ParticleModelBase):
         p, k, s = self.particles, self.K, self._s
         dev, n, nl = p.device, p.n, self.neighbors
         rho, v, pr = self._f("density"), self._f("velocity"), self._f("pressure")
+        self._pressures_stale = False
         launch(k.eos, n, [p.tags, WALL_TAG, rho, s(self.rho0), s(self.B), self._clamp, pr], dev)
         launch(k.wall_state, n, [nl.offsets, nl.indices, self._n_fluid, p.x, v, rho, pr, p.tags, WALL_TAG,
                                  self._period, s(self.R), self._g, s(self.rho0), s(self.B), self._clamp,
@@ -710,10 +713,12 @@ class ModelWCSPH(ParticleModelBase):
         p, nl, k, s = self.particles, self.neighbors, self.K, self._s
         dev, n = p.device, p.n
         self._pressures()
+        self._halo("density", "pressure", "_v_wall")  # (decomposed runs: the walls' state from their owners)
         csr, rho, grad = [nl.offsets, nl.indices], self._f("density"), self._f("_grad_rho")
         if self._diffusion == K.DIFFUSION["antuono"]:
             launch(k.density_gradient, n, [*csr, p.x, rho, p.mass, p.tags, WALL_TAG, self._period, s(self.R), grad],
                    dev)
+            self._halo("_grad_rho")
         launch(k.pack, n, [p.x, self._f("velocity"), rho, p.mass, p.tags, WALL_TAG, self._xm, self._vr], dev)
         launch(k.rates, n, self._rates_inputs(), dev)
 
@@ -734,10 +739,13 @@ class ModelWCSPH(ParticleModelBase):
         self._rates()
         launch(k.verlet, n, [p.tags, WALL_TAG, p.x, self._f("velocity"), self._f("density"), self._f("_accel"),
                              self._accel_d, self._f("_drho"), self._drho_d, self._f("_v_prev"), self._f("_rho_prev"),
-                             self._f("_accel_d_prev"), self._f("_drho_d_prev"), s(dt), self.params.verlet_euler_every, self._lo, self._period,
-                             s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock, self._first], dev)
+                             self._f("_accel_d_prev"), self._f("_drho_d_prev"), s(dt), self.params.verlet_euler_every,
+                             self._lo, self._period, s(v2), s(a2), s(self.rho0), s(DENSITY_BLOWUP), self._clock,
+                             self._first], dev)
         wp.launch(KN.tick, dim=1, inputs=[self._clock], device=dev)
+        self._halo("x", "velocity", "density")
         self._update_lists(sync)
+        self._pressures_stale = True  # the fluid pressure and the walls' state are the step's start's
 
     def _advance(self, dt: float, k: int) -> None:
         if self.dt_used != dt:
@@ -747,7 +755,7 @@ class ModelWCSPH(ParticleModelBase):
         self.steps += k
 
     def step(self, dt: float, sync: bool = True) -> None:
-        """Advance one step of ``dt`` [s] (kick-drift-kick)."""
+        """Advance one step of ``dt`` [s] (kick-drift-kick, or the Verlet scheme: ``physics.integrator``)."""
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt must be a finite number > 0, got {dt}")
@@ -860,7 +868,7 @@ class ModelWCSPH(ParticleModelBase):
         """Requested fields as NumPy arrays in the original particle order."""
         p = self.particles
         out = {}
-        if self.verlet and {"pressure", "density"} & set(names):
+        if self._pressures_stale and {"pressure", "density"} & set(names):
             self._pressures()  # (the Verlet step's pressures are its start's)
         for name in names:
             if name in ("tags", "phase"):
