@@ -491,11 +491,13 @@ def wcsph_model_table(rec: dict, path: Path) -> str:
     rows = [r for r in rec.get("rows") or [] if isinstance(r, dict)]
     if not rows:
         return ""
+    sets = rows[0].get("overrides") or []
     lines = [
         f"WCSPH model, whole step of the {rec.get('scene')} scene from T = t sqrt(2 g / a) = {rows[0].get('T_start')} "
-        f"(kick, continuity with delta-SPH, drift, neighbour maintenance with the rebuilds that fell in the timed "
-        f"steps, EOS, Adami walls, momentum, kick; {_where(rec)}; `{_rel(path)}`); front: largest |Z/a - Z_exp/a| "
-        "against Martin & Moyce (1952) up to T = 3:",
+        f"(the scene's integrator: its neighbour walks, the update, neighbour maintenance with the rebuilds that "
+        f"fell in the timed steps, EOS, Adami walls"
+        + (f"; overrides: {', '.join(f'`{o}`' for o in sets)}" if sets else "")
+        + f"; {_where(rec)}; `{_rel(path)}`); front: largest |Z/a - Z_exp/a| against Martin & Moyce (1952) up to T = 3:",
         "",
         "| a / dx | particles | pairs per particle | ms per step | particles/s | rebuilds / steps | ms per rebuild | "
         "front deviation |",
