@@ -311,6 +311,7 @@ class DecomposedWCSPH:
         ps.x.assign(state["x"])
         for k in self.fields:
             ps.fields[k].assign(state[k])
+        m._pressures_stale = m.verlet  # (the carried pressures are the last Verlet step's start's)
         if clock is not None:
             m.t0, m.n_steps, m.steps, m.dt_used, m.rebuilds = clock
             m._clock.assign(np.array([m.steps], dtype=np.int32))
@@ -390,8 +391,8 @@ class DecomposedWCSPH:
     def migrate(self) -> None:
         """At frames: the owned rows to rank 0, into the host model and the global set's positions."""
         tr = self.transport
-        for q in tr.local_ranks():  # the Verlet scheme's pressures and wall state are its step's start's (or,
-            if self.models[q].verlet:  # after a re-split, the last model's)
+        for q in tr.local_ranks():  # the Verlet scheme's pressures and wall state are its step's start's
+            if self.models[q]._pressures_stale:
                 self.models[q]._pressures()
         parts = tr.gather([self._owned_state(q) for q in tr.local_ranks()])
         m0 = self.models[tr.local_ranks()[0]]

@@ -474,6 +474,11 @@ _NO_SOLVER_GRAPH: dict = {}
 SOLVER_GRAPH = os.environ.get("PNTWRKS_SOLVER_GRAPH", "1") != "0"
 
 
+def _may_record(dev) -> bool:
+    """Whether a solve on ``dev`` may record a CUDA graph here (see :func:`solve`)."""
+    return SOLVER_GRAPH and threading.current_thread() is threading.main_thread() and dev.alias not in _NO_SOLVER_GRAPH
+
+
 def _is_capture_error(exc: BaseException) -> bool:
     """Warp's errors from beginning or ending a graph capture."""
     msg = str(exc)
@@ -694,8 +699,7 @@ class RepeatedSolve:
         wp.copy(self.x, self.x0)
 
     def __call__(self) -> SolveInfo | None:
-        if (self.state is None or self.error is not None or not SOLVER_GRAPH or self.dev.alias in _NO_SOLVER_GRAPH
-                or threading.current_thread() is not threading.main_thread()):
+        if self.state is None or self.error is not None or not _may_record(self.dev):
             return None
         t0 = time.perf_counter()
         try:
@@ -814,7 +818,7 @@ def solve(A: wsp.BsrMatrix, b, x0=None, *, method: str = "bicgstab", preconditio
     # thread the loop runs its launches directly, and where recording fails on the main thread too
     # (seen after a decomposed artificial-compressibility run on thread ranks, H100) the solve goes
     # on without a graph, and so do the device's later solves.
-    graph = SOLVER_GRAPH and threading.current_thread() is threading.main_thread() and dev.alias not in _NO_SOLVER_GRAPH
+    graph = _may_record(dev)
 
     def krylov(use_graph: bool):
         return _krylov(method, op, b, x, left_preconditioner, restart, tol=float(tol), atol=0.0, maxiter=lim, M=M,

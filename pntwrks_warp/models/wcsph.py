@@ -767,22 +767,25 @@ class ModelWCSPH(ParticleModelBase):
         return WCSPHGraph(self, dt)
 
     # ------------------------------------------------------------------ time step
-    def _max_norm(self, name: str) -> float:
-        a = self._f(name).numpy().astype(np.float64)
-        if name == "_accel" and self.verlet and self.steps > 0:  # the Verlet rates keep the viscous part apart
-            a = a + self._accel_d.numpy()
-        a = a[self._fluid_mask()]
+    def _max_norm(self, a: np.ndarray) -> float:
+        a = a.astype(np.float64)[self._fluid_mask()]
         return float(np.sqrt((a * a).sum(axis=1)).max()) if len(a) else 0.0
 
     def max_speed(self) -> float:
-        return self._max_norm("velocity")
+        return self._max_norm(self._f("velocity").numpy())
+
+    def _max_accel(self) -> float:
+        a = self._f("_accel").numpy()
+        if self.verlet:  # its rates keep the viscous part apart (zero before the first step)
+            a = a + self._accel_d.numpy()
+        return self._max_norm(a)
 
     def dt_limit(self) -> tuple[float, str]:
         """Largest dt [s] and what sets it: acoustic, viscous, density-diffusion or force limit (module docstring)."""
         h, cfl, nu = self.h, self.scene.time.cfl, self.params.nu
         if self.multiphase:
             nu = float(self.nus.max())
-        v_now, a_now = self.max_speed(), self._max_norm("_accel")
+        v_now, a_now = self.max_speed(), self._max_accel()
         v, a = max(v_now, self.v_ref), max(a_now, float(np.linalg.norm(self.gravity)))
         c, cname = self.c_max, ("max_k c_k" if self.multiphase else "c0")
         out = [(cfl * h / (c + v), f"acoustic: {cfl:g} h / ({cname} + |v|max) with h = {h:.4g} m, {cname} = {c:.4g} "
